@@ -1,0 +1,622 @@
+//! Rust emitter: schedules a kernel's DAG (common subexpressions as `let`s) and prints
+//! one pure, branch-free, allocation-free `pub fn` per kernel with `quote!` token trees
+//! formatted by `prettyplease`.
+//!
+//! Schedule: a deterministic depth-first post-order from the outputs. A node is bound
+//! with `let` when it is used twice or more, when it is a libm call, or when it is the
+//! base of a square; every other node is inlined into its single parent. Operation
+//! counts are measured on exactly the code that is printed.
+
+use std::collections::HashMap;
+
+use proc_macro2::{Ident, Literal, Span, TokenStream};
+use quote::{format_ident, quote};
+
+use crate::expr::{Arena, Func, Node, NodeId};
+
+/// One input argument of a kernel: a fixed-size `&[f64; N]` array of symbols.
+#[derive(Clone, Debug)]
+pub struct KernelInput {
+    /// Argument name.
+    pub name: String,
+    /// What it is (documented on the kernel).
+    pub doc: String,
+    /// The symbols, in array order.
+    pub symbols: Vec<NodeId>,
+}
+
+/// A kernel: a named, documented function from input arrays to a row-major matrix.
+#[derive(Clone, Debug)]
+pub struct Kernel {
+    /// Function name.
+    pub name: String,
+    /// One-line summary.
+    pub summary: String,
+    /// Paper equation(s) implemented.
+    pub equation: String,
+    /// Inputs, in argument order.
+    pub inputs: Vec<KernelInput>,
+    /// Output rows.
+    pub rows: usize,
+    /// Output columns.
+    pub cols: usize,
+    /// Output expressions, row-major.
+    pub outputs: Vec<NodeId>,
+}
+
+impl Kernel {
+    /// Row-major `(row, col)` of every structurally non-zero output.
+    pub fn nonzeros(&self, arena: &Arena) -> Vec<(usize, usize)> {
+        self.outputs
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| !arena.is_zero(**o))
+            .map(|(k, _)| (k / self.cols, k % self.cols))
+            .collect()
+    }
+}
+
+/// Operation counts of an emitted kernel.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct OpCount {
+    /// `+ - * /` and negations (plus `abs`, `sign`).
+    pub arithmetic: usize,
+    /// `sin cos sqrt atan atan2 powi`.
+    pub libm: usize,
+}
+
+impl OpCount {
+    /// Total operations.
+    pub fn total(&self) -> usize {
+        self.arithmetic + self.libm
+    }
+}
+
+/// A kernel printed as tokens, with its measured cost.
+#[derive(Clone, Debug)]
+pub struct EmittedKernel {
+    /// Kernel name.
+    pub name: String,
+    /// Token stream of the function and its constants.
+    pub tokens: TokenStream,
+    /// Counted operations.
+    pub ops: OpCount,
+    /// Structural non-zeros.
+    pub nonzeros: usize,
+    /// Output shape.
+    pub shape: (usize, usize),
+}
+
+/// Errors that stop code generation.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EmitError {
+    /// A constant in the kernel is NaN or infinite.
+    #[error("kernel `{kernel}`: output {index} contains the non-finite constant {value}")]
+    NonFinite {
+        /// Kernel.
+        kernel: String,
+        /// Row-major output index.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// The kernel depends on a symbol that none of its inputs provides.
+    #[error("kernel `{kernel}`: output {index} depends on `{symbol}`, which is not an input")]
+    Unbound {
+        /// Kernel.
+        kernel: String,
+        /// Output index.
+        index: usize,
+        /// Symbol name.
+        symbol: String,
+    },
+    /// The same symbol appears in two inputs.
+    #[error("kernel `{kernel}`: symbol `{symbol}` appears in two inputs")]
+    DuplicateInput {
+        /// Kernel.
+        kernel: String,
+        /// Symbol.
+        symbol: String,
+    },
+}
+
+const KEYWORDS: &[&str] = &[
+    "as", "async", "await", "break", "const", "continue", "crate", "dyn", "else", "enum", "extern", "false", "fn",
+    "for", "if", "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub", "ref", "return", "self", "Self",
+    "static", "struct", "super", "trait", "true", "type", "unsafe", "use", "where", "while", "abstract", "become",
+    "box", "do", "final", "macro", "override", "priv", "typeof", "unsized", "virtual", "yield", "try", "gen", "sign",
+    "f64",
+];
+
+fn local_name(symbol: &str, input: &str, index: usize, taken: &[String]) -> String {
+    let valid = symbol.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && symbol.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    let temp_like = symbol.len() > 1 && symbol.starts_with('t') && symbol[1..].chars().all(|c| c.is_ascii_digit());
+    let mut name = if valid && !temp_like && !KEYWORDS.contains(&symbol) {
+        symbol.to_string()
+    } else {
+        format!("{input}_{index}")
+    };
+    while taken.contains(&name) {
+        name.push('_');
+    }
+    name
+}
+
+/// `f64` literal printed round-trip exact (the shortest representation that parses back
+/// to the same bits); the value must be finite and non-negative (signs are operators).
+fn literal(v: f64) -> TokenStream {
+    debug_assert!(v.is_finite() && v >= 0.0);
+    let lit = Literal::f64_unsuffixed(v);
+    quote!(#lit)
+}
+
+struct Emitter<'a> {
+    arena: &'a Arena,
+    uses: HashMap<NodeId, usize>,
+    bound: HashMap<NodeId, Ident>,
+    locals: HashMap<NodeId, Ident>,
+    ops: OpCount,
+}
+
+/// Precedence of an emitted expression: 1 sum, 2 product, 3 unary, 4 atom.
+type Prec = u8;
+
+impl Emitter<'_> {
+    fn emission_children(&self, id: NodeId) -> Vec<(NodeId, usize)> {
+        match self.arena.node(id) {
+            Node::Const(_) | Node::Sym(_) => vec![],
+            Node::Add { terms, .. } => terms.iter().map(|t| (t.0, 1)).collect(),
+            Node::Mul(fs) => fs.iter().map(|&(f, e)| (f, if e.abs() == 2 { 2 } else { 1 })).collect(),
+            Node::Func(_, a) => vec![(*a, 1)],
+            Node::Atan2(y, x) => vec![(*y, 1), (*x, 1)],
+        }
+    }
+
+    fn needs_binding(&self, id: NodeId) -> bool {
+        match self.arena.node(id) {
+            Node::Const(_) | Node::Sym(_) => false,
+            Node::Func(f, _) if f.is_libm() => true,
+            Node::Atan2(..) => true,
+            _ => self.uses.get(&id).copied().unwrap_or(0) >= 2,
+        }
+    }
+
+    fn wrap(e: (TokenStream, Prec), min: Prec) -> TokenStream {
+        let (t, p) = e;
+        if p >= min { t } else { quote!((#t)) }
+    }
+
+    fn reference(&mut self, id: NodeId) -> (TokenStream, Prec) {
+        if let Some(i) = self.bound.get(&id) {
+            return (quote!(#i), 4);
+        }
+        if let Some(i) = self.locals.get(&id) {
+            return (quote!(#i), 4);
+        }
+        if let Some(v) = self.arena.as_const(id) {
+            if v < 0.0 {
+                let l = literal(-v);
+                return (quote!(-#l), 3);
+            }
+            return (literal(v), 4);
+        }
+        self.build(id)
+    }
+
+    fn product_tokens(&mut self, items: &[(NodeId, i32)]) -> Option<(TokenStream, Prec)> {
+        let mut acc: Option<TokenStream> = None;
+        for &(f, e) in items {
+            let e = e.unsigned_abs();
+            let base = self.reference(f);
+            let piece = match e {
+                1 => Self::wrap(base, 2),
+                2 => {
+                    let b = Self::wrap(base, 3);
+                    self.ops.arithmetic += 1;
+                    quote!(#b * #b)
+                }
+                _ => {
+                    let b = Self::wrap(base, 4);
+                    let n = Literal::i32_unsuffixed(e as i32);
+                    self.ops.libm += 1;
+                    quote!(#b.powi(#n))
+                }
+            };
+            acc = Some(match acc {
+                None => piece,
+                Some(a) => {
+                    self.ops.arithmetic += 1;
+                    quote!(#a * #piece)
+                }
+            });
+        }
+        acc.map(|t| (t, 2))
+    }
+
+    fn build(&mut self, id: NodeId) -> (TokenStream, Prec) {
+        match self.arena.node(id).clone() {
+            Node::Const(_) | Node::Sym(_) => self.reference(id),
+            Node::Add { constant, terms } => {
+                let mut pieces: Vec<(bool, TokenStream)> = Vec::new();
+                for &(t, c) in &terms {
+                    let c = f64::from_bits(c);
+                    let base = self.reference(t);
+                    let mag = if c.abs() == 1.0 {
+                        Self::wrap(base, 2)
+                    } else {
+                        let l = literal(c.abs());
+                        let b = Self::wrap(base, 3);
+                        self.ops.arithmetic += 1;
+                        quote!(#l * #b)
+                    };
+                    pieces.push((c < 0.0, mag));
+                }
+                let k = f64::from_bits(constant);
+                if k != 0.0 {
+                    pieces.push((k < 0.0, literal(k.abs())));
+                }
+                let head_index = pieces.iter().position(|p| !p.0);
+                let (mut acc, mut prec) = match head_index {
+                    Some(i) => {
+                        let (_, t) = pieces.remove(i);
+                        (t, 2)
+                    }
+                    None => {
+                        let (_, t) = pieces.remove(0);
+                        self.ops.arithmetic += 1;
+                        (quote!(-#t), 3)
+                    }
+                };
+                if matches!(self.arena.node(terms[0].0), Node::Mul(_)) || terms.len() > 1 || k != 0.0 {
+                    // keep precedence of a product head as 2
+                }
+                for (neg, t) in pieces {
+                    self.ops.arithmetic += 1;
+                    acc = if neg { quote!(#acc - #t) } else { quote!(#acc + #t) };
+                    prec = 1;
+                }
+                if prec == 3 {
+                    // `-x` where x is a product: the unary minus binds to the first factor,
+                    // which is numerically identical; keep it at product precedence.
+                    prec = 2;
+                }
+                (acc, prec)
+            }
+            Node::Mul(fs) => {
+                let num: Vec<(NodeId, i32)> = fs.iter().copied().filter(|f| f.1 > 0).collect();
+                let den: Vec<(NodeId, i32)> = fs.iter().copied().filter(|f| f.1 < 0).collect();
+                let n = self.product_tokens(&num);
+                match self.product_tokens(&den) {
+                    None => n.expect("non-empty product"),
+                    Some(d) => {
+                        self.ops.arithmetic += 1;
+                        let d = Self::wrap(d, 3);
+                        match n {
+                            Some(n) => {
+                                let n = Self::wrap(n, 2);
+                                (quote!(#n / #d), 2)
+                            }
+                            None => (quote!(1.0 / #d), 2),
+                        }
+                    }
+                }
+            }
+            Node::Func(f, a) => {
+                let arg = self.reference(a);
+                let arg4 = Self::wrap(arg.clone(), 4);
+                if f.is_libm() {
+                    self.ops.libm += 1;
+                } else {
+                    self.ops.arithmetic += 1;
+                }
+                let t = match f {
+                    Func::Sin => quote!(#arg4.sin()),
+                    Func::Cos => quote!(#arg4.cos()),
+                    Func::Sqrt => quote!(#arg4.sqrt()),
+                    Func::Atan => quote!(#arg4.atan()),
+                    Func::Abs => quote!(#arg4.abs()),
+                    Func::Sign => {
+                        let t = arg.0;
+                        quote!(sign(#t))
+                    }
+                };
+                (t, 4)
+            }
+            Node::Atan2(y, x) => {
+                let y = Self::wrap(self.reference(y), 4);
+                let x = self.reference(x).0;
+                self.ops.libm += 1;
+                (quote!(#y.atan2(#x)), 4)
+            }
+        }
+    }
+}
+
+/// Emit one kernel (function and its `SHAPE`, `NONZEROS` and `OPS` constants).
+pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, EmitError> {
+    // Inputs: symbol -> (array, index, local name).
+    let mut sym_input: HashMap<NodeId, (usize, usize)> = HashMap::new();
+    for (g, input) in kernel.inputs.iter().enumerate() {
+        for (i, &s) in input.symbols.iter().enumerate() {
+            if sym_input.insert(s, (g, i)).is_some() {
+                return Err(EmitError::DuplicateInput {
+                    kernel: kernel.name.clone(),
+                    symbol: arena.describe(s),
+                });
+            }
+        }
+    }
+    for (index, &o) in kernel.outputs.iter().enumerate() {
+        for id in arena.reachable(&[o]) {
+            match arena.node(id) {
+                Node::Const(b) if !f64::from_bits(*b).is_finite() => {
+                    return Err(EmitError::NonFinite {
+                        kernel: kernel.name.clone(),
+                        index,
+                        value: f64::from_bits(*b),
+                    });
+                }
+                Node::Sym(_) if !sym_input.contains_key(&id) => {
+                    return Err(EmitError::Unbound {
+                        kernel: kernel.name.clone(),
+                        index,
+                        symbol: arena.describe(id),
+                    });
+                }
+                _ => {}
+            }
+        }
+    }
+    let mut em = Emitter {
+        arena,
+        uses: HashMap::new(),
+        bound: HashMap::new(),
+        locals: HashMap::new(),
+        ops: OpCount::default(),
+    };
+    // Use counts and a deterministic post-order.
+    let mut order: Vec<NodeId> = Vec::new();
+    let mut visited: HashMap<NodeId, bool> = HashMap::new();
+    for &o in &kernel.outputs {
+        *em.uses.entry(o).or_insert(0) += 1;
+    }
+    let mut stack: Vec<(NodeId, bool)> = kernel.outputs.iter().rev().map(|&o| (o, false)).collect();
+    while let Some((id, expanded)) = stack.pop() {
+        if expanded {
+            order.push(id);
+            continue;
+        }
+        if visited.contains_key(&id) {
+            continue;
+        }
+        visited.insert(id, true);
+        let children = em.emission_children(id);
+        for &(c, w) in &children {
+            *em.uses.entry(c).or_insert(0) += w;
+        }
+        stack.push((id, true));
+        for &(c, _) in children.iter().rev() {
+            if !visited.contains_key(&c) {
+                stack.push((c, false));
+            }
+        }
+    }
+    // Input bindings.
+    let mut taken: Vec<String> = kernel.inputs.iter().map(|i| i.name.clone()).collect();
+    let mut prologue = Vec::new();
+    for (g, input) in kernel.inputs.iter().enumerate() {
+        let arr = format_ident!("{}", input.name);
+        for (i, &s) in input.symbols.iter().enumerate() {
+            if !visited.contains_key(&s) {
+                continue;
+            }
+            let Node::Sym(si) = arena.node(s) else { continue };
+            let name = local_name(arena.symbol_name(*si), &input.name, i, &taken);
+            taken.push(name.clone());
+            let ident = Ident::new(&name, Span::call_site());
+            let idx = Literal::usize_unsuffixed(i);
+            prologue.push(quote!(let #ident = #arr[#idx];));
+            em.locals.insert(s, ident);
+            let _ = g;
+        }
+    }
+    // Let-bound temporaries in schedule order.
+    let mut body = Vec::new();
+    let mut temp = 0usize;
+    for &id in &order {
+        if em.needs_binding(id) {
+            let (t, _) = em.build(id);
+            let ident = format_ident!("t{}", temp);
+            temp += 1;
+            body.push(quote!(let #ident = #t;));
+            em.bound.insert(id, ident);
+        }
+    }
+    let mut outs = Vec::with_capacity(kernel.outputs.len());
+    for &o in &kernel.outputs {
+        if arena.is_zero(o) {
+            outs.push(quote!(0.0));
+        } else {
+            outs.push(em.reference(o).0);
+        }
+    }
+    let nonzeros = kernel.nonzeros(arena);
+    let nnz = nonzeros.len();
+    let n_out = kernel.outputs.len();
+    let fname = format_ident!("{}", kernel.name);
+    let upper = kernel.name.to_uppercase();
+    let shape_c = format_ident!("{}_SHAPE", upper);
+    let nz_c = format_ident!("{}_NONZEROS", upper);
+    let ops_c = format_ident!("{}_OPS", upper);
+    let args: Vec<TokenStream> = kernel
+        .inputs
+        .iter()
+        .map(|i| {
+            let n = format_ident!("{}", i.name);
+            let len = Literal::usize_unsuffixed(i.symbols.len());
+            quote!(#n: &[f64; #len])
+        })
+        .collect();
+    let n_out_l = Literal::usize_unsuffixed(n_out);
+    let ops = em.ops;
+    let mut doc = vec![
+        kernel.summary.clone(),
+        String::new(),
+        format!("Paper: {}.", kernel.equation),
+        String::new(),
+        format!(
+            "Output: {}×{} row-major `[f64; {}]`, {} structural non-zeros.",
+            kernel.rows, kernel.cols, n_out, nnz
+        ),
+        format!(
+            "Cost: {} operations ({} arithmetic, {} libm calls).",
+            ops.total(),
+            ops.arithmetic,
+            ops.libm
+        ),
+        String::new(),
+        "Inputs:".to_string(),
+    ];
+    for i in &kernel.inputs {
+        doc.push(format!("- `{}` ({}): {}", i.name, i.symbols.len(), i.doc));
+    }
+    let doc_attrs: Vec<TokenStream> = doc
+        .iter()
+        .map(|d| {
+            let s = if d.is_empty() { String::new() } else { format!(" {d}") };
+            quote!(#[doc = #s])
+        })
+        .collect();
+    let rows_l = Literal::usize_unsuffixed(kernel.rows);
+    let cols_l = Literal::usize_unsuffixed(kernel.cols);
+    let nnz_l = Literal::usize_unsuffixed(nnz);
+    let nz_items: Vec<TokenStream> = nonzeros
+        .iter()
+        .map(|&(r, c)| {
+            let r = Literal::usize_unsuffixed(r);
+            let c = Literal::usize_unsuffixed(c);
+            quote!((#r, #c))
+        })
+        .collect();
+    let ops_l = Literal::usize_unsuffixed(ops.total());
+    let shape_doc = format!(" Shape `(rows, cols)` of [`{}`].", kernel.name);
+    let nz_doc = format!(" Structural non-zeros `(row, col)` of [`{}`], row-major.", kernel.name);
+    let ops_doc = format!(" Operation count of [`{}`].", kernel.name);
+    let tokens = quote! {
+        #(#doc_attrs)*
+        #[inline]
+        pub fn #fname(#(#args),*) -> [f64; #n_out_l] {
+            #(#prologue)*
+            #(#body)*
+            [#(#outs),*]
+        }
+        #[doc = #shape_doc]
+        pub const #shape_c: (usize, usize) = (#rows_l, #cols_l);
+        #[doc = #nz_doc]
+        pub const #nz_c: [(usize, usize); #nnz_l] = [#(#nz_items),*];
+        #[doc = #ops_doc]
+        pub const #ops_c: usize = #ops_l;
+    };
+    Ok(EmittedKernel {
+        name: kernel.name.clone(),
+        tokens,
+        ops,
+        nonzeros: nnz,
+        shape: (kernel.rows, kernel.cols),
+    })
+}
+
+/// Format a token stream as a Rust source file with a leading comment.
+pub fn format_file(header: &str, items: TokenStream) -> Result<String, String> {
+    let file: syn::File = syn::parse2(items).map_err(|e| format!("generated tokens do not parse: {e}"))?;
+    let mut out = String::new();
+    for line in header.lines() {
+        out.push_str("// ");
+        out.push_str(line);
+        out.push('\n');
+    }
+    out.push('\n');
+    out.push_str(&prettyplease::unparse(&file));
+    Ok(out)
+}
+
+/// The branch-free `sign` helper every generated file includes (`sign(0) = 0`).
+pub fn sign_helper() -> TokenStream {
+    quote! {
+        /// `sign(x)` with `sign(0) = 0` (unlike `f64::signum`), without branches.
+        #[inline(always)]
+        fn sign(x: f64) -> f64 {
+            f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn emits_and_counts_a_small_kernel() {
+        let mut a = Arena::new();
+        let x = a.symbol("x");
+        let y = a.symbol("y");
+        let s = a.sin(x);
+        let sy = a.mul(s, y);
+        let e0 = a.add(sy, s);
+        let e1 = a.scale(sy, -2.0);
+        let k = Kernel {
+            name: "demo".into(),
+            summary: "Demo.".into(),
+            equation: "none".into(),
+            inputs: vec![KernelInput {
+                name: "xs".into(),
+                doc: "x and y".into(),
+                symbols: vec![x, y],
+            }],
+            rows: 1,
+            cols: 3,
+            outputs: vec![e0, e1, a.zero()],
+        };
+        let em = emit_kernel(&a, &k).unwrap();
+        let src = format_file("test", em.tokens).unwrap();
+        assert!(src.contains("let t0 = x.sin();"), "{src}");
+        assert!(src.contains("let t1 = t0 * y;"), "{src}");
+        // sin, t0*y, t1 + t0, 2*t1, negation
+        assert_eq!(em.ops.total(), 5, "{src}");
+        assert_eq!(em.nonzeros, 2);
+    }
+
+    #[test]
+    fn rejects_non_finite_and_unbound() {
+        let mut a = Arena::new();
+        let x = a.symbol("x");
+        let inf = a.constant(f64::INFINITY);
+        let e = a.add(x, inf);
+        let k = Kernel {
+            name: "bad".into(),
+            summary: String::new(),
+            equation: String::new(),
+            inputs: vec![KernelInput {
+                name: "xs".into(),
+                doc: String::new(),
+                symbols: vec![x],
+            }],
+            rows: 1,
+            cols: 1,
+            outputs: vec![e],
+        };
+        assert!(matches!(emit_kernel(&a, &k), Err(EmitError::NonFinite { .. })));
+        let y = a.symbol("y");
+        let k2 = Kernel { outputs: vec![y], ..k };
+        assert!(matches!(emit_kernel(&a, &k2), Err(EmitError::Unbound { .. })));
+    }
+
+    #[test]
+    fn literals_round_trip() {
+        for v in [0.1, 31.51, 1e-300, 1.7976931348623157e308, 2.0f64.powi(-1074), 18.8188] {
+            let t = literal(v).to_string();
+            assert_eq!(t.parse::<f64>().unwrap().to_bits(), v.to_bits(), "{t}");
+        }
+    }
+}

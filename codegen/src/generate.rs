@@ -1,0 +1,189 @@
+//! Top level of the generator: a model (or trajectory) file in, one formatted Rust
+//! source file out, plus a report of every kernel's shape, sparsity and cost.
+
+use std::time::Instant;
+
+use proc_macro2::{Literal, TokenStream};
+use quote::quote;
+
+use crate::derive::{DeriveError, derive, derive_trajectory};
+use crate::emit::{EmitError, OpCount, emit_kernel, format_file, sign_helper};
+use crate::model::{Model, ModelError, Trajectory};
+
+/// Shape, sparsity and cost of one generated kernel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KernelReport {
+    /// Kernel name.
+    pub name: String,
+    /// Output rows.
+    pub rows: usize,
+    /// Output columns.
+    pub cols: usize,
+    /// Structural non-zeros.
+    pub nonzeros: usize,
+    /// Operation count.
+    pub ops: OpCount,
+    /// Paper equation.
+    pub equation: String,
+}
+
+/// A generated source file.
+#[derive(Clone, Debug)]
+pub struct GeneratedSource {
+    /// Module (and file stem) name.
+    pub module: String,
+    /// Formatted Rust source.
+    pub source: String,
+    /// Per-kernel report.
+    pub kernels: Vec<KernelReport>,
+    /// Seconds spent deriving and emitting (not part of the output bytes).
+    pub wall_seconds: f64,
+}
+
+/// Why generation failed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum GenerateError {
+    /// The file did not parse.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The model cannot be turned into kernels.
+    #[error(transparent)]
+    Derive(#[from] DeriveError),
+    /// A kernel could not be emitted.
+    #[error(transparent)]
+    Emit(#[from] EmitError),
+    /// The emitted tokens did not form valid Rust (a generator bug).
+    #[error("{0}")]
+    Format(String),
+}
+
+fn f64_array(values: &[f64]) -> TokenStream {
+    let items = values.iter().map(|&v| {
+        let l = Literal::f64_unsuffixed(v.abs());
+        if v < 0.0 { quote!(-#l) } else { quote!(#l) }
+    });
+    quote!([#(#items),*])
+}
+
+fn usize_lit(n: usize) -> Literal {
+    Literal::usize_unsuffixed(n)
+}
+
+/// Generate the kernel module for a model. `display_path` is the path written into the
+/// header (relative, so the bytes do not depend on the machine).
+pub fn generate_model_source(model: &Model, display_path: &str) -> Result<GeneratedSource, GenerateError> {
+    let start = Instant::now();
+    let derived = derive(model)?;
+    let mut items = vec![sign_helper()];
+    let mut reports = Vec::new();
+    for k in &derived.kernels {
+        let em = emit_kernel(&derived.arena, k)?;
+        items.push(em.tokens);
+        reports.push(KernelReport {
+            name: k.name.clone(),
+            rows: k.rows,
+            cols: k.cols,
+            nonzeros: em.nonzeros,
+            ops: em.ops,
+            equation: k.equation.clone(),
+        });
+    }
+    let nt = model.theta.len();
+    let l = derived.layout;
+    let name = &model.name;
+    let names = &model.theta_names;
+    let nominal = f64_array(&model.theta_values);
+    let sigs = &derived.signal_descriptions;
+    let vmax = f64_array(&model.region.velocity_max);
+    let tmax = Literal::f64_unsuffixed(model.region.theta_max);
+    let (nt_l, ns_l) = (usize_lit(nt), usize_lit(l.n_signals));
+    let offs = [l.theta_hat, l.tau_f, l.velocity_filter, l.signals, l.memory, l.memory_q, l.len].map(usize_lit);
+    let [o_th, o_tf, o_w, o_s, o_z, o_q, o_len] = offs;
+    let n_stiff = usize_lit(12 + nt);
+    let n_z = usize_lit(nt * (nt + 1) / 2);
+    let sig_doc = format!(" Rendered expressions of the {} filtered signals.", l.n_signals);
+    let constants = quote! {
+        /// Model name.
+        pub const MODEL_NAME: &str = #name;
+        /// Number of identified parameters Θ.
+        pub const N_THETA: usize = #nt_l;
+        /// Names of Θ, in order.
+        pub const THETA_NAMES: [&str; #nt_l] = [#(#names),*];
+        /// Nominal (true) values of Θ from the model file.
+        pub const THETA_NOMINAL: [f64; #nt_l] = #nominal;
+        /// Number of distinct filtered regressor signals.
+        pub const N_SIGNALS: usize = #ns_l;
+        #[doc = #sig_doc]
+        pub const SIGNALS: [&str; #ns_l] = [#(#sigs),*];
+        /// Entries of the packed memory `Z`.
+        pub const N_MEMORY: usize = #n_z;
+        /// Size of the stiff block `[η; v; θ̂]` of the adaptive loop.
+        pub const N_STIFF: usize = #n_stiff;
+        /// Offset of `θ̂` in the adaptive state.
+        pub const OFFSET_THETA_HAT: usize = #o_th;
+        /// Offset of `τ_f` in the adaptive state.
+        pub const OFFSET_TAU_F: usize = #o_tf;
+        /// Offset of the velocity filter `w` in the adaptive state.
+        pub const OFFSET_VELOCITY_FILTER: usize = #o_w;
+        /// Offset of the signal filters in the adaptive state.
+        pub const OFFSET_SIGNALS: usize = #o_s;
+        /// Offset of the packed memory `Z` in the adaptive state.
+        pub const OFFSET_MEMORY: usize = #o_z;
+        /// Offset of `q` in the adaptive state.
+        pub const OFFSET_MEMORY_Q: usize = #o_q;
+        /// Length of the adaptive state.
+        pub const ADAPTIVE_STATE_LEN: usize = #o_len;
+        /// Declared velocity box of the model.
+        pub const REGION_VELOCITY_MAX: [f64; 6] = #vmax;
+        /// Declared pitch bound of the model.
+        pub const REGION_THETA_MAX: f64 = #tmax;
+    };
+    items.insert(0, constants);
+    let header = format!(
+        "@generated by generated/build.rs (codegen crate) from {display_path}. Do not edit.\n\
+         A readable copy is written by `auv codegen --out DIR`.\n\
+         Model `{name}`: {} kernels.",
+        reports.len()
+    );
+    let source = format_file(&header, quote!(#(#items)*)).map_err(GenerateError::Format)?;
+    Ok(GeneratedSource {
+        module: name.clone(),
+        source,
+        kernels: reports,
+        wall_seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Generate one module holding a kernel per trajectory.
+pub fn generate_trajectories_source(
+    trajectories: &mut [Trajectory],
+    display_paths: &[String],
+) -> Result<GeneratedSource, GenerateError> {
+    let start = Instant::now();
+    let mut items = vec![];
+    let mut reports = Vec::new();
+    for t in trajectories.iter_mut() {
+        let k = derive_trajectory(t);
+        let em = emit_kernel(&t.arena, &k)?;
+        items.push(em.tokens);
+        reports.push(KernelReport {
+            name: k.name.clone(),
+            rows: k.rows,
+            cols: k.cols,
+            nonzeros: em.nonzeros,
+            ops: em.ops,
+            equation: k.equation.clone(),
+        });
+    }
+    let header = format!(
+        "@generated by generated/build.rs (codegen crate) from {}. Do not edit.",
+        display_paths.join(", ")
+    );
+    let source = format_file(&header, quote!(#(#items)*)).map_err(GenerateError::Format)?;
+    Ok(GeneratedSource {
+        module: "trajectories".into(),
+        source,
+        kernels: reports,
+        wall_seconds: start.elapsed().as_secs_f64(),
+    })
+}

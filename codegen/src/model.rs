@@ -1,0 +1,764 @@
+//! Vehicle model files (TOML) and trajectory files: parsing into symbolic matrices.
+//!
+//! A model declares its states, numeric parameters (a value may be an expression of
+//! other parameters), the ordered identified parameters Θ, named state-dependent
+//! definitions, and the matrices of eqs (11)-(21) as expressions. Every error names the
+//! file, the line and the field. Identified parameters stay symbolic in the dynamics
+//! (that is how regressors are derived); every other parameter becomes a constant.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::fmt;
+use std::ops::Range;
+use std::path::Path;
+
+use serde::Deserialize;
+use serde::de::{self, Visitor};
+use toml::Spanned;
+
+use crate::expr::{Arena, NodeId};
+use crate::parse::{ParseError, parse_expr, referenced_names};
+
+/// An error in a model or trajectory file, with its location.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub struct ModelError {
+    /// The file (as given by the caller).
+    pub file: String,
+    /// 1-based line, when known.
+    pub line: Option<usize>,
+    /// Dotted path of the field, e.g. `dynamics.coriolis.rows[1][2]`.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for ModelError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "{}:{}: field `{}`: {}", self.file, l, self.field, self.message),
+            None => write!(f, "{}: field `{}`: {}", self.file, self.field, self.message),
+        }
+    }
+}
+
+/// Text of an expression in a file: a number or a string.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ExprText {
+    /// A literal number.
+    Number(f64),
+    /// An expression string.
+    Text(String),
+}
+
+impl ExprText {
+    fn text(&self) -> String {
+        match self {
+            ExprText::Number(v) => format!("{v:?}"),
+            ExprText::Text(s) => s.clone(),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for ExprText {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = ExprText;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number or an expression string")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<ExprText, E> {
+                Ok(ExprText::Number(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<ExprText, E> {
+                Ok(ExprText::Number(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<ExprText, E> {
+                Ok(ExprText::Number(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<ExprText, E> {
+                Ok(ExprText::Text(v.to_string()))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+type SExpr = Spanned<ExprText>;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMatrix {
+    rows: Option<Vec<Vec<SExpr>>>,
+    diagonal: Option<Vec<SExpr>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMeta {
+    name: Spanned<String>,
+    #[serde(default)]
+    description: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStates {
+    position: Spanned<Vec<Spanned<String>>>,
+    velocity: Spanned<Vec<Spanned<String>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawIdentified {
+    parameters: Spanned<Vec<Spanned<String>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawKinematics {
+    rotation: Spanned<RawMatrix>,
+    euler_rate: Spanned<RawMatrix>,
+    euler_rate_inverse: Spanned<RawMatrix>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDynamics {
+    inertia: Spanned<RawMatrix>,
+    coriolis: Spanned<RawMatrix>,
+    damping: Spanned<RawMatrix>,
+    restoring: Spanned<Vec<SExpr>>,
+    disturbance: Spanned<Vec<SExpr>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRegion {
+    velocity_max: Spanned<Vec<f64>>,
+    theta_max: Spanned<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawModel {
+    model: RawMeta,
+    states: RawStates,
+    parameters: BTreeMap<String, SExpr>,
+    identified: RawIdentified,
+    #[serde(default)]
+    definitions: BTreeMap<String, SExpr>,
+    kinematics: RawKinematics,
+    dynamics: RawDynamics,
+    region: RawRegion,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTrajectoryMeta {
+    name: Spanned<String>,
+    #[serde(default)]
+    description: String,
+    eta_d: Spanned<Vec<SExpr>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTrajectory {
+    trajectory: RawTrajectoryMeta,
+    #[serde(default)]
+    definitions: BTreeMap<String, SExpr>,
+}
+
+/// State box used by property checks and certificates.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Region {
+    /// Bound on `|v_i|` for each body velocity.
+    pub velocity_max: [f64; 6],
+    /// Bound on `|θ|` (pitch); must be below π/2.
+    pub theta_max: f64,
+}
+
+/// A parsed vehicle model: symbols and the symbolic matrices of eqs (11)-(21).
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// Model name (a Rust identifier; names the generated module).
+    pub name: String,
+    /// Free-text description.
+    pub description: String,
+    /// File the model came from.
+    pub file: String,
+    /// The expression arena holding everything below.
+    pub arena: Arena,
+    /// Position/attitude symbols `η = [x y z φ θ ψ]`.
+    pub position: Vec<NodeId>,
+    /// Body velocity symbols `v = [u v w p q r]`.
+    pub velocity: Vec<NodeId>,
+    /// Identified parameter symbols Θ, in declared order.
+    pub theta: Vec<NodeId>,
+    /// Names of Θ.
+    pub theta_names: Vec<String>,
+    /// Nominal (true) values of Θ.
+    pub theta_values: Vec<f64>,
+    /// Every numeric parameter, evaluated.
+    pub parameters: BTreeMap<String, f64>,
+    /// `R(η₂)` row-major 3×3, eq (14).
+    pub rotation: Vec<NodeId>,
+    /// `T(η₂)` row-major 3×3, eq (15).
+    pub euler_rate: Vec<NodeId>,
+    /// Closed-form `T⁻¹(η₂)` row-major 3×3.
+    pub euler_rate_inverse: Vec<NodeId>,
+    /// `M` row-major 6×6, eq (16).
+    pub inertia: Vec<NodeId>,
+    /// `C(v)` row-major 6×6, eq (17).
+    pub coriolis: Vec<NodeId>,
+    /// `D(v)` row-major 6×6, eq (18).
+    pub damping: Vec<NodeId>,
+    /// `G(η₂)`, eq (19).
+    pub restoring: Vec<NodeId>,
+    /// `τ_c(η₂)`, eq (20).
+    pub disturbance: Vec<NodeId>,
+    /// Declared state box.
+    pub region: Region,
+}
+
+/// A desired trajectory `η_d(t)` given as expressions of `t`.
+#[derive(Clone, Debug)]
+pub struct Trajectory {
+    /// Name (a Rust identifier).
+    pub name: String,
+    /// Free-text description.
+    pub description: String,
+    /// The arena.
+    pub arena: Arena,
+    /// The time symbol `t`.
+    pub time: NodeId,
+    /// `η_d(t)`, six expressions.
+    pub eta_d: Vec<NodeId>,
+}
+
+const FUNCTIONS: &[&str] = &["sin", "cos", "tan", "abs", "sign", "sqrt", "atan", "atan2"];
+const RESERVED: &[&str] = &["pi", "t"];
+
+struct Ctx<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    fn line_of(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())]
+            .bytes()
+            .filter(|&b| b == b'\n')
+            .count()
+            + 1
+    }
+
+    fn err(&self, span: Option<Range<usize>>, field: impl Into<String>, message: impl Into<String>) -> ModelError {
+        ModelError {
+            file: self.file.to_string(),
+            line: span.map(|s| self.line_of(s.start)),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    fn parse_err(&self, e: &ParseError, span: Range<usize>, field: &str, text: &str) -> ModelError {
+        self.err(
+            Some(span),
+            field,
+            format!("cannot parse expression `{text}`: {e}"),
+        )
+    }
+
+    fn toml_err(&self, e: toml::de::Error) -> ModelError {
+        let msg = e.message().trim().to_string();
+        let field = msg
+            .split('`')
+            .nth(1)
+            .map(str::to_string)
+            .unwrap_or_else(|| "(file)".to_string());
+        self.err(e.span(), field, msg)
+    }
+}
+
+fn is_identifier(s: &str) -> bool {
+    let mut chars = s.chars();
+    matches!(chars.next(), Some(c) if c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// Parse a table of named expressions in dependency order. `known` maps names already
+/// bound; each entry of `table` may reference those and other entries (no cycles).
+fn resolve_table(
+    ctx: &Ctx,
+    section: &str,
+    table: &BTreeMap<String, SExpr>,
+    arena: &mut Arena,
+    known: &mut HashMap<String, NodeId>,
+) -> Result<Vec<String>, ModelError> {
+    for (name, v) in table {
+        let field = format!("{section}.{name}");
+        if !is_identifier(name) || FUNCTIONS.contains(&name.as_str()) || RESERVED.contains(&name.as_str()) {
+            return Err(ctx.err(Some(v.span()), field, format!("`{name}` is not a usable name")));
+        }
+        if known.contains_key(name) {
+            return Err(ctx.err(Some(v.span()), field, format!("`{name}` is declared twice")));
+        }
+    }
+    // Depth-first topological order with cycle detection.
+    let mut order: Vec<String> = Vec::new();
+    let mut state: HashMap<&str, u8> = HashMap::new();
+    fn visit<'t>(
+        ctx: &Ctx,
+        section: &str,
+        name: &'t str,
+        table: &'t BTreeMap<String, SExpr>,
+        state: &mut HashMap<&'t str, u8>,
+        order: &mut Vec<String>,
+        depth: usize,
+    ) -> Result<(), ModelError> {
+        match state.get(name) {
+            Some(2) => return Ok(()),
+            Some(1) => {
+                return Err(ctx.err(
+                    Some(table[name].span()),
+                    format!("{section}.{name}"),
+                    format!("`{name}` is defined in terms of itself"),
+                ));
+            }
+            _ => {}
+        }
+        if depth > 10_000 {
+            return Err(ctx.err(Some(table[name].span()), format!("{section}.{name}"), "definitions nest too deeply"));
+        }
+        state.insert(name, 1);
+        let (key, value) = table.get_key_value(name).expect("name from table");
+        for dep in referenced_names(&value.get_ref().text()) {
+            if let Some((k, _)) = table.get_key_value(dep.as_str()) {
+                visit(ctx, section, k, table, state, order, depth + 1)?;
+            }
+        }
+        state.insert(key, 2);
+        order.push(key.clone());
+        Ok(())
+    }
+    for name in table.keys() {
+        visit(ctx, section, name, table, &mut state, &mut order, 0)?;
+    }
+    for name in &order {
+        let v = &table[name];
+        let text = v.get_ref().text();
+        let field = format!("{section}.{name}");
+        let node = parse_expr(arena, &text, |n| known.get(n).copied())
+            .map_err(|e| ctx.parse_err(&e, v.span(), &field, &text))?;
+        known.insert(name.clone(), node);
+    }
+    Ok(order)
+}
+
+fn names_list(
+    ctx: &Ctx,
+    field: &str,
+    list: &Spanned<Vec<Spanned<String>>>,
+    len: Option<usize>,
+) -> Result<Vec<String>, ModelError> {
+    if let Some(n) = len
+        && list.get_ref().len() != n
+    {
+        return Err(ctx.err(
+            Some(list.span()),
+            field,
+            format!("expected {n} names, found {}", list.get_ref().len()),
+        ));
+    }
+    let mut seen = HashSet::new();
+    let mut out = Vec::new();
+    for (i, s) in list.get_ref().iter().enumerate() {
+        let name = s.get_ref();
+        if !is_identifier(name) || FUNCTIONS.contains(&name.as_str()) || RESERVED.contains(&name.as_str()) {
+            return Err(ctx.err(Some(s.span()), format!("{field}[{i}]"), format!("`{name}` is not a usable name")));
+        }
+        if !seen.insert(name.clone()) {
+            return Err(ctx.err(Some(s.span()), format!("{field}[{i}]"), format!("`{name}` is listed twice")));
+        }
+        out.push(name.clone());
+    }
+    Ok(out)
+}
+
+fn parse_cell(
+    ctx: &Ctx,
+    field: &str,
+    cell: &SExpr,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<NodeId, ModelError> {
+    let text = cell.get_ref().text();
+    parse_expr(arena, &text, |n| scope.get(n).copied()).map_err(|e| ctx.parse_err(&e, cell.span(), field, &text))
+}
+
+fn parse_vector(
+    ctx: &Ctx,
+    field: &str,
+    v: &Spanned<Vec<SExpr>>,
+    n: usize,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<Vec<NodeId>, ModelError> {
+    if v.get_ref().len() != n {
+        return Err(ctx.err(
+            Some(v.span()),
+            field,
+            format!("expected {n} entries, found {}", v.get_ref().len()),
+        ));
+    }
+    v.get_ref()
+        .iter()
+        .enumerate()
+        .map(|(i, c)| parse_cell(ctx, &format!("{field}[{i}]"), c, arena, scope))
+        .collect()
+}
+
+fn parse_matrix(
+    ctx: &Ctx,
+    field: &str,
+    m: &Spanned<RawMatrix>,
+    n: usize,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<Vec<NodeId>, ModelError> {
+    let raw = m.get_ref();
+    let zero = arena.zero();
+    match (&raw.rows, &raw.diagonal) {
+        (Some(rows), None) => {
+            if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+                return Err(ctx.err(Some(m.span()), format!("{field}.rows"), format!("expected {n} rows of {n} entries")));
+            }
+            let mut out = Vec::with_capacity(n * n);
+            for (i, row) in rows.iter().enumerate() {
+                for (j, c) in row.iter().enumerate() {
+                    out.push(parse_cell(ctx, &format!("{field}.rows[{i}][{j}]"), c, arena, scope)?);
+                }
+            }
+            Ok(out)
+        }
+        (None, Some(diag)) => {
+            if diag.len() != n {
+                return Err(ctx.err(
+                    Some(m.span()),
+                    format!("{field}.diagonal"),
+                    format!("expected {n} entries, found {}", diag.len()),
+                ));
+            }
+            let mut out = vec![zero; n * n];
+            for (i, c) in diag.iter().enumerate() {
+                out[i * n + i] = parse_cell(ctx, &format!("{field}.diagonal[{i}]"), c, arena, scope)?;
+            }
+            Ok(out)
+        }
+        _ => Err(ctx.err(Some(m.span()), field, "give exactly one of `rows` or `diagonal`")),
+    }
+}
+
+fn check_free(
+    ctx: &Ctx,
+    arena: &Arena,
+    field: &str,
+    span: Range<usize>,
+    exprs: &[NodeId],
+    allowed: &[NodeId],
+) -> Result<(), ModelError> {
+    for s in arena.free_symbols(exprs) {
+        if !allowed.contains(&s) {
+            return Err(ctx.err(
+                Some(span),
+                field,
+                format!("may not depend on `{}` here", arena.describe(s)),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl Model {
+    /// Parse a model file from disk.
+    pub fn from_file(path: &Path) -> Result<Model, ModelError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ModelError {
+            file: file.clone(),
+            line: None,
+            field: "(file)".into(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Model::from_str(&text, &file)
+    }
+
+    /// Parse model text; `file` names it in errors.
+    pub fn from_str(text: &str, file: &str) -> Result<Model, ModelError> {
+        let ctx = Ctx { file, text };
+        let raw: RawModel = toml::from_str(text).map_err(|e| ctx.toml_err(e))?;
+        let name = raw.model.name.get_ref().clone();
+        if !is_identifier(&name) || name.starts_with('_') || name.chars().any(|c| c.is_ascii_uppercase()) {
+            return Err(ctx.err(
+                Some(raw.model.name.span()),
+                "model.name",
+                "must be a lower-case identifier (it names the generated module)",
+            ));
+        }
+        let mut arena = Arena::new();
+        let mut scope: HashMap<String, NodeId> = HashMap::new();
+        let pos_names = names_list(&ctx, "states.position", &raw.states.position, Some(6))?;
+        let vel_names = names_list(&ctx, "states.velocity", &raw.states.velocity, Some(6))?;
+        let mut position = Vec::new();
+        let mut velocity = Vec::new();
+        for (i, n) in pos_names.iter().enumerate() {
+            position.push(arena.symbol(n));
+            scope.insert(n.clone(), position[i]);
+        }
+        for (i, n) in vel_names.iter().enumerate() {
+            if scope.contains_key(n) {
+                return Err(ctx.err(Some(raw.states.velocity.span()), format!("states.velocity[{i}]"), format!("`{n}` is also a position name")));
+            }
+            velocity.push(arena.symbol(n));
+            scope.insert(n.clone(), velocity[i]);
+        }
+        // Numeric parameters: evaluated with the states out of scope.
+        let mut param_scope: HashMap<String, NodeId> = HashMap::new();
+        for (pname, v) in &raw.parameters {
+            if scope.contains_key(pname) {
+                return Err(ctx.err(Some(v.span()), format!("parameters.{pname}"), format!("`{pname}` is also a state name")));
+            }
+        }
+        resolve_table(&ctx, "parameters", &raw.parameters, &mut arena, &mut param_scope)?;
+        let mut parameters = BTreeMap::new();
+        for (pname, v) in &raw.parameters {
+            let node = param_scope[pname];
+            match arena.as_const(node) {
+                Some(x) if x.is_finite() => {
+                    parameters.insert(pname.clone(), x);
+                }
+                Some(x) => {
+                    return Err(ctx.err(Some(v.span()), format!("parameters.{pname}"), format!("value is not finite ({x})")));
+                }
+                None => {
+                    return Err(ctx.err(Some(v.span()), format!("parameters.{pname}"), "value must be a number"));
+                }
+            }
+        }
+        let theta_names = names_list(&ctx, "identified.parameters", &raw.identified.parameters, None)?;
+        if theta_names.is_empty() {
+            return Err(ctx.err(Some(raw.identified.parameters.span()), "identified.parameters", "declare at least one identified parameter"));
+        }
+        let mut theta = Vec::new();
+        let mut theta_values = Vec::new();
+        for (i, n) in theta_names.iter().enumerate() {
+            let Some(&value) = parameters.get(n) else {
+                return Err(ctx.err(
+                    Some(raw.identified.parameters.get_ref()[i].span()),
+                    format!("identified.parameters[{i}]"),
+                    format!("`{n}` is not a declared parameter"),
+                ));
+            };
+            theta_values.push(value);
+            let s = arena.symbol(n);
+            theta.push(s);
+        }
+        for (pname, &value) in &parameters {
+            let node = if theta_names.contains(pname) {
+                arena.symbol(pname)
+            } else {
+                arena.constant(value)
+            };
+            scope.insert(pname.clone(), node);
+        }
+        resolve_table(&ctx, "definitions", &raw.definitions, &mut arena, &mut scope)?;
+
+        let kin = &raw.kinematics;
+        let rotation = parse_matrix(&ctx, "kinematics.rotation", &kin.rotation, 3, &mut arena, &scope)?;
+        let euler_rate = parse_matrix(&ctx, "kinematics.euler_rate", &kin.euler_rate, 3, &mut arena, &scope)?;
+        let euler_rate_inverse =
+            parse_matrix(&ctx, "kinematics.euler_rate_inverse", &kin.euler_rate_inverse, 3, &mut arena, &scope)?;
+        let attitude = position[3..6].to_vec();
+        for (f, m, e) in [
+            ("kinematics.rotation", &kin.rotation, &rotation),
+            ("kinematics.euler_rate", &kin.euler_rate, &euler_rate),
+            ("kinematics.euler_rate_inverse", &kin.euler_rate_inverse, &euler_rate_inverse),
+        ] {
+            check_free(&ctx, &arena, f, m.span(), e, &attitude)?;
+        }
+        let dy = &raw.dynamics;
+        let inertia = parse_matrix(&ctx, "dynamics.inertia", &dy.inertia, 6, &mut arena, &scope)?;
+        check_free(&ctx, &arena, "dynamics.inertia", dy.inertia.span(), &inertia, &theta)?;
+        let coriolis = parse_matrix(&ctx, "dynamics.coriolis", &dy.coriolis, 6, &mut arena, &scope)?;
+        let damping = parse_matrix(&ctx, "dynamics.damping", &dy.damping, 6, &mut arena, &scope)?;
+        let vel_theta: Vec<NodeId> = velocity.iter().chain(&theta).copied().collect();
+        check_free(&ctx, &arena, "dynamics.coriolis", dy.coriolis.span(), &coriolis, &vel_theta)?;
+        check_free(&ctx, &arena, "dynamics.damping", dy.damping.span(), &damping, &vel_theta)?;
+        let restoring = parse_vector(&ctx, "dynamics.restoring", &dy.restoring, 6, &mut arena, &scope)?;
+        let disturbance = parse_vector(&ctx, "dynamics.disturbance", &dy.disturbance, 6, &mut arena, &scope)?;
+        let att_theta: Vec<NodeId> = attitude.iter().chain(&theta).copied().collect();
+        check_free(&ctx, &arena, "dynamics.restoring", dy.restoring.span(), &restoring, &att_theta)?;
+        check_free(&ctx, &arena, "dynamics.disturbance", dy.disturbance.span(), &disturbance, &att_theta)?;
+
+        let vm = raw.region.velocity_max.get_ref();
+        if vm.len() != 6 || vm.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+            return Err(ctx.err(Some(raw.region.velocity_max.span()), "region.velocity_max", "expected 6 positive finite bounds"));
+        }
+        let tm = *raw.region.theta_max.get_ref();
+        if !(tm > 0.0 && tm < std::f64::consts::FRAC_PI_2) {
+            return Err(ctx.err(Some(raw.region.theta_max.span()), "region.theta_max", "must lie in (0, π/2)"));
+        }
+        let region = Region {
+            velocity_max: [vm[0], vm[1], vm[2], vm[3], vm[4], vm[5]],
+            theta_max: tm,
+        };
+        Ok(Model {
+            name,
+            description: raw.model.description.clone(),
+            file: file.to_string(),
+            arena,
+            position,
+            velocity,
+            theta,
+            theta_names,
+            theta_values,
+            parameters,
+            rotation,
+            euler_rate,
+            euler_rate_inverse,
+            inertia,
+            coriolis,
+            damping,
+            restoring,
+            disturbance,
+            region,
+        })
+    }
+
+    /// The attitude symbols `η₂ = [φ θ ψ]`.
+    pub fn attitude(&self) -> &[NodeId] {
+        &self.position[3..6]
+    }
+
+    /// Index of a Θ entry by name.
+    pub fn theta_index(&self, name: &str) -> Option<usize> {
+        self.theta_names.iter().position(|n| n == name)
+    }
+}
+
+impl Trajectory {
+    /// Parse a trajectory file from disk.
+    pub fn from_file(path: &Path) -> Result<Trajectory, ModelError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ModelError {
+            file: file.clone(),
+            line: None,
+            field: "(file)".into(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Trajectory::from_str(&text, &file)
+    }
+
+    /// Parse trajectory text (a `[trajectory]` table with `name` and `eta_d`, plus optional
+    /// `[definitions]` in `t`).
+    pub fn from_str(text: &str, file: &str) -> Result<Trajectory, ModelError> {
+        let ctx = Ctx { file, text };
+        let raw: RawTrajectory = toml::from_str(text).map_err(|e| ctx.toml_err(e))?;
+        Self::from_raw(&ctx, raw)
+    }
+
+    /// Parse a trajectory given as a TOML value already split out of another file (a
+    /// scenario's `[trajectory]` table), reporting errors against that file.
+    pub fn from_toml_table(table: &str, file: &str) -> Result<Trajectory, ModelError> {
+        Self::from_str(table, file)
+    }
+
+    fn from_raw(ctx: &Ctx, raw: RawTrajectory) -> Result<Trajectory, ModelError> {
+        let name = raw.trajectory.name.get_ref().clone();
+        if !is_identifier(&name) || name.chars().any(|c| c.is_ascii_uppercase()) {
+            return Err(ctx.err(Some(raw.trajectory.name.span()), "trajectory.name", "must be a lower-case identifier"));
+        }
+        let mut arena = Arena::new();
+        let time = arena.symbol("t");
+        let mut scope = HashMap::from([("t".to_string(), time)]);
+        resolve_table(ctx, "definitions", &raw.definitions, &mut arena, &mut scope)?;
+        let eta_d = parse_vector(ctx, "trajectory.eta_d", &raw.trajectory.eta_d, 6, &mut arena, &scope)?;
+        check_free(ctx, &arena, "trajectory.eta_d", raw.trajectory.eta_d.span(), &eta_d, &[time])?;
+        Ok(Trajectory {
+            name,
+            description: raw.trajectory.description,
+            arena,
+            time,
+            eta_d,
+        })
+    }
+
+    /// `[η_d, η̇_d, η̈_d]` (18 expressions of `t`), differentiated symbolically.
+    pub fn with_derivatives(&mut self) -> Vec<NodeId> {
+        let d1 = self.arena.diff(&self.eta_d, self.time);
+        let d2 = self.arena.diff(&d1, self.time);
+        self.eta_d.iter().chain(&d1).chain(&d2).copied().collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) const SMALL: &str = include_str!("../../models/toy.toml");
+
+    #[test]
+    fn parses_the_small_test_model() {
+        let m = Model::from_str(SMALL, "toy.toml").unwrap();
+        assert_eq!(m.name, "toy");
+        assert_eq!(m.theta_names.len(), m.theta_values.len());
+        assert_eq!(m.inertia.len(), 36);
+    }
+
+    fn err_of(text: &str) -> ModelError {
+        Model::from_str(text, "bad.toml").unwrap_err()
+    }
+
+    #[test]
+    fn unknown_symbol_names_line_and_field() {
+        let bad = SMALL.replace("\"d11*abs(u)\"", "\"d11*abs(uu)\"");
+        let e = err_of(&bad);
+        assert_eq!(e.field, "dynamics.damping.diagonal[0]");
+        assert!(e.message.contains("unknown symbol `uu`"), "{e}");
+        let line = SMALL.lines().position(|l| l.contains("d11*abs(u)")).unwrap() + 1;
+        assert_eq!(e.line, Some(line));
+        assert!(e.to_string().starts_with("bad.toml:"));
+    }
+
+    #[test]
+    fn cycles_and_duplicates_are_errors() {
+        let bad = SMALL.replace("m11 = \"m - X_udot\"", "m11 = \"m11 + 1\"");
+        assert!(err_of(&bad).message.contains("in terms of itself"));
+        let bad = SMALL.replace("parameters = [\"m11\"", "parameters = [\"m11\", \"m11\"");
+        assert!(err_of(&bad).message.contains("listed twice"));
+        let bad = SMALL.replace("parameters = [\"m11\"", "parameters = [\"nope\"");
+        assert!(err_of(&bad).message.contains("not a declared parameter"));
+    }
+
+    #[test]
+    fn missing_and_unknown_fields() {
+        let bad = SMALL.replace("[region]", "[regio]");
+        let e = err_of(&bad);
+        assert!(e.line.is_some(), "{e}");
+        let bad = SMALL.replace("theta_max = 1.2", "theta_max = 1.2\nextra = 1");
+        assert!(err_of(&bad).to_string().contains("extra"));
+    }
+
+    #[test]
+    fn parses_a_trajectory() {
+        let mut t = Trajectory::from_str(
+            "[trajectory]\nname = \"line\"\neta_d = [\"t\", 0, 0, 0, 0, \"sin(t)\"]\n",
+            "line.toml",
+        )
+        .unwrap();
+        let all = t.with_derivatives();
+        assert_eq!(all.len(), 18);
+        let e = Trajectory::from_str("[trajectory]\nname = \"x\"\neta_d = [\"t\", \"u\", 0, 0, 0, 0]\n", "x.toml").unwrap_err();
+        assert_eq!(e.field, "trajectory.eta_d[1]");
+    }
+}
