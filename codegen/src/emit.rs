@@ -205,6 +205,11 @@ impl Emitter<'_> {
     }
 
     fn product_tokens(&mut self, items: &[(NodeId, i32)]) -> Option<(TokenStream, Prec)> {
+        if let [(f, e)] = items
+            && e.abs() == 1
+        {
+            return Some(self.reference(*f));
+        }
         let mut acc: Option<TokenStream> = None;
         for &(f, e) in items {
             let e = e.unsigned_abs();
@@ -268,9 +273,6 @@ impl Emitter<'_> {
                         (quote!(-#t), 3)
                     }
                 };
-                if matches!(self.arena.node(terms[0].0), Node::Mul(_)) || terms.len() > 1 || k != 0.0 {
-                    // keep precedence of a product head as 2
-                }
                 for (neg, t) in pieces {
                     self.ops.arithmetic += 1;
                     acc = if neg { quote!(#acc - #t) } else { quote!(#acc + #t) };
@@ -405,7 +407,7 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
     // Input bindings.
     let mut taken: Vec<String> = kernel.inputs.iter().map(|i| i.name.clone()).collect();
     let mut prologue = Vec::new();
-    for (g, input) in kernel.inputs.iter().enumerate() {
+    for input in &kernel.inputs {
         let arr = format_ident!("{}", input.name);
         for (i, &s) in input.symbols.iter().enumerate() {
             if !visited.contains_key(&s) {
@@ -418,7 +420,6 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
             let idx = Literal::usize_unsuffixed(i);
             prologue.push(quote!(let #ident = #arr[#idx];));
             em.locals.insert(s, ident);
-            let _ = g;
         }
     }
     // Let-bound temporaries in schedule order.

@@ -3,3 +3,7 @@
 //! the `θ = ±π/2` singularity) while the kernels themselves stay branch-free.
 
 include!(concat!(env!("OUT_DIR"), "/models.rs"));
+
+pub mod vehicle;
+
+pub use vehicle::{AdaptiveGains, ControlGains, KernelError, Vehicle};

@@ -1,1 +1,1 @@
-//! placeholder
+//! Cross-crate and command-line tests live in `tests/`.

@@ -1,0 +1,461 @@
+//! The generated REMUS kernels against an independent plain-f64 implementation written
+//! from MODEL.md, against the symbolic engine's interpreter, against identities of the
+//! model, and (Jacobians) against central finite differences.
+
+use generated::remus as k;
+use generated::vehicle::{self, N_THETA, Theta};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Independent oracle written from MODEL.md (not generated).
+mod oracle {
+    pub fn rotation(e: &[f64; 3]) -> [[f64; 3]; 3] {
+        let (sf, cf) = e[0].sin_cos();
+        let (st, ct) = e[1].sin_cos();
+        let (sp, cp) = e[2].sin_cos();
+        [
+            [cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
+            [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
+            [-st, ct * sf, ct * cf],
+        ]
+    }
+    pub fn euler_rate(e: &[f64; 3]) -> [[f64; 3]; 3] {
+        let (sf, cf) = e[0].sin_cos();
+        let (_, ct) = e[1].sin_cos();
+        let tt = e[1].tan();
+        [[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]]
+    }
+    pub fn inertia(th: &[f64]) -> [f64; 6] {
+        [th[0], th[1], th[2], th[3], th[4], th[5]]
+    }
+    pub fn coriolis(v: &[f64; 6], th: &[f64]) -> [[f64; 6]; 6] {
+        let (m11, m22, m33, m44, m55, m66) = (th[0], th[1], th[2], th[3], th[4], th[5]);
+        let (u, vv, w, p, q, r) = (v[0], v[1], v[2], v[3], v[4], v[5]);
+        let c12 = [[0.0, m33 * w, -m22 * vv], [-m33 * w, 0.0, m11 * u], [m22 * vv, -m11 * u, 0.0]];
+        let c22 = [[0.0, m66 * r, -m55 * q], [-m66 * r, 0.0, m44 * p], [m55 * q, -m44 * p, 0.0]];
+        let mut c = [[0.0; 6]; 6];
+        for i in 0..3 {
+            for j in 0..3 {
+                c[i][j + 3] = c12[i][j];
+                c[i + 3][j] = c12[i][j];
+                c[i + 3][j + 3] = c22[i][j];
+            }
+        }
+        c
+    }
+    pub fn damping(v: &[f64; 6], th: &[f64]) -> [f64; 6] {
+        std::array::from_fn(|i| th[6 + i] * v[i].abs())
+    }
+    pub fn restoring(e: &[f64; 3], th: &[f64]) -> [f64; 6] {
+        let wb = -th[12]; // W - B
+        let (bx, by, bz) = (th[13], th[14], th[15]);
+        let (sf, cf) = e[0].sin_cos();
+        let (st, ct) = e[1].sin_cos();
+        [
+            wb * st,
+            -wb * ct * sf,
+            -wb * ct * cf,
+            -by * ct * cf + bz * ct * sf,
+            bz * st + bx * ct * cf,
+            -bx * ct * sf - by * st,
+        ]
+    }
+    pub fn disturbance(e: &[f64; 3], th: &[f64]) -> [f64; 6] {
+        let r = rotation(e);
+        let mut out = [0.0; 6];
+        for i in 0..3 {
+            for k in 0..3 {
+                out[i] += r[k][i] * th[16 + k];
+                out[i + 3] += r[k][i] * th[19 + k];
+            }
+        }
+        out
+    }
+}
+
+fn rng() -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(0)
+}
+
+fn random_attitude(r: &mut ChaCha8Rng) -> [f64; 3] {
+    loop {
+        let e: [f64; 3] = [r.gen_range(-3.0..3.0), r.gen_range(-1.3..1.3), r.gen_range(-3.0..3.0)];
+        if (e[0] - e[1]).abs() > 1e-3 {
+            return e;
+        }
+    }
+}
+
+fn random_velocity(r: &mut ChaCha8Rng) -> [f64; 6] {
+    // away from zero: |x| has a kink there
+    std::array::from_fn(|_| {
+        let m: f64 = r.gen_range(0.05..2.0);
+        if r.gen_bool(0.5) { m } else { -m }
+    })
+}
+
+fn random_theta(r: &mut ChaCha8Rng) -> Theta {
+    let nominal = vehicle::Vehicle::default().theta_nominal();
+    std::array::from_fn(|i| nominal[i] * r.gen_range(0.5..1.5) + r.gen_range(-3.0..3.0))
+}
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * (1.0 + a.abs().max(b.abs()))
+}
+
+#[test]
+fn kernels_match_the_independent_oracle_on_200_states() {
+    let mut r = rng();
+    for sample in 0..200 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let rot = k::rotation(&e);
+        let ro = oracle::rotation(&e);
+        let t = k::euler_rate(&e);
+        let to = oracle::euler_rate(&e);
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!(close(rot[i * 3 + j], ro[i][j], 1e-12), "R[{i},{j}] sample {sample}");
+                assert!(close(t[i * 3 + j], to[i][j], 1e-12), "T[{i},{j}] sample {sample}");
+            }
+        }
+        let m = k::inertia(&th);
+        let c = k::coriolis(&v, &th);
+        let d = k::damping(&v, &th);
+        let co = oracle::coriolis(&v, &th);
+        for i in 0..6 {
+            for j in 0..6 {
+                let mo = if i == j { oracle::inertia(&th)[i] } else { 0.0 };
+                let dd = if i == j { oracle::damping(&v, &th)[i] } else { 0.0 };
+                assert!(close(m[i * 6 + j], mo, 1e-12), "M[{i},{j}]");
+                assert!(close(c[i * 6 + j], co[i][j], 1e-12), "C[{i},{j}] = {} (expect {})", c[i * 6 + j], co[i][j]);
+                assert!(close(d[i * 6 + j], dd, 1e-12), "D[{i},{j}]");
+            }
+        }
+        let g = k::restoring(&e, &th);
+        let go = oracle::restoring(&e, &th);
+        let tc = k::disturbance(&e, &th);
+        let tco = oracle::disturbance(&e, &th);
+        for i in 0..6 {
+            assert!(close(g[i], go[i], 1e-12), "G[{i}] = {} (expect {})", g[i], go[i]);
+            assert!(close(tc[i], tco[i], 1e-12), "tau_c[{i}] = {} (expect {})", tc[i], tco[i]);
+        }
+    }
+}
+
+fn matmul(a: &[f64], b: &[f64], n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            for l in 0..n {
+                out[i * n + j] += a[i * n + l] * b[l * n + j];
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn model_identities_hold_on_random_states() {
+    let mut r = rng();
+    for _ in 0..200 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let rot = k::rotation(&e);
+        let mut rt = [0.0; 9];
+        for i in 0..3 {
+            for j in 0..3 {
+                rt[i * 3 + j] = rot[j * 3 + i];
+            }
+        }
+        let rtr = matmul(&rt, &rot, 3);
+        for i in 0..3 {
+            for j in 0..3 {
+                let expect = if i == j { 1.0 } else { 0.0 };
+                assert!((rtr[i * 3 + j] - expect).abs() < 1e-14, "RᵀR[{i},{j}]");
+            }
+        }
+        let det = rot[0] * (rot[4] * rot[8] - rot[5] * rot[7]) - rot[1] * (rot[3] * rot[8] - rot[5] * rot[6])
+            + rot[2] * (rot[3] * rot[7] - rot[4] * rot[6]);
+        assert!((det - 1.0).abs() < 1e-14, "det R = {det}");
+        let jj = matmul(&k::kinematic_jacobian(&e), &k::kinematic_jacobian_inverse(&e), 6);
+        for i in 0..6 {
+            for j in 0..6 {
+                let expect = if i == j { 1.0 } else { 0.0 };
+                assert!((jj[i * 6 + j] - expect).abs() < 1e-12, "J J⁻¹[{i},{j}] = {}", jj[i * 6 + j]);
+            }
+        }
+        let c = k::coriolis(&v, &th);
+        let d = k::damping(&v, &th);
+        for i in 0..6 {
+            for j in 0..6 {
+                assert_eq!(c[i * 6 + j] + c[j * 6 + i], 0.0, "C + Cᵀ at [{i},{j}]");
+            }
+            assert!(d[i * 6 + i] >= 0.0 || th[6 + i] < 0.0);
+        }
+        // Regressor identities.
+        let nu_r = random_velocity(&mut r);
+        let a_r = random_velocity(&mut r);
+        let phi = k::controller_regressor(&e, &v, &nu_r, &a_r);
+        let m = k::inertia(&th);
+        let g = k::restoring(&e, &th);
+        let tc = k::disturbance(&e, &th);
+        for i in 0..6 {
+            let lhs: f64 = (0..N_THETA).map(|j| phi[i * N_THETA + j] * th[j]).sum();
+            let rhs = m[i * 6 + i] * a_r[i]
+                + (0..6).map(|j| c[i * 6 + j] * nu_r[j] + d[i * 6 + j] * nu_r[j]).sum::<f64>()
+                + g[i]
+                + tc[i];
+            assert!(close(lhs, rhs, 1e-12), "Φ(η₂,v,v_r,a_r)Θ row {i}: {lhs} vs {rhs}");
+        }
+        let phi_p = k::plant_regressor(&e, &v, &a_r);
+        for i in 0..6 {
+            let lhs: f64 = (0..N_THETA).map(|j| phi_p[i * N_THETA + j] * th[j]).sum();
+            let rhs = m[i * 6 + i] * a_r[i] + (0..6).map(|j| (c[i * 6 + j] + d[i * 6 + j]) * v[j]).sum::<f64>() + g[i] + tc[i];
+            assert!(close(lhs, rhs, 1e-12), "Φ(η₂,v,a)Θ row {i}: {lhs} vs {rhs}");
+        }
+    }
+}
+
+#[test]
+fn ideal_and_adaptive_laws_agree_when_the_estimate_is_exact() {
+    let mut r = rng();
+    let gains = vehicle::ControlGains { kp: [0.1; 6], kd: [500.0; 6] };
+    for _ in 0..50 {
+        let e = random_attitude(&mut r);
+        let eta = [r.gen_range(-5.0..5.0), 1.0, -2.0, e[0], e[1], e[2]];
+        let nu = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let traj = vehicle::helix(r.gen_range(0.0..100.0));
+        let a = k::ideal_control(&eta, &nu, &traj, &gains.kp, &gains.kd, &th);
+        let b = k::adaptive_control(&eta, &nu, &traj, &gains.kp, &gains.kd, &th);
+        for i in 0..6 {
+            assert!(close(a[i], b[i], 1e-11), "τ[{i}] {} vs {}", a[i], b[i]);
+        }
+    }
+}
+
+/// Central differences of `f` at `x`, column `j`.
+fn central<const N: usize, const M: usize>(f: impl Fn(&[f64; N]) -> [f64; M], x: &[f64; N], j: usize, h: f64) -> [f64; M] {
+    let mut xp = *x;
+    let mut xm = *x;
+    xp[j] += h;
+    xm[j] -= h;
+    let (fp, fm) = (f(&xp), f(&xm));
+    std::array::from_fn(|i| (fp[i] - fm[i]) / (2.0 * h))
+}
+
+fn check_jacobian<const N: usize, const M: usize>(name: &str, f: impl Fn(&[f64; N]) -> [f64; M], jac: &[f64], x: &[f64; N], cols: usize) {
+    for j in 0..cols {
+        let h = 1e-6 * (1.0 + x[j].abs());
+        let fd = central(&f, x, j, h);
+        for i in 0..M {
+            let scale = 1.0 + fd[i].abs().max(jac[i * cols + j].abs());
+            assert!(
+                (jac[i * cols + j] - fd[i]).abs() <= 1e-5 * scale,
+                "{name}: jac[{i}, {j}] = {} (expect {})",
+                jac[i * cols + j],
+                fd[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn ideal_closed_loop_jacobian_matches_finite_differences() {
+    let mut r = rng();
+    let (kp, kd) = ([0.1; 6], [500.0; 6]);
+    for _ in 0..20 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let traj = vehicle::helix(r.gen_range(0.0..100.0));
+        let x: [f64; 12] = [1.0, -2.0, 0.5, e[0], e[1] * 0.8, e[2], v[0], v[1], v[2], v[3], v[4], v[5]];
+        let jac = k::ideal_closed_loop_jacobian(&x, &traj, &kp, &kd, &th);
+        check_jacobian("ideal_closed_loop_jacobian", |s| k::ideal_closed_loop_rhs(s, &traj, &kp, &kd, &th), &jac, &x, 12);
+    }
+}
+
+#[test]
+fn adaptive_stiff_jacobian_matches_finite_differences() {
+    let mut r = rng();
+    let (kp, kd) = ([0.2; 6], [100.0; 6]);
+    let gamma = [100.0; N_THETA];
+    let kt = [500.0; N_THETA];
+    let filter = [1.0, 0.01];
+    for _ in 0..5 {
+        let th = random_theta(&mut r);
+        let traj = vehicle::helix(r.gen_range(0.0..100.0));
+        let mut x = [0.0; vehicle::ADAPTIVE_STATE_LEN];
+        for (i, xi) in x.iter_mut().enumerate() {
+            *xi = r.gen_range(-1.0..1.0) + if i < 12 { 0.0 } else { 0.5 };
+        }
+        let v = random_velocity(&mut r);
+        x[6..12].copy_from_slice(&v);
+        let jac = k::adaptive_closed_loop_stiff_jacobian(&x, &traj, &kp, &kd, &gamma, &kt, &th);
+        let n = vehicle::N_STIFF;
+        for j in 0..n {
+            let h = 1e-6 * (1.0 + x[j].abs());
+            let mut xp = x;
+            let mut xm = x;
+            xp[j] += h;
+            xm[j] -= h;
+            let fp = k::adaptive_closed_loop_rhs(&xp, &traj, &kp, &kd, &gamma, &kt, &filter, &th);
+            let fm = k::adaptive_closed_loop_rhs(&xm, &traj, &kp, &kd, &gamma, &kt, &filter, &th);
+            for i in 0..n {
+                let fd = (fp[i] - fm[i]) / (2.0 * h);
+                let scale = 1.0 + fd.abs().max(jac[i * n + j].abs());
+                // rounding in the differences: a few ulps of |f| divided by the step
+                let rounding = 1e-14 * fp[i].abs().max(fm[i].abs()) / h;
+                assert!((jac[i * n + j] - fd).abs() <= 1e-5 * scale + rounding, "stiff jac[{i}, {j}] = {} (expect {fd})", jac[i * n + j]);
+            }
+        }
+    }
+}
+
+#[test]
+fn jdot_times_is_the_time_derivative_of_j_along_the_motion() {
+    let mut r = rng();
+    for _ in 0..50 {
+        let e = random_attitude(&mut r);
+        let nu = random_velocity(&mut r);
+        let x = random_velocity(&mut r);
+        let t = k::euler_rate(&e);
+        let e_dot: [f64; 3] = std::array::from_fn(|i| (0..3).map(|j| t[i * 3 + j] * nu[3 + j]).sum());
+        let h = 1e-6;
+        let jx = |s: f64| {
+            let ee: [f64; 3] = std::array::from_fn(|i| e[i] + s * e_dot[i]);
+            let j = k::kinematic_jacobian(&ee);
+            std::array::from_fn::<f64, 6, _>(|i| (0..6).map(|l| j[i * 6 + l] * x[l]).sum())
+        };
+        let (p, m) = (jx(h), jx(-h));
+        let got = k::kinematic_jacobian_dot_times(&e, &nu, &x);
+        for i in 0..6 {
+            let fd = (p[i] - m[i]) / (2.0 * h);
+            assert!((got[i] - fd).abs() <= 1e-6 * (1.0 + fd.abs()), "J̇x[{i}] = {} (expect {fd})", got[i]);
+        }
+    }
+}
+
+#[test]
+fn virtual_jacobians_have_the_paper_structure() {
+    // eq (36): the symmetric part of J1 is the 12-entry diagonal −blockdiag(K_p, D + K_D).
+    let diag12: Vec<(usize, usize)> = (0..12).map(|i| (i, i)).collect();
+    assert_eq!(k::VIRTUAL_JACOBIAN_IDEAL_SYM_NONZEROS.to_vec(), diag12);
+    // eq (50): diagonal for [ξ_η; ξ_v], dense sym(K_θ Z) block, every off-diagonal block zero.
+    let n = 12 + N_THETA;
+    let mut expect: Vec<(usize, usize)> = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            if (i < 12 && i == j) || (i >= 12 && j >= 12) {
+                expect.push((i, j));
+            }
+        }
+    }
+    assert_eq!(k::VIRTUAL_JACOBIAN_ADAPTIVE_SYM_NONZEROS.to_vec(), expect);
+    // Values: J1 = [−Kp, J; −Jᵀ, −(C + D + KD)].
+    let mut r = rng();
+    let kp = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+    let kd = [500.0, 400.0, 300.0, 200.0, 100.0, 50.0];
+    for _ in 0..20 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let j1 = k::virtual_jacobian_ideal(&e, &v, &kp, &kd, &th);
+        let jac = k::kinematic_jacobian(&e);
+        let c = k::coriolis(&v, &th);
+        let d = k::damping(&v, &th);
+        for i in 0..6 {
+            for j in 0..6 {
+                let kpe = if i == j { -kp[i] } else { 0.0 };
+                let kde = if i == j { kd[i] } else { 0.0 };
+                assert_eq!(j1[i * 12 + j], kpe);
+                assert!(close(j1[i * 12 + 6 + j], jac[i * 6 + j], 1e-14));
+                assert!(close(j1[(6 + i) * 12 + j], -jac[j * 6 + i], 1e-14));
+                assert!(close(j1[(6 + i) * 12 + 6 + j], -(c[i * 6 + j] + d[i * 6 + j] + kde), 1e-14));
+            }
+        }
+        let js = k::virtual_jacobian_ideal_sym(&v, &kp, &kd, &th);
+        for i in 0..6 {
+            assert_eq!(js[i * 12 + i], -kp[i]);
+            assert!(close(js[(6 + i) * 12 + 6 + i], -(d[i * 6 + i] + kd[i]), 1e-14));
+        }
+    }
+}
+
+#[test]
+fn generated_kernels_match_the_interpreter() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let model = codegen::Model::from_file(&root.join("models/remus.toml")).unwrap();
+    let derived = codegen::derive(&model).unwrap();
+    let mut r = rng();
+    let find = |name: &str| derived.kernels.iter().find(|k| k.name == name).unwrap();
+    let tape_of = |name: &str| {
+        let kern = find(name);
+        let inputs: Vec<codegen::NodeId> = kern.inputs.iter().flat_map(|i| i.symbols.clone()).collect();
+        codegen::Tape::new(&derived.arena, &inputs, &kern.outputs).unwrap()
+    };
+    let ideal = tape_of("ideal_closed_loop_rhs");
+    let adaptive = tape_of("adaptive_closed_loop_rhs");
+    let j2 = tape_of("virtual_jacobian_adaptive");
+    for _ in 0..20 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let traj = vehicle::helix(r.gen_range(0.0..100.0));
+        let (kp, kd) = ([0.1; 6], [500.0; 6]);
+        let x: [f64; 12] = [1.0, -2.0, 0.5, e[0], e[1], e[2], v[0], v[1], v[2], v[3], v[4], v[5]];
+        let flat: Vec<f64> = x.iter().chain(&traj).chain(&kp).chain(&kd).chain(&th).copied().collect();
+        let want = ideal.eval(&flat);
+        let got = k::ideal_closed_loop_rhs(&x, &traj, &kp, &kd, &th);
+        for i in 0..12 {
+            assert!(close(got[i], want[i], 1e-12), "ideal rhs[{i}]");
+        }
+        let mut s = [0.0; vehicle::ADAPTIVE_STATE_LEN];
+        for si in s.iter_mut() {
+            *si = r.gen_range(-1.0..1.0);
+        }
+        s[4] = e[1];
+        let gamma = [100.0; N_THETA];
+        let kt = [500.0; N_THETA];
+        let filter = [1.0, 0.01];
+        let flat: Vec<f64> = s
+            .iter()
+            .chain(&traj)
+            .chain(&kp)
+            .chain(&kd)
+            .chain(&gamma)
+            .chain(&kt)
+            .chain(&filter)
+            .chain(&th)
+            .copied()
+            .collect();
+        let want = adaptive.eval(&flat);
+        let got = k::adaptive_closed_loop_rhs(&s, &traj, &kp, &kd, &gamma, &kt, &filter, &th);
+        for i in 0..got.len() {
+            assert!(close(got[i], want[i], 1e-12), "adaptive rhs[{i}]: {} vs {}", got[i], want[i]);
+        }
+        let z: [f64; vehicle::N_MEMORY] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
+        let nu_r = random_velocity(&mut r);
+        let a_r = random_velocity(&mut r);
+        let flat: Vec<f64> = e
+            .iter()
+            .chain(&v)
+            .chain(&nu_r)
+            .chain(&a_r)
+            .chain(&kp)
+            .chain(&kd)
+            .chain(&kt)
+            .chain(&z)
+            .chain(&th)
+            .copied()
+            .collect();
+        let want = j2.eval(&flat);
+        let got = k::virtual_jacobian_adaptive(&e, &v, &nu_r, &a_r, &kp, &kd, &kt, &z, &th);
+        for i in 0..got.len() {
+            assert!(close(got[i], want[i], 1e-12), "J2[{i}]");
+        }
+    }
+}
