@@ -1,1 +1,204 @@
-fn main() {}
+//! `auv`: the command-line entry point. Thin: parses arguments, calls the libraries,
+//! prints and writes.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+
+mod reproduce;
+
+#[derive(Parser)]
+#[command(name = "auv", version, about = "Contraction-certified adaptive control of underwater vehicles")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Write the generated kernels of every model file (and trajectories) into DIR for reading.
+    Codegen {
+        /// Output folder.
+        #[arg(long, default_value = "out/codegen")]
+        out: PathBuf,
+        /// Folder of model files.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+    },
+    /// Parse a model file and check every property the proofs rely on (no compilation).
+    Check {
+        /// Model file.
+        #[arg(long, default_value = "models/remus.toml")]
+        model: PathBuf,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Simulate a built-in scenario (paper-ideal, paper-adaptive) or a scenario file.
+    Simulate {
+        /// Built-in name or file.
+        scenario: String,
+        /// Output folder.
+        #[arg(long, default_value = "out/simulate")]
+        out: PathBuf,
+    },
+    /// Certify the contraction rates λ1 and λ2 with Clarabel SDP/LMI programs.
+    Certify {
+        /// Scenarios to certify (default: both paper scenarios).
+        #[arg(long)]
+        scenario: Vec<String>,
+        /// Output folder.
+        #[arg(long, default_value = "out/certify")]
+        out: PathBuf,
+    },
+    /// Reproduce and check the paper: model checks, both scenarios, certificates, report.
+    Reproduce {
+        /// Output folder.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Scenario files to run instead of the paper's.
+        #[arg(long)]
+        scenario: Vec<String>,
+        /// Model file for the checks.
+        #[arg(long, default_value = "models/remus.toml")]
+        model: PathBuf,
+        /// No progress bars or tables.
+        #[arg(long)]
+        quiet: bool,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Codegen { out, models } => codegen_cmd(&out, &models),
+        Command::Check { model, json } => {
+            let report = verify::check::check_model_file(&model)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.to_text());
+            }
+            Ok(if report.all_passed() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        Command::Simulate { scenario, out } => {
+            let s = sim::Scenario::load(&scenario)?;
+            let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name))?;
+            run.write(&out)?;
+            let st = &run.summary.stats;
+            println!(
+                "{}: {} steps accepted, {} rejected, {} rhs and {} Jacobian evaluations in {:.3} s ({:.0} simulated s per s)",
+                s.name,
+                st.steps_accepted,
+                st.steps_rejected,
+                st.rhs_evaluations,
+                st.jacobian_evaluations,
+                run.summary.wall_time_seconds,
+                run.summary.wall_sim_seconds_per_second
+            );
+            let tr = &run.summary.tracking;
+            println!(
+                "max |η − η_d| on [{}, {}] s: {:?}",
+                tr.window[0],
+                tr.window[1],
+                tr.max_abs_error_in_window.map(|e| format!("{e:.2e}"))
+            );
+            if let Some(a) = &run.summary.adaptive {
+                println!(
+                    "estimates within 1 %: {} of {}; not within 5 %: {:?}; max |Φ_f Θ − τ_f| = {:.2e}",
+                    a.converged_1pct.len(),
+                    a.parameters.len(),
+                    a.not_converged_5pct,
+                    a.max_filter_identity_residual
+                );
+            }
+            println!("wrote {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Certify { scenario, out } => {
+            let names = if scenario.is_empty() {
+                vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
+            } else {
+                scenario
+            };
+            let mut any = false;
+            for name in &names {
+                let s = sim::Scenario::load(name)?;
+                let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name))?;
+                let cert = verify::certify::certify(&s, Some(&run))?;
+                let dir = out.join(&s.name);
+                cert.write(&dir)?;
+                println!("{}", cert.one_line());
+                any |= cert.any_certified();
+            }
+            if !any {
+                bail!("nothing could be certified");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Reproduce { out, scenario, model, quiet, json } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
+    }
+}
+
+fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(models)
+        .with_context(|| format!("reading {}", models.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    println!("{:<40} {:>9} {:>8} {:>8} {:>6}", "kernel", "shape", "nonzero", "ops", "libm");
+    for path in files {
+        let model = codegen::Model::from_file(&path)?;
+        let rel = path.display().to_string();
+        let g = codegen::generate_model_source(&model, &rel)?;
+        sim::output::write_atomic(&out.join(format!("{}.rs", g.module)), g.source.as_bytes())?;
+        println!("model {} ({rel}): generated in {:.3} s", g.module, g.wall_seconds);
+        for k in &g.kernels {
+            println!(
+                "  {:<38} {:>9} {:>8} {:>8} {:>6}",
+                k.name,
+                format!("{}x{}", k.rows, k.cols),
+                k.nonzeros,
+                k.ops.total(),
+                k.ops.libm
+            );
+        }
+    }
+    let traj_dir = models.join("trajectories");
+    if traj_dir.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&traj_dir)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        let mut trajs = Vec::new();
+        let mut rels = Vec::new();
+        for f in &files {
+            trajs.push(codegen::Trajectory::from_file(f)?);
+            rels.push(f.display().to_string());
+        }
+        let g = codegen::generate_trajectories_source(&mut trajs, &rels)?;
+        sim::output::write_atomic(&out.join("trajectories.rs"), g.source.as_bytes())?;
+        for k in &g.kernels {
+            println!("  trajectory {:<27} {:>9} {:>8} {:>8} {:>6}", k.name, format!("{}x{}", k.rows, k.cols), k.nonzeros, k.ops.total(), k.ops.libm);
+        }
+    }
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,1 +1,61 @@
-//! placeholder
+//! Closed-loop simulation of the vehicle under the ideal and the adaptive controller,
+//! built on the generated kernels: scenarios (section 5 of the paper), integrators
+//! (RK4 baseline, adaptive Rosenbrock-W using the generated stiff Jacobian), metrics,
+//! and atomic CSV/JSON output.
+
+pub mod closed_loop;
+pub mod integrate;
+pub mod output;
+pub mod run;
+pub mod scenario;
+
+pub use integrate::{Method, Stats};
+pub use run::{RunOutput, Summary, simulate};
+pub use scenario::{ControllerKind, Scenario};
+
+/// Why a simulation could not be set up or did not finish.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// A scenario file or field is invalid.
+    #[error("{file}: field `{field}`: {message}")]
+    Scenario {
+        /// File (or built-in name).
+        file: String,
+        /// Dotted field name.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The state stopped being finite.
+    #[error("the simulation diverged at t = {time} s: state entry {index} is not finite")]
+    NonFinite {
+        /// Simulated time.
+        time: f64,
+        /// Index into the state vector.
+        index: usize,
+    },
+    /// The adaptive step size collapsed.
+    #[error("the step size collapsed to {step:e} s at t = {time} s (the problem is too stiff or discontinuous here)")]
+    StepSizeTooSmall {
+        /// Simulated time.
+        time: f64,
+        /// Last step tried.
+        step: f64,
+    },
+    /// A kernel refused its input (e.g. θ entered the singular margin).
+    #[error("at t = {time} s: {source}")]
+    Kernel {
+        /// Simulated time.
+        time: f64,
+        /// What the kernel refused.
+        source: generated::KernelError,
+    },
+    /// Writing output failed.
+    #[error("{path}: {message}")]
+    Io {
+        /// Path.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+}

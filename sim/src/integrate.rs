@@ -1,0 +1,514 @@
+//! Time integrators for the closed loops: classical RK4 (fixed step, the baseline) and
+//! an adaptive Rosenbrock-W method, ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
+//! embedded order 2, L-stable, stiffly accurate).
+//!
+//! Why a W-method: the adaptive loop has 348 states, of which only `[η; v; θ̂]` (34) are
+//! stiff (`K_D/m₄₄ ≈ 2000 s⁻¹`, `Γ K_θ λ_max(Z)` in the thousands); the memory `Z`, `q`
+//! and the filters are slow and linear. A W-method keeps its order for *any* matrix in
+//! place of the Jacobian, so we use the generated 34×34 stiff block plus the exact
+//! diagonal of the slow linear states and ignore the weak slow→stiff couplings: one
+//! dense 34×34 LU per step instead of a 348×348 one, with no loss of order. Steps are
+//! controlled by the embedded error estimate; dense output is cubic Hermite between
+//! accepted steps (using `f` at both ends, which the next step needs anyway).
+//!
+//! Nothing here allocates: states are fixed-size arrays and the LU works in place.
+
+use crate::SimError;
+
+/// A system `ẋ = f(t, x)` with `N` states whose first `S` states carry the stiffness.
+pub trait StiffSystem<const N: usize, const S: usize> {
+    /// `f(t, x)`.
+    fn rhs(&mut self, t: f64, x: &[f64; N], dx: &mut [f64; N]) -> Result<(), SimError>;
+    /// Approximate Jacobian: the dense `S×S` block of `∂f/∂x` for the first `S` states
+    /// (row-major) and the diagonal for the remaining ones (`diag[i]` for `i ≥ S`).
+    fn jacobian(&mut self, t: f64, x: &[f64; N], stiff: &mut [[f64; S]; S], diag: &mut [f64; N]) -> Result<(), SimError>;
+}
+
+/// Integrator choice.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(tag = "method", rename_all = "snake_case")]
+pub enum Method {
+    /// Adaptive ROS34PW2 with relative and absolute tolerances.
+    Rosenbrock {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance.
+        atol: f64,
+        /// Largest step allowed.
+        max_step: f64,
+    },
+    /// Classical RK4 with a fixed step.
+    Rk4 {
+        /// Step size.
+        step: f64,
+    },
+}
+
+/// Step statistics of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Stats {
+    /// Accepted steps.
+    pub steps_accepted: u64,
+    /// Rejected steps.
+    pub steps_rejected: u64,
+    /// Right-hand-side evaluations.
+    pub rhs_evaluations: u64,
+    /// Jacobian evaluations.
+    pub jacobian_evaluations: u64,
+    /// LU factorizations.
+    pub lu_factorizations: u64,
+    /// Smallest accepted step.
+    pub min_step: f64,
+    /// Largest accepted step.
+    pub max_step: f64,
+}
+
+/// ROS34PW2 in the Hairer–Wanner form (α, γ, b, b̂).
+const GAMMA: f64 = 0.435_866_521_508_459;
+const ALPHA: [[f64; 4]; 4] = [
+    [0.0, 0.0, 0.0, 0.0],
+    [0.871_733_043_016_918, 0.0, 0.0, 0.0],
+    [0.844_570_600_153_694_2, -0.112_990_642_364_841_85, 0.0, 0.0],
+    [0.0, 0.0, 1.0, 0.0],
+];
+const GAMMA_OFF: [[f64; 4]; 4] = [
+    [0.0, 0.0, 0.0, 0.0],
+    [-0.871_733_043_016_918, 0.0, 0.0, 0.0],
+    [-0.903_380_570_130_440_8, 0.054_180_672_388_095_326, 0.0, 0.0],
+    [0.242_123_807_060_953_46, -1.223_250_583_904_514_7, 0.545_260_255_335_102_1, 0.0],
+];
+const B: [f64; 4] = [0.242_123_807_060_953_46, -1.223_250_583_904_514_7, 1.545_260_255_335_102, GAMMA];
+const B_HAT: [f64; 4] = [0.378_109_031_458_193_7, -0.096_042_292_212_423_18, 0.5, 0.217_933_260_754_229_5];
+
+/// The method in transformed variables `uᵢ = Σⱼ γᵢⱼ kⱼ`, which avoids products with
+/// the Jacobian: `(I/(hγ) − W) uᵢ = f(t + αᵢh, y + Σ aᵢⱼ uⱼ) + Σ cᵢⱼ uⱼ / h`,
+/// `y₁ = y + Σ mᵢ uᵢ`, error `Σ eᵢ uᵢ`.
+#[derive(Clone, Copy, Debug)]
+pub struct Tableau {
+    /// `A = α Γ⁻¹` (strictly lower).
+    pub a: [[f64; 4]; 4],
+    /// `C = −Γ⁻¹` off the diagonal (strictly lower).
+    pub c: [[f64; 4]; 4],
+    /// `m = bᵀ Γ⁻¹`.
+    pub m: [f64; 4],
+    /// `e = (b − b̂)ᵀ Γ⁻¹`.
+    pub e: [f64; 4],
+    /// Stage times `αᵢ = Σⱼ αᵢⱼ`.
+    pub alpha: [f64; 4],
+}
+
+impl Tableau {
+    /// ROS34PW2, transformed.
+    pub fn ros34pw2() -> Tableau {
+        let mut g = [[0.0; 4]; 4];
+        for i in 0..4 {
+            for j in 0..4 {
+                g[i][j] = if i == j { GAMMA } else { GAMMA_OFF[i][j] };
+            }
+        }
+        // inverse of the lower-triangular Γ
+        let mut gi = [[0.0; 4]; 4];
+        for col in 0..4 {
+            for i in 0..4 {
+                let rhs = if i == col { 1.0 } else { 0.0 };
+                let s: f64 = (0..i).map(|k| g[i][k] * gi[k][col]).sum();
+                gi[i][col] = (rhs - s) / g[i][i];
+            }
+        }
+        let mut a = [[0.0; 4]; 4];
+        let mut c = [[0.0; 4]; 4];
+        let mut m = [0.0; 4];
+        let mut e = [0.0; 4];
+        let mut alpha = [0.0; 4];
+        for i in 0..4 {
+            alpha[i] = ALPHA[i].iter().sum();
+            for j in 0..i {
+                a[i][j] = (0..4).map(|k| ALPHA[i][k] * gi[k][j]).sum();
+                c[i][j] = -gi[i][j];
+            }
+            m[i] = (0..4).map(|k| B[k] * gi[k][i]).sum();
+            e[i] = (0..4).map(|k| (B[k] - B_HAT[k]) * gi[k][i]).sum();
+        }
+        Tableau { a, c, m, e, alpha }
+    }
+}
+
+/// In-place LU with partial pivoting of a dense `S×S` matrix; `None` if singular.
+pub fn lu_factor<const S: usize>(a: &mut [[f64; S]; S], piv: &mut [usize; S]) -> Option<()> {
+    for k in 0..S {
+        let mut p = k;
+        let mut best = a[k][k].abs();
+        for (i, row) in a.iter().enumerate().skip(k + 1) {
+            if row[k].abs() > best {
+                best = row[k].abs();
+                p = i;
+            }
+        }
+        if !(best > 0.0) || !best.is_finite() {
+            return None;
+        }
+        piv[k] = p;
+        if p != k {
+            a.swap(p, k);
+        }
+        let inv = 1.0 / a[k][k];
+        for i in k + 1..S {
+            let l = a[i][k] * inv;
+            a[i][k] = l;
+            if l != 0.0 {
+                for j in k + 1..S {
+                    a[i][j] -= l * a[k][j];
+                }
+            }
+        }
+    }
+    Some(())
+}
+
+/// Solve `A x = b` in place with the factors of [`lu_factor`].
+pub fn lu_solve<const S: usize>(lu: &[[f64; S]; S], piv: &[usize; S], b: &mut [f64]) {
+    for k in 0..S {
+        if piv[k] != k {
+            b.swap(k, piv[k]);
+        }
+    }
+    for i in 0..S {
+        let mut s = b[i];
+        for j in 0..i {
+            s -= lu[i][j] * b[j];
+        }
+        b[i] = s;
+    }
+    for i in (0..S).rev() {
+        let mut s = b[i];
+        for j in i + 1..S {
+            s -= lu[i][j] * b[j];
+        }
+        b[i] = s / lu[i][i];
+    }
+}
+
+/// Receives the solution at each output time (dense output).
+pub trait Observer<const N: usize> {
+    /// Called with `t` and `x(t)` for every output time, in order.
+    fn observe(&mut self, t: f64, x: &[f64; N]) -> Result<(), SimError>;
+}
+
+fn hermite<const N: usize>(t0: f64, h: f64, y0: &[f64; N], f0: &[f64; N], y1: &[f64; N], f1: &[f64; N], t: f64, out: &mut [f64; N]) {
+    let s = (t - t0) / h;
+    let h00 = (1.0 + 2.0 * s) * (1.0 - s) * (1.0 - s);
+    let h10 = s * (1.0 - s) * (1.0 - s);
+    let h01 = s * s * (3.0 - 2.0 * s);
+    let h11 = s * s * (s - 1.0);
+    for i in 0..N {
+        out[i] = h00 * y0[i] + h10 * h * f0[i] + h01 * y1[i] + h11 * h * f1[i];
+    }
+}
+
+fn check_finite<const N: usize>(t: f64, x: &[f64; N]) -> Result<(), SimError> {
+    match x.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(SimError::NonFinite { time: t, index }),
+        None => Ok(()),
+    }
+}
+
+/// Working memory of the integrators (kept outside the step loop so it never allocates).
+pub struct Workspace<const N: usize, const S: usize> {
+    y: [f64; N],
+    y1: [f64; N],
+    f0: [f64; N],
+    f1: [f64; N],
+    ys: [f64; N],
+    fs: [f64; N],
+    u: [[f64; N]; 4],
+    err: [f64; N],
+    out: [f64; N],
+    diag: [f64; N],
+    stiff: [[f64; S]; S],
+    w: [[f64; S]; S],
+    piv: [usize; S],
+}
+
+impl<const N: usize, const S: usize> Workspace<N, S> {
+    /// A zeroed workspace (boxed: the adaptive loop's is about 60 kB).
+    pub fn new() -> Box<Self> {
+        Box::new(Workspace {
+            y: [0.0; N],
+            y1: [0.0; N],
+            f0: [0.0; N],
+            f1: [0.0; N],
+            ys: [0.0; N],
+            fs: [0.0; N],
+            u: [[0.0; N]; 4],
+            err: [0.0; N],
+            out: [0.0; N],
+            diag: [0.0; N],
+            stiff: [[0.0; S]; S],
+            w: [[0.0; S]; S],
+            piv: [0; S],
+        })
+    }
+}
+
+/// Output times `t0 + k·dt` up to `t_end` (the last one clamped to `t_end`).
+fn output_time(t0: f64, dt: f64, k: u64, t_end: f64) -> f64 {
+    (t0 + k as f64 * dt).min(t_end)
+}
+
+/// Integrate from `t0` to `t_end`, reporting every `dt_out` to `obs`.
+#[allow(clippy::too_many_arguments)]
+pub fn integrate<const N: usize, const S: usize>(
+    sys: &mut impl StiffSystem<N, S>,
+    method: Method,
+    t0: f64,
+    t_end: f64,
+    x0: &[f64; N],
+    dt_out: f64,
+    obs: &mut impl Observer<N>,
+    ws: &mut Workspace<N, S>,
+) -> Result<Stats, SimError> {
+    let mut stats = Stats {
+        min_step: f64::INFINITY,
+        ..Stats::default()
+    };
+    let n_out = ((t_end - t0) / dt_out - 1e-9).ceil().max(0.0) as u64;
+    ws.y = *x0;
+    check_finite(t0, &ws.y)?;
+    obs.observe(t0, &ws.y)?;
+    let mut next_out = 1u64;
+    let mut t = t0;
+    sys.rhs(t, &ws.y, &mut ws.f0)?;
+    stats.rhs_evaluations += 1;
+    let tab = Tableau::ros34pw2();
+    let (mut h, max_step) = match method {
+        Method::Rk4 { step } => (step, step),
+        Method::Rosenbrock { rtol, max_step, .. } => ((rtol.powf(1.0 / 3.0) * 0.01).min(max_step).min(1e-3), max_step),
+    };
+    let mut fresh_jacobian = false;
+    while t < t_end {
+        let remaining = t_end - t;
+        let mut step = h.min(remaining).min(max_step);
+        if remaining - step < 1e-12 * remaining.max(1.0) {
+            step = remaining;
+        }
+        match method {
+            Method::Rk4 { .. } => {
+                rk4_step(sys, t, step, ws)?;
+                stats.rhs_evaluations += 4;
+            }
+            Method::Rosenbrock { rtol, atol, .. } => {
+                if !fresh_jacobian {
+                    sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
+                    stats.jacobian_evaluations += 1;
+                    fresh_jacobian = true;
+                }
+                let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats)?;
+                if !err.is_finite() || err > 1.0 {
+                    stats.steps_rejected += 1;
+                    let factor = if err.is_finite() { (0.9 * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9) } else { 0.1 };
+                    h = step * factor;
+                    if h < 1e-12 * (1.0 + t.abs()) {
+                        return Err(SimError::StepSizeTooSmall { time: t, step: h });
+                    }
+                    continue;
+                }
+                let factor = if err > 0.0 { (0.9 * err.powf(-1.0 / 3.0)).clamp(0.2, 5.0) } else { 5.0 };
+                h = step * factor;
+            }
+        }
+        let t1 = if step == remaining { t_end } else { t + step };
+        check_finite(t1, &ws.y1)?;
+        sys.rhs(t1, &ws.y1, &mut ws.f1)?;
+        stats.rhs_evaluations += 1;
+        stats.steps_accepted += 1;
+        stats.min_step = stats.min_step.min(step);
+        stats.max_step = stats.max_step.max(step);
+        while next_out <= n_out {
+            let to = output_time(t0, dt_out, next_out, t_end);
+            if to > t1 + 1e-12 * t1.abs().max(1.0) {
+                break;
+            }
+            if (to - t1).abs() <= 1e-12 * t1.abs().max(1.0) {
+                ws.out = ws.y1;
+            } else {
+                let (y0, f0, y1, f1) = (&ws.y, &ws.f0, &ws.y1, &ws.f1);
+                hermite(t, step, y0, f0, y1, f1, to, &mut ws.out);
+            }
+            obs.observe(to, &ws.out)?;
+            next_out += 1;
+        }
+        t = t1;
+        ws.y = ws.y1;
+        ws.f0 = ws.f1;
+        fresh_jacobian = false;
+    }
+    if stats.min_step == f64::INFINITY {
+        stats.min_step = 0.0;
+    }
+    Ok(stats)
+}
+
+fn rk4_step<const N: usize, const S: usize>(sys: &mut impl StiffSystem<N, S>, t: f64, h: f64, ws: &mut Workspace<N, S>) -> Result<(), SimError> {
+    // k1 = f0 (already known)
+    for i in 0..N {
+        ws.ys[i] = ws.y[i] + 0.5 * h * ws.f0[i];
+    }
+    sys.rhs(t + 0.5 * h, &ws.ys, &mut ws.u[1])?;
+    for i in 0..N {
+        ws.ys[i] = ws.y[i] + 0.5 * h * ws.u[1][i];
+    }
+    sys.rhs(t + 0.5 * h, &ws.ys, &mut ws.u[2])?;
+    for i in 0..N {
+        ws.ys[i] = ws.y[i] + h * ws.u[2][i];
+    }
+    sys.rhs(t + h, &ws.ys, &mut ws.u[3])?;
+    for i in 0..N {
+        ws.y1[i] = ws.y[i] + h / 6.0 * (ws.f0[i] + 2.0 * ws.u[1][i] + 2.0 * ws.u[2][i] + ws.u[3][i]);
+    }
+    Ok(())
+}
+
+/// One ROS34PW2 attempt; returns the scaled error norm.
+#[allow(clippy::too_many_arguments)]
+fn ros_step<const N: usize, const S: usize>(
+    sys: &mut impl StiffSystem<N, S>,
+    tab: &Tableau,
+    t: f64,
+    h: f64,
+    rtol: f64,
+    atol: f64,
+    ws: &mut Workspace<N, S>,
+    stats: &mut Stats,
+) -> Result<f64, SimError> {
+    let inv_hg = 1.0 / (h * GAMMA);
+    for i in 0..S {
+        for j in 0..S {
+            ws.w[i][j] = -ws.stiff[i][j];
+        }
+        ws.w[i][i] += inv_hg;
+    }
+    if lu_factor(&mut ws.w, &mut ws.piv).is_none() {
+        return Ok(f64::INFINITY);
+    }
+    stats.lu_factorizations += 1;
+    for stage in 0..4 {
+        if stage == 0 {
+            ws.fs = ws.f0;
+        } else {
+            for i in 0..N {
+                let mut s = ws.y[i];
+                for j in 0..stage {
+                    s += tab.a[stage][j] * ws.u[j][i];
+                }
+                ws.ys[i] = s;
+            }
+            if ws.ys.iter().any(|v| !v.is_finite()) {
+                return Ok(f64::INFINITY);
+            }
+            match sys.rhs(t + tab.alpha[stage] * h, &ws.ys, &mut ws.fs) {
+                Ok(()) => {}
+                // A stage outside the valid region (e.g. near θ = ±π/2) is a failed attempt.
+                Err(SimError::Kernel { .. }) => return Ok(f64::INFINITY),
+                Err(e) => return Err(e),
+            }
+            stats.rhs_evaluations += 1;
+        }
+        let (done, rest) = ws.u.split_at_mut(stage);
+        let ui = &mut rest[0];
+        for i in 0..N {
+            let mut s = ws.fs[i];
+            for (j, uj) in done.iter().enumerate() {
+                s += tab.c[stage][j] / h * uj[i];
+            }
+            ui[i] = s;
+        }
+        lu_solve(&ws.w, &ws.piv, &mut ui[..S]);
+        for i in S..N {
+            ui[i] /= inv_hg - ws.diag[i];
+        }
+    }
+    let mut acc = 0.0;
+    for i in 0..N {
+        let mut y1 = ws.y[i];
+        let mut e = 0.0;
+        for s in 0..4 {
+            y1 += tab.m[s] * ws.u[s][i];
+            e += tab.e[s] * ws.u[s][i];
+        }
+        ws.y1[i] = y1;
+        ws.err[i] = e;
+        let sc = atol + rtol * ws.y[i].abs().max(y1.abs());
+        acc += (e / sc) * (e / sc);
+    }
+    Ok((acc / N as f64).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transformed_tableau_matches_the_published_values() {
+        let t = Tableau::ros34pw2();
+        assert!((t.a[1][0] - 2.218_787_467_653_286).abs() < 1e-12);
+        assert!((t.a[3][0] - 1.208_587_690_772_214).abs() < 1e-12);
+        assert!((t.c[3][2] - 0.272_630_127_667_551_1).abs() < 1e-12, "{}", t.c[3][2]);
+        assert!((t.m[0] - 0.328_560_953_631_635_4).abs() < 1e-12);
+        assert!((t.e[3] - 1.0).abs() < 1e-12);
+        assert!((t.alpha[1] - 0.871_733_043_016_918).abs() < 1e-15);
+    }
+
+    #[test]
+    fn lu_solves_a_small_system() {
+        let mut a = [[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]];
+        let orig = a;
+        let mut piv = [0; 3];
+        lu_factor(&mut a, &mut piv).unwrap();
+        let mut b = [3.0, 2.0, 4.0];
+        lu_solve(&a, &piv, &mut b);
+        for (i, row) in orig.iter().enumerate() {
+            let r: f64 = row.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!((r - [3.0, 2.0, 4.0][i]).abs() < 1e-14);
+        }
+        let mut s = [[1.0, 2.0], [2.0, 4.0]];
+        assert!(lu_factor(&mut s, &mut [0; 2]).is_none());
+    }
+
+    /// A stiff linear test problem: y' = -1000 (y - cos t) - sin t, y = cos t.
+    struct Stiff;
+    impl StiffSystem<2, 1> for Stiff {
+        fn rhs(&mut self, t: f64, x: &[f64; 2], dx: &mut [f64; 2]) -> Result<(), SimError> {
+            dx[0] = -1000.0 * (x[0] - t.cos()) - t.sin();
+            dx[1] = -0.5 * x[1];
+            Ok(())
+        }
+        fn jacobian(&mut self, _t: f64, _x: &[f64; 2], s: &mut [[f64; 1]; 1], d: &mut [f64; 2]) -> Result<(), SimError> {
+            s[0][0] = -1000.0;
+            d[1] = -0.5;
+            Ok(())
+        }
+    }
+    struct Last(f64, [f64; 2]);
+    impl Observer<2> for Last {
+        fn observe(&mut self, t: f64, x: &[f64; 2]) -> Result<(), SimError> {
+            self.0 = t;
+            self.1 = *x;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn rosenbrock_solves_a_stiff_problem_accurately_with_few_steps() {
+        let mut ws = Workspace::<2, 1>::new();
+        let mut obs = Last(0.0, [0.0; 2]);
+        let m = Method::Rosenbrock { rtol: 1e-8, atol: 1e-10, max_step: 1.0 };
+        let st = integrate(&mut Stiff, m, 0.0, 10.0, &[1.0, 1.0], 0.5, &mut obs, &mut ws).unwrap();
+        assert_eq!(obs.0, 10.0);
+        assert!((obs.1[0] - 10f64.cos()).abs() < 1e-7, "{}", obs.1[0]);
+        assert!((obs.1[1] - (-5.0f64).exp()).abs() < 1e-7);
+        assert!(st.steps_accepted < 2000, "{st:?}");
+        // RK4 at a step above its stability limit (2.8/1000) blows up: detected, not written.
+        let r = integrate(&mut Stiff, Method::Rk4 { step: 0.01 }, 0.0, 10.0, &[1.0, 1.0], 0.5, &mut obs, &mut ws);
+        assert!(matches!(r, Err(SimError::NonFinite { .. })), "{r:?}");
+    }
+}

@@ -1,0 +1,543 @@
+//! Scenario files (TOML): every setting of a simulation of section 5. Built-ins
+//! `paper-ideal` and `paper-adaptive`; a user file may start from one with
+//! `base = "paper-adaptive"` and override any field. Every error names the file and
+//! the field.
+
+use std::path::Path;
+
+use generated::vehicle::{N_THETA, Theta, Vehicle};
+use toml::{Table, Value};
+
+use crate::SimError;
+use crate::integrate::Method;
+
+/// Built-in scenarios, by name.
+pub const BUILTIN: &[(&str, &str)] = &[
+    ("paper-ideal", include_str!("../scenarios/paper-ideal.toml")),
+    ("paper-adaptive", include_str!("../scenarios/paper-adaptive.toml")),
+];
+
+/// Which controller closes the loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// Ideal controller, eqs (28)-(31): parameters known.
+    Ideal,
+    /// Adaptive controller and law, eqs (38)-(41).
+    Adaptive,
+}
+
+/// Settings of the adaptive law.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct AdaptiveSettings {
+    /// Diagonal of `Γ`.
+    pub gamma: Vec<f64>,
+    /// Diagonal of `K_θ`.
+    pub k_theta: Vec<f64>,
+    /// Memory `ε_m`.
+    pub eps_m: f64,
+    /// Filter gain `λ_f`.
+    pub lambda_f: f64,
+    /// Initial estimate `θ̂(0)`.
+    pub theta_hat0: Vec<f64>,
+}
+
+/// Where the desired trajectory comes from.
+#[derive(Clone, Debug, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum TrajectorySpec {
+    /// A generated built-in (`helix`).
+    Builtin {
+        /// Name.
+        name: String,
+    },
+    /// Expressions in `t` given in the scenario, differentiated and interpreted at run time.
+    Expressions {
+        /// Name.
+        name: String,
+        /// `η_d` expressions as written.
+        eta_d: Vec<String>,
+        /// The TOML text of the trajectory (for re-parsing).
+        #[serde(skip)]
+        source: String,
+    },
+}
+
+/// A complete, validated scenario.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Scenario {
+    /// Scenario name.
+    pub name: String,
+    /// Description.
+    pub description: String,
+    /// Where it came from (built-in name or file path).
+    pub source: String,
+    /// Controller.
+    pub controller: ControllerKind,
+    /// Desired trajectory.
+    pub trajectory: TrajectorySpec,
+    /// Simulated time [s].
+    pub duration: f64,
+    /// Output interval [s].
+    pub output_interval: f64,
+    /// Θ_c, earth-fixed current disturbance.
+    pub disturbance: [f64; 6],
+    /// Plant parameter overrides applied to the model's nominal Θ (name, value).
+    pub plant_overrides: Vec<(String, f64)>,
+    /// `η(0)`.
+    pub eta0: [f64; 6],
+    /// `v(0)`.
+    pub nu0: [f64; 6],
+    /// Diagonal of `K_p`.
+    pub kp: [f64; 6],
+    /// Diagonal of `K_D`.
+    pub kd: [f64; 6],
+    /// Adaptive law settings (adaptive controller only).
+    pub adaptive: Option<AdaptiveSettings>,
+    /// Integrator.
+    pub integrator: Method,
+    /// Margin (rad) to `θ = ±π/2` inside which the run stops.
+    pub singularity_margin: f64,
+    /// Start of the window on which tracking errors are judged.
+    pub settle_time: f64,
+}
+
+impl Scenario {
+    /// The plant's true Θ (model nominal, the scenario's disturbance, and overrides).
+    pub fn theta_true(&self) -> Theta {
+        let v = Vehicle::default();
+        let mut th = v.theta_nominal();
+        let names = v.theta_names();
+        for (i, n) in names.iter().enumerate() {
+            if let Some(k) = n.strip_prefix("tc").and_then(|d| d.parse::<usize>().ok()) {
+                th[i] = self.disturbance[k - 1];
+            }
+        }
+        for (name, value) in &self.plant_overrides {
+            if let Some(i) = names.iter().position(|n| n == name) {
+                th[i] = *value;
+            }
+        }
+        th
+    }
+
+    /// Load a built-in by name or a file by path.
+    pub fn load(name_or_path: &str) -> Result<Scenario, SimError> {
+        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            return Scenario::from_str(text, name_or_path);
+        }
+        let path = Path::new(name_or_path);
+        let text = std::fs::read_to_string(path).map_err(|e| SimError::Scenario {
+            file: name_or_path.to_string(),
+            field: "(file)".into(),
+            message: if path.exists() {
+                format!("cannot read: {e}")
+            } else {
+                format!(
+                    "no such file, and not a built-in scenario (built-ins: {})",
+                    BUILTIN.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")
+                )
+            },
+        })?;
+        Scenario::from_str(&text, name_or_path)
+    }
+
+    /// Parse scenario text; `file` names it in errors.
+    pub fn from_str(text: &str, file: &str) -> Result<Scenario, SimError> {
+        let err = |field: &str, message: String| SimError::Scenario {
+            file: file.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        let mut table: Table = text.parse::<Table>().map_err(|e| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            err(
+                "(syntax)",
+                match line {
+                    Some(l) => format!("line {l}: {}", e.message().trim()),
+                    None => e.message().trim().to_string(),
+                },
+            )
+        })?;
+        if let Some(base) = table.remove("base") {
+            let Value::String(b) = base else {
+                return Err(err("base", "must be the name of a built-in scenario".into()));
+            };
+            let Some((_, btext)) = BUILTIN.iter().find(|(n, _)| *n == b) else {
+                return Err(err("base", format!("`{b}` is not a built-in scenario")));
+            };
+            let mut merged: Table = btext.parse().expect("built-in scenarios parse");
+            merge(&mut merged, table);
+            table = merged;
+        }
+        let mut f = Fields { file, table: &mut table, prefix: String::new() };
+        let name = f.string("name")?;
+        let description = f.opt_string("description")?.unwrap_or_default();
+        let controller = match f.string("controller")?.as_str() {
+            "ideal" => ControllerKind::Ideal,
+            "adaptive" => ControllerKind::Adaptive,
+            other => return Err(err("controller", format!("`{other}`: expected \"ideal\" or \"adaptive\""))),
+        };
+        let trajectory = match f.table.remove("trajectory") {
+            None => return Err(err("trajectory", "missing".into())),
+            Some(Value::String(s)) => {
+                if s != "helix" {
+                    return Err(err("trajectory", format!("`{s}` is not a built-in trajectory (built-ins: helix); give a table with `eta_d` for your own")));
+                }
+                TrajectorySpec::Builtin { name: s }
+            }
+            Some(Value::Table(t)) => {
+                let mut t = t;
+                let defs = t.remove("definitions");
+                let mut doc = Table::new();
+                let eta_d: Vec<String> = match t.get("eta_d") {
+                    Some(Value::Array(a)) => a.iter().map(|v| v.to_string()).collect(),
+                    _ => return Err(err("trajectory.eta_d", "expected a list of 6 expressions".into())),
+                };
+                let tname = t.get("name").and_then(|v| v.as_str()).unwrap_or("custom").to_string();
+                doc.insert("trajectory".into(), Value::Table(t));
+                if let Some(d) = defs {
+                    doc.insert("definitions".into(), d);
+                }
+                let source = toml::to_string(&doc).map_err(|e| err("trajectory", e.to_string()))?;
+                let mut parsed = codegen::Trajectory::from_str(&source, file).map_err(|e| err(&format!("trajectory.{}", e.field.trim_start_matches("trajectory.")), e.message))?;
+                let _ = parsed.with_derivatives();
+                TrajectorySpec::Expressions { name: tname, eta_d, source }
+            }
+            Some(_) => return Err(err("trajectory", "expected a built-in name or a table".into())),
+        };
+        let duration = f.positive("duration")?;
+        let output_interval = f.opt_positive("output_interval")?.unwrap_or(0.01);
+        if output_interval > duration {
+            return Err(err("output_interval", format!("{output_interval} exceeds the duration {duration}")));
+        }
+        let disturbance = f.vec6("disturbance", false)?.unwrap_or([0.0; 6]);
+        let singularity_margin = f.opt_positive("singularity_margin")?.unwrap_or(generated::vehicle::DEFAULT_SINGULARITY_MARGIN);
+        let mut plant_overrides = Vec::new();
+        if let Some(v) = f.table.remove("plant") {
+            let Value::Table(t) = v else {
+                return Err(err("plant", "expected a table of parameter = value".into()));
+            };
+            let names = Vehicle::default().theta_names();
+            for (k, v) in t {
+                if !names.contains(&k.as_str()) {
+                    return Err(err(&format!("plant.{k}"), format!("`{k}` is not an identified parameter of the model ({})", names.join(", "))));
+                }
+                let x = number(&v).filter(|x| x.is_finite()).ok_or_else(|| err(&format!("plant.{k}"), "expected a finite number".into()))?;
+                plant_overrides.push((k, x));
+            }
+        }
+        let mut init = f.sub("initial")?;
+        let eta0 = init.vec6("eta", false)?.ok_or_else(|| err("initial.eta", "missing".into()))?;
+        let nu0 = init.vec6("nu", false)?.unwrap_or([0.0; 6]);
+        let theta_hat0 = init.vec_n("theta_hat", N_THETA, false)?;
+        init.finish()?;
+        let vehicle = Vehicle::with_margin(singularity_margin);
+        if vehicle.check_pitch(eta0[4]).is_err() {
+            return Err(err("initial.eta", format!("θ(0) = {} rad is within {singularity_margin} rad of the singularity θ = ±π/2", eta0[4])));
+        }
+        let mut gains = f.sub("gains")?;
+        let kp = gains.vec6("kp", true)?.ok_or_else(|| err("gains.kp", "missing".into()))?;
+        let kd = gains.vec6("kd", true)?.ok_or_else(|| err("gains.kd", "missing".into()))?;
+        gains.finish()?;
+        let adaptive = match controller {
+            ControllerKind::Ideal => {
+                if f.table.contains_key("adaptive") {
+                    return Err(err("adaptive", "only for controller = \"adaptive\"".into()));
+                }
+                if theta_hat0.is_some() {
+                    return Err(err("initial.theta_hat", "only for controller = \"adaptive\"".into()));
+                }
+                None
+            }
+            ControllerKind::Adaptive => {
+                let mut a = f.sub("adaptive")?;
+                let gamma = a.vec_n("gamma", N_THETA, true)?.ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
+                let k_theta = a.vec_n("k_theta", N_THETA, true)?.ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
+                let eps_m = a.positive("eps_m")?;
+                let lambda_f = a.positive("lambda_f")?;
+                a.finish()?;
+                Some(AdaptiveSettings {
+                    gamma,
+                    k_theta,
+                    eps_m,
+                    lambda_f,
+                    theta_hat0: theta_hat0.unwrap_or_else(|| vec![0.0; N_THETA]),
+                })
+            }
+        };
+        let mut integ = f.sub("integrator")?;
+        let integrator = match integ.opt_string("method")?.as_deref().unwrap_or("rosenbrock") {
+            "rosenbrock" => Method::Rosenbrock {
+                rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
+                atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
+                max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
+            },
+            "rk4" => Method::Rk4 {
+                step: integ.opt_positive("step")?.unwrap_or(1e-4),
+            },
+            other => return Err(err("integrator.method", format!("`{other}`: expected \"rosenbrock\" or \"rk4\""))),
+        };
+        integ.finish()?;
+        let mut metrics = f.sub("metrics")?;
+        let settle_time = metrics.opt_nonneg("settle_time")?.unwrap_or(0.6 * duration);
+        metrics.finish()?;
+        if settle_time >= duration {
+            return Err(err("metrics.settle_time", format!("{settle_time} must be below the duration {duration}")));
+        }
+        f.finish()?;
+        Ok(Scenario {
+            name,
+            description,
+            source: file.to_string(),
+            controller,
+            trajectory,
+            duration,
+            output_interval,
+            disturbance,
+            plant_overrides,
+            eta0,
+            nu0,
+            kp,
+            kd,
+            adaptive,
+            integrator,
+            singularity_margin,
+            settle_time,
+        })
+    }
+}
+
+fn merge(base: &mut Table, over: Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn number(v: &Value) -> Option<f64> {
+    match v {
+        Value::Float(x) => Some(*x),
+        Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    }
+}
+
+struct Fields<'a> {
+    file: &'a str,
+    table: &'a mut Table,
+    prefix: String,
+}
+
+struct SubFields {
+    file: String,
+    table: Table,
+    prefix: String,
+}
+
+trait FieldAccess {
+    fn file(&self) -> &str;
+    fn table(&mut self) -> &mut Table;
+    fn prefix(&self) -> &str;
+
+    fn err(&self, key: &str, message: impl Into<String>) -> SimError {
+        SimError::Scenario {
+            file: self.file().to_string(),
+            field: format!("{}{key}", self.prefix()),
+            message: message.into(),
+        }
+    }
+
+    fn string(&mut self, key: &str) -> Result<String, SimError> {
+        self.opt_string(key)?.ok_or_else(|| self.err(key, "missing"))
+    }
+
+    fn opt_string(&mut self, key: &str) -> Result<Option<String>, SimError> {
+        match self.table().remove(key) {
+            None => Ok(None),
+            Some(Value::String(s)) => Ok(Some(s)),
+            Some(_) => Err(self.err(key, "expected a string")),
+        }
+    }
+
+    fn opt_number(&mut self, key: &str) -> Result<Option<f64>, SimError> {
+        match self.table().remove(key) {
+            None => Ok(None),
+            Some(v) => match number(&v) {
+                Some(x) if x.is_finite() => Ok(Some(x)),
+                Some(x) => Err(self.err(key, format!("{x} is not finite"))),
+                None => Err(self.err(key, "expected a number")),
+            },
+        }
+    }
+
+    fn opt_positive(&mut self, key: &str) -> Result<Option<f64>, SimError> {
+        match self.opt_number(key)? {
+            Some(x) if x <= 0.0 => Err(self.err(key, format!("{x} must be positive"))),
+            other => Ok(other),
+        }
+    }
+
+    fn opt_nonneg(&mut self, key: &str) -> Result<Option<f64>, SimError> {
+        match self.opt_number(key)? {
+            Some(x) if x < 0.0 => Err(self.err(key, format!("{x} must not be negative"))),
+            other => Ok(other),
+        }
+    }
+
+    fn positive(&mut self, key: &str) -> Result<f64, SimError> {
+        self.opt_positive(key)?.ok_or_else(|| self.err(key, "missing"))
+    }
+
+    /// A list of `n` numbers, or one number meaning that multiple of the identity
+    /// (`gain = true`: every entry must be positive, i.e. the diagonal gain matrix is
+    /// symmetric positive definite).
+    fn vec_n(&mut self, key: &str, n: usize, gain: bool) -> Result<Option<Vec<f64>>, SimError> {
+        let Some(v) = self.table().remove(key) else {
+            return Ok(None);
+        };
+        let values: Vec<f64> = match &v {
+            Value::Array(a) => {
+                if a.len() != n {
+                    return Err(self.err(key, format!("expected {n} numbers, found {}", a.len())));
+                }
+                let mut out = Vec::with_capacity(n);
+                for (i, x) in a.iter().enumerate() {
+                    match number(x) {
+                        Some(x) if x.is_finite() => out.push(x),
+                        _ => return Err(self.err(&format!("{key}[{i}]"), "expected a finite number")),
+                    }
+                }
+                out
+            }
+            other => match number(other) {
+                Some(x) if x.is_finite() => vec![x; n],
+                _ => return Err(self.err(key, format!("expected a number or a list of {n} numbers"))),
+            },
+        };
+        if gain && let Some((i, x)) = values.iter().enumerate().find(|(_, x)| !(**x > 0.0)) {
+            return Err(self.err(
+                key,
+                format!("the gain must be symmetric positive definite, but diagonal entry {i} is {x}"),
+            ));
+        }
+        Ok(Some(values))
+    }
+
+    fn vec6(&mut self, key: &str, gain: bool) -> Result<Option<[f64; 6]>, SimError> {
+        Ok(self.vec_n(key, 6, gain)?.map(|v| [v[0], v[1], v[2], v[3], v[4], v[5]]))
+    }
+
+    fn sub(&mut self, key: &str) -> Result<SubFields, SimError> {
+        let file = self.file().to_string();
+        match self.table().remove(key) {
+            None => Ok(SubFields {
+                file,
+                table: Table::new(),
+                prefix: format!("{}{key}.", self.prefix()),
+            }),
+            Some(Value::Table(t)) => Ok(SubFields {
+                file,
+                table: t,
+                prefix: format!("{}{key}.", self.prefix()),
+            }),
+            Some(_) => Err(self.err(key, "expected a table")),
+        }
+    }
+
+    fn finish(&mut self) -> Result<(), SimError> {
+        if let Some(k) = self.table().keys().next().cloned() {
+            return Err(self.err(&k, "unknown field"));
+        }
+        Ok(())
+    }
+}
+
+impl FieldAccess for Fields<'_> {
+    fn file(&self) -> &str {
+        self.file
+    }
+    fn table(&mut self) -> &mut Table {
+        self.table
+    }
+    fn prefix(&self) -> &str {
+        &self.prefix
+    }
+}
+
+impl FieldAccess for SubFields {
+    fn file(&self) -> &str {
+        &self.file
+    }
+    fn table(&mut self) -> &mut Table {
+        &mut self.table
+    }
+    fn prefix(&self) -> &str {
+        &self.prefix
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(text: &str) -> (String, String) {
+        match Scenario::from_str(text, "my.toml") {
+            Err(SimError::Scenario { file, field, message }) => {
+                assert_eq!(file, "my.toml");
+                (field, message)
+            }
+            other => panic!("expected a scenario error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn builtins_parse() {
+        let s = Scenario::load("paper-ideal").unwrap();
+        assert_eq!(s.kp, [0.1; 6]);
+        assert_eq!(s.controller, ControllerKind::Ideal);
+        let a = Scenario::load("paper-adaptive").unwrap();
+        let ad = a.adaptive.as_ref().unwrap();
+        assert_eq!(ad.gamma, vec![100.0; N_THETA]);
+        assert_eq!(a.theta_true()[16], -10.0);
+        assert_eq!(a.theta_true()[0], 31.51);
+    }
+
+    #[test]
+    fn overrides_start_from_a_builtin() {
+        let s = Scenario::from_str("base = \"paper-adaptive\"\nduration = 5.0\n[gains]\nkd = [1, 2, 3, 4, 5, 6]\n", "my.toml").unwrap();
+        assert_eq!(s.duration, 5.0);
+        assert_eq!(s.kd, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        assert_eq!(s.kp, [0.2; 6]);
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let base = "base = \"paper-adaptive\"\n";
+        assert_eq!(field_of(&format!("{base}dration = 3\n")).0, "dration");
+        assert_eq!(field_of(&format!("{base}[gains]\nkd = [1, 2]\n")).0, "gains.kd");
+        let (f, m) = field_of(&format!("{base}[gains]\nkp = -0.2\n"));
+        assert_eq!(f, "gains.kp");
+        assert!(m.contains("positive definite"), "{m}");
+        assert_eq!(field_of(&format!("{base}[initial]\neta = [0, 0, 0, 0, 1.56, 0]\n")).0, "initial.eta");
+        assert_eq!(field_of(&format!("{base}[adaptive]\neps_m = nan\n")).0, "adaptive.eps_m");
+        assert_eq!(field_of(&format!("{base}[plant]\nnope = 1.0\n")).0, "plant.nope");
+        assert_eq!(field_of("base = \"paper-ideal\"\n[adaptive]\ngamma = 1\n").0, "adaptive");
+        assert_eq!(field_of("name = [\n").0, "(syntax)");
+        assert_eq!(field_of(&format!("{base}[trajectory]\neta_d = [\"t\", \"u\", 0, 0, 0, 0]\n")).0, "trajectory.eta_d[1]");
+    }
+
+    #[test]
+    fn user_trajectories_parse() {
+        let s = Scenario::from_str(
+            "base = \"paper-ideal\"\n[trajectory]\nname = \"line\"\neta_d = [\"0.5*t\", 0, \"-0.1*t\", 0, 0, 0]\n",
+            "my.toml",
+        )
+        .unwrap();
+        assert!(matches!(s.trajectory, TrajectorySpec::Expressions { .. }));
+    }
+}
