@@ -219,6 +219,16 @@ impl Arena {
         }
     }
 
+    /// Like [`Arena::split_coefficient`] without touching the arena: `c·t ↦ (c, Some(t))`,
+    /// a constant `c ↦ (c, None)`.
+    pub fn coefficient_of(&self, id: NodeId) -> (f64, Option<NodeId>) {
+        match self.node(id) {
+            Node::Const(b) => (float(*b), None),
+            Node::Add { constant, terms } if *constant == bits(0.0) && terms.len() == 1 => (float(terms[0].1), Some(terms[0].0)),
+            _ => (1.0, Some(id)),
+        }
+    }
+
     /// `a + b`
     pub fn add(&mut self, a: NodeId, b: NodeId) -> NodeId {
         self.linear_combination(&[(a, 1.0), (b, 1.0)], 0.0)

@@ -1,1 +1,37 @@
-//! placeholder
+//! Verification of the paper's claims: model property checks and identifiability
+//! ([`check`]), Clarabel SDP/LMI programs ([`sdp`]), and contraction certificates for
+//! λ1 and λ2 ([`certify`]).
+
+pub mod certify;
+pub mod check;
+pub mod sdp;
+
+/// Errors of the verifier (an uncertified rate is a result, not an error).
+#[derive(Debug, thiserror::Error)]
+pub enum VerifyError {
+    /// The model file is invalid.
+    #[error(transparent)]
+    Model(codegen::ModelError),
+    /// A kernel refused its input.
+    #[error(transparent)]
+    Kernel(#[from] generated::KernelError),
+    /// The solver could not be set up.
+    #[error("solver: {0}")]
+    Solver(String),
+    /// The metric is not positive definite.
+    #[error("the metric is not positive definite")]
+    MetricNotPositiveDefinite,
+    /// A certified rate exceeds the rate observed in simulation: a bug somewhere.
+    #[error("scenario `{scenario}`: the certified rate {certified} exceeds the rate {observed} observed in simulation — this is impossible and means a bug in the certificate or the simulator")]
+    Inconsistent {
+        /// Scenario.
+        scenario: String,
+        /// Certified.
+        certified: f64,
+        /// Observed.
+        observed: f64,
+    },
+    /// Writing output failed.
+    #[error("{0}")]
+    Io(String),
+}

@@ -1,0 +1,440 @@
+//! Model property checks (`auv check --model FILE`): every property the paper's proofs
+//! rely on, checked on a model file at run time (parse, derive symbolically, evaluate
+//! with the interpreter; nothing is compiled), plus structural identifiability.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use codegen::{Arena, Model, NodeId, Tape};
+use nalgebra::{DMatrix, SMatrix};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::VerifyError;
+
+/// Outcome of one property.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Property {
+    /// Short name.
+    pub name: String,
+    /// Which part of the paper relies on it.
+    pub used_by: String,
+    /// Whether it holds.
+    pub passed: bool,
+    /// What was checked and the worst case found.
+    pub detail: String,
+}
+
+/// A parameter combination that no trajectory can identify.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Unidentifiable {
+    /// Unit null vector of the stacked regressor, `(parameter, weight)` with |weight| ≥ 0.05.
+    pub combination: Vec<(String, f64)>,
+    /// Smallest singular value of the stacked regressor along it (relative to the largest).
+    pub relative_singular_value: f64,
+    /// Symbolic confirmation, when the generator can state it exactly.
+    pub symbolic: Option<String>,
+}
+
+/// The full check report.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct CheckReport {
+    /// Model file.
+    pub file: String,
+    /// Model name.
+    pub model: String,
+    /// Properties, in order.
+    pub properties: Vec<Property>,
+    /// Identifiability findings (warnings, not failures).
+    pub unidentifiable: Vec<Unidentifiable>,
+    /// Rank of the regressor stacked over the samples, and its column count.
+    pub regressor_rank: (usize, usize),
+    /// Samples used.
+    pub samples: usize,
+    /// Seed of the sampler.
+    pub seed: u64,
+}
+
+impl CheckReport {
+    /// Whether every property holds.
+    pub fn all_passed(&self) -> bool {
+        self.properties.iter().all(|p| p.passed)
+    }
+
+    /// Human-readable report.
+    pub fn to_text(&self) -> String {
+        let mut s = format!("model `{}` ({})\n", self.model, self.file);
+        for p in &self.properties {
+            s.push_str(&format!("  [{}] {}: {}\n", if p.passed { "ok" } else { "FAIL" }, p.name, p.detail));
+        }
+        s.push_str(&format!(
+            "  regressor rank {} of {} over {} random states (seed {})\n",
+            self.regressor_rank.0, self.regressor_rank.1, self.samples, self.seed
+        ));
+        for u in &self.unidentifiable {
+            let comb: Vec<String> = u.combination.iter().map(|(n, w)| format!("{w:+.4}·{n}")).collect();
+            s.push_str(&format!(
+                "  warning: not identifiable by any trajectory: {} (relative singular value {:.1e}){}\n",
+                comb.join(" "),
+                u.relative_singular_value,
+                u.symbolic.as_ref().map(|x| format!("; {x}")).unwrap_or_default()
+            ));
+        }
+        s
+    }
+}
+
+fn prop(name: &str, used_by: &str, passed: bool, detail: String) -> Property {
+    Property {
+        name: name.into(),
+        used_by: used_by.into(),
+        passed,
+        detail,
+    }
+}
+
+/// Check a model file. Parse errors are returned as `Err`; failed properties are in the report.
+pub fn check_model_file(path: &Path) -> Result<CheckReport, VerifyError> {
+    let model = Model::from_file(path).map_err(VerifyError::Model)?;
+    Ok(check_model(&model, 0))
+}
+
+fn attitude_samples(r: &mut ChaCha8Rng, theta_max: f64) -> [f64; 3] {
+    loop {
+        let e: [f64; 3] = [r.gen_range(-3.1..3.1), r.gen_range(-theta_max..theta_max), r.gen_range(-3.1..3.1)];
+        if (e[0] - e[1]).abs() > 1e-3 {
+            return e;
+        }
+    }
+}
+
+/// Check a parsed model with a seeded sampler.
+pub fn check_model(model: &Model, seed: u64) -> CheckReport {
+    let mut a = model.arena.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let th = &model.theta;
+    let th_val = &model.theta_values;
+    let att = model.attitude().to_vec();
+    let vel = model.velocity.clone();
+    let mut props = Vec::new();
+
+    // M symmetric positive definite (Remark 3.1(1)).
+    let m_sym = (0..6).all(|i| (0..6).all(|j| model.inertia[i * 6 + j] == model.inertia[j * 6 + i]));
+    let m_tape = Tape::new(&a, th, &model.inertia).expect("inertia depends on Θ only");
+    let mv = m_tape.eval(th_val);
+    let m_mat = SMatrix::<f64, 6, 6>::from_fn(|i, j| mv[i * 6 + j]);
+    let m_min = m_mat.symmetric_eigenvalues().min();
+    props.push(prop(
+        "M symmetric positive definite",
+        "Remark 3.1(1); the metrics M1, M2",
+        m_sym && m_min > 0.0,
+        format!("symbolically symmetric: {m_sym}; smallest eigenvalue at the nominal Θ: {m_min:.6e}"),
+    ));
+
+    // C(v) skew-symmetric, symbolically.
+    let mut offending = Vec::new();
+    for i in 0..6 {
+        for j in i..6 {
+            let s = a.add(model.coriolis[i * 6 + j], model.coriolis[j * 6 + i]);
+            if !a.is_zero(s) {
+                offending.push(format!("({i},{j}): C+Cᵀ = {}", a.describe(s)));
+            }
+        }
+    }
+    props.push(prop(
+        "C(v) skew-symmetric",
+        "Remark 3.1(2); cancellation in eqs (35), (49)",
+        offending.is_empty(),
+        if offending.is_empty() {
+            "C + Cᵀ canonicalises to exact zero in all 36 entries".into()
+        } else {
+            format!("non-zero entries of C + Cᵀ: {}", offending.join("; "))
+        },
+    ));
+
+    // D(v) ⪰ 0 on the declared box (vertices and random points).
+    let vm = model.region.velocity_max;
+    let mut inputs: Vec<NodeId> = vel.clone();
+    inputs.extend(th);
+    let d_tape = Tape::new(&a, &inputs, &model.damping).expect("damping depends on v and Θ");
+    let mut worst = f64::INFINITY;
+    let mut worst_at = [0.0; 6];
+    let n_random = 200;
+    for k in 0..(64 + n_random) {
+        let v: [f64; 6] = if k < 64 {
+            std::array::from_fn(|i| if (k >> i) & 1 == 1 { vm[i] } else { -vm[i] })
+        } else {
+            std::array::from_fn(|i| rng.gen_range(-vm[i]..vm[i]))
+        };
+        let mut x: Vec<f64> = v.to_vec();
+        x.extend(th_val);
+        let dv = d_tape.eval(&x);
+        let dm = SMatrix::<f64, 6, 6>::from_fn(|i, j| 0.5 * (dv[i * 6 + j] + dv[j * 6 + i]));
+        let e = dm.symmetric_eigenvalues().min();
+        if e < worst {
+            worst = e;
+            worst_at = v;
+        }
+    }
+    props.push(prop(
+        "D(v) positive semidefinite on the box",
+        "Remark 3.1(3); eqs (36), (50)",
+        worst >= -1e-12,
+        format!("smallest eigenvalue of sym D over 64 box vertices and {n_random} random velocities: {worst:.6e} at v = {worst_at:?}"),
+    ));
+
+    // R orthogonal, det 1; T·T⁻¹ = I.
+    let r_tape = Tape::new(&a, &att, &model.rotation).expect("R depends on η₂");
+    let mut t_prod = Vec::new();
+    for i in 0..3 {
+        for j in 0..3 {
+            let terms: Vec<NodeId> = (0..3)
+                .map(|k| a.mul(model.euler_rate[i * 3 + k], model.euler_rate_inverse[k * 3 + j]))
+                .collect();
+            t_prod.push(a.sum(&terms));
+        }
+    }
+    let t_tape = Tape::new(&a, &att, &t_prod).expect("T depends on η₂");
+    let (mut orth, mut det_err, mut tinv_err) = (0.0f64, 0.0f64, 0.0f64);
+    let mut orth_at = [0.0; 3];
+    for _ in 0..500 {
+        let e = attitude_samples(&mut rng, model.region.theta_max);
+        let r = r_tape.eval(&e);
+        let rm = SMatrix::<f64, 3, 3>::from_fn(|i, j| r[i * 3 + j]);
+        let o = (rm.transpose() * rm - SMatrix::<f64, 3, 3>::identity()).abs().max();
+        if o > orth {
+            orth = o;
+            orth_at = e;
+        }
+        det_err = det_err.max((rm.determinant() - 1.0).abs());
+        let tp = t_tape.eval(&e);
+        for (k, v) in tp.iter().enumerate() {
+            tinv_err = tinv_err.max((v - if k % 4 == 0 { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    props.push(prop(
+        "R orthogonal with det R = 1",
+        "eq (14); J⁻¹ = blockdiag(Rᵀ, T⁻¹); Φ_c of eq (21)",
+        orth < 1e-12 && det_err < 1e-12,
+        format!("over 500 attitudes with φ ≠ θ: max |RᵀR − I| = {orth:.3e} (at η₂ = {orth_at:.3?}), max |det R − 1| = {det_err:.3e}"),
+    ));
+    props.push(prop(
+        "declared T⁻¹ inverts T",
+        "eq (15); reference velocity eq (29)",
+        tinv_err < 1e-12,
+        format!("over 500 attitudes: max |T T⁻¹ − I| = {tinv_err:.3e}"),
+    ));
+
+    // Linearity in Θ, regressor identity, structure of the symmetric parts.
+    match codegen::derive(model) {
+        Err(e) => props.push(prop("dynamics linear in Θ", "eq (22); the adaptive law", false, e.to_string())),
+        Ok(d) => {
+            props.push(prop(
+                "dynamics linear in Θ",
+                "eq (22); the adaptive law",
+                true,
+                format!("every row of M a + C v + D v + G + τ_c is linear in the {} declared parameters and fully parameterized", th.len()),
+            ));
+            let kernel = |name: &str| d.kernels.iter().find(|k| k.name == name).expect("kernel");
+            // Regressor identity, evaluated with the interpreter.
+            let phi = kernel("plant_regressor");
+            let acc = phi.inputs[2].symbols.clone();
+            // the derived arena extends the model's, so model node ids stay valid in it
+            let mut a = d.arena.clone();
+            let ma = mat_vec(&mut a, &model.inertia, &acc);
+            let cv = mat_vec(&mut a, &model.coriolis, &vel);
+            let dv = mat_vec(&mut a, &model.damping, &vel);
+            let mut direct = Vec::new();
+            for i in 0..6 {
+                direct.push(a.sum(&[ma[i], cv[i], dv[i], model.restoring[i], model.disturbance[i]]));
+            }
+            let mut ins: Vec<NodeId> = att.clone();
+            ins.extend(&vel);
+            ins.extend(&acc);
+            let phi_tape = Tape::new(&d.arena, &ins, &phi.outputs).expect("regressor inputs");
+            let mut ins2 = ins.clone();
+            ins2.extend(th);
+            let dir_tape = Tape::new(&a, &ins2, &direct).expect("dynamics inputs");
+            let nt = th.len();
+            let mut ident_err = 0.0f64;
+            let samples = 200;
+            let mut stacked = DMatrix::<f64>::zeros(6 * samples, nt);
+            for k in 0..samples {
+                let e = attitude_samples(&mut rng, model.region.theta_max);
+                let mut x: Vec<f64> = e.to_vec();
+                x.extend((0..12).map(|_| rng.gen_range(-2.0..2.0)));
+                let p = phi_tape.eval(&x);
+                let mut x2 = x.clone();
+                x2.extend(th_val);
+                let dvv = dir_tape.eval(&x2);
+                for i in 0..6 {
+                    let lhs: f64 = (0..nt).map(|j| p[i * nt + j] * th_val[j]).sum();
+                    ident_err = ident_err.max((lhs - dvv[i]).abs() / (1.0 + dvv[i].abs()));
+                    for j in 0..nt {
+                        stacked[(6 * k + i, j)] = p[i * nt + j];
+                    }
+                }
+            }
+            props.push(prop(
+                "regressor identity Φ(η₂,v,a)Θ = M a + C v + D v + G + τ_c",
+                "eqs (22)-(25)",
+                ident_err < 1e-12,
+                format!("largest relative difference over {samples} random states: {ident_err:.3e}"),
+            ));
+            // Off-diagonal blocks of the symmetric parts (skew coupling J vs −Jᵀ, Φ vs −Φᵀ).
+            let off_nonzero = |name: &str, n: usize, blocks: &[usize]| -> Vec<String> {
+                let k = kernel(name);
+                let block = |i: usize| blocks.iter().filter(|&&b| i >= b).count();
+                let mut bad = Vec::new();
+                for i in 0..n {
+                    for j in 0..n {
+                        if block(i) != block(j) && !d.arena.is_zero(k.outputs[i * n + j]) {
+                            bad.push(format!("({i},{j})"));
+                        }
+                    }
+                }
+                bad
+            };
+            let b1 = off_nonzero("virtual_jacobian_ideal_sym", 12, &[6]);
+            let b2 = off_nonzero("virtual_jacobian_adaptive_sym", 12 + nt, &[6, 12]);
+            props.push(prop(
+                "skew coupling cancels in the symmetric parts",
+                "eqs (36), (50); Theorem 2.2",
+                b1.is_empty() && b2.is_empty(),
+                if b1.is_empty() && b2.is_empty() {
+                    "every off-diagonal block of sym(J1) and sym(J2) is structurally zero in the generated code".into()
+                } else {
+                    format!("structural non-zeros off the diagonal blocks: J1s {b1:?}, J2s {b2:?}")
+                },
+            ));
+            // Identifiability.
+            let (rank, unident) = identifiability(&stacked, model, &d.arena, &phi.outputs);
+            return CheckReport {
+                file: model.file.clone(),
+                model: model.name.clone(),
+                properties: props,
+                unidentifiable: unident,
+                regressor_rank: (rank, nt),
+                samples,
+                seed,
+            };
+        }
+    }
+    CheckReport {
+        file: model.file.clone(),
+        model: model.name.clone(),
+        properties: props,
+        unidentifiable: Vec::new(),
+        regressor_rank: (0, th.len()),
+        samples: 0,
+        seed,
+    }
+}
+
+fn mat_vec(a: &mut Arena, m: &[NodeId], v: &[NodeId]) -> Vec<NodeId> {
+    (0..6)
+        .map(|i| {
+            let p: Vec<NodeId> = (0..6).map(|j| a.mul(m[i * 6 + j], v[j])).collect();
+            a.sum(&p)
+        })
+        .collect()
+}
+
+/// Null space of the stacked regressor, confirmed symbolically where two columns are
+/// proportional for every state.
+fn identifiability(stacked: &DMatrix<f64>, model: &Model, arena: &Arena, phi: &[NodeId]) -> (usize, Vec<Unidentifiable>) {
+    let nt = model.theta.len();
+    // column scaling so that the rank test is not fooled by units
+    let scale: Vec<f64> = (0..nt).map(|j| stacked.column(j).norm().max(1e-300)).collect();
+    let normed = DMatrix::from_fn(stacked.nrows(), nt, |i, j| stacked[(i, j)] / scale[j]);
+    let gram = normed.transpose() * &normed;
+    let eig = gram.symmetric_eigen();
+    let lmax = eig.eigenvalues.max();
+    let mut order: Vec<usize> = (0..nt).collect();
+    order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
+    let tol = 1e-20 * lmax.max(1.0);
+    let rank = (0..nt).filter(|&i| eig.eigenvalues[i] > tol.max(1e-18)).count();
+    let mut out = Vec::new();
+    // Symbolic pairs: columns j, k with Φ[:, j] = c·Φ[:, k] exactly.
+    let mut pairs: HashMap<(usize, usize), f64> = HashMap::new();
+    for j in 0..nt {
+        for k in j + 1..nt {
+            let mut ratio: Option<f64> = None;
+            let mut ok = true;
+            let mut any = false;
+            for i in 0..6 {
+                let (x, y) = (phi[i * nt + j], phi[i * nt + k]);
+                match (arena.is_zero(x), arena.is_zero(y)) {
+                    (true, true) => continue,
+                    (false, false) => {}
+                    _ => {
+                        ok = false;
+                        break;
+                    }
+                }
+                let (cx, ux) = arena.coefficient_of(x);
+                let (cy, uy) = arena.coefficient_of(y);
+                if ux != uy {
+                    ok = false;
+                    break;
+                }
+                let r = cx / cy;
+                any = true;
+                match ratio {
+                    None => ratio = Some(r),
+                    Some(q) if q == r => {}
+                    _ => {
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            if ok && any {
+                pairs.insert((j, k), ratio.unwrap_or(1.0));
+            }
+        }
+    }
+    for &i in &order {
+        let rel = (eig.eigenvalues[i].max(0.0) / lmax).sqrt();
+        if rel > 1e-7 {
+            break;
+        }
+        let v = eig.eigenvectors.column(i);
+        // back to parameter units
+        let mut w: Vec<f64> = (0..nt).map(|j| v[j] / scale[j]).collect();
+        let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let big = (0..nt).max_by(|&x, &y| w[x].abs().total_cmp(&w[y].abs())).unwrap_or(0);
+        let sign = if w[big] < 0.0 { -1.0 } else { 1.0 };
+        for x in &mut w {
+            *x *= sign / norm;
+        }
+        let mut comb: Vec<(String, f64)> = (0..nt)
+            .filter(|&j| w[j].abs() >= 0.05)
+            .map(|j| (model.theta_names[j].clone(), w[j]))
+            .collect();
+        comb.sort_by(|x, y| y.1.abs().total_cmp(&x.1.abs()));
+        let members: Vec<usize> = (0..nt).filter(|&j| w[j].abs() >= 0.05).collect();
+        let symbolic = if members.len() == 2 {
+            pairs.get(&(members[0], members[1])).map(|r| {
+                format!(
+                    "confirmed symbolically: the regressor column of `{}` equals {} times that of `{}` for every state, so only `{} + {}·{}` enters the dynamics",
+                    model.theta_names[members[0]],
+                    r,
+                    model.theta_names[members[1]],
+                    model.theta_names[members[1]],
+                    r,
+                    model.theta_names[members[0]]
+                )
+            })
+        } else {
+            None
+        };
+        out.push(Unidentifiable {
+            combination: comb,
+            relative_singular_value: rel,
+            symbolic,
+        });
+    }
+    (rank, out)
+}
