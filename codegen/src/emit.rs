@@ -351,14 +351,23 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
     }
     for (index, &o) in kernel.outputs.iter().enumerate() {
         for id in arena.reachable(&[o]) {
+            let bad = match arena.node(id) {
+                Node::Const(b) => Some(*b),
+                Node::Add { constant, terms } => std::iter::once(*constant)
+                    .chain(terms.iter().map(|t| t.1))
+                    .find(|b| !f64::from_bits(*b).is_finite()),
+                _ => None,
+            };
+            if let Some(b) = bad
+                && !f64::from_bits(b).is_finite()
+            {
+                return Err(EmitError::NonFinite {
+                    kernel: kernel.name.clone(),
+                    index,
+                    value: f64::from_bits(b),
+                });
+            }
             match arena.node(id) {
-                Node::Const(b) if !f64::from_bits(*b).is_finite() => {
-                    return Err(EmitError::NonFinite {
-                        kernel: kernel.name.clone(),
-                        index,
-                        value: f64::from_bits(*b),
-                    });
-                }
                 Node::Sym(_) if !sym_input.contains_key(&id) => {
                     return Err(EmitError::Unbound {
                         kernel: kernel.name.clone(),
@@ -582,7 +591,7 @@ mod tests {
         let em = emit_kernel(&a, &k).unwrap();
         let src = format_file("test", em.tokens).unwrap();
         assert!(src.contains("let t0 = x.sin();"), "{src}");
-        assert!(src.contains("let t1 = t0 * y;"), "{src}");
+        assert!(src.contains("let t1 = y * t0;"), "{src}");
         // sin, t0*y, t1 + t0, 2*t1, negation
         assert_eq!(em.ops.total(), 5, "{src}");
         assert_eq!(em.nonzeros, 2);

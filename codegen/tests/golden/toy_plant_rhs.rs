@@ -1,0 +1,80 @@
+// golden: toy model, kernel plant_rhs
+
+/// Plant right-hand side `[η̇; v̇] = [J v; M⁻¹(τ − C v − D v − G − τ_c)]`.
+///
+/// Paper: eqs (11)-(12).
+///
+/// Output: 12×1 row-major `[f64; 12]`, 12 structural non-zeros.
+/// Cost: 116 operations (110 arithmetic, 6 libm calls).
+///
+/// Inputs:
+/// - `eta` (6): position and attitude `η = [x y z φ θ ψ]`
+/// - `nu` (6): body velocity `v = [u v w p q r]`
+/// - `tau` (6): control forces and torques `τ`
+/// - `params` (4): parameter vector Θ (true values, or the estimate θ̂)
+#[inline]
+pub fn plant_rhs(
+    eta: &[f64; 6],
+    nu: &[f64; 6],
+    tau: &[f64; 6],
+    params: &[f64; 4],
+) -> [f64; 12] {
+    let phi = eta[3];
+    let theta = eta[4];
+    let psi = eta[5];
+    let u = nu[0];
+    let v = nu[1];
+    let w = nu[2];
+    let p = nu[3];
+    let q = nu[4];
+    let r = nu[5];
+    let tau1 = tau[0];
+    let tau2 = tau[1];
+    let tau3 = tau[2];
+    let tau4 = tau[3];
+    let tau5 = tau[4];
+    let tau6 = tau[5];
+    let m11 = params[0];
+    let inertia_rot = params[1];
+    let d11 = params[2];
+    let neg_wb = params[3];
+    let t0 = theta.cos();
+    let t1 = psi.cos();
+    let t2 = phi.sin();
+    let t3 = theta.sin();
+    let t4 = psi.sin();
+    let t5 = phi.cos();
+    [
+        u * t0 * t1 + v * (t2 * t3 * t1 - t4 * t5) + w * (t2 * t4 + t3 * t5 * t1),
+        u * t4 * t0 + v * (t2 * t3 * t4 + t5 * t1) + w * (t3 * t4 * t5 - t2 * t1),
+        v * t2 * t0 - u * t3 + w * t5 * t0,
+        p + q * t2 * t3 / t0 + r * t3 * t5 / t0,
+        q * t5 - r * t2,
+        q * t2 / t0 + r * t5 / t0,
+        (tau1 - u * d11 * u.abs() + v * r * m11 - w * q * m11 + neg_wb * t3) / m11,
+        (tau2 - u * r * m11 - v * d11 * v.abs() + w * p * m11 - neg_wb * t2 * t0) / m11,
+        (tau3 + u * q * m11 - v * p * m11 - w * d11 * w.abs() - neg_wb * t5 * t0) / m11,
+        (tau4 - p * d11 * (p.abs() + 0.5)) / inertia_rot,
+        (tau5 - q * d11 * (q.abs() + 0.5)) / inertia_rot,
+        (tau6 - r * d11 * (r.abs() + 0.5)) / inertia_rot,
+    ]
+}
+/// Shape `(rows, cols)` of [`plant_rhs`].
+pub const PLANT_RHS_SHAPE: (usize, usize) = (12, 1);
+/// Structural non-zeros `(row, col)` of [`plant_rhs`], row-major.
+pub const PLANT_RHS_NONZEROS: [(usize, usize); 12] = [
+    (0, 0),
+    (1, 0),
+    (2, 0),
+    (3, 0),
+    (4, 0),
+    (5, 0),
+    (6, 0),
+    (7, 0),
+    (8, 0),
+    (9, 0),
+    (10, 0),
+    (11, 0),
+];
+/// Operation count of [`plant_rhs`].
+pub const PLANT_RHS_OPS: usize = 116;

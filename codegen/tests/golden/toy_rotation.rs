@@ -1,0 +1,50 @@
+// golden: toy model, kernel rotation
+
+/// Rotation `R(η₂)` from body to earth frame.
+///
+/// Paper: eq (14), MODEL.md reading.
+///
+/// Output: 3×3 row-major `[f64; 9]`, 9 structural non-zeros.
+/// Cost: 27 operations (21 arithmetic, 6 libm calls).
+///
+/// Inputs:
+/// - `eta2` (3): attitude `η₂ = [φ θ ψ]` (ZYX Euler angles)
+#[inline]
+pub fn rotation(eta2: &[f64; 3]) -> [f64; 9] {
+    let phi = eta2[0];
+    let theta = eta2[1];
+    let psi = eta2[2];
+    let t0 = theta.cos();
+    let t1 = psi.cos();
+    let t2 = phi.sin();
+    let t3 = theta.sin();
+    let t4 = psi.sin();
+    let t5 = phi.cos();
+    [
+        t0 * t1,
+        t2 * t3 * t1 - t4 * t5,
+        t2 * t4 + t3 * t5 * t1,
+        t4 * t0,
+        t2 * t3 * t4 + t5 * t1,
+        t3 * t4 * t5 - t2 * t1,
+        -t3,
+        t2 * t0,
+        t5 * t0,
+    ]
+}
+/// Shape `(rows, cols)` of [`rotation`].
+pub const ROTATION_SHAPE: (usize, usize) = (3, 3);
+/// Structural non-zeros `(row, col)` of [`rotation`], row-major.
+pub const ROTATION_NONZEROS: [(usize, usize); 9] = [
+    (0, 0),
+    (0, 1),
+    (0, 2),
+    (1, 0),
+    (1, 1),
+    (1, 2),
+    (2, 0),
+    (2, 1),
+    (2, 2),
+];
+/// Operation count of [`rotation`].
+pub const ROTATION_OPS: usize = 27;
