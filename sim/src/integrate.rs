@@ -227,6 +227,8 @@ pub struct Workspace<const N: usize, const S: usize> {
     stiff: [[f64; S]; S],
     w: [[f64; S]; S],
     piv: [usize; S],
+    /// Why the last rejected attempt failed, when a kernel refused a stage state.
+    stage_error: Option<SimError>,
 }
 
 impl<const N: usize, const S: usize> Workspace<N, S> {
@@ -246,6 +248,7 @@ impl<const N: usize, const S: usize> Workspace<N, S> {
             stiff: [[0.0; S]; S],
             w: [[0.0; S]; S],
             piv: [0; S],
+            stage_error: None,
         })
     }
 }
@@ -308,7 +311,8 @@ pub fn integrate<const N: usize, const S: usize>(
                     let factor = if err.is_finite() { (0.9 * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9) } else { 0.1 };
                     h = step * factor;
                     if h < 1e-12 * (1.0 + t.abs()) {
-                        return Err(SimError::StepSizeTooSmall { time: t, step: h });
+                        // a kernel refusing the stages (e.g. θ at the singular margin) is the real cause
+                        return Err(ws.stage_error.take().unwrap_or(SimError::StepSizeTooSmall { time: t, step: h }));
                     }
                     continue;
                 }
@@ -338,6 +342,7 @@ pub fn integrate<const N: usize, const S: usize>(
             next_out += 1;
         }
         t = t1;
+        ws.stage_error = None;
         ws.y = ws.y1;
         ws.f0 = ws.f1;
         fresh_jacobian = false;
@@ -408,7 +413,10 @@ fn ros_step<const N: usize, const S: usize>(
             match sys.rhs(t + tab.alpha[stage] * h, &ws.ys, &mut ws.fs) {
                 Ok(()) => {}
                 // A stage outside the valid region (e.g. near θ = ±π/2) is a failed attempt.
-                Err(SimError::Kernel { .. }) => return Ok(f64::INFINITY),
+                Err(e @ SimError::Kernel { .. }) => {
+                    ws.stage_error = Some(e);
+                    return Ok(f64::INFINITY);
+                }
                 Err(e) => return Err(e),
             }
             stats.rhs_evaluations += 1;

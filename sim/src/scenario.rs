@@ -167,7 +167,26 @@ impl Scenario {
                 return Err(err("base", format!("`{b}` is not a built-in scenario")));
             };
             let mut merged: Table = btext.parse().expect("built-in scenarios parse");
+            let user_settle = matches!(table.get("metrics"), Some(Value::Table(m)) if m.contains_key("settle_time"));
+            let user_method = match table.get("integrator") {
+                Some(Value::Table(i)) => i.get("method").cloned(),
+                _ => None,
+            };
+            if let (Some(m), Some(Value::Table(bi))) = (&user_method, merged.get_mut("integrator"))
+                && bi.get("method") != Some(m)
+            {
+                // another method: the base's settings of its own method do not apply
+                bi.clear();
+            }
+            let user_duration = table.get("duration").and_then(number);
             merge(&mut merged, table);
+            if !user_settle
+                && let (Some(d), Some(Value::Table(m))) = (user_duration, merged.get_mut("metrics"))
+                && m.get("settle_time").and_then(number).is_some_and(|st| st >= d)
+            {
+                // the inherited window does not fit the shortened run: use the default
+                m.remove("settle_time");
+            }
             table = merged;
         }
         let mut f = Fields { file, table: &mut table, prefix: String::new() };
