@@ -58,7 +58,7 @@ impl Doc {
         Doc {
             md: format!("# {title}\n\n"),
             html: format!(
-                "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto;line-height:1.45}}table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:4px 8px;vertical-align:top}}th{{background:#eee}}.v-reproduced{{background:#e3f6e3}}.v-not{{background:#fbe3e3}}.v-reading{{background:#fff5d6}}code{{background:#f3f3f3}}</style></head><body>\n<h1>{}</h1>\n",
+                "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"/><title>{}</title><style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto;line-height:1.45}}table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:4px 8px;vertical-align:top}}th{{background:#eee}}.v-reproduced{{background:#e3f6e3}}.v-not{{background:#fbe3e3}}.v-reading{{background:#fff5d6}}code{{background:#f3f3f3}}</style></head><body>\n<h1>{}</h1>\n",
                 esc(title),
                 esc(title)
             ),
