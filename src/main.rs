@@ -11,7 +11,11 @@ mod plot;
 mod reproduce;
 
 #[derive(Parser)]
-#[command(name = "auv", version, about = "Contraction-certified adaptive control of underwater vehicles")]
+#[command(
+    name = "auv",
+    version,
+    about = "Contraction-certified adaptive control of underwater vehicles"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -95,7 +99,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 print!("{}", report.to_text());
             }
-            Ok(if report.all_passed() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+            Ok(if report.all_passed() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
         }
         Command::Simulate { scenario, out } => {
             let s = sim::Scenario::load(&scenario)?;
@@ -152,7 +160,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Reproduce { out, scenario, model, quiet, json } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
+        Command::Reproduce {
+            out,
+            scenario,
+            model,
+            quiet,
+            json,
+        } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
     }
 }
 
@@ -163,13 +177,19 @@ fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
         .collect();
     files.sort();
-    println!("{:<40} {:>9} {:>8} {:>8} {:>6}", "kernel", "shape", "nonzero", "ops", "libm");
+    println!(
+        "{:<40} {:>9} {:>8} {:>8} {:>6}",
+        "kernel", "shape", "nonzero", "ops", "libm"
+    );
     for path in files {
         let model = codegen::Model::from_file(&path)?;
         let rel = path.display().to_string();
         let g = codegen::generate_model_source(&model, &rel)?;
         sim::output::write_atomic(&out.join(format!("{}.rs", g.module)), g.source.as_bytes())?;
-        println!("model {} ({rel}): generated in {:.3} s", g.module, g.wall_seconds);
+        println!(
+            "model {} ({rel}): generated in {:.3} s",
+            g.module, g.wall_seconds
+        );
         for k in &g.kernels {
             println!(
                 "  {:<38} {:>9} {:>8} {:>8} {:>6}",
@@ -197,7 +217,14 @@ fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
         let g = codegen::generate_trajectories_source(&mut trajs, &rels)?;
         sim::output::write_atomic(&out.join("trajectories.rs"), g.source.as_bytes())?;
         for k in &g.kernels {
-            println!("  trajectory {:<27} {:>9} {:>8} {:>8} {:>6}", k.name, format!("{}x{}", k.rows, k.cols), k.nonzeros, k.ops.total(), k.ops.libm);
+            println!(
+                "  trajectory {:<27} {:>9} {:>8} {:>8} {:>6}",
+                k.name,
+                format!("{}x{}", k.rows, k.cols),
+                k.nonzeros,
+                k.ops.total(),
+                k.ops.libm
+            );
         }
     }
     println!("wrote {}", out.display());

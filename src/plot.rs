@@ -34,17 +34,25 @@ pub struct Panel {
 }
 
 /// Colours used for up to six axes.
-pub const COLORS: [&str; 6] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"];
+pub const COLORS: [&str; 6] = [
+    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf",
+];
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }
 
 fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     let span = (hi - lo).max(1e-300);
     let raw = span / n as f64;
     let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag);
+    let step = [1.0, 2.0, 2.5, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
     let start = (lo / step).ceil() * step;
     let mut out = Vec::new();
     let mut t = start;
@@ -122,26 +130,80 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
     let px = |x: f64| ox + ml + (x - xs.0) / (xs.1 - xs.0) * pw;
     let py = |y: f64| oy + mt + ph - (tr(y) - ys.0) / (ys.1 - ys.0) * ph;
     let pyt = |t: f64| oy + mt + ph - (t - ys.0) / (ys.1 - ys.0) * ph;
-    let _ = writeln!(svg, r##"<rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}" fill="#ffffff" stroke="#444444" stroke-width="1"/>"##, ox + ml, oy + mt);
-    let _ = writeln!(svg, r##"<text x="{:.1}" y="{:.1}" font-size="13" font-weight="bold" text-anchor="middle">{}</text>"##, ox + ml + pw / 2.0, oy + 17.0, esc(&p.title));
+    let _ = writeln!(
+        svg,
+        r##"<rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}" fill="#ffffff" stroke="#444444" stroke-width="1"/>"##,
+        ox + ml,
+        oy + mt
+    );
+    let _ = writeln!(
+        svg,
+        r##"<text x="{:.1}" y="{:.1}" font-size="13" font-weight="bold" text-anchor="middle">{}</text>"##,
+        ox + ml + pw / 2.0,
+        oy + 17.0,
+        esc(&p.title)
+    );
     for t in nice_ticks(xs.0, xs.1, 6) {
         let x = px(t);
-        let _ = writeln!(svg, r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="#dddddd"/><text x="{x:.1}" y="{:.1}" font-size="10" text-anchor="middle">{}</text>"##, oy + mt, oy + mt + ph, oy + mt + ph + 13.0, fmt_tick(t));
+        let _ = writeln!(
+            svg,
+            r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="#dddddd"/><text x="{x:.1}" y="{:.1}" font-size="10" text-anchor="middle">{}</text>"##,
+            oy + mt,
+            oy + mt + ph,
+            oy + mt + ph + 13.0,
+            fmt_tick(t)
+        );
     }
     let yticks: Vec<(f64, String)> = if p.log_y {
         let (a, b) = (ys.0.floor() as i32, ys.1.ceil() as i32);
         let every = ((b - a) / 6).max(1);
-        (a..=b).filter(|e| (e - a) % every == 0).map(|e| (e as f64, format!("1e{e}"))).filter(|(t, _)| *t >= ys.0 && *t <= ys.1).collect()
+        (a..=b)
+            .filter(|e| (e - a) % every == 0)
+            .map(|e| (e as f64, format!("1e{e}")))
+            .filter(|(t, _)| *t >= ys.0 && *t <= ys.1)
+            .collect()
     } else {
-        nice_ticks(ys.0, ys.1, 5).into_iter().map(|t| (t, fmt_tick(t))).collect()
+        nice_ticks(ys.0, ys.1, 5)
+            .into_iter()
+            .map(|t| (t, fmt_tick(t)))
+            .collect()
     };
     for (t, label) in yticks {
         let y = pyt(t);
-        let _ = writeln!(svg, r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#dddddd"/><text x="{:.1}" y="{:.1}" font-size="10" text-anchor="end">{}</text>"##, ox + ml, ox + ml + pw, ox + ml - 4.0, y + 3.5, label);
+        let _ = writeln!(
+            svg,
+            r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#dddddd"/><text x="{:.1}" y="{:.1}" font-size="10" text-anchor="end">{}</text>"##,
+            ox + ml,
+            ox + ml + pw,
+            ox + ml - 4.0,
+            y + 3.5,
+            label
+        );
     }
-    let _ = writeln!(svg, r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{}</text>"##, ox + ml + pw / 2.0, oy + h - 8.0, esc(&p.x_label));
-    let _ = writeln!(svg, r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle" transform="rotate(-90 {:.1} {:.1})">{}</text>"##, ox + 14.0, oy + mt + ph / 2.0, ox + 14.0, oy + mt + ph / 2.0, esc(&p.y_label));
-    let _ = writeln!(svg, r#"<clipPath id="c{:.0}_{:.0}"><rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}"/></clipPath>"#, ox, oy, ox + ml, oy + mt);
+    let _ = writeln!(
+        svg,
+        r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{}</text>"##,
+        ox + ml + pw / 2.0,
+        oy + h - 8.0,
+        esc(&p.x_label)
+    );
+    let _ = writeln!(
+        svg,
+        r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle" transform="rotate(-90 {:.1} {:.1})">{}</text>"##,
+        ox + 14.0,
+        oy + mt + ph / 2.0,
+        ox + 14.0,
+        oy + mt + ph / 2.0,
+        esc(&p.y_label)
+    );
+    let _ = writeln!(
+        svg,
+        r#"<clipPath id="c{:.0}_{:.0}"><rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}"/></clipPath>"#,
+        ox,
+        oy,
+        ox + ml,
+        oy + mt
+    );
     for s in &p.series {
         let pts: Vec<(f64, f64)> = s
             .points
@@ -156,10 +218,24 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
         }
         let mut d = String::new();
         for (k, (x, y)) in pts.iter().enumerate() {
-            let _ = write!(d, "{}{:.1},{:.1}", if k == 0 { "M" } else { " L" }, px(*x), py(*y));
+            let _ = write!(
+                d,
+                "{}{:.1},{:.1}",
+                if k == 0 { "M" } else { " L" },
+                px(*x),
+                py(*y)
+            );
         }
-        let dash = if s.dashed { r#" stroke-dasharray="6,4""# } else { "" };
-        let _ = writeln!(svg, r#"<path d="{d}" fill="none" stroke="{}" stroke-width="1.4"{dash} clip-path="url(#c{:.0}_{:.0})"/>"#, s.color, ox, oy);
+        let dash = if s.dashed {
+            r#" stroke-dasharray="6,4""#
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            svg,
+            r#"<path d="{d}" fill="none" stroke="{}" stroke-width="1.4"{dash} clip-path="url(#c{:.0}_{:.0})"/>"#,
+            s.color, ox, oy
+        );
     }
     // legend
     let mut ly = oy + mt + 12.0;
@@ -168,8 +244,20 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
             continue;
         }
         let lx = ox + ml + pw - 118.0;
-        let dash = if s.dashed { r#" stroke-dasharray="6,4""# } else { "" };
-        let _ = writeln!(svg, r##"<line x1="{lx:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{}" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}" font-size="10">{}</text>"##, lx + 18.0, s.color, lx + 22.0, ly + 3.5, esc(&s.name));
+        let dash = if s.dashed {
+            r#" stroke-dasharray="6,4""#
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            svg,
+            r##"<line x1="{lx:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{}" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}" font-size="10">{}</text>"##,
+            lx + 18.0,
+            s.color,
+            lx + 22.0,
+            ly + 3.5,
+            esc(&s.name)
+        );
         ly += 13.0;
     }
 }
@@ -185,7 +273,14 @@ pub fn figure(title: &str, panels: &[Panel], cols: usize, panel_w: f64, panel_h:
     );
     for (k, p) in panels.iter().enumerate() {
         let (r, c) = (k / cols, k % cols);
-        draw_panel(&mut svg, p, c as f64 * panel_w, 30.0 + r as f64 * panel_h, panel_w, panel_h);
+        draw_panel(
+            &mut svg,
+            p,
+            c as f64 * panel_w,
+            30.0 + r as f64 * panel_h,
+            panel_w,
+            panel_h,
+        );
     }
     svg.push_str("</svg>\n");
     svg
@@ -201,7 +296,14 @@ mod tests {
             title: "a < b".into(),
             x_label: "t [s]".into(),
             y_label: "e [m]".into(),
-            series: vec![Series { name: "x".into(), points: (0..100).map(|i| (i as f64, (i as f64 * 0.1).exp())).collect(), color: COLORS[0], dashed: false }],
+            series: vec![Series {
+                name: "x".into(),
+                points: (0..100)
+                    .map(|i| (i as f64, (i as f64 * 0.1).exp()))
+                    .collect(),
+                color: COLORS[0],
+                dashed: false,
+            }],
             log_y: true,
             x_range: None,
             equal_aspect: false,
@@ -219,6 +321,9 @@ mod tests {
 
     #[test]
     fn ticks_are_round_numbers() {
-        assert_eq!(nice_ticks(0.0, 100.0, 5), vec![0.0, 20.0, 40.0, 60.0, 80.0, 100.0]);
+        assert_eq!(
+            nice_ticks(0.0, 100.0, 5),
+            vec![0.0, 20.0, 40.0, 60.0, 80.0, 100.0]
+        );
     }
 }

@@ -46,7 +46,9 @@ pub enum DeriveError {
         rest: String,
     },
     /// The inertia matrix is not diagonal (the generator uses `M⁻¹ = diag(1/mᵢᵢ)`).
-    #[error("{file}: field `dynamics.inertia`: entry ({row}, {col}) is not zero; only diagonal inertia is supported")]
+    #[error(
+        "{file}: field `dynamics.inertia`: entry ({row}, {col}) is not zero; only diagonal inertia is supported"
+    )]
     NonDiagonalInertia {
         /// Model file.
         file: String,
@@ -56,7 +58,9 @@ pub enum DeriveError {
         col: usize,
     },
     /// The declared `T⁻¹` is not the inverse of `T`.
-    #[error("{file}: field `kinematics.euler_rate_inverse`: T * T_inv differs from I by {error:e} at attitude {attitude:?}")]
+    #[error(
+        "{file}: field `kinematics.euler_rate_inverse`: T * T_inv differs from I by {error:e} at attitude {attitude:?}"
+    )]
     BadInverse {
         /// Model file.
         file: String,
@@ -66,7 +70,9 @@ pub enum DeriveError {
         attitude: [f64; 3],
     },
     /// An acceleration coefficient of the regressor depends on the state.
-    #[error("{file}: the plant regressor entry ({row}, {col}) multiplies the acceleration by a state-dependent factor; the filtered regressor needs constant acceleration coefficients")]
+    #[error(
+        "{file}: the plant regressor entry ({row}, {col}) multiplies the acceleration by a state-dependent factor; the filtered regressor needs constant acceleration coefficients"
+    )]
     StateDependentAcceleration {
         /// Model file.
         file: String,
@@ -193,8 +199,16 @@ impl Builder<'_> {
             .collect()
     }
 
-    fn named(&mut self, prefix: &str, names: &[String], suffix: &str) -> Result<Vec<NodeId>, DeriveError> {
-        let full: Vec<String> = names.iter().map(|n| format!("{prefix}{n}{suffix}")).collect();
+    fn named(
+        &mut self,
+        prefix: &str,
+        names: &[String],
+        suffix: &str,
+    ) -> Result<Vec<NodeId>, DeriveError> {
+        let full: Vec<String> = names
+            .iter()
+            .map(|n| format!("{prefix}{n}{suffix}"))
+            .collect();
         self.syms(&full)
     }
 
@@ -206,7 +220,10 @@ impl Builder<'_> {
                 let cols: Vec<usize> = (0..n)
                     .filter(|&j| !self.a.is_zero(m[i * n + j]) && !self.a.is_zero(v[j]))
                     .collect();
-                let prods: Vec<NodeId> = cols.into_iter().map(|j| self.a.mul(m[i * n + j], v[j])).collect();
+                let prods: Vec<NodeId> = cols
+                    .into_iter()
+                    .map(|j| self.a.mul(m[i * n + j], v[j]))
+                    .collect();
                 self.a.sum(&prods)
             })
             .collect()
@@ -242,7 +259,9 @@ impl Builder<'_> {
         let mut out = Vec::with_capacity(n * n);
         for i in 0..n {
             for j in 0..n {
-                let e = self.a.linear_combination(&[(m[i * n + j], 0.5), (m[j * n + i], 0.5)], 0.0);
+                let e = self
+                    .a
+                    .linear_combination(&[(m[i * n + j], 0.5), (m[j * n + i], 0.5)], 0.0);
                 out.push(e);
             }
         }
@@ -258,7 +277,15 @@ fn input(name: &str, doc: &str, symbols: &[NodeId]) -> KernelInput {
     }
 }
 
-fn kernel(name: &str, summary: &str, equation: &str, inputs: Vec<KernelInput>, rows: usize, cols: usize, outputs: Vec<NodeId>) -> Kernel {
+fn kernel(
+    name: &str,
+    summary: &str,
+    equation: &str,
+    inputs: Vec<KernelInput>,
+    rows: usize,
+    cols: usize,
+    outputs: Vec<NodeId>,
+) -> Kernel {
     debug_assert_eq!(rows * cols, outputs.len(), "{name}");
     Kernel {
         name: name.to_string(),
@@ -296,7 +323,7 @@ fn check_inverse(m: &Model) -> Result<(), DeriveError> {
                 let err = (0..9)
                     .map(|k| (v[k] - if k % 4 == 0 { 1.0 } else { 0.0 }).abs())
                     .fold(0.0, f64::max);
-                if !(err <= 1e-12) {
+                if err.is_nan() || err > 1e-12 {
                     return Err(DeriveError::BadInverse {
                         file: m.file.clone(),
                         error: err,
@@ -323,7 +350,10 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             }
         }
     }
-    let mut b = Builder { a: m.arena.clone(), m };
+    let mut b = Builder {
+        a: m.arena.clone(),
+        m,
+    };
     let pos_names: Vec<String> = m.position.iter().map(|&s| b.a.describe(s)).collect();
     let vel_names: Vec<String> = m.velocity.iter().map(|&s| b.a.describe(s)).collect();
     let nt = m.theta.len();
@@ -339,7 +369,12 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
     let eta_d = b.named("", &pos_names, "_d")?;
     let deta_d = b.named("", &pos_names, "_d_dot")?;
     let ddeta_d = b.named("", &pos_names, "_d_ddot")?;
-    let traj: Vec<NodeId> = eta_d.iter().chain(&deta_d).chain(&ddeta_d).copied().collect();
+    let traj: Vec<NodeId> = eta_d
+        .iter()
+        .chain(&deta_d)
+        .chain(&ddeta_d)
+        .copied()
+        .collect();
     let kp = b.named("kp_", &pos_names, "")?;
     let kd = b.named("kd_", &vel_names, "")?;
     let xvec = b.syms(&(0..6).map(|i| format!("x_{i}")).collect::<Vec<_>>())?;
@@ -353,7 +388,8 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
     // J̇(η₂, η̇₂)·x: directional derivative of J(η₂)x along η̇₂ = T(η₂) v₂.
     let jx = b.matvec(&jac, &xvec);
     let eta2_dot = b.matvec(&m.euler_rate, &nu[3..6]);
-    let seeds: HashMap<NodeId, NodeId> = eta2.iter().copied().zip(eta2_dot.iter().copied()).collect();
+    let seeds: HashMap<NodeId, NodeId> =
+        eta2.iter().copied().zip(eta2_dot.iter().copied()).collect();
     let jdot_x = b.a.derivative(&jx, &seeds);
     let jdot_times = |b: &mut Builder, v: &[NodeId]| -> Vec<NodeId> {
         let map: HashMap<NodeId, NodeId> = xvec.iter().copied().zip(v.iter().copied()).collect();
@@ -375,36 +411,45 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
 
     // Plant right-hand side, eqs (11)-(12).
     let eta_dot = b.matvec(&jac, &nu);
-    let force = b.add_vec(&[(&tau, 1.0), (&c_nu, -1.0), (&d_nu, -1.0), (&g, -1.0), (&tc, -1.0)]);
+    let force = b.add_vec(&[
+        (&tau, 1.0),
+        (&c_nu, -1.0),
+        (&d_nu, -1.0),
+        (&g, -1.0),
+        (&tc, -1.0),
+    ]);
     let nu_dot = b.matvec(&m_inv, &force);
     let plant_rhs: Vec<NodeId> = eta_dot.iter().chain(&nu_dot).copied().collect();
 
     // Regressors, eqs (22)-(25) and (37): ∂/∂Θ with the linearity check.
-    let regressor = |b: &mut Builder, vel: &[NodeId], acc: &[NodeId]| -> Result<Vec<NodeId>, DeriveError> {
-        let ma = b.matvec(&m.inertia, acc);
-        let cv = b.matvec(&m.coriolis, vel);
-        let dv = b.matvec(&m.damping, vel);
-        let rows = b.add_vec(&[(&ma, 1.0), (&cv, 1.0), (&dv, 1.0), (&g, 1.0), (&tc, 1.0)]);
-        let mut phi = Vec::with_capacity(6 * nt);
-        for (r, &row) in rows.iter().enumerate() {
-            let (coeffs, rest) = b.a.linear_coefficients(row, &theta).map_err(|e| DeriveError::NonLinear {
-                file: m.file.clone(),
-                parameter: m.theta_names[e.symbol_index].clone(),
-                row: r,
-                coefficient: e.coefficient.clone(),
-                culprits: e.culprits.join(", "),
-            })?;
-            if !b.a.is_zero(rest) {
-                return Err(DeriveError::NotParameterized {
-                    file: m.file.clone(),
-                    row: r,
-                    rest: b.a.describe(rest),
-                });
+    let regressor =
+        |b: &mut Builder, vel: &[NodeId], acc: &[NodeId]| -> Result<Vec<NodeId>, DeriveError> {
+            let ma = b.matvec(&m.inertia, acc);
+            let cv = b.matvec(&m.coriolis, vel);
+            let dv = b.matvec(&m.damping, vel);
+            let rows = b.add_vec(&[(&ma, 1.0), (&cv, 1.0), (&dv, 1.0), (&g, 1.0), (&tc, 1.0)]);
+            let mut phi = Vec::with_capacity(6 * nt);
+            for (r, &row) in rows.iter().enumerate() {
+                let (coeffs, rest) =
+                    b.a.linear_coefficients(row, &theta)
+                        .map_err(|e| DeriveError::NonLinear {
+                            file: m.file.clone(),
+                            parameter: m.theta_names[e.symbol_index].clone(),
+                            row: r,
+                            coefficient: e.coefficient.clone(),
+                            culprits: e.culprits.join(", "),
+                        })?;
+                if !b.a.is_zero(rest) {
+                    return Err(DeriveError::NotParameterized {
+                        file: m.file.clone(),
+                        row: r,
+                        rest: b.a.describe(rest),
+                    });
+                }
+                phi.extend(coeffs);
             }
-            phi.extend(coeffs);
-        }
-        Ok(phi)
-    };
+            Ok(phi)
+        };
     let phi_plant = regressor(&mut b, &nu, &accel)?;
     let phi_ctrl = regressor(&mut b, &nu_r, &a_r)?;
 
@@ -412,14 +457,13 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
     let mut signals: Vec<NodeId> = Vec::new();
     let mut filtered = Vec::with_capacity(6 * nt);
     for (k, &entry) in phi_plant.iter().enumerate() {
-        let (acc_c, rest) = b
-            .a
-            .linear_coefficients(entry, &accel)
-            .map_err(|_| DeriveError::StateDependentAcceleration {
+        let (acc_c, rest) = b.a.linear_coefficients(entry, &accel).map_err(|_| {
+            DeriveError::StateDependentAcceleration {
                 file: m.file.clone(),
                 row: k / nt,
                 col: k % nt,
-            })?;
+            }
+        })?;
         let mut acceleration = [0.0; 6];
         for (i, &c) in acc_c.iter().enumerate() {
             match b.a.as_const(c) {
@@ -446,7 +490,10 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             };
             Some((idx, c))
         };
-        filtered.push(FilteredEntry { acceleration, signal });
+        filtered.push(FilteredEntry {
+            acceleration,
+            signal,
+        });
     }
     let ns = signals.len();
     let layout = AdaptiveLayout::new(nt, ns);
@@ -524,9 +571,19 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
         .map(|k| z[AdaptiveLayout::packed(nt, k / nt, k % nt)])
         .collect();
 
-    let hat_map: HashMap<NodeId, NodeId> = theta.iter().copied().zip(theta_hat.iter().copied()).collect();
+    let hat_map: HashMap<NodeId, NodeId> = theta
+        .iter()
+        .copied()
+        .zip(theta_hat.iter().copied())
+        .collect();
     let tau_a = b.a.substitute(&tau_adaptive, &hat_map);
-    let force_a = b.add_vec(&[(&tau_a, 1.0), (&c_nu, -1.0), (&d_nu, -1.0), (&g, -1.0), (&tc, -1.0)]);
+    let force_a = b.add_vec(&[
+        (&tau_a, 1.0),
+        (&c_nu, -1.0),
+        (&d_nu, -1.0),
+        (&g, -1.0),
+        (&tc, -1.0),
+    ]);
     let nu_dot_a = b.matvec(&m_inv, &force_a);
     let phi_t = transpose(&phi_ctrl_cl, 6, nt);
     let phi_t_s = b.matvec(&phi_t, &s);
@@ -544,24 +601,25 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
     let w_dot = lf(&mut b, &nu, &w_f);
     let sig_dot = lf(&mut b, &signals, &sig);
     let acc_f = lf(&mut b, &nu, &w_f);
-    let assemble = |b: &mut Builder, sig_state: &[NodeId], acc_filtered: &[NodeId]| -> Vec<NodeId> {
-        filtered
-            .iter()
-            .map(|e| {
-                let mut terms: Vec<(NodeId, f64)> = e
-                    .acceleration
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, c)| **c != 0.0)
-                    .map(|(k, &c)| (acc_filtered[k], c))
-                    .collect();
-                if let Some((idx, c)) = e.signal {
-                    terms.push((sig_state[idx], c));
-                }
-                b.a.linear_combination(&terms, 0.0)
-            })
-            .collect()
-    };
+    let assemble =
+        |b: &mut Builder, sig_state: &[NodeId], acc_filtered: &[NodeId]| -> Vec<NodeId> {
+            filtered
+                .iter()
+                .map(|e| {
+                    let mut terms: Vec<(NodeId, f64)> = e
+                        .acceleration
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| **c != 0.0)
+                        .map(|(k, &c)| (acc_filtered[k], c))
+                        .collect();
+                    if let Some((idx, c)) = e.signal {
+                        terms.push((sig_state[idx], c));
+                    }
+                    b.a.linear_combination(&terms, 0.0)
+                })
+                .collect()
+        };
     let phi_f = assemble(&mut b, &sig, &acc_f);
     let mut z_dot = Vec::with_capacity(z.len());
     for i in 0..nt {
@@ -569,7 +627,10 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             let rows: Vec<usize> = (0..6)
                 .filter(|&r| !b.a.is_zero(phi_f[r * nt + i]) && !b.a.is_zero(phi_f[r * nt + j]))
                 .collect();
-            let prods: Vec<NodeId> = rows.into_iter().map(|r| b.a.mul(phi_f[r * nt + i], phi_f[r * nt + j])).collect();
+            let prods: Vec<NodeId> = rows
+                .into_iter()
+                .map(|r| b.a.mul(phi_f[r * nt + i], phi_f[r * nt + j]))
+                .collect();
             let sum = b.a.sum(&prods);
             let d = b.a.sub(sum, z[AdaptiveLayout::packed(nt, i, j)]);
             z_dot.push(b.a.mul(inv_eps, d));
@@ -607,7 +668,8 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
         .collect();
     debug_assert_eq!(adaptive_rhs.len(), layout.len);
     let n_stiff = 12 + nt;
-    let stiff_jac = b.a.jacobian(&adaptive_rhs[..n_stiff], &adaptive_state[..n_stiff]);
+    let stiff_jac =
+        b.a.jacobian(&adaptive_rhs[..n_stiff], &adaptive_state[..n_stiff]);
 
     // Virtual systems (32)/(46), metric-weighted, differentiated with respect to ξ.
     let xi_eta = b.named("xi_", &pos_names, "")?;
@@ -658,20 +720,72 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
     let i_eta = || input("eta", "position and attitude `η = [x y z φ θ ψ]`", &eta);
     let i_eta2 = || input("eta2", "attitude `η₂ = [φ θ ψ]` (ZYX Euler angles)", &eta2);
     let i_nu = || input("nu", "body velocity `v = [u v w p q r]`", &nu);
-    let i_theta = || input("params", "parameter vector Θ (true values, or the estimate θ̂)", &theta);
+    let i_theta = || {
+        input(
+            "params",
+            "parameter vector Θ (true values, or the estimate θ̂)",
+            &theta,
+        )
+    };
     let i_traj = || input("traj", "desired trajectory `[η_d, η̇_d, η̈_d]`", &traj);
     let i_kp = || input("kp", "diagonal of the position gain `K_p`", &kp);
     let i_kd = || input("kd", "diagonal of the velocity gain `K_D`", &kd);
     let i_kt = || input("k_theta", "diagonal of `K_θ`", &k_theta);
-    let i_z = || input("z", "memory `Z`, packed upper triangle (row-major, i ≤ j)", &z);
+    let i_z = || {
+        input(
+            "z",
+            "memory `Z`, packed upper triangle (row-major, i ≤ j)",
+            &z,
+        )
+    };
     let i_nu_r = || input("nu_r", "reference velocity `v_r`", &nu_r);
     let i_a_r = || input("a_r", "reference acceleration `v̇_r`", &a_r);
     let mut kernels = vec![
-        kernel("rotation", "Rotation `R(η₂)` from body to earth frame.", "eq (14), MODEL.md reading", vec![i_eta2()], 3, 3, rot.clone()),
-        kernel("euler_rate", "Euler-angle rate matrix `T(η₂)`.", "eq (15)", vec![i_eta2()], 3, 3, m.euler_rate.clone()),
-        kernel("euler_rate_inverse", "Closed-form `T⁻¹(η₂)`.", "eq (15), inverted", vec![i_eta2()], 3, 3, m.euler_rate_inverse.clone()),
-        kernel("kinematic_jacobian", "Kinematic transformation `J(η₂) = blockdiag(R, T)`.", "eq (13)", vec![i_eta2()], 6, 6, jac.clone()),
-        kernel("kinematic_jacobian_inverse", "`J⁻¹(η₂) = blockdiag(Rᵀ, T⁻¹)`.", "eq (13), inverted by structure", vec![i_eta2()], 6, 6, jac_inv.clone()),
+        kernel(
+            "rotation",
+            "Rotation `R(η₂)` from body to earth frame.",
+            "eq (14), MODEL.md reading",
+            vec![i_eta2()],
+            3,
+            3,
+            rot.clone(),
+        ),
+        kernel(
+            "euler_rate",
+            "Euler-angle rate matrix `T(η₂)`.",
+            "eq (15)",
+            vec![i_eta2()],
+            3,
+            3,
+            m.euler_rate.clone(),
+        ),
+        kernel(
+            "euler_rate_inverse",
+            "Closed-form `T⁻¹(η₂)`.",
+            "eq (15), inverted",
+            vec![i_eta2()],
+            3,
+            3,
+            m.euler_rate_inverse.clone(),
+        ),
+        kernel(
+            "kinematic_jacobian",
+            "Kinematic transformation `J(η₂) = blockdiag(R, T)`.",
+            "eq (13)",
+            vec![i_eta2()],
+            6,
+            6,
+            jac.clone(),
+        ),
+        kernel(
+            "kinematic_jacobian_inverse",
+            "`J⁻¹(η₂) = blockdiag(Rᵀ, T⁻¹)`.",
+            "eq (13), inverted by structure",
+            vec![i_eta2()],
+            6,
+            6,
+            jac_inv.clone(),
+        ),
         kernel(
             "kinematic_jacobian_dot_times",
             "`J̇(η₂, η̇₂)·x` with `η̇₂ = T(η₂) v₂`, one directional derivative.",
@@ -681,17 +795,70 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             1,
             jdot_x.clone(),
         ),
-        kernel("inertia", "Inertia matrix `M` including added mass.", "eq (16)", vec![i_theta()], 6, 6, m.inertia.clone()),
-        kernel("inertia_inverse", "`M⁻¹` (diagonal reciprocals).", "eq (16)", vec![i_theta()], 6, 6, m_inv.clone()),
-        kernel("coriolis", "Coriolis and centripetal matrix `C(v)`.", "eq (17)", vec![i_nu(), i_theta()], 6, 6, m.coriolis.clone()),
-        kernel("damping", "Hydrodynamic damping `D(v)`.", "eq (18)", vec![i_nu(), i_theta()], 6, 6, m.damping.clone()),
-        kernel("restoring", "Restoring forces `G(η₂)`.", "eq (19)", vec![i_eta2(), i_theta()], 6, 1, g.clone()),
-        kernel("disturbance", "Current disturbance `τ_c(η₂) = Φ_c(η₂) Θ_c`.", "eqs (20)-(21)", vec![i_eta2(), i_theta()], 6, 1, tc.clone()),
+        kernel(
+            "inertia",
+            "Inertia matrix `M` including added mass.",
+            "eq (16)",
+            vec![i_theta()],
+            6,
+            6,
+            m.inertia.clone(),
+        ),
+        kernel(
+            "inertia_inverse",
+            "`M⁻¹` (diagonal reciprocals).",
+            "eq (16)",
+            vec![i_theta()],
+            6,
+            6,
+            m_inv.clone(),
+        ),
+        kernel(
+            "coriolis",
+            "Coriolis and centripetal matrix `C(v)`.",
+            "eq (17)",
+            vec![i_nu(), i_theta()],
+            6,
+            6,
+            m.coriolis.clone(),
+        ),
+        kernel(
+            "damping",
+            "Hydrodynamic damping `D(v)`.",
+            "eq (18)",
+            vec![i_nu(), i_theta()],
+            6,
+            6,
+            m.damping.clone(),
+        ),
+        kernel(
+            "restoring",
+            "Restoring forces `G(η₂)`.",
+            "eq (19)",
+            vec![i_eta2(), i_theta()],
+            6,
+            1,
+            g.clone(),
+        ),
+        kernel(
+            "disturbance",
+            "Current disturbance `τ_c(η₂) = Φ_c(η₂) Θ_c`.",
+            "eqs (20)-(21)",
+            vec![i_eta2(), i_theta()],
+            6,
+            1,
+            tc.clone(),
+        ),
         kernel(
             "plant_rhs",
             "Plant right-hand side `[η̇; v̇] = [J v; M⁻¹(τ − C v − D v − G − τ_c)]`.",
             "eqs (11)-(12)",
-            vec![i_eta(), i_nu(), input("tau", "control forces and torques `τ`", &tau), i_theta()],
+            vec![
+                i_eta(),
+                i_nu(),
+                input("tau", "control forces and torques `τ`", &tau),
+                i_theta(),
+            ],
             12,
             1,
             plant_rhs,
@@ -700,7 +867,11 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             "plant_regressor",
             "Plant regressor `Φ(η₂, v, a)` with `Φ Θ = M a + C(v) v + D(v) v + G + τ_c`.",
             "eqs (22)-(25)",
-            vec![i_eta2(), i_nu(), input("accel", "acceleration `a` (`v̇`)", &accel)],
+            vec![
+                i_eta2(),
+                i_nu(),
+                input("accel", "acceleration `a` (`v̇`)", &accel),
+            ],
             6,
             nt,
             phi_plant.clone(),
@@ -728,7 +899,11 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             "Filtered regressor `Φ_f` assembled from the signal filters and the velocity filter (`f(s)[v̇] = λ_f (v − w)`).",
             "eq (27)",
             vec![
-                input("signals", "filtered signals (states of the signal filters)", &sig),
+                input(
+                    "signals",
+                    "filtered signals (states of the signal filters)",
+                    &sig,
+                ),
                 i_nu(),
                 input("w", "velocity filter state `w`", &w_f),
                 input("lambda_f", "filter gain `λ_f`", &[lambda_f]),
@@ -737,7 +912,15 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             nt,
             phi_f.clone(),
         ),
-        kernel("reference_velocity", "Reference velocity `v_r = J⁻¹(η̇_d − K_p e)`.", "eq (29), MODEL.md reading", vec![i_eta(), i_traj(), i_kp()], 6, 1, v_r.clone()),
+        kernel(
+            "reference_velocity",
+            "Reference velocity `v_r = J⁻¹(η̇_d − K_p e)`.",
+            "eq (29), MODEL.md reading",
+            vec![i_eta(), i_traj(), i_kp()],
+            6,
+            1,
+            v_r.clone(),
+        ),
         kernel(
             "reference_acceleration",
             "Reference acceleration `v̇_r = J⁻¹(η̈_r − J̇ v_r)`, `η̈_r = η̈_d − K_p(J v − η̇_d)`.",
@@ -769,7 +952,13 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             "ideal_closed_loop_rhs",
             "Right-hand side of the ideal closed loop, state `[η; v]`.",
             "eqs (11)-(12) with (28)-(30)",
-            vec![input("state", "`[η; v]`", &ideal_state), i_traj(), i_kp(), i_kd(), i_theta()],
+            vec![
+                input("state", "`[η; v]`", &ideal_state),
+                i_traj(),
+                i_kp(),
+                i_kd(),
+                i_theta(),
+            ],
             12,
             1,
             ideal_rhs,
@@ -778,7 +967,13 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             "ideal_closed_loop_jacobian",
             "Jacobian of the ideal closed loop with respect to `[η; v]`.",
             "eqs (11)-(12) with (28)-(30), differentiated",
-            vec![input("state", "`[η; v]`", &ideal_state), i_traj(), i_kp(), i_kd(), i_theta()],
+            vec![
+                input("state", "`[η; v]`", &ideal_state),
+                i_traj(),
+                i_kp(),
+                i_kd(),
+                i_theta(),
+            ],
             12,
             12,
             ideal_jac,
@@ -788,7 +983,11 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             "Right-hand side of the adaptive closed loop: plant, controller, adaptive law with `β = Z θ̂ − q`, filters and memory.",
             "eqs (11)-(12), (38)-(41), MODEL.md exact form",
             vec![
-                input("state", "adaptive state (see `adaptive_layout`)", &adaptive_state),
+                input(
+                    "state",
+                    "adaptive state (see `adaptive_layout`)",
+                    &adaptive_state,
+                ),
                 i_traj(),
                 i_kp(),
                 i_kd(),
@@ -806,7 +1005,11 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             "Jacobian of the stiff part `[η̇; v̇; θ̂']` of the adaptive closed loop with respect to `[η; v; θ̂]`.",
             "eqs (11)-(12), (38)-(39), differentiated",
             vec![
-                input("state", "adaptive state (see `adaptive_layout`)", &adaptive_state),
+                input(
+                    "state",
+                    "adaptive state (see `adaptive_layout`)",
+                    &adaptive_state,
+                ),
                 i_traj(),
                 i_kp(),
                 i_kd(),
@@ -840,7 +1043,17 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             "virtual_jacobian_adaptive",
             "Generalized Jacobian `J2` of the adaptive virtual system (metric `M2 = diag(I, M, Γ⁻¹)`), ξ = [ξ_η; ξ_v; ξ_θ].",
             "eqs (46)-(48)",
-            vec![i_eta2(), i_nu(), i_nu_r(), i_a_r(), i_kp(), i_kd(), i_kt(), i_z(), i_theta()],
+            vec![
+                i_eta2(),
+                i_nu(),
+                i_nu_r(),
+                i_a_r(),
+                i_kp(),
+                i_kd(),
+                i_kt(),
+                i_z(),
+                i_theta(),
+            ],
             n2,
             n2,
             j2,
@@ -870,7 +1083,10 @@ pub fn derive_trajectory(t: &mut Trajectory) -> Kernel {
     let outputs = t.with_derivatives();
     kernel(
         &t.name,
-        &format!("Desired trajectory `{}`: `[η_d, η̇_d, η̈_d](t)`. {}", t.name, t.description),
+        &format!(
+            "Desired trajectory `{}`: `[η_d, η̇_d, η̈_d](t)`. {}",
+            t.name, t.description
+        ),
         "eq (52) and its time derivatives, differentiated symbolically",
         vec![input("t", "time [s]", &[t.time])],
         18,

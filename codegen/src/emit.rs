@@ -121,17 +121,24 @@ pub enum EmitError {
 }
 
 const KEYWORDS: &[&str] = &[
-    "as", "async", "await", "break", "const", "continue", "crate", "dyn", "else", "enum", "extern", "false", "fn",
-    "for", "if", "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub", "ref", "return", "self", "Self",
-    "static", "struct", "super", "trait", "true", "type", "unsafe", "use", "where", "while", "abstract", "become",
-    "box", "do", "final", "macro", "override", "priv", "typeof", "unsized", "virtual", "yield", "try", "gen", "sign",
-    "f64",
+    "as", "async", "await", "break", "const", "continue", "crate", "dyn", "else", "enum", "extern",
+    "false", "fn", "for", "if", "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub",
+    "ref", "return", "self", "Self", "static", "struct", "super", "trait", "true", "type",
+    "unsafe", "use", "where", "while", "abstract", "become", "box", "do", "final", "macro",
+    "override", "priv", "typeof", "unsized", "virtual", "yield", "try", "gen", "sign", "f64",
 ];
 
 fn local_name(symbol: &str, input: &str, index: usize, taken: &[String]) -> String {
-    let valid = symbol.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
-        && symbol.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
-    let temp_like = symbol.len() > 1 && symbol.starts_with('t') && symbol[1..].chars().all(|c| c.is_ascii_digit());
+    let valid = symbol
+        .chars()
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && symbol
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_');
+    let temp_like = symbol.len() > 1
+        && symbol.starts_with('t')
+        && symbol[1..].chars().all(|c| c.is_ascii_digit());
     let mut name = if valid && !temp_like && !KEYWORDS.contains(&symbol) {
         symbol.to_string()
     } else {
@@ -167,7 +174,10 @@ impl Emitter<'_> {
         match self.arena.node(id) {
             Node::Const(_) | Node::Sym(_) => vec![],
             Node::Add { terms, .. } => terms.iter().map(|t| (t.0, 1)).collect(),
-            Node::Mul(fs) => fs.iter().map(|&(f, e)| (f, if e.abs() == 2 { 2 } else { 1 })).collect(),
+            Node::Mul(fs) => fs
+                .iter()
+                .map(|&(f, e)| (f, if e.abs() == 2 { 2 } else { 1 }))
+                .collect(),
             Node::Func(_, a) => vec![(*a, 1)],
             Node::Atan2(y, x) => vec![(*y, 1), (*x, 1)],
         }
@@ -275,7 +285,11 @@ impl Emitter<'_> {
                 };
                 for (neg, t) in pieces {
                     self.ops.arithmetic += 1;
-                    acc = if neg { quote!(#acc - #t) } else { quote!(#acc + #t) };
+                    acc = if neg {
+                        quote!(#acc - #t)
+                    } else {
+                        quote!(#acc + #t)
+                    };
                     prec = 1;
                 }
                 if prec == 3 {
@@ -422,7 +436,9 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
             if !visited.contains_key(&s) {
                 continue;
             }
-            let Node::Sym(si) = arena.node(s) else { continue };
+            let Node::Sym(si) = arena.node(s) else {
+                continue;
+            };
             let name = local_name(arena.symbol_name(*si), &input.name, i, &taken);
             taken.push(name.clone());
             let ident = Ident::new(&name, Span::call_site());
@@ -494,7 +510,11 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
     let doc_attrs: Vec<TokenStream> = doc
         .iter()
         .map(|d| {
-            let s = if d.is_empty() { String::new() } else { format!(" {d}") };
+            let s = if d.is_empty() {
+                String::new()
+            } else {
+                format!(" {d}")
+            };
             quote!(#[doc = #s])
         })
         .collect();
@@ -511,7 +531,10 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
         .collect();
     let ops_l = Literal::usize_unsuffixed(ops.total());
     let shape_doc = format!(" Shape `(rows, cols)` of [`{}`].", kernel.name);
-    let nz_doc = format!(" Structural non-zeros `(row, col)` of [`{}`], row-major.", kernel.name);
+    let nz_doc = format!(
+        " Structural non-zeros `(row, col)` of [`{}`], row-major.",
+        kernel.name
+    );
     let ops_doc = format!(" Operation count of [`{}`].", kernel.name);
     let tokens = quote! {
         #(#doc_attrs)*
@@ -539,7 +562,8 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
 
 /// Format a token stream as a Rust source file with a leading comment.
 pub fn format_file(header: &str, items: TokenStream) -> Result<String, String> {
-    let file: syn::File = syn::parse2(items).map_err(|e| format!("generated tokens do not parse: {e}"))?;
+    let file: syn::File =
+        syn::parse2(items).map_err(|e| format!("generated tokens do not parse: {e}"))?;
     let mut out = String::new();
     for line in header.lines() {
         out.push_str("// ");
@@ -616,15 +640,31 @@ mod tests {
             cols: 1,
             outputs: vec![e],
         };
-        assert!(matches!(emit_kernel(&a, &k), Err(EmitError::NonFinite { .. })));
+        assert!(matches!(
+            emit_kernel(&a, &k),
+            Err(EmitError::NonFinite { .. })
+        ));
         let y = a.symbol("y");
-        let k2 = Kernel { outputs: vec![y], ..k };
-        assert!(matches!(emit_kernel(&a, &k2), Err(EmitError::Unbound { .. })));
+        let k2 = Kernel {
+            outputs: vec![y],
+            ..k
+        };
+        assert!(matches!(
+            emit_kernel(&a, &k2),
+            Err(EmitError::Unbound { .. })
+        ));
     }
 
     #[test]
     fn literals_round_trip() {
-        for v in [0.1, 31.51, 1e-300, 1.7976931348623157e308, 2.0f64.powi(-1074), 18.8188] {
+        for v in [
+            0.1,
+            31.51,
+            1e-300,
+            1.7976931348623157e308,
+            2.0f64.powi(-1074),
+            18.8188,
+        ] {
             let t = literal(v).to_string();
             assert_eq!(t.parse::<f64>().unwrap().to_bits(), v.to_bits(), "{t}");
         }

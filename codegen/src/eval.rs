@@ -45,9 +45,7 @@ impl Tape {
                 Node::Sym(i) => match inputs.iter().position(|&s| s == id) {
                     Some(k) => Op::Input(k),
                     None => {
-                        return Err(TapeError::UnboundSymbol(
-                            arena.symbol_name(*i).to_string(),
-                        ));
+                        return Err(TapeError::UnboundSymbol(arena.symbol_name(*i).to_string()));
                     }
                 },
                 Node::Add { constant, terms } => Op::Add {
@@ -90,9 +88,9 @@ impl Tape {
             let v = match op {
                 Op::Const(c) => *c,
                 Op::Input(k) => inputs[*k],
-                Op::Add { constant, terms } => {
-                    terms.iter().fold(*constant, |acc, &(t, c)| acc + c * scratch[t])
-                }
+                Op::Add { constant, terms } => terms
+                    .iter()
+                    .fold(*constant, |acc, &(t, c)| acc + c * scratch[t]),
                 Op::Mul(fs) => fs.iter().fold(1.0, |acc, &(f, e)| {
                     let x = scratch[f];
                     acc * if e == 1 { x } else { x.powi(e) }

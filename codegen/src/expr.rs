@@ -106,7 +106,11 @@ pub enum Node {
 }
 
 fn bits(x: f64) -> u64 {
-    if x == 0.0 { 0.0f64.to_bits() } else { x.to_bits() }
+    if x == 0.0 {
+        0.0f64.to_bits()
+    } else {
+        x.to_bits()
+    }
 }
 
 fn float(b: u64) -> f64 {
@@ -224,7 +228,9 @@ impl Arena {
     pub fn coefficient_of(&self, id: NodeId) -> (f64, Option<NodeId>) {
         match self.node(id) {
             Node::Const(b) => (float(*b), None),
-            Node::Add { constant, terms } if *constant == bits(0.0) && terms.len() == 1 => (float(terms[0].1), Some(terms[0].0)),
+            Node::Add { constant, terms } if *constant == bits(0.0) && terms.len() == 1 => {
+                (float(terms[0].1), Some(terms[0].0))
+            }
             _ => (1.0, Some(id)),
         }
     }
@@ -280,7 +286,10 @@ impl Arena {
             }
             match self.node(id) {
                 Node::Const(b) => constant += c * float(*b),
-                Node::Add { constant: k, terms: ts } => {
+                Node::Add {
+                    constant: k,
+                    terms: ts,
+                } => {
                     constant += c * float(*k);
                     for &(t, tc) in ts {
                         terms.push((t, c * float(tc)));
@@ -758,7 +767,11 @@ impl Arena {
                 parts.join("*")
             }
             Node::Func(f, a) => format!("{}({})", f.name(), self.describe_bare(*a)),
-            Node::Atan2(y, x) => format!("atan2({}, {})", self.describe_bare(*y), self.describe_bare(*x)),
+            Node::Atan2(y, x) => format!(
+                "atan2({}, {})",
+                self.describe_bare(*y),
+                self.describe_bare(*x)
+            ),
         }
     }
 

@@ -71,7 +71,10 @@ fn usize_lit(n: usize) -> Literal {
 
 /// Generate the kernel module for a model. `display_path` is the path written into the
 /// header (relative, so the bytes do not depend on the machine).
-pub fn generate_model_source(model: &Model, display_path: &str) -> Result<GeneratedSource, GenerateError> {
+pub fn generate_model_source(
+    model: &Model,
+    display_path: &str,
+) -> Result<GeneratedSource, GenerateError> {
     let start = Instant::now();
     let derived = derive(model)?;
     let mut items = vec![sign_helper()];
@@ -97,11 +100,23 @@ pub fn generate_model_source(model: &Model, display_path: &str) -> Result<Genera
     let vmax = f64_array(&model.region.velocity_max);
     let tmax = Literal::f64_unsuffixed(model.region.theta_max);
     let (nt_l, ns_l) = (usize_lit(nt), usize_lit(l.n_signals));
-    let offs = [l.theta_hat, l.tau_f, l.velocity_filter, l.signals, l.memory, l.memory_q, l.len].map(usize_lit);
+    let offs = [
+        l.theta_hat,
+        l.tau_f,
+        l.velocity_filter,
+        l.signals,
+        l.memory,
+        l.memory_q,
+        l.len,
+    ]
+    .map(usize_lit);
     let [o_th, o_tf, o_w, o_s, o_z, o_q, o_len] = offs;
     let n_stiff = usize_lit(12 + nt);
     let n_z = usize_lit(nt * (nt + 1) / 2);
-    let sig_doc = format!(" Rendered expressions of the {} filtered signals.", l.n_signals);
+    let sig_doc = format!(
+        " Rendered expressions of the {} filtered signals.",
+        l.n_signals
+    );
     let constants = quote! {
         /// Model name.
         pub const MODEL_NAME: &str = #name;

@@ -15,5 +15,8 @@ pub mod testgen;
 pub use derive::{AdaptiveLayout, DeriveError, Derived, derive};
 pub use eval::Tape;
 pub use expr::{Arena, Func, Node, NodeId};
-pub use generate::{GenerateError, GeneratedSource, KernelReport, generate_model_source, generate_trajectories_source};
+pub use generate::{
+    GenerateError, GeneratedSource, KernelReport, generate_model_source,
+    generate_trajectories_source,
+};
 pub use model::{Model, ModelError, Trajectory};

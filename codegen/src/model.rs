@@ -34,7 +34,11 @@ pub struct ModelError {
 impl fmt::Display for ModelError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.line {
-            Some(l) => write!(f, "{}:{}: field `{}`: {}", self.file, l, self.field, self.message),
+            Some(l) => write!(
+                f,
+                "{}:{}: field `{}`: {}",
+                self.file, l, self.field, self.message
+            ),
             None => write!(f, "{}: field `{}`: {}", self.file, self.field, self.message),
         }
     }
@@ -253,7 +257,12 @@ impl Ctx<'_> {
             + 1
     }
 
-    fn err(&self, span: Option<Range<usize>>, field: impl Into<String>, message: impl Into<String>) -> ModelError {
+    fn err(
+        &self,
+        span: Option<Range<usize>>,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> ModelError {
         ModelError {
             file: self.file.to_string(),
             line: span.map(|s| self.line_of(s.start)),
@@ -298,8 +307,15 @@ fn resolve_table(
 ) -> Result<Vec<String>, ModelError> {
     for (name, v) in table {
         let field = format!("{section}.{name}");
-        if !is_identifier(name) || FUNCTIONS.contains(&name.as_str()) || RESERVED.contains(&name.as_str()) {
-            return Err(ctx.err(Some(v.span()), field, format!("`{name}` is not a usable name")));
+        if !is_identifier(name)
+            || FUNCTIONS.contains(&name.as_str())
+            || RESERVED.contains(&name.as_str())
+        {
+            return Err(ctx.err(
+                Some(v.span()),
+                field,
+                format!("`{name}` is not a usable name"),
+            ));
         }
         if known.contains_key(name) {
             return Err(ctx.err(Some(v.span()), field, format!("`{name}` is declared twice")));
@@ -329,7 +345,11 @@ fn resolve_table(
             _ => {}
         }
         if depth > 10_000 {
-            return Err(ctx.err(Some(table[name].span()), format!("{section}.{name}"), "definitions nest too deeply"));
+            return Err(ctx.err(
+                Some(table[name].span()),
+                format!("{section}.{name}"),
+                "definitions nest too deeply",
+            ));
         }
         state.insert(name, 1);
         let (key, value) = table.get_key_value(name).expect("name from table");
@@ -375,11 +395,22 @@ fn names_list(
     let mut out = Vec::new();
     for (i, s) in list.get_ref().iter().enumerate() {
         let name = s.get_ref();
-        if !is_identifier(name) || FUNCTIONS.contains(&name.as_str()) || RESERVED.contains(&name.as_str()) {
-            return Err(ctx.err(Some(s.span()), format!("{field}[{i}]"), format!("`{name}` is not a usable name")));
+        if !is_identifier(name)
+            || FUNCTIONS.contains(&name.as_str())
+            || RESERVED.contains(&name.as_str())
+        {
+            return Err(ctx.err(
+                Some(s.span()),
+                format!("{field}[{i}]"),
+                format!("`{name}` is not a usable name"),
+            ));
         }
         if !seen.insert(name.clone()) {
-            return Err(ctx.err(Some(s.span()), format!("{field}[{i}]"), format!("`{name}` is listed twice")));
+            return Err(ctx.err(
+                Some(s.span()),
+                format!("{field}[{i}]"),
+                format!("`{name}` is listed twice"),
+            ));
         }
         out.push(name.clone());
     }
@@ -394,7 +425,8 @@ fn parse_cell(
     scope: &HashMap<String, NodeId>,
 ) -> Result<NodeId, ModelError> {
     let text = cell.get_ref().text();
-    parse_expr(arena, &text, |n| scope.get(n).copied()).map_err(|e| ctx.parse_err(&e, cell.span(), field, &text))
+    parse_expr(arena, &text, |n| scope.get(n).copied())
+        .map_err(|e| ctx.parse_err(&e, cell.span(), field, &text))
 }
 
 fn parse_vector(
@@ -432,12 +464,22 @@ fn parse_matrix(
     match (&raw.rows, &raw.diagonal) {
         (Some(rows), None) => {
             if rows.len() != n || rows.iter().any(|r| r.len() != n) {
-                return Err(ctx.err(Some(m.span()), format!("{field}.rows"), format!("expected {n} rows of {n} entries")));
+                return Err(ctx.err(
+                    Some(m.span()),
+                    format!("{field}.rows"),
+                    format!("expected {n} rows of {n} entries"),
+                ));
             }
             let mut out = Vec::with_capacity(n * n);
             for (i, row) in rows.iter().enumerate() {
                 for (j, c) in row.iter().enumerate() {
-                    out.push(parse_cell(ctx, &format!("{field}.rows[{i}][{j}]"), c, arena, scope)?);
+                    out.push(parse_cell(
+                        ctx,
+                        &format!("{field}.rows[{i}][{j}]"),
+                        c,
+                        arena,
+                        scope,
+                    )?);
                 }
             }
             Ok(out)
@@ -452,11 +494,16 @@ fn parse_matrix(
             }
             let mut out = vec![zero; n * n];
             for (i, c) in diag.iter().enumerate() {
-                out[i * n + i] = parse_cell(ctx, &format!("{field}.diagonal[{i}]"), c, arena, scope)?;
+                out[i * n + i] =
+                    parse_cell(ctx, &format!("{field}.diagonal[{i}]"), c, arena, scope)?;
             }
             Ok(out)
         }
-        _ => Err(ctx.err(Some(m.span()), field, "give exactly one of `rows` or `diagonal`")),
+        _ => Err(ctx.err(
+            Some(m.span()),
+            field,
+            "give exactly one of `rows` or `diagonal`",
+        )),
     }
 }
 
@@ -498,7 +545,10 @@ impl Model {
         let ctx = Ctx { file, text };
         let raw: RawModel = toml::from_str(text).map_err(|e| ctx.toml_err(e))?;
         let name = raw.model.name.get_ref().clone();
-        if !is_identifier(&name) || name.starts_with('_') || name.chars().any(|c| c.is_ascii_uppercase()) {
+        if !is_identifier(&name)
+            || name.starts_with('_')
+            || name.chars().any(|c| c.is_ascii_uppercase())
+        {
             return Err(ctx.err(
                 Some(raw.model.name.span()),
                 "model.name",
@@ -517,7 +567,11 @@ impl Model {
         }
         for (i, n) in vel_names.iter().enumerate() {
             if scope.contains_key(n) {
-                return Err(ctx.err(Some(raw.states.velocity.span()), format!("states.velocity[{i}]"), format!("`{n}` is also a position name")));
+                return Err(ctx.err(
+                    Some(raw.states.velocity.span()),
+                    format!("states.velocity[{i}]"),
+                    format!("`{n}` is also a position name"),
+                ));
             }
             velocity.push(arena.symbol(n));
             scope.insert(n.clone(), velocity[i]);
@@ -526,10 +580,20 @@ impl Model {
         let mut param_scope: HashMap<String, NodeId> = HashMap::new();
         for (pname, v) in &raw.parameters {
             if scope.contains_key(pname) {
-                return Err(ctx.err(Some(v.span()), format!("parameters.{pname}"), format!("`{pname}` is also a state name")));
+                return Err(ctx.err(
+                    Some(v.span()),
+                    format!("parameters.{pname}"),
+                    format!("`{pname}` is also a state name"),
+                ));
             }
         }
-        resolve_table(&ctx, "parameters", &raw.parameters, &mut arena, &mut param_scope)?;
+        resolve_table(
+            &ctx,
+            "parameters",
+            &raw.parameters,
+            &mut arena,
+            &mut param_scope,
+        )?;
         let mut parameters = BTreeMap::new();
         for (pname, v) in &raw.parameters {
             let node = param_scope[pname];
@@ -538,16 +602,33 @@ impl Model {
                     parameters.insert(pname.clone(), x);
                 }
                 Some(x) => {
-                    return Err(ctx.err(Some(v.span()), format!("parameters.{pname}"), format!("value is not finite ({x})")));
+                    return Err(ctx.err(
+                        Some(v.span()),
+                        format!("parameters.{pname}"),
+                        format!("value is not finite ({x})"),
+                    ));
                 }
                 None => {
-                    return Err(ctx.err(Some(v.span()), format!("parameters.{pname}"), "value must be a number"));
+                    return Err(ctx.err(
+                        Some(v.span()),
+                        format!("parameters.{pname}"),
+                        "value must be a number",
+                    ));
                 }
             }
         }
-        let theta_names = names_list(&ctx, "identified.parameters", &raw.identified.parameters, None)?;
+        let theta_names = names_list(
+            &ctx,
+            "identified.parameters",
+            &raw.identified.parameters,
+            None,
+        )?;
         if theta_names.is_empty() {
-            return Err(ctx.err(Some(raw.identified.parameters.span()), "identified.parameters", "declare at least one identified parameter"));
+            return Err(ctx.err(
+                Some(raw.identified.parameters.span()),
+                "identified.parameters",
+                "declare at least one identified parameter",
+            ));
         }
         let mut theta = Vec::new();
         let mut theta_values = Vec::new();
@@ -571,42 +652,136 @@ impl Model {
             };
             scope.insert(pname.clone(), node);
         }
-        resolve_table(&ctx, "definitions", &raw.definitions, &mut arena, &mut scope)?;
+        resolve_table(
+            &ctx,
+            "definitions",
+            &raw.definitions,
+            &mut arena,
+            &mut scope,
+        )?;
 
         let kin = &raw.kinematics;
-        let rotation = parse_matrix(&ctx, "kinematics.rotation", &kin.rotation, 3, &mut arena, &scope)?;
-        let euler_rate = parse_matrix(&ctx, "kinematics.euler_rate", &kin.euler_rate, 3, &mut arena, &scope)?;
-        let euler_rate_inverse =
-            parse_matrix(&ctx, "kinematics.euler_rate_inverse", &kin.euler_rate_inverse, 3, &mut arena, &scope)?;
+        let rotation = parse_matrix(
+            &ctx,
+            "kinematics.rotation",
+            &kin.rotation,
+            3,
+            &mut arena,
+            &scope,
+        )?;
+        let euler_rate = parse_matrix(
+            &ctx,
+            "kinematics.euler_rate",
+            &kin.euler_rate,
+            3,
+            &mut arena,
+            &scope,
+        )?;
+        let euler_rate_inverse = parse_matrix(
+            &ctx,
+            "kinematics.euler_rate_inverse",
+            &kin.euler_rate_inverse,
+            3,
+            &mut arena,
+            &scope,
+        )?;
         let attitude = position[3..6].to_vec();
         for (f, m, e) in [
             ("kinematics.rotation", &kin.rotation, &rotation),
             ("kinematics.euler_rate", &kin.euler_rate, &euler_rate),
-            ("kinematics.euler_rate_inverse", &kin.euler_rate_inverse, &euler_rate_inverse),
+            (
+                "kinematics.euler_rate_inverse",
+                &kin.euler_rate_inverse,
+                &euler_rate_inverse,
+            ),
         ] {
             check_free(&ctx, &arena, f, m.span(), e, &attitude)?;
         }
         let dy = &raw.dynamics;
         let inertia = parse_matrix(&ctx, "dynamics.inertia", &dy.inertia, 6, &mut arena, &scope)?;
-        check_free(&ctx, &arena, "dynamics.inertia", dy.inertia.span(), &inertia, &theta)?;
-        let coriolis = parse_matrix(&ctx, "dynamics.coriolis", &dy.coriolis, 6, &mut arena, &scope)?;
+        check_free(
+            &ctx,
+            &arena,
+            "dynamics.inertia",
+            dy.inertia.span(),
+            &inertia,
+            &theta,
+        )?;
+        let coriolis = parse_matrix(
+            &ctx,
+            "dynamics.coriolis",
+            &dy.coriolis,
+            6,
+            &mut arena,
+            &scope,
+        )?;
         let damping = parse_matrix(&ctx, "dynamics.damping", &dy.damping, 6, &mut arena, &scope)?;
         let vel_theta: Vec<NodeId> = velocity.iter().chain(&theta).copied().collect();
-        check_free(&ctx, &arena, "dynamics.coriolis", dy.coriolis.span(), &coriolis, &vel_theta)?;
-        check_free(&ctx, &arena, "dynamics.damping", dy.damping.span(), &damping, &vel_theta)?;
-        let restoring = parse_vector(&ctx, "dynamics.restoring", &dy.restoring, 6, &mut arena, &scope)?;
-        let disturbance = parse_vector(&ctx, "dynamics.disturbance", &dy.disturbance, 6, &mut arena, &scope)?;
+        check_free(
+            &ctx,
+            &arena,
+            "dynamics.coriolis",
+            dy.coriolis.span(),
+            &coriolis,
+            &vel_theta,
+        )?;
+        check_free(
+            &ctx,
+            &arena,
+            "dynamics.damping",
+            dy.damping.span(),
+            &damping,
+            &vel_theta,
+        )?;
+        let restoring = parse_vector(
+            &ctx,
+            "dynamics.restoring",
+            &dy.restoring,
+            6,
+            &mut arena,
+            &scope,
+        )?;
+        let disturbance = parse_vector(
+            &ctx,
+            "dynamics.disturbance",
+            &dy.disturbance,
+            6,
+            &mut arena,
+            &scope,
+        )?;
         let att_theta: Vec<NodeId> = attitude.iter().chain(&theta).copied().collect();
-        check_free(&ctx, &arena, "dynamics.restoring", dy.restoring.span(), &restoring, &att_theta)?;
-        check_free(&ctx, &arena, "dynamics.disturbance", dy.disturbance.span(), &disturbance, &att_theta)?;
+        check_free(
+            &ctx,
+            &arena,
+            "dynamics.restoring",
+            dy.restoring.span(),
+            &restoring,
+            &att_theta,
+        )?;
+        check_free(
+            &ctx,
+            &arena,
+            "dynamics.disturbance",
+            dy.disturbance.span(),
+            &disturbance,
+            &att_theta,
+        )?;
 
         let vm = raw.region.velocity_max.get_ref();
         if vm.len() != 6 || vm.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
-            return Err(ctx.err(Some(raw.region.velocity_max.span()), "region.velocity_max", "expected 6 positive finite bounds"));
+            return Err(ctx.err(
+                Some(raw.region.velocity_max.span()),
+                "region.velocity_max",
+                "expected 6 positive finite bounds",
+            ));
         }
         let tm = *raw.region.theta_max.get_ref();
         if !(tm > 0.0 && tm < std::f64::consts::FRAC_PI_2) {
-            return Err(ctx.err(Some(raw.region.theta_max.span()), "region.theta_max", "must lie in (0, π/2)"));
+            return Err(ctx.err(
+                Some(raw.region.theta_max.span()),
+                "region.theta_max",
+                "must lie in (0, π/2)",
+            ));
         }
         let region = Region {
             velocity_max: [vm[0], vm[1], vm[2], vm[3], vm[4], vm[5]],
@@ -676,14 +851,32 @@ impl Trajectory {
     fn from_raw(ctx: &Ctx, raw: RawTrajectory) -> Result<Trajectory, ModelError> {
         let name = raw.trajectory.name.get_ref().clone();
         if !is_identifier(&name) || name.chars().any(|c| c.is_ascii_uppercase()) {
-            return Err(ctx.err(Some(raw.trajectory.name.span()), "trajectory.name", "must be a lower-case identifier"));
+            return Err(ctx.err(
+                Some(raw.trajectory.name.span()),
+                "trajectory.name",
+                "must be a lower-case identifier",
+            ));
         }
         let mut arena = Arena::new();
         let time = arena.symbol("t");
         let mut scope = HashMap::from([("t".to_string(), time)]);
         resolve_table(ctx, "definitions", &raw.definitions, &mut arena, &mut scope)?;
-        let eta_d = parse_vector(ctx, "trajectory.eta_d", &raw.trajectory.eta_d, 6, &mut arena, &scope)?;
-        check_free(ctx, &arena, "trajectory.eta_d", raw.trajectory.eta_d.span(), &eta_d, &[time])?;
+        let eta_d = parse_vector(
+            ctx,
+            "trajectory.eta_d",
+            &raw.trajectory.eta_d,
+            6,
+            &mut arena,
+            &scope,
+        )?;
+        check_free(
+            ctx,
+            &arena,
+            "trajectory.eta_d",
+            raw.trajectory.eta_d.span(),
+            &eta_d,
+            &[time],
+        )?;
         Ok(Trajectory {
             name,
             description: raw.trajectory.description,
@@ -725,7 +918,11 @@ mod tests {
         let e = err_of(&bad);
         assert_eq!(e.field, "dynamics.damping.diagonal[0]");
         assert!(e.message.contains("unknown symbol `uu`"), "{e}");
-        let line = SMALL.lines().position(|l| l.contains("d11*abs(u)")).unwrap() + 1;
+        let line = SMALL
+            .lines()
+            .position(|l| l.contains("d11*abs(u)"))
+            .unwrap()
+            + 1;
         assert_eq!(e.line, Some(line));
         assert!(e.to_string().starts_with("bad.toml:"));
     }
@@ -758,7 +955,11 @@ mod tests {
         .unwrap();
         let all = t.with_derivatives();
         assert_eq!(all.len(), 18);
-        let e = Trajectory::from_str("[trajectory]\nname = \"x\"\neta_d = [\"t\", \"u\", 0, 0, 0, 0]\n", "x.toml").unwrap_err();
+        let e = Trajectory::from_str(
+            "[trajectory]\nname = \"x\"\neta_d = [\"t\", \"u\", 0, 0, 0, 0]\n",
+            "x.toml",
+        )
+        .unwrap_err();
         assert_eq!(e.field, "trajectory.eta_d[1]");
     }
 }

@@ -31,7 +31,9 @@ fn lex(text: &str) -> Result<Vec<(Tok, usize)>, ParseError> {
         let c = chars[i];
         if c.is_whitespace() {
             i += 1;
-        } else if c.is_ascii_digit() || (c == '.' && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit())) {
+        } else if c.is_ascii_digit()
+            || (c == '.' && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit()))
+        {
             let start = i;
             while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
                 i += 1;
@@ -343,7 +345,10 @@ mod tests {
     fn errors_name_the_column() {
         assert_eq!(parse("x + z").unwrap_err().column, 5);
         assert_eq!(parse("x +").unwrap_err().column, 4);
-        assert_eq!(parse("foo(x)").unwrap_err().message, "unknown function `foo`");
+        assert_eq!(
+            parse("foo(x)").unwrap_err().message,
+            "unknown function `foo`"
+        );
         assert_eq!(parse("x ^ y").unwrap_err().column, 5);
         assert_eq!(parse("(x").unwrap_err().message, "expected `)`");
         assert_eq!(parse("x $").unwrap_err().column, 3);

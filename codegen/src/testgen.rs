@@ -78,7 +78,9 @@ pub fn random_kernels(seed: u64, count: usize) -> (Arena, Vec<Kernel>, Vec<NodeI
     let mut r = SplitMix(seed);
     let mut kernels = Vec::new();
     for k in 0..count {
-        let outs: Vec<NodeId> = (0..3).map(|_| random_expr(&mut a, &mut r, &vars, 5)).collect();
+        let outs: Vec<NodeId> = (0..3)
+            .map(|_| random_expr(&mut a, &mut r, &vars, 5))
+            .collect();
         kernels.push(Kernel {
             name: format!("random_{k}"),
             summary: format!("Random expression set {k} (property test)."),

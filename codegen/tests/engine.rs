@@ -89,13 +89,17 @@ impl Tree {
 }
 
 fn tree() -> impl Strategy<Value = Tree> {
-    let leaf = prop_oneof![(0usize..3).prop_map(Tree::Var), (-8i32..8).prop_map(|c| Tree::Const(c as f64 / 4.0))];
+    let leaf = prop_oneof![
+        (0usize..3).prop_map(Tree::Var),
+        (-8i32..8).prop_map(|c| Tree::Const(c as f64 / 4.0))
+    ];
     leaf.prop_recursive(5, 48, 2, |inner| {
         prop_oneof![
             (inner.clone(), inner.clone()).prop_map(|(a, b)| Tree::Add(Box::new(a), Box::new(b))),
             (inner.clone(), inner.clone()).prop_map(|(a, b)| Tree::Sub(Box::new(a), Box::new(b))),
             (inner.clone(), inner.clone()).prop_map(|(a, b)| Tree::Mul(Box::new(a), Box::new(b))),
-            (inner.clone(), inner.clone()).prop_map(|(a, b)| Tree::DivSafe(Box::new(a), Box::new(b))),
+            (inner.clone(), inner.clone())
+                .prop_map(|(a, b)| Tree::DivSafe(Box::new(a), Box::new(b))),
             inner.clone().prop_map(|a| Tree::Sin(Box::new(a))),
             inner.clone().prop_map(|a| Tree::Cos(Box::new(a))),
             inner.clone().prop_map(|a| Tree::SqrtSafe(Box::new(a))),
@@ -178,39 +182,65 @@ proptest! {
 
 #[test]
 fn nonlinear_identified_parameter_fails_generation_with_its_name() {
-    let text = include_str!("../../models/toy.toml").replace("\"d11*abs(u)\"", "\"d11*d11*abs(u)\"");
+    let text =
+        include_str!("../../models/toy.toml").replace("\"d11*abs(u)\"", "\"d11*d11*abs(u)\"");
     let m = Model::from_str(&text, "toy.toml").unwrap();
     let e = codegen::derive(&m).unwrap_err().to_string();
-    assert!(e.contains("not linear in the identified parameter `d11`"), "{e}");
+    assert!(
+        e.contains("not linear in the identified parameter `d11`"),
+        "{e}"
+    );
     assert!(e.contains("row 0"), "{e}");
 }
 
 #[test]
 fn unparameterized_dynamics_fail_generation() {
-    let text = include_str!("../../models/toy.toml").replace("restoring = [\"-neg_wb*stheta\"", "restoring = [\"-lin*stheta\"");
+    let text = include_str!("../../models/toy.toml").replace(
+        "restoring = [\"-neg_wb*stheta\"",
+        "restoring = [\"-lin*stheta\"",
+    );
     let m = Model::from_str(&text, "toy.toml").unwrap();
     let e = codegen::derive(&m).unwrap_err().to_string();
     assert!(e.contains("no identified parameter multiplies"), "{e}");
 }
 
 fn golden(name: &str, actual: &str) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(name);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/golden")
+        .join(name);
     if std::env::var_os("UPDATE_GOLDEN").is_some() {
         std::fs::write(&path, actual).unwrap();
         return;
     }
-    let expected = std::fs::read_to_string(&path).unwrap_or_else(|_| panic!("missing golden file {} (run with UPDATE_GOLDEN=1)", path.display()));
-    assert_eq!(actual, expected, "generated code differs from {}; re-record with UPDATE_GOLDEN=1 if intended", path.display());
+    let expected = std::fs::read_to_string(&path).unwrap_or_else(|_| {
+        panic!(
+            "missing golden file {} (run with UPDATE_GOLDEN=1)",
+            path.display()
+        )
+    });
+    assert_eq!(
+        actual,
+        expected,
+        "generated code differs from {}; re-record with UPDATE_GOLDEN=1 if intended",
+        path.display()
+    );
 }
 
 #[test]
 fn golden_small_kernels() {
     let m = Model::from_str(include_str!("../../models/toy.toml"), "models/toy.toml").unwrap();
     let d = codegen::derive(&m).unwrap();
-    for name in ["rotation", "coriolis", "virtual_jacobian_ideal_sym", "plant_rhs"] {
+    for name in [
+        "rotation",
+        "coriolis",
+        "virtual_jacobian_ideal_sym",
+        "plant_rhs",
+    ] {
         let k = d.kernels.iter().find(|k| k.name == name).unwrap();
         let em = codegen::emit::emit_kernel(&d.arena, k).unwrap();
-        let src = codegen::emit::format_file(&format!("golden: toy model, kernel {name}"), em.tokens).unwrap();
+        let src =
+            codegen::emit::format_file(&format!("golden: toy model, kernel {name}"), em.tokens)
+                .unwrap();
         golden(&format!("toy_{name}.rs"), &src);
     }
 }
@@ -218,8 +248,10 @@ fn golden_small_kernels() {
 #[test]
 fn generating_twice_gives_identical_bytes() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/remus.toml");
-    let a = codegen::generate_model_source(&Model::from_file(&path).unwrap(), "models/remus.toml").unwrap();
-    let b = codegen::generate_model_source(&Model::from_file(&path).unwrap(), "models/remus.toml").unwrap();
+    let a = codegen::generate_model_source(&Model::from_file(&path).unwrap(), "models/remus.toml")
+        .unwrap();
+    let b = codegen::generate_model_source(&Model::from_file(&path).unwrap(), "models/remus.toml")
+        .unwrap();
     assert_eq!(a.source, b.source);
     assert!(a.source.starts_with("// @generated"));
 }

@@ -208,7 +208,12 @@ impl Vehicle {
         filtered_regressor(signals: [f64; N_SIGNALS], nu: [f64; 6], w: [f64; 6], lambda_f: [f64; 1]) -> [f64; 6 * N_THETA]);
 
     /// Reference velocity `v_r`, eq (29).
-    pub fn reference_velocity(&self, eta: &[f64; 6], traj: &TrajectorySample, gains: &ControlGains) -> Result<[f64; 6], KernelError> {
+    pub fn reference_velocity(
+        &self,
+        eta: &[f64; 6],
+        traj: &TrajectorySample,
+        gains: &ControlGains,
+    ) -> Result<[f64; 6], KernelError> {
         finite("eta", eta)?;
         finite("traj", traj)?;
         self.check_pitch(eta[4])?;
@@ -244,7 +249,9 @@ impl Vehicle {
         finite("traj", traj)?;
         finite("params", params)?;
         self.check_pitch(eta[4])?;
-        Ok(k::ideal_control(eta, nu, traj, &gains.kp, &gains.kd, params))
+        Ok(k::ideal_control(
+            eta, nu, traj, &gains.kp, &gains.kd, params,
+        ))
     }
 
     /// Adaptive control law with estimate `theta_hat`, eq (38).
@@ -261,7 +268,9 @@ impl Vehicle {
         finite("traj", traj)?;
         finite("theta_hat", theta_hat)?;
         self.check_pitch(eta[4])?;
-        Ok(k::adaptive_control(eta, nu, traj, &gains.kp, &gains.kd, theta_hat))
+        Ok(k::adaptive_control(
+            eta, nu, traj, &gains.kp, &gains.kd, theta_hat,
+        ))
     }
 
     /// Ideal closed-loop right-hand side, state `[η; v]`.
@@ -275,7 +284,9 @@ impl Vehicle {
         finite("state", state)?;
         finite("traj", traj)?;
         self.check_pitch(state[4])?;
-        Ok(k::ideal_closed_loop_rhs(state, traj, &gains.kp, &gains.kd, params))
+        Ok(k::ideal_closed_loop_rhs(
+            state, traj, &gains.kp, &gains.kd, params,
+        ))
     }
 
     /// Ideal closed-loop Jacobian (12×12).
@@ -289,7 +300,9 @@ impl Vehicle {
         finite("state", state)?;
         finite("traj", traj)?;
         self.check_pitch(state[4])?;
-        Ok(k::ideal_closed_loop_jacobian(state, traj, &gains.kp, &gains.kd, params))
+        Ok(k::ideal_closed_loop_jacobian(
+            state, traj, &gains.kp, &gains.kd, params,
+        ))
     }
 
     /// Adaptive closed-loop right-hand side (state layout: the `OFFSET_*` constants).
@@ -351,13 +364,22 @@ impl Vehicle {
         finite("eta2", eta2)?;
         finite("nu", nu)?;
         self.check_pitch(eta2[1])?;
-        Ok(k::virtual_jacobian_ideal(eta2, nu, &gains.kp, &gains.kd, params))
+        Ok(k::virtual_jacobian_ideal(
+            eta2, nu, &gains.kp, &gains.kd, params,
+        ))
     }
 
     /// Symmetric part of `J1`, eq (36).
-    pub fn virtual_jacobian_ideal_sym(&self, nu: &[f64; 6], gains: &ControlGains, params: &Theta) -> Result<[f64; 144], KernelError> {
+    pub fn virtual_jacobian_ideal_sym(
+        &self,
+        nu: &[f64; 6],
+        gains: &ControlGains,
+        params: &Theta,
+    ) -> Result<[f64; 144], KernelError> {
         finite("nu", nu)?;
-        Ok(k::virtual_jacobian_ideal_sym(nu, &gains.kp, &gains.kd, params))
+        Ok(k::virtual_jacobian_ideal_sym(
+            nu, &gains.kp, &gains.kd, params,
+        ))
     }
 
     /// Generalized Jacobian `J2` of the adaptive virtual system, eq (48).
@@ -377,7 +399,9 @@ impl Vehicle {
         finite("nu", nu)?;
         finite("z", z)?;
         self.check_pitch(eta2[1])?;
-        Ok(k::virtual_jacobian_adaptive(eta2, nu, nu_r, a_r, &gains.kp, &gains.kd, k_theta, z, params))
+        Ok(k::virtual_jacobian_adaptive(
+            eta2, nu, nu_r, a_r, &gains.kp, &gains.kd, k_theta, z, params,
+        ))
     }
 
     /// Symmetric part of `J2`, eq (50).
@@ -391,7 +415,9 @@ impl Vehicle {
     ) -> Result<[f64; N_VIRTUAL_ADAPTIVE * N_VIRTUAL_ADAPTIVE], KernelError> {
         finite("nu", nu)?;
         finite("z", z)?;
-        Ok(k::virtual_jacobian_adaptive_sym(nu, &gains.kp, &gains.kd, k_theta, z, params))
+        Ok(k::virtual_jacobian_adaptive_sym(
+            nu, &gains.kp, &gains.kd, k_theta, z, params,
+        ))
     }
 }
 
@@ -415,14 +441,32 @@ mod tests {
         let v = Vehicle::default();
         assert!(v.check_pitch(0.3).is_ok());
         assert!(v.check_pitch(1.5).is_ok());
-        assert!(matches!(v.check_pitch(1.56), Err(KernelError::NearSingularity { .. })));
-        assert!(matches!(v.check_pitch(-1.55), Err(KernelError::NearSingularity { .. })));
-        assert!(matches!(v.check_pitch(1.5708 + std::f64::consts::PI), Err(KernelError::NearSingularity { .. })));
+        assert!(matches!(
+            v.check_pitch(1.56),
+            Err(KernelError::NearSingularity { .. })
+        ));
+        assert!(matches!(
+            v.check_pitch(-1.55),
+            Err(KernelError::NearSingularity { .. })
+        ));
+        assert!(matches!(
+            v.check_pitch(1.5 * std::f64::consts::PI + 1e-3),
+            Err(KernelError::NearSingularity { .. })
+        ));
         assert!(v.check_pitch(f64::NAN).is_err());
-        let e = v.euler_rate(&[0.0, std::f64::consts::FRAC_PI_2, 0.0]).unwrap_err();
+        let e = v
+            .euler_rate(&[0.0, std::f64::consts::FRAC_PI_2, 0.0])
+            .unwrap_err();
         assert!(e.to_string().contains("singularity"));
         let e = v.rotation(&[0.0, 0.0, f64::INFINITY]).unwrap_err();
-        assert_eq!(e, KernelError::NonFinite { input: "eta2", index: 2, value: f64::INFINITY });
+        assert_eq!(
+            e,
+            KernelError::NonFinite {
+                input: "eta2",
+                index: 2,
+                value: f64::INFINITY
+            }
+        );
     }
 
     #[test]

@@ -61,8 +61,16 @@ pub unsafe extern "C" fn dgemm_(
                 let mut s = 0.0;
                 if alpha != 0.0 {
                     for l in 0..k {
-                        let av = if ta { *a.add(l + i * lda) } else { *a.add(i + l * lda) };
-                        let bv = if tb { *b.add(j + l * ldb) } else { *b.add(l + j * ldb) };
+                        let av = if ta {
+                            *a.add(l + i * lda)
+                        } else {
+                            *a.add(i + l * lda)
+                        };
+                        let bv = if tb {
+                            *b.add(j + l * ldb)
+                        } else {
+                            *b.add(l + j * ldb)
+                        };
                         s += av * bv;
                     }
                 }
@@ -93,14 +101,28 @@ pub unsafe extern "C" fn dgemv_(
         let (m, n, lda) = (idx(m), idx(n), idx(lda));
         let (incx, incy) = (*incx as isize, *incy as isize);
         let (rows, cols) = if t { (n, m) } else { (m, n) };
-        let xs = |l: usize| *x.offset(if incx > 0 { l as isize * incx } else { (cols as isize - 1 - l as isize) * -incx });
+        let xs = |l: usize| {
+            *x.offset(if incx > 0 {
+                l as isize * incx
+            } else {
+                (cols as isize - 1 - l as isize) * -incx
+            })
+        };
         for i in 0..rows {
             let mut s = 0.0;
             for l in 0..cols {
-                let av = if t { *a.add(l + i * lda) } else { *a.add(i + l * lda) };
+                let av = if t {
+                    *a.add(l + i * lda)
+                } else {
+                    *a.add(i + l * lda)
+                };
                 s += av * xs(l);
             }
-            let yi = y.offset(if incy > 0 { i as isize * incy } else { (rows as isize - 1 - i as isize) * -incy });
+            let yi = y.offset(if incy > 0 {
+                i as isize * incy
+            } else {
+                (rows as isize - 1 - i as isize) * -incy
+            });
             *yi = *alpha * s + if *beta == 0.0 { 0.0 } else { *beta * *yi };
         }
     }
@@ -129,8 +151,20 @@ pub unsafe extern "C" fn dsymv_(
         let upper = ch(uplo) == b'U';
         let (n, lda) = (idx(n), idx(lda));
         let (incx, incy) = (*incx as isize, *incy as isize);
-        let xo = |l: usize| if incx > 0 { l as isize * incx } else { (n as isize - 1 - l as isize) * -incx };
-        let yo = |l: usize| if incy > 0 { l as isize * incy } else { (n as isize - 1 - l as isize) * -incy };
+        let xo = |l: usize| {
+            if incx > 0 {
+                l as isize * incx
+            } else {
+                (n as isize - 1 - l as isize) * -incx
+            }
+        };
+        let yo = |l: usize| {
+            if incy > 0 {
+                l as isize * incy
+            } else {
+                (n as isize - 1 - l as isize) * -incy
+            }
+        };
         for i in 0..n {
             let mut s = 0.0;
             for l in 0..n {
@@ -160,7 +194,13 @@ pub unsafe extern "C" fn dsyrk_(
         let upper = ch(uplo) == b'U';
         let t = ch(trans) != b'N';
         let (n, k, lda, ldc) = (idx(n), idx(k), idx(lda), idx(ldc));
-        let at = |i: usize, l: usize| if t { *a.add(l + i * lda) } else { *a.add(i + l * lda) };
+        let at = |i: usize, l: usize| {
+            if t {
+                *a.add(l + i * lda)
+            } else {
+                *a.add(i + l * lda)
+            }
+        };
         for j in 0..n {
             let (lo, hi) = if upper { (0, j + 1) } else { (j, n) };
             for i in lo..hi {
@@ -195,8 +235,20 @@ pub unsafe extern "C" fn dsyr2k_(
         let upper = ch(uplo) == b'U';
         let t = ch(trans) != b'N';
         let (n, k, lda, ldb, ldc) = (idx(n), idx(k), idx(lda), idx(ldb), idx(ldc));
-        let at = |i: usize, l: usize| if t { *a.add(l + i * lda) } else { *a.add(i + l * lda) };
-        let bt = |i: usize, l: usize| if t { *b.add(l + i * ldb) } else { *b.add(i + l * ldb) };
+        let at = |i: usize, l: usize| {
+            if t {
+                *a.add(l + i * lda)
+            } else {
+                *a.add(i + l * lda)
+            }
+        };
+        let bt = |i: usize, l: usize| {
+            if t {
+                *b.add(l + i * ldb)
+            } else {
+                *b.add(i + l * ldb)
+            }
+        };
         for j in 0..n {
             let (lo, hi) = if upper { (0, j + 1) } else { (j, n) };
             for i in lo..hi {
@@ -217,7 +269,13 @@ unsafe fn read_sym(a: *const f64, n: usize, lda: usize, upper: bool) -> Mat<f64>
 
 /// Cholesky factorization `A = UᵀU` or `L Lᵀ` in place.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn dpotrf_(uplo: *const c_char, n: *const c_int, a: *mut f64, lda: *const c_int, info: *mut c_int) {
+pub unsafe extern "C" fn dpotrf_(
+    uplo: *const c_char,
+    n: *const c_int,
+    a: *mut f64,
+    lda: *const c_int,
+    info: *mut c_int,
+) {
     unsafe {
         let upper = ch(uplo) == b'U';
         let (n, lda) = (idx(n), idx(lda));
@@ -245,7 +303,7 @@ pub unsafe extern "C" fn dpotrf_(uplo: *const c_char, n: *const c_int, a: *mut f
                     for k in 0..j {
                         d -= l[j + k * n] * l[j + k * n];
                     }
-                    if !(d > 0.0) {
+                    if d.is_nan() || d <= 0.0 {
                         col = j;
                         break 'outer;
                     }
@@ -281,7 +339,13 @@ pub unsafe extern "C" fn dpotrs_(
         let upper = ch(uplo) == b'U';
         let (n, nrhs, lda, ldb) = (idx(n), idx(nrhs), idx(lda), idx(ldb));
         // L[i][j] for i >= j
-        let l = |i: usize, j: usize| if upper { *a.add(j + i * lda) } else { *a.add(i + j * lda) };
+        let l = |i: usize, j: usize| {
+            if upper {
+                *a.add(j + i * lda)
+            } else {
+                *a.add(i + j * lda)
+            }
+        };
         for c in 0..nrhs {
             let col = b.add(c * ldb);
             for i in 0..n {
@@ -529,7 +593,21 @@ mod tests {
         let b = [7.0, 9.0, 11.0, 8.0, 10.0, 12.0];
         let mut cm = [1.0; 4];
         unsafe {
-            dgemm_(&c(b'N'), &c(b'N'), &2, &2, &3, &1.0, a.as_ptr(), &2, b.as_ptr(), &3, &0.5, cm.as_mut_ptr(), &2);
+            dgemm_(
+                &c(b'N'),
+                &c(b'N'),
+                &2,
+                &2,
+                &3,
+                &1.0,
+                a.as_ptr(),
+                &2,
+                b.as_ptr(),
+                &3,
+                &0.5,
+                cm.as_mut_ptr(),
+                &2,
+            );
         }
         assert_eq!(cm, [58.5, 139.5, 64.5, 154.5]);
     }
@@ -541,7 +619,18 @@ mod tests {
         unsafe { dpotrf_(&c(b'U'), &2, a.as_mut_ptr(), &2, &mut info) };
         assert_eq!(info, 0);
         let mut b = [2.0, 1.0];
-        unsafe { dpotrs_(&c(b'U'), &2, &1, a.as_ptr(), &2, b.as_mut_ptr(), &2, &mut info) };
+        unsafe {
+            dpotrs_(
+                &c(b'U'),
+                &2,
+                &1,
+                a.as_ptr(),
+                &2,
+                b.as_mut_ptr(),
+                &2,
+                &mut info,
+            )
+        };
         // [4 2; 2 3] x = [2; 1] → x = [0.5, 0]
         assert!((b[0] - 0.5).abs() < 1e-15 && b[1].abs() < 1e-15, "{b:?}");
         let mut bad = [1.0, 2.0, 2.0, 1.0];
@@ -551,7 +640,9 @@ mod tests {
 
     #[test]
     fn eigen_matches_faer_and_answers_queries() {
-        let s = [3.0, 2.0, 4.0, 0.0, 2.0, 0.0, 2.0, 0.0, 4.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 9.0];
+        let s = [
+            3.0, 2.0, 4.0, 0.0, 2.0, 0.0, 2.0, 0.0, 4.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 9.0,
+        ];
         let mut a = s;
         let (mut m, mut info) = (0, 0);
         let mut w = [0.0; 4];
@@ -560,11 +651,55 @@ mod tests {
         let mut iwork = [0; 1];
         let mut isuppz = [0; 8];
         unsafe {
-            dsyevr_(&c(b'V'), &c(b'A'), &c(b'U'), &4, a.as_mut_ptr(), &4, &0.0, &0.0, &0, &0, &-1.0, &mut m, w.as_mut_ptr(), z.as_mut_ptr(), &4, isuppz.as_mut_ptr(), work.as_mut_ptr(), &-1, iwork.as_mut_ptr(), &-1, &mut info);
+            dsyevr_(
+                &c(b'V'),
+                &c(b'A'),
+                &c(b'U'),
+                &4,
+                a.as_mut_ptr(),
+                &4,
+                &0.0,
+                &0.0,
+                &0,
+                &0,
+                &-1.0,
+                &mut m,
+                w.as_mut_ptr(),
+                z.as_mut_ptr(),
+                &4,
+                isuppz.as_mut_ptr(),
+                work.as_mut_ptr(),
+                &-1,
+                iwork.as_mut_ptr(),
+                &-1,
+                &mut info,
+            );
             assert!(work[0] >= 4.0 && iwork[0] >= 4);
             let mut work = vec![0.0; work[0] as usize];
             let mut iwork = vec![0; iwork[0] as usize];
-            dsyevr_(&c(b'V'), &c(b'A'), &c(b'U'), &4, a.as_mut_ptr(), &4, &0.0, &0.0, &0, &0, &-1.0, &mut m, w.as_mut_ptr(), z.as_mut_ptr(), &4, isuppz.as_mut_ptr(), work.as_mut_ptr(), &(work.len() as c_int), iwork.as_mut_ptr(), &(iwork.len() as c_int), &mut info);
+            dsyevr_(
+                &c(b'V'),
+                &c(b'A'),
+                &c(b'U'),
+                &4,
+                a.as_mut_ptr(),
+                &4,
+                &0.0,
+                &0.0,
+                &0,
+                &0,
+                &-1.0,
+                &mut m,
+                w.as_mut_ptr(),
+                z.as_mut_ptr(),
+                &4,
+                isuppz.as_mut_ptr(),
+                work.as_mut_ptr(),
+                &(work.len() as c_int),
+                iwork.as_mut_ptr(),
+                &(iwork.len() as c_int),
+                &mut info,
+            );
         }
         assert_eq!(info, 0);
         // eigenvalues of that matrix: -1, -1, 8, 9
@@ -590,7 +725,22 @@ mod tests {
         let mut work = [0.0; 64];
         let mut info = -1;
         unsafe {
-            dgesdd_(&c(b'S'), &3, &2, a.as_mut_ptr(), &3, s.as_mut_ptr(), u.as_mut_ptr(), &3, vt.as_mut_ptr(), &2, work.as_mut_ptr(), &64, [0; 16].as_mut_ptr(), &mut info);
+            dgesdd_(
+                &c(b'S'),
+                &3,
+                &2,
+                a.as_mut_ptr(),
+                &3,
+                s.as_mut_ptr(),
+                u.as_mut_ptr(),
+                &3,
+                vt.as_mut_ptr(),
+                &2,
+                work.as_mut_ptr(),
+                &64,
+                [0; 16].as_mut_ptr(),
+                &mut info,
+            );
         }
         assert_eq!(info, 0);
         for i in 0..3 {
@@ -607,7 +757,18 @@ mod tests {
         let mut b = [4.0, 3.0];
         let mut ipiv = [0; 2];
         let mut info = -1;
-        unsafe { dgesv_(&2, &1, a.as_mut_ptr(), &2, ipiv.as_mut_ptr(), b.as_mut_ptr(), &2, &mut info) };
+        unsafe {
+            dgesv_(
+                &2,
+                &1,
+                a.as_mut_ptr(),
+                &2,
+                ipiv.as_mut_ptr(),
+                b.as_mut_ptr(),
+                &2,
+                &mut info,
+            )
+        };
         assert_eq!(info, 0);
         assert!((b[0] - 1.0).abs() < 1e-15 && (b[1] - 2.0).abs() < 1e-15);
     }

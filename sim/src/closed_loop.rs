@@ -2,8 +2,11 @@
 //! the typed generated kernels, and the desired-trajectory sources.
 
 use codegen::Tape;
-use generated::vehicle::{ADAPTIVE_STATE_LEN, AdaptiveGains, ControlGains, N_STIFF, Theta, TrajectorySample, Vehicle, helix};
 use generated::remus;
+use generated::vehicle::{
+    ADAPTIVE_STATE_LEN, AdaptiveGains, ControlGains, N_STIFF, Theta, TrajectorySample, Vehicle,
+    helix,
+};
 
 use crate::SimError;
 use crate::integrate::StiffSystem;
@@ -31,17 +34,20 @@ impl TrajectorySource {
         match spec {
             TrajectorySpec::Builtin { .. } => Ok(TrajectorySource::Helix),
             TrajectorySpec::Expressions { source, .. } => {
-                let mut t = codegen::Trajectory::from_str(source, file).map_err(|e| SimError::Scenario {
-                    file: file.to_string(),
-                    field: e.field.clone(),
-                    message: e.message.clone(),
+                let mut t = codegen::Trajectory::from_str(source, file).map_err(|e| {
+                    SimError::Scenario {
+                        file: file.to_string(),
+                        field: e.field.clone(),
+                        message: e.message.clone(),
+                    }
                 })?;
                 let outs = t.with_derivatives();
-                let tape = Tape::new(&t.arena, &[t.time], &outs).map_err(|e| SimError::Scenario {
-                    file: file.to_string(),
-                    field: "trajectory".into(),
-                    message: e.to_string(),
-                })?;
+                let tape =
+                    Tape::new(&t.arena, &[t.time], &outs).map_err(|e| SimError::Scenario {
+                        file: file.to_string(),
+                        field: "trajectory".into(),
+                        message: e.to_string(),
+                    })?;
                 let scratch = Vec::with_capacity(4096);
                 Ok(TrajectorySource::Interpreted { tape, scratch })
             }
@@ -80,13 +86,25 @@ pub struct IdealLoop {
 impl StiffSystem<12, 12> for IdealLoop {
     fn rhs(&mut self, t: f64, x: &[f64; 12], dx: &mut [f64; 12]) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        *dx = self.vehicle.ideal_closed_loop_rhs(x, &tr, &self.gains, &self.theta).map_err(kernel_err(t))?;
+        *dx = self
+            .vehicle
+            .ideal_closed_loop_rhs(x, &tr, &self.gains, &self.theta)
+            .map_err(kernel_err(t))?;
         Ok(())
     }
 
-    fn jacobian(&mut self, t: f64, x: &[f64; 12], stiff: &mut [[f64; 12]; 12], _diag: &mut [f64; 12]) -> Result<(), SimError> {
+    fn jacobian(
+        &mut self,
+        t: f64,
+        x: &[f64; 12],
+        stiff: &mut [[f64; 12]; 12],
+        _diag: &mut [f64; 12],
+    ) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        let j = self.vehicle.ideal_closed_loop_jacobian(x, &tr, &self.gains, &self.theta).map_err(kernel_err(t))?;
+        let j = self
+            .vehicle
+            .ideal_closed_loop_jacobian(x, &tr, &self.gains, &self.theta)
+            .map_err(kernel_err(t))?;
         for (i, row) in stiff.iter_mut().enumerate() {
             row.copy_from_slice(&j[i * 12..(i + 1) * 12]);
         }
@@ -109,7 +127,12 @@ pub struct AdaptiveLoop {
 }
 
 impl StiffSystem<N_ADAPTIVE, N_STIFF> for AdaptiveLoop {
-    fn rhs(&mut self, t: f64, x: &[f64; N_ADAPTIVE], dx: &mut [f64; N_ADAPTIVE]) -> Result<(), SimError> {
+    fn rhs(
+        &mut self,
+        t: f64,
+        x: &[f64; N_ADAPTIVE],
+        dx: &mut [f64; N_ADAPTIVE],
+    ) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
         *dx = self
             .vehicle
@@ -135,7 +158,11 @@ impl StiffSystem<N_ADAPTIVE, N_STIFF> for AdaptiveLoop {
         }
         // The slow states are linear with exactly these diagonals.
         for (i, d) in diag.iter_mut().enumerate().skip(N_STIFF) {
-            *d = if i < remus::OFFSET_MEMORY { -self.adaptive.lambda_f } else { -1.0 / self.adaptive.eps_m };
+            *d = if i < remus::OFFSET_MEMORY {
+                -self.adaptive.lambda_f
+            } else {
+                -1.0 / self.adaptive.eps_m
+            };
         }
         Ok(())
     }
@@ -162,7 +189,8 @@ pub fn adaptive_initial_state(s: &Scenario) -> [f64; N_ADAPTIVE] {
     x[..6].copy_from_slice(&s.eta0);
     x[6..12].copy_from_slice(&s.nu0);
     if let Some(a) = &s.adaptive {
-        x[remus::OFFSET_THETA_HAT..remus::OFFSET_THETA_HAT + a.theta_hat0.len()].copy_from_slice(&a.theta_hat0);
+        x[remus::OFFSET_THETA_HAT..remus::OFFSET_THETA_HAT + a.theta_hat0.len()]
+            .copy_from_slice(&a.theta_hat0);
     }
     x[remus::OFFSET_VELOCITY_FILTER..remus::OFFSET_VELOCITY_FILTER + 6].copy_from_slice(&s.nu0);
     x

@@ -21,7 +21,13 @@ pub trait StiffSystem<const N: usize, const S: usize> {
     fn rhs(&mut self, t: f64, x: &[f64; N], dx: &mut [f64; N]) -> Result<(), SimError>;
     /// Approximate Jacobian: the dense `S×S` block of `∂f/∂x` for the first `S` states
     /// (row-major) and the diagonal for the remaining ones (`diag[i]` for `i ≥ S`).
-    fn jacobian(&mut self, t: f64, x: &[f64; N], stiff: &mut [[f64; S]; S], diag: &mut [f64; N]) -> Result<(), SimError>;
+    fn jacobian(
+        &mut self,
+        t: f64,
+        x: &[f64; N],
+        stiff: &mut [[f64; S]; S],
+        diag: &mut [f64; N],
+    ) -> Result<(), SimError>;
 }
 
 /// Integrator choice.
@@ -74,11 +80,31 @@ const ALPHA: [[f64; 4]; 4] = [
 const GAMMA_OFF: [[f64; 4]; 4] = [
     [0.0, 0.0, 0.0, 0.0],
     [-0.871_733_043_016_918, 0.0, 0.0, 0.0],
-    [-0.903_380_570_130_440_8, 0.054_180_672_388_095_326, 0.0, 0.0],
-    [0.242_123_807_060_953_46, -1.223_250_583_904_514_7, 0.545_260_255_335_102_1, 0.0],
+    [
+        -0.903_380_570_130_440_8,
+        0.054_180_672_388_095_326,
+        0.0,
+        0.0,
+    ],
+    [
+        0.242_123_807_060_953_46,
+        -1.223_250_583_904_514_7,
+        0.545_260_255_335_102_1,
+        0.0,
+    ],
 ];
-const B: [f64; 4] = [0.242_123_807_060_953_46, -1.223_250_583_904_514_7, 1.545_260_255_335_102, GAMMA];
-const B_HAT: [f64; 4] = [0.378_109_031_458_193_7, -0.096_042_292_212_423_18, 0.5, 0.217_933_260_754_229_5];
+const B: [f64; 4] = [
+    0.242_123_807_060_953_46,
+    -1.223_250_583_904_514_7,
+    1.545_260_255_335_102,
+    GAMMA,
+];
+const B_HAT: [f64; 4] = [
+    0.378_109_031_458_193_7,
+    -0.096_042_292_212_423_18,
+    0.5,
+    0.217_933_260_754_229_5,
+];
 
 /// The method in transformed variables `uᵢ = Σⱼ γᵢⱼ kⱼ`, which avoids products with
 /// the Jacobian: `(I/(hγ) − W) uᵢ = f(t + αᵢh, y + Σ aᵢⱼ uⱼ) + Σ cᵢⱼ uⱼ / h`,
@@ -144,7 +170,7 @@ pub fn lu_factor<const S: usize>(a: &mut [[f64; S]; S], piv: &mut [usize; S]) ->
                 p = i;
             }
         }
-        if !(best > 0.0) || !best.is_finite() {
+        if best.is_nan() || best <= 0.0 || !best.is_finite() {
             return None;
         }
         piv[k] = p;
@@ -194,7 +220,16 @@ pub trait Observer<const N: usize> {
     fn observe(&mut self, t: f64, x: &[f64; N]) -> Result<(), SimError>;
 }
 
-fn hermite<const N: usize>(t0: f64, h: f64, y0: &[f64; N], f0: &[f64; N], y1: &[f64; N], f1: &[f64; N], t: f64, out: &mut [f64; N]) {
+fn hermite<const N: usize>(
+    t0: f64,
+    h: f64,
+    y0: &[f64; N],
+    f0: &[f64; N],
+    y1: &[f64; N],
+    f1: &[f64; N],
+    t: f64,
+    out: &mut [f64; N],
+) {
     let s = (t - t0) / h;
     let h00 = (1.0 + 2.0 * s) * (1.0 - s) * (1.0 - s);
     let h10 = s * (1.0 - s) * (1.0 - s);
@@ -285,7 +320,10 @@ pub fn integrate<const N: usize, const S: usize>(
     let tab = Tableau::ros34pw2();
     let (mut h, max_step) = match method {
         Method::Rk4 { step } => (step, step),
-        Method::Rosenbrock { rtol, max_step, .. } => ((rtol.powf(1.0 / 3.0) * 0.01).min(max_step).min(1e-3), max_step),
+        Method::Rosenbrock { rtol, max_step, .. } => (
+            (rtol.powf(1.0 / 3.0) * 0.01).min(max_step).min(1e-3),
+            max_step,
+        ),
     };
     let mut fresh_jacobian = false;
     while t < t_end {
@@ -308,15 +346,26 @@ pub fn integrate<const N: usize, const S: usize>(
                 let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats)?;
                 if !err.is_finite() || err > 1.0 {
                     stats.steps_rejected += 1;
-                    let factor = if err.is_finite() { (0.9 * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9) } else { 0.1 };
+                    let factor = if err.is_finite() {
+                        (0.9 * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
+                    } else {
+                        0.1
+                    };
                     h = step * factor;
                     if h < 1e-12 * (1.0 + t.abs()) {
                         // a kernel refusing the stages (e.g. θ at the singular margin) is the real cause
-                        return Err(ws.stage_error.take().unwrap_or(SimError::StepSizeTooSmall { time: t, step: h }));
+                        return Err(ws
+                            .stage_error
+                            .take()
+                            .unwrap_or(SimError::StepSizeTooSmall { time: t, step: h }));
                     }
                     continue;
                 }
-                let factor = if err > 0.0 { (0.9 * err.powf(-1.0 / 3.0)).clamp(0.2, 5.0) } else { 5.0 };
+                let factor = if err > 0.0 {
+                    (0.9 * err.powf(-1.0 / 3.0)).clamp(0.2, 5.0)
+                } else {
+                    5.0
+                };
                 h = step * factor;
             }
         }
@@ -353,7 +402,12 @@ pub fn integrate<const N: usize, const S: usize>(
     Ok(stats)
 }
 
-fn rk4_step<const N: usize, const S: usize>(sys: &mut impl StiffSystem<N, S>, t: f64, h: f64, ws: &mut Workspace<N, S>) -> Result<(), SimError> {
+fn rk4_step<const N: usize, const S: usize>(
+    sys: &mut impl StiffSystem<N, S>,
+    t: f64,
+    h: f64,
+    ws: &mut Workspace<N, S>,
+) -> Result<(), SimError> {
     // k1 = f0 (already known)
     for i in 0..N {
         ws.ys[i] = ws.y[i] + 0.5 * h * ws.f0[i];
@@ -368,7 +422,8 @@ fn rk4_step<const N: usize, const S: usize>(sys: &mut impl StiffSystem<N, S>, t:
     }
     sys.rhs(t + h, &ws.ys, &mut ws.u[3])?;
     for i in 0..N {
-        ws.y1[i] = ws.y[i] + h / 6.0 * (ws.f0[i] + 2.0 * ws.u[1][i] + 2.0 * ws.u[2][i] + ws.u[3][i]);
+        ws.y1[i] =
+            ws.y[i] + h / 6.0 * (ws.f0[i] + 2.0 * ws.u[1][i] + 2.0 * ws.u[2][i] + ws.u[3][i]);
     }
     Ok(())
 }
@@ -460,7 +515,11 @@ mod tests {
         let t = Tableau::ros34pw2();
         assert!((t.a[1][0] - 2.218_787_467_653_286).abs() < 1e-12);
         assert!((t.a[3][0] - 1.208_587_690_772_214).abs() < 1e-12);
-        assert!((t.c[3][2] - 0.272_630_127_667_551_1).abs() < 1e-12, "{}", t.c[3][2]);
+        assert!(
+            (t.c[3][2] - 0.272_630_127_667_551_1).abs() < 1e-12,
+            "{}",
+            t.c[3][2]
+        );
         assert!((t.m[0] - 0.328_560_953_631_635_4).abs() < 1e-12);
         assert!((t.e[3] - 1.0).abs() < 1e-12);
         assert!((t.alpha[1] - 0.871_733_043_016_918).abs() < 1e-15);
@@ -490,7 +549,13 @@ mod tests {
             dx[1] = -0.5 * x[1];
             Ok(())
         }
-        fn jacobian(&mut self, _t: f64, _x: &[f64; 2], s: &mut [[f64; 1]; 1], d: &mut [f64; 2]) -> Result<(), SimError> {
+        fn jacobian(
+            &mut self,
+            _t: f64,
+            _x: &[f64; 2],
+            s: &mut [[f64; 1]; 1],
+            d: &mut [f64; 2],
+        ) -> Result<(), SimError> {
             s[0][0] = -1000.0;
             d[1] = -0.5;
             Ok(())
@@ -509,14 +574,37 @@ mod tests {
     fn rosenbrock_solves_a_stiff_problem_accurately_with_few_steps() {
         let mut ws = Workspace::<2, 1>::new();
         let mut obs = Last(0.0, [0.0; 2]);
-        let m = Method::Rosenbrock { rtol: 1e-8, atol: 1e-10, max_step: 1.0 };
-        let st = integrate(&mut Stiff, m, 0.0, 10.0, &[1.0, 1.0], 0.5, &mut obs, &mut ws).unwrap();
+        let m = Method::Rosenbrock {
+            rtol: 1e-8,
+            atol: 1e-10,
+            max_step: 1.0,
+        };
+        let st = integrate(
+            &mut Stiff,
+            m,
+            0.0,
+            10.0,
+            &[1.0, 1.0],
+            0.5,
+            &mut obs,
+            &mut ws,
+        )
+        .unwrap();
         assert_eq!(obs.0, 10.0);
         assert!((obs.1[0] - 10f64.cos()).abs() < 1e-7, "{}", obs.1[0]);
         assert!((obs.1[1] - (-5.0f64).exp()).abs() < 1e-7);
         assert!(st.steps_accepted < 2000, "{st:?}");
         // RK4 at a step above its stability limit (2.8/1000) blows up: detected, not written.
-        let r = integrate(&mut Stiff, Method::Rk4 { step: 0.01 }, 0.0, 10.0, &[1.0, 1.0], 0.5, &mut obs, &mut ws);
+        let r = integrate(
+            &mut Stiff,
+            Method::Rk4 { step: 0.01 },
+            0.0,
+            10.0,
+            &[1.0, 1.0],
+            0.5,
+            &mut obs,
+            &mut ws,
+        );
         assert!(matches!(r, Err(SimError::NonFinite { .. })), "{r:?}");
     }
 }

@@ -35,7 +35,9 @@ pub enum SimError {
         index: usize,
     },
     /// The adaptive step size collapsed.
-    #[error("the step size collapsed to {step:e} s at t = {time} s (the problem is too stiff or discontinuous here)")]
+    #[error(
+        "the step size collapsed to {step:e} s at t = {time} s (the problem is too stiff or discontinuous here)"
+    )]
     StepSizeTooSmall {
         /// Simulated time.
         time: f64,

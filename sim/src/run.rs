@@ -10,7 +10,10 @@ use nalgebra::SMatrix;
 use serde::Serialize;
 
 use crate::SimError;
-use crate::closed_loop::{AdaptiveLoop, IdealLoop, N_ADAPTIVE, TrajectorySource, adaptive_gains, adaptive_initial_state, control_gains};
+use crate::closed_loop::{
+    AdaptiveLoop, IdealLoop, N_ADAPTIVE, TrajectorySource, adaptive_gains, adaptive_initial_state,
+    control_gains,
+};
 use crate::integrate::{Observer, Stats, Workspace, integrate};
 use crate::output::{fmt_f64, write_atomic};
 use crate::scenario::{ControllerKind, Scenario};
@@ -141,7 +144,12 @@ impl RunOutput {
         write_atomic(&dir.join("timeseries.csv"), self.csv().as_bytes())?;
         let mut conv = String::from("t,metric_distance,velocity_error_norm\n");
         for c in &self.convergence {
-            conv.push_str(&format!("{},{},{}\n", fmt_f64(c[0]), fmt_f64(c[1]), fmt_f64(c[2])));
+            conv.push_str(&format!(
+                "{},{},{}\n",
+                fmt_f64(c[0]),
+                fmt_f64(c[1]),
+                fmt_f64(c[2])
+            ));
         }
         write_atomic(&dir.join("convergence.csv"), conv.as_bytes())?;
         let json = serde_json::to_string_pretty(&self.summary).map_err(|e| SimError::Io {
@@ -170,11 +178,17 @@ impl RunOutput {
 }
 
 fn columns(adaptive: bool) -> Vec<String> {
-    let mut c: Vec<String> = ["t", "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    c.extend(["x_d", "y_d", "z_d", "phi_d", "theta_d", "psi_d"].iter().map(|s| s.to_string()));
+    let mut c: Vec<String> = [
+        "t", "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    c.extend(
+        ["x_d", "y_d", "z_d", "phi_d", "theta_d", "psi_d"]
+            .iter()
+            .map(|s| s.to_string()),
+    );
     c.extend((1..=6).map(|i| format!("tau{i}")));
     if adaptive {
         c.extend(remus::THETA_NAMES.iter().map(|n| format!("hat_{n}")));
@@ -185,7 +199,13 @@ fn columns(adaptive: bool) -> Vec<String> {
 
 /// Metric distance `sqrt(|η − η_d|² + (v − v_r)ᵀ M (v − v_r))` of the ideal virtual
 /// system's metric `M1 = diag(I, M)`.
-fn metric_distance(eta: &[f64], eta_d: &[f64], nu: &[f64], nu_r: &[f64; 6], m_diag: &[f64; 6]) -> (f64, f64) {
+fn metric_distance(
+    eta: &[f64],
+    eta_d: &[f64],
+    nu: &[f64],
+    nu_r: &[f64; 6],
+    m_diag: &[f64; 6],
+) -> (f64, f64) {
     let mut d2 = 0.0;
     let mut s2 = 0.0;
     for i in 0..6 {
@@ -224,11 +244,18 @@ impl Recorder {
             self.theta
         };
         let tau = if self.adaptive {
-            self.vehicle.adaptive_control(&eta, &nu, &tr, &self.gains, &theta_hat).map_err(err)?
+            self.vehicle
+                .adaptive_control(&eta, &nu, &tr, &self.gains, &theta_hat)
+                .map_err(err)?
         } else {
-            self.vehicle.ideal_control(&eta, &nu, &tr, &self.gains, &self.theta).map_err(err)?
+            self.vehicle
+                .ideal_control(&eta, &nu, &tr, &self.gains, &self.theta)
+                .map_err(err)?
         };
-        let nu_r = self.vehicle.reference_velocity(&eta, &tr, &self.gains).map_err(err)?;
+        let nu_r = self
+            .vehicle
+            .reference_velocity(&eta, &tr, &self.gains)
+            .map_err(err)?;
         let (d, s) = metric_distance(&eta, &tr[..6], &nu, &nu_r, &self.m_diag);
         self.convergence.push([t, d, s]);
         let start = self.rows.len();
@@ -242,11 +269,17 @@ impl Recorder {
             let lmin = z.symmetric_eigenvalues().min();
             self.rows.push(lmin);
             // Pipeline identity Φ_f Θ = τ_f (plant, regressor, filters and controller together).
-            let sig: [f64; remus::N_SIGNALS] = std::array::from_fn(|i| x[remus::OFFSET_SIGNALS + i]);
+            let sig: [f64; remus::N_SIGNALS] =
+                std::array::from_fn(|i| x[remus::OFFSET_SIGNALS + i]);
             let w: [f64; 6] = std::array::from_fn(|i| x[remus::OFFSET_VELOCITY_FILTER + i]);
-            let phi_f = self.vehicle.filtered_regressor(&sig, &nu, &w, &[self.lambda_f]).map_err(err)?;
+            let phi_f = self
+                .vehicle
+                .filtered_regressor(&sig, &nu, &w, &[self.lambda_f])
+                .map_err(err)?;
             for r in 0..6 {
-                let pred: f64 = (0..N_THETA).map(|j| phi_f[r * N_THETA + j] * self.theta[j]).sum();
+                let pred: f64 = (0..N_THETA)
+                    .map(|j| phi_f[r * N_THETA + j] * self.theta[j])
+                    .sum();
                 let tau_f = x[remus::OFFSET_TAU_F + r];
                 self.max_residual = self.max_residual.max((pred - tau_f).abs());
                 self.max_tau_f = self.max_tau_f.max(tau_f.abs());
@@ -285,7 +318,9 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
     let adaptive = s.controller == ControllerKind::Adaptive;
     let cols = columns(adaptive);
     let n_rows = (s.duration / s.output_interval).ceil() as usize + 1;
-    let m = vehicle.inertia(&theta).map_err(|source| SimError::Kernel { time: 0.0, source })?;
+    let m = vehicle
+        .inertia(&theta)
+        .map_err(|source| SimError::Kernel { time: 0.0, source })?;
     let mut rec = Recorder {
         vehicle,
         gains,
@@ -314,7 +349,16 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
             x0[6..].copy_from_slice(&s.nu0);
             let mut ws = Workspace::<12, 12>::new();
             let mut obs = IdealObs(&mut rec);
-            let st = integrate(&mut sys, s.integrator, 0.0, s.duration, &x0, s.output_interval, &mut obs, &mut ws)?;
+            let st = integrate(
+                &mut sys,
+                s.integrator,
+                0.0,
+                s.duration,
+                &x0,
+                s.output_interval,
+                &mut obs,
+                &mut ws,
+            )?;
             (st, None)
         }
         ControllerKind::Adaptive => {
@@ -328,7 +372,16 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
             let x0 = adaptive_initial_state(s);
             let mut ws = Workspace::<N_ADAPTIVE, { generated::vehicle::N_STIFF }>::new();
             let mut obs = AdaptiveObs(&mut rec, [0.0; N_ADAPTIVE]);
-            let st = integrate(&mut sys, s.integrator, 0.0, s.duration, &x0, s.output_interval, &mut obs, &mut ws)?;
+            let st = integrate(
+                &mut sys,
+                s.integrator,
+                0.0,
+                s.duration,
+                &x0,
+                s.output_interval,
+                &mut obs,
+                &mut ws,
+            )?;
             let last = obs.1;
             (st, Some(memory_matrix(&last)))
         }
@@ -379,7 +432,11 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
         for (j, name) in names.iter().enumerate() {
             let est = col(&format!("hat_{name}"));
             let truth = theta[j];
-            let (kind, scale) = if truth == 0.0 { ("absolute", 1.0) } else { ("relative", truth.abs()) };
+            let (kind, scale) = if truth == 0.0 {
+                ("absolute", 1.0)
+            } else {
+                ("relative", truth.abs())
+            };
             let errs: Vec<f64> = est.iter().map(|e| (e - truth).abs() / scale).collect();
             let within = |tol: f64| -> Option<f64> {
                 match errs.iter().rposition(|e| *e > tol) {
@@ -408,7 +465,9 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
             .map(|&i| {
                 let v = eig.eigenvectors.column(i);
                 // fix the sign so the largest component is positive (deterministic output)
-                let big = (0..N_THETA).max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs())).unwrap_or(0);
+                let big = (0..N_THETA)
+                    .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+                    .unwrap_or(0);
                 let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
                 let mut comb: Vec<(String, f64)> = (0..N_THETA)
                     .filter(|&k| v[k].abs() >= 0.1)
@@ -429,8 +488,16 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
             .map(|(_, l)| *l)
             .fold(f64::INFINITY, f64::min);
         AdaptiveSummary {
-            converged_1pct: parameters.iter().filter(|p| p.final_error <= 0.01).map(|p| p.name.clone()).collect(),
-            not_converged_5pct: parameters.iter().filter(|p| p.final_error > 0.05).map(|p| p.name.clone()).collect(),
+            converged_1pct: parameters
+                .iter()
+                .filter(|p| p.final_error <= 0.01)
+                .map(|p| p.name.clone())
+                .collect(),
+            not_converged_5pct: parameters
+                .iter()
+                .filter(|p| p.final_error > 0.05)
+                .map(|p| p.name.clone())
+                .collect(),
             parameters,
             final_z_eigenvalues,
             least_excited,

@@ -14,7 +14,10 @@ use crate::integrate::Method;
 /// Built-in scenarios, by name.
 pub const BUILTIN: &[(&str, &str)] = &[
     ("paper-ideal", include_str!("../scenarios/paper-ideal.toml")),
-    ("paper-adaptive", include_str!("../scenarios/paper-adaptive.toml")),
+    (
+        "paper-adaptive",
+        include_str!("../scenarios/paper-adaptive.toml"),
+    ),
 ];
 
 /// Which controller closes the loop.
@@ -150,7 +153,9 @@ impl Scenario {
             message,
         };
         let mut table: Table = text.parse::<Table>().map_err(|e| {
-            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
             err(
                 "(syntax)",
                 match line {
@@ -161,7 +166,10 @@ impl Scenario {
         })?;
         if let Some(base) = table.remove("base") {
             let Value::String(b) = base else {
-                return Err(err("base", "must be the name of a built-in scenario".into()));
+                return Err(err(
+                    "base",
+                    "must be the name of a built-in scenario".into(),
+                ));
             };
             let Some((_, btext)) = BUILTIN.iter().find(|(n, _)| *n == b) else {
                 return Err(err("base", format!("`{b}` is not a built-in scenario")));
@@ -182,26 +190,42 @@ impl Scenario {
             merge(&mut merged, table);
             if !user_settle
                 && let (Some(d), Some(Value::Table(m))) = (user_duration, merged.get_mut("metrics"))
-                && m.get("settle_time").and_then(number).is_some_and(|st| st >= d)
+                && m.get("settle_time")
+                    .and_then(number)
+                    .is_some_and(|st| st >= d)
             {
                 // the inherited window does not fit the shortened run: use the default
                 m.remove("settle_time");
             }
             table = merged;
         }
-        let mut f = Fields { file, table: &mut table, prefix: String::new() };
+        let mut f = Fields {
+            file,
+            table: &mut table,
+            prefix: String::new(),
+        };
         let name = f.string("name")?;
         let description = f.opt_string("description")?.unwrap_or_default();
         let controller = match f.string("controller")?.as_str() {
             "ideal" => ControllerKind::Ideal,
             "adaptive" => ControllerKind::Adaptive,
-            other => return Err(err("controller", format!("`{other}`: expected \"ideal\" or \"adaptive\""))),
+            other => {
+                return Err(err(
+                    "controller",
+                    format!("`{other}`: expected \"ideal\" or \"adaptive\""),
+                ));
+            }
         };
         let trajectory = match f.table.remove("trajectory") {
             None => return Err(err("trajectory", "missing".into())),
             Some(Value::String(s)) => {
                 if s != "helix" {
-                    return Err(err("trajectory", format!("`{s}` is not a built-in trajectory (built-ins: helix); give a table with `eta_d` for your own")));
+                    return Err(err(
+                        "trajectory",
+                        format!(
+                            "`{s}` is not a built-in trajectory (built-ins: helix); give a table with `eta_d` for your own"
+                        ),
+                    ));
                 }
                 TrajectorySpec::Builtin { name: s }
             }
@@ -211,27 +235,55 @@ impl Scenario {
                 let mut doc = Table::new();
                 let eta_d: Vec<String> = match t.get("eta_d") {
                     Some(Value::Array(a)) => a.iter().map(|v| v.to_string()).collect(),
-                    _ => return Err(err("trajectory.eta_d", "expected a list of 6 expressions".into())),
+                    _ => {
+                        return Err(err(
+                            "trajectory.eta_d",
+                            "expected a list of 6 expressions".into(),
+                        ));
+                    }
                 };
-                let tname = t.get("name").and_then(|v| v.as_str()).unwrap_or("custom").to_string();
+                let tname = t
+                    .get("name")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("custom")
+                    .to_string();
                 doc.insert("trajectory".into(), Value::Table(t));
                 if let Some(d) = defs {
                     doc.insert("definitions".into(), d);
                 }
                 let source = toml::to_string(&doc).map_err(|e| err("trajectory", e.to_string()))?;
-                let mut parsed = codegen::Trajectory::from_str(&source, file).map_err(|e| err(&format!("trajectory.{}", e.field.trim_start_matches("trajectory.")), e.message))?;
+                let mut parsed = codegen::Trajectory::from_str(&source, file).map_err(|e| {
+                    err(
+                        &format!("trajectory.{}", e.field.trim_start_matches("trajectory.")),
+                        e.message,
+                    )
+                })?;
                 let _ = parsed.with_derivatives();
-                TrajectorySpec::Expressions { name: tname, eta_d, source }
+                TrajectorySpec::Expressions {
+                    name: tname,
+                    eta_d,
+                    source,
+                }
             }
-            Some(_) => return Err(err("trajectory", "expected a built-in name or a table".into())),
+            Some(_) => {
+                return Err(err(
+                    "trajectory",
+                    "expected a built-in name or a table".into(),
+                ));
+            }
         };
         let duration = f.positive("duration")?;
         let output_interval = f.opt_positive("output_interval")?.unwrap_or(0.01);
         if output_interval > duration {
-            return Err(err("output_interval", format!("{output_interval} exceeds the duration {duration}")));
+            return Err(err(
+                "output_interval",
+                format!("{output_interval} exceeds the duration {duration}"),
+            ));
         }
         let disturbance = f.vec6("disturbance", false)?.unwrap_or([0.0; 6]);
-        let singularity_margin = f.opt_positive("singularity_margin")?.unwrap_or(generated::vehicle::DEFAULT_SINGULARITY_MARGIN);
+        let singularity_margin = f
+            .opt_positive("singularity_margin")?
+            .unwrap_or(generated::vehicle::DEFAULT_SINGULARITY_MARGIN);
         let mut plant_overrides = Vec::new();
         if let Some(v) = f.table.remove("plant") {
             let Value::Table(t) = v else {
@@ -240,24 +292,44 @@ impl Scenario {
             let names = Vehicle::default().theta_names();
             for (k, v) in t {
                 if !names.contains(&k.as_str()) {
-                    return Err(err(&format!("plant.{k}"), format!("`{k}` is not an identified parameter of the model ({})", names.join(", "))));
+                    return Err(err(
+                        &format!("plant.{k}"),
+                        format!(
+                            "`{k}` is not an identified parameter of the model ({})",
+                            names.join(", ")
+                        ),
+                    ));
                 }
-                let x = number(&v).filter(|x| x.is_finite()).ok_or_else(|| err(&format!("plant.{k}"), "expected a finite number".into()))?;
+                let x = number(&v)
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| err(&format!("plant.{k}"), "expected a finite number".into()))?;
                 plant_overrides.push((k, x));
             }
         }
         let mut init = f.sub("initial")?;
-        let eta0 = init.vec6("eta", false)?.ok_or_else(|| err("initial.eta", "missing".into()))?;
+        let eta0 = init
+            .vec6("eta", false)?
+            .ok_or_else(|| err("initial.eta", "missing".into()))?;
         let nu0 = init.vec6("nu", false)?.unwrap_or([0.0; 6]);
         let theta_hat0 = init.vec_n("theta_hat", N_THETA, false)?;
         init.finish()?;
         let vehicle = Vehicle::with_margin(singularity_margin);
         if vehicle.check_pitch(eta0[4]).is_err() {
-            return Err(err("initial.eta", format!("θ(0) = {} rad is within {singularity_margin} rad of the singularity θ = ±π/2", eta0[4])));
+            return Err(err(
+                "initial.eta",
+                format!(
+                    "θ(0) = {} rad is within {singularity_margin} rad of the singularity θ = ±π/2",
+                    eta0[4]
+                ),
+            ));
         }
         let mut gains = f.sub("gains")?;
-        let kp = gains.vec6("kp", true)?.ok_or_else(|| err("gains.kp", "missing".into()))?;
-        let kd = gains.vec6("kd", true)?.ok_or_else(|| err("gains.kd", "missing".into()))?;
+        let kp = gains
+            .vec6("kp", true)?
+            .ok_or_else(|| err("gains.kp", "missing".into()))?;
+        let kd = gains
+            .vec6("kd", true)?
+            .ok_or_else(|| err("gains.kd", "missing".into()))?;
         gains.finish()?;
         let adaptive = match controller {
             ControllerKind::Ideal => {
@@ -265,14 +337,21 @@ impl Scenario {
                     return Err(err("adaptive", "only for controller = \"adaptive\"".into()));
                 }
                 if theta_hat0.is_some() {
-                    return Err(err("initial.theta_hat", "only for controller = \"adaptive\"".into()));
+                    return Err(err(
+                        "initial.theta_hat",
+                        "only for controller = \"adaptive\"".into(),
+                    ));
                 }
                 None
             }
             ControllerKind::Adaptive => {
                 let mut a = f.sub("adaptive")?;
-                let gamma = a.vec_n("gamma", N_THETA, true)?.ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
-                let k_theta = a.vec_n("k_theta", N_THETA, true)?.ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
+                let gamma = a
+                    .vec_n("gamma", N_THETA, true)?
+                    .ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
+                let k_theta = a
+                    .vec_n("k_theta", N_THETA, true)?
+                    .ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
                 let eps_m = a.positive("eps_m")?;
                 let lambda_f = a.positive("lambda_f")?;
                 a.finish()?;
@@ -286,7 +365,11 @@ impl Scenario {
             }
         };
         let mut integ = f.sub("integrator")?;
-        let integrator = match integ.opt_string("method")?.as_deref().unwrap_or("rosenbrock") {
+        let integrator = match integ
+            .opt_string("method")?
+            .as_deref()
+            .unwrap_or("rosenbrock")
+        {
             "rosenbrock" => Method::Rosenbrock {
                 rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
                 atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
@@ -295,14 +378,22 @@ impl Scenario {
             "rk4" => Method::Rk4 {
                 step: integ.opt_positive("step")?.unwrap_or(1e-4),
             },
-            other => return Err(err("integrator.method", format!("`{other}`: expected \"rosenbrock\" or \"rk4\""))),
+            other => {
+                return Err(err(
+                    "integrator.method",
+                    format!("`{other}`: expected \"rosenbrock\" or \"rk4\""),
+                ));
+            }
         };
         integ.finish()?;
         let mut metrics = f.sub("metrics")?;
         let settle_time = metrics.opt_nonneg("settle_time")?.unwrap_or(0.6 * duration);
         metrics.finish()?;
         if settle_time >= duration {
-            return Err(err("metrics.settle_time", format!("{settle_time} must be below the duration {duration}")));
+            return Err(err(
+                "metrics.settle_time",
+                format!("{settle_time} must be below the duration {duration}"),
+            ));
         }
         f.finish()?;
         Ok(Scenario {
@@ -372,7 +463,8 @@ trait FieldAccess {
     }
 
     fn string(&mut self, key: &str) -> Result<String, SimError> {
-        self.opt_string(key)?.ok_or_else(|| self.err(key, "missing"))
+        self.opt_string(key)?
+            .ok_or_else(|| self.err(key, "missing"))
     }
 
     fn opt_string(&mut self, key: &str) -> Result<Option<String>, SimError> {
@@ -409,7 +501,8 @@ trait FieldAccess {
     }
 
     fn positive(&mut self, key: &str) -> Result<f64, SimError> {
-        self.opt_positive(key)?.ok_or_else(|| self.err(key, "missing"))
+        self.opt_positive(key)?
+            .ok_or_else(|| self.err(key, "missing"))
     }
 
     /// A list of `n` numbers, or one number meaning that multiple of the identity
@@ -428,27 +521,35 @@ trait FieldAccess {
                 for (i, x) in a.iter().enumerate() {
                     match number(x) {
                         Some(x) if x.is_finite() => out.push(x),
-                        _ => return Err(self.err(&format!("{key}[{i}]"), "expected a finite number")),
+                        _ => {
+                            return Err(self.err(&format!("{key}[{i}]"), "expected a finite number"));
+                        }
                     }
                 }
                 out
             }
             other => match number(other) {
                 Some(x) if x.is_finite() => vec![x; n],
-                _ => return Err(self.err(key, format!("expected a number or a list of {n} numbers"))),
+                _ => {
+                    return Err(self.err(key, format!("expected a number or a list of {n} numbers")));
+                }
             },
         };
-        if gain && let Some((i, x)) = values.iter().enumerate().find(|(_, x)| !(**x > 0.0)) {
+        if gain && let Some((i, x)) = values.iter().enumerate().find(|(_, x)| x.is_nan() || **x <= 0.0) {
             return Err(self.err(
                 key,
-                format!("the gain must be symmetric positive definite, but diagonal entry {i} is {x}"),
+                format!(
+                    "the gain must be symmetric positive definite, but diagonal entry {i} is {x}"
+                ),
             ));
         }
         Ok(Some(values))
     }
 
     fn vec6(&mut self, key: &str, gain: bool) -> Result<Option<[f64; 6]>, SimError> {
-        Ok(self.vec_n(key, 6, gain)?.map(|v| [v[0], v[1], v[2], v[3], v[4], v[5]]))
+        Ok(self
+            .vec_n(key, 6, gain)?
+            .map(|v| [v[0], v[1], v[2], v[3], v[4], v[5]]))
     }
 
     fn sub(&mut self, key: &str) -> Result<SubFields, SimError> {
@@ -506,7 +607,11 @@ mod tests {
 
     fn field_of(text: &str) -> (String, String) {
         match Scenario::from_str(text, "my.toml") {
-            Err(SimError::Scenario { file, field, message }) => {
+            Err(SimError::Scenario {
+                file,
+                field,
+                message,
+            }) => {
                 assert_eq!(file, "my.toml");
                 (field, message)
             }
@@ -528,7 +633,11 @@ mod tests {
 
     #[test]
     fn overrides_start_from_a_builtin() {
-        let s = Scenario::from_str("base = \"paper-adaptive\"\nduration = 5.0\n[gains]\nkd = [1, 2, 3, 4, 5, 6]\n", "my.toml").unwrap();
+        let s = Scenario::from_str(
+            "base = \"paper-adaptive\"\nduration = 5.0\n[gains]\nkd = [1, 2, 3, 4, 5, 6]\n",
+            "my.toml",
+        )
+        .unwrap();
         assert_eq!(s.duration, 5.0);
         assert_eq!(s.kd, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
         assert_eq!(s.kp, [0.2; 6]);
@@ -538,16 +647,37 @@ mod tests {
     fn bad_fields_are_named() {
         let base = "base = \"paper-adaptive\"\n";
         assert_eq!(field_of(&format!("{base}dration = 3\n")).0, "dration");
-        assert_eq!(field_of(&format!("{base}[gains]\nkd = [1, 2]\n")).0, "gains.kd");
+        assert_eq!(
+            field_of(&format!("{base}[gains]\nkd = [1, 2]\n")).0,
+            "gains.kd"
+        );
         let (f, m) = field_of(&format!("{base}[gains]\nkp = -0.2\n"));
         assert_eq!(f, "gains.kp");
         assert!(m.contains("positive definite"), "{m}");
-        assert_eq!(field_of(&format!("{base}[initial]\neta = [0, 0, 0, 0, 1.56, 0]\n")).0, "initial.eta");
-        assert_eq!(field_of(&format!("{base}[adaptive]\neps_m = nan\n")).0, "adaptive.eps_m");
-        assert_eq!(field_of(&format!("{base}[plant]\nnope = 1.0\n")).0, "plant.nope");
-        assert_eq!(field_of("base = \"paper-ideal\"\n[adaptive]\ngamma = 1\n").0, "adaptive");
+        assert_eq!(
+            field_of(&format!("{base}[initial]\neta = [0, 0, 0, 0, 1.56, 0]\n")).0,
+            "initial.eta"
+        );
+        assert_eq!(
+            field_of(&format!("{base}[adaptive]\neps_m = nan\n")).0,
+            "adaptive.eps_m"
+        );
+        assert_eq!(
+            field_of(&format!("{base}[plant]\nnope = 1.0\n")).0,
+            "plant.nope"
+        );
+        assert_eq!(
+            field_of("base = \"paper-ideal\"\n[adaptive]\ngamma = 1\n").0,
+            "adaptive"
+        );
         assert_eq!(field_of("name = [\n").0, "(syntax)");
-        assert_eq!(field_of(&format!("{base}[trajectory]\neta_d = [\"t\", \"u\", 0, 0, 0, 0]\n")).0, "trajectory.eta_d[1]");
+        assert_eq!(
+            field_of(&format!(
+                "{base}[trajectory]\neta_d = [\"t\", \"u\", 0, 0, 0, 0]\n"
+            ))
+            .0,
+            "trajectory.eta_d[1]"
+        );
     }
 
     #[test]

@@ -7,7 +7,14 @@ use std::process::Command;
 
 fn auv() -> Command {
     // the workspace's binary, built by `cargo test --workspace`
-    let exe = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target").join(if cfg!(debug_assertions) { "debug" } else { "release" }).join("auv");
+    let exe = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../target")
+        .join(if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        })
+        .join("auv");
     let mut c = if exe.exists() {
         Command::new(exe)
     } else {
@@ -21,7 +28,13 @@ fn auv() -> Command {
 
 fn structure(md: &str) -> String {
     md.lines()
-        .filter(|l| l.starts_with('#') || l.starts_with("| claim") || l.starts_with("| property") || l.starts_with("| parameter") || l.starts_with("| quantity"))
+        .filter(|l| {
+            l.starts_with('#')
+                || l.starts_with("| claim")
+                || l.starts_with("| property")
+                || l.starts_with("| parameter")
+                || l.starts_with("| quantity")
+        })
         .map(|l| format!("{l}\n"))
         .collect()
 }
@@ -30,9 +43,25 @@ fn structure(md: &str) -> String {
 fn reproduce_writes_a_complete_consistent_report() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let status = auv().args(["reproduce", "--quiet", "--out"]).arg(&out).status().unwrap();
+    let status = auv()
+        .args(["reproduce", "--quiet", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
     assert!(status.success());
-    for f in ["report.md", "report.html", "summary.json", "check/check.json", "paper-ideal/timeseries.csv", "paper-ideal/summary.json", "paper-ideal/certificate.json", "paper-ideal/certificate.md", "paper-adaptive/timeseries.csv", "paper-adaptive/summary.json", "paper-adaptive/certificate.json"] {
+    for f in [
+        "report.md",
+        "report.html",
+        "summary.json",
+        "check/check.json",
+        "paper-ideal/timeseries.csv",
+        "paper-ideal/summary.json",
+        "paper-ideal/certificate.json",
+        "paper-ideal/certificate.md",
+        "paper-adaptive/timeseries.csv",
+        "paper-adaptive/summary.json",
+        "paper-adaptive/certificate.json",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     // CSV, JSON, SVG and HTML all parse
@@ -40,31 +69,65 @@ fn reproduce_writes_a_complete_consistent_report() {
     let header: Vec<String> = rdr.headers().unwrap().iter().map(String::from).collect();
     assert_eq!(header.len(), 25 + 22 + 1);
     assert_eq!(header.last().unwrap(), "lambda_min_z");
-    assert!(rdr.records().all(|r| r.unwrap().iter().all(|x| x.parse::<f64>().is_ok())));
-    let json = |p: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(out.join(p)).unwrap()).unwrap() };
+    assert!(
+        rdr.records()
+            .all(|r| r.unwrap().iter().all(|x| x.parse::<f64>().is_ok()))
+    );
+    let json = |p: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(p)).unwrap()).unwrap()
+    };
     let cert1 = json("paper-ideal/certificate.json");
     let sum2 = json("paper-adaptive/summary.json");
-    let svgs: Vec<_> = std::fs::read_dir(out.join("figures")).unwrap().map(|e| e.unwrap().path()).collect();
+    let svgs: Vec<_> = std::fs::read_dir(out.join("figures"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     assert!(svgs.len() >= 9, "{svgs:?}");
     for s in &svgs {
         let text = std::fs::read_to_string(s).unwrap();
         roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", s.display()));
     }
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    let opts = roxmltree::ParsingOptions { allow_dtd: true, ..Default::default() };
-    let doc = roxmltree::Document::parse_with_options(&html, opts).expect("report.html is well-formed");
-    assert!(doc.descendants().filter(|n| n.has_tag_name("svg")).count() >= 9, "inline SVG figures");
+    let opts = roxmltree::ParsingOptions {
+        allow_dtd: true,
+        ..Default::default()
+    };
+    let doc =
+        roxmltree::Document::parse_with_options(&html, opts).expect("report.html is well-formed");
+    assert!(
+        doc.descendants().filter(|n| n.has_tag_name("svg")).count() >= 9,
+        "inline SVG figures"
+    );
     // the report's numbers are the JSON's numbers
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let rate = cert1["certified_rate"].as_f64().unwrap();
-    assert!(md.contains(&format!("certified {rate:.4e}")), "λ1 {rate:.4e} not in the report");
-    let resid = sum2["adaptive"]["max_filter_identity_residual"].as_f64().unwrap();
-    assert!(md.contains(&format!("{resid:.3e}")), "residual {resid:.3e} not in the report");
+    assert!(
+        md.contains(&format!("certified {rate:.4e}")),
+        "λ1 {rate:.4e} not in the report"
+    );
+    let resid = sum2["adaptive"]["max_filter_identity_residual"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        md.contains(&format!("{resid:.3e}")),
+        "residual {resid:.3e} not in the report"
+    );
     for p in sum2["adaptive"]["parameters"].as_array().unwrap() {
         let est = p["final_estimate"].as_f64().unwrap();
-        assert!(md.contains(&format!("{est:.6}")), "estimate {est:.6} of {} not in the report", p["name"]);
+        assert!(
+            md.contains(&format!("{est:.6}")),
+            "estimate {est:.6} of {} not in the report",
+            p["name"]
+        );
     }
-    for section in ["## Summary", "## Model checks", "## Identifiability", "## Scenario paper-ideal", "## Scenario paper-adaptive", "## Readings of the printed text"] {
+    for section in [
+        "## Summary",
+        "## Model checks",
+        "## Identifiability",
+        "## Scenario paper-ideal",
+        "## Scenario paper-adaptive",
+        "## Readings of the printed text",
+    ] {
         assert!(md.contains(section), "missing section {section}");
     }
     assert!(md.contains("| claim | where | measured here | verdict | explanation |"));
@@ -74,14 +137,30 @@ fn reproduce_writes_a_complete_consistent_report() {
     if std::env::var_os("UPDATE_GOLDEN").is_some() {
         std::fs::write(&golden, &actual).unwrap();
     } else {
-        assert_eq!(actual, std::fs::read_to_string(&golden).expect("golden file (UPDATE_GOLDEN=1 to record)"));
+        assert_eq!(
+            actual,
+            std::fs::read_to_string(&golden).expect("golden file (UPDATE_GOLDEN=1 to record)")
+        );
     }
     // a rerun into the same folder replaces the files cleanly
-    let status = auv().args(["reproduce", "--quiet", "--out"]).arg(&out).status().unwrap();
+    let status = auv()
+        .args(["reproduce", "--quiet", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
     assert!(status.success());
     let again = std::fs::read_to_string(out.join("paper-adaptive/timeseries.csv")).unwrap();
-    assert_eq!(again, std::fs::read_to_string(out.join("paper-adaptive/timeseries.csv")).unwrap());
-    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().contains(".tmp")));
+    assert_eq!(
+        again,
+        std::fs::read_to_string(out.join("paper-adaptive/timeseries.csv")).unwrap()
+    );
+    assert!(
+        std::fs::read_dir(&out).unwrap().all(|e| !e
+            .unwrap()
+            .file_name()
+            .to_string_lossy()
+            .contains(".tmp"))
+    );
 }
 
 #[test]
@@ -90,14 +169,27 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "base = \"paper-ideal\"\n[gains]\nkd = -1\n").unwrap();
     let out = dir.path().join("o");
-    let o = auv().args(["simulate"]).arg(&bad).arg("--out").arg(&out).output().unwrap();
+    let o = auv()
+        .args(["simulate"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("bad.toml") && err.contains("gains.kd") && err.contains("positive definite"), "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("gains.kd") && err.contains("positive definite"),
+        "{err}"
+    );
     assert!(!out.exists(), "no output for a rejected scenario");
     let badm = dir.path().join("m.toml");
     std::fs::write(&badm, "[model]\nname = \"x\"\n").unwrap();
-    let o = auv().args(["check", "--model"]).arg(&badm).output().unwrap();
+    let o = auv()
+        .args(["check", "--model"])
+        .arg(&badm)
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("m.toml"));
     let o = auv().args(["check"]).output().unwrap();

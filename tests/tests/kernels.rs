@@ -23,7 +23,11 @@ mod oracle {
         let (sf, cf) = e[0].sin_cos();
         let (_, ct) = e[1].sin_cos();
         let tt = e[1].tan();
-        [[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]]
+        [
+            [1.0, sf * tt, cf * tt],
+            [0.0, cf, -sf],
+            [0.0, sf / ct, cf / ct],
+        ]
     }
     pub fn inertia(th: &[f64]) -> [f64; 6] {
         [th[0], th[1], th[2], th[3], th[4], th[5]]
@@ -31,8 +35,16 @@ mod oracle {
     pub fn coriolis(v: &[f64; 6], th: &[f64]) -> [[f64; 6]; 6] {
         let (m11, m22, m33, m44, m55, m66) = (th[0], th[1], th[2], th[3], th[4], th[5]);
         let (u, vv, w, p, q, r) = (v[0], v[1], v[2], v[3], v[4], v[5]);
-        let c12 = [[0.0, m33 * w, -m22 * vv], [-m33 * w, 0.0, m11 * u], [m22 * vv, -m11 * u, 0.0]];
-        let c22 = [[0.0, m66 * r, -m55 * q], [-m66 * r, 0.0, m44 * p], [m55 * q, -m44 * p, 0.0]];
+        let c12 = [
+            [0.0, m33 * w, -m22 * vv],
+            [-m33 * w, 0.0, m11 * u],
+            [m22 * vv, -m11 * u, 0.0],
+        ];
+        let c22 = [
+            [0.0, m66 * r, -m55 * q],
+            [-m66 * r, 0.0, m44 * p],
+            [m55 * q, -m44 * p, 0.0],
+        ];
         let mut c = [[0.0; 6]; 6];
         for i in 0..3 {
             for j in 0..3 {
@@ -79,7 +91,11 @@ fn rng() -> ChaCha8Rng {
 
 fn random_attitude(r: &mut ChaCha8Rng) -> [f64; 3] {
     loop {
-        let e: [f64; 3] = [r.gen_range(-3.0..3.0), r.gen_range(-1.3..1.3), r.gen_range(-3.0..3.0)];
+        let e: [f64; 3] = [
+            r.gen_range(-3.0..3.0),
+            r.gen_range(-1.3..1.3),
+            r.gen_range(-3.0..3.0),
+        ];
         if (e[0] - e[1]).abs() > 1e-3 {
             return e;
         }
@@ -116,8 +132,14 @@ fn kernels_match_the_independent_oracle_on_200_states() {
         let to = oracle::euler_rate(&e);
         for i in 0..3 {
             for j in 0..3 {
-                assert!(close(rot[i * 3 + j], ro[i][j], 1e-12), "R[{i},{j}] sample {sample}");
-                assert!(close(t[i * 3 + j], to[i][j], 1e-12), "T[{i},{j}] sample {sample}");
+                assert!(
+                    close(rot[i * 3 + j], ro[i][j], 1e-12),
+                    "R[{i},{j}] sample {sample}"
+                );
+                assert!(
+                    close(t[i * 3 + j], to[i][j], 1e-12),
+                    "T[{i},{j}] sample {sample}"
+                );
             }
         }
         let m = k::inertia(&th);
@@ -127,9 +149,18 @@ fn kernels_match_the_independent_oracle_on_200_states() {
         for i in 0..6 {
             for j in 0..6 {
                 let mo = if i == j { oracle::inertia(&th)[i] } else { 0.0 };
-                let dd = if i == j { oracle::damping(&v, &th)[i] } else { 0.0 };
+                let dd = if i == j {
+                    oracle::damping(&v, &th)[i]
+                } else {
+                    0.0
+                };
                 assert!(close(m[i * 6 + j], mo, 1e-12), "M[{i},{j}]");
-                assert!(close(c[i * 6 + j], co[i][j], 1e-12), "C[{i},{j}] = {} (expect {})", c[i * 6 + j], co[i][j]);
+                assert!(
+                    close(c[i * 6 + j], co[i][j], 1e-12),
+                    "C[{i},{j}] = {} (expect {})",
+                    c[i * 6 + j],
+                    co[i][j]
+                );
                 assert!(close(d[i * 6 + j], dd, 1e-12), "D[{i},{j}]");
             }
         }
@@ -138,8 +169,18 @@ fn kernels_match_the_independent_oracle_on_200_states() {
         let tc = k::disturbance(&e, &th);
         let tco = oracle::disturbance(&e, &th);
         for i in 0..6 {
-            assert!(close(g[i], go[i], 1e-12), "G[{i}] = {} (expect {})", g[i], go[i]);
-            assert!(close(tc[i], tco[i], 1e-12), "tau_c[{i}] = {} (expect {})", tc[i], tco[i]);
+            assert!(
+                close(g[i], go[i], 1e-12),
+                "G[{i}] = {} (expect {})",
+                g[i],
+                go[i]
+            );
+            assert!(
+                close(tc[i], tco[i], 1e-12),
+                "tau_c[{i}] = {} (expect {})",
+                tc[i],
+                tco[i]
+            );
         }
     }
 }
@@ -177,14 +218,23 @@ fn model_identities_hold_on_random_states() {
                 assert!((rtr[i * 3 + j] - expect).abs() < 1e-14, "RᵀR[{i},{j}]");
             }
         }
-        let det = rot[0] * (rot[4] * rot[8] - rot[5] * rot[7]) - rot[1] * (rot[3] * rot[8] - rot[5] * rot[6])
+        let det = rot[0] * (rot[4] * rot[8] - rot[5] * rot[7])
+            - rot[1] * (rot[3] * rot[8] - rot[5] * rot[6])
             + rot[2] * (rot[3] * rot[7] - rot[4] * rot[6]);
         assert!((det - 1.0).abs() < 1e-14, "det R = {det}");
-        let jj = matmul(&k::kinematic_jacobian(&e), &k::kinematic_jacobian_inverse(&e), 6);
+        let jj = matmul(
+            &k::kinematic_jacobian(&e),
+            &k::kinematic_jacobian_inverse(&e),
+            6,
+        );
         for i in 0..6 {
             for j in 0..6 {
                 let expect = if i == j { 1.0 } else { 0.0 };
-                assert!((jj[i * 6 + j] - expect).abs() < 1e-12, "J J⁻¹[{i},{j}] = {}", jj[i * 6 + j]);
+                assert!(
+                    (jj[i * 6 + j] - expect).abs() < 1e-12,
+                    "J J⁻¹[{i},{j}] = {}",
+                    jj[i * 6 + j]
+                );
             }
         }
         let c = k::coriolis(&v, &th);
@@ -205,15 +255,25 @@ fn model_identities_hold_on_random_states() {
         for i in 0..6 {
             let lhs: f64 = (0..N_THETA).map(|j| phi[i * N_THETA + j] * th[j]).sum();
             let rhs = m[i * 6 + i] * a_r[i]
-                + (0..6).map(|j| c[i * 6 + j] * nu_r[j] + d[i * 6 + j] * nu_r[j]).sum::<f64>()
+                + (0..6)
+                    .map(|j| c[i * 6 + j] * nu_r[j] + d[i * 6 + j] * nu_r[j])
+                    .sum::<f64>()
                 + g[i]
                 + tc[i];
-            assert!(close(lhs, rhs, 1e-12), "Φ(η₂,v,v_r,a_r)Θ row {i}: {lhs} vs {rhs}");
+            assert!(
+                close(lhs, rhs, 1e-12),
+                "Φ(η₂,v,v_r,a_r)Θ row {i}: {lhs} vs {rhs}"
+            );
         }
         let phi_p = k::plant_regressor(&e, &v, &a_r);
         for i in 0..6 {
             let lhs: f64 = (0..N_THETA).map(|j| phi_p[i * N_THETA + j] * th[j]).sum();
-            let rhs = m[i * 6 + i] * a_r[i] + (0..6).map(|j| (c[i * 6 + j] + d[i * 6 + j]) * v[j]).sum::<f64>() + g[i] + tc[i];
+            let rhs = m[i * 6 + i] * a_r[i]
+                + (0..6)
+                    .map(|j| (c[i * 6 + j] + d[i * 6 + j]) * v[j])
+                    .sum::<f64>()
+                + g[i]
+                + tc[i];
             assert!(close(lhs, rhs, 1e-12), "Φ(η₂,v,a)Θ row {i}: {lhs} vs {rhs}");
         }
     }
@@ -222,7 +282,10 @@ fn model_identities_hold_on_random_states() {
 #[test]
 fn ideal_and_adaptive_laws_agree_when_the_estimate_is_exact() {
     let mut r = rng();
-    let gains = vehicle::ControlGains { kp: [0.1; 6], kd: [500.0; 6] };
+    let gains = vehicle::ControlGains {
+        kp: [0.1; 6],
+        kd: [500.0; 6],
+    };
     for _ in 0..50 {
         let e = random_attitude(&mut r);
         let eta = [r.gen_range(-5.0..5.0), 1.0, -2.0, e[0], e[1], e[2]];
@@ -238,7 +301,12 @@ fn ideal_and_adaptive_laws_agree_when_the_estimate_is_exact() {
 }
 
 /// Central differences of `f` at `x`, column `j`.
-fn central<const N: usize, const M: usize>(f: impl Fn(&[f64; N]) -> [f64; M], x: &[f64; N], j: usize, h: f64) -> [f64; M] {
+fn central<const N: usize, const M: usize>(
+    f: impl Fn(&[f64; N]) -> [f64; M],
+    x: &[f64; N],
+    j: usize,
+    h: f64,
+) -> [f64; M] {
     let mut xp = *x;
     let mut xm = *x;
     xp[j] += h;
@@ -247,7 +315,13 @@ fn central<const N: usize, const M: usize>(f: impl Fn(&[f64; N]) -> [f64; M], x:
     std::array::from_fn(|i| (fp[i] - fm[i]) / (2.0 * h))
 }
 
-fn check_jacobian<const N: usize, const M: usize>(name: &str, f: impl Fn(&[f64; N]) -> [f64; M], jac: &[f64], x: &[f64; N], cols: usize) {
+fn check_jacobian<const N: usize, const M: usize>(
+    name: &str,
+    f: impl Fn(&[f64; N]) -> [f64; M],
+    jac: &[f64],
+    x: &[f64; N],
+    cols: usize,
+) {
     for j in 0..cols {
         let h = 1e-6 * (1.0 + x[j].abs());
         let fd = central(&f, x, j, h);
@@ -272,9 +346,28 @@ fn ideal_closed_loop_jacobian_matches_finite_differences() {
         let v = random_velocity(&mut r);
         let th = random_theta(&mut r);
         let traj = vehicle::helix(r.gen_range(0.0..100.0));
-        let x: [f64; 12] = [1.0, -2.0, 0.5, e[0], e[1] * 0.8, e[2], v[0], v[1], v[2], v[3], v[4], v[5]];
+        let x: [f64; 12] = [
+            1.0,
+            -2.0,
+            0.5,
+            e[0],
+            e[1] * 0.8,
+            e[2],
+            v[0],
+            v[1],
+            v[2],
+            v[3],
+            v[4],
+            v[5],
+        ];
         let jac = k::ideal_closed_loop_jacobian(&x, &traj, &kp, &kd, &th);
-        check_jacobian("ideal_closed_loop_jacobian", |s| k::ideal_closed_loop_rhs(s, &traj, &kp, &kd, &th), &jac, &x, 12);
+        check_jacobian(
+            "ideal_closed_loop_jacobian",
+            |s| k::ideal_closed_loop_rhs(s, &traj, &kp, &kd, &th),
+            &jac,
+            &x,
+            12,
+        );
     }
 }
 
@@ -309,7 +402,11 @@ fn adaptive_stiff_jacobian_matches_finite_differences() {
                 let scale = 1.0 + fd.abs().max(jac[i * n + j].abs());
                 // rounding in the differences: a few ulps of |f| divided by the step
                 let rounding = 1e-14 * fp[i].abs().max(fm[i].abs()) / h;
-                assert!((jac[i * n + j] - fd).abs() <= 1e-5 * scale + rounding, "stiff jac[{i}, {j}] = {} (expect {fd})", jac[i * n + j]);
+                assert!(
+                    (jac[i * n + j] - fd).abs() <= 1e-5 * scale + rounding,
+                    "stiff jac[{i}, {j}] = {} (expect {fd})",
+                    jac[i * n + j]
+                );
             }
         }
     }
@@ -323,7 +420,8 @@ fn jdot_times_is_the_time_derivative_of_j_along_the_motion() {
         let nu = random_velocity(&mut r);
         let x = random_velocity(&mut r);
         let t = k::euler_rate(&e);
-        let e_dot: [f64; 3] = std::array::from_fn(|i| (0..3).map(|j| t[i * 3 + j] * nu[3 + j]).sum());
+        let e_dot: [f64; 3] =
+            std::array::from_fn(|i| (0..3).map(|j| t[i * 3 + j] * nu[3 + j]).sum());
         let h = 1e-6;
         let jx = |s: f64| {
             let ee: [f64; 3] = std::array::from_fn(|i| e[i] + s * e_dot[i]);
@@ -334,7 +432,11 @@ fn jdot_times_is_the_time_derivative_of_j_along_the_motion() {
         let got = k::kinematic_jacobian_dot_times(&e, &nu, &x);
         for i in 0..6 {
             let fd = (p[i] - m[i]) / (2.0 * h);
-            assert!((got[i] - fd).abs() <= 1e-6 * (1.0 + fd.abs()), "J̇x[{i}] = {} (expect {fd})", got[i]);
+            assert!(
+                (got[i] - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+                "J̇x[{i}] = {} (expect {fd})",
+                got[i]
+            );
         }
     }
 }
@@ -374,13 +476,21 @@ fn virtual_jacobians_have_the_paper_structure() {
                 assert_eq!(j1[i * 12 + j], kpe);
                 assert!(close(j1[i * 12 + 6 + j], jac[i * 6 + j], 1e-14));
                 assert!(close(j1[(6 + i) * 12 + j], -jac[j * 6 + i], 1e-14));
-                assert!(close(j1[(6 + i) * 12 + 6 + j], -(c[i * 6 + j] + d[i * 6 + j] + kde), 1e-14));
+                assert!(close(
+                    j1[(6 + i) * 12 + 6 + j],
+                    -(c[i * 6 + j] + d[i * 6 + j] + kde),
+                    1e-14
+                ));
             }
         }
         let js = k::virtual_jacobian_ideal_sym(&v, &kp, &kd, &th);
         for i in 0..6 {
             assert_eq!(js[i * 12 + i], -kp[i]);
-            assert!(close(js[(6 + i) * 12 + 6 + i], -(d[i * 6 + i] + kd[i]), 1e-14));
+            assert!(close(
+                js[(6 + i) * 12 + 6 + i],
+                -(d[i * 6 + i] + kd[i]),
+                1e-14
+            ));
         }
     }
 }
@@ -394,7 +504,8 @@ fn generated_kernels_match_the_interpreter() {
     let find = |name: &str| derived.kernels.iter().find(|k| k.name == name).unwrap();
     let tape_of = |name: &str| {
         let kern = find(name);
-        let inputs: Vec<codegen::NodeId> = kern.inputs.iter().flat_map(|i| i.symbols.clone()).collect();
+        let inputs: Vec<codegen::NodeId> =
+            kern.inputs.iter().flat_map(|i| i.symbols.clone()).collect();
         codegen::Tape::new(&derived.arena, &inputs, &kern.outputs).unwrap()
     };
     let ideal = tape_of("ideal_closed_loop_rhs");
@@ -406,8 +517,17 @@ fn generated_kernels_match_the_interpreter() {
         let th = random_theta(&mut r);
         let traj = vehicle::helix(r.gen_range(0.0..100.0));
         let (kp, kd) = ([0.1; 6], [500.0; 6]);
-        let x: [f64; 12] = [1.0, -2.0, 0.5, e[0], e[1], e[2], v[0], v[1], v[2], v[3], v[4], v[5]];
-        let flat: Vec<f64> = x.iter().chain(&traj).chain(&kp).chain(&kd).chain(&th).copied().collect();
+        let x: [f64; 12] = [
+            1.0, -2.0, 0.5, e[0], e[1], e[2], v[0], v[1], v[2], v[3], v[4], v[5],
+        ];
+        let flat: Vec<f64> = x
+            .iter()
+            .chain(&traj)
+            .chain(&kp)
+            .chain(&kd)
+            .chain(&th)
+            .copied()
+            .collect();
         let want = ideal.eval(&flat);
         let got = k::ideal_closed_loop_rhs(&x, &traj, &kp, &kd, &th);
         for i in 0..12 {
@@ -435,7 +555,12 @@ fn generated_kernels_match_the_interpreter() {
         let want = adaptive.eval(&flat);
         let got = k::adaptive_closed_loop_rhs(&s, &traj, &kp, &kd, &gamma, &kt, &filter, &th);
         for i in 0..got.len() {
-            assert!(close(got[i], want[i], 1e-12), "adaptive rhs[{i}]: {} vs {}", got[i], want[i]);
+            assert!(
+                close(got[i], want[i], 1e-12),
+                "adaptive rhs[{i}]: {} vs {}",
+                got[i],
+                want[i]
+            );
         }
         let z: [f64; vehicle::N_MEMORY] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
         let nu_r = random_velocity(&mut r);

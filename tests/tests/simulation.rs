@@ -22,7 +22,11 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn shortened(name: &str, duration: f64, integrator: &str) -> Scenario {
-    Scenario::from_str(&format!("base = \"{name}\"\nduration = {duration}\n{integrator}"), "test.toml").unwrap()
+    Scenario::from_str(
+        &format!("base = \"{name}\"\nduration = {duration}\n{integrator}"),
+        "test.toml",
+    )
+    .unwrap()
 }
 
 fn final_state(s: &Scenario) -> Vec<f64> {
@@ -32,7 +36,10 @@ fn final_state(s: &Scenario) -> Vec<f64> {
 }
 
 fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs() / (1.0 + x.abs().max(y.abs()))).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / (1.0 + x.abs().max(y.abs())))
+        .fold(0.0, f64::max)
 }
 
 #[test]
@@ -40,11 +47,27 @@ fn rosenbrock_agrees_with_rk4_and_with_a_tight_run() {
     for name in ["paper-ideal", "paper-adaptive"] {
         let d = 3.0;
         let ros = final_state(&shortened(name, d, ""));
-        let tight = final_state(&shortened(name, d, "[integrator]\nrtol = 1e-12\natol = 1e-12\n"));
-        let rk4 = final_state(&shortened(name, d, "[integrator]\nmethod = \"rk4\"\nstep = 2e-5\n"));
+        let tight = final_state(&shortened(
+            name,
+            d,
+            "[integrator]\nrtol = 1e-12\natol = 1e-12\n",
+        ));
+        let rk4 = final_state(&shortened(
+            name,
+            d,
+            "[integrator]\nmethod = \"rk4\"\nstep = 2e-5\n",
+        ));
         // columns 1..13 are η and v
-        assert!(rel_diff(&ros[1..13], &tight[1..13]) < 1e-6, "{name}: default vs tight {}", rel_diff(&ros[1..13], &tight[1..13]));
-        assert!(rel_diff(&ros[1..13], &rk4[1..13]) < 1e-6, "{name}: default vs rk4 {}", rel_diff(&ros[1..13], &rk4[1..13]));
+        assert!(
+            rel_diff(&ros[1..13], &tight[1..13]) < 1e-6,
+            "{name}: default vs tight {}",
+            rel_diff(&ros[1..13], &tight[1..13])
+        );
+        assert!(
+            rel_diff(&ros[1..13], &rk4[1..13]) < 1e-6,
+            "{name}: default vs rk4 {}",
+            rel_diff(&ros[1..13], &rk4[1..13])
+        );
     }
 }
 
@@ -60,11 +83,27 @@ fn ideal_scenario_tracks_after_sixty_seconds() {
 fn pipeline_identity_holds_along_an_adaptive_run() {
     let r = simulate(&shortened("paper-adaptive", 20.0, "")).unwrap();
     let a = r.summary.adaptive.unwrap();
-    assert!(a.max_filter_identity_residual < 1e-6 * (1.0 + a.max_abs_tau_f), "{} vs {}", a.max_filter_identity_residual, a.max_abs_tau_f);
+    assert!(
+        a.max_filter_identity_residual < 1e-6 * (1.0 + a.max_abs_tau_f),
+        "{} vs {}",
+        a.max_filter_identity_residual,
+        a.max_abs_tau_f
+    );
     // the buoyancy and vertical-current columns coincide: Z is singular
-    assert!(a.final_z_eigenvalues[0].abs() < 1e-10, "{:?}", a.final_z_eigenvalues);
-    let weak: Vec<&str> = a.least_excited[0].combination.iter().map(|c| c.0.as_str()).collect();
-    assert!(weak.contains(&"neg_wb") && weak.contains(&"tc3"), "{weak:?}");
+    assert!(
+        a.final_z_eigenvalues[0].abs() < 1e-10,
+        "{:?}",
+        a.final_z_eigenvalues
+    );
+    let weak: Vec<&str> = a.least_excited[0]
+        .combination
+        .iter()
+        .map(|c| c.0.as_str())
+        .collect();
+    assert!(
+        weak.contains(&"neg_wb") && weak.contains(&"tc3"),
+        "{weak:?}"
+    );
 }
 
 struct Nop;
@@ -85,20 +124,42 @@ fn the_step_loop_does_not_allocate() {
         trajectory: sim::closed_loop::TrajectorySource::Helix,
     };
     let x0 = sim::closed_loop::adaptive_initial_state(&s);
-    let mut ws = Workspace::<{ sim::closed_loop::N_ADAPTIVE }, { generated::vehicle::N_STIFF }>::new();
+    let mut ws =
+        Workspace::<{ sim::closed_loop::N_ADAPTIVE }, { generated::vehicle::N_STIFF }>::new();
     let before = ALLOCS.load(Ordering::SeqCst);
-    let st = integrate(&mut sys, s.integrator, 0.0, 1.0, &x0, 0.01, &mut Nop, &mut ws).unwrap();
+    let st = integrate(
+        &mut sys,
+        s.integrator,
+        0.0,
+        1.0,
+        &x0,
+        0.01,
+        &mut Nop,
+        &mut ws,
+    )
+    .unwrap();
     let after = ALLOCS.load(Ordering::SeqCst);
     assert!(st.steps_accepted > 100);
-    assert_eq!(after - before, 0, "allocations in {} steps", st.steps_accepted);
+    assert_eq!(
+        after - before,
+        0,
+        "allocations in {} steps",
+        st.steps_accepted
+    );
 }
 
 #[test]
 fn divergence_stops_with_the_time_and_writes_nothing() {
-    let s = shortened("paper-ideal", 5.0, "[integrator]\nmethod = \"rk4\"\nstep = 0.01\n");
+    let s = shortened(
+        "paper-ideal",
+        5.0,
+        "[integrator]\nmethod = \"rk4\"\nstep = 0.01\n",
+    );
     let err = simulate(&s).unwrap_err();
     match &err {
-        SimError::NonFinite { time, .. } | SimError::Kernel { time, .. } => assert!(*time > 0.0 && *time < 5.0),
+        SimError::NonFinite { time, .. } | SimError::Kernel { time, .. } => {
+            assert!(*time > 0.0 && *time < 5.0)
+        }
         other => panic!("expected divergence, got {other:?}"),
     }
     assert!(err.to_string().contains("t = "), "{err}");
@@ -114,16 +175,31 @@ fn pitching_into_the_singularity_is_refused_with_the_time() {
     let err = simulate(&s).unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains("singularity"), "{msg}");
-    assert!(matches!(err, SimError::Kernel { time, .. } if time > 10.0 && time < 20.0), "{msg}");
+    assert!(
+        matches!(err, SimError::Kernel { time, .. } if time > 10.0 && time < 20.0),
+        "{msg}"
+    );
 }
 
 #[test]
 fn wrong_vectors_and_gains_name_the_field() {
     for (text, field) in [
-        ("base = \"paper-adaptive\"\n[adaptive]\ngamma = [1, 2, 3]\n", "adaptive.gamma"),
-        ("base = \"paper-adaptive\"\n[adaptive]\nk_theta = 0\n", "adaptive.k_theta"),
-        ("base = \"paper-ideal\"\n[initial]\neta = [0, 0, 0, 0, -1.57, 0]\n", "initial.eta"),
-        ("base = \"paper-ideal\"\n[integrator]\nmethod = \"euler\"\n", "integrator.method"),
+        (
+            "base = \"paper-adaptive\"\n[adaptive]\ngamma = [1, 2, 3]\n",
+            "adaptive.gamma",
+        ),
+        (
+            "base = \"paper-adaptive\"\n[adaptive]\nk_theta = 0\n",
+            "adaptive.k_theta",
+        ),
+        (
+            "base = \"paper-ideal\"\n[initial]\neta = [0, 0, 0, 0, -1.57, 0]\n",
+            "initial.eta",
+        ),
+        (
+            "base = \"paper-ideal\"\n[integrator]\nmethod = \"euler\"\n",
+            "integrator.method",
+        ),
     ] {
         match Scenario::from_str(text, "bad.toml") {
             Err(SimError::Scenario { field: f, file, .. }) => {
@@ -144,8 +220,14 @@ fn outputs_are_deterministic_and_atomic() {
     let first = std::fs::read(dir.path().join("timeseries.csv")).unwrap();
     let b = simulate(&s).unwrap();
     b.write(dir.path()).unwrap();
-    assert_eq!(first, std::fs::read(dir.path().join("timeseries.csv")).unwrap());
-    let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
+    assert_eq!(
+        first,
+        std::fs::read(dir.path().join("timeseries.csv")).unwrap()
+    );
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
     assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
     let mut rdr = csv::Reader::from_path(dir.path().join("timeseries.csv")).unwrap();
     let header: Vec<String> = rdr.headers().unwrap().iter().map(String::from).collect();

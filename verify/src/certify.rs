@@ -8,7 +8,9 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use codegen::{Model, NodeId};
-use generated::vehicle::{ControlGains, N_MEMORY, N_THETA, N_VIRTUAL_ADAPTIVE, Theta, Vehicle, packed_index};
+use generated::vehicle::{
+    ControlGains, N_MEMORY, N_THETA, N_VIRTUAL_ADAPTIVE, Theta, Vehicle, packed_index,
+};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -165,13 +167,27 @@ fn affine_structure(kernel_name: &str) -> Result<(bool, String), VerifyError> {
     }
     // replace |v_i| by fresh symbols: rebuild with a substitution of the abs nodes
     let outs = substitute_nodes(&mut a, &k.outputs, &map);
-    let state: Vec<NodeId> = model.position.iter().chain(&model.velocity).copied().collect();
+    let state: Vec<NodeId> = model
+        .position
+        .iter()
+        .chain(&model.velocity)
+        .copied()
+        .collect();
     if a.depends_on(&outs, &state) {
-        return Ok((false, "the symmetric part depends on the state other than through |v_i|".into()));
+        return Ok((
+            false,
+            "the symmetric part depends on the state other than through |v_i|".into(),
+        ));
     }
     for &o in &outs {
         if let Err(e) = a.linear_coefficients(o, &atoms) {
-            return Ok((false, format!("the symmetric part is not affine in |v_i|: {}", e.coefficient)));
+            return Ok((
+                false,
+                format!(
+                    "the symmetric part is not affine in |v_i|: {}",
+                    e.coefficient
+                ),
+            ));
         }
     }
     Ok((
@@ -182,7 +198,11 @@ fn affine_structure(kernel_name: &str) -> Result<(bool, String), VerifyError> {
     ))
 }
 
-fn substitute_nodes(a: &mut codegen::Arena, roots: &[NodeId], map: &HashMap<NodeId, NodeId>) -> Vec<NodeId> {
+fn substitute_nodes(
+    a: &mut codegen::Arena,
+    roots: &[NodeId],
+    map: &HashMap<NodeId, NodeId>,
+) -> Vec<NodeId> {
     // substitution of arbitrary nodes: rebuild bottom-up, replacing mapped nodes
     let order = a.reachable(roots);
     let mut new: HashMap<NodeId, NodeId> = HashMap::new();
@@ -203,12 +223,20 @@ fn substitute_nodes(a: &mut codegen::Arena, roots: &[NodeId], map: &HashMap<Node
     roots.iter().map(|r| new[r]).collect()
 }
 
-fn rebuild(a: &mut codegen::Arena, id: NodeId, new: &HashMap<NodeId, NodeId>, _s: &HashMap<NodeId, NodeId>) -> NodeId {
+fn rebuild(
+    a: &mut codegen::Arena,
+    id: NodeId,
+    new: &HashMap<NodeId, NodeId>,
+    _s: &HashMap<NodeId, NodeId>,
+) -> NodeId {
     use codegen::Node;
     match a.node(id).clone() {
         Node::Const(_) | Node::Sym(_) => id,
         Node::Add { constant, terms } => {
-            let items: Vec<(NodeId, f64)> = terms.iter().map(|&(t, c)| (new[&t], f64::from_bits(c))).collect();
+            let items: Vec<(NodeId, f64)> = terms
+                .iter()
+                .map(|&(t, c)| (new[&t], f64::from_bits(c)))
+                .collect();
             a.linear_combination(&items, f64::from_bits(constant))
         }
         Node::Mul(fs) => {
@@ -227,19 +255,37 @@ fn rebuild(a: &mut codegen::Arena, id: NodeId, new: &HashMap<NodeId, NodeId>, _s
 }
 
 fn velocity_corners(vm: &[f64; 6]) -> Vec<[f64; 6]> {
-    (0..64).map(|k| std::array::from_fn(|i| if (k >> i) & 1 == 1 { vm[i] } else { -vm[i] })).collect()
+    (0..64)
+        .map(|k| std::array::from_fn(|i| if (k >> i) & 1 == 1 { vm[i] } else { -vm[i] }))
+        .collect()
 }
 
 fn nonneg_vertices(vm: &[f64; 6]) -> Vec<[f64; 6]> {
-    (0..64).map(|k| std::array::from_fn(|i| if (k >> i) & 1 == 1 { vm[i] } else { 0.0 })).collect()
+    (0..64)
+        .map(|k| std::array::from_fn(|i| if (k >> i) & 1 == 1 { vm[i] } else { 0.0 }))
+        .collect()
 }
 
-fn observed_rate(run: &RunOutput, s: &Scenario, theta: &Theta, vm: &[f64; 6], theta_max: f64, window: [f64; 2]) -> ObservedRate {
+fn observed_rate(
+    run: &RunOutput,
+    s: &Scenario,
+    theta: &Theta,
+    vm: &[f64; 6],
+    theta_max: f64,
+    window: [f64; 2],
+) -> ObservedRate {
     let t = run.column("t").unwrap_or_default();
     let adaptive = s.controller == ControllerKind::Adaptive;
-    let gamma: Vec<f64> = s.adaptive.as_ref().map(|a| a.gamma.clone()).unwrap_or_default();
+    let gamma: Vec<f64> = s
+        .adaptive
+        .as_ref()
+        .map(|a| a.gamma.clone())
+        .unwrap_or_default();
     let hats: Vec<Vec<f64>> = if adaptive {
-        generated::remus::THETA_NAMES.iter().map(|n| run.column(&format!("hat_{n}")).unwrap_or_default()).collect()
+        generated::remus::THETA_NAMES
+            .iter()
+            .map(|n| run.column(&format!("hat_{n}")).unwrap_or_default())
+            .collect()
     } else {
         Vec::new()
     };
@@ -257,15 +303,24 @@ fn observed_rate(run: &RunOutput, s: &Scenario, theta: &Theta, vm: &[f64; 6], th
             d2.sqrt()
         })
         .collect();
-    let idx = |tt: f64| t.iter().position(|x| *x >= tt).unwrap_or(t.len().saturating_sub(1));
+    let idx = |tt: f64| {
+        t.iter()
+            .position(|x| *x >= tt)
+            .unwrap_or(t.len().saturating_sub(1))
+    };
     let (i1, i2) = (idx(window[0]), idx(window[1]));
     let endpoint = -(dist[i2] / dist[i1]).ln() / (t[i2] - t[i1]);
     // least squares slope of ln d
-    let pts: Vec<(f64, f64)> = (i1..=i2).filter(|&k| dist[k] > 0.0).map(|k| (t[k], dist[k].ln())).collect();
+    let pts: Vec<(f64, f64)> = (i1..=i2)
+        .filter(|&k| dist[k] > 0.0)
+        .map(|k| (t[k], dist[k].ln()))
+        .collect();
     let n = pts.len() as f64;
     let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
     let (mx, my) = (sx / n, sy / n);
-    let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + (p.0 - mx) * (p.1 - my), a.1 + (p.0 - mx).powi(2)));
+    let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |a, p| {
+        (a.0 + (p.0 - mx) * (p.1 - my), a.1 + (p.0 - mx).powi(2))
+    });
     let mut vfrac = 0.0f64;
     let mut pfrac = 0.0f64;
     for (j, name) in ["u", "v", "w", "p", "q", "r"].iter().enumerate() {
@@ -309,7 +364,9 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
         "M is constant (Assumption 3.3), so the metric has no time derivative".to_string(),
     ];
     let v_block_rate = |v: &[f64; 6]| -> f64 {
-        (0..6).map(|i| (s.kd[i] + theta[6 + i] * v[i].abs()) / m_diag[i]).fold(f64::INFINITY, f64::min)
+        (0..6)
+            .map(|i| (s.kd[i] + theta[6 + i] * v[i].abs()) / m_diag[i])
+            .fold(f64::INFINITY, f64::min)
     };
     let _ = v_block_rate;
     match s.controller {
@@ -322,32 +379,55 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             }
             let syms: Vec<DMatrix<f64>> = vels
                 .iter()
-                .map(|v| vehicle.virtual_jacobian_ideal_sym(v, &gains, &theta).map(|j| mat(12, &j)))
+                .map(|v| {
+                    vehicle
+                        .virtual_jacobian_ideal_sym(v, &gains, &theta)
+                        .map(|j| mat(12, &j))
+                })
                 .collect::<Result<_, _>>()?;
-            let metric = DMatrix::from_diagonal(&DVector::from_iterator(12, (0..12).map(|i| if i < 6 { 1.0 } else { m_diag[i - 6] })));
+            let metric = DMatrix::from_diagonal(&DVector::from_iterator(
+                12,
+                (0..12).map(|i| if i < 6 { 1.0 } else { m_diag[i - 6] }),
+            ));
             let sampled = sampled_certificate(&syms, &metric, &vels, corners, None)?;
             // region: vertices of |v| ∈ [0, vmax]
             let (applicable, reason) = affine_structure("virtual_jacobian_ideal_sym")?;
             let verts = nonneg_vertices(&vm);
             let vsyms: Vec<DMatrix<f64>> = verts
                 .iter()
-                .map(|v| vehicle.virtual_jacobian_ideal_sym(v, &gains, &theta).map(|j| mat(12, &j)))
+                .map(|v| {
+                    vehicle
+                        .virtual_jacobian_ideal_sym(v, &gains, &theta)
+                        .map(|j| mat(12, &j))
+                })
                 .collect::<Result<_, _>>()?;
             let region_exact = sdp::exact_rate(&vsyms, &metric).map(|r| r.0);
-            let region_cert = region_exact.and_then(|l| sdp::round_down_certified(&vsyms, &metric, l));
+            let region_cert =
+                region_exact.and_then(|l| sdp::round_down_certified(&vsyms, &metric, l));
             let eta_rate = kp_min;
-            let v_rate = (0..6).map(|i| s.kd[i] / m_diag[i]).fold(f64::INFINITY, f64::min);
+            let v_rate = (0..6)
+                .map(|i| s.kd[i] / m_diag[i])
+                .fold(f64::INFINITY, f64::min);
             let (limiting, raise) = if eta_rate <= v_rate {
-                ("η block: K_p (metric I)".to_string(), "raise λ_min(K_p)".to_string())
+                (
+                    "η block: K_p (metric I)".to_string(),
+                    "raise λ_min(K_p)".to_string(),
+                )
             } else {
-                ("v block: (D(v) + K_D) relative to M, worst at v = 0".to_string(), "raise λ_min(K_D) relative to the largest m_ii".to_string())
+                (
+                    "v block: (D(v) + K_D) relative to M, worst at v = 0".to_string(),
+                    "raise λ_min(K_D) relative to the largest m_ii".to_string(),
+                )
             };
             let region = RegionCertificate {
                 applicable,
                 reason,
                 certified: if applicable { region_cert } else { None },
                 vertices: verts.len(),
-                block_rates: vec![("eta (K_p)".into(), eta_rate), ("v ((D + K_D) / M at v = 0)".into(), v_rate)],
+                block_rates: vec![
+                    ("eta (K_p)".into(), eta_rate),
+                    ("v ((D + K_D) / M at v = 0)".into(), v_rate),
+                ],
                 limiting_block: limiting,
                 raise_with: raise,
             };
@@ -356,8 +436,16 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             let mut jacs = Vec::with_capacity(n_ms);
             let mut r2 = ChaCha8Rng::seed_from_u64(SEED + 1);
             for k in 0..n_ms {
-                let e: [f64; 3] = [r2.gen_range(-3.1..3.1), r2.gen_range(-theta_max..theta_max), r2.gen_range(-3.1..3.1)];
-                let v: [f64; 6] = if k < 8 { velocity_corners(&vm)[k * 8] } else { std::array::from_fn(|i| r2.gen_range(-vm[i]..vm[i])) };
+                let e: [f64; 3] = [
+                    r2.gen_range(-3.1..3.1),
+                    r2.gen_range(-theta_max..theta_max),
+                    r2.gen_range(-3.1..3.1),
+                ];
+                let v: [f64; 6] = if k < 8 {
+                    velocity_corners(&vm)[k * 8]
+                } else {
+                    std::array::from_fn(|i| r2.gen_range(-vm[i]..vm[i]))
+                };
                 let j1 = mat(12, &vehicle.virtual_jacobian_ideal(&e, &v, &gains, &theta)?);
                 let minv = metric.clone().try_inverse().expect("diagonal metric");
                 jacs.push(minv * j1);
@@ -365,7 +453,16 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             let metric_search = Some(metric_search(&jacs, &metric)?);
             let paper = kp_min.min(kd_min) / m_max.max(1.0);
             let certified_rate = region.certified.unwrap_or(sampled.certified);
-            let observed = run.map(|r| observed_rate(r, s, &theta, &vm, theta_max, [5.0, 60.0_f64.min(0.6 * s.duration)]));
+            let observed = run.map(|r| {
+                observed_rate(
+                    r,
+                    s,
+                    &theta,
+                    &vm,
+                    theta_max,
+                    [5.0, 60.0_f64.min(0.6 * s.duration)],
+                )
+            });
             let cert = Certificate {
                 scenario: s.name.clone(),
                 rate: "lambda1".into(),
@@ -384,7 +481,10 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 metric_search,
                 lambda2_vs_lambda_z: Vec::new(),
                 verdict: if certified_rate > 0.0 {
-                    format!("contracting with rate {certified_rate:.6} 1/s on the region (the paper's bound {paper:.6} is {:.1}× smaller)", certified_rate / paper)
+                    format!(
+                        "contracting with rate {certified_rate:.6} 1/s on the region (the paper's bound {paper:.6} is {:.1}× smaller)",
+                        certified_rate / paper
+                    )
                 } else {
                     "not certified".into()
                 },
@@ -398,7 +498,12 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
         ControllerKind::Adaptive => {
             let a = s.adaptive.as_ref().expect("adaptive settings");
             let lambda_z_reached = run
-                .and_then(|r| r.summary.adaptive.as_ref().map(|x| x.lambda_min_z_after_settle))
+                .and_then(|r| {
+                    r.summary
+                        .adaptive
+                        .as_ref()
+                        .map(|x| x.lambda_min_z_after_settle)
+                })
                 .unwrap_or(0.0);
             let lambda_z = lambda_z_reached.max(0.0);
             let kt_min = a.k_theta.iter().copied().fold(f64::INFINITY, f64::min);
@@ -415,7 +520,15 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             hidden.push("exponential convergence of θ̂ needs λ_z > 0, i.e. Z(t) ⪰ λ_z I for t ≥ T (eq 42); a rank-deficient regressor makes λ_z = 0 for every trajectory".into());
             let metric = DMatrix::from_diagonal(&DVector::from_iterator(
                 N_VIRTUAL_ADAPTIVE,
-                (0..N_VIRTUAL_ADAPTIVE).map(|i| if i < 6 { 1.0 } else if i < 12 { m_diag[i - 6] } else { 1.0 / a.gamma[i - 12] }),
+                (0..N_VIRTUAL_ADAPTIVE).map(|i| {
+                    if i < 6 {
+                        1.0
+                    } else if i < 12 {
+                        m_diag[i - 6]
+                    } else {
+                        1.0 / a.gamma[i - 12]
+                    }
+                }),
             ));
             // samples: velocity corners/random, Z = λ_z I + random PSD of small rank
             let n_samples = 40;
@@ -423,7 +536,11 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             let mut states = Vec::with_capacity(n_samples);
             let corners = 8;
             for k in 0..n_samples {
-                let v: [f64; 6] = if k < corners { velocity_corners(&vm)[k * 8] } else { std::array::from_fn(|i| rng.gen_range(-vm[i]..vm[i])) };
+                let v: [f64; 6] = if k < corners {
+                    velocity_corners(&vm)[k * 8]
+                } else {
+                    std::array::from_fn(|i| rng.gen_range(-vm[i]..vm[i]))
+                };
                 let mut zm = DMatrix::<f64>::identity(N_THETA, N_THETA) * lambda_z;
                 if k % 2 == 1 {
                     let b = DMatrix::from_fn(N_THETA, 3, |_, _| rng.gen_range(-1.0..1.0));
@@ -439,22 +556,47 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 st.push(zm.symmetric_eigenvalues().min());
                 states.push(st);
             }
-            let sampled = sampled_certificate(&syms, &metric, &states.iter().map(|x| [x[0], x[1], x[2], x[3], x[4], x[5]]).collect::<Vec<_>>(), corners, Some(&states))?;
+            let sampled = sampled_certificate(
+                &syms,
+                &metric,
+                &states
+                    .iter()
+                    .map(|x| [x[0], x[1], x[2], x[3], x[4], x[5]])
+                    .collect::<Vec<_>>(),
+                corners,
+                Some(&states),
+            )?;
             let (applicable_v, reason_v) = affine_structure("virtual_jacobian_adaptive_sym")?;
             // structured route: the blocks are decoupled (generator: off-diagonal blocks structurally zero)
             let verts = nonneg_vertices(&vm);
-            let metric12 = DMatrix::from_diagonal(&DVector::from_iterator(12, (0..12).map(|i| if i < 6 { 1.0 } else { m_diag[i - 6] })));
+            let metric12 = DMatrix::from_diagonal(&DVector::from_iterator(
+                12,
+                (0..12).map(|i| if i < 6 { 1.0 } else { m_diag[i - 6] }),
+            ));
             let vsyms: Vec<DMatrix<f64>> = verts
                 .iter()
-                .map(|v| vehicle.virtual_jacobian_ideal_sym(v, &gains, &theta).map(|j| mat(12, &j)))
+                .map(|v| {
+                    vehicle
+                        .virtual_jacobian_ideal_sym(v, &gains, &theta)
+                        .map(|j| mat(12, &j))
+                })
                 .collect::<Result<_, _>>()?;
-            let ev_rate = sdp::exact_rate(&vsyms, &metric12).map(|r| r.0).unwrap_or(f64::NAN);
+            let ev_rate = sdp::exact_rate(&vsyms, &metric12)
+                .map(|r| r.0)
+                .unwrap_or(f64::NAN);
             let ev_cert = sdp::round_down_certified(&vsyms, &metric12, ev_rate).unwrap_or(f64::NAN);
             // θ block: −k Z − λ Γ⁻¹ ⪰ 0 for all Z ⪰ λ_z I  ⇔  λ ≤ k λ_z γ_min (K_θ = k I)
-            let theta_rate = if commuting { kt_min * lambda_z * g_min } else { 0.0 };
-            let rate2 = |lz: f64| -> f64 { ev_cert.min(if commuting { kt_min * lz * g_min } else { 0.0 }) };
+            let theta_rate = if commuting {
+                kt_min * lambda_z * g_min
+            } else {
+                0.0
+            };
+            let rate2 =
+                |lz: f64| -> f64 { ev_cert.min(if commuting { kt_min * lz * g_min } else { 0.0 }) };
             let eta_rate = kp_min;
-            let v_rate = (0..6).map(|i| s.kd[i] / m_diag[i]).fold(f64::INFINITY, f64::min);
+            let v_rate = (0..6)
+                .map(|i| s.kd[i] / m_diag[i])
+                .fold(f64::INFINITY, f64::min);
             let blocks = vec![
                 ("eta (K_p)".to_string(), eta_rate),
                 ("v ((D + K_D) / M at v = 0)".to_string(), v_rate),
@@ -479,24 +621,46 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 applicable: applicable_v && commuting,
                 reason: format!(
                     "{reason_v}; the θ block −sym(K_θ Z) is bounded for every Z ⪰ λ_z I {}",
-                    if commuting { "because K_θ = k·I commutes with Z (worst case Z = λ_z I)" } else { "only if K_θ and Z commute, which they need not" }
+                    if commuting {
+                        "because K_θ = k·I commutes with Z (worst case Z = λ_z I)"
+                    } else {
+                        "only if K_θ and Z commute, which they need not"
+                    }
                 ),
-                certified: if applicable_v && commuting { Some(region_rate) } else { None },
+                certified: if applicable_v && commuting {
+                    Some(region_rate)
+                } else {
+                    None
+                },
                 vertices: verts.len(),
                 block_rates: blocks,
                 limiting_block: lim,
                 raise_with: raise,
             };
             let paper = kp_min.min(kd_min).min(lambda_z * kt_min) / m_max.max(1.0).max(1.0 / g_min);
-            let table: Vec<(f64, f64)> = [0.0, 1e-8, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0].iter().map(|&lz| (lz, rate2(lz))).collect();
+            let table: Vec<(f64, f64)> = [0.0, 1e-8, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0]
+                .iter()
+                .map(|&lz| (lz, rate2(lz)))
+                .collect();
             let certified_rate = region.certified.unwrap_or(sampled.certified);
-            let observed = run.map(|r| observed_rate(r, s, &theta, &vm, theta_max, [5.0, 60.0_f64.min(0.6 * s.duration)]));
+            let observed = run.map(|r| {
+                observed_rate(
+                    r,
+                    s,
+                    &theta,
+                    &vm,
+                    theta_max,
+                    [5.0, 60.0_f64.min(0.6 * s.duration)],
+                )
+            });
             let verdict = if lambda_z <= 0.0 || certified_rate <= 0.0 {
                 format!(
                     "semi-contraction only (Lemma 2.3, case 2): the run reached λ_z = {lambda_z_reached:.3e}, so λ2 = {certified_rate:.3e}; tracking converges asymptotically but exponential convergence of the estimates is not certified"
                 )
             } else {
-                format!("contracting with rate {certified_rate:.6} 1/s for λ_min(Z) ≥ {lambda_z:.3e}")
+                format!(
+                    "contracting with rate {certified_rate:.6} 1/s for λ_min(Z) ≥ {lambda_z:.3e}"
+                )
             };
             let _ = g_max;
             let cert = Certificate {
@@ -547,7 +711,8 @@ fn sampled_certificate(
 ) -> Result<SampledCertificate, VerifyError> {
     let solver = sdp::max_rate(syms, metric)?;
     let (exact, k) = sdp::exact_rate(syms, metric).ok_or(VerifyError::MetricNotPositiveDefinite)?;
-    let certified = sdp::round_down_certified(syms, metric, exact.min(solver.lambda)).unwrap_or(f64::NEG_INFINITY);
+    let certified = sdp::round_down_certified(syms, metric, exact.min(solver.lambda))
+        .unwrap_or(f64::NEG_INFINITY);
     Ok(SampledCertificate {
         samples: syms.len() - corners,
         corners,
@@ -555,12 +720,17 @@ fn sampled_certificate(
         solver,
         exact,
         binding_sample: k,
-        binding_state: states.map(|s| s[k].clone()).unwrap_or_else(|| vels[k].to_vec()),
+        binding_state: states
+            .map(|s| s[k].clone())
+            .unwrap_or_else(|| vels[k].to_vec()),
         certified,
     })
 }
 
-fn metric_search(jacs: &[DMatrix<f64>], paper_metric: &DMatrix<f64>) -> Result<MetricSearch, VerifyError> {
+fn metric_search(
+    jacs: &[DMatrix<f64>],
+    paper_metric: &DMatrix<f64>,
+) -> Result<MetricSearch, VerifyError> {
     let paper_rate = sdp::exact_rate_for_metric(jacs, paper_metric).unwrap_or(f64::NAN);
     let mut lo = paper_rate.max(0.0);
     let mut certified = paper_rate;
@@ -642,15 +812,25 @@ impl Certificate {
             self.scenario,
             self.rate,
             self.certified_rate,
-            if self.region.certified.is_some() { "on the region" } else { "on samples" },
+            if self.region.certified.is_some() {
+                "on the region"
+            } else {
+                "on samples"
+            },
             self.paper_bound,
-            self.observed.as_ref().map(|o| format!("{:.6e}", o.endpoint_rate)).unwrap_or_else(|| "n/a".into())
+            self.observed
+                .as_ref()
+                .map(|o| format!("{:.6e}", o.endpoint_rate))
+                .unwrap_or_else(|| "n/a".into())
         )
     }
 
     /// `certificate.md`: every number with a sentence saying what it means.
     pub fn to_markdown(&self) -> String {
-        let mut s = format!("# Contraction certificate: {} ({})\n\n", self.rate, self.scenario);
+        let mut s = format!(
+            "# Contraction certificate: {} ({})\n\n",
+            self.rate, self.scenario
+        );
         s.push_str(&format!("**Verdict:** {}.\n\n", self.verdict));
         s.push_str(&format!(
             "Virtual-system metric {}; region |v_i| ≤ {:?}, |θ| ≤ {}{}. Solver {}, BLAS/LAPACK {}, seed {}.\n\n",
@@ -685,10 +865,15 @@ impl Certificate {
                 "| **certified on the region** | **{r:.9e}** | {} ({} vertices) |\n",
                 self.region.reason, self.region.vertices
             )),
-            None => s.push_str(&format!("| region certificate | not available | {} |\n", self.region.reason)),
+            None => s.push_str(&format!(
+                "| region certificate | not available | {} |\n",
+                self.region.reason
+            )),
         }
         for (b, r) in &self.region.block_rates {
-            s.push_str(&format!("| block rate: {b} | {r:.6e} | rate of this diagonal block alone |\n"));
+            s.push_str(&format!(
+                "| block rate: {b} | {r:.6e} | rate of this diagonal block alone |\n"
+            ));
         }
         s.push_str(&format!(
             "| limiting block | {} | {} would raise the rate |\n",
@@ -735,8 +920,11 @@ impl Certificate {
 
     /// Write `certificate.json` and `certificate.md` atomically.
     pub fn write(&self, dir: &Path) -> Result<(), VerifyError> {
-        let json = serde_json::to_string_pretty(self).map_err(|e| VerifyError::Io(e.to_string()))?;
-        sim::output::write_atomic(&dir.join("certificate.json"), (json + "\n").as_bytes()).map_err(|e| VerifyError::Io(e.to_string()))?;
-        sim::output::write_atomic(&dir.join("certificate.md"), self.to_markdown().as_bytes()).map_err(|e| VerifyError::Io(e.to_string()))
+        let json =
+            serde_json::to_string_pretty(self).map_err(|e| VerifyError::Io(e.to_string()))?;
+        sim::output::write_atomic(&dir.join("certificate.json"), (json + "\n").as_bytes())
+            .map_err(|e| VerifyError::Io(e.to_string()))?;
+        sim::output::write_atomic(&dir.join("certificate.md"), self.to_markdown().as_bytes())
+            .map_err(|e| VerifyError::Io(e.to_string()))
     }
 }

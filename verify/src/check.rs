@@ -66,14 +66,23 @@ impl CheckReport {
     pub fn to_text(&self) -> String {
         let mut s = format!("model `{}` ({})\n", self.model, self.file);
         for p in &self.properties {
-            s.push_str(&format!("  [{}] {}: {}\n", if p.passed { "ok" } else { "FAIL" }, p.name, p.detail));
+            s.push_str(&format!(
+                "  [{}] {}: {}\n",
+                if p.passed { "ok" } else { "FAIL" },
+                p.name,
+                p.detail
+            ));
         }
         s.push_str(&format!(
             "  regressor rank {} of {} over {} random states (seed {})\n",
             self.regressor_rank.0, self.regressor_rank.1, self.samples, self.seed
         ));
         for u in &self.unidentifiable {
-            let comb: Vec<String> = u.combination.iter().map(|(n, w)| format!("{w:+.4}·{n}")).collect();
+            let comb: Vec<String> = u
+                .combination
+                .iter()
+                .map(|(n, w)| format!("{w:+.4}·{n}"))
+                .collect();
             s.push_str(&format!(
                 "  warning: not identifiable by any trajectory: {} (relative singular value {:.1e}){}\n",
                 comb.join(" "),
@@ -102,7 +111,11 @@ pub fn check_model_file(path: &Path) -> Result<CheckReport, VerifyError> {
 
 fn attitude_samples(r: &mut ChaCha8Rng, theta_max: f64) -> [f64; 3] {
     loop {
-        let e: [f64; 3] = [r.gen_range(-3.1..3.1), r.gen_range(-theta_max..theta_max), r.gen_range(-3.1..3.1)];
+        let e: [f64; 3] = [
+            r.gen_range(-3.1..3.1),
+            r.gen_range(-theta_max..theta_max),
+            r.gen_range(-3.1..3.1),
+        ];
         if (e[0] - e[1]).abs() > 1e-3 {
             return e;
         }
@@ -120,7 +133,8 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
     let mut props = Vec::new();
 
     // M symmetric positive definite (Remark 3.1(1)).
-    let m_sym = (0..6).all(|i| (0..6).all(|j| model.inertia[i * 6 + j] == model.inertia[j * 6 + i]));
+    let m_sym =
+        (0..6).all(|i| (0..6).all(|j| model.inertia[i * 6 + j] == model.inertia[j * 6 + i]));
     let m_tape = Tape::new(&a, th, &model.inertia).expect("inertia depends on Θ only");
     let mv = m_tape.eval(th_val);
     let m_mat = SMatrix::<f64, 6, 6>::from_fn(|i, j| mv[i * 6 + j]);
@@ -129,7 +143,9 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         "M symmetric positive definite",
         "Remark 3.1(1); the metrics M1, M2",
         m_sym && m_min > 0.0,
-        format!("symbolically symmetric: {m_sym}; smallest eigenvalue at the nominal Θ: {m_min:.6e}"),
+        format!(
+            "symbolically symmetric: {m_sym}; smallest eigenvalue at the nominal Θ: {m_min:.6e}"
+        ),
     ));
 
     // C(v) skew-symmetric, symbolically.
@@ -190,7 +206,12 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
     for i in 0..3 {
         for j in 0..3 {
             let terms: Vec<NodeId> = (0..3)
-                .map(|k| a.mul(model.euler_rate[i * 3 + k], model.euler_rate_inverse[k * 3 + j]))
+                .map(|k| {
+                    a.mul(
+                        model.euler_rate[i * 3 + k],
+                        model.euler_rate_inverse[k * 3 + j],
+                    )
+                })
                 .collect();
             t_prod.push(a.sum(&terms));
         }
@@ -202,7 +223,9 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         let e = attitude_samples(&mut rng, model.region.theta_max);
         let r = r_tape.eval(&e);
         let rm = SMatrix::<f64, 3, 3>::from_fn(|i, j| r[i * 3 + j]);
-        let o = (rm.transpose() * rm - SMatrix::<f64, 3, 3>::identity()).abs().max();
+        let o = (rm.transpose() * rm - SMatrix::<f64, 3, 3>::identity())
+            .abs()
+            .max();
         if o > orth {
             orth = o;
             orth_at = e;
@@ -228,7 +251,12 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
 
     // Linearity in Θ, regressor identity, structure of the symmetric parts.
     match codegen::derive(model) {
-        Err(e) => props.push(prop("dynamics linear in Θ", "eq (22); the adaptive law", false, e.to_string())),
+        Err(e) => props.push(prop(
+            "dynamics linear in Θ",
+            "eq (22); the adaptive law",
+            false,
+            e.to_string(),
+        )),
         Ok(d) => {
             props.push(prop(
                 "dynamics linear in Θ",
@@ -247,7 +275,13 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
             let dv = mat_vec(&mut a, &model.damping, &vel);
             let mut direct = Vec::new();
             for i in 0..6 {
-                direct.push(a.sum(&[ma[i], cv[i], dv[i], model.restoring[i], model.disturbance[i]]));
+                direct.push(a.sum(&[
+                    ma[i],
+                    cv[i],
+                    dv[i],
+                    model.restoring[i],
+                    model.disturbance[i],
+                ]));
             }
             let mut ins: Vec<NodeId> = att.clone();
             ins.extend(&vel);
@@ -280,7 +314,9 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
                 "regressor identity Φ(η₂,v,a)Θ = M a + C v + D v + G + τ_c",
                 "eqs (22)-(25)",
                 ident_err < 1e-12,
-                format!("largest relative difference over {samples} random states: {ident_err:.3e}"),
+                format!(
+                    "largest relative difference over {samples} random states: {ident_err:.3e}"
+                ),
             ));
             // Off-diagonal blocks of the symmetric parts (skew coupling J vs −Jᵀ, Φ vs −Φᵀ).
             let off_nonzero = |name: &str, n: usize, blocks: &[usize]| -> Vec<String> {
@@ -343,10 +379,17 @@ fn mat_vec(a: &mut Arena, m: &[NodeId], v: &[NodeId]) -> Vec<NodeId> {
 
 /// Null space of the stacked regressor, confirmed symbolically where two columns are
 /// proportional for every state.
-fn identifiability(stacked: &DMatrix<f64>, model: &Model, arena: &Arena, phi: &[NodeId]) -> (usize, Vec<Unidentifiable>) {
+fn identifiability(
+    stacked: &DMatrix<f64>,
+    model: &Model,
+    arena: &Arena,
+    phi: &[NodeId],
+) -> (usize, Vec<Unidentifiable>) {
     let nt = model.theta.len();
     // column scaling so that the rank test is not fooled by units
-    let scale: Vec<f64> = (0..nt).map(|j| stacked.column(j).norm().max(1e-300)).collect();
+    let scale: Vec<f64> = (0..nt)
+        .map(|j| stacked.column(j).norm().max(1e-300))
+        .collect();
     let normed = DMatrix::from_fn(stacked.nrows(), nt, |i, j| stacked[(i, j)] / scale[j]);
     let gram = normed.transpose() * &normed;
     let eig = gram.symmetric_eigen();
@@ -354,7 +397,9 @@ fn identifiability(stacked: &DMatrix<f64>, model: &Model, arena: &Arena, phi: &[
     let mut order: Vec<usize> = (0..nt).collect();
     order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
     let tol = 1e-20 * lmax.max(1.0);
-    let rank = (0..nt).filter(|&i| eig.eigenvalues[i] > tol.max(1e-18)).count();
+    let rank = (0..nt)
+        .filter(|&i| eig.eigenvalues[i] > tol.max(1e-18))
+        .count();
     let mut out = Vec::new();
     // Symbolic pairs: columns j, k with Φ[:, j] = c·Φ[:, k] exactly.
     let mut pairs: HashMap<(usize, usize), f64> = HashMap::new();
@@ -404,7 +449,9 @@ fn identifiability(stacked: &DMatrix<f64>, model: &Model, arena: &Arena, phi: &[
         // back to parameter units
         let mut w: Vec<f64> = (0..nt).map(|j| v[j] / scale[j]).collect();
         let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let big = (0..nt).max_by(|&x, &y| w[x].abs().total_cmp(&w[y].abs())).unwrap_or(0);
+        let big = (0..nt)
+            .max_by(|&x, &y| w[x].abs().total_cmp(&w[y].abs()))
+            .unwrap_or(0);
         let sign = if w[big] < 0.0 { -1.0 } else { 1.0 };
         for x in &mut w {
             *x *= sign / norm;

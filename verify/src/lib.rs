@@ -22,7 +22,9 @@ pub enum VerifyError {
     #[error("the metric is not positive definite")]
     MetricNotPositiveDefinite,
     /// A certified rate exceeds the rate observed in simulation: a bug somewhere.
-    #[error("scenario `{scenario}`: the certified rate {certified} exceeds the rate {observed} observed in simulation — this is impossible and means a bug in the certificate or the simulator")]
+    #[error(
+        "scenario `{scenario}`: the certified rate {certified} exceeds the rate {observed} observed in simulation — this is impossible and means a bug in the certificate or the simulator"
+    )]
     Inconsistent {
         /// Scenario.
         scenario: String,

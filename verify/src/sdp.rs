@@ -10,7 +10,9 @@
 use std::time::Instant;
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
 use nalgebra::DMatrix;
 use serde::Serialize;
 
@@ -28,7 +30,11 @@ pub fn svec(x: &DMatrix<f64>) -> Vec<f64> {
     for j in 0..n {
         for i in 0..=j {
             let v = 0.5 * (x[(i, j)] + x[(j, i)]);
-            out[svec_index(i, j)] = if i == j { v } else { v * std::f64::consts::SQRT_2 };
+            out[svec_index(i, j)] = if i == j {
+                v
+            } else {
+                v * std::f64::consts::SQRT_2
+            };
         }
     }
     out
@@ -115,7 +121,8 @@ pub fn max_rate(sym_parts: &[DMatrix<f64>], metric: &DMatrix<f64>) -> Result<Sdp
     let p = CscMatrix::zeros((1, 1));
     let q = [-1.0];
     let start = Instant::now();
-    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings()).map_err(|e| VerifyError::Solver(format!("{e:?}")))?;
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings())
+        .map_err(|e| VerifyError::Solver(format!("{e:?}")))?;
     solver.solve();
     let sol = &solver.solution;
     Ok(SdpRate {
@@ -145,7 +152,11 @@ pub fn exact_rate(sym_parts: &[DMatrix<f64>], metric: &DMatrix<f64>) -> Option<(
 
 /// Largest `λ' ≤ λ` (rounded down) for which `−S_k − λ'M` has a Cholesky factorization at
 /// every sample: a rate re-checked without the solver.
-pub fn round_down_certified(sym_parts: &[DMatrix<f64>], metric: &DMatrix<f64>, lambda: f64) -> Option<f64> {
+pub fn round_down_certified(
+    sym_parts: &[DMatrix<f64>],
+    metric: &DMatrix<f64>,
+    lambda: f64,
+) -> Option<f64> {
     if !lambda.is_finite() {
         return None;
     }
@@ -176,7 +187,11 @@ pub enum Feasibility {
 }
 
 /// Is there `I ⪯ P ⪯ c·I` with `−(A_kᵀP + P A_k + 2λP) ⪰ 0` for all `k`?
-pub fn metric_feasible(jacobians: &[DMatrix<f64>], lambda: f64, cap: f64) -> Result<Feasibility, VerifyError> {
+pub fn metric_feasible(
+    jacobians: &[DMatrix<f64>],
+    lambda: f64,
+    cap: f64,
+) -> Result<Feasibility, VerifyError> {
     lapack_shim::link();
     let n = jacobians[0].nrows();
     let t = n * (n + 1) / 2;
@@ -215,9 +230,12 @@ pub fn metric_feasible(jacobians: &[DMatrix<f64>], lambda: f64, cap: f64) -> Res
     let rows = b.len();
     let a = sparse_from_dense_columns(rows, &cols);
     // minimize trace(P) for a well-conditioned answer
-    let q: Vec<f64> = (0..t).map(|m| if sv_eye[m] != 0.0 { 1.0 } else { 0.0 }).collect();
+    let q: Vec<f64> = (0..t)
+        .map(|m| if sv_eye[m] != 0.0 { 1.0 } else { 0.0 })
+        .collect();
     let p = CscMatrix::zeros((t, t));
-    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings()).map_err(|e| VerifyError::Solver(format!("{e:?}")))?;
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings())
+        .map_err(|e| VerifyError::Solver(format!("{e:?}")))?;
     solver.solve();
     let sol = &solver.solution;
     Ok(match sol.status {
@@ -228,7 +246,9 @@ pub fn metric_feasible(jacobians: &[DMatrix<f64>], lambda: f64, cap: f64) -> Res
             }
             Feasibility::Feasible(pm)
         }
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Feasibility::Infeasible,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            Feasibility::Infeasible
+        }
         other => Feasibility::Inconclusive(status_name(other)),
     })
 }
@@ -236,7 +256,10 @@ pub fn metric_feasible(jacobians: &[DMatrix<f64>], lambda: f64, cap: f64) -> Res
 /// Exact rate of a given metric `P` over the Jacobian samples:
 /// `min_k λ_min` of `−(A_kᵀP + P A_k)/2` relative to `P`.
 pub fn exact_rate_for_metric(jacobians: &[DMatrix<f64>], p: &DMatrix<f64>) -> Option<f64> {
-    let syms: Vec<DMatrix<f64>> = jacobians.iter().map(|a| 0.5 * (a.transpose() * p + p * a)).collect();
+    let syms: Vec<DMatrix<f64>> = jacobians
+        .iter()
+        .map(|a| 0.5 * (a.transpose() * p + p * a))
+        .collect();
     exact_rate(&syms, p).map(|r| r.0)
 }
 
@@ -281,9 +304,14 @@ mod tests {
         let eye = DMatrix::<f64>::identity(2, 2);
         assert!(exact_rate_for_metric(std::slice::from_ref(&a), &eye).unwrap() < 0.0);
         match metric_feasible(std::slice::from_ref(&a), 0.9, 1e6).unwrap() {
-            Feasibility::Feasible(p) => assert!(exact_rate_for_metric(&[a.clone()], &p).unwrap() > 0.89),
+            Feasibility::Feasible(p) => {
+                assert!(exact_rate_for_metric(std::slice::from_ref(&a), &p).unwrap() > 0.89)
+            }
             other => panic!("{other:?}"),
         }
-        assert_eq!(metric_feasible(&[a], 1.1, 1e6).unwrap(), Feasibility::Infeasible);
+        assert_eq!(
+            metric_feasible(&[a], 1.1, 1e6).unwrap(),
+            Feasibility::Infeasible
+        );
     }
 }
