@@ -522,7 +522,9 @@ trait FieldAccess {
                     match number(x) {
                         Some(x) if x.is_finite() => out.push(x),
                         _ => {
-                            return Err(self.err(&format!("{key}[{i}]"), "expected a finite number"));
+                            return Err(
+                                self.err(&format!("{key}[{i}]"), "expected a finite number")
+                            );
                         }
                     }
                 }
@@ -531,11 +533,18 @@ trait FieldAccess {
             other => match number(other) {
                 Some(x) if x.is_finite() => vec![x; n],
                 _ => {
-                    return Err(self.err(key, format!("expected a number or a list of {n} numbers")));
+                    return Err(
+                        self.err(key, format!("expected a number or a list of {n} numbers"))
+                    );
                 }
             },
         };
-        if gain && let Some((i, x)) = values.iter().enumerate().find(|(_, x)| x.is_nan() || **x <= 0.0) {
+        if gain
+            && let Some((i, x)) = values
+                .iter()
+                .enumerate()
+                .find(|(_, x)| x.is_nan() || **x <= 0.0)
+        {
             return Err(self.err(
                 key,
                 format!(
