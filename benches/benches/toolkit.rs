@@ -23,10 +23,24 @@ fn pool() -> Pool {
     let mut th = k::THETA_NOMINAL;
     th[16..].copy_from_slice(&[-10.0, -20.0, 8.0, 5.0, 10.0, 20.0]);
     Pool {
-        eta: (0..n).map(|_| std::array::from_fn(|i| if i == 4 { r.gen_range(-1.2..1.2) } else { r.gen_range(-3.0..3.0) })).collect(),
-        nu: (0..n).map(|_| std::array::from_fn(|_| r.gen_range(-1.0..1.0))).collect(),
+        eta: (0..n)
+            .map(|_| {
+                std::array::from_fn(|i| {
+                    if i == 4 {
+                        r.gen_range(-1.2..1.2)
+                    } else {
+                        r.gen_range(-3.0..3.0)
+                    }
+                })
+            })
+            .collect(),
+        nu: (0..n)
+            .map(|_| std::array::from_fn(|_| r.gen_range(-1.0..1.0)))
+            .collect(),
         theta: th,
-        traj: (0..n).map(|_| generated::vehicle::helix(r.gen_range(0.0..100.0))).collect(),
+        traj: (0..n)
+            .map(|_| generated::vehicle::helix(r.gen_range(0.0..100.0)))
+            .collect(),
     }
 }
 
@@ -38,27 +52,47 @@ fn kernels(c: &mut Criterion) {
     g.bench_function("plant_rhs/generated", |b| {
         b.iter(|| {
             i = (i + 1) % n;
-            black_box(k::plant_rhs(black_box(&p.eta[i]), black_box(&p.nu[i]), black_box(&p.nu[(i + 1) % n]), &p.theta))
+            black_box(k::plant_rhs(
+                black_box(&p.eta[i]),
+                black_box(&p.nu[i]),
+                black_box(&p.nu[(i + 1) % n]),
+                &p.theta,
+            ))
         })
     });
     g.bench_function("plant_rhs/nalgebra", |b| {
         b.iter(|| {
             i = (i + 1) % n;
-            black_box(base::plant_rhs(black_box(&p.eta[i]), black_box(&p.nu[i]), black_box(&p.nu[(i + 1) % n]), &p.theta))
+            black_box(base::plant_rhs(
+                black_box(&p.eta[i]),
+                black_box(&p.nu[i]),
+                black_box(&p.nu[(i + 1) % n]),
+                &p.theta,
+            ))
         })
     });
     g.bench_function("controller_regressor/generated", |b| {
         b.iter(|| {
             i = (i + 1) % n;
             let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
-            black_box(k::controller_regressor(black_box(&e), black_box(&p.nu[i]), &p.nu[(i + 1) % n], &p.nu[(i + 2) % n]))
+            black_box(k::controller_regressor(
+                black_box(&e),
+                black_box(&p.nu[i]),
+                &p.nu[(i + 1) % n],
+                &p.nu[(i + 2) % n],
+            ))
         })
     });
     g.bench_function("controller_regressor/nalgebra", |b| {
         b.iter(|| {
             i = (i + 1) % n;
             let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
-            black_box(base::controller_regressor(black_box(&e), black_box(&p.nu[i]), &p.nu[(i + 1) % n], &p.nu[(i + 2) % n]))
+            black_box(base::controller_regressor(
+                black_box(&e),
+                black_box(&p.nu[i]),
+                &p.nu[(i + 1) % n],
+                &p.nu[(i + 2) % n],
+            ))
         })
     });
     let (kp, kd) = ([0.1; 6], [500.0; 6]);
@@ -68,7 +102,13 @@ fn kernels(c: &mut Criterion) {
             let mut x = [0.0; 12];
             x[..6].copy_from_slice(&p.eta[i]);
             x[6..].copy_from_slice(&p.nu[i]);
-            black_box(k::ideal_closed_loop_rhs(black_box(&x), &p.traj[i], &kp, &kd, &p.theta))
+            black_box(k::ideal_closed_loop_rhs(
+                black_box(&x),
+                &p.traj[i],
+                &kp,
+                &kd,
+                &p.theta,
+            ))
         })
     });
     g.bench_function("ideal_closed_loop_jacobian/generated", |b| {
@@ -77,7 +117,13 @@ fn kernels(c: &mut Criterion) {
             let mut x = [0.0; 12];
             x[..6].copy_from_slice(&p.eta[i]);
             x[6..].copy_from_slice(&p.nu[i]);
-            black_box(k::ideal_closed_loop_jacobian(black_box(&x), &p.traj[i], &kp, &kd, &p.theta))
+            black_box(k::ideal_closed_loop_jacobian(
+                black_box(&x),
+                &p.traj[i],
+                &kp,
+                &kd,
+                &p.theta,
+            ))
         })
     });
     g.finish();
@@ -88,10 +134,18 @@ fn simulator(c: &mut Criterion) {
     g.sample_size(10);
     for name in ["paper-ideal", "paper-adaptive"] {
         let s = sim::Scenario::load(name).unwrap();
-        g.bench_function(format!("{name}/100s/rosenbrock"), |b| b.iter(|| black_box(sim::simulate(&s).unwrap().summary.stats)));
+        g.bench_function(format!("{name}/100s/rosenbrock"), |b| {
+            b.iter(|| black_box(sim::simulate(&s).unwrap().summary.stats))
+        });
     }
-    let rk4 = sim::Scenario::from_str("base = \"paper-ideal\"\n[integrator]\nmethod = \"rk4\"\nstep = 1e-3\n", "bench").unwrap();
-    g.bench_function("paper-ideal/100s/rk4-1ms", |b| b.iter(|| black_box(sim::simulate(&rk4).unwrap().summary.stats)));
+    let rk4 = sim::Scenario::from_str(
+        "base = \"paper-ideal\"\n[integrator]\nmethod = \"rk4\"\nstep = 1e-3\n",
+        "bench",
+    )
+    .unwrap();
+    g.bench_function("paper-ideal/100s/rk4-1ms", |b| {
+        b.iter(|| black_box(sim::simulate(&rk4).unwrap().summary.stats))
+    });
     g.finish();
 }
 
@@ -107,13 +161,24 @@ fn certification(c: &mut Criterion) {
         let syms: Vec<nalgebra::DMatrix<f64>> = (0..n)
             .map(|_| {
                 let nu: [f64; 6] = std::array::from_fn(|_| r.gen_range(-3.0..3.0));
-                nalgebra::DMatrix::from_row_slice(12, 12, &v.virtual_jacobian_ideal_sym(&nu, &gains, &th).unwrap())
+                nalgebra::DMatrix::from_row_slice(
+                    12,
+                    12,
+                    &v.virtual_jacobian_ideal_sym(&nu, &gains, &th).unwrap(),
+                )
             })
             .collect();
         let m = k::inertia(&th);
-        let metric = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(12, (0..12).map(|i| if i < 6 { 1.0 } else { m[(i - 6) * 7] })));
-        g.bench_function(format!("lambda1/{n}/clarabel"), |b| b.iter(|| black_box(verify::sdp::max_rate(&syms, &metric).unwrap())));
-        g.bench_function(format!("lambda1/{n}/exact"), |b| b.iter(|| black_box(verify::sdp::exact_rate(&syms, &metric))));
+        let metric = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+            12,
+            (0..12).map(|i| if i < 6 { 1.0 } else { m[(i - 6) * 7] }),
+        ));
+        g.bench_function(format!("lambda1/{n}/clarabel"), |b| {
+            b.iter(|| black_box(verify::sdp::max_rate(&syms, &metric).unwrap()))
+        });
+        g.bench_function(format!("lambda1/{n}/exact"), |b| {
+            b.iter(|| black_box(verify::sdp::exact_rate(&syms, &metric)))
+        });
     }
     g.finish();
 }
@@ -125,7 +190,12 @@ fn generator(c: &mut Criterion) {
     g.bench_function("remus/all-kernels", |b| {
         b.iter(|| {
             let m = codegen::Model::from_file(&path).unwrap();
-            black_box(codegen::generate_model_source(&m, "models/remus.toml").unwrap().source.len())
+            black_box(
+                codegen::generate_model_source(&m, "models/remus.toml")
+                    .unwrap()
+                    .source
+                    .len(),
+            )
         })
     });
     g.finish();

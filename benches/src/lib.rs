@@ -9,8 +9,28 @@ pub fn jacobian(e: &[f64; 3]) -> Matrix6<f64> {
     let (sf, cf) = e[0].sin_cos();
     let (st, ct) = e[1].sin_cos();
     let (sp, cp) = e[2].sin_cos();
-    let r = Matrix3::new(cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st, sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf, -st, ct * sf, ct * cf);
-    let t = Matrix3::new(1.0, sf * st / ct, cf * st / ct, 0.0, cf, -sf, 0.0, sf / ct, cf / ct);
+    let r = Matrix3::new(
+        cp * ct,
+        -sp * cf + cp * st * sf,
+        sp * sf + cp * cf * st,
+        sp * ct,
+        cp * cf + sf * st * sp,
+        -cp * sf + st * sp * cf,
+        -st,
+        ct * sf,
+        ct * cf,
+    );
+    let t = Matrix3::new(
+        1.0,
+        sf * st / ct,
+        cf * st / ct,
+        0.0,
+        cf,
+        -sf,
+        0.0,
+        sf / ct,
+        cf / ct,
+    );
     let mut j = Matrix6::zeros();
     j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
     j.fixed_view_mut::<3, 3>(3, 3).copy_from(&t);
@@ -20,8 +40,28 @@ pub fn jacobian(e: &[f64; 3]) -> Matrix6<f64> {
 /// `C(v)` of eq (17).
 pub fn coriolis(v: &Vector6<f64>, th: &[f64; 22]) -> Matrix6<f64> {
     let (u, vv, w, p, q, r) = (v[0], v[1], v[2], v[3], v[4], v[5]);
-    let c12 = Matrix3::new(0.0, th[2] * w, -th[1] * vv, -th[2] * w, 0.0, th[0] * u, th[1] * vv, -th[0] * u, 0.0);
-    let c22 = Matrix3::new(0.0, th[5] * r, -th[4] * q, -th[5] * r, 0.0, th[3] * p, th[4] * q, -th[3] * p, 0.0);
+    let c12 = Matrix3::new(
+        0.0,
+        th[2] * w,
+        -th[1] * vv,
+        -th[2] * w,
+        0.0,
+        th[0] * u,
+        th[1] * vv,
+        -th[0] * u,
+        0.0,
+    );
+    let c22 = Matrix3::new(
+        0.0,
+        th[5] * r,
+        -th[4] * q,
+        -th[5] * r,
+        0.0,
+        th[3] * p,
+        th[4] * q,
+        -th[3] * p,
+        0.0,
+    );
     let mut c = Matrix6::zeros();
     c.fixed_view_mut::<3, 3>(0, 3).copy_from(&c12);
     c.fixed_view_mut::<3, 3>(3, 0).copy_from(&c12);
@@ -39,7 +79,14 @@ pub fn plant_rhs(eta: &[f64; 6], nu: &[f64; 6], tau: &[f64; 6], th: &[f64; 22]) 
     let (sf, cf) = e[0].sin_cos();
     let (st, ct) = e[1].sin_cos();
     let wb = -th[12];
-    let g = Vector6::new(wb * st, -wb * ct * sf, -wb * ct * cf, -th[14] * ct * cf + th[15] * ct * sf, th[15] * st + th[13] * ct * cf, -th[13] * ct * sf - th[14] * st);
+    let g = Vector6::new(
+        wb * st,
+        -wb * ct * sf,
+        -wb * ct * cf,
+        -th[14] * ct * cf + th[15] * ct * sf,
+        th[15] * st + th[13] * ct * cf,
+        -th[13] * ct * sf - th[14] * st,
+    );
     let r = j.fixed_view::<3, 3>(0, 0).transpose();
     let tc1 = r * nalgebra::Vector3::new(th[16], th[17], th[18]);
     let tc2 = r * nalgebra::Vector3::new(th[19], th[20], th[21]);
@@ -54,7 +101,12 @@ pub fn plant_rhs(eta: &[f64; 6], nu: &[f64; 6], tau: &[f64; 6], th: &[f64; 22]) 
 }
 
 /// Controller regressor `Φ(η₂, v, v_r, a_r)` written out by hand (eqs 23-25 with v_r, a_r).
-pub fn controller_regressor(e: &[f64; 3], v: &[f64; 6], vr: &[f64; 6], ar: &[f64; 6]) -> [[f64; 22]; 6] {
+pub fn controller_regressor(
+    e: &[f64; 3],
+    v: &[f64; 6],
+    vr: &[f64; 6],
+    ar: &[f64; 6],
+) -> [[f64; 22]; 6] {
     let mut phi = [[0.0; 22]; 6];
     let (u, vv, w, p, q, r) = (v[0], v[1], v[2], v[3], v[4], v[5]);
     let (ur, vrr, wr, pr, qr, rr) = (vr[0], vr[1], vr[2], vr[3], vr[4], vr[5]);
