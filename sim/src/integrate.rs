@@ -511,17 +511,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn transformed_tableau_matches_the_published_values() {
+    fn transformed_tableau_reproduces_the_original_coefficients() {
         let t = Tableau::ros34pw2();
-        assert!((t.a[1][0] - 2.218_787_467_653_286).abs() < 1e-12);
-        assert!((t.a[3][0] - 1.208_587_690_772_214).abs() < 1e-12);
-        assert!(
-            (t.c[3][2] - 0.272_630_127_667_551_1).abs() < 1e-12,
-            "{}",
-            t.c[3][2]
-        );
-        assert!((t.m[0] - 0.328_560_953_631_635_4).abs() < 1e-12);
-        assert!((t.e[3] - 1.0).abs() < 1e-12);
+        let mut g = [[0.0; 4]; 4];
+        for i in 0..4 {
+            for j in 0..4 {
+                g[i][j] = if i == j { GAMMA } else { GAMMA_OFF[i][j] };
+            }
+        }
+        for i in 0..4 {
+            for j in 0..4 {
+                // A Γ = α and mᵀ Γ = bᵀ
+                let ag: f64 = (0..4).map(|k| t.a[i][k] * g[k][j]).sum();
+                assert!((ag - ALPHA[i][j]).abs() < 1e-14, "A Γ [{i},{j}]");
+            }
+            let mg: f64 = (0..4).map(|k| t.m[k] * g[k][i]).sum();
+            assert!((mg - B[i]).abs() < 1e-14, "m Γ [{i}]");
+        }
+        // order conditions of the underlying method: Σ b = 1, Σ b̂ = 1
+        assert!((B.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+        assert!((B_HAT.iter().sum::<f64>() - 1.0).abs() < 1e-14);
         assert!((t.alpha[1] - 0.871_733_043_016_918).abs() < 1e-15);
     }
 

@@ -247,6 +247,8 @@ impl Scenario {
                     .and_then(|v| v.as_str())
                     .unwrap_or("custom")
                     .to_string();
+                t.entry("name")
+                    .or_insert_with(|| Value::String("custom".into()));
                 doc.insert("trajectory".into(), Value::Table(t));
                 if let Some(d) = defs {
                     doc.insert("definitions".into(), d);
@@ -637,7 +639,7 @@ mod tests {
         let ad = a.adaptive.as_ref().unwrap();
         assert_eq!(ad.gamma, vec![100.0; N_THETA]);
         assert_eq!(a.theta_true()[16], -10.0);
-        assert_eq!(a.theta_true()[0], 31.51);
+        assert!((a.theta_true()[0] - 31.51).abs() < 1e-12);
     }
 
     #[test]

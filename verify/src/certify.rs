@@ -193,7 +193,7 @@ fn affine_structure(kernel_name: &str) -> Result<(bool, String), VerifyError> {
     Ok((
         true,
         format!(
-            "the generator shows `{kernel_name}` depends on the state only through |u|,…,|r| ∈ [0, v_max,i], affinely (no attitude dependence: the J and −Jᵀ blocks cancel exactly), so the LMI holds on the whole box when it holds at its 64 vertices"
+            "the generator shows `{kernel_name}` depends on the state only through abs(u), …, abs(r) ∈ [0, v_max,i], affinely (no attitude dependence: the J and −Jᵀ blocks cancel exactly), so the LMI holds on the whole box when it holds at its 64 vertices"
         ),
     ))
 }
@@ -360,7 +360,7 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
     let kd_min = s.kd.iter().copied().fold(f64::INFINITY, f64::min);
     let m_max = m_diag.iter().copied().fold(0.0, f64::max);
     let mut hidden = vec![
-        "the rate holds only on the region where the metric and the bounds were checked (|v_i| ≤ v_max,i, |θ| ≤ θ_max); the paper states it globally, but T(η₂) and J⁻¹ are singular at θ = ±π/2 (Assumption 3.1), so no global certificate exists".to_string(),
+        "the rate holds only on the region where the metric and the bounds were checked (abs(v_i) ≤ v_max,i, abs(θ) ≤ θ_max); the paper states it globally, but T(η₂) and J⁻¹ are singular at θ = ±π/2 (Assumption 3.1), so no global certificate exists".to_string(),
         "M is constant (Assumption 3.3), so the metric has no time derivative".to_string(),
     ];
     let v_block_rate = |v: &[f64; 6]| -> f64 {
@@ -894,7 +894,7 @@ impl Certificate {
         }
         if let Some(o) = &self.observed {
             s.push_str(&format!(
-                "| observed rate (simulation) | {:.6e} | −ln(d(t₂)/d(t₁))/(t₂−t₁) of the metric distance between (η, v{}) and (η_d, v_r{}) over [{}, {}] s; least-squares slope {:.6e}; max |v_i|/v_max = {:.3}, max |θ|/θ_max = {:.3} |\n",
+                "| observed rate (simulation) | {:.6e} | −ln(d(t₂)/d(t₁))/(t₂−t₁) of the metric distance between (η, v{}) and (η_d, v_r{}) over [{}, {}] s; least-squares slope {:.6e}; max abs(v_i)/v_max = {:.3}, max abs(θ)/θ_max = {:.3} |\n",
                 o.endpoint_rate,
                 if self.rate == "lambda2" { ", θ̂" } else { "" },
                 if self.rate == "lambda2" { ", Θ" } else { "" },
