@@ -292,7 +292,11 @@ mod tests {
         let (exact, k) = exact_rate(&[s.clone(), s2.clone()], &m).unwrap();
         assert_eq!(r.status, "Solved");
         assert!((r.lambda - exact).abs() < 1e-6, "{} vs {exact}", r.lambda);
-        assert!((exact - 0.9094).abs() < 1e-3 || k == 0, "{exact} at {k}");
+        // second sample: eigenvalues of M^(-1/2)(−S2)M^(-1/2) = [[3, −0.5/√2], [−0.5/√2, 1]]
+        assert!(
+            (exact - (2.0 - 1.125f64.sqrt())).abs() < 1e-12 && k == 1,
+            "{exact} at {k}"
+        );
         let c = round_down_certified(&[s, s2], &m, exact).unwrap();
         assert!(c <= exact && exact - c < 1e-6);
     }
