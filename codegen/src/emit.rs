@@ -13,6 +13,7 @@ use proc_macro2::{Ident, Literal, Span, TokenStream};
 use quote::{format_ident, quote};
 
 use crate::expr::{Arena, Func, Node, NodeId};
+use crate::schedule::{EGraph, ENode};
 
 /// One input argument of a kernel: a fixed-size `&[f64; N]` array of symbols.
 #[derive(Clone, Debug)]
@@ -160,9 +161,12 @@ fn literal(v: f64) -> TokenStream {
 
 struct Emitter<'a> {
     arena: &'a Arena,
-    uses: HashMap<NodeId, usize>,
-    bound: HashMap<NodeId, Ident>,
-    locals: HashMap<NodeId, Ident>,
+    g: EGraph,
+    uses: Vec<usize>,
+    /// Nodes bound with `let` to keep inlined expressions shallow.
+    forced: Vec<bool>,
+    bound: HashMap<usize, Ident>,
+    locals: HashMap<usize, Ident>,
     ops: OpCount,
 }
 
@@ -170,25 +174,22 @@ struct Emitter<'a> {
 type Prec = u8;
 
 impl Emitter<'_> {
-    fn emission_children(&self, id: NodeId) -> Vec<(NodeId, usize)> {
-        match self.arena.node(id) {
-            Node::Const(_) | Node::Sym(_) => vec![],
-            Node::Add { terms, .. } => terms.iter().map(|t| (t.0, 1)).collect(),
-            Node::Mul(fs) => fs
+    fn emission_children(&self, id: usize) -> Vec<(usize, usize)> {
+        match &self.g.nodes[id] {
+            ENode::Mul(fs) => fs
                 .iter()
-                .map(|&(f, e)| (f, if e.abs() == 2 { 2 } else { 1 }))
+                .map(|&(f, e)| (self.g.resolve(f), if e.abs() == 2 { 2 } else { 1 }))
                 .collect(),
-            Node::Func(_, a) => vec![(*a, 1)],
-            Node::Atan2(y, x) => vec![(*y, 1), (*x, 1)],
+            _ => self.g.children(id).into_iter().map(|c| (c, 1)).collect(),
         }
     }
 
-    fn needs_binding(&self, id: NodeId) -> bool {
-        match self.arena.node(id) {
-            Node::Const(_) | Node::Sym(_) => false,
-            Node::Func(f, _) if f.is_libm() => true,
-            Node::Atan2(..) => true,
-            _ => self.uses.get(&id).copied().unwrap_or(0) >= 2,
+    fn needs_binding(&self, id: usize) -> bool {
+        match &self.g.nodes[id] {
+            ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_) => false,
+            ENode::Func(f, _) if f.is_libm() => true,
+            ENode::Atan2(..) => true,
+            _ => self.uses[id] >= 2 || self.forced[id],
         }
     }
 
@@ -197,14 +198,15 @@ impl Emitter<'_> {
         if p >= min { t } else { quote!((#t)) }
     }
 
-    fn reference(&mut self, id: NodeId) -> (TokenStream, Prec) {
+    fn reference(&mut self, id: usize) -> (TokenStream, Prec) {
+        let id = self.g.resolve(id);
         if let Some(i) = self.bound.get(&id) {
             return (quote!(#i), 4);
         }
         if let Some(i) = self.locals.get(&id) {
             return (quote!(#i), 4);
         }
-        if let Some(v) = self.arena.as_const(id) {
+        if let ENode::Const(v) = self.g.nodes[id] {
             if v < 0.0 {
                 let l = literal(-v);
                 return (quote!(-#l), 3);
@@ -214,7 +216,7 @@ impl Emitter<'_> {
         self.build(id)
     }
 
-    fn product_tokens(&mut self, items: &[(NodeId, i32)]) -> Option<(TokenStream, Prec)> {
+    fn product_tokens(&mut self, items: &[(usize, i32)]) -> Option<(TokenStream, Prec)> {
         if let [(f, e)] = items
             && e.abs() == 1
         {
@@ -249,13 +251,13 @@ impl Emitter<'_> {
         acc.map(|t| (t, 2))
     }
 
-    fn build(&mut self, id: NodeId) -> (TokenStream, Prec) {
-        match self.arena.node(id).clone() {
-            Node::Const(_) | Node::Sym(_) => self.reference(id),
-            Node::Add { constant, terms } => {
+    fn build(&mut self, id: usize) -> (TokenStream, Prec) {
+        let id = self.g.resolve(id);
+        match self.g.nodes[id].clone() {
+            ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_) => self.reference(id),
+            ENode::Add { constant, terms } => {
                 let mut pieces: Vec<(bool, TokenStream)> = Vec::new();
                 for &(t, c) in &terms {
-                    let c = f64::from_bits(c);
                     let base = self.reference(t);
                     let mag = if c.abs() == 1.0 {
                         Self::wrap(base, 2)
@@ -267,9 +269,11 @@ impl Emitter<'_> {
                     };
                     pieces.push((c < 0.0, mag));
                 }
-                let k = f64::from_bits(constant);
-                if k != 0.0 {
-                    pieces.push((k < 0.0, literal(k.abs())));
+                if constant != 0.0 {
+                    pieces.push((constant < 0.0, literal(constant.abs())));
+                }
+                if pieces.is_empty() {
+                    return (literal(0.0), 4);
                 }
                 let head_index = pieces.iter().position(|p| !p.0);
                 let (mut acc, mut prec) = match head_index {
@@ -280,7 +284,9 @@ impl Emitter<'_> {
                     None => {
                         let (_, t) = pieces.remove(0);
                         self.ops.arithmetic += 1;
-                        (quote!(-#t), 3)
+                        // `-x` where x is a product: the unary minus binds to the first
+                        // factor, which is numerically identical; keep product precedence.
+                        (quote!(-#t), 2)
                     }
                 };
                 for (neg, t) in pieces {
@@ -292,19 +298,14 @@ impl Emitter<'_> {
                     };
                     prec = 1;
                 }
-                if prec == 3 {
-                    // `-x` where x is a product: the unary minus binds to the first factor,
-                    // which is numerically identical; keep it at product precedence.
-                    prec = 2;
-                }
                 (acc, prec)
             }
-            Node::Mul(fs) => {
-                let num: Vec<(NodeId, i32)> = fs.iter().copied().filter(|f| f.1 > 0).collect();
-                let den: Vec<(NodeId, i32)> = fs.iter().copied().filter(|f| f.1 < 0).collect();
+            ENode::Mul(fs) => {
+                let num: Vec<(usize, i32)> = fs.iter().copied().filter(|f| f.1 > 0).collect();
+                let den: Vec<(usize, i32)> = fs.iter().copied().filter(|f| f.1 < 0).collect();
                 let n = self.product_tokens(&num);
                 match self.product_tokens(&den) {
-                    None => n.expect("non-empty product"),
+                    None => n.unwrap_or_else(|| (literal(1.0), 4)),
                     Some(d) => {
                         self.ops.arithmetic += 1;
                         let d = Self::wrap(d, 3);
@@ -318,7 +319,7 @@ impl Emitter<'_> {
                     }
                 }
             }
-            Node::Func(f, a) => {
+            ENode::Func(f, a) => {
                 let arg = self.reference(a);
                 let arg4 = Self::wrap(arg.clone(), 4);
                 if f.is_libm() {
@@ -339,7 +340,7 @@ impl Emitter<'_> {
                 };
                 (t, 4)
             }
-            Node::Atan2(y, x) => {
+            ENode::Atan2(y, x) => {
                 let y = Self::wrap(self.reference(y), 4);
                 let x = self.reference(x).0;
                 self.ops.libm += 1;
@@ -351,7 +352,6 @@ impl Emitter<'_> {
 
 /// Emit one kernel (function and its `SHAPE`, `NONZEROS` and `OPS` constants).
 pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, EmitError> {
-    // Inputs: symbol -> (array, index, local name).
     let mut sym_input: HashMap<NodeId, (usize, usize)> = HashMap::new();
     for (g, input) in kernel.inputs.iter().enumerate() {
         for (i, &s) in input.symbols.iter().enumerate() {
@@ -381,73 +381,143 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
                     value: f64::from_bits(b),
                 });
             }
-            match arena.node(id) {
-                Node::Sym(_) if !sym_input.contains_key(&id) => {
-                    return Err(EmitError::Unbound {
-                        kernel: kernel.name.clone(),
-                        index,
-                        symbol: arena.describe(id),
-                    });
-                }
-                _ => {}
+            if matches!(arena.node(id), Node::Sym(_)) && !sym_input.contains_key(&id) {
+                return Err(EmitError::Unbound {
+                    kernel: kernel.name.clone(),
+                    index,
+                    symbol: arena.describe(id),
+                });
             }
         }
     }
+    // Two deterministic pass orders; keep whichever prints fewer operations.
+    let mut best: Option<EmittedKernel> = None;
+    // pass orders: P = product pairs, S = sum factors
+    // (D = sum factors restricted to common denominators)
+    const ORDERS: [&str; 4] = ["PSP", "SPSP", "DPSP", "DSPSP"];
+    for (variant, order) in ORDERS.iter().enumerate() {
+        let mut g = EGraph::from_arena(arena, &kernel.outputs);
+        for pass in order.chars() {
+            match pass {
+                'P' => g.extract_product_pairs(),
+                'S' => g.extract_sum_factors(false),
+                _ => g.extract_sum_factors(true),
+            }
+        }
+        assert!(
+            !g.has_cycle(),
+            "pass order {variant} made a cycle in kernel {}",
+            kernel.name
+        );
+        let em = emit_graph(arena, kernel, g);
+        if best.as_ref().is_none_or(|b| em.ops.total() < b.ops.total()) {
+            best = Some(em);
+        }
+    }
+    Ok(best.expect("every pass order was emitted"))
+}
+
+fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
+    let uses = g.use_counts();
+    let forced = vec![false; g.nodes.len()];
     let mut em = Emitter {
         arena,
-        uses: HashMap::new(),
+        g,
+        uses,
+        forced,
         bound: HashMap::new(),
         locals: HashMap::new(),
         ops: OpCount::default(),
     };
-    // Use counts and a deterministic post-order.
-    let mut order: Vec<NodeId> = Vec::new();
-    let mut visited: HashMap<NodeId, bool> = HashMap::new();
-    for &o in &kernel.outputs {
-        *em.uses.entry(o).or_insert(0) += 1;
+    // Deterministic post-order from the outputs (squares count as two uses).
+    let mut order: Vec<usize> = Vec::new();
+    let mut visited = vec![false; em.g.nodes.len()];
+    let mut weighted = vec![0usize; em.g.nodes.len()];
+    for &o in &em.g.outputs {
+        weighted[em.g.resolve(o)] += 1;
     }
-    let mut stack: Vec<(NodeId, bool)> = kernel.outputs.iter().rev().map(|&o| (o, false)).collect();
+    let mut stack: Vec<(usize, bool)> =
+        em.g.outputs
+            .iter()
+            .rev()
+            .map(|&o| (em.g.resolve(o), false))
+            .collect();
     while let Some((id, expanded)) = stack.pop() {
         if expanded {
             order.push(id);
             continue;
         }
-        if visited.contains_key(&id) {
+        if visited[id] {
             continue;
         }
-        visited.insert(id, true);
+        visited[id] = true;
         let children = em.emission_children(id);
         for &(c, w) in &children {
-            *em.uses.entry(c).or_insert(0) += w;
+            weighted[c] += w;
         }
         stack.push((id, true));
         for &(c, _) in children.iter().rev() {
-            if !visited.contains_key(&c) {
+            if !visited[c] {
                 stack.push((c, false));
             }
         }
     }
+    em.uses = weighted;
+    // Bound the depth of inlined expressions (deep nesting overflows printers and rustc).
+    let mut depth = vec![0usize; em.g.nodes.len()];
+    for &id in &order {
+        let d = em
+            .emission_children(id)
+            .iter()
+            .map(|&(c, _)| if em.needs_binding(c) { 0 } else { depth[c] })
+            .max()
+            .unwrap_or(0)
+            + 1;
+        if d > 32
+            && !matches!(
+                em.g.nodes[id],
+                ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_)
+            )
+        {
+            em.forced[id] = true;
+            depth[id] = 0;
+        } else {
+            depth[id] = d;
+        }
+    }
     // Input bindings.
+    let sym_eid: HashMap<NodeId, usize> =
+        em.g.nodes
+            .iter()
+            .enumerate()
+            .filter_map(|(e, n)| {
+                if let ENode::Sym(s) = n {
+                    Some((*s, e))
+                } else {
+                    None
+                }
+            })
+            .collect();
     let mut taken: Vec<String> = kernel.inputs.iter().map(|i| i.name.clone()).collect();
     let mut prologue = Vec::new();
     for input in &kernel.inputs {
         let arr = format_ident!("{}", input.name);
         for (i, &s) in input.symbols.iter().enumerate() {
-            if !visited.contains_key(&s) {
+            let Some(&e) = sym_eid.get(&s) else { continue };
+            if !visited[e] {
                 continue;
             }
-            let Node::Sym(si) = arena.node(s) else {
+            let Node::Sym(si) = em.arena.node(s) else {
                 continue;
             };
-            let name = local_name(arena.symbol_name(*si), &input.name, i, &taken);
+            let name = local_name(em.arena.symbol_name(*si), &input.name, i, &taken);
             taken.push(name.clone());
             let ident = Ident::new(&name, Span::call_site());
             let idx = Literal::usize_unsuffixed(i);
             prologue.push(quote!(let #ident = #arr[#idx];));
-            em.locals.insert(s, ident);
+            em.locals.insert(e, ident);
         }
     }
-    // Let-bound temporaries in schedule order.
     let mut body = Vec::new();
     let mut temp = 0usize;
     for &id in &order {
@@ -460,11 +530,12 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
         }
     }
     let mut outs = Vec::with_capacity(kernel.outputs.len());
-    for &o in &kernel.outputs {
+    for (k, &o) in kernel.outputs.iter().enumerate() {
         if arena.is_zero(o) {
             outs.push(quote!(0.0));
         } else {
-            outs.push(em.reference(o).0);
+            let e = em.g.outputs[k];
+            outs.push(em.reference(e).0);
         }
     }
     let nonzeros = kernel.nonzeros(arena);
@@ -551,13 +622,13 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
         #[doc = #ops_doc]
         pub const #ops_c: usize = #ops_l;
     };
-    Ok(EmittedKernel {
+    EmittedKernel {
         name: kernel.name.clone(),
         tokens,
         ops,
         nonzeros: nnz,
         shape: (kernel.rows, kernel.cols),
-    })
+    }
 }
 
 /// Format a token stream as a Rust source file with a leading comment.

@@ -10,6 +10,7 @@ pub mod expr;
 pub mod generate;
 pub mod model;
 pub mod parse;
+pub mod schedule;
 pub mod testgen;
 
 pub use derive::{AdaptiveLayout, DeriveError, Derived, derive};

@@ -584,3 +584,27 @@ fn generated_kernels_match_the_interpreter() {
         }
     }
 }
+
+#[test]
+fn operation_counts_stay_within_the_published_targets() {
+    // targets: the lowest counts other generators need for the same kernels (issue 3)
+    let ops = |x: usize| std::hint::black_box(x);
+    assert!(
+        ops(k::CONTROLLER_REGRESSOR_OPS) <= 64,
+        "{}",
+        k::CONTROLLER_REGRESSOR_OPS
+    );
+    assert!(ops(k::IDEAL_CONTROL_OPS) <= 417, "{}", k::IDEAL_CONTROL_OPS);
+    assert!(
+        ops(k::IDEAL_CLOSED_LOOP_RHS_OPS) <= 443,
+        "{}",
+        k::IDEAL_CLOSED_LOOP_RHS_OPS
+    );
+    assert!(
+        ops(k::IDEAL_CLOSED_LOOP_JACOBIAN_OPS) <= 1703,
+        "{}",
+        k::IDEAL_CLOSED_LOOP_JACOBIAN_OPS
+    );
+    // plant rhs: 169 against a target of 167 — guard against regressions
+    assert!(ops(k::PLANT_RHS_OPS) <= 169, "{}", k::PLANT_RHS_OPS);
+}

@@ -5,7 +5,7 @@
 /// Paper: eqs (11)-(12).
 ///
 /// Output: 12×1 row-major `[f64; 12]`, 12 structural non-zeros.
-/// Cost: 116 operations (110 arithmetic, 6 libm calls).
+/// Cost: 100 operations (94 arithmetic, 6 libm calls).
 ///
 /// Inputs:
 /// - `eta` (6): position and attitude `η = [x y z φ θ ψ]`
@@ -38,22 +38,29 @@ pub fn plant_rhs(
     let inertia_rot = params[1];
     let d11 = params[2];
     let neg_wb = params[3];
-    let t0 = theta.cos();
-    let t1 = psi.cos();
-    let t2 = phi.sin();
+    let t0 = psi.cos();
+    let t1 = theta.cos();
+    let t2 = u * t1;
     let t3 = theta.sin();
-    let t4 = psi.sin();
-    let t5 = phi.cos();
+    let t4 = phi.sin();
+    let t5 = t4 * t0;
+    let t6 = psi.sin();
+    let t7 = phi.cos();
+    let t8 = t6 * t7;
+    let t9 = t4 * t6;
+    let t10 = t7 * t0;
+    let t11 = q * t4 + r * t7;
+    let t12 = neg_wb * t1;
     [
-        u * t0 * t1 + v * (t2 * t3 * t1 - t4 * t5) + w * (t2 * t4 + t3 * t5 * t1),
-        u * t4 * t0 + v * (t2 * t3 * t4 + t5 * t1) + w * (t3 * t4 * t5 - t2 * t1),
-        v * t2 * t0 - u * t3 + w * t5 * t0,
-        p + q * t2 * t3 / t0 + r * t3 * t5 / t0,
-        q * t5 - r * t2,
-        q * t2 / t0 + r * t5 / t0,
-        (tau1 - u * d11 * u.abs() + v * r * m11 - w * q * m11 + neg_wb * t3) / m11,
-        (tau2 - u * r * m11 - v * d11 * v.abs() + w * p * m11 - neg_wb * t2 * t0) / m11,
-        (tau3 + u * q * m11 - v * p * m11 - w * d11 * w.abs() - neg_wb * t5 * t0) / m11,
+        t0 * t2 + v * (t3 * t5 - t8) + w * (t9 + t3 * t10),
+        t6 * t2 + v * (t3 * t9 + t10) + w * (t3 * t8 - t5),
+        t1 * (v * t4 + w * t7) - u * t3,
+        p + t3 * t11 / t1,
+        q * t7 - r * t4,
+        t11 / t1,
+        (tau1 - u * d11 * u.abs() + neg_wb * t3 + m11 * (v * r - w * q)) / m11,
+        (tau2 - v * d11 * v.abs() - t4 * t12 - m11 * (u * r - w * p)) / m11,
+        (tau3 - w * d11 * w.abs() - t7 * t12 + m11 * (u * q - v * p)) / m11,
         (tau4 - p * d11 * (p.abs() + 0.5)) / inertia_rot,
         (tau5 - q * d11 * (q.abs() + 0.5)) / inertia_rot,
         (tau6 - r * d11 * (r.abs() + 0.5)) / inertia_rot,
@@ -77,4 +84,4 @@ pub const PLANT_RHS_NONZEROS: [(usize, usize); 12] = [
     (11, 0),
 ];
 /// Operation count of [`plant_rhs`].
-pub const PLANT_RHS_OPS: usize = 116;
+pub const PLANT_RHS_OPS: usize = 100;

@@ -5,7 +5,7 @@
 /// Paper: eq (14), MODEL.md reading.
 ///
 /// Output: 3×3 row-major `[f64; 9]`, 9 structural non-zeros.
-/// Cost: 27 operations (21 arithmetic, 6 libm calls).
+/// Cost: 23 operations (17 arithmetic, 6 libm calls).
 ///
 /// Inputs:
 /// - `eta2` (3): attitude `η₂ = [φ θ ψ]` (ZYX Euler angles)
@@ -16,20 +16,24 @@ pub fn rotation(eta2: &[f64; 3]) -> [f64; 9] {
     let psi = eta2[2];
     let t0 = theta.cos();
     let t1 = psi.cos();
-    let t2 = phi.sin();
-    let t3 = theta.sin();
-    let t4 = psi.sin();
-    let t5 = phi.cos();
+    let t2 = theta.sin();
+    let t3 = phi.sin();
+    let t4 = t3 * t1;
+    let t5 = psi.sin();
+    let t6 = phi.cos();
+    let t7 = t5 * t6;
+    let t8 = t3 * t5;
+    let t9 = t6 * t1;
     [
         t0 * t1,
-        t2 * t3 * t1 - t4 * t5,
-        t2 * t4 + t3 * t5 * t1,
-        t4 * t0,
-        t2 * t3 * t4 + t5 * t1,
-        t3 * t4 * t5 - t2 * t1,
-        -t3,
-        t2 * t0,
+        t2 * t4 - t7,
+        t8 + t2 * t9,
         t5 * t0,
+        t2 * t8 + t9,
+        t2 * t7 - t4,
+        -t2,
+        t3 * t0,
+        t6 * t0,
     ]
 }
 /// Shape `(rows, cols)` of [`rotation`].
@@ -47,4 +51,4 @@ pub const ROTATION_NONZEROS: [(usize, usize); 9] = [
     (2, 2),
 ];
 /// Operation count of [`rotation`].
-pub const ROTATION_OPS: usize = 27;
+pub const ROTATION_OPS: usize = 23;

@@ -1,0 +1,472 @@
+//! Emission graph of one kernel and the common-subexpression passes that run on it
+//! before printing: multiplicative pair extraction across all products (so `cθ·cψ`
+//! inside `u·cθ·cψ` and `τ·cθ·cψ` is computed once) and common-factor extraction inside
+//! sums (`v·w·m22 − v·w·m33 → v·w·(m22 − m33)`). The canonical arena keeps flat n-ary
+//! products and sums (that is what makes cancellation exact); these passes only decide
+//! how the printed code groups them. Everything is deterministic: candidates are ranked
+//! by count, ties by the smallest node indices.
+
+use std::collections::{BTreeMap, HashMap};
+
+use crate::expr::{Arena, Func, Node, NodeId};
+
+/// A node of the emission graph.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ENode {
+    /// A constant.
+    Const(f64),
+    /// An input symbol (arena id, for its name).
+    Sym(NodeId),
+    /// `constant + Σ c·term`.
+    Add {
+        /// Constant part.
+        constant: f64,
+        /// Terms.
+        terms: Vec<(usize, f64)>,
+    },
+    /// `Π factor^e`.
+    Mul(Vec<(usize, i32)>),
+    /// Unary function.
+    Func(Func, usize),
+    /// `atan2(y, x)`.
+    Atan2(usize, usize),
+    /// The same value as another node (left behind by a rewrite).
+    Alias(usize),
+}
+
+/// The emission graph: nodes in creation order (children before parents).
+#[derive(Clone, Debug)]
+pub struct EGraph {
+    /// Nodes.
+    pub nodes: Vec<ENode>,
+    /// Output node of each kernel output.
+    pub outputs: Vec<usize>,
+}
+
+impl EGraph {
+    /// Build from the arena nodes reachable from `outputs`.
+    pub fn from_arena(arena: &Arena, outputs: &[NodeId]) -> EGraph {
+        let order = arena.reachable(outputs);
+        let mut map: HashMap<NodeId, usize> = HashMap::with_capacity(order.len());
+        let mut nodes = Vec::with_capacity(order.len());
+        for id in order {
+            let n = match arena.node(id) {
+                Node::Const(b) => ENode::Const(f64::from_bits(*b)),
+                Node::Sym(_) => ENode::Sym(id),
+                Node::Add { constant, terms } => ENode::Add {
+                    constant: f64::from_bits(*constant),
+                    terms: terms
+                        .iter()
+                        .map(|&(t, c)| (map[&t], f64::from_bits(c)))
+                        .collect(),
+                },
+                Node::Mul(fs) => ENode::Mul(fs.iter().map(|&(f, e)| (map[&f], e)).collect()),
+                Node::Func(f, a) => ENode::Func(*f, map[a]),
+                Node::Atan2(y, x) => ENode::Atan2(map[y], map[x]),
+            };
+            map.insert(id, nodes.len());
+            nodes.push(n);
+        }
+        let outputs = outputs.iter().map(|o| map[o]).collect();
+        EGraph { nodes, outputs }
+    }
+
+    /// Follow aliases.
+    pub fn resolve(&self, mut id: usize) -> usize {
+        while let ENode::Alias(t) = self.nodes[id] {
+            id = t;
+        }
+        id
+    }
+
+    /// Children of a node (aliases resolved).
+    pub fn children(&self, id: usize) -> Vec<usize> {
+        match &self.nodes[id] {
+            ENode::Const(_) | ENode::Sym(_) => vec![],
+            ENode::Add { terms, .. } => terms.iter().map(|t| self.resolve(t.0)).collect(),
+            ENode::Mul(fs) => fs.iter().map(|f| self.resolve(f.0)).collect(),
+            ENode::Func(_, a) => vec![self.resolve(*a)],
+            ENode::Atan2(y, x) => vec![self.resolve(*y), self.resolve(*x)],
+            ENode::Alias(t) => vec![self.resolve(*t)],
+        }
+    }
+
+    /// How many times each node is referenced from the outputs (a node used by a live
+    /// parent counts once per reference).
+    pub fn use_counts(&self) -> Vec<usize> {
+        let mut uses = vec![0usize; self.nodes.len()];
+        let mut live = vec![false; self.nodes.len()];
+        for &o in &self.outputs {
+            let o = self.resolve(o);
+            uses[o] += 1;
+            live[o] = true;
+        }
+        for id in (0..self.nodes.len()).rev() {
+            if !live[id] {
+                continue;
+            }
+            for c in self.children(id) {
+                uses[c] += 1;
+                live[c] = true;
+            }
+        }
+        uses
+    }
+
+    fn live(&self) -> Vec<bool> {
+        self.use_counts().iter().map(|&u| u > 0).collect()
+    }
+
+    fn push(&mut self, n: ENode) -> usize {
+        self.nodes.push(n);
+        self.nodes.len() - 1
+    }
+
+    /// Multiplicative pair extraction: repeatedly give the factor pair that occurs in
+    /// the most live products its own node.
+    pub fn extract_product_pairs(&mut self) {
+        type Atom = (usize, i32);
+        // normalise factor lists (aliases resolved, merged)
+        let live = self.live();
+        let mut muls: Vec<usize> = Vec::new();
+        for id in 0..self.nodes.len() {
+            if !live[id] {
+                continue;
+            }
+            if let ENode::Mul(fs) = &self.nodes[id] {
+                let fs: Vec<Atom> = fs.iter().map(|&(f, e)| (self.resolve(f), e)).collect();
+                self.nodes[id] = ENode::Mul(fs);
+                muls.push(id);
+            }
+        }
+        // existing two-factor products can be reused as the pair's node
+        let mut existing: HashMap<(Atom, Atom), usize> = HashMap::new();
+        for &m in &muls {
+            if let ENode::Mul(fs) = &self.nodes[m]
+                && fs.len() == 2
+            {
+                let key = if fs[0] <= fs[1] {
+                    (fs[0], fs[1])
+                } else {
+                    (fs[1], fs[0])
+                };
+                existing.entry(key).or_insert(m);
+            }
+        }
+        let pairs_of = |fs: &[Atom]| -> Vec<(Atom, Atom)> {
+            let mut v = Vec::new();
+            for i in 0..fs.len() {
+                for j in i + 1..fs.len() {
+                    let (a, b) = if fs[i] <= fs[j] {
+                        (fs[i], fs[j])
+                    } else {
+                        (fs[j], fs[i])
+                    };
+                    v.push((a, b));
+                }
+            }
+            v
+        };
+        let mut counts: BTreeMap<(Atom, Atom), usize> = BTreeMap::new();
+        let mut holders: HashMap<(Atom, Atom), Vec<usize>> = HashMap::new();
+        for &m in &muls {
+            if let ENode::Mul(fs) = &self.nodes[m]
+                && fs.len() >= 3
+            {
+                for p in pairs_of(fs) {
+                    *counts.entry(p).or_insert(0) += 1;
+                    holders.entry(p).or_default().push(m);
+                }
+            }
+        }
+        // a 2-factor product equal to the pair is already computed: it counts as a use
+        for (key, &m) in &existing {
+            if let Some(c) = counts.get_mut(key) {
+                *c += 1;
+                let _ = m;
+            }
+        }
+        for _ in 0..100_000 {
+            let best = counts
+                .iter()
+                .filter(|(_, c)| **c >= 2)
+                .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+                .map(|(k, _)| *k);
+            let Some(key) = best else { break };
+            let node = match existing.get(&key) {
+                Some(&m) => m,
+                None => {
+                    let id = self.push(ENode::Mul(vec![key.0, key.1]));
+                    existing.insert(key, id);
+                    id
+                }
+            };
+            let users = holders.remove(&key).unwrap_or_default();
+            for m in users {
+                let ENode::Mul(fs) = self.nodes[m].clone() else {
+                    continue;
+                };
+                if fs.len() < 3 || !fs.contains(&key.0) || !fs.contains(&key.1) || m == node {
+                    continue;
+                }
+                for p in pairs_of(&fs) {
+                    if let Some(c) = counts.get_mut(&p) {
+                        *c = c.saturating_sub(1);
+                    }
+                }
+                let mut rest: Vec<Atom> = Vec::with_capacity(fs.len() - 1);
+                let (mut took_a, mut took_b) = (false, false);
+                for &f in &fs {
+                    if !took_a && f == key.0 {
+                        took_a = true;
+                    } else if !took_b && f == key.1 {
+                        took_b = true;
+                    } else {
+                        rest.push(f);
+                    }
+                }
+                rest.push((node, 1));
+                if rest.len() >= 3 {
+                    for p in pairs_of(&rest) {
+                        *counts.entry(p).or_insert(0) += 1;
+                        holders.entry(p).or_default().push(m);
+                    }
+                } else if rest.len() == 2 {
+                    let k2 = if rest[0] <= rest[1] {
+                        (rest[0], rest[1])
+                    } else {
+                        (rest[1], rest[0])
+                    };
+                    if let Some(c) = counts.get_mut(&k2) {
+                        *c += 1;
+                    }
+                    existing.entry(k2).or_insert(m);
+                }
+                self.nodes[m] = ENode::Mul(rest);
+            }
+            counts.remove(&key);
+        }
+    }
+
+    /// Common-factor extraction inside sums: `Σ cᵢ·f·gᵢ → f·Σ cᵢ·gᵢ` for products used
+    /// only by that sum. With `denominators_only`, only factors with negative exponents
+    /// (common denominators such as `1/cos θ`) are extracted.
+    pub fn extract_sum_factors(&mut self, denominators_only: bool) {
+        // use counts, kept up to date for the nodes this pass creates
+        let mut uses = self.use_counts();
+        // new sums and products are hash-consed so equal ones (up to sign) are shared
+        let mut sums: HashMap<Vec<(usize, u64)>, usize> = HashMap::new();
+        let mut prods: HashMap<((usize, i32), usize), usize> = HashMap::new();
+        let mut reduced_products: HashMap<Vec<(usize, i32)>, usize> = HashMap::new();
+        // seed the tables with the live nodes, so rewrites find what earlier passes built
+        for i in 0..self.nodes.len() {
+            if uses[i] == 0 {
+                continue;
+            }
+            match &self.nodes[i] {
+                ENode::Add { constant, terms } if *constant == 0.0 => {
+                    let mut key: Vec<(usize, u64)> = terms
+                        .iter()
+                        .map(|t| (self.resolve(t.0), t.1.to_bits()))
+                        .collect();
+                    key.sort_unstable();
+                    sums.entry(key).or_insert(i);
+                }
+                ENode::Mul(fs) => {
+                    let mut key: Vec<(usize, i32)> =
+                        fs.iter().map(|&(f, e)| (self.resolve(f), e)).collect();
+                    key.sort_unstable();
+                    if let [a, (b, 1)] = key.as_slice() {
+                        prods.entry((*a, *b)).or_insert(i);
+                    }
+                    reduced_products.entry(key).or_insert(i);
+                }
+                _ => {}
+            }
+        }
+        let mut work: Vec<usize> = (0..self.nodes.len())
+            .filter(|&i| uses[i] > 0 && matches!(self.nodes[i], ENode::Add { .. }))
+            .collect();
+        let mut guard = 0usize;
+        while let Some(id) = work.pop() {
+            guard += 1;
+            if guard > 1_000_000 {
+                break;
+            }
+            let ENode::Add { constant, terms } = self.nodes[id].clone() else {
+                continue;
+            };
+            // candidate terms: products used once (here)
+            let mut factor_count: BTreeMap<(usize, i32), usize> = BTreeMap::new();
+            for &(t, _) in &terms {
+                let t = self.resolve(t);
+                if uses.get(t).copied().unwrap_or(2) != 1 {
+                    continue;
+                }
+                if let ENode::Mul(fs) = &self.nodes[t] {
+                    let mut seen: Vec<(usize, i32)> = Vec::new();
+                    for &(f, e) in fs {
+                        let a = (self.resolve(f), e);
+                        if denominators_only && e > 0 {
+                            continue;
+                        }
+                        if !seen.contains(&a) {
+                            seen.push(a);
+                            *factor_count.entry(a).or_insert(0) += 1;
+                        }
+                    }
+                }
+            }
+            let best = factor_count
+                .iter()
+                .filter(|(_, c)| **c >= 2)
+                .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+                .map(|(k, _)| *k);
+            let Some(atom) = best else { continue };
+            let mut inner: Vec<(usize, f64)> = Vec::new();
+            let mut outer: Vec<(usize, f64)> = Vec::new();
+            for &(t, c) in &terms {
+                let tr = self.resolve(t);
+                let takes = uses.get(tr).copied().unwrap_or(2) == 1
+                    && matches!(&self.nodes[tr], ENode::Mul(fs) if fs.iter().any(|&(f, e)| (self.resolve(f), e) == atom));
+                if !takes {
+                    outer.push((t, c));
+                    continue;
+                }
+                let ENode::Mul(fs) = self.nodes[tr].clone() else {
+                    unreachable!()
+                };
+                let mut rest: Vec<(usize, i32)> = Vec::new();
+                let mut removed = false;
+                for (f, e) in fs {
+                    if !removed && (self.resolve(f), e) == atom {
+                        removed = true;
+                    } else {
+                        rest.push((f, e));
+                    }
+                }
+                // a fresh node (never mutate in place: interned keys must stay valid)
+                let reduced = match rest.as_slice() {
+                    [(f, 1)] => self.resolve(*f),
+                    _ => {
+                        let mut key: Vec<(usize, i32)> =
+                            rest.iter().map(|&(f, e)| (self.resolve(f), e)).collect();
+                        key.sort_unstable();
+                        match reduced_products.get(&key) {
+                            Some(&r) => {
+                                uses[r] += 1;
+                                r
+                            }
+                            None => {
+                                self.nodes.push(ENode::Mul(key.clone()));
+                                uses.push(1);
+                                let r = self.nodes.len() - 1;
+                                reduced_products.insert(key, r);
+                                r
+                            }
+                        }
+                    }
+                };
+                inner.push((reduced, c));
+            }
+            // sign-normalise the inner sum (first coefficient positive) so that
+            // `f·(a + b)` and `g·(−a − b)` share `a + b`
+            inner.sort_by_key(|t| t.0);
+            let sign = if inner.first().is_some_and(|t| t.1 < 0.0) {
+                -1.0
+            } else {
+                1.0
+            };
+            for t in &mut inner {
+                t.1 *= sign;
+            }
+            let mut key: Vec<(usize, u64)> = inner
+                .iter()
+                .map(|t| (self.resolve(t.0), t.1.to_bits()))
+                .collect();
+            key.sort_unstable();
+            let inner_id = match sums.get(&key) {
+                Some(&i) => {
+                    uses[i] += 1;
+                    i
+                }
+                None => {
+                    let i = self.push(ENode::Add {
+                        constant: 0.0,
+                        terms: inner,
+                    });
+                    uses.push(1);
+                    sums.insert(key, i);
+                    work.push(i);
+                    i
+                }
+            };
+            let prod = match prods.get(&(atom, inner_id)) {
+                Some(&p) => {
+                    uses[p] += 1;
+                    p
+                }
+                None => {
+                    let p = self.push(ENode::Mul(vec![atom, (inner_id, 1)]));
+                    uses.push(1);
+                    prods.insert((atom, inner_id), p);
+                    p
+                }
+            };
+            outer.push((prod, sign));
+            self.nodes[id] = if outer.len() == 1 && constant == 0.0 && sign > 0.0 {
+                ENode::Alias(prod)
+            } else {
+                ENode::Add {
+                    constant,
+                    terms: outer,
+                }
+            };
+            if matches!(self.nodes[id], ENode::Add { .. }) {
+                work.push(id);
+            }
+        }
+    }
+}
+
+impl EGraph {
+    /// Whether the graph reachable from the outputs has a cycle (a pass bug).
+    pub fn has_cycle(&self) -> bool {
+        let n = self.nodes.len();
+        let mut color = vec![0u8; n];
+        for &o in &self.outputs {
+            let mut stack = vec![(o, 0usize)];
+            while let Some(&mut (id, ref mut k)) = stack.last_mut() {
+                if *k == 0 {
+                    if color[id] == 2 {
+                        stack.pop();
+                        continue;
+                    }
+                    color[id] = 1;
+                }
+                let ch = match &self.nodes[id] {
+                    ENode::Add { terms, .. } => terms.iter().map(|t| t.0).collect(),
+                    ENode::Mul(fs) => fs.iter().map(|f| f.0).collect(),
+                    ENode::Func(_, a) => vec![*a],
+                    ENode::Atan2(y, x) => vec![*y, *x],
+                    ENode::Alias(t) => vec![*t],
+                    _ => vec![],
+                };
+                if *k < ch.len() {
+                    let c = ch[*k];
+                    *k += 1;
+                    if color[c] == 1 {
+                        return true;
+                    }
+                    if color[c] == 0 {
+                        stack.push((c, 0));
+                    }
+                } else {
+                    color[id] = 2;
+                    stack.pop();
+                }
+            }
+        }
+        false
+    }
+}
