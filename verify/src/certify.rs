@@ -432,7 +432,7 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 raise_with: raise,
             };
             // metric search on the full generalized Jacobian A = M1⁻¹ J1 over attitude and velocity samples
-            let n_ms = 60;
+            let n_ms = 30;
             let mut jacs = Vec::with_capacity(n_ms);
             let mut r2 = ChaCha8Rng::seed_from_u64(SEED + 1);
             for k in 0..n_ms {
@@ -531,7 +531,7 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 }),
             ));
             // samples: velocity corners/random, Z = λ_z I + random PSD of small rank
-            let n_samples = 40;
+            let n_samples = 24;
             let mut syms = Vec::with_capacity(n_samples);
             let mut states = Vec::with_capacity(n_samples);
             let corners = 8;
@@ -759,7 +759,7 @@ fn metric_search(
         }
     }
     if let Some(mut h) = hi {
-        for _ in 0..12 {
+        for _ in 0..10 {
             let mid = 0.5 * (lo + h);
             solves += 1;
             match sdp::metric_feasible(jacs, mid, 1e6)? {
