@@ -129,6 +129,79 @@ fn kernels(c: &mut Criterion) {
     g.finish();
 }
 
+fn batched(c: &mut Criterion) {
+    const L: usize = 8;
+    let p = pool();
+    let n = p.eta.len() / L;
+    let mut g = c.benchmark_group("batched (per 8 states)");
+    let (kp, kd) = ([0.1; 6], [500.0; 6]);
+    let lanes = |f: &dyn Fn(usize) -> f64| -> [f64; L] { std::array::from_fn(f) };
+    let nus: Vec<[[f64; L]; 6]> = (0..n)
+        .map(|b| std::array::from_fn(|j| lanes(&|l| p.nu[b * L + l][j])))
+        .collect();
+    let e2s: Vec<[[f64; L]; 3]> = (0..n)
+        .map(|b| std::array::from_fn(|j| lanes(&|l| p.eta[b * L + l][3 + j])))
+        .collect();
+    let kp_l: [[f64; L]; 6] = std::array::from_fn(|j| [kp[j]; L]);
+    let kd_l: [[f64; L]; 6] = std::array::from_fn(|j| [kd[j]; L]);
+    let th_l: [[f64; L]; 22] = std::array::from_fn(|j| [p.theta[j]; L]);
+    let mut i = 0usize;
+    g.bench_function("virtual_jacobian_ideal_sym/scalar x8", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            for l in 0..L {
+                black_box(k::virtual_jacobian_ideal_sym(
+                    black_box(&p.nu[i * L + l]),
+                    &kp,
+                    &kd,
+                    &p.theta,
+                ));
+            }
+        })
+    });
+    g.bench_function("virtual_jacobian_ideal_sym/lanes", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            black_box(k::virtual_jacobian_ideal_sym_lanes::<L>(
+                black_box(&nus[i]),
+                &kp_l,
+                &kd_l,
+                &th_l,
+            ))
+        })
+    });
+    g.bench_function("controller_regressor/scalar x8", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            for l in 0..L {
+                let e = [
+                    p.eta[i * L + l][3],
+                    p.eta[i * L + l][4],
+                    p.eta[i * L + l][5],
+                ];
+                black_box(k::controller_regressor(
+                    black_box(&e),
+                    &p.nu[i * L + l],
+                    &p.nu[(i * L + l + 1) % p.nu.len()],
+                    &p.nu[i * L + l],
+                ));
+            }
+        })
+    });
+    g.bench_function("controller_regressor/lanes", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            black_box(k::controller_regressor_lanes::<L>(
+                black_box(&e2s[i]),
+                &nus[i],
+                &nus[(i + 1) % n],
+                &nus[i],
+            ))
+        })
+    });
+    g.finish();
+}
+
 fn simulator(c: &mut Criterion) {
     let mut g = c.benchmark_group("simulator");
     g.sample_size(10);
@@ -201,5 +274,12 @@ fn generator(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, kernels, simulator, certification, generator);
+criterion_group!(
+    benches,
+    kernels,
+    batched,
+    simulator,
+    certification,
+    generator
+);
 criterion_main!(benches);

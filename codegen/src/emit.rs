@@ -631,6 +631,65 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
     }
 }
 
+/// A structure-of-arrays version `NAME_lanes::<L>` of a kernel for sampling and Monte
+/// Carlo use: entry `k` of every argument is a `[f64; L]` of `L` states, and the result
+/// holds only the structural non-zeros (in the order of `NAME_NONZEROS`), one `[f64; L]`
+/// each. The body is a loop over lanes around the inlined scalar kernel, so dead
+/// (structurally zero) outputs vanish and the compiler can vectorise across lanes.
+pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
+    let fname = format_ident!("{}_lanes", kernel.name);
+    let scalar = format_ident!("{}", kernel.name);
+    let nz: Vec<usize> = kernel
+        .outputs
+        .iter()
+        .enumerate()
+        .filter(|(_, o)| !arena.is_zero(**o))
+        .map(|(k, _)| k)
+        .collect();
+    let args: Vec<TokenStream> = kernel
+        .inputs
+        .iter()
+        .map(|i| {
+            let n = format_ident!("{}", i.name);
+            let len = Literal::usize_unsuffixed(i.symbols.len());
+            quote!(#n: &[[f64; L]; #len])
+        })
+        .collect();
+    let gathers: Vec<TokenStream> = kernel
+        .inputs
+        .iter()
+        .map(|inp| {
+            let n = format_ident!("{}", inp.name);
+            let idx = (0..inp.symbols.len()).map(Literal::usize_unsuffixed);
+            quote!(&[#(#n[#idx][lane]),*])
+        })
+        .collect();
+    let stores = nz.iter().enumerate().map(|(j, &k)| {
+        let j = Literal::usize_unsuffixed(j);
+        let k = Literal::usize_unsuffixed(k);
+        quote!(out[#j][lane] = r[#k];)
+    });
+    let n_nz = Literal::usize_unsuffixed(nz.len());
+    let doc = format!(
+        " Structure-of-arrays version of [`{}`] for `L` states at once; returns the {} structural non-zeros in the order of `{}_NONZEROS`.",
+        kernel.name,
+        nz.len(),
+        kernel.name.to_uppercase()
+    );
+    quote! {
+        #[doc = #doc]
+        #[inline]
+        pub fn #fname<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
+            let mut out = [[0.0; L]; #n_nz];
+            for lane in 0..L {
+                let r = #scalar(#(#gathers),*);
+                #(#stores)*
+            }
+            out
+        }
+    }
+}
+
 /// Format a token stream as a Rust source file with a leading comment.
 pub fn format_file(header: &str, items: TokenStream) -> Result<String, String> {
     let file: syn::File =

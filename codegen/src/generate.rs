@@ -10,6 +10,17 @@ use crate::derive::{DeriveError, derive, derive_trajectory};
 use crate::emit::{EmitError, OpCount, emit_kernel, format_file, sign_helper};
 use crate::model::{Model, ModelError, Trajectory};
 
+/// Kernels that also get a structure-of-arrays `NAME_lanes::<L>` version (for sampling
+/// and Monte Carlo use).
+pub const BATCHED: &[&str] = &[
+    "rotation",
+    "plant_rhs",
+    "controller_regressor",
+    "ideal_closed_loop_rhs",
+    "virtual_jacobian_ideal",
+    "virtual_jacobian_ideal_sym",
+];
+
 /// Shape, sparsity and cost of one generated kernel.
 #[derive(Clone, Debug, PartialEq)]
 pub struct KernelReport {
@@ -82,6 +93,9 @@ pub fn generate_model_source(
     for k in &derived.kernels {
         let em = emit_kernel(&derived.arena, k)?;
         items.push(em.tokens);
+        if BATCHED.contains(&k.name.as_str()) {
+            items.push(crate::emit::emit_kernel_lanes(&derived.arena, k));
+        }
         reports.push(KernelReport {
             name: k.name.clone(),
             rows: k.rows,

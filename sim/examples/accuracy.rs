@@ -22,7 +22,11 @@ fn states(s: &sim::Scenario) -> (Vec<Vec<f64>>, f64, u64) {
 fn rel(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     a.iter()
         .zip(b)
-        .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs() / (1.0 + p.abs().max(q.abs()))))
+        .flat_map(|(x, y)| {
+            x.iter()
+                .zip(y)
+                .map(|(p, q)| (p - q).abs() / (1.0 + p.abs().max(q.abs())))
+        })
         .fold(0.0, f64::max)
 }
 
@@ -30,14 +34,24 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let name = args.next().unwrap_or("paper-adaptive".into());
     let steps: Vec<f64> = args.map(|a| a.parse().unwrap()).collect();
-    let scen = |extra: &str| sim::Scenario::from_str(&format!("base = \"{name}\"\n{extra}"), "study").unwrap();
+    let scen = |extra: &str| {
+        sim::Scenario::from_str(&format!("base = \"{name}\"\n{extra}"), "study").unwrap()
+    };
     let (reference, wall_ref, n_ref) = states(&scen("[integrator]\nrtol = 1e-12\natol = 1e-12\n"));
     println!("reference rtol=atol=1e-12: {n_ref} steps, {wall_ref:.3} s");
     let (def, wall_def, n_def) = states(&scen(""));
-    println!("default (rtol=atol=1e-9): {n_def} steps, {wall_def:.3} s, max rel diff at 10/30/60/100 s = {:.2e}", rel(&def, &reference));
+    println!(
+        "default (rtol=atol=1e-9): {n_def} steps, {wall_def:.3} s, max rel diff at 10/30/60/100 s = {:.2e}",
+        rel(&def, &reference)
+    );
     for tol in [1e-6, 1e-7, 1e-8] {
-        let (x, w, n) = states(&scen(&format!("[integrator]\nrtol = {tol:e}\natol = {tol:e}\n")));
-        println!("rosenbrock tol {tol:e}: {n} steps, {w:.3} s, max rel diff {:.2e}", rel(&x, &reference));
+        let (x, w, n) = states(&scen(&format!(
+            "[integrator]\nrtol = {tol:e}\natol = {tol:e}\n"
+        )));
+        println!(
+            "rosenbrock tol {tol:e}: {n} steps, {w:.3} s, max rel diff {:.2e}",
+            rel(&x, &reference)
+        );
     }
     for h in steps {
         let s = scen(&format!("[integrator]\nmethod = \"rk4\"\nstep = {h:e}\n"));
@@ -45,7 +59,10 @@ fn main() {
         match sim::simulate(&s) {
             Ok(_) => {
                 let (x, w, n) = states(&s);
-                println!("rk4 h = {h:e}: {n} steps, {w:.3} s, max rel diff {:.2e}", rel(&x, &reference));
+                println!(
+                    "rk4 h = {h:e}: {n} steps, {w:.3} s, max rel diff {:.2e}",
+                    rel(&x, &reference)
+                );
             }
             Err(e) => println!("rk4 h = {h:e}: {e} ({:.3} s)", t0.elapsed().as_secs_f64()),
         }

@@ -608,3 +608,61 @@ fn operation_counts_stay_within_the_published_targets() {
     // plant rhs: 169 against a target of 167 — guard against regressions
     assert!(ops(k::PLANT_RHS_OPS) <= 169, "{}", k::PLANT_RHS_OPS);
 }
+
+#[test]
+fn lane_kernels_equal_the_scalar_kernels() {
+    const L: usize = 8;
+    let mut r = rng();
+    let th = random_theta(&mut r);
+    let (kp, kd) = ([0.1; 6], [500.0; 6]);
+    let states: Vec<([f64; 3], [f64; 6], [f64; 6], [f64; 6])> = (0..L)
+        .map(|_| {
+            (
+                random_attitude(&mut r),
+                random_velocity(&mut r),
+                random_velocity(&mut r),
+                random_velocity(&mut r),
+            )
+        })
+        .collect();
+    let soa3 = |f: &dyn Fn(usize) -> [f64; 3]| -> [[f64; L]; 3] {
+        std::array::from_fn(|j| std::array::from_fn(|l| f(l)[j]))
+    };
+    let soa6 = |f: &dyn Fn(usize) -> [f64; 6]| -> [[f64; L]; 6] {
+        std::array::from_fn(|j| std::array::from_fn(|l| f(l)[j]))
+    };
+    let e2 = soa3(&|l| states[l].0);
+    let nu = soa6(&|l| states[l].1);
+    let nr = soa6(&|l| states[l].2);
+    let ar = soa6(&|l| states[l].3);
+    let reg = k::controller_regressor_lanes::<L>(&e2, &nu, &nr, &ar);
+    let rot = k::rotation_lanes::<L>(&e2);
+    let kp_l: [[f64; L]; 6] = std::array::from_fn(|j| [kp[j]; L]);
+    let kd_l: [[f64; L]; 6] = std::array::from_fn(|j| [kd[j]; L]);
+    let th_l: [[f64; L]; N_THETA] = std::array::from_fn(|j| [th[j]; L]);
+    let js = k::virtual_jacobian_ideal_sym_lanes::<L>(&nu, &kp_l, &kd_l, &th_l);
+    for l in 0..L {
+        let (e, v, vr, a) = states[l];
+        let s = k::controller_regressor(&e, &v, &vr, &a);
+        for (j, &(row, col)) in k::CONTROLLER_REGRESSOR_NONZEROS.iter().enumerate() {
+            assert_eq!(
+                reg[j][l],
+                s[row * N_THETA + col],
+                "regressor non-zero {j} lane {l}"
+            );
+        }
+        let s = k::rotation(&e);
+        for (j, &(row, col)) in k::ROTATION_NONZEROS.iter().enumerate() {
+            assert_eq!(
+                rot[j][l],
+                s[row * 3 + col],
+                "rotation non-zero {j} lane {l}"
+            );
+        }
+        let s = k::virtual_jacobian_ideal_sym(&v, &kp, &kd, &th);
+        assert_eq!(js.len(), 12);
+        for (j, &(row, col)) in k::VIRTUAL_JACOBIAN_IDEAL_SYM_NONZEROS.iter().enumerate() {
+            assert_eq!(js[j][l], s[row * 12 + col], "sym J1 non-zero {j} lane {l}");
+        }
+    }
+}
