@@ -615,7 +615,8 @@ fn lane_kernels_equal_the_scalar_kernels() {
     let mut r = rng();
     let th = random_theta(&mut r);
     let (kp, kd) = ([0.1; 6], [500.0; 6]);
-    let states: Vec<([f64; 3], [f64; 6], [f64; 6], [f64; 6])> = (0..L)
+    type State = ([f64; 3], [f64; 6], [f64; 6], [f64; 6]);
+    let states: Vec<State> = (0..L)
         .map(|_| {
             (
                 random_attitude(&mut r),
