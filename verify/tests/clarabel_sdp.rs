@@ -5,13 +5,15 @@
 use clarabel::algebra::*;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
-fn data() -> (
+type Problem = (
     CscMatrix<f64>,
     Vec<f64>,
     CscMatrix<f64>,
     Vec<f64>,
     Vec<SupportedConeT<f64>>,
-) {
+);
+
+fn data() -> Problem {
     (
         CscMatrix::identity(6),
         vec![0.0; 6],
