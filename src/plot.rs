@@ -120,6 +120,10 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
     }
     let pad = 0.04 * (ys.1 - ys.0);
     ys = (ys.0 - pad, ys.1 + pad);
+    if p.x_range.is_none() && p.equal_aspect {
+        let padx = 0.04 * (xs.1 - xs.0);
+        xs = (xs.0 - padx, xs.1 + padx);
+    }
     if p.equal_aspect {
         let (sx, sy) = ((xs.1 - xs.0) / pw, (ys.1 - ys.0) / ph);
         let s = sx.max(sy);
