@@ -78,6 +78,18 @@ pub struct MetricSearch {
     pub paper_metric_rate: f64,
 }
 
+/// A direction in which the adaptive virtual system does not move at all, for every
+/// state: then no constant metric can certify λ2 > 0.
+#[derive(Clone, Debug, Serialize)]
+pub struct NullDirection {
+    /// Samples of `J2` (with memories `Z` built from the plant regressor) that were stacked.
+    pub samples: usize,
+    /// Smallest singular value of the stacked `J2` relative to the largest.
+    pub relative_singular_value: f64,
+    /// Components `(state, weight)` of the unit null vector with |weight| ≥ 0.05.
+    pub direction: Vec<(String, f64)>,
+}
+
 /// Rate observed in the simulation.
 #[derive(Clone, Debug, Serialize)]
 pub struct ObservedRate {
@@ -126,6 +138,8 @@ pub struct Certificate {
     pub region: RegionCertificate,
     /// Metric search (λ1 only).
     pub metric_search: Option<MetricSearch>,
+    /// For λ2: a state-independent null direction of `J2`, if there is one.
+    pub null_direction: Option<NullDirection>,
     /// λ2 for a range of λ_z (adaptive only).
     pub lambda2_vs_lambda_z: Vec<(f64, f64)>,
     /// Observed rate in simulation.
@@ -479,6 +493,7 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 sampled,
                 region,
                 metric_search,
+                null_direction: None,
                 lambda2_vs_lambda_z: Vec::new(),
                 verdict: if certified_rate > 0.0 {
                     format!(
@@ -679,6 +694,7 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 sampled,
                 region,
                 metric_search: None,
+                null_direction: null_direction(&vehicle, &gains, &kt, &theta, &vm, theta_max)?,
                 lambda2_vs_lambda_z: table,
                 verdict,
                 hidden_assumptions: hidden,
@@ -689,6 +705,94 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             Ok(cert)
         }
     }
+}
+
+/// Stack `J2(x_k)` over random states with memories `Z = mean ΦᵀΦ` built from the plant
+/// regressor (as the adaptive law builds them) and look for a common null vector.
+fn null_direction(
+    vehicle: &Vehicle,
+    gains: &ControlGains,
+    k_theta: &Theta,
+    theta: &Theta,
+    vm: &[f64; 6],
+    theta_max: f64,
+) -> Result<Option<NullDirection>, VerifyError> {
+    let mut r = ChaCha8Rng::seed_from_u64(SEED + 2);
+    let n = N_VIRTUAL_ADAPTIVE;
+    let samples = 12;
+    let mut stacked = DMatrix::<f64>::zeros(n * samples, n);
+    for k in 0..samples {
+        let mut zm = DMatrix::<f64>::zeros(N_THETA, N_THETA);
+        for _ in 0..40 {
+            let e: [f64; 3] = [
+                r.gen_range(-3.0..3.0),
+                r.gen_range(-theta_max..theta_max),
+                r.gen_range(-3.0..3.0),
+            ];
+            let v: [f64; 6] = std::array::from_fn(|i| r.gen_range(-vm[i]..vm[i]));
+            let a: [f64; 6] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
+            let phi = DMatrix::from_row_slice(6, N_THETA, &vehicle.plant_regressor(&e, &v, &a)?);
+            zm += phi.transpose() * &phi / 40.0;
+        }
+        let z: [f64; N_MEMORY] = std::array::from_fn(|p| {
+            let (i, j) = unpack(p);
+            zm[(i, j)]
+        });
+        let e: [f64; 3] = [
+            r.gen_range(-3.0..3.0),
+            r.gen_range(-theta_max..theta_max),
+            r.gen_range(-3.0..3.0),
+        ];
+        let v: [f64; 6] = std::array::from_fn(|i| r.gen_range(-vm[i]..vm[i]));
+        let nu_r: [f64; 6] = std::array::from_fn(|i| r.gen_range(-vm[i]..vm[i]));
+        let a_r: [f64; 6] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
+        let j2 =
+            vehicle.virtual_jacobian_adaptive(&e, &v, &nu_r, &a_r, gains, k_theta, &z, theta)?;
+        for i in 0..n {
+            for j in 0..n {
+                stacked[(k * n + i, j)] = j2[i * n + j];
+            }
+        }
+    }
+    let gram = stacked.transpose() * &stacked;
+    let eig = gram.symmetric_eigen();
+    let (imin, lmin) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(i, l)| (i, *l))
+        .unwrap_or((0, 0.0));
+    let lmax = eig.eigenvalues.max();
+    let rel = (lmin.max(0.0) / lmax).sqrt();
+    // the Gram matrix squares the condition number: sqrt(ε)-level means zero
+    if rel > 1e-6 {
+        return Ok(None);
+    }
+    let vec = eig.eigenvectors.column(imin);
+    let big = (0..n)
+        .max_by(|&a, &b| vec[a].abs().total_cmp(&vec[b].abs()))
+        .unwrap_or(0);
+    let sign = if vec[big] < 0.0 { -1.0 } else { 1.0 };
+    let name = |i: usize| -> String {
+        if i < 6 {
+            format!("xi_eta[{i}]")
+        } else if i < 12 {
+            format!("xi_v[{}]", i - 6)
+        } else {
+            format!("xi_theta.{}", generated::remus::THETA_NAMES[i - 12])
+        }
+    };
+    let mut direction: Vec<(String, f64)> = (0..n)
+        .filter(|&i| vec[i].abs() >= 0.05)
+        .map(|i| (name(i), sign * vec[i]))
+        .collect();
+    direction.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
+    Ok(Some(NullDirection {
+        samples,
+        relative_singular_value: rel,
+        direction,
+    }))
 }
 
 fn unpack(p: usize) -> (usize, usize) {
@@ -903,6 +1007,14 @@ impl Certificate {
                 o.fitted_rate,
                 o.max_velocity_fraction,
                 o.max_pitch_fraction
+            ));
+        }
+        if let Some(nd) = &self.null_direction {
+            s.push_str(&format!(
+                "| state-independent null direction of J2 | {} | J2 stacked over {} random states with memories Z = mean ΦᵀΦ has relative singular value {:.1e} along it: the virtual system does not move in this direction, so **no constant metric certifies λ2 > 0** (the metric search is moot) |\n",
+                nd.direction.iter().map(|(n, w)| format!("{w:+.4}·{n}")).collect::<Vec<_>>().join(" "),
+                nd.samples,
+                nd.relative_singular_value
             ));
         }
         if !self.lambda2_vs_lambda_z.is_empty() {
