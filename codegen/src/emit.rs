@@ -394,13 +394,15 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
     let mut best: Option<EmittedKernel> = None;
     // pass orders: P = product pairs, S = sum factors
     // (D = sum factors restricted to common denominators)
-    const ORDERS: [&str; 4] = ["PSP", "SPSP", "DPSP", "DSPSP"];
+    // (B = scaled sub-sums of sums computed anyway)
+    const ORDERS: [&str; 6] = ["PSP", "SPSP", "DPSP", "DSPSP", "PSPB", "DPSPB"];
     for (variant, order) in ORDERS.iter().enumerate() {
         let mut g = EGraph::from_arena(arena, &kernel.outputs);
         for pass in order.chars() {
             match pass {
                 'P' => g.extract_product_pairs(),
                 'S' => g.extract_sum_factors(false),
+                'B' => g.extract_scaled_subsums(),
                 _ => g.extract_sum_factors(true),
             }
         }

@@ -470,3 +470,164 @@ impl EGraph {
         false
     }
 }
+
+impl EGraph {
+    /// Atoms of a term: its product factors, with nested products flattened.
+    fn expanded_atoms(&self, id: usize) -> Vec<(usize, i32)> {
+        let id = self.resolve(id);
+        let mut out = Vec::new();
+        let mut stack = vec![(id, 1i32)];
+        while let Some((n, e)) = stack.pop() {
+            let n = self.resolve(n);
+            match &self.nodes[n] {
+                ENode::Mul(fs) => {
+                    for &(f, fe) in fs {
+                        stack.push((f, fe * e));
+                    }
+                }
+                _ => out.push((n, e)),
+            }
+        }
+        out.sort_unstable();
+        // merge equal atoms
+        let mut merged: Vec<(usize, i32)> = Vec::new();
+        for (a, e) in out {
+            match merged.last_mut() {
+                Some(l) if l.0 == a => l.1 += e,
+                _ => merged.push((a, e)),
+            }
+        }
+        merged.retain(|x| x.1 != 0);
+        merged
+    }
+
+    /// Scaled sub-sums: where a sum contains `λ·f·b` for every term `b` of another live
+    /// sum `B`, replace those terms by one term `λ·f·B` (`B` is computed anyway).
+    pub fn extract_scaled_subsums(&mut self) {
+        let uses = self.use_counts();
+        let adds: Vec<usize> = (0..self.nodes.len())
+            .filter(|&i| {
+                uses[i] > 0
+                    && matches!(&self.nodes[i], ENode::Add { terms, .. } if terms.len() >= 2)
+            })
+            .collect();
+        if adds.len() > 400 {
+            return;
+        }
+        let sig = |g: &EGraph, id: usize| -> Vec<(Vec<(usize, i32)>, f64)> {
+            match &g.nodes[id] {
+                ENode::Add { terms, .. } => terms
+                    .iter()
+                    .map(|&(t, c)| (g.expanded_atoms(t), c))
+                    .collect(),
+                _ => Vec::new(),
+            }
+        };
+        for &b in &adds {
+            let ENode::Add { constant: bc, .. } = self.nodes[b] else {
+                continue;
+            };
+            if bc != 0.0 {
+                continue;
+            }
+            let bs = sig(self, b);
+            for &a in &adds {
+                if a == b {
+                    continue;
+                }
+                let ENode::Add { constant, terms } = self.nodes[a].clone() else {
+                    continue;
+                };
+                if terms.len() < bs.len() {
+                    continue;
+                }
+                let at: Vec<(Vec<(usize, i32)>, f64)> = terms
+                    .iter()
+                    .map(|&(t, c)| (self.expanded_atoms(t), c))
+                    .collect();
+                // candidate extra atom f and scale λ from the first term of B
+                let mut found: Option<((usize, i32), f64, Vec<usize>)> = None;
+                'cand: for (i, (atoms, c)) in at.iter().enumerate() {
+                    let Some(extra) = single_extra(atoms, &bs[0].0) else {
+                        continue;
+                    };
+                    let lambda = c / bs[0].1;
+                    let mut picked = vec![i];
+                    for (batoms, bcoef) in &bs[1..] {
+                        let mut want = batoms.clone();
+                        want.push(extra);
+                        want.sort_unstable();
+                        let want = merge_atoms(want);
+                        match at.iter().enumerate().find(|(k, (x, cx))| {
+                            !picked.contains(k) && *x == want && *cx == lambda * bcoef
+                        }) {
+                            Some((k, _)) => picked.push(k),
+                            None => continue 'cand,
+                        }
+                    }
+                    found = Some((extra, lambda, picked));
+                    break;
+                }
+                let Some((extra, lambda, picked)) = found else {
+                    continue;
+                };
+                let prod = self.push(ENode::Mul(vec![extra, (b, 1)]));
+                let mut new_terms: Vec<(usize, f64)> = terms
+                    .iter()
+                    .enumerate()
+                    .filter(|(k, _)| !picked.contains(k))
+                    .map(|(_, t)| *t)
+                    .collect();
+                new_terms.push((prod, lambda));
+                self.nodes[a] = ENode::Add {
+                    constant,
+                    terms: new_terms,
+                };
+            }
+        }
+    }
+}
+
+fn merge_atoms(v: Vec<(usize, i32)>) -> Vec<(usize, i32)> {
+    let mut merged: Vec<(usize, i32)> = Vec::new();
+    for (a, e) in v {
+        match merged.last_mut() {
+            Some(l) if l.0 == a => l.1 += e,
+            _ => merged.push((a, e)),
+        }
+    }
+    merged.retain(|x| x.1 != 0);
+    merged
+}
+
+/// `Some(f)` when `big` is `small` times exactly one more atom `f` with exponent 1.
+fn single_extra(big: &[(usize, i32)], small: &[(usize, i32)]) -> Option<(usize, i32)> {
+    if big.len() != small.len() + 1 && big.len() != small.len() {
+        return None;
+    }
+    let mut extra: Option<(usize, i32)> = None;
+    let (mut i, mut j) = (0, 0);
+    while i < big.len() {
+        if j < small.len() && big[i].0 == small[j].0 {
+            let d = big[i].1 - small[j].1;
+            if d != 0 {
+                if d != 1 || extra.is_some() {
+                    return None;
+                }
+                extra = Some((big[i].0, 1));
+            }
+            i += 1;
+            j += 1;
+        } else {
+            if big[i].1 != 1 || extra.is_some() {
+                return None;
+            }
+            extra = Some(big[i]);
+            i += 1;
+        }
+    }
+    if j != small.len() {
+        return None;
+    }
+    extra
+}

@@ -605,8 +605,7 @@ fn operation_counts_stay_within_the_published_targets() {
         "{}",
         k::IDEAL_CLOSED_LOOP_JACOBIAN_OPS
     );
-    // plant rhs: 169 against a target of 167 — guard against regressions
-    assert!(ops(k::PLANT_RHS_OPS) <= 169, "{}", k::PLANT_RHS_OPS);
+    assert!(ops(k::PLANT_RHS_OPS) <= 167, "{}", k::PLANT_RHS_OPS);
 }
 
 #[test]
