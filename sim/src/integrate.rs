@@ -264,6 +264,8 @@ pub struct Workspace<const N: usize, const S: usize> {
     piv: [usize; S],
     /// Why the last rejected attempt failed, when a kernel refused a stage state.
     stage_error: Option<SimError>,
+    /// Whether the last factorization succeeded.
+    lu_ok: bool,
 }
 
 impl<const N: usize, const S: usize> Workspace<N, S> {
@@ -284,6 +286,7 @@ impl<const N: usize, const S: usize> Workspace<N, S> {
             w: [[0.0; S]; S],
             piv: [0; S],
             stage_error: None,
+            lu_ok: false,
         })
     }
 }
@@ -325,7 +328,12 @@ pub fn integrate<const N: usize, const S: usize>(
             max_step,
         ),
     };
-    let mut fresh_jacobian = false;
+    // W-method: the Jacobian may be stale, so it is refreshed every few steps, and the LU
+    // of I/(hγ) − W is reused while the step size stays the same (small increases are
+    // held back so that it does).
+    const JACOBIAN_REFRESH: u32 = 4;
+    let mut jac_age = u32::MAX;
+    let mut lu_step = f64::NAN;
     while t < t_end {
         let remaining = t_end - t;
         let mut step = h.min(remaining).min(max_step);
@@ -338,14 +346,25 @@ pub fn integrate<const N: usize, const S: usize>(
                 stats.rhs_evaluations += 4;
             }
             Method::Rosenbrock { rtol, atol, .. } => {
-                if !fresh_jacobian {
+                if jac_age >= JACOBIAN_REFRESH {
                     sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
                     stats.jacobian_evaluations += 1;
-                    fresh_jacobian = true;
+                    jac_age = 0;
+                    lu_step = f64::NAN;
                 }
-                let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats)?;
+                let refactor = step != lu_step;
+                let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats, refactor)?;
+                lu_step = if refactor && ws.lu_ok {
+                    step
+                } else if refactor {
+                    f64::NAN
+                } else {
+                    lu_step
+                };
                 if !err.is_finite() || err > 1.0 {
                     stats.steps_rejected += 1;
+                    // retry with a fresh Jacobian
+                    jac_age = u32::MAX;
                     let factor = if err.is_finite() {
                         (0.9 * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
                     } else {
@@ -366,7 +385,12 @@ pub fn integrate<const N: usize, const S: usize>(
                 } else {
                     5.0
                 };
-                h = step * factor;
+                h = if (1.0..=1.3).contains(&factor) {
+                    step
+                } else {
+                    step * factor
+                };
+                jac_age = jac_age.saturating_add(1);
             }
         }
         let t1 = if step == remaining { t_end } else { t + step };
@@ -394,7 +418,6 @@ pub fn integrate<const N: usize, const S: usize>(
         ws.stage_error = None;
         ws.y = ws.y1;
         ws.f0 = ws.f1;
-        fresh_jacobian = false;
     }
     if stats.min_step == f64::INFINITY {
         stats.min_step = 0.0;
@@ -439,18 +462,22 @@ fn ros_step<const N: usize, const S: usize>(
     atol: f64,
     ws: &mut Workspace<N, S>,
     stats: &mut Stats,
+    refactor: bool,
 ) -> Result<f64, SimError> {
     let inv_hg = 1.0 / (h * GAMMA);
-    for i in 0..S {
-        for j in 0..S {
-            ws.w[i][j] = -ws.stiff[i][j];
+    if refactor {
+        for i in 0..S {
+            for j in 0..S {
+                ws.w[i][j] = -ws.stiff[i][j];
+            }
+            ws.w[i][i] += inv_hg;
         }
-        ws.w[i][i] += inv_hg;
+        ws.lu_ok = lu_factor(&mut ws.w, &mut ws.piv).is_some();
+        if !ws.lu_ok {
+            return Ok(f64::INFINITY);
+        }
+        stats.lu_factorizations += 1;
     }
-    if lu_factor(&mut ws.w, &mut ws.piv).is_none() {
-        return Ok(f64::INFINITY);
-    }
-    stats.lu_factorizations += 1;
     for stage in 0..4 {
         if stage == 0 {
             ws.fs = ws.f0;
