@@ -42,6 +42,8 @@ pub enum Method {
         atol: f64,
         /// Largest step allowed.
         max_step: f64,
+        /// Steps between Jacobian evaluations (1 = every step; W-method, so any is valid).
+        jacobian_refresh: u32,
     },
     /// Classical RK4 with a fixed step.
     Rk4 {
@@ -328,10 +330,10 @@ pub fn integrate<const N: usize, const S: usize>(
             max_step,
         ),
     };
-    // W-method: the Jacobian may be stale, so it is refreshed every few steps, and the LU
+    // W-method: the Jacobian may be stale, so it is refreshed every few steps (scenario
+    // field `integrator.jacobian_refresh`, default 2), and the LU
     // of I/(hγ) − W is reused while the step size stays the same (small increases are
     // held back so that it does).
-    const JACOBIAN_REFRESH: u32 = 4;
     let mut jac_age = u32::MAX;
     let mut lu_step = f64::NAN;
     while t < t_end {
@@ -346,7 +348,13 @@ pub fn integrate<const N: usize, const S: usize>(
                 stats.rhs_evaluations += 4;
             }
             Method::Rosenbrock { rtol, atol, .. } => {
-                if jac_age >= JACOBIAN_REFRESH {
+                let refresh = match method {
+                    Method::Rosenbrock {
+                        jacobian_refresh, ..
+                    } => jacobian_refresh.max(1),
+                    Method::Rk4 { .. } => 1,
+                };
+                if jac_age >= refresh {
                     sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
                     stats.jacobian_evaluations += 1;
                     jac_age = 0;
@@ -614,6 +622,7 @@ mod tests {
             rtol: 1e-8,
             atol: 1e-10,
             max_step: 1.0,
+            jacobian_refresh: 1,
         };
         let st = integrate(
             &mut Stiff,

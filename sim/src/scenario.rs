@@ -376,6 +376,16 @@ impl Scenario {
                 rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
                 atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
                 max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
+                jacobian_refresh: match integ.opt_positive("jacobian_refresh")? {
+                    None => 2,
+                    Some(x) if x.fract() == 0.0 && x <= 1000.0 => x as u32,
+                    Some(x) => {
+                        return Err(err(
+                            "integrator.jacobian_refresh",
+                            format!("{x}: expected a whole number of steps from 1 to 1000"),
+                        ));
+                    }
+                },
             },
             "rk4" => Method::Rk4 {
                 step: integ.opt_positive("step")?.unwrap_or(1e-4),
