@@ -2,16 +2,19 @@
 //! step loop does not allocate, divergence and bad scenarios stop with clear errors.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use sim::integrate::{Observer, Workspace, integrate};
 use sim::{Scenario, SimError, simulate};
 
+/// Counts allocations made by the current thread (tests run in parallel threads).
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
@@ -126,7 +129,7 @@ fn the_step_loop_does_not_allocate() {
     let x0 = sim::closed_loop::adaptive_initial_state(&s);
     let mut ws =
         Workspace::<{ sim::closed_loop::N_ADAPTIVE }, { generated::vehicle::N_STIFF }>::new();
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = ALLOCS.with(Cell::get);
     let st = integrate(
         &mut sys,
         s.integrator,
@@ -138,7 +141,7 @@ fn the_step_loop_does_not_allocate() {
         &mut ws,
     )
     .unwrap();
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = ALLOCS.with(Cell::get);
     assert!(st.steps_accepted > 100);
     assert_eq!(
         after - before,
