@@ -211,6 +211,66 @@ fn simulator(c: &mut Criterion) {
             b.iter(|| black_box(sim::simulate(&s).unwrap().summary.stats))
         });
     }
+    // one closed-loop right-hand side + stiff Jacobian (the work of one W-method stage set)
+    let ideal = sim::Scenario::load("paper-ideal").unwrap();
+    let adaptive = sim::Scenario::load("paper-adaptive").unwrap();
+    let v = generated::Vehicle::default();
+    let gi = sim::closed_loop::control_gains(&ideal);
+    let ga = sim::closed_loop::control_gains(&adaptive);
+    let aa = sim::closed_loop::adaptive_gains(&adaptive).unwrap();
+    let thi = ideal.theta_true();
+    let tha = adaptive.theta_true();
+    let mut xi = [0.0; 12];
+    xi[..6].copy_from_slice(&ideal.eta0);
+    let mut xa = sim::closed_loop::adaptive_initial_state(&adaptive);
+    for (k, x) in xa.iter_mut().enumerate().skip(12) {
+        *x = 0.01 * (k % 7) as f64;
+    }
+    let traj = generated::vehicle::helix(10.0);
+    g.bench_function("ideal/rhs+jacobian", |b| {
+        b.iter(|| {
+            black_box(
+                v.ideal_closed_loop_rhs(black_box(&xi), &traj, &gi, &thi)
+                    .unwrap(),
+            );
+            black_box(
+                v.ideal_closed_loop_jacobian(black_box(&xi), &traj, &gi, &thi)
+                    .unwrap(),
+            )
+        })
+    });
+    g.bench_function("adaptive/rhs", |b| {
+        b.iter(|| {
+            black_box(
+                v.adaptive_closed_loop_rhs(black_box(&xa), &traj, &ga, &aa, &tha)
+                    .unwrap(),
+            )
+        })
+    });
+    g.bench_function("adaptive/stiff-jacobian", |b| {
+        b.iter(|| {
+            black_box(
+                v.adaptive_closed_loop_stiff_jacobian(black_box(&xa), &traj, &ga, &aa, &tha)
+                    .unwrap(),
+            )
+        })
+    });
+    let rk4_adaptive = sim::Scenario::from_str(
+        "base = \"paper-adaptive\"\n[integrator]\nmethod = \"rk4\"\nstep = 4e-5\n",
+        "bench",
+    )
+    .unwrap();
+    let ros_1e7 = sim::Scenario::from_str(
+        "base = \"paper-adaptive\"\n[integrator]\nrtol = 1e-7\natol = 1e-7\n",
+        "bench",
+    )
+    .unwrap();
+    g.bench_function("paper-adaptive/100s/rosenbrock-1e-7 (1e-6 accurate)", |b| {
+        b.iter(|| black_box(sim::simulate(&ros_1e7).unwrap().summary.stats))
+    });
+    g.bench_function("paper-adaptive/100s/rk4-4e-5 (largest stable step)", |b| {
+        b.iter(|| black_box(sim::simulate(&rk4_adaptive).unwrap().summary.stats))
+    });
     let rk4 = sim::Scenario::from_str(
         "base = \"paper-ideal\"\n[integrator]\nmethod = \"rk4\"\nstep = 1e-3\n",
         "bench",
@@ -253,6 +313,42 @@ fn certification(c: &mut Criterion) {
             b.iter(|| black_box(verify::sdp::exact_rate(&syms, &metric)))
         });
     }
+    let adaptive = sim::Scenario::load("paper-adaptive").unwrap();
+    g.bench_function("lambda2/structured-certificate", |b| {
+        b.iter(|| {
+            black_box(
+                verify::certify::certify(&adaptive, None)
+                    .unwrap()
+                    .certified_rate,
+            )
+        })
+    });
+    // one feasibility problem of the metric-search bisection (30 samples of M1⁻¹J1)
+    let mut r2 = ChaCha8Rng::seed_from_u64(1);
+    let jacs: Vec<nalgebra::DMatrix<f64>> = (0..30)
+        .map(|_| {
+            let e: [f64; 3] = [
+                r2.gen_range(-3.0..3.0),
+                r2.gen_range(-1.3..1.3),
+                r2.gen_range(-3.0..3.0),
+            ];
+            let nu: [f64; 6] = std::array::from_fn(|_| r2.gen_range(-3.0..3.0));
+            let j1 = nalgebra::DMatrix::from_row_slice(
+                12,
+                12,
+                &v.virtual_jacobian_ideal(&e, &nu, &gains, &th).unwrap(),
+            );
+            let m = k::inertia(&th);
+            let minv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+                12,
+                (0..12).map(|i| if i < 6 { 1.0 } else { 1.0 / m[(i - 6) * 7] }),
+            ));
+            minv * j1
+        })
+        .collect();
+    g.bench_function("metric-search/one-feasibility-problem", |b| {
+        b.iter(|| black_box(verify::sdp::metric_feasible(&jacs, 0.1, 1e6).unwrap()))
+    });
     g.finish();
 }
 
