@@ -51,7 +51,7 @@ fn main() {
             panic!("cannot generate kernels for {rel}: {e}")
         });
         modules.push_str(&format!(
-            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\")); }}\n",
+            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\")); }}\n",
             m = generated.module
         ));
         outputs.push((format!("{}.rs", generated.module), generated.source));
@@ -73,7 +73,7 @@ fn main() {
     let generated = codegen::generate_trajectories_source(&mut trajectories, &rels)
         .unwrap_or_else(|e| panic!("cannot generate trajectory kernels: {e}"));
     modules.push_str(
-        "#[doc = \"Desired-trajectory kernels generated from `models/trajectories/`.\"]\n#[allow(unused_variables, clippy::all, clippy::pedantic)]\npub mod trajectories { include!(concat!(env!(\"OUT_DIR\"), \"/trajectories.rs\")); }\n",
+        "#[doc = \"Desired-trajectory kernels generated from `models/trajectories/`.\"]\n#[allow(unused_variables, dead_code, clippy::all, clippy::pedantic)]\npub mod trajectories { include!(concat!(env!(\"OUT_DIR\"), \"/trajectories.rs\")); }\n",
     );
     outputs.push(("trajectories.rs".into(), generated.source));
     // Random expression kernels for the emitted-code property test.

@@ -328,8 +328,14 @@ impl Emitter<'_> {
                     self.ops.arithmetic += 1;
                 }
                 let t = match f {
-                    Func::Sin => quote!(#arg4.sin()),
-                    Func::Cos => quote!(#arg4.cos()),
+                    Func::Sin => {
+                        let a = arg.0.clone();
+                        quote!(sin_cos(#a).0)
+                    }
+                    Func::Cos => {
+                        let a = arg.0.clone();
+                        quote!(sin_cos(#a).1)
+                    }
                     Func::Sqrt => quote!(#arg4.sqrt()),
                     Func::Atan => quote!(#arg4.atan()),
                     Func::Abs => quote!(#arg4.abs()),
@@ -707,13 +713,54 @@ pub fn format_file(header: &str, items: TokenStream) -> Result<String, String> {
     Ok(out)
 }
 
-/// The branch-free `sign` helper every generated file includes (`sign(0) = 0`).
+/// The branch-free helpers every generated file includes: `sign` (`sign(0) = 0`) and
+/// `sin_cos` (fdlibm's kernel polynomials after a Cody–Waite reduction by π/2).
 pub fn sign_helper() -> TokenStream {
     quote! {
         /// `sign(x)` with `sign(0) = 0` (unlike `f64::signum`), without branches.
         #[inline(always)]
         fn sign(x: f64) -> f64 {
             f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0))
+        }
+
+        /// `(sin x, cos x)` without branches or calls: reduction `x = kπ/2 + r` with
+        /// π/2 split in three 33-bit parts (exact products for |k| < 2²⁰, i.e. |x| below
+        /// about 1.6e6), then fdlibm's minimax polynomials on |r| ≤ π/4 (within a couple
+        /// of ulps of `f64::sin`/`f64::cos`) and a bitwise quadrant select. NaN and ±∞
+        /// give NaN. Sine and cosine of the same angle share one reduction after inlining.
+        #[doc(hidden)]
+        #[inline(always)]
+        pub fn sin_cos(x: f64) -> (f64, f64) {
+            const FRAC_2_PI: f64 = 6.366_197_723_675_814e-1;
+            const PIO2_1: f64 = 1.570_796_326_734_125_6;
+            const PIO2_2: f64 = 6.077_100_506_303_966e-11;
+            const PIO2_3: f64 = 2.022_266_248_711_166_5e-21;
+            const ROUND: f64 = 6_755_399_441_055_744.0;
+            const S1: f64 = -1.666_666_666_666_663_2e-1;
+            const S2: f64 = 8.333_333_333_322_49e-3;
+            const S3: f64 = -1.984_126_982_985_795e-4;
+            const S4: f64 = 2.755_731_370_707_006_8e-6;
+            const S5: f64 = -2.505_076_025_340_686_3e-8;
+            const S6: f64 = 1.589_690_995_211_55e-10;
+            const C1: f64 = 4.166_666_666_666_66e-2;
+            const C2: f64 = -1.388_888_888_887_411e-3;
+            const C3: f64 = 2.480_158_728_947_673e-5;
+            const C4: f64 = -2.755_731_435_139_066_3e-7;
+            const C5: f64 = 2.087_572_321_298_175e-9;
+            const C6: f64 = -1.135_964_755_778_819_5e-11;
+            let kf = (x * FRAC_2_PI + ROUND) - ROUND;
+            let q = kf as i64;
+            let r = ((x - kf * PIO2_1) - kf * PIO2_2) - kf * PIO2_3;
+            let z = r * r;
+            let s = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
+            let c = 1.0 - 0.5 * z + z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))));
+            let swap = 0u64.wrapping_sub((q & 1) as u64);
+            let (sb, cb) = (s.to_bits(), c.to_bits());
+            let sin_bits = (sb & !swap) | (cb & swap);
+            let cos_bits = (cb & !swap) | (sb & swap);
+            let sin_sign = ((q & 2) as u64) << 62;
+            let cos_sign = (((q + 1) & 2) as u64) << 62;
+            (f64::from_bits(sin_bits ^ sin_sign), f64::from_bits(cos_bits ^ cos_sign))
         }
     }
 }
@@ -746,7 +793,7 @@ mod tests {
         };
         let em = emit_kernel(&a, &k).unwrap();
         let src = format_file("test", em.tokens).unwrap();
-        assert!(src.contains("let t0 = x.sin();"), "{src}");
+        assert!(src.contains("let t0 = sin_cos(x).0;"), "{src}");
         assert!(src.contains("let t1 = y * t0;"), "{src}");
         // sin, t0*y, t1 + t0, 2*t1, negation
         assert_eq!(em.ops.total(), 5, "{src}");

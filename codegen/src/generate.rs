@@ -189,7 +189,7 @@ pub fn generate_trajectories_source(
     display_paths: &[String],
 ) -> Result<GeneratedSource, GenerateError> {
     let start = Instant::now();
-    let mut items = vec![];
+    let mut items = vec![sign_helper()];
     let mut reports = Vec::new();
     for t in trajectories.iter_mut() {
         let k = derive_trajectory(t);

@@ -666,3 +666,25 @@ fn lane_kernels_equal_the_scalar_kernels() {
         }
     }
 }
+
+#[test]
+fn branch_free_sin_cos_matches_libm() {
+    let mut r = rng();
+    let mut worst = 0.0f64;
+    for k in 0..200_000 {
+        let x: f64 = match k % 4 {
+            0 => r.gen_range(-4.0..4.0),
+            1 => r.gen_range(-1e3..1e3),
+            2 => r.gen_range(-1e5..1e5),
+            _ => (k as f64) * std::f64::consts::FRAC_PI_4 * if k % 8 == 3 { -1.0 } else { 1.0 },
+        };
+        let (s, c) = k::sin_cos(x);
+        worst = worst.max((s - x.sin()).abs()).max((c - x.cos()).abs());
+    }
+    assert!(worst <= 4.0 * f64::EPSILON, "max |error| = {worst:e}");
+    let (s, c) = k::sin_cos(f64::NAN);
+    assert!(s.is_nan() && c.is_nan());
+    let (s, c) = k::sin_cos(f64::INFINITY);
+    assert!(s.is_nan() && c.is_nan());
+    assert_eq!(k::sin_cos(0.0), (0.0, 1.0));
+}
