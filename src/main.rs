@@ -170,13 +170,19 @@ fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
-fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(models)
-        .with_context(|| format!("reading {}", models.display()))?
+/// The `.toml` files of a folder, sorted (deterministic order).
+fn toml_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
         .collect();
     files.sort();
+    Ok(files)
+}
+
+fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
+    let files = toml_files(models)?;
     println!(
         "{:<40} {:>9} {:>8} {:>8} {:>6}",
         "kernel", "shape", "nonzero", "ops", "libm"
@@ -203,11 +209,7 @@ fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
     }
     let traj_dir = models.join("trajectories");
     if traj_dir.is_dir() {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(&traj_dir)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-            .collect();
-        files.sort();
+        let files = toml_files(&traj_dir)?;
         let mut trajs = Vec::new();
         let mut rels = Vec::new();
         for f in &files {
