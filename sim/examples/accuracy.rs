@@ -53,6 +53,16 @@ fn main() {
             rel(&x, &reference)
         );
     }
+    if name == "paper-adaptive" {
+        let (w, n) = integrate_only(&scen("[integrator]\nrtol = 1e-7\natol = 1e-7\n"));
+        println!("integration only, rosenbrock 1e-7: {n} steps, {w:.3} s");
+        for &h in &steps {
+            let (w, n) = integrate_only(&scen(&format!(
+                "[integrator]\nmethod = \"rk4\"\nstep = {h:e}\n"
+            )));
+            println!("integration only, rk4 h = {h:e}: {n} steps, {w:.3} s");
+        }
+    }
     for h in steps {
         let s = scen(&format!("[integrator]\nmethod = \"rk4\"\nstep = {h:e}\n"));
         let t0 = Instant::now();
@@ -67,4 +77,40 @@ fn main() {
             Err(e) => println!("rk4 h = {h:e}: {e} ({:.3} s)", t0.elapsed().as_secs_f64()),
         }
     }
+}
+
+/// Integration alone (no recording): the same loop with an observer that does nothing.
+#[allow(dead_code)]
+pub fn integrate_only(s: &sim::Scenario) -> (f64, u64) {
+    struct Nop;
+    impl<const N: usize> sim::integrate::Observer<N> for Nop {
+        fn observe(&mut self, _t: f64, _x: &[f64; N]) -> Result<(), sim::SimError> {
+            Ok(())
+        }
+    }
+    let mut sys = sim::closed_loop::AdaptiveLoop {
+        vehicle: generated::Vehicle::default(),
+        gains: sim::closed_loop::control_gains(s),
+        adaptive: sim::closed_loop::adaptive_gains(s).unwrap(),
+        theta: s.theta_true(),
+        trajectory: sim::closed_loop::TrajectorySource::Helix,
+    };
+    let x0 = sim::closed_loop::adaptive_initial_state(s);
+    let mut ws = sim::integrate::Workspace::<
+        { sim::closed_loop::N_ADAPTIVE },
+        { generated::vehicle::N_STIFF },
+    >::new();
+    let t0 = Instant::now();
+    let st = sim::integrate::integrate(
+        &mut sys,
+        s.integrator,
+        0.0,
+        s.duration,
+        &x0,
+        s.output_interval,
+        &mut Nop,
+        &mut ws,
+    )
+    .unwrap();
+    (t0.elapsed().as_secs_f64(), st.steps_accepted)
 }

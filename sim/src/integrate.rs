@@ -268,6 +268,8 @@ pub struct Workspace<const N: usize, const S: usize> {
     stage_error: Option<SimError>,
     /// Whether the last factorization succeeded.
     lu_ok: bool,
+    /// `h / h_lu`: rescaling of solutions when the LU of another step size is reused.
+    lu_scale: f64,
 }
 
 impl<const N: usize, const S: usize> Workspace<N, S> {
@@ -289,6 +291,7 @@ impl<const N: usize, const S: usize> Workspace<N, S> {
             piv: [0; S],
             stage_error: None,
             lu_ok: false,
+            lu_scale: 1.0,
         })
     }
 }
@@ -360,7 +363,10 @@ pub fn integrate<const N: usize, const S: usize>(
                     jac_age = 0;
                     lu_step = f64::NAN;
                 }
-                let refactor = step != lu_step;
+                // W-method: an LU of I/(h'γ) − J also serves step h as I/(hγ) − (h'/h)J
+                // (rescaled solutions), so it is refactored only when h drifts by > 30 %.
+                let refactor = !(lu_step.is_finite() && (step / lu_step - 1.0).abs() <= 0.3);
+                ws.lu_scale = if refactor { 1.0 } else { step / lu_step };
                 let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats, refactor)?;
                 lu_step = if refactor && ws.lu_ok {
                     step
@@ -521,6 +527,11 @@ fn ros_step<const N: usize, const S: usize>(
             ui[i] = s;
         }
         lu_solve(&ws.w, &ws.piv, &mut ui[..S]);
+        if ws.lu_scale != 1.0 {
+            for x in &mut ui[..S] {
+                *x *= ws.lu_scale;
+            }
+        }
         for i in S..N {
             ui[i] /= inv_hg - ws.diag[i];
         }
