@@ -111,6 +111,39 @@ fn kernels(c: &mut Criterion) {
             ))
         })
     });
+    g.bench_function("ideal_closed_loop_rhs/nalgebra", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            let mut x = [0.0; 12];
+            x[..6].copy_from_slice(&p.eta[i]);
+            x[6..].copy_from_slice(&p.nu[i]);
+            black_box(base::ideal_closed_loop_rhs(
+                black_box(&x),
+                &p.traj[i],
+                &kp,
+                &kd,
+                &p.theta,
+            ))
+        })
+    });
+    g.bench_function(
+        "ideal_closed_loop_jacobian/nalgebra-central-differences",
+        |b| {
+            b.iter(|| {
+                i = (i + 1) % n;
+                let mut x = [0.0; 12];
+                x[..6].copy_from_slice(&p.eta[i]);
+                x[6..].copy_from_slice(&p.nu[i]);
+                black_box(base::ideal_closed_loop_jacobian(
+                    black_box(&x),
+                    &p.traj[i],
+                    &kp,
+                    &kd,
+                    &p.theta,
+                ))
+            })
+        },
+    );
     g.bench_function("ideal_closed_loop_jacobian/generated", |b| {
         b.iter(|| {
             i = (i + 1) % n;

@@ -157,3 +157,106 @@ pub fn controller_regressor(
     }
     phi
 }
+
+/// `T⁻¹(η₂)` in closed form.
+fn euler_rate_inverse(e: &[f64; 3]) -> Matrix3<f64> {
+    let (sf, cf) = e[0].sin_cos();
+    let (st, ct) = e[1].sin_cos();
+    Matrix3::new(1.0, 0.0, -st, 0.0, cf, sf * ct, 0.0, -sf, cf * ct)
+}
+
+/// Ideal closed-loop right-hand side written by hand from MODEL.md with nalgebra, with
+/// `J̇` by a central difference of `J` along `η̇₂ = T v₂` (what one writes without a
+/// symbolic tool).
+pub fn ideal_closed_loop_rhs(
+    x: &[f64; 12],
+    traj: &[f64; 18],
+    kp: &[f64; 6],
+    kd: &[f64; 6],
+    th: &[f64; 22],
+) -> [f64; 12] {
+    let eta = Vector6::from_column_slice(&x[..6]);
+    let v = Vector6::from_column_slice(&x[6..]);
+    let e2 = [x[3], x[4], x[5]];
+    let j = jacobian(&e2);
+    let r = j.fixed_view::<3, 3>(0, 0).into_owned();
+    let mut j_inv = Matrix6::zeros();
+    j_inv.fixed_view_mut::<3, 3>(0, 0).copy_from(&r.transpose());
+    j_inv
+        .fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&euler_rate_inverse(&e2));
+    let eta_d = Vector6::from_column_slice(&traj[..6]);
+    let deta_d = Vector6::from_column_slice(&traj[6..12]);
+    let ddeta_d = Vector6::from_column_slice(&traj[12..]);
+    let kp_m = Matrix6::from_diagonal(&Vector6::from_column_slice(kp));
+    let kd_m = Matrix6::from_diagonal(&Vector6::from_column_slice(kd));
+    let err = eta - eta_d;
+    let v_r = j_inv * (deta_d - kp_m * err);
+    let etar_ddot = ddeta_d - kp_m * (j * v - deta_d);
+    let t = j.fixed_view::<3, 3>(3, 3).into_owned();
+    let e2_dot = t * nalgebra::Vector3::new(v[3], v[4], v[5]);
+    let h = 1e-6;
+    let jp = jacobian(&[
+        e2[0] + h * e2_dot[0],
+        e2[1] + h * e2_dot[1],
+        e2[2] + h * e2_dot[2],
+    ]);
+    let jm = jacobian(&[
+        e2[0] - h * e2_dot[0],
+        e2[1] - h * e2_dot[1],
+        e2[2] - h * e2_dot[2],
+    ]);
+    let j_dot = (jp - jm) / (2.0 * h);
+    let a_r = j_inv * (etar_ddot - j_dot * v_r);
+    let m = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[i]));
+    let c = coriolis(&v, th);
+    let d = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * v[i].abs()));
+    let (sf, cf) = e2[0].sin_cos();
+    let (st, ct) = e2[1].sin_cos();
+    let wb = -th[12];
+    let g = Vector6::new(
+        wb * st,
+        -wb * ct * sf,
+        -wb * ct * cf,
+        -th[14] * ct * cf + th[15] * ct * sf,
+        th[15] * st + th[13] * ct * cf,
+        -th[13] * ct * sf - th[14] * st,
+    );
+    let rt = r.transpose();
+    let tc1 = rt * nalgebra::Vector3::new(th[16], th[17], th[18]);
+    let tc2 = rt * nalgebra::Vector3::new(th[19], th[20], th[21]);
+    let tc = Vector6::new(tc1[0], tc1[1], tc1[2], tc2[0], tc2[1], tc2[2]);
+    let tau = m * a_r + c * v_r + d * v_r + g + tc - j.transpose() * err - kd_m * (v - v_r);
+    let m_inv = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| 1.0 / th[i]));
+    let eta_dot = j * v;
+    let v_dot = m_inv * (tau - c * v - d * v - g - tc);
+    let mut out = [0.0; 12];
+    out[..6].copy_from_slice(eta_dot.as_slice());
+    out[6..].copy_from_slice(v_dot.as_slice());
+    out
+}
+
+/// Its 12×12 Jacobian by central differences (24 evaluations).
+pub fn ideal_closed_loop_jacobian(
+    x: &[f64; 12],
+    traj: &[f64; 18],
+    kp: &[f64; 6],
+    kd: &[f64; 6],
+    th: &[f64; 22],
+) -> [f64; 144] {
+    let mut out = [0.0; 144];
+    for j in 0..12 {
+        let h = 1e-6 * (1.0 + x[j].abs());
+        let (mut xp, mut xm) = (*x, *x);
+        xp[j] += h;
+        xm[j] -= h;
+        let (fp, fm) = (
+            ideal_closed_loop_rhs(&xp, traj, kp, kd, th),
+            ideal_closed_loop_rhs(&xm, traj, kp, kd, th),
+        );
+        for i in 0..12 {
+            out[i * 12 + j] = (fp[i] - fm[i]) / (2.0 * h);
+        }
+    }
+    out
+}

@@ -688,3 +688,37 @@ fn branch_free_sin_cos_matches_libm() {
     assert!(s.is_nan() && c.is_nan());
     assert_eq!(k::sin_cos(0.0), (0.0, 1.0));
 }
+
+#[test]
+fn the_hand_written_benchmark_baseline_agrees_with_the_generated_closed_loop() {
+    // keeps the benchmark comparison honest: both compute the same quantity
+    let mut r = rng();
+    let (kp, kd) = ([0.1; 6], [500.0; 6]);
+    for _ in 0..20 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let traj = vehicle::helix(r.gen_range(0.0..100.0));
+        let x: [f64; 12] = [
+            1.0, -2.0, 0.5, e[0], e[1], e[2], v[0], v[1], v[2], v[3], v[4], v[5],
+        ];
+        let a = k::ideal_closed_loop_rhs(&x, &traj, &kp, &kd, &th);
+        let b = auv_benches::ideal_closed_loop_rhs(&x, &traj, &kp, &kd, &th);
+        for i in 0..12 {
+            assert!(
+                (a[i] - b[i]).abs() <= 1e-5 * (1.0 + a[i].abs()),
+                "rhs[{i}]: {} vs {}",
+                a[i],
+                b[i]
+            );
+        }
+        let p = auv_benches::plant_rhs(&[x[0], x[1], x[2], x[3], x[4], x[5]], &v, &v, &th);
+        let q = k::plant_rhs(&[x[0], x[1], x[2], x[3], x[4], x[5]], &v, &v, &th);
+        for i in 0..12 {
+            assert!(
+                (p[i] - q[i]).abs() <= 1e-12 * (1.0 + q[i].abs()),
+                "plant[{i}]"
+            );
+        }
+    }
+}
