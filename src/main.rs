@@ -156,7 +156,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 any |= cert.any_certified();
             }
             if !any {
-                bail!("nothing could be certified");
+                bail!(
+                    "no positive contraction rate could be certified (the certificates were written to {})",
+                    out.display()
+                );
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -192,6 +192,16 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("m.toml"));
+    // semi-contraction only: the certificate is written, the exit code says nothing was certified
+    let cdir = dir.path().join("cert");
+    let o = auv()
+        .args(["certify", "--scenario", "paper-adaptive", "--out"])
+        .arg(&cdir)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no positive contraction rate"));
+    assert!(cdir.join("paper-adaptive/certificate.md").is_file());
     let o = auv().args(["check"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
     assert!(String::from_utf8_lossy(&o.stdout).contains("not identifiable"));

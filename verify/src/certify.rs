@@ -904,9 +904,9 @@ fn consistency(c: &Certificate) -> Result<(), VerifyError> {
 }
 
 impl Certificate {
-    /// Whether a positive rate was certified.
+    /// Whether a positive (exponential) rate was certified; semi-contraction is not.
     pub fn any_certified(&self) -> bool {
-        self.certified_rate > 0.0 || self.sampled.certified.is_finite()
+        self.certified_rate > 0.0
     }
 
     /// One-line summary.
