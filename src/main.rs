@@ -79,6 +79,14 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // a closed pipe (`auv codegen | head`) ends the program quietly instead of panicking
+    std::panic::set_hook(Box::new(|info| {
+        let msg = info.to_string();
+        if msg.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        eprintln!("{msg}");
+    }));
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,

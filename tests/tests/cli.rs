@@ -164,6 +164,38 @@ fn reproduce_writes_a_complete_consistent_report() {
 }
 
 #[test]
+fn reproduce_runs_the_pipeline_on_a_user_scenario() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("short.toml");
+    std::fs::write(
+        &file,
+        "base = \"paper-ideal\"\nname = \"short-ideal\"\nduration = 20.0\n[gains]\nkp = 0.3\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = auv()
+        .args(["reproduce", "--quiet", "--scenario"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Scenario short-ideal"));
+    let cert: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("short-ideal/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    // K_p = 0.3 I now limits λ1
+    assert!(
+        (cert["certified_rate"].as_f64().unwrap() - 0.3).abs() < 1e-6,
+        "{}",
+        cert["certified_rate"]
+    );
+}
+
+#[test]
 fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
