@@ -271,8 +271,8 @@ fn scenario_figures(
         &format!("{name}: position/attitude errors, velocity error and its first seconds"),
     )?;
     // control inputs
-    let forces: Vec<Series> = (0..3)
-        .map(|k| {
+    let tau_series = |axes: std::ops::Range<usize>| -> Vec<Series> {
+        axes.map(|k| {
             series(
                 &t,
                 &col(run, &format!("tau{}", k + 1)),
@@ -281,18 +281,9 @@ fn scenario_figures(
                 false,
             )
         })
-        .collect();
-    let torques: Vec<Series> = (3..6)
-        .map(|k| {
-            series(
-                &t,
-                &col(run, &format!("tau{}", k + 1)),
-                &format!("τ{}", k + 1),
-                COLORS[k],
-                false,
-            )
-        })
-        .collect();
+        .collect()
+    };
+    let (forces, torques) = (tau_series(0..3), tau_series(3..6));
     let svg = figure(
         &format!("{name}: control inputs (cf. paper Figs 4 and 7)"),
         &[

@@ -211,15 +211,9 @@ impl Arena {
 
     /// Split a node into `(coefficient, unit term)`: `c·t ↦ (c, t)`, a constant `c ↦ (c, 1)`.
     pub fn split_coefficient(&mut self, id: NodeId) -> (f64, NodeId) {
-        match self.node(id).clone() {
-            Node::Const(b) => {
-                let one = self.one();
-                (float(b), one)
-            }
-            Node::Add { constant, terms } if constant == bits(0.0) && terms.len() == 1 => {
-                (float(terms[0].1), terms[0].0)
-            }
-            _ => (1.0, id),
+        match self.coefficient_of(id) {
+            (c, Some(t)) => (c, t),
+            (c, None) => (c, self.one()),
         }
     }
 
@@ -551,14 +545,18 @@ impl Arena {
         self.reachable(roots).iter().any(|id| symbols.contains(id))
     }
 
-    /// Rebuild `roots` with symbols replaced by the given nodes (memoized over the DAG).
+    /// Rebuild `roots` with nodes replaced by the given nodes (memoized over the DAG). Keys
+    /// are usually symbols, but any node may be replaced (e.g. `|v|` by a fresh symbol).
     pub fn substitute(&mut self, roots: &[NodeId], map: &HashMap<NodeId, NodeId>) -> Vec<NodeId> {
         let order = self.reachable(roots);
         let mut new: HashMap<NodeId, NodeId> = HashMap::with_capacity(order.len());
         for &id in &order {
+            if let Some(&r) = map.get(&id) {
+                new.insert(id, r);
+                continue;
+            }
             let rebuilt = match self.node(id).clone() {
-                Node::Const(_) => id,
-                Node::Sym(_) => *map.get(&id).unwrap_or(&id),
+                Node::Const(_) | Node::Sym(_) => id,
                 Node::Add { constant, terms } => {
                     let items: Vec<(NodeId, f64)> =
                         terms.iter().map(|&(t, c)| (new[&t], float(c))).collect();
@@ -902,6 +900,16 @@ mod tests {
         let w2 = a.powi(w, 2);
         let err = a.linear_coefficients(w2, &[w]).unwrap_err();
         assert_eq!(err.culprits, vec!["w".to_string()]);
+    }
+
+    #[test]
+    fn any_node_can_be_substituted() {
+        let (mut a, x, y, _) = setup();
+        let ax = a.abs(x);
+        let e = a.mul(ax, y);
+        let s = a.symbol("s");
+        let r = a.substitute(&[e], &HashMap::from([(ax, s)]))[0];
+        assert_eq!(r, a.mul(s, y));
     }
 
     #[test]

@@ -842,12 +842,6 @@ impl Trajectory {
         Self::from_raw(&ctx, raw)
     }
 
-    /// Parse a trajectory given as a TOML value already split out of another file (a
-    /// scenario's `[trajectory]` table), reporting errors against that file.
-    pub fn from_toml_table(table: &str, file: &str) -> Result<Trajectory, ModelError> {
-        Self::from_str(table, file)
-    }
-
     fn from_raw(ctx: &Ctx, raw: RawTrajectory) -> Result<Trajectory, ModelError> {
         let name = raw.trajectory.name.get_ref().clone();
         if !is_identifier(&name) || name.chars().any(|c| c.is_ascii_uppercase()) {

@@ -254,13 +254,13 @@ impl Scenario {
                     doc.insert("definitions".into(), d);
                 }
                 let source = toml::to_string(&doc).map_err(|e| err("trajectory", e.to_string()))?;
-                let mut parsed = codegen::Trajectory::from_str(&source, file).map_err(|e| {
+                // parsed here only to report errors against the scenario's fields
+                codegen::Trajectory::from_str(&source, file).map_err(|e| {
                     err(
                         &format!("trajectory.{}", e.field.trim_start_matches("trajectory.")),
                         e.message,
                     )
                 })?;
-                let _ = parsed.with_derivatives();
                 TrajectorySpec::Expressions {
                     name: tname,
                     eta_d,

@@ -179,8 +179,8 @@ fn affine_structure(kernel_name: &str) -> Result<(bool, String), VerifyError> {
         map.insert(abs, s);
         atoms.push(s);
     }
-    // replace |v_i| by fresh symbols: rebuild with a substitution of the abs nodes
-    let outs = substitute_nodes(&mut a, &k.outputs, &map);
+    // replace |v_i| by fresh symbols
+    let outs = a.substitute(&k.outputs, &map);
     let state: Vec<NodeId> = model
         .position
         .iter()
@@ -210,62 +210,6 @@ fn affine_structure(kernel_name: &str) -> Result<(bool, String), VerifyError> {
             "the generator shows `{kernel_name}` depends on the state only through abs(u), …, abs(r) ∈ [0, v_max,i], affinely (no attitude dependence: the J and −Jᵀ blocks cancel exactly), so the LMI holds on the whole box when it holds at its 64 vertices"
         ),
     ))
-}
-
-fn substitute_nodes(
-    a: &mut codegen::Arena,
-    roots: &[NodeId],
-    map: &HashMap<NodeId, NodeId>,
-) -> Vec<NodeId> {
-    // substitution of arbitrary nodes: rebuild bottom-up, replacing mapped nodes
-    let order = a.reachable(roots);
-    let mut new: HashMap<NodeId, NodeId> = HashMap::new();
-    for id in order {
-        if let Some(&r) = map.get(&id) {
-            new.insert(id, r);
-            continue;
-        }
-        let children = a.children(id);
-        if children.iter().all(|c| new.get(c) == Some(c)) || children.is_empty() {
-            new.insert(id, id);
-            continue;
-        }
-        let sub: HashMap<NodeId, NodeId> = HashMap::new();
-        let rebuilt = rebuild(a, id, &new, &sub);
-        new.insert(id, rebuilt);
-    }
-    roots.iter().map(|r| new[r]).collect()
-}
-
-fn rebuild(
-    a: &mut codegen::Arena,
-    id: NodeId,
-    new: &HashMap<NodeId, NodeId>,
-    _s: &HashMap<NodeId, NodeId>,
-) -> NodeId {
-    use codegen::Node;
-    match a.node(id).clone() {
-        Node::Const(_) | Node::Sym(_) => id,
-        Node::Add { constant, terms } => {
-            let items: Vec<(NodeId, f64)> = terms
-                .iter()
-                .map(|&(t, c)| (new[&t], f64::from_bits(c)))
-                .collect();
-            a.linear_combination(&items, f64::from_bits(constant))
-        }
-        Node::Mul(fs) => {
-            let items: Vec<(NodeId, i32)> = fs.iter().map(|&(f, e)| (new[&f], e)).collect();
-            a.product(&items)
-        }
-        Node::Func(f, x) => {
-            let x = new[&x];
-            a.func(f, x)
-        }
-        Node::Atan2(y, x) => {
-            let (y, x) = (new[&y], new[&x]);
-            a.atan2(y, x)
-        }
-    }
 }
 
 fn velocity_corners(vm: &[f64; 6]) -> Vec<[f64; 6]> {
@@ -377,12 +321,17 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
         "the rate holds only on the region where the metric and the bounds were checked (abs(v_i) ≤ v_max,i, abs(θ) ≤ θ_max); the paper states it globally, but T(η₂) and J⁻¹ are singular at θ = ±π/2 (Assumption 3.1), so no global certificate exists".to_string(),
         "M is constant (Assumption 3.3), so the metric has no time derivative".to_string(),
     ];
-    let v_block_rate = |v: &[f64; 6]| -> f64 {
-        (0..6)
-            .map(|i| (s.kd[i] + theta[6 + i] * v[i].abs()) / m_diag[i])
-            .fold(f64::INFINITY, f64::min)
-    };
-    let _ = v_block_rate;
+    // observed decay of the metric distance over [5, 60] s (or the first 60 % of the run)
+    let observed = run.map(|r| {
+        observed_rate(
+            r,
+            s,
+            &theta,
+            &vm,
+            theta_max,
+            [5.0, 60.0_f64.min(0.6 * s.duration)],
+        )
+    });
     match s.controller {
         ControllerKind::Ideal => {
             // samples: corners + random velocities
@@ -467,16 +416,6 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             let metric_search = Some(metric_search(&jacs, &metric)?);
             let paper = kp_min.min(kd_min) / m_max.max(1.0);
             let certified_rate = region.certified.unwrap_or(sampled.certified);
-            let observed = run.map(|r| {
-                observed_rate(
-                    r,
-                    s,
-                    &theta,
-                    &vm,
-                    theta_max,
-                    [5.0, 60.0_f64.min(0.6 * s.duration)],
-                )
-            });
             let cert = Certificate {
                 scenario: s.name.clone(),
                 rate: "lambda1".into(),
@@ -524,7 +463,6 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
             let kt_min = a.k_theta.iter().copied().fold(f64::INFINITY, f64::min);
             let kt_max = a.k_theta.iter().copied().fold(0.0, f64::max);
             let g_min = a.gamma.iter().copied().fold(f64::INFINITY, f64::min);
-            let g_max = a.gamma.iter().copied().fold(0.0, f64::max);
             let kt: Theta = std::array::from_fn(|i| a.k_theta[i]);
             let commuting = kt_min == kt_max;
             hidden.push(format!(
@@ -561,10 +499,7 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                     let b = DMatrix::from_fn(N_THETA, 3, |_, _| rng.gen_range(-1.0..1.0));
                     zm += &b * b.transpose();
                 }
-                let z: [f64; N_MEMORY] = std::array::from_fn(|p| {
-                    let (i, j) = unpack(p);
-                    zm[(i, j)]
-                });
+                let z = pack_memory(&zm);
                 let j = vehicle.virtual_jacobian_adaptive_sym(&v, &gains, &kt, &z, &theta)?;
                 syms.push(mat(N_VIRTUAL_ADAPTIVE, &j));
                 let mut st = v.to_vec();
@@ -658,16 +593,6 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                 .map(|&lz| (lz, rate2(lz)))
                 .collect();
             let certified_rate = region.certified.unwrap_or(sampled.certified);
-            let observed = run.map(|r| {
-                observed_rate(
-                    r,
-                    s,
-                    &theta,
-                    &vm,
-                    theta_max,
-                    [5.0, 60.0_f64.min(0.6 * s.duration)],
-                )
-            });
             let verdict = if lambda_z <= 0.0 || certified_rate <= 0.0 {
                 format!(
                     "semi-contraction only (Lemma 2.3, case 2): the run reached λ_z = {lambda_z_reached:.3e}, so λ2 = {certified_rate:.3e}; tracking converges asymptotically but exponential convergence of the estimates is not certified"
@@ -677,7 +602,6 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
                     "contracting with rate {certified_rate:.6} 1/s for λ_min(Z) ≥ {lambda_z:.3e}"
                 )
             };
-            let _ = g_max;
             let cert = Certificate {
                 scenario: s.name.clone(),
                 rate: "lambda2".into(),
@@ -734,10 +658,7 @@ fn null_direction(
             let phi = DMatrix::from_row_slice(6, N_THETA, &vehicle.plant_regressor(&e, &v, &a)?);
             zm += phi.transpose() * &phi / 40.0;
         }
-        let z: [f64; N_MEMORY] = std::array::from_fn(|p| {
-            let (i, j) = unpack(p);
-            zm[(i, j)]
-        });
+        let z = pack_memory(&zm);
         let e: [f64; 3] = [
             r.gen_range(-3.0..3.0),
             r.gen_range(-theta_max..theta_max),
@@ -795,15 +716,15 @@ fn null_direction(
     }))
 }
 
-fn unpack(p: usize) -> (usize, usize) {
+/// The packed upper triangle of a memory matrix, as the kernels take it.
+fn pack_memory(zm: &DMatrix<f64>) -> [f64; N_MEMORY] {
+    let mut z = [0.0; N_MEMORY];
     for i in 0..N_THETA {
         for j in i..N_THETA {
-            if packed_index(i, j) == p {
-                return (i, j);
-            }
+            z[packed_index(i, j)] = zm[(i, j)];
         }
     }
-    (0, 0)
+    z
 }
 
 fn sampled_certificate(
