@@ -17,7 +17,14 @@ fn lambda1_is_certified_on_the_region_and_below_the_observed_rate() {
     );
     assert!(c.sampled.solver_margin >= 0.0 && c.sampled.solver_margin < 1e-6);
     assert!(
-        (c.paper_bound - 0.1 / 66.08).abs() < 1e-9,
+        (c.paper_bound
+            - 0.1
+                / generated::remus::THETA_NOMINAL[..6]
+                    .iter()
+                    .copied()
+                    .fold(0.0, f64::max))
+        .abs()
+            < 1e-12,
         "{}",
         c.paper_bound
     );

@@ -142,17 +142,27 @@ fn reproduce_writes_a_complete_consistent_report() {
             std::fs::read_to_string(&golden).expect("golden file (UPDATE_GOLDEN=1 to record)")
         );
     }
-    // a rerun into the same folder replaces the files cleanly
+    // a rerun into the same folder replaces the files cleanly, with the same bytes
+    let first = std::fs::read(out.join("paper-adaptive/timeseries.csv")).unwrap();
+    let first_cert = std::fs::read(out.join("paper-ideal/certificate.md")).unwrap();
+    std::fs::write(out.join("paper-ideal/timeseries.csv"), "stale").unwrap();
     let status = auv()
         .args(["reproduce", "--quiet", "--out"])
         .arg(&out)
         .status()
         .unwrap();
     assert!(status.success());
-    let again = std::fs::read_to_string(out.join("paper-adaptive/timeseries.csv")).unwrap();
     assert_eq!(
-        again,
-        std::fs::read_to_string(out.join("paper-adaptive/timeseries.csv")).unwrap()
+        first,
+        std::fs::read(out.join("paper-adaptive/timeseries.csv")).unwrap()
+    );
+    assert_eq!(
+        first_cert,
+        std::fs::read(out.join("paper-ideal/certificate.md")).unwrap()
+    );
+    assert_ne!(
+        std::fs::read_to_string(out.join("paper-ideal/timeseries.csv")).unwrap(),
+        "stale"
     );
     assert!(
         std::fs::read_dir(&out).unwrap().all(|e| !e
