@@ -204,8 +204,12 @@ fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
         let g = codegen::generate_model_source(&model, &rel)?;
         sim::output::write_atomic(&out.join(format!("{}.rs", g.module)), g.source.as_bytes())?;
         println!(
-            "model {} ({rel}): generated in {:.3} s",
-            g.module, g.wall_seconds
+            "model {} ({rel}): generated in {:.3} s, {} kernels, {} bytes / {} lines of Rust",
+            g.module,
+            g.wall_seconds,
+            g.kernels.len(),
+            g.source.len(),
+            g.source.lines().count()
         );
         for k in &g.kernels {
             println!(

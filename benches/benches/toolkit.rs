@@ -83,6 +83,18 @@ fn kernels(c: &mut Criterion) {
             ))
         })
     });
+    g.bench_function("controller_regressor/nalgebra-by-columns", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
+            black_box(base::controller_regressor_by_columns(
+                black_box(&e),
+                black_box(&p.nu[i]),
+                &p.nu[(i + 1) % n],
+                &p.nu[(i + 2) % n],
+            ))
+        })
+    });
     g.bench_function("controller_regressor/nalgebra", |b| {
         b.iter(|| {
             i = (i + 1) % n;

@@ -69,6 +69,29 @@ pub fn coriolis(v: &Vector6<f64>, th: &[f64; 22]) -> Matrix6<f64> {
     c
 }
 
+/// `g(η₂)` of eq (19).
+fn restoring(e: &[f64; 3], th: &[f64; 22]) -> Vector6<f64> {
+    let (sf, cf) = e[0].sin_cos();
+    let (st, ct) = e[1].sin_cos();
+    let wb = -th[12];
+    Vector6::new(
+        wb * st,
+        -wb * ct * sf,
+        -wb * ct * cf,
+        -th[14] * ct * cf + th[15] * ct * sf,
+        th[15] * st + th[13] * ct * cf,
+        -th[13] * ct * sf - th[14] * st,
+    )
+}
+
+/// `τ_c = [Rᵀ τ_c1; Rᵀ τ_c2]` of eq (21), with `R` the upper-left block of `J`.
+fn disturbance(j: &Matrix6<f64>, th: &[f64; 22]) -> Vector6<f64> {
+    let rt = j.fixed_view::<3, 3>(0, 0).transpose();
+    let tc1 = rt * nalgebra::Vector3::new(th[16], th[17], th[18]);
+    let tc2 = rt * nalgebra::Vector3::new(th[19], th[20], th[21]);
+    Vector6::new(tc1[0], tc1[1], tc1[2], tc2[0], tc2[1], tc2[2])
+}
+
 /// Plant right-hand side with nalgebra: `[J v; M⁻¹(τ − C v − D v − G − τ_c)]`.
 pub fn plant_rhs(eta: &[f64; 6], nu: &[f64; 6], tau: &[f64; 6], th: &[f64; 22]) -> [f64; 12] {
     let e = [eta[3], eta[4], eta[5]];
@@ -76,21 +99,8 @@ pub fn plant_rhs(eta: &[f64; 6], nu: &[f64; 6], tau: &[f64; 6], th: &[f64; 22]) 
     let j = jacobian(&e);
     let c = coriolis(&v, th);
     let d = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * nu[i].abs()));
-    let (sf, cf) = e[0].sin_cos();
-    let (st, ct) = e[1].sin_cos();
-    let wb = -th[12];
-    let g = Vector6::new(
-        wb * st,
-        -wb * ct * sf,
-        -wb * ct * cf,
-        -th[14] * ct * cf + th[15] * ct * sf,
-        th[15] * st + th[13] * ct * cf,
-        -th[13] * ct * sf - th[14] * st,
-    );
-    let r = j.fixed_view::<3, 3>(0, 0).transpose();
-    let tc1 = r * nalgebra::Vector3::new(th[16], th[17], th[18]);
-    let tc2 = r * nalgebra::Vector3::new(th[19], th[20], th[21]);
-    let tc = Vector6::new(tc1[0], tc1[1], tc1[2], tc2[0], tc2[1], tc2[2]);
+    let g = restoring(&e, th);
+    let tc = disturbance(&j, th);
     let m_inv = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| 1.0 / th[i]));
     let eta_dot = j * v;
     let nu_dot = m_inv * (Vector6::from_column_slice(tau) - c * v - d * v - g - tc);
@@ -158,6 +168,36 @@ pub fn controller_regressor(
     phi
 }
 
+/// The controller regressor the way one gets it without deriving it: the control force
+/// `M a_r + C(v) v_r + D(v) v_r + g(η₂) + τ_c(η₂)` is linear in Θ with no constant
+/// part, so column `k` is that force evaluated at the unit vector `Θ = e_k` (22
+/// evaluations of the nalgebra model). This is the straightforward "build M, C, D, J,
+/// multiply" baseline; [`controller_regressor`] is the hand-derived one.
+pub fn controller_regressor_by_columns(
+    e: &[f64; 3],
+    v: &[f64; 6],
+    vr: &[f64; 6],
+    ar: &[f64; 6],
+) -> [[f64; 22]; 6] {
+    let nu = Vector6::from_column_slice(v);
+    let nu_r = Vector6::from_column_slice(vr);
+    let a_r = Vector6::from_column_slice(ar);
+    let j = jacobian(e);
+    let mut phi = [[0.0; 22]; 6];
+    for k in 0..22 {
+        let mut th = [0.0; 22];
+        th[k] = 1.0;
+        let m = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[i]));
+        let c = coriolis(&nu, &th);
+        let d = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * v[i].abs()));
+        let tau = m * a_r + c * nu_r + d * nu_r + restoring(e, &th) + disturbance(&j, &th);
+        for i in 0..6 {
+            phi[i][k] = tau[i];
+        }
+    }
+    phi
+}
+
 /// `T⁻¹(η₂)` in closed form.
 fn euler_rate_inverse(e: &[f64; 3]) -> Matrix3<f64> {
     let (sf, cf) = e[0].sin_cos();
@@ -211,21 +251,8 @@ pub fn ideal_closed_loop_rhs(
     let m = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[i]));
     let c = coriolis(&v, th);
     let d = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * v[i].abs()));
-    let (sf, cf) = e2[0].sin_cos();
-    let (st, ct) = e2[1].sin_cos();
-    let wb = -th[12];
-    let g = Vector6::new(
-        wb * st,
-        -wb * ct * sf,
-        -wb * ct * cf,
-        -th[14] * ct * cf + th[15] * ct * sf,
-        th[15] * st + th[13] * ct * cf,
-        -th[13] * ct * sf - th[14] * st,
-    );
-    let rt = r.transpose();
-    let tc1 = rt * nalgebra::Vector3::new(th[16], th[17], th[18]);
-    let tc2 = rt * nalgebra::Vector3::new(th[19], th[20], th[21]);
-    let tc = Vector6::new(tc1[0], tc1[1], tc1[2], tc2[0], tc2[1], tc2[2]);
+    let g = restoring(&e2, th);
+    let tc = disturbance(&j, th);
     let tau = m * a_r + c * v_r + d * v_r + g + tc - j.transpose() * err - kd_m * (v - v_r);
     let m_inv = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| 1.0 / th[i]));
     let eta_dot = j * v;

@@ -396,7 +396,8 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
             }
         }
     }
-    // Two deterministic pass orders; keep whichever prints fewer operations.
+    // Deterministic pass orders; keep whichever prints fewer operations. Shared
+    // reciprocals are extracted last in every order.
     let mut best: Option<EmittedKernel> = None;
     // pass orders: P = product pairs, S = sum factors
     // (D = sum factors restricted to common denominators)
@@ -412,6 +413,7 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
                 _ => g.extract_sum_factors(true),
             }
         }
+        g.extract_reciprocals();
         assert!(
             !g.has_cycle(),
             "pass order {variant} made a cycle in kernel {}",
@@ -684,10 +686,39 @@ pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
         nz.len(),
         kernel.name.to_uppercase()
     );
+    let portable = format_ident!("{}_lanes_portable", kernel.name);
+    let avx2 = format_ident!("{}_lanes_avx2", kernel.name);
+    let names: Vec<_> = kernel
+        .inputs
+        .iter()
+        .map(|i| format_ident!("{}", i.name))
+        .collect();
     quote! {
         #[doc = #doc]
+        ///
+        /// On x86-64 CPUs with AVX2 (detected at run time) the same loop is compiled for
+        /// 256-bit vectors. Rust never fuses multiplies and adds, so both paths give
+        /// bit-identical results, equal to `L` calls of the scalar kernel.
         #[inline]
         pub fn #fname<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2, checked on the line above.
+                    return unsafe { #avx2::<L>(#(#names),*) };
+                }
+            }
+            #portable::<L>(#(#names),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn #avx2<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
+            #portable::<L>(#(#names),*)
+        }
+
+        #[inline(always)]
+        fn #portable<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
             let mut out = [[0.0; L]; #n_nz];
             for lane in 0..L {
                 let r = #scalar(#(#gathers),*);
@@ -748,18 +779,27 @@ pub fn sign_helper() -> TokenStream {
             const C4: f64 = -2.755_731_435_139_066_3e-7;
             const C5: f64 = 2.087_572_321_298_175e-9;
             const C6: f64 = -1.135_964_755_778_819_5e-11;
-            let kf = (x * FRAC_2_PI + ROUND) - ROUND;
-            let q = kf as i64;
+            // `t` holds k in the low bits of its mantissa (two's complement mod 2⁵¹), so
+            // the quadrant comes from integer bit operations on `t` without a float to
+            // integer conversion (which keeps the lane versions vectorisable).
+            let t = x * FRAC_2_PI + ROUND;
+            let kf = t - ROUND;
+            let q = t.to_bits();
             let r = ((x - kf * PIO2_1) - kf * PIO2_2) - kf * PIO2_3;
+            // Estrin's scheme (pairs, then z²): the same polynomials as fdlibm in about
+            // half the dependent operations of Horner's rule.
             let z = r * r;
-            let s = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
-            let c = 1.0 - 0.5 * z + z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))));
-            let swap = 0u64.wrapping_sub((q & 1) as u64);
+            let z2 = z * z;
+            let ps = (S1 + z * S2) + z2 * ((S3 + z * S4) + z2 * (S5 + z * S6));
+            let pc = (C1 + z * C2) + z2 * ((C3 + z * C4) + z2 * (C5 + z * C6));
+            let s = r + (r * z) * ps;
+            let c = (1.0 - 0.5 * z) + z2 * pc;
+            let swap = 0u64.wrapping_sub(q & 1);
             let (sb, cb) = (s.to_bits(), c.to_bits());
             let sin_bits = (sb & !swap) | (cb & swap);
             let cos_bits = (cb & !swap) | (sb & swap);
-            let sin_sign = ((q & 2) as u64) << 62;
-            let cos_sign = (((q + 1) & 2) as u64) << 62;
+            let sin_sign = (q & 2) << 62;
+            let cos_sign = (q.wrapping_add(1) & 2) << 62;
             (f64::from_bits(sin_bits ^ sin_sign), f64::from_bits(cos_bits ^ cos_sign))
         }
     }
@@ -798,6 +838,38 @@ mod tests {
         // sin, t0*y, t1 + t0, 2*t1, negation
         assert_eq!(em.ops.total(), 5, "{src}");
         assert_eq!(em.nonzeros, 2);
+    }
+
+    #[test]
+    fn a_shared_denominator_is_divided_once() {
+        let mut a = Arena::new();
+        let x = a.symbol("x");
+        let y = a.symbol("y");
+        let c = a.symbol("c");
+        let inv = a.powi(c, -1);
+        let inv2 = a.powi(c, -2);
+        let e0 = a.mul(x, inv);
+        let e1 = a.mul(y, inv);
+        let e2 = a.mul(x, inv2);
+        let k = Kernel {
+            name: "ratios".into(),
+            summary: String::new(),
+            equation: String::new(),
+            inputs: vec![KernelInput {
+                name: "xs".into(),
+                doc: String::new(),
+                symbols: vec![x, y, c],
+            }],
+            rows: 1,
+            cols: 3,
+            outputs: vec![e0, e1, e2],
+        };
+        let src = format_file("test", emit_kernel(&a, &k).unwrap().tokens).unwrap();
+        assert_eq!(src.matches(" / ").count(), 1, "{src}");
+        assert!(src.contains("1.0 / c"), "{src}");
+        let mut g = EGraph::from_arena(&a, &k.outputs);
+        g.extract_reciprocals();
+        assert!(!g.has_cycle());
     }
 
     #[test]

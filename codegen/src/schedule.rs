@@ -92,22 +92,27 @@ impl EGraph {
     }
 
     /// How many times each node is referenced from the outputs (a node used by a live
-    /// parent counts once per reference).
+    /// parent counts once per reference). Passes append nodes, so a child may have a
+    /// larger index than its parent: liveness is a traversal, not an index sweep.
     pub fn use_counts(&self) -> Vec<usize> {
         let mut uses = vec![0usize; self.nodes.len()];
         let mut live = vec![false; self.nodes.len()];
+        let mut stack: Vec<usize> = Vec::new();
         for &o in &self.outputs {
             let o = self.resolve(o);
             uses[o] += 1;
-            live[o] = true;
+            stack.push(o);
         }
-        for id in (0..self.nodes.len()).rev() {
-            if !live[id] {
+        while let Some(id) = stack.pop() {
+            if live[id] {
                 continue;
             }
+            live[id] = true;
             for c in self.children(id) {
                 uses[c] += 1;
-                live[c] = true;
+                if !live[c] {
+                    stack.push(c);
+                }
             }
         }
         uses
@@ -582,6 +587,75 @@ impl EGraph {
                 self.nodes[a] = ENode::Add {
                     constant,
                     terms: new_terms,
+                };
+            }
+        }
+    }
+}
+
+impl EGraph {
+    /// Shared reciprocals: a base that divides three or more live products gets one node
+    /// `1/b` and those products multiply by it (`x/b, y/b → r = 1/b; x·r, y·r`). One
+    /// division replaces several: a division costs several multiplications in
+    /// throughput, so the printed operation count may rise by one per shared base
+    /// while the kernel gets faster.
+    pub fn extract_reciprocals(&mut self) {
+        let live = self.live();
+        // base -> number of live products dividing by it; base -> an existing `1/base`
+        let mut count: BTreeMap<usize, usize> = BTreeMap::new();
+        let mut existing: BTreeMap<usize, usize> = BTreeMap::new();
+        for id in 0..self.nodes.len() {
+            if !live[id] {
+                continue;
+            }
+            if let ENode::Mul(fs) = &self.nodes[id] {
+                if let [(f, -1)] = fs[..] {
+                    existing.entry(self.resolve(f)).or_insert(id);
+                }
+                for &(f, e) in fs {
+                    if e < 0 {
+                        *count.entry(self.resolve(f)).or_default() += 1;
+                    }
+                }
+            }
+        }
+        for (base, n) in count {
+            // two divisions become one division and two multiplications: not worth a
+            // printed operation; three or more are
+            if n < 3 {
+                continue;
+            }
+            let inv = match existing.get(&base) {
+                Some(&i) => i,
+                None => self.push(ENode::Mul(vec![(base, -1)])),
+            };
+            for id in 0..live.len() {
+                if !live[id] || id == inv {
+                    continue;
+                }
+                let ENode::Mul(fs) = &self.nodes[id] else {
+                    continue;
+                };
+                let Some(pos) = fs
+                    .iter()
+                    .position(|&(f, e)| e < 0 && self.resolve(f) == base)
+                else {
+                    continue;
+                };
+                let mut fs = fs.clone();
+                let e = fs[pos].1;
+                match fs.iter().position(|&(f, _)| self.resolve(f) == inv) {
+                    Some(j) => {
+                        fs[j].1 -= e;
+                        fs.remove(pos);
+                    }
+                    None => fs[pos] = (inv, -e),
+                }
+                fs.retain(|x| x.1 != 0);
+                self.nodes[id] = match fs[..] {
+                    [] => ENode::Const(1.0),
+                    [(f, 1)] => ENode::Alias(f),
+                    _ => ENode::Mul(fs),
                 };
             }
         }

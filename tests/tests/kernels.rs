@@ -722,3 +722,25 @@ fn the_hand_written_benchmark_baseline_agrees_with_the_generated_closed_loop() {
         }
     }
 }
+
+#[test]
+fn both_regressor_benchmark_baselines_agree_with_the_generated_regressor() {
+    let mut r = rng();
+    for _ in 0..50 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let vr = random_velocity(&mut r);
+        let ar = random_velocity(&mut r);
+        let g = k::controller_regressor(&e, &v, &vr, &ar);
+        let by_hand = auv_benches::controller_regressor(&e, &v, &vr, &ar);
+        let by_columns = auv_benches::controller_regressor_by_columns(&e, &v, &vr, &ar);
+        for i in 0..6 {
+            for j in 0..22 {
+                let want = g[i * 22 + j];
+                let tol = 1e-12 * (1.0 + want.abs());
+                assert!((by_hand[i][j] - want).abs() <= tol, "hand ({i},{j})");
+                assert!((by_columns[i][j] - want).abs() <= tol, "columns ({i},{j})");
+            }
+        }
+    }
+}

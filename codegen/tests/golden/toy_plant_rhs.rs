@@ -5,7 +5,7 @@
 /// Paper: eqs (11)-(12).
 ///
 /// Output: 12×1 row-major `[f64; 12]`, 12 structural non-zeros.
-/// Cost: 100 operations (94 arithmetic, 6 libm calls).
+/// Cost: 102 operations (96 arithmetic, 6 libm calls).
 ///
 /// Inputs:
 /// - `eta` (6): position and attitude `η = [x y z φ θ ψ]`
@@ -50,7 +50,9 @@ pub fn plant_rhs(
     let t9 = t4 * t6;
     let t10 = t7 * t0;
     let t11 = q * t4 + r * t7;
-    let t12 = neg_wb * t1;
+    let t12 = 1.0 / m11;
+    let t13 = neg_wb * t1;
+    let t14 = 1.0 / inertia_rot;
     [
         t0 * t2 + v * (t3 * t5 - t8) + w * (t9 + t3 * t10),
         t6 * t2 + v * (t3 * t9 + t10) + w * (t3 * t8 - t5),
@@ -58,12 +60,12 @@ pub fn plant_rhs(
         p + t3 * t11 / t1,
         q * t7 - r * t4,
         t11 / t1,
-        (tau1 - u * d11 * u.abs() + neg_wb * t3 + m11 * (v * r - w * q)) / m11,
-        (tau2 - v * d11 * v.abs() - t4 * t12 - m11 * (u * r - w * p)) / m11,
-        (tau3 - w * d11 * w.abs() - t7 * t12 + m11 * (u * q - v * p)) / m11,
-        (tau4 - p * d11 * (p.abs() + 0.5)) / inertia_rot,
-        (tau5 - q * d11 * (q.abs() + 0.5)) / inertia_rot,
-        (tau6 - r * d11 * (r.abs() + 0.5)) / inertia_rot,
+        t12 * (tau1 - u * d11 * u.abs() + neg_wb * t3 + m11 * (v * r - w * q)),
+        t12 * (tau2 - v * d11 * v.abs() - t4 * t13 - m11 * (u * r - w * p)),
+        t12 * (tau3 - w * d11 * w.abs() - t7 * t13 + m11 * (u * q - v * p)),
+        t14 * (tau4 - p * d11 * (p.abs() + 0.5)),
+        t14 * (tau5 - q * d11 * (q.abs() + 0.5)),
+        t14 * (tau6 - r * d11 * (r.abs() + 0.5)),
     ]
 }
 /// Shape `(rows, cols)` of [`plant_rhs`].
@@ -84,4 +86,4 @@ pub const PLANT_RHS_NONZEROS: [(usize, usize); 12] = [
     (11, 0),
 ];
 /// Operation count of [`plant_rhs`].
-pub const PLANT_RHS_OPS: usize = 100;
+pub const PLANT_RHS_OPS: usize = 102;
