@@ -717,8 +717,9 @@ pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
             #portable::<L>(#(#names),*)
         }
 
+        #[doc(hidden)]
         #[inline(always)]
-        fn #portable<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
+        pub fn #portable<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
             let mut out = [[0.0; L]; #n_nz];
             for lane in 0..L {
                 let r = #scalar(#(#gathers),*);

@@ -636,7 +636,14 @@ fn lane_kernels_equal_the_scalar_kernels() {
     let nr = soa6(&|l| states[l].2);
     let ar = soa6(&|l| states[l].3);
     let reg = k::controller_regressor_lanes::<L>(&e2, &nu, &nr, &ar);
+    // the run-time dispatched path (AVX2 where the CPU has it) and the portable loop
+    // agree bit for bit
+    assert_eq!(
+        reg,
+        k::controller_regressor_lanes_portable::<L>(&e2, &nu, &nr, &ar)
+    );
     let rot = k::rotation_lanes::<L>(&e2);
+    assert_eq!(rot, k::rotation_lanes_portable::<L>(&e2));
     let kp_l: [[f64; L]; 6] = std::array::from_fn(|j| [kp[j]; L]);
     let kd_l: [[f64; L]; 6] = std::array::from_fn(|j| [kd[j]; L]);
     let th_l: [[f64; L]; N_THETA] = std::array::from_fn(|j| [th[j]; L]);
