@@ -73,6 +73,12 @@ impl OpCount {
     }
 }
 
+/// Kernels with at least this many printed operations dispatch at run time to a copy
+/// compiled for AVX (below it, the branch and the call cost more than they save). AVX,
+/// not AVX2: on the closed-loop right-hand side AVX2 made LLVM's straight-line
+/// vectoriser emit more shuffles and the kernel slower (71.8 ns against 62.7 ns).
+pub const DISPATCH_MIN_OPS: usize = 100;
+
 /// A kernel printed as tokens, with its measured cost.
 #[derive(Clone, Debug)]
 pub struct EmittedKernel {
@@ -617,10 +623,64 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
         kernel.name
     );
     let ops_doc = format!(" Operation count of [`{}`].", kernel.name);
+    let portable = format_ident!("{}_portable", kernel.name);
+    let avx = format_ident!("{}_avx", kernel.name);
+    let names: Vec<Ident> = kernel
+        .inputs
+        .iter()
+        .map(|i| format_ident!("{}", i.name))
+        .collect();
+    let entry = if ops.total() >= DISPATCH_MIN_OPS {
+        let avx_doc = format!(
+            " [`{}`] compiled for AVX (same operations, so bit-identical results).",
+            kernel.name
+        );
+        quote! {
+            #(#doc_attrs)*
+            ///
+            /// On x86-64 CPUs with AVX (detected at run time) this calls a copy compiled
+            /// for AVX: three-operand instructions, fewer register copies, the same IEEE
+            /// operations (Rust never fuses multiplies and adds), so the results are
+            /// bit-identical to the portable path.
+            #[inline]
+            pub fn #fname(#(#args),*) -> [f64; #n_out_l] {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    if std::arch::is_x86_feature_detected!("avx") {
+                        // SAFETY: the CPU supports AVX, checked on the line above.
+                        return unsafe { #avx(#(#names),*) };
+                    }
+                }
+                #portable(#(#names),*)
+            }
+
+            #[cfg(target_arch = "x86_64")]
+            #[doc = #avx_doc]
+            #[target_feature(enable = "avx")]
+            fn #avx(#(#args),*) -> [f64; #n_out_l] {
+                #portable(#(#names),*)
+            }
+        }
+    } else {
+        quote! {
+            #(#doc_attrs)*
+            #[inline]
+            pub fn #fname(#(#args),*) -> [f64; #n_out_l] {
+                #portable(#(#names),*)
+            }
+        }
+    };
+    let portable_doc = format!(
+        " The body of [`{}`] for any CPU (always inlined).",
+        kernel.name
+    );
     let tokens = quote! {
-        #(#doc_attrs)*
-        #[inline]
-        pub fn #fname(#(#args),*) -> [f64; #n_out_l] {
+        #entry
+
+        #[doc = #portable_doc]
+        #[doc(hidden)]
+        #[inline(always)]
+        pub fn #portable(#(#args),*) -> [f64; #n_out_l] {
             #(#prologue)*
             #(#body)*
             [#(#outs),*]
@@ -648,7 +708,7 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
 /// (structurally zero) outputs vanish and the compiler can vectorise across lanes.
 pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
     let fname = format_ident!("{}_lanes", kernel.name);
-    let scalar = format_ident!("{}", kernel.name);
+    let scalar = format_ident!("{}_portable", kernel.name);
     let nz: Vec<usize> = kernel
         .outputs
         .iter()

@@ -12,6 +12,12 @@
 /// - `params` (4): parameter vector Θ (true values, or the estimate θ̂)
 #[inline]
 pub fn coriolis(nu: &[f64; 6], params: &[f64; 4]) -> [f64; 36] {
+    coriolis_portable(nu, params)
+}
+/// The body of [`coriolis`] for any CPU (always inlined).
+#[doc(hidden)]
+#[inline(always)]
+pub fn coriolis_portable(nu: &[f64; 6], params: &[f64; 4]) -> [f64; 36] {
     let u = nu[0];
     let v = nu[1];
     let w = nu[2];

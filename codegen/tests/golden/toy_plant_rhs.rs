@@ -12,8 +12,41 @@
 /// - `nu` (6): body velocity `v = [u v w p q r]`
 /// - `tau` (6): control forces and torques `τ`
 /// - `params` (4): parameter vector Θ (true values, or the estimate θ̂)
+///
+/// On x86-64 CPUs with AVX (detected at run time) this calls a copy compiled
+/// for AVX: three-operand instructions, fewer register copies, the same IEEE
+/// operations (Rust never fuses multiplies and adds), so the results are
+/// bit-identical to the portable path.
 #[inline]
 pub fn plant_rhs(
+    eta: &[f64; 6],
+    nu: &[f64; 6],
+    tau: &[f64; 6],
+    params: &[f64; 4],
+) -> [f64; 12] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx") {
+            return unsafe { plant_rhs_avx(eta, nu, tau, params) };
+        }
+    }
+    plant_rhs_portable(eta, nu, tau, params)
+}
+#[cfg(target_arch = "x86_64")]
+/// [`plant_rhs`] compiled for AVX (same operations, so bit-identical results).
+#[target_feature(enable = "avx")]
+fn plant_rhs_avx(
+    eta: &[f64; 6],
+    nu: &[f64; 6],
+    tau: &[f64; 6],
+    params: &[f64; 4],
+) -> [f64; 12] {
+    plant_rhs_portable(eta, nu, tau, params)
+}
+/// The body of [`plant_rhs`] for any CPU (always inlined).
+#[doc(hidden)]
+#[inline(always)]
+pub fn plant_rhs_portable(
     eta: &[f64; 6],
     nu: &[f64; 6],
     tau: &[f64; 6],

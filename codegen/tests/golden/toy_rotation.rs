@@ -11,6 +11,12 @@
 /// - `eta2` (3): attitude `η₂ = [φ θ ψ]` (ZYX Euler angles)
 #[inline]
 pub fn rotation(eta2: &[f64; 3]) -> [f64; 9] {
+    rotation_portable(eta2)
+}
+/// The body of [`rotation`] for any CPU (always inlined).
+#[doc(hidden)]
+#[inline(always)]
+pub fn rotation_portable(eta2: &[f64; 3]) -> [f64; 9] {
     let phi = eta2[0];
     let theta = eta2[1];
     let psi = eta2[2];

@@ -19,6 +19,17 @@ pub fn virtual_jacobian_ideal_sym(
     kd: &[f64; 6],
     params: &[f64; 4],
 ) -> [f64; 144] {
+    virtual_jacobian_ideal_sym_portable(nu, kp, kd, params)
+}
+/// The body of [`virtual_jacobian_ideal_sym`] for any CPU (always inlined).
+#[doc(hidden)]
+#[inline(always)]
+pub fn virtual_jacobian_ideal_sym_portable(
+    nu: &[f64; 6],
+    kp: &[f64; 6],
+    kd: &[f64; 6],
+    params: &[f64; 4],
+) -> [f64; 144] {
     let u = nu[0];
     let v = nu[1];
     let w = nu[2];
