@@ -26,6 +26,17 @@ pub fn probe_closed_loop_rhs(
     *out = generated::remus::ideal_closed_loop_rhs(x, traj, kp, kd, th);
 }
 
+#[inline(never)]
+pub fn probe_regressor_lanes(
+    e: &[[f64; 8]; 3],
+    v: &[[f64; 8]; 6],
+    vr: &[[f64; 8]; 6],
+    ar: &[[f64; 8]; 6],
+    out: &mut [[f64; 8]; 57],
+) {
+    *out = generated::remus::controller_regressor_lanes::<8>(e, v, vr, ar);
+}
+
 fn main() {
     let mut o = [0.0; 132];
     let mut f = [0.0; 12];
@@ -34,5 +45,9 @@ fn main() {
     let x = black_box([0.2; 12]);
     let traj = black_box([0.1; 18]);
     probe_closed_loop_rhs(&x, &traj, &v, &v, &black_box([1.0; 22]), &mut f);
-    println!("{} {}", o[3], f[7]);
+    let mut l = [[0.0; 8]; 57];
+    let e8 = black_box([[0.1; 8]; 3]);
+    let v8 = black_box([[0.2; 8]; 6]);
+    probe_regressor_lanes(&e8, &v8, &v8, &v8, &mut l);
+    println!("{} {} {}", o[3], f[7], l[5][3]);
 }

@@ -656,8 +656,9 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
 
             #[cfg(target_arch = "x86_64")]
             #[doc = #avx_doc]
+            #[doc(hidden)]
             #[target_feature(enable = "avx")]
-            fn #avx(#(#args),*) -> [f64; #n_out_l] {
+            pub fn #avx(#(#args),*) -> [f64; #n_out_l] {
                 #portable(#(#names),*)
             }
         }
@@ -748,6 +749,7 @@ pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
     );
     let portable = format_ident!("{}_lanes_portable", kernel.name);
     let avx2 = format_ident!("{}_lanes_avx2", kernel.name);
+    let avx512 = format_ident!("{}_lanes_avx512", kernel.name);
     let names: Vec<_> = kernel
         .inputs
         .iter()
@@ -756,13 +758,17 @@ pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
     quote! {
         #[doc = #doc]
         ///
-        /// On x86-64 CPUs with AVX2 (detected at run time) the same loop is compiled for
-        /// 256-bit vectors. Rust never fuses multiplies and adds, so both paths give
-        /// bit-identical results, equal to `L` calls of the scalar kernel.
+        /// On x86-64 CPUs with AVX-512F or AVX2 (detected at run time) the same loop is
+        /// compiled for 512- or 256-bit vectors. Rust never fuses multiplies and adds, so
+        /// every path gives bit-identical results, equal to `L` calls of the scalar kernel.
         #[inline]
         pub fn #fname<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
             #[cfg(target_arch = "x86_64")]
             {
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU supports AVX-512F, checked on the line above.
+                    return unsafe { #avx512::<L>(#(#names),*) };
+                }
                 if std::arch::is_x86_feature_detected!("avx2") {
                     // SAFETY: the CPU supports AVX2, checked on the line above.
                     return unsafe { #avx2::<L>(#(#names),*) };
@@ -772,8 +778,16 @@ pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
         }
 
         #[cfg(target_arch = "x86_64")]
+        #[doc(hidden)]
         #[target_feature(enable = "avx2")]
-        fn #avx2<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
+        pub fn #avx2<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
+            #portable::<L>(#(#names),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[doc(hidden)]
+        #[target_feature(enable = "avx512f")]
+        pub fn #avx512<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
             #portable::<L>(#(#names),*)
         }
 

@@ -642,6 +642,19 @@ fn lane_kernels_equal_the_scalar_kernels() {
         reg,
         k::controller_regressor_lanes_portable::<L>(&e2, &nu, &nr, &ar)
     );
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked).
+            let avx2 = unsafe { k::controller_regressor_lanes_avx2::<L>(&e2, &nu, &nr, &ar) };
+            assert_eq!(reg, avx2);
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked).
+            let avx512 = unsafe { k::controller_regressor_lanes_avx512::<L>(&e2, &nu, &nr, &ar) };
+            assert_eq!(reg, avx512);
+        }
+    }
     let rot = k::rotation_lanes::<L>(&e2);
     assert_eq!(rot, k::rotation_lanes_portable::<L>(&e2));
     let kp_l: [[f64; L]; 6] = std::array::from_fn(|j| [kp[j]; L]);
@@ -749,5 +762,54 @@ fn both_regressor_benchmark_baselines_agree_with_the_generated_regressor() {
                 assert!((by_columns[i][j] - want).abs() <= tol, "columns ({i},{j})");
             }
         }
+    }
+}
+
+#[test]
+fn the_avx_copies_of_the_big_kernels_are_bit_identical_to_the_portable_bodies() {
+    // what `k::NAME` runs depends on the CPU; the results must not
+    let mut r = rng();
+    let (kp, kd) = ([0.2; 6], [100.0; 6]);
+    let gamma = [100.0; N_THETA];
+    let kt = [500.0; N_THETA];
+    let filter = [1.0, 0.01];
+    for _ in 0..20 {
+        let th = random_theta(&mut r);
+        let traj = vehicle::helix(r.gen_range(0.0..100.0));
+        let mut x = [0.0; vehicle::ADAPTIVE_STATE_LEN];
+        for (i, xi) in x.iter_mut().enumerate() {
+            *xi = r.gen_range(-1.0..1.0) + if i < 12 { 0.0 } else { 0.5 };
+        }
+        x[3..6].copy_from_slice(&random_attitude(&mut r));
+        let x12: [f64; 12] = x[..12].try_into().unwrap();
+        let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&k::ideal_closed_loop_rhs(&x12, &traj, &kp, &kd, &th)),
+            bits(&k::ideal_closed_loop_rhs_portable(
+                &x12, &traj, &kp, &kd, &th
+            ))
+        );
+        assert_eq!(
+            bits(&k::ideal_closed_loop_jacobian(&x12, &traj, &kp, &kd, &th)),
+            bits(&k::ideal_closed_loop_jacobian_portable(
+                &x12, &traj, &kp, &kd, &th
+            ))
+        );
+        assert_eq!(
+            bits(&k::adaptive_closed_loop_rhs(
+                &x, &traj, &kp, &kd, &gamma, &kt, &filter, &th
+            )),
+            bits(&k::adaptive_closed_loop_rhs_portable(
+                &x, &traj, &kp, &kd, &gamma, &kt, &filter, &th
+            ))
+        );
+        assert_eq!(
+            bits(&k::adaptive_closed_loop_stiff_jacobian(
+                &x, &traj, &kp, &kd, &gamma, &kt, &th
+            )),
+            bits(&k::adaptive_closed_loop_stiff_jacobian_portable(
+                &x, &traj, &kp, &kd, &gamma, &kt, &th
+            ))
+        );
     }
 }

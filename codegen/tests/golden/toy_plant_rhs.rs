@@ -34,8 +34,9 @@ pub fn plant_rhs(
 }
 #[cfg(target_arch = "x86_64")]
 /// [`plant_rhs`] compiled for AVX (same operations, so bit-identical results).
+#[doc(hidden)]
 #[target_feature(enable = "avx")]
-fn plant_rhs_avx(
+pub fn plant_rhs_avx(
     eta: &[f64; 6],
     nu: &[f64; 6],
     tau: &[f64; 6],
