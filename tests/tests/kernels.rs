@@ -689,8 +689,13 @@ fn lane_kernels_equal_the_scalar_kernels() {
 
 #[test]
 fn branch_free_sin_cos_matches_libm() {
+    let ulps = |a: f64, b: f64| {
+        let m = b.abs().max(f64::MIN_POSITIVE);
+        (a - b).abs() / (f64::from_bits(m.to_bits() + 1) - m)
+    };
     let mut r = rng();
     let mut worst = 0.0f64;
+    let mut worst_ulps = 0.0f64;
     for k in 0..200_000 {
         let x: f64 = match k % 4 {
             0 => r.gen_range(-4.0..4.0),
@@ -700,8 +705,13 @@ fn branch_free_sin_cos_matches_libm() {
         };
         let (s, c) = k::sin_cos(x);
         worst = worst.max((s - x.sin()).abs()).max((c - x.cos()).abs());
+        if k % 4 != 3 {
+            worst_ulps = worst_ulps.max(ulps(s, x.sin())).max(ulps(c, x.cos()));
+        }
     }
     assert!(worst <= 4.0 * f64::EPSILON, "max |error| = {worst:e}");
+    // relative to libm's result, on the random angles
+    assert!(worst_ulps <= 2.0, "max error {worst_ulps} ulp");
     let (s, c) = k::sin_cos(f64::NAN);
     assert!(s.is_nan() && c.is_nan());
     let (s, c) = k::sin_cos(f64::INFINITY);
