@@ -262,6 +262,11 @@ impl Emitter<'_> {
         match self.g.nodes[id].clone() {
             ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_) => self.reference(id),
             ENode::Add { constant, terms } => {
+                if let [(t, 1.0)] = terms[..]
+                    && constant == 0.0
+                {
+                    return self.reference(t);
+                }
                 let mut pieces: Vec<(bool, TokenStream)> = Vec::new();
                 for &(t, c) in &terms {
                     let base = self.reference(t);
@@ -402,13 +407,13 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
             }
         }
     }
-    // Deterministic pass orders; keep whichever prints fewer operations. Shared
-    // reciprocals are extracted last in every order.
+    // Deterministic pass orders; keep the first that prints the fewest operations.
+    // P = product pairs, S = sum factors, D = sum factors restricted to common
+    // denominators, B = (scaled) sub-sums of sums computed anyway. Value numbering and
+    // shared reciprocals run last in every order. These four are the ones that win on
+    // the bundled models (orders starting with D never did once B existed).
+    const ORDERS: [&str; 4] = ["PSP", "SPSP", "PSPB", "PSPBSP"];
     let mut best: Option<EmittedKernel> = None;
-    // pass orders: P = product pairs, S = sum factors
-    // (D = sum factors restricted to common denominators)
-    // (B = scaled sub-sums of sums computed anyway)
-    const ORDERS: [&str; 6] = ["PSP", "SPSP", "DPSP", "DSPSP", "PSPB", "DPSPB"];
     for (variant, order) in ORDERS.iter().enumerate() {
         let mut g = EGraph::from_arena(arena, &kernel.outputs);
         for pass in order.chars() {
@@ -419,6 +424,7 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
                 _ => g.extract_sum_factors(true),
             }
         }
+        g.merge_duplicates();
         g.extract_reciprocals();
         assert!(
             !g.has_cycle(),
@@ -916,6 +922,56 @@ mod tests {
     }
 
     #[test]
+    fn a_sum_computed_anyway_is_reused_inside_a_larger_sum() {
+        // u + w − (x + y + z) and x + y + z: the inner sum once, then one subtraction
+        let mut a = Arena::new();
+        let [u, w, x, y, z] = ["u", "w", "x", "y", "z"].map(|n| a.symbol(n));
+        let xy = a.add(x, y);
+        let inner = a.add(xy, z);
+        let uw = a.add(u, w);
+        let neg = a.scale(inner, -1.0);
+        let outer = a.add(uw, neg);
+        let k = Kernel {
+            name: "sums".into(),
+            summary: String::new(),
+            equation: String::new(),
+            inputs: vec![KernelInput {
+                name: "xs".into(),
+                doc: String::new(),
+                symbols: vec![u, w, x, y, z],
+            }],
+            rows: 1,
+            cols: 2,
+            outputs: vec![outer, inner],
+        };
+        let em = emit_kernel(&a, &k).unwrap();
+        let src = format_file("test", em.tokens).unwrap();
+        // x + y + z (2), u + w (1), minus the sum (1)
+        assert_eq!(em.ops.total(), 4, "{src}");
+    }
+
+    #[test]
+    fn duplicate_nodes_are_merged() {
+        let mut a = Arena::new();
+        let x = a.symbol("x");
+        let y = a.symbol("y");
+        let mut g = EGraph::from_arena(&a, &[x, y]);
+        let s1 = g.nodes.len();
+        g.nodes.push(ENode::Add {
+            constant: 0.0,
+            terms: vec![(0, 1.0), (1, 2.0)],
+        });
+        g.nodes.push(ENode::Add {
+            constant: 0.0,
+            terms: vec![(1, 2.0), (0, 1.0)],
+        });
+        g.outputs = vec![s1, s1 + 1];
+        g.merge_duplicates();
+        assert_eq!(g.resolve(s1 + 1), s1);
+        assert!(!g.has_cycle());
+    }
+
+    #[test]
     fn a_shared_denominator_is_divided_once() {
         let mut a = Arena::new();
         let x = a.symbol("x");
@@ -943,6 +999,7 @@ mod tests {
         assert_eq!(src.matches(" / ").count(), 1, "{src}");
         assert!(src.contains("1.0 / c"), "{src}");
         let mut g = EGraph::from_arena(&a, &k.outputs);
+        g.merge_duplicates();
         g.extract_reciprocals();
         assert!(!g.has_cycle());
     }

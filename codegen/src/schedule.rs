@@ -506,8 +506,9 @@ impl EGraph {
         merged
     }
 
-    /// Scaled sub-sums: where a sum contains `λ·f·b` for every term `b` of another live
-    /// sum `B`, replace those terms by one term `λ·f·B` (`B` is computed anyway).
+    /// Scaled sub-sums: where a sum contains `λ·f·b` (or `λ·b`) for every term `b` of
+    /// another live sum `B`, replace those terms by one term `λ·f·B` (`B` is computed
+    /// anyway).
     pub fn extract_scaled_subsums(&mut self) {
         let uses = self.use_counts();
         let adds: Vec<usize> = (0..self.nodes.len())
@@ -550,17 +551,25 @@ impl EGraph {
                     .iter()
                     .map(|&(t, c)| (self.expanded_atoms(t), c))
                     .collect();
-                // candidate extra atom f and scale λ from the first term of B
-                let mut found: Option<((usize, i32), f64, Vec<usize>)> = None;
+                // candidate extra atom f (none: B itself is a sub-sum) and scale λ from
+                // the first term of B
+                // (extra atom, λ, indices of the replaced terms)
+                type Match = (Option<(usize, i32)>, f64, Vec<usize>);
+                let mut found: Option<Match> = None;
                 'cand: for (i, (atoms, c)) in at.iter().enumerate() {
-                    let Some(extra) = single_extra(atoms, &bs[0].0) else {
-                        continue;
+                    let extra = if *atoms == bs[0].0 {
+                        None
+                    } else {
+                        match single_extra(atoms, &bs[0].0) {
+                            Some(e) => Some(e),
+                            None => continue,
+                        }
                     };
                     let lambda = c / bs[0].1;
                     let mut picked = vec![i];
                     for (batoms, bcoef) in &bs[1..] {
                         let mut want = batoms.clone();
-                        want.push(extra);
+                        want.extend(extra);
                         want.sort_unstable();
                         let want = merge_atoms(want);
                         match at.iter().enumerate().find(|(k, (x, cx))| {
@@ -576,7 +585,10 @@ impl EGraph {
                 let Some((extra, lambda, picked)) = found else {
                     continue;
                 };
-                let prod = self.push(ENode::Mul(vec![extra, (b, 1)]));
+                let prod = match extra {
+                    Some(extra) => self.push(ENode::Mul(vec![extra, (b, 1)])),
+                    None => b,
+                };
                 let mut new_terms: Vec<(usize, f64)> = terms
                     .iter()
                     .enumerate()
@@ -584,10 +596,73 @@ impl EGraph {
                     .map(|(_, t)| *t)
                     .collect();
                 new_terms.push((prod, lambda));
-                self.nodes[a] = ENode::Add {
-                    constant,
-                    terms: new_terms,
+                self.nodes[a] = if constant == 0.0 && new_terms == [(prod, 1.0)] {
+                    ENode::Alias(prod)
+                } else {
+                    ENode::Add {
+                        constant,
+                        terms: new_terms,
+                    }
                 };
+            }
+        }
+    }
+}
+
+impl EGraph {
+    /// Value numbering: nodes with the same operation and the same (resolved)
+    /// children become aliases of the first of them. Rewrites by the other passes can
+    /// rebuild a sum or product that already exists (`u + t35 − t38 − t41` turned into
+    /// `u − t56`, which is already a node); this computes it once.
+    pub fn merge_duplicates(&mut self) {
+        #[derive(Hash, PartialEq, Eq)]
+        enum Key {
+            Const(u64),
+            Sym(NodeId),
+            Add(u64, Vec<(usize, u64)>),
+            Mul(Vec<(usize, i32)>),
+            Func(Func, usize),
+            Atan2(usize, usize),
+        }
+        // Dead nodes take part too (harmless: nothing uses them); a round repeats when
+        // an alias made two parents equal.
+        loop {
+            let mut seen: HashMap<Key, usize> = HashMap::with_capacity(self.nodes.len());
+            let mut changed = false;
+            for id in 0..self.nodes.len() {
+                let key = match &self.nodes[id] {
+                    ENode::Alias(_) => continue,
+                    ENode::Const(v) => Key::Const(v.to_bits()),
+                    ENode::Sym(s) => Key::Sym(*s),
+                    ENode::Add { constant, terms } => {
+                        let mut t: Vec<(usize, u64)> = terms
+                            .iter()
+                            .map(|&(x, c)| (self.resolve(x), c.to_bits()))
+                            .collect();
+                        t.sort_unstable();
+                        Key::Add(constant.to_bits(), t)
+                    }
+                    ENode::Mul(fs) => {
+                        let mut f: Vec<(usize, i32)> =
+                            fs.iter().map(|&(x, e)| (self.resolve(x), e)).collect();
+                        f.sort_unstable();
+                        Key::Mul(f)
+                    }
+                    ENode::Func(f, a) => Key::Func(*f, self.resolve(*a)),
+                    ENode::Atan2(y, x) => Key::Atan2(self.resolve(*y), self.resolve(*x)),
+                };
+                match seen.get(&key) {
+                    Some(&first) => {
+                        self.nodes[id] = ENode::Alias(first);
+                        changed = true;
+                    }
+                    None => {
+                        seen.insert(key, id);
+                    }
+                }
+            }
+            if !changed {
+                break;
             }
         }
     }
