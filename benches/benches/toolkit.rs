@@ -83,6 +83,33 @@ fn kernels(c: &mut Criterion) {
             ))
         })
     });
+    g.bench_function("kinematic_jacobian/generated", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
+            black_box(k::kinematic_jacobian(black_box(&e)))
+        })
+    });
+    g.bench_function("kinematic_jacobian/nalgebra", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
+            black_box(base::jacobian(black_box(&e)))
+        })
+    });
+    g.bench_function("coriolis/generated", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            black_box(k::coriolis(black_box(&p.nu[i]), &p.theta))
+        })
+    });
+    g.bench_function("coriolis/nalgebra", |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            let v = nalgebra::Vector6::from_column_slice(black_box(&p.nu[i]));
+            black_box(base::coriolis(&v, &p.theta))
+        })
+    });
     g.bench_function("controller_regressor/nalgebra-by-columns", |b| {
         b.iter(|| {
             i = (i + 1) % n;
@@ -171,6 +198,73 @@ fn kernels(c: &mut Criterion) {
             ))
         })
     });
+    g.finish();
+}
+
+/// One criterion entry per generated kernel of the default model, `every-kernel/NAME`,
+/// with `(lengths of the argument arrays)` as in the generated signatures (a wrong length
+/// does not compile). The kernels are branch-free, so their time does not depend on the
+/// values; arguments are prefixes of seeded arrays with entries in [0.5, 1.5] (positive
+/// masses, |θ| < π/2).
+macro_rules! every_kernel {
+    ($g:ident, $pool:ident; $($name:ident($($len:literal),*)),* $(,)?) => {
+        $(
+            {
+                let mut i = 0usize;
+                $g.bench_function(stringify!($name), |b| {
+                    b.iter(|| {
+                        i = (i + 1) % $pool.len();
+                        let x = black_box(&$pool[i]);
+                        black_box(k::$name($(prefix::<$len>(x)),*))
+                    })
+                });
+            }
+        )*
+    };
+}
+
+/// The first `N` entries of `x` as an array reference.
+fn prefix<const N: usize>(x: &[f64; 348]) -> &[f64; N] {
+    x[..N].try_into().expect("N <= 348")
+}
+
+fn every_kernel(c: &mut Criterion) {
+    let mut r = ChaCha8Rng::seed_from_u64(7);
+    let pool: Vec<[f64; 348]> = (0..64)
+        .map(|_| std::array::from_fn(|_| r.gen_range(0.5..1.5)))
+        .collect();
+    let mut g = c.benchmark_group("every-kernel");
+    every_kernel!(g, pool;
+        rotation(3),
+        euler_rate(3),
+        euler_rate_inverse(3),
+        kinematic_jacobian(3),
+        kinematic_jacobian_inverse(3),
+        kinematic_jacobian_dot_times(3, 6, 6),
+        inertia(22),
+        inertia_inverse(22),
+        coriolis(6, 22),
+        damping(6, 22),
+        restoring(3, 22),
+        disturbance(3, 22),
+        plant_rhs(6, 6, 6, 22),
+        plant_regressor(3, 6, 6),
+        controller_regressor(3, 6, 6, 6),
+        regressor_signals(3, 6),
+        filtered_regressor(27, 6, 6, 1),
+        reference_velocity(6, 18, 6),
+        reference_acceleration(6, 6, 18, 6),
+        ideal_control(6, 6, 18, 6, 6, 22),
+        adaptive_control(6, 6, 18, 6, 6, 22),
+        ideal_closed_loop_rhs(12, 18, 6, 6, 22),
+        ideal_closed_loop_jacobian(12, 18, 6, 6, 22),
+        adaptive_closed_loop_rhs(348, 18, 6, 6, 22, 22, 2, 22),
+        adaptive_closed_loop_stiff_jacobian(348, 18, 6, 6, 22, 22, 22),
+        virtual_jacobian_ideal(3, 6, 6, 6, 22),
+        virtual_jacobian_ideal_sym(6, 6, 6, 22),
+        virtual_jacobian_adaptive(3, 6, 6, 6, 6, 6, 22, 253, 22),
+        virtual_jacobian_adaptive_sym(6, 6, 6, 22, 253, 22),
+    );
     g.finish();
 }
 
@@ -418,6 +512,7 @@ fn generator(c: &mut Criterion) {
 criterion_group!(
     benches,
     kernels,
+    every_kernel,
     batched,
     simulator,
     certification,

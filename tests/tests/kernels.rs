@@ -823,3 +823,30 @@ fn the_avx_copies_of_the_big_kernels_are_bit_identical_to_the_portable_bodies() 
         );
     }
 }
+
+#[test]
+fn the_matrix_benchmark_baselines_agree_with_the_generated_kernels() {
+    let mut r = rng();
+    for _ in 0..50 {
+        let e = random_attitude(&mut r);
+        let v = random_velocity(&mut r);
+        let th = random_theta(&mut r);
+        let j = auv_benches::jacobian(&e);
+        let jg = k::kinematic_jacobian(&e);
+        let c = auv_benches::coriolis(&nalgebra::Vector6::from_column_slice(&v), &th);
+        let cg = k::coriolis(&v, &th);
+        for row in 0..6 {
+            for col in 0..6 {
+                assert!(
+                    (j[(row, col)] - jg[row * 6 + col]).abs() <= 1e-12,
+                    "J ({row},{col})"
+                );
+                assert!(
+                    (c[(row, col)] - cg[row * 6 + col]).abs()
+                        <= 1e-12 * (1.0 + cg[row * 6 + col].abs()),
+                    "C ({row},{col})"
+                );
+            }
+        }
+    }
+}
