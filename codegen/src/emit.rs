@@ -408,10 +408,10 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
         }
     }
     // Deterministic pass orders; keep the first that prints the fewest operations.
-    // P = product pairs, S = sum factors, D = sum factors restricted to common
-    // denominators, B = (scaled) sub-sums of sums computed anyway. Value numbering and
-    // shared reciprocals run last in every order. These four are the ones that win on
-    // the bundled models (orders starting with D never did once B existed).
+    // P = product pairs, S = sum factors, B = (scaled) sub-sums of sums computed
+    // anyway. Value numbering and shared reciprocals run last in every order. These
+    // four are the ones that win on the bundled models (a variant restricted to common
+    // denominators never did once B existed, and was removed).
     const ORDERS: [&str; 4] = ["PSP", "SPSP", "PSPB", "PSPBSP"];
     let mut best: Option<EmittedKernel> = None;
     for (variant, order) in ORDERS.iter().enumerate() {
@@ -419,9 +419,8 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
         for pass in order.chars() {
             match pass {
                 'P' => g.extract_product_pairs(),
-                'S' => g.extract_sum_factors(false),
-                'B' => g.extract_scaled_subsums(),
-                _ => g.extract_sum_factors(true),
+                'S' => g.extract_sum_factors(),
+                _ => g.extract_scaled_subsums(),
             }
         }
         g.merge_duplicates();

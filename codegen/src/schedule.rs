@@ -254,9 +254,8 @@ impl EGraph {
     }
 
     /// Common-factor extraction inside sums: `Σ cᵢ·f·gᵢ → f·Σ cᵢ·gᵢ` for products used
-    /// only by that sum. With `denominators_only`, only factors with negative exponents
-    /// (common denominators such as `1/cos θ`) are extracted.
-    pub fn extract_sum_factors(&mut self, denominators_only: bool) {
+    /// only by that sum.
+    pub fn extract_sum_factors(&mut self) {
         // use counts, kept up to date for the nodes this pass creates
         let mut uses = self.use_counts();
         // new sums and products are hash-consed so equal ones (up to sign) are shared
@@ -312,9 +311,6 @@ impl EGraph {
                     let mut seen: Vec<(usize, i32)> = Vec::new();
                     for &(f, e) in fs {
                         let a = (self.resolve(f), e);
-                        if denominators_only && e > 0 {
-                            continue;
-                        }
                         if !seen.contains(&a) {
                             seen.push(a);
                             *factor_count.entry(a).or_insert(0) += 1;
