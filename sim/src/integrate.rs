@@ -180,12 +180,16 @@ pub fn lu_factor<const S: usize>(a: &mut [[f64; S]; S], piv: &mut [usize; S]) ->
             a.swap(p, k);
         }
         let inv = 1.0 / a[k][k];
-        for i in k + 1..S {
-            let l = a[i][k] * inv;
-            a[i][k] = l;
+        // the pivot row and the rows below as separate borrows, so the row update
+        // vectorises
+        let (upper, lower) = a.split_at_mut(k + 1);
+        let pivot_row = &upper[k];
+        for row in lower.iter_mut() {
+            let l = row[k] * inv;
+            row[k] = l;
             if l != 0.0 {
-                for j in k + 1..S {
-                    a[i][j] -= l * a[k][j];
+                for (x, p) in row[k + 1..].iter_mut().zip(&pivot_row[k + 1..]) {
+                    *x -= l * p;
                 }
             }
         }
@@ -261,6 +265,8 @@ pub struct Workspace<const N: usize, const S: usize> {
     err: [f64; N],
     out: [f64; N],
     diag: [f64; N],
+    /// `1 / (1/(hγ) − diag)` of the slow linear states, for the current step.
+    diag_inv: [f64; N],
     stiff: [[f64; S]; S],
     w: [[f64; S]; S],
     piv: [usize; S],
@@ -286,6 +292,7 @@ impl<const N: usize, const S: usize> Workspace<N, S> {
             err: [0.0; N],
             out: [0.0; N],
             diag: [0.0; N],
+            diag_inv: [0.0; N],
             stiff: [[0.0; S]; S],
             w: [[0.0; S]; S],
             piv: [0; S],
@@ -492,16 +499,21 @@ fn ros_step<const N: usize, const S: usize>(
         }
         stats.lu_factorizations += 1;
     }
+    // one division per slow state and step instead of one per stage
+    for i in S..N {
+        ws.diag_inv[i] = 1.0 / (inv_hg - ws.diag[i]);
+    }
     for stage in 0..4 {
         if stage == 0 {
             ws.fs = ws.f0;
         } else {
-            for i in 0..N {
-                let mut s = ws.y[i];
-                for j in 0..stage {
-                    s += tab.a[stage][j] * ws.u[j][i];
+            // y + Σ a_j u_j, one vectorisable pass per j (same order of operations)
+            ws.ys = ws.y;
+            for j in 0..stage {
+                let a = tab.a[stage][j];
+                for (y, u) in ws.ys.iter_mut().zip(&ws.u[j]) {
+                    *y += a * u;
                 }
-                ws.ys[i] = s;
             }
             if ws.ys.iter().any(|v| !v.is_finite()) {
                 return Ok(f64::INFINITY);
@@ -519,12 +531,12 @@ fn ros_step<const N: usize, const S: usize>(
         }
         let (done, rest) = ws.u.split_at_mut(stage);
         let ui = &mut rest[0];
-        for i in 0..N {
-            let mut s = ws.fs[i];
-            for (j, uj) in done.iter().enumerate() {
-                s += tab.c[stage][j] / h * uj[i];
+        *ui = ws.fs;
+        for (j, uj) in done.iter().enumerate() {
+            let c = tab.c[stage][j] / h;
+            for (x, u) in ui.iter_mut().zip(uj) {
+                *x += c * u;
             }
-            ui[i] = s;
         }
         lu_solve(&ws.w, &ws.piv, &mut ui[..S]);
         if ws.lu_scale != 1.0 {
@@ -533,7 +545,7 @@ fn ros_step<const N: usize, const S: usize>(
             }
         }
         for i in S..N {
-            ui[i] /= inv_hg - ws.diag[i];
+            ui[i] *= ws.diag_inv[i];
         }
     }
     let mut acc = 0.0;
