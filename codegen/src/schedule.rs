@@ -548,8 +548,7 @@ impl EGraph {
                     .map(|&(t, c)| (self.expanded_atoms(t), c))
                     .collect();
                 // candidate extra atom f (none: B itself is a sub-sum) and scale λ from
-                // the first term of B
-                // (extra atom, λ, indices of the replaced terms)
+                // the first term of B; a match is (f, λ, indices of the replaced terms)
                 type Match = (Option<(usize, i32)>, f64, Vec<usize>);
                 let mut found: Option<Match> = None;
                 'cand: for (i, (atoms, c)) in at.iter().enumerate() {
