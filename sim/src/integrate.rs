@@ -220,6 +220,32 @@ pub fn lu_solve<const S: usize>(lu: &[[f64; S]; S], piv: &[usize; S], b: &mut [f
     }
 }
 
+/// Solve `A x = b` in place with the *transposed* factors of [`lu_factor`]
+/// (`lu_t[j][i] = lu[i][j]`): column-oriented substitution, so every update is a
+/// contiguous, independent `axpy` instead of a dependent dot product. Forward
+/// substitution performs the same operations in the same order as [`lu_solve`]; back
+/// substitution subtracts in the opposite order (last-bit differences).
+pub fn lu_solve_transposed<const S: usize>(lu_t: &[[f64; S]; S], piv: &[usize; S], b: &mut [f64]) {
+    for k in 0..S {
+        if piv[k] != k {
+            b.swap(k, piv[k]);
+        }
+    }
+    for j in 0..S {
+        let bj = b[j];
+        for (bi, l) in b[j + 1..S].iter_mut().zip(&lu_t[j][j + 1..]) {
+            *bi -= l * bj;
+        }
+    }
+    for j in (0..S).rev() {
+        b[j] /= lu_t[j][j];
+        let bj = b[j];
+        for (bi, u) in b[..j].iter_mut().zip(&lu_t[j][..j]) {
+            *bi -= u * bj;
+        }
+    }
+}
+
 /// Receives the solution at each output time (dense output).
 pub trait Observer<const N: usize> {
     /// Called with `t` and `x(t)` for every output time, in order.
@@ -269,6 +295,8 @@ pub struct Workspace<const N: usize, const S: usize> {
     diag_inv: [f64; N],
     stiff: [[f64; S]; S],
     w: [[f64; S]; S],
+    /// `w` transposed after factorization (for [`lu_solve_transposed`]).
+    w_t: [[f64; S]; S],
     piv: [usize; S],
     /// Why the last rejected attempt failed, when a kernel refused a stage state.
     stage_error: Option<SimError>,
@@ -295,6 +323,7 @@ impl<const N: usize, const S: usize> Workspace<N, S> {
             diag_inv: [0.0; N],
             stiff: [[0.0; S]; S],
             w: [[0.0; S]; S],
+            w_t: [[0.0; S]; S],
             piv: [0; S],
             stage_error: None,
             lu_ok: false,
@@ -497,6 +526,11 @@ fn ros_step<const N: usize, const S: usize>(
         if !ws.lu_ok {
             return Ok(f64::INFINITY);
         }
+        for i in 0..S {
+            for j in 0..S {
+                ws.w_t[j][i] = ws.w[i][j];
+            }
+        }
         stats.lu_factorizations += 1;
     }
     // one division per slow state and step instead of one per stage
@@ -538,7 +572,7 @@ fn ros_step<const N: usize, const S: usize>(
                 *x += c * u;
             }
         }
-        lu_solve(&ws.w, &ws.piv, &mut ui[..S]);
+        lu_solve_transposed(&ws.w_t, &ws.piv, &mut ui[..S]);
         if ws.lu_scale != 1.0 {
             for x in &mut ui[..S] {
                 *x *= ws.lu_scale;
@@ -606,6 +640,44 @@ mod tests {
         }
         let mut s = [[1.0, 2.0], [2.0, 4.0]];
         assert!(lu_factor(&mut s, &mut [0; 2]).is_none());
+    }
+
+    #[test]
+    fn transposed_substitution_agrees_with_row_substitution() {
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut a = [[0.0; 12]; 12];
+        for row in a.iter_mut() {
+            for x in row.iter_mut() {
+                *x = next();
+            }
+        }
+        let orig = a;
+        let mut piv = [0; 12];
+        lu_factor(&mut a, &mut piv).unwrap();
+        let mut a_t = [[0.0; 12]; 12];
+        for i in 0..12 {
+            for j in 0..12 {
+                a_t[j][i] = a[i][j];
+            }
+        }
+        let rhs: [f64; 12] = std::array::from_fn(|_| next());
+        let (mut x1, mut x2) = (rhs, rhs);
+        lu_solve(&a, &piv, &mut x1);
+        lu_solve_transposed(&a_t, &piv, &mut x2);
+        for i in 0..12 {
+            assert!(
+                (x1[i] - x2[i]).abs() <= 1e-12 * (1.0 + x1[i].abs()),
+                "x[{i}]"
+            );
+            let r: f64 = orig[i].iter().zip(&x2).map(|(p, q)| p * q).sum();
+            assert!((r - rhs[i]).abs() < 1e-12, "residual row {i}");
+        }
     }
 
     /// A stiff linear test problem: y' = -1000 (y - cos t) - sin t, y = cos t.
