@@ -5,7 +5,8 @@
 use std::hint::black_box;
 
 use auv_benches as base;
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, Criterion, criterion_group, criterion_main};
 use generated::remus as k;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,159 +45,94 @@ fn pool() -> Pool {
     }
 }
 
+/// One criterion entry evaluating `f` on pool entry `i`, cycling through `n` entries.
+fn bench_pool<R>(
+    g: &mut BenchmarkGroup<'_, WallTime>,
+    name: &str,
+    n: usize,
+    mut f: impl FnMut(usize) -> R,
+) {
+    let mut i = 0usize;
+    g.bench_function(name, |b| {
+        b.iter(|| {
+            i = (i + 1) % n;
+            black_box(f(i))
+        })
+    });
+}
+
 fn kernels(c: &mut Criterion) {
     let p = pool();
     let n = p.eta.len();
     let mut g = c.benchmark_group("kernels");
-    let mut i = 0usize;
-    g.bench_function("plant_rhs/generated", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            black_box(k::plant_rhs(
-                black_box(&p.eta[i]),
-                black_box(&p.nu[i]),
-                black_box(&p.nu[(i + 1) % n]),
-                &p.theta,
-            ))
-        })
+    let attitude = |i: usize| [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
+    let state = |i: usize| {
+        let mut x = [0.0; 12];
+        x[..6].copy_from_slice(&p.eta[i]);
+        x[6..].copy_from_slice(&p.nu[i]);
+        x
+    };
+    let (nu, nu1, nu2) = (|i| &p.nu[i], |i| &p.nu[(i + 1) % n], |i| &p.nu[(i + 2) % n]);
+    bench_pool(&mut g, "plant_rhs/generated", n, |i| {
+        k::plant_rhs(
+            black_box(&p.eta[i]),
+            black_box(nu(i)),
+            black_box(nu1(i)),
+            &p.theta,
+        )
     });
-    g.bench_function("plant_rhs/nalgebra", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            black_box(base::plant_rhs(
-                black_box(&p.eta[i]),
-                black_box(&p.nu[i]),
-                black_box(&p.nu[(i + 1) % n]),
-                &p.theta,
-            ))
-        })
+    bench_pool(&mut g, "plant_rhs/nalgebra", n, |i| {
+        base::plant_rhs(
+            black_box(&p.eta[i]),
+            black_box(nu(i)),
+            black_box(nu1(i)),
+            &p.theta,
+        )
     });
-    g.bench_function("controller_regressor/generated", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
-            black_box(k::controller_regressor(
-                black_box(&e),
-                black_box(&p.nu[i]),
-                &p.nu[(i + 1) % n],
-                &p.nu[(i + 2) % n],
-            ))
-        })
+    bench_pool(&mut g, "controller_regressor/generated", n, |i| {
+        k::controller_regressor(black_box(&attitude(i)), black_box(nu(i)), nu1(i), nu2(i))
     });
-    g.bench_function("kinematic_jacobian/generated", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
-            black_box(k::kinematic_jacobian(black_box(&e)))
-        })
+    bench_pool(&mut g, "controller_regressor/nalgebra-by-columns", n, |i| {
+        base::controller_regressor_by_columns(
+            black_box(&attitude(i)),
+            black_box(nu(i)),
+            nu1(i),
+            nu2(i),
+        )
     });
-    g.bench_function("kinematic_jacobian/nalgebra", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
-            black_box(base::jacobian(black_box(&e)))
-        })
+    bench_pool(&mut g, "controller_regressor/nalgebra", n, |i| {
+        base::controller_regressor(black_box(&attitude(i)), black_box(nu(i)), nu1(i), nu2(i))
     });
-    g.bench_function("coriolis/generated", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            black_box(k::coriolis(black_box(&p.nu[i]), &p.theta))
-        })
+    bench_pool(&mut g, "kinematic_jacobian/generated", n, |i| {
+        k::kinematic_jacobian(black_box(&attitude(i)))
     });
-    g.bench_function("coriolis/nalgebra", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let v = nalgebra::Vector6::from_column_slice(black_box(&p.nu[i]));
-            black_box(base::coriolis(&v, &p.theta))
-        })
+    bench_pool(&mut g, "kinematic_jacobian/nalgebra", n, |i| {
+        base::jacobian(black_box(&attitude(i)))
     });
-    g.bench_function("controller_regressor/nalgebra-by-columns", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
-            black_box(base::controller_regressor_by_columns(
-                black_box(&e),
-                black_box(&p.nu[i]),
-                &p.nu[(i + 1) % n],
-                &p.nu[(i + 2) % n],
-            ))
-        })
+    bench_pool(&mut g, "coriolis/generated", n, |i| {
+        k::coriolis(black_box(nu(i)), &p.theta)
     });
-    g.bench_function("controller_regressor/nalgebra", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let e = [p.eta[i][3], p.eta[i][4], p.eta[i][5]];
-            black_box(base::controller_regressor(
-                black_box(&e),
-                black_box(&p.nu[i]),
-                &p.nu[(i + 1) % n],
-                &p.nu[(i + 2) % n],
-            ))
-        })
+    bench_pool(&mut g, "coriolis/nalgebra", n, |i| {
+        base::coriolis(
+            &nalgebra::Vector6::from_column_slice(black_box(nu(i))),
+            &p.theta,
+        )
     });
     let (kp, kd) = ([0.1; 6], [500.0; 6]);
-    g.bench_function("ideal_closed_loop_rhs/generated", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let mut x = [0.0; 12];
-            x[..6].copy_from_slice(&p.eta[i]);
-            x[6..].copy_from_slice(&p.nu[i]);
-            black_box(k::ideal_closed_loop_rhs(
-                black_box(&x),
-                &p.traj[i],
-                &kp,
-                &kd,
-                &p.theta,
-            ))
-        })
+    bench_pool(&mut g, "ideal_closed_loop_rhs/generated", n, |i| {
+        k::ideal_closed_loop_rhs(black_box(&state(i)), &p.traj[i], &kp, &kd, &p.theta)
     });
-    g.bench_function("ideal_closed_loop_rhs/nalgebra", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let mut x = [0.0; 12];
-            x[..6].copy_from_slice(&p.eta[i]);
-            x[6..].copy_from_slice(&p.nu[i]);
-            black_box(base::ideal_closed_loop_rhs(
-                black_box(&x),
-                &p.traj[i],
-                &kp,
-                &kd,
-                &p.theta,
-            ))
-        })
+    bench_pool(&mut g, "ideal_closed_loop_rhs/nalgebra", n, |i| {
+        base::ideal_closed_loop_rhs(black_box(&state(i)), &p.traj[i], &kp, &kd, &p.theta)
     });
-    g.bench_function(
+    bench_pool(
+        &mut g,
         "ideal_closed_loop_jacobian/nalgebra-central-differences",
-        |b| {
-            b.iter(|| {
-                i = (i + 1) % n;
-                let mut x = [0.0; 12];
-                x[..6].copy_from_slice(&p.eta[i]);
-                x[6..].copy_from_slice(&p.nu[i]);
-                black_box(base::ideal_closed_loop_jacobian(
-                    black_box(&x),
-                    &p.traj[i],
-                    &kp,
-                    &kd,
-                    &p.theta,
-                ))
-            })
-        },
+        n,
+        |i| base::ideal_closed_loop_jacobian(black_box(&state(i)), &p.traj[i], &kp, &kd, &p.theta),
     );
-    g.bench_function("ideal_closed_loop_jacobian/generated", |b| {
-        b.iter(|| {
-            i = (i + 1) % n;
-            let mut x = [0.0; 12];
-            x[..6].copy_from_slice(&p.eta[i]);
-            x[6..].copy_from_slice(&p.nu[i]);
-            black_box(k::ideal_closed_loop_jacobian(
-                black_box(&x),
-                &p.traj[i],
-                &kp,
-                &kd,
-                &p.theta,
-            ))
-        })
+    bench_pool(&mut g, "ideal_closed_loop_jacobian/generated", n, |i| {
+        k::ideal_closed_loop_jacobian(black_box(&state(i)), &p.traj[i], &kp, &kd, &p.theta)
     });
     g.finish();
 }
@@ -209,16 +145,10 @@ fn kernels(c: &mut Criterion) {
 macro_rules! every_kernel {
     ($g:ident, $pool:ident; $($name:ident($($len:literal),*)),* $(,)?) => {
         $(
-            {
-                let mut i = 0usize;
-                $g.bench_function(stringify!($name), |b| {
-                    b.iter(|| {
-                        i = (i + 1) % $pool.len();
-                        let x = black_box(&$pool[i]);
-                        black_box(k::$name($(prefix::<$len>(x)),*))
-                    })
-                });
-            }
+            bench_pool(&mut $g, stringify!($name), $pool.len(), |i| {
+                let x = black_box(&$pool[i]);
+                k::$name($(prefix::<$len>(x)),*)
+            });
         )*
     };
 }

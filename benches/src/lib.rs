@@ -69,6 +69,21 @@ pub fn coriolis(v: &Vector6<f64>, th: &[f64; 22]) -> Matrix6<f64> {
     c
 }
 
+/// `M` of eq (17) (diagonal).
+fn inertia(th: &[f64; 22]) -> Matrix6<f64> {
+    Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[i]))
+}
+
+/// `M⁻¹` (diagonal).
+fn inertia_inverse(th: &[f64; 22]) -> Matrix6<f64> {
+    Matrix6::from_diagonal(&Vector6::from_fn(|i, _| 1.0 / th[i]))
+}
+
+/// `D(v)` of eq (18) (diagonal, quadratic damping).
+fn damping(v: &Vector6<f64>, th: &[f64; 22]) -> Matrix6<f64> {
+    Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * v[i].abs()))
+}
+
 /// `g(η₂)` of eq (19).
 fn restoring(e: &[f64; 3], th: &[f64; 22]) -> Vector6<f64> {
     let (sf, cf) = e[0].sin_cos();
@@ -98,10 +113,10 @@ pub fn plant_rhs(eta: &[f64; 6], nu: &[f64; 6], tau: &[f64; 6], th: &[f64; 22]) 
     let v = Vector6::from_column_slice(nu);
     let j = jacobian(&e);
     let c = coriolis(&v, th);
-    let d = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * nu[i].abs()));
+    let d = damping(&v, th);
     let g = restoring(&e, th);
     let tc = disturbance(&j, th);
-    let m_inv = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| 1.0 / th[i]));
+    let m_inv = inertia_inverse(th);
     let eta_dot = j * v;
     let nu_dot = m_inv * (Vector6::from_column_slice(tau) - c * v - d * v - g - tc);
     let mut out = [0.0; 12];
@@ -187,9 +202,9 @@ pub fn controller_regressor_by_columns(
     for k in 0..22 {
         let mut th = [0.0; 22];
         th[k] = 1.0;
-        let m = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[i]));
+        let m = inertia(&th);
         let c = coriolis(&nu, &th);
-        let d = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * v[i].abs()));
+        let d = damping(&nu, &th);
         let tau = m * a_r + c * nu_r + d * nu_r + restoring(e, &th) + disturbance(&j, &th);
         for i in 0..6 {
             phi[i][k] = tau[i];
@@ -248,13 +263,13 @@ pub fn ideal_closed_loop_rhs(
     ]);
     let j_dot = (jp - jm) / (2.0 * h);
     let a_r = j_inv * (etar_ddot - j_dot * v_r);
-    let m = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[i]));
+    let m = inertia(th);
     let c = coriolis(&v, th);
-    let d = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| th[6 + i] * v[i].abs()));
+    let d = damping(&v, th);
     let g = restoring(&e2, th);
     let tc = disturbance(&j, th);
     let tau = m * a_r + c * v_r + d * v_r + g + tc - j.transpose() * err - kd_m * (v - v_r);
-    let m_inv = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| 1.0 / th[i]));
+    let m_inv = inertia_inverse(th);
     let eta_dot = j * v;
     let v_dot = m_inv * (tau - c * v - d * v - g - tc);
     let mut out = [0.0; 12];

@@ -262,11 +262,6 @@ impl Emitter<'_> {
         match self.g.nodes[id].clone() {
             ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_) => self.reference(id),
             ENode::Add { constant, terms } => {
-                if let [(t, 1.0)] = terms[..]
-                    && constant == 0.0
-                {
-                    return self.reference(t);
-                }
                 let mut pieces: Vec<(bool, TokenStream)> = Vec::new();
                 for &(t, c) in &terms {
                     let base = self.reference(t);
@@ -629,53 +624,36 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
     );
     let ops_doc = format!(" Operation count of [`{}`].", kernel.name);
     let portable = format_ident!("{}_portable", kernel.name);
-    let avx = format_ident!("{}_avx", kernel.name);
-    let names: Vec<Ident> = kernel
-        .inputs
-        .iter()
-        .map(|i| format_ident!("{}", i.name))
-        .collect();
-    let entry = if ops.total() >= DISPATCH_MIN_OPS {
-        let avx_doc = format!(
-            " [`{}`] compiled for AVX (same operations, so bit-identical results).",
-            kernel.name
-        );
+    let features = if ops.total() >= DISPATCH_MIN_OPS {
+        vec![("avx", format_ident!("{}_avx", kernel.name))]
+    } else {
+        Vec::new()
+    };
+    let dispatch_doc = if features.is_empty() {
+        quote!()
+    } else {
         quote! {
-            #(#doc_attrs)*
             ///
             /// On x86-64 CPUs with AVX (detected at run time) this calls a copy compiled
             /// for AVX: three-operand instructions, fewer register copies, the same IEEE
             /// operations (Rust never fuses multiplies and adds), so the results are
             /// bit-identical to the portable path.
-            #[inline]
-            pub fn #fname(#(#args),*) -> [f64; #n_out_l] {
-                #[cfg(target_arch = "x86_64")]
-                {
-                    if std::arch::is_x86_feature_detected!("avx") {
-                        // SAFETY: the CPU supports AVX, checked on the line above.
-                        return unsafe { #avx(#(#names),*) };
-                    }
-                }
-                #portable(#(#names),*)
-            }
-
-            #[cfg(target_arch = "x86_64")]
-            #[doc = #avx_doc]
-            #[doc(hidden)]
-            #[target_feature(enable = "avx")]
-            pub fn #avx(#(#args),*) -> [f64; #n_out_l] {
-                #portable(#(#names),*)
-            }
-        }
-    } else {
-        quote! {
-            #(#doc_attrs)*
-            #[inline]
-            pub fn #fname(#(#args),*) -> [f64; #n_out_l] {
-                #portable(#(#names),*)
-            }
         }
     };
+    let entry = dispatch(&Dispatch {
+        docs: quote! {
+            #(#doc_attrs)*
+            #dispatch_doc
+        },
+        entry: &fname,
+        portable: &portable,
+        generics: quote!(),
+        turbofish: quote!(),
+        args: &args,
+        ret: quote!([f64; #n_out_l]),
+        names: &input_idents(kernel),
+        features: &features,
+    });
     let portable_doc = format!(
         " The body of [`{}`] for any CPU (always inlined).",
         kernel.name
@@ -753,52 +731,33 @@ pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
         kernel.name.to_uppercase()
     );
     let portable = format_ident!("{}_lanes_portable", kernel.name);
-    let avx2 = format_ident!("{}_lanes_avx2", kernel.name);
-    let avx512 = format_ident!("{}_lanes_avx512", kernel.name);
-    let names: Vec<_> = kernel
-        .inputs
-        .iter()
-        .map(|i| format_ident!("{}", i.name))
-        .collect();
+    let ret = quote!([[f64; L]; #n_nz]);
+    let entry = dispatch(&Dispatch {
+        docs: quote! {
+            #[doc = #doc]
+            ///
+            /// On x86-64 CPUs with AVX-512F or AVX2 (detected at run time) the same loop is
+            /// compiled for 512- or 256-bit vectors. Rust never fuses multiplies and adds, so
+            /// every path gives bit-identical results, equal to `L` calls of the scalar kernel.
+        },
+        entry: &fname,
+        portable: &portable,
+        generics: quote!(<const L: usize>),
+        turbofish: quote!(::<L>),
+        args: &args,
+        ret: ret.clone(),
+        names: &input_idents(kernel),
+        features: &[
+            ("avx512f", format_ident!("{}_lanes_avx512", kernel.name)),
+            ("avx2", format_ident!("{}_lanes_avx2", kernel.name)),
+        ],
+    });
     quote! {
-        #[doc = #doc]
-        ///
-        /// On x86-64 CPUs with AVX-512F or AVX2 (detected at run time) the same loop is
-        /// compiled for 512- or 256-bit vectors. Rust never fuses multiplies and adds, so
-        /// every path gives bit-identical results, equal to `L` calls of the scalar kernel.
-        #[inline]
-        pub fn #fname<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
-            #[cfg(target_arch = "x86_64")]
-            {
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU supports AVX-512F, checked on the line above.
-                    return unsafe { #avx512::<L>(#(#names),*) };
-                }
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU supports AVX2, checked on the line above.
-                    return unsafe { #avx2::<L>(#(#names),*) };
-                }
-            }
-            #portable::<L>(#(#names),*)
-        }
-
-        #[cfg(target_arch = "x86_64")]
-        #[doc(hidden)]
-        #[target_feature(enable = "avx2")]
-        pub fn #avx2<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
-            #portable::<L>(#(#names),*)
-        }
-
-        #[cfg(target_arch = "x86_64")]
-        #[doc(hidden)]
-        #[target_feature(enable = "avx512f")]
-        pub fn #avx512<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
-            #portable::<L>(#(#names),*)
-        }
+        #entry
 
         #[doc(hidden)]
         #[inline(always)]
-        pub fn #portable<const L: usize>(#(#args),*) -> [[f64; L]; #n_nz] {
+        pub fn #portable<const L: usize>(#(#args),*) -> #ret {
             let mut out = [[0.0; L]; #n_nz];
             for lane in 0..L {
                 let r = #scalar(#(#gathers),*);
@@ -806,6 +765,86 @@ pub fn emit_kernel_lanes(arena: &Arena, kernel: &Kernel) -> TokenStream {
             }
             out
         }
+    }
+}
+
+/// The argument names of a kernel, in order.
+fn input_idents(kernel: &Kernel) -> Vec<Ident> {
+    kernel
+        .inputs
+        .iter()
+        .map(|i| format_ident!("{}", i.name))
+        .collect()
+}
+
+/// What [`dispatch`] needs: the public entry, the always-inlined portable body it falls
+/// back to, and the `(target feature, copy name)` pairs tried first, in order.
+struct Dispatch<'a> {
+    docs: TokenStream,
+    entry: &'a Ident,
+    portable: &'a Ident,
+    generics: TokenStream,
+    turbofish: TokenStream,
+    args: &'a [TokenStream],
+    ret: TokenStream,
+    names: &'a [Ident],
+    features: &'a [(&'a str, Ident)],
+}
+
+/// Run-time SIMD dispatch shared by the scalar and the lane kernels: the public entry
+/// tries each feature on x86-64 and calls the copy of the portable body compiled with
+/// `#[target_feature(enable = …)]` (hidden, public so tests can compare it), else the
+/// portable body itself.
+fn dispatch(d: &Dispatch) -> TokenStream {
+    let Dispatch {
+        docs,
+        entry,
+        portable,
+        generics,
+        turbofish,
+        args,
+        ret,
+        names,
+        features,
+    } = d;
+    let branches = features.iter().map(|(feature, copy)| {
+        let lit = Literal::string(feature);
+        quote! {
+            if std::arch::is_x86_feature_detected!(#lit) {
+                return unsafe { #copy #turbofish (#(#names),*) };
+            }
+        }
+    });
+    let copies = features.iter().map(|(feature, copy)| {
+        let lit = Literal::string(feature);
+        quote! {
+            #[cfg(target_arch = "x86_64")]
+            #[doc(hidden)]
+            #[target_feature(enable = #lit)]
+            pub fn #copy #generics (#(#args),*) -> #ret {
+                #portable #turbofish (#(#names),*)
+            }
+        }
+    });
+    let check = if features.is_empty() {
+        quote!()
+    } else {
+        quote! {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #(#branches)*
+            }
+        }
+    };
+    quote! {
+        #docs
+        #[inline]
+        pub fn #entry #generics (#(#args),*) -> #ret {
+            #check
+            #portable #turbofish (#(#names),*)
+        }
+
+        #(#copies)*
     }
 }
 

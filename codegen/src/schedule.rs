@@ -689,45 +689,56 @@ impl EGraph {
                 }
             }
         }
+        // two divisions become one division and two multiplications: not worth a
+        // printed operation; three or more are
+        let mut inv_of: BTreeMap<usize, usize> = BTreeMap::new();
         for (base, n) in count {
-            // two divisions become one division and two multiplications: not worth a
-            // printed operation; three or more are
-            if n < 3 {
+            if n >= 3 {
+                let inv = match existing.get(&base) {
+                    Some(&i) => i,
+                    None => self.push(ENode::Mul(vec![(base, -1)])),
+                };
+                inv_of.insert(base, inv);
+            }
+        }
+        if inv_of.is_empty() {
+            return;
+        }
+        let invs: Vec<usize> = inv_of.values().copied().collect();
+        for id in 0..live.len() {
+            if !live[id] || invs.contains(&id) {
                 continue;
             }
-            let inv = match existing.get(&base) {
-                Some(&i) => i,
-                None => self.push(ENode::Mul(vec![(base, -1)])),
+            let ENode::Mul(fs) = &self.nodes[id] else {
+                continue;
             };
-            for id in 0..live.len() {
-                if !live[id] || id == inv {
-                    continue;
-                }
-                let ENode::Mul(fs) = &self.nodes[id] else {
-                    continue;
-                };
-                let Some(pos) = fs
-                    .iter()
-                    .position(|&(f, e)| e < 0 && self.resolve(f) == base)
-                else {
-                    continue;
-                };
-                let mut fs = fs.clone();
-                let e = fs[pos].1;
-                match fs.iter().position(|&(f, _)| self.resolve(f) == inv) {
-                    Some(j) => {
-                        fs[j].1 -= e;
-                        fs.remove(pos);
+            let mut out: Vec<(usize, i32)> = Vec::with_capacity(fs.len());
+            let mut changed = false;
+            for &(f, e) in fs {
+                let (f, e) = match inv_of.get(&self.resolve(f)) {
+                    Some(&inv) if e < 0 => {
+                        changed = true;
+                        (inv, -e)
                     }
-                    None => fs[pos] = (inv, -e),
-                }
-                fs.retain(|x| x.1 != 0);
-                self.nodes[id] = match fs[..] {
-                    [] => ENode::Const(1.0),
-                    [(f, 1)] => ENode::Alias(f),
-                    _ => ENode::Mul(fs),
+                    _ => (f, e),
                 };
+                match out
+                    .iter_mut()
+                    .find(|x| self.resolve(x.0) == self.resolve(f))
+                {
+                    Some(x) => x.1 += e,
+                    None => out.push((f, e)),
+                }
             }
+            if !changed {
+                continue;
+            }
+            out.retain(|x| x.1 != 0);
+            self.nodes[id] = match out[..] {
+                [] => ENode::Const(1.0),
+                [(f, 1)] => ENode::Alias(f),
+                _ => ENode::Mul(out),
+            };
         }
     }
 }

@@ -197,34 +197,24 @@ pub fn lu_factor<const S: usize>(a: &mut [[f64; S]; S], piv: &mut [usize; S]) ->
     Some(())
 }
 
-/// Solve `A x = b` in place with the factors of [`lu_factor`].
-pub fn lu_solve<const S: usize>(lu: &[[f64; S]; S], piv: &[usize; S], b: &mut [f64]) {
-    for k in 0..S {
-        if piv[k] != k {
-            b.swap(k, piv[k]);
-        }
-    }
+/// Transpose a square matrix in place (the factors of [`lu_factor`] become the layout
+/// [`lu_solve_transposed`] reads).
+pub fn transpose_in_place<const S: usize>(a: &mut [[f64; S]; S]) {
     for i in 0..S {
-        let mut s = b[i];
-        for j in 0..i {
-            s -= lu[i][j] * b[j];
-        }
-        b[i] = s;
-    }
-    for i in (0..S).rev() {
-        let mut s = b[i];
         for j in i + 1..S {
-            s -= lu[i][j] * b[j];
+            let x = a[i][j];
+            a[i][j] = a[j][i];
+            a[j][i] = x;
         }
-        b[i] = s / lu[i][i];
     }
 }
 
 /// Solve `A x = b` in place with the *transposed* factors of [`lu_factor`]
-/// (`lu_t[j][i] = lu[i][j]`): column-oriented substitution, so every update is a
-/// contiguous, independent `axpy` instead of a dependent dot product. Forward
-/// substitution performs the same operations in the same order as [`lu_solve`]; back
-/// substitution subtracts in the opposite order (last-bit differences).
+/// (`lu_t[j][i] = lu[i][j]`, see [`transpose_in_place`]): column-oriented substitution,
+/// so every update is a contiguous, independent `axpy` instead of a dependent dot
+/// product. Forward substitution performs the same operations in the same order as
+/// row-oriented substitution; back substitution subtracts in the opposite order
+/// (last-bit differences; the row version is the test oracle).
 pub fn lu_solve_transposed<const S: usize>(lu_t: &[[f64; S]; S], piv: &[usize; S], b: &mut [f64]) {
     for k in 0..S {
         if piv[k] != k {
@@ -294,9 +284,8 @@ pub struct Workspace<const N: usize, const S: usize> {
     /// `1 / (1/(hγ) − diag)` of the slow linear states, for the current step.
     diag_inv: [f64; N],
     stiff: [[f64; S]; S],
+    /// `I/(hγ) − J`, then its LU factors, transposed (for [`lu_solve_transposed`]).
     w: [[f64; S]; S],
-    /// `w` transposed after factorization (for [`lu_solve_transposed`]).
-    w_t: [[f64; S]; S],
     piv: [usize; S],
     /// Why the last rejected attempt failed, when a kernel refused a stage state.
     stage_error: Option<SimError>,
@@ -323,7 +312,6 @@ impl<const N: usize, const S: usize> Workspace<N, S> {
             diag_inv: [0.0; N],
             stiff: [[0.0; S]; S],
             w: [[0.0; S]; S],
-            w_t: [[0.0; S]; S],
             piv: [0; S],
             stage_error: None,
             lu_ok: false,
@@ -526,11 +514,7 @@ fn ros_step<const N: usize, const S: usize>(
         if !ws.lu_ok {
             return Ok(f64::INFINITY);
         }
-        for i in 0..S {
-            for j in 0..S {
-                ws.w_t[j][i] = ws.w[i][j];
-            }
-        }
+        transpose_in_place(&mut ws.w);
         stats.lu_factorizations += 1;
     }
     // one division per slow state and step instead of one per stage
@@ -572,7 +556,7 @@ fn ros_step<const N: usize, const S: usize>(
                 *x += c * u;
             }
         }
-        lu_solve_transposed(&ws.w_t, &ws.piv, &mut ui[..S]);
+        lu_solve_transposed(&ws.w, &ws.piv, &mut ui[..S]);
         if ws.lu_scale != 1.0 {
             for x in &mut ui[..S] {
                 *x *= ws.lu_scale;
@@ -626,14 +610,39 @@ mod tests {
         assert!((t.alpha[1] - 0.871_733_043_016_918).abs() < 1e-15);
     }
 
+    /// Row-oriented substitution with the factors of [`lu_factor`]: the oracle of
+    /// [`lu_solve_transposed`].
+    fn lu_solve<const S: usize>(lu: &[[f64; S]; S], piv: &[usize; S], b: &mut [f64]) {
+        for k in 0..S {
+            if piv[k] != k {
+                b.swap(k, piv[k]);
+            }
+        }
+        for i in 0..S {
+            let mut s = b[i];
+            for j in 0..i {
+                s -= lu[i][j] * b[j];
+            }
+            b[i] = s;
+        }
+        for i in (0..S).rev() {
+            let mut s = b[i];
+            for j in i + 1..S {
+                s -= lu[i][j] * b[j];
+            }
+            b[i] = s / lu[i][i];
+        }
+    }
+
     #[test]
     fn lu_solves_a_small_system() {
         let mut a = [[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]];
         let orig = a;
         let mut piv = [0; 3];
         lu_factor(&mut a, &mut piv).unwrap();
+        transpose_in_place(&mut a);
         let mut b = [3.0, 2.0, 4.0];
-        lu_solve(&a, &piv, &mut b);
+        lu_solve_transposed(&a, &piv, &mut b);
         for (i, row) in orig.iter().enumerate() {
             let r: f64 = row.iter().zip(&b).map(|(x, y)| x * y).sum();
             assert!((r - [3.0, 2.0, 4.0][i]).abs() < 1e-14);
@@ -660,12 +669,8 @@ mod tests {
         let orig = a;
         let mut piv = [0; 12];
         lu_factor(&mut a, &mut piv).unwrap();
-        let mut a_t = [[0.0; 12]; 12];
-        for i in 0..12 {
-            for j in 0..12 {
-                a_t[j][i] = a[i][j];
-            }
-        }
+        let mut a_t = a;
+        transpose_in_place(&mut a_t);
         let rhs: [f64; 12] = std::array::from_fn(|_| next());
         let (mut x1, mut x2) = (rhs, rhs);
         lu_solve(&a, &piv, &mut x1);

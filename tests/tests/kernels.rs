@@ -110,6 +110,20 @@ fn random_velocity(r: &mut ChaCha8Rng) -> [f64; 6] {
     })
 }
 
+/// Adaptive-law settings of the adaptive-kernel tests: Γ, K_θ and `[λ_f, 1/ε_m]`.
+const GAMMA: [f64; N_THETA] = [100.0; N_THETA];
+const K_THETA: [f64; N_THETA] = [500.0; N_THETA];
+const FILTER: [f64; 2] = [1.0, 0.01];
+
+/// An adaptive-loop state: `η, v` in [-1, 1], the slow states in [-0.5, 1.5].
+fn random_adaptive_state(r: &mut ChaCha8Rng) -> [f64; vehicle::ADAPTIVE_STATE_LEN] {
+    let mut x = [0.0; vehicle::ADAPTIVE_STATE_LEN];
+    for (i, xi) in x.iter_mut().enumerate() {
+        *xi = r.gen_range(-1.0..1.0) + if i < 12 { 0.0 } else { 0.5 };
+    }
+    x
+}
+
 fn random_theta(r: &mut ChaCha8Rng) -> Theta {
     let nominal = vehicle::Vehicle::default().theta_nominal();
     std::array::from_fn(|i| nominal[i] * r.gen_range(0.5..1.5) + r.gen_range(-3.0..3.0))
@@ -375,16 +389,11 @@ fn ideal_closed_loop_jacobian_matches_finite_differences() {
 fn adaptive_stiff_jacobian_matches_finite_differences() {
     let mut r = rng();
     let (kp, kd) = ([0.2; 6], [100.0; 6]);
-    let gamma = [100.0; N_THETA];
-    let kt = [500.0; N_THETA];
-    let filter = [1.0, 0.01];
+    let (gamma, kt, filter) = (GAMMA, K_THETA, FILTER);
     for _ in 0..5 {
         let th = random_theta(&mut r);
         let traj = vehicle::helix(r.gen_range(0.0..100.0));
-        let mut x = [0.0; vehicle::ADAPTIVE_STATE_LEN];
-        for (i, xi) in x.iter_mut().enumerate() {
-            *xi = r.gen_range(-1.0..1.0) + if i < 12 { 0.0 } else { 0.5 };
-        }
+        let mut x = random_adaptive_state(&mut r);
         let v = random_velocity(&mut r);
         x[6..12].copy_from_slice(&v);
         let jac = k::adaptive_closed_loop_stiff_jacobian(&x, &traj, &kp, &kd, &gamma, &kt, &th);
@@ -538,9 +547,7 @@ fn generated_kernels_match_the_interpreter() {
             *si = r.gen_range(-1.0..1.0);
         }
         s[4] = e[1];
-        let gamma = [100.0; N_THETA];
-        let kt = [500.0; N_THETA];
-        let filter = [1.0, 0.01];
+        let (gamma, kt, filter) = (GAMMA, K_THETA, FILTER);
         let flat: Vec<f64> = s
             .iter()
             .chain(&traj)
@@ -636,8 +643,8 @@ fn lane_kernels_equal_the_scalar_kernels() {
     let nr = soa6(&|l| states[l].2);
     let ar = soa6(&|l| states[l].3);
     let reg = k::controller_regressor_lanes::<L>(&e2, &nu, &nr, &ar);
-    // the run-time dispatched path (AVX2 where the CPU has it) and the portable loop
-    // agree bit for bit
+    // the run-time dispatched path (AVX-512F or AVX2 where the CPU has it), each SIMD
+    // copy and the portable loop agree bit for bit
     assert_eq!(
         reg,
         k::controller_regressor_lanes_portable::<L>(&e2, &nu, &nr, &ar)
@@ -780,47 +787,58 @@ fn the_avx_copies_of_the_big_kernels_are_bit_identical_to_the_portable_bodies() 
     // what `k::NAME` runs depends on the CPU; the results must not
     let mut r = rng();
     let (kp, kd) = ([0.2; 6], [100.0; 6]);
-    let gamma = [100.0; N_THETA];
-    let kt = [500.0; N_THETA];
-    let filter = [1.0, 0.01];
+    let (gamma, kt, filter) = (GAMMA, K_THETA, FILTER);
+    let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
     for _ in 0..20 {
         let th = random_theta(&mut r);
         let traj = vehicle::helix(r.gen_range(0.0..100.0));
-        let mut x = [0.0; vehicle::ADAPTIVE_STATE_LEN];
-        for (i, xi) in x.iter_mut().enumerate() {
-            *xi = r.gen_range(-1.0..1.0) + if i < 12 { 0.0 } else { 0.5 };
-        }
+        let mut x = random_adaptive_state(&mut r);
         x[3..6].copy_from_slice(&random_attitude(&mut r));
         let x12: [f64; 12] = x[..12].try_into().unwrap();
-        let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-        assert_eq!(
-            bits(&k::ideal_closed_loop_rhs(&x12, &traj, &kp, &kd, &th)),
+        let portable = [
             bits(&k::ideal_closed_loop_rhs_portable(
-                &x12, &traj, &kp, &kd, &th
-            ))
-        );
-        assert_eq!(
-            bits(&k::ideal_closed_loop_jacobian(&x12, &traj, &kp, &kd, &th)),
+                &x12, &traj, &kp, &kd, &th,
+            )),
             bits(&k::ideal_closed_loop_jacobian_portable(
-                &x12, &traj, &kp, &kd, &th
-            ))
-        );
-        assert_eq!(
-            bits(&k::adaptive_closed_loop_rhs(
-                &x, &traj, &kp, &kd, &gamma, &kt, &filter, &th
+                &x12, &traj, &kp, &kd, &th,
             )),
             bits(&k::adaptive_closed_loop_rhs_portable(
-                &x, &traj, &kp, &kd, &gamma, &kt, &filter, &th
-            ))
-        );
-        assert_eq!(
-            bits(&k::adaptive_closed_loop_stiff_jacobian(
-                &x, &traj, &kp, &kd, &gamma, &kt, &th
+                &x, &traj, &kp, &kd, &gamma, &kt, &filter, &th,
             )),
             bits(&k::adaptive_closed_loop_stiff_jacobian_portable(
-                &x, &traj, &kp, &kd, &gamma, &kt, &th
-            ))
-        );
+                &x, &traj, &kp, &kd, &gamma, &kt, &th,
+            )),
+        ];
+        let dispatched = [
+            bits(&k::ideal_closed_loop_rhs(&x12, &traj, &kp, &kd, &th)),
+            bits(&k::ideal_closed_loop_jacobian(&x12, &traj, &kp, &kd, &th)),
+            bits(&k::adaptive_closed_loop_rhs(
+                &x, &traj, &kp, &kd, &gamma, &kt, &filter, &th,
+            )),
+            bits(&k::adaptive_closed_loop_stiff_jacobian(
+                &x, &traj, &kp, &kd, &gamma, &kt, &th,
+            )),
+        ];
+        assert_eq!(dispatched, portable);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU supports AVX (checked).
+            let copies = unsafe {
+                [
+                    bits(&k::ideal_closed_loop_rhs_avx(&x12, &traj, &kp, &kd, &th)),
+                    bits(&k::ideal_closed_loop_jacobian_avx(
+                        &x12, &traj, &kp, &kd, &th,
+                    )),
+                    bits(&k::adaptive_closed_loop_rhs_avx(
+                        &x, &traj, &kp, &kd, &gamma, &kt, &filter, &th,
+                    )),
+                    bits(&k::adaptive_closed_loop_stiff_jacobian_avx(
+                        &x, &traj, &kp, &kd, &gamma, &kt, &th,
+                    )),
+                ]
+            };
+            assert_eq!(copies, portable);
+        }
     }
 }
 

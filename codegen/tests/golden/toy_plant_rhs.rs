@@ -33,7 +33,6 @@ pub fn plant_rhs(
     plant_rhs_portable(eta, nu, tau, params)
 }
 #[cfg(target_arch = "x86_64")]
-/// [`plant_rhs`] compiled for AVX (same operations, so bit-identical results).
 #[doc(hidden)]
 #[target_feature(enable = "avx")]
 pub fn plant_rhs_avx(
