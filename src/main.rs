@@ -118,27 +118,28 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Simulate { scenario, out } => {
             let s = sim::Scenario::load(&scenario)?;
-            let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name))?;
-            run.write(&out)?;
-            let st = &run.summary.stats;
+            // rows are streamed to timeseries.csv; nothing in `out` changes unless the run succeeds
+            let summary = sim::simulate_into(&s, &out)
+                .with_context(|| format!("simulating `{}` (nothing was written)", s.name()))?;
+            let st = &summary.stats;
             println!(
                 "{}: {} steps accepted, {} rejected, {} rhs and {} Jacobian evaluations in {:.3} s ({:.0} simulated s per s)",
-                s.name,
+                s.name(),
                 st.steps_accepted,
                 st.steps_rejected,
                 st.rhs_evaluations,
                 st.jacobian_evaluations,
-                run.summary.wall_time_seconds,
-                run.summary.wall_sim_seconds_per_second
+                summary.wall_time_seconds,
+                summary.wall_sim_seconds_per_second
             );
-            let tr = &run.summary.tracking;
+            let tr = &summary.tracking;
             println!(
                 "max |η − η_d| on [{}, {}] s: {:?}",
                 tr.window[0],
                 tr.window[1],
                 tr.max_abs_error_in_window.map(|e| format!("{e:.2e}"))
             );
-            if let Some(a) = &run.summary.adaptive {
+            if let Some(a) = &summary.adaptive {
                 println!(
                     "estimates within 1 %: {} of {}; not within 5 %: {:?}; max |Φ_f Θ − τ_f| = {:.2e}",
                     a.converged_1pct.len(),
@@ -164,9 +165,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let mut all = Vec::new();
             for name in &names {
                 let s = sim::Scenario::load(name)?;
-                let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name))?;
+                let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
                 let cert = verify::certify::certify(&s, Some(&run))?;
-                let dir = out.join(&s.name);
+                let dir = out.join(&s.name());
                 cert.write(&dir)?;
                 if !json {
                     println!("{}", cert.one_line());

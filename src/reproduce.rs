@@ -168,7 +168,7 @@ fn scenario_figures(
     cert: Option<&verify::certify::Certificate>,
 ) -> Result<()> {
     let s = &run.summary.scenario;
-    let name = &s.name;
+    let name = &s.name();
     let t = col(run, "t");
     let axes = sim::run::AXES;
     // 3-D trajectory (isometric projection) and top view.
@@ -481,8 +481,8 @@ pub fn reproduce(
     for n in &names {
         b.set_message(format!("simulating {n}"));
         let s = sim::Scenario::load(n)?;
-        let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name))?;
-        run.write(&out.join(&s.name))?;
+        let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
+        run.write(&out.join(&s.name()))?;
         runs.push(run);
         b.inc(1);
     }
@@ -496,9 +496,9 @@ pub fn reproduce(
     let mut certs = Vec::new();
     for run in &runs {
         let s = &run.summary.scenario;
-        b.set_message(format!("certifying {}", s.name));
+        b.set_message(format!("certifying {}", s.name()));
         let c = verify::certify::certify(s, Some(run))?;
-        c.write(&out.join(&s.name))?;
+        c.write(&out.join(&s.name()))?;
         certs.push(c);
         b.inc(1);
     }
@@ -520,11 +520,11 @@ pub fn reproduce(
             .fold(0.0, f64::max);
         let ok = pos < 1e-2 && att < 1e-3;
         claims.push(Claim {
-            claim: format!("{}: the vehicle tracks the spiral, error ≈ 0 after about {} s", s.name, s.settle_time),
-            source: if s.controller == sim::ControllerKind::Ideal { "section 5.1, Figs 2-3" } else { "section 5.2, Figs 5-6" }.into(),
+            claim: format!("{}: the vehicle tracks the spiral, error ≈ 0 after about {} s", s.name(), s.settle_time()),
+            source: if s.controller() == sim::ControllerKind::Ideal { "section 5.1, Figs 2-3" } else { "section 5.2, Figs 5-6" }.into(),
             measured: format!("max |position error| on [{}, {}] s = {pos:.2e} m, max |attitude error| = {att:.2e} rad", tr.window[0], tr.window[1]),
             verdict: if ok { "reproduced" } else { "not reproduced" }.into(),
-            explanation: format!("#{}", s.name),
+            explanation: format!("#{}", s.name()),
         });
         if let Some(a) = &run.summary.adaptive {
             let n = a.parameters.len();
@@ -540,7 +540,7 @@ pub fn reproduce(
                 measured: format!(
                     "{} of {n} within 1 % and {within5} within 5 % at t = {} s ({by30} within 5 % by 30 s); not within 5 %: {}",
                     a.converged_1pct.len(),
-                    s.duration,
+                    s.duration(),
                     if a.not_converged_5pct.is_empty() { "none".into() } else { a.not_converged_5pct.join(", ") }
                 ),
                 verdict: if a.not_converged_5pct.is_empty() { "reproduced" } else { "not reproduced" }.into(),
@@ -549,7 +549,7 @@ pub fn reproduce(
             claims.push(Claim {
                 claim: "the regressor is sufficiently exciting (λ_z > 0), so θ̂ → Θ exponentially (Theorem 4.2 (1))".into(),
                 source: "eqs (42)-(43), Theorem 4.2".into(),
-                measured: format!("λ_min(Z(t)) for t ≥ {} s: {:.3e}; regressor rank {} of {}", s.settle_time, a.lambda_min_z_after_settle, check.regressor_rank.0, check.regressor_rank.1),
+                measured: format!("λ_min(Z(t)) for t ≥ {} s: {:.3e}; regressor rank {} of {}", s.settle_time(), a.lambda_min_z_after_settle, check.regressor_rank.0, check.regressor_rank.1),
                 verdict: if verify::certify::decide_lambda_z(
                     a.lambda_min_z_after_settle,
                     a.final_z_eigenvalues.iter().fold(0.0f64, |m, e| m.max(e.abs())),
@@ -596,7 +596,7 @@ pub fn reproduce(
             } else {
                 "not reproduced".into()
             },
-            explanation: format!("#cert-{}", s.name),
+            explanation: format!("#cert-{}", s.name()),
         });
     }
     let props_ok = check
@@ -713,18 +713,18 @@ pub fn reproduce(
 
     for (run, cert) in runs.iter().zip(&certs) {
         let s = &run.summary.scenario;
-        doc.h(2, &format!("Scenario {}", s.name), &s.name);
+        doc.h(2, &format!("Scenario {}", s.name()), &s.name());
         doc.p(&format!(
             "{}. Integrator {:?}; {} steps accepted, {} rejected, {} right-hand-side and {} Jacobian evaluations; simulated {} s in {:.3} s of wall time (timing). Files: {n}/timeseries.csv, {n}/summary.json, {n}/certificate.md.",
-            s.description,
-            s.integrator,
+            s.description(),
+            s.integrator(),
             run.summary.stats.steps_accepted,
             run.summary.stats.steps_rejected,
             run.summary.stats.rhs_evaluations,
             run.summary.stats.jacobian_evaluations,
-            s.duration,
+            s.duration(),
             run.summary.wall_time_seconds,
-            n = s.name
+            n = s.name()
         ));
         let tr = &run.summary.tracking;
         let mrows: Vec<Vec<String>> = sim::run::AXES
@@ -805,8 +805,8 @@ pub fn reproduce(
         scenario_figures(&mut doc, out, run, Some(cert))?;
         doc.h(
             3,
-            &format!("Certificate ({})", s.name),
-            &format!("cert-{}", s.name),
+            &format!("Certificate ({})", s.name()),
+            &format!("cert-{}", s.name()),
         );
         doc.raw_md(&cert.to_markdown());
     }

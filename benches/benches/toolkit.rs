@@ -290,7 +290,7 @@ fn simulator(c: &mut Criterion) {
     let thi = ideal.theta_true();
     let tha = adaptive.theta_true();
     let mut xi = [0.0; 12];
-    xi[..6].copy_from_slice(&ideal.eta0);
+    xi[..6].copy_from_slice(&ideal.eta0());
     let mut xa = sim::closed_loop::adaptive_initial_state(&adaptive);
     for (k, x) in xa.iter_mut().enumerate().skip(12) {
         *x = 0.01 * (k % 7) as f64;
@@ -356,7 +356,7 @@ fn certification(c: &mut Criterion) {
     g.sample_size(10);
     let s = sim::Scenario::load("paper-ideal").unwrap();
     let v = generated::Vehicle::default();
-    let gains = generated::ControlGains { kp: s.kp, kd: s.kd };
+    let gains = generated::ControlGains { kp: s.kp(), kd: s.kd() };
     let th = s.theta_true();
     let mut r = ChaCha8Rng::seed_from_u64(0);
     for n in [10usize, 100, 1000] {

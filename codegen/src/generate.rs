@@ -133,6 +133,10 @@ pub fn generate_model_source(
     let [o_th, o_tf, o_w, o_s, o_z, o_q, o_len] = offs;
     let n_stiff = usize_lit(12 + nt);
     let n_z = usize_lit(nt * (nt + 1) / 2);
+    let memory_rows = (0..nt).map(|i| {
+        let row = (0..nt).map(|j| usize_lit(crate::derive::AdaptiveLayout::packed(nt, i, j)));
+        quote!([#(#row),*])
+    });
     let sig_doc = format!(
         " Rendered expressions of the {} filtered signals.",
         l.n_signals
@@ -152,6 +156,8 @@ pub fn generate_model_source(
         pub const SIGNALS: [&str; #ns_l] = [#(#sigs),*];
         /// Entries of the packed memory `Z`.
         pub const N_MEMORY: usize = #n_z;
+        /// `MEMORY_INDEX[i][j]`: index of `Z[i][j]` (either order) in the packed memory.
+        pub const MEMORY_INDEX: [[usize; #nt_l]; #nt_l] = [#(#memory_rows),*];
         /// Size of the stiff block `[η; v; θ̂]` of the adaptive loop.
         pub const N_STIFF: usize = #n_stiff;
         /// Offset of `θ̂` in the adaptive state.

@@ -422,10 +422,30 @@ impl Vehicle {
 }
 
 /// Index of `Z[i][j]` in the packed upper triangle used by the kernels.
+/// The table is emitted by the generator from the one layout it uses for the kernels.
 pub fn packed_index(i: usize, j: usize) -> usize {
-    let (i, j) = if i <= j { (i, j) } else { (j, i) };
-    i * N_THETA - i * (i + 1) / 2 + j
+    k::MEMORY_INDEX[i][j]
 }
+
+/// Unit vectors `n` with `Φ(x) n = 0` for every state, one per pair of proportional
+/// regressor columns the generator found (`FACTS.proportional_regressor_columns`: column
+/// `j` = `c` · column `k`, so `n ∝ e_j − c e_k`). Along them `Z(t) n = 0` for all `t`.
+pub fn structural_null_directions() -> Vec<Theta> {
+    k::FACTS
+        .proportional_regressor_columns
+        .iter()
+        .map(|&(j, kk, c)| {
+            let norm = (1.0 + c * c).sqrt();
+            let mut n = [0.0; N_THETA];
+            n[j] = 1.0 / norm;
+            n[kk] = -c / norm;
+            n
+        })
+        .collect()
+}
+
+/// Facts the generator proved about the default model.
+pub const FACTS: crate::facts::ModelFacts = k::FACTS;
 
 /// The built-in desired trajectory `helix` (eq 52): `[η_d, η̇_d, η̈_d](t)`.
 pub fn helix(t: f64) -> TrajectorySample {

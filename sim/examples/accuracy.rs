@@ -103,11 +103,11 @@ pub fn integrate_only(s: &sim::Scenario) -> (f64, u64) {
     let t0 = Instant::now();
     let st = sim::integrate::integrate(
         &mut sys,
-        s.integrator,
+        s.integrator(),
         0.0,
-        s.duration,
+        s.duration(),
         &x0,
-        s.output_interval,
+        s.output_interval(),
         &mut Nop,
         &mut ws,
     )

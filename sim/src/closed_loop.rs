@@ -175,12 +175,7 @@ pub fn control_gains(s: &Scenario) -> ControlGains {
 
 /// Adaptive gains of a scenario in kernel form (`None` for the ideal controller).
 pub fn adaptive_gains(s: &Scenario) -> Option<AdaptiveGains> {
-    s.adaptive.as_ref().map(|a| AdaptiveGains {
-        gamma: std::array::from_fn(|i| a.gamma[i]),
-        k_theta: std::array::from_fn(|i| a.k_theta[i]),
-        lambda_f: a.lambda_f,
-        eps_m: a.eps_m,
-    })
+    s.adaptive().map(|a| a.gains())
 }
 
 /// Initial adaptive state: `η(0), v(0), θ̂(0)`, filters at rest (`w(0) = v(0)`), `Z = 0`, `q = 0`.
@@ -189,8 +184,7 @@ pub fn adaptive_initial_state(s: &Scenario) -> [f64; N_ADAPTIVE] {
     x[..6].copy_from_slice(&s.eta0);
     x[6..12].copy_from_slice(&s.nu0);
     if let Some(a) = &s.adaptive {
-        x[remus::OFFSET_THETA_HAT..remus::OFFSET_THETA_HAT + a.theta_hat0.len()]
-            .copy_from_slice(&a.theta_hat0);
+        x[remus::OFFSET_THETA_HAT..remus::OFFSET_THETA_HAT + remus::N_THETA].copy_from_slice(&a.theta_hat0);
     }
     x[remus::OFFSET_VELOCITY_FILTER..remus::OFFSET_VELOCITY_FILTER + 6].copy_from_slice(&s.nu0);
     x

@@ -4,13 +4,14 @@
 //! and atomic CSV/JSON output.
 
 pub mod closed_loop;
+pub mod finite_json;
 pub mod integrate;
 pub mod output;
 pub mod run;
 pub mod scenario;
 
 pub use integrate::{Method, Stats};
-pub use run::{RunOutput, Summary, simulate};
+pub use run::{RunOutput, Summary, simulate, simulate_into};
 pub use scenario::{ControllerKind, Scenario};
 
 /// Why a simulation could not be set up or did not finish.

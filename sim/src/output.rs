@@ -1,37 +1,84 @@
 //! Atomic file output: write to a temporary file in the same folder, then rename, so a
 //! failed or interrupted run never leaves a half-written file.
 
-use std::io::Write;
-use std::path::Path;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
 
 use crate::SimError;
 
-/// Write `bytes` to `path` atomically.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
-    let io = |e: std::io::Error| SimError::Io {
+/// A file being written: the bytes go to a temporary file next to `path`, which
+/// replaces `path` only on [`AtomicFile::commit`]. Dropped without a commit (an error,
+/// a panic, a diverging run), the temporary file is removed and `path` is untouched.
+pub struct AtomicFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    file: Option<BufWriter<std::fs::File>>,
+}
+
+impl AtomicFile {
+    /// Start writing `path` (its folder is created if needed).
+    pub fn create(path: &Path) -> Result<AtomicFile, SimError> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(dir).map_err(|e| io_error(path, e))?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let file = std::fs::File::create(&tmp).map_err(|e| io_error(path, e))?;
+        Ok(AtomicFile {
+            path: path.to_path_buf(),
+            tmp,
+            file: Some(BufWriter::new(file)),
+        })
+    }
+
+    /// Append bytes.
+    pub fn write_all(&mut self, bytes: &[u8]) -> Result<(), SimError> {
+        let r = match self.file.as_mut() {
+            Some(f) => f.write_all(bytes),
+            None => Ok(()),
+        };
+        r.map_err(|e| io_error(&self.path, e))
+    }
+
+    /// Flush, sync and move the file into place.
+    pub fn commit(mut self) -> Result<(), SimError> {
+        let file = self.file.take();
+        let result = (|| {
+            if let Some(f) = file {
+                let f = f.into_inner().map_err(|e| e.into_error())?;
+                f.sync_all()?;
+            }
+            std::fs::rename(&self.tmp, &self.path)
+        })();
+        result.map_err(|e| io_error(&self.path, e))
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        // after a successful commit the temporary file no longer exists
+        self.file.take();
+        let _ = std::fs::remove_file(&self.tmp);
+    }
+}
+
+fn io_error(path: &Path, e: std::io::Error) -> SimError {
+    SimError::Io {
         path: path.display().to_string(),
         message: e.to_string(),
-    };
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(io)?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
     }
-    result.map_err(io)
+}
+
+/// Write `bytes` to `path` atomically.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
+    let mut f = AtomicFile::create(path)?;
+    f.write_all(bytes)?;
+    f.commit()
 }
 
 /// Round-trip-exact text for a number (`{:?}` of f64: shortest form that parses back to
@@ -53,6 +100,33 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "two");
         let leftovers: Vec<_> = std::fs::read_dir(p.parent().unwrap()).unwrap().collect();
         assert_eq!(leftovers.len(), 1);
+    }
+
+    #[test]
+    fn an_uncommitted_file_leaves_the_old_one_and_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.csv");
+        std::fs::write(&p, "old").unwrap();
+        {
+            let mut f = AtomicFile::create(&p).unwrap();
+            f.write_all(b"half a new fi").unwrap();
+            // the failure between write and rename: dropped without commit
+        }
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_failed_rename_is_an_error_and_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        // a non-empty folder where the file should go: the rename fails
+        let p = dir.path().join("taken");
+        std::fs::create_dir(&p).unwrap();
+        std::fs::write(p.join("keep"), "kept").unwrap();
+        let err = write_atomic(&p, b"new").unwrap_err();
+        assert!(err.to_string().contains("taken"), "{err}");
+        assert_eq!(std::fs::read_to_string(p.join("keep")).unwrap(), "kept");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 
     #[test]

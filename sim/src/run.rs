@@ -6,16 +6,15 @@ use std::time::Instant;
 
 use generated::remus;
 use generated::vehicle::{ControlGains, N_THETA, Theta, Vehicle};
-use nalgebra::SMatrix;
+use nalgebra::{DMatrix, SMatrix, SVector};
 use serde::Serialize;
 
 use crate::SimError;
 use crate::closed_loop::{
-    AdaptiveLoop, IdealLoop, N_ADAPTIVE, TrajectorySource, adaptive_gains, adaptive_initial_state,
-    control_gains,
+    AdaptiveLoop, IdealLoop, N_ADAPTIVE, TrajectorySource, adaptive_initial_state, control_gains,
 };
 use crate::integrate::{Observer, Stats, Workspace, integrate};
-use crate::output::{fmt_f64, write_atomic};
+use crate::output::{AtomicFile, fmt_f64};
 use crate::scenario::{ControllerKind, Scenario};
 
 /// Names of the six position/attitude axes.
@@ -66,6 +65,14 @@ pub struct AdaptiveSummary {
     pub lambda_min_z_final: f64,
     /// Smallest `λ_min(Z(t))` over `[settle_time, T]`: the `λ_z` the run reached.
     pub lambda_min_z_after_settle: f64,
+    /// Smallest `λ_min` of `Z(t)` on the identifiable subspace (the orthogonal complement
+    /// of the structural null directions) over `[settle_time, T]`; equals
+    /// `lambda_min_z_after_settle` when the model has no structural null direction.
+    pub lambda_min_z_identifiable_after_settle: f64,
+    /// Largest `|nᵀ Z(t) n|` along a structural null direction `n`: zero up to round-off.
+    pub max_abs_z_structural_null: f64,
+    /// Number of structural null directions (pairs of proportional regressor columns).
+    pub structural_null_directions: usize,
     /// Largest `|Φ_f Θ − τ_f|` (max norm) along the run: the pipeline identity.
     pub max_filter_identity_residual: f64,
     /// Largest `|τ_f|` along the run (scale of the residual).
@@ -139,24 +146,36 @@ impl RunOutput {
         Some(self.rows.chunks(self.n_cols()).map(|r| r[j]).collect())
     }
 
-    /// Write `timeseries.csv`, `convergence.csv` and `summary.json` into `dir`, atomically.
+    /// Write `timeseries.csv`, `convergence.csv` and `summary.json` into `dir`, atomically
+    /// (all three are written to temporary names first, then renamed).
     pub fn write(&self, dir: &Path) -> Result<(), SimError> {
-        write_atomic(&dir.join("timeseries.csv"), self.csv().as_bytes())?;
+        let mut csv = AtomicFile::create(&dir.join("timeseries.csv"))?;
+        csv.write_all(self.csv().as_bytes())?;
+        let (conv, summary) = (self.convergence_file(dir)?, self.summary_file(dir)?);
+        csv.commit()?;
+        conv.commit()?;
+        summary.commit()
+    }
+
+    fn convergence_file(&self, dir: &Path) -> Result<AtomicFile, SimError> {
         let mut conv = String::from("t,metric_distance,velocity_error_norm\n");
         for c in &self.convergence {
-            conv.push_str(&format!(
-                "{},{},{}\n",
-                fmt_f64(c[0]),
-                fmt_f64(c[1]),
-                fmt_f64(c[2])
-            ));
+            csv_line(&mut conv, c);
         }
-        write_atomic(&dir.join("convergence.csv"), conv.as_bytes())?;
-        let json = serde_json::to_string_pretty(&self.summary).map_err(|e| SimError::Io {
-            path: dir.join("summary.json").display().to_string(),
-            message: e.to_string(),
+        let mut f = AtomicFile::create(&dir.join("convergence.csv"))?;
+        f.write_all(conv.as_bytes())?;
+        Ok(f)
+    }
+
+    fn summary_file(&self, dir: &Path) -> Result<AtomicFile, SimError> {
+        let path = dir.join("summary.json");
+        let json = crate::finite_json::to_string_pretty(&self.summary).map_err(|message| SimError::Io {
+            path: path.display().to_string(),
+            message,
         })?;
-        write_atomic(&dir.join("summary.json"), (json + "\n").as_bytes())
+        let mut f = AtomicFile::create(&path)?;
+        f.write_all((json + "\n").as_bytes())?;
+        Ok(f)
     }
 
     /// The time series as CSV text.
@@ -165,19 +184,13 @@ impl RunOutput {
         out.push_str(&self.columns.join(","));
         out.push('\n');
         for row in self.rows.chunks(self.n_cols()) {
-            for (j, v) in row.iter().enumerate() {
-                if j > 0 {
-                    out.push(',');
-                }
-                out.push_str(&fmt_f64(*v));
-            }
-            out.push('\n');
+            csv_line(&mut out, row);
         }
         out
     }
 }
 
-fn columns(adaptive: bool) -> Vec<String> {
+fn columns(adaptive: bool, n_null: usize) -> Vec<String> {
     let mut c: Vec<String> = [
         "t", "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
     ]
@@ -193,6 +206,10 @@ fn columns(adaptive: bool) -> Vec<String> {
     if adaptive {
         c.extend(remus::THETA_NAMES.iter().map(|n| format!("hat_{n}")));
         c.push("lambda_min_z".into());
+        if n_null > 0 {
+            c.push("lambda_min_z_identifiable".into());
+            c.push("z_structural_null".into());
+        }
     }
     c
 }
@@ -217,6 +234,250 @@ fn metric_distance(
     (d2.sqrt(), s2.sqrt())
 }
 
+/// Where recorded rows go: kept in memory (figures, certificates) or streamed to the
+/// CSV file as they are produced (bounded memory).
+enum RowSink {
+    Memory(Vec<f64>),
+    Csv { file: AtomicFile, line: String },
+}
+
+impl RowSink {
+    fn push(&mut self, row: &[f64]) -> Result<(), SimError> {
+        match self {
+            RowSink::Memory(rows) => {
+                rows.extend_from_slice(row);
+                Ok(())
+            }
+            RowSink::Csv { file, line } => {
+                line.clear();
+                csv_line(line, row);
+                file.write_all(line.as_bytes())
+            }
+        }
+    }
+}
+
+fn csv_line(out: &mut String, row: &[f64]) {
+    for (j, v) in row.iter().enumerate() {
+        if j > 0 {
+            out.push(',');
+        }
+        out.push_str(&fmt_f64(*v));
+    }
+    out.push('\n');
+}
+
+/// Tracking metrics accumulated row by row.
+struct TrackingAcc {
+    settle_time: f64,
+    max_err: [f64; 6],
+    peak_tau: [f64; 6],
+    sq_all: f64,
+    sq_win: f64,
+    n: usize,
+    n_win: usize,
+    last_eta: [f64; 6],
+    last_nu: [f64; 6],
+}
+
+impl TrackingAcc {
+    fn new(settle_time: f64) -> Self {
+        TrackingAcc {
+            settle_time,
+            max_err: [0.0; 6],
+            peak_tau: [0.0; 6],
+            sq_all: 0.0,
+            sq_win: 0.0,
+            n: 0,
+            n_win: 0,
+            last_eta: [0.0; 6],
+            last_nu: [0.0; 6],
+        }
+    }
+
+    fn add(&mut self, t: f64, eta: &[f64; 6], nu: &[f64; 6], eta_d: &[f64], tau: &[f64; 6]) {
+        let in_window = t >= self.settle_time;
+        let mut pos2 = 0.0;
+        for a in 0..6 {
+            let e = eta[a] - eta_d[a];
+            if a < 3 {
+                pos2 += e * e;
+            }
+            if in_window {
+                self.max_err[a] = self.max_err[a].max(e.abs());
+            }
+            self.peak_tau[a] = self.peak_tau[a].max(tau[a].abs());
+        }
+        self.sq_all += pos2;
+        self.n += 1;
+        if in_window {
+            self.sq_win += pos2;
+            self.n_win += 1;
+        }
+        self.last_eta = *eta;
+        self.last_nu = *nu;
+    }
+
+    fn finish(&self, duration: f64) -> TrackingSummary {
+        TrackingSummary {
+            window: [self.settle_time, duration],
+            max_abs_error_in_window: self.max_err,
+            rms_position_error: (self.sq_all / self.n.max(1) as f64).sqrt(),
+            rms_position_error_in_window: (self.sq_win / self.n_win.max(1) as f64).sqrt(),
+            peak_abs_tau: self.peak_tau,
+            final_eta: self.last_eta,
+            final_nu: self.last_nu,
+        }
+    }
+}
+
+/// Per-parameter "within tolerance since" times and the excitation of `Z`, row by row.
+struct EstimateAcc {
+    truth: Theta,
+    settle_time: f64,
+    /// First time after which the error has stayed within 1 % / 5 % (None: outside now).
+    within: [[Option<f64>; N_THETA]; 2],
+    last_hat: Theta,
+    lam_after: f64,
+    lam_final: f64,
+    lam_id_after: f64,
+    max_null: f64,
+    max_residual: f64,
+    max_tau_f: f64,
+}
+
+impl EstimateAcc {
+    fn new(truth: Theta, settle_time: f64) -> Self {
+        EstimateAcc {
+            truth,
+            settle_time,
+            within: [[None; N_THETA]; 2],
+            last_hat: [0.0; N_THETA],
+            lam_after: f64::INFINITY,
+            lam_final: f64::NAN,
+            lam_id_after: f64::INFINITY,
+            max_null: 0.0,
+            max_residual: 0.0,
+            max_tau_f: 0.0,
+        }
+    }
+
+    fn error(&self, j: usize, estimate: f64) -> f64 {
+        let truth = self.truth[j];
+        let scale = if truth == 0.0 { 1.0 } else { truth.abs() };
+        (estimate - truth).abs() / scale
+    }
+
+    fn add(&mut self, t: f64, hat: &Theta, excitation: &Excitation) {
+        for j in 0..N_THETA {
+            let e = self.error(j, hat[j]);
+            for (k, tol) in [0.01, 0.05].into_iter().enumerate() {
+                let w = &mut self.within[k][j];
+                if e > tol {
+                    *w = None;
+                } else if w.is_none() {
+                    *w = Some(t);
+                }
+            }
+        }
+        self.last_hat = *hat;
+        self.lam_final = excitation.lambda_min;
+        if t >= self.settle_time {
+            self.lam_after = self.lam_after.min(excitation.lambda_min);
+            self.lam_id_after = self.lam_id_after.min(excitation.lambda_min_identifiable);
+        }
+        self.max_null = self.max_null.max(excitation.structural_null.abs());
+    }
+
+    fn parameters(&self) -> Vec<ParameterResult> {
+        remus::THETA_NAMES
+            .iter()
+            .enumerate()
+            .map(|(j, name)| ParameterResult {
+                name: name.to_string(),
+                true_value: self.truth[j],
+                final_estimate: self.last_hat[j],
+                final_error: self.error(j, self.last_hat[j]),
+                error_kind: if self.truth[j] == 0.0 {
+                    "absolute"
+                } else {
+                    "relative"
+                },
+                within_1pct_after: self.within[0][j],
+                within_5pct_after: self.within[1][j],
+            })
+            .collect()
+    }
+}
+
+/// Excitation of the memory `Z` at one instant.
+struct Excitation {
+    lambda_min: f64,
+    lambda_min_identifiable: f64,
+    structural_null: f64,
+}
+
+/// `λ_min(Z)`, `λ_min` of `Z` restricted to the identifiable subspace (the orthogonal
+/// complement of the structural null directions), and the largest `|nᵀZn|` along them
+/// (zero up to round-off).
+struct ExcitationProbe {
+    nulls: Vec<Theta>,
+    /// Orthonormal basis of the identifiable subspace, `N_THETA × (N_THETA − r)`.
+    basis: DMatrix<f64>,
+}
+
+impl ExcitationProbe {
+    fn new() -> Self {
+        let nulls = generated::vehicle::structural_null_directions();
+        // eigenvectors of the projector onto span(nulls) with eigenvalue 0 span the complement
+        let mut q: Vec<SVector<f64, N_THETA>> = Vec::new();
+        for n in &nulls {
+            let mut v = SVector::<f64, N_THETA>::from_column_slice(n);
+            for b in &q {
+                v -= *b * b.dot(&v);
+            }
+            if v.norm() > 1e-12 {
+                q.push(v.normalize());
+            }
+        }
+        let mut proj = SMatrix::<f64, N_THETA, N_THETA>::zeros();
+        for b in &q {
+            proj += *b * b.transpose();
+        }
+        let eig = nalgebra::SymmetricEigen::new(proj);
+        let keep: Vec<usize> = (0..N_THETA).filter(|&i| eig.eigenvalues[i] < 0.5).collect();
+        let basis = DMatrix::from_fn(N_THETA, keep.len(), |i, c| eig.eigenvectors[(i, keep[c])]);
+        ExcitationProbe { nulls, basis }
+    }
+
+    fn probe(&self, z: &SMatrix<f64, N_THETA, N_THETA>) -> Excitation {
+        let lambda_min = z.symmetric_eigenvalues().min();
+        if self.nulls.is_empty() {
+            return Excitation {
+                lambda_min,
+                lambda_min_identifiable: lambda_min,
+                structural_null: 0.0,
+            };
+        }
+        let zd = DMatrix::from_column_slice(N_THETA, N_THETA, z.as_slice());
+        let reduced = self.basis.transpose() * &zd * &self.basis;
+        let lambda_min_identifiable = reduced.symmetric_eigenvalues().min();
+        let structural_null = self
+            .nulls
+            .iter()
+            .map(|n| {
+                let v = SVector::<f64, N_THETA>::from_column_slice(n);
+                (v.transpose() * z * v)[(0, 0)]
+            })
+            .fold(0.0f64, |m, x| if x.abs() > m.abs() { x } else { m });
+        Excitation {
+            lambda_min,
+            lambda_min_identifiable,
+            structural_null,
+        }
+    }
+}
+
 struct Recorder {
     vehicle: Vehicle,
     gains: ControlGains,
@@ -224,12 +485,14 @@ struct Recorder {
     trajectory: TrajectorySource,
     adaptive: bool,
     lambda_f: f64,
-    n_cols: usize,
-    rows: Vec<f64>,
-    convergence: Vec<[f64; 3]>,
-    max_residual: f64,
-    max_tau_f: f64,
     m_diag: [f64; 6],
+    probe: ExcitationProbe,
+    row: Vec<f64>,
+    sink: RowSink,
+    convergence: Vec<[f64; 3]>,
+    tracking: TrackingAcc,
+    estimates: EstimateAcc,
+    last_state: Vec<f64>,
 }
 
 impl Recorder {
@@ -258,34 +521,44 @@ impl Recorder {
             .map_err(err)?;
         let (d, s) = metric_distance(&eta, &tr[..6], &nu, &nu_r, &self.m_diag);
         self.convergence.push([t, d, s]);
-        let start = self.rows.len();
-        self.rows.push(t);
-        self.rows.extend_from_slice(&x[..12]);
-        self.rows.extend_from_slice(&tr[..6]);
-        self.rows.extend_from_slice(&tau);
+        self.tracking.add(t, &eta, &nu, &tr[..6], &tau);
+        self.row.clear();
+        self.row.push(t);
+        self.row.extend_from_slice(&x[..12]);
+        self.row.extend_from_slice(&tr[..6]);
+        self.row.extend_from_slice(&tau);
         if self.adaptive {
-            self.rows.extend_from_slice(&theta_hat);
-            let z = memory_matrix(x);
-            let lmin = z.symmetric_eigenvalues().min();
-            self.rows.push(lmin);
-            // Pipeline identity Φ_f Θ = τ_f (plant, regressor, filters and controller together).
-            let sig: [f64; remus::N_SIGNALS] =
-                std::array::from_fn(|i| x[remus::OFFSET_SIGNALS + i]);
-            let w: [f64; 6] = std::array::from_fn(|i| x[remus::OFFSET_VELOCITY_FILTER + i]);
-            let phi_f = self
-                .vehicle
-                .filtered_regressor(&sig, &nu, &w, &[self.lambda_f])
-                .map_err(err)?;
-            for r in 0..6 {
-                let pred: f64 = (0..N_THETA)
-                    .map(|j| phi_f[r * N_THETA + j] * self.theta[j])
-                    .sum();
-                let tau_f = x[remus::OFFSET_TAU_F + r];
-                self.max_residual = self.max_residual.max((pred - tau_f).abs());
-                self.max_tau_f = self.max_tau_f.max(tau_f.abs());
+            self.row.extend_from_slice(&theta_hat);
+            let exc = self.probe.probe(&memory_matrix(x));
+            self.row.push(exc.lambda_min);
+            if !self.probe.nulls.is_empty() {
+                self.row.push(exc.lambda_min_identifiable);
+                self.row.push(exc.structural_null);
             }
+            self.estimates.add(t, &theta_hat, &exc);
+            self.filter_identity(x, &nu).map_err(err)?;
+            self.last_state.clear();
+            self.last_state.extend_from_slice(x);
         }
-        debug_assert_eq!(self.rows.len() - start, self.n_cols);
+        self.sink.push(&self.row)
+    }
+
+    /// Pipeline identity Φ_f Θ = τ_f (plant, regressor, filters and controller together).
+    fn filter_identity(&mut self, x: &[f64], nu: &[f64; 6]) -> Result<(), generated::KernelError> {
+        let sig: [f64; remus::N_SIGNALS] = std::array::from_fn(|i| x[remus::OFFSET_SIGNALS + i]);
+        let w: [f64; 6] = std::array::from_fn(|i| x[remus::OFFSET_VELOCITY_FILTER + i]);
+        let phi_f = self
+            .vehicle
+            .filtered_regressor(&sig, nu, &w, &[self.lambda_f])?;
+        for r in 0..6 {
+            let pred: f64 = (0..N_THETA)
+                .map(|j| phi_f[r * N_THETA + j] * self.theta[j])
+                .sum();
+            let tau_f = x[remus::OFFSET_TAU_F + r];
+            let e = &mut self.estimates;
+            e.max_residual = e.max_residual.max((pred - tau_f).abs());
+            e.max_tau_f = e.max_tau_f.max(tau_f.abs());
+        }
         Ok(())
     }
 }
@@ -295,29 +568,57 @@ pub fn memory_matrix(x: &[f64]) -> SMatrix<f64, N_THETA, N_THETA> {
     SMatrix::from_fn(|i, j| x[remus::OFFSET_MEMORY + generated::vehicle::packed_index(i, j)])
 }
 
-struct IdealObs<'a>(&'a mut Recorder);
-impl Observer<12> for IdealObs<'_> {
-    fn observe(&mut self, t: f64, x: &[f64; 12]) -> Result<(), SimError> {
+struct Obs<'a>(&'a mut Recorder);
+impl<const N: usize> Observer<N> for Obs<'_> {
+    fn observe(&mut self, t: f64, x: &[f64; N]) -> Result<(), SimError> {
         self.0.record(t, x)
     }
 }
 
-struct AdaptiveObs<'a>(&'a mut Recorder, [f64; N_ADAPTIVE]);
-impl Observer<N_ADAPTIVE> for AdaptiveObs<'_> {
-    fn observe(&mut self, t: f64, x: &[f64; N_ADAPTIVE]) -> Result<(), SimError> {
-        self.1 = *x;
-        self.0.record(t, x)
-    }
-}
-
-/// Run a scenario to completion.
+/// Run a scenario to completion, keeping the time series in memory.
 pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
+    let n_rows = (s.duration / s.output_interval).ceil() as usize + 1;
+    let mut out = run(s, |cols| {
+        Ok(RowSink::Memory(Vec::with_capacity(n_rows * cols.len())))
+    })?;
+    if let RowSink::Memory(rows) = out.1 {
+        out.0.rows = rows;
+    }
+    Ok(out.0)
+}
+
+/// Run a scenario and write `timeseries.csv`, `convergence.csv` and `summary.json` into
+/// `dir`, streaming the rows to the CSV as they are produced (memory does not grow with
+/// the time series). Nothing in `dir` changes unless the run succeeds: every file is
+/// written to a temporary name and renamed at the end.
+pub fn simulate_into(s: &Scenario, dir: &Path) -> Result<Summary, SimError> {
+    let (out, sink) = run(s, |columns| {
+        let mut file = AtomicFile::create(&dir.join("timeseries.csv"))?;
+        file.write_all((columns.join(",") + "\n").as_bytes())?;
+        Ok(RowSink::Csv {
+            file,
+            line: String::new(),
+        })
+    })?;
+    let (conv, summary) = (out.convergence_file(dir)?, out.summary_file(dir)?);
+    if let RowSink::Csv { file, .. } = sink {
+        file.commit()?;
+    }
+    conv.commit()?;
+    summary.commit()?;
+    Ok(out.summary)
+}
+
+fn run(
+    s: &Scenario,
+    sink: impl FnOnce(&[String]) -> Result<RowSink, SimError>,
+) -> Result<(RunOutput, RowSink), SimError> {
     let vehicle = Vehicle::with_margin(s.singularity_margin);
     let theta = s.theta_true();
     let gains = control_gains(s);
     let adaptive = s.controller == ControllerKind::Adaptive;
-    let cols = columns(adaptive);
-    let n_rows = (s.duration / s.output_interval).ceil() as usize + 1;
+    let probe = ExcitationProbe::new();
+    let cols = columns(adaptive, probe.nulls.len());
     let m = vehicle
         .inertia(&theta)
         .map_err(|source| SimError::Kernel { time: 0.0, source })?;
@@ -328,190 +629,24 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
         trajectory: TrajectorySource::from_spec(&s.trajectory, &s.source)?,
         adaptive,
         lambda_f: s.adaptive.as_ref().map_or(1.0, |a| a.lambda_f),
-        n_cols: cols.len(),
-        rows: Vec::with_capacity((n_rows + 1) * cols.len()),
-        convergence: Vec::with_capacity(n_rows + 1),
-        max_residual: 0.0,
-        max_tau_f: 0.0,
         m_diag: std::array::from_fn(|i| m[i * 7]),
+        probe,
+        row: Vec::with_capacity(cols.len()),
+        sink: sink(&cols)?,
+        convergence: Vec::new(),
+        tracking: TrackingAcc::new(s.settle_time),
+        estimates: EstimateAcc::new(theta, s.settle_time),
+        last_state: Vec::new(),
     };
     let start = Instant::now();
-    let (stats, final_z) = match s.controller {
-        ControllerKind::Ideal => {
-            let mut sys = IdealLoop {
-                vehicle,
-                gains,
-                theta,
-                trajectory: TrajectorySource::from_spec(&s.trajectory, &s.source)?,
-            };
-            let mut x0 = [0.0; 12];
-            x0[..6].copy_from_slice(&s.eta0);
-            x0[6..].copy_from_slice(&s.nu0);
-            let mut ws = Workspace::<12, 12>::new();
-            let mut obs = IdealObs(&mut rec);
-            let st = integrate(
-                &mut sys,
-                s.integrator,
-                0.0,
-                s.duration,
-                &x0,
-                s.output_interval,
-                &mut obs,
-                &mut ws,
-            )?;
-            (st, None)
-        }
-        ControllerKind::Adaptive => {
-            let mut sys = AdaptiveLoop {
-                vehicle,
-                gains,
-                adaptive: adaptive_gains(s).expect("adaptive settings"),
-                theta,
-                trajectory: TrajectorySource::from_spec(&s.trajectory, &s.source)?,
-            };
-            let x0 = adaptive_initial_state(s);
-            let mut ws = Workspace::<N_ADAPTIVE, { generated::vehicle::N_STIFF }>::new();
-            let mut obs = AdaptiveObs(&mut rec, [0.0; N_ADAPTIVE]);
-            let st = integrate(
-                &mut sys,
-                s.integrator,
-                0.0,
-                s.duration,
-                &x0,
-                s.output_interval,
-                &mut obs,
-                &mut ws,
-            )?;
-            let last = obs.1;
-            (st, Some(memory_matrix(&last)))
-        }
-    };
+    let stats = integrate_scenario(s, &mut rec, vehicle, gains, theta)?;
     let wall = start.elapsed().as_secs_f64();
-    let n_cols = cols.len();
-    let rows = std::mem::take(&mut rec.rows);
-    let n = rows.len() / n_cols;
-    let col = |name: &str| -> Vec<f64> {
-        let j = cols.iter().position(|c| c == name).expect("column");
-        rows.chunks(n_cols).map(|r| r[j]).collect()
-    };
-    let t = col("t");
-    let mut max_err = [0.0f64; 6];
-    let mut peak_tau = [0.0f64; 6];
-    let (mut sq_all, mut sq_win, mut n_win) = (0.0, 0.0, 0usize);
-    for (k, row) in rows.chunks(n_cols).enumerate() {
-        let mut pos2 = 0.0;
-        for a in 0..6 {
-            let e = row[1 + a] - row[13 + a];
-            if a < 3 {
-                pos2 += e * e;
-            }
-            if t[k] >= s.settle_time {
-                max_err[a] = max_err[a].max(e.abs());
-            }
-            peak_tau[a] = peak_tau[a].max(row[19 + a].abs());
-        }
-        sq_all += pos2;
-        if t[k] >= s.settle_time {
-            sq_win += pos2;
-            n_win += 1;
-        }
-    }
-    let last = &rows[(n - 1) * n_cols..];
-    let tracking = TrackingSummary {
-        window: [s.settle_time, s.duration],
-        max_abs_error_in_window: max_err,
-        rms_position_error: (sq_all / n as f64).sqrt(),
-        rms_position_error_in_window: (sq_win / n_win.max(1) as f64).sqrt(),
-        peak_abs_tau: peak_tau,
-        final_eta: std::array::from_fn(|i| last[1 + i]),
-        final_nu: std::array::from_fn(|i| last[7 + i]),
-    };
-    let adaptive_summary = final_z.map(|z| {
-        let names = remus::THETA_NAMES;
-        let mut parameters = Vec::new();
-        for (j, name) in names.iter().enumerate() {
-            let est = col(&format!("hat_{name}"));
-            let truth = theta[j];
-            let (kind, scale) = if truth == 0.0 {
-                ("absolute", 1.0)
-            } else {
-                ("relative", truth.abs())
-            };
-            let errs: Vec<f64> = est.iter().map(|e| (e - truth).abs() / scale).collect();
-            let within = |tol: f64| -> Option<f64> {
-                match errs.iter().rposition(|e| *e > tol) {
-                    None => Some(t[0]),
-                    Some(k) if k + 1 < errs.len() => Some(t[k + 1]),
-                    Some(_) => None,
-                }
-            };
-            parameters.push(ParameterResult {
-                name: name.to_string(),
-                true_value: truth,
-                final_estimate: *est.last().expect("rows"),
-                final_error: *errs.last().expect("rows"),
-                error_kind: kind,
-                within_1pct_after: within(0.01),
-                within_5pct_after: within(0.05),
-            });
-        }
-        let eig = nalgebra::SymmetricEigen::new(z);
-        let mut order: Vec<usize> = (0..N_THETA).collect();
-        order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-        let final_z_eigenvalues: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i]).collect();
-        let least_excited = order
-            .iter()
-            .take(4)
-            .map(|&i| {
-                let v = eig.eigenvectors.column(i);
-                // fix the sign so the largest component is positive (deterministic output)
-                let big = (0..N_THETA)
-                    .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
-                    .unwrap_or(0);
-                let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
-                let mut comb: Vec<(String, f64)> = (0..N_THETA)
-                    .filter(|&k| v[k].abs() >= 0.1)
-                    .map(|k| (names[k].to_string(), sign * v[k]))
-                    .collect();
-                comb.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
-                WeakDirection {
-                    eigenvalue: eig.eigenvalues[i],
-                    combination: comb,
-                }
-            })
-            .collect();
-        let lam = col("lambda_min_z");
-        let lam_after = t
-            .iter()
-            .zip(&lam)
-            .filter(|(tt, _)| **tt >= s.settle_time)
-            .map(|(_, l)| *l)
-            .fold(f64::INFINITY, f64::min);
-        AdaptiveSummary {
-            converged_1pct: parameters
-                .iter()
-                .filter(|p| p.final_error <= 0.01)
-                .map(|p| p.name.clone())
-                .collect(),
-            not_converged_5pct: parameters
-                .iter()
-                .filter(|p| p.final_error > 0.05)
-                .map(|p| p.name.clone())
-                .collect(),
-            parameters,
-            final_z_eigenvalues,
-            least_excited,
-            lambda_min_z_final: *lam.last().expect("rows"),
-            lambda_min_z_after_settle: lam_after,
-            max_filter_identity_residual: rec.max_residual,
-            max_abs_tau_f: rec.max_tau_f,
-        }
-    });
-    let convergence = std::mem::take(&mut rec.convergence);
-    Ok(RunOutput {
+    let adaptive_summary = adaptive.then(|| adaptive_summary(&rec));
+    let n = rec.tracking.n;
+    let output = RunOutput {
         columns: cols,
-        rows,
-        convergence,
+        rows: Vec::new(),
+        convergence: std::mem::take(&mut rec.convergence),
         summary: Summary {
             tool_version: env!("CARGO_PKG_VERSION"),
             scenario: s.clone(),
@@ -520,8 +655,117 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
             output_rows: n,
             wall_time_seconds: wall,
             wall_sim_seconds_per_second: s.duration / wall.max(1e-12),
-            tracking,
+            tracking: rec.tracking.finish(s.duration),
             adaptive: adaptive_summary,
         },
-    })
+    };
+    Ok((output, rec.sink))
+}
+
+fn integrate_scenario(
+    s: &Scenario,
+    rec: &mut Recorder,
+    vehicle: Vehicle,
+    gains: ControlGains,
+    theta: Theta,
+) -> Result<Stats, SimError> {
+    let trajectory = TrajectorySource::from_spec(&s.trajectory, &s.source)?;
+    match s.adaptive() {
+        None => {
+            let mut sys = IdealLoop {
+                vehicle,
+                gains,
+                theta,
+                trajectory,
+            };
+            let mut x0 = [0.0; 12];
+            x0[..6].copy_from_slice(&s.eta0);
+            x0[6..].copy_from_slice(&s.nu0);
+            let mut ws = Workspace::<12, 12>::new();
+            integrate(
+                &mut sys,
+                s.integrator,
+                0.0,
+                s.duration,
+                &x0,
+                s.output_interval,
+                &mut Obs(rec),
+                &mut ws,
+            )
+        }
+        Some(settings) => {
+            let mut sys = AdaptiveLoop {
+                vehicle,
+                gains,
+                adaptive: settings.gains(),
+                theta,
+                trajectory,
+            };
+            let x0 = adaptive_initial_state(s);
+            let mut ws = Workspace::<N_ADAPTIVE, { generated::vehicle::N_STIFF }>::new();
+            integrate(
+                &mut sys,
+                s.integrator,
+                0.0,
+                s.duration,
+                &x0,
+                s.output_interval,
+                &mut Obs(rec),
+                &mut ws,
+            )
+        }
+    }
+}
+
+fn adaptive_summary(rec: &Recorder) -> AdaptiveSummary {
+    let names = remus::THETA_NAMES;
+    let e = &rec.estimates;
+    let parameters = e.parameters();
+    let z = memory_matrix(&rec.last_state);
+    let eig = nalgebra::SymmetricEigen::new(z);
+    let mut order: Vec<usize> = (0..N_THETA).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let final_z_eigenvalues: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i]).collect();
+    let least_excited = order
+        .iter()
+        .take(4)
+        .map(|&i| {
+            let v = eig.eigenvectors.column(i);
+            // fix the sign so the largest component is positive (deterministic output)
+            let big = (0..N_THETA)
+                .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+                .unwrap_or(0);
+            let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
+            let mut comb: Vec<(String, f64)> = (0..N_THETA)
+                .filter(|&k| v[k].abs() >= 0.1)
+                .map(|k| (names[k].to_string(), sign * v[k]))
+                .collect();
+            comb.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
+            WeakDirection {
+                eigenvalue: eig.eigenvalues[i],
+                combination: comb,
+            }
+        })
+        .collect();
+    let names_where = |keep: &dyn Fn(&ParameterResult) -> bool| -> Vec<String> {
+        parameters
+            .iter()
+            .filter(|p| keep(p))
+            .map(|p| p.name.clone())
+            .collect()
+    };
+    AdaptiveSummary {
+        converged_1pct: names_where(&|p| p.final_error <= 0.01),
+        not_converged_5pct: names_where(&|p| p.final_error > 0.05),
+        parameters,
+        final_z_eigenvalues,
+        least_excited,
+        lambda_min_z_final: e.lam_final,
+        lambda_min_z_after_settle: e.lam_after,
+        lambda_min_z_identifiable_after_settle: e.lam_id_after,
+        max_abs_z_structural_null: e.max_null,
+        structural_null_directions: rec.probe.nulls.len(),
+        max_filter_identity_residual: e.max_residual,
+        max_abs_tau_f: e.max_tau_f,
+    }
 }

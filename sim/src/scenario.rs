@@ -20,6 +20,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ),
 ];
 
+/// Default of `max_output_rows`: one million rows (a row of the adaptive run is 48
+/// numbers, so about 0.4 GB of CSV text).
+pub const DEFAULT_MAX_OUTPUT_ROWS: usize = 1_000_000;
+
 /// Which controller closes the loop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -34,15 +38,27 @@ pub enum ControllerKind {
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct AdaptiveSettings {
     /// Diagonal of `Γ`.
-    pub gamma: Vec<f64>,
+    pub gamma: Theta,
     /// Diagonal of `K_θ`.
-    pub k_theta: Vec<f64>,
+    pub k_theta: Theta,
     /// Memory `ε_m`.
     pub eps_m: f64,
     /// Filter gain `λ_f`.
     pub lambda_f: f64,
     /// Initial estimate `θ̂(0)`.
-    pub theta_hat0: Vec<f64>,
+    pub theta_hat0: Theta,
+}
+
+impl AdaptiveSettings {
+    /// The settings in kernel form.
+    pub fn gains(&self) -> generated::AdaptiveGains {
+        generated::AdaptiveGains {
+            gamma: self.gamma,
+            k_theta: self.k_theta,
+            lambda_f: self.lambda_f,
+            eps_m: self.eps_m,
+        }
+    }
 }
 
 /// Where the desired trajectory comes from.
@@ -66,54 +82,135 @@ pub enum TrajectorySpec {
     },
 }
 
-/// A complete, validated scenario.
+/// A complete, validated scenario. Built only by [`Scenario::load`] / [`Scenario::from_str`],
+/// which check every field, so its fields are read through accessors: a caller cannot
+/// build an adaptive scenario without adaptive settings or with non-positive gains.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Scenario {
     /// Scenario name.
-    pub name: String,
+    pub(crate) name: String,
     /// Description.
-    pub description: String,
+    pub(crate) description: String,
     /// Where it came from (built-in name or file path).
-    pub source: String,
+    pub(crate) source: String,
     /// Controller.
-    pub controller: ControllerKind,
+    pub(crate) controller: ControllerKind,
     /// Desired trajectory.
-    pub trajectory: TrajectorySpec,
+    pub(crate) trajectory: TrajectorySpec,
     /// Simulated time [s].
-    pub duration: f64,
+    pub(crate) duration: f64,
     /// Output interval [s].
-    pub output_interval: f64,
+    pub(crate) output_interval: f64,
     /// Θ_c, earth-fixed current disturbance.
-    pub disturbance: [f64; 6],
+    pub(crate) disturbance: [f64; 6],
     /// Plant parameter overrides applied to the model's nominal Θ (name, value).
-    pub plant_overrides: Vec<(String, f64)>,
+    pub(crate) plant_overrides: Vec<(String, f64)>,
     /// `η(0)`.
-    pub eta0: [f64; 6],
+    pub(crate) eta0: [f64; 6],
     /// `v(0)`.
-    pub nu0: [f64; 6],
+    pub(crate) nu0: [f64; 6],
     /// Diagonal of `K_p`.
-    pub kp: [f64; 6],
+    pub(crate) kp: [f64; 6],
     /// Diagonal of `K_D`.
-    pub kd: [f64; 6],
+    pub(crate) kd: [f64; 6],
     /// Adaptive law settings (adaptive controller only).
-    pub adaptive: Option<AdaptiveSettings>,
+    pub(crate) adaptive: Option<AdaptiveSettings>,
     /// Integrator.
-    pub integrator: Method,
+    pub(crate) integrator: Method,
     /// Margin (rad) to `θ = ±π/2` inside which the run stops.
-    pub singularity_margin: f64,
+    pub(crate) singularity_margin: f64,
     /// Start of the window on which tracking errors are judged.
-    pub settle_time: f64,
+    pub(crate) settle_time: f64,
+    /// Largest number of output rows a run may record (`max_output_rows`).
+    pub(crate) max_output_rows: usize,
 }
 
 impl Scenario {
+    /// Scenario name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// Description.
+    pub fn description(&self) -> &str {
+        &self.description
+    }
+    /// Where it came from (built-in name or file path).
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+    /// Controller.
+    pub fn controller(&self) -> ControllerKind {
+        self.controller
+    }
+    /// Desired trajectory.
+    pub fn trajectory(&self) -> &TrajectorySpec {
+        &self.trajectory
+    }
+    /// Simulated time [s].
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+    /// Output interval [s].
+    pub fn output_interval(&self) -> f64 {
+        self.output_interval
+    }
+    /// Θ_c, earth-fixed current disturbance.
+    pub fn disturbance(&self) -> [f64; 6] {
+        self.disturbance
+    }
+    /// `η(0)`.
+    pub fn eta0(&self) -> [f64; 6] {
+        self.eta0
+    }
+    /// `v(0)`.
+    pub fn nu0(&self) -> [f64; 6] {
+        self.nu0
+    }
+    /// Diagonal of `K_p`.
+    pub fn kp(&self) -> [f64; 6] {
+        self.kp
+    }
+    /// Diagonal of `K_D`.
+    pub fn kd(&self) -> [f64; 6] {
+        self.kd
+    }
+    /// Adaptive law settings (adaptive controller only). `Some` exactly when the controller is adaptive.
+    pub fn adaptive(&self) -> Option<&AdaptiveSettings> {
+        self.adaptive.as_ref()
+    }
+    /// Integrator.
+    pub fn integrator(&self) -> Method {
+        self.integrator
+    }
+    /// Margin (rad) to `θ = ±π/2` inside which the run stops.
+    pub fn singularity_margin(&self) -> f64 {
+        self.singularity_margin
+    }
+    /// Start of the window on which tracking errors are judged.
+    pub fn settle_time(&self) -> f64 {
+        self.settle_time
+    }
+    /// Largest number of output rows a run may record (`max_output_rows`).
+    pub fn max_output_rows(&self) -> usize {
+        self.max_output_rows
+    }
+
+    /// Plant parameter overrides applied to the model's nominal Θ (name, value).
+    pub fn plant_overrides(&self) -> &[(String, f64)] {
+        &self.plant_overrides
+    }
+
     /// The plant's true Θ (model nominal, the scenario's disturbance, and overrides).
+    /// The disturbance `[Θ_c1 … Θ_c6]` sets the identified parameters named `tc1` … `tc6`
+    /// (eq 20); a model without them ignores it.
     pub fn theta_true(&self) -> Theta {
         let v = Vehicle::default();
         let mut th = v.theta_nominal();
         let names = v.theta_names();
-        for (i, n) in names.iter().enumerate() {
-            if let Some(k) = n.strip_prefix("tc").and_then(|d| d.parse::<usize>().ok()) {
-                th[i] = self.disturbance[k - 1];
+        for (k, value) in self.disturbance.iter().enumerate() {
+            let tc = format!("tc{}", k + 1);
+            if let Some(i) = names.iter().position(|n| *n == tc) {
+                th[i] = *value;
             }
         }
         for (name, value) in &self.plant_overrides {
@@ -282,6 +379,25 @@ impl Scenario {
                 format!("{output_interval} exceeds the duration {duration}"),
             ));
         }
+        let max_output_rows = match f.opt_positive("max_output_rows")? {
+            None => DEFAULT_MAX_OUTPUT_ROWS,
+            Some(x) if x.fract() == 0.0 && x <= 1e12 => x as usize,
+            Some(x) => {
+                return Err(err(
+                    "max_output_rows",
+                    format!("{x}: expected a whole number of rows"),
+                ));
+            }
+        };
+        let rows = (duration / output_interval).ceil() + 1.0;
+        if rows > max_output_rows as f64 {
+            return Err(err(
+                "output_interval",
+                format!(
+                    "duration {duration} s / output_interval {output_interval} s is {rows} output rows, above max_output_rows = {max_output_rows}; raise output_interval, or max_output_rows if the memory and disk are there"
+                ),
+            ));
+        }
         let disturbance = f.vec6("disturbance", false)?.unwrap_or([0.0; 6]);
         let singularity_margin = f
             .opt_positive("singularity_margin")?
@@ -357,12 +473,13 @@ impl Scenario {
                 let eps_m = a.positive("eps_m")?;
                 let lambda_f = a.positive("lambda_f")?;
                 a.finish()?;
+                let theta = |v: Vec<f64>| -> Theta { std::array::from_fn(|i| v[i]) };
                 Some(AdaptiveSettings {
-                    gamma,
-                    k_theta,
+                    gamma: theta(gamma),
+                    k_theta: theta(k_theta),
                     eps_m,
                     lambda_f,
-                    theta_hat0: theta_hat0.unwrap_or_else(|| vec![0.0; N_THETA]),
+                    theta_hat0: theta_hat0.map_or([0.0; N_THETA], theta),
                 })
             }
         };
@@ -426,6 +543,7 @@ impl Scenario {
             integrator,
             singularity_margin,
             settle_time,
+            max_output_rows,
         })
     }
 }
@@ -647,7 +765,7 @@ mod tests {
         assert_eq!(s.controller, ControllerKind::Ideal);
         let a = Scenario::load("paper-adaptive").unwrap();
         let ad = a.adaptive.as_ref().unwrap();
-        assert_eq!(ad.gamma, vec![100.0; N_THETA]);
+        assert_eq!(ad.gamma, [100.0; N_THETA]);
         assert_eq!(a.theta_true()[16], -10.0);
         assert!((a.theta_true()[0] - 31.51).abs() < 1e-12);
     }

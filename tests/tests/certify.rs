@@ -67,9 +67,11 @@ fn lambda1_is_certified_on_the_region_and_below_the_observed_rate() {
 
 #[test]
 fn lambda2_is_zero_with_a_null_direction_and_round_off_does_not_change_it() {
-    let mut s = Scenario::load("paper-adaptive").unwrap();
-    s.duration = 3.0;
-    s.settle_time = 1.0;
+    let s = Scenario::from_str(
+        "base = \"paper-adaptive\"\nduration = 3.0\n[metrics]\nsettle_time = 1.0\n",
+        "short.toml",
+    )
+    .unwrap();
     let run = simulate(&s).unwrap();
     let c = verify::certify::certify(&s, Some(&run)).unwrap();
     assert_eq!(c.certified_rate, 0.0);

@@ -252,12 +252,33 @@ fn model_identities_hold_on_random_states() {
             }
         }
         let c = k::coriolis(&v, &th);
-        let d = k::damping(&v, &th);
         for i in 0..6 {
             for j in 0..6 {
                 assert_eq!(c[i * 6 + j] + c[j * 6 + i], 0.0, "C + Cᵀ at [{i},{j}]");
             }
-            assert!(d[i * 6 + i] >= 0.0 || th[6 + i] < 0.0);
+        }
+        // D(v) ⪰ 0 (Remark 3.1) holds exactly when the damping parameters are ≥ 0: with
+        // them made non-negative D is diagonal with non-negative entries, and flipping the
+        // sign of one makes its entry negative wherever that velocity is non-zero.
+        let mut th_pos = th;
+        for i in 0..6 {
+            th_pos[6 + i] = th[6 + i].abs();
+        }
+        let d = k::damping(&v, &th_pos);
+        for i in 0..6 {
+            for j in 0..6 {
+                if i == j {
+                    assert!(d[i * 6 + i] >= 0.0, "D[{i},{i}] = {}", d[i * 6 + i]);
+                } else {
+                    assert_eq!(d[i * 6 + j], 0.0, "D[{i},{j}]");
+                }
+            }
+            let mut th_neg = th_pos;
+            th_neg[6 + i] = -th_pos[6 + i];
+            let dn = k::damping(&v, &th_neg);
+            if v[i] != 0.0 && th_pos[6 + i] > 0.0 {
+                assert!(dn[i * 6 + i] < 0.0, "D[{i},{i}] with d < 0");
+            }
         }
         // Regressor identities.
         let nu_r = random_velocity(&mut r);
@@ -593,8 +614,11 @@ fn generated_kernels_match_the_interpreter() {
 }
 
 #[test]
-fn operation_counts_stay_within_the_published_targets() {
-    // targets: the lowest counts other generators need for the same kernels (issue 3)
+fn operation_counts_regression_guard() {
+    // A regression guard on this generator's own counts: the limits are the counts it
+    // reached when the kernels were last optimised (they were then at or below the
+    // counts measured for other generators, see benches/README.md). This test compares
+    // nothing with other generators; it fails if a change makes the kernels bigger.
     let ops = |x: usize| std::hint::black_box(x);
     assert!(
         ops(k::CONTROLLER_REGRESSOR_OPS) <= 64,

@@ -132,7 +132,7 @@ fn the_step_loop_does_not_allocate() {
     let before = ALLOCS.with(Cell::get);
     let st = integrate(
         &mut sys,
-        s.integrator,
+        s.integrator(),
         0.0,
         1.0,
         &x0,
@@ -158,7 +158,13 @@ fn divergence_stops_with_the_time_and_writes_nothing() {
         5.0,
         "[integrator]\nmethod = \"rk4\"\nstep = 0.01\n",
     );
-    let err = simulate(&s).unwrap_err();
+    // a folder holding the outputs of an earlier run: a failed run must not touch them
+    let dir = tempfile::tempdir().unwrap();
+    let earlier = shortened("paper-ideal", 0.5, "");
+    sim::simulate_into(&earlier, dir.path()).unwrap();
+    let before = folder_bytes(dir.path());
+    assert_eq!(before.len(), 3, "{before:?}");
+    let err = sim::simulate_into(&s, dir.path()).unwrap_err();
     match &err {
         SimError::NonFinite { time, .. } | SimError::Kernel { time, .. } => {
             assert!(*time > 0.0 && *time < 5.0)
@@ -166,6 +172,30 @@ fn divergence_stops_with_the_time_and_writes_nothing() {
         other => panic!("expected divergence, got {other:?}"),
     }
     assert!(err.to_string().contains("t = "), "{err}");
+    assert_eq!(folder_bytes(dir.path()), before, "the failed run changed the folder");
+    // and into an empty folder it writes nothing at all
+    let empty = tempfile::tempdir().unwrap();
+    sim::simulate_into(&s, empty.path()).unwrap_err();
+    assert_eq!(folder_bytes(empty.path()), vec![]);
+}
+
+/// The regular files of a folder with their bytes, and the names of its folders.
+fn folder_bytes(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            let name = e.file_name().to_string_lossy().to_string();
+            let bytes = if e.path().is_dir() {
+                b"(folder)".to_vec()
+            } else {
+                std::fs::read(e.path()).unwrap()
+            };
+            (name, bytes)
+        })
+        .collect();
+    v.sort();
+    v
 }
 
 #[test]
@@ -220,21 +250,49 @@ fn outputs_are_deterministic_and_atomic() {
     let dir = tempfile::tempdir().unwrap();
     let a = simulate(&s).unwrap();
     a.write(dir.path()).unwrap();
-    let first = std::fs::read(dir.path().join("timeseries.csv")).unwrap();
+    let first = folder_bytes(dir.path());
+    // streaming the rows gives the same bytes as writing them from memory
+    let streamed = tempfile::tempdir().unwrap();
+    sim::simulate_into(&s, streamed.path()).unwrap();
+    let same = |x: &[(String, Vec<u8>)], y: &[(String, Vec<u8>)]| {
+        x.iter()
+            .zip(y)
+            .filter(|(p, _)| p.0 != "summary.json")
+            .all(|(p, q)| p == q)
+            && x.len() == y.len()
+    };
+    assert!(same(&first, &folder_bytes(streamed.path())));
     let b = simulate(&s).unwrap();
     b.write(dir.path()).unwrap();
-    assert_eq!(
-        first,
-        std::fs::read(dir.path().join("timeseries.csv")).unwrap()
-    );
-    let names: Vec<String> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
-        .collect();
-    assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
+    assert!(same(&first, &folder_bytes(dir.path())));
+    // a write that fails at its first rename (a folder is in the way of timeseries.csv)
+    // leaves the other files of the earlier run whole and no temporary file behind
+    let blocked = tempfile::tempdir().unwrap();
+    a.write(blocked.path()).unwrap();
+    std::fs::remove_file(blocked.path().join("timeseries.csv")).unwrap();
+    std::fs::create_dir(blocked.path().join("timeseries.csv")).unwrap();
+    std::fs::write(blocked.path().join("timeseries.csv/keep"), "x").unwrap();
+    let before = folder_bytes(blocked.path());
+    let err = b.write(blocked.path()).unwrap_err();
+    assert!(err.to_string().contains("timeseries.csv"), "{err}");
+    assert_eq!(folder_bytes(blocked.path()), before);
     let mut rdr = csv::Reader::from_path(dir.path().join("timeseries.csv")).unwrap();
     let header: Vec<String> = rdr.headers().unwrap().iter().map(String::from).collect();
     assert_eq!(header[..7], ["t", "x", "y", "z", "phi", "theta", "psi"]);
     assert_eq!(header.len(), 25);
     assert_eq!(rdr.records().count(), 201);
+}
+
+#[test]
+fn a_run_longer_than_the_row_limit_is_refused_naming_the_field() {
+    let text = "base = \"paper-ideal\"\nduration = 1000.0\noutput_interval = 0.001\n";
+    match Scenario::from_str(text, "long.toml") {
+        Err(SimError::Scenario { field, message, .. }) => {
+            assert_eq!(field, "output_interval");
+            assert!(message.contains("max_output_rows = 1000000"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+    let raised = format!("{text}max_output_rows = 2000000\n");
+    assert!(Scenario::from_str(&raised, "long.toml").is_ok());
 }

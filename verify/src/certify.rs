@@ -327,7 +327,7 @@ fn provenance(s: &Scenario) -> Provenance {
         model: f.name.into(),
         model_file: f.file.into(),
         model_sha256: f.sha256.into(),
-        scenario: s.name.clone(),
+        scenario: s.name().to_string(),
         scenario_sha256: scenario_hash(s),
         clarabel_version: env!("AUV_CLARABEL_VERSION").into(),
         blas_provider: lapack_shim::PROVIDER.into(),
@@ -402,13 +402,13 @@ struct Context {
 /// Certify the scenario's contraction rate (λ1 for the ideal controller, λ2 for the
 /// adaptive one). `run` (the scenario's simulation) supplies `λ_z` and the observed rate.
 pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, VerifyError> {
-    let vehicle = Vehicle::with_margin(s.singularity_margin);
+    let vehicle = Vehicle::with_margin(s.singularity_margin());
     let theta = s.theta_true();
     let inertia = vehicle.inertia(&theta)?;
     let mut ctx = Context {
         vehicle,
         theta,
-        gains: ControlGains { kp: s.kp, kd: s.kd },
+        gains: ControlGains { kp: s.kp(), kd: s.kd() },
         vm: generated::remus::REGION_VELOCITY_MAX,
         theta_max: generated::remus::REGION_THETA_MAX,
         inertia,
@@ -420,7 +420,7 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
         calls: Vec::new(),
         proofs: Vec::new(),
     };
-    match s.controller {
+    match s.controller() {
         ControllerKind::Ideal => certify_ideal(s, run, &mut ctx),
         ControllerKind::Adaptive => certify_adaptive(s, run, &mut ctx),
     }
@@ -662,9 +662,9 @@ fn assemble(
     let observed = run.map(|r| observed_rate(r, s, &ctx.theta, &ctx.vm, ctx.theta_max));
     finish(Certificate {
         provenance: provenance(s),
-        scenario: s.name.clone(),
+        scenario: s.name().to_string(),
         rate: p.rate.into(),
-        controller: s.controller,
+        controller: s.controller(),
         metric: p.metric_name.into(),
         velocity_max: ctx.vm,
         theta_max: ctx.theta_max,
@@ -869,10 +869,10 @@ fn certify_adaptive(
     run: Option<&RunOutput>,
     ctx: &mut Context,
 ) -> Result<Certificate, VerifyError> {
-    let a = s.adaptive.as_ref().ok_or_else(|| {
+    let a = s.adaptive().ok_or_else(|| {
         VerifyError::Solver(format!(
             "scenario `{}` is adaptive but has no [adaptive] settings",
-            s.name
+            s.name()
         ))
     })?;
     let (measured, z_norm) = run
@@ -1113,14 +1113,10 @@ fn observed_rate(
     vm: &[f64; 6],
     theta_max: f64,
 ) -> ObservedRate {
-    let window = [5.0, 60.0_f64.min(0.6 * s.duration)];
+    let window = [5.0, 60.0_f64.min(0.6 * s.duration())];
     let t = run.column("t").unwrap_or_default();
-    let adaptive = s.controller == ControllerKind::Adaptive;
-    let gamma: Vec<f64> = s
-        .adaptive
-        .as_ref()
-        .map(|a| a.gamma.clone())
-        .unwrap_or_default();
+    let adaptive = s.controller() == ControllerKind::Adaptive;
+    let gamma: Vec<f64> = s.adaptive().map(|a| a.gamma.to_vec()).unwrap_or_default();
     let hats: Vec<Vec<f64>> = if adaptive {
         generated::remus::THETA_NAMES
             .iter()

@@ -96,14 +96,14 @@ pub fn prove(
     rate: f64,
     theta_err: &[f64],
 ) -> Result<Invariance, VerifyError> {
-    let mut traj = TrajectorySource::from_spec(&s.trajectory, &s.source)
+    let mut traj = TrajectorySource::from_spec(&s.trajectory(), &s.source())
         .map_err(|e| VerifyError::Solver(e.to_string()))?;
     let tr0 = traj.sample(0.0);
-    let v_r0 = set.vehicle.reference_velocity(&s.eta0, &tr0, set.gains)?;
+    let v_r0 = set.vehicle.reference_velocity(&s.eta0(), &tr0, set.gains)?;
     let mut e0 = DMatrix::<f64>::zeros(metric.nrows(), 1);
     for i in 0..6 {
-        e0[i] = s.eta0[i] - tr0[i];
-        e0[6 + i] = s.nu0[i] - v_r0[i];
+        e0[i] = s.eta0()[i] - tr0[i];
+        e0[6 + i] = s.nu0()[i] - v_r0[i];
     }
     for (k, e) in theta_err.iter().enumerate() {
         e0[12 + k] = *e;
@@ -116,14 +116,14 @@ pub fn prove(
         .sum();
     let d0 = quad.sqrt() * (1.0 + 4.0 * (n * n + 4) as f64 * UNIT_ROUNDOFF);
     let roots = inverse_diagonal_roots(metric)?;
-    let h = s.output_interval.clamp(1e-4, 0.01);
-    let steps = (s.duration / h).ceil() as usize;
+    let h = s.output_interval().clamp(1e-4, 0.01);
+    let steps = (s.duration() / h).ceil() as usize;
     let kp_lin = set.gains.kp[..3].iter().copied().fold(0.0, f64::max);
     let kp_ang = set.gains.kp[3..].iter().copied().fold(0.0, f64::max);
     // (bound, time) per quantity: u, v, w, p, q, r, θ
     let mut worst = [(0.0f64, 0.0f64); 7];
     for k in 0..=steps {
-        let t = (k as f64 * h).min(s.duration);
+        let t = (k as f64 * h).min(s.duration());
         let tr = traj.sample(t);
         let d = d0 * (-rate * t).exp() * (1.0 + 4.0 * UNIT_ROUNDOFF);
         let norm =
@@ -194,11 +194,11 @@ pub fn prove(
         status,
         initial_distance: d0,
         rate,
-        horizon: s.duration,
+        horizon: s.duration(),
         bounds,
         assumptions: vec![
             "R(η₂) is orthogonal, so the rows of Rᵀ have unit norm (`auv check` verifies RᵀR = I on 500 attitudes)".into(),
-            format!("the sup-norms of η̇_d and θ_d on [0, {}] s are taken on a {h} s grid (the desired trajectory is data, not proved between grid points)", s.duration),
+            format!("the sup-norms of η̇_d and θ_d on [0, {}] s are taken on a {h} s grid (the desired trajectory is data, not proved between grid points)", s.duration()),
         ],
         needed_region,
     })

@@ -1,28 +1,14 @@
-//! `auv` as a user runs it: reproduce into a temporary folder, every file parses, the
+//! `auv` as a user runs it (the binary cargo builds for this test, `CARGO_BIN_EXE_auv`): reproduce into a temporary folder, every file parses, the
 //! report has every section and its numbers equal those in the JSON files; bad input
 //! gives a clear error and a non-zero exit. Golden report structure: `UPDATE_GOLDEN=1`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 fn auv() -> Command {
-    // the workspace's binary, built by `cargo test --workspace`
-    let exe = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../target")
-        .join(if cfg!(debug_assertions) {
-            "debug"
-        } else {
-            "release"
-        })
-        .join("auv");
-    let mut c = if exe.exists() {
-        Command::new(exe)
-    } else {
-        let mut c = Command::new(env!("CARGO"));
-        c.args(["run", "--quiet", "--release", "--bin", "auv", "--"]);
-        c
-    };
-    c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
+    // the binary cargo built for this test target (never a stale one from another build)
+    let mut c = Command::new(env!("CARGO_BIN_EXE_auv"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
     c
 }
 
@@ -132,7 +118,7 @@ fn reproduce_writes_a_complete_consistent_report() {
     }
     assert!(md.contains("| claim | where | measured here | verdict | explanation |"));
     // golden structure (not timings)
-    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/report-structure.txt");
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/report-structure.txt");
     let actual = structure(&md);
     if std::env::var_os("UPDATE_GOLDEN").is_some() {
         std::fs::write(&golden, &actual).unwrap();
