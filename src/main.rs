@@ -106,7 +106,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Check { model, json } => {
             let report = verify::check::check_model_file(&model)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                println!(
+                    "{}",
+                    sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?
+                );
             } else {
                 print!("{}", report.to_text());
             }
@@ -165,9 +168,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let mut all = Vec::new();
             for name in &names {
                 let s = sim::Scenario::load(name)?;
-                let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
+                let run =
+                    sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
                 let cert = verify::certify::certify(&s, Some(&run))?;
-                let dir = out.join(&s.name());
+                let dir = out.join(s.name());
                 cert.write(&dir)?;
                 if !json {
                     println!("{}", cert.one_line());
@@ -176,7 +180,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 all.push(cert);
             }
             if json {
-                println!("{}", serde_json::to_string_pretty(&all)?);
+                println!(
+                    "{}",
+                    sim::finite_json::to_string_pretty(&all).map_err(anyhow::Error::msg)?
+                );
             }
             if !any {
                 bail!(

@@ -356,7 +356,10 @@ fn certification(c: &mut Criterion) {
     g.sample_size(10);
     let s = sim::Scenario::load("paper-ideal").unwrap();
     let v = generated::Vehicle::default();
-    let gains = generated::ControlGains { kp: s.kp(), kd: s.kd() };
+    let gains = generated::ControlGains {
+        kp: s.kp(),
+        kd: s.kd(),
+    };
     let th = s.theta_true();
     let mut r = ChaCha8Rng::seed_from_u64(0);
     for n in [10usize, 100, 1000] {

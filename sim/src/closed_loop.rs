@@ -184,7 +184,8 @@ pub fn adaptive_initial_state(s: &Scenario) -> [f64; N_ADAPTIVE] {
     x[..6].copy_from_slice(&s.eta0);
     x[6..12].copy_from_slice(&s.nu0);
     if let Some(a) = &s.adaptive {
-        x[remus::OFFSET_THETA_HAT..remus::OFFSET_THETA_HAT + remus::N_THETA].copy_from_slice(&a.theta_hat0);
+        x[remus::OFFSET_THETA_HAT..remus::OFFSET_THETA_HAT + remus::N_THETA]
+            .copy_from_slice(&a.theta_hat0);
     }
     x[remus::OFFSET_VELOCITY_FILTER..remus::OFFSET_VELOCITY_FILTER + 6].copy_from_slice(&s.nu0);
     x

@@ -87,6 +87,30 @@ pub fn fmt_f64(x: f64) -> String {
     format!("{x:?}")
 }
 
+/// A number as a person writes it: rounded to 10 significant digits, then the shortest
+/// text of that (`31.51`, not `31.509999999999998`); exponent form outside
+/// `1e-4 ≤ |x| < 1e9`. For inputs, limits and times in reports; data files keep
+/// [`fmt_f64`].
+pub fn human(x: f64) -> String {
+    if !x.is_finite() || x == 0.0 {
+        return format!("{x}");
+    }
+    let rounded: f64 = format!("{x:.9e}").parse().unwrap_or(x);
+    if (1e-4..1e9).contains(&rounded.abs()) {
+        format!("{rounded}")
+    } else {
+        format!("{rounded:e}")
+    }
+}
+
+/// [`human`] of each entry, as `[a, b, c]`.
+pub fn human_list(xs: &[f64]) -> String {
+    format!(
+        "[{}]",
+        xs.iter().map(|x| human(*x)).collect::<Vec<_>>().join(", ")
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -127,6 +151,17 @@ mod tests {
         assert!(err.to_string().contains("taken"), "{err}");
         assert_eq!(std::fs::read_to_string(p.join("keep")).unwrap(), "kept");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn numbers_are_written_as_a_person_would() {
+        assert_eq!(human(30.58 + 0.93), "31.51");
+        assert_eq!(human(0.1 + 0.2), "0.3");
+        assert_eq!(human(-2.5e-7), "-2.5e-7");
+        assert_eq!(human(3.0), "3");
+        assert_eq!(human(1.0 / 3.0), "0.3333333333");
+        assert_eq!(human(6.02e23), "6.02e23");
+        assert_eq!(human_list(&[0.1 + 0.2, 7.0]), "[0.3, 7]");
     }
 
     #[test]

@@ -169,9 +169,11 @@ impl RunOutput {
 
     fn summary_file(&self, dir: &Path) -> Result<AtomicFile, SimError> {
         let path = dir.join("summary.json");
-        let json = crate::finite_json::to_string_pretty(&self.summary).map_err(|message| SimError::Io {
-            path: path.display().to_string(),
-            message,
+        let json = crate::finite_json::to_string_pretty(&self.summary).map_err(|message| {
+            SimError::Io {
+                path: path.display().to_string(),
+                message,
+            }
         })?;
         let mut f = AtomicFile::create(&path)?;
         f.write_all((json + "\n").as_bytes())?;

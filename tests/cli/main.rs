@@ -53,8 +53,15 @@ fn reproduce_writes_a_complete_consistent_report() {
     // CSV, JSON, SVG and HTML all parse
     let mut rdr = csv::Reader::from_path(out.join("paper-adaptive/timeseries.csv")).unwrap();
     let header: Vec<String> = rdr.headers().unwrap().iter().map(String::from).collect();
-    assert_eq!(header.len(), 25 + 22 + 1);
-    assert_eq!(header.last().unwrap(), "lambda_min_z");
+    assert_eq!(header.len(), 25 + 22 + 3);
+    assert_eq!(
+        header[header.len() - 3..],
+        [
+            "lambda_min_z",
+            "lambda_min_z_identifiable",
+            "z_structural_null"
+        ]
+    );
     assert!(
         rdr.records()
             .all(|r| r.unwrap().iter().all(|x| x.parse::<f64>().is_ok()))
@@ -159,8 +166,12 @@ fn reproduce_writes_a_complete_consistent_report() {
     );
 }
 
+/// A scenario that breaks every coincidence of the paper: `tc3 = 2` (the paper has
+/// `−(W − B) = Θ_c3 = 8`), a non-zero initial estimate with `θ̂_neg_wb(0) ≠ θ̂_tc3(0)`.
+const BROKEN_COINCIDENCES: &str = "base = \"paper-adaptive\"\nname = \"broken-coincidences\"\nduration = 40.0\ndisturbance = [0.0, 0.0, 2.0, 0.0, 0.0, 0.0]\n[initial]\neta = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]\ntheta_hat = [30, 60, 60, 0.2, 8, 8, 1, 100, 100, 0.1, 150, 80, 3, 0, 0, 0, 0, 0, -1, 0, 0, 0]\n";
+
 #[test]
-fn reproduce_runs_the_pipeline_on_a_user_scenario() {
+fn reproduce_runs_the_pipeline_on_user_scenarios_and_states_only_what_they_show() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("short.toml");
     std::fs::write(
@@ -168,15 +179,23 @@ fn reproduce_runs_the_pipeline_on_a_user_scenario() {
         "base = \"paper-ideal\"\nname = \"short-ideal\"\nduration = 20.0\n[gains]\nkp = 0.3\n",
     )
     .unwrap();
+    let broken = dir.path().join("broken.toml");
+    std::fs::write(&broken, BROKEN_COINCIDENCES).unwrap();
     let out = dir.path().join("out");
-    let o = auv()
-        .args(["reproduce", "--quiet", "--scenario"])
+    let run = auv()
+        .args(["reproduce", "--scenario"])
         .arg(&file)
+        .arg("--scenario")
+        .arg(&broken)
         .arg("--out")
         .arg(&out)
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("## Scenario short-ideal"));
     let cert: serde_json::Value = serde_json::from_str(
@@ -188,6 +207,59 @@ fn reproduce_runs_the_pipeline_on_a_user_scenario() {
         (cert["certified_rate"].as_f64().unwrap() - 0.3).abs() < 1e-6,
         "{}",
         cert["certified_rate"]
+    );
+    // the identifiability prose follows this run's numbers, not the paper's
+    assert!(
+        md.contains("true values neg_wb = 8 and tc3 = 2 (neg_wb + tc3 = 10)"),
+        "{md}"
+    );
+    assert!(md.contains("the estimates start at 3 and -1"));
+    assert!(md.contains("stays at its initial value 4"));
+    assert!(md.contains("Individually they are not identified"));
+    for false_here in [
+        "Both look identified",
+        "both true values are 8",
+        "half the sum",
+    ] {
+        assert!(!md.contains(false_here), "report says `{false_here}`");
+    }
+    // the fitted-rate line of the figure passes through the data on its window
+    let cert: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("short-ideal/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    let o = &cert["observed"];
+    let (b, r) = (
+        o["fitted_log_intercept"].as_f64().unwrap(),
+        o["fitted_rate"].as_f64().unwrap(),
+    );
+    let mut rdr = csv::Reader::from_path(out.join("short-ideal/convergence.csv")).unwrap();
+    let rows: Vec<(f64, f64)> = rdr
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            (r[0].parse().unwrap(), r[1].parse().unwrap())
+        })
+        .collect();
+    for end in [
+        o["window"][0].as_f64().unwrap(),
+        o["window"][1].as_f64().unwrap(),
+    ] {
+        let (_, d) = rows.iter().find(|(t, _)| *t >= end).unwrap();
+        let line = (b - r * end).exp();
+        assert!(
+            (line / d - 1.0).abs() < 0.05,
+            "fit {line} against data {d} at t = {end}"
+        );
+    }
+    // the terminal table prints every verdict whole
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with("not reproduced: semi-contraction only ")
+                && l.ends_with("/ λmax(M2)")),
+        "{stdout}"
     );
 }
 
@@ -211,6 +283,28 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
         "{err}"
     );
     assert!(!out.exists(), "no output for a rejected scenario");
+    // reproduce refuses a model it would not simulate, before writing anything
+    let toy = dir.path().join("toy.toml");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models/toy.toml"),
+        &toy,
+    )
+    .unwrap();
+    let rout = dir.path().join("r");
+    let o = auv()
+        .args(["reproduce", "--quiet", "--model"])
+        .arg(&toy)
+        .arg("--out")
+        .arg(&rout)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("toy.toml") && err.contains("different model"),
+        "{err}"
+    );
+    assert!(!rout.exists());
     let badm = dir.path().join("m.toml");
     std::fs::write(&badm, "[model]\nname = \"x\"\n").unwrap();
     let o = auv()

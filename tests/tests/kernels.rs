@@ -264,13 +264,13 @@ fn model_identities_hold_on_random_states() {
         for i in 0..6 {
             th_pos[6 + i] = th[6 + i].abs();
         }
-        let d = k::damping(&v, &th_pos);
+        let d_pos = k::damping(&v, &th_pos);
         for i in 0..6 {
             for j in 0..6 {
                 if i == j {
-                    assert!(d[i * 6 + i] >= 0.0, "D[{i},{i}] = {}", d[i * 6 + i]);
+                    assert!(d_pos[i * 6 + i] >= 0.0, "D[{i},{i}] = {}", d_pos[i * 6 + i]);
                 } else {
-                    assert_eq!(d[i * 6 + j], 0.0, "D[{i},{j}]");
+                    assert_eq!(d_pos[i * 6 + j], 0.0, "D[{i},{j}]");
                 }
             }
             let mut th_neg = th_pos;
@@ -280,6 +280,7 @@ fn model_identities_hold_on_random_states() {
                 assert!(dn[i * 6 + i] < 0.0, "D[{i},{i}] with d < 0");
             }
         }
+        let d = k::damping(&v, &th);
         // Regressor identities.
         let nu_r = random_velocity(&mut r);
         let a_r = random_velocity(&mut r);

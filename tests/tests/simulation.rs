@@ -172,7 +172,11 @@ fn divergence_stops_with_the_time_and_writes_nothing() {
         other => panic!("expected divergence, got {other:?}"),
     }
     assert!(err.to_string().contains("t = "), "{err}");
-    assert_eq!(folder_bytes(dir.path()), before, "the failed run changed the folder");
+    assert_eq!(
+        folder_bytes(dir.path()),
+        before,
+        "the failed run changed the folder"
+    );
     // and into an empty folder it writes nothing at all
     let empty = tempfile::tempdir().unwrap();
     sim::simulate_into(&s, empty.path()).unwrap_err();

@@ -7,7 +7,10 @@ use rand::{Rng, SeedableRng};
 fn main() {
     let s = sim::Scenario::load("paper-ideal").unwrap();
     let v = generated::Vehicle::default();
-    let gains = generated::ControlGains { kp: s.kp(), kd: s.kd() };
+    let gains = generated::ControlGains {
+        kp: s.kp(),
+        kd: s.kd(),
+    };
     let th = s.theta_true();
     let m = generated::remus::inertia(&th);
     let metric = DMatrix::from_diagonal(&DVector::from_iterator(

@@ -178,6 +178,9 @@ pub struct ObservedRate {
     pub endpoint_rate: f64,
     /// Least-squares slope of `ln d` over the window.
     pub fitted_rate: f64,
+    /// Intercept of that least-squares line: `ln d(t) ≈ fitted_log_intercept − fitted_rate·t`
+    /// on the window.
+    pub fitted_log_intercept: f64,
     /// Largest `|v_i| / v_max,i` along the run (observed).
     pub max_velocity_fraction: f64,
     /// Largest `|θ| / θ_max` along the run (observed).
@@ -659,7 +662,7 @@ fn assemble(
         region_rate,
         &p.theta_err,
     )?;
-    let observed = run.map(|r| observed_rate(r, s, &ctx.theta, &ctx.vm, ctx.theta_max));
+    let observed = run.map(|r| observed_rate(r, s, &ctx.vm, ctx.theta_max));
     finish(Certificate {
         provenance: provenance(s),
         scenario: s.name().to_string(),
@@ -1105,40 +1108,39 @@ fn pack_memory(zm: &DMatrix<f64>) -> [f64; N_MEMORY] {
     z
 }
 
-/// Rate observed in simulation: decay of the metric distance over `[5, 60]` s (or the first 60 %).
-fn observed_rate(
-    run: &RunOutput,
-    s: &Scenario,
-    theta: &Theta,
-    vm: &[f64; 6],
-    theta_max: f64,
-) -> ObservedRate {
-    let window = [5.0, 60.0_f64.min(0.6 * s.duration())];
-    let t = run.column("t").unwrap_or_default();
-    let adaptive = s.controller() == ControllerKind::Adaptive;
+/// The metric distance whose decay the observed rate measures, per output row: between
+/// `(η, v)` and `(η_d, v_r)` in `M1` (ideal), with `(θ̂ − Θ)ᵀΓ⁻¹(θ̂ − Θ)` added (adaptive, `M2`).
+pub fn observed_distance(run: &RunOutput, s: &Scenario) -> Vec<f64> {
+    let theta = s.theta_true();
     let gamma: Vec<f64> = s.adaptive().map(|a| a.gamma.to_vec()).unwrap_or_default();
-    let hats: Vec<Vec<f64>> = if adaptive {
+    let hats: Vec<Vec<f64>> = if gamma.is_empty() {
+        Vec::new()
+    } else {
         generated::remus::THETA_NAMES
             .iter()
             .map(|n| run.column(&format!("hat_{n}")).unwrap_or_default())
             .collect()
-    } else {
-        Vec::new()
     };
-    let dist: Vec<f64> = run
-        .convergence
+    run.convergence
         .iter()
         .enumerate()
         .map(|(k, c)| {
             let mut d2 = c[1] * c[1];
-            if adaptive {
-                for j in 0..N_THETA {
-                    d2 += (hats[j][k] - theta[j]).powi(2) / gamma[j];
+            for (j, hat) in hats.iter().enumerate() {
+                if let Some(h) = hat.get(k) {
+                    d2 += (h - theta[j]).powi(2) / gamma[j];
                 }
             }
             d2.sqrt()
         })
-        .collect();
+        .collect()
+}
+
+/// Rate observed in simulation: decay of the metric distance over `[5, 60]` s (or the first 60 %).
+fn observed_rate(run: &RunOutput, s: &Scenario, vm: &[f64; 6], theta_max: f64) -> ObservedRate {
+    let window = [5.0, 60.0_f64.min(0.6 * s.duration())];
+    let t: Vec<f64> = run.convergence.iter().map(|c| c[0]).collect();
+    let dist = observed_distance(run, s);
     let idx = |tt: f64| {
         t.iter()
             .position(|x| *x >= tt)
@@ -1170,6 +1172,7 @@ fn observed_rate(
         window: [t[i1], t[i2]],
         endpoint_rate: endpoint,
         fitted_rate: -sxy / sxx,
+        fitted_log_intercept: my - (sxy / sxx) * mx,
         max_velocity_fraction: vfrac,
         max_pitch_fraction: frac("theta", theta_max),
     }
@@ -1199,8 +1202,8 @@ impl Certificate {
 
     /// Write `certificate.json` and `certificate.md` atomically.
     pub fn write(&self, dir: &std::path::Path) -> Result<(), VerifyError> {
-        let json =
-            serde_json::to_string_pretty(self).map_err(|e| VerifyError::Io(e.to_string()))?;
+        let json = sim::finite_json::to_string_pretty(self)
+            .map_err(|e| VerifyError::Io(format!("certificate.json: {e}")))?;
         sim::output::write_atomic(&dir.join("certificate.json"), (json + "\n").as_bytes())
             .map_err(|e| VerifyError::Io(e.to_string()))?;
         sim::output::write_atomic(&dir.join("certificate.md"), self.to_markdown().as_bytes())

@@ -15,6 +15,10 @@ use crate::VerifyError;
 /// Outcome of one property.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Property {
+    /// Stable identifier (`inertia_spd`, `coriolis_skew`, `damping_psd`,
+    /// `rotation_orthogonal`, `euler_rate_inverse`, `linear_in_theta`,
+    /// `regressor_identity`, `skew_coupling_cancels`).
+    pub id: &'static str,
     /// Short name.
     pub name: String,
     /// Which part of the paper relies on it.
@@ -93,8 +97,9 @@ impl CheckReport {
     }
 }
 
-fn prop(name: &str, used_by: &str, passed: bool, detail: String) -> Property {
+fn prop(id: &'static str, name: &str, used_by: &str, passed: bool, detail: String) -> Property {
     Property {
+        id,
         name: name.into(),
         used_by: used_by.into(),
         passed,
@@ -139,6 +144,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
     let m_mat = SMatrix::<f64, 6, 6>::from_fn(|i, j| mv[i * 6 + j]);
     let m_min = m_mat.symmetric_eigenvalues().min();
     props.push(prop(
+        "inertia_spd",
         "M symmetric positive definite",
         "Remark 3.1(1); the metrics M1, M2",
         m_sym && m_min > 0.0,
@@ -158,6 +164,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         }
     }
     props.push(prop(
+        "coriolis_skew",
         "C(v) skew-symmetric",
         "Remark 3.1(2); cancellation in eqs (35), (49)",
         offending.is_empty(),
@@ -221,6 +228,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         ),
     };
     props.push(prop(
+        "damping_psd",
         "D(v) positive semidefinite on the box",
         "Remark 3.1(3); eqs (36), (50)",
         passed,
@@ -264,12 +272,14 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         }
     }
     props.push(prop(
+        "rotation_orthogonal",
         "R orthogonal with det R = 1",
         "eq (14); J⁻¹ = blockdiag(Rᵀ, T⁻¹); Φ_c of eq (21)",
         orth < 1e-12 && det_err < 1e-12,
         format!("over 500 attitudes with φ ≠ θ: max |RᵀR − I| = {orth:.3e} (at η₂ = {orth_at:.3?}), max |det R − 1| = {det_err:.3e}"),
     ));
     props.push(prop(
+        "euler_rate_inverse",
         "declared T⁻¹ inverts T",
         "eq (15); reference velocity eq (29)",
         tinv_err < 1e-12,
@@ -279,6 +289,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
     // Linearity in Θ, regressor identity, structure of the symmetric parts.
     match codegen::derive(model) {
         Err(e) => props.push(prop(
+            "linear_in_theta",
             "dynamics linear in Θ",
             "eq (22); the adaptive law",
             false,
@@ -286,6 +297,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         )),
         Ok(d) => {
             props.push(prop(
+        "linear_in_theta",
                 "dynamics linear in Θ",
                 "eq (22); the adaptive law",
                 true,
@@ -338,6 +350,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
                 }
             }
             props.push(prop(
+                "regressor_identity",
                 "regressor identity Φ(η₂,v,a)Θ = M a + C v + D v + G + τ_c",
                 "eqs (22)-(25)",
                 ident_err < 1e-12,
@@ -355,6 +368,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
             let b1 = off_nonzero("virtual_jacobian_ideal_sym", 12, &[6]);
             let b2 = off_nonzero("virtual_jacobian_adaptive_sym", 12 + nt, &[6, 12]);
             props.push(prop(
+        "skew_coupling_cancels",
                 "skew coupling cancels in the symmetric parts",
                 "eqs (36), (50); Theorem 2.2",
                 b1.is_empty() && b2.is_empty(),

@@ -96,7 +96,7 @@ pub fn prove(
     rate: f64,
     theta_err: &[f64],
 ) -> Result<Invariance, VerifyError> {
-    let mut traj = TrajectorySource::from_spec(&s.trajectory(), &s.source())
+    let mut traj = TrajectorySource::from_spec(s.trajectory(), s.source())
         .map_err(|e| VerifyError::Solver(e.to_string()))?;
     let tr0 = traj.sample(0.0);
     let v_r0 = set.vehicle.reference_velocity(&s.eta0(), &tr0, set.gains)?;

@@ -3,6 +3,8 @@
 
 use super::Certificate;
 
+use sim::output::{human, human_list};
+
 fn num(x: f64) -> String {
     if x.is_finite() {
         format!("{x:.9e}")
@@ -46,13 +48,13 @@ impl Certificate {
             p.model, p.model_file, p.model_sha256, p.scenario, p.scenario_sha256, p.tool_version, p.clarabel_version, p.blas_provider, p.seed, p.schema_version
         ));
         s.push_str(&format!(
-            "Virtual-system metric {}; region |v_i| ≤ {:?}, |θ| ≤ {}{}.\n\n",
+            "Virtual-system metric {}; region |v_i| ≤ {}, |θ| ≤ {}{}.\n\n",
             self.metric,
-            self.velocity_max,
-            self.theta_max,
+            human_list(&self.velocity_max),
+            human(self.theta_max),
             self.lambda_z
                 .as_ref()
-                .map(|l| format!(", λ_min(Z) ≥ λ_z = {} ({})", l.used, l.reason))
+                .map(|l| format!(", λ_min(Z) ≥ λ_z = {} ({})", human(l.used), l.reason))
                 .unwrap_or_default(),
         ));
         self.push_table(&mut s);
@@ -140,7 +142,7 @@ impl Certificate {
                 o.endpoint_rate,
                 if adaptive { ", θ̂" } else { "" },
                 if adaptive { ", Θ" } else { "" },
-                o.window[0], o.window[1], o.fitted_rate, o.max_velocity_fraction, o.max_pitch_fraction
+                human(o.window[0]), human(o.window[1]), o.fitted_rate, o.max_velocity_fraction, o.max_pitch_fraction
             ));
         }
         if let Some(nd) = &self.null_direction {
@@ -168,12 +170,16 @@ impl Certificate {
         let inv = &self.invariance;
         s.push_str(&format!(
             "\n## Does the certificate cover this run?\n\n{}. From the rate {:.6e} proved on the region and the initial metric distance d(0) = {:.6e}: d(t) ≤ d(0)·e^(−λt), each error component |e_i| ≤ d(t)·√((Metric⁻¹)_ii), and v_r = J⁻¹(η̇_d − K_p e) bounded row by row, over [0, {}] s:\n\n| quantity | proved bound | limit | margin | largest at t [s] |\n|---|---|---|---|---|\n",
-            inv.status, inv.rate, inv.initial_distance, inv.horizon
+            inv.status, inv.rate, inv.initial_distance, human(inv.horizon)
         ));
         for b in &inv.bounds {
             s.push_str(&format!(
                 "| {} | {:.6} | {} | {:.6} | {} |\n",
-                b.quantity, b.bound, b.limit, b.margin, b.at_time
+                b.quantity,
+                b.bound,
+                human(b.limit),
+                b.margin,
+                human(b.at_time)
             ));
         }
         if let Some(n) = &inv.needed_region {

@@ -1,0 +1,476 @@
+//! `auv reproduce`: model checks, both paper scenarios, certificates, figures, and the
+//! report a reviewer reads (`report.md` with linked SVG, `report.html` self-contained).
+
+mod claims;
+mod doc;
+mod figures;
+mod findings;
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use sim::output::human;
+
+use claims::Claim;
+use doc::Doc;
+
+/// The terminal/JSON summary.
+#[derive(Serialize)]
+pub struct ReproduceSummary {
+    /// Tool version.
+    pub tool_version: &'static str,
+    /// The model every part of the run used.
+    pub model: String,
+    /// SHA-256 of its file.
+    pub model_sha256: String,
+    /// Claims and verdicts.
+    pub claims: Vec<Claim>,
+    /// Report path.
+    pub report: String,
+    /// Wall time (timing field).
+    pub wall_time_seconds: f64,
+}
+
+/// The printed eq (14) of the paper, evaluated as printed (to show it is not a rotation).
+fn printed_rotation_error() -> f64 {
+    let mut worst = 0.0f64;
+    for k in 0..50 {
+        let (f, th, ps) = (
+            0.3 + 0.05 * k as f64,
+            -0.7 + 0.03 * k as f64,
+            1.1 - 0.04 * k as f64,
+        );
+        let (sf, cf, st, ct, sp, cp) = (f.sin(), f.cos(), th.sin(), th.cos(), ps.sin(), ps.cos());
+        let r = [
+            [cp * ct, -sp * ct + cp * st * sf, sp * st + cp * ct * sf],
+            [sp * ct, cp * ct + sf * st * sp, -cp * st + st * sp * cf],
+            [-st, ct * sf, ct * cf],
+        ];
+        for i in 0..3 {
+            for j in 0..3 {
+                let d: f64 =
+                    (0..3).map(|l| r[l][i] * r[l][j]).sum::<f64>() - if i == j { 1.0 } else { 0.0 };
+                worst = worst.max(d.abs());
+            }
+        }
+    }
+    worst
+}
+
+fn bar(quiet: bool, len: u64, msg: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(len);
+    b.set_style(
+        ProgressStyle::with_template("{spinner} {msg:<44} [{bar:30}] {pos}/{len} {elapsed}")
+            .expect("style")
+            .progress_chars("=> "),
+    );
+    b.set_message(msg.to_string());
+    b
+}
+
+/// The model file must be the one the simulator and verifier were compiled from: the
+/// report would otherwise describe one model and simulate another.
+fn compiled_model(model: &Path) -> Result<generated::ModelFacts> {
+    let facts = generated::vehicle::FACTS;
+    let bytes = std::fs::read(model).with_context(|| format!("reading {}", model.display()))?;
+    let sha = codegen::sha256_hex(&bytes);
+    if sha != facts.sha256 {
+        bail!(
+            "{}: reproduce simulates and certifies with the compiled kernels of model `{}` ({}, SHA-256 {}), and this file (SHA-256 {sha}) is a different model; `auv check --model {}` checks it, but simulating it needs it compiled in",
+            model.display(),
+            facts.name,
+            facts.file,
+            facts.sha256,
+            model.display()
+        );
+    }
+    Ok(facts)
+}
+
+/// Run the whole pipeline into `out`.
+pub fn reproduce(
+    out: &Path,
+    scenarios: &[String],
+    model: &Path,
+    quiet: bool,
+    json: bool,
+) -> Result<ExitCode> {
+    let start = Instant::now();
+    let facts = compiled_model(model)?;
+    let names: Vec<String> = if scenarios.is_empty() {
+        vec!["paper-ideal".into(), "paper-adaptive".into()]
+    } else {
+        scenarios.to_vec()
+    };
+    let quiet = quiet || json;
+    // 1. model checks
+    let b = bar(quiet, 1, "model checks and identifiability");
+    let check = verify::check::check_model_file(model)
+        .with_context(|| format!("checking {}", model.display()))?;
+    sim::output::write_atomic(&out.join("check/check.json"), json_text(&check)?.as_bytes())?;
+    sim::output::write_atomic(&out.join("check/check.txt"), check.to_text().as_bytes())?;
+    b.inc(1);
+    b.finish();
+    // 2. simulations
+    let b = bar(quiet, names.len() as u64, "closed-loop simulations");
+    let mut runs = Vec::new();
+    for n in &names {
+        b.set_message(format!("simulating {n}"));
+        let s = sim::Scenario::load(n)?;
+        let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
+        run.write(&out.join(s.name()))?;
+        runs.push(run);
+        b.inc(1);
+    }
+    b.finish();
+    // 3. certificates
+    let b = bar(
+        quiet,
+        runs.len() as u64,
+        "contraction certificates (Clarabel)",
+    );
+    let mut certs = Vec::new();
+    for run in &runs {
+        let s = &run.summary.scenario;
+        b.set_message(format!("certifying {}", s.name()));
+        let c = verify::certify::certify(s, Some(run))?;
+        c.write(&out.join(s.name()))?;
+        certs.push(c);
+        b.inc(1);
+    }
+    b.finish();
+    // 4. report
+    let b = bar(quiet, 1, "report and figures");
+    let printed_r = printed_rotation_error();
+    let error_equations = claims::error_equations(&runs[0].summary.scenario)
+        .context("evaluating the error equations (31)")?;
+    let claims = claims::claims(&claims::Evidence {
+        check: &check,
+        runs: &runs,
+        certs: &certs,
+        printed_rotation_error: printed_r,
+        error_equations,
+    });
+    let mut doc = Doc::new(
+        "Reproduction of “Adaptive trajectory tracking control and parameter identification for AUVs based on contraction theory”",
+    );
+    doc.p(&format!(
+        "Generated by auv {} (`auv reproduce`). Every number below is computed by this run, except where a figure is cited from elsewhere. The model is `{}` ({}, SHA-256 {}): the checks, the simulations and the certificates all use it. Scenarios: {}. Timing fields aside, the output is deterministic.",
+        env!("CARGO_PKG_VERSION"),
+        facts.name,
+        facts.file,
+        facts.sha256,
+        names.join(", ")
+    ));
+    summary_section(&mut doc, &claims);
+    checks_section(&mut doc, &check);
+    identifiability_section(&mut doc, &check, &runs);
+    for (run, cert) in runs.iter().zip(&certs) {
+        scenario_section(&mut doc, out, run, cert)?;
+    }
+    readings_section(&mut doc, printed_r);
+    doc.p(&format!(
+        "Total wall time of `auv reproduce`: {:.2} s (timing).",
+        start.elapsed().as_secs_f64()
+    ));
+    doc.html.push_str("</body></html>\n");
+    sim::output::write_atomic(&out.join("report.md"), doc.md.as_bytes())?;
+    sim::output::write_atomic(&out.join("report.html"), doc.html.as_bytes())?;
+    b.inc(1);
+    b.finish();
+    let report = out.join("report.md").display().to_string();
+    let summary = ReproduceSummary {
+        tool_version: env!("CARGO_PKG_VERSION"),
+        model: facts.name.to_string(),
+        model_sha256: facts.sha256.to_string(),
+        claims,
+        report: report.clone(),
+        wall_time_seconds: start.elapsed().as_secs_f64(),
+    };
+    let text = json_text(&summary)?;
+    sim::output::write_atomic(&out.join("summary.json"), text.as_bytes())?;
+    if json {
+        print!("{text}");
+    } else if !quiet {
+        println!();
+        print!("{}", verdict_table(&summary.claims));
+        println!(
+            "\nreport: {report} (and report.html) in {:.2} s",
+            summary.wall_time_seconds
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn json_text<T: Serialize>(value: &T) -> Result<String> {
+    Ok(sim::finite_json::to_string_pretty(value).map_err(anyhow::Error::msg)? + "\n")
+}
+
+/// The terminal table: the verdict column as wide as its longest entry, never cut.
+fn verdict_table(claims: &[Claim]) -> String {
+    let width = claims
+        .iter()
+        .map(|c| c.verdict.chars().count())
+        .max()
+        .unwrap_or(0);
+    claims
+        .iter()
+        .map(|c| {
+            let pad = width - c.verdict.chars().count();
+            format!("{}{}  {}\n", c.verdict, " ".repeat(pad), c.claim)
+        })
+        .collect()
+}
+
+fn summary_section(doc: &mut Doc, claims: &[Claim]) {
+    doc.h(2, "Summary: the paper's claims against this run", "summary");
+    let rows: Vec<Vec<String>> = claims
+        .iter()
+        .map(|c| {
+            vec![
+                c.claim.clone(),
+                c.source.clone(),
+                c.measured.clone(),
+                c.verdict.clone(),
+                c.explanation.clone(),
+            ]
+        })
+        .collect();
+    doc.table(
+        &["claim", "where", "measured here", "verdict", "explanation"],
+        &rows,
+        Some(3),
+    );
+}
+
+fn checks_section(doc: &mut Doc, check: &verify::check::CheckReport) {
+    doc.h(2, "Model checks", "checks");
+    let rows: Vec<Vec<String>> = check
+        .properties
+        .iter()
+        .map(|p| {
+            vec![
+                p.name.clone(),
+                p.used_by.clone(),
+                if p.passed { "holds" } else { "FAILS" }.into(),
+                p.detail.clone(),
+            ]
+        })
+        .collect();
+    doc.table(&["property", "used by", "result", "detail"], &rows, None);
+}
+
+fn identifiability_section(
+    doc: &mut Doc,
+    check: &verify::check::CheckReport,
+    runs: &[sim::RunOutput],
+) {
+    doc.h(2, "Identifiability", "identifiability");
+    let (rank, cols) = check.regressor_rank;
+    doc.p(&format!(
+        "The plant regressor stacked over {} random states has rank {rank} of {cols}.{}",
+        check.samples,
+        if rank < cols {
+            " Any direction in its null space is invisible to every trajectory, so Z(t) = ∫ Φ_fᵀΦ_f is singular along it for all t and λ_z = 0: the sufficient-excitation condition (42) cannot hold, whatever the trajectory or the gains."
+        } else {
+            " No parameter combination is structurally invisible; whether a trajectory excites every direction is measured by λ_min(Z) in each adaptive scenario."
+        }
+    ));
+    let items: Vec<String> = check
+        .unidentifiable
+        .iter()
+        .map(|u| {
+            format!(
+                "{} (relative singular value {:.1e}){}",
+                u.combination
+                    .iter()
+                    .map(|(n, w)| format!("{w:+.4}·{n}"))
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                u.relative_singular_value,
+                u.symbolic
+                    .as_ref()
+                    .map(|s| format!(" — {s}"))
+                    .unwrap_or_default()
+            )
+        })
+        .collect();
+    if !items.is_empty() {
+        doc.list(&items);
+    }
+    for pair in findings::proportional_pairs() {
+        doc.p(&findings::structural_sentence(&pair));
+        for run in runs {
+            if let Some(text) = findings::run_sentence(run, &pair) {
+                doc.p(&text);
+            }
+        }
+    }
+}
+
+fn scenario_section(
+    doc: &mut Doc,
+    out: &Path,
+    run: &sim::RunOutput,
+    cert: &verify::certify::Certificate,
+) -> Result<()> {
+    let s = &run.summary.scenario;
+    let st = &run.summary.stats;
+    doc.h(2, &format!("Scenario {}", s.name()), s.name());
+    doc.p(&format!(
+        "{}. Integrator {:?}; {} steps accepted, {} rejected, {} right-hand-side and {} Jacobian evaluations; simulated {} s in {:.3} s of wall time (timing). Files: {n}/timeseries.csv, {n}/summary.json, {n}/certificate.md.",
+        s.description(),
+        s.integrator(),
+        st.steps_accepted,
+        st.steps_rejected,
+        st.rhs_evaluations,
+        st.jacobian_evaluations,
+        human(s.duration()),
+        run.summary.wall_time_seconds,
+        n = s.name()
+    ));
+    let tr = &run.summary.tracking;
+    let rows: Vec<Vec<String>> = sim::run::AXES
+        .iter()
+        .enumerate()
+        .map(|(k, a)| {
+            vec![
+                a.to_string(),
+                format!("{:.3e}", tr.max_abs_error_in_window[k]),
+                format!("{:.3}", tr.peak_abs_tau[k]),
+            ]
+        })
+        .collect();
+    doc.table(
+        &[
+            "axis",
+            &format!(
+                "max |η − η_d| on [{}, {}] s",
+                human(tr.window[0]),
+                human(tr.window[1])
+            ),
+            "peak |τ|",
+        ],
+        &rows,
+        None,
+    );
+    doc.p(&format!(
+        "RMS position error: {:.4e} m over the run, {:.4e} m on the window.",
+        tr.rms_position_error, tr.rms_position_error_in_window
+    ));
+    if let Some(a) = &run.summary.adaptive {
+        estimates_table(doc, a);
+    }
+    figures::scenario_figures(doc, out, run, Some(cert))?;
+    doc.h(
+        3,
+        &format!("Certificate ({})", s.name()),
+        &format!("cert-{}", s.name()),
+    );
+    doc.raw_md(&cert.to_markdown());
+    Ok(())
+}
+
+fn estimates_table(doc: &mut Doc, a: &sim::run::AdaptiveSummary) {
+    let rows: Vec<Vec<String>> = a
+        .parameters
+        .iter()
+        .map(|p| {
+            vec![
+                p.name.clone(),
+                human(p.true_value),
+                format!("{:.6}", p.final_estimate),
+                format!("{:.2e} ({})", p.final_error, p.error_kind),
+                p.within_1pct_after
+                    .map_or("never".into(), |t| format!("{t:.2} s")),
+                p.within_5pct_after
+                    .map_or("never".into(), |t| format!("{t:.2} s")),
+            ]
+        })
+        .collect();
+    doc.table(
+        &[
+            "parameter",
+            "true",
+            "final estimate",
+            "final error",
+            "within 1 % after",
+            "within 5 % after",
+        ],
+        &rows,
+        None,
+    );
+    let weak: Vec<String> = a
+        .least_excited
+        .iter()
+        .map(|w| {
+            format!(
+                "eigenvalue {:.3e}: {}",
+                w.eigenvalue,
+                w.combination
+                    .iter()
+                    .map(|(n, x)| format!("{x:+.3}·{n}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            )
+        })
+        .collect();
+    doc.p(if a.not_converged_5pct.is_empty() {
+        "Least-excited directions of the final memory Z:"
+    } else {
+        "Least-excited directions of the final memory Z (the estimates that do not converge are the large components of these):"
+    });
+    doc.list(&weak);
+    let ratio = a.max_filter_identity_residual / a.max_abs_tau_f.max(f64::MIN_POSITIVE);
+    doc.p(&format!(
+        "Pipeline identity Φ_f Θ = τ_f along the whole run (it checks plant, regressor, filters and controller together): max |Φ_f Θ − τ_f| = {:.3e} against max |τ_f| = {:.3e}, a ratio of {ratio:.1e}{}.",
+        a.max_filter_identity_residual,
+        a.max_abs_tau_f,
+        if ratio <= 1e-6 {
+            ""
+        } else {
+            " — larger than 1e-6: plant, regressor, filters or controller disagree"
+        }
+    ));
+}
+
+fn readings_section(doc: &mut Doc, printed_r: f64) {
+    doc.h(2, "Readings of the printed text", "readings");
+    doc.list(&[
+        format!("eq (14): the printed R is not orthogonal (max |RᵀR − I| = {printed_r:.3}); the standard ZYX rotation is used, and `auv check` rejects a non-orthogonal R."),
+        "eqs (28)-(30): v_r = J⁻¹(η̇_d − K_p e), v̇_r = J⁻¹(η̈_r − J̇ v_r) with η̈_r = η̈_d − K_p(J v − η̇_d), τ = M v̇_r + C v_r + D v_r + G + τ_c − Jᵀe − K_D(v − v_r) (consistent with eqs 31 and 37).".into(),
+        "eq (40): the printed β ODE equals β = Z(θ̂ − Θ) only when Γ commutes with Z; the simulator uses the exact β = Zθ̂ − q with q̇ = (Φ_fᵀτ_f − q)/ε_m.".into(),
+        "eq (52): ψ_d = atan(y_d/x_d) jumps by π at t = 10π s; the continuous branch ψ_d = 0.05 t is used.".into(),
+    ]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_verdict_table_never_cuts_a_verdict() {
+        let claim = |verdict: &str| Claim {
+            claim: "c".into(),
+            source: String::new(),
+            measured: String::new(),
+            verdict: verdict.into(),
+            explanation: String::new(),
+        };
+        let long = "reproduced (the paper's bound holds and is conservative)";
+        let t = verdict_table(&[claim("reproduced"), claim(long)]);
+        assert!(t.contains(long), "{t}");
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(
+            lines[0].find("  c").map(|k| lines[0][..k].chars().count()),
+            lines[1].find("  c").map(|k| lines[1][..k].chars().count())
+        );
+    }
+}
