@@ -1,13 +1,19 @@
 //! Build script: runs the symbolic generator on every model file in `models/` and every
 //! trajectory file in `models/trajectories/`, writing the kernels into `OUT_DIR`.
 //! Set `AUV_GENERATED_DIR=DIR` to also write a copy for reading.
+//!
+//! An invalid file stops the build with the same message `auv check` gives (file, line,
+//! field) and no panic. `AUV_SKIP_INVALID_MODELS=1` instead leaves an invalid model out
+//! of the build with a warning, so that `auv check --model models/that.toml` can be built
+//! and run to diagnose it (the default model `remus` cannot be left out: the simulator
+//! and the verifier are compiled against it).
 
 use std::fs;
 use std::path::{Path, PathBuf};
 
 fn toml_files(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = fs::read_dir(dir)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", dir.display()))
+        .unwrap_or_else(|e| fail(&format!("cannot read {}: {e}", dir.display())))
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
         .collect();
@@ -17,8 +23,16 @@ fn toml_files(dir: &Path) -> Vec<PathBuf> {
 
 fn write_if_changed(path: &Path, text: &str) {
     if fs::read_to_string(path).ok().as_deref() != Some(text) {
-        fs::write(path, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+        fs::write(path, text)
+            .unwrap_or_else(|e| fail(&format!("cannot write {}: {e}", path.display())));
     }
+}
+
+/// Stop the build with a message cargo shows as it is (no panic, no backtrace).
+fn fail(message: &str) -> ! {
+    eprintln!("error: {message}");
+    println!("cargo:warning={message}");
+    std::process::exit(1)
 }
 
 fn main() {
@@ -30,6 +44,8 @@ fn main() {
     println!("cargo:rerun-if-changed={}", models_dir.display());
     println!("cargo:rerun-if-changed={}", traj_dir.display());
     println!("cargo:rerun-if-env-changed=AUV_GENERATED_DIR");
+    println!("cargo:rerun-if-env-changed=AUV_SKIP_INVALID_MODELS");
+    let skip_invalid = std::env::var_os("AUV_SKIP_INVALID_MODELS").is_some_and(|v| v == "1");
     let copy_dir = std::env::var_os("AUV_GENERATED_DIR").map(PathBuf::from);
 
     let mut modules =
@@ -42,14 +58,22 @@ fn main() {
             .unwrap_or(&path)
             .display()
             .to_string();
-        let model = codegen::Model::from_file(&path).unwrap_or_else(|e| {
-            eprintln!("error: {e}");
-            panic!("model file {rel} is invalid: {e}")
-        });
-        let generated = codegen::generate_model_source(&model, &rel).unwrap_or_else(|e| {
-            eprintln!("error: {e}");
-            panic!("cannot generate kernels for {rel}: {e}")
-        });
+        let generated = codegen::Model::from_file(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|model| {
+                codegen::generate_model_source(&model, &rel)
+                    .map_err(|e| format!("{rel}: cannot generate kernels: {e}"))
+            });
+        let generated = match generated {
+            Ok(g) => g,
+            Err(e) if skip_invalid && !rel.ends_with("remus.toml") => {
+                println!("cargo:warning={e} (left out of the build: AUV_SKIP_INVALID_MODELS=1)");
+                continue;
+            }
+            Err(e) => fail(&format!(
+                "{e}\n(`auv check --model {rel}` reports every problem of the file; to build `auv` while it is broken, set AUV_SKIP_INVALID_MODELS=1)"
+            )),
+        };
         modules.push_str(&format!(
             "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\")); }}\n",
             m = generated.module
@@ -66,12 +90,12 @@ fn main() {
             .display()
             .to_string();
         let t = codegen::Trajectory::from_file(&path)
-            .unwrap_or_else(|e| panic!("trajectory file {rel} is invalid: {e}"));
+            .unwrap_or_else(|e| fail(&format!("trajectory file {rel} is invalid: {e}")));
         trajectories.push(t);
         rels.push(rel);
     }
     let generated = codegen::generate_trajectories_source(&mut trajectories, &rels)
-        .unwrap_or_else(|e| panic!("cannot generate trajectory kernels: {e}"));
+        .unwrap_or_else(|e| fail(&format!("cannot generate trajectory kernels: {e}")));
     modules.push_str(
         "#[doc = \"Desired-trajectory kernels generated from `models/trajectories/`.\"]\n#[allow(unused_variables, dead_code, clippy::all, clippy::pedantic)]\npub mod trajectories { include!(concat!(env!(\"OUT_DIR\"), \"/trajectories.rs\")); }\n",
     );

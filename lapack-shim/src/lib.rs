@@ -8,6 +8,12 @@
 //! plain loops doing the small BLAS products. Workspace queries (`lwork = -1`) are
 //! answered. Link it by naming the crate (`use lapack_shim as _;`) or calling [`link`].
 //!
+//! The LAPACK routines implement only the argument combinations Clarabel uses
+//! (`dsyevr` with `range = 'A'`, `jobz = 'N'|'V'`; the SVDs with `jobz`/`jobu`/`jobvt` =
+//! `'S'`); any other option, or a bad dimension, returns `info = −i` for argument `i`,
+//! as LAPACK does, without touching the outputs. The BLAS routines implement every
+//! option of their interface.
+//!
 //! # Safety
 //! The exported functions are called by Fortran-convention callers that pass valid
 //! pointers with the LAPACK dimension contracts; they trust those contracts.
@@ -27,6 +33,17 @@ pub const PROVIDER: &str = "lapack-shim (pure Rust, faer 0.22)";
 #[inline]
 unsafe fn ch(p: *const c_char) -> u8 {
     unsafe { (*p as u8).to_ascii_uppercase() }
+}
+
+/// LAPACK's argument check: the first failing condition names its argument (1-based)
+/// as `info = −i`.
+fn first_bad(checks: &[(bool, c_int)]) -> c_int {
+    checks.iter().find(|(ok, _)| !ok).map_or(0, |(_, arg)| -arg)
+}
+
+#[inline]
+unsafe fn is_uplo(p: *const c_char) -> bool {
+    unsafe { matches!(ch(p), b'U' | b'L') }
 }
 
 #[inline]
@@ -277,6 +294,10 @@ pub unsafe extern "C" fn dpotrf_(
     info: *mut c_int,
 ) {
     unsafe {
+        *info = first_bad(&[(is_uplo(uplo), 1), (*n >= 0, 2), (*lda >= (*n).max(1), 4)]);
+        if *info != 0 {
+            return;
+        }
         let upper = ch(uplo) == b'U';
         let (n, lda) = (idx(n), idx(lda));
         let m = read_sym(a, n, lda, upper);
@@ -336,6 +357,16 @@ pub unsafe extern "C" fn dpotrs_(
     info: *mut c_int,
 ) {
     unsafe {
+        *info = first_bad(&[
+            (is_uplo(uplo), 1),
+            (*n >= 0, 2),
+            (*nrhs >= 0, 3),
+            (*lda >= (*n).max(1), 5),
+            (*ldb >= (*n).max(1), 7),
+        ]);
+        if *info != 0 {
+            return;
+        }
         let upper = ch(uplo) == b'U';
         let (n, nrhs, lda, ldb) = (idx(n), idx(nrhs), idx(lda), idx(ldb));
         // L[i][j] for i >= j
@@ -371,7 +402,7 @@ pub unsafe extern "C" fn dpotrs_(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn dsyevr_(
     jobz: *const c_char,
-    _range: *const c_char,
+    range: *const c_char,
     uplo: *const c_char,
     n: *const c_int,
     a: *mut f64,
@@ -393,6 +424,19 @@ pub unsafe extern "C" fn dsyevr_(
     info: *mut c_int,
 ) {
     unsafe {
+        let vectors = ch(jobz) == b'V';
+        *info = first_bad(&[
+            (matches!(ch(jobz), b'N' | b'V'), 1),
+            // 'V' (a value interval) and 'I' (an index range) are not implemented
+            (ch(range) == b'A', 2),
+            (is_uplo(uplo), 3),
+            (*n >= 0, 4),
+            (*lda >= (*n).max(1), 6),
+            (!vectors || *ldz >= (*n).max(1), 15),
+        ]);
+        if *info != 0 {
+            return;
+        }
         let nn = idx(n);
         if *lwork == -1 || *liwork == -1 {
             *work = (26 * nn.max(1)) as f64;
@@ -400,7 +444,6 @@ pub unsafe extern "C" fn dsyevr_(
             *info = 0;
             return;
         }
-        let vectors = ch(jobz) == b'V';
         let upper = ch(uplo) == b'U';
         let lda = idx(lda);
         let mat = read_sym(a, nn, lda, upper);
@@ -463,10 +506,32 @@ unsafe fn svd_into(
     }
 }
 
+/// Argument check shared by the SVDs: `m, n ≥ 0`, `lda ≥ max(1, m)`, `ldu ≥ max(1, m)`,
+/// `ldvt ≥ max(1, min(m, n))`, with the argument positions of the caller.
+unsafe fn svd_dims(
+    m: *const c_int,
+    n: *const c_int,
+    lda: *const c_int,
+    ldu: *const c_int,
+    ldvt: *const c_int,
+    positions: [c_int; 5],
+) -> [(bool, c_int); 5] {
+    unsafe {
+        let (mm, nn) = (*m, *n);
+        [
+            (mm >= 0, positions[0]),
+            (nn >= 0, positions[1]),
+            (*lda >= mm.max(1), positions[2]),
+            (*ldu >= mm.max(1), positions[3]),
+            (*ldvt >= mm.min(nn).max(1), positions[4]),
+        ]
+    }
+}
+
 /// Thin SVD (`jobz = 'S'`), divide-and-conquer interface.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn dgesdd_(
-    _jobz: *const c_char,
+    jobz: *const c_char,
     m: *const c_int,
     n: *const c_int,
     a: *mut f64,
@@ -482,9 +547,14 @@ pub unsafe extern "C" fn dgesdd_(
     info: *mut c_int,
 ) {
     unsafe {
+        let mut checks = vec![(ch(jobz) == b'S', 1)];
+        checks.extend(svd_dims(m, n, lda, ldu, ldvt, [2, 3, 5, 8, 10]));
+        *info = first_bad(&checks);
+        if *info != 0 {
+            return;
+        }
         if *lwork == -1 {
             *work = (4 * idx(m).max(idx(n)).max(1) * 8) as f64;
-            *info = 0;
             return;
         }
         *info = svd_into(idx(m), idx(n), a, idx(lda), s, u, idx(ldu), vt, idx(ldvt));
@@ -494,8 +564,8 @@ pub unsafe extern "C" fn dgesdd_(
 /// Thin SVD (`jobu = jobvt = 'S'`), QR interface.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn dgesvd_(
-    _jobu: *const c_char,
-    _jobvt: *const c_char,
+    jobu: *const c_char,
+    jobvt: *const c_char,
     m: *const c_int,
     n: *const c_int,
     a: *mut f64,
@@ -510,9 +580,14 @@ pub unsafe extern "C" fn dgesvd_(
     info: *mut c_int,
 ) {
     unsafe {
+        let mut checks = vec![(ch(jobu) == b'S', 1), (ch(jobvt) == b'S', 2)];
+        checks.extend(svd_dims(m, n, lda, ldu, ldvt, [3, 4, 6, 9, 11]));
+        *info = first_bad(&checks);
+        if *info != 0 {
+            return;
+        }
         if *lwork == -1 {
             *work = (4 * idx(m).max(idx(n)).max(1) * 8) as f64;
-            *info = 0;
             return;
         }
         *info = svd_into(idx(m), idx(n), a, idx(lda), s, u, idx(ldu), vt, idx(ldvt));
@@ -532,9 +607,17 @@ pub unsafe extern "C" fn dgesv_(
     info: *mut c_int,
 ) {
     unsafe {
+        *info = first_bad(&[
+            (*n >= 0, 1),
+            (*nrhs >= 0, 2),
+            (*lda >= (*n).max(1), 4),
+            (*ldb >= (*n).max(1), 7),
+        ]);
+        if *info != 0 {
+            return;
+        }
         let (n, nrhs, lda, ldb) = (idx(n), idx(nrhs), idx(lda), idx(ldb));
         let at = |i: usize, j: usize| a.add(i + j * lda);
-        *info = 0;
         for k in 0..n {
             let mut p = k;
             for i in k + 1..n {
@@ -748,6 +831,136 @@ mod tests {
                 let r: f64 = (0..2).map(|k| u[i + 3 * k] * s[k] * vt[k + 2 * j]).sum();
                 assert!((r - a0[i + 3 * j]).abs() < 1e-12);
             }
+        }
+    }
+
+    #[test]
+    fn options_it_does_not_implement_are_refused_with_the_argument_number() {
+        let mut info = 0;
+        let mut a = [4.0, 2.0, 2.0, 3.0];
+        let a0 = a;
+        let (mut work, mut iwork) = ([0.0; 64], [0; 32]);
+        let syevr = |jobz: u8, range: u8, uplo: u8, n: c_int, a: &mut [f64; 4]| {
+            let mut info = 0;
+            let (mut w, mut z, mut m) = ([0.0; 2], [0.0; 4], 0);
+            let (mut work, mut iwork, mut isuppz) = ([0.0; 64], [0; 32], [0; 4]);
+            unsafe {
+                dsyevr_(
+                    &c(jobz),
+                    &c(range),
+                    &c(uplo),
+                    &n,
+                    a.as_mut_ptr(),
+                    &2,
+                    &0.0,
+                    &1.0,
+                    &1,
+                    &1,
+                    &0.0,
+                    &mut m,
+                    w.as_mut_ptr(),
+                    z.as_mut_ptr(),
+                    &2,
+                    isuppz.as_mut_ptr(),
+                    work.as_mut_ptr(),
+                    &64,
+                    iwork.as_mut_ptr(),
+                    &32,
+                    &mut info,
+                )
+            };
+            info
+        };
+        assert_eq!(syevr(b'V', b'A', b'U', 2, &mut a), 0);
+        let mut a = a0;
+        assert_eq!(syevr(b'V', b'I', b'U', 2, &mut a), -2, "index range");
+        assert_eq!(syevr(b'V', b'V', b'U', 2, &mut a), -2, "value interval");
+        assert_eq!(syevr(b'X', b'A', b'U', 2, &mut a), -1);
+        assert_eq!(syevr(b'N', b'A', b'Q', 2, &mut a), -3);
+        assert_eq!(syevr(b'N', b'A', b'U', -1, &mut a), -4);
+        assert_eq!(a, a0, "a refused call leaves its arguments alone");
+        unsafe {
+            let mut s = [0.0; 2];
+            let (mut u, mut vt) = ([0.0; 4], [0.0; 4]);
+            dgesdd_(
+                &c(b'A'),
+                &2,
+                &2,
+                a.as_mut_ptr(),
+                &2,
+                s.as_mut_ptr(),
+                u.as_mut_ptr(),
+                &2,
+                vt.as_mut_ptr(),
+                &2,
+                work.as_mut_ptr(),
+                &64,
+                iwork.as_mut_ptr(),
+                &mut info,
+            );
+            assert_eq!(info, -1, "jobz = 'A' is not implemented");
+            dgesvd_(
+                &c(b'S'),
+                &c(b'N'),
+                &2,
+                &2,
+                a.as_mut_ptr(),
+                &2,
+                s.as_mut_ptr(),
+                u.as_mut_ptr(),
+                &2,
+                vt.as_mut_ptr(),
+                &2,
+                work.as_mut_ptr(),
+                &64,
+                &mut info,
+            );
+            assert_eq!(info, -2, "jobvt = 'N' is not implemented");
+            dgesvd_(
+                &c(b'S'),
+                &c(b'S'),
+                &2,
+                &2,
+                a.as_mut_ptr(),
+                &1,
+                s.as_mut_ptr(),
+                u.as_mut_ptr(),
+                &2,
+                vt.as_mut_ptr(),
+                &2,
+                work.as_mut_ptr(),
+                &64,
+                &mut info,
+            );
+            assert_eq!(info, -6, "lda < m");
+            dpotrf_(&c(b'X'), &2, a.as_mut_ptr(), &2, &mut info);
+            assert_eq!(info, -1);
+            dpotrf_(&c(b'U'), &2, a.as_mut_ptr(), &1, &mut info);
+            assert_eq!(info, -4);
+            let mut b = [1.0, 1.0];
+            dpotrs_(
+                &c(b'U'),
+                &2,
+                &-1,
+                a.as_ptr(),
+                &2,
+                b.as_mut_ptr(),
+                &2,
+                &mut info,
+            );
+            assert_eq!(info, -3);
+            let mut ipiv = [0; 2];
+            dgesv_(
+                &2,
+                &1,
+                a.as_mut_ptr(),
+                &2,
+                ipiv.as_mut_ptr(),
+                b.as_mut_ptr(),
+                &1,
+                &mut info,
+            );
+            assert_eq!(info, -7);
         }
     }
 
