@@ -362,6 +362,58 @@ impl Emitter<'_> {
     }
 }
 
+/// For every sine or cosine node in `order`: its argument and the sine and cosine nodes
+/// of that argument (either may be absent), so both come from one `sin_cos` call.
+fn trig_pairs(
+    g: &EGraph,
+    order: &[usize],
+) -> HashMap<usize, (usize, Option<usize>, Option<usize>)> {
+    let mut by_arg: HashMap<usize, (Option<usize>, Option<usize>)> = HashMap::new();
+    for &id in order {
+        match g.nodes[id] {
+            ENode::Func(Func::Sin, a) => by_arg.entry(g.resolve(a)).or_default().0 = Some(id),
+            ENode::Func(Func::Cos, a) => by_arg.entry(g.resolve(a)).or_default().1 = Some(id),
+            _ => {}
+        }
+    }
+    let mut out = HashMap::new();
+    for (arg, (sin, cos)) in by_arg {
+        for id in [sin, cos].into_iter().flatten() {
+            out.insert(id, (arg, sin, cos));
+        }
+    }
+    out
+}
+
+impl Emitter<'_> {
+    /// `let (s, c) = sin_cos(arg);` binding the sine and the cosine node (an absent one
+    /// is `_`): one libm call per angle.
+    fn bind_sin_cos(
+        &mut self,
+        arg: usize,
+        sin: Option<usize>,
+        cos: Option<usize>,
+        temp: &mut usize,
+    ) -> TokenStream {
+        let a = self.reference(arg).0;
+        self.ops.libm += 1;
+        let mut names = Vec::new();
+        for node in [sin, cos] {
+            names.push(match node {
+                Some(id) => {
+                    let ident = format_ident!("t{}", *temp);
+                    *temp += 1;
+                    self.bound.insert(id, ident.clone());
+                    quote!(#ident)
+                }
+                None => quote!(_),
+            });
+        }
+        let (s, c) = (&names[0], &names[1]);
+        quote!(let (#s, #c) = sin_cos(#a);)
+    }
+}
+
 /// Emit one kernel (function and its `SHAPE`, `NONZEROS` and `OPS` constants).
 pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, EmitError> {
     let mut sym_input: HashMap<NodeId, (usize, usize)> = HashMap::new();
@@ -536,8 +588,15 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
     }
     let mut body = Vec::new();
     let mut temp = 0usize;
+    let trig = trig_pairs(&em.g, &order);
     for &id in &order {
-        if em.needs_binding(id) {
+        if em.bound.contains_key(&id) {
+            // the partner of a sine or cosine already bound by one `sin_cos` call
+            continue;
+        }
+        if let Some(&(arg, sin, cos)) = trig.get(&id) {
+            body.push(em.bind_sin_cos(arg, sin, cos, &mut temp));
+        } else if em.needs_binding(id) {
             let (t, _) = em.build(id);
             let ident = format_ident!("t{}", temp);
             temp += 1;
@@ -952,11 +1011,38 @@ mod tests {
         };
         let em = emit_kernel(&a, &k).unwrap();
         let src = format_file("test", em.tokens).unwrap();
-        assert!(src.contains("let t0 = sin_cos(x).0;"), "{src}");
+        assert!(src.contains("let (t0, _) = sin_cos(x);"), "{src}");
         assert!(src.contains("let t1 = y * t0;"), "{src}");
         // sin, t0*y, t1 + t0, 2*t1, negation
         assert_eq!(em.ops.total(), 5, "{src}");
         assert_eq!(em.nonzeros, 2);
+    }
+
+    #[test]
+    fn the_sine_and_cosine_of_one_angle_are_one_call() {
+        let mut a = Arena::new();
+        let x = a.symbol("x");
+        let (s, c) = (a.func(Func::Sin, x), a.func(Func::Cos, x));
+        let sum = a.add(s, c);
+        let k = Kernel {
+            name: "trig".into(),
+            summary: "Demo.".into(),
+            equation: "none".into(),
+            inputs: vec![KernelInput {
+                name: "xs".into(),
+                doc: "x".into(),
+                symbols: vec![x],
+            }],
+            rows: 1,
+            cols: 3,
+            outputs: vec![s, c, sum],
+        };
+        let em = emit_kernel(&a, &k).unwrap();
+        let src = format_file("test", em.tokens).unwrap();
+        assert_eq!(src.matches("sin_cos(").count(), 1, "{src}");
+        assert!(src.contains("let (t0, t1) = sin_cos(x);"), "{src}");
+        assert_eq!(em.ops.libm, 1, "{src}");
+        assert_eq!(em.ops.total(), 2, "{src}");
     }
 
     #[test]

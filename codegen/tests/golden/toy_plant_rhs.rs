@@ -5,37 +5,15 @@
 /// Paper: eqs (11)-(12).
 ///
 /// Output: 12×1 row-major `[f64; 12]`, 12 structural non-zeros.
-/// Cost: 102 operations (96 arithmetic, 6 libm calls).
+/// Cost: 99 operations (96 arithmetic, 3 libm calls).
 ///
 /// Inputs:
 /// - `eta` (6): position and attitude `η = [x y z φ θ ψ]`
 /// - `nu` (6): body velocity `v = [u v w p q r]`
 /// - `tau` (6): control forces and torques `τ`
 /// - `params` (4): parameter vector Θ (true values, or the estimate θ̂)
-///
-/// On x86-64 CPUs with AVX (detected at run time) this calls a copy compiled
-/// for AVX: three-operand instructions, fewer register copies, the same IEEE
-/// operations (Rust never fuses multiplies and adds), so the results are
-/// bit-identical to the portable path.
 #[inline]
 pub fn plant_rhs(
-    eta: &[f64; 6],
-    nu: &[f64; 6],
-    tau: &[f64; 6],
-    params: &[f64; 4],
-) -> [f64; 12] {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx") {
-            return unsafe { plant_rhs_avx(eta, nu, tau, params) };
-        }
-    }
-    plant_rhs_portable(eta, nu, tau, params)
-}
-#[cfg(target_arch = "x86_64")]
-#[doc(hidden)]
-#[target_feature(enable = "avx")]
-pub fn plant_rhs_avx(
     eta: &[f64; 6],
     nu: &[f64; 6],
     tau: &[f64; 6],
@@ -71,31 +49,28 @@ pub fn plant_rhs_portable(
     let inertia_rot = params[1];
     let d11 = params[2];
     let neg_wb = params[3];
-    let t0 = sin_cos(psi).1;
-    let t1 = sin_cos(theta).1;
-    let t2 = u * t1;
-    let t3 = sin_cos(theta).0;
-    let t4 = sin_cos(phi).0;
-    let t5 = t4 * t0;
-    let t6 = sin_cos(psi).0;
-    let t7 = sin_cos(phi).1;
-    let t8 = t6 * t7;
-    let t9 = t4 * t6;
-    let t10 = t7 * t0;
-    let t11 = q * t4 + r * t7;
+    let (t0, t1) = sin_cos(psi);
+    let (t2, t3) = sin_cos(theta);
+    let t4 = u * t3;
+    let (t5, t6) = sin_cos(phi);
+    let t7 = t5 * t1;
+    let t8 = t0 * t6;
+    let t9 = t5 * t0;
+    let t10 = t6 * t1;
+    let t11 = q * t5 + r * t6;
     let t12 = 1.0 / m11;
-    let t13 = neg_wb * t1;
+    let t13 = neg_wb * t3;
     let t14 = 1.0 / inertia_rot;
     [
-        t0 * t2 + v * (t3 * t5 - t8) + w * (t9 + t3 * t10),
-        t6 * t2 + v * (t3 * t9 + t10) + w * (t3 * t8 - t5),
-        t1 * (v * t4 + w * t7) - u * t3,
-        p + t3 * t11 / t1,
-        q * t7 - r * t4,
-        t11 / t1,
-        t12 * (tau1 - u * d11 * u.abs() + neg_wb * t3 + m11 * (v * r - w * q)),
-        t12 * (tau2 - v * d11 * v.abs() - t4 * t13 - m11 * (u * r - w * p)),
-        t12 * (tau3 - w * d11 * w.abs() - t7 * t13 + m11 * (u * q - v * p)),
+        t1 * t4 + v * (t2 * t7 - t8) + w * (t9 + t2 * t10),
+        t0 * t4 + v * (t2 * t9 + t10) + w * (t2 * t8 - t7),
+        t3 * (v * t5 + w * t6) - u * t2,
+        p + t2 * t11 / t3,
+        q * t6 - r * t5,
+        t11 / t3,
+        t12 * (tau1 - u * d11 * u.abs() + neg_wb * t2 + m11 * (v * r - w * q)),
+        t12 * (tau2 - v * d11 * v.abs() - t5 * t13 - m11 * (u * r - w * p)),
+        t12 * (tau3 - w * d11 * w.abs() - t6 * t13 + m11 * (u * q - v * p)),
         t14 * (tau4 - p * d11 * (p.abs() + 0.5)),
         t14 * (tau5 - q * d11 * (q.abs() + 0.5)),
         t14 * (tau6 - r * d11 * (r.abs() + 0.5)),
@@ -119,4 +94,4 @@ pub const PLANT_RHS_NONZEROS: [(usize, usize); 12] = [
     (11, 0),
 ];
 /// Operation count of [`plant_rhs`].
-pub const PLANT_RHS_OPS: usize = 102;
+pub const PLANT_RHS_OPS: usize = 99;

@@ -5,7 +5,7 @@
 /// Paper: eq (14), docs/model.md reading.
 ///
 /// Output: 3×3 row-major `[f64; 9]`, 9 structural non-zeros.
-/// Cost: 23 operations (17 arithmetic, 6 libm calls).
+/// Cost: 20 operations (17 arithmetic, 3 libm calls).
 ///
 /// Inputs:
 /// - `eta2` (3): attitude `η₂ = [φ θ ψ]` (ZYX Euler angles)
@@ -20,26 +20,23 @@ pub fn rotation_portable(eta2: &[f64; 3]) -> [f64; 9] {
     let phi = eta2[0];
     let theta = eta2[1];
     let psi = eta2[2];
-    let t0 = sin_cos(theta).1;
-    let t1 = sin_cos(psi).1;
-    let t2 = sin_cos(theta).0;
-    let t3 = sin_cos(phi).0;
-    let t4 = t3 * t1;
-    let t5 = sin_cos(psi).0;
-    let t6 = sin_cos(phi).1;
-    let t7 = t5 * t6;
-    let t8 = t3 * t5;
-    let t9 = t6 * t1;
+    let (t0, t1) = sin_cos(theta);
+    let (t2, t3) = sin_cos(psi);
+    let (t4, t5) = sin_cos(phi);
+    let t6 = t4 * t3;
+    let t7 = t2 * t5;
+    let t8 = t4 * t2;
+    let t9 = t5 * t3;
     [
-        t0 * t1,
-        t2 * t4 - t7,
-        t8 + t2 * t9,
-        t5 * t0,
-        t2 * t8 + t9,
-        t2 * t7 - t4,
-        -t2,
-        t3 * t0,
-        t6 * t0,
+        t1 * t3,
+        t0 * t6 - t7,
+        t8 + t0 * t9,
+        t2 * t1,
+        t0 * t8 + t9,
+        t0 * t7 - t6,
+        -t0,
+        t4 * t1,
+        t5 * t1,
     ]
 }
 /// Shape `(rows, cols)` of [`rotation`].
@@ -57,4 +54,4 @@ pub const ROTATION_NONZEROS: [(usize, usize); 9] = [
     (2, 2),
 ];
 /// Operation count of [`rotation`].
-pub const ROTATION_OPS: usize = 23;
+pub const ROTATION_OPS: usize = 20;
