@@ -374,10 +374,7 @@ fn certification(c: &mut Criterion) {
             })
             .collect();
         let m = k::inertia(&th);
-        let metric = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
-            12,
-            (0..12).map(|i| if i < 6 { 1.0 } else { m[(i - 6) * 7] }),
-        ));
+        let metric = verify::certify::virtual_metric(&m, &[]);
         g.bench_function(format!("lambda1/{n}/clarabel"), |b| {
             b.iter(|| black_box(verify::sdp::max_rate(&syms, &metric).unwrap()))
         });
@@ -411,10 +408,9 @@ fn certification(c: &mut Criterion) {
                 &v.virtual_jacobian_ideal(&e, &nu, &gains, &th).unwrap(),
             );
             let m = k::inertia(&th);
-            let minv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
-                12,
-                (0..12).map(|i| if i < 6 { 1.0 } else { 1.0 / m[(i - 6) * 7] }),
-            ));
+            let minv = verify::certify::virtual_metric(&m, &[])
+                .try_inverse()
+                .expect("M1 is invertible");
             minv * j1
         })
         .collect();

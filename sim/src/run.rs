@@ -217,23 +217,21 @@ fn columns(adaptive: bool, n_null: usize) -> Vec<String> {
 }
 
 /// Metric distance `sqrt(|η − η_d|² + (v − v_r)ᵀ M (v − v_r))` of the ideal virtual
-/// system's metric `M1 = diag(I, M)`.
+/// system's metric `M1 = diag(I, M)` (any symmetric `M`, row-major), and `|v − v_r|`.
 fn metric_distance(
     eta: &[f64],
     eta_d: &[f64],
     nu: &[f64],
     nu_r: &[f64; 6],
-    m_diag: &[f64; 6],
+    inertia: &[f64; 36],
 ) -> (f64, f64) {
+    let s: [f64; 6] = std::array::from_fn(|i| nu[i] - nu_r[i]);
     let mut d2 = 0.0;
-    let mut s2 = 0.0;
     for i in 0..6 {
         d2 += (eta[i] - eta_d[i]).powi(2);
-        let s = nu[i] - nu_r[i];
-        d2 += m_diag[i] * s * s;
-        s2 += s * s;
+        d2 += s[i] * (0..6).map(|j| inertia[i * 6 + j] * s[j]).sum::<f64>();
     }
-    (d2.sqrt(), s2.sqrt())
+    (d2.sqrt(), s.iter().map(|x| x * x).sum::<f64>().sqrt())
 }
 
 /// Where recorded rows go: kept in memory (figures, certificates) or streamed to the
@@ -487,7 +485,7 @@ struct Recorder {
     trajectory: TrajectorySource,
     adaptive: bool,
     lambda_f: f64,
-    m_diag: [f64; 6],
+    inertia: [f64; 36],
     probe: ExcitationProbe,
     row: Vec<f64>,
     sink: RowSink,
@@ -521,7 +519,7 @@ impl Recorder {
             .vehicle
             .reference_velocity(&eta, &tr, &self.gains)
             .map_err(err)?;
-        let (d, s) = metric_distance(&eta, &tr[..6], &nu, &nu_r, &self.m_diag);
+        let (d, s) = metric_distance(&eta, &tr[..6], &nu, &nu_r, &self.inertia);
         self.convergence.push([t, d, s]);
         self.tracking.add(t, &eta, &nu, &tr[..6], &tau);
         self.row.clear();
@@ -621,7 +619,7 @@ fn run(
     let adaptive = s.controller == ControllerKind::Adaptive;
     let probe = ExcitationProbe::new();
     let cols = columns(adaptive, probe.nulls.len());
-    let m = vehicle
+    let inertia = vehicle
         .inertia(&theta)
         .map_err(|source| SimError::Kernel { time: 0.0, source })?;
     let mut rec = Recorder {
@@ -631,7 +629,7 @@ fn run(
         trajectory: TrajectorySource::from_spec(&s.trajectory, &s.source)?,
         adaptive,
         lambda_f: s.adaptive.as_ref().map_or(1.0, |a| a.lambda_f),
-        m_diag: std::array::from_fn(|i| m[i * 7]),
+        inertia,
         probe,
         row: Vec::with_capacity(cols.len()),
         sink: sink(&cols)?,

@@ -1,7 +1,7 @@
 //! Timing of the certificate programs (development aid; criterion benches in benches/).
 use std::time::Instant;
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 
 fn main() {
@@ -13,10 +13,7 @@ fn main() {
     };
     let th = s.theta_true();
     let m = generated::remus::inertia(&th);
-    let metric = DMatrix::from_diagonal(&DVector::from_iterator(
-        12,
-        (0..12).map(|i| if i < 6 { 1.0 } else { m[(i - 6) * 7] }),
-    ));
+    let metric = verify::certify::virtual_metric(&m, &[]);
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     for n in [10, 100, 1000] {
         let syms: Vec<DMatrix<f64>> = (0..n)
