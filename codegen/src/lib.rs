@@ -2,6 +2,29 @@
 //!
 //! Used at build time by `generated/build.rs` (model files → unrolled kernels) and at
 //! run time by `auv check` (parse and check a model without compiling it).
+//!
+//! Load a model file, derive its kernels and generate their Rust source:
+//!
+//! ```
+//! let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/toy.toml");
+//! let model = codegen::Model::from_file(&path)?;
+//! assert_eq!(model.theta_names.len(), model.theta_values.len());
+//! let generated = codegen::generate_model_source(&model, "models/toy.toml")?;
+//! assert!(generated.source.contains("pub fn plant_rhs("));
+//! // every kernel reports its shape and its operation count, measured on the printed code
+//! let rhs = generated.kernels.iter().find(|k| k.name == "plant_rhs").unwrap();
+//! assert_eq!((rhs.rows, rhs.cols), (12, 1));
+//! assert!(rhs.ops.total() > 0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! A broken file is an error naming the file, the line and the field:
+//!
+//! ```
+//! let err = codegen::Model::from_str("[model]\nname = \"x\"\n", "mine.toml").unwrap_err();
+//! assert_eq!(err.file, "mine.toml");
+//! assert!(err.to_string().starts_with("mine.toml"));
+//! ```
 
 pub mod derive;
 pub mod emit;

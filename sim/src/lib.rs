@@ -2,6 +2,22 @@
 //! built on the generated kernels: scenarios (section 5 of the paper), integrators
 //! (RK4 baseline, adaptive Rosenbrock-W using the generated stiff Jacobian), metrics,
 //! and atomic CSV/JSON output.
+//!
+//! Run a scenario (a built-in, shortened here by overriding its duration):
+//!
+//! ```
+//! let s = sim::Scenario::from_str(
+//!     "base = \"paper-ideal\"\nduration = 2.0\n",
+//!     "short.toml",
+//! )?;
+//! let run = sim::simulate(&s)?;
+//! assert_eq!(run.summary.output_rows, 201); // every 0.01 s, both ends included
+//! assert!(run.summary.tracking.rms_position_error.is_finite());
+//! let dir = tempfile::tempdir()?;
+//! sim::simulate_into(&s, dir.path())?; // the same run, rows streamed to timeseries.csv
+//! assert!(dir.path().join("summary.json").is_file());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod closed_loop;
 pub mod finite_json;

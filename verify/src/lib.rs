@@ -2,6 +2,23 @@
 //! ([`check`]), Clarabel SDP/LMI programs ([`sdp`]), and contraction certificates for
 //! λ1 and λ2 ([`certify`]), and the floating-point proofs behind every number called
 //! certified ([`verified`]).
+//!
+//! Check a model and certify a scenario's contraction rate:
+//!
+//! ```
+//! let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/remus.toml");
+//! let report = verify::check::check_model_file(&path)?;
+//! assert_eq!(report.regressor_rank, (21, 22)); // −(W − B) and Θ_c3 cannot be told apart
+//!
+//! let s = sim::Scenario::from_str(
+//!     "base = \"paper-ideal\"\nduration = 10.0\n",
+//!     "short.toml",
+//! )?;
+//! let cert = verify::certify::certify(&s, None)?;
+//! // λ1 = min(K_p, K_D)/... is limited by K_p = 0.1 here; certified means proved
+//! assert!(cert.certified_rate > 0.0999 && cert.certified_rate <= 0.1);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod certify;
 pub mod check;
