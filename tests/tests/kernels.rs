@@ -616,10 +616,9 @@ fn generated_kernels_match_the_interpreter() {
 
 #[test]
 fn operation_counts_regression_guard() {
-    // A regression guard on this generator's own counts: the limits are the counts it
-    // reached when the kernels were last optimised (they were then at or below the
-    // counts measured for other generators, see benches/README.md). This test compares
-    // nothing with other generators; it fails if a change makes the kernels bigger.
+    // A regression guard on this generator's own counts: the limits are the targets the
+    // project set when the emitter was written (issue 3). This test compares nothing
+    // with other generators; it fails if a change makes the kernels bigger.
     let ops = |x: usize| std::hint::black_box(x);
     assert!(
         ops(k::CONTROLLER_REGRESSOR_OPS) <= 64,
