@@ -75,7 +75,7 @@ fn main() {
             )),
         };
         modules.push_str(&format!(
-            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\")); }}\n",
+            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\")); }}\n",
             m = generated.module
         ));
         outputs.push((format!("{}.rs", generated.module), generated.source));

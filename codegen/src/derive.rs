@@ -45,11 +45,12 @@ pub enum DeriveError {
         /// The unexplained remainder.
         rest: String,
     },
-    /// The inertia matrix is not diagonal (the generator uses `M⁻¹ = diag(1/mᵢᵢ)`).
+    /// The inertia matrix is not symbolically symmetric (`M⁻¹` is derived from its lower
+    /// triangle, so an asymmetric `M` would silently be replaced by another matrix).
     #[error(
-        "{file}: field `dynamics.inertia`: entry ({row}, {col}) is not zero; only diagonal inertia is supported"
+        "{file}: field `dynamics.inertia`: entries ({row}, {col}) and ({col}, {row}) differ; M must be symmetric"
     )]
-    NonDiagonalInertia {
+    NonSymmetricInertia {
         /// Model file.
         file: String,
         /// Row.
@@ -340,9 +341,9 @@ fn check_inverse(m: &Model) -> Result<(), DeriveError> {
 pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
     check_inverse(m)?;
     for i in 0..6 {
-        for j in 0..6 {
-            if i != j && !m.arena.is_zero(m.inertia[i * 6 + j]) {
-                return Err(DeriveError::NonDiagonalInertia {
+        for j in 0..i {
+            if m.inertia[i * 6 + j] != m.inertia[j * 6 + i] {
+                return Err(DeriveError::NonSymmetricInertia {
                     file: m.file.clone(),
                     row: i,
                     col: j,
@@ -396,12 +397,8 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
         b.a.substitute(&jdot_x, &map)
     };
 
-    // M⁻¹ (diagonal).
-    let zero = b.a.zero();
-    let mut m_inv = vec![zero; 36];
-    for i in 0..6 {
-        m_inv[i * 7] = b.a.powi(m.inertia[i * 7], -1);
-    }
+    // M⁻¹ by a symbolic LDLᵀ (the six reciprocals for a diagonal M).
+    let m_inv = crate::rigid_body::symmetric_inverse(&mut b.a, &m.inertia, 6);
 
     // Dynamics pieces.
     let c_nu = b.matvec(&m.coriolis, &nu);
@@ -806,7 +803,7 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
         ),
         kernel(
             "inertia_inverse",
-            "`M⁻¹` (diagonal reciprocals).",
+            "`M⁻¹` (symbolic LDLᵀ of `M`; the reciprocals of the diagonal when `M` is diagonal).",
             "eq (16)",
             vec![i_theta()],
             6,

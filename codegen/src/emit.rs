@@ -292,7 +292,17 @@ impl Emitter<'_> {
                         self.ops.arithmetic += 1;
                         // `-x` where x is a product: the unary minus binds to the first
                         // factor, which is numerically identical; keep product precedence.
-                        (quote!(-#t), 2)
+                        // A product that already starts with a minus (a negative constant
+                        // factor) is parenthesised rather than printed as `--`.
+                        let starts_negative = matches!(
+                            t.clone().into_iter().next(),
+                            Some(proc_macro2::TokenTree::Punct(p)) if p.as_char() == '-'
+                        );
+                        if starts_negative {
+                            (quote!(-(#t)), 2)
+                        } else {
+                            (quote!(-#t), 2)
+                        }
                     }
                 };
                 for (neg, t) in pieces {

@@ -33,6 +33,7 @@ pub mod expr;
 pub mod generate;
 pub mod model;
 pub mod parse;
+pub mod rigid_body;
 pub mod schedule;
 pub mod structure;
 pub mod testgen;

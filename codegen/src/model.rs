@@ -125,13 +125,78 @@ struct RawKinematics {
     euler_rate_inverse: Spanned<RawMatrix>,
 }
 
+/// `M`: a matrix (`rows` or `diagonal`), or a rigid body plus an optional added mass.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInertia {
+    rows: Option<Vec<Vec<SExpr>>>,
+    diagonal: Option<Vec<SExpr>>,
+    rigid_body: Option<Spanned<RawRigidBody>>,
+    added_mass: Option<Spanned<RawMatrix>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRigidBody {
+    mass: SExpr,
+    r_g: Spanned<Vec<SExpr>>,
+    inertia_cg: Spanned<RawMatrix>,
+}
+
+/// `C(v)`: a matrix, or `derived = true` (cross-product formula from `M`).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCoriolis {
+    rows: Option<Vec<Vec<SExpr>>>,
+    diagonal: Option<Vec<SExpr>>,
+    derived: Option<bool>,
+}
+
+/// `g(η)`: six expressions, or weight and buoyancy with their points of action.
+enum RawRestoring {
+    Rows(Vec<SExpr>),
+    Derived(RawRestoringDerived),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRestoringDerived {
+    weight: SExpr,
+    buoyancy: SExpr,
+    r_g: Spanned<Vec<SExpr>>,
+    r_b: Spanned<Vec<SExpr>>,
+}
+
+impl<'de> Deserialize<'de> for RawRestoring {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = RawRestoring;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str(
+                    "a list of 6 expressions, or a table with weight, buoyancy, r_g and r_b",
+                )
+            }
+            fn visit_seq<A: de::SeqAccess<'de>>(self, seq: A) -> Result<RawRestoring, A::Error> {
+                Vec::<SExpr>::deserialize(de::value::SeqAccessDeserializer::new(seq))
+                    .map(RawRestoring::Rows)
+            }
+            fn visit_map<A: de::MapAccess<'de>>(self, map: A) -> Result<RawRestoring, A::Error> {
+                RawRestoringDerived::deserialize(de::value::MapAccessDeserializer::new(map))
+                    .map(RawRestoring::Derived)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawDynamics {
-    inertia: Spanned<RawMatrix>,
-    coriolis: Spanned<RawMatrix>,
+    inertia: Spanned<RawInertia>,
+    coriolis: Spanned<RawCoriolis>,
     damping: Spanned<RawMatrix>,
-    restoring: Spanned<Vec<SExpr>>,
+    restoring: Spanned<RawRestoring>,
     disturbance: Spanned<Vec<SExpr>>,
 }
 
@@ -462,12 +527,36 @@ fn parse_matrix(
     scope: &HashMap<String, NodeId>,
 ) -> Result<Vec<NodeId>, ModelError> {
     let raw = m.get_ref();
+    let parts = MatrixParts {
+        span: m.span(),
+        rows: &raw.rows,
+        diagonal: &raw.diagonal,
+    };
+    parse_matrix_parts(ctx, field, &parts, n, arena, scope)
+}
+
+/// The `rows` / `diagonal` fields of any matrix-valued table.
+struct MatrixParts<'a> {
+    span: Range<usize>,
+    rows: &'a Option<Vec<Vec<SExpr>>>,
+    diagonal: &'a Option<Vec<SExpr>>,
+}
+
+fn parse_matrix_parts(
+    ctx: &Ctx,
+    field: &str,
+    parts: &MatrixParts,
+    n: usize,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<Vec<NodeId>, ModelError> {
+    let span = parts.span.clone();
     let zero = arena.zero();
-    match (&raw.rows, &raw.diagonal) {
+    match (parts.rows, parts.diagonal) {
         (Some(rows), None) => {
             if rows.len() != n || rows.iter().any(|r| r.len() != n) {
                 return Err(ctx.err(
-                    Some(m.span()),
+                    Some(span.clone()),
                     format!("{field}.rows"),
                     format!("expected {n} rows of {n} entries"),
                 ));
@@ -489,7 +578,7 @@ fn parse_matrix(
         (None, Some(diag)) => {
             if diag.len() != n {
                 return Err(ctx.err(
-                    Some(m.span()),
+                    Some(span.clone()),
                     format!("{field}.diagonal"),
                     format!("expected {n} entries, found {}", diag.len()),
                 ));
@@ -502,10 +591,93 @@ fn parse_matrix(
             Ok(out)
         }
         _ => Err(ctx.err(
-            Some(m.span()),
+            Some(span.clone()),
             field,
             "give exactly one of `rows` or `diagonal`",
         )),
+    }
+}
+
+/// `M` from `rows` / `diagonal`, or `M_RB(m, r_g, I_g)` (parallel-axis transform), plus
+/// `added_mass` when given.
+fn parse_inertia(
+    ctx: &Ctx,
+    raw: &Spanned<RawInertia>,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<Vec<NodeId>, ModelError> {
+    let field = "dynamics.inertia";
+    let r = raw.get_ref();
+    let base = match (&r.rigid_body, r.rows.is_some() || r.diagonal.is_some()) {
+        (Some(rb), false) => {
+            let rb_field = "dynamics.inertia.rigid_body";
+            let b = rb.get_ref();
+            let mass = parse_cell(ctx, &format!("{rb_field}.mass"), &b.mass, arena, scope)?;
+            let r_g = parse_vector(ctx, &format!("{rb_field}.r_g"), &b.r_g, 3, arena, scope)?;
+            let inertia_cg = parse_matrix(
+                ctx,
+                &format!("{rb_field}.inertia_cg"),
+                &b.inertia_cg,
+                3,
+                arena,
+                scope,
+            )?;
+            crate::rigid_body::rigid_body_inertia(arena, mass, &r_g, &inertia_cg)
+        }
+        (None, true) => parse_matrix_parts(
+            ctx,
+            field,
+            &MatrixParts {
+                span: raw.span(),
+                rows: &r.rows,
+                diagonal: &r.diagonal,
+            },
+            6,
+            arena,
+            scope,
+        )?,
+        _ => {
+            return Err(ctx.err(
+                Some(raw.span()),
+                field,
+                "give exactly one of `rows`, `diagonal` or `rigid_body` (with an optional `added_mass`)",
+            ));
+        }
+    };
+    let Some(added) = &r.added_mass else {
+        return Ok(base);
+    };
+    let ma = parse_matrix(ctx, &format!("{field}.added_mass"), added, 6, arena, scope)?;
+    Ok(base
+        .iter()
+        .zip(&ma)
+        .map(|(&x, &y)| arena.add(x, y))
+        .collect())
+}
+
+/// `g(η)` as six expressions, or derived from weight and buoyancy with the model's `R`.
+fn parse_restoring(
+    ctx: &Ctx,
+    raw: &Spanned<RawRestoring>,
+    rotation: &[NodeId],
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<Vec<NodeId>, ModelError> {
+    let field = "dynamics.restoring";
+    match raw.get_ref() {
+        RawRestoring::Rows(rows) => {
+            let v = Spanned::new(raw.span(), rows.clone());
+            parse_vector(ctx, field, &v, 6, arena, scope)
+        }
+        RawRestoring::Derived(d) => {
+            let w = parse_cell(ctx, &format!("{field}.weight"), &d.weight, arena, scope)?;
+            let b = parse_cell(ctx, &format!("{field}.buoyancy"), &d.buoyancy, arena, scope)?;
+            let r_g = parse_vector(ctx, &format!("{field}.r_g"), &d.r_g, 3, arena, scope)?;
+            let r_b = parse_vector(ctx, &format!("{field}.r_b"), &d.r_b, 3, arena, scope)?;
+            Ok(crate::rigid_body::restoring_forces(
+                arena, rotation, w, b, &r_g, &r_b,
+            ))
+        }
     }
 }
 
@@ -700,7 +872,7 @@ impl Model {
             check_free(&ctx, &arena, f, m.span(), e, &attitude)?;
         }
         let dy = &raw.dynamics;
-        let inertia = parse_matrix(&ctx, "dynamics.inertia", &dy.inertia, 6, &mut arena, &scope)?;
+        let inertia = parse_inertia(&ctx, &dy.inertia, &mut arena, &scope)?;
         check_free(
             &ctx,
             &arena,
@@ -709,14 +881,31 @@ impl Model {
             &inertia,
             &theta,
         )?;
-        let coriolis = parse_matrix(
-            &ctx,
-            "dynamics.coriolis",
-            &dy.coriolis,
-            6,
-            &mut arena,
-            &scope,
-        )?;
+        let raw_c = dy.coriolis.get_ref();
+        let coriolis = match raw_c.derived {
+            Some(true) if raw_c.rows.is_none() && raw_c.diagonal.is_none() => {
+                crate::rigid_body::coriolis_from_inertia(&mut arena, &inertia, &velocity)
+            }
+            Some(_) => {
+                return Err(ctx.err(
+                    Some(dy.coriolis.span()),
+                    "dynamics.coriolis.derived",
+                    "give `derived = true` alone, or `rows` / `diagonal`",
+                ));
+            }
+            None => parse_matrix_parts(
+                &ctx,
+                "dynamics.coriolis",
+                &MatrixParts {
+                    span: dy.coriolis.span(),
+                    rows: &raw_c.rows,
+                    diagonal: &raw_c.diagonal,
+                },
+                6,
+                &mut arena,
+                &scope,
+            )?,
+        };
         let damping = parse_matrix(&ctx, "dynamics.damping", &dy.damping, 6, &mut arena, &scope)?;
         let vel_theta: Vec<NodeId> = velocity.iter().chain(&theta).copied().collect();
         check_free(
@@ -735,14 +924,7 @@ impl Model {
             &damping,
             &vel_theta,
         )?;
-        let restoring = parse_vector(
-            &ctx,
-            "dynamics.restoring",
-            &dy.restoring,
-            6,
-            &mut arena,
-            &scope,
-        )?;
+        let restoring = parse_restoring(&ctx, &dy.restoring, &rotation, &mut arena, &scope)?;
         let disturbance = parse_vector(
             &ctx,
             "dynamics.disturbance",
@@ -950,6 +1132,45 @@ mod tests {
         assert!(e.line.is_some(), "{e}");
         let bad = SMALL.replace("theta_max = 1.2", "theta_max = 1.2\nextra = 1");
         assert!(err_of(&bad).to_string().contains("extra"));
+    }
+
+    #[test]
+    fn rigid_body_and_derived_forms_parse_and_bad_combinations_name_the_field() {
+        let m = Model::from_file(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../models/bluerov2.toml"
+        )))
+        .unwrap();
+        // M[0][4] = m z_g with m identified: an expression, not zero
+        assert!(!m.arena.is_zero(m.inertia[4]));
+        assert!(m.arena.is_zero(m.inertia[1]));
+        // both a matrix and a rigid body
+        let both = "inertia = { diagonal = [\"m11\", \"m11\", \"m11\", \"inertia_rot\", \"inertia_rot\", \"inertia_rot\"], rigid_body = { mass = \"m11\", r_g = [0, 0, 0], inertia_cg = { diagonal = [1, 1, 1] } } }";
+        let bad = SMALL.replace(
+            SMALL.lines().find(|l| l.starts_with("inertia =")).unwrap(),
+            both,
+        );
+        let e = err_of(&bad);
+        assert_eq!(e.field, "dynamics.inertia");
+        assert!(e.message.contains("exactly one"), "{e}");
+        // a derived Coriolis matrix with rows as well
+        let bad = SMALL.replacen(
+            "coriolis = { rows = [",
+            "coriolis = { derived = true, rows = [",
+            1,
+        );
+        assert_eq!(err_of(&bad).field, "dynamics.coriolis.derived");
+        // a derived restoring vector with a 2-vector
+        let start = SMALL.find("restoring =").unwrap();
+        let end = start + SMALL[start..].find(']').unwrap() + 1;
+        let mut bad = SMALL.to_string();
+        bad.replace_range(
+            start..end,
+            "restoring = { weight = \"neg_wb\", buoyancy = 0, r_g = [0, 0], r_b = [0, 0, 0] }",
+        );
+        let e = err_of(&bad);
+        assert_eq!(e.field, "dynamics.restoring.r_g");
+        assert!(e.message.contains("expected 3"), "{e}");
     }
 
     #[test]
