@@ -80,6 +80,18 @@ fn main() {
         ));
         outputs.push((format!("{}.rs", generated.module), generated.source));
     }
+    let names: Vec<String> = outputs
+        .iter()
+        .map(|(f, _)| f.trim_end_matches(".rs").to_string())
+        .collect();
+    modules.push_str(&format!(
+        "/// Every compiled model's kernel table, in file order.\npub static MODELS: &[&dyn codegen::KernelTable] = &[{}];\n",
+        names
+            .iter()
+            .map(|m| format!("&{m}::TABLE"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
     let mut trajectories = Vec::new();
     let mut rels = Vec::new();
     for path in toml_files(&traj_dir) {

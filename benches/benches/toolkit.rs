@@ -443,6 +443,47 @@ fn generator(c: &mut Criterion) {
     g.finish();
 }
 
+/// A model file that is not compiled in, through the interpreter, against the compiled
+/// kernels of the same file, both called through `KernelTable` (same inputs, same process).
+fn interpreter(c: &mut Criterion) {
+    use codegen::KernelTable;
+    let mut g = c.benchmark_group("interpreter");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    for model in ["remus", "bluerov2"] {
+        let compiled: &dyn KernelTable = *generated::MODELS
+            .iter()
+            .find(|t| t.model_name() == model)
+            .expect("compiled model");
+        let interpreted =
+            codegen::InterpretedModel::from_file(&root.join(format!("models/{model}.toml")))
+                .expect("model file");
+        for kernel in ["plant_rhs", "adaptive_closed_loop_rhs"] {
+            let k = compiled.index(kernel).unwrap();
+            let spec = &compiled.specs()[k];
+            let mut r = ChaCha8Rng::seed_from_u64(3);
+            let inputs: Vec<Vec<f64>> = spec
+                .inputs
+                .iter()
+                .map(|(_, n)| (0..*n).map(|_| r.gen_range(0.2..1.2)).collect())
+                .collect();
+            let slices: Vec<&[f64]> = inputs.iter().map(|v| v.as_slice()).collect();
+            let mut out = vec![0.0; spec.outputs];
+            for (label, table) in [
+                ("compiled", compiled),
+                ("interpreted", &interpreted as &dyn KernelTable),
+            ] {
+                g.bench_function(format!("{model}/{kernel}/{label}"), |b| {
+                    b.iter(|| {
+                        table.eval(k, black_box(&slices), &mut out).unwrap();
+                        black_box(out[0])
+                    })
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
     kernels,
@@ -450,6 +491,7 @@ criterion_group!(
     batched,
     simulator,
     certification,
-    generator
+    generator,
+    interpreter
 );
 criterion_main!(benches);

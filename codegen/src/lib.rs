@@ -31,11 +31,13 @@ pub mod emit;
 pub mod eval;
 pub mod expr;
 pub mod generate;
+pub mod interpret;
 pub mod model;
 pub mod parse;
 pub mod rigid_body;
 pub mod schedule;
 pub mod structure;
+pub mod table;
 pub mod testgen;
 
 pub use derive::{AdaptiveLayout, DeriveError, Derived, derive};
@@ -45,5 +47,7 @@ pub use generate::{
     GenerateError, GeneratedSource, KernelReport, generate_model_source,
     generate_trajectories_source,
 };
+pub use interpret::{InterpretError, InterpretedModel};
 pub use model::{Model, ModelError, Trajectory, sha256_hex};
 pub use structure::{StructuralFacts, structural_facts};
+pub use table::{KernelSpec, KernelTable, TableError};

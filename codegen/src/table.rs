@@ -1,0 +1,142 @@
+//! One interface to a model's kernels, whether compiled in (`generated::<model>::TABLE`,
+//! emitted by the generator) or interpreted from a model file at run time
+//! ([`crate::interpret::InterpretedModel`]): kernels by name, with their input and output
+//! lengths, evaluated through slices. Lengths are checked; a wrong call is an error
+//! value, never a panic.
+
+/// Name, inputs and output length of one kernel.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct KernelSpec {
+    /// Kernel (function) name.
+    pub name: String,
+    /// `(argument name, length)` in argument order.
+    pub inputs: Vec<(String, usize)>,
+    /// Length of the row-major output.
+    pub outputs: usize,
+}
+
+/// A kernel call that does not fit the kernel.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum TableError {
+    /// No kernel has this index or name.
+    #[error("model `{model}` has no kernel `{kernel}`")]
+    UnknownKernel {
+        /// Model name.
+        model: String,
+        /// The index or name asked for.
+        kernel: String,
+    },
+    /// Wrong number of input slices.
+    #[error("kernel `{kernel}` takes {expected} inputs, got {got}")]
+    Arity {
+        /// Kernel name.
+        kernel: String,
+        /// Inputs it takes.
+        expected: usize,
+        /// Inputs given.
+        got: usize,
+    },
+    /// An input or the output has the wrong length.
+    #[error("kernel `{kernel}`: `{argument}` must have {expected} entries, got {got}")]
+    Length {
+        /// Kernel name.
+        kernel: String,
+        /// Argument name (`out` for the output).
+        argument: String,
+        /// Length it needs.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
+}
+
+/// A model's kernels behind one interface.
+pub trait KernelTable: Send + Sync {
+    /// Model name.
+    fn model_name(&self) -> &str;
+    /// SHA-256 of the model file the kernels come from.
+    fn source_sha256(&self) -> &str;
+    /// Every kernel, in a fixed order (the index used by [`KernelTable::eval`]).
+    fn specs(&self) -> &[KernelSpec];
+    /// Whether the kernels are compiled Rust (`true`) or interpreted (`false`).
+    fn compiled(&self) -> bool;
+    /// Evaluate kernel `kernel` (an index into [`KernelTable::specs`]) into `out`.
+    fn eval(&self, kernel: usize, inputs: &[&[f64]], out: &mut [f64]) -> Result<(), TableError>;
+
+    /// Index of a kernel by name.
+    fn index(&self, name: &str) -> Result<usize, TableError> {
+        self.specs()
+            .iter()
+            .position(|s| s.name == name)
+            .ok_or_else(|| TableError::UnknownKernel {
+                model: self.model_name().to_string(),
+                kernel: name.to_string(),
+            })
+    }
+}
+
+/// Check a call against its spec: the kernel exists, and every length matches.
+pub fn check<'a>(
+    model: &str,
+    specs: &'a [KernelSpec],
+    kernel: usize,
+    inputs: &[&[f64]],
+    out: &[f64],
+) -> Result<&'a KernelSpec, TableError> {
+    let spec = specs.get(kernel).ok_or_else(|| TableError::UnknownKernel {
+        model: model.to_string(),
+        kernel: format!("#{kernel}"),
+    })?;
+    if inputs.len() != spec.inputs.len() {
+        return Err(TableError::Arity {
+            kernel: spec.name.clone(),
+            expected: spec.inputs.len(),
+            got: inputs.len(),
+        });
+    }
+    let length = |argument: &str, expected: usize, got: usize| TableError::Length {
+        kernel: spec.name.clone(),
+        argument: argument.to_string(),
+        expected,
+        got,
+    };
+    for ((name, n), x) in spec.inputs.iter().zip(inputs) {
+        if x.len() != *n {
+            return Err(length(name, *n, x.len()));
+        }
+    }
+    if out.len() != spec.outputs {
+        return Err(length("out", spec.outputs, out.len()));
+    }
+    Ok(spec)
+}
+
+/// A checked slice as a fixed-size array reference (used by the emitted tables).
+pub fn arg<'a, const N: usize>(
+    kernel: &str,
+    argument: &str,
+    x: &'a [f64],
+) -> Result<&'a [f64; N], TableError> {
+    x.try_into().map_err(|_| TableError::Length {
+        kernel: kernel.to_string(),
+        argument: argument.to_string(),
+        expected: N,
+        got: x.len(),
+    })
+}
+
+/// Specs of a derived model's kernels, in emission order.
+pub fn specs_of(kernels: &[crate::emit::Kernel]) -> Vec<KernelSpec> {
+    kernels
+        .iter()
+        .map(|k| KernelSpec {
+            name: k.name.clone(),
+            inputs: k
+                .inputs
+                .iter()
+                .map(|i| (i.name.clone(), i.symbols.len()))
+                .collect(),
+            outputs: k.outputs.len(),
+        })
+        .collect()
+}
