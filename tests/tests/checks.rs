@@ -83,3 +83,85 @@ fn negative_damping_fails_on_the_box() {
         "{f:?}"
     );
 }
+
+fn model_file(name: &str) -> String {
+    std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../models/{name}.toml")),
+    )
+    .unwrap()
+}
+
+#[test]
+fn rotational_added_mass_and_rigid_inertia_are_named_as_their_sums() {
+    // the BlueROV2 model with I_g and the rotational added mass identified separately
+    let split = model_file("bluerov2")
+        .replace(
+            "\"m\", \"I4\", \"I5\", \"I6\",",
+            "\"m\", \"Ix\", \"Iy\", \"Iz\", \"ma4\", \"ma5\", \"ma6\",",
+        )
+        .replace(
+            "diagonal = [\"I4\", \"I5\", \"I6\"]",
+            "diagonal = [\"Ix\", \"Iy\", \"Iz\"]",
+        )
+        .replace(
+            "\"ma1\", \"ma2\", \"ma3\", 0, 0, 0]",
+            "\"ma1\", \"ma2\", \"ma3\", \"ma4\", \"ma5\", \"ma6\"]",
+        )
+        .replace("I4 = \"Ix - K_pdot\"", "ma4 = \"-K_pdot\"")
+        .replace("I5 = \"Iy - M_qdot\"", "ma5 = \"-M_qdot\"")
+        .replace("I6 = \"Iz - N_rdot\"", "ma6 = \"-N_rdot\"");
+    let m = Model::from_str(&split, "split.toml").unwrap();
+    let r = verify::check::check_model(&m, 0);
+    assert_eq!(r.regressor_rank, (21, 24), "{}", r.to_text());
+    let named: Vec<&str> = r
+        .unidentifiable
+        .iter()
+        .map(|u| {
+            u.symbolic
+                .as_deref()
+                .expect("every direction proved symbolically")
+        })
+        .collect();
+    for sum in ["`Ix + ma4`", "`Iy + ma5`", "`Iz + ma6`"] {
+        assert!(named.iter().any(|n| n.contains(sum)), "{sum} in {named:?}");
+    }
+    // the shipped model lumps them and is fully identifiable
+    let m = Model::from_str(&model_file("bluerov2"), "bluerov2.toml").unwrap();
+    let r = verify::check::check_model(&m, 0);
+    assert!(r.all_passed(), "{}", r.to_text());
+    assert_eq!(r.regressor_rank, (21, 21));
+    assert!(r.unidentifiable.is_empty());
+}
+
+#[test]
+fn a_null_direction_that_is_not_a_proportional_pair_is_found_numerically() {
+    // surge damping e1 + e3, sway damping e2 + e3: column(e3) = column(e1) + column(e2),
+    // and no two columns are proportional
+    let toy = model_file("toy")
+        .replace("lin = 0.5", "lin = 0.5\ne1 = 0.3\ne2 = 0.2\ne3 = 0.1")
+        .replace(
+            "parameters = [\"m11\", \"inertia_rot\", \"d11\", \"neg_wb\"]",
+            "parameters = [\"m11\", \"inertia_rot\", \"d11\", \"neg_wb\", \"e1\", \"e2\", \"e3\"]",
+        )
+        .replace(
+            "damping = { diagonal = [\"d11*abs(u)\", \"d11*abs(v)\"",
+            "damping = { diagonal = [\"(e1 + e3)*abs(u)\", \"(e2 + e3)*abs(v)\"",
+        );
+    let m = Model::from_str(&toy, "toy3.toml").unwrap();
+    let r = verify::check::check_model(&m, 0);
+    assert_eq!(
+        r.regressor_rank.1 - r.regressor_rank.0,
+        1,
+        "{}",
+        r.to_text()
+    );
+    let u = &r.unidentifiable[..];
+    assert_eq!(u.len(), 1, "{}", r.to_text());
+    assert!(u[0].symbolic.is_none(), "found numerically, and said so");
+    let names: Vec<&str> = u[0].combination.iter().map(|c| c.0.as_str()).collect();
+    assert_eq!(names.len(), 3, "{names:?}");
+    for n in ["e1", "e2", "e3"] {
+        assert!(names.contains(&n), "{names:?}");
+    }
+    assert!(u[0].relative_singular_value < 1e-12);
+}

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use codegen::{Arena, Model, NodeId, Tape};
-use nalgebra::{DMatrix, SMatrix};
+use nalgebra::{DMatrix, DVector, SMatrix};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -411,8 +411,64 @@ fn mat_vec(a: &mut Arena, m: &[NodeId], v: &[NodeId]) -> Vec<NodeId> {
         .collect()
 }
 
-/// Null space of the stacked regressor, confirmed symbolically where two columns are
-/// proportional for every state.
+/// Groups of parameters whose regressor columns are proportional for every state:
+/// `column(member) = ratio · column(reference)`, so only `reference + Σ ratio·member`
+/// enters the dynamics.
+fn proportional_groups(
+    pairs: &[(usize, usize, f64)],
+    nt: usize,
+) -> Vec<(usize, Vec<(usize, f64)>)> {
+    // ratio[j] relative to the group's reference (its lowest index), by breadth-first search
+    let mut ratio: Vec<Option<(usize, f64)>> = vec![None; nt];
+    let mut groups = Vec::new();
+    for root in 0..nt {
+        if ratio[root].is_some() || !pairs.iter().any(|p| p.0 == root || p.1 == root) {
+            continue;
+        }
+        ratio[root] = Some((root, 1.0));
+        let mut queue = vec![root];
+        let mut members = Vec::new();
+        while let Some(x) = queue.pop() {
+            let rx = ratio[x].map_or(1.0, |r| r.1);
+            for &(j, k, c) in pairs {
+                // column j = c · column k
+                let (other, r) = if j == x {
+                    (k, rx / c)
+                } else if k == x {
+                    (j, rx * c)
+                } else {
+                    continue;
+                };
+                if ratio[other].is_none() {
+                    ratio[other] = Some((root, r));
+                    members.push((other, r));
+                    queue.push(other);
+                }
+            }
+        }
+        members.sort_by_key(|m| m.0);
+        groups.push((root, members));
+    }
+    groups
+}
+
+fn unit_combination(model: &Model, w: &[f64]) -> Vec<(String, f64)> {
+    let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let big = (0..w.len())
+        .max_by(|&x, &y| w[x].abs().total_cmp(&w[y].abs()))
+        .unwrap_or(0);
+    let sign = if w[big] < 0.0 { -1.0 } else { 1.0 };
+    let mut comb: Vec<(String, f64)> = (0..w.len())
+        .filter(|&j| (w[j] / norm).abs() >= 0.05)
+        .map(|j| (model.theta_names[j].clone(), sign * w[j] / norm))
+        .collect();
+    comb.sort_by(|x, y| y.1.abs().total_cmp(&x.1.abs()));
+    comb
+}
+
+/// Null space of the stacked regressor: first the directions proved symbolically
+/// (proportional columns, named as the one identifiable combination of each group), then
+/// whatever the SVD finds beyond them (numerical, with its relative singular value).
 fn identifiability(
     stacked: &DMatrix<f64>,
     model: &Model,
@@ -427,44 +483,68 @@ fn identifiability(
     let normed = DMatrix::from_fn(stacked.nrows(), nt, |i, j| stacked[(i, j)] / scale[j]);
     let (rank, v) = crate::verified::numerical_rank(&normed);
     let pairs = codegen::structure::proportional_columns(arena, phi, nt);
+    let names = &model.theta_names;
     let mut out = Vec::new();
-    for i in rank.rank..nt {
-        let rel = rank.singular_values[i] / rank.sigma_max;
-        let col = v.column(i);
-        // back to parameter units
-        let mut w: Vec<f64> = (0..nt).map(|j| col[j] / scale[j]).collect();
-        let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let big = (0..nt)
-            .max_by(|&x, &y| w[x].abs().total_cmp(&w[y].abs()))
-            .unwrap_or(0);
-        let sign = if w[big] < 0.0 { -1.0 } else { 1.0 };
-        for x in &mut w {
-            *x *= sign / norm;
+    // symbolic: one null direction per non-reference member, e_member − ratio·e_reference
+    let mut symbolic_dirs: Vec<Vec<f64>> = Vec::new();
+    for (root, members) in proportional_groups(&pairs, nt) {
+        let combination = std::iter::once(names[root].clone())
+            .chain(members.iter().map(|&(j, r)| {
+                if r == 1.0 {
+                    names[j].clone()
+                } else {
+                    format!("{r}·{}", names[j])
+                }
+            }))
+            .collect::<Vec<_>>()
+            .join(" + ");
+        for &(j, r) in &members {
+            let mut w = vec![0.0; nt];
+            w[j] = 1.0;
+            w[root] = -r;
+            let rel = (0..stacked.nrows())
+                .map(|i| (stacked[(i, j)] - r * stacked[(i, root)]).abs())
+                .fold(0.0f64, f64::max)
+                / rank.sigma_max.max(1e-300);
+            out.push(Unidentifiable {
+                combination: unit_combination(model, &w),
+                relative_singular_value: rel,
+                symbolic: Some(format!(
+                    "confirmed symbolically: the regressor column of `{}` equals {r} times that of `{}` for every state, so only `{combination}` enters the dynamics",
+                    names[j], names[root]
+                )),
+            });
+            symbolic_dirs.push((0..nt).map(|i| w[i] * scale[i]).collect());
         }
-        let mut comb: Vec<(String, f64)> = (0..nt)
-            .filter(|&j| w[j].abs() >= 0.05)
-            .map(|j| (model.theta_names[j].clone(), w[j]))
-            .collect();
-        comb.sort_by(|x, y| y.1.abs().total_cmp(&x.1.abs()));
-        let members: Vec<usize> = (0..nt).filter(|&j| w[j].abs() >= 0.05).collect();
-        let symbolic = if members.len() == 2 {
-            pairs
-                .iter()
-                .find(|p| p.0 == members[0] && p.1 == members[1])
-                .map(|&(j, k, r)| {
-                    let (a, b) = (&model.theta_names[j], &model.theta_names[k]);
-                    format!(
-                        "confirmed symbolically: the regressor column of `{a}` equals {r} times that of `{b}` for every state, so only `{b} + {r}·{a}` enters the dynamics"
-                    )
-                })
-        } else {
-            None
-        };
-        out.push(Unidentifiable {
-            combination: comb,
-            relative_singular_value: rel,
-            symbolic,
-        });
+    }
+    // numerical: the SVD null space with the symbolic directions projected out (the left
+    // singular vectors of the projected basis with singular value ≈ 1 span what is left)
+    let d = nt - rank.rank;
+    if d > 0 {
+        let null = DMatrix::from_fn(nt, d, |i, k| v[(i, rank.rank + k)]);
+        let mut projected = null.clone();
+        for x in &symbolic_dirs {
+            let x = DVector::from_column_slice(x).normalize();
+            let xt_null = x.transpose() * &projected;
+            projected -= &x * xt_null;
+        }
+        // re-orthogonalise against several symbolic directions at once
+        let svd = projected.svd(true, false);
+        if let Some(u) = svd.u {
+            for (k, &sv) in svd.singular_values.iter().enumerate() {
+                if sv < 0.5 {
+                    continue;
+                }
+                let x = u.column(k);
+                let residual = (&normed * x).norm() / rank.sigma_max.max(1e-300);
+                let w: Vec<f64> = (0..nt).map(|j| x[j] / scale[j]).collect();
+                out.push(Unidentifiable {
+                    combination: unit_combination(model, &w),
+                    relative_singular_value: residual,
+                    symbolic: None,
+                });
+            }
+        }
     }
     (rank.rank, out)
 }
