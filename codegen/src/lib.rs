@@ -26,6 +26,7 @@
 //! assert!(err.to_string().starts_with("mine.toml"));
 //! ```
 
+pub mod actuators;
 pub mod derive;
 pub mod emit;
 pub mod eval;
@@ -40,6 +41,7 @@ pub mod structure;
 pub mod table;
 pub mod testgen;
 
+pub use actuators::Actuators;
 pub use derive::{AdaptiveLayout, DeriveError, Derived, derive};
 pub use eval::Tape;
 pub use expr::{Arena, Func, Node, NodeId};

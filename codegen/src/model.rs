@@ -209,6 +209,23 @@ struct RawRegion {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
+struct RawActuators {
+    configuration: Spanned<RawMatrixRows>,
+    limits: Spanned<Vec<[f64; 2]>>,
+    #[serde(default)]
+    time_constant: Option<Spanned<Vec<f64>>>,
+    #[serde(default)]
+    weights: Option<Spanned<Vec<f64>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMatrixRows {
+    rows: Vec<Vec<SExpr>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawModel {
     model: RawMeta,
     states: RawStates,
@@ -219,6 +236,8 @@ struct RawModel {
     kinematics: RawKinematics,
     dynamics: RawDynamics,
     region: RawRegion,
+    #[serde(default)]
+    actuators: Option<RawActuators>,
 }
 
 #[derive(Deserialize)]
@@ -290,6 +309,8 @@ pub struct Model {
     pub disturbance: Vec<NodeId>,
     /// Declared state box.
     pub region: Region,
+    /// Thrusters or other actuators (`None`: `τ` acts directly, as in the paper).
+    pub actuators: Option<crate::actuators::Actuators>,
 }
 
 /// A desired trajectory `η_d(t)` given as expressions of `t`.
@@ -681,6 +702,94 @@ fn parse_restoring(
     }
 }
 
+/// `[actuators]`: `T` must be numeric and of rank 6 (a 6-DOF controller needs every
+/// direction), limits `min < max`, time constants and weights finite, one per actuator.
+fn parse_actuators(
+    ctx: &Ctx,
+    raw: &RawActuators,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<crate::actuators::Actuators, ModelError> {
+    let field = "actuators.configuration";
+    let rows = &raw.configuration.get_ref().rows;
+    let span = || Some(raw.configuration.span());
+    let n = rows.first().map_or(0, Vec::len);
+    if rows.len() != 6 || n == 0 || rows.iter().any(|r| r.len() != n) {
+        return Err(ctx.err(
+            span(),
+            format!("{field}.rows"),
+            "expected 6 rows (X Y Z K M N) of one entry per actuator",
+        ));
+    }
+    let mut t = Vec::with_capacity(6 * n);
+    for (i, row) in rows.iter().enumerate() {
+        for (j, c) in row.iter().enumerate() {
+            let f = format!("{field}.rows[{i}][{j}]");
+            let node = parse_cell(ctx, &f, c, arena, scope)?;
+            match arena.as_const(node) {
+                Some(x) if x.is_finite() => t.push(x),
+                _ => {
+                    return Err(ctx.err(
+                        Some(c.span()),
+                        f,
+                        "must be a number (numeric parameters allowed, not states or identified parameters)",
+                    ));
+                }
+            }
+        }
+    }
+    let (rank, _) = crate::actuators::numerical_rank(&t, 6, n);
+    if rank < 6 {
+        return Err(ctx.err(
+            span(),
+            field,
+            format!(
+                "the configuration matrix has rank {rank} < 6: the {n} actuators cannot produce every body force and moment, so the vehicle is under-actuated for the 6-DOF controller"
+            ),
+        ));
+    }
+    let per_actuator = |name: &str, v: &Option<Spanned<Vec<f64>>>, default: f64| match v {
+        None => Ok(vec![default; n]),
+        Some(s)
+            if s.get_ref().len() == n && s.get_ref().iter().all(|x| x.is_finite() && *x >= 0.0) =>
+        {
+            Ok(s.get_ref().clone())
+        }
+        Some(s) => Err(ctx.err(
+            Some(s.span()),
+            format!("actuators.{name}"),
+            format!("expected {n} finite non-negative numbers, one per actuator"),
+        )),
+    };
+    let limits = raw.limits.get_ref().clone();
+    if limits.len() != n
+        || limits
+            .iter()
+            .any(|l| !(l[0].is_finite() && l[1].is_finite() && l[0] < l[1]))
+    {
+        return Err(ctx.err(
+            Some(raw.limits.span()),
+            "actuators.limits",
+            format!("expected {n} pairs [min, max] with min < max, one per actuator"),
+        ));
+    }
+    let weights = per_actuator("weights", &raw.weights, 1.0)?;
+    if weights.iter().any(|w| *w <= 0.0) {
+        return Err(ctx.err(
+            raw.weights.as_ref().map(|w| w.span()),
+            "actuators.weights",
+            "weights must be positive",
+        ));
+    }
+    Ok(crate::actuators::Actuators {
+        count: n,
+        configuration: t,
+        limits,
+        time_constants: per_actuator("time_constant", &raw.time_constant, 0.0)?,
+        weights,
+    })
+}
+
 fn check_free(
     ctx: &Ctx,
     arena: &Arena,
@@ -971,6 +1080,10 @@ impl Model {
             velocity_max: [vm[0], vm[1], vm[2], vm[3], vm[4], vm[5]],
             theta_max: tm,
         };
+        let actuators = match &raw.actuators {
+            None => None,
+            Some(a) => Some(parse_actuators(&ctx, a, &mut arena, &scope)?),
+        };
         Ok(Model {
             source_sha256: sha256_hex(text.as_bytes()),
             name,
@@ -992,6 +1105,7 @@ impl Model {
             restoring,
             disturbance,
             region,
+            actuators,
         })
     }
 
@@ -1171,6 +1285,32 @@ mod tests {
         let e = err_of(&bad);
         assert_eq!(e.field, "dynamics.restoring.r_g");
         assert!(e.message.contains("expected 3"), "{e}");
+    }
+
+    #[test]
+    fn an_under_actuated_configuration_is_refused_with_the_file_and_the_rank() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/bluerov2.toml");
+        let text = std::fs::read_to_string(path).unwrap();
+        let m = Model::from_str(&text, "bluerov2.toml").unwrap();
+        let a = m.actuators.expect("thrusters");
+        assert_eq!((a.count, a.limits[0]), (8, [-40.0, 50.0]));
+        // the four vertical thrusters removed: no heave force at all
+        let start = text.find("[actuators]").unwrap();
+        let horizontal = format!(
+            "{}[actuators]\nconfiguration = {{ rows = [[0.707, 0.707, -0.707, -0.707], [-0.707, 0.707, -0.707, 0.707], [0, 0, 0, 0], [0.06, -0.06, 0.06, -0.06], [0.06, 0.06, -0.06, -0.06], [-0.1888, 0.1888, 0.1888, -0.1888]] }}\nlimits = [[-40, 50], [-40, 50], [-40, 50], [-40, 50]]\n",
+            &text[..start]
+        );
+        let e = Model::from_str(&horizontal, "rov4.toml").unwrap_err();
+        assert_eq!(e.file, "rov4.toml");
+        assert_eq!(e.field, "actuators.configuration");
+        assert!(
+            e.message.contains("rank 3 < 6") || e.message.contains("rank 4 < 6"),
+            "{e}"
+        );
+        assert!(e.to_string().starts_with("rov4.toml:"), "{e}");
+        // limits the wrong way round
+        let bad = text.replacen("[-40, 50], [-40, 50]]", "[50, -40], [-40, 50]]", 1);
+        assert_eq!(err_of(&bad).field, "actuators.limits");
     }
 
     #[test]

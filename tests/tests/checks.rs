@@ -131,6 +131,16 @@ fn rotational_added_mass_and_rigid_inertia_are_named_as_their_sums() {
     assert!(r.all_passed(), "{}", r.to_text());
     assert_eq!(r.regressor_rank, (21, 21));
     assert!(r.unidentifiable.is_empty());
+    let act = r
+        .properties
+        .iter()
+        .find(|p| p.id == "actuators_span_6dof")
+        .expect("the thrusters are checked");
+    assert!(
+        act.passed && act.detail.contains("8 actuators, T has rank 6"),
+        "{}",
+        act.detail
+    );
 }
 
 #[test]

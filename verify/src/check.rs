@@ -378,6 +378,9 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
                     format!("structural non-zeros off the diagonal blocks: J1s {b1:?}, J2s {b2:?}")
                 },
             ));
+            if let Some(a) = &model.actuators {
+                props.push(actuator_property(model, a));
+            }
             // Identifiability.
             let (rank, unident) = identifiability(&stacked, model, &d.arena, &phi.outputs);
             return CheckReport {
@@ -409,6 +412,38 @@ fn mat_vec(a: &mut Arena, m: &[NodeId], v: &[NodeId]) -> Vec<NodeId> {
             a.sum(&p)
         })
         .collect()
+}
+
+/// The actuators: the loader has already refused a configuration of rank below 6; this
+/// reports the allocation's authority along each body axis before any actuator saturates.
+fn actuator_property(model: &Model, a: &codegen::Actuators) -> Property {
+    let (rank, pivot) = codegen::actuators::numerical_rank(&a.configuration, 6, a.count);
+    match sim::allocation::Allocation::new(a, &model.file) {
+        Ok(alloc) => {
+            let auth = alloc.axis_authority();
+            prop(
+                "actuators_span_6dof",
+                "actuators span the 6 degrees of freedom",
+                "thrust allocation (weighted pseudo-inverse, then saturation)",
+                rank == 6,
+                format!(
+                    "{} actuators, T has rank {rank} (smallest pivot {pivot:.3e}); largest |τ| along X Y Z K M N before a thruster saturates: {}",
+                    a.count,
+                    auth.iter()
+                        .map(|x| format!("{x:.2}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )
+        }
+        Err(e) => prop(
+            "actuators_span_6dof",
+            "actuators span the 6 degrees of freedom",
+            "thrust allocation (weighted pseudo-inverse, then saturation)",
+            false,
+            e.to_string(),
+        ),
+    }
 }
 
 /// Groups of parameters whose regressor columns are proportional for every state:

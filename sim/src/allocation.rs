@@ -1,0 +1,153 @@
+//! Thrust allocation: the controller's body force and moment `τ` to actuator commands
+//! `u` by the weighted pseudo-inverse `T_W⁺ = W⁻¹Tᵀ(T W⁻¹ Tᵀ)⁻¹` (the least-`uᵀWu`
+//! solution of `T u = τ`, defined because the model loader requires rank `T` = 6), then
+//! saturation to each actuator's limits; the plant receives `T u`.
+
+use codegen::Actuators;
+use nalgebra::{DMatrix, DVector};
+
+use crate::SimError;
+
+/// A configured allocator.
+#[derive(Clone, Debug)]
+pub struct Allocation {
+    t: DMatrix<f64>,
+    pinv: DMatrix<f64>,
+    limits: Vec<[f64; 2]>,
+}
+
+/// One allocation: the commands after saturation, and which actuators saturated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Allocated {
+    /// Saturated commands.
+    pub u: Vec<f64>,
+    /// Whether each actuator hit a limit.
+    pub saturated: Vec<bool>,
+    /// The body force and moment the actuators produce, `T u`.
+    pub applied: [f64; 6],
+}
+
+impl Allocation {
+    /// Build from a model's actuators; `file` names the model in errors.
+    pub fn new(a: &Actuators, file: &str) -> Result<Allocation, SimError> {
+        let n = a.count;
+        let t = DMatrix::from_row_slice(6, n, &a.configuration);
+        let w_inv = DMatrix::from_diagonal(&DVector::from_iterator(
+            n,
+            a.weights.iter().map(|w| 1.0 / w),
+        ));
+        let gram = &t * &w_inv * t.transpose();
+        let inv = gram.try_inverse().ok_or_else(|| SimError::Scenario {
+            file: file.to_string(),
+            field: "actuators.configuration".into(),
+            message: "T W⁻¹ Tᵀ is singular: the actuators do not span the 6 degrees of freedom"
+                .into(),
+        })?;
+        Ok(Allocation {
+            pinv: w_inv * t.transpose() * inv,
+            t,
+            limits: a.limits.clone(),
+        })
+    }
+
+    /// Number of actuators.
+    pub fn count(&self) -> usize {
+        self.limits.len()
+    }
+
+    /// `τ ↦ u`, saturated, with the force and moment actually produced.
+    pub fn allocate(&self, tau: &[f64; 6]) -> Allocated {
+        let u0 = &self.pinv * DVector::from_column_slice(tau);
+        let mut saturated = vec![false; self.count()];
+        let u: Vec<f64> = u0
+            .iter()
+            .zip(&self.limits)
+            .zip(&mut saturated)
+            .map(|((&x, l), s)| {
+                *s = x < l[0] || x > l[1];
+                x.clamp(l[0], l[1])
+            })
+            .collect();
+        let applied = &self.t * DVector::from_column_slice(&u);
+        Allocated {
+            u,
+            saturated,
+            applied: std::array::from_fn(|i| applied[i]),
+        }
+    }
+
+    /// Largest `|τ_i|` along each body axis alone that the actuators produce without
+    /// saturating (positive and negative direction: the smaller of the two).
+    pub fn axis_authority(&self) -> [f64; 6] {
+        std::array::from_fn(|i| {
+            let col = self.pinv.column(i);
+            let reach = |sign: f64| {
+                col.iter()
+                    .zip(&self.limits)
+                    .map(|(&p, l)| {
+                        let p = sign * p;
+                        if p > 0.0 {
+                            l[1] / p
+                        } else if p < 0.0 {
+                            l[0] / p
+                        } else {
+                            f64::INFINITY
+                        }
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            };
+            reach(1.0).min(reach(-1.0))
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bluerov2() -> Actuators {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/bluerov2.toml");
+        codegen::Model::from_file(&path)
+            .unwrap()
+            .actuators
+            .expect("bluerov2 has thrusters")
+    }
+
+    #[test]
+    fn unsaturated_allocation_reproduces_tau() {
+        let a = Allocation::new(&bluerov2(), "bluerov2.toml").unwrap();
+        assert_eq!(a.count(), 8);
+        for k in 0..50 {
+            let tau: [f64; 6] = std::array::from_fn(|i| {
+                let x = ((k * 7 + i * 13) % 17) as f64 / 17.0 - 0.5;
+                x * if i < 3 { 20.0 } else { 2.0 }
+            });
+            let r = a.allocate(&tau);
+            assert!(r.saturated.iter().all(|s| !s), "{tau:?} saturated");
+            for i in 0..6 {
+                assert!(
+                    (r.applied[i] - tau[i]).abs() < 1e-12,
+                    "T pinv(T) τ ≠ τ at {i}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn saturation_respects_every_limit() {
+        let act = bluerov2();
+        let a = Allocation::new(&act, "bluerov2.toml").unwrap();
+        let r = a.allocate(&[500.0, -300.0, 400.0, 30.0, -20.0, 40.0]);
+        assert!(r.saturated.iter().any(|s| *s));
+        for (u, l) in r.u.iter().zip(&act.limits) {
+            assert!(*u >= l[0] && *u <= l[1], "{u} outside {l:?}");
+        }
+        // authority along surge: allocating it exactly does not saturate, 1 % more does
+        let surge = a.axis_authority()[0];
+        assert!(surge > 50.0 && surge.is_finite(), "{surge}");
+        let at = a.allocate(&[surge * 0.999, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert!(at.saturated.iter().all(|s| !s));
+        let over = a.allocate(&[surge * 1.01, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert!(over.saturated.iter().any(|s| *s));
+    }
+}
