@@ -75,7 +75,7 @@ fn main() {
             )),
         };
         modules.push_str(&format!(
-            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\")); }}\n",
+            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\"));\n/// Typed, validated API over this model's kernels.\n#[allow(non_snake_case)]\npub mod vehicle {{ include!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/src/vehicle_api.rs\")); }} }}\n",
             m = generated.module
         ));
         outputs.push((format!("{}.rs", generated.module), generated.source));
