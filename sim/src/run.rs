@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use generated::remus;
 use generated::vehicle::{ControlGains, N_THETA, Theta, Vehicle};
-use nalgebra::{DMatrix, SMatrix, SVector};
+use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 
 use crate::SimError;
@@ -417,19 +417,21 @@ struct Excitation {
     structural_null: f64,
 }
 
-/// `λ_min(Z)`, `λ_min` of `Z` restricted to the identifiable subspace (the orthogonal
-/// complement of the structural null directions), and the largest `|nᵀZn|` along them
-/// (zero up to round-off).
+/// `λ_min(Z)`, `λ_min` of `Z` on the identifiable subspace (the orthogonal complement of
+/// the `r` independent structural null directions), and the largest `|nᵀZn|` along them,
+/// from one eigenvalue computation per row: by Cauchy interlacing the smallest eigenvalue
+/// of `Z` restricted to that complement lies between the `r`-th and `(r+1)`-th smallest
+/// eigenvalues of `Z`, and since `Z n = 0` for these directions (up to round-off,
+/// `‖Z n‖ ≤ √(λ_max(Z) · nᵀZn)`) it equals the `(r+1)`-th.
 struct ExcitationProbe {
     nulls: Vec<Theta>,
-    /// Orthonormal basis of the identifiable subspace, `N_THETA × (N_THETA − r)`.
-    basis: DMatrix<f64>,
+    /// Number of independent null directions.
+    rank: usize,
 }
 
 impl ExcitationProbe {
     fn new() -> Self {
         let nulls = generated::vehicle::structural_null_directions();
-        // eigenvectors of the projector onto span(nulls) with eigenvalue 0 span the complement
         let mut q: Vec<SVector<f64, N_THETA>> = Vec::new();
         for n in &nulls {
             let mut v = SVector::<f64, N_THETA>::from_column_slice(n);
@@ -440,28 +442,15 @@ impl ExcitationProbe {
                 q.push(v.normalize());
             }
         }
-        let mut proj = SMatrix::<f64, N_THETA, N_THETA>::zeros();
-        for b in &q {
-            proj += *b * b.transpose();
+        ExcitationProbe {
+            nulls,
+            rank: q.len(),
         }
-        let eig = nalgebra::SymmetricEigen::new(proj);
-        let keep: Vec<usize> = (0..N_THETA).filter(|&i| eig.eigenvalues[i] < 0.5).collect();
-        let basis = DMatrix::from_fn(N_THETA, keep.len(), |i, c| eig.eigenvectors[(i, keep[c])]);
-        ExcitationProbe { nulls, basis }
     }
 
     fn probe(&self, z: &SMatrix<f64, N_THETA, N_THETA>) -> Excitation {
-        let lambda_min = z.symmetric_eigenvalues().min();
-        if self.nulls.is_empty() {
-            return Excitation {
-                lambda_min,
-                lambda_min_identifiable: lambda_min,
-                structural_null: 0.0,
-            };
-        }
-        let zd = DMatrix::from_column_slice(N_THETA, N_THETA, z.as_slice());
-        let reduced = self.basis.transpose() * &zd * &self.basis;
-        let lambda_min_identifiable = reduced.symmetric_eigenvalues().min();
+        let mut eig: Vec<f64> = z.symmetric_eigenvalues().iter().copied().collect();
+        eig.sort_by(f64::total_cmp);
         let structural_null = self
             .nulls
             .iter()
@@ -471,8 +460,8 @@ impl ExcitationProbe {
             })
             .fold(0.0f64, |m, x| if x.abs() > m.abs() { x } else { m });
         Excitation {
-            lambda_min,
-            lambda_min_identifiable,
+            lambda_min: eig[0],
+            lambda_min_identifiable: eig[self.rank.min(eig.len() - 1)],
             structural_null,
         }
     }
