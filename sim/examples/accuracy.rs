@@ -1,33 +1,49 @@
-//! Accuracy and speed study of the integrators on a paper scenario: states at
-//! t = 10, 30, 60, 100 s against a tight-tolerance reference, and wall time.
+//! Accuracy and speed study of the integrators on a paper scenario: every recorded output
+//! (η and v, the estimates θ̂, the control τ) at t = 10, 30, 60, 100 s against a
+//! tight-tolerance reference, per group, and wall time.
 //! `cargo run --release -p sim --example accuracy -- paper-adaptive 2e-4 1e-4`
 use std::time::Instant;
 
-fn states(s: &sim::Scenario) -> (Vec<Vec<f64>>, f64, u64) {
+/// Output groups: η and v, θ̂, τ, each as `[time][value]`.
+type Groups = [Vec<Vec<f64>>; 3];
+
+fn states(s: &sim::Scenario) -> (Groups, f64, u64) {
     let t0 = Instant::now();
     let r = sim::simulate(s).unwrap();
     let wall = t0.elapsed().as_secs_f64();
     let n = r.n_cols();
     let t = r.column("t").unwrap();
-    let picks: Vec<Vec<f64>> = [10.0, 30.0, 60.0, 100.0]
-        .iter()
-        .map(|tt| {
-            let k = t.iter().position(|x| (x - tt).abs() < 1e-9).unwrap();
-            r.rows[k * n + 1..k * n + 13].to_vec()
-        })
-        .collect();
-    (picks, wall, r.summary.stats.steps_accepted)
+    let group = |pred: &dyn Fn(&str) -> bool| -> Vec<Vec<f64>> {
+        let cols: Vec<usize> = (0..n).filter(|&j| pred(&r.columns[j])).collect();
+        [10.0, 30.0, 60.0, 100.0]
+            .iter()
+            .filter_map(|tt| t.iter().position(|x| (x - tt).abs() < 1e-9))
+            .map(|k| cols.iter().map(|&j| r.rows[k * n + j]).collect())
+            .collect()
+    };
+    let groups = [
+        group(&|c: &str| (1..13).any(|j| r.columns[j] == c)),
+        group(&|c: &str| c.starts_with("hat_")),
+        group(&|c: &str| c.starts_with("tau")),
+    ];
+    (groups, wall, r.summary.stats.steps_accepted)
 }
 
-fn rel(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
-    a.iter()
-        .zip(b)
-        .flat_map(|(x, y)| {
-            x.iter()
-                .zip(y)
-                .map(|(p, q)| (p - q).abs() / (1.0 + p.abs().max(q.abs())))
-        })
-        .fold(0.0, f64::max)
+/// Largest `|x − x_ref| / (1 + |x_ref|)` per group.
+fn rel(a: &Groups, b: &Groups) -> String {
+    let one = |a: &[Vec<f64>], b: &[Vec<f64>]| -> f64 {
+        a.iter()
+            .zip(b)
+            .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs() / (1.0 + q.abs())))
+            .fold(0.0, f64::max)
+    };
+    let e: Vec<f64> = (0..3).map(|g| one(&a[g], &b[g])).collect();
+    let hat = if a[1].iter().all(|r| r.is_empty()) {
+        "—".to_string()
+    } else {
+        format!("{:.1e}", e[1])
+    };
+    format!("η,v {:.1e}  θ̂ {hat}  τ {:.1e}", e[0], e[2])
 }
 
 fn main() {
@@ -41,15 +57,15 @@ fn main() {
     println!("reference rtol=atol=1e-12: {n_ref} steps, {wall_ref:.3} s");
     let (def, wall_def, n_def) = states(&scen(""));
     println!(
-        "default (rtol=atol=1e-9): {n_def} steps, {wall_def:.3} s, max rel diff at 10/30/60/100 s = {:.2e}",
+        "default tolerance: {n_def} steps, {wall_def:.3} s, max rel diff at 10/30/60/100 s: {}",
         rel(&def, &reference)
     );
-    for tol in [1e-6, 1e-7, 1e-8] {
+    for tol in [1e-6, 1e-7, 1e-8, 1e-9] {
         let (x, w, n) = states(&scen(&format!(
             "[integrator]\nrtol = {tol:e}\natol = {tol:e}\n"
         )));
         println!(
-            "rosenbrock tol {tol:e}: {n} steps, {w:.3} s, max rel diff {:.2e}",
+            "rosenbrock tol {tol:e}: {n} steps, {w:.3} s, max rel diff {}",
             rel(&x, &reference)
         );
     }
@@ -70,7 +86,7 @@ fn main() {
             Ok(_) => {
                 let (x, w, n) = states(&s);
                 println!(
-                    "rk4 h = {h:e}: {n} steps, {w:.3} s, max rel diff {:.2e}",
+                    "rk4 h = {h:e}: {n} steps, {w:.3} s, max rel diff {}",
                     rel(&x, &reference)
                 );
             }
