@@ -283,10 +283,11 @@ fn simulator(c: &mut Criterion) {
     // one closed-loop right-hand side + stiff Jacobian (the work of one W-method stage set)
     let ideal = sim::Scenario::load("paper-ideal").unwrap();
     let adaptive = sim::Scenario::load("paper-adaptive").unwrap();
-    let v = generated::Vehicle::default();
+    // the simulator's path: the scenario's model through its kernel table, with checks
+    let (mi, ma) = (ideal.model().clone(), adaptive.model().clone());
     let gi = sim::closed_loop::control_gains(&ideal);
     let ga = sim::closed_loop::control_gains(&adaptive);
-    let aa = sim::closed_loop::adaptive_gains(&adaptive).unwrap();
+    let aa = adaptive.adaptive().unwrap().gains();
     let thi = ideal.theta_true();
     let tha = adaptive.theta_true();
     let mut xi = [0.0; 12];
@@ -296,32 +297,38 @@ fn simulator(c: &mut Criterion) {
         *x = 0.01 * (k % 7) as f64;
     }
     let traj = generated::vehicle::helix(10.0);
+    let (mut dxi, mut ji) = (vec![0.0; 12], vec![0.0; 144]);
+    let ns = ma.layout().n_stiff();
+    let (mut dxa, mut ja) = (vec![0.0; xa.len()], vec![0.0; ns * ns]);
     g.bench_function("ideal/rhs+jacobian", |b| {
         b.iter(|| {
-            black_box(
-                v.ideal_closed_loop_rhs(black_box(&xi), &traj, &gi, &thi)
-                    .unwrap(),
-            );
-            black_box(
-                v.ideal_closed_loop_jacobian(black_box(&xi), &traj, &gi, &thi)
-                    .unwrap(),
-            )
+            mi.ideal_closed_loop_rhs(0.0, black_box(&xi), &traj, &gi, &thi, &mut dxi)
+                .unwrap();
+            mi.ideal_closed_loop_jacobian(0.0, black_box(&xi), &traj, &gi, &thi, &mut ji)
+                .unwrap();
+            black_box(ji[0])
         })
     });
     g.bench_function("adaptive/rhs", |b| {
         b.iter(|| {
-            black_box(
-                v.adaptive_closed_loop_rhs(black_box(&xa), &traj, &ga, &aa, &tha)
-                    .unwrap(),
-            )
+            ma.adaptive_closed_loop_rhs(0.0, black_box(&xa), &traj, &ga, &aa, &tha, &mut dxa)
+                .unwrap();
+            black_box(dxa[0])
         })
     });
     g.bench_function("adaptive/stiff-jacobian", |b| {
         b.iter(|| {
-            black_box(
-                v.adaptive_closed_loop_stiff_jacobian(black_box(&xa), &traj, &ga, &aa, &tha)
-                    .unwrap(),
+            ma.adaptive_closed_loop_stiff_jacobian(
+                0.0,
+                black_box(&xa),
+                &traj,
+                &ga,
+                &aa,
+                &tha,
+                &mut ja,
             )
+            .unwrap();
+            black_box(ja[0])
         })
     });
     let rk4_adaptive = sim::Scenario::from_str(
@@ -360,7 +367,7 @@ fn certification(c: &mut Criterion) {
         kp: s.kp(),
         kd: s.kd(),
     };
-    let th = s.theta_true();
+    let th: generated::vehicle::Theta = s.theta_true().try_into().unwrap();
     let mut r = ChaCha8Rng::seed_from_u64(0);
     for n in [10usize, 100, 1000] {
         let syms: Vec<nalgebra::DMatrix<f64>> = (0..n)

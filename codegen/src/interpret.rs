@@ -8,7 +8,7 @@ use std::path::Path;
 use crate::derive::{DeriveError, derive};
 use crate::eval::{Tape, TapeError};
 use crate::model::{Model, ModelError};
-use crate::table::{KernelSpec, KernelTable, TableError, check, specs_of};
+use crate::table::{KernelSpec, KernelTable, ModelLayout, TableError, check, specs_of};
 
 /// Why a model could not be prepared for interpretation.
 #[derive(Debug, thiserror::Error)]
@@ -35,6 +35,7 @@ pub struct InterpretedModel {
     sha256: String,
     specs: Vec<KernelSpec>,
     tapes: Vec<Tape>,
+    layout: ModelLayout,
 }
 
 thread_local! {
@@ -61,6 +62,7 @@ impl InterpretedModel {
             sha256: model.source_sha256.clone(),
             specs: specs_of(&derived.kernels),
             tapes,
+            layout: ModelLayout::of(model, &derived),
         })
     }
 
@@ -73,6 +75,9 @@ impl InterpretedModel {
 impl KernelTable for InterpretedModel {
     fn model_name(&self) -> &str {
         &self.name
+    }
+    fn layout(&self) -> &ModelLayout {
+        &self.layout
     }
     fn source_sha256(&self) -> &str {
         &self.sha256

@@ -52,4 +52,4 @@ pub use generate::{
 pub use interpret::{InterpretError, InterpretedModel};
 pub use model::{Model, ModelError, Trajectory, sha256_hex};
 pub use structure::{StructuralFacts, structural_facts};
-pub use table::{KernelSpec, KernelTable, TableError};
+pub use table::{KernelSpec, KernelTable, ModelLayout, TableError};

@@ -50,10 +50,79 @@ pub enum TableError {
     },
 }
 
+/// What code that handles any model needs to know besides the kernels: the parameters,
+/// the layout of the adaptive state, the declared region, the structural facts used at
+/// run time, and the actuators.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelLayout {
+    /// Model file (relative, as compiled or as given).
+    pub file: String,
+    /// Names of Θ, in order.
+    pub theta_names: Vec<String>,
+    /// Nominal Θ from the file.
+    pub theta_nominal: Vec<f64>,
+    /// Layout of the adaptive closed-loop state.
+    pub adaptive: crate::derive::AdaptiveLayout,
+    /// Declared velocity box.
+    pub velocity_max: [f64; 6],
+    /// Declared pitch bound.
+    pub theta_max: f64,
+    /// `(j, k, c)`: regressor column `j` is `c` times column `k` for every state.
+    pub proportional_columns: Vec<(usize, usize, f64)>,
+    /// Thrusters, when the model has them.
+    pub actuators: Option<crate::actuators::Actuators>,
+}
+
+impl ModelLayout {
+    /// Number of identified parameters.
+    pub fn n_theta(&self) -> usize {
+        self.theta_names.len()
+    }
+
+    /// Size of the stiff block `[η; v; θ̂]` of the adaptive loop.
+    pub fn n_stiff(&self) -> usize {
+        12 + self.n_theta()
+    }
+
+    /// Index of `Z[i][j]` (either order) in the packed memory.
+    pub fn memory_index(&self, i: usize, j: usize) -> usize {
+        let (i, j) = if i <= j { (i, j) } else { (j, i) };
+        crate::derive::AdaptiveLayout::packed(self.n_theta(), i, j)
+    }
+
+    /// The layout of a parsed and derived model.
+    pub fn of(model: &crate::Model, derived: &crate::Derived) -> ModelLayout {
+        let phi = derived
+            .kernels
+            .iter()
+            .find(|k| k.name == "plant_regressor")
+            .map(|k| {
+                crate::structure::proportional_columns(
+                    &derived.arena,
+                    &k.outputs,
+                    model.theta.len(),
+                )
+            })
+            .unwrap_or_default();
+        ModelLayout {
+            file: model.file.clone(),
+            theta_names: model.theta_names.clone(),
+            theta_nominal: model.theta_values.clone(),
+            adaptive: derived.layout,
+            velocity_max: model.region.velocity_max,
+            theta_max: model.region.theta_max,
+            proportional_columns: phi,
+            actuators: model.actuators.clone(),
+        }
+    }
+}
+
 /// A model's kernels behind one interface.
 pub trait KernelTable: Send + Sync {
     /// Model name.
     fn model_name(&self) -> &str;
+    /// Parameters, state layout, region, facts and actuators of the model.
+    fn layout(&self) -> &ModelLayout;
     /// SHA-256 of the model file the kernels come from.
     fn source_sha256(&self) -> &str;
     /// Every kernel, in a fixed order (the index used by [`KernelTable::eval`]).

@@ -34,7 +34,11 @@ fn rel(a: &Groups, b: &Groups) -> String {
     let one = |a: &[Vec<f64>], b: &[Vec<f64>]| -> f64 {
         a.iter()
             .zip(b)
-            .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs() / (1.0 + q.abs())))
+            .flat_map(|(x, y)| {
+                x.iter()
+                    .zip(y)
+                    .map(|(p, q)| (p - q).abs() / (1.0 + q.abs()))
+            })
             .fold(0.0, f64::max)
     };
     let e: Vec<f64> = (0..3).map(|g| one(&a[g], &b[g])).collect();
@@ -99,23 +103,16 @@ fn main() {
 #[allow(dead_code)]
 pub fn integrate_only(s: &sim::Scenario) -> (f64, u64) {
     struct Nop;
-    impl<const N: usize> sim::integrate::Observer<N> for Nop {
-        fn observe(&mut self, _t: f64, _x: &[f64; N]) -> Result<(), sim::SimError> {
+    impl sim::integrate::Observer for Nop {
+        fn observe(&mut self, _t: f64, _x: &[f64]) -> Result<(), sim::SimError> {
             Ok(())
         }
     }
-    let mut sys = sim::closed_loop::AdaptiveLoop {
-        vehicle: generated::Vehicle::default(),
-        gains: sim::closed_loop::control_gains(s),
-        adaptive: sim::closed_loop::adaptive_gains(s).unwrap(),
-        theta: s.theta_true(),
-        trajectory: sim::closed_loop::TrajectorySource::Helix,
-    };
+    let mut sys = sim::closed_loop::AdaptiveLoop::new(s)
+        .unwrap()
+        .expect("an adaptive scenario");
     let x0 = sim::closed_loop::adaptive_initial_state(s);
-    let mut ws = sim::integrate::Workspace::<
-        { sim::closed_loop::N_ADAPTIVE },
-        { generated::vehicle::N_STIFF },
-    >::new();
+    let mut ws = sim::integrate::Workspace::for_system(&sys);
     let t0 = Instant::now();
     let st = sim::integrate::integrate(
         &mut sys,

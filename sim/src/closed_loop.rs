@@ -1,19 +1,13 @@
-//! The ideal (12 states) and adaptive (348 states) closed loops as [`StiffSystem`]s over
-//! the typed generated kernels, and the desired-trajectory sources.
+//! The ideal (12 states) and adaptive (model-sized) closed loops of any model as
+//! [`StiffSystem`]s over its checked kernels, and the desired-trajectory sources.
 
 use codegen::Tape;
-use generated::remus;
-use generated::vehicle::{
-    ADAPTIVE_STATE_LEN, AdaptiveGains, ControlGains, N_STIFF, Theta, TrajectorySample, Vehicle,
-    helix,
-};
+use generated::vehicle::{ControlGains, TrajectorySample, helix};
 
 use crate::SimError;
 use crate::integrate::StiffSystem;
+use crate::model::{AdaptiveGains, Model};
 use crate::scenario::{Scenario, TrajectorySpec};
-
-/// Length of the adaptive state.
-pub const N_ADAPTIVE: usize = ADAPTIVE_STATE_LEN;
 
 /// Where `[η_d, η̇_d, η̈_d](t)` comes from.
 pub enum TrajectorySource {
@@ -67,98 +61,121 @@ impl TrajectorySource {
     }
 }
 
-fn kernel_err(time: f64) -> impl Fn(generated::KernelError) -> SimError {
-    move |source| SimError::Kernel { time, source }
-}
-
 /// The ideal closed loop, state `[η; v]`.
 pub struct IdealLoop {
-    /// Validated kernels.
-    pub vehicle: Vehicle,
+    /// The model.
+    pub model: Model,
     /// Gains.
     pub gains: ControlGains,
     /// True parameters (known to the ideal controller).
-    pub theta: Theta,
+    pub theta: Vec<f64>,
     /// Desired trajectory.
     pub trajectory: TrajectorySource,
+    /// Scratch for the 12×12 Jacobian.
+    pub jacobian: Vec<f64>,
 }
 
-impl StiffSystem<12, 12> for IdealLoop {
-    fn rhs(&mut self, t: f64, x: &[f64; 12], dx: &mut [f64; 12]) -> Result<(), SimError> {
+impl IdealLoop {
+    /// The ideal loop of a scenario.
+    pub fn new(s: &Scenario) -> Result<IdealLoop, SimError> {
+        Ok(IdealLoop {
+            model: s.model().clone(),
+            gains: control_gains(s),
+            theta: s.theta_true(),
+            trajectory: TrajectorySource::from_spec(s.trajectory(), s.source())?,
+            jacobian: vec![0.0; 144],
+        })
+    }
+}
+
+impl StiffSystem for IdealLoop {
+    fn dims(&self) -> (usize, usize) {
+        (12, 12)
+    }
+
+    fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        *dx = self
-            .vehicle
-            .ideal_closed_loop_rhs(x, &tr, &self.gains, &self.theta)
-            .map_err(kernel_err(t))?;
-        Ok(())
+        self.model
+            .ideal_closed_loop_rhs(t, x, &tr, &self.gains, &self.theta, dx)
     }
 
     fn jacobian(
         &mut self,
         t: f64,
-        x: &[f64; 12],
-        stiff: &mut [[f64; 12]; 12],
-        _diag: &mut [f64; 12],
+        x: &[f64],
+        stiff: &mut [f64],
+        _diag: &mut [f64],
     ) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        let j = self
-            .vehicle
-            .ideal_closed_loop_jacobian(x, &tr, &self.gains, &self.theta)
-            .map_err(kernel_err(t))?;
-        for (i, row) in stiff.iter_mut().enumerate() {
-            row.copy_from_slice(&j[i * 12..(i + 1) * 12]);
-        }
-        Ok(())
+        self.model
+            .ideal_closed_loop_jacobian(t, x, &tr, &self.gains, &self.theta, stiff)
     }
 }
 
 /// The adaptive closed loop (plant, controller, adaptive law, filters, memory).
 pub struct AdaptiveLoop {
-    /// Validated kernels.
-    pub vehicle: Vehicle,
+    /// The model.
+    pub model: Model,
     /// Gains.
     pub gains: ControlGains,
     /// Adaptive-law settings.
     pub adaptive: AdaptiveGains,
     /// True plant parameters.
-    pub theta: Theta,
+    pub theta: Vec<f64>,
     /// Desired trajectory.
     pub trajectory: TrajectorySource,
 }
 
-impl StiffSystem<N_ADAPTIVE, N_STIFF> for AdaptiveLoop {
-    fn rhs(
-        &mut self,
-        t: f64,
-        x: &[f64; N_ADAPTIVE],
-        dx: &mut [f64; N_ADAPTIVE],
-    ) -> Result<(), SimError> {
+impl AdaptiveLoop {
+    /// The adaptive loop of a scenario (`None` for an ideal-controller scenario).
+    pub fn new(s: &Scenario) -> Result<Option<AdaptiveLoop>, SimError> {
+        let Some(a) = s.adaptive() else {
+            return Ok(None);
+        };
+        Ok(Some(AdaptiveLoop {
+            model: s.model().clone(),
+            gains: control_gains(s),
+            adaptive: a.gains(),
+            theta: s.theta_true(),
+            trajectory: TrajectorySource::from_spec(s.trajectory(), s.source())?,
+        }))
+    }
+}
+
+impl StiffSystem for AdaptiveLoop {
+    fn dims(&self) -> (usize, usize) {
+        let l = self.model.layout();
+        (l.adaptive.len, l.n_stiff())
+    }
+
+    fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        *dx = self
-            .vehicle
-            .adaptive_closed_loop_rhs(x, &tr, &self.gains, &self.adaptive, &self.theta)
-            .map_err(kernel_err(t))?;
-        Ok(())
+        self.model
+            .adaptive_closed_loop_rhs(t, x, &tr, &self.gains, &self.adaptive, &self.theta, dx)
     }
 
     fn jacobian(
         &mut self,
         t: f64,
-        x: &[f64; N_ADAPTIVE],
-        stiff: &mut [[f64; N_STIFF]; N_STIFF],
-        diag: &mut [f64; N_ADAPTIVE],
+        x: &[f64],
+        stiff: &mut [f64],
+        diag: &mut [f64],
     ) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        let j = self
-            .vehicle
-            .adaptive_closed_loop_stiff_jacobian(x, &tr, &self.gains, &self.adaptive, &self.theta)
-            .map_err(kernel_err(t))?;
-        for (i, row) in stiff.iter_mut().enumerate() {
-            row.copy_from_slice(&j[i * N_STIFF..(i + 1) * N_STIFF]);
-        }
+        self.model.adaptive_closed_loop_stiff_jacobian(
+            t,
+            x,
+            &tr,
+            &self.gains,
+            &self.adaptive,
+            &self.theta,
+            stiff,
+        )?;
         // The slow states are linear with exactly these diagonals.
-        for (i, d) in diag.iter_mut().enumerate().skip(N_STIFF) {
-            *d = if i < remus::OFFSET_MEMORY {
+        let l = self.model.layout();
+        let (n_stiff, memory) = (l.n_stiff(), l.adaptive.memory);
+        for (i, d) in diag.iter_mut().enumerate().skip(n_stiff) {
+            *d = if i < memory {
                 -self.adaptive.lambda_f
             } else {
                 -1.0 / self.adaptive.eps_m
@@ -170,23 +187,21 @@ impl StiffSystem<N_ADAPTIVE, N_STIFF> for AdaptiveLoop {
 
 /// Gains of a scenario in kernel form.
 pub fn control_gains(s: &Scenario) -> ControlGains {
-    ControlGains { kp: s.kp, kd: s.kd }
-}
-
-/// Adaptive gains of a scenario in kernel form (`None` for the ideal controller).
-pub fn adaptive_gains(s: &Scenario) -> Option<AdaptiveGains> {
-    s.adaptive().map(|a| a.gains())
+    ControlGains {
+        kp: s.kp(),
+        kd: s.kd(),
+    }
 }
 
 /// Initial adaptive state: `η(0), v(0), θ̂(0)`, filters at rest (`w(0) = v(0)`), `Z = 0`, `q = 0`.
-pub fn adaptive_initial_state(s: &Scenario) -> [f64; N_ADAPTIVE] {
-    let mut x = [0.0; N_ADAPTIVE];
-    x[..6].copy_from_slice(&s.eta0);
-    x[6..12].copy_from_slice(&s.nu0);
-    if let Some(a) = &s.adaptive {
-        x[remus::OFFSET_THETA_HAT..remus::OFFSET_THETA_HAT + remus::N_THETA]
-            .copy_from_slice(&a.theta_hat0);
+pub fn adaptive_initial_state(s: &Scenario) -> Vec<f64> {
+    let l = &s.model().layout().adaptive;
+    let mut x = vec![0.0; l.len];
+    x[..6].copy_from_slice(&s.eta0());
+    x[6..12].copy_from_slice(&s.nu0());
+    if let Some(a) = s.adaptive() {
+        x[l.theta_hat..l.theta_hat + a.theta_hat0.len()].copy_from_slice(&a.theta_hat0);
     }
-    x[remus::OFFSET_VELOCITY_FILTER..remus::OFFSET_VELOCITY_FILTER + 6].copy_from_slice(&s.nu0);
+    x[l.velocity_filter..l.velocity_filter + 6].copy_from_slice(&s.nu0());
     x
 }

@@ -11,22 +11,26 @@
 //! controlled by the embedded error estimate; dense output is cubic Hermite between
 //! accepted steps (using `f` at both ends, which the next step needs anyway).
 //!
-//! Nothing here allocates: states are fixed-size arrays and the LU works in place.
+//! Nothing in the step loop allocates: the workspace is sized once for the system (any
+//! model: the sizes are run-time values) and the LU works in place.
 
 use crate::SimError;
 
 /// A system `ẋ = f(t, x)` with `N` states whose first `S` states carry the stiffness.
-pub trait StiffSystem<const N: usize, const S: usize> {
+pub trait StiffSystem {
+    /// `(N, S)`: the number of states and of stiff states.
+    fn dims(&self) -> (usize, usize);
     /// `f(t, x)`.
-    fn rhs(&mut self, t: f64, x: &[f64; N], dx: &mut [f64; N]) -> Result<(), SimError>;
+    fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError>;
     /// Approximate Jacobian: the dense `S×S` block of `∂f/∂x` for the first `S` states
-    /// (row-major) and the diagonal for the remaining ones (`diag[i]` for `i ≥ S`).
+    /// (row-major, `stiff[i * S + j]`) and the diagonal for the remaining ones (`diag[i]`
+    /// for `i ≥ S`).
     fn jacobian(
         &mut self,
         t: f64,
-        x: &[f64; N],
-        stiff: &mut [[f64; S]; S],
-        diag: &mut [f64; N],
+        x: &[f64],
+        stiff: &mut [f64],
+        diag: &mut [f64],
     ) -> Result<(), SimError>;
 }
 
@@ -161,14 +165,14 @@ impl Tableau {
     }
 }
 
-/// In-place LU with partial pivoting of a dense `S×S` matrix; `None` if singular.
-pub fn lu_factor<const S: usize>(a: &mut [[f64; S]; S], piv: &mut [usize; S]) -> Option<()> {
-    for k in 0..S {
+/// In-place LU with partial pivoting of a dense `n×n` row-major matrix; `None` if singular.
+pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize]) -> Option<()> {
+    for k in 0..n {
         let mut p = k;
-        let mut best = a[k][k].abs();
-        for (i, row) in a.iter().enumerate().skip(k + 1) {
-            if row[k].abs() > best {
-                best = row[k].abs();
+        let mut best = a[k * n + k].abs();
+        for i in k + 1..n {
+            if a[i * n + k].abs() > best {
+                best = a[i * n + k].abs();
                 p = i;
             }
         }
@@ -177,14 +181,16 @@ pub fn lu_factor<const S: usize>(a: &mut [[f64; S]; S], piv: &mut [usize; S]) ->
         }
         piv[k] = p;
         if p != k {
-            a.swap(p, k);
+            for j in 0..n {
+                a.swap(p * n + j, k * n + j);
+            }
         }
-        let inv = 1.0 / a[k][k];
+        let inv = 1.0 / a[k * n + k];
         // the pivot row and the rows below as separate borrows, so the row update
         // vectorises
-        let (upper, lower) = a.split_at_mut(k + 1);
-        let pivot_row = &upper[k];
-        for row in lower.iter_mut() {
+        let (upper, lower) = a.split_at_mut((k + 1) * n);
+        let pivot_row = &upper[k * n..(k + 1) * n];
+        for row in lower.chunks_exact_mut(n) {
             let l = row[k] * inv;
             row[k] = l;
             if l != 0.0 {
@@ -197,14 +203,12 @@ pub fn lu_factor<const S: usize>(a: &mut [[f64; S]; S], piv: &mut [usize; S]) ->
     Some(())
 }
 
-/// Transpose a square matrix in place (the factors of [`lu_factor`] become the layout
-/// [`lu_solve_transposed`] reads).
-pub fn transpose_in_place<const S: usize>(a: &mut [[f64; S]; S]) {
-    for i in 0..S {
-        for j in i + 1..S {
-            let x = a[i][j];
-            a[i][j] = a[j][i];
-            a[j][i] = x;
+/// Transpose a square `n×n` matrix in place (the factors of [`lu_factor`] become the
+/// layout [`lu_solve_transposed`] reads).
+pub fn transpose_in_place(a: &mut [f64], n: usize) {
+    for i in 0..n {
+        for j in i + 1..n {
+            a.swap(i * n + j, j * n + i);
         }
     }
 }
@@ -215,78 +219,84 @@ pub fn transpose_in_place<const S: usize>(a: &mut [[f64; S]; S]) {
 /// product. Forward substitution performs the same operations in the same order as
 /// row-oriented substitution; back substitution subtracts in the opposite order
 /// (last-bit differences; the row version is the test oracle).
-pub fn lu_solve_transposed<const S: usize>(lu_t: &[[f64; S]; S], piv: &[usize; S], b: &mut [f64]) {
-    for k in 0..S {
+pub fn lu_solve_transposed(lu_t: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
+    for k in 0..n {
         if piv[k] != k {
             b.swap(k, piv[k]);
         }
     }
-    for j in 0..S {
+    for j in 0..n {
         let bj = b[j];
-        for (bi, l) in b[j + 1..S].iter_mut().zip(&lu_t[j][j + 1..]) {
+        let col = &lu_t[j * n..(j + 1) * n];
+        for (bi, l) in b[j + 1..n].iter_mut().zip(&col[j + 1..]) {
             *bi -= l * bj;
         }
     }
-    for j in (0..S).rev() {
-        b[j] /= lu_t[j][j];
+    for j in (0..n).rev() {
+        let col = &lu_t[j * n..(j + 1) * n];
+        b[j] /= col[j];
         let bj = b[j];
-        for (bi, u) in b[..j].iter_mut().zip(&lu_t[j][..j]) {
+        for (bi, u) in b[..j].iter_mut().zip(&col[..j]) {
             *bi -= u * bj;
         }
     }
 }
 
 /// Receives the solution at each output time (dense output).
-pub trait Observer<const N: usize> {
+pub trait Observer {
     /// Called with `t` and `x(t)` for every output time, in order.
-    fn observe(&mut self, t: f64, x: &[f64; N]) -> Result<(), SimError>;
+    fn observe(&mut self, t: f64, x: &[f64]) -> Result<(), SimError>;
 }
 
-fn hermite<const N: usize>(
+fn hermite(
     t0: f64,
     h: f64,
-    y0: &[f64; N],
-    f0: &[f64; N],
-    y1: &[f64; N],
-    f1: &[f64; N],
+    y0: &[f64],
+    f0: &[f64],
+    y1: &[f64],
+    f1: &[f64],
     t: f64,
-    out: &mut [f64; N],
+    out: &mut [f64],
 ) {
     let s = (t - t0) / h;
     let h00 = (1.0 + 2.0 * s) * (1.0 - s) * (1.0 - s);
     let h10 = s * (1.0 - s) * (1.0 - s);
     let h01 = s * s * (3.0 - 2.0 * s);
     let h11 = s * s * (s - 1.0);
-    for i in 0..N {
+    for i in 0..out.len() {
         out[i] = h00 * y0[i] + h10 * h * f0[i] + h01 * y1[i] + h11 * h * f1[i];
     }
 }
 
-fn check_finite<const N: usize>(t: f64, x: &[f64; N]) -> Result<(), SimError> {
+fn check_finite(t: f64, x: &[f64]) -> Result<(), SimError> {
     match x.iter().position(|v| !v.is_finite()) {
         Some(index) => Err(SimError::NonFinite { time: t, index }),
         None => Ok(()),
     }
 }
 
-/// Working memory of the integrators (kept outside the step loop so it never allocates).
-pub struct Workspace<const N: usize, const S: usize> {
-    y: [f64; N],
-    y1: [f64; N],
-    f0: [f64; N],
-    f1: [f64; N],
-    ys: [f64; N],
-    fs: [f64; N],
-    u: [[f64; N]; 4],
-    err: [f64; N],
-    out: [f64; N],
-    diag: [f64; N],
+/// Working memory of the integrators (kept outside the step loop so it never allocates),
+/// sized for a system of `n` states with `s` stiff ones.
+pub struct Workspace {
+    n: usize,
+    s: usize,
+    y: Vec<f64>,
+    y1: Vec<f64>,
+    f0: Vec<f64>,
+    f1: Vec<f64>,
+    ys: Vec<f64>,
+    fs: Vec<f64>,
+    u: [Vec<f64>; 4],
+    err: Vec<f64>,
+    out: Vec<f64>,
+    diag: Vec<f64>,
     /// `1 / (1/(hγ) − diag)` of the slow linear states, for the current step.
-    diag_inv: [f64; N],
-    stiff: [[f64; S]; S],
+    diag_inv: Vec<f64>,
+    /// Row-major `s×s`.
+    stiff: Vec<f64>,
     /// `I/(hγ) − J`, then its LU factors, transposed (for [`lu_solve_transposed`]).
-    w: [[f64; S]; S],
-    piv: [usize; S],
+    w: Vec<f64>,
+    piv: Vec<usize>,
     /// Why the last rejected attempt failed, when a kernel refused a stage state.
     stage_error: Option<SimError>,
     /// Whether the last factorization succeeded.
@@ -295,28 +305,37 @@ pub struct Workspace<const N: usize, const S: usize> {
     lu_scale: f64,
 }
 
-impl<const N: usize, const S: usize> Workspace<N, S> {
-    /// A zeroed workspace (boxed: the adaptive loop's is about 60 kB).
-    pub fn new() -> Box<Self> {
-        Box::new(Workspace {
-            y: [0.0; N],
-            y1: [0.0; N],
-            f0: [0.0; N],
-            f1: [0.0; N],
-            ys: [0.0; N],
-            fs: [0.0; N],
-            u: [[0.0; N]; 4],
-            err: [0.0; N],
-            out: [0.0; N],
-            diag: [0.0; N],
-            diag_inv: [0.0; N],
-            stiff: [[0.0; S]; S],
-            w: [[0.0; S]; S],
-            piv: [0; S],
+impl Workspace {
+    /// A zeroed workspace for `n` states of which the first `s` are stiff.
+    pub fn new(n: usize, s: usize) -> Workspace {
+        let v = || vec![0.0; n];
+        Workspace {
+            n,
+            s,
+            y: v(),
+            y1: v(),
+            f0: v(),
+            f1: v(),
+            ys: v(),
+            fs: v(),
+            u: [v(), v(), v(), v()],
+            err: v(),
+            out: v(),
+            diag: v(),
+            diag_inv: v(),
+            stiff: vec![0.0; s * s],
+            w: vec![0.0; s * s],
+            piv: vec![0; s],
             stage_error: None,
             lu_ok: false,
             lu_scale: 1.0,
-        })
+        }
+    }
+
+    /// A workspace sized for `sys`.
+    pub fn for_system(sys: &impl StiffSystem) -> Workspace {
+        let (n, s) = sys.dims();
+        Workspace::new(n, s)
     }
 }
 
@@ -327,22 +346,34 @@ fn output_time(t0: f64, dt: f64, k: u64, t_end: f64) -> f64 {
 
 /// Integrate from `t0` to `t_end`, reporting every `dt_out` to `obs`.
 #[allow(clippy::too_many_arguments)]
-pub fn integrate<const N: usize, const S: usize>(
-    sys: &mut impl StiffSystem<N, S>,
+pub fn integrate(
+    sys: &mut impl StiffSystem,
     method: Method,
     t0: f64,
     t_end: f64,
-    x0: &[f64; N],
+    x0: &[f64],
     dt_out: f64,
-    obs: &mut impl Observer<N>,
-    ws: &mut Workspace<N, S>,
+    obs: &mut impl Observer,
+    ws: &mut Workspace,
 ) -> Result<Stats, SimError> {
+    let (n, s) = sys.dims();
+    if (ws.n, ws.s) != (n, s) || x0.len() != n || s > n {
+        return Err(SimError::Io {
+            path: "(integrator)".into(),
+            message: format!(
+                "workspace for {} states ({} stiff) and an initial state of {} entries do not fit a system of {n} states ({s} stiff)",
+                ws.n,
+                ws.s,
+                x0.len()
+            ),
+        });
+    }
     let mut stats = Stats {
         min_step: f64::INFINITY,
         ..Stats::default()
     };
     let n_out = ((t_end - t0) / dt_out - 1e-9).ceil().max(0.0) as u64;
-    ws.y = *x0;
+    ws.y.copy_from_slice(x0);
     check_finite(t0, &ws.y)?;
     obs.observe(t0, &ws.y)?;
     let mut next_out = 1u64;
@@ -444,7 +475,7 @@ pub fn integrate<const N: usize, const S: usize>(
                 break;
             }
             if (to - t1).abs() <= 1e-12 * t1.abs().max(1.0) {
-                ws.out = ws.y1;
+                ws.out.copy_from_slice(&ws.y1);
             } else {
                 let (y0, f0, y1, f1) = (&ws.y, &ws.f0, &ws.y1, &ws.f1);
                 hermite(t, step, y0, f0, y1, f1, to, &mut ws.out);
@@ -454,8 +485,8 @@ pub fn integrate<const N: usize, const S: usize>(
         }
         t = t1;
         ws.stage_error = None;
-        ws.y = ws.y1;
-        ws.f0 = ws.f1;
+        std::mem::swap(&mut ws.y, &mut ws.y1);
+        std::mem::swap(&mut ws.f0, &mut ws.f1);
     }
     if stats.min_step == f64::INFINITY {
         stats.min_step = 0.0;
@@ -463,26 +494,27 @@ pub fn integrate<const N: usize, const S: usize>(
     Ok(stats)
 }
 
-fn rk4_step<const N: usize, const S: usize>(
-    sys: &mut impl StiffSystem<N, S>,
+fn rk4_step(
+    sys: &mut impl StiffSystem,
     t: f64,
     h: f64,
-    ws: &mut Workspace<N, S>,
+    ws: &mut Workspace,
 ) -> Result<(), SimError> {
+    let n = ws.n;
     // k1 = f0 (already known)
-    for i in 0..N {
+    for i in 0..n {
         ws.ys[i] = ws.y[i] + 0.5 * h * ws.f0[i];
     }
     sys.rhs(t + 0.5 * h, &ws.ys, &mut ws.u[1])?;
-    for i in 0..N {
+    for i in 0..n {
         ws.ys[i] = ws.y[i] + 0.5 * h * ws.u[1][i];
     }
     sys.rhs(t + 0.5 * h, &ws.ys, &mut ws.u[2])?;
-    for i in 0..N {
+    for i in 0..n {
         ws.ys[i] = ws.y[i] + h * ws.u[2][i];
     }
     sys.rhs(t + h, &ws.ys, &mut ws.u[3])?;
-    for i in 0..N {
+    for i in 0..n {
         ws.y1[i] =
             ws.y[i] + h / 6.0 * (ws.f0[i] + 2.0 * ws.u[1][i] + 2.0 * ws.u[2][i] + ws.u[3][i]);
     }
@@ -491,42 +523,43 @@ fn rk4_step<const N: usize, const S: usize>(
 
 /// One ROS34PW2 attempt; returns the scaled error norm.
 #[allow(clippy::too_many_arguments)]
-fn ros_step<const N: usize, const S: usize>(
-    sys: &mut impl StiffSystem<N, S>,
+fn ros_step(
+    sys: &mut impl StiffSystem,
     tab: &Tableau,
     t: f64,
     h: f64,
     rtol: f64,
     atol: f64,
-    ws: &mut Workspace<N, S>,
+    ws: &mut Workspace,
     stats: &mut Stats,
     refactor: bool,
 ) -> Result<f64, SimError> {
+    let (n, s) = (ws.n, ws.s);
     let inv_hg = 1.0 / (h * GAMMA);
     if refactor {
-        for i in 0..S {
-            for j in 0..S {
-                ws.w[i][j] = -ws.stiff[i][j];
-            }
-            ws.w[i][i] += inv_hg;
+        for (w, j) in ws.w.iter_mut().zip(&ws.stiff) {
+            *w = -j;
         }
-        ws.lu_ok = lu_factor(&mut ws.w, &mut ws.piv).is_some();
+        for i in 0..s {
+            ws.w[i * s + i] += inv_hg;
+        }
+        ws.lu_ok = lu_factor(&mut ws.w, s, &mut ws.piv).is_some();
         if !ws.lu_ok {
             return Ok(f64::INFINITY);
         }
-        transpose_in_place(&mut ws.w);
+        transpose_in_place(&mut ws.w, s);
         stats.lu_factorizations += 1;
     }
     // one division per slow state and step instead of one per stage
-    for i in S..N {
+    for i in s..n {
         ws.diag_inv[i] = 1.0 / (inv_hg - ws.diag[i]);
     }
     for stage in 0..4 {
         if stage == 0 {
-            ws.fs = ws.f0;
+            ws.fs.copy_from_slice(&ws.f0);
         } else {
             // y + Σ a_j u_j, one vectorisable pass per j (same order of operations)
-            ws.ys = ws.y;
+            ws.ys.copy_from_slice(&ws.y);
             for j in 0..stage {
                 let a = tab.a[stage][j];
                 for (y, u) in ws.ys.iter_mut().zip(&ws.u[j]) {
@@ -549,25 +582,25 @@ fn ros_step<const N: usize, const S: usize>(
         }
         let (done, rest) = ws.u.split_at_mut(stage);
         let ui = &mut rest[0];
-        *ui = ws.fs;
+        ui.copy_from_slice(&ws.fs);
         for (j, uj) in done.iter().enumerate() {
             let c = tab.c[stage][j] / h;
             for (x, u) in ui.iter_mut().zip(uj) {
                 *x += c * u;
             }
         }
-        lu_solve_transposed(&ws.w, &ws.piv, &mut ui[..S]);
+        lu_solve_transposed(&ws.w, s, &ws.piv, &mut ui[..s]);
         if ws.lu_scale != 1.0 {
-            for x in &mut ui[..S] {
+            for x in &mut ui[..s] {
                 *x *= ws.lu_scale;
             }
         }
-        for i in S..N {
+        for i in s..n {
             ui[i] *= ws.diag_inv[i];
         }
     }
     let mut acc = 0.0;
-    for i in 0..N {
+    for i in 0..n {
         let mut y1 = ws.y[i];
         let mut e = 0.0;
         for s in 0..4 {
@@ -579,7 +612,7 @@ fn ros_step<const N: usize, const S: usize>(
         let sc = atol + rtol * ws.y[i].abs().max(y1.abs());
         acc += (e / sc) * (e / sc);
     }
-    Ok((acc / N as f64).sqrt())
+    Ok((acc / n as f64).sqrt())
 }
 
 #[cfg(test)]
@@ -612,43 +645,43 @@ mod tests {
 
     /// Row-oriented substitution with the factors of [`lu_factor`]: the oracle of
     /// [`lu_solve_transposed`].
-    fn lu_solve<const S: usize>(lu: &[[f64; S]; S], piv: &[usize; S], b: &mut [f64]) {
-        for k in 0..S {
+    fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
+        for k in 0..n {
             if piv[k] != k {
                 b.swap(k, piv[k]);
             }
         }
-        for i in 0..S {
+        for i in 0..n {
             let mut s = b[i];
             for j in 0..i {
-                s -= lu[i][j] * b[j];
+                s -= lu[i * n + j] * b[j];
             }
             b[i] = s;
         }
-        for i in (0..S).rev() {
+        for i in (0..n).rev() {
             let mut s = b[i];
-            for j in i + 1..S {
-                s -= lu[i][j] * b[j];
+            for j in i + 1..n {
+                s -= lu[i * n + j] * b[j];
             }
-            b[i] = s / lu[i][i];
+            b[i] = s / lu[i * n + i];
         }
     }
 
     #[test]
     fn lu_solves_a_small_system() {
-        let mut a = [[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]];
+        let mut a = [0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0];
         let orig = a;
         let mut piv = [0; 3];
-        lu_factor(&mut a, &mut piv).unwrap();
-        transpose_in_place(&mut a);
+        lu_factor(&mut a, 3, &mut piv).unwrap();
+        transpose_in_place(&mut a, 3);
         let mut b = [3.0, 2.0, 4.0];
-        lu_solve_transposed(&a, &piv, &mut b);
-        for (i, row) in orig.iter().enumerate() {
-            let r: f64 = row.iter().zip(&b).map(|(x, y)| x * y).sum();
+        lu_solve_transposed(&a, 3, &piv, &mut b);
+        for i in 0..3 {
+            let r: f64 = (0..3).map(|j| orig[i * 3 + j] * b[j]).sum();
             assert!((r - [3.0, 2.0, 4.0][i]).abs() < 1e-14);
         }
-        let mut s = [[1.0, 2.0], [2.0, 4.0]];
-        assert!(lu_factor(&mut s, &mut [0; 2]).is_none());
+        let mut s = [1.0, 2.0, 2.0, 4.0];
+        assert!(lu_factor(&mut s, 2, &mut [0; 2]).is_none());
     }
 
     #[test]
@@ -660,35 +693,34 @@ mod tests {
                 .wrapping_add(1);
             (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
-        let mut a = [[0.0; 12]; 12];
-        for row in a.iter_mut() {
-            for x in row.iter_mut() {
-                *x = next();
-            }
-        }
-        let orig = a;
-        let mut piv = [0; 12];
-        lu_factor(&mut a, &mut piv).unwrap();
-        let mut a_t = a;
-        transpose_in_place(&mut a_t);
-        let rhs: [f64; 12] = std::array::from_fn(|_| next());
-        let (mut x1, mut x2) = (rhs, rhs);
-        lu_solve(&a, &piv, &mut x1);
-        lu_solve_transposed(&a_t, &piv, &mut x2);
-        for i in 0..12 {
+        let n = 12;
+        let mut a: Vec<f64> = (0..n * n).map(|_| next()).collect();
+        let orig = a.clone();
+        let mut piv = vec![0; n];
+        lu_factor(&mut a, n, &mut piv).unwrap();
+        let mut a_t = a.clone();
+        transpose_in_place(&mut a_t, n);
+        let rhs: Vec<f64> = (0..n).map(|_| next()).collect();
+        let (mut x1, mut x2) = (rhs.clone(), rhs.clone());
+        lu_solve(&a, n, &piv, &mut x1);
+        lu_solve_transposed(&a_t, n, &piv, &mut x2);
+        for i in 0..n {
             assert!(
                 (x1[i] - x2[i]).abs() <= 1e-12 * (1.0 + x1[i].abs()),
                 "x[{i}]"
             );
-            let r: f64 = orig[i].iter().zip(&x2).map(|(p, q)| p * q).sum();
+            let r: f64 = (0..n).map(|j| orig[i * n + j] * x2[j]).sum();
             assert!((r - rhs[i]).abs() < 1e-12, "residual row {i}");
         }
     }
 
     /// A stiff linear test problem: y' = -1000 (y - cos t) - sin t, y = cos t.
     struct Stiff;
-    impl StiffSystem<2, 1> for Stiff {
-        fn rhs(&mut self, t: f64, x: &[f64; 2], dx: &mut [f64; 2]) -> Result<(), SimError> {
+    impl StiffSystem for Stiff {
+        fn dims(&self) -> (usize, usize) {
+            (2, 1)
+        }
+        fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
             dx[0] = -1000.0 * (x[0] - t.cos()) - t.sin();
             dx[1] = -0.5 * x[1];
             Ok(())
@@ -696,27 +728,27 @@ mod tests {
         fn jacobian(
             &mut self,
             _t: f64,
-            _x: &[f64; 2],
-            s: &mut [[f64; 1]; 1],
-            d: &mut [f64; 2],
+            _x: &[f64],
+            s: &mut [f64],
+            d: &mut [f64],
         ) -> Result<(), SimError> {
-            s[0][0] = -1000.0;
+            s[0] = -1000.0;
             d[1] = -0.5;
             Ok(())
         }
     }
     struct Last(f64, [f64; 2]);
-    impl Observer<2> for Last {
-        fn observe(&mut self, t: f64, x: &[f64; 2]) -> Result<(), SimError> {
+    impl Observer for Last {
+        fn observe(&mut self, t: f64, x: &[f64]) -> Result<(), SimError> {
             self.0 = t;
-            self.1 = *x;
+            self.1.copy_from_slice(x);
             Ok(())
         }
     }
 
     #[test]
     fn rosenbrock_solves_a_stiff_problem_accurately_with_few_steps() {
-        let mut ws = Workspace::<2, 1>::new();
+        let mut ws = Workspace::for_system(&Stiff);
         let mut obs = Last(0.0, [0.0; 2]);
         let m = Method::Rosenbrock {
             rtol: 1e-8,
@@ -751,5 +783,20 @@ mod tests {
             &mut ws,
         );
         assert!(matches!(r, Err(SimError::NonFinite { .. })), "{r:?}");
+        // a workspace of another size is an error, not a panic
+        let mut small = Workspace::new(1, 1);
+        assert!(
+            integrate(
+                &mut Stiff,
+                m,
+                0.0,
+                1.0,
+                &[1.0, 1.0],
+                0.5,
+                &mut obs,
+                &mut small
+            )
+            .is_err()
+        );
     }
 }

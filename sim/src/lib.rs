@@ -23,6 +23,7 @@ pub mod allocation;
 pub mod closed_loop;
 pub mod finite_json;
 pub mod integrate;
+pub mod model;
 pub mod output;
 pub mod run;
 pub mod scenario;

@@ -4,14 +4,14 @@
 use std::path::Path;
 use std::time::Instant;
 
-use generated::remus;
-use generated::vehicle::{ControlGains, N_THETA, Theta, Vehicle};
-use nalgebra::{SMatrix, SVector};
+use codegen::ModelLayout;
+use generated::vehicle::ControlGains;
+use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::SimError;
 use crate::closed_loop::{
-    AdaptiveLoop, IdealLoop, N_ADAPTIVE, TrajectorySource, adaptive_initial_state, control_gains,
+    AdaptiveLoop, IdealLoop, TrajectorySource, adaptive_initial_state, control_gains,
 };
 use crate::integrate::{Observer, Stats, Workspace, integrate};
 use crate::output::{AtomicFile, fmt_f64};
@@ -192,7 +192,7 @@ impl RunOutput {
     }
 }
 
-fn columns(adaptive: bool, n_null: usize) -> Vec<String> {
+fn columns(adaptive: bool, names: &[String], n_null: usize) -> Vec<String> {
     let mut c: Vec<String> = [
         "t", "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
     ]
@@ -206,7 +206,7 @@ fn columns(adaptive: bool, n_null: usize) -> Vec<String> {
     );
     c.extend((1..=6).map(|i| format!("tau{i}")));
     if adaptive {
-        c.extend(remus::THETA_NAMES.iter().map(|n| format!("hat_{n}")));
+        c.extend(names.iter().map(|n| format!("hat_{n}")));
         c.push("lambda_min_z".into());
         if n_null > 0 {
             c.push("lambda_min_z_identifiable".into());
@@ -333,11 +333,12 @@ impl TrackingAcc {
 
 /// Per-parameter "within tolerance since" times and the excitation of `Z`, row by row.
 struct EstimateAcc {
-    truth: Theta,
+    names: Vec<String>,
+    truth: Vec<f64>,
     settle_time: f64,
     /// First time after which the error has stayed within 1 % / 5 % (None: outside now).
-    within: [[Option<f64>; N_THETA]; 2],
-    last_hat: Theta,
+    within: [Vec<Option<f64>>; 2],
+    last_hat: Vec<f64>,
     lam_after: f64,
     lam_final: f64,
     lam_id_after: f64,
@@ -347,12 +348,14 @@ struct EstimateAcc {
 }
 
 impl EstimateAcc {
-    fn new(truth: Theta, settle_time: f64) -> Self {
+    fn new(names: Vec<String>, truth: Vec<f64>, settle_time: f64) -> Self {
+        let n = truth.len();
         EstimateAcc {
+            names,
             truth,
             settle_time,
-            within: [[None; N_THETA]; 2],
-            last_hat: [0.0; N_THETA],
+            within: [vec![None; n], vec![None; n]],
+            last_hat: vec![0.0; n],
             lam_after: f64::INFINITY,
             lam_final: f64::NAN,
             lam_id_after: f64::INFINITY,
@@ -368,8 +371,8 @@ impl EstimateAcc {
         (estimate - truth).abs() / scale
     }
 
-    fn add(&mut self, t: f64, hat: &Theta, excitation: &Excitation) {
-        for j in 0..N_THETA {
+    fn add(&mut self, t: f64, hat: &[f64], excitation: &Excitation) {
+        for j in 0..self.truth.len() {
             let e = self.error(j, hat[j]);
             for (k, tol) in [0.01, 0.05].into_iter().enumerate() {
                 let w = &mut self.within[k][j];
@@ -380,7 +383,7 @@ impl EstimateAcc {
                 }
             }
         }
-        self.last_hat = *hat;
+        self.last_hat.copy_from_slice(hat);
         self.lam_final = excitation.lambda_min;
         if t >= self.settle_time {
             self.lam_after = self.lam_after.min(excitation.lambda_min);
@@ -390,11 +393,11 @@ impl EstimateAcc {
     }
 
     fn parameters(&self) -> Vec<ParameterResult> {
-        remus::THETA_NAMES
+        self.names
             .iter()
             .enumerate()
             .map(|(j, name)| ParameterResult {
-                name: name.to_string(),
+                name: name.clone(),
                 true_value: self.truth[j],
                 final_estimate: self.last_hat[j],
                 final_error: self.error(j, self.last_hat[j]),
@@ -424,19 +427,30 @@ struct Excitation {
 /// eigenvalues of `Z`, and since `Z n = 0` for these directions (up to round-off,
 /// `‖Z n‖ ≤ √(λ_max(Z) · nᵀZn)`) it equals the `(r+1)`-th.
 struct ExcitationProbe {
-    nulls: Vec<Theta>,
+    /// Unit null vectors `n ∝ e_j − c e_k` of the proportional column pairs.
+    nulls: Vec<DVector<f64>>,
     /// Number of independent null directions.
     rank: usize,
 }
 
 impl ExcitationProbe {
-    fn new() -> Self {
-        let nulls = generated::vehicle::structural_null_directions();
-        let mut q: Vec<SVector<f64, N_THETA>> = Vec::new();
+    fn new(layout: &ModelLayout) -> Self {
+        let nt = layout.n_theta();
+        let nulls: Vec<DVector<f64>> = layout
+            .proportional_columns
+            .iter()
+            .map(|&(j, k, c)| {
+                let mut n = DVector::zeros(nt);
+                n[j] = 1.0;
+                n[k] = -c;
+                n.normalize()
+            })
+            .collect();
+        let mut q: Vec<DVector<f64>> = Vec::new();
         for n in &nulls {
-            let mut v = SVector::<f64, N_THETA>::from_column_slice(n);
+            let mut v = n.clone();
             for b in &q {
-                v -= *b * b.dot(&v);
+                v -= b * b.dot(&v);
             }
             if v.norm() > 1e-12 {
                 q.push(v.normalize());
@@ -448,16 +462,13 @@ impl ExcitationProbe {
         }
     }
 
-    fn probe(&self, z: &SMatrix<f64, N_THETA, N_THETA>) -> Excitation {
+    fn probe(&self, z: &DMatrix<f64>) -> Excitation {
         let mut eig: Vec<f64> = z.symmetric_eigenvalues().iter().copied().collect();
         eig.sort_by(f64::total_cmp);
         let structural_null = self
             .nulls
             .iter()
-            .map(|n| {
-                let v = SVector::<f64, N_THETA>::from_column_slice(n);
-                (v.transpose() * z * v)[(0, 0)]
-            })
+            .map(|n| n.dot(&(z * n)))
             .fold(0.0f64, |m, x| if x.abs() > m.abs() { x } else { m });
         Excitation {
             lambda_min: eig[0],
@@ -468,9 +479,9 @@ impl ExcitationProbe {
 }
 
 struct Recorder {
-    vehicle: Vehicle,
+    model: crate::model::Model,
     gains: ControlGains,
-    theta: Theta,
+    theta: Vec<f64>,
     trajectory: TrajectorySource,
     adaptive: bool,
     lambda_f: f64,
@@ -482,32 +493,38 @@ struct Recorder {
     tracking: TrackingAcc,
     estimates: EstimateAcc,
     last_state: Vec<f64>,
+    /// Scratch: θ̂, `Φ_f`, `Z`.
+    theta_hat: Vec<f64>,
+    phi_f: Vec<f64>,
+    z: DMatrix<f64>,
 }
 
 impl Recorder {
     fn record(&mut self, t: f64, x: &[f64]) -> Result<(), SimError> {
-        let err = |source| SimError::Kernel { time: t, source };
         let eta: [f64; 6] = std::array::from_fn(|i| x[i]);
         let nu: [f64; 6] = std::array::from_fn(|i| x[6 + i]);
         let tr = self.trajectory.sample(t);
-        let theta_hat: Theta = if self.adaptive {
-            std::array::from_fn(|i| x[remus::OFFSET_THETA_HAT + i])
+        let l = self.model.layout().adaptive;
+        if self.adaptive {
+            self.theta_hat
+                .copy_from_slice(&x[l.theta_hat..l.theta_hat + l.n_theta]);
         } else {
-            self.theta
-        };
-        let tau = if self.adaptive {
-            self.vehicle
-                .adaptive_control(&eta, &nu, &tr, &self.gains, &theta_hat)
-                .map_err(err)?
-        } else {
-            self.vehicle
-                .ideal_control(&eta, &nu, &tr, &self.gains, &self.theta)
-                .map_err(err)?
-        };
-        let nu_r = self
-            .vehicle
-            .reference_velocity(&eta, &tr, &self.gains)
-            .map_err(err)?;
+            self.theta_hat.copy_from_slice(&self.theta);
+        }
+        let mut tau = [0.0; 6];
+        self.model.control(
+            t,
+            self.adaptive,
+            &eta,
+            &nu,
+            &tr,
+            &self.gains,
+            &self.theta_hat,
+            &mut tau,
+        )?;
+        let mut nu_r = [0.0; 6];
+        self.model
+            .reference_velocity(t, &eta, &tr, &self.gains, &mut nu_r)?;
         let (d, s) = metric_distance(&eta, &tr[..6], &nu, &nu_r, &self.inertia);
         self.convergence.push([t, d, s]);
         self.tracking.add(t, &eta, &nu, &tr[..6], &tau);
@@ -517,15 +534,16 @@ impl Recorder {
         self.row.extend_from_slice(&tr[..6]);
         self.row.extend_from_slice(&tau);
         if self.adaptive {
-            self.row.extend_from_slice(&theta_hat);
-            let exc = self.probe.probe(&memory_matrix(x));
+            self.row.extend_from_slice(&self.theta_hat);
+            memory_into(self.model.layout(), x, &mut self.z);
+            let exc = self.probe.probe(&self.z);
             self.row.push(exc.lambda_min);
             if !self.probe.nulls.is_empty() {
                 self.row.push(exc.lambda_min_identifiable);
                 self.row.push(exc.structural_null);
             }
-            self.estimates.add(t, &theta_hat, &exc);
-            self.filter_identity(x, &nu).map_err(err)?;
+            self.estimates.add(t, &self.theta_hat, &exc);
+            self.filter_identity(t, x, &nu)?;
             self.last_state.clear();
             self.last_state.extend_from_slice(x);
         }
@@ -533,17 +551,22 @@ impl Recorder {
     }
 
     /// Pipeline identity Φ_f Θ = τ_f (plant, regressor, filters and controller together).
-    fn filter_identity(&mut self, x: &[f64], nu: &[f64; 6]) -> Result<(), generated::KernelError> {
-        let sig: [f64; remus::N_SIGNALS] = std::array::from_fn(|i| x[remus::OFFSET_SIGNALS + i]);
-        let w: [f64; 6] = std::array::from_fn(|i| x[remus::OFFSET_VELOCITY_FILTER + i]);
-        let phi_f = self
-            .vehicle
-            .filtered_regressor(&sig, nu, &w, &[self.lambda_f])?;
+    fn filter_identity(&mut self, t: f64, x: &[f64], nu: &[f64; 6]) -> Result<(), SimError> {
+        let l = self.model.layout().adaptive;
+        let nt = l.n_theta;
+        self.model.filtered_regressor(
+            t,
+            &x[l.signals..l.signals + l.n_signals],
+            nu,
+            &x[l.velocity_filter..l.velocity_filter + 6],
+            self.lambda_f,
+            &mut self.phi_f,
+        )?;
         for r in 0..6 {
-            let pred: f64 = (0..N_THETA)
-                .map(|j| phi_f[r * N_THETA + j] * self.theta[j])
+            let pred: f64 = (0..nt)
+                .map(|j| self.phi_f[r * nt + j] * self.theta[j])
                 .sum();
-            let tau_f = x[remus::OFFSET_TAU_F + r];
+            let tau_f = x[l.tau_f + r];
             let e = &mut self.estimates;
             e.max_residual = e.max_residual.max((pred - tau_f).abs());
             e.max_tau_f = e.max_tau_f.max(tau_f.abs());
@@ -552,14 +575,28 @@ impl Recorder {
     }
 }
 
-/// The memory `Z` as a symmetric matrix, from the adaptive state.
-pub fn memory_matrix(x: &[f64]) -> SMatrix<f64, N_THETA, N_THETA> {
-    SMatrix::from_fn(|i, j| x[remus::OFFSET_MEMORY + generated::vehicle::packed_index(i, j)])
+/// Fill `z` with the memory `Z` (symmetric) of the adaptive state `x`.
+fn memory_into(layout: &ModelLayout, x: &[f64], z: &mut DMatrix<f64>) {
+    let nt = layout.n_theta();
+    let off = layout.adaptive.memory;
+    for i in 0..nt {
+        for j in 0..nt {
+            z[(i, j)] = x[off + layout.memory_index(i, j)];
+        }
+    }
+}
+
+/// The memory `Z` as a symmetric matrix, from the adaptive state of a model.
+pub fn memory_matrix(layout: &ModelLayout, x: &[f64]) -> DMatrix<f64> {
+    let nt = layout.n_theta();
+    let mut z = DMatrix::zeros(nt, nt);
+    memory_into(layout, x, &mut z);
+    z
 }
 
 struct Obs<'a>(&'a mut Recorder);
-impl<const N: usize> Observer<N> for Obs<'_> {
-    fn observe(&mut self, t: f64, x: &[f64; N]) -> Result<(), SimError> {
+impl Observer for Obs<'_> {
+    fn observe(&mut self, t: f64, x: &[f64]) -> Result<(), SimError> {
         self.0.record(t, x)
     }
 }
@@ -602,19 +639,19 @@ fn run(
     s: &Scenario,
     sink: impl FnOnce(&[String]) -> Result<RowSink, SimError>,
 ) -> Result<(RunOutput, RowSink), SimError> {
-    let vehicle = Vehicle::with_margin(s.singularity_margin);
+    let model = s.model().clone();
+    let layout = model.layout().clone();
     let theta = s.theta_true();
     let gains = control_gains(s);
     let adaptive = s.controller == ControllerKind::Adaptive;
-    let probe = ExcitationProbe::new();
-    let cols = columns(adaptive, probe.nulls.len());
-    let inertia = vehicle
-        .inertia(&theta)
-        .map_err(|source| SimError::Kernel { time: 0.0, source })?;
+    let probe = ExcitationProbe::new(&layout);
+    let cols = columns(adaptive, &layout.theta_names, probe.nulls.len());
+    let inertia = model.inertia(&theta)?;
+    let nt = layout.n_theta();
     let mut rec = Recorder {
-        vehicle,
+        model,
         gains,
-        theta,
+        theta: theta.clone(),
         trajectory: TrajectorySource::from_spec(&s.trajectory, &s.source)?,
         adaptive,
         lambda_f: s.adaptive.as_ref().map_or(1.0, |a| a.lambda_f),
@@ -624,13 +661,16 @@ fn run(
         sink: sink(&cols)?,
         convergence: Vec::new(),
         tracking: TrackingAcc::new(s.settle_time),
-        estimates: EstimateAcc::new(theta, s.settle_time),
+        estimates: EstimateAcc::new(layout.theta_names.clone(), theta, s.settle_time),
         last_state: Vec::new(),
+        theta_hat: vec![0.0; nt],
+        phi_f: vec![0.0; 6 * nt],
+        z: DMatrix::zeros(nt, nt),
     };
     let start = Instant::now();
-    let stats = integrate_scenario(s, &mut rec, vehicle, gains, theta)?;
+    let stats = integrate_scenario(s, &mut rec)?;
     let wall = start.elapsed().as_secs_f64();
-    let adaptive_summary = adaptive.then(|| adaptive_summary(&rec));
+    let adaptive_summary = adaptive.then(|| adaptive_summary(&rec, &layout));
     let n = rec.tracking.n;
     let output = RunOutput {
         columns: cols,
@@ -651,26 +691,14 @@ fn run(
     Ok((output, rec.sink))
 }
 
-fn integrate_scenario(
-    s: &Scenario,
-    rec: &mut Recorder,
-    vehicle: Vehicle,
-    gains: ControlGains,
-    theta: Theta,
-) -> Result<Stats, SimError> {
-    let trajectory = TrajectorySource::from_spec(&s.trajectory, &s.source)?;
-    match s.adaptive() {
+fn integrate_scenario(s: &Scenario, rec: &mut Recorder) -> Result<Stats, SimError> {
+    match AdaptiveLoop::new(s)? {
         None => {
-            let mut sys = IdealLoop {
-                vehicle,
-                gains,
-                theta,
-                trajectory,
-            };
+            let mut sys = IdealLoop::new(s)?;
             let mut x0 = [0.0; 12];
             x0[..6].copy_from_slice(&s.eta0);
             x0[6..].copy_from_slice(&s.nu0);
-            let mut ws = Workspace::<12, 12>::new();
+            let mut ws = Workspace::for_system(&sys);
             integrate(
                 &mut sys,
                 s.integrator,
@@ -682,16 +710,9 @@ fn integrate_scenario(
                 &mut ws,
             )
         }
-        Some(settings) => {
-            let mut sys = AdaptiveLoop {
-                vehicle,
-                gains,
-                adaptive: settings.gains(),
-                theta,
-                trajectory,
-            };
+        Some(mut sys) => {
             let x0 = adaptive_initial_state(s);
-            let mut ws = Workspace::<N_ADAPTIVE, { generated::vehicle::N_STIFF }>::new();
+            let mut ws = Workspace::for_system(&sys);
             integrate(
                 &mut sys,
                 s.integrator,
@@ -706,13 +727,14 @@ fn integrate_scenario(
     }
 }
 
-fn adaptive_summary(rec: &Recorder) -> AdaptiveSummary {
-    let names = remus::THETA_NAMES;
+fn adaptive_summary(rec: &Recorder, layout: &ModelLayout) -> AdaptiveSummary {
+    let names = &layout.theta_names;
+    let nt = names.len();
     let e = &rec.estimates;
     let parameters = e.parameters();
-    let z = memory_matrix(&rec.last_state);
+    let z = memory_matrix(layout, &rec.last_state);
     let eig = nalgebra::SymmetricEigen::new(z);
-    let mut order: Vec<usize> = (0..N_THETA).collect();
+    let mut order: Vec<usize> = (0..nt).collect();
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
     let final_z_eigenvalues: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i]).collect();
     let least_excited = order
@@ -721,11 +743,11 @@ fn adaptive_summary(rec: &Recorder) -> AdaptiveSummary {
         .map(|&i| {
             let v = eig.eigenvectors.column(i);
             // fix the sign so the largest component is positive (deterministic output)
-            let big = (0..N_THETA)
+            let big = (0..nt)
                 .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
                 .unwrap_or(0);
             let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
-            let mut comb: Vec<(String, f64)> = (0..N_THETA)
+            let mut comb: Vec<(String, f64)> = (0..nt)
                 .filter(|&k| v[k].abs() >= 0.1)
                 .map(|k| (names[k].to_string(), sign * v[k]))
                 .collect();

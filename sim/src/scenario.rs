@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use generated::vehicle::{N_THETA, Theta, Vehicle};
+use crate::model::Model;
 use toml::{Table, Value};
 
 use crate::SimError;
@@ -37,24 +37,24 @@ pub enum ControllerKind {
 /// Settings of the adaptive law.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct AdaptiveSettings {
-    /// Diagonal of `Γ`.
-    pub gamma: Theta,
+    /// Diagonal of `Γ` (one entry per identified parameter of the model).
+    pub gamma: Vec<f64>,
     /// Diagonal of `K_θ`.
-    pub k_theta: Theta,
+    pub k_theta: Vec<f64>,
     /// Memory `ε_m`.
     pub eps_m: f64,
     /// Filter gain `λ_f`.
     pub lambda_f: f64,
     /// Initial estimate `θ̂(0)`.
-    pub theta_hat0: Theta,
+    pub theta_hat0: Vec<f64>,
 }
 
 impl AdaptiveSettings {
     /// The settings in kernel form.
-    pub fn gains(&self) -> generated::AdaptiveGains {
-        generated::AdaptiveGains {
-            gamma: self.gamma,
-            k_theta: self.k_theta,
+    pub fn gains(&self) -> crate::model::AdaptiveGains {
+        crate::model::AdaptiveGains {
+            gamma: self.gamma.clone(),
+            k_theta: self.k_theta.clone(),
             lambda_f: self.lambda_f,
             eps_m: self.eps_m,
         }
@@ -123,6 +123,15 @@ pub struct Scenario {
     pub(crate) settle_time: f64,
     /// Largest number of output rows a run may record (`max_output_rows`).
     pub(crate) max_output_rows: usize,
+    /// Name of the model (`model`: a compiled model's name or a model file).
+    pub(crate) model_name: String,
+    /// SHA-256 of the model's file.
+    pub(crate) model_sha256: String,
+    /// Whether the model's kernels are compiled (else interpreted).
+    pub(crate) model_compiled: bool,
+    /// The model itself.
+    #[serde(skip)]
+    pub(crate) model: Model,
 }
 
 impl Scenario {
@@ -200,13 +209,18 @@ impl Scenario {
         &self.plant_overrides
     }
 
+    /// The model the scenario runs.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
     /// The plant's true Θ (model nominal, the scenario's disturbance, and overrides).
     /// The disturbance `[Θ_c1 … Θ_c6]` sets the identified parameters named `tc1` … `tc6`
     /// (eq 20); a model without them ignores it.
-    pub fn theta_true(&self) -> Theta {
-        let v = Vehicle::default();
-        let mut th = v.theta_nominal();
-        let names = v.theta_names();
+    pub fn theta_true(&self) -> Vec<f64> {
+        let layout = self.model.layout();
+        let mut th = layout.theta_nominal.clone();
+        let names = &layout.theta_names;
         for (k, value) in self.disturbance.iter().enumerate() {
             let tc = format!("tc{}", k + 1);
             if let Some(i) = names.iter().position(|n| *n == tc) {
@@ -302,6 +316,11 @@ impl Scenario {
             prefix: String::new(),
         };
         let name = f.string("name")?;
+        let model_spec = f
+            .opt_string("model")?
+            .unwrap_or_else(|| "remus".to_string());
+        let model = Model::load(&model_spec, file)?;
+        let n_theta = model.n_theta();
         let description = f.opt_string("description")?.unwrap_or_default();
         let controller = match f.string("controller")?.as_str() {
             "ideal" => ControllerKind::Ideal,
@@ -407,9 +426,9 @@ impl Scenario {
             let Value::Table(t) = v else {
                 return Err(err("plant", "expected a table of parameter = value".into()));
             };
-            let names = Vehicle::default().theta_names();
+            let names = &model.layout().theta_names;
             for (k, v) in t {
-                if !names.contains(&k.as_str()) {
+                if !names.contains(&k) {
                     return Err(err(
                         &format!("plant.{k}"),
                         format!(
@@ -429,10 +448,9 @@ impl Scenario {
             .vec6("eta", false)?
             .ok_or_else(|| err("initial.eta", "missing".into()))?;
         let nu0 = init.vec6("nu", false)?.unwrap_or([0.0; 6]);
-        let theta_hat0 = init.vec_n("theta_hat", N_THETA, false)?;
+        let theta_hat0 = init.vec_n("theta_hat", n_theta, false)?;
         init.finish()?;
-        let vehicle = Vehicle::with_margin(singularity_margin);
-        if vehicle.check_pitch(eta0[4]).is_err() {
+        if generated::vehicle::check_pitch(eta0[4], singularity_margin).is_err() {
             return Err(err(
                 "initial.eta",
                 format!(
@@ -465,21 +483,20 @@ impl Scenario {
             ControllerKind::Adaptive => {
                 let mut a = f.sub("adaptive")?;
                 let gamma = a
-                    .vec_n("gamma", N_THETA, true)?
+                    .vec_n("gamma", n_theta, true)?
                     .ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
                 let k_theta = a
-                    .vec_n("k_theta", N_THETA, true)?
+                    .vec_n("k_theta", n_theta, true)?
                     .ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
                 let eps_m = a.positive("eps_m")?;
                 let lambda_f = a.positive("lambda_f")?;
                 a.finish()?;
-                let theta = |v: Vec<f64>| -> Theta { std::array::from_fn(|i| v[i]) };
                 Some(AdaptiveSettings {
-                    gamma: theta(gamma),
-                    k_theta: theta(k_theta),
+                    gamma,
+                    k_theta,
                     eps_m,
                     lambda_f,
-                    theta_hat0: theta_hat0.map_or([0.0; N_THETA], theta),
+                    theta_hat0: theta_hat0.unwrap_or_else(|| vec![0.0; n_theta]),
                 })
             }
         };
@@ -544,6 +561,10 @@ impl Scenario {
             singularity_margin,
             settle_time,
             max_output_rows,
+            model_name: model.name().to_string(),
+            model_sha256: model.sha256().to_string(),
+            model_compiled: model.compiled(),
+            model: model.with_margin(singularity_margin),
         })
     }
 }
@@ -765,7 +786,7 @@ mod tests {
         assert_eq!(s.controller, ControllerKind::Ideal);
         let a = Scenario::load("paper-adaptive").unwrap();
         let ad = a.adaptive.as_ref().unwrap();
-        assert_eq!(ad.gamma, [100.0; N_THETA]);
+        assert_eq!(ad.gamma, vec![100.0; 22]);
         assert_eq!(a.theta_true()[16], -10.0);
         assert!((a.theta_true()[0] - 31.51).abs() < 1e-12);
     }

@@ -287,9 +287,12 @@ pub struct ErrorEquations {
 
 /// Evaluate the error equations of the ideal controller at deterministic states along
 /// the helix, with the scenario's gains and plant.
-pub fn error_equations(s: &sim::Scenario) -> Result<ErrorEquations, generated::KernelError> {
+pub fn error_equations(s: &sim::Scenario) -> anyhow::Result<ErrorEquations> {
     let v = generated::Vehicle::with_margin(s.singularity_margin());
-    let theta = s.theta_true();
+    let theta: generated::vehicle::Theta = s
+        .theta_true()
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("the error equations are evaluated for the default model"))?;
     let gains = generated::ControlGains {
         kp: s.kp(),
         kd: s.kd(),

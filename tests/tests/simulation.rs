@@ -110,8 +110,8 @@ fn pipeline_identity_holds_along_an_adaptive_run() {
 }
 
 struct Nop;
-impl<const N: usize> Observer<N> for Nop {
-    fn observe(&mut self, _t: f64, _x: &[f64; N]) -> Result<(), SimError> {
+impl Observer for Nop {
+    fn observe(&mut self, _t: f64, _x: &[f64]) -> Result<(), SimError> {
         Ok(())
     }
 }
@@ -119,16 +119,12 @@ impl<const N: usize> Observer<N> for Nop {
 #[test]
 fn the_step_loop_does_not_allocate() {
     let s = shortened("paper-adaptive", 1.0, "");
-    let mut sys = sim::closed_loop::AdaptiveLoop {
-        vehicle: generated::Vehicle::default(),
-        gains: sim::closed_loop::control_gains(&s),
-        adaptive: sim::closed_loop::adaptive_gains(&s).unwrap(),
-        theta: s.theta_true(),
-        trajectory: sim::closed_loop::TrajectorySource::Helix,
-    };
+    let mut sys = sim::closed_loop::AdaptiveLoop::new(&s).unwrap().unwrap();
     let x0 = sim::closed_loop::adaptive_initial_state(&s);
-    let mut ws =
-        Workspace::<{ sim::closed_loop::N_ADAPTIVE }, { generated::vehicle::N_STIFF }>::new();
+    let mut ws = Workspace::for_system(&sys);
+    // one call first: the interpreter's and the tables' one-time set-up is not the loop
+    let mut dx = vec![0.0; x0.len()];
+    sim::integrate::StiffSystem::rhs(&mut sys, 0.0, &x0, &mut dx).unwrap();
     let before = ALLOCS.with(Cell::get);
     let st = integrate(
         &mut sys,

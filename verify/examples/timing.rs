@@ -11,7 +11,7 @@ fn main() {
         kp: s.kp(),
         kd: s.kd(),
     };
-    let th = s.theta_true();
+    let th: generated::vehicle::Theta = s.theta_true().try_into().unwrap();
     let m = generated::remus::inertia(&th);
     let metric = verify::certify::virtual_metric(&m, &[]);
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(0);

@@ -405,8 +405,18 @@ struct Context {
 /// Certify the scenario's contraction rate (λ1 for the ideal controller, λ2 for the
 /// adaptive one). `run` (the scenario's simulation) supplies `λ_z` and the observed rate.
 pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, VerifyError> {
+    if s.model().sha256() != facts().sha256 {
+        return Err(VerifyError::Unsupported(format!(
+            "scenario `{}` runs model `{}`; certificates are computed for the compiled default model `{}` only so far (the model-generic certificate is the next step of issue 11)",
+            s.name(),
+            s.model().name(),
+            facts().name
+        )));
+    }
     let vehicle = Vehicle::with_margin(s.singularity_margin());
-    let theta = s.theta_true();
+    let theta: Theta = s.theta_true().try_into().map_err(|_| {
+        VerifyError::Unsupported("Θ of the scenario does not fit the default model".into())
+    })?;
     let inertia = vehicle.inertia(&theta)?;
     let mut ctx = Context {
         vehicle,

@@ -55,4 +55,7 @@ pub enum VerifyError {
     /// Writing output failed.
     #[error("{0}")]
     Io(String),
+    /// What was asked is not supported (yet) for this input; the message says what is.
+    #[error("{0}")]
+    Unsupported(String),
 }

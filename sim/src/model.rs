@@ -1,0 +1,376 @@
+//! The model a scenario runs: a compiled model (`generated::MODELS`) or a model file read
+//! at run time and interpreted, behind [`codegen::KernelTable`], with every call checked
+//! the way the typed API checks it (finite inputs, pitch outside the margin of
+//! `θ = ±π/2`). Sizes (Θ, the adaptive state) are the model's, known at run time.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use codegen::{KernelTable, ModelLayout};
+use generated::{ControlGains, KernelError};
+
+use crate::SimError;
+
+/// A compiled or interpreted model, shared cheaply.
+#[derive(Clone)]
+pub struct Model {
+    table: Arc<dyn KernelTable>,
+    /// Kernel indices, looked up once.
+    idx: Indices,
+    margin: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Indices {
+    ideal_rhs: usize,
+    ideal_jacobian: usize,
+    adaptive_rhs: usize,
+    adaptive_jacobian: usize,
+    ideal_control: usize,
+    adaptive_control: usize,
+    reference_velocity: usize,
+    filtered_regressor: usize,
+    inertia: usize,
+}
+
+/// A `&'static` compiled table behind an `Arc`.
+struct Compiled(&'static dyn KernelTable);
+
+impl KernelTable for Compiled {
+    fn model_name(&self) -> &str {
+        self.0.model_name()
+    }
+    fn layout(&self) -> &ModelLayout {
+        self.0.layout()
+    }
+    fn source_sha256(&self) -> &str {
+        self.0.source_sha256()
+    }
+    fn specs(&self) -> &[codegen::KernelSpec] {
+        self.0.specs()
+    }
+    fn compiled(&self) -> bool {
+        true
+    }
+    fn eval(
+        &self,
+        k: usize,
+        inputs: &[&[f64]],
+        out: &mut [f64],
+    ) -> Result<(), codegen::TableError> {
+        self.0.eval(k, inputs, out)
+    }
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Model({}, {})",
+            self.name(),
+            if self.compiled() {
+                "compiled"
+            } else {
+                "interpreted"
+            }
+        )
+    }
+}
+
+impl Model {
+    fn from_table(table: Arc<dyn KernelTable>, file: &str) -> Result<Model, SimError> {
+        let find = |name: &str| {
+            table.index(name).map_err(|e| SimError::Scenario {
+                file: file.to_string(),
+                field: "model".into(),
+                message: e.to_string(),
+            })
+        };
+        let idx = Indices {
+            ideal_rhs: find("ideal_closed_loop_rhs")?,
+            ideal_jacobian: find("ideal_closed_loop_jacobian")?,
+            adaptive_rhs: find("adaptive_closed_loop_rhs")?,
+            adaptive_jacobian: find("adaptive_closed_loop_stiff_jacobian")?,
+            ideal_control: find("ideal_control")?,
+            adaptive_control: find("adaptive_control")?,
+            reference_velocity: find("reference_velocity")?,
+            filtered_regressor: find("filtered_regressor")?,
+            inertia: find("inertia")?,
+        };
+        Ok(Model {
+            table,
+            idx,
+            margin: generated::vehicle::DEFAULT_SINGULARITY_MARGIN,
+        })
+    }
+
+    /// A compiled model by name (`remus`, `bluerov2`, `toy`, …).
+    pub fn compiled_by_name(name: &str) -> Option<Model> {
+        let t = generated::MODELS.iter().find(|t| t.model_name() == name)?;
+        Model::from_table(Arc::new(Compiled(*t)), name).ok()
+    }
+
+    /// A model by compiled name, or a model file: a file with the bytes of a compiled
+    /// model uses the compiled kernels, any other file is interpreted.
+    pub fn load(name_or_path: &str, file: &str) -> Result<Model, SimError> {
+        if let Some(m) = Model::compiled_by_name(name_or_path) {
+            return Ok(m);
+        }
+        let err = |message: String| SimError::Scenario {
+            file: file.to_string(),
+            field: "model".into(),
+            message,
+        };
+        let path = Path::new(name_or_path);
+        let bytes = std::fs::read(path).map_err(|e| {
+            let compiled: Vec<&str> = generated::MODELS.iter().map(|t| t.model_name()).collect();
+            err(format!(
+                "`{name_or_path}` is neither a compiled model ({}) nor a readable model file ({e})",
+                compiled.join(", ")
+            ))
+        })?;
+        let sha = codegen::sha256_hex(&bytes);
+        if let Some(t) = generated::MODELS.iter().find(|t| t.source_sha256() == sha) {
+            return Model::from_table(Arc::new(Compiled(*t)), file);
+        }
+        let interpreted =
+            codegen::InterpretedModel::from_file(path).map_err(|e| err(e.to_string()))?;
+        Model::from_table(Arc::new(interpreted), file)
+    }
+
+    /// The same model with another singularity margin.
+    pub fn with_margin(mut self, margin: f64) -> Model {
+        self.margin = margin;
+        self
+    }
+
+    /// Model name.
+    pub fn name(&self) -> &str {
+        self.table.model_name()
+    }
+
+    /// SHA-256 of the model file.
+    pub fn sha256(&self) -> &str {
+        self.table.source_sha256()
+    }
+
+    /// Whether the kernels are compiled (else interpreted).
+    pub fn compiled(&self) -> bool {
+        self.table.compiled()
+    }
+
+    /// Parameters, layout, region, actuators.
+    pub fn layout(&self) -> &ModelLayout {
+        self.table.layout()
+    }
+
+    /// Number of identified parameters.
+    pub fn n_theta(&self) -> usize {
+        self.layout().n_theta()
+    }
+
+    fn call(
+        &self,
+        t: f64,
+        k: usize,
+        pitch: f64,
+        inputs: &[(&'static str, &[f64])],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let kernel = |source| SimError::Kernel { time: t, source };
+        for (name, x) in inputs {
+            if let Some(index) = x.iter().position(|v| !v.is_finite()) {
+                return Err(kernel(KernelError::NonFinite {
+                    input: name,
+                    index,
+                    value: x[index],
+                }));
+            }
+        }
+        generated::vehicle::check_pitch(pitch, self.margin).map_err(kernel)?;
+        // at most eight arguments: no allocation in the step loop
+        let mut slices: [&[f64]; 8] = [&[]; 8];
+        for (slot, (_, x)) in slices.iter_mut().zip(inputs) {
+            *slot = x;
+        }
+        let n = inputs.len().min(8);
+        self.table
+            .eval(k, &slices[..n], out)
+            .map_err(|e| SimError::Io {
+                path: format!("model `{}`", self.name()),
+                message: e.to_string(),
+            })
+    }
+
+    /// `[η̇; v̇]` of the ideal closed loop at `x = [η; v]`.
+    pub fn ideal_closed_loop_rhs(
+        &self,
+        t: f64,
+        x: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        theta: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let inputs = [
+            ("state", x),
+            ("traj", &traj[..]),
+            ("kp", &g.kp[..]),
+            ("kd", &g.kd[..]),
+            ("params", theta),
+        ];
+        self.call(t, self.idx.ideal_rhs, x[4], &inputs, out)
+    }
+
+    /// `∂[η̇; v̇]/∂[η; v]` (row-major 12×12).
+    pub fn ideal_closed_loop_jacobian(
+        &self,
+        t: f64,
+        x: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        theta: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let inputs = [
+            ("state", x),
+            ("traj", &traj[..]),
+            ("kp", &g.kp[..]),
+            ("kd", &g.kd[..]),
+            ("params", theta),
+        ];
+        self.call(t, self.idx.ideal_jacobian, x[4], &inputs, out)
+    }
+
+    /// Adaptive closed-loop right-hand side; `filter = [λ_f, 1/ε_m]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn adaptive_closed_loop_rhs(
+        &self,
+        t: f64,
+        x: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        a: &AdaptiveGains,
+        theta: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let filter = [a.lambda_f, 1.0 / a.eps_m];
+        let inputs = [
+            ("state", x),
+            ("traj", &traj[..]),
+            ("kp", &g.kp[..]),
+            ("kd", &g.kd[..]),
+            ("gamma", &a.gamma[..]),
+            ("k_theta", &a.k_theta[..]),
+            ("filter", &filter[..]),
+            ("params", theta),
+        ];
+        self.call(t, self.idx.adaptive_rhs, x[4], &inputs, out)
+    }
+
+    /// The stiff `[η; v; θ̂]` block of the adaptive loop's Jacobian (row-major).
+    #[allow(clippy::too_many_arguments)]
+    pub fn adaptive_closed_loop_stiff_jacobian(
+        &self,
+        t: f64,
+        x: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        a: &AdaptiveGains,
+        theta: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let inputs = [
+            ("state", x),
+            ("traj", &traj[..]),
+            ("kp", &g.kp[..]),
+            ("kd", &g.kd[..]),
+            ("gamma", &a.gamma[..]),
+            ("k_theta", &a.k_theta[..]),
+            ("params", theta),
+        ];
+        self.call(t, self.idx.adaptive_jacobian, x[4], &inputs, out)
+    }
+
+    /// The control law with parameters `theta` (the true Θ for the ideal controller, θ̂
+    /// for the adaptive one: both are `Φ(η₂, v, v_r, v̇_r) θ − Jᵀe − K_D s`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn control(
+        &self,
+        t: f64,
+        adaptive: bool,
+        eta: &[f64],
+        nu: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        theta: &[f64],
+        out: &mut [f64; 6],
+    ) -> Result<(), SimError> {
+        let k = if adaptive {
+            self.idx.adaptive_control
+        } else {
+            self.idx.ideal_control
+        };
+        let inputs = [
+            ("eta", eta),
+            ("nu", nu),
+            ("traj", &traj[..]),
+            ("kp", &g.kp[..]),
+            ("kd", &g.kd[..]),
+            ("params", theta),
+        ];
+        self.call(t, k, eta[4], &inputs, out)
+    }
+
+    /// `v_r`, eq (29).
+    pub fn reference_velocity(
+        &self,
+        t: f64,
+        eta: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        out: &mut [f64; 6],
+    ) -> Result<(), SimError> {
+        let inputs = [("eta", eta), ("traj", &traj[..]), ("kp", &g.kp[..])];
+        self.call(t, self.idx.reference_velocity, eta[4], &inputs, out)
+    }
+
+    /// `Φ_f` (6×Θ, row-major) from the filter states.
+    pub fn filtered_regressor(
+        &self,
+        t: f64,
+        signals: &[f64],
+        nu: &[f64],
+        w: &[f64],
+        lambda_f: f64,
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let inputs = [
+            ("signals", signals),
+            ("nu", nu),
+            ("w", w),
+            ("lambda_f", &[lambda_f][..]),
+        ];
+        self.call(t, self.idx.filtered_regressor, 0.0, &inputs, out)
+    }
+
+    /// `M` (row-major 6×6).
+    pub fn inertia(&self, theta: &[f64]) -> Result<[f64; 36], SimError> {
+        let mut m = [0.0; 36];
+        self.call(0.0, self.idx.inertia, 0.0, &[("params", theta)], &mut m)?;
+        Ok(m)
+    }
+}
+
+/// Settings of the adaptive law in kernel form (model-sized).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdaptiveGains {
+    /// Diagonal of `Γ`.
+    pub gamma: Vec<f64>,
+    /// Diagonal of `K_θ`.
+    pub k_theta: Vec<f64>,
+    /// Filter gain `λ_f`.
+    pub lambda_f: f64,
+    /// Memory `ε_m`.
+    pub eps_m: f64,
+}
