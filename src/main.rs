@@ -41,10 +41,15 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Simulate a built-in scenario (paper-ideal, paper-adaptive) or a scenario file.
+    /// Simulate a built-in scenario (paper-ideal, paper-adaptive, bluerov2-ideal,
+    /// bluerov2-adaptive) or a scenario file.
     Simulate {
         /// Built-in name or file.
         scenario: String,
+        /// Run the scenario on another model: a compiled model's name (remus, bluerov2,
+        /// toy) or a model file (interpreted unless it is a compiled model's file).
+        #[arg(long)]
+        model: Option<String>,
         /// Output folder.
         #[arg(long, default_value = "out/simulate")]
         out: PathBuf,
@@ -119,8 +124,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::FAILURE
             })
         }
-        Command::Simulate { scenario, out } => {
-            let s = sim::Scenario::load(&scenario)?;
+        Command::Simulate {
+            scenario,
+            out,
+            model,
+        } => {
+            let s = sim::Scenario::load_with_model(&scenario, model.as_deref())?;
+            if !s.model().compiled() {
+                eprintln!(
+                    "note: model `{}` is interpreted (16–30× slower per kernel call than compiled); to compile it, put its file in models/ and rebuild",
+                    s.model().name()
+                );
+            }
             // rows are streamed to timeseries.csv; nothing in `out` changes unless the run succeeds
             let summary = sim::simulate_into(&s, &out)
                 .with_context(|| format!("simulating `{}` (nothing was written)", s.name()))?;

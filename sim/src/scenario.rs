@@ -18,6 +18,14 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "paper-adaptive",
         include_str!("../scenarios/paper-adaptive.toml"),
     ),
+    (
+        "bluerov2-ideal",
+        include_str!("../scenarios/bluerov2-ideal.toml"),
+    ),
+    (
+        "bluerov2-adaptive",
+        include_str!("../scenarios/bluerov2-adaptive.toml"),
+    ),
 ];
 
 /// Default of `max_output_rows`: one million rows (a row of the adaptive run is 48
@@ -233,6 +241,42 @@ impl Scenario {
             }
         }
         th
+    }
+
+    /// [`Scenario::load`] with the scenario's `model` replaced (a compiled model's name or
+    /// a model file; `None` keeps the scenario's own).
+    pub fn load_with_model(name_or_path: &str, model: Option<&str>) -> Result<Scenario, SimError> {
+        let Some(model) = model else {
+            return Scenario::load(name_or_path);
+        };
+        let (text, file) = match BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            Some(_) => (
+                format!("base = {name_or_path:?}\n"),
+                name_or_path.to_string(),
+            ),
+            None => (
+                std::fs::read_to_string(name_or_path).map_err(|e| SimError::Scenario {
+                    file: name_or_path.to_string(),
+                    field: "(file)".into(),
+                    message: format!("cannot read: {e}"),
+                })?,
+                name_or_path.to_string(),
+            ),
+        };
+        let mut table: Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| SimError::Scenario {
+                file: file.clone(),
+                field: "(syntax)".into(),
+                message: e.message().trim().to_string(),
+            })?;
+        table.insert("model".into(), Value::String(model.to_string()));
+        let text = toml::to_string(&table).map_err(|e| SimError::Scenario {
+            file: file.clone(),
+            field: "model".into(),
+            message: e.to_string(),
+        })?;
+        Scenario::from_str(&text, &file)
     }
 
     /// Load a built-in by name or a file by path.

@@ -328,3 +328,36 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
     assert!(String::from_utf8_lossy(&o.stdout).contains("not identifiable"));
 }
+
+#[test]
+fn simulate_runs_any_model_compiled_or_interpreted_and_says_which() {
+    let dir = tempfile::tempdir().unwrap();
+    let short = dir.path().join("short.toml");
+    std::fs::write(
+        &short,
+        "base = \"bluerov2-ideal\"\nduration = 10.0\n[metrics]\nsettle_time = 5.0\n",
+    )
+    .unwrap();
+    let copy = dir.path().join("myrov.toml");
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/bluerov2.toml"))
+            .unwrap();
+    std::fs::write(&copy, text + "# my copy\n").unwrap();
+    for (model, interpreted) in [(None, false), (Some(&copy), true)] {
+        let out = dir.path().join(if interpreted { "i" } else { "c" });
+        let mut cmd = auv();
+        cmd.arg("simulate").arg(&short).arg("--out").arg(&out);
+        if let Some(m) = model {
+            cmd.arg("--model").arg(m);
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.contains("is interpreted"), interpreted, "{err}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary["scenario"]["model_name"], "bluerov2");
+        assert_eq!(summary["scenario"]["model_compiled"], !interpreted);
+    }
+}

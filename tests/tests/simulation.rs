@@ -296,3 +296,56 @@ fn a_run_longer_than_the_row_limit_is_refused_naming_the_field() {
     let raised = format!("{text}max_output_rows = 2000000\n");
     assert!(Scenario::from_str(&raised, "long.toml").is_ok());
 }
+
+#[test]
+fn the_bluerov2_runs_compiled_and_interpreted_with_the_same_result() {
+    // compiled
+    let s = Scenario::from_str(
+        "base = \"bluerov2-ideal\"\nduration = 40.0\n[metrics]\nsettle_time = 30.0\n",
+        "rov.toml",
+    )
+    .unwrap();
+    assert!(s.model().compiled());
+    assert_eq!(s.model().name(), "bluerov2");
+    assert_eq!(s.model().n_theta(), 21);
+    let a = simulate(&s).unwrap();
+    let err = &a.summary.tracking.max_abs_error_in_window;
+    assert!(err[..3].iter().all(|e| *e < 1e-5), "{err:?}");
+    // the same file under another name is interpreted (its bytes differ by a comment)
+    let dir = tempfile::tempdir().unwrap();
+    let copy = dir.path().join("myrov.toml");
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/bluerov2.toml"),
+    )
+    .unwrap();
+    std::fs::write(&copy, text + "# a copy\n").unwrap();
+    let scenario = dir.path().join("rov.toml");
+    std::fs::write(
+        &scenario,
+        "base = \"bluerov2-ideal\"\nduration = 40.0\n[metrics]\nsettle_time = 30.0\n",
+    )
+    .unwrap();
+    let si = Scenario::load_with_model(scenario.to_str().unwrap(), copy.to_str()).unwrap();
+    assert!(!si.model().compiled());
+    assert_ne!(si.model().sha256(), s.model().sha256());
+    let b = simulate(&si).unwrap();
+    let (ea, eb) = (a.summary.tracking.final_eta, b.summary.tracking.final_eta);
+    for i in 0..6 {
+        assert!(
+            (ea[i] - eb[i]).abs() < 1e-7,
+            "η[{i}]: {} vs {}",
+            ea[i],
+            eb[i]
+        );
+    }
+    // an unknown model names the field and the compiled ones
+    let e = Scenario::load_with_model("bluerov2-ideal", Some("no-such-model")).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("field `model`") && msg.contains("remus"),
+        "{msg}"
+    );
+    // certificates are the default model's only, and say so
+    let c = verify::certify::certify(&s, None).unwrap_err();
+    assert!(c.to_string().contains("model `bluerov2`"), "{c}");
+}
