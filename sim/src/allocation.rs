@@ -11,8 +11,10 @@ use crate::SimError;
 /// A configured allocator.
 #[derive(Clone, Debug)]
 pub struct Allocation {
-    t: DMatrix<f64>,
-    pinv: DMatrix<f64>,
+    /// `T`, row-major 6×n.
+    t: Vec<f64>,
+    /// `T_W⁺`, row-major n×6.
+    pinv: Vec<f64>,
     limits: Vec<[f64; 2]>,
 }
 
@@ -43,9 +45,10 @@ impl Allocation {
             message: "T W⁻¹ Tᵀ is singular: the actuators do not span the 6 degrees of freedom"
                 .into(),
         })?;
+        let pinv = w_inv * t.transpose() * inv;
         Ok(Allocation {
-            pinv: w_inv * t.transpose() * inv,
-            t,
+            t: a.configuration.clone(),
+            pinv: (0..n * 6).map(|k| pinv[(k / 6, k % 6)]).collect(),
             limits: a.limits.clone(),
         })
     }
@@ -57,30 +60,35 @@ impl Allocation {
 
     /// `τ ↦ u`, saturated, with the force and moment actually produced.
     pub fn allocate(&self, tau: &[f64; 6]) -> Allocated {
-        let u0 = &self.pinv * DVector::from_column_slice(tau);
-        let mut saturated = vec![false; self.count()];
-        let u: Vec<f64> = u0
-            .iter()
-            .zip(&self.limits)
-            .zip(&mut saturated)
-            .map(|((&x, l), s)| {
-                *s = x < l[0] || x > l[1];
-                x.clamp(l[0], l[1])
-            })
-            .collect();
-        let applied = &self.t * DVector::from_column_slice(&u);
+        let n = self.count();
+        let (mut u, mut saturated) = (vec![0.0; n], vec![false; n]);
+        let applied = self.allocate_into(tau, &mut u, &mut saturated);
         Allocated {
             u,
             saturated,
-            applied: std::array::from_fn(|i| applied[i]),
+            applied,
         }
+    }
+
+    /// [`Allocation::allocate`] into caller-owned buffers (no allocation: used in the
+    /// step loop); returns `T u`.
+    pub fn allocate_into(&self, tau: &[f64; 6], u: &mut [f64], saturated: &mut [bool]) -> [f64; 6] {
+        let n = self.count();
+        for i in 0..n {
+            let x: f64 = (0..6).map(|j| self.pinv[i * 6 + j] * tau[j]).sum();
+            let l = self.limits[i];
+            saturated[i] = x < l[0] || x > l[1];
+            u[i] = x.clamp(l[0], l[1]);
+        }
+        std::array::from_fn(|r| (0..n).map(|i| self.t[r * n + i] * u[i]).sum())
     }
 
     /// Largest `|τ_i|` along each body axis alone that the actuators produce without
     /// saturating (positive and negative direction: the smaller of the two).
     pub fn axis_authority(&self) -> [f64; 6] {
+        let n = self.count();
         std::array::from_fn(|i| {
-            let col = self.pinv.column(i);
+            let col: Vec<f64> = (0..n).map(|k| self.pinv[k * 6 + i]).collect();
             let reach = |sign: f64| {
                 col.iter()
                     .zip(&self.limits)

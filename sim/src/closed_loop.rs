@@ -73,6 +73,35 @@ pub struct IdealLoop {
     pub trajectory: TrajectorySource,
     /// Scratch for the 12×12 Jacobian.
     pub jacobian: Vec<f64>,
+    /// Thrust allocation when the model has actuators: `τ` is allocated, saturated, and
+    /// the plant receives `T u`.
+    pub actuators: Option<Actuation>,
+}
+
+/// Thrusters in the loop: the allocator and its scratch.
+pub struct Actuation {
+    /// The allocator.
+    pub allocation: crate::allocation::Allocation,
+    /// Commands.
+    pub u: Vec<f64>,
+    /// Which commands saturated.
+    pub saturated: Vec<bool>,
+}
+
+impl Actuation {
+    /// The model's thrusters, if it has any; `file` names the model in errors.
+    pub fn of(model: &Model) -> Result<Option<Actuation>, SimError> {
+        let Some(a) = &model.layout().actuators else {
+            return Ok(None);
+        };
+        let allocation = crate::allocation::Allocation::new(a, &model.layout().file)?;
+        let n = allocation.count();
+        Ok(Some(Actuation {
+            allocation,
+            u: vec![0.0; n],
+            saturated: vec![false; n],
+        }))
+    }
 }
 
 impl IdealLoop {
@@ -84,6 +113,7 @@ impl IdealLoop {
             theta: s.theta_true(),
             trajectory: TrajectorySource::from_spec(s.trajectory(), s.source())?,
             jacobian: vec![0.0; 144],
+            actuators: Actuation::of(s.model())?,
         })
     }
 }
@@ -95,10 +125,23 @@ impl StiffSystem for IdealLoop {
 
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
+        let Some(act) = &mut self.actuators else {
+            return self
+                .model
+                .ideal_closed_loop_rhs(t, x, &tr, &self.gains, &self.theta, dx);
+        };
+        let (eta, nu) = x.split_at(6);
+        let mut tau = [0.0; 6];
         self.model
-            .ideal_closed_loop_rhs(t, x, &tr, &self.gains, &self.theta, dx)
+            .control(t, false, eta, nu, &tr, &self.gains, &self.theta, &mut tau)?;
+        let applied = act
+            .allocation
+            .allocate_into(&tau, &mut act.u, &mut act.saturated);
+        self.model.plant_rhs(t, eta, nu, &applied, &self.theta, dx)
     }
 
+    /// The closed loop's Jacobian without saturation: with thrusters that saturate it is
+    /// an approximation, which a W-method tolerates without losing order.
     fn jacobian(
         &mut self,
         t: f64,

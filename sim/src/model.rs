@@ -31,6 +31,7 @@ struct Indices {
     reference_velocity: usize,
     filtered_regressor: usize,
     inertia: usize,
+    plant_rhs: usize,
 }
 
 /// A `&'static` compiled table behind an `Arc`.
@@ -96,6 +97,7 @@ impl Model {
             reference_velocity: find("reference_velocity")?,
             filtered_regressor: find("filtered_regressor")?,
             inertia: find("inertia")?,
+            plant_rhs: find("plant_rhs")?,
         };
         Ok(Model {
             table,
@@ -352,6 +354,26 @@ impl Model {
             ("lambda_f", &[lambda_f][..]),
         ];
         self.call(t, self.idx.filtered_regressor, 0.0, &inputs, out)
+    }
+
+    /// Plant right-hand side `[η̇; v̇]` for a given `τ`, eqs (11)-(12).
+    #[allow(clippy::too_many_arguments)]
+    pub fn plant_rhs(
+        &self,
+        t: f64,
+        eta: &[f64],
+        nu: &[f64],
+        tau: &[f64; 6],
+        theta: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let inputs = [
+            ("eta", eta),
+            ("nu", nu),
+            ("tau", &tau[..]),
+            ("params", theta),
+        ];
+        self.call(t, self.idx.plant_rhs, eta[4], &inputs, out)
     }
 
     /// `M` (row-major 6×6).

@@ -119,6 +119,25 @@ pub struct Summary {
     pub tracking: TrackingSummary,
     /// Identification metrics (adaptive controller only).
     pub adaptive: Option<AdaptiveSummary>,
+    /// Thruster use (models with `[actuators]` only).
+    pub actuators: Option<ActuatorSummary>,
+}
+
+/// How the thrusters were used, from the recorded rows.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ActuatorSummary {
+    /// Whether the plant received the allocated, saturated `T u` (ideal controller) or
+    /// the controller's `τ` directly (adaptive controller: its closed-loop kernel does not
+    /// take the applied force yet, so `u` is what the allocator would command).
+    pub in_loop: bool,
+    /// Number of actuators.
+    pub count: usize,
+    /// Fraction of the recorded rows in which each actuator saturated.
+    pub saturated_fraction: Vec<f64>,
+    /// Largest `|u_i|` commanded (after saturation).
+    pub peak_abs_command: Vec<f64>,
+    /// Largest position error `|η₁ − η₁d|` in a row where some actuator saturated.
+    pub max_position_error_while_saturated: Option<f64>,
 }
 
 /// A finished run: recorded series and summary.
@@ -192,7 +211,7 @@ impl RunOutput {
     }
 }
 
-fn columns(adaptive: bool, names: &[String], n_null: usize) -> Vec<String> {
+fn columns(adaptive: bool, names: &[String], n_null: usize, n_act: usize) -> Vec<String> {
     let mut c: Vec<String> = [
         "t", "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
     ]
@@ -213,7 +232,56 @@ fn columns(adaptive: bool, names: &[String], n_null: usize) -> Vec<String> {
             c.push("z_structural_null".into());
         }
     }
+    c.extend((1..=n_act).map(|i| format!("u{i}")));
     c
+}
+
+/// Thruster commands and their saturation, row by row.
+struct ActuatorAcc {
+    in_loop: bool,
+    actuation: crate::closed_loop::Actuation,
+    saturated_rows: Vec<usize>,
+    peak: Vec<f64>,
+    worst_error_saturated: Option<f64>,
+    rows: usize,
+}
+
+impl ActuatorAcc {
+    fn add(&mut self, tau: &[f64; 6], position_error: f64, row: &mut Vec<f64>) {
+        let a = &mut self.actuation;
+        a.allocation.allocate_into(tau, &mut a.u, &mut a.saturated);
+        let mut any = false;
+        for (i, (&u, &sat)) in a.u.iter().zip(&a.saturated).enumerate() {
+            self.peak[i] = self.peak[i].max(u.abs());
+            if sat {
+                self.saturated_rows[i] += 1;
+                any = true;
+            }
+        }
+        if any {
+            self.worst_error_saturated = Some(
+                self.worst_error_saturated
+                    .unwrap_or(0.0)
+                    .max(position_error),
+            );
+        }
+        self.rows += 1;
+        row.extend_from_slice(&a.u);
+    }
+
+    fn finish(&self) -> ActuatorSummary {
+        ActuatorSummary {
+            in_loop: self.in_loop,
+            count: self.peak.len(),
+            saturated_fraction: self
+                .saturated_rows
+                .iter()
+                .map(|&k| k as f64 / self.rows.max(1) as f64)
+                .collect(),
+            peak_abs_command: self.peak.clone(),
+            max_position_error_while_saturated: self.worst_error_saturated,
+        }
+    }
 }
 
 /// Metric distance `sqrt(|η − η_d|² + (v − v_r)ᵀ M (v − v_r))` of the ideal virtual
@@ -493,6 +561,7 @@ struct Recorder {
     tracking: TrackingAcc,
     estimates: EstimateAcc,
     last_state: Vec<f64>,
+    actuators: Option<ActuatorAcc>,
     /// Scratch: θ̂, `Φ_f`, `Z`.
     theta_hat: Vec<f64>,
     phi_f: Vec<f64>,
@@ -546,6 +615,10 @@ impl Recorder {
             self.filter_identity(t, x, &nu)?;
             self.last_state.clear();
             self.last_state.extend_from_slice(x);
+        }
+        if let Some(act) = &mut self.actuators {
+            let e: f64 = (0..3).map(|i| (eta[i] - tr[i]).powi(2)).sum::<f64>().sqrt();
+            act.add(&tau, e, &mut self.row);
         }
         self.sink.push(&self.row)
     }
@@ -645,7 +718,19 @@ fn run(
     let gains = control_gains(s);
     let adaptive = s.controller == ControllerKind::Adaptive;
     let probe = ExcitationProbe::new(&layout);
-    let cols = columns(adaptive, &layout.theta_names, probe.nulls.len());
+    let actuators = crate::closed_loop::Actuation::of(&model)?.map(|actuation| {
+        let n = actuation.u.len();
+        ActuatorAcc {
+            in_loop: !adaptive,
+            actuation,
+            saturated_rows: vec![0; n],
+            peak: vec![0.0; n],
+            worst_error_saturated: None,
+            rows: 0,
+        }
+    });
+    let n_act = actuators.as_ref().map_or(0, |a| a.peak.len());
+    let cols = columns(adaptive, &layout.theta_names, probe.nulls.len(), n_act);
     let inertia = model.inertia(&theta)?;
     let nt = layout.n_theta();
     let mut rec = Recorder {
@@ -663,6 +748,7 @@ fn run(
         tracking: TrackingAcc::new(s.settle_time),
         estimates: EstimateAcc::new(layout.theta_names.clone(), theta, s.settle_time),
         last_state: Vec::new(),
+        actuators,
         theta_hat: vec![0.0; nt],
         phi_f: vec![0.0; 6 * nt],
         z: DMatrix::zeros(nt, nt),
@@ -686,6 +772,7 @@ fn run(
             wall_sim_seconds_per_second: s.duration / wall.max(1e-12),
             tracking: rec.tracking.finish(s.duration),
             adaptive: adaptive_summary,
+            actuators: rec.actuators.as_ref().map(ActuatorAcc::finish),
         },
     };
     Ok((output, rec.sink))

@@ -349,3 +349,54 @@ fn the_bluerov2_runs_compiled_and_interpreted_with_the_same_result() {
     let c = verify::certify::certify(&s, None).unwrap_err();
     assert!(c.to_string().contains("model `bluerov2`"), "{c}");
 }
+
+#[test]
+fn thrusters_saturate_in_the_loop_and_the_summary_says_how_much() {
+    let text = "base = \"bluerov2-ideal\"\nduration = 20.0\n[initial]\neta = [10.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[gains]\nkp = 2.0\nkd = 200.0\n[metrics]\nsettle_time = 15.0\n";
+    let s = Scenario::from_str(text, "hard.toml").unwrap();
+    let run = simulate(&s).unwrap();
+    let act = run
+        .summary
+        .actuators
+        .as_ref()
+        .expect("the BlueROV2 has thrusters");
+    assert!(act.in_loop && act.count == 8);
+    assert!(act.saturated_fraction.iter().any(|f| *f > 0.0), "{act:?}");
+    assert!(
+        act.max_position_error_while_saturated
+            .is_some_and(|e| e > 1.0)
+    );
+    // commands stay within −40 … 50 N, and the u columns are recorded
+    for i in 1..=8 {
+        let u = run.column(&format!("u{i}")).unwrap();
+        assert!(u.iter().all(|x| (-40.0..=50.0).contains(x)), "u{i}");
+    }
+    assert!(
+        act.peak_abs_command
+            .iter()
+            .any(|p| (*p - 50.0).abs() < 1e-9 || (*p - 40.0).abs() < 1e-9)
+    );
+    // the same vehicle without thrust limits (τ applied directly) moves differently
+    let dir = tempfile::tempdir().unwrap();
+    let model = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/bluerov2.toml"),
+    )
+    .unwrap();
+    let free = dir.path().join("free.toml");
+    std::fs::write(&free, &model[..model.find("[actuators]").unwrap()]).unwrap();
+    let f = dir.path().join("scenario.toml");
+    std::fs::write(&f, text).unwrap();
+    let sf = Scenario::load_with_model(f.to_str().unwrap(), free.to_str()).unwrap();
+    assert!(sf.model().layout().actuators.is_none());
+    let free_run = simulate(&sf).unwrap();
+    assert!(free_run.summary.actuators.is_none());
+    let x_sat = run.column("x").unwrap();
+    let x_free = free_run.column("x").unwrap();
+    let k = x_sat.len() / 10; // t = 2 s
+    assert!(
+        (x_sat[k] - x_free[k]).abs() > 0.1,
+        "{} vs {}",
+        x_sat[k],
+        x_free[k]
+    );
+}
