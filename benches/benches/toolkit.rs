@@ -316,6 +316,25 @@ fn simulator(c: &mut Criterion) {
             black_box(dxa[0])
         })
     });
+    // the same kernel through the typed, fixed-size API (what the simulator used before it
+    // took any model): the cost of the model-generic path is the difference
+    let v = generated::Vehicle::default();
+    let tha_fixed: generated::vehicle::Theta = tha.clone().try_into().unwrap();
+    let aa_fixed = generated::AdaptiveGains {
+        gamma: aa.gamma.clone().try_into().unwrap(),
+        k_theta: aa.k_theta.clone().try_into().unwrap(),
+        lambda_f: aa.lambda_f,
+        eps_m: aa.eps_m,
+    };
+    let xa_fixed: [f64; generated::vehicle::ADAPTIVE_STATE_LEN] = xa.clone().try_into().unwrap();
+    g.bench_function("adaptive/rhs-typed-fixed-size", |b| {
+        b.iter(|| {
+            black_box(
+                v.adaptive_closed_loop_rhs(black_box(&xa_fixed), &traj, &ga, &aa_fixed, &tha_fixed)
+                    .unwrap()[0],
+            )
+        })
+    });
     g.bench_function("adaptive/stiff-jacobian", |b| {
         b.iter(|| {
             ma.adaptive_closed_loop_stiff_jacobian(

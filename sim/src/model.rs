@@ -180,7 +180,12 @@ impl Model {
         out: &mut [f64],
     ) -> Result<(), SimError> {
         let kernel = |source| SimError::Kernel { time: t, source };
-        for (name, x) in inputs {
+        // gains and parameters were checked finite when the scenario was loaded; the
+        // states and the trajectory are checked on every call
+        for (name, x) in inputs
+            .iter()
+            .filter(|(n, _)| matches!(*n, "state" | "eta" | "nu" | "traj" | "signals" | "w"))
+        {
             if let Some(index) = x.iter().position(|v| !v.is_finite()) {
                 return Err(kernel(KernelError::NonFinite {
                     input: name,
