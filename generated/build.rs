@@ -92,6 +92,14 @@ fn main() {
             .collect::<Vec<_>>()
             .join(", ")
     ));
+    modules.push_str(&format!(
+        "/// The structural facts of every compiled model, in file order.\npub static MODEL_FACTS: &[&facts::ModelFacts] = &[{}];\n",
+        names
+            .iter()
+            .map(|m| format!("&{m}::FACTS"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
     let mut trajectories = Vec::new();
     let mut rels = Vec::new();
     for path in toml_files(&traj_dir) {

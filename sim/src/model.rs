@@ -195,12 +195,12 @@ impl Model {
             }
         }
         generated::vehicle::check_pitch(pitch, self.margin).map_err(kernel)?;
-        // at most eight arguments: no allocation in the step loop
-        let mut slices: [&[f64]; 8] = [&[]; 8];
+        // at most twelve arguments: no allocation in the step loop
+        let mut slices: [&[f64]; 12] = [&[]; 12];
         for (slot, (_, x)) in slices.iter_mut().zip(inputs) {
             *slot = x;
         }
-        let n = inputs.len().min(8);
+        let n = inputs.len().min(12);
         self.table
             .eval(k, &slices[..n], out)
             .map_err(|e| SimError::Io {
@@ -379,6 +379,33 @@ impl Model {
             ("params", theta),
         ];
         self.call(t, self.idx.plant_rhs, eta[4], &inputs, out)
+    }
+
+    /// Any kernel by name with checked inputs (`(name, values)` in argument order), into a
+    /// new vector; `pitch` is checked against the singularity margin. For analyses outside
+    /// the step loop (certificates), where one allocation per call does not matter.
+    pub fn eval_named(
+        &self,
+        kernel: &str,
+        pitch: f64,
+        inputs: &[(&'static str, &[f64])],
+    ) -> Result<Vec<f64>, SimError> {
+        let k = self.table.index(kernel).map_err(|e| SimError::Io {
+            path: format!("model `{}`", self.name()),
+            message: e.to_string(),
+        })?;
+        let mut out = vec![0.0; self.table.specs()[k].outputs];
+        self.call(0.0, k, pitch, inputs, &mut out)?;
+        Ok(out)
+    }
+
+    /// The structural facts the generator proved for this model (compiled models only:
+    /// they are proved at build time).
+    pub fn facts(&self) -> Option<&'static generated::ModelFacts> {
+        generated::MODEL_FACTS
+            .iter()
+            .copied()
+            .find(|f| f.sha256 == self.sha256())
     }
 
     /// `M` (row-major 6×6).

@@ -134,7 +134,8 @@ fn excitation(
         a.final_z_eigenvalues
             .iter()
             .fold(0.0f64, |m, e| m.max(e.abs())),
-        verify::certify::structural_null_pair().as_deref(),
+        s.model().n_theta(),
+        verify::certify::structural_null_pair(s.model()).as_deref(),
     );
     let identifiable = if a.structural_null_directions > 0 {
         format!(

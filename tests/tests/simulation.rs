@@ -345,9 +345,17 @@ fn the_bluerov2_runs_compiled_and_interpreted_with_the_same_result() {
         msg.contains("field `model`") && msg.contains("remus"),
         "{msg}"
     );
-    // certificates are the default model's only, and say so
-    let c = verify::certify::certify(&s, None).unwrap_err();
-    assert!(c.to_string().contains("model `bluerov2`"), "{c}");
+    // certificates: the compiled BlueROV2 gets λ1 = min(K_p, …) = 0.5 proved on its region;
+    // the interpreted copy is refused (its structural facts are proved at build time)
+    let c = verify::certify::certify(&s, Some(&a)).unwrap();
+    assert!(
+        c.certified_rate > 0.4999 && c.certified_rate <= 0.5,
+        "{}",
+        c.certified_rate
+    );
+    assert_eq!(c.provenance.model, "bluerov2");
+    let e = verify::certify::certify(&si, None).unwrap_err();
+    assert!(e.to_string().contains("is interpreted"), "{e}");
 }
 
 #[test]

@@ -7,9 +7,7 @@
 //! not) that the run stays in the certified region, and the provenance of every input.
 
 use generated::ModelFacts;
-use generated::vehicle::{
-    ControlGains, N_MEMORY, N_THETA, N_VIRTUAL_ADAPTIVE, Theta, Vehicle, packed_index,
-};
+use generated::vehicle::ControlGains;
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -31,11 +29,6 @@ pub const SEED: u64 = 0;
 pub const SCHEMA_VERSION: u32 = 2;
 /// Upper bound `c` of the metric search `I ⪯ P ⪯ c·I`: part of every claim it makes.
 pub const METRIC_CAP: f64 = 1e6;
-
-/// The generated model the certificates use.
-fn facts() -> &'static ModelFacts {
-    &generated::remus::FACTS
-}
 
 /// Where every input came from.
 #[derive(Clone, Debug, Serialize)]
@@ -322,8 +315,7 @@ fn scenario_hash(s: &Scenario) -> String {
     codegen::sha256_hex(serde_json::to_string(s).unwrap_or_default().as_bytes())
 }
 
-fn provenance(s: &Scenario) -> Provenance {
-    let f = facts();
+fn provenance(s: &Scenario, f: &ModelFacts) -> Provenance {
     Provenance {
         schema_version: SCHEMA_VERSION,
         tool_version: env!("CARGO_PKG_VERSION").into(),
@@ -348,8 +340,13 @@ fn interpret(status: &str) -> String {
 
 /// λ_z as used by the certificate: 0 inside `n·ε·‖Z‖₂`, and 0 whenever the generator found a
 /// structural null direction of the regressor (then no trajectory excites it).
-pub fn decide_lambda_z(measured: f64, z_norm: f64, structural_null: Option<&str>) -> LambdaZ {
-    let zero_band = N_THETA as f64 * f64::EPSILON * z_norm.abs();
+pub fn decide_lambda_z(
+    measured: f64,
+    z_norm: f64,
+    n_theta: usize,
+    structural_null: Option<&str>,
+) -> LambdaZ {
+    let zero_band = n_theta as f64 * f64::EPSILON * z_norm.abs();
     let (used, reason) = if let Some(pair) = structural_null {
         (
             0.0,
@@ -360,7 +357,7 @@ pub fn decide_lambda_z(measured: f64, z_norm: f64, structural_null: Option<&str>
     } else if measured.is_nan() {
         (0.0, "no run: λ_z = 0 assumed".into())
     } else {
-        let v = verified::eigenvalue_or_zero(measured, N_THETA, z_norm).max(0.0);
+        let v = verified::eigenvalue_or_zero(measured, n_theta, z_norm).max(0.0);
         (
             v,
             if v == 0.0 {
@@ -381,18 +378,22 @@ pub fn decide_lambda_z(measured: f64, z_norm: f64, structural_null: Option<&str>
     }
 }
 
-/// The structural null pair named for people, if the generator found one.
-pub fn structural_null_pair() -> Option<String> {
-    let names = generated::remus::THETA_NAMES;
-    facts()
-        .proportional_regressor_columns
-        .first()
-        .map(|&(j, k, c)| format!("`{}` and `{}` (ratio {c})", names[j], names[k]))
+/// The structural null pair of a model named for people, if the generator found one.
+pub fn structural_null_pair(model: &sim::model::Model) -> Option<String> {
+    let l = model.layout();
+    l.proportional_columns.first().map(|&(j, k, c)| {
+        format!(
+            "`{}` and `{}` (ratio {c})",
+            l.theta_names[j], l.theta_names[k]
+        )
+    })
 }
 
 struct Context {
-    vehicle: Vehicle,
-    theta: Theta,
+    model: sim::model::Model,
+    facts: &'static ModelFacts,
+    nt: usize,
+    theta: Vec<f64>,
     gains: ControlGains,
     vm: [f64; 6],
     theta_max: f64,
@@ -402,28 +403,141 @@ struct Context {
     proofs: Vec<ProofNote>,
 }
 
+impl Context {
+    fn kernel(
+        &self,
+        name: &str,
+        pitch: f64,
+        inputs: &[(&'static str, &[f64])],
+    ) -> Result<Vec<f64>, VerifyError> {
+        Ok(self.model.eval_named(name, pitch, inputs)?)
+    }
+
+    /// `sym(J1)`, eq (36).
+    fn j1_sym(&self, nu: &[f64; 6]) -> Result<Vec<f64>, VerifyError> {
+        let g = &self.gains;
+        self.kernel(
+            "virtual_jacobian_ideal_sym",
+            0.0,
+            &[
+                ("nu", nu),
+                ("kp", &g.kp),
+                ("kd", &g.kd),
+                ("params", &self.theta),
+            ],
+        )
+    }
+
+    /// `J1`, eq (35).
+    fn j1(&self, eta2: &[f64; 3], nu: &[f64; 6]) -> Result<Vec<f64>, VerifyError> {
+        let g = &self.gains;
+        self.kernel(
+            "virtual_jacobian_ideal",
+            eta2[1],
+            &[
+                ("eta2", eta2),
+                ("nu", nu),
+                ("kp", &g.kp),
+                ("kd", &g.kd),
+                ("params", &self.theta),
+            ],
+        )
+    }
+
+    /// `sym(J2)`, eq (50).
+    fn j2_sym(&self, nu: &[f64; 6], k_theta: &[f64], z: &[f64]) -> Result<Vec<f64>, VerifyError> {
+        let g = &self.gains;
+        self.kernel(
+            "virtual_jacobian_adaptive_sym",
+            0.0,
+            &[
+                ("nu", nu),
+                ("kp", &g.kp),
+                ("kd", &g.kd),
+                ("k_theta", k_theta),
+                ("z", z),
+                ("params", &self.theta),
+            ],
+        )
+    }
+
+    /// `J2`, eq (49).
+    #[allow(clippy::too_many_arguments)]
+    fn j2(
+        &self,
+        eta2: &[f64; 3],
+        nu: &[f64; 6],
+        nu_r: &[f64; 6],
+        a_r: &[f64; 6],
+        k_theta: &[f64],
+        z: &[f64],
+    ) -> Result<Vec<f64>, VerifyError> {
+        let g = &self.gains;
+        self.kernel(
+            "virtual_jacobian_adaptive",
+            eta2[1],
+            &[
+                ("eta2", eta2),
+                ("nu", nu),
+                ("nu_r", nu_r),
+                ("a_r", a_r),
+                ("kp", &g.kp),
+                ("kd", &g.kd),
+                ("k_theta", k_theta),
+                ("z", z),
+                ("params", &self.theta),
+            ],
+        )
+    }
+
+    /// `Φ(η₂, v, a)`, eqs (22)-(25).
+    fn plant_regressor(
+        &self,
+        eta2: &[f64; 3],
+        nu: &[f64; 6],
+        accel: &[f64; 6],
+    ) -> Result<Vec<f64>, VerifyError> {
+        self.kernel(
+            "plant_regressor",
+            eta2[1],
+            &[("eta2", eta2), ("nu", nu), ("accel", accel)],
+        )
+    }
+
+    /// The packed upper triangle of a memory matrix, as the kernels take it.
+    fn pack_memory(&self, zm: &DMatrix<f64>) -> Vec<f64> {
+        let l = self.model.layout();
+        let mut z = vec![0.0; self.nt * (self.nt + 1) / 2];
+        for i in 0..self.nt {
+            for j in i..self.nt {
+                z[l.memory_index(i, j)] = zm[(i, j)];
+            }
+        }
+        z
+    }
+}
+
 /// Certify the scenario's contraction rate (λ1 for the ideal controller, λ2 for the
 /// adaptive one). `run` (the scenario's simulation) supplies `λ_z` and the observed rate.
 pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, VerifyError> {
-    if s.model().sha256() != facts().sha256 {
-        return Err(VerifyError::Unsupported(format!(
-            "scenario `{}` runs model `{}`; certificates are computed for the compiled default model `{}` only so far (the model-generic certificate is the next step of issue 11)",
-            s.name(),
-            s.model().name(),
-            facts().name
-        )));
-    }
-    let vehicle = Vehicle::with_margin(s.singularity_margin());
-    let theta: Theta = s.theta_true().try_into().map_err(|_| {
-        VerifyError::Unsupported("Θ of the scenario does not fit the default model".into())
+    let model = s.model().clone();
+    let facts = model.facts().ok_or_else(|| {
+        VerifyError::Unsupported(format!(
+            "model `{}` is interpreted: the certificate's region argument rests on structural facts the generator proves at build time, so certify needs the model compiled in (put its file in models/ and rebuild)",
+            model.name()
+        ))
     })?;
-    let inertia = vehicle.inertia(&theta)?;
+    let theta = s.theta_true();
+    let inertia = model.inertia(&theta)?;
+    let layout = model.layout().clone();
     let mut ctx = Context {
-        vehicle,
+        nt: layout.n_theta(),
+        model,
+        facts,
         theta,
         gains: ControlGains { kp: s.kp(), kd: s.kd() },
-        vm: generated::remus::REGION_VELOCITY_MAX,
-        theta_max: generated::remus::REGION_THETA_MAX,
+        vm: layout.velocity_max,
+        theta_max: layout.theta_max,
         inertia,
         hidden: vec![
             "the rate holds only on the region where the metric and the bounds were checked (abs(v_i) ≤ v_max,i, abs(θ) ≤ θ_max); the paper states it globally, but T(η₂) and J⁻¹ are singular at θ = ±π/2 (Assumption 3.1), so no global certificate exists".to_string(),
@@ -579,11 +693,7 @@ fn certify_ideal(
     let metric = virtual_metric(&ctx.inertia, &[]);
     let vels = velocity_samples(&ctx.vm, 200, &mut rng);
     let sym_at = |ctx: &Context, v: &[f64; 6]| -> Result<DMatrix<f64>, VerifyError> {
-        Ok(mat(
-            12,
-            &ctx.vehicle
-                .virtual_jacobian_ideal_sym(v, &ctx.gains, &ctx.theta)?,
-        ))
+        Ok(mat(12, &ctx.j1_sym(v)?))
     };
     let syms: Vec<DMatrix<f64>> = vels
         .iter()
@@ -596,7 +706,7 @@ fn certify_ideal(
         .iter()
         .map(|v| sym_at(ctx, v))
         .collect::<Result<_, _>>()?;
-    let applicable = facts().sym_ideal_affine_in_abs_v.map_err(String::from);
+    let applicable = ctx.facts.sym_ideal_affine_in_abs_v.map_err(String::from);
     let mut region = region_certificate(&vsyms, &metric, &verts, applicable, Vec::new())?;
     set_block_rates(ctx, &mut region, None);
     let metric_search = Some(metric_search(ctx, &metric)?);
@@ -674,7 +784,7 @@ fn assemble(
     )?;
     let observed = run.map(|r| observed_rate(r, s, &ctx.vm, ctx.theta_max));
     finish(Certificate {
-        provenance: provenance(s),
+        provenance: provenance(s, ctx.facts),
         scenario: s.name().to_string(),
         rate: p.rate.into(),
         controller: s.controller(),
@@ -709,11 +819,11 @@ fn paper_terms(ctx: &Context) -> (f64, f64, f64) {
 
 fn invariance_setting(ctx: &Context) -> invariance::Setting<'_> {
     invariance::Setting {
-        vehicle: &ctx.vehicle,
+        model: &ctx.model,
         gains: &ctx.gains,
         vm: ctx.vm,
         theta_max: ctx.theta_max,
-        row_bounds: facts().euler_rate_inverse_row_bounds,
+        row_bounds: ctx.facts.euler_rate_inverse_row_bounds,
     }
 }
 
@@ -777,11 +887,7 @@ fn metric_search_samples(
             1 => [0.0; 6],
             _ => std::array::from_fn(|i| rng.gen_range(-ctx.vm[i]..=ctx.vm[i])),
         };
-        let j1 = mat(
-            12,
-            &ctx.vehicle
-                .virtual_jacobian_ideal(e, &v, &ctx.gains, &ctx.theta)?,
-        );
+        let j1 = mat(12, &ctx.j1(e, &v)?);
         jacs.push(&minv * j1);
     }
     Ok(jacs)
@@ -898,10 +1004,10 @@ fn certify_adaptive(
             (x.lambda_min_z_after_settle, norm)
         })
         .unwrap_or((f64::NAN, 0.0));
-    let null_pair = structural_null_pair();
-    let lz = decide_lambda_z(measured, z_norm, null_pair.as_deref());
+    let null_pair = structural_null_pair(&ctx.model);
+    let lz = decide_lambda_z(measured, z_norm, ctx.nt, null_pair.as_deref());
     let lambda_z = lz.used;
-    let kt: Theta = std::array::from_fn(|i| a.k_theta[i]);
+    let kt: Vec<f64> = a.k_theta.clone();
     let kt_min = kt.iter().copied().fold(f64::INFINITY, f64::min);
     let kt_max = kt.iter().copied().fold(0.0, f64::max);
     let g_min = a.gamma.iter().copied().fold(f64::INFINITY, f64::min);
@@ -918,19 +1024,13 @@ fn certify_adaptive(
     // region: kernel at the |v| vertices with Z = λ_z I (the worst case, see reason)
     let verts = abs_velocity_vertices(&ctx.vm);
     let region_syms = |ctx: &Context, lz: f64| -> Result<Vec<DMatrix<f64>>, VerifyError> {
-        let z = pack_memory(&(DMatrix::<f64>::identity(N_THETA, N_THETA) * lz));
+        let z = ctx.pack_memory(&(DMatrix::<f64>::identity(ctx.nt, ctx.nt) * lz));
         verts
             .iter()
-            .map(|v| {
-                Ok(mat(
-                    N_VIRTUAL_ADAPTIVE,
-                    &ctx.vehicle
-                        .virtual_jacobian_adaptive_sym(v, &ctx.gains, &kt, &z, &ctx.theta)?,
-                ))
-            })
+            .map(|v| Ok(mat(12 + ctx.nt, &ctx.j2_sym(v, &kt, &z)?)))
             .collect()
     };
-    let f = facts();
+    let f = ctx.facts;
     let applicable = match (
         f.sym_adaptive_affine_in_abs_v,
         f.sym_adaptive_memory_block_exact,
@@ -975,7 +1075,7 @@ fn certify_adaptive(
     let (kp_min, kd_min, m_max) = paper_terms(ctx);
     let paper = kp_min.min(kd_min).min(lambda_z * kt_min) / m_max.max(1.0).max(1.0 / g_min);
     let null_direction = null_direction(ctx, &kt)?;
-    let theta_err: Vec<f64> = (0..N_THETA)
+    let theta_err: Vec<f64> = (0..ctx.nt)
         .map(|i| a.theta_hat0[i] - ctx.theta[i])
         .collect();
     let reason = lz.reason.clone();
@@ -1008,25 +1108,24 @@ fn certify_adaptive(
 /// random low-rank PSD term on every other sample.
 fn adaptive_samples(
     ctx: &mut Context,
-    kt: &Theta,
+    kt: &[f64],
     lambda_z: f64,
     metric: &DMatrix<f64>,
 ) -> Result<SampledCertificate, VerifyError> {
+    let nt = ctx.nt;
     let mut rng = ChaCha8Rng::seed_from_u64(SEED);
     let vels = velocity_samples(&ctx.vm, 16, &mut rng);
     let mut syms = Vec::with_capacity(vels.len());
     let mut states = Vec::with_capacity(vels.len());
     for (k, v) in vels.iter().enumerate() {
-        let mut zm = DMatrix::<f64>::identity(N_THETA, N_THETA) * lambda_z;
+        let mut zm = DMatrix::<f64>::identity(nt, nt) * lambda_z;
         if k % 2 == 1 {
-            let b = DMatrix::from_fn(N_THETA, 3, |_, _| rng.gen_range(-1.0..1.0));
+            let b = DMatrix::from_fn(nt, 3, |_, _| rng.gen_range(-1.0..1.0));
             zm += &b * b.transpose();
         }
-        let z = pack_memory(&zm);
-        let j = ctx
-            .vehicle
-            .virtual_jacobian_adaptive_sym(v, &ctx.gains, kt, &z, &ctx.theta)?;
-        syms.push(mat(N_VIRTUAL_ADAPTIVE, &j));
+        let z = ctx.pack_memory(&zm);
+        let j = ctx.j2_sym(v, kt, &z)?;
+        syms.push(mat(12 + nt, &j));
         let mut st = v.to_vec();
         st.push(zm.symmetric_eigenvalues().min());
         states.push(st);
@@ -1037,10 +1136,11 @@ fn adaptive_samples(
 /// Stack `J2(x_k)` over random states with memories `Z = mean ΦᵀΦ` built from the plant
 /// regressor (as the adaptive law builds them) and look for a common null vector (SVD,
 /// with the shared rank tolerance).
-fn null_direction(ctx: &Context, k_theta: &Theta) -> Result<Option<NullDirection>, VerifyError> {
+fn null_direction(ctx: &Context, k_theta: &[f64]) -> Result<Option<NullDirection>, VerifyError> {
     let mut r = ChaCha8Rng::seed_from_u64(SEED + 2);
     let (vm, theta_max) = (ctx.vm, ctx.theta_max);
-    let n = N_VIRTUAL_ADAPTIVE;
+    let nt = ctx.nt;
+    let n = 12 + nt;
     let samples = 12;
     let mut stacked = DMatrix::<f64>::zeros(n * samples, n);
     let attitude = |r: &mut ChaCha8Rng| -> [f64; 3] {
@@ -1051,23 +1151,20 @@ fn null_direction(ctx: &Context, k_theta: &Theta) -> Result<Option<NullDirection
         ]
     };
     for k in 0..samples {
-        let mut zm = DMatrix::<f64>::zeros(N_THETA, N_THETA);
+        let mut zm = DMatrix::<f64>::zeros(nt, nt);
         for _ in 0..40 {
             let e = attitude(&mut r);
             let v: [f64; 6] = std::array::from_fn(|i| r.gen_range(-vm[i]..vm[i]));
             let acc: [f64; 6] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
-            let phi =
-                DMatrix::from_row_slice(6, N_THETA, &ctx.vehicle.plant_regressor(&e, &v, &acc)?);
+            let phi = DMatrix::from_row_slice(6, nt, &ctx.plant_regressor(&e, &v, &acc)?);
             zm += phi.transpose() * &phi / 40.0;
         }
-        let z = pack_memory(&zm);
+        let z = ctx.pack_memory(&zm);
         let e = attitude(&mut r);
         let v: [f64; 6] = std::array::from_fn(|i| r.gen_range(-vm[i]..vm[i]));
         let nu_r: [f64; 6] = std::array::from_fn(|i| r.gen_range(-vm[i]..vm[i]));
         let a_r: [f64; 6] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
-        let j2 = ctx
-            .vehicle
-            .virtual_jacobian_adaptive(&e, &v, &nu_r, &a_r, &ctx.gains, k_theta, &z, &ctx.theta)?;
+        let j2 = ctx.j2(&e, &v, &nu_r, &a_r, k_theta, &z)?;
         for i in 0..n {
             for j in 0..n {
                 stacked[(k * n + i, j)] = j2[i * n + j];
@@ -1091,7 +1188,7 @@ fn null_direction(ctx: &Context, k_theta: &Theta) -> Result<Option<NullDirection
         } else if i < 12 {
             format!("xi_v[{}]", i - 6)
         } else {
-            format!("xi_theta.{}", generated::remus::THETA_NAMES[i - 12])
+            format!("xi_theta.{}", ctx.model.layout().theta_names[i - 12])
         }
     };
     let mut direction: Vec<(String, f64)> = (0..n)
@@ -1107,17 +1204,6 @@ fn null_direction(ctx: &Context, k_theta: &Theta) -> Result<Option<NullDirection
     }))
 }
 
-/// The packed upper triangle of a memory matrix, as the kernels take it.
-fn pack_memory(zm: &DMatrix<f64>) -> [f64; N_MEMORY] {
-    let mut z = [0.0; N_MEMORY];
-    for i in 0..N_THETA {
-        for j in i..N_THETA {
-            z[packed_index(i, j)] = zm[(i, j)];
-        }
-    }
-    z
-}
-
 /// The metric distance whose decay the observed rate measures, per output row: between
 /// `(η, v)` and `(η_d, v_r)` in `M1` (ideal), with `(θ̂ − Θ)ᵀΓ⁻¹(θ̂ − Θ)` added (adaptive, `M2`).
 pub fn observed_distance(run: &RunOutput, s: &Scenario) -> Vec<f64> {
@@ -1126,7 +1212,9 @@ pub fn observed_distance(run: &RunOutput, s: &Scenario) -> Vec<f64> {
     let hats: Vec<Vec<f64>> = if gamma.is_empty() {
         Vec::new()
     } else {
-        generated::remus::THETA_NAMES
+        s.model()
+            .layout()
+            .theta_names
             .iter()
             .map(|n| run.column(&format!("hat_{n}")).unwrap_or_default())
             .collect()
@@ -1146,7 +1234,8 @@ pub fn observed_distance(run: &RunOutput, s: &Scenario) -> Vec<f64> {
         .collect()
 }
 
-/// Rate observed in simulation: decay of the metric distance over `[5, 60]` s (or the first 60 %).
+/// Rate observed in simulation: decay of the metric distance over `[5, 60]` s (or the first
+/// 60 %, or until the distance has fallen by 10⁶, whichever ends first).
 fn observed_rate(run: &RunOutput, s: &Scenario, vm: &[f64; 6], theta_max: f64) -> ObservedRate {
     let window = [5.0, 60.0_f64.min(0.6 * s.duration())];
     let t: Vec<f64> = run.convergence.iter().map(|c| c[0]).collect();
@@ -1156,7 +1245,15 @@ fn observed_rate(run: &RunOutput, s: &Scenario, vm: &[f64; 6], theta_max: f64) -
             .position(|x| *x >= tt)
             .unwrap_or(t.len().saturating_sub(1))
     };
-    let (i1, i2) = (idx(window[0]), idx(window[1]));
+    let i1 = idx(window[0]);
+    // the window ends at 60 s, at 60 % of the run, or where the distance has fallen by
+    // 10⁶, whichever is first: below that the integration error, not the dynamics, sets
+    // the decay (a fast-contracting run reaches it within seconds)
+    let i2 = (i1 + 1..=idx(window[1]))
+        .find(|&k| dist[k] <= 1e-6 * dist[i1])
+        .unwrap_or(idx(window[1]))
+        .max(i1 + 1)
+        .min(dist.len().saturating_sub(1));
     let endpoint = -(dist[i2] / dist[i1]).ln() / (t[i2] - t[i1]);
     let pts: Vec<(f64, f64)> = (i1..=i2)
         .filter(|&k| dist[k] > 0.0)
@@ -1227,11 +1324,11 @@ mod tests {
 
     #[test]
     fn lambda_z_round_off_is_zero_and_a_structural_null_forces_zero() {
-        let lz = decide_lambda_z(1e-17, 100.0, None);
+        let lz = decide_lambda_z(1e-17, 100.0, 22, None);
         assert_eq!(lz.used, 0.0);
-        let lz = decide_lambda_z(1e-6, 100.0, None);
+        let lz = decide_lambda_z(1e-6, 100.0, 22, None);
         assert_eq!(lz.used, 1e-6);
-        let lz = decide_lambda_z(1e-3, 100.0, Some("`a` and `b`"));
+        let lz = decide_lambda_z(1e-3, 100.0, 22, Some("`a` and `b`"));
         assert_eq!(lz.used, 0.0);
         assert!(lz.reason.contains("proportional"));
     }

@@ -34,6 +34,9 @@ pub enum VerifyError {
     /// A kernel refused its input.
     #[error(transparent)]
     Kernel(#[from] generated::KernelError),
+    /// A model call failed (a refused input, with the time, or a shape error).
+    #[error(transparent)]
+    Sim(#[from] sim::SimError),
     /// The solver could not be set up.
     #[error("solver: {0}")]
     Solver(String),

@@ -10,7 +10,7 @@
 //! inside the box on `[0, T]`, the state cannot reach the boundary (it would have to cross a
 //! level the bound excludes, while the bound holds up to that moment): the run is covered.
 
-use generated::vehicle::{ControlGains, Vehicle};
+use generated::vehicle::ControlGains;
 use nalgebra::DMatrix;
 use serde::Serialize;
 use sim::Scenario;
@@ -22,7 +22,7 @@ use crate::verified::{self, UNIT_ROUNDOFF};
 /// What the proof needs besides the scenario.
 pub struct Setting<'a> {
     /// Kernels.
-    pub vehicle: &'a Vehicle,
+    pub model: &'a sim::model::Model,
     /// Gains.
     pub gains: &'a ControlGains,
     /// Velocity box.
@@ -99,7 +99,9 @@ pub fn prove(
     let mut traj = TrajectorySource::from_spec(s.trajectory(), s.source())
         .map_err(|e| VerifyError::Solver(e.to_string()))?;
     let tr0 = traj.sample(0.0);
-    let v_r0 = set.vehicle.reference_velocity(&s.eta0(), &tr0, set.gains)?;
+    let mut v_r0 = [0.0; 6];
+    set.model
+        .reference_velocity(0.0, &s.eta0(), &tr0, set.gains, &mut v_r0)?;
     let mut e0 = DMatrix::<f64>::zeros(metric.nrows(), 1);
     for i in 0..6 {
         e0[i] = s.eta0()[i] - tr0[i];

@@ -138,7 +138,7 @@ impl Certificate {
         if let Some(o) = &self.observed {
             let adaptive = self.rate == "lambda2";
             s.push_str(&format!(
-                "| observed rate (simulation) | {:.6e} | −ln(d(t₂)/d(t₁))/(t₂−t₁) of the metric distance between (η, v{}) and (η_d, v_r{}) over [{}, {}] s; least-squares slope {:.6e}; observed max abs(v_i)/v_max = {:.3}, max abs(θ)/θ_max = {:.3} |\n",
+                "| observed rate (simulation) | {:.6e} | −ln(d(t₂)/d(t₁))/(t₂−t₁) of the metric distance between (η, v{}) and (η_d, v_r{}) over [{}, {}] s (the window ends at 60 s, at 60 % of the run or where the distance has fallen by 10⁶, below which integration error sets the decay); least-squares slope {:.6e}; observed max abs(v_i)/v_max = {:.3}, max abs(θ)/θ_max = {:.3} |\n",
                 o.endpoint_rate,
                 if adaptive { ", θ̂" } else { "" },
                 if adaptive { ", Θ" } else { "" },
