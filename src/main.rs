@@ -74,9 +74,10 @@ enum Command {
         /// Scenario files to run instead of the paper's.
         #[arg(long)]
         scenario: Vec<String>,
-        /// Model file for the checks.
-        #[arg(long, default_value = "models/remus.toml")]
-        model: PathBuf,
+        /// The model: a compiled model's name or a model file (its built-in scenarios
+        /// `NAME-ideal` and `NAME-adaptive` run unless --scenario is given).
+        #[arg(long, default_value = "remus")]
+        model: String,
         /// No progress bars or tables.
         #[arg(long)]
         quiet: bool,

@@ -289,15 +289,13 @@ pub struct ErrorEquations {
 /// Evaluate the error equations of the ideal controller at deterministic states along
 /// the helix, with the scenario's gains and plant.
 pub fn error_equations(s: &sim::Scenario) -> anyhow::Result<ErrorEquations> {
-    let v = generated::Vehicle::with_margin(s.singularity_margin());
-    let theta: generated::vehicle::Theta = s
-        .theta_true()
-        .try_into()
-        .map_err(|_| anyhow::anyhow!("the error equations are evaluated for the default model"))?;
-    let gains = generated::ControlGains {
+    let m = s.model();
+    let theta = s.theta_true();
+    let g = generated::ControlGains {
         kp: s.kp(),
         kd: s.kd(),
     };
+    let (kp, kd) = (&g.kp[..], &g.kd[..]);
     let (mut kin, mut dyn_) = (0.0f64, 0.0f64);
     let states = 50;
     for k in 0..states {
@@ -305,25 +303,55 @@ pub fn error_equations(s: &sim::Scenario) -> anyhow::Result<ErrorEquations> {
         let tr = generated::vehicle::helix(1.3 * x);
         let eta: [f64; 6] = std::array::from_fn(|i| tr[i] + 0.3 * (0.7 * x + i as f64).sin());
         let nu: [f64; 6] = std::array::from_fn(|i| 0.5 * (1.1 * x + 2.0 * i as f64).cos());
-        let tau = v.ideal_control(&eta, &nu, &tr, &gains, &theta)?;
-        let rhs = v.plant_rhs(&eta, &nu, &tau, &theta)?;
-        let nu_r = v.reference_velocity(&eta, &tr, &gains)?;
-        let a_r = v.reference_acceleration(&eta, &nu, &tr, &gains)?;
-        let j = v.kinematic_jacobian(&[eta[3], eta[4], eta[5]])?;
-        let m = v.inertia(&theta)?;
-        let c = v.coriolis(&nu, &theta)?;
-        let d = v.damping(&nu, &theta)?;
+        let eta2 = [eta[3], eta[4], eta[5]];
+        let pitch = eta[4];
+        let tau = m.eval_named(
+            "ideal_control",
+            pitch,
+            &[
+                ("eta", &eta),
+                ("nu", &nu),
+                ("traj", &tr),
+                ("kp", kp),
+                ("kd", kd),
+                ("params", &theta),
+            ],
+        )?;
+        let rhs = m.eval_named(
+            "plant_rhs",
+            pitch,
+            &[
+                ("eta", &eta),
+                ("nu", &nu),
+                ("tau", &tau),
+                ("params", &theta),
+            ],
+        )?;
+        let nu_r = m.eval_named(
+            "reference_velocity",
+            pitch,
+            &[("eta", &eta), ("traj", &tr), ("kp", kp)],
+        )?;
+        let a_r = m.eval_named(
+            "reference_acceleration",
+            pitch,
+            &[("eta", &eta), ("nu", &nu), ("traj", &tr), ("kp", kp)],
+        )?;
+        let j = m.eval_named("kinematic_jacobian", pitch, &[("eta2", &eta2)])?;
+        let mm = m.eval_named("inertia", 0.0, &[("params", &theta)])?;
+        let c = m.eval_named("coriolis", 0.0, &[("nu", &nu), ("params", &theta)])?;
+        let d = m.eval_named("damping", 0.0, &[("nu", &nu), ("params", &theta)])?;
         let sv: [f64; 6] = std::array::from_fn(|i| nu[i] - nu_r[i]);
         let e: [f64; 6] = std::array::from_fn(|i| eta[i] - tr[i]);
         for i in 0..6 {
             let edot = rhs[i] - tr[6 + i];
             let js: f64 = (0..6).map(|l| j[i * 6 + l] * sv[l]).sum();
-            let terms = [edot, gains.kp[i] * e[i], -js];
+            let terms = [edot, g.kp[i] * e[i], -js];
             kin = kin.max(relative(&terms));
-            let ms: f64 = (0..6).map(|l| m[i * 6 + l] * (rhs[6 + l] - a_r[l])).sum();
+            let ms: f64 = (0..6).map(|l| mm[i * 6 + l] * (rhs[6 + l] - a_r[l])).sum();
             let cds: f64 = (0..6).map(|l| (c[i * 6 + l] + d[i * 6 + l]) * sv[l]).sum();
             let jte: f64 = (0..6).map(|l| j[l * 6 + i] * e[l]).sum();
-            let terms = [ms, cds, gains.kd[i] * sv[i], jte];
+            let terms = [ms, cds, g.kd[i] * sv[i], jte];
             dyn_ = dyn_.max(relative(&terms));
         }
     }

@@ -11,22 +11,18 @@ pub struct ProportionalPair {
     pub ratio: f64,
 }
 
-/// The pairs the generator proved for the compiled model.
-pub fn proportional_pairs() -> Vec<ProportionalPair> {
-    generated::vehicle::FACTS
-        .proportional_regressor_columns
+/// The pairs the generator proved for a model.
+pub fn proportional_pairs(model: &sim::model::Model) -> Vec<ProportionalPair> {
+    model
+        .layout()
+        .proportional_columns
         .iter()
         .map(|&(a, b, ratio)| ProportionalPair { a, b, ratio })
         .collect()
 }
 
-fn names() -> [&'static str; generated::vehicle::N_THETA] {
-    generated::Vehicle::default().theta_names()
-}
-
 /// `c·a + b` (or `a + b`) as text.
-fn combination(p: &ProportionalPair) -> String {
-    let n = names();
+fn combination(n: &[String], p: &ProportionalPair) -> String {
     if p.ratio == 1.0 {
         format!("{} + {}", n[p.a], n[p.b])
     } else {
@@ -35,8 +31,8 @@ fn combination(p: &ProportionalPair) -> String {
 }
 
 /// What the structure implies, for the model.
-pub fn structural_sentence(p: &ProportionalPair) -> String {
-    let n = names();
+pub fn structural_sentence(model: &sim::model::Model, p: &ProportionalPair) -> String {
+    let n = &model.layout().theta_names;
     let mut s = format!(
         "The regressor columns of `{}` and `{}` are proportional at every state (column `{}` = {} × column `{}`, proved symbolically by the generator), so only `{}` is identifiable and the split between the two is invisible to every trajectory.",
         n[p.a],
@@ -44,7 +40,7 @@ pub fn structural_sentence(p: &ProportionalPair) -> String {
         n[p.a],
         human(p.ratio),
         n[p.b],
-        combination(p)
+        combination(n, p)
     );
     if n[p.a] == "neg_wb" && n[p.b] == "tc3" {
         s.push_str(" Physically: −(W − B) (net buoyancy) and Θ_c3 (the vertical current force in the earth frame) both enter as a constant vertical earth-frame force rotated into the body frame, Rᵀe_z.");
@@ -57,7 +53,7 @@ pub fn run_sentence(run: &sim::RunOutput, p: &ProportionalPair) -> Option<String
     let s = &run.summary.scenario;
     let settings = s.adaptive()?;
     let summary = run.summary.adaptive.as_ref()?;
-    let n = names();
+    let n = &s.model().layout().theta_names;
     let (pa, pb) = (&summary.parameters[p.a], &summary.parameters[p.b]);
     let c = p.ratio;
     let truth = c * pa.true_value + pb.true_value;
@@ -71,13 +67,13 @@ pub fn run_sentence(run: &sim::RunOutput, p: &ProportionalPair) -> Option<String
         human(pa.true_value),
         n[p.b],
         human(pb.true_value),
-        combination(p),
+        combination(n, p),
         human(truth),
         human(h0a),
         human(h0b),
         pa.final_estimate,
         pb.final_estimate,
-        combination(p),
+        combination(n, p),
         fin,
         comb_err
     );
@@ -107,7 +103,7 @@ pub fn run_sentence(run: &sim::RunOutput, p: &ProportionalPair) -> Option<String
     } else if ok(pa.final_error) && ok(pb.final_error) {
         format!(
             "Both look identified, but the data determine only `{}`: the split comes from the initial estimates and the gains, not from the measurements.",
-            combination(p)
+            combination(n, p)
         )
     } else {
         format!(
@@ -120,7 +116,7 @@ pub fn run_sentence(run: &sim::RunOutput, p: &ProportionalPair) -> Option<String
 
 /// Largest `|(θ̂_a − θ̂_b)(t) − (θ̂_a − θ̂_b)(0)|` over the recorded rows.
 fn difference_drift(run: &sim::RunOutput, p: &ProportionalPair) -> Option<f64> {
-    let n = names();
+    let n = &run.summary.scenario.model().layout().theta_names;
     let a = run.column(&format!("hat_{}", n[p.a]))?;
     let b = run.column(&format!("hat_{}", n[p.b]))?;
     let d0 = a.first()? - b.first()?;

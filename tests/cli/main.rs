@@ -283,7 +283,7 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
         "{err}"
     );
     assert!(!out.exists(), "no output for a rejected scenario");
-    // reproduce refuses a model it would not simulate, before writing anything
+    // reproduce on a model without built-in scenarios asks for one, before writing anything
     let toy = dir.path().join("toy.toml");
     std::fs::copy(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("models/toy.toml"),
@@ -301,7 +301,9 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("toy.toml") && err.contains("different model"),
+        err.contains("`toy`")
+            && err.contains("no built-in scenarios")
+            && err.contains("--scenario"),
         "{err}"
     );
     assert!(!rout.exists());
@@ -360,4 +362,39 @@ fn simulate_runs_any_model_compiled_or_interpreted_and_says_which() {
         assert_eq!(summary["scenario"]["model_name"], "bluerov2");
         assert_eq!(summary["scenario"]["model_compiled"], !interpreted);
     }
+}
+
+#[test]
+fn reproduce_runs_on_the_bluerov2_and_its_report_is_about_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rov");
+    let o = auv()
+        .args(["reproduce", "--quiet", "--model", "bluerov2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.starts_with("# The claims of"), "{}", &md[..200]);
+    assert!(md.contains("tried on model `bluerov2`"));
+    for s in [
+        "## Scenario bluerov2-ideal",
+        "## Scenario bluerov2-adaptive",
+    ] {
+        assert!(md.contains(s), "missing {s}");
+    }
+    // nothing about REMUS's parameters in a BlueROV2 report
+    for remus in ["neg_wb", "tc3", "m11"] {
+        assert!(!md.contains(remus), "the report mentions {remus}");
+    }
+    let cert: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("bluerov2-ideal/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(cert["provenance"]["model"], "bluerov2");
+    let rate = cert["certified_rate"].as_f64().unwrap();
+    assert!(rate > 0.4999 && rate <= 0.5, "{rate}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["model"], "bluerov2");
 }
