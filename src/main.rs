@@ -31,12 +31,15 @@ enum Command {
         /// Folder of model files.
         #[arg(long, default_value = "models")]
         models: PathBuf,
+        /// Only this model: a compiled model's name or a model file.
+        #[arg(long)]
+        model: Option<String>,
     },
     /// Parse a model file and check every property the proofs rely on (no compilation).
     Check {
-        /// Model file.
+        /// A model file, or a compiled model's name.
         #[arg(long, default_value = "models/remus.toml")]
-        model: PathBuf,
+        model: String,
         /// Print the report as JSON.
         #[arg(long)]
         json: bool,
@@ -65,6 +68,10 @@ enum Command {
         /// Print the certificates (`certificate.json` contents, one array) instead of one line each.
         #[arg(long)]
         json: bool,
+        /// Run the scenarios on this model (a compiled model's name; default: each
+        /// scenario's own).
+        #[arg(long)]
+        model: Option<String>,
     },
     /// Reproduce and check the paper: model checks, both scenarios, certificates, report.
     Reproduce {
@@ -108,9 +115,13 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Command::Codegen { out, models } => codegen_cmd(&out, &models),
+        Command::Codegen {
+            out,
+            models,
+            model,
+        } => codegen_cmd(&out, &models, model.as_deref()),
         Command::Check { model, json } => {
-            let report = verify::check::check_model_file(&model)?;
+            let report = verify::check::check_model_file(&model_file(&model)?)?;
             if json {
                 println!(
                     "{}",
@@ -174,6 +185,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             scenario,
             out,
             json,
+            model,
         } => {
             let names = if scenario.is_empty() {
                 vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
@@ -183,7 +195,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let mut any = false;
             let mut all = Vec::new();
             for name in &names {
-                let s = sim::Scenario::load(name)?;
+                let s = sim::Scenario::load_with_model(name, model.as_deref())?;
                 let run =
                     sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
                 let cert = verify::certify::certify(&s, Some(&run))?;
@@ -219,6 +231,19 @@ fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
+/// A model argument as a file: a path as given, or a compiled model's file by its name.
+fn model_file(model: &str) -> Result<PathBuf> {
+    let path = PathBuf::from(model);
+    if path.is_file() {
+        return Ok(path);
+    }
+    match sim::model::Model::compiled_by_name(model) {
+        Some(m) => Ok(PathBuf::from(&m.layout().file)),
+        // the path as given: reading it reports the error with the file name
+        None => Ok(path),
+    }
+}
+
 /// The `.toml` files of a folder, sorted (deterministic order).
 fn toml_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -230,8 +255,11 @@ fn toml_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
-    let files = toml_files(models)?;
+fn codegen_cmd(out: &Path, models: &Path, model: Option<&str>) -> Result<ExitCode> {
+    let files = match model {
+        Some(m) => vec![model_file(m)?],
+        None => toml_files(models)?,
+    };
     println!(
         "{:<40} {:>9} {:>8} {:>8} {:>6}",
         "kernel", "shape", "nonzero", "ops", "libm"
@@ -261,7 +289,7 @@ fn codegen_cmd(out: &Path, models: &Path) -> Result<ExitCode> {
         }
     }
     let traj_dir = models.join("trajectories");
-    if traj_dir.is_dir() {
+    if model.is_none() && traj_dir.is_dir() {
         let files = toml_files(&traj_dir)?;
         let mut trajs = Vec::new();
         let mut rels = Vec::new();
