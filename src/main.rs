@@ -115,11 +115,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Command::Codegen {
-            out,
-            models,
-            model,
-        } => codegen_cmd(&out, &models, model.as_deref()),
+        Command::Codegen { out, models, model } => codegen_cmd(&out, &models, model.as_deref()),
         Command::Check { model, json } => {
             let report = verify::check::check_model_file(&model_file(&model)?)?;
             if json {
