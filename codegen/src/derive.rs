@@ -664,6 +664,26 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
         .copied()
         .collect();
     debug_assert_eq!(adaptive_rhs.len(), layout.len);
+    // The same loop when the plant receives an applied force (thrusters: allocated and
+    // saturated) instead of the controller's τ: plant and torque filter take `tau_applied`,
+    // so the identity Φ_f Θ = τ_f still holds.
+    let tau_in = b.syms(
+        &(1..=6)
+            .map(|i| format!("tau_applied{i}"))
+            .collect::<Vec<_>>(),
+    )?;
+    let force_in = b.add_vec(&[
+        (&tau_in, 1.0),
+        (&c_nu, -1.0),
+        (&d_nu, -1.0),
+        (&g, -1.0),
+        (&tc, -1.0),
+    ]);
+    let nu_dot_in = b.matvec(&m_inv, &force_in);
+    let tau_f_dot_in = lf(&mut b, &tau_in, &tau_f);
+    let mut adaptive_rhs_applied = adaptive_rhs.clone();
+    adaptive_rhs_applied[6..12].copy_from_slice(&nu_dot_in);
+    adaptive_rhs_applied[layout.tau_f..layout.tau_f + 6].copy_from_slice(&tau_f_dot_in);
     let n_stiff = 12 + nt;
     let stiff_jac =
         b.a.jacobian(&adaptive_rhs[..n_stiff], &adaptive_state[..n_stiff]);
@@ -996,6 +1016,33 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             layout.len,
             1,
             adaptive_rhs,
+        ),
+        kernel(
+            "adaptive_closed_loop_rhs_applied",
+            "Right-hand side of the adaptive closed loop when the plant receives an applied force `τ_applied` (allocated to thrusters and saturated) instead of the controller's `τ`; the torque filter takes the applied force too.",
+            "eqs (11)-(12), (38)-(41) with actuators",
+            vec![
+                input(
+                    "state",
+                    "adaptive state (see `adaptive_layout`)",
+                    &adaptive_state,
+                ),
+                i_traj(),
+                i_kp(),
+                i_kd(),
+                input("gamma", "diagonal of `Γ`", &gamma),
+                i_kt(),
+                input("filter", "`[λ_f, 1/ε_m]`", &[lambda_f, inv_eps]),
+                input("params", "true parameter vector Θ of the plant", &theta),
+                input(
+                    "tau_applied",
+                    "the force and moment the plant receives",
+                    &tau_in,
+                ),
+            ],
+            layout.len,
+            1,
+            adaptive_rhs_applied,
         ),
         kernel(
             "adaptive_closed_loop_stiff_jacobian",

@@ -167,6 +167,10 @@ pub struct AdaptiveLoop {
     pub theta: Vec<f64>,
     /// Desired trajectory.
     pub trajectory: TrajectorySource,
+    /// Thrust allocation when the model has actuators.
+    pub actuators: Option<Actuation>,
+    /// Scratch: θ̂.
+    pub theta_hat: Vec<f64>,
 }
 
 impl AdaptiveLoop {
@@ -181,6 +185,8 @@ impl AdaptiveLoop {
             adaptive: a.gains(),
             theta: s.theta_true(),
             trajectory: TrajectorySource::from_spec(s.trajectory(), s.source())?,
+            actuators: Actuation::of(s.model())?,
+            theta_hat: vec![0.0; s.model().n_theta()],
         }))
     }
 }
@@ -193,8 +199,44 @@ impl StiffSystem for AdaptiveLoop {
 
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        self.model
-            .adaptive_closed_loop_rhs(t, x, &tr, &self.gains, &self.adaptive, &self.theta, dx)
+        let Some(act) = &mut self.actuators else {
+            return self.model.adaptive_closed_loop_rhs(
+                t,
+                x,
+                &tr,
+                &self.gains,
+                &self.adaptive,
+                &self.theta,
+                dx,
+            );
+        };
+        let off = self.model.layout().adaptive.theta_hat;
+        let n = self.theta_hat.len();
+        self.theta_hat.copy_from_slice(&x[off..off + n]);
+        let mut tau = [0.0; 6];
+        self.model.control(
+            t,
+            true,
+            &x[..6],
+            &x[6..12],
+            &tr,
+            &self.gains,
+            &self.theta_hat,
+            &mut tau,
+        )?;
+        let applied = act
+            .allocation
+            .allocate_into(&tau, &mut act.u, &mut act.saturated);
+        self.model.adaptive_closed_loop_rhs_applied(
+            t,
+            x,
+            &tr,
+            &self.gains,
+            &self.adaptive,
+            &self.theta,
+            &applied,
+            dx,
+        )
     }
 
     fn jacobian(

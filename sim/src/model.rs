@@ -25,6 +25,7 @@ struct Indices {
     ideal_rhs: usize,
     ideal_jacobian: usize,
     adaptive_rhs: usize,
+    adaptive_rhs_applied: usize,
     adaptive_jacobian: usize,
     ideal_control: usize,
     adaptive_control: usize,
@@ -91,6 +92,7 @@ impl Model {
             ideal_rhs: find("ideal_closed_loop_rhs")?,
             ideal_jacobian: find("ideal_closed_loop_jacobian")?,
             adaptive_rhs: find("adaptive_closed_loop_rhs")?,
+            adaptive_rhs_applied: find("adaptive_closed_loop_rhs_applied")?,
             adaptive_jacobian: find("adaptive_closed_loop_stiff_jacobian")?,
             ideal_control: find("ideal_control")?,
             adaptive_control: find("adaptive_control")?,
@@ -273,6 +275,35 @@ impl Model {
             ("params", theta),
         ];
         self.call(t, self.idx.adaptive_rhs, x[4], &inputs, out)
+    }
+
+    /// Adaptive closed-loop right-hand side when the plant receives `tau_applied` (the
+    /// thrusters' `T u`) instead of the controller's `τ`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn adaptive_closed_loop_rhs_applied(
+        &self,
+        t: f64,
+        x: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        a: &AdaptiveGains,
+        theta: &[f64],
+        tau_applied: &[f64; 6],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let filter = [a.lambda_f, 1.0 / a.eps_m];
+        let inputs = [
+            ("state", x),
+            ("traj", &traj[..]),
+            ("kp", &g.kp[..]),
+            ("kd", &g.kd[..]),
+            ("gamma", &a.gamma[..]),
+            ("k_theta", &a.k_theta[..]),
+            ("filter", &filter[..]),
+            ("params", theta),
+            ("tau_applied", &tau_applied[..]),
+        ];
+        self.call(t, self.idx.adaptive_rhs_applied, x[4], &inputs, out)
     }
 
     /// The stiff `[η; v; θ̂]` block of the adaptive loop's Jacobian (row-major).

@@ -126,9 +126,8 @@ pub struct Summary {
 /// How the thrusters were used, from the recorded rows.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct ActuatorSummary {
-    /// Whether the plant received the allocated, saturated `T u` (ideal controller) or
-    /// the controller's `τ` directly (adaptive controller: its closed-loop kernel does not
-    /// take the applied force yet, so `u` is what the allocator would command).
+    /// Whether the plant received the allocated, saturated `T u` (always, for both
+    /// controllers; kept so that readers of older summaries can tell).
     pub in_loop: bool,
     /// Number of actuators.
     pub count: usize,
@@ -721,7 +720,7 @@ fn run(
     let actuators = crate::closed_loop::Actuation::of(&model)?.map(|actuation| {
         let n = actuation.u.len();
         ActuatorAcc {
-            in_loop: !adaptive,
+            in_loop: true,
             actuation,
             saturated_rows: vec![0; n],
             peak: vec![0.0; n],

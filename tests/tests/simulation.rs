@@ -408,3 +408,28 @@ fn thrusters_saturate_in_the_loop_and_the_summary_says_how_much() {
         x_free[k]
     );
 }
+
+#[test]
+fn the_adaptive_loop_runs_through_the_thrusters_and_keeps_its_filter_identity() {
+    let s = Scenario::from_str(
+        "base = \"bluerov2-adaptive\"\nduration = 10.0\n[initial]\neta = [6.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[gains]\nkp = 2.0\nkd = 200.0\n[metrics]\nsettle_time = 5.0\n",
+        "hard-adaptive.toml",
+    )
+    .unwrap();
+    let run = simulate(&s).unwrap();
+    let act = run.summary.actuators.as_ref().unwrap();
+    assert!(act.in_loop);
+    assert!(act.saturated_fraction.iter().any(|f| *f > 0.0), "{act:?}");
+    for i in 1..=8 {
+        let u = run.column(&format!("u{i}")).unwrap();
+        assert!(u.iter().all(|x| (-40.0..=50.0).contains(x)), "u{i}");
+    }
+    // the torque filter takes the applied force, so Φ_f Θ = τ_f still holds
+    let a = run.summary.adaptive.as_ref().unwrap();
+    assert!(
+        a.max_filter_identity_residual <= 1e-6 * a.max_abs_tau_f.max(1.0),
+        "{} against {}",
+        a.max_filter_identity_residual,
+        a.max_abs_tau_f
+    );
+}
