@@ -398,3 +398,65 @@ fn reproduce_runs_on_the_bluerov2_and_its_report_is_about_it() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["model"], "bluerov2");
 }
+
+#[test]
+fn every_command_runs_for_the_toy_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |s: &str| dir.path().join(s);
+    let runs: Vec<Vec<std::ffi::OsString>> = vec![
+        vec!["check".into(), "--model".into(), "toy".into()],
+        vec![
+            "codegen".into(),
+            "--model".into(),
+            "toy".into(),
+            "--out".into(),
+            d("cg").into(),
+        ],
+        vec![
+            "simulate".into(),
+            "paper-ideal".into(),
+            "--model".into(),
+            "toy".into(),
+            "--out".into(),
+            d("sim").into(),
+        ],
+        vec![
+            "certify".into(),
+            "--scenario".into(),
+            "paper-ideal".into(),
+            "--model".into(),
+            "toy".into(),
+            "--out".into(),
+            d("cert").into(),
+        ],
+        vec![
+            "reproduce".into(),
+            "--quiet".into(),
+            "--model".into(),
+            "toy".into(),
+            "--scenario".into(),
+            "paper-ideal".into(),
+            "--out".into(),
+            d("rep").into(),
+        ],
+    ];
+    for args in &runs {
+        let o = auv().args(args).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    assert!(d("cg/toy.rs").is_file());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("sim/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["scenario"]["model_name"], "toy");
+    let cert: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(d("cert/paper-ideal/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(cert["provenance"]["model"], "toy");
+    let md = std::fs::read_to_string(d("rep/report.md")).unwrap();
+    assert!(md.contains("tried on model `toy`"));
+}
