@@ -83,6 +83,12 @@ impl Allocation {
         std::array::from_fn(|r| (0..n).map(|i| self.t[r * n + i] * u[i]).sum())
     }
 
+    /// `T u`: the force and moment of actuator outputs `u`.
+    pub fn apply(&self, u: &[f64]) -> [f64; 6] {
+        let n = self.count();
+        std::array::from_fn(|r| (0..n).map(|i| self.t[r * n + i] * u[i]).sum())
+    }
+
     /// Largest `|τ_i|` along each body axis alone that the actuators produce without
     /// saturating (positive and negative direction: the smaller of the two).
     pub fn axis_authority(&self) -> [f64; 6] {

@@ -78,7 +78,12 @@ pub struct IdealLoop {
     pub actuators: Option<Actuation>,
 }
 
-/// Thrusters in the loop: the allocator and its scratch.
+/// Thrusters in the loop: the allocator, the actuators' time constants and scratch.
+///
+/// With time constants `T_i > 0` each thruster is a first-order lag, `u̇_i = (c_i − u_i)/T_i`
+/// with `c` the saturated command, and its output `u_i` is a state appended after the
+/// loop's own states (starting at rest, `u(0) = 0`; the W-method's matrix has `−1/T_i`
+/// on their diagonal). Without time constants the plant receives `T sat(T_W⁺ τ)` at once.
 pub struct Actuation {
     /// The allocator.
     pub allocation: crate::allocation::Allocation,
@@ -86,6 +91,8 @@ pub struct Actuation {
     pub u: Vec<f64>,
     /// Which commands saturated.
     pub saturated: Vec<bool>,
+    /// First-order time constants (empty: instantaneous actuators).
+    pub time_constants: Vec<f64>,
 }
 
 impl Actuation {
@@ -94,13 +101,64 @@ impl Actuation {
         let Some(a) = &model.layout().actuators else {
             return Ok(None);
         };
-        let allocation = crate::allocation::Allocation::new(a, &model.layout().file)?;
+        let file = &model.layout().file;
+        let allocation = crate::allocation::Allocation::new(a, file)?;
         let n = allocation.count();
+        let lagged = a.time_constants.iter().filter(|t| **t > 0.0).count();
+        if lagged != 0 && lagged != n {
+            return Err(SimError::Scenario {
+                file: file.clone(),
+                field: "actuators.time_constant".into(),
+                message: format!(
+                    "{lagged} of {n} actuators have a time constant: give one to every actuator, or to none"
+                ),
+            });
+        }
         Ok(Some(Actuation {
             allocation,
             u: vec![0.0; n],
             saturated: vec![false; n],
+            time_constants: if lagged == n {
+                a.time_constants.clone()
+            } else {
+                Vec::new()
+            },
         }))
+    }
+
+    /// Number of actuator states appended to the loop's state.
+    pub fn n_states(&self) -> usize {
+        self.time_constants.len()
+    }
+
+    /// The force the plant receives, and the actuator states' derivatives when they are
+    /// lagged: `tau` is the controller's, `lagged` the actuator outputs (the tail of the
+    /// state; empty for instantaneous actuators).
+    pub fn force(&mut self, tau: &[f64; 6], lagged: &[f64], du: &mut [f64]) -> [f64; 6] {
+        let applied = self
+            .allocation
+            .allocate_into(tau, &mut self.u, &mut self.saturated);
+        if self.time_constants.is_empty() {
+            return applied;
+        }
+        for (i, d) in du.iter_mut().enumerate() {
+            *d = (self.u[i] - lagged[i]) / self.time_constants[i];
+        }
+        self.allocation.apply(lagged)
+    }
+}
+
+/// Length of the loop state with the actuator states of `a`.
+fn with_actuators(len: usize, a: &Option<Actuation>) -> usize {
+    len + a.as_ref().map_or(0, Actuation::n_states)
+}
+
+/// `−1/T_i` on the diagonal of the actuator states (from `base` on).
+fn actuator_diagonal(a: &Option<Actuation>, base: usize, diag: &mut [f64]) {
+    if let Some(a) = a {
+        for (i, t) in a.time_constants.iter().enumerate() {
+            diag[base + i] = -1.0 / t;
+        }
     }
 }
 
@@ -120,7 +178,7 @@ impl IdealLoop {
 
 impl StiffSystem for IdealLoop {
     fn dims(&self) -> (usize, usize) {
-        (12, 12)
+        (with_actuators(12, &self.actuators), 12)
     }
 
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
@@ -130,14 +188,14 @@ impl StiffSystem for IdealLoop {
                 .model
                 .ideal_closed_loop_rhs(t, x, &tr, &self.gains, &self.theta, dx);
         };
-        let (eta, nu) = x.split_at(6);
+        let (eta, nu) = (&x[..6], &x[6..12]);
         let mut tau = [0.0; 6];
         self.model
             .control(t, false, eta, nu, &tr, &self.gains, &self.theta, &mut tau)?;
-        let applied = act
-            .allocation
-            .allocate_into(&tau, &mut act.u, &mut act.saturated);
-        self.model.plant_rhs(t, eta, nu, &applied, &self.theta, dx)
+        let (plant, du) = dx.split_at_mut(12);
+        let applied = act.force(&tau, &x[12..], du);
+        self.model
+            .plant_rhs(t, eta, nu, &applied, &self.theta, plant)
     }
 
     /// The closed loop's Jacobian without saturation: with thrusters that saturate it is
@@ -150,8 +208,9 @@ impl StiffSystem for IdealLoop {
         _diag: &mut [f64],
     ) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
+        actuator_diagonal(&self.actuators, 12, _diag);
         self.model
-            .ideal_closed_loop_jacobian(t, x, &tr, &self.gains, &self.theta, stiff)
+            .ideal_closed_loop_jacobian(t, &x[..12], &tr, &self.gains, &self.theta, stiff)
     }
 }
 
@@ -194,7 +253,7 @@ impl AdaptiveLoop {
 impl StiffSystem for AdaptiveLoop {
     fn dims(&self) -> (usize, usize) {
         let l = self.model.layout();
-        (l.adaptive.len, l.n_stiff())
+        (with_actuators(l.adaptive.len, &self.actuators), l.n_stiff())
     }
 
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
@@ -224,18 +283,18 @@ impl StiffSystem for AdaptiveLoop {
             &self.theta_hat,
             &mut tau,
         )?;
-        let applied = act
-            .allocation
-            .allocate_into(&tau, &mut act.u, &mut act.saturated);
+        let len = self.model.layout().adaptive.len;
+        let (own, du) = dx.split_at_mut(len);
+        let applied = act.force(&tau, &x[len..], du);
         self.model.adaptive_closed_loop_rhs_applied(
             t,
-            x,
+            &x[..len],
             &tr,
             &self.gains,
             &self.adaptive,
             &self.theta,
             &applied,
-            dx,
+            own,
         )
     }
 
@@ -247,9 +306,10 @@ impl StiffSystem for AdaptiveLoop {
         diag: &mut [f64],
     ) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
+        let len = self.model.layout().adaptive.len;
         self.model.adaptive_closed_loop_stiff_jacobian(
             t,
-            x,
+            &x[..len],
             &tr,
             &self.gains,
             &self.adaptive,
@@ -259,7 +319,8 @@ impl StiffSystem for AdaptiveLoop {
         // The slow states are linear with exactly these diagonals.
         let l = self.model.layout();
         let (n_stiff, memory) = (l.n_stiff(), l.adaptive.memory);
-        for (i, d) in diag.iter_mut().enumerate().skip(n_stiff) {
+        actuator_diagonal(&self.actuators, len, diag);
+        for (i, d) in diag[..len].iter_mut().enumerate().skip(n_stiff) {
             *d = if i < memory {
                 -self.adaptive.lambda_f
             } else {

@@ -13,7 +13,7 @@ use crate::SimError;
 use crate::closed_loop::{
     AdaptiveLoop, IdealLoop, TrajectorySource, adaptive_initial_state, control_gains,
 };
-use crate::integrate::{Observer, Stats, Workspace, integrate};
+use crate::integrate::{Observer, Stats, StiffSystem, Workspace, integrate};
 use crate::output::{AtomicFile, fmt_f64};
 use crate::scenario::{ControllerKind, Scenario};
 
@@ -246,9 +246,15 @@ struct ActuatorAcc {
 }
 
 impl ActuatorAcc {
-    fn add(&mut self, tau: &[f64; 6], position_error: f64, row: &mut Vec<f64>) {
+    /// `lagged`: the actuator outputs when they are states (empty: instantaneous).
+    fn add(&mut self, tau: &[f64; 6], lagged: &[f64], position_error: f64, row: &mut Vec<f64>) {
         let a = &mut self.actuation;
         a.allocation.allocate_into(tau, &mut a.u, &mut a.saturated);
+        if !lagged.is_empty() {
+            // record what the thrusters produce, not what they are commanded
+            let n = a.u.len();
+            a.u.copy_from_slice(&lagged[..n]);
+        }
         let mut any = false;
         for (i, (&u, &sat)) in a.u.iter().zip(&a.saturated).enumerate() {
             self.peak[i] = self.peak[i].max(u.abs());
@@ -617,7 +623,8 @@ impl Recorder {
         }
         if let Some(act) = &mut self.actuators {
             let e: f64 = (0..3).map(|i| (eta[i] - tr[i]).powi(2)).sum::<f64>().sqrt();
-            act.add(&tau, e, &mut self.row);
+            let base = if self.adaptive { l.len } else { 12 };
+            act.add(&tau, &x[base..], e, &mut self.row);
         }
         self.sink.push(&self.row)
     }
@@ -781,9 +788,10 @@ fn integrate_scenario(s: &Scenario, rec: &mut Recorder) -> Result<Stats, SimErro
     match AdaptiveLoop::new(s)? {
         None => {
             let mut sys = IdealLoop::new(s)?;
-            let mut x0 = [0.0; 12];
+            // [η; v], then the actuator outputs at rest when they are lagged
+            let mut x0 = vec![0.0; sys.dims().0];
             x0[..6].copy_from_slice(&s.eta0);
-            x0[6..].copy_from_slice(&s.nu0);
+            x0[6..12].copy_from_slice(&s.nu0);
             let mut ws = Workspace::for_system(&sys);
             integrate(
                 &mut sys,
@@ -797,7 +805,8 @@ fn integrate_scenario(s: &Scenario, rec: &mut Recorder) -> Result<Stats, SimErro
             )
         }
         Some(mut sys) => {
-            let x0 = adaptive_initial_state(s);
+            let mut x0 = adaptive_initial_state(s);
+            x0.resize(sys.dims().0, 0.0);
             let mut ws = Workspace::for_system(&sys);
             integrate(
                 &mut sys,

@@ -433,3 +433,54 @@ fn the_adaptive_loop_runs_through_the_thrusters_and_keeps_its_filter_identity() 
         a.max_abs_tau_f
     );
 }
+
+#[test]
+fn thrusters_with_time_constants_lag_their_commands() {
+    let model = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/bluerov2.toml"),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let lagged = dir.path().join("lagged.toml");
+    std::fs::write(
+        &lagged,
+        format!("{model}time_constant = [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]\n"),
+    )
+    .unwrap();
+    let scenario = dir.path().join("s.toml");
+    std::fs::write(
+        &scenario,
+        "base = \"bluerov2-ideal\"\nduration = 30.0\n[initial]\neta = [3.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[metrics]\nsettle_time = 25.0\n",
+    )
+    .unwrap();
+    let s = Scenario::load_with_model(scenario.to_str().unwrap(), lagged.to_str()).unwrap();
+    let run = simulate(&s).unwrap();
+    let u1 = run.column("u1").unwrap();
+    assert_eq!(u1[0], 0.0, "the thrusters start at rest");
+    // the instantaneous thrusters jump to the command at once
+    let s0 = Scenario::load(scenario.to_str().unwrap()).unwrap();
+    let run0 = simulate(&s0).unwrap();
+    let u1_0 = run0.column("u1").unwrap();
+    assert!(u1_0[0].abs() > 0.1, "{}", u1_0[0]);
+    // after 0.1 s the lag has covered about 1 − e^(−0.5) of the way, not all of it
+    assert!(
+        u1[10].abs() < 0.6 * u1_0[10].abs(),
+        "{} vs {}",
+        u1[10],
+        u1_0[10]
+    );
+    // and it still tracks
+    let err = &run.summary.tracking.max_abs_error_in_window;
+    assert!(err[..3].iter().all(|e| *e < 1e-3), "{err:?}");
+    // time constants for some actuators only are refused, naming the field
+    let mixed = dir.path().join("mixed.toml");
+    std::fs::write(
+        &mixed,
+        format!("{model}time_constant = [0.2, 0, 0, 0, 0, 0, 0, 0]\n"),
+    )
+    .unwrap();
+    let e = Scenario::load_with_model(scenario.to_str().unwrap(), mixed.to_str())
+        .and_then(|s| simulate(&s).map(|_| ()))
+        .unwrap_err();
+    assert!(e.to_string().contains("actuators.time_constant"), "{e}");
+}
