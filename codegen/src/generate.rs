@@ -250,6 +250,16 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
                     theta_max: REGION_THETA_MAX,
                     proportional_columns: FACTS.proportional_regressor_columns.to_vec(),
                     actuators: #actuators,
+                    facts: codegen::StructuralFacts {
+                        sym_ideal_affine_in_abs_v: FACTS.sym_ideal_affine_in_abs_v.map_err(String::from),
+                        sym_adaptive_affine_in_abs_v: FACTS.sym_adaptive_affine_in_abs_v.map_err(String::from),
+                        sym_block_diagonal: FACTS.sym_block_diagonal,
+                        sym_adaptive_memory_block_exact: FACTS.sym_adaptive_memory_block_exact,
+                        damping_affine_in_abs_v: FACTS.damping_affine_in_abs_v,
+                        damping_diagonal: FACTS.damping_diagonal,
+                        proportional_columns: FACTS.proportional_regressor_columns.to_vec(),
+                        euler_rate_inverse_row_bounds: FACTS.euler_rate_inverse_row_bounds,
+                    },
                 })
             }
             fn source_sha256(&self) -> &str {

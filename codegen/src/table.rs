@@ -71,6 +71,10 @@ pub struct ModelLayout {
     pub proportional_columns: Vec<(usize, usize, f64)>,
     /// Thrusters, when the model has them.
     pub actuators: Option<crate::actuators::Actuators>,
+    /// What the generator proves about the model's kernels (the certificates' region
+    /// arguments rest on these): computed from the same derivation for compiled and
+    /// interpreted models.
+    pub facts: crate::structure::StructuralFacts,
 }
 
 impl ModelLayout {
@@ -113,6 +117,7 @@ impl ModelLayout {
             theta_max: model.region.theta_max,
             proportional_columns: phi,
             actuators: model.actuators.clone(),
+            facts: crate::structure::structural_facts(model, derived),
         }
     }
 }

@@ -430,15 +430,6 @@ impl Model {
         Ok(out)
     }
 
-    /// The structural facts the generator proved for this model (compiled models only:
-    /// they are proved at build time).
-    pub fn facts(&self) -> Option<&'static generated::ModelFacts> {
-        generated::MODEL_FACTS
-            .iter()
-            .copied()
-            .find(|f| f.sha256 == self.sha256())
-    }
-
     /// `M` (row-major 6×6).
     pub fn inertia(&self, theta: &[f64]) -> Result<[f64; 36], SimError> {
         let mut m = [0.0; 36];

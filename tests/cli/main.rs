@@ -362,6 +362,34 @@ fn simulate_runs_any_model_compiled_or_interpreted_and_says_which() {
         assert_eq!(summary["scenario"]["model_name"], "bluerov2");
         assert_eq!(summary["scenario"]["model_compiled"], !interpreted);
     }
+    // certify and reproduce run on the uncompiled copy as well
+    let o = auv()
+        .arg("certify")
+        .arg("--scenario")
+        .arg(&short)
+        .arg("--model")
+        .arg(&copy)
+        .arg("--out")
+        .arg(dir.path().join("cert"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("certified 5.000000e-1"));
+    let o = auv()
+        .args(["reproduce", "--quiet", "--model"])
+        .arg(&copy)
+        .arg("--scenario")
+        .arg(&short)
+        .arg("--out")
+        .arg(dir.path().join("rep"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(dir.path().join("rep/report.md")).unwrap();
+    assert!(
+        md.contains("interpreted)"),
+        "the report says the model was interpreted"
+    );
 }
 
 #[test]

@@ -151,3 +151,40 @@ fn bluerov2_inverse_inertia_inverts_the_coupled_matrix() {
     assert_eq!(minv[1], 0.0);
     assert_eq!(minv[2 * 6 + 4], 0.0);
 }
+
+#[test]
+fn bluerov2_thrusters_are_the_published_configuration_and_t_u_drives_the_plant() {
+    // von Benzon et al. (2022), rows X Y Z K M N, columns thrusters 1-8
+    #[rustfmt::skip]
+    let published: [f64; 48] = [
+        0.707, 0.707, -0.707, -0.707, 0.0, 0.0, 0.0, 0.0,
+        -0.707, 0.707, -0.707, 0.707, 0.0, 0.0, 0.0, 0.0,
+        0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, -1.0,
+        0.06, -0.06, 0.06, -0.06, -0.218, -0.218, 0.218, 0.218,
+        0.06, 0.06, -0.06, -0.06, 0.120, -0.120, 0.120, -0.120,
+        -0.1888, 0.1888, 0.1888, -0.1888, 0.0, 0.0, 0.0, 0.0,
+    ];
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/bluerov2.toml");
+    let a = codegen::Model::from_file(&path).unwrap().actuators.unwrap();
+    assert_eq!(a.count, 8);
+    assert_eq!(a.configuration, published.to_vec());
+    assert!(a.limits.iter().all(|l| *l == [-40.0, 50.0]));
+    // thrust u through T into the generated plant, against the oracle with T u by hand
+    let mut r = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..50 {
+        let u: [f64; 8] = std::array::from_fn(|_| r.gen_range(-40.0..50.0));
+        let tau: [f64; 6] =
+            std::array::from_fn(|i| (0..8).map(|j| published[i * 8 + j] * u[j]).sum());
+        let eta: [f64; 6] =
+            std::array::from_fn(|i| if i == 4 { 0.3 } else { r.gen_range(-1.0..1.0) });
+        let nu: [f64; 6] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
+        let got = k::plant_rhs(&eta, &nu, &tau, &k::THETA_NOMINAL);
+        let want = plant_rhs(&eta, &nu, &tau);
+        for i in 0..12 {
+            assert!(
+                (got[i] - want[i]).abs() <= 1e-12 * (1.0 + want[i].abs()),
+                "entry {i}"
+            );
+        }
+    }
+}

@@ -25,6 +25,14 @@ fn every_shipped_model_interpreted_equals_compiled() {
             "{name}"
         );
         assert_eq!(interpreted.specs(), compiled.specs(), "{name}");
+        // the same layout and structural facts, derived at run time or at build time
+        let (li, lc) = (interpreted.layout(), compiled.layout());
+        assert_eq!(li.facts, lc.facts, "{name}");
+        assert_eq!(li.theta_names, lc.theta_names);
+        assert_eq!(li.theta_nominal, lc.theta_nominal);
+        assert_eq!(li.adaptive, lc.adaptive);
+        assert_eq!(li.actuators, lc.actuators);
+        assert_eq!(li.proportional_columns, lc.proportional_columns);
         let mut r = ChaCha8Rng::seed_from_u64(7);
         let mut compared = 0usize;
         for (k, spec) in compiled.specs().iter().enumerate() {

@@ -345,8 +345,8 @@ fn the_bluerov2_runs_compiled_and_interpreted_with_the_same_result() {
         msg.contains("field `model`") && msg.contains("remus"),
         "{msg}"
     );
-    // certificates: the compiled BlueROV2 gets λ1 = min(K_p, …) = 0.5 proved on its region;
-    // the interpreted copy is refused (its structural facts are proved at build time)
+    // certificates: the compiled BlueROV2 gets λ1 = min(K_p, …) = 0.5 proved on its region,
+    // and the interpreted copy the same rate (its structural facts derived at run time)
     let c = verify::certify::certify(&s, Some(&a)).unwrap();
     assert!(
         c.certified_rate > 0.4999 && c.certified_rate <= 0.5,
@@ -354,8 +354,9 @@ fn the_bluerov2_runs_compiled_and_interpreted_with_the_same_result() {
         c.certified_rate
     );
     assert_eq!(c.provenance.model, "bluerov2");
-    let e = verify::certify::certify(&si, None).unwrap_err();
-    assert!(e.to_string().contains("is interpreted"), "{e}");
+    let ci = verify::certify::certify(&si, Some(&b)).unwrap();
+    assert!((ci.certified_rate - c.certified_rate).abs() <= 1e-9 * c.certified_rate);
+    assert_ne!(ci.provenance.model_sha256, c.provenance.model_sha256);
 }
 
 #[test]

@@ -6,7 +6,6 @@
 //! metric search with every solver status kept, λ2 as a function of λ_z, a proof (or
 //! not) that the run stays in the certified region, and the provenance of every input.
 
-use generated::ModelFacts;
 use generated::vehicle::ControlGains;
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
@@ -315,13 +314,14 @@ fn scenario_hash(s: &Scenario) -> String {
     codegen::sha256_hex(serde_json::to_string(s).unwrap_or_default().as_bytes())
 }
 
-fn provenance(s: &Scenario, f: &ModelFacts) -> Provenance {
+fn provenance(s: &Scenario) -> Provenance {
+    let m = s.model();
     Provenance {
         schema_version: SCHEMA_VERSION,
         tool_version: env!("CARGO_PKG_VERSION").into(),
-        model: f.name.into(),
-        model_file: f.file.into(),
-        model_sha256: f.sha256.into(),
+        model: m.name().into(),
+        model_file: m.layout().file.clone(),
+        model_sha256: m.sha256().into(),
         scenario: s.name().to_string(),
         scenario_sha256: scenario_hash(s),
         clarabel_version: env!("AUV_CLARABEL_VERSION").into(),
@@ -391,7 +391,7 @@ pub fn structural_null_pair(model: &sim::model::Model) -> Option<String> {
 
 struct Context {
     model: sim::model::Model,
-    facts: &'static ModelFacts,
+    facts: codegen::StructuralFacts,
     nt: usize,
     theta: Vec<f64>,
     gains: ControlGains,
@@ -521,12 +521,7 @@ impl Context {
 /// adaptive one). `run` (the scenario's simulation) supplies `λ_z` and the observed rate.
 pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, VerifyError> {
     let model = s.model().clone();
-    let facts = model.facts().ok_or_else(|| {
-        VerifyError::Unsupported(format!(
-            "model `{}` is interpreted: the certificate's region argument rests on structural facts the generator proves at build time, so certify needs the model compiled in (put its file in models/ and rebuild)",
-            model.name()
-        ))
-    })?;
+    let facts = model.layout().facts.clone();
     let theta = s.theta_true();
     let inertia = model.inertia(&theta)?;
     let layout = model.layout().clone();
@@ -706,7 +701,7 @@ fn certify_ideal(
         .iter()
         .map(|v| sym_at(ctx, v))
         .collect::<Result<_, _>>()?;
-    let applicable = ctx.facts.sym_ideal_affine_in_abs_v.map_err(String::from);
+    let applicable = ctx.facts.sym_ideal_affine_in_abs_v.clone();
     let mut region = region_certificate(&vsyms, &metric, &verts, applicable, Vec::new())?;
     set_block_rates(ctx, &mut region, None);
     let metric_search = Some(metric_search(ctx, &metric)?);
@@ -784,7 +779,7 @@ fn assemble(
     )?;
     let observed = run.map(|r| observed_rate(r, s, &ctx.vm, ctx.theta_max));
     finish(Certificate {
-        provenance: provenance(s, ctx.facts),
+        provenance: provenance(s),
         scenario: s.name().to_string(),
         rate: p.rate.into(),
         controller: s.controller(),
@@ -1030,13 +1025,13 @@ fn certify_adaptive(
             .map(|v| Ok(mat(12 + ctx.nt, &ctx.j2_sym(v, &kt, &z)?)))
             .collect()
     };
-    let f = ctx.facts;
+    let f = &ctx.facts;
     let applicable = match (
-        f.sym_adaptive_affine_in_abs_v,
+        &f.sym_adaptive_affine_in_abs_v,
         f.sym_adaptive_memory_block_exact,
     ) {
         (Ok(()), true) => Ok(()),
-        (Err(e), _) => Err(e.to_string()),
+        (Err(e), _) => Err(e.clone()),
         (Ok(()), false) => Err("depends on Z other than through the block −½(K_θZ + ZK_θ)".into()),
     };
     let assumptions = if scalar_kt {
