@@ -138,12 +138,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             model,
         } => {
             let s = sim::Scenario::load_with_model(&scenario, model.as_deref())?;
-            if !s.model().compiled() {
-                eprintln!(
-                    "note: model `{}` is interpreted (16–30× slower per kernel call than compiled); to compile it, put its file in models/ and rebuild",
-                    s.model().name()
-                );
-            }
+            note_if_interpreted(s.model());
             // rows are streamed to timeseries.csv; nothing in `out` changes unless the run succeeds
             let summary = sim::simulate_into(&s, &out)
                 .with_context(|| format!("simulating `{}` (nothing was written)", s.name()))?;
@@ -192,6 +187,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let mut all = Vec::new();
             for name in &names {
                 let s = sim::Scenario::load_with_model(name, model.as_deref())?;
+                note_if_interpreted(s.model());
                 let run =
                     sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
                 let cert = verify::certify::certify(&s, Some(&run))?;
@@ -224,6 +220,17 @@ fn run(cli: Cli) -> Result<ExitCode> {
             quiet,
             json,
         } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
+    }
+}
+
+/// Say once per run that a model is interpreted, and how to compile it.
+pub fn note_if_interpreted(model: &sim::model::Model) {
+    static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if !model.compiled() && !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+        eprintln!(
+            "note: model `{}` is interpreted (16–30× slower per kernel call than compiled); to compile it, put its file in models/ and rebuild",
+            model.name()
+        );
     }
 }
 

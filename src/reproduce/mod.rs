@@ -118,6 +118,7 @@ pub fn reproduce(
 ) -> Result<ExitCode> {
     let start = Instant::now();
     let (the_model, model_file, names) = resolve_model(model, scenarios)?;
+    crate::note_if_interpreted(&the_model);
     let model = model_file.as_path();
     let quiet = quiet || json;
     // 1. model checks

@@ -375,6 +375,12 @@ fn simulate_runs_any_model_compiled_or_interpreted_and_says_which() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("certified 5.000000e-1"));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr)
+            .matches("is interpreted")
+            .count(),
+        1
+    );
     let o = auv()
         .args(["reproduce", "--quiet", "--model"])
         .arg(&copy)
