@@ -84,21 +84,25 @@ fn main() {
         .iter()
         .map(|(f, _)| f.trim_end_matches(".rs").to_string())
         .collect();
-    modules.push_str(&format!(
-        "/// Every compiled model's kernel table, in file order.\npub static MODELS: &[&dyn codegen::KernelTable] = &[{}];\n",
-        names
-            .iter()
-            .map(|m| format!("&{m}::TABLE"))
-            .collect::<Vec<_>>()
-            .join(", ")
+    // registries over every compiled model, in file order
+    let registry = |doc: &str, name: &str, ty: &str, item: &str| {
+        let items: Vec<String> = names.iter().map(|m| format!("&{m}::{item}")).collect();
+        format!(
+            "/// {doc}\npub static {name}: &[{ty}] = &[{}];\n",
+            items.join(", ")
+        )
+    };
+    modules.push_str(&registry(
+        "Every compiled model's kernel table, in file order.",
+        "MODELS",
+        "&dyn codegen::KernelTable",
+        "TABLE",
     ));
-    modules.push_str(&format!(
-        "/// The structural facts of every compiled model, in file order.\npub static MODEL_FACTS: &[&facts::ModelFacts] = &[{}];\n",
-        names
-            .iter()
-            .map(|m| format!("&{m}::FACTS"))
-            .collect::<Vec<_>>()
-            .join(", ")
+    modules.push_str(&registry(
+        "The structural facts of every compiled model, in file order.",
+        "MODEL_FACTS",
+        "&facts::ModelFacts",
+        "FACTS",
     ));
     let mut trajectories = Vec::new();
     let mut rels = Vec::new();
