@@ -98,12 +98,6 @@ fn main() {
         "&dyn codegen::KernelTable",
         "TABLE",
     ));
-    modules.push_str(&registry(
-        "The structural facts of every compiled model, in file order.",
-        "MODEL_FACTS",
-        "&facts::ModelFacts",
-        "FACTS",
-    ));
     let mut trajectories = Vec::new();
     let mut rels = Vec::new();
     for path in toml_files(&traj_dir) {

@@ -248,7 +248,6 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
                     },
                     velocity_max: REGION_VELOCITY_MAX,
                     theta_max: REGION_THETA_MAX,
-                    proportional_columns: FACTS.proportional_regressor_columns.to_vec(),
                     actuators: #actuators,
                     facts: codegen::StructuralFacts {
                         sym_ideal_affine_in_abs_v: FACTS.sym_ideal_affine_in_abs_v.map_err(String::from),

@@ -67,8 +67,6 @@ pub struct ModelLayout {
     pub velocity_max: [f64; 6],
     /// Declared pitch bound.
     pub theta_max: f64,
-    /// `(j, k, c)`: regressor column `j` is `c` times column `k` for every state.
-    pub proportional_columns: Vec<(usize, usize, f64)>,
     /// Thrusters, when the model has them.
     pub actuators: Option<crate::actuators::Actuators>,
     /// What the generator proves about the model's kernels (the certificates' region
@@ -96,18 +94,6 @@ impl ModelLayout {
 
     /// The layout of a parsed and derived model.
     pub fn of(model: &crate::Model, derived: &crate::Derived) -> ModelLayout {
-        let phi = derived
-            .kernels
-            .iter()
-            .find(|k| k.name == "plant_regressor")
-            .map(|k| {
-                crate::structure::proportional_columns(
-                    &derived.arena,
-                    &k.outputs,
-                    model.theta.len(),
-                )
-            })
-            .unwrap_or_default();
         ModelLayout {
             file: model.file.clone(),
             theta_names: model.theta_names.clone(),
@@ -115,7 +101,6 @@ impl ModelLayout {
             adaptive: derived.layout,
             velocity_max: model.region.velocity_max,
             theta_max: model.region.theta_max,
-            proportional_columns: phi,
             actuators: model.actuators.clone(),
             facts: crate::structure::structural_facts(model, derived),
         }

@@ -362,26 +362,6 @@ pub fn packed_index(i: usize, j: usize) -> usize {
     k::MEMORY_INDEX[i][j]
 }
 
-/// Unit vectors `n` with `Φ(x) n = 0` for every state, one per pair of proportional
-/// regressor columns the generator found (`FACTS.proportional_regressor_columns`: column
-/// `j` = `c` · column `k`, so `n ∝ e_j − c e_k`). Along them `Z(t) n = 0` for all `t`.
-pub fn structural_null_directions() -> Vec<Theta> {
-    k::FACTS
-        .proportional_regressor_columns
-        .iter()
-        .map(|&(j, kk, c)| {
-            let norm = (1.0 + c * c).sqrt();
-            let mut n = [0.0; N_THETA];
-            n[j] = 1.0 / norm;
-            n[kk] = -c / norm;
-            n
-        })
-        .collect()
-}
-
-/// Facts the generator proved about the default model.
-pub const FACTS: crate::facts::ModelFacts = k::FACTS;
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -251,7 +251,47 @@ impl Model {
         self.call(t, self.idx.ideal_jacobian, x[4], &inputs, out)
     }
 
-    /// Adaptive closed-loop right-hand side; `filter = [λ_f, 1/ε_m]`.
+    /// One of the adaptive loop's kernels: they share `[state, traj, kp, kd, gamma, k_theta,
+    /// (filter = [λ_f, 1/ε_m]), params, (tau_applied)]`, the bracketed ones where the
+    /// kernel takes them. A fixed array, so the step loop does not allocate.
+    #[allow(clippy::too_many_arguments)]
+    fn call_adaptive(
+        &self,
+        t: f64,
+        k: usize,
+        x: &[f64],
+        traj: &[f64; 18],
+        g: &ControlGains,
+        a: &AdaptiveGains,
+        theta: &[f64],
+        with_filter: bool,
+        tau_applied: Option<&[f64; 6]>,
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let filter = [a.lambda_f, 1.0 / a.eps_m];
+        let mut inputs: [(&'static str, &[f64]); 9] = [
+            ("state", x),
+            ("traj", &traj[..]),
+            ("kp", &g.kp[..]),
+            ("kd", &g.kd[..]),
+            ("gamma", &a.gamma[..]),
+            ("k_theta", &a.k_theta[..]),
+            ("filter", &filter[..]),
+            ("params", theta),
+            ("tau_applied", tau_applied.map_or(&[][..], |t| &t[..])),
+        ];
+        let mut n = 9;
+        if tau_applied.is_none() {
+            n -= 1;
+        }
+        if !with_filter {
+            inputs.copy_within(7..n, 6);
+            n -= 1;
+        }
+        self.call(t, k, x[4], &inputs[..n], out)
+    }
+
+    /// Adaptive closed-loop right-hand side.
     #[allow(clippy::too_many_arguments)]
     pub fn adaptive_closed_loop_rhs(
         &self,
@@ -263,18 +303,8 @@ impl Model {
         theta: &[f64],
         out: &mut [f64],
     ) -> Result<(), SimError> {
-        let filter = [a.lambda_f, 1.0 / a.eps_m];
-        let inputs = [
-            ("state", x),
-            ("traj", &traj[..]),
-            ("kp", &g.kp[..]),
-            ("kd", &g.kd[..]),
-            ("gamma", &a.gamma[..]),
-            ("k_theta", &a.k_theta[..]),
-            ("filter", &filter[..]),
-            ("params", theta),
-        ];
-        self.call(t, self.idx.adaptive_rhs, x[4], &inputs, out)
+        let k = self.idx.adaptive_rhs;
+        self.call_adaptive(t, k, x, traj, g, a, theta, true, None, out)
     }
 
     /// Adaptive closed-loop right-hand side when the plant receives `tau_applied` (the
@@ -291,19 +321,8 @@ impl Model {
         tau_applied: &[f64; 6],
         out: &mut [f64],
     ) -> Result<(), SimError> {
-        let filter = [a.lambda_f, 1.0 / a.eps_m];
-        let inputs = [
-            ("state", x),
-            ("traj", &traj[..]),
-            ("kp", &g.kp[..]),
-            ("kd", &g.kd[..]),
-            ("gamma", &a.gamma[..]),
-            ("k_theta", &a.k_theta[..]),
-            ("filter", &filter[..]),
-            ("params", theta),
-            ("tau_applied", &tau_applied[..]),
-        ];
-        self.call(t, self.idx.adaptive_rhs_applied, x[4], &inputs, out)
+        let k = self.idx.adaptive_rhs_applied;
+        self.call_adaptive(t, k, x, traj, g, a, theta, true, Some(tau_applied), out)
     }
 
     /// The stiff `[η; v; θ̂]` block of the adaptive loop's Jacobian (row-major).
@@ -318,16 +337,8 @@ impl Model {
         theta: &[f64],
         out: &mut [f64],
     ) -> Result<(), SimError> {
-        let inputs = [
-            ("state", x),
-            ("traj", &traj[..]),
-            ("kp", &g.kp[..]),
-            ("kd", &g.kd[..]),
-            ("gamma", &a.gamma[..]),
-            ("k_theta", &a.k_theta[..]),
-            ("params", theta),
-        ];
-        self.call(t, self.idx.adaptive_jacobian, x[4], &inputs, out)
+        let k = self.idx.adaptive_jacobian;
+        self.call_adaptive(t, k, x, traj, g, a, theta, false, None, out)
     }
 
     /// The control law with parameters `theta` (the true Θ for the ideal controller, θ̂

@@ -510,6 +510,7 @@ impl ExcitationProbe {
     fn new(layout: &ModelLayout) -> Self {
         let nt = layout.n_theta();
         let nulls: Vec<DVector<f64>> = layout
+            .facts
             .proportional_columns
             .iter()
             .map(|&(j, k, c)| {

@@ -15,6 +15,7 @@ pub struct ProportionalPair {
 pub fn proportional_pairs(model: &sim::model::Model) -> Vec<ProportionalPair> {
     model
         .layout()
+        .facts
         .proportional_columns
         .iter()
         .map(|&(a, b, ratio)| ProportionalPair { a, b, ratio })

@@ -32,7 +32,7 @@ fn every_shipped_model_interpreted_equals_compiled() {
         assert_eq!(li.theta_nominal, lc.theta_nominal);
         assert_eq!(li.adaptive, lc.adaptive);
         assert_eq!(li.actuators, lc.actuators);
-        assert_eq!(li.proportional_columns, lc.proportional_columns);
+        assert_eq!(li.facts.proportional_columns, lc.facts.proportional_columns);
         let mut r = ChaCha8Rng::seed_from_u64(7);
         let mut compared = 0usize;
         for (k, spec) in compiled.specs().iter().enumerate() {

@@ -381,7 +381,7 @@ pub fn decide_lambda_z(
 /// The structural null pair of a model named for people, if the generator found one.
 pub fn structural_null_pair(model: &sim::model::Model) -> Option<String> {
     let l = model.layout();
-    l.proportional_columns.first().map(|&(j, k, c)| {
+    l.facts.proportional_columns.first().map(|&(j, k, c)| {
         format!(
             "`{}` and `{}` (ratio {c})",
             l.theta_names[j], l.theta_names[k]
