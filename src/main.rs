@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
+mod export;
 mod plot;
 mod reproduce;
 
@@ -73,6 +74,46 @@ enum Command {
         #[arg(long)]
         model: Option<String>,
     },
+    /// Export a model's sampled controller for the vehicle (no_std Rust crate or C99
+    /// source, f64 or f32), then close the loop through the exported code and compare
+    /// it with the continuous-time controller (closed-loop.md in the package).
+    Export {
+        /// A compiled model's name or a model file.
+        #[arg(long, default_value = "remus")]
+        model: String,
+        /// Which controller.
+        #[arg(long, value_enum, default_value = "adaptive")]
+        controller: ControllerArg,
+        /// Language of the package.
+        #[arg(long, value_enum, default_value = "rust")]
+        lang: LangArg,
+        /// Float type.
+        #[arg(long, value_enum, default_value = "f64")]
+        float: FloatArg,
+        /// Package folder (replaced only once the new package is complete).
+        #[arg(long)]
+        out: PathBuf,
+        /// Scenario for the default gains and the check (default: paper-CONTROLLER for
+        /// remus, MODEL-CONTROLLER otherwise).
+        #[arg(long)]
+        scenario: Option<String>,
+        /// Control period of the check [s].
+        #[arg(long, default_value_t = 0.01)]
+        period: f64,
+        /// Periods [s] tried for the largest one at which the run still tracks.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "0.01,0.02,0.05,0.1,0.2,0.5"
+        )]
+        periods: Vec<f64>,
+        /// RMS position error [m] on the scenario's window below which a run tracks.
+        #[arg(long, default_value_t = 0.1)]
+        track_bound: f64,
+        /// Write the package only (no closed-loop check).
+        #[arg(long)]
+        no_check: bool,
+    },
     /// Reproduce and check the paper: model checks, both scenarios, certificates, report.
     Reproduce {
         /// Output folder.
@@ -92,6 +133,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ControllerArg {
+    Ideal,
+    Adaptive,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LangArg {
+    Rust,
+    C,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum FloatArg {
+    F64,
+    F32,
 }
 
 fn main() -> ExitCode {
@@ -220,6 +279,38 @@ fn run(cli: Cli) -> Result<ExitCode> {
             quiet,
             json,
         } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
+        Command::Export {
+            model,
+            controller,
+            lang,
+            float,
+            out,
+            scenario,
+            period,
+            periods,
+            track_bound,
+            no_check,
+        } => export::export(&export::ExportRequest {
+            model,
+            kind: match controller {
+                ControllerArg::Ideal => codegen::export::ControllerKind::Ideal,
+                ControllerArg::Adaptive => codegen::export::ControllerKind::Adaptive,
+            },
+            dialect: match lang {
+                LangArg::Rust => codegen::emit::Dialect::Rust,
+                LangArg::C => codegen::emit::Dialect::C,
+            },
+            float: match float {
+                FloatArg::F64 => codegen::emit::Float::F64,
+                FloatArg::F32 => codegen::emit::Float::F32,
+            },
+            out,
+            scenario,
+            period,
+            periods,
+            track_bound,
+            no_check,
+        }),
     }
 }
 

@@ -18,6 +18,51 @@ pub struct Actuators {
     pub weights: Vec<f64>,
 }
 
+impl Actuators {
+    /// The weighted pseudo-inverse `T_W⁺ = W⁻¹Tᵀ(T W⁻¹ Tᵀ)⁻¹`, row-major `n × 6` (the
+    /// least-`uᵀWu` solution of `T u = τ`), by a Cholesky factorisation of the 6×6 Gram
+    /// matrix; `None` when that matrix is not numerically positive definite (the
+    /// actuators do not span the six degrees of freedom).
+    pub fn weighted_pseudo_inverse(&self) -> Option<Vec<f64>> {
+        let n = self.count;
+        let t = &self.configuration;
+        let mut g = [[0.0f64; 6]; 6];
+        for (i, row) in g.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = (0..n)
+                    .map(|k| t[i * n + k] * t[j * n + k] / self.weights[k])
+                    .sum();
+            }
+        }
+        // G = L Lᵀ
+        let scale = (0..6).map(|i| g[i][i]).fold(0.0f64, f64::max);
+        let mut l = [[0.0f64; 6]; 6];
+        for j in 0..6 {
+            let d = g[j][j] - (0..j).map(|k| l[j][k] * l[j][k]).sum::<f64>();
+            if d.is_nan() || d <= 64.0 * f64::EPSILON * scale {
+                return None;
+            }
+            l[j][j] = d.sqrt();
+            for i in j + 1..6 {
+                l[i][j] = (g[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>()) / l[j][j];
+            }
+        }
+        // row k of T_W⁺ is G⁻¹ (W⁻¹Tᵀ)ᵀ's column: solve G x = t_k / w_k for every actuator
+        let mut pinv = vec![0.0; n * 6];
+        for k in 0..n {
+            let mut x: [f64; 6] = std::array::from_fn(|i| t[i * n + k] / self.weights[k]);
+            for i in 0..6 {
+                x[i] = (x[i] - (0..i).map(|m| l[i][m] * x[m]).sum::<f64>()) / l[i][i];
+            }
+            for i in (0..6).rev() {
+                x[i] = (x[i] - (i + 1..6).map(|m| l[m][i] * x[m]).sum::<f64>()) / l[i][i];
+            }
+            pinv[k * 6..k * 6 + 6].copy_from_slice(&x);
+        }
+        Some(pinv)
+    }
+}
+
 /// Numerical rank of a row-major `rows × cols` matrix by Gaussian elimination with
 /// complete pivoting, with the tolerance `max(rows, cols) · ε · max |a_ij|`; also the
 /// smallest pivot kept (a lower estimate of how far from rank-deficient it is).
@@ -58,6 +103,39 @@ pub fn numerical_rank(a: &[f64], rows: usize, cols: usize) -> (usize, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn weighted_pseudo_inverse_is_a_right_inverse_with_the_least_weighted_norm() {
+        // 6 axes, 7 actuators: identity plus one redundant surge thruster
+        let n = 7;
+        let mut configuration = vec![0.0; 6 * n];
+        for i in 0..6 {
+            configuration[i * n + i] = 1.0;
+        }
+        configuration[6] = 1.0;
+        let a = Actuators {
+            count: n,
+            configuration: configuration.clone(),
+            limits: vec![[-1.0, 1.0]; n],
+            time_constants: vec![0.0; n],
+            weights: vec![1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 3.0],
+        };
+        let p = a.weighted_pseudo_inverse().unwrap();
+        for i in 0..6 {
+            for j in 0..6 {
+                let tp: f64 = (0..n)
+                    .map(|k| configuration[i * n + k] * p[k * 6 + j])
+                    .sum();
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((tp - want).abs() < 1e-14, "T T⁺ ({i},{j}) = {tp}");
+            }
+        }
+        // surge splits in inverse proportion to the weights: 3/4 and 1/4
+        assert!((p[0] - 0.75).abs() < 1e-14 && (p[6 * 6] - 0.25).abs() < 1e-14);
+        let mut rank_deficient = a.clone();
+        rank_deficient.configuration = vec![0.0; 6 * n];
+        assert!(rank_deficient.weighted_pseudo_inverse().is_none());
+    }
 
     #[test]
     fn rank_of_full_and_deficient_matrices() {

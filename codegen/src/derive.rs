@@ -619,6 +619,7 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
         };
     let phi_f = assemble(&mut b, &sig, &acc_f);
     let mut z_dot = Vec::with_capacity(z.len());
+    let mut gram = Vec::with_capacity(z.len());
     for i in 0..nt {
         for j in i..nt {
             let rows: Vec<usize> = (0..6)
@@ -629,6 +630,7 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
                 .map(|r| b.a.mul(phi_f[r * nt + i], phi_f[r * nt + j]))
                 .collect();
             let sum = b.a.sum(&prods);
+            gram.push(sum);
             let d = b.a.sub(sum, z[AdaptiveLayout::packed(nt, i, j)]);
             z_dot.push(b.a.mul(inv_eps, d));
         }
@@ -964,6 +966,40 @@ pub fn derive(m: &Model) -> Result<Derived, DeriveError> {
             6,
             1,
             tau_adaptive,
+        ),
+        kernel(
+            "adaptive_law_terms",
+            "Everything one step of the sampled adaptive controller needs, in one pass: `[τ; Φᵀ s; signals; Φ_fᵀΦ_f (packed upper triangle); Φ_fᵀ τ_f]` (the continuous law is `θ̂' = −Γ(Φᵀ s + K_θ(Z θ̂ − q))`, `ε_m Ż = Φ_fᵀΦ_f − Z`, `ε_m q̇ = Φ_fᵀ τ_f − q`, and every filter `ẋ = λ_f(input − x)`).",
+            "eqs (38)-(41), docs/model.md exact form",
+            vec![
+                i_eta(),
+                i_nu(),
+                i_traj(),
+                i_kp(),
+                i_kd(),
+                input("theta_hat", "the estimate θ̂", &theta_hat),
+                input(
+                    "filters",
+                    "filter states `[τ_f; w; signal filters]`",
+                    &tau_f
+                        .iter()
+                        .chain(&w_f)
+                        .chain(&sig)
+                        .copied()
+                        .collect::<Vec<_>>(),
+                ),
+                input("lambda_f", "filter gain `λ_f`", &[lambda_f]),
+            ],
+            6 + 2 * nt + ns + gram.len(),
+            1,
+            tau_a
+                .iter()
+                .chain(&phi_t_s)
+                .chain(&signals)
+                .chain(&gram)
+                .chain(&phi_f_tau)
+                .copied()
+                .collect(),
         ),
         kernel(
             "ideal_closed_loop_rhs",

@@ -79,6 +79,57 @@ impl OpCount {
 /// vectoriser emit more shuffles and the kernel slower (71.8 ns against 62.7 ns).
 pub const DISPATCH_MIN_OPS: usize = 100;
 
+/// The language a kernel body is printed in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Dialect {
+    /// Rust (`let` bindings, methods from `std` for the host kernels).
+    Rust,
+    /// C99 (`const` declarations, helper functions instead of `math.h`).
+    C,
+}
+
+/// The floating-point type of a printed kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Float {
+    /// IEEE binary64.
+    F64,
+    /// IEEE binary32: literals are rounded to the nearest `f32` once, at generation.
+    F32,
+}
+
+impl Float {
+    /// The type's name in `dialect`.
+    pub fn type_name(self, dialect: Dialect) -> &'static str {
+        match (dialect, self) {
+            (Dialect::Rust, Float::F64) => "f64",
+            (Dialect::Rust, Float::F32) => "f32",
+            (Dialect::C, Float::F64) => "double",
+            (Dialect::C, Float::F32) => "float",
+        }
+    }
+}
+
+/// Where a kernel body is printed for: the host kernels (Rust, `f64`, `std`) or a
+/// standalone export (Rust `core` only, or C99 without `math.h`; `f64` or `f32`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Target {
+    /// Language.
+    pub dialect: Dialect,
+    /// Float type.
+    pub float: Float,
+    /// Only `core` (no `f64::abs`, `sqrt`, …): helpers `abs` and `sign` instead.
+    pub core_only: bool,
+}
+
+impl Target {
+    /// The in-tree kernels: Rust, `f64`, `std`.
+    pub const HOST: Target = Target {
+        dialect: Dialect::Rust,
+        float: Float::F64,
+        core_only: false,
+    };
+}
+
 /// A kernel printed as tokens, with its measured cost.
 #[derive(Clone, Debug)]
 pub struct EmittedKernel {
@@ -133,6 +184,7 @@ const KEYWORDS: &[&str] = &[
     "ref", "return", "self", "Self", "static", "struct", "super", "trait", "true", "type",
     "unsafe", "use", "where", "while", "abstract", "become", "box", "do", "final", "macro",
     "override", "priv", "typeof", "unsized", "virtual", "yield", "try", "gen", "sign", "f64",
+    "abs", "sin_cos", "Real",
 ];
 
 fn local_name(symbol: &str, input: &str, index: usize, taken: &[String]) -> String {
@@ -157,12 +209,27 @@ fn local_name(symbol: &str, input: &str, index: usize, taken: &[String]) -> Stri
     name
 }
 
-/// `f64` literal printed round-trip exact (the shortest representation that parses back
-/// to the same bits); the value must be finite and non-negative (signs are operators).
-fn literal(v: f64) -> TokenStream {
+/// A literal printed round-trip exact for `f64` (the shortest representation that parses
+/// back to the same bits); the value must be finite and non-negative (signs are
+/// operators). For a target: `f32` literals are the shortest text of `v as f32` (rounded
+/// once), and C `float` literals carry the `f` suffix.
+pub fn literal_for(v: f64, target: Target) -> TokenStream {
     debug_assert!(v.is_finite() && v >= 0.0);
-    let lit = Literal::f64_unsuffixed(v);
-    quote!(#lit)
+    match (target.dialect, target.float) {
+        (_, Float::F64) => {
+            let lit = Literal::f64_unsuffixed(v);
+            quote!(#lit)
+        }
+        (Dialect::Rust, Float::F32) => {
+            let lit = Literal::f32_unsuffixed(v as f32);
+            quote!(#lit)
+        }
+        (Dialect::C, Float::F32) => {
+            let text = format!("{}f", Literal::f32_unsuffixed(v as f32));
+            text.parse()
+                .expect("a float literal with an `f` suffix is one token")
+        }
+    }
 }
 
 struct Emitter<'a> {
@@ -171,9 +238,10 @@ struct Emitter<'a> {
     uses: Vec<usize>,
     /// Nodes bound with `let` to keep inlined expressions shallow.
     forced: Vec<bool>,
-    bound: HashMap<usize, Ident>,
+    bound: HashMap<usize, TokenStream>,
     locals: HashMap<usize, Ident>,
     ops: OpCount,
+    target: Target,
 }
 
 /// Precedence of an emitted expression: 1 sum, 2 product, 3 unary, 4 atom.
@@ -199,25 +267,50 @@ impl Emitter<'_> {
         }
     }
 
+    fn lit(&self, v: f64) -> TokenStream {
+        literal_for(v, self.target)
+    }
+
     fn wrap(e: (TokenStream, Prec), min: Prec) -> TokenStream {
         let (t, p) = e;
         if p >= min { t } else { quote!((#t)) }
     }
 
+    /// A call of `f` on an argument (`arg` as printed, `arg4` parenthesised as an atom).
+    fn call(&self, f: Func, arg: TokenStream, arg4: TokenStream) -> TokenStream {
+        let c = self.target.dialect == Dialect::C;
+        let std = self.target == Target::HOST;
+        match f {
+            Func::Sin if c => quote!(auv_sin_cos(#arg).s),
+            Func::Cos if c => quote!(auv_sin_cos(#arg).c),
+            Func::Sin => quote!(sin_cos(#arg).0),
+            Func::Cos => quote!(sin_cos(#arg).1),
+            Func::Abs if c => quote!(auv_fabs(#arg)),
+            Func::Sign if c => quote!(auv_sign(#arg)),
+            Func::Abs if !std => quote!(abs(#arg)),
+            Func::Abs => quote!(#arg4.abs()),
+            Func::Sign => quote!(sign(#arg)),
+            Func::Sqrt if c => quote!(sqrt(#arg)),
+            Func::Atan if c => quote!(atan(#arg)),
+            Func::Sqrt => quote!(#arg4.sqrt()),
+            Func::Atan => quote!(#arg4.atan()),
+        }
+    }
+
     fn reference(&mut self, id: usize) -> (TokenStream, Prec) {
         let id = self.g.resolve(id);
         if let Some(i) = self.bound.get(&id) {
-            return (quote!(#i), 4);
+            return (i.clone(), 4);
         }
         if let Some(i) = self.locals.get(&id) {
             return (quote!(#i), 4);
         }
         if let ENode::Const(v) = self.g.nodes[id] {
             if v < 0.0 {
-                let l = literal(-v);
+                let l = self.lit(-v);
                 return (quote!(-#l), 3);
             }
-            return (literal(v), 4);
+            return (self.lit(v), 4);
         }
         self.build(id)
     }
@@ -240,10 +333,17 @@ impl Emitter<'_> {
                     quote!(#b * #b)
                 }
                 _ => {
-                    let b = Self::wrap(base, 4);
                     let n = Literal::i32_unsuffixed(e as i32);
                     self.ops.libm += 1;
-                    quote!(#b.powi(#n))
+                    if self.target == Target::HOST {
+                        let b = Self::wrap(base, 4);
+                        quote!(#b.powi(#n))
+                    } else {
+                        // exports refuse these kernels before printing (see
+                        // `unsupported_functions`); printed for completeness
+                        let b = base.0;
+                        quote!(powi(#b, #n))
+                    }
                 }
             };
             acc = Some(match acc {
@@ -268,7 +368,7 @@ impl Emitter<'_> {
                     let mag = if c.abs() == 1.0 {
                         Self::wrap(base, 2)
                     } else {
-                        let l = literal(c.abs());
+                        let l = self.lit(c.abs());
                         let b = Self::wrap(base, 3);
                         self.ops.arithmetic += 1;
                         quote!(#l * #b)
@@ -276,10 +376,10 @@ impl Emitter<'_> {
                     pieces.push((c < 0.0, mag));
                 }
                 if constant != 0.0 {
-                    pieces.push((constant < 0.0, literal(constant.abs())));
+                    pieces.push((constant < 0.0, self.lit(constant.abs())));
                 }
                 if pieces.is_empty() {
-                    return (literal(0.0), 4);
+                    return (self.lit(0.0), 4);
                 }
                 let head_index = pieces.iter().position(|p| !p.0);
                 let (mut acc, mut prec) = match head_index {
@@ -321,7 +421,7 @@ impl Emitter<'_> {
                 let den: Vec<(usize, i32)> = fs.iter().copied().filter(|f| f.1 < 0).collect();
                 let n = self.product_tokens(&num);
                 match self.product_tokens(&den) {
-                    None => n.unwrap_or_else(|| (literal(1.0), 4)),
+                    None => n.unwrap_or_else(|| (self.lit(1.0), 4)),
                     Some(d) => {
                         self.ops.arithmetic += 1;
                         let d = Self::wrap(d, 3);
@@ -330,7 +430,10 @@ impl Emitter<'_> {
                                 let n = Self::wrap(n, 2);
                                 (quote!(#n / #d), 2)
                             }
-                            None => (quote!(1.0 / #d), 2),
+                            None => {
+                                let one = self.lit(1.0);
+                                (quote!(#one / #d), 2)
+                            }
                         }
                     }
                 }
@@ -343,30 +446,23 @@ impl Emitter<'_> {
                 } else {
                     self.ops.arithmetic += 1;
                 }
-                let t = match f {
-                    Func::Sin => {
-                        let a = arg.0.clone();
-                        quote!(sin_cos(#a).0)
-                    }
-                    Func::Cos => {
-                        let a = arg.0.clone();
-                        quote!(sin_cos(#a).1)
-                    }
-                    Func::Sqrt => quote!(#arg4.sqrt()),
-                    Func::Atan => quote!(#arg4.atan()),
-                    Func::Abs => quote!(#arg4.abs()),
-                    Func::Sign => {
-                        let t = arg.0;
-                        quote!(sign(#t))
-                    }
-                };
+                let t = self.call(f, arg.0, arg4);
                 (t, 4)
             }
             ENode::Atan2(y, x) => {
-                let y = Self::wrap(self.reference(y), 4);
+                let y = self.reference(y);
                 let x = self.reference(x).0;
                 self.ops.libm += 1;
-                (quote!(#y.atan2(#x)), 4)
+                match (self.target.dialect, self.target.core_only) {
+                    (Dialect::C, _) => {
+                        let y = y.0;
+                        (quote!(atan2(#y, #x)), 4)
+                    }
+                    _ => {
+                        let y = Self::wrap(y, 4);
+                        (quote!(#y.atan2(#x)), 4)
+                    }
+                }
             }
         }
     }
@@ -407,13 +503,24 @@ impl Emitter<'_> {
     ) -> TokenStream {
         let a = self.reference(arg).0;
         self.ops.libm += 1;
+        if self.target.dialect == Dialect::C {
+            let ident = format_ident!("t{}", *temp);
+            *temp += 1;
+            if let Some(id) = sin {
+                self.bound.insert(id, quote!(#ident.s));
+            }
+            if let Some(id) = cos {
+                self.bound.insert(id, quote!(#ident.c));
+            }
+            return quote!(const auv_sc #ident = auv_sin_cos(#a););
+        }
         let mut names = Vec::new();
         for node in [sin, cos] {
             names.push(match node {
                 Some(id) => {
                     let ident = format_ident!("t{}", *temp);
                     *temp += 1;
-                    self.bound.insert(id, ident.clone());
+                    self.bound.insert(id, quote!(#ident));
                     quote!(#ident)
                 }
                 None => quote!(_),
@@ -422,10 +529,21 @@ impl Emitter<'_> {
         let (s, c) = (&names[0], &names[1]);
         quote!(let (#s, #c) = sin_cos(#a);)
     }
+
+    /// `let name = value;` (Rust) or `const double name = value;` (C).
+    fn bind(&self, name: &Ident, value: TokenStream) -> TokenStream {
+        match self.target.dialect {
+            Dialect::Rust => quote!(let #name = #value;),
+            Dialect::C => {
+                let ty = format_ident!("{}", self.target.float.type_name(Dialect::C));
+                quote!(const #ty #name = #value;)
+            }
+        }
+    }
 }
 
-/// Emit one kernel (function and its `SHAPE`, `NONZEROS` and `OPS` constants).
-pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, EmitError> {
+/// Refuse kernels with duplicate inputs, unbound symbols or non-finite constants.
+fn validate(arena: &Arena, kernel: &Kernel) -> Result<(), EmitError> {
     let mut sym_input: HashMap<NodeId, (usize, usize)> = HashMap::new();
     for (g, input) in kernel.inputs.iter().enumerate() {
         for (i, &s) in input.symbols.iter().enumerate() {
@@ -464,13 +582,20 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
             }
         }
     }
-    // Deterministic pass orders; keep the first that prints the fewest operations.
+    Ok(())
+}
+
+/// The emission graph a kernel is printed from: deterministic pass orders, keeping the
+/// first that prints the fewest operations (the same graph for every [`Target`], so an
+/// export computes exactly what the host kernel computes).
+fn best_graph(arena: &Arena, kernel: &Kernel) -> Result<(EGraph, KernelBody), EmitError> {
+    validate(arena, kernel)?;
     // P = product pairs, S = sum factors, B = (scaled) sub-sums of sums computed
     // anyway. Value numbering and shared reciprocals run last in every order. These
     // four are the ones that win on the bundled models (a variant restricted to common
     // denominators never did once B existed, and was removed).
     const ORDERS: [&str; 4] = ["PSP", "SPSP", "PSPB", "PSPBSP"];
-    let mut best: Option<EmittedKernel> = None;
+    let mut best: Option<(EGraph, KernelBody)> = None;
     for (variant, order) in ORDERS.iter().enumerate() {
         let mut g = EGraph::from_arena(arena, &kernel.outputs);
         for pass in order.chars() {
@@ -487,15 +612,52 @@ pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, Emit
             "pass order {variant} made a cycle in kernel {}",
             kernel.name
         );
-        let em = emit_graph(arena, kernel, g);
-        if best.as_ref().is_none_or(|b| em.ops.total() < b.ops.total()) {
-            best = Some(em);
+        let body = emit_body(arena, kernel, g.clone(), Target::HOST);
+        if best
+            .as_ref()
+            .is_none_or(|b| body.ops.total() < b.1.ops.total())
+        {
+            best = Some((g, body));
         }
     }
     Ok(best.expect("every pass order was emitted"))
 }
 
-fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
+/// Emit one kernel (function and its `SHAPE`, `NONZEROS` and `OPS` constants).
+pub fn emit_kernel(arena: &Arena, kernel: &Kernel) -> Result<EmittedKernel, EmitError> {
+    let (_, body) = best_graph(arena, kernel)?;
+    Ok(host_kernel(arena, kernel, body))
+}
+
+/// A kernel's printed body for a target: input bindings, intermediate bindings, and one
+/// expression per output (structural zeros as `0.0`).
+#[derive(Clone, Debug)]
+pub struct KernelBody {
+    /// `let name = input[i];` per used input symbol.
+    pub prologue: Vec<TokenStream>,
+    /// Intermediate bindings, in evaluation order.
+    pub body: Vec<TokenStream>,
+    /// Output expressions, row-major.
+    pub outputs: Vec<TokenStream>,
+    /// Operations printed.
+    pub ops: OpCount,
+}
+
+/// The body of `kernel` printed for `target`, from the same graph as the host kernel.
+pub fn emit_kernel_body(
+    arena: &Arena,
+    kernel: &Kernel,
+    target: Target,
+) -> Result<KernelBody, EmitError> {
+    let (g, host) = best_graph(arena, kernel)?;
+    Ok(if target == Target::HOST {
+        host
+    } else {
+        emit_body(arena, kernel, g, target)
+    })
+}
+
+fn emit_body(arena: &Arena, kernel: &Kernel, g: EGraph, target: Target) -> KernelBody {
     let uses = g.use_counts();
     let forced = vec![false; g.nodes.len()];
     let mut em = Emitter {
@@ -506,6 +668,7 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
         bound: HashMap::new(),
         locals: HashMap::new(),
         ops: OpCount::default(),
+        target,
     };
     // Deterministic post-order from the outputs (squares count as two uses).
     let mut order: Vec<usize> = Vec::new();
@@ -592,7 +755,7 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
             taken.push(name.clone());
             let ident = Ident::new(&name, Span::call_site());
             let idx = Literal::usize_unsuffixed(i);
-            prologue.push(quote!(let #ident = #arr[#idx];));
+            prologue.push(em.bind(&ident, quote!(#arr[#idx])));
             em.locals.insert(e, ident);
         }
     }
@@ -610,19 +773,36 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
             let (t, _) = em.build(id);
             let ident = format_ident!("t{}", temp);
             temp += 1;
-            body.push(quote!(let #ident = #t;));
-            em.bound.insert(id, ident);
+            body.push(em.bind(&ident, t));
+            em.bound.insert(id, quote!(#ident));
         }
     }
     let mut outs = Vec::with_capacity(kernel.outputs.len());
     for (k, &o) in kernel.outputs.iter().enumerate() {
         if arena.is_zero(o) {
-            outs.push(quote!(0.0));
+            outs.push(em.lit(0.0));
         } else {
             let e = em.g.outputs[k];
             outs.push(em.reference(e).0);
         }
     }
+    KernelBody {
+        prologue,
+        body,
+        outputs: outs,
+        ops: em.ops,
+    }
+}
+
+/// The host kernel around a body: public entry with run-time dispatch, the portable body,
+/// and the `SHAPE`, `NONZEROS` and `OPS` constants.
+fn host_kernel(arena: &Arena, kernel: &Kernel, b: KernelBody) -> EmittedKernel {
+    let KernelBody {
+        prologue,
+        body,
+        outputs: outs,
+        ops,
+    } = b;
     let nonzeros = kernel.nonzeros(arena);
     let nnz = nonzeros.len();
     let n_out = kernel.outputs.len();
@@ -641,7 +821,6 @@ fn emit_graph(arena: &Arena, kernel: &Kernel, g: EGraph) -> EmittedKernel {
         })
         .collect();
     let n_out_l = Literal::usize_unsuffixed(n_out);
-    let ops = em.ops;
     let mut doc = vec![
         kernel.summary.clone(),
         String::new(),
@@ -935,12 +1114,22 @@ pub fn format_file(header: &str, items: TokenStream) -> Result<String, String> {
 /// The branch-free helpers every generated file includes: `sign` (`sign(0) = 0`) and
 /// `sin_cos` (fdlibm's kernel polynomials after a Cody–Waite reduction by π/2).
 pub fn sign_helper() -> TokenStream {
+    let sin_cos = sin_cos_helper();
     quote! {
         /// `sign(x)` with `sign(0) = 0` (unlike `f64::signum`), without branches.
         #[inline(always)]
         fn sign(x: f64) -> f64 {
             f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0))
         }
+
+        #sin_cos
+    }
+}
+
+/// `sin_cos` alone (fdlibm's kernel polynomials after a Cody–Waite reduction by π/2):
+/// only `core` operations, shared by the host kernels and the `f64` exports.
+pub fn sin_cos_helper() -> TokenStream {
+    quote! {
 
         /// `(sin x, cos x)` without branches or calls: reduction `x = kπ/2 + r` with
         /// π/2 split in three 33-bit parts (exact products for |k| < 2²⁰, i.e. |x| below
@@ -1182,7 +1371,7 @@ mod tests {
             2.0f64.powi(-1074),
             18.8188,
         ] {
-            let t = literal(v).to_string();
+            let t = literal_for(v, Target::HOST).to_string();
             assert_eq!(t.parse::<f64>().unwrap().to_bits(), v.to_bits(), "{t}");
         }
     }

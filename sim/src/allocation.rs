@@ -4,7 +4,6 @@
 //! saturation to each actuator's limits; the plant receives `T u`.
 
 use codegen::Actuators;
-use nalgebra::{DMatrix, DVector};
 
 use crate::SimError;
 
@@ -32,23 +31,17 @@ pub struct Allocated {
 impl Allocation {
     /// Build from a model's actuators; `file` names the model in errors.
     pub fn new(a: &Actuators, file: &str) -> Result<Allocation, SimError> {
-        let n = a.count;
-        let t = DMatrix::from_row_slice(6, n, &a.configuration);
-        let w_inv = DMatrix::from_diagonal(&DVector::from_iterator(
-            n,
-            a.weights.iter().map(|w| 1.0 / w),
-        ));
-        let gram = &t * &w_inv * t.transpose();
-        let inv = gram.try_inverse().ok_or_else(|| SimError::Scenario {
-            file: file.to_string(),
-            field: "actuators.configuration".into(),
-            message: "T W⁻¹ Tᵀ is singular: the actuators do not span the 6 degrees of freedom"
-                .into(),
-        })?;
-        let pinv = w_inv * t.transpose() * inv;
+        let pinv = a
+            .weighted_pseudo_inverse()
+            .ok_or_else(|| SimError::Scenario {
+                file: file.to_string(),
+                field: "actuators.configuration".into(),
+                message: "T W⁻¹ Tᵀ is singular: the actuators do not span the 6 degrees of freedom"
+                    .into(),
+            })?;
         Ok(Allocation {
             t: a.configuration.clone(),
-            pinv: (0..n * 6).map(|k| pinv[(k / 6, k % 6)]).collect(),
+            pinv,
             limits: a.limits.clone(),
         })
     }

@@ -26,6 +26,7 @@ pub mod integrate;
 pub mod model;
 pub mod output;
 pub mod run;
+pub mod sampled;
 pub mod scenario;
 
 pub use integrate::{Method, Stats};

@@ -1,0 +1,591 @@
+//! `auv export`: write a model's sampled controller as a standalone package (no_std
+//! Rust crate or C99 source, f64 or f32), then close the loop through the exported code
+//! against the continuous plant and report how it compares with the continuous-time
+//! controller (`closed-loop.md` and `closed-loop.json` in the package).
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, ChildStdout, Command, ExitCode, Stdio};
+
+use anyhow::{Context, Result, bail};
+use codegen::emit::{Dialect, Float};
+use codegen::export::{ControllerKind, ExportDefaults, export_package, float_name};
+use codegen::sampled::{SampledCommand, SampledController};
+use serde::Serialize;
+use sim::sampled::{SampledOptions, SampledRun, run_sampled, sampled_gains, sampled_theta0};
+
+/// What `auv export` was asked for.
+pub struct ExportRequest {
+    /// Model name or file.
+    pub model: String,
+    /// Ideal or adaptive.
+    pub kind: ControllerKind,
+    /// Rust or C.
+    pub dialect: Dialect,
+    /// f64 or f32.
+    pub float: Float,
+    /// Package folder.
+    pub out: PathBuf,
+    /// Scenario for the defaults and the check (default: the model's built-in one).
+    pub scenario: Option<String>,
+    /// Control period of the check [s].
+    pub period: f64,
+    /// Periods of the sweep for the largest period that still tracks.
+    pub periods: Vec<f64>,
+    /// Window RMS position error [m] below which a sampled run "tracks".
+    pub track_bound: f64,
+    /// Skip the closed-loop check.
+    pub no_check: bool,
+}
+
+/// RK4 sub-steps of the plant per control period in the check.
+const SUBSTEPS: usize = 10;
+
+pub fn export(req: &ExportRequest) -> Result<ExitCode> {
+    let scenario_name = req.scenario.clone().unwrap_or_else(|| {
+        let base = if req.model == "remus" {
+            "paper".to_string()
+        } else {
+            req.model.clone()
+        };
+        format!("{base}-{}", req.kind.name())
+    });
+    let s = sim::Scenario::load_with_model(&scenario_name, Some(&req.model))
+        .with_context(|| format!("loading scenario `{scenario_name}` for the export's defaults"))?;
+    let scenario_is_adaptive = s.adaptive().is_some();
+    if scenario_is_adaptive != (req.kind == ControllerKind::Adaptive) {
+        bail!(
+            "scenario `{}` runs the {} controller, but --controller {} was asked for: give a scenario with that controller (--scenario)",
+            s.name(),
+            if scenario_is_adaptive {
+                "adaptive"
+            } else {
+                "ideal"
+            },
+            req.kind.name()
+        );
+    }
+    let model_path = PathBuf::from(&s.model().layout().file);
+    let model = codegen::Model::from_file(&model_path)?;
+    let derived = codegen::derive(&model)?;
+    let gains = sampled_gains(&s);
+    let defaults = ExportDefaults {
+        scenario: s.name().to_string(),
+        kp: gains.kp,
+        kd: gains.kd,
+        gamma: gains.gamma.clone(),
+        k_theta: gains.k_theta.clone(),
+        lambda_f: gains.lambda_f,
+        eps_m: gains.eps_m,
+        theta0: sampled_theta0(&s),
+    };
+    let files = export_package(
+        &model,
+        &derived,
+        req.kind,
+        req.dialect,
+        req.float,
+        &defaults,
+    )?;
+    let staging = staging_dir(&req.out)?;
+    let result = (|| -> Result<Option<CheckReport>> {
+        for f in &files {
+            let path = staging.join(&f.path);
+            std::fs::create_dir_all(path.parent().expect("package files are in a folder"))?;
+            std::fs::write(&path, &f.text)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        if req.no_check {
+            return Ok(None);
+        }
+        let report = check(req, &s, &staging)?;
+        std::fs::write(staging.join("closed-loop.md"), report.markdown())?;
+        std::fs::write(
+            staging.join("closed-loop.json"),
+            sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?,
+        )?;
+        Ok(Some(report))
+    })();
+    let report = match result {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            return Err(e.context(format!(
+                "exporting to {} (nothing was written)",
+                req.out.display()
+            )));
+        }
+    };
+    replace_dir(&staging, &req.out)?;
+    println!(
+        "exported the {} controller of `{}` ({}, {}) to {}: {}",
+        req.kind.name(),
+        model.name,
+        lang_name(req.dialect),
+        float_name(req.float),
+        req.out.display(),
+        files
+            .iter()
+            .map(|f| f.path.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if let Some(r) = &report {
+        print!("{}", r.terminal());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn lang_name(d: Dialect) -> &'static str {
+    match d {
+        Dialect::Rust => "Rust",
+        Dialect::C => "C99",
+    }
+}
+
+/// A fresh sibling folder of `out` to write the package into before it is renamed.
+fn staging_dir(out: &Path) -> Result<PathBuf> {
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "export".into());
+    let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    std::fs::create_dir_all(&staging)?;
+    Ok(staging)
+}
+
+/// Move `staging` to `out`; an existing `out` is replaced only once the new one is complete.
+fn replace_dir(staging: &Path, out: &Path) -> Result<()> {
+    if out.exists() {
+        let old = staging.with_extension("old");
+        std::fs::rename(out, &old)
+            .with_context(|| format!("moving the old {} aside", out.display()))?;
+        std::fs::rename(staging, out)?;
+        std::fs::remove_dir_all(&old)?;
+    } else {
+        std::fs::rename(staging, out).with_context(|| format!("creating {}", out.display()))?;
+    }
+    Ok(())
+}
+
+/// One row of the comparison.
+#[derive(Serialize)]
+struct Row {
+    what: String,
+    max_abs_error_in_window: Option<[f64; 6]>,
+    rms_position_error_in_window: Option<f64>,
+    /// Largest relative error of the final estimate against the continuous run's.
+    max_estimate_difference: Option<f64>,
+    status: String,
+}
+
+/// The closed-loop check of an export.
+#[derive(Serialize)]
+struct CheckReport {
+    scenario: String,
+    model: String,
+    controller: &'static str,
+    period: f64,
+    substeps: usize,
+    window: [f64; 2],
+    rows: Vec<Row>,
+    /// Largest distance in ulps between the C build's and the Rust export's `τ`, over
+    /// every step of the run (same float type).
+    c_vs_rust_max_ulps: Option<u64>,
+    sweep: Vec<(f64, Option<f64>, String)>,
+    track_bound: f64,
+    largest_tracking_period: Option<f64>,
+    notes: Vec<String>,
+}
+
+fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<CheckReport> {
+    let continuous = sim::simulate(s).with_context(|| format!("simulating `{}`", s.name()))?;
+    let cont_est: Vec<f64> = match &continuous.summary.adaptive {
+        Some(a) => a.parameters.iter().map(|p| p.final_estimate).collect(),
+        None => s.theta_true(),
+    };
+    let tr = &continuous.summary.tracking;
+    let mut rows = vec![Row {
+        what: "continuous-time controller (the simulator)".into(),
+        max_abs_error_in_window: Some(tr.max_abs_error_in_window),
+        rms_position_error_in_window: Some(tr.rms_position_error_in_window),
+        max_estimate_difference: None,
+        status: "completed".into(),
+    }];
+    let adaptive = req.kind == ControllerKind::Adaptive;
+    let gains = sampled_gains(s);
+    let theta0 = sampled_theta0(s);
+    let opts = SampledOptions {
+        period: req.period,
+        substeps: SUBSTEPS,
+        record_commands: true,
+    };
+    let mut notes = Vec::new();
+    let model_name = s.model().name().to_string();
+    let mut rust_runs: Vec<(Float, SampledRun)> = Vec::new();
+    let in_tree = |single: bool| {
+        generated::exported_controller(&model_name, adaptive, single, &gains, &theta0)
+    };
+    if in_tree(false).is_none() {
+        notes.push(format!(
+            "model `{model_name}` is not compiled, so the Rust export was not run in-tree (put its file in models/ and rebuild)"
+        ));
+    }
+    for float in [Float::F64, Float::F32] {
+        let Some(c) = in_tree(float == Float::F32) else {
+            break;
+        };
+        let mut c = c.map_err(anyhow::Error::msg)?;
+        let run = run_sampled(s, c.as_mut(), opts)?;
+        rows.push(row(
+            &run,
+            &cont_est,
+            &format!("exported Rust {}", float_name(float)),
+        ));
+        rust_runs.push((float, run));
+    }
+    let mut c_vs_rust_max_ulps = None;
+    if req.dialect == Dialect::C {
+        match CHarness::build(package, req, &gains, &theta0, adaptive) {
+            Ok(mut h) => {
+                let run = run_sampled(s, &mut h, opts)?;
+                rows.push(row(
+                    &run,
+                    &cont_est,
+                    &format!("exported C {}", float_name(req.float)),
+                ));
+                if let Some((_, r)) = rust_runs.iter().find(|(f, _)| *f == req.float) {
+                    c_vs_rust_max_ulps = Some(max_ulps(&run.commands, &r.commands, req.float));
+                }
+            }
+            Err(e) => notes.push(format!("the C build was not run: {e:#}")),
+        }
+    }
+    let mut sweep = Vec::new();
+    let mut largest = None;
+    if let Some(Ok(_)) = in_tree(false) {
+        for &p in &req.periods {
+            let mut c = in_tree(false)
+                .expect("compiled")
+                .map_err(anyhow::Error::msg)?;
+            let run = run_sampled(
+                s,
+                c.as_mut(),
+                SampledOptions {
+                    period: p,
+                    substeps: SUBSTEPS,
+                    record_commands: false,
+                },
+            )?;
+            if run.tracks(req.track_bound) {
+                largest = Some(largest.map_or(p, |l: f64| l.max(p)));
+            }
+            sweep.push((p, run.rms_position_error_in_window, status_text(&run)));
+        }
+    }
+    Ok(CheckReport {
+        scenario: s.name().to_string(),
+        model: model_name,
+        controller: req.kind.name(),
+        period: req.period,
+        substeps: SUBSTEPS,
+        window: tr.window,
+        rows,
+        c_vs_rust_max_ulps,
+        sweep,
+        track_bound: req.track_bound,
+        largest_tracking_period: largest,
+        notes,
+    })
+}
+
+fn metres(e: Option<f64>) -> String {
+    e.map_or("— (stopped before the window)".into(), |e| {
+        format!("{e:.3e} m")
+    })
+}
+
+fn status_text(run: &SampledRun) -> String {
+    match &run.status {
+        sim::sampled::SampledStatus::Completed => "completed".into(),
+        sim::sampled::SampledStatus::Refused { time, message } => {
+            format!("refused at t = {} s ({message})", sim::output::human(*time))
+        }
+        sim::sampled::SampledStatus::Diverged { time, message } => {
+            format!(
+                "diverged at t = {} s ({message})",
+                sim::output::human(*time)
+            )
+        }
+    }
+}
+
+fn row(run: &SampledRun, cont_est: &[f64], what: &str) -> Row {
+    let diff = run
+        .final_estimate
+        .iter()
+        .zip(cont_est)
+        .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+        .fold(0.0f64, f64::max);
+    Row {
+        what: what.to_string(),
+        max_abs_error_in_window: run.max_abs_error_in_window,
+        rms_position_error_in_window: run.rms_position_error_in_window,
+        max_estimate_difference: Some(diff),
+        status: status_text(run),
+    }
+}
+
+/// Largest ulp distance between two command sequences (as the float type's bits); a
+/// length mismatch counts as infinitely far.
+fn max_ulps(a: &[[f64; 6]], b: &[[f64; 6]], float: Float) -> u64 {
+    if a.len() != b.len() {
+        return u64::MAX;
+    }
+    let key = |x: f64| -> i64 {
+        match float {
+            Float::F64 => {
+                let b = x.to_bits() as i64;
+                if b < 0 { i64::MIN - b } else { b }
+            }
+            Float::F32 => {
+                let b = i64::from((x as f32).to_bits() as i32);
+                if b < 0 { i64::from(i32::MIN) - b } else { b }
+            }
+        }
+    };
+    a.iter()
+        .flatten()
+        .zip(b.iter().flatten())
+        .map(|(x, y)| key(*x).abs_diff(key(*y)))
+        .max()
+        .unwrap_or(0)
+}
+
+impl CheckReport {
+    fn markdown(&self) -> String {
+        let mut m = format!(
+            "# Closed-loop check of the export\n\nScenario `{}` on model `{}`, {} controller. The exported controller runs once every\n{} s against the continuous plant (true parameters and current; RK4 with {} sub-steps per\nperiod), its command held over the period (zero-order hold). Errors are measured at\nthe samples on the window [{}, {}] s; the continuous-time row is the simulator's own\nrun of the same scenario.\n\n| controller | max abs(η − η_d) in window (x, y, z, φ, θ, ψ) | RMS position error in window | final estimate vs continuous (max rel.) | status |\n|---|---|---|---|---|\n",
+            self.scenario,
+            self.model,
+            self.controller,
+            sim::output::human(self.period),
+            self.substeps,
+            sim::output::human(self.window[0]),
+            sim::output::human(self.window[1]),
+        );
+        for r in &self.rows {
+            m.push_str(&format!(
+                "| {} | {} | {} | {} | {} |\n",
+                r.what,
+                r.max_abs_error_in_window.map_or("—".into(), |e| e
+                    .iter()
+                    .map(|e| format!("{e:.2e}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")),
+                metres(r.rms_position_error_in_window),
+                r.max_estimate_difference
+                    .map_or("—".into(), |d| format!("{d:.2e}")),
+                r.status
+            ));
+        }
+        if let Some(u) = self.c_vs_rust_max_ulps {
+            m.push_str(&format!(
+                "\nThe C build's τ differs from the Rust export's by at most {u} ulp over every step of the run.\n"
+            ));
+        }
+        if !self.sweep.is_empty() {
+            m.push_str(&format!(
+                "\n## Control period\n\nThe Rust f64 export at other periods. A run *tracks* when it completes with an RMS\nposition error in the window of at most {} m.\n\n| period [s] | RMS position error in window [m] | status |\n|---|---|---|\n",
+                sim::output::human(self.track_bound)
+            ));
+            for (p, e, st) in &self.sweep {
+                m.push_str(&format!(
+                    "| {} | {} | {st} |\n",
+                    sim::output::human(*p),
+                    metres(*e)
+                ));
+            }
+            m.push_str(&match self.largest_tracking_period {
+                Some(p) => format!(
+                    "\nLargest period that tracks: {} s.\n",
+                    sim::output::human(p)
+                ),
+                None => "\nNo period of the sweep tracks.\n".into(),
+            });
+        }
+        for n in &self.notes {
+            m.push_str(&format!("\nNote: {n}\n"));
+        }
+        m
+    }
+
+    fn terminal(&self) -> String {
+        let mut t = String::new();
+        for r in &self.rows {
+            t.push_str(&format!(
+                "  {:<46} RMS position error on [{}, {}] s: {}{}  ({})\n",
+                r.what,
+                sim::output::human(self.window[0]),
+                sim::output::human(self.window[1]),
+                metres(r.rms_position_error_in_window),
+                r.max_estimate_difference.map_or(String::new(), |d| format!(
+                    ", estimate vs continuous {d:.2e}"
+                )),
+                r.status
+            ));
+        }
+        if let Some(u) = self.c_vs_rust_max_ulps {
+            t.push_str(&format!("  C vs Rust τ: at most {u} ulp apart\n"));
+        }
+        if let Some(p) = self.largest_tracking_period {
+            t.push_str(&format!(
+                "  largest period that tracks (RMS ≤ {} m): {} s\n",
+                sim::output::human(self.track_bound),
+                sim::output::human(p)
+            ));
+        }
+        for n in &self.notes {
+            t.push_str(&format!("  note: {n}\n"));
+        }
+        t
+    }
+}
+
+/// The C export, compiled with the system C compiler (`$CC`, else `cc`) together with
+/// its pipe harness, driven one frame per step.
+struct CHarness {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: ChildStdout,
+    n_theta: usize,
+    label: String,
+    estimate: Vec<f64>,
+    _dir: tempfile::TempDir,
+}
+
+impl CHarness {
+    fn build(
+        package: &Path,
+        req: &ExportRequest,
+        gains: &codegen::sampled::SampledGains,
+        theta0: &[f64],
+        adaptive: bool,
+    ) -> Result<CHarness> {
+        let dir = tempfile::tempdir()?;
+        let exe = dir.path().join("harness");
+        let sources: Vec<PathBuf> = std::fs::read_dir(package)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "c"))
+            .collect();
+        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+        let out = Command::new(&cc)
+            .args([
+                "-std=c99",
+                "-O2",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-pedantic",
+            ])
+            .arg("-I")
+            .arg(package)
+            .arg(package.join("test/harness.c"))
+            .args(&sources)
+            .arg("-o")
+            .arg(&exe)
+            .output()
+            .with_context(|| format!("running the C compiler `{cc}` (set CC to use another)"))?;
+        if !out.status.success() {
+            bail!(
+                "`{cc}` refused the export:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        let mut child = Command::new(&exe)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()?;
+        let mut stdin = child.stdin.take().expect("piped");
+        let stdout = child.stdout.take().expect("piped");
+        let mut init = gains.harness_frame(adaptive);
+        init.extend(theta0);
+        write_doubles(&mut stdin, &init)?;
+        Ok(CHarness {
+            child,
+            stdin,
+            stdout,
+            n_theta: theta0.len(),
+            label: format!("exported C {}", float_name(req.float)),
+            estimate: theta0.to_vec(),
+            _dir: dir,
+        })
+    }
+}
+
+impl Drop for CHarness {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn write_doubles(w: &mut impl Write, v: &[f64]) -> std::io::Result<()> {
+    let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+    w.write_all(&bytes)?;
+    w.flush()
+}
+
+const C_STATUS: [&str; 6] = [
+    "Ok",
+    "NonFinite",
+    "NearSingular",
+    "BadGains",
+    "BadPeriod",
+    "NotPositiveDefinite",
+];
+
+impl SampledController for CHarness {
+    fn label(&self) -> String {
+        self.label.clone()
+    }
+
+    fn step(
+        &mut self,
+        dt: f64,
+        eta: &[f64; 6],
+        nu: &[f64; 6],
+        traj: &[f64; 18],
+    ) -> Result<SampledCommand, String> {
+        let mut frame = vec![dt];
+        frame.extend(eta.iter().chain(nu).chain(traj));
+        write_doubles(&mut self.stdin, &frame).map_err(|e| format!("harness: {e}"))?;
+        let mut buf = vec![0u8; 8 * (13 + self.n_theta)];
+        self.stdout
+            .read_exact(&mut buf)
+            .map_err(|e| format!("harness: {e}"))?;
+        let v: Vec<f64> = buf
+            .chunks(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect();
+        let status = v[0] as usize;
+        if status != 0 {
+            return Err(C_STATUS.get(status).unwrap_or(&"unknown").to_string());
+        }
+        self.estimate = v[13..].to_vec();
+        Ok(SampledCommand {
+            tau: std::array::from_fn(|i| v[1 + i]),
+            applied: std::array::from_fn(|i| v[7 + i]),
+        })
+    }
+
+    fn estimate(&self) -> Vec<f64> {
+        self.estimate.clone()
+    }
+}
