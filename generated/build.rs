@@ -77,7 +77,9 @@ fn main() {
             .to_string();
         let generated = codegen::Model::from_file(&path)
             .map_err(|e| e.to_string())
-            .and_then(|model| {
+            .and_then(|mut model| {
+                // name the file as the repository does (not this machine's absolute path)
+                model.file = rel.clone();
                 let source = codegen::generate_model_source(&model, &rel)
                     .map_err(|e| format!("{rel}: cannot generate kernels: {e}"))?;
                 let exports = exported_controllers(&model)

@@ -494,3 +494,238 @@ fn every_command_runs_for_the_toy_model() {
     let md = std::fs::read_to_string(d("rep/report.md")).unwrap();
     assert!(md.contains("tried on model `toy`"));
 }
+
+fn cargo() -> Command {
+    Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+}
+
+#[test]
+fn exported_rust_crates_are_no_std_clippy_clean_and_the_code_the_simulator_ran() {
+    let dir = tempfile::tempdir().unwrap();
+    let remus = dir.path().join("remus-adaptive");
+    let rov = dir.path().join("bluerov2-ideal");
+    for (args, out) in [
+        (
+            [
+                "--model",
+                "remus",
+                "--controller",
+                "adaptive",
+                "--float",
+                "f32",
+            ],
+            &remus,
+        ),
+        (
+            [
+                "--model",
+                "bluerov2",
+                "--controller",
+                "ideal",
+                "--float",
+                "f64",
+            ],
+            &rov,
+        ),
+    ] {
+        let o = auv()
+            .args(["export", "--no-check", "--lang", "rust"])
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    // the package's controller is the text the simulator's in-tree copy was compiled from
+    let text = std::fs::read_to_string(remus.join("src/controller.rs")).unwrap();
+    assert!(
+        text == generated::remus::export::adaptive_f32::SOURCE,
+        "the exported remus controller differs from the in-tree copy"
+    );
+    let text = std::fs::read_to_string(rov.join("src/controller.rs")).unwrap();
+    assert!(
+        text == generated::bluerov2::export::ideal_f64::SOURCE,
+        "the exported bluerov2 controller differs from the in-tree copy"
+    );
+    assert!(
+        std::fs::read_to_string(remus.join("src/lib.rs"))
+            .unwrap()
+            .contains("#![no_std]")
+    );
+    // a #![no_std] crate that only links core uses both
+    let user = dir.path().join("user");
+    std::fs::create_dir_all(user.join("src")).unwrap();
+    std::fs::write(
+        user.join("Cargo.toml"),
+        "[package]\nname = \"user\"\nversion = \"0.1.0\"\nedition = \"2024\"\n\n[dependencies]\nremus-adaptive-controller = { path = \"../remus-adaptive\" }\nbluerov2-ideal-controller = { path = \"../bluerov2-ideal\" }\n",
+    )
+    .unwrap();
+    std::fs::write(
+        user.join("src/lib.rs"),
+        "#![no_std]\n\npub fn first_commands() -> Option<(f32, f64)> {\n    use remus_adaptive_controller as r;\n    use bluerov2_ideal_controller as b;\n    let mut c = r::Controller::new(r::DEFAULT_GAINS, r::DEFAULT_ESTIMATE).ok()?;\n    let z = [0.0f32; 6];\n    let tau = c.step(0.01, &[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], &z, &z, &z, &z).ok()?.tau[0];\n    let mut d = b::Controller::new(b::DEFAULT_GAINS, b::DEFAULT_ESTIMATE).ok()?;\n    let zd = [0.0f64; 6];\n    let u = d.step(0.01, &[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], &zd, &zd, &zd, &zd).ok()?.thrust[0];\n    Some((tau, u))\n}\n",
+    )
+    .unwrap();
+    let target = dir.path().join("target");
+    let o = cargo()
+        .args(["build", "--offline", "--quiet"])
+        .current_dir(&user)
+        .env("CARGO_TARGET_DIR", &target)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for pkg in [&remus, &rov] {
+        let o = cargo()
+            .args(["clippy", "--offline", "--quiet", "--", "-D", "warnings"])
+            .current_dir(pkg)
+            .env("CARGO_TARGET_DIR", &target)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+}
+
+#[test]
+fn exported_c_compiles_with_strict_flags_and_closes_the_loop_like_the_rust_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("short.toml");
+    std::fs::write(
+        &scenario,
+        "base = \"paper-adaptive\"\nduration = 6.0\n[metrics]\nsettle_time = 3.0\n",
+    )
+    .unwrap();
+    let out = dir.path().join("c");
+    let o = auv()
+        .args([
+            "export",
+            "--model",
+            "remus",
+            "--controller",
+            "adaptive",
+            "--lang",
+            "c",
+        ])
+        .args([
+            "--float",
+            "f32",
+            "--period",
+            "0.0005",
+            "--periods",
+            "0.0005,0.01",
+        ])
+        // the first seconds of the adaptive run are still converging: judge on 5 m
+        .args(["--track-bound", "5"])
+        .arg("--scenario")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("closed-loop.json")).unwrap())
+            .unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["what"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "continuous-time controller (the simulator)",
+            "exported Rust f64",
+            "exported Rust f32",
+            "exported C f32"
+        ]
+    );
+    // the C build computes what the Rust export computes, step after step
+    assert!(
+        report["c_vs_rust_max_ulps"].as_u64().unwrap() <= 1,
+        "{report}"
+    );
+    assert_eq!(report["largest_tracking_period"].as_f64(), Some(0.0005));
+    let md = std::fs::read_to_string(out.join("closed-loop.md")).unwrap();
+    assert!(
+        md.contains("| exported C f32 |") && md.contains("Largest period that tracks: 0.0005 s")
+    );
+    // a model with thrusters, f64, compiled on its own with the strict flags
+    let rov = dir.path().join("rov");
+    let o = auv()
+        .args([
+            "export",
+            "--model",
+            "bluerov2",
+            "--controller",
+            "ideal",
+            "--lang",
+            "c",
+        ])
+        .args(["--no-check", "--out"])
+        .arg(&rov)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let o = Command::new(cc)
+        .args([
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-c",
+        ])
+        .arg(rov.join("auv_bluerov2_controller.c"))
+        .arg("-o")
+        .arg(dir.path().join("rov.o"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let header = std::fs::read_to_string(rov.join("auv_bluerov2_controller.h")).unwrap();
+    assert!(header.contains("AUV_BLUEROV2_N_THRUSTERS 8") && !header.contains("math.h"));
+}
+
+#[test]
+fn export_refuses_a_mismatched_scenario_and_keeps_the_old_package() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pkg");
+    let o = auv()
+        .args([
+            "export",
+            "--controller",
+            "adaptive",
+            "--scenario",
+            "paper-ideal",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("runs the ideal controller"), "{err}");
+    assert!(!out.exists());
+    // an existing package survives a failed export into the same folder
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("keep.txt"), "mine").unwrap();
+    let o = auv()
+        .args([
+            "export",
+            "--controller",
+            "ideal",
+            "--model",
+            "remus",
+            "--period=-1",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("period"));
+    assert_eq!(
+        std::fs::read_to_string(out.join("keep.txt")).unwrap(),
+        "mine"
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(leftovers.len(), 1, "no partial folders left: {leftovers:?}");
+}
