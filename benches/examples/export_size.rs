@@ -53,10 +53,15 @@ fn frame(s: &sim::Scenario, dt: f64) -> Vec<f64> {
 /// Nanoseconds per step of the in-tree Rust export, stepping `n` times from `frame`.
 fn rust_ns_per_step(s: &sim::Scenario, adaptive: bool, single: bool, frame: &[f64], n: u32) -> f64 {
     let model = s.model().name().to_string();
-    let mut c =
-        generated::exported_controller(&model, adaptive, single, &sampled_gains(s), &sampled_theta0(s))
-            .expect("compiled")
-            .expect("valid gains");
+    let mut c = generated::exported_controller(
+        &model,
+        adaptive,
+        single,
+        &sampled_gains(s),
+        &sampled_theta0(s),
+    )
+    .expect("compiled")
+    .expect("valid gains");
     let a = |r: std::ops::Range<usize>| -> [f64; 6] { frame[r].try_into().unwrap() };
     let (eta, nu) = (a(1..7), a(7..13));
     let traj: [f64; 18] = frame[13..31].try_into().unwrap();
@@ -75,7 +80,15 @@ fn c_ns_per_step(dir: &Path, init: &[f64], frame: &[f64], n: u32) -> f64 {
         .filter(|p| p.extension().is_some_and(|x| x == "c"))
         .collect();
     run(Command::new("cc")
-        .args(["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-I"])
+        .args([
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-I",
+        ])
         .arg(dir)
         .arg(dir.join("test/harness.c"))
         .args(&sources)
@@ -155,8 +168,8 @@ fn main() {
                         kind.name(),
                         float_name(float)
                     ));
-                    for f in export_package(&model, &derived, kind, dialect, float, &defaults)
-                        .unwrap()
+                    for f in
+                        export_package(&model, &derived, kind, dialect, float, &defaults).unwrap()
                     {
                         let p = dir.join(&f.path);
                         std::fs::create_dir_all(p.parent().unwrap()).unwrap();

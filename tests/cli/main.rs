@@ -594,58 +594,62 @@ fn exported_c_compiles_with_strict_flags_and_closes_the_loop_like_the_rust_expor
         "base = \"paper-adaptive\"\nduration = 6.0\n[metrics]\nsettle_time = 3.0\n",
     )
     .unwrap();
-    let out = dir.path().join("c");
-    let o = auv()
-        .args([
-            "export",
-            "--model",
-            "remus",
-            "--controller",
-            "adaptive",
-            "--lang",
-            "c",
-        ])
-        .args([
-            "--float",
-            "f32",
-            "--period",
-            "0.0005",
-            "--periods",
-            "0.0005,0.01",
-        ])
-        // the first seconds of the adaptive run are still converging: judge on 5 m
-        .args(["--track-bound", "5"])
-        .arg("--scenario")
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("closed-loop.json")).unwrap())
+    for float in ["f64", "f32"] {
+        let out = dir.path().join(format!("c-{float}"));
+        let o = auv()
+            .args([
+                "export",
+                "--model",
+                "remus",
+                "--controller",
+                "adaptive",
+                "--lang",
+                "c",
+            ])
+            .args([
+                "--float",
+                float,
+                "--period",
+                "0.0005",
+                "--periods",
+                "0.0005,0.01",
+            ])
+            // the first seconds of the adaptive run are still converging: judge on 5 m
+            .args(["--track-bound", "5"])
+            .arg("--scenario")
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out)
+            .output()
             .unwrap();
-    let rows = report["rows"].as_array().unwrap();
-    let names: Vec<&str> = rows.iter().map(|r| r["what"].as_str().unwrap()).collect();
-    assert_eq!(
-        names,
-        [
-            "continuous-time controller (the simulator)",
-            "exported Rust f64",
-            "exported Rust f32",
-            "exported C f32"
-        ]
-    );
-    // the C build computes what the Rust export computes, step after step
-    assert!(
-        report["c_vs_rust_max_ulps"].as_u64().unwrap() <= 1,
-        "{report}"
-    );
-    assert_eq!(report["largest_tracking_period"].as_f64(), Some(0.0005));
-    let md = std::fs::read_to_string(out.join("closed-loop.md")).unwrap();
-    assert!(
-        md.contains("| exported C f32 |") && md.contains("Largest period that tracks: 0.0005 s")
-    );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("closed-loop.json")).unwrap())
+                .unwrap();
+        let rows = report["rows"].as_array().unwrap();
+        let names: Vec<&str> = rows.iter().map(|r| r["what"].as_str().unwrap()).collect();
+        let c_row = format!("exported C {float}");
+        assert_eq!(
+            names,
+            [
+                "continuous-time controller (the simulator)",
+                "exported Rust f64",
+                "exported Rust f32",
+                c_row.as_str()
+            ]
+        );
+        // the C build computes what the Rust export computes, step after step
+        assert!(
+            report["c_vs_rust_max_ulps"].as_u64().unwrap() <= 1,
+            "{report}"
+        );
+        assert_eq!(report["largest_tracking_period"].as_f64(), Some(0.0005));
+        let md = std::fs::read_to_string(out.join("closed-loop.md")).unwrap();
+        assert!(
+            md.contains(&format!("| {c_row} |"))
+                && md.contains("Largest period that tracks: 0.0005 s")
+        );
+    }
     // a model with thrusters, f64, compiled on its own with the strict flags
     let rov = dir.path().join("rov");
     let o = auv()
