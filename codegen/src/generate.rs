@@ -201,6 +201,7 @@ pub fn generate_model_source(
 /// any model (compiled or interpreted) calls them by name through slices.
 fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
     let actuators = actuator_tokens(model);
+    let reduction = reduction_tokens(model);
     let specs = crate::table::specs_of(kernels);
     let spec_items = specs.iter().map(|s| {
         let name = &s.name;
@@ -259,6 +260,7 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
                         proportional_columns: FACTS.proportional_regressor_columns.to_vec(),
                         euler_rate_inverse_row_bounds: FACTS.euler_rate_inverse_row_bounds,
                     },
+                    reduction: #reduction,
                 })
             }
             fn source_sha256(&self) -> &str {
@@ -281,6 +283,23 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
             }
         }
     }
+}
+
+/// The model's reduction as a `codegen::Reduction` expression (or `None`).
+fn reduction_tokens(model: &Model) -> TokenStream {
+    let Some(r) = &model.reduction else {
+        return quote!(None);
+    };
+    let names = &r.full_names;
+    let nominal = f64_array(&r.full_nominal);
+    let map = f64_array(&r.map);
+    let combinations = &r.combinations;
+    quote!(Some(codegen::Reduction {
+        full_names: vec![#(#names.to_string()),*],
+        full_nominal: #nominal.to_vec(),
+        map: #map.to_vec(),
+        combinations: vec![#(#combinations.to_string()),*],
+    }))
 }
 
 /// The model's actuators as a `codegen::Actuators` expression (or `None`).

@@ -36,6 +36,7 @@ pub mod generate;
 pub mod interpret;
 pub mod model;
 pub mod parse;
+pub mod reparameterise;
 pub mod rigid_body;
 pub mod sampled;
 pub mod schedule;
@@ -53,5 +54,6 @@ pub use generate::{
 };
 pub use interpret::{InterpretError, InterpretedModel};
 pub use model::{Model, ModelError, Trajectory, sha256_hex};
+pub use reparameterise::Reduction;
 pub use structure::{StructuralFacts, structural_facts};
 pub use table::{KernelSpec, KernelTable, ModelLayout, TableError};

@@ -311,6 +311,9 @@ pub struct Model {
     pub region: Region,
     /// Thrusters or other actuators (`None`: `τ` acts directly, as in the paper).
     pub actuators: Option<crate::actuators::Actuators>,
+    /// Set on an identifiable parameterisation ([`crate::reparameterise::identifiable`]):
+    /// how its parameters combine the file's.
+    pub reduction: Option<crate::reparameterise::Reduction>,
 }
 
 /// A desired trajectory `η_d(t)` given as expressions of `t`.
@@ -1106,6 +1109,7 @@ impl Model {
             disturbance,
             region,
             actuators,
+            reduction: None,
         })
     }
 

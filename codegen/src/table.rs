@@ -73,9 +73,21 @@ pub struct ModelLayout {
     /// arguments rest on these): computed from the same derivation for compiled and
     /// interpreted models.
     pub facts: crate::structure::StructuralFacts,
+    /// For an identifiable parameterisation: how its parameters combine the model file's.
+    pub reduction: Option<crate::reparameterise::Reduction>,
 }
 
 impl ModelLayout {
+    /// Names and nominal values of the plant's parameters as the model file declares
+    /// them (what a scenario's `[plant]` and `disturbance` refer to): the file's own for a
+    /// reduced model, else this model's.
+    pub fn plant_parameters(&self) -> (&[String], &[f64]) {
+        match &self.reduction {
+            Some(r) => (&r.full_names, &r.full_nominal),
+            None => (&self.theta_names, &self.theta_nominal),
+        }
+    }
+
     /// Number of identified parameters.
     pub fn n_theta(&self) -> usize {
         self.theta_names.len()
@@ -103,6 +115,7 @@ impl ModelLayout {
             theta_max: model.region.theta_max,
             actuators: model.actuators.clone(),
             facts: crate::structure::structural_facts(model, derived),
+            reduction: model.reduction.clone(),
         }
     }
 }

@@ -31,7 +31,7 @@ pub mod scenario;
 
 pub use integrate::{Method, Stats};
 pub use run::{RunOutput, Summary, simulate, simulate_into};
-pub use scenario::{ControllerKind, Scenario};
+pub use scenario::{ControllerKind, Parameterisation, Scenario};
 
 /// Why a simulation could not be set up or did not finish.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

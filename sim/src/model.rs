@@ -142,6 +142,40 @@ impl Model {
         Model::from_table(Arc::new(interpreted), file)
     }
 
+    /// The identifiable parameterisation of this model (proportional regressor columns
+    /// merged, see `codegen::reparameterise`): compiled when the build generated it for
+    /// this exact file, else derived from the model file and interpreted. `None` when the
+    /// model has no proportional columns (it is its own identifiable parameterisation).
+    pub fn identifiable(&self, file: &str) -> Result<Option<Model>, SimError> {
+        if self.layout().reduction.is_some() {
+            return Ok(Some(self.clone()));
+        }
+        if self.layout().facts.proportional_columns.is_empty() {
+            return Ok(None);
+        }
+        let name = format!("{}_identifiable", self.name());
+        if let Some(t) = generated::IDENTIFIABLE
+            .iter()
+            .find(|t| t.model_name() == name && t.source_sha256() == self.sha256())
+        {
+            return Model::from_table(Arc::new(Compiled(*t)), file)
+                .map(|m| Some(m.with_margin(self.margin)));
+        }
+        let err = |message: String| SimError::Scenario {
+            file: file.to_string(),
+            field: "adaptive.parameterisation".into(),
+            message,
+        };
+        let path = Path::new(&self.layout().file);
+        let full = codegen::Model::from_file(path).map_err(|e| err(e.to_string()))?;
+        let reduced = codegen::reparameterise::identifiable(&full)
+            .map_err(|e| err(e.to_string()))?
+            .ok_or_else(|| err("the model file has no proportional regressor columns".into()))?;
+        let interpreted =
+            codegen::InterpretedModel::from_model(&reduced).map_err(|e| err(e.to_string()))?;
+        Model::from_table(Arc::new(interpreted), file).map(|m| Some(m.with_margin(self.margin)))
+    }
+
     /// The same model with another singularity margin.
     pub fn with_margin(mut self, margin: f64) -> Model {
         self.margin = margin;

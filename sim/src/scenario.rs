@@ -32,6 +32,58 @@ pub const BUILTIN: &[(&str, &str)] = &[
 /// numbers, so about 0.4 GB of CSV text).
 pub const DEFAULT_MAX_OUTPUT_ROWS: usize = 1_000_000;
 
+/// How the adaptive law is parameterised (`[adaptive] parameterisation`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Parameterisation {
+    /// The model file's Θ, as the paper (default).
+    Full,
+    /// Proportional regressor columns merged (`NAME_identifiable`): every column of the
+    /// regressor independent, so `Z` can be non-singular.
+    Identifiable,
+}
+
+/// The reduced law's gains that make it the same closed loop as the full law with `Γ`,
+/// `K_θ`: for `θ_r = Σ_k T_rk θ_k` (disjoint rows), `γ_r = Σ_k T_rk² γ_k` and
+/// `γ_r k_r = Σ_k T_rk² γ_k k_k` (the merged columns are proportional, so the full law
+/// moves their combination exactly so).
+fn equivalent_gains(
+    r: &codegen::Reduction,
+    gamma: &[f64],
+    k_theta: &[f64],
+) -> (Vec<f64>, Vec<f64>) {
+    let n = gamma.len();
+    r.map
+        .chunks(n)
+        .map(|row| {
+            let g: f64 = row.iter().zip(gamma).map(|(t, g)| t * t * g).sum();
+            let gk: f64 = row
+                .iter()
+                .zip(gamma.iter().zip(k_theta))
+                .map(|(t, (g, k))| t * t * g * k)
+                .sum();
+            (g, gk / g)
+        })
+        .unzip()
+}
+
+/// Remove and read `[adaptive] parameterisation` (before the model's size is used).
+fn take_parameterisation(table: &mut Table, file: &str) -> Result<Parameterisation, SimError> {
+    let Some(Value::Table(a)) = table.get_mut("adaptive") else {
+        return Ok(Parameterisation::Full);
+    };
+    match a.remove("parameterisation") {
+        None => Ok(Parameterisation::Full),
+        Some(Value::String(s)) if s == "full" => Ok(Parameterisation::Full),
+        Some(Value::String(s)) if s == "identifiable" => Ok(Parameterisation::Identifiable),
+        Some(other) => Err(SimError::Scenario {
+            file: file.to_string(),
+            field: "adaptive.parameterisation".into(),
+            message: format!("{other}: expected \"full\" or \"identifiable\""),
+        }),
+    }
+}
+
 /// Which controller closes the loop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -131,6 +183,8 @@ pub struct Scenario {
     pub(crate) settle_time: f64,
     /// Largest number of output rows a run may record (`max_output_rows`).
     pub(crate) max_output_rows: usize,
+    /// How the adaptive law is parameterised.
+    pub(crate) parameterisation: Parameterisation,
     /// Name of the model (`model`: a compiled model's name or a model file).
     pub(crate) model_name: String,
     /// SHA-256 of the model's file.
@@ -227,8 +281,8 @@ impl Scenario {
     /// (eq 20); a model without them ignores it.
     pub fn theta_true(&self) -> Vec<f64> {
         let layout = self.model.layout();
-        let mut th = layout.theta_nominal.clone();
-        let names = &layout.theta_names;
+        let (names, nominal) = layout.plant_parameters();
+        let mut th = nominal.to_vec();
         for (k, value) in self.disturbance.iter().enumerate() {
             let tc = format!("tc{}", k + 1);
             if let Some(i) = names.iter().position(|n| *n == tc) {
@@ -240,7 +294,15 @@ impl Scenario {
                 th[i] = *value;
             }
         }
-        th
+        match &layout.reduction {
+            Some(r) => r.reduce(&th),
+            None => th,
+        }
+    }
+
+    /// How the adaptive law is parameterised (`[adaptive] parameterisation`).
+    pub fn parameterisation(&self) -> Parameterisation {
+        self.parameterisation
     }
 
     /// [`Scenario::load`] with the scenario's `model` replaced (a compiled model's name or
@@ -364,6 +426,11 @@ impl Scenario {
             .opt_string("model")?
             .unwrap_or_else(|| "remus".to_string());
         let model = Model::load(&model_spec, file)?;
+        let parameterisation = take_parameterisation(f.table, file)?;
+        let model = match parameterisation {
+            Parameterisation::Full => model,
+            Parameterisation::Identifiable => model.identifiable(file)?.unwrap_or(model),
+        };
         let n_theta = model.n_theta();
         let description = f.opt_string("description")?.unwrap_or_default();
         let controller = match f.string("controller")?.as_str() {
@@ -470,7 +537,7 @@ impl Scenario {
             let Value::Table(t) = v else {
                 return Err(err("plant", "expected a table of parameter = value".into()));
             };
-            let names = &model.layout().theta_names;
+            let names = model.layout().plant_parameters().0;
             for (k, v) in t {
                 if !names.contains(&k) {
                     return Err(err(
@@ -492,7 +559,12 @@ impl Scenario {
             .vec6("eta", false)?
             .ok_or_else(|| err("initial.eta", "missing".into()))?;
         let nu0 = init.vec6("nu", false)?.unwrap_or([0.0; 6]);
-        let theta_hat0 = init.vec_n("theta_hat", n_theta, false)?;
+        let theta_hat0 =
+            init.parameter_vec("theta_hat", model.layout(), false)?
+                .map(|(v, full)| match (&model.layout().reduction, full) {
+                    (Some(r), true) => r.reduce(&v),
+                    _ => v,
+                });
         init.finish()?;
         if generated::vehicle::check_pitch(eta0[4], singularity_margin).is_err() {
             return Err(err(
@@ -527,11 +599,24 @@ impl Scenario {
             ControllerKind::Adaptive => {
                 let mut a = f.sub("adaptive")?;
                 let gamma = a
-                    .vec_n("gamma", n_theta, true)?
+                    .parameter_vec("gamma", model.layout(), true)?
                     .ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
                 let k_theta = a
-                    .vec_n("k_theta", n_theta, true)?
+                    .parameter_vec("k_theta", model.layout(), true)?
                     .ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
+                let (gamma, k_theta) = match (&model.layout().reduction, gamma, k_theta) {
+                    (_, (g, false), (k, false)) => (g, k),
+                    (Some(r), (g, true), (k, true)) => equivalent_gains(r, &g, &k),
+                    _ => {
+                        return Err(err(
+                            "adaptive.k_theta",
+                            format!(
+                                "give gamma and k_theta both for the model file's {} parameters (numbers count as such) or both for the {n_theta} of the identifiable parameterisation",
+                                model.layout().plant_parameters().0.len()
+                            ),
+                        ));
+                    }
+                };
                 let eps_m = a.positive("eps_m")?;
                 let lambda_f = a.positive("lambda_f")?;
                 a.finish()?;
@@ -605,6 +690,7 @@ impl Scenario {
             singularity_margin,
             settle_time,
             max_output_rows,
+            parameterisation,
             model_name: model.name().to_string(),
             model_sha256: model.sha256().to_string(),
             model_compiled: model.compiled(),
@@ -703,6 +789,25 @@ trait FieldAccess {
     /// A list of `n` numbers, or one number meaning that multiple of the identity
     /// (`gain = true`: every entry must be positive, i.e. the diagonal gain matrix is
     /// symmetric positive definite).
+    /// A per-parameter vector for a model that may be a reduced (identifiable)
+    /// parameterisation: a list of the reduced length is taken as it is (`false`); a
+    /// number or a list of the model file's length is read for the full Θ (`true`), for
+    /// the caller to map.
+    fn parameter_vec(
+        &mut self,
+        key: &str,
+        layout: &codegen::ModelLayout,
+        gain: bool,
+    ) -> Result<Option<(Vec<f64>, bool)>, SimError> {
+        let n = layout.n_theta();
+        let n_full = layout.plant_parameters().0.len();
+        let reduced_list = matches!(self.table().get(key), Some(Value::Array(a)) if a.len() == n);
+        if layout.reduction.is_none() || reduced_list {
+            return Ok(self.vec_n(key, n, gain)?.map(|v| (v, false)));
+        }
+        Ok(self.vec_n(key, n_full, gain)?.map(|v| (v, true)))
+    }
+
     fn vec_n(&mut self, key: &str, n: usize, gain: bool) -> Result<Option<Vec<f64>>, SimError> {
         let Some(v) = self.table().remove(key) else {
             return Ok(None);

@@ -1,0 +1,125 @@
+//! The identifiable parameterisation (`[adaptive] parameterisation = "identifiable"`):
+//! the same closed loop as the paper's full parameterisation, with a memory `Z` that is
+//! non-singular where the full one is singular, and estimates of the identifiable
+//! combination whatever the true values.
+
+fn scenario(extra: &str) -> sim::Scenario {
+    sim::Scenario::from_str(
+        &format!(
+            "base = \"paper-adaptive\"\nduration = 30.0\n[metrics]\nsettle_time = 20.0\n{extra}"
+        ),
+        "identifiable.toml",
+    )
+    .unwrap()
+}
+
+#[test]
+fn the_reduced_loop_tracks_like_the_full_one_and_its_memory_is_not_singular() {
+    let full = sim::simulate(&scenario("")).unwrap();
+    let s = scenario("[adaptive]\nparameterisation = \"identifiable\"\n");
+    assert_eq!(s.model().name(), "remus_identifiable");
+    assert!(
+        s.model().compiled(),
+        "the build generates the identifiable REMUS"
+    );
+    let reduced = sim::simulate(&s).unwrap();
+    // the same closed loop: η and v agree to integration accuracy at every row
+    let cols = [
+        "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
+    ];
+    for c in cols {
+        let (a, b) = (full.column(c).unwrap(), reduced.column(c).unwrap());
+        assert_eq!(a.len(), b.len());
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs() / (1.0 + x.abs()))
+            .fold(0.0f64, f64::max);
+        assert!(worst < 1e-6, "{c}: {worst:e}");
+    }
+    // the merged estimate is the full law's sum of the two
+    let sum: Vec<f64> = full
+        .column("hat_neg_wb")
+        .unwrap()
+        .iter()
+        .zip(full.column("hat_tc3").unwrap())
+        .map(|(a, b)| a + b)
+        .collect();
+    let merged = reduced.column("hat_neg_wb_plus_tc3").unwrap();
+    let worst = sum
+        .iter()
+        .zip(&merged)
+        .map(|(a, b)| (a - b).abs() / (1.0 + a.abs()))
+        .fold(0.0f64, f64::max);
+    assert!(worst < 1e-6, "{worst:e}");
+    // Z: singular (round-off) in the full parameterisation, not in the reduced one
+    let (af, ar) = (
+        full.summary.adaptive.as_ref().unwrap(),
+        reduced.summary.adaptive.as_ref().unwrap(),
+    );
+    let rel = |a: &sim::run::AdaptiveSummary| {
+        a.lambda_min_z_final / a.final_z_eigenvalues.last().unwrap()
+    };
+    assert!(rel(af).abs() < 1e-14, "full: {:e}", rel(af));
+    assert!(rel(ar) > 1e-12, "reduced: {:e}", rel(ar));
+    assert!(rel(ar) > 1e3 * rel(af).abs().max(f64::EPSILON * 1e-3));
+    assert_eq!(ar.structural_null_directions, 0);
+    assert_eq!(af.structural_null_directions, 1);
+}
+
+#[test]
+fn the_merged_parameter_converges_to_its_true_value_when_the_paper_coincidence_is_broken() {
+    // a vertical current tc3 = 2 instead of 8: the full law cannot tell neg_wb = 8 from
+    // tc3 = 2; the reduced one estimates neg_wb + tc3 = 10
+    let s = sim::Scenario::from_str(
+        "base = \"paper-adaptive\"\n[plant]\ntc3 = 2.0\n[adaptive]\nparameterisation = \"identifiable\"\n",
+        "tc3.toml",
+    )
+    .unwrap();
+    let i = s
+        .model()
+        .layout()
+        .theta_names
+        .iter()
+        .position(|n| n == "neg_wb_plus_tc3")
+        .unwrap();
+    assert_eq!(s.theta_true()[i], 10.0);
+    let run = sim::simulate(&s).unwrap();
+    let p = &run.summary.adaptive.as_ref().unwrap().parameters[i];
+    assert!(p.final_error < 0.01, "{p:?}");
+}
+
+#[test]
+fn gains_and_estimates_can_be_given_for_either_parameterisation() {
+    // a reduced-length list is taken as it is; numbers and file-length lists are mapped
+    let s = scenario(
+        "[adaptive]\nparameterisation = \"identifiable\"\ngamma = 100.0\nk_theta = 500.0\n",
+    );
+    let a = s.adaptive().unwrap();
+    let i = s
+        .model()
+        .layout()
+        .theta_names
+        .iter()
+        .position(|n| n == "neg_wb_plus_tc3")
+        .unwrap();
+    assert_eq!(a.gamma.len(), 21);
+    assert_eq!((a.gamma[i], a.k_theta[i]), (200.0, 500.0));
+    assert_eq!(a.gamma[0], 100.0);
+    let list: Vec<String> = (0..21).map(|k| format!("{}.0", k + 1)).collect();
+    let s = scenario(&format!(
+        "[adaptive]\nparameterisation = \"identifiable\"\ngamma = [{l}]\nk_theta = [{l}]\n",
+        l = list.join(", ")
+    ));
+    assert_eq!(s.adaptive().unwrap().gamma[i], (i + 1) as f64);
+    let err = sim::Scenario::from_str(
+        "base = \"paper-adaptive\"\n[adaptive]\nparameterisation = \"reduced\"\n",
+        "bad.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("bad.toml") && err.contains("adaptive.parameterisation"),
+        "{err}"
+    );
+}
