@@ -114,6 +114,23 @@ enum Command {
         #[arg(long)]
         no_check: bool,
     },
+    /// Design a reference excitation that makes every identifiable direction of the
+    /// adaptive law's memory Z excited (E-optimal, Clarabel SDP), simulate it and write
+    /// a runnable scenario with a report.
+    Excite {
+        /// The adaptive scenario to design for (built-in name or file).
+        #[arg(long, default_value = "paper-adaptive")]
+        scenario: String,
+        /// Output folder: scenario.toml, excite.md, excite.json.
+        #[arg(long, default_value = "out/excite")]
+        out: PathBuf,
+        /// Candidate angular frequencies [rad/s].
+        #[arg(long, value_delimiter = ',', default_value = "0.3,1,2,3")]
+        frequencies: Vec<f64>,
+        /// Candidate amplitude per axis of η_d (x, y, z in m; φ, θ, ψ in rad).
+        #[arg(long, value_delimiter = ',', default_value = "1,1,1,0.5,0.2,0.2")]
+        amplitudes: Vec<f64>,
+    },
     /// Reproduce and check the paper: model checks, both scenarios, certificates, report.
     Reproduce {
         /// Output folder.
@@ -279,6 +296,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             quiet,
             json,
         } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
+        Command::Excite {
+            scenario,
+            out,
+            frequencies,
+            amplitudes,
+        } => excite_cmd(&scenario, &out, frequencies, &amplitudes),
         Command::Export {
             model,
             controller,
@@ -312,6 +335,71 @@ fn run(cli: Cli) -> Result<ExitCode> {
             no_check,
         }),
     }
+}
+
+fn excite_cmd(
+    scenario: &str,
+    out: &Path,
+    frequencies: Vec<f64>,
+    amplitudes: &[f64],
+) -> Result<ExitCode> {
+    let s = sim::Scenario::load(scenario)?;
+    note_if_interpreted(s.model());
+    let Ok(amplitudes) = <[f64; 6]>::try_from(amplitudes) else {
+        bail!(
+            "--amplitudes: expected 6 numbers (x, y, z, φ, θ, ψ), got {}",
+            amplitudes.len()
+        );
+    };
+    if frequencies.is_empty()
+        || frequencies
+            .iter()
+            .chain(&amplitudes)
+            .any(|x| !(x.is_finite() && *x > 0.0))
+    {
+        bail!("--frequencies and --amplitudes must be positive finite numbers");
+    }
+    let opts = verify::excite::ExciteOptions {
+        frequencies,
+        amplitudes,
+        ..Default::default()
+    };
+    let report = verify::excite::design(&s, &opts).with_context(|| {
+        format!(
+            "designing an excitation for `{}` (nothing was written)",
+            s.name()
+        )
+    })?;
+    let json = sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?;
+    sim::output::write_atomic(&out.join("scenario.toml"), report.scenario_toml.as_bytes())?;
+    sim::output::write_atomic(&out.join("excite.md"), report.markdown().as_bytes())?;
+    sim::output::write_atomic(&out.join("excite.json"), json.as_bytes())?;
+    let admissible = report.candidates.iter().filter(|c| c.admissible).count();
+    println!(
+        "{}: {} candidates ({admissible} admissible), design {} (t = {:.3e}); λ_min(Z(T)) {:.3e} → {:.3e}, λ_z {:.3e} → {:.3e}; {} of {} parameters within 1 % (before: {}); {:.1} s",
+        s.name(),
+        report.candidates.len(),
+        report.design.status,
+        report.design.t,
+        report.lambda_min_z_before,
+        report.lambda_min_z_after,
+        report.lambda_z_before,
+        report.lambda_z_after,
+        report
+            .parameters
+            .iter()
+            .filter(|p| p.error_after <= 0.01)
+            .count(),
+        report.parameters.len(),
+        report
+            .parameters
+            .iter()
+            .filter(|p| p.error_before <= 0.01)
+            .count(),
+        report.wall_seconds
+    );
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Say once per run that a model is interpreted, and how to compile it.

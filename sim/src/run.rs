@@ -150,6 +150,8 @@ pub struct RunOutput {
     pub convergence: Vec<[f64; 3]>,
     /// The summary.
     pub summary: Summary,
+    /// The state at the end of the run (`[η; v]`, or the whole adaptive state).
+    pub final_state: Vec<f64>,
 }
 
 impl RunOutput {
@@ -766,6 +768,7 @@ fn run(
     let adaptive_summary = adaptive.then(|| adaptive_summary(&rec, &layout));
     let n = rec.tracking.n;
     let output = RunOutput {
+        final_state: rec.last_state.clone(),
         columns: cols,
         rows: Vec::new(),
         convergence: std::mem::take(&mut rec.convergence),

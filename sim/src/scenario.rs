@@ -185,6 +185,9 @@ pub struct Scenario {
     pub(crate) max_output_rows: usize,
     /// How the adaptive law is parameterised.
     pub(crate) parameterisation: Parameterisation,
+    /// The scenario's text as given (a built-in's own text).
+    #[serde(skip)]
+    pub(crate) text: String,
     /// Name of the model (`model`: a compiled model's name or a model file).
     pub(crate) model_name: String,
     /// SHA-256 of the model's file.
@@ -298,6 +301,12 @@ impl Scenario {
             Some(r) => r.reduce(&th),
             None => th,
         }
+    }
+
+    /// The scenario's TOML text as it was given (for a built-in, its own text; a
+    /// `base = …` line is kept, so the text loads the same scenario again).
+    pub fn text(&self) -> &str {
+        &self.text
     }
 
     /// How the adaptive law is parameterised (`[adaptive] parameterisation`).
@@ -691,6 +700,7 @@ impl Scenario {
             settle_time,
             max_output_rows,
             parameterisation,
+            text: text.to_string(),
             model_name: model.name().to_string(),
             model_sha256: model.sha256().to_string(),
             model_compiled: model.compiled(),

@@ -5,6 +5,7 @@ mod claims;
 mod doc;
 mod figures;
 mod findings;
+mod made_true;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -157,18 +158,40 @@ pub fn reproduce(
         b.inc(1);
     }
     b.finish();
+    // 3b. the paper's identification claim made true (REMUS and its own scenarios only)
+    let made_true = if scenarios.is_empty() && the_model.name() == "remus" {
+        let b = bar(
+            quiet,
+            1,
+            "identifiable parameterisation and excitation design",
+        );
+        let m = made_true::run(out)?;
+        b.inc(1);
+        b.finish();
+        Some(m)
+    } else {
+        None
+    };
     // 4. report
     let b = bar(quiet, 1, "report and figures");
     let printed_r = printed_rotation_error();
     let error_equations = claims::error_equations(&runs[0].summary.scenario)
         .context("evaluating the error equations (31)")?;
-    let claims = claims::claims(&claims::Evidence {
+    let mut claims = claims::claims(&claims::Evidence {
         check: &check,
         runs: &runs,
         certs: &certs,
         printed_rotation_error: printed_r,
         error_equations,
     });
+    if let Some(m) = &made_true {
+        let paper_lambda2 = runs
+            .iter()
+            .zip(&certs)
+            .find(|(r, _)| r.summary.adaptive.is_some())
+            .map_or(0.0, |(_, c)| c.certified_rate);
+        claims.push(made_true::claim(m, paper_lambda2));
+    }
     let paper = "“Adaptive trajectory tracking control and parameter identification for AUVs based on contraction theory”";
     let mut doc = Doc::new(&if the_model.name() == "remus" {
         format!("Reproduction of {paper}")
@@ -192,6 +215,9 @@ pub fn reproduce(
     identifiability_section(&mut doc, &the_model, &check, &runs);
     for (run, cert) in runs.iter().zip(&certs) {
         scenario_section(&mut doc, out, run, cert)?;
+    }
+    if let Some(m) = &made_true {
+        made_true::section(&mut doc, m);
     }
     readings_section(&mut doc, printed_r);
     doc.p(&format!(

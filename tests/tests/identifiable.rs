@@ -123,3 +123,56 @@ fn gains_and_estimates_can_be_given_for_either_parameterisation() {
         "{err}"
     );
 }
+
+#[test]
+fn the_designed_excitation_raises_lambda_min_and_respects_its_bounds() {
+    let s = sim::Scenario::from_str(
+        "base = \"paper-adaptive\"\nduration = 40.0\n[metrics]\nsettle_time = 30.0\n",
+        "short.toml",
+    )
+    .unwrap();
+    let opts = verify::excite::ExciteOptions {
+        frequencies: vec![0.3, 3.0],
+        ..Default::default()
+    };
+    let r = verify::excite::design(&s, &opts).unwrap();
+    assert_eq!(r.candidates.len(), 12);
+    assert_eq!(r.model, "remus_identifiable");
+    // the SDP is re-checked like every other: a usable status and a verified value
+    assert!(
+        verify::sdp::status_usable(&r.design.status),
+        "{}",
+        r.design.status
+    );
+    let proved = r.design_lambda_verified.expect("verified lower bound");
+    assert!(
+        proved > 0.0 && proved <= r.design.t * (1.0 + 1e-6),
+        "{proved} vs {}",
+        r.design.t
+    );
+    assert!((r.design.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    assert!(r.design.weights.iter().all(|w| *w >= 0.0));
+    // rejected candidates get no weight; the design raises λ_min(Z(T))
+    assert!(r.candidates.iter().all(|c| c.admissible || c.weight == 0.0));
+    assert!(
+        r.lambda_min_z_after > 10.0 * r.lambda_min_z_before,
+        "{} → {}",
+        r.lambda_min_z_before,
+        r.lambda_min_z_after
+    );
+    // and stays in the region (or within what the unexcited run reaches anyway)
+    let layout = s.model().layout();
+    for i in 0..6 {
+        assert!(r.velocity_bound[i] >= layout.velocity_max[i]);
+        assert!(
+            r.design_max_abs_velocity[i] <= r.velocity_bound[i],
+            "axis {i}: {} > {}",
+            r.design_max_abs_velocity[i],
+            r.velocity_bound[i]
+        );
+    }
+    assert!(r.design_max_abs_pitch <= r.pitch_bound && r.pitch_bound >= layout.theta_max);
+    // the written scenario runs as it is
+    let again = sim::Scenario::from_str(&r.scenario_toml, "designed.toml").unwrap();
+    assert_eq!(again.model().name(), "remus_identifiable");
+}

@@ -22,6 +22,7 @@
 
 pub mod certify;
 pub mod check;
+pub mod excite;
 pub mod sdp;
 pub mod verified;
 

@@ -146,6 +146,76 @@ pub fn max_rate(sym_parts: &[DMatrix<f64>], metric: &DMatrix<f64>) -> Result<Sdp
     })
 }
 
+/// The solver's answer to [`e_optimal_design`].
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct DesignAnswer {
+    /// Weights of the candidates as returned (clipped at 0 and renormalised to sum 1).
+    pub weights: Vec<f64>,
+    /// The optimal `t = λ_min(Σ w_c F_c)` reported by Clarabel.
+    pub t: f64,
+    /// Solver status.
+    pub status: String,
+    /// Interior-point iterations.
+    pub iterations: u32,
+}
+
+/// E-optimal experiment design: maximise `t` subject to `Σ_c w_c F_c − t I ⪰ 0`,
+/// `Σ w_c = 1`, `w ≥ 0` over the weights of the candidates' information matrices `F_c`.
+pub fn e_optimal_design(
+    infos: &[DMatrix<f64>],
+    max_iter: u32,
+) -> Result<DesignAnswer, VerifyError> {
+    lapack_shim::link();
+    let c = infos.len();
+    let n = infos.first().map_or(0, |f| f.nrows());
+    let t_len = n * (n + 1) / 2;
+    // rows: 1 equality, c non-negativity, one PSD block; columns: w_1..w_c, t
+    let rows = 1 + c + t_len;
+    let mut cols: Vec<Vec<f64>> = Vec::with_capacity(c + 1);
+    for (k, f) in infos.iter().enumerate() {
+        let mut col = vec![0.0; rows];
+        col[0] = 1.0;
+        col[1 + k] = -1.0;
+        for (i, v) in svec(f).into_iter().enumerate() {
+            col[1 + c + i] = -v;
+        }
+        cols.push(col);
+    }
+    let mut t_col = vec![0.0; rows];
+    for (i, v) in svec(&DMatrix::identity(n, n)).into_iter().enumerate() {
+        t_col[1 + c + i] = v;
+    }
+    cols.push(t_col);
+    let a = sparse_from_dense_columns(rows, &cols);
+    let mut b = vec![0.0; rows];
+    b[0] = 1.0;
+    let cones = [
+        SupportedConeT::ZeroConeT(1),
+        SupportedConeT::NonnegativeConeT(c),
+        SupportedConeT::PSDTriangleConeT(n),
+    ];
+    let p = CscMatrix::zeros((c + 1, c + 1));
+    let mut q = vec![0.0; c + 1];
+    q[c] = -1.0;
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings(max_iter)?)
+        .map_err(|e| VerifyError::Solver(format!("{e:?}")))?;
+    solver.solve();
+    let sol = &solver.solution;
+    let clipped: Vec<f64> = sol.x[..c].iter().map(|w| w.max(0.0)).collect();
+    let total: f64 = clipped.iter().sum();
+    let weights = if total > 0.0 {
+        clipped.iter().map(|w| w / total).collect()
+    } else {
+        vec![1.0 / c.max(1) as f64; c]
+    };
+    Ok(DesignAnswer {
+        weights,
+        t: sol.x[c],
+        status: status_name(sol.status),
+        iterations: sol.iterations,
+    })
+}
+
 /// Exact optimum of [`max_rate`]: the smallest generalized eigenvalue of `(−S_k, M)` over
 /// the samples, and the sample where it is attained. `None` if `M` is not positive definite.
 pub fn exact_rate(sym_parts: &[DMatrix<f64>], metric: &DMatrix<f64>) -> Option<(f64, usize)> {
@@ -395,6 +465,20 @@ pub fn exact_rate_for_metric(jacobians: &[DMatrix<f64>], p: &DMatrix<f64>) -> Op
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn e_optimal_design_balances_two_complementary_experiments() {
+        // F1 informs parameter 1, F2 parameter 2: the best mixture is half-half (t = 1),
+        // a third candidate informing both a little is not worth any weight
+        let f1 = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![2.0, 0.0]));
+        let f2 = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![0.0, 2.0]));
+        let f3 = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![0.5, 0.5]));
+        let d = e_optimal_design(&[f1, f2, f3], DEFAULT_MAX_ITER).unwrap();
+        assert!(status_usable(&d.status), "{}", d.status);
+        assert!((d.t - 1.0).abs() < 1e-6, "{}", d.t);
+        assert!((d.weights[0] - 0.5).abs() < 1e-5 && (d.weights[1] - 0.5).abs() < 1e-5);
+        assert!(d.weights[2] < 1e-5, "{:?}", d.weights);
+    }
 
     #[test]
     fn svec_round_trip_and_scaling() {

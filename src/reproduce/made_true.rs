@@ -1,0 +1,159 @@
+//! "What it takes to make the paper's claims true": the paper's adaptive scenario with
+//! the identifiable parameterisation and a designed excitation (`auv excite`), run from
+//! the scenario file the design writes, certified, and compared with the paper's run.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use sim::output::human;
+
+use super::claims::Claim;
+use super::doc::Doc;
+
+/// The designed run and its evidence.
+pub struct MadeTrue {
+    /// The design and its re-measurement.
+    pub design: verify::excite::ExciteReport,
+    /// The designed scenario's run (loaded from the written scenario file).
+    pub run: sim::RunOutput,
+    /// Its λ2 certificate.
+    pub cert: verify::certify::Certificate,
+}
+
+/// Design for `paper-adaptive`, write `out/excite/`, run and certify the written scenario.
+pub fn run(out: &Path) -> Result<MadeTrue> {
+    let base = sim::Scenario::load("paper-adaptive")?;
+    let design = verify::excite::design(&base, &verify::excite::ExciteOptions::default())
+        .context("designing the excitation")?;
+    let dir = out.join("excite");
+    sim::output::write_atomic(&dir.join("scenario.toml"), design.scenario_toml.as_bytes())?;
+    sim::output::write_atomic(&dir.join("excite.md"), design.markdown().as_bytes())?;
+    let json = sim::finite_json::to_string_pretty(&design).map_err(anyhow::Error::msg)?;
+    sim::output::write_atomic(&dir.join("excite.json"), json.as_bytes())?;
+    // the claim rests on the file a user would run, not on the in-memory scenario
+    let file = dir.join("scenario.toml");
+    let s = sim::Scenario::load(&file.display().to_string())?;
+    let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
+    run.write(&out.join(s.name()))?;
+    let cert = verify::certify::certify(&s, Some(&run))?;
+    cert.write(&out.join(s.name()))?;
+    Ok(MadeTrue { design, run, cert })
+}
+
+fn within_1pct(a: &sim::run::AdaptiveSummary) -> (usize, usize) {
+    let n = a
+        .parameters
+        .iter()
+        .filter(|p| p.final_error <= 0.01)
+        .count();
+    (n, a.parameters.len())
+}
+
+/// The claims-table row: Theorem 4.2(1) as printed, and after the fix.
+pub fn claim(m: &MadeTrue, paper_lambda2: f64) -> Claim {
+    let a = m.run.summary.adaptive.as_ref().expect("adaptive run");
+    let (n, total) = within_1pct(a);
+    let rate = m.cert.certified_rate;
+    let holds = n == total && rate > 0.0 && a.lambda_min_z_after_settle > 0.0;
+    let verdict = match (paper_lambda2 > 0.0, holds) {
+        (false, true) => format!(
+            "not reproduced as printed; holds after reparameterisation and designed excitation (λ2 = {rate:.4e}, certified)"
+        ),
+        (false, false) => {
+            "not reproduced as printed, nor after reparameterisation and designed excitation".into()
+        }
+        (true, _) => "reproduced".into(),
+    };
+    Claim {
+        claim: "Theorem 4.2(1): θ̂ → Θ exponentially, the adaptive loop contracting at λ2 > 0"
+            .into(),
+        source: "Theorem 4.2, eqs (42)-(50)".into(),
+        measured: format!(
+            "as printed: λ2 certified {}; identifiable parameterisation ({}) with the designed excitation: {n} of {total} parameters within 1 % at t = {} s, λ_z = {:.3e} (unexcited {:.3e}), λ2 certified {rate:.4e}",
+            human(paper_lambda2),
+            m.design.combinations.join("; "),
+            human(m.run.summary.scenario.duration()),
+            a.lambda_min_z_after_settle,
+            m.design.lambda_z_before,
+        ),
+        verdict,
+        explanation: "made-true".into(),
+    }
+}
+
+/// The report section.
+pub fn section(doc: &mut Doc, m: &MadeTrue) {
+    let d = &m.design;
+    let a = m.run.summary.adaptive.as_ref().expect("adaptive run");
+    doc.h(
+        2,
+        "What it takes to make the paper's claims true",
+        "made-true",
+    );
+    doc.p(&format!(
+        "Two changes, both computed by this run. (1) The identifiable parameterisation: the regressor columns of {} are merged ({}), so every column is independent and Z can be non-singular; the gains are mapped so that the closed loop is the same one. (2) A designed excitation (`auv excite`, written to `excite/scenario.toml` and `excite/excite.md`): {} candidate sinusoids on the desired trajectory, {} within the bounds, weighted by an E-optimal Clarabel SDP (status {}, verified λ_min of the scaled design {}). The run below is loaded from the written scenario file; its certificate is in `{}/`.",
+        d.combinations
+            .iter()
+            .map(|c| c.split(" = ").nth(1).unwrap_or(c).to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        d.combinations.join("; "),
+        d.candidates.len(),
+        d.candidates.iter().filter(|c| c.admissible).count(),
+        d.design.status,
+        d.design_lambda_verified
+            .map_or("not proved".into(), |v| format!("{v:.4e}")),
+        m.run.summary.scenario.name(),
+    ));
+    let (n, total) = within_1pct(a);
+    let nb = d
+        .parameters
+        .iter()
+        .filter(|p| p.error_before <= 0.01)
+        .count();
+    let mut rows = vec![
+        vec![
+            "λ_min(Z(T))".to_string(),
+            format!("{:.4e}", d.lambda_min_z_before),
+            format!("{:.4e}", a.lambda_min_z_final),
+        ],
+        vec![
+            "λ_z (smallest λ_min(Z(t)) on the window)".into(),
+            format!("{:.4e}", d.lambda_z_before),
+            format!("{:.4e}", a.lambda_min_z_after_settle),
+        ],
+        vec![
+            "parameters within 1 % at the end".into(),
+            format!("{nb} of {total}"),
+            format!("{n} of {total}"),
+        ],
+        vec![
+            "λ2 certified on the region (assuming Z(t) ⪰ λ_z I on the window)".into(),
+            "—".into(),
+            format!("{:.4e}", m.cert.certified_rate),
+        ],
+    ];
+    for name in ["m44", "d44", "d55", "d66"] {
+        if let Some(p) = d.parameters.iter().find(|p| p.name == name) {
+            let after = a
+                .parameters
+                .iter()
+                .find(|q| q.name == name)
+                .map_or(f64::NAN, |q| q.final_error);
+            rows.push(vec![
+                format!("final error of {name}"),
+                format!("{:.2e}", p.error_before),
+                format!("{after:.2e}"),
+            ]);
+        }
+    }
+    doc.table(
+        &[
+            "quantity",
+            "identifiable, unexcited",
+            "identifiable, designed excitation",
+        ],
+        &rows,
+        None,
+    );
+}

@@ -1,0 +1,582 @@
+//! Excitation design (`auv excite`): a reference trajectory that excites every
+//! identifiable direction of the adaptive law's memory `Z`.
+//!
+//! 1. The scenario runs with the identifiable parameterisation (proportional regressor
+//!    columns merged), unexcited: `Z(T)` before.
+//! 2. Candidates: one sinusoid `A sin(ω t)` added to one axis of the desired trajectory,
+//!    for every axis and every frequency of a grid. Each runs in closed loop (in
+//!    parallel); its `Z(T)` is its information matrix. A candidate is admissible when
+//!    its velocities and pitch stay inside the model's region (or within what the
+//!    unexcited run already reaches, for its initial transient) and no thruster
+//!    saturates.
+//! 3. E-optimal design over the admissible candidates' weights (time shares): maximise
+//!    `λ_min(Σ w_c D^{-1/2} Z_c D^{-1/2})`, `Σ w = 1`, `w ≥ 0`, a Clarabel SDP, in the
+//!    Jacobi scaling `D = diag(mean_c Z_c)` (so that no parameter's units decide the
+//!    design). The solver's status is kept, and the value of its weights is re-checked
+//!    with a verified lower bound on `λ_min`.
+//! 4. The design trajectory adds every candidate with amplitude `√w_c·A_c` (the
+//!    information of sinusoids at distinct frequencies adds with their power), scaled
+//!    down until the run is admissible, and is simulated at the scenario's own
+//!    tolerance: `Z(T)` after, and every estimate's final error.
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+use toml::{Table, Value};
+
+use crate::VerifyError;
+use crate::sdp::{DEFAULT_MAX_ITER, DesignAnswer, e_optimal_design, status_usable};
+use crate::verified::lambda_min_lower_bound;
+
+/// The built-in trajectory's source (eq 52), to add excitations to.
+const HELIX: &str = include_str!("../../models/trajectories/helix.toml");
+
+/// Grid of candidate excitations.
+#[derive(Clone, Debug, Serialize)]
+pub struct ExciteOptions {
+    /// Angular frequencies [rad/s].
+    pub frequencies: Vec<f64>,
+    /// Amplitude on each axis of `η_d` (m for x, y, z; rad for φ, θ, ψ).
+    pub amplitudes: [f64; 6],
+    /// Tolerance of the candidate runs (`rtol = atol`): information matrices need not be
+    /// integrated to the scenario's tolerance.
+    pub candidate_tolerance: f64,
+    /// Worker threads for the candidate runs.
+    pub threads: usize,
+}
+
+impl Default for ExciteOptions {
+    fn default() -> Self {
+        ExciteOptions {
+            frequencies: vec![0.3, 1.0, 2.0, 3.0],
+            amplitudes: [1.0, 1.0, 1.0, 0.5, 0.2, 0.2],
+            candidate_tolerance: 1e-7,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+const AXES: [&str; 6] = ["x", "y", "z", "phi", "theta", "psi"];
+
+/// One candidate excitation and what its run showed.
+#[derive(Clone, Debug, Serialize)]
+pub struct Candidate {
+    /// Axis of `η_d` (`x` … `psi`).
+    pub axis: &'static str,
+    /// Angular frequency [rad/s].
+    pub omega: f64,
+    /// Amplitude.
+    pub amplitude: f64,
+    /// `λ_min(Z(T))` of its run (unscaled).
+    pub lambda_min_z: f64,
+    /// Largest `|v_i|` of its run.
+    pub max_abs_velocity: [f64; 6],
+    /// Largest `|θ|` of its run.
+    pub max_abs_pitch: f64,
+    /// Whether it respected every bound.
+    pub admissible: bool,
+    /// Why not, when it did not.
+    pub rejected_because: Option<String>,
+    /// Its weight in the design (0 when not admissible).
+    pub weight: f64,
+}
+
+/// One parameter's final error, before and after.
+#[derive(Clone, Debug, Serialize)]
+pub struct ParameterChange {
+    /// Name (of the identifiable parameterisation).
+    pub name: String,
+    /// True value.
+    pub true_value: f64,
+    /// Final error without the designed excitation.
+    pub error_before: f64,
+    /// Final error with it.
+    pub error_after: f64,
+}
+
+/// The design and its re-measurement.
+#[derive(Clone, Debug, Serialize)]
+pub struct ExciteReport {
+    /// Scenario designed for.
+    pub scenario: String,
+    /// Model (identifiable parameterisation).
+    pub model: String,
+    /// The merged parameters.
+    pub combinations: Vec<String>,
+    /// Grid.
+    pub options: ExciteOptions,
+    /// Every candidate.
+    pub candidates: Vec<Candidate>,
+    /// Clarabel's answer.
+    pub design: DesignAnswer,
+    /// Verified lower bound on `λ_min` of the scaled design information at the weights
+    /// used (`None`: the verified test did not succeed).
+    pub design_lambda_verified: Option<f64>,
+    /// Factor the amplitudes were scaled by to keep the design run admissible.
+    pub amplitude_scale: f64,
+    /// `λ_min(Z(T))` of the unexcited and the designed run.
+    pub lambda_min_z_before: f64,
+    /// After.
+    pub lambda_min_z_after: f64,
+    /// Smallest `λ_min(Z(t))` over `[settle_time, T]`, before.
+    pub lambda_z_before: f64,
+    /// After.
+    pub lambda_z_after: f64,
+    /// Every parameter, before and after.
+    pub parameters: Vec<ParameterChange>,
+    /// The velocity bounds every admitted run kept: the region's, or what the unexcited
+    /// run reaches anyway (its initial transient), whichever is larger.
+    pub velocity_bound: [f64; 6],
+    /// The pitch bound, likewise.
+    pub pitch_bound: f64,
+    /// Largest `|v_i|` and `|θ|` of the designed run.
+    pub design_max_abs_velocity: [f64; 6],
+    /// Pitch.
+    pub design_max_abs_pitch: f64,
+    /// The scenario file written (TOML).
+    #[serde(skip)]
+    pub scenario_toml: String,
+    /// Wall seconds of the whole design (timing field).
+    pub wall_seconds: f64,
+}
+
+/// The scenario's own TOML (a built-in as `base = NAME`), as a table.
+fn scenario_table(s: &sim::Scenario) -> Result<Table, VerifyError> {
+    let text = if sim::scenario::BUILTIN.iter().any(|(n, _)| *n == s.source()) {
+        format!("base = {:?}\n", s.source())
+    } else {
+        s.text().to_string()
+    };
+    text.parse()
+        .map_err(|e: toml::de::Error| VerifyError::Io(format!("{}: {e}", s.source())))
+}
+
+/// `η_d` expressions and definitions of the scenario's trajectory.
+fn trajectory_parts(s: &sim::Scenario) -> Result<(Vec<String>, Table), VerifyError> {
+    let source = match s.trajectory() {
+        sim::scenario::TrajectorySpec::Builtin { .. } => HELIX.to_string(),
+        sim::scenario::TrajectorySpec::Expressions { source, .. } => source.clone(),
+    };
+    let doc: Table = source
+        .parse()
+        .map_err(|e: toml::de::Error| VerifyError::Io(format!("trajectory: {e}")))?;
+    let eta_d = doc
+        .get("trajectory")
+        .and_then(|t| t.get("eta_d"))
+        .and_then(Value::as_array)
+        .ok_or_else(|| VerifyError::Io("trajectory without eta_d".into()))?
+        .iter()
+        .map(|v| match v {
+            Value::String(s) => s.clone(),
+            other => other.to_string(),
+        })
+        .collect();
+    let defs = doc
+        .get("definitions")
+        .and_then(Value::as_table)
+        .cloned()
+        .unwrap_or_default();
+    Ok((eta_d, defs))
+}
+
+/// The scenario with the identifiable parameterisation, `extra[axis]` added to `η_d`,
+/// and optionally another tolerance.
+fn variant(
+    s: &sim::Scenario,
+    name: &str,
+    extra: &[String; 6],
+    tolerance: Option<f64>,
+) -> Result<(sim::Scenario, String), VerifyError> {
+    let mut table = scenario_table(s)?;
+    let (eta_d, defs) = trajectory_parts(s)?;
+    let eta: Vec<Value> = eta_d
+        .iter()
+        .zip(extra)
+        .map(|(e, x)| {
+            Value::String(if x.is_empty() {
+                e.clone()
+            } else {
+                format!("({e}){x}")
+            })
+        })
+        .collect();
+    let mut traj = Table::new();
+    let ident: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    traj.insert("name".into(), Value::String(format!("{ident}_trajectory")));
+    traj.insert("eta_d".into(), Value::Array(eta));
+    if !defs.is_empty() {
+        traj.insert("definitions".into(), Value::Table(defs));
+    }
+    table.insert("name".into(), Value::String(name.to_string()));
+    table.insert("trajectory".into(), Value::Table(traj));
+    let adaptive = table
+        .entry("adaptive")
+        .or_insert_with(|| Value::Table(Table::new()));
+    if let Value::Table(a) = adaptive {
+        a.insert(
+            "parameterisation".into(),
+            Value::String("identifiable".into()),
+        );
+    }
+    let m = s.model();
+    let spec = if m.compiled() {
+        m.name().trim_end_matches("_identifiable").to_string()
+    } else {
+        m.layout().file.clone()
+    };
+    table.insert("model".into(), Value::String(spec));
+    if let Some(tol) = tolerance {
+        let mut integ = Table::new();
+        integ.insert("method".into(), Value::String("rosenbrock".into()));
+        integ.insert("rtol".into(), Value::Float(tol));
+        integ.insert("atol".into(), Value::Float(tol));
+        table.insert("integrator".into(), Value::Table(integ));
+    }
+    let text = toml::to_string(&table).map_err(|e| VerifyError::Io(e.to_string()))?;
+    let scenario =
+        sim::Scenario::from_str(&text, &format!("{name} (designed from {})", s.source()))?;
+    Ok((scenario, text))
+}
+
+/// What one run showed: `Z(T)`, bounds reached, saturation, and the summary.
+struct RunFacts {
+    z: DMatrix<f64>,
+    max_abs_velocity: [f64; 6],
+    max_abs_pitch: f64,
+    saturated: bool,
+    run: sim::RunOutput,
+}
+
+fn run_facts(s: &sim::Scenario) -> Result<RunFacts, VerifyError> {
+    let run = sim::simulate(s)?;
+    let layout = s.model().layout();
+    let z = sim::run::memory_matrix(layout, &run.final_state);
+    let max_abs = |c: &str| {
+        run.column(c)
+            .unwrap_or_default()
+            .iter()
+            .fold(0.0f64, |m, x| m.max(x.abs()))
+    };
+    let names = ["u", "v", "w", "p", "q", "r"];
+    let max_abs_velocity = std::array::from_fn(|i| max_abs(names[i]));
+    let saturated = run
+        .summary
+        .actuators
+        .as_ref()
+        .is_some_and(|a| a.saturated_fraction.iter().any(|f| *f > 0.0));
+    Ok(RunFacts {
+        z,
+        max_abs_velocity,
+        max_abs_pitch: max_abs("theta"),
+        saturated,
+        run,
+    })
+}
+
+fn lambda_min(z: &DMatrix<f64>) -> f64 {
+    z.clone().symmetric_eigenvalues().min()
+}
+
+/// Why a run breaks a bound (`None`: admissible). Bounds: the model's region, or what the
+/// unexcited run already reaches (its initial transient), whichever is larger.
+fn violation(f: &RunFacts, base: &RunFacts, layout: &codegen::ModelLayout) -> Option<String> {
+    if f.saturated {
+        return Some("a thruster saturates".into());
+    }
+    for i in 0..6 {
+        let bound = layout.velocity_max[i].max(base.max_abs_velocity[i]);
+        if f.max_abs_velocity[i] > bound {
+            return Some(format!(
+                "|{}| reaches {:.3} > {:.3}",
+                ["u", "v", "w", "p", "q", "r"][i],
+                f.max_abs_velocity[i],
+                bound
+            ));
+        }
+    }
+    let pitch = layout.theta_max.max(base.max_abs_pitch);
+    (f.max_abs_pitch > pitch).then(|| format!("|θ| reaches {:.3} > {pitch:.3}", f.max_abs_pitch))
+}
+
+fn sinusoid(amplitude: f64, omega: f64) -> String {
+    format!(" + {amplitude:?}*sin({omega:?}*t)")
+}
+
+/// Design, simulate and re-measure (see the module documentation).
+pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, VerifyError> {
+    let start = std::time::Instant::now();
+    if s.adaptive().is_none() {
+        return Err(VerifyError::Io(format!(
+            "scenario `{}` runs the ideal controller: excitation design is for the adaptive law",
+            s.name()
+        )));
+    }
+    let none: [String; 6] = Default::default();
+    let (unexcited, _) = variant(s, &format!("{}-unexcited", s.name()), &none, None)?;
+    let layout = unexcited.model().layout().clone();
+    let before = run_facts(&unexcited)?;
+    let (quick_base, _) = variant(s, "base", &none, Some(opts.candidate_tolerance))?;
+    let base = run_facts(&quick_base)?;
+    let grid: Vec<(usize, f64)> = (0..6)
+        .flat_map(|a| opts.frequencies.iter().map(move |&w| (a, w)))
+        .collect();
+    let results = parallel_map(&grid, opts.threads.max(1), |&(axis, omega)| {
+        let mut extra: [String; 6] = Default::default();
+        extra[axis] = sinusoid(opts.amplitudes[axis], omega);
+        let (c, _) = variant(s, "candidate", &extra, Some(opts.candidate_tolerance))?;
+        run_facts(&c)
+    });
+    let mut candidates = Vec::new();
+    let mut infos = Vec::new();
+    let mut admissible_idx = Vec::new();
+    for (k, (&(axis, omega), r)) in grid.iter().zip(results).enumerate() {
+        let (f, why) = match r {
+            Ok(f) => {
+                let why = violation(&f, &base, &layout);
+                (Some(f), why)
+            }
+            Err(e) => (None, Some(format!("the run failed: {e}"))),
+        };
+        if why.is_none()
+            && let Some(f) = &f
+        {
+            infos.push(f.z.clone());
+            admissible_idx.push(k);
+        }
+        candidates.push(Candidate {
+            axis: AXES[axis],
+            omega,
+            amplitude: opts.amplitudes[axis],
+            lambda_min_z: f.as_ref().map_or(f64::NAN, |f| lambda_min(&f.z)),
+            max_abs_velocity: f.as_ref().map_or([f64::NAN; 6], |f| f.max_abs_velocity),
+            max_abs_pitch: f.as_ref().map_or(f64::NAN, |f| f.max_abs_pitch),
+            admissible: why.is_none(),
+            rejected_because: why,
+            weight: 0.0,
+        });
+    }
+    if infos.is_empty() {
+        return Err(VerifyError::Io(
+            "no candidate excitation respects the bounds: lower the amplitudes".into(),
+        ));
+    }
+    let scaled = jacobi_scaled(&infos);
+    let answer = e_optimal_design(&scaled, DEFAULT_MAX_ITER)?;
+    let design_lambda_verified = status_usable(&answer.status)
+        .then(|| {
+            let mix = mixture(&scaled, &answer.weights);
+            lambda_min_lower_bound(&mix)
+        })
+        .flatten();
+    for (w, &k) in answer.weights.iter().zip(&admissible_idx) {
+        candidates[k].weight = *w;
+    }
+    let (design_scenario, text, facts, amplitude_scale) =
+        designed_run(s, &candidates, &base, &layout)?;
+    let parameters = parameter_changes(&before.run, &facts.run);
+    let adaptive_after = facts.run.summary.adaptive.as_ref();
+    let adaptive_before = before.run.summary.adaptive.as_ref();
+    Ok(ExciteReport {
+        scenario: s.name().to_string(),
+        model: design_scenario.model().name().to_string(),
+        combinations: layout
+            .reduction
+            .as_ref()
+            .map(|r| r.combinations.clone())
+            .unwrap_or_default(),
+        options: opts.clone(),
+        candidates,
+        design: answer,
+        design_lambda_verified,
+        amplitude_scale,
+        lambda_min_z_before: lambda_min(&before.z),
+        lambda_min_z_after: lambda_min(&facts.z),
+        lambda_z_before: adaptive_before.map_or(f64::NAN, |a| a.lambda_min_z_after_settle),
+        lambda_z_after: adaptive_after.map_or(f64::NAN, |a| a.lambda_min_z_after_settle),
+        parameters,
+        velocity_bound: std::array::from_fn(|i| {
+            layout.velocity_max[i].max(base.max_abs_velocity[i])
+        }),
+        pitch_bound: layout.theta_max.max(base.max_abs_pitch),
+        design_max_abs_velocity: facts.max_abs_velocity,
+        design_max_abs_pitch: facts.max_abs_pitch,
+        scenario_toml: text,
+        wall_seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The design trajectory at the scenario's tolerance, amplitudes halved until admissible.
+fn designed_run(
+    s: &sim::Scenario,
+    candidates: &[Candidate],
+    base: &RunFacts,
+    layout: &codegen::ModelLayout,
+) -> Result<(sim::Scenario, String, RunFacts, f64), VerifyError> {
+    let mut scale = 1.0;
+    for _ in 0..8 {
+        let mut extra: [String; 6] = Default::default();
+        for c in candidates.iter().filter(|c| c.weight > 1e-6) {
+            let axis = AXES.iter().position(|a| *a == c.axis).expect("axis");
+            extra[axis].push_str(&sinusoid(scale * c.weight.sqrt() * c.amplitude, c.omega));
+        }
+        let (scenario, text) = variant(s, &format!("{}-excited", s.name()), &extra, None)?;
+        let facts = run_facts(&scenario)?;
+        if violation(&facts, base, layout).is_none() {
+            return Ok((scenario, text, facts, scale));
+        }
+        scale *= 0.5;
+    }
+    Err(VerifyError::Io(
+        "the designed excitation leaves the bounds even at 1/128 of its amplitude".into(),
+    ))
+}
+
+fn parameter_changes(before: &sim::RunOutput, after: &sim::RunOutput) -> Vec<ParameterChange> {
+    let (Some(b), Some(a)) = (&before.summary.adaptive, &after.summary.adaptive) else {
+        return Vec::new();
+    };
+    b.parameters
+        .iter()
+        .zip(&a.parameters)
+        .map(|(pb, pa)| ParameterChange {
+            name: pb.name.clone(),
+            true_value: pb.true_value,
+            error_before: pb.final_error,
+            error_after: pa.final_error,
+        })
+        .collect()
+}
+
+/// `D^{-1/2} F_c D^{-1/2}` with `D = diag(mean_c F_c)` (entries at zero are left as 1).
+fn jacobi_scaled(infos: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
+    let n = infos[0].nrows();
+    let d: Vec<f64> = (0..n)
+        .map(|i| {
+            let m = infos.iter().map(|f| f[(i, i)]).sum::<f64>() / infos.len() as f64;
+            if m > 0.0 { 1.0 / m.sqrt() } else { 1.0 }
+        })
+        .collect();
+    infos
+        .iter()
+        .map(|f| DMatrix::from_fn(n, n, |i, j| f[(i, j)] * d[i] * d[j]))
+        .collect()
+}
+
+fn mixture(infos: &[DMatrix<f64>], w: &[f64]) -> DMatrix<f64> {
+    let n = infos[0].nrows();
+    infos
+        .iter()
+        .zip(w)
+        .fold(DMatrix::zeros(n, n), |acc, (f, w)| acc + f * *w)
+}
+
+/// `f` over `items` on `threads` scoped threads, results in input order.
+fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+    let slots = std::sync::Mutex::new(&mut out);
+    std::thread::scope(|scope| {
+        for _ in 0..threads.min(items.len()) {
+            scope.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if k >= items.len() {
+                        break;
+                    }
+                    let r = f(&items[k]);
+                    slots.lock().expect("no worker panicked")[k] = Some(r);
+                }
+            });
+        }
+    });
+    out.into_iter()
+        .map(|r| r.expect("every item ran"))
+        .collect()
+}
+
+impl ExciteReport {
+    /// The markdown report.
+    pub fn markdown(&self) -> String {
+        let h = sim::output::human;
+        let mut m = format!(
+            "# Excitation design for `{}`\n\nModel `{}` (identifiable parameterisation: {}). Candidates: one sinusoid `A sin(ω t)` added to one axis of the desired trajectory, ω ∈ {{{}}} rad/s, A = {} (x, y, z in m; φ, θ, ψ in rad), each run in closed loop at rtol = atol = {}. A candidate is admissible when its velocities and pitch stay within the model's region (or within what the unexcited run reaches anyway) and no thruster saturates. Design: E-optimal, maximise λ_min(Σ w_c D^-1/2 Z_c D^-1/2) over the admissible candidates' weights (Σ w = 1, w ≥ 0, D = diag of the mean Z_c), a Clarabel SDP: status {}, {} iterations, t = {:.4e}; verified lower bound at the weights used: {}. The design adds every candidate with amplitude √w_c·A_c{}.\n\n",
+            self.scenario,
+            self.model,
+            if self.combinations.is_empty() {
+                "no merged parameters".to_string()
+            } else {
+                self.combinations.join("; ")
+            },
+            self.options
+                .frequencies
+                .iter()
+                .map(|w| h(*w))
+                .collect::<Vec<_>>()
+                .join(", "),
+            self.options.amplitudes.map(h).join(", "),
+            h(self.options.candidate_tolerance),
+            self.design.status,
+            self.design.iterations,
+            self.design.t,
+            self.design_lambda_verified
+                .map_or("not proved".into(), |v| format!("{v:.4e}")),
+            if self.amplitude_scale < 1.0 {
+                format!(", scaled by {} to stay admissible", h(self.amplitude_scale))
+            } else {
+                String::new()
+            },
+        );
+        m.push_str(&format!(
+            "| quantity | unexcited | designed |\n|---|---|---|\n| λ_min(Z(T)) | {:.4e} | {:.4e} |\n| λ_z = min λ_min(Z(t)) on the window | {:.4e} | {:.4e} |\n\n",
+            self.lambda_min_z_before, self.lambda_min_z_after, self.lambda_z_before, self.lambda_z_after
+        ));
+        m.push_str("| parameter | true value | final error, unexcited | final error, designed |\n|---|---|---|---|\n");
+        for p in &self.parameters {
+            m.push_str(&format!(
+                "| {} | {} | {:.2e} | {:.2e} |\n",
+                p.name,
+                h(p.true_value),
+                p.error_before,
+                p.error_after
+            ));
+        }
+        let within = self
+            .parameters
+            .iter()
+            .filter(|p| p.error_after <= 0.01)
+            .count();
+        m.push_str(&format!(
+            "\n{within} of {} parameters end within 1 % with the design ({} without).\n\n",
+            self.parameters.len(),
+            self.parameters
+                .iter()
+                .filter(|p| p.error_before <= 0.01)
+                .count()
+        ));
+        m.push_str("## Candidates\n\n| axis | ω [rad/s] | A | λ_min(Z(T)) | admissible | weight |\n|---|---|---|---|---|---|\n");
+        for c in &self.candidates {
+            m.push_str(&format!(
+                "| {} | {} | {} | {:.3e} | {} | {:.4} |\n",
+                c.axis,
+                h(c.omega),
+                h(c.amplitude),
+                c.lambda_min_z,
+                c.rejected_because.as_deref().unwrap_or("yes"),
+                c.weight
+            ));
+        }
+        m
+    }
+}
