@@ -13,6 +13,16 @@ fn scenario(extra: &str) -> sim::Scenario {
     .unwrap()
 }
 
+/// Index of the merged parameter in the identifiable REMUS.
+fn merged_index(s: &sim::Scenario) -> usize {
+    s.model()
+        .layout()
+        .theta_names
+        .iter()
+        .position(|n| n == "neg_wb_plus_tc3")
+        .expect("the identifiable REMUS merges neg_wb and tc3")
+}
+
 #[test]
 fn the_reduced_loop_tracks_like_the_full_one_and_its_memory_is_not_singular() {
     let full = sim::simulate(&scenario("")).unwrap();
@@ -76,13 +86,7 @@ fn the_merged_parameter_converges_to_its_true_value_when_the_paper_coincidence_i
         "tc3.toml",
     )
     .unwrap();
-    let i = s
-        .model()
-        .layout()
-        .theta_names
-        .iter()
-        .position(|n| n == "neg_wb_plus_tc3")
-        .unwrap();
+    let i = merged_index(&s);
     assert_eq!(s.theta_true()[i], 10.0);
     let run = sim::simulate(&s).unwrap();
     let p = &run.summary.adaptive.as_ref().unwrap().parameters[i];
@@ -96,13 +100,7 @@ fn gains_and_estimates_can_be_given_for_either_parameterisation() {
         "[adaptive]\nparameterisation = \"identifiable\"\ngamma = 100.0\nk_theta = 500.0\n",
     );
     let a = s.adaptive().unwrap();
-    let i = s
-        .model()
-        .layout()
-        .theta_names
-        .iter()
-        .position(|n| n == "neg_wb_plus_tc3")
-        .unwrap();
+    let i = merged_index(&s);
     assert_eq!(a.gamma.len(), 21);
     assert_eq!((a.gamma[i], a.k_theta[i]), (200.0, 500.0));
     assert_eq!(a.gamma[0], 100.0);
