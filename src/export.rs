@@ -198,6 +198,10 @@ struct CheckReport {
     /// Largest distance in ulps between the C build's and the Rust export's `τ`, over
     /// every step of the run (same float type).
     c_vs_rust_max_ulps: Option<u64>,
+    /// `K_D,i · dt / M_ii` per axis at the check's period (true parameters): a first-order
+    /// estimate of how far the held command overshoots (a sampled first-order loop is
+    /// unstable beyond 2).
+    hold_ratio: [f64; 6],
     sweep: Vec<(f64, Option<f64>, String)>,
     track_bound: f64,
     largest_tracking_period: Option<f64>,
@@ -289,7 +293,12 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
             sweep.push((p, run.rms_position_error_in_window, status_text(&run)));
         }
     }
+    let inertia = s
+        .model()
+        .eval_named("inertia", 0.0, &[("params", &s.theta_true())])?;
+    let hold_ratio = std::array::from_fn(|i| gains.kd[i] * req.period / inertia[i * 7]);
     Ok(CheckReport {
+        hold_ratio,
         scenario: s.name().to_string(),
         model: model_name,
         controller: req.kind.name(),
@@ -395,6 +404,20 @@ impl CheckReport {
                 r.status
             ));
         }
+        m.push_str(&format!(
+            "\nK_D,i·dt/M_ii at this period (x, y, z, φ, θ, ψ): {} — a first-order estimate of the hold: the sampled velocity loop of an axis is unstable beyond about 2{}.\n",
+            self.hold_ratio
+                .iter()
+                .map(|r| format!("{r:.3}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            match self.hold_ratio.iter().cloned().fold(0.0f64, f64::max) {
+                r if r > 2.0 => format!(
+                    "; here the largest is {r:.2}: lower that axis's K_D or shorten the period"
+                ),
+                _ => String::new(),
+            }
+        ));
         if let Some(u) = self.c_vs_rust_max_ulps {
             m.push_str(&format!(
                 "\nThe C build's τ differs from the Rust export's by at most {u} ulp over every step of the run.\n"
@@ -443,6 +466,12 @@ impl CheckReport {
         }
         if let Some(u) = self.c_vs_rust_max_ulps {
             t.push_str(&format!("  C vs Rust τ: at most {u} ulp apart\n"));
+        }
+        let worst = self.hold_ratio.iter().cloned().fold(0.0f64, f64::max);
+        if worst > 2.0 {
+            t.push_str(&format!(
+                "  note: K_D·dt/M reaches {worst:.2} on one axis at this period (a sampled first-order loop is unstable beyond 2): lower that axis's K_D or shorten the period\n"
+            ));
         }
         if let Some(p) = self.largest_tracking_period {
             t.push_str(&format!(

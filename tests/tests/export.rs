@@ -211,9 +211,10 @@ fn shortened(base: &str, duration: f64, settle: f64) -> sim::Scenario {
 
 #[test]
 fn paper_scenarios_sampled_at_100_hz_diverge_and_track_at_2_khz() {
-    // The paper's K_D = 100 on the roll axis (m44 = 0.247 kg m²) makes K_D·dt/m44 = 4 at
-    // 100 Hz: the zero-order hold destabilises the loop, and the discretisation is the
-    // limit. At 2 kHz both scenarios track within 2× of the continuous controller.
+    // The paper's K_D (500 ideal, 100 adaptive) on the roll axis (m44 = 0.247 kg m²) makes
+    // K_D·dt/m44 = 20 and 4 at 100 Hz: the zero-order hold destabilises the loop, and the
+    // gains, not the discretisation, are the limit. At 2 kHz both scenarios track within
+    // 2× of the continuous controller.
     for base in ["paper-ideal", "paper-adaptive"] {
         let s = shortened(base, 20.0, 10.0);
         let adaptive = s.adaptive().is_some();
@@ -253,6 +254,41 @@ fn paper_scenarios_sampled_at_100_hz_diverge_and_track_at_2_khz() {
             continuous.rms_position_error_in_window
         );
     }
+}
+
+#[test]
+fn with_a_lower_roll_gain_the_paper_ideal_scenario_tracks_at_100_hz() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../examples/export/remus-100hz-ideal.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let s = sim::Scenario::from_str(
+        &format!("duration = 20.0\n{text}\n[metrics]\nsettle_time = 10.0\n"),
+        "remus-100hz-ideal.toml",
+    )
+    .unwrap();
+    let mut c = generated::exported_controller(
+        "remus",
+        false,
+        false,
+        &sampled_gains(&s),
+        &sampled_theta0(&s),
+    )
+    .unwrap()
+    .unwrap();
+    let opts = SampledOptions {
+        period: 0.01,
+        substeps: 10,
+        record_commands: false,
+    };
+    let run = run_sampled(&s, c.as_mut(), opts).unwrap();
+    assert_eq!(run.status, SampledStatus::Completed);
+    let continuous = sim::simulate(&s).unwrap().summary.tracking;
+    let e = run.rms_position_error_in_window.unwrap();
+    assert!(
+        e <= 2.0 * continuous.rms_position_error_in_window,
+        "{e:e} vs {:e}",
+        continuous.rms_position_error_in_window
+    );
 }
 
 #[test]
