@@ -237,6 +237,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 tr.max_abs_error_in_window.map(|e| format!("{e:.2e}"))
             );
             if let Some(a) = &summary.adaptive {
+                if !a.combinations.is_empty() {
+                    println!(
+                        "identifiable parameterisation: {} (the file's parameters in a combination are identified only through it)",
+                        a.combinations.join("; ")
+                    );
+                }
                 println!(
                     "estimates within 1 %: {} of {}; not within 5 %: {:?}; max |Φ_f Θ − τ_f| = {:.2e}",
                     a.converged_1pct.len(),

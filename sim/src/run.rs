@@ -53,6 +53,10 @@ pub struct WeakDirection {
 pub struct AdaptiveSummary {
     /// Per parameter, in Θ order.
     pub parameters: Vec<ParameterResult>,
+    /// For the identifiable parameterisation: what each merged parameter is in the model
+    /// file's parameters (`neg_wb_plus_tc3 = neg_wb + tc3`); those file parameters are
+    /// identified only through the combination. Empty for the full parameterisation.
+    pub combinations: Vec<String>,
     /// Parameters whose final error is within 1 %.
     pub converged_1pct: Vec<String>,
     /// Parameters whose final error exceeds 5 %.
@@ -864,7 +868,13 @@ fn adaptive_summary(rec: &Recorder, layout: &ModelLayout) -> AdaptiveSummary {
             .map(|p| p.name.clone())
             .collect()
     };
+    let combinations = layout
+        .reduction
+        .as_ref()
+        .map(|r| r.combinations.clone())
+        .unwrap_or_default();
     AdaptiveSummary {
+        combinations,
         converged_1pct: names_where(&|p| p.final_error <= 0.01),
         not_converged_5pct: names_where(&|p| p.final_error > 0.05),
         parameters,

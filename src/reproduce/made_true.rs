@@ -81,8 +81,120 @@ pub fn claim(m: &MadeTrue, paper_lambda2: f64) -> Claim {
     }
 }
 
+/// Before/after figure: λ_min(Z(t)), the relative errors of the roll parameters, and the
+/// desired roll and pitch with and without the designed excitation.
+fn figure(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
+    use crate::plot::{COLORS, Panel, Series};
+    let Some(before) = &m.design.unexcited else {
+        return Ok(());
+    };
+    let after = &m.run;
+    let col = |r: &sim::RunOutput, c: &str| r.column(c).unwrap_or_default();
+    let line =
+        |r: &sim::RunOutput, c: &str, f: &dyn Fn(f64) -> f64, name: &str, k: usize, dashed| {
+            let (t, y) = (col(r, "t"), col(r, c));
+            Series {
+                name: name.to_string(),
+                points: t.iter().zip(&y).map(|(t, y)| (*t, f(*y))).collect(),
+                color: COLORS[k],
+                dashed,
+            }
+        };
+    let id = |y: f64| y;
+    let panel = |title: &str, y: &str, series: Vec<Series>, log_y: bool| Panel {
+        title: title.into(),
+        x_label: "t [s]".into(),
+        y_label: y.into(),
+        series,
+        log_y,
+        x_range: None,
+        equal_aspect: false,
+    };
+    let mut errors = Vec::new();
+    for (k, name) in ["m44", "d44"].iter().enumerate() {
+        let truth = after
+            .summary
+            .adaptive
+            .as_ref()
+            .and_then(|a| a.parameters.iter().find(|p| p.name == *name))
+            .map_or(1.0, |p| p.true_value);
+        let rel = move |y: f64| ((y - truth) / truth).abs().max(1e-12);
+        let c = format!("hat_{name}");
+        errors.push(line(
+            before,
+            &c,
+            &rel,
+            &format!("{name}, unexcited"),
+            k,
+            true,
+        ));
+        errors.push(line(
+            after,
+            &c,
+            &rel,
+            &format!("{name}, designed"),
+            k,
+            false,
+        ));
+    }
+    let panels = [
+        panel(
+            "λ_min(Z(t)) on the identifiable parameterisation",
+            "λ_min(Z)",
+            vec![
+                line(
+                    before,
+                    "lambda_min_z",
+                    &|y: f64| y.max(1e-16),
+                    "unexcited",
+                    0,
+                    true,
+                ),
+                line(
+                    after,
+                    "lambda_min_z",
+                    &|y: f64| y.max(1e-16),
+                    "designed",
+                    1,
+                    false,
+                ),
+            ],
+            true,
+        ),
+        panel(
+            "relative error of the roll estimates",
+            "|θ̂ − θ| / |θ|",
+            errors,
+            true,
+        ),
+        panel(
+            "desired roll and pitch",
+            "rad",
+            vec![
+                line(before, "phi_d", &id, "φ_d, unexcited", 0, true),
+                line(after, "phi_d", &id, "φ_d, designed", 0, false),
+                line(after, "theta_d", &id, "θ_d, designed", 1, false),
+            ],
+            false,
+        ),
+    ];
+    let svg = crate::plot::figure(
+        "identifiable parameterisation: unexcited against the designed excitation",
+        &panels,
+        3,
+        400.0,
+        300.0,
+    );
+    doc.figure(
+        out,
+        "made-true.svg",
+        &svg,
+        "λ_min(Z), the roll estimates' errors and the designed reference, before and after the excitation design",
+    )
+}
+
 /// The report section.
-pub fn section(doc: &mut Doc, m: &MadeTrue) {
+pub fn section(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
     let d = &m.design;
     let a = m.run.summary.adaptive.as_ref().expect("adaptive run");
     doc.h(
@@ -156,4 +268,5 @@ pub fn section(doc: &mut Doc, m: &MadeTrue) {
         &rows,
         None,
     );
+    figure(doc, out, m)
 }

@@ -217,7 +217,7 @@ pub fn reproduce(
         scenario_section(&mut doc, out, run, cert)?;
     }
     if let Some(m) = &made_true {
-        made_true::section(&mut doc, m);
+        made_true::section(&mut doc, out, m)?;
     }
     readings_section(&mut doc, printed_r);
     doc.p(&format!(

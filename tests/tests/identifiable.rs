@@ -74,6 +74,8 @@ fn the_reduced_loop_tracks_like_the_full_one_and_its_memory_is_not_singular() {
     assert!(rel(ar) > 1e-12, "reduced: {:e}", rel(ar));
     assert!(rel(ar) > 1e3 * rel(af).abs().max(f64::EPSILON * 1e-3));
     assert_eq!(ar.structural_null_directions, 0);
+    assert_eq!(ar.combinations, ["neg_wb_plus_tc3 = neg_wb + tc3"]);
+    assert!(af.combinations.is_empty());
     assert_eq!(af.structural_null_directions, 1);
 }
 

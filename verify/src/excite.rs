@@ -135,6 +135,9 @@ pub struct ExciteReport {
     /// The scenario file written (TOML).
     #[serde(skip)]
     pub scenario_toml: String,
+    /// The unexcited run (identifiable parameterisation), for before/after figures.
+    #[serde(skip)]
+    pub unexcited: Option<sim::RunOutput>,
     /// Wall seconds of the whole design (timing field).
     pub wall_seconds: f64,
 }
@@ -409,6 +412,7 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         design_max_abs_velocity: facts.max_abs_velocity,
         design_max_abs_pitch: facts.max_abs_pitch,
         scenario_toml: text,
+        unexcited: Some(before.run),
         wall_seconds: start.elapsed().as_secs_f64(),
     })
 }
