@@ -203,10 +203,10 @@ pub fn section(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
         "made-true",
     );
     doc.p(&format!(
-        "Two changes, both computed by this run. (1) The identifiable parameterisation: the regressor columns of {} are merged ({}), so every column is independent and Z can be non-singular; the gains are mapped so that the closed loop is the same one. (2) A designed excitation (`auv excite`, written to `excite/scenario.toml` and `excite/excite.md`): {} candidate sinusoids on the desired trajectory, {} within the bounds, weighted by an E-optimal Clarabel SDP (status {}, verified λ_min of the scaled design {}). The run below is loaded from the written scenario file; its certificate is in `{}/`.",
+        "Two changes, both computed by this run. (1) The identifiable parameterisation: the regressor columns of {} are merged into one ({}), so every column is independent and Z can be non-singular; the gains are mapped so that the closed loop is the same one. (2) A designed excitation (`auv excite`, written to `excite/scenario.toml` and `excite/excite.md`): {} candidate sinusoids on the desired trajectory, {} within the bounds, weighted by an E-optimal Clarabel SDP (status {}, verified λ_min of the scaled design {}). The run below is loaded from the written scenario file; its certificate is in `{}/`.",
         d.combinations
             .iter()
-            .map(|c| c.split(" = ").nth(1).unwrap_or(c).to_string())
+            .map(|c| c.split(" = ").nth(1).unwrap_or(c).replace(" + ", " and "))
             .collect::<Vec<_>>()
             .join(", "),
         d.combinations.join("; "),
