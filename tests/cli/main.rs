@@ -733,3 +733,26 @@ fn export_refuses_a_mismatched_scenario_and_keeps_the_old_package() {
     let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
     assert_eq!(leftovers.len(), 1, "no partial folders left: {leftovers:?}");
 }
+
+#[test]
+fn excite_refuses_an_ideal_scenario_and_bad_amplitudes_without_writing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("excite");
+    for (args, expect) in [
+        (vec!["--scenario", "paper-ideal"], "runs the ideal controller"),
+        (vec!["--amplitudes", "1,2"], "expected 6 numbers"),
+        (vec!["--frequencies", "0,1"], "positive finite"),
+    ] {
+        let o = auv()
+            .arg("excite")
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(expect), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote output");
+    }
+}
