@@ -71,12 +71,7 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
     let gains = sampled_gains(&s);
     let defaults = ExportDefaults {
         scenario: s.name().to_string(),
-        kp: gains.kp,
-        kd: gains.kd,
-        gamma: gains.gamma.clone(),
-        k_theta: gains.k_theta.clone(),
-        lambda_f: gains.lambda_f,
-        eps_m: gains.eps_m,
+        gains: gains.clone(),
         theta0: sampled_theta0(&s),
     };
     let files = export_package(

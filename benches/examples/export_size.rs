@@ -147,12 +147,7 @@ fn main() {
             let g = sampled_gains(&s);
             let defaults = ExportDefaults {
                 scenario: s.name().to_string(),
-                kp: g.kp,
-                kd: g.kd,
-                gamma: g.gamma.clone(),
-                k_theta: g.k_theta.clone(),
-                lambda_f: g.lambda_f,
-                eps_m: g.eps_m,
+                gains: g.clone(),
                 theta0: sampled_theta0(&s),
             };
             let adaptive = kind == ControllerKind::Adaptive;

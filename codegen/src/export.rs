@@ -54,18 +54,8 @@ pub fn float_name(f: Float) -> &'static str {
 pub struct ExportDefaults {
     /// The scenario they come from (named in the package).
     pub scenario: String,
-    /// Diagonal of `K_p`.
-    pub kp: [f64; 6],
-    /// Diagonal of `K_D`.
-    pub kd: [f64; 6],
-    /// Diagonal of `Γ` (adaptive).
-    pub gamma: Vec<f64>,
-    /// Diagonal of `K_θ` (adaptive).
-    pub k_theta: Vec<f64>,
-    /// `λ_f` (adaptive).
-    pub lambda_f: f64,
-    /// `ε_m` (adaptive).
-    pub eps_m: f64,
+    /// The gains (`gamma`, `k_theta`, `lambda_f`, `eps_m` for the adaptive controller).
+    pub gains: crate::sampled::SampledGains,
     /// Initial estimate (adaptive) or the parameters the ideal controller assumes.
     pub theta0: Vec<f64>,
 }
@@ -512,8 +502,8 @@ fn check_defaults(
     let nt = model.theta.len();
     let mut fields = vec![("theta0", d.theta0.len())];
     if kind == ControllerKind::Adaptive {
-        fields.push(("gamma", d.gamma.len()));
-        fields.push(("k_theta", d.k_theta.len()));
+        fields.push(("gamma", d.gains.gamma.len()));
+        fields.push(("k_theta", d.gains.k_theta.len()));
     }
     for (field, got) in fields {
         if got != nt {
@@ -533,17 +523,17 @@ fn rust_defaults(kind: ControllerKind, float: Float, d: &ExportDefaults) -> Stri
     let gains = match kind {
         ControllerKind::Ideal => format!(
             "Gains {{\n    kp: [{}],\n    kd: [{}],\n}}",
-            n(&d.kp),
-            n(&d.kd)
+            n(&d.gains.kp),
+            n(&d.gains.kd)
         ),
         ControllerKind::Adaptive => format!(
             "Gains {{\n    kp: [{}],\n    kd: [{}],\n    gamma: [{}],\n    k_theta: [{}],\n    lambda_f: {},\n    eps_m: {},\n}}",
-            n(&d.kp),
-            n(&d.kd),
-            n(&d.gamma),
-            n(&d.k_theta),
-            number(d.lambda_f, float),
-            number(d.eps_m, float)
+            n(&d.gains.kp),
+            n(&d.gains.kd),
+            n(&d.gains.gamma),
+            n(&d.gains.k_theta),
+            number(d.gains.lambda_f, float),
+            number(d.gains.eps_m, float)
         ),
     };
     format!(
@@ -746,15 +736,15 @@ fn c_tables(
         .collect::<Vec<_>>()
         .join(", ");
     let gains = match kind {
-        ControllerKind::Ideal => format!("{{{{{}}}, {{{}}}}}", n(&d.kp), n(&d.kd)),
+        ControllerKind::Ideal => format!("{{{{{}}}, {{{}}}}}", n(&d.gains.kp), n(&d.gains.kd)),
         ControllerKind::Adaptive => format!(
             "{{{{{}}}, {{{}}}, {{{}}}, {{{}}}, {}, {}}}",
-            n(&d.kp),
-            n(&d.kd),
-            n(&d.gamma),
-            n(&d.k_theta),
-            c_literal(d.lambda_f, float),
-            c_literal(d.eps_m, float)
+            n(&d.gains.kp),
+            n(&d.gains.kd),
+            n(&d.gains.gamma),
+            n(&d.gains.k_theta),
+            c_literal(d.gains.lambda_f, float),
+            c_literal(d.gains.eps_m, float)
         ),
     };
     format!(
@@ -861,12 +851,14 @@ mod tests {
     fn defaults(nt: usize) -> ExportDefaults {
         ExportDefaults {
             scenario: "test".into(),
-            kp: [1.0; 6],
-            kd: [10.0; 6],
-            gamma: vec![1.0; nt],
-            k_theta: vec![1.0; nt],
-            lambda_f: 1.0,
-            eps_m: 10.0,
+            gains: crate::sampled::SampledGains {
+                kp: [1.0; 6],
+                kd: [10.0; 6],
+                gamma: vec![1.0; nt],
+                k_theta: vec![1.0; nt],
+                lambda_f: 1.0,
+                eps_m: 10.0,
+            },
             theta0: vec![0.0; nt],
         }
     }

@@ -739,7 +739,10 @@ fn excite_refuses_an_ideal_scenario_and_bad_amplitudes_without_writing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("excite");
     for (args, expect) in [
-        (vec!["--scenario", "paper-ideal"], "runs the ideal controller"),
+        (
+            vec!["--scenario", "paper-ideal"],
+            "runs the ideal controller",
+        ),
         (vec!["--amplitudes", "1,2"], "expected 6 numbers"),
         (vec!["--frequencies", "0,1"], "positive finite"),
     ] {
