@@ -228,19 +228,22 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
     let mut notes = Vec::new();
     let model_name = s.model().name().to_string();
     let mut rust_runs: Vec<(Float, SampledRun)> = Vec::new();
-    let in_tree = |single: bool| {
+    // the in-tree copy of the exported Rust (compiled models only)
+    let in_tree = |single: bool| -> Result<Option<Box<dyn SampledController>>> {
         generated::exported_controller(&model_name, adaptive, single, &gains, &theta0)
+            .transpose()
+            .map_err(anyhow::Error::msg)
     };
-    if in_tree(false).is_none() {
+    let has_in_tree = in_tree(false)?.is_some();
+    if !has_in_tree {
         notes.push(format!(
             "model `{model_name}` is not compiled, so the Rust export was not run in-tree (put its file in models/ and rebuild)"
         ));
     }
     for float in [Float::F64, Float::F32] {
-        let Some(c) = in_tree(float == Float::F32) else {
+        let Some(mut c) = in_tree(float == Float::F32)? else {
             break;
         };
-        let mut c = c.map_err(anyhow::Error::msg)?;
         let run = run_sampled(s, c.as_mut(), opts)?;
         rows.push(row(
             &run,
@@ -268,11 +271,9 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
     }
     let mut sweep = Vec::new();
     let mut largest = None;
-    if let Some(Ok(_)) = in_tree(false) {
+    if has_in_tree {
         for &p in &req.periods {
-            let mut c = in_tree(false)
-                .expect("compiled")
-                .map_err(anyhow::Error::msg)?;
+            let mut c = in_tree(false)?.expect("checked above");
             let run = run_sampled(
                 s,
                 c.as_mut(),
@@ -488,9 +489,11 @@ struct CHarness {
     child: Child,
     stdin: ChildStdin,
     stdout: ChildStdout,
-    n_theta: usize,
     label: String,
     estimate: Vec<f64>,
+    /// Reused frame and reply buffers (no allocation per step).
+    frame: Vec<u8>,
+    reply: Vec<u8>,
     _dir: tempfile::TempDir,
 }
 
@@ -545,9 +548,10 @@ impl CHarness {
             child,
             stdin,
             stdout,
-            n_theta: theta0.len(),
             label: format!("exported C {}", float_name(req.float)),
             estimate: theta0.to_vec(),
+            frame: Vec::with_capacity(8 * 31),
+            reply: vec![0u8; 8 * (13 + theta0.len())],
             _dir: dir,
         })
     }
@@ -564,6 +568,10 @@ fn write_doubles(w: &mut impl Write, v: &[f64]) -> std::io::Result<()> {
     let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
     w.write_all(&bytes)?;
     w.flush()
+}
+
+fn double_at(bytes: &[u8], i: usize) -> f64 {
+    f64::from_le_bytes(bytes[8 * i..8 * i + 8].try_into().expect("8 bytes"))
 }
 
 const C_STATUS: [&str; 6] = [
@@ -587,25 +595,24 @@ impl SampledController for CHarness {
         nu: &[f64; 6],
         traj: &[f64; 18],
     ) -> Result<SampledCommand, String> {
-        let mut frame = vec![dt];
-        frame.extend(eta.iter().chain(nu).chain(traj));
-        write_doubles(&mut self.stdin, &frame).map_err(|e| format!("harness: {e}"))?;
-        let mut buf = vec![0u8; 8 * (13 + self.n_theta)];
-        self.stdout
-            .read_exact(&mut buf)
-            .map_err(|e| format!("harness: {e}"))?;
-        let v: Vec<f64> = buf
-            .chunks(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-            .collect();
-        let status = v[0] as usize;
+        self.frame.clear();
+        for x in std::iter::once(&dt).chain(eta).chain(nu).chain(traj) {
+            self.frame.extend_from_slice(&x.to_le_bytes());
+        }
+        let io = |e: std::io::Error| format!("harness: {e}");
+        self.stdin.write_all(&self.frame).map_err(io)?;
+        self.stdin.flush().map_err(io)?;
+        self.stdout.read_exact(&mut self.reply).map_err(io)?;
+        let status = double_at(&self.reply, 0) as usize;
         if status != 0 {
             return Err(C_STATUS.get(status).unwrap_or(&"unknown").to_string());
         }
-        self.estimate = v[13..].to_vec();
+        for (i, e) in self.estimate.iter_mut().enumerate() {
+            *e = double_at(&self.reply, 13 + i);
+        }
         Ok(SampledCommand {
-            tau: std::array::from_fn(|i| v[1 + i]),
-            applied: std::array::from_fn(|i| v[7 + i]),
+            tau: std::array::from_fn(|i| double_at(&self.reply, 1 + i)),
+            applied: std::array::from_fn(|i| double_at(&self.reply, 7 + i)),
         })
     }
 

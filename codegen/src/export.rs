@@ -100,6 +100,14 @@ pub enum ExportError {
         /// The constant.
         value: f64,
     },
+    /// The printed Rust does not parse (a generator bug, reported rather than panicking).
+    #[error("kernel `{kernel}`: the exported Rust does not parse: {message}")]
+    Format {
+        /// Kernel.
+        kernel: String,
+        /// The parser's message.
+        message: String,
+    },
     /// The thrusters do not span the six degrees of freedom.
     #[error(
         "{file}: field `actuators.configuration`: T W⁻¹ Tᵀ is singular, so there is no allocation to export"
@@ -262,10 +270,8 @@ fn number(v: f64, float: Float) -> String {
 }
 
 fn c_literal(v: f64, float: Float) -> String {
-    match float {
-        Float::F64 => format!("{v:?}"),
-        Float::F32 => format!("{:?}f", v as f32),
-    }
+    let suffix = if float == Float::F32 { "f" } else { "" };
+    format!("{}{suffix}", number(v, float))
 }
 
 fn list(values: &[f64], f: impl Fn(f64) -> String) -> String {
@@ -308,11 +314,9 @@ pub fn rust_controller(
         Float::F32 => quote!(),
     });
     let kernel_text = crate::emit::format_file(&src.header_lines("rust"), quote!(#(#items)*))
-        .map_err(|e| EmitError::NonFinite {
-            // format_file only fails on tokens that do not parse: a generator bug
-            kernel: format!("{} ({e})", src.kernel.name),
-            index: 0,
-            value: f64::NAN,
+        .map_err(|message| ExportError::Format {
+            kernel: src.kernel.name.clone(),
+            message,
         })?;
     let mut pairs = float_pairs(float);
     pairs.extend(model_pairs(model, derived, float));
@@ -753,6 +757,16 @@ fn c_tables(
         theta = n(&d.theta0),
     )
 }
+
+/// The flags the C export is checked with (and promised to compile under).
+pub const STRICT_C_FLAGS: [&str; 6] = [
+    "-std=c99",
+    "-O2",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+];
 
 /// Order of the gains in the harness's init frame (shared with the simulator's side).
 pub fn harness_gain_count(kind: ControllerKind, n_theta: usize) -> usize {

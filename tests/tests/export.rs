@@ -209,6 +209,26 @@ fn shortened(base: &str, duration: f64, settle: f64) -> sim::Scenario {
     .unwrap()
 }
 
+/// Scenario `s` through the in-tree copy of its model's exported controller (`single`:
+/// the f32 one) at `period`.
+fn sampled(s: &sim::Scenario, single: bool, period: f64) -> sim::sampled::SampledRun {
+    let mut c = generated::exported_controller(
+        s.model().name(),
+        s.adaptive().is_some(),
+        single,
+        &sampled_gains(s),
+        &sampled_theta0(s),
+    )
+    .expect("a compiled model")
+    .expect("valid gains");
+    let opts = SampledOptions {
+        period,
+        substeps: 10,
+        record_commands: false,
+    };
+    run_sampled(s, c.as_mut(), opts).unwrap()
+}
+
 #[test]
 fn paper_scenarios_sampled_at_100_hz_diverge_and_track_at_2_khz() {
     // The paper's K_D (500 ideal, 100 adaptive) on the roll axis (m44 = 0.247 kg m²) makes
@@ -217,24 +237,7 @@ fn paper_scenarios_sampled_at_100_hz_diverge_and_track_at_2_khz() {
     // 2× of the continuous controller.
     for base in ["paper-ideal", "paper-adaptive"] {
         let s = shortened(base, 20.0, 10.0);
-        let adaptive = s.adaptive().is_some();
-        let make = || {
-            generated::exported_controller(
-                "remus",
-                adaptive,
-                false,
-                &sampled_gains(&s),
-                &sampled_theta0(&s),
-            )
-            .unwrap()
-            .unwrap()
-        };
-        let opts = |period| SampledOptions {
-            period,
-            substeps: 10,
-            record_commands: false,
-        };
-        let at_100 = run_sampled(&s, make().as_mut(), opts(0.01)).unwrap();
+        let at_100 = sampled(&s, false, 0.01);
         // it either stops (pitch reaches the singularity) or spins about the roll axis
         let roll_error = at_100
             .max_abs_error_in_window
@@ -244,7 +247,7 @@ fn paper_scenarios_sampled_at_100_hz_diverge_and_track_at_2_khz() {
             "{base} at 100 Hz: {:?}, roll error {roll_error}",
             at_100.status
         );
-        let at_2k = run_sampled(&s, make().as_mut(), opts(0.0005)).unwrap();
+        let at_2k = sampled(&s, false, 0.0005);
         assert_eq!(at_2k.status, SampledStatus::Completed, "{base}");
         let continuous = sim::simulate(&s).unwrap().summary.tracking;
         let sampled = at_2k.rms_position_error_in_window.unwrap();
@@ -266,21 +269,7 @@ fn with_a_lower_roll_gain_the_paper_ideal_scenario_tracks_at_100_hz() {
         "remus-100hz-ideal.toml",
     )
     .unwrap();
-    let mut c = generated::exported_controller(
-        "remus",
-        false,
-        false,
-        &sampled_gains(&s),
-        &sampled_theta0(&s),
-    )
-    .unwrap()
-    .unwrap();
-    let opts = SampledOptions {
-        period: 0.01,
-        substeps: 10,
-        record_commands: false,
-    };
-    let run = run_sampled(&s, c.as_mut(), opts).unwrap();
+    let run = sampled(&s, false, 0.01);
     assert_eq!(run.status, SampledStatus::Completed);
     let continuous = sim::simulate(&s).unwrap().summary.tracking;
     let e = run.rms_position_error_in_window.unwrap();
@@ -295,29 +284,13 @@ fn with_a_lower_roll_gain_the_paper_ideal_scenario_tracks_at_100_hz() {
 fn the_bluerov2_exports_track_at_100_hz_like_the_continuous_controller() {
     for base in ["bluerov2-ideal", "bluerov2-adaptive"] {
         let s = shortened(base, 40.0, 20.0);
-        let adaptive = s.adaptive().is_some();
         let continuous = sim::simulate(&s).unwrap().summary.tracking;
         for single in [false, true] {
-            let mut c = generated::exported_controller(
-                "bluerov2",
-                adaptive,
-                single,
-                &sampled_gains(&s),
-                &sampled_theta0(&s),
-            )
-            .unwrap()
-            .unwrap();
-            let opts = SampledOptions {
-                period: 0.01,
-                substeps: 10,
-                record_commands: false,
-            };
-            let run = run_sampled(&s, c.as_mut(), opts).unwrap();
+            let run = sampled(&s, single, 0.01);
             assert_eq!(run.status, SampledStatus::Completed, "{base} f32={single}");
             let e = run.rms_position_error_in_window.unwrap();
-            // within 2× of the continuous run, or below 1e-6 m where both are round-off
             assert!(
-                e <= (2.0 * continuous.rms_position_error_in_window).max(1e-6),
+                e <= 2.0 * continuous.rms_position_error_in_window,
                 "{base} f32={single}: {e:e} vs {:e}",
                 continuous.rms_position_error_in_window
             );

@@ -326,8 +326,8 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
     let (unexcited, _) = variant(s, &format!("{}-unexcited", s.name()), &none, None)?;
     let layout = unexcited.model().layout().clone();
     let before = run_facts(&unexcited)?;
-    let (quick_base, _) = variant(s, "base", &none, Some(opts.candidate_tolerance))?;
-    let base = run_facts(&quick_base)?;
+    // the bounds candidates are held to: the region, or what the unexcited run reaches
+    let base = &before;
     let grid: Vec<(usize, f64)> = (0..6)
         .flat_map(|a| opts.frequencies.iter().map(move |&w| (a, w)))
         .collect();
@@ -343,7 +343,7 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
     for (k, (&(axis, omega), r)) in grid.iter().zip(results).enumerate() {
         let (f, why) = match r {
             Ok(f) => {
-                let why = violation(&f, &base, &layout);
+                let why = violation(&f, base, &layout);
                 (Some(f), why)
             }
             Err(e) => (None, Some(format!("the run failed: {e}"))),
@@ -383,8 +383,11 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         candidates[k].weight = *w;
     }
     let (design_scenario, text, facts, amplitude_scale) =
-        designed_run(s, &candidates, &base, &layout)?;
+        designed_run(s, &candidates, base, &layout)?;
     let parameters = parameter_changes(&before.run, &facts.run);
+    let velocity_bound =
+        std::array::from_fn(|i| layout.velocity_max[i].max(before.max_abs_velocity[i]));
+    let pitch_bound = layout.theta_max.max(before.max_abs_pitch);
     let adaptive_after = facts.run.summary.adaptive.as_ref();
     let adaptive_before = before.run.summary.adaptive.as_ref();
     Ok(ExciteReport {
@@ -405,10 +408,8 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         lambda_z_before: adaptive_before.map_or(f64::NAN, |a| a.lambda_min_z_after_settle),
         lambda_z_after: adaptive_after.map_or(f64::NAN, |a| a.lambda_min_z_after_settle),
         parameters,
-        velocity_bound: std::array::from_fn(|i| {
-            layout.velocity_max[i].max(base.max_abs_velocity[i])
-        }),
-        pitch_bound: layout.theta_max.max(base.max_abs_pitch),
+        velocity_bound,
+        pitch_bound,
         design_max_abs_velocity: facts.max_abs_velocity,
         design_max_abs_pitch: facts.max_abs_pitch,
         scenario_toml: text,
