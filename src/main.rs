@@ -10,6 +10,8 @@ use clap::{Parser, Subcommand};
 mod export;
 mod plot;
 mod reproduce;
+mod sweep;
+mod sweep_report;
 
 #[derive(Parser)]
 #[command(
@@ -20,6 +22,58 @@ mod reproduce;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct SweepArgs {
+    #[command(subcommand)]
+    action: Option<SweepAction>,
+    /// The plan file (TOML; see docs/sweep.md).
+    #[arg(required = true)]
+    plan: Option<PathBuf>,
+    /// Sweep folder: plan.toml, base.toml, one Parquet part and manifest per shard.
+    #[arg(long, default_value = "out/sweep")]
+    out: PathBuf,
+    /// Run only shard I of N (samples k with k mod N = I); default: from the scheduler's
+    /// environment (SLURM_ARRAY_TASK_ID, JOB_COMPLETION_INDEX, AWS_BATCH_JOB_ARRAY_INDEX),
+    /// else the whole sweep.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// No progress bar and no summary line.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum SweepAction {
+    /// Check that every shard's part is present and from one plan, merge them into
+    /// sweep.parquet and write sweep.md and sweep.html.
+    Merge {
+        /// The sweep folder.
+        dir: PathBuf,
+        /// Print nothing.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run one sample of a sweep in full (`simulate` output, its scenario.toml and its
+    /// metrics, checked against the sweep's row).
+    Replay {
+        /// The sweep folder.
+        dir: PathBuf,
+        /// Sample index.
+        #[arg(long)]
+        sample: usize,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print nothing.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -131,6 +185,10 @@ enum Command {
         #[arg(long, value_delimiter = ',', default_value = "1,1,1,0.5,0.2,0.2")]
         amplitudes: Vec<f64>,
     },
+    /// Monte Carlo robustness sweep: run a plan's samples on every core (or one shard of
+    /// an array job: --shard I/N, or Slurm / Kubernetes / AWS Batch variables), then
+    /// `sweep merge DIR` for the table and report, `sweep replay` for one sample in full.
+    Sweep(SweepArgs),
     /// Reproduce and check the paper: model checks, both scenarios, certificates, report.
     Reproduce {
         /// Output folder.
@@ -302,6 +360,22 @@ fn run(cli: Cli) -> Result<ExitCode> {
             quiet,
             json,
         } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
+        Command::Sweep(a) => match a.action {
+            Some(SweepAction::Merge { dir, quiet }) => sweep::merge(&dir, quiet),
+            Some(SweepAction::Replay {
+                dir,
+                sample,
+                out,
+                quiet,
+            }) => sweep::replay(&dir, sample, &out, quiet),
+            None => sweep::run(&sweep::RunRequest {
+                plan: a.plan.as_deref().context("a plan file is required")?,
+                out: &a.out,
+                shard: a.shard.as_deref(),
+                threads: a.threads,
+                quiet: a.quiet,
+            }),
+        },
         Command::Excite {
             scenario,
             out,

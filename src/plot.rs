@@ -13,6 +13,8 @@ pub struct Series {
     pub color: &'static str,
     /// Dashed line.
     pub dashed: bool,
+    /// Points as dots, unconnected (a scatter).
+    pub markers: bool,
 }
 
 /// One chart.
@@ -216,6 +218,18 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
             .filter(|(x, _)| p.x_range.is_none_or(|(a, b)| *x >= a && *x <= b))
             .copied()
             .collect();
+        if s.markers {
+            for (x, y) in &pts {
+                let _ = writeln!(
+                    svg,
+                    r#"<circle cx="{:.1}" cy="{:.1}" r="2.2" fill="{}" fill-opacity="0.7"/>"#,
+                    px(*x),
+                    py(*y),
+                    s.color
+                );
+            }
+            continue;
+        }
         let pts = thin(&pts, 1500);
         if pts.is_empty() {
             continue;
@@ -307,6 +321,7 @@ mod tests {
                     .collect(),
                 color: COLORS[0],
                 dashed: false,
+                markers: false,
             }],
             log_y: true,
             x_range: None,

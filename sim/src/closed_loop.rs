@@ -4,8 +4,11 @@
 use codegen::Tape;
 use generated::vehicle::{ControlGains, TrajectorySample, helix};
 
+use std::sync::Arc;
+
 use crate::SimError;
 use crate::integrate::StiffSystem;
+use crate::measurement::{Measurement, NoiseSequence};
 use crate::model::{AdaptiveGains, Model};
 use crate::scenario::{Scenario, TrajectorySpec};
 
@@ -67,12 +70,16 @@ pub struct IdealLoop {
     pub model: Model,
     /// Gains.
     pub gains: ControlGains,
-    /// True parameters (known to the ideal controller).
+    /// True plant parameters.
     pub theta: Vec<f64>,
+    /// The parameters the controller uses (`theta` unless the scenario has `[design]`).
+    pub design: Vec<f64>,
     /// Desired trajectory.
     pub trajectory: TrajectorySource,
     /// Scratch for the 12×12 Jacobian.
     pub jacobian: Vec<f64>,
+    /// Sensor noise: the controller runs on measurements.
+    pub measurement: Option<Measurement>,
     /// Thrust allocation when the model has actuators: `τ` is allocated, saturated, and
     /// the plant receives `T u`.
     pub actuators: Option<Actuation>,
@@ -96,13 +103,18 @@ pub struct Actuation {
 }
 
 impl Actuation {
-    /// The model's thrusters, if it has any; `file` names the model in errors.
-    pub fn of(model: &Model) -> Result<Option<Actuation>, SimError> {
+    /// The model's thrusters, if it has any, with their command limits scaled by
+    /// `limit_scale`; errors name the model's file.
+    pub fn of(model: &Model, limit_scale: f64) -> Result<Option<Actuation>, SimError> {
         let Some(a) = &model.layout().actuators else {
             return Ok(None);
         };
         let file = &model.layout().file;
-        let allocation = crate::allocation::Allocation::new(a, file)?;
+        let mut a = a.clone();
+        for l in &mut a.limits {
+            *l = [l[0] * limit_scale, l[1] * limit_scale];
+        }
+        let allocation = crate::allocation::Allocation::new(&a, file)?;
         let n = allocation.count();
         let lagged = a.time_constants.iter().filter(|t| **t > 0.0).count();
         if lagged != 0 && lagged != n {
@@ -162,6 +174,20 @@ fn actuator_diagonal(a: &Option<Actuation>, base: usize, diag: &mut [f64]) {
     }
 }
 
+/// The scenario's sensor noise as the loops see it (`None` without `[sensor_noise]`).
+pub fn measurement_of(s: &Scenario) -> Option<Measurement> {
+    s.sensor_noise()
+        .map(|n| Measurement::new(Arc::new(NoiseSequence::new(n, s.duration()))))
+}
+
+/// `[η; v]` as the controller sees it: measured, or the true state.
+fn observed(m: &Option<Measurement>, x: &[f64]) -> [f64; 12] {
+    match m {
+        Some(m) => m.measure(x),
+        None => std::array::from_fn(|i| x[i]),
+    }
+}
+
 impl IdealLoop {
     /// The ideal loop of a scenario.
     pub fn new(s: &Scenario) -> Result<IdealLoop, SimError> {
@@ -169,9 +195,11 @@ impl IdealLoop {
             model: s.model().clone(),
             gains: control_gains(s),
             theta: s.theta_true(),
+            design: s.theta_design(),
             trajectory: TrajectorySource::from_spec(s.trajectory(), s.source())?,
             jacobian: vec![0.0; 144],
-            actuators: Actuation::of(s.model())?,
+            actuators: Actuation::of(s.model(), s.actuator_limit_scale())?,
+            measurement: measurement_of(s),
         })
     }
 }
@@ -183,19 +211,36 @@ impl StiffSystem for IdealLoop {
 
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        let Some(act) = &mut self.actuators else {
+        if self.actuators.is_none() && self.measurement.is_none() && self.design == self.theta {
+            // the generated closed-loop kernel: controller and plant in one
             return self
                 .model
                 .ideal_closed_loop_rhs(t, x, &tr, &self.gains, &self.theta, dx);
-        };
-        let (eta, nu) = (&x[..6], &x[6..12]);
+        }
+        let seen = observed(&self.measurement, x);
         let mut tau = [0.0; 6];
+        let (eta_m, nu_m) = seen.split_at(6);
         self.model
-            .control(t, false, eta, nu, &tr, &self.gains, &self.theta, &mut tau)?;
+            .control(t, false, eta_m, nu_m, &tr, &self.gains, &self.design, &mut tau)?;
         let (plant, du) = dx.split_at_mut(12);
-        let applied = act.force(&tau, &x[12..], du);
+        let applied = match &mut self.actuators {
+            Some(act) => act.force(&tau, &x[12..], du),
+            None => tau,
+        };
         self.model
-            .plant_rhs(t, eta, nu, &applied, &self.theta, plant)
+            .plant_rhs(t, &x[..6], &x[6..12], &applied, &self.theta, plant)
+    }
+
+    fn next_breakpoint(&self) -> f64 {
+        self.measurement
+            .as_ref()
+            .map_or(f64::INFINITY, Measurement::next_breakpoint)
+    }
+
+    fn enter_piece(&mut self, t: f64) {
+        if let Some(m) = &mut self.measurement {
+            m.enter(t);
+        }
     }
 
     /// The closed loop's Jacobian without saturation: with thrusters that saturate it is
@@ -210,7 +255,7 @@ impl StiffSystem for IdealLoop {
         let tr = self.trajectory.sample(t);
         actuator_diagonal(&self.actuators, 12, _diag);
         self.model
-            .ideal_closed_loop_jacobian(t, &x[..12], &tr, &self.gains, &self.theta, stiff)
+            .ideal_closed_loop_jacobian(t, &x[..12], &tr, &self.gains, &self.design, stiff)
     }
 }
 
@@ -230,6 +275,10 @@ pub struct AdaptiveLoop {
     pub actuators: Option<Actuation>,
     /// Scratch: θ̂.
     pub theta_hat: Vec<f64>,
+    /// Sensor noise: the controller and the adaptive law run on measurements.
+    pub measurement: Option<Measurement>,
+    /// Scratch: the loop state with `[η; v]` replaced by the measurement.
+    pub seen: Vec<f64>,
 }
 
 impl AdaptiveLoop {
@@ -244,8 +293,10 @@ impl AdaptiveLoop {
             adaptive: a.gains(),
             theta: s.theta_true(),
             trajectory: TrajectorySource::from_spec(s.trajectory(), s.source())?,
-            actuators: Actuation::of(s.model())?,
+            actuators: Actuation::of(s.model(), s.actuator_limit_scale())?,
             theta_hat: vec![0.0; s.model().n_theta()],
+            measurement: measurement_of(s),
+            seen: vec![0.0; s.model().layout().adaptive.len],
         }))
     }
 }
@@ -258,7 +309,7 @@ impl StiffSystem for AdaptiveLoop {
 
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
         let tr = self.trajectory.sample(t);
-        let Some(act) = &mut self.actuators else {
+        if self.actuators.is_none() && self.measurement.is_none() {
             return self.model.adaptive_closed_loop_rhs(
                 t,
                 x,
@@ -268,7 +319,12 @@ impl StiffSystem for AdaptiveLoop {
                 &self.theta,
                 dx,
             );
-        };
+        }
+        let len = self.model.layout().adaptive.len;
+        // the controller's side (control law, adaptive law, filters, memory) sees the
+        // measured [η; v]; the plant below moves with the true state
+        self.seen.copy_from_slice(&x[..len]);
+        self.seen[..12].copy_from_slice(&observed(&self.measurement, x));
         let off = self.model.layout().adaptive.theta_hat;
         let n = self.theta_hat.len();
         self.theta_hat.copy_from_slice(&x[off..off + n]);
@@ -276,26 +332,46 @@ impl StiffSystem for AdaptiveLoop {
         self.model.control(
             t,
             true,
-            &x[..6],
-            &x[6..12],
+            &self.seen[..6],
+            &self.seen[6..12],
             &tr,
             &self.gains,
             &self.theta_hat,
             &mut tau,
         )?;
-        let len = self.model.layout().adaptive.len;
         let (own, du) = dx.split_at_mut(len);
-        let applied = act.force(&tau, &x[len..], du);
+        let applied = match &mut self.actuators {
+            Some(act) => act.force(&tau, &x[len..], du),
+            None => tau,
+        };
         self.model.adaptive_closed_loop_rhs_applied(
             t,
-            &x[..len],
+            &self.seen,
             &tr,
             &self.gains,
             &self.adaptive,
             &self.theta,
             &applied,
             own,
-        )
+        )?;
+        if self.measurement.is_some() {
+            let plant = &mut own[..12];
+            self.model
+                .plant_rhs(t, &x[..6], &x[6..12], &applied, &self.theta, plant)?;
+        }
+        Ok(())
+    }
+
+    fn next_breakpoint(&self) -> f64 {
+        self.measurement
+            .as_ref()
+            .map_or(f64::INFINITY, Measurement::next_breakpoint)
+    }
+
+    fn enter_piece(&mut self, t: f64) {
+        if let Some(m) = &mut self.measurement {
+            m.enter(t);
+        }
     }
 
     fn jacobian(

@@ -32,6 +32,14 @@ pub trait StiffSystem {
         stiff: &mut [f64],
         diag: &mut [f64],
     ) -> Result<(), SimError>;
+    /// The end of the current smooth piece: `f` may jump there (a held input such as a
+    /// sensor sample), so the integrators end a step on it and start the next piece
+    /// afresh. Default: `f` is smooth everywhere.
+    fn next_breakpoint(&self) -> f64 {
+        f64::INFINITY
+    }
+    /// Enter the piece starting at `t` (called at the start and at every breakpoint).
+    fn enter_piece(&mut self, _t: f64) {}
 }
 
 /// Integrator choice.
@@ -378,6 +386,7 @@ pub fn integrate(
     obs.observe(t0, &ws.y)?;
     let mut next_out = 1u64;
     let mut t = t0;
+    sys.enter_piece(t);
     sys.rhs(t, &ws.y, &mut ws.f0)?;
     stats.rhs_evaluations += 1;
     let tab = Tableau::ros34pw2();
@@ -395,7 +404,10 @@ pub fn integrate(
     let mut jac_age = u32::MAX;
     let mut lu_step = f64::NAN;
     while t < t_end {
-        let remaining = t_end - t;
+        // a step ends on the end of the run or of the current smooth piece
+        let breakpoint = sys.next_breakpoint();
+        let stop = if breakpoint > t { t_end.min(breakpoint) } else { t_end };
+        let remaining = stop - t;
         let mut step = h.min(remaining).min(max_step);
         if remaining - step < 1e-12 * remaining.max(1.0) {
             step = remaining;
@@ -462,7 +474,7 @@ pub fn integrate(
                 jac_age = jac_age.saturating_add(1);
             }
         }
-        let t1 = if step == remaining { t_end } else { t + step };
+        let t1 = if step == remaining { stop } else { t + step };
         check_finite(t1, &ws.y1)?;
         sys.rhs(t1, &ws.y1, &mut ws.f1)?;
         stats.rhs_evaluations += 1;
@@ -487,6 +499,12 @@ pub fn integrate(
         ws.stage_error = None;
         std::mem::swap(&mut ws.y, &mut ws.y1);
         std::mem::swap(&mut ws.f0, &mut ws.f1);
+        if t == stop && t < t_end {
+            // f jumps here: the next step starts from f of the new piece
+            sys.enter_piece(t);
+            sys.rhs(t, &ws.y, &mut ws.f0)?;
+            stats.rhs_evaluations += 1;
+        }
     }
     if stats.min_step == f64::INFINITY {
         stats.min_step = 0.0;

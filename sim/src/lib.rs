@@ -23,11 +23,13 @@ pub mod allocation;
 pub mod closed_loop;
 pub mod finite_json;
 pub mod integrate;
+pub mod measurement;
 pub mod model;
 pub mod output;
 pub mod run;
 pub mod sampled;
 pub mod scenario;
+pub mod sweep;
 
 pub use integrate::{Method, Stats};
 pub use run::{RunOutput, Summary, simulate, simulate_into};
@@ -71,6 +73,14 @@ pub enum SimError {
         time: f64,
         /// What the kernel refused.
         source: generated::KernelError,
+    },
+    /// A run was stopped because it left any sensible range (a sweep's divergence bound).
+    #[error("the simulation diverged at t = {time} s: {message}")]
+    Diverged {
+        /// Simulated time.
+        time: f64,
+        /// What grew too large.
+        message: String,
     },
     /// Writing output failed.
     #[error("{path}: {message}")]

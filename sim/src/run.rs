@@ -562,6 +562,9 @@ struct Recorder {
     model: crate::model::Model,
     gains: ControlGains,
     theta: Vec<f64>,
+    /// What the ideal controller uses (`[design]`), and the sensor noise it sees.
+    design: Vec<f64>,
+    measurement: Option<crate::measurement::Measurement>,
     trajectory: TrajectorySource,
     adaptive: bool,
     lambda_f: f64,
@@ -590,14 +593,18 @@ impl Recorder {
             self.theta_hat
                 .copy_from_slice(&x[l.theta_hat..l.theta_hat + l.n_theta]);
         } else {
-            self.theta_hat.copy_from_slice(&self.theta);
+            self.theta_hat.copy_from_slice(&self.design);
         }
+        let seen = match &self.measurement {
+            Some(m) => m.measure_at(t, x),
+            None => std::array::from_fn(|i| x[i]),
+        };
         let mut tau = [0.0; 6];
         self.model.control(
             t,
             self.adaptive,
-            &eta,
-            &nu,
+            &seen[..6],
+            &seen[6..],
             &tr,
             &self.gains,
             &self.theta_hat,
@@ -731,7 +738,7 @@ fn run(
     let gains = control_gains(s);
     let adaptive = s.controller == ControllerKind::Adaptive;
     let probe = ExcitationProbe::new(&layout);
-    let actuators = crate::closed_loop::Actuation::of(&model)?.map(|actuation| {
+    let actuators = crate::closed_loop::Actuation::of(&model, s.actuator_limit_scale())?.map(|actuation| {
         let n = actuation.u.len();
         ActuatorAcc {
             in_loop: true,
@@ -750,6 +757,8 @@ fn run(
         model,
         gains,
         theta: theta.clone(),
+        design: s.theta_design(),
+        measurement: crate::closed_loop::measurement_of(s),
         trajectory: TrajectorySource::from_spec(&s.trajectory, &s.source)?,
         adaptive,
         lambda_f: s.adaptive.as_ref().map_or(1.0, |a| a.lambda_f),
@@ -767,7 +776,7 @@ fn run(
         z: DMatrix::zeros(nt, nt),
     };
     let start = Instant::now();
-    let stats = integrate_scenario(s, &mut rec)?;
+    let stats = integrate_scenario(s, &mut Obs(&mut rec))?;
     let wall = start.elapsed().as_secs_f64();
     let adaptive_summary = adaptive.then(|| adaptive_summary(&rec, &layout));
     let n = rec.tracking.n;
@@ -792,7 +801,9 @@ fn run(
     Ok((output, rec.sink))
 }
 
-fn integrate_scenario(s: &Scenario, rec: &mut Recorder) -> Result<Stats, SimError> {
+/// Integrate a scenario's closed loop from its initial state, reporting every output
+/// interval to `obs`.
+pub(crate) fn integrate_scenario(s: &Scenario, obs: &mut impl Observer) -> Result<Stats, SimError> {
     match AdaptiveLoop::new(s)? {
         None => {
             let mut sys = IdealLoop::new(s)?;
@@ -808,7 +819,7 @@ fn integrate_scenario(s: &Scenario, rec: &mut Recorder) -> Result<Stats, SimErro
                 s.duration,
                 &x0,
                 s.output_interval,
-                &mut Obs(rec),
+                obs,
                 &mut ws,
             )
         }
@@ -823,7 +834,7 @@ fn integrate_scenario(s: &Scenario, rec: &mut Recorder) -> Result<Stats, SimErro
                 s.duration,
                 &x0,
                 s.output_interval,
-                &mut Obs(rec),
+                obs,
                 &mut ws,
             )
         }

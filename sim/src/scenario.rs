@@ -165,6 +165,13 @@ pub struct Scenario {
     pub(crate) disturbance: [f64; 6],
     /// Plant parameter overrides applied to the model's nominal Θ (name, value).
     pub(crate) plant_overrides: Vec<(String, f64)>,
+    /// `[design]`: parameters the ideal controller was designed with where they differ
+    /// from the plant's (name, value); empty: it knows the plant exactly.
+    pub(crate) design_overrides: Vec<(String, f64)>,
+    /// `[sensor_noise]`: noise on the measured η and v the controller runs on.
+    pub(crate) sensor_noise: Option<SensorNoise>,
+    /// `[actuators] limit_scale`: factor on every actuator's command limits.
+    pub(crate) actuator_limit_scale: f64,
     /// `η(0)`.
     pub(crate) eta0: [f64; 6],
     /// `v(0)`.
@@ -283,6 +290,12 @@ impl Scenario {
     /// The disturbance `[Θ_c1 … Θ_c6]` sets the identified parameters named `tc1` … `tc6`
     /// (eq 20); a model without them ignores it.
     pub fn theta_true(&self) -> Vec<f64> {
+        self.reduce(self.plant_theta_full().1)
+    }
+
+    /// The model file's plant parameters `(names, values)` of the true plant, before any
+    /// reduction to the identifiable parameterisation.
+    pub fn plant_theta_full(&self) -> (Vec<String>, Vec<f64>) {
         let layout = self.model.layout();
         let (names, nominal) = layout.plant_parameters();
         let mut th = nominal.to_vec();
@@ -292,12 +305,35 @@ impl Scenario {
                 th[i] = *value;
             }
         }
-        for (name, value) in &self.plant_overrides {
-            if let Some(i) = names.iter().position(|n| n == name) {
-                th[i] = *value;
-            }
-        }
-        match &layout.reduction {
+        set_named(names, &mut th, &self.plant_overrides);
+        (names.to_vec(), th)
+    }
+
+    /// The Θ the ideal controller uses: the plant's, with the `[design]` values where
+    /// given (a controller designed for another plant than the one it runs on).
+    pub fn theta_design(&self) -> Vec<f64> {
+        let (names, mut th) = self.plant_theta_full();
+        set_named(&names, &mut th, &self.design_overrides);
+        self.reduce(th)
+    }
+
+    /// Whether the ideal controller's Θ differs from the plant's.
+    pub fn has_design_mismatch(&self) -> bool {
+        !self.design_overrides.is_empty()
+    }
+
+    /// `[sensor_noise]`, if the controller runs on noisy measurements.
+    pub fn sensor_noise(&self) -> Option<&SensorNoise> {
+        self.sensor_noise.as_ref()
+    }
+
+    /// Factor on every actuator's command limits (`[actuators] limit_scale`, default 1).
+    pub fn actuator_limit_scale(&self) -> f64 {
+        self.actuator_limit_scale
+    }
+
+    fn reduce(&self, th: Vec<f64>) -> Vec<f64> {
+        match &self.model.layout().reduction {
             Some(r) => r.reduce(&th),
             None => th,
         }
@@ -373,6 +409,12 @@ impl Scenario {
 
     /// Parse scenario text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<Scenario, SimError> {
+        Scenario::from_table(Scenario::resolve(text, file)?, text, file)
+    }
+
+    /// The scenario's fields as one table: the TOML text parsed and, with `base = …`,
+    /// merged over the built-in it names (the table `from_table` reads; sweeps edit it).
+    pub fn resolve(text: &str, file: &str) -> Result<Table, SimError> {
         let err = |field: &str, message: String| SimError::Scenario {
             file: file.to_string(),
             field: field.to_string(),
@@ -425,6 +467,17 @@ impl Scenario {
             }
             table = merged;
         }
+        Ok(table)
+    }
+
+    /// Read a resolved table (see [`Scenario::resolve`]); `text` is kept as the
+    /// scenario's text, `file` names it in errors.
+    pub fn from_table(mut table: Table, text: &str, file: &str) -> Result<Scenario, SimError> {
+        let err = |field: &str, message: String| SimError::Scenario {
+            file: file.to_string(),
+            field: field.to_string(),
+            message,
+        };
         let mut f = Fields {
             file,
             table: &mut table,
@@ -541,28 +594,10 @@ impl Scenario {
         let singularity_margin = f
             .opt_positive("singularity_margin")?
             .unwrap_or(generated::vehicle::DEFAULT_SINGULARITY_MARGIN);
-        let mut plant_overrides = Vec::new();
-        if let Some(v) = f.table.remove("plant") {
-            let Value::Table(t) = v else {
-                return Err(err("plant", "expected a table of parameter = value".into()));
-            };
-            let names = model.layout().plant_parameters().0;
-            for (k, v) in t {
-                if !names.contains(&k) {
-                    return Err(err(
-                        &format!("plant.{k}"),
-                        format!(
-                            "`{k}` is not an identified parameter of the model ({})",
-                            names.join(", ")
-                        ),
-                    ));
-                }
-                let x = number(&v)
-                    .filter(|x| x.is_finite())
-                    .ok_or_else(|| err(&format!("plant.{k}"), "expected a finite number".into()))?;
-                plant_overrides.push((k, x));
-            }
-        }
+        let plant_overrides = parameter_table(&mut f, "plant", &model)?;
+        let design_overrides = parameter_table(&mut f, "design", &model)?;
+        let sensor_noise = sensor_noise(&mut f)?;
+        let actuator_limit_scale = actuator_limit_scale(&mut f, &model)?;
         let mut init = f.sub("initial")?;
         let eta0 = init
             .vec6("eta", false)?
@@ -606,6 +641,12 @@ impl Scenario {
                 None
             }
             ControllerKind::Adaptive => {
+                if !design_overrides.is_empty() {
+                    return Err(err(
+                        "design",
+                        "only for controller = \"ideal\" (the adaptive controller starts from initial.theta_hat)".into(),
+                    ));
+                }
                 let mut a = f.sub("adaptive")?;
                 let gamma = a
                     .parameter_vec("gamma", model.layout(), true)?
@@ -690,6 +731,9 @@ impl Scenario {
             output_interval,
             disturbance,
             plant_overrides,
+            design_overrides,
+            sensor_noise,
+            actuator_limit_scale,
             eta0,
             nu0,
             kp,
@@ -707,6 +751,109 @@ impl Scenario {
             model: model.with_margin(singularity_margin),
         })
     }
+}
+
+/// Seeded Gaussian noise on the measured `η` and `v` (`[sensor_noise]`): the controller
+/// (and the adaptive law's filters) run on `η + n_η`, `v + n_v`, where each noise sample
+/// is drawn at `rate` Hz and held until the next (zero-order hold); the plant moves with
+/// the true state.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SensorNoise {
+    /// Samples per second.
+    pub rate: f64,
+    /// Standard deviation per axis of `η` (m, rad).
+    pub eta_std: [f64; 6],
+    /// Standard deviation per axis of `v` (m/s, rad/s).
+    pub nu_std: [f64; 6],
+    /// Seed of the noise sequence (ChaCha8).
+    pub seed: u64,
+}
+
+fn set_named(names: &[String], th: &mut [f64], values: &[(String, f64)]) {
+    for (name, value) in values {
+        if let Some(i) = names.iter().position(|n| n == name) {
+            th[i] = *value;
+        }
+    }
+}
+
+/// A table `key` of `parameter = value` over the model file's plant parameters.
+fn parameter_table(f: &mut Fields, key: &str, model: &Model) -> Result<Vec<(String, f64)>, SimError> {
+    let Some(v) = f.table.remove(key) else {
+        return Ok(Vec::new());
+    };
+    let Value::Table(t) = v else {
+        return Err(f.err(key, "expected a table of parameter = value"));
+    };
+    let names = model.layout().plant_parameters().0;
+    let mut out = Vec::new();
+    for (k, v) in t {
+        let field = format!("{key}.{k}");
+        if !names.contains(&k) {
+            return Err(f.err(
+                &field,
+                format!(
+                    "`{k}` is not an identified parameter of the model ({})",
+                    names.join(", ")
+                ),
+            ));
+        }
+        let x = number(&v)
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| f.err(&field, "expected a finite number"))?;
+        out.push((k, x));
+    }
+    Ok(out)
+}
+
+/// Largest number of noise samples a run may draw (rate × duration).
+pub const MAX_NOISE_SAMPLES: f64 = 1e7;
+
+fn sensor_noise(f: &mut Fields) -> Result<Option<SensorNoise>, SimError> {
+    if !f.table.contains_key("sensor_noise") {
+        return Ok(None);
+    }
+    let mut n = f.sub("sensor_noise")?;
+    let rate = n.positive("rate")?;
+    let mut std = |key: &str| -> Result<[f64; 6], SimError> {
+        let v = n.vec6(key, false)?.unwrap_or([0.0; 6]);
+        match v.iter().position(|x| *x < 0.0) {
+            Some(i) => Err(n.err(
+                &format!("{key}[{i}]"),
+                format!("{}: a standard deviation must not be negative", v[i]),
+            )),
+            None => Ok(v),
+        }
+    };
+    let (eta_std, nu_std) = (std("eta_std")?, std("nu_std")?);
+    let seed = match n.table.remove("seed") {
+        None => 0,
+        Some(Value::Integer(i)) if i >= 0 => i as u64,
+        Some(_) => return Err(n.err("seed", "expected a whole number ≥ 0")),
+    };
+    n.finish()?;
+    Ok(Some(SensorNoise {
+        rate,
+        eta_std,
+        nu_std,
+        seed,
+    }))
+}
+
+fn actuator_limit_scale(f: &mut Fields, model: &Model) -> Result<f64, SimError> {
+    if !f.table.contains_key("actuators") {
+        return Ok(1.0);
+    }
+    let mut a = f.sub("actuators")?;
+    let scale = a.opt_positive("limit_scale")?.unwrap_or(1.0);
+    a.finish()?;
+    if model.layout().actuators.is_none() {
+        return Err(a.err(
+            "limit_scale",
+            format!("the model `{}` has no [actuators]", model.name()),
+        ));
+    }
+    Ok(scale)
 }
 
 fn merge(base: &mut Table, over: Table) {

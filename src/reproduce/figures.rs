@@ -15,6 +15,7 @@ fn series(t: &[f64], y: &[f64], name: &str, color: &'static str, dashed: bool) -
         points: t.iter().copied().zip(y.iter().copied()).collect(),
         color,
         dashed,
+        markers: false,
     }
 }
 
@@ -63,12 +64,14 @@ pub fn scenario_figures(
                 points: iso(&x, &y, &z),
                 color: COLORS[0],
                 dashed: false,
+                markers: false,
             },
             Series {
                 name: "desired".into(),
                 points: iso(&xd, &yd, &zd),
                 color: COLORS[1],
                 dashed: true,
+                markers: false,
             },
         ],
     );
@@ -232,6 +235,7 @@ fn convergence_panel(run: &sim::RunOutput, cert: Option<&verify::certify::Certif
                 .collect(),
             color: COLORS[1],
             dashed: true,
+            markers: false,
         });
     }
     dist.series.push(Series {
@@ -247,6 +251,7 @@ fn convergence_panel(run: &sim::RunOutput, cert: Option<&verify::certify::Certif
             .collect(),
         color: COLORS[2],
         dashed: true,
+        markers: false,
     });
     dist
 }

@@ -98,6 +98,7 @@ fn figure(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
                 points: t.iter().zip(&y).map(|(t, y)| (*t, f(*y))).collect(),
                 color: COLORS[k],
                 dashed,
+                markers: false,
             }
         };
     let id = |y: f64| y;

@@ -1,0 +1,508 @@
+//! Monte Carlo robustness sweeps: a plan ([`plan`]) names a base scenario and what
+//! varies; every sample runs metrics-only ([`metrics`]) on a rayon pool; a shard (`I/N`,
+//! from the command line or a scheduler's array-job environment) runs the samples
+//! `k ≡ I (mod N)` and writes one Parquet part with a JSON manifest, atomically; merge
+//! checks that the parts form one complete sweep and concatenates them.
+//!
+//! Everything a sample computes depends only on `(plan, k)`, so a sweep's merged table
+//! is the same bytes whatever the thread count or the number of shards.
+
+pub mod metrics;
+pub mod plan;
+pub mod stats;
+pub mod table;
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+pub use metrics::{Completed, SampleMetrics, Status, run_metrics};
+pub use plan::{Plan, SampleSpec};
+pub use table::{ColumnData, Table};
+
+use crate::output::AtomicFile;
+
+/// Version of the manifest and table layout.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Why a sweep could not run or merge.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SweepError {
+    /// A plan field is invalid.
+    #[error("{file}: field `{field}`: {message}")]
+    Plan {
+        /// Plan file.
+        file: String,
+        /// Dotted field.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The base scenario (with the plan's fields) is invalid.
+    #[error(transparent)]
+    Scenario(#[from] crate::SimError),
+    /// Reading or writing a file failed.
+    #[error("{path}: {message}")]
+    Io {
+        /// Path.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// The parts in a folder do not form one complete sweep.
+    #[error("{dir}: {message}")]
+    Incomplete {
+        /// The sweep folder.
+        dir: String,
+        /// What is missing, mixed or duplicated.
+        message: String,
+    },
+    /// The shard specification is invalid.
+    #[error("shard: {0}")]
+    Shard(String),
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> SweepError {
+    SweepError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Shard `index` of `count`: the samples `k` with `k mod count = index`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Shard {
+    /// This shard, from 0.
+    pub index: usize,
+    /// Number of shards.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole sweep in one process.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// `I/N`.
+    pub fn parse(s: &str) -> Result<Shard, SweepError> {
+        let bad = || SweepError::Shard(format!("`{s}`: expected I/N with 0 ≤ I < N"));
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) = (
+            i.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        Shard::new(index, count).ok_or_else(bad)
+    }
+
+    /// `index/count` when `index < count`.
+    pub fn new(index: usize, count: usize) -> Option<Shard> {
+        (count > 0 && index < count).then_some(Shard { index, count })
+    }
+
+    /// The scheduler's array-job variables, looked up with `var`: Slurm
+    /// (`SLURM_ARRAY_TASK_ID` − `SLURM_ARRAY_TASK_MIN`, of `SLURM_ARRAY_TASK_COUNT`),
+    /// Kubernetes Indexed Jobs (`JOB_COMPLETION_INDEX` of `AUV_SHARD_COUNT`), AWS Batch
+    /// (`AWS_BATCH_JOB_ARRAY_INDEX` of `AWS_BATCH_JOB_ARRAY_SIZE`). `None` when none is set.
+    pub fn from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<Shard>, SweepError> {
+        let schedulers = [
+            ("SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT", Some("SLURM_ARRAY_TASK_MIN")),
+            ("JOB_COMPLETION_INDEX", "AUV_SHARD_COUNT", None),
+            ("AWS_BATCH_JOB_ARRAY_INDEX", "AWS_BATCH_JOB_ARRAY_SIZE", None),
+        ];
+        for (id_var, count_var, min_var) in schedulers {
+            let Some(id) = var(id_var) else { continue };
+            let num = |name: &str, v: &str| -> Result<usize, SweepError> {
+                v.trim().parse().map_err(|_| {
+                    SweepError::Shard(format!("{name} = `{v}` is not a whole number"))
+                })
+            };
+            let count = var(count_var).ok_or_else(|| {
+                SweepError::Shard(format!("{id_var} is set but {count_var} is not"))
+            })?;
+            let (id, count) = (num(id_var, &id)?, num(count_var, &count)?);
+            let min = match min_var.and_then(&var) {
+                Some(m) => num(min_var.unwrap_or_default(), &m)?,
+                None => 0,
+            };
+            let index = id.checked_sub(min).ok_or_else(|| {
+                SweepError::Shard(format!("{id_var} = {id} is below the array's first index {min}"))
+            })?;
+            return Shard::new(index, count).map(Some).ok_or_else(|| {
+                SweepError::Shard(format!(
+                    "{id_var} gives shard {index}, not below {count_var} = {count}"
+                ))
+            });
+        }
+        Ok(None)
+    }
+
+    /// This shard's samples of a sweep of `total`.
+    pub fn samples(self, total: usize) -> Vec<usize> {
+        (self.index..total).step_by(self.count).collect()
+    }
+
+    /// `part-IIIII-of-NNNNN`.
+    pub fn stem(self) -> String {
+        format!("part-{:05}-of-{:05}", self.index, self.count)
+    }
+}
+
+/// One finished sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampleRecord {
+    /// Sample index.
+    pub index: usize,
+    /// Grid point and replicate.
+    pub grid_point: usize,
+    /// Replicate.
+    pub replicate: usize,
+    /// Varied values (plan order, then grid columns).
+    pub values: Vec<f64>,
+    /// Sensor-noise seed.
+    pub noise_seed: Option<u64>,
+    /// Metrics.
+    pub metrics: SampleMetrics,
+}
+
+/// Run sample `k` of `plan`.
+pub fn run_sample(plan: &Plan, k: usize) -> Result<SampleRecord, SweepError> {
+    let spec = plan.sample(k)?;
+    let metrics = match spec.scenario(&format!("{} (sample {k})", plan.file)) {
+        Ok(s) => run_metrics(&s, plan.metrics),
+        Err(e) => SampleMetrics {
+            status: Status::Invalid,
+            status_time: None,
+            message: e.to_string(),
+            completed: None,
+            max_velocity_fraction: f64::NAN,
+            max_pitch_fraction: f64::NAN,
+            steps_accepted: None,
+            rhs_evaluations: None,
+        },
+    };
+    Ok(SampleRecord {
+        index: k,
+        grid_point: spec.grid_point,
+        replicate: spec.replicate,
+        values: spec.values,
+        noise_seed: spec.noise_seed,
+        metrics,
+    })
+}
+
+/// Run `samples` of `plan` on `threads` threads (0: one per core), calling `done`
+/// after each (from any thread). Results are in the order of `samples`.
+pub fn run_samples(
+    plan: &Plan,
+    samples: &[usize],
+    threads: usize,
+    done: &(dyn Fn(&SampleRecord) + Sync),
+) -> Result<Vec<SampleRecord>, SweepError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| SweepError::Shard(format!("cannot start {threads} threads: {e}")))?;
+    pool.install(|| {
+        samples
+            .par_iter()
+            .map(|&k| {
+                let r = run_sample(plan, k)?;
+                done(&r);
+                Ok(r)
+            })
+            .collect()
+    })
+}
+
+/// The results table of `records` for `plan` (one row per record, in order).
+pub fn records_table(plan: &Plan, records: &[SampleRecord]) -> Table {
+    let base = plan.base();
+    let adaptive = base.controller() == crate::ControllerKind::Adaptive;
+    let has_actuators = base.model().layout().actuators.is_some();
+    let mut cols: Vec<(String, ColumnData)> = Vec::new();
+    let int = |f: &dyn Fn(&SampleRecord) -> Option<i64>| {
+        ColumnData::I64(records.iter().map(f).collect())
+    };
+    let dbl = |f: &dyn Fn(&SampleRecord) -> Option<f64>| {
+        ColumnData::F64(records.iter().map(f).collect())
+    };
+    let done = |r: &SampleRecord| r.metrics.completed.clone();
+    cols.push(("sample".into(), int(&|r| Some(r.index as i64))));
+    cols.push(("grid_point".into(), int(&|r| Some(r.grid_point as i64))));
+    cols.push(("replicate".into(), int(&|r| Some(r.replicate as i64))));
+    cols.push((
+        "status".into(),
+        ColumnData::Str(records.iter().map(|r| r.metrics.status.as_str().into()).collect()),
+    ));
+    cols.push(("status_time".into(), dbl(&|r| r.metrics.status_time)));
+    cols.push((
+        "message".into(),
+        ColumnData::Str(records.iter().map(|r| r.metrics.message.clone()).collect()),
+    ));
+    for (j, name) in plan.value_columns().into_iter().enumerate() {
+        cols.push((name, dbl(&|r| Some(r.values[j]))));
+    }
+    if plan.has_noise() {
+        cols.push(("noise_seed".into(), int(&|r| r.noise_seed.map(|s| s as i64))));
+    }
+    cols.push(("rms_position_error".into(), dbl(&|r| done(r).map(|c| c.rms_position_error))));
+    cols.push(("max_position_error".into(), dbl(&|r| done(r).map(|c| c.max_position_error))));
+    for (a, axis) in crate::run::AXES.iter().enumerate() {
+        cols.push((format!("max_abs_error.{axis}"), dbl(&|r| done(r).map(|c| c.max_abs_error[a]))));
+    }
+    cols.push(("convergence_time".into(), dbl(&|r| done(r).and_then(|c| c.convergence_time))));
+    for a in 0..6 {
+        cols.push((format!("peak_abs_tau.{}", a + 1), dbl(&|r| done(r).map(|c| c.peak_abs_tau[a]))));
+    }
+    cols.push(("rms_tau".into(), dbl(&|r| done(r).map(|c| c.rms_tau))));
+    if has_actuators {
+        cols.push(("saturation_fraction".into(), dbl(&|r| done(r).and_then(|c| c.saturation_fraction))));
+    }
+    if adaptive {
+        let names = &base.model().layout().theta_names;
+        let err = |r: &SampleRecord, j: usize| done(r).and_then(|c| c.estimate_errors).map(|e| e[j]);
+        cols.push((
+            "max_estimate_error".into(),
+            dbl(&|r| done(r).and_then(|c| c.estimate_errors).map(|e| e.iter().copied().fold(0.0, f64::max))),
+        ));
+        for (j, n) in names.iter().enumerate() {
+            cols.push((format!("estimate_error.{n}"), dbl(&|r| err(r, j))));
+        }
+        cols.push(("lambda_min_z_final".into(), dbl(&|r| done(r).and_then(|c| c.lambda_min_z_final))));
+    }
+    cols.push(("max_velocity_fraction".into(), dbl(&|r| Some(r.metrics.max_velocity_fraction))));
+    cols.push(("max_pitch_fraction".into(), dbl(&|r| Some(r.metrics.max_pitch_fraction))));
+    cols.push((
+        "left_region".into(),
+        ColumnData::Bool(records.iter().map(|r| r.metrics.status == Status::LeftRegion).collect()),
+    ));
+    cols.push(("steps_accepted".into(), int(&|r| r.metrics.steps_accepted.map(|s| s as i64))));
+    cols.push(("rhs_evaluations".into(), int(&|r| r.metrics.rhs_evaluations.map(|s| s as i64))));
+    Table { columns: cols }
+}
+
+/// What one shard wrote: `part-IIIII-of-NNNNN.manifest.json`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Manifest {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
+    /// Tool version.
+    pub tool_version: String,
+    /// Plan name.
+    pub plan_name: String,
+    /// [`Plan::hash`].
+    pub plan_sha256: String,
+    /// Model name.
+    pub model: String,
+    /// SHA-256 of the model file.
+    pub model_sha256: String,
+    /// This shard.
+    pub shard: Shard,
+    /// Samples in the whole sweep.
+    pub samples_total: usize,
+    /// The samples in this part, ascending.
+    pub samples: Vec<usize>,
+    /// The Parquet file, relative to the folder.
+    pub part: String,
+    /// SHA-256 of the Parquet file.
+    pub part_sha256: String,
+    /// Samples that failed (did not reach the end).
+    pub failed: usize,
+    /// Samples that left the certified region.
+    pub left_region: usize,
+    /// Threads used (timing context, not a result).
+    pub threads: usize,
+    /// Wall-clock seconds of the shard's samples (timing field; differs between runs).
+    pub wall_time_seconds: f64,
+}
+
+/// Keep the plan in the sweep folder (`plan.toml`, `base.toml`), or check that the
+/// folder's plan is this one: a folder holds one sweep.
+pub fn store_plan(plan: &Plan, dir: &Path) -> Result<(), SweepError> {
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    if dir.join("plan.toml").exists() {
+        let kept = load_plan(dir)?;
+        if kept.hash != plan.hash {
+            return Err(SweepError::Incomplete {
+                dir: dir.display().to_string(),
+                message: format!(
+                    "holds a sweep of another plan (`{}`, sha256 {}); this plan is sha256 {}: use another --out folder",
+                    kept.name, kept.hash, plan.hash
+                ),
+            });
+        }
+        return Ok(());
+    }
+    for (name, text) in [("base.toml", &plan.base_text), ("plan.toml", &plan.text)] {
+        let mut f = AtomicFile::create(&dir.join(name))?;
+        f.write_all(text.as_bytes())?;
+        f.commit()?;
+    }
+    Ok(())
+}
+
+/// The plan kept in a sweep folder.
+pub fn load_plan(dir: &Path) -> Result<Plan, SweepError> {
+    let read = |name: &str| {
+        let p = dir.join(name);
+        std::fs::read_to_string(&p).map_err(|e| io_err(&p, e))
+    };
+    let (text, base) = (read("plan.toml")?, read("base.toml")?);
+    let file = dir.join("plan.toml").display().to_string();
+    let base_table = base.parse::<toml::Table>().map_err(|e| io_err(&dir.join("base.toml"), e))?;
+    Plan::from_parts(&text, &base_table, &file)
+}
+
+/// Write a shard's part and manifest into `dir`. The Parquet file is written to a
+/// temporary name and renamed, then the manifest the same way: a killed shard leaves
+/// no part, or a part without a manifest (which merge reports); a rerun replaces both.
+pub fn write_part(
+    plan: &Plan,
+    shard: Shard,
+    records: &[SampleRecord],
+    dir: &Path,
+    threads: usize,
+    wall_time_seconds: f64,
+) -> Result<Manifest, SweepError> {
+    let bytes = records_table(plan, records)
+        .to_parquet()
+        .map_err(|e| io_err(dir, e))?;
+    let stem = shard.stem();
+    let part = format!("{stem}.parquet");
+    let mut f = AtomicFile::create(&dir.join(&part))?;
+    f.write_all(&bytes)?;
+    f.commit()?;
+    let base = plan.base();
+    let manifest = Manifest {
+        schema_version: SCHEMA_VERSION,
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+        plan_name: plan.name.clone(),
+        plan_sha256: plan.hash.clone(),
+        model: base.model().name().into(),
+        model_sha256: base.model().sha256().into(),
+        shard,
+        samples_total: plan.total(),
+        samples: records.iter().map(|r| r.index).collect(),
+        part,
+        part_sha256: codegen::sha256_hex(&bytes),
+        failed: records.iter().filter(|r| r.metrics.status.failed()).count(),
+        left_region: records
+            .iter()
+            .filter(|r| r.metrics.status == Status::LeftRegion)
+            .count(),
+        threads,
+        wall_time_seconds,
+    };
+    let json = serde_json::to_string_pretty(&manifest).map_err(|e| io_err(dir, e))?;
+    let mut f = AtomicFile::create(&dir.join(format!("{stem}.manifest.json")))?;
+    f.write_all((json + "\n").as_bytes())?;
+    f.commit()?;
+    Ok(manifest)
+}
+
+/// A complete sweep: the plan, every manifest (by shard) and the merged table (sorted
+/// by sample).
+pub struct Merged {
+    /// The plan.
+    pub plan: Plan,
+    /// Manifests by shard index.
+    pub manifests: Vec<Manifest>,
+    /// All rows, by sample.
+    pub table: Table,
+}
+
+fn incomplete(dir: &Path, message: String) -> SweepError {
+    SweepError::Incomplete {
+        dir: dir.display().to_string(),
+        message,
+    }
+}
+
+fn read_manifests(dir: &Path) -> Result<Vec<(PathBuf, Manifest)>, SweepError> {
+    let mut found = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| io_err(dir, e))? {
+        let p = e.map_err(|e| io_err(dir, e))?.path();
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        if name.starts_with("part-") && name.ends_with(".manifest.json") {
+            let text = std::fs::read_to_string(&p).map_err(|e| io_err(&p, e))?;
+            let m: Manifest = serde_json::from_str(&text).map_err(|e| io_err(&p, e))?;
+            found.push((p, m));
+        }
+    }
+    found.sort_by_key(|(_, m)| (m.shard.count, m.shard.index));
+    Ok(found)
+}
+
+/// Check that `dir` holds one complete sweep and merge its parts: one plan hash (the
+/// folder's), every part `0..N` present with the bytes its manifest names, no sample
+/// twice, every sample of the plan once. Errors name what is missing or mixed.
+pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
+    let plan = load_plan(dir)?;
+    let found = read_manifests(dir)?;
+    if found.is_empty() {
+        return Err(incomplete(dir, "no part-*.manifest.json: no shard has finished".into()));
+    }
+    let foreign: Vec<String> = found
+        .iter()
+        .filter(|(_, m)| m.plan_sha256 != plan.hash)
+        .map(|(p, m)| format!("{} (plan sha256 {})", p.display(), m.plan_sha256))
+        .collect();
+    if !foreign.is_empty() {
+        return Err(incomplete(dir, format!(
+            "mixed plans: the folder's plan.toml is sha256 {}, but {} come from another plan",
+            plan.hash,
+            foreign.join(", ")
+        )));
+    }
+    let counts: std::collections::BTreeSet<usize> = found.iter().map(|(_, m)| m.shard.count).collect();
+    if counts.len() > 1 {
+        return Err(incomplete(dir, format!(
+            "parts of different shard counts {counts:?}: rerun with one count, or remove the others"
+        )));
+    }
+    let n = found[0].1.shard.count;
+    let have: Vec<usize> = found.iter().map(|(_, m)| m.shard.index).collect();
+    let missing: Vec<String> = (0..n)
+        .filter(|i| !have.contains(i))
+        .map(|i| Shard { index: i, count: n }.stem())
+        .collect();
+    if !missing.is_empty() {
+        return Err(incomplete(dir, format!(
+            "{} of {n} parts missing: {} (rerun those shards: auv sweep PLAN --out DIR --shard I/{n})",
+            missing.len(),
+            missing.join(", ")
+        )));
+    }
+    let mut seen = vec![false; plan.total()];
+    let mut tables = Vec::new();
+    for (path, m) in &found {
+        let part = dir.join(&m.part);
+        let bytes = std::fs::read(&part).map_err(|e| {
+            incomplete(dir, format!("{} names {}, which cannot be read: {e}", path.display(), part.display()))
+        })?;
+        if codegen::sha256_hex(&bytes) != m.part_sha256 {
+            return Err(incomplete(dir, format!(
+                "{} does not hold the bytes its manifest names (rerun shard {}/{n})",
+                part.display(),
+                m.shard.index
+            )));
+        }
+        for &k in &m.samples {
+            if k >= seen.len() || seen[k] {
+                return Err(incomplete(dir, format!("sample {k} appears twice or is not in the plan ({})", part.display())));
+            }
+            seen[k] = true;
+        }
+        tables.push(Table::from_parquet(bytes).map_err(|e| io_err(&part, e))?);
+    }
+    if let Some(k) = seen.iter().position(|s| !s) {
+        let count = seen.iter().filter(|s| !**s).count();
+        return Err(incomplete(dir, format!("{count} samples missing, the first is {k}")));
+    }
+    let all = Table::concat(&tables).ok_or_else(|| incomplete(dir, "parts have different columns".into()))?;
+    let samples = all.i64s("sample").unwrap_or_default();
+    let mut order: Vec<usize> = (0..all.rows()).collect();
+    order.sort_by_key(|&r| samples[r]);
+    let table = all.select(&order);
+    let manifests = found.into_iter().map(|(_, m)| m).collect();
+    Ok(Merged { plan, manifests, table })
+}

@@ -1,0 +1,236 @@
+//! `auv sweep`: run a plan's samples (all of them, or one shard of an array job), merge
+//! the shards' parts into one table and report, and replay one sample in full.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use sim::output::AtomicFile;
+use sim::sweep::{self, Plan, SampleRecord, Shard};
+
+use crate::sweep_report;
+
+/// `auv sweep PLAN --out DIR`.
+pub struct RunRequest<'a> {
+    /// Plan file.
+    pub plan: &'a Path,
+    /// Sweep folder.
+    pub out: &'a Path,
+    /// `--shard I/N` (else the scheduler's environment, else the whole sweep).
+    pub shard: Option<&'a str>,
+    /// Threads (0: one per core).
+    pub threads: usize,
+    /// No progress bar.
+    pub quiet: bool,
+}
+
+fn progress(quiet: bool, len: usize) -> ProgressBar {
+    let b = ProgressBar::with_draw_target(
+        Some(len as u64),
+        if quiet || !std::io::stderr().is_terminal() {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        },
+    );
+    b.set_style(
+        ProgressStyle::with_template(
+            "{msg} [{bar:30}] {pos}/{len} samples, {per_sec}, {eta} left",
+        )
+        .expect("style")
+        .progress_chars("=> "),
+    );
+    b
+}
+
+/// Run a plan (or one shard of it) and write its part; a whole sweep in one process is
+/// merged and reported at once.
+pub fn run(req: &RunRequest) -> Result<ExitCode> {
+    let plan = Plan::load(req.plan)?;
+    let shard = match req.shard {
+        Some(s) => Shard::parse(s)?,
+        None => Shard::from_env(|k| std::env::var(k).ok())?.unwrap_or(Shard::ALL),
+    };
+    sweep::store_plan(&plan, req.out)?;
+    let samples = shard.samples(plan.total());
+    let threads = if req.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        req.threads
+    };
+    let bar = progress(req.quiet, samples.len());
+    let failures = AtomicUsize::new(0);
+    let done = |r: &SampleRecord| {
+        if r.metrics.status.failed() {
+            failures.fetch_add(1, Ordering::Relaxed);
+        }
+        bar.set_message(format!("{} failed", failures.load(Ordering::Relaxed)));
+        bar.inc(1);
+    };
+    let start = Instant::now();
+    let records = sweep::run_samples(&plan, &samples, threads, &done)?;
+    let wall = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let m = sweep::write_part(&plan, shard, &records, req.out, threads, wall)?;
+    if !req.quiet {
+        println!(
+            "shard {}/{}: {} samples in {wall:.1} s ({:.2} samples/s on {threads} threads), {} failed, {} left the certified region -> {}",
+            shard.index,
+            shard.count,
+            records.len(),
+            records.len() as f64 / wall.max(1e-9),
+            m.failed,
+            m.left_region,
+            req.out.join(&m.part).display()
+        );
+    }
+    if shard.count == 1 {
+        return merge(req.out, req.quiet);
+    }
+    if !req.quiet {
+        println!(
+            "when every shard has finished: auv sweep merge {}",
+            req.out.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `auv sweep merge DIR`: check the parts, write `sweep.parquet`, `sweep.md`, `sweep.html`.
+pub fn merge(dir: &Path, quiet: bool) -> Result<ExitCode> {
+    let merged = sweep::merge(dir)?;
+    let bytes = merged.table.to_parquet()?;
+    let report = sweep_report::Report::new(&merged, dir);
+    let mut files = vec![
+        ("sweep.parquet".to_string(), bytes),
+        ("sweep.md".to_string(), report.markdown().into_bytes()),
+        ("sweep.html".to_string(), report.html().into_bytes()),
+    ];
+    for (name, svg) in report.figure_files() {
+        files.push((name, svg.into_bytes()));
+    }
+    std::fs::create_dir_all(dir.join("figures"))?;
+    let mut staged = Vec::new();
+    for (name, data) in &files {
+        let mut f = AtomicFile::create(&dir.join(name))?;
+        f.write_all(data)?;
+        staged.push(f);
+    }
+    for f in staged {
+        f.commit()?;
+    }
+    if !quiet {
+        println!("{}", report.headline());
+        println!(
+            "wrote {}, {} and {}",
+            dir.join("sweep.parquet").display(),
+            dir.join("sweep.md").display(),
+            dir.join("sweep.html").display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `auv sweep replay DIR --sample k --out RUN`: sample `k` as a full `simulate` run
+/// (time series, summary), its scenario file, and its metrics checked against the sweep's.
+pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<ExitCode> {
+    let plan = sweep::load_plan(dir)?;
+    let spec = plan.sample(sample)?;
+    let text = spec.scenario_text()?;
+    let file = format!("{} (sample {sample})", dir.join("plan.toml").display());
+    let scenario = sim::Scenario::from_table(spec.table.clone(), &text, &file)?;
+    let record = sweep::run_sample(&plan, sample)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let stage = tempfile::Builder::new()
+        .prefix(".replay-")
+        .tempdir_in(out)
+        .with_context(|| format!("creating a staging folder in {}", out.display()))?;
+    // the full run may fail where the sample failed: the metrics say so, and the
+    // time series up to there is not written (a failed run leaves no partial files)
+    let full = sim::simulate_into(&scenario, stage.path());
+    let row = sweep::records_table(&plan, std::slice::from_ref(&record));
+    let json = serde_json::json!({
+        "sample": sample,
+        "status": record.metrics.status.as_str(),
+        "metrics": record.metrics,
+        "values": plan.value_columns().iter().zip(&record.values).map(|(c, v)| (c.clone(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
+    });
+    std::fs::write(stage.path().join("scenario.toml"), &text)?;
+    std::fs::write(
+        stage.path().join("metrics.json"),
+        sim::finite_json::to_string_pretty(&json).map_err(anyhow::Error::msg)? + "\n",
+    )?;
+    let names: Vec<PathBuf> = std::fs::read_dir(stage.path())?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    for p in names {
+        let name = p.file_name().context("file name")?;
+        std::fs::rename(&p, out.join(name))?;
+    }
+    let verdict = compare_with_sweep(dir, &row, sample)?;
+    if !quiet {
+        println!(
+            "sample {sample}: {} ({}); {verdict}",
+            record.metrics.status.as_str(),
+            match &full {
+                Ok(_) => format!("full run in {}", out.display()),
+                Err(e) => format!("the full run stopped: {e}"),
+            }
+        );
+    }
+    if verdict.starts_with("DIFFERS") {
+        bail!("the replayed metrics of sample {sample} differ from the sweep's: {verdict}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Compare the replayed row with the sweep's row of the same sample (from the merged
+/// table, else the shard part that holds it).
+fn compare_with_sweep(dir: &Path, row: &sweep::Table, sample: usize) -> Result<String> {
+    let merged = dir.join("sweep.parquet");
+    let source = if merged.is_file() {
+        Some(merged)
+    } else {
+        std::fs::read_dir(dir)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "parquet"))
+            .find(|p| {
+                std::fs::read(p)
+                    .ok()
+                    .and_then(|b| sweep::Table::from_parquet(b).ok())
+                    .is_some_and(|t| {
+                        t.i64s("sample")
+                            .is_some_and(|s| s.contains(&Some(sample as i64)))
+                    })
+            })
+    };
+    let Some(path) = source else {
+        return Ok("no part of the sweep holds this sample yet: nothing to compare".into());
+    };
+    let table = sweep::Table::from_parquet(std::fs::read(&path)?)?;
+    let r = table
+        .i64s("sample")
+        .and_then(|s| s.iter().position(|x| *x == Some(sample as i64)))
+        .context("sample not in the table")?;
+    let theirs = table.select(&[r]);
+    let same = theirs.columns.len() == row.columns.len()
+        && theirs.columns.iter().zip(&row.columns).all(|((a, x), (b, y))| {
+            a == b && format!("{x:?}") == format!("{y:?}") // NaN-aware, bit-for-bit text
+        });
+    Ok(if same {
+        format!("metrics identical to row {sample} of {}", path.display())
+    } else {
+        let diff: Vec<&str> = theirs
+            .columns
+            .iter()
+            .zip(&row.columns)
+            .filter(|((_, x), (_, y))| format!("{x:?}") != format!("{y:?}"))
+            .map(|((a, _), _)| a.as_str())
+            .collect();
+        format!("DIFFERS from {} in {}", path.display(), diff.join(", "))
+    })
+}

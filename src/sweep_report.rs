@@ -1,0 +1,461 @@
+//! The sweep report: `sweep.md` (figures as SVG files beside it) and a self-contained
+//! `sweep.html` (the same blocks, figures inline). Every number is computed from the
+//! merged table; timing comes only from the manifests' wall-time fields.
+
+use std::fmt::Write;
+use std::path::Path;
+
+use sim::sweep::stats::{quantile, spearman, wilson};
+use sim::sweep::{Merged, Status, Table};
+
+use crate::plot::{COLORS, Panel, Series, figure};
+
+/// One block of the report.
+enum Block {
+    Heading(usize, String),
+    Para(String),
+    Table(Vec<String>, Vec<Vec<String>>),
+    Figure { file: String, svg: String },
+}
+
+/// The report of a merged sweep.
+pub struct Report {
+    blocks: Vec<Block>,
+    headline: String,
+}
+
+/// Metrics summarised, with labels: `(column, label)`.
+const METRICS: [(&str, &str); 10] = [
+    ("rms_position_error", "RMS position error on the window [m]"),
+    ("max_position_error", "largest position error on the window [m]"),
+    ("convergence_time", "convergence time [s]"),
+    ("rms_tau", "RMS |τ| [N, N m]"),
+    ("saturation_fraction", "fraction of time saturated"),
+    ("max_estimate_error", "largest final estimate error (relative)"),
+    ("lambda_min_z_final", "λ_min(Z(T))"),
+    ("max_velocity_fraction", "max |v_i| / v_max,i"),
+    ("max_pitch_fraction", "max |θ| / θ_max"),
+    ("steps_accepted", "integrator steps"),
+];
+
+fn g(x: f64) -> String {
+    if x == 0.0 {
+        "0".into()
+    } else if x.fract() == 0.0 && x.abs() < 1e9 {
+        format!("{x:.0}")
+    } else if x.abs() >= 1e4 || x.abs() < 1e-3 {
+        format!("{x:.3e}")
+    } else {
+        format!("{x:.4}")
+    }
+}
+
+fn values(t: &Table, col: &str) -> Option<Vec<Option<f64>>> {
+    if let Some(v) = t.f64s(col) {
+        return Some(v.to_vec());
+    }
+    t.i64s(col)
+        .map(|v| v.iter().map(|x| x.map(|i| i as f64)).collect())
+}
+
+fn sorted_finite(v: &[Option<f64>]) -> Vec<f64> {
+    let mut s: Vec<f64> = v.iter().flatten().copied().filter(|x| x.is_finite()).collect();
+    s.sort_by(f64::total_cmp);
+    s
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+fn ecdf_panel(title: &str, label: &str, v: &[f64]) -> Panel {
+    let n = v.len().max(1) as f64;
+    let mut points = Vec::with_capacity(2 * v.len());
+    for (i, x) in v.iter().enumerate() {
+        points.push((*x, i as f64 / n));
+        points.push((*x, (i + 1) as f64 / n));
+    }
+    Panel {
+        title: title.into(),
+        x_label: label.into(),
+        y_label: "fraction of samples".into(),
+        series: vec![Series {
+            name: String::new(),
+            points,
+            color: COLORS[0],
+            dashed: false,
+            markers: false,
+        }],
+        log_y: false,
+        x_range: None,
+        equal_aspect: false,
+    }
+}
+
+impl Report {
+    /// Build the report of `m`, whose folder is `dir`.
+    pub fn new(m: &Merged, dir: &Path) -> Report {
+        let t = &m.table;
+        let plan = &m.plan;
+        let n = t.rows();
+        let status: Vec<Status> = t
+            .strs("status")
+            .unwrap_or_default()
+            .iter()
+            .map(|s| Status::parse(s).unwrap_or(Status::Invalid))
+            .collect();
+        let count = |s: Status| status.iter().filter(|x| **x == s).count();
+        let failed = status.iter().filter(|s| s.failed()).count();
+        let left = count(Status::LeftRegion);
+        let (flo, fhi) = wilson(failed, n, 1.96);
+        let (llo, lhi) = wilson(left, n, 1.96);
+        let base = plan.base();
+        let mut b = Vec::new();
+        b.push(Block::Heading(1, format!("Sweep `{}`", plan.name)));
+        b.push(Block::Para(format!(
+            "{n} samples ({} grid point(s) × {} replicates) of the scenario `{}` on the model `{}` (sha256 {}), controller {}, seed {}. Plan sha256 {}; {} shard(s); auv {}.",
+            plan.grid_points(),
+            plan.samples,
+            base.name(),
+            base.model().name(),
+            &base.model().sha256()[..12],
+            match base.controller() {
+                sim::ControllerKind::Ideal => "ideal",
+                sim::ControllerKind::Adaptive => "adaptive",
+            },
+            plan.seed,
+            &plan.hash[..12],
+            m.manifests.len(),
+            env!("CARGO_PKG_VERSION"),
+        )));
+        b.push(Block::Heading(2, "Outcome".into()));
+        b.push(Block::Table(
+            vec!["status".into(), "samples".into(), "fraction".into()],
+            [
+                Status::Ok,
+                Status::LeftRegion,
+                Status::Diverged,
+                Status::IntegratorFailure,
+                Status::Invalid,
+            ]
+            .iter()
+            .map(|s| {
+                let c = count(*s);
+                vec![s.as_str().into(), c.to_string(), g(c as f64 / n.max(1) as f64)]
+            })
+            .collect(),
+        ));
+        let headline = format!(
+            "{failed} of {n} samples failed: failure rate {} (95 % Wilson interval {}–{}); {left} left the certified region ({}–{})",
+            g(failed as f64 / n.max(1) as f64),
+            g(flo),
+            g(fhi),
+            g(llo),
+            g(lhi)
+        );
+        b.push(Block::Para(format!(
+            "{headline}. A failed sample did not reach the end (it diverged, the integrator failed, or its drawn plant was refused); leaving the region means |v_i| > v_max,i or |θ| > θ_max of the model's [region], the box on which the contraction rate is certified, so the certificate does not cover that run."
+        )));
+        b.push(Block::Heading(2, "What varied".into()));
+        b.push(Block::Table(
+            vec!["column".into(), "base value".into(), "min drawn".into(), "max drawn".into()],
+            plan.value_columns()
+                .iter()
+                .map(|c| {
+                    let v = sorted_finite(&values(t, c).unwrap_or_default());
+                    let base = plan.varied.iter().find(|x| &x.column == c).map_or("grid".into(), |x| g(x.base));
+                    vec![
+                        format!("`{c}`"),
+                        base,
+                        v.first().map_or("-".into(), |x| g(*x)),
+                        v.last().map_or("-".into(), |x| g(*x)),
+                    ]
+                })
+                .collect(),
+        ));
+        b.push(Block::Heading(2, "Metrics of the samples that reached the end".into()));
+        let mut rows = Vec::new();
+        for (col, label) in METRICS {
+            let Some(v) = values(t, col) else { continue };
+            let s = sorted_finite(&v);
+            let q = |p: f64| quantile(&s, p).map_or("-".into(), g);
+            rows.push(vec![label.to_string(), s.len().to_string(), q(0.0), q(0.05), q(0.5), q(0.95), q(1.0)]);
+        }
+        b.push(Block::Table(
+            ["metric", "n", "min", "5 %", "median", "95 %", "max"].map(String::from).to_vec(),
+            rows,
+        ));
+        Report::influence(&mut b, t, plan);
+        Report::figures(&mut b, t, base.controller() == sim::ControllerKind::Adaptive);
+        Report::grid(&mut b, t, plan, &status);
+        Report::failures(&mut b, t, &status, dir);
+        b.push(Block::Heading(2, "Timing (wall clock, from the manifests)".into()));
+        b.push(Block::Table(
+            ["shard", "samples", "threads", "wall [s]", "samples/s"].map(String::from).to_vec(),
+            m.manifests
+                .iter()
+                .map(|mf| {
+                    vec![
+                        format!("{}/{}", mf.shard.index, mf.shard.count),
+                        mf.samples.len().to_string(),
+                        mf.threads.to_string(),
+                        format!("{:.2}", mf.wall_time_seconds),
+                        format!("{:.2}", mf.samples.len() as f64 / mf.wall_time_seconds.max(1e-9)),
+                    ]
+                })
+                .collect(),
+        ));
+        Report { blocks: b, headline }
+    }
+
+    /// Spearman correlation of the headline metrics with every varied column.
+    fn influence(b: &mut Vec<Block>, t: &Table, plan: &sim::sweep::Plan) {
+        let targets = ["rms_position_error", "max_estimate_error"];
+        let mut rows = Vec::new();
+        for c in plan.value_columns() {
+            let mut row = vec![format!("`{c}`")];
+            for m in targets {
+                row.push(rank_corr(t, &c, m).map_or("-".into(), |r| format!("{r:+.3}")));
+            }
+            rows.push(row);
+        }
+        if rows.is_empty() {
+            return;
+        }
+        b.push(Block::Heading(2, "Which varied quantity matters".into()));
+        b.push(Block::Para(
+            "Spearman rank correlation between each varied quantity and a metric, over the samples that reached the end (±1: the metric is a monotone function of it; near 0: no monotone dependence).".into(),
+        ));
+        b.push(Block::Table(
+            vec!["varied".into(), "RMS position error".into(), "largest estimate error".into()],
+            rows,
+        ));
+    }
+
+    fn figures(b: &mut Vec<Block>, t: &Table, adaptive: bool) {
+        let mut panels = Vec::new();
+        let mut add = |col: &str, title: &str, label: &str| {
+            if let Some(v) = values(t, col) {
+                let s = sorted_finite(&v);
+                if !s.is_empty() {
+                    panels.push(ecdf_panel(title, label, &s));
+                }
+            }
+        };
+        add("rms_position_error", "RMS position error on the window", "m");
+        add("convergence_time", "convergence time", "s");
+        add("rms_tau", "RMS control effort", "|τ|");
+        if adaptive {
+            add("max_estimate_error", "largest final estimate error", "relative error");
+        }
+        add("max_velocity_fraction", "max |v_i| / v_max,i", "fraction of the region");
+        if panels.is_empty() {
+            return;
+        }
+        b.push(Block::Heading(2, "Distributions (empirical CDFs)".into()));
+        b.push(Block::Figure {
+            file: "figures/ecdf.svg".into(),
+            svg: figure("Empirical distribution functions of the metrics", &panels, 2, 420.0, 280.0),
+        });
+        // the headline metric against the varied quantity it depends on most
+        let metric = "rms_position_error";
+        let best = t
+            .columns
+            .iter()
+            .map(|(c, _)| c.clone())
+            .filter(|c| c.starts_with("plant.") || c.starts_with("initial.") || c.starts_with("disturbance.") || c.starts_with("actuators.") || c.starts_with("grid."))
+            .filter_map(|c| rank_corr(t, &c, metric).map(|r| (c, r)))
+            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+        if let Some((col, r)) = best {
+            let (x, y) = (values(t, &col).unwrap_or_default(), values(t, metric).unwrap_or_default());
+            let points: Vec<(f64, f64)> = x
+                .iter()
+                .zip(&y)
+                .filter_map(|(a, b)| Some(((*a)?, (*b)?)))
+                .collect();
+            let p = Panel {
+                title: format!("RMS position error against {col} (Spearman {r:+.2})"),
+                x_label: col.clone(),
+                y_label: "RMS position error on the window [m]".into(),
+                series: vec![Series { name: String::new(), points, color: COLORS[1], dashed: false, markers: true }],
+                log_y: false,
+                x_range: None,
+                equal_aspect: false,
+            };
+            b.push(Block::Para(format!(
+                "The RMS position error against `{col}`, the varied quantity with the largest rank correlation with it:"
+            )));
+            b.push(Block::Figure {
+                file: "figures/scatter.svg".into(),
+                svg: figure("The headline metric against its most influential varied quantity", &[p], 1, 640.0, 360.0),
+            });
+        }
+    }
+
+    fn grid(b: &mut Vec<Block>, t: &Table, plan: &sim::sweep::Plan, status: &[Status]) {
+        if plan.grid.is_empty() {
+            return;
+        }
+        let gp = t.i64s("grid_point").unwrap_or_default();
+        let rms = values(t, "rms_position_error").unwrap_or_default();
+        let mut rows = Vec::new();
+        for p in 0..plan.grid_points() {
+            let idx: Vec<usize> = (0..t.rows()).filter(|&r| gp[r] == Some(p as i64)).collect();
+            let failed = idx.iter().filter(|&&r| status[r].failed()).count();
+            let (lo, hi) = wilson(failed, idx.len(), 1.96);
+            let s = sorted_finite(&idx.iter().map(|&r| rms[r]).collect::<Vec<_>>());
+            let mut row: Vec<String> = plan
+                .grid
+                .iter()
+                .map(|a| {
+                    let c = a.column();
+                    let v = values(t, &c).unwrap_or_default();
+                    idx.first().and_then(|&r| v[r]).map_or("-".into(), g)
+                })
+                .collect();
+            row.push(format!("{failed}/{} ({}–{})", idx.len(), g(lo), g(hi)));
+            row.push(quantile(&s, 0.5).map_or("-".into(), g));
+            row.push(quantile(&s, 0.95).map_or("-".into(), g));
+            rows.push(row);
+        }
+        let mut head: Vec<String> = plan.grid.iter().map(|a| a.column()).collect();
+        head.extend(["failed (95 % interval)", "median RMS error [m]", "95 % RMS error [m]"].map(String::from));
+        b.push(Block::Heading(2, "By grid point".into()));
+        b.push(Block::Para("Every grid point meets the same drawn plants (common random numbers), so differences between rows are due to the grid values.".into()));
+        b.push(Block::Table(head, rows));
+    }
+
+    fn failures(b: &mut Vec<Block>, t: &Table, status: &[Status], dir: &Path) {
+        let samples = t.i64s("sample").unwrap_or_default();
+        let time = t.f64s("status_time").unwrap_or_default();
+        let msg = t.strs("message").unwrap_or_default();
+        let rows: Vec<Vec<String>> = (0..t.rows())
+            .filter(|&r| status[r] != Status::Ok)
+            .map(|r| {
+                let k = samples[r].unwrap_or(-1);
+                vec![
+                    k.to_string(),
+                    status[r].as_str().into(),
+                    time[r].map_or("-".into(), g),
+                    if msg[r].is_empty() { "-".into() } else { msg[r].clone() },
+                    format!("`auv sweep replay {} --sample {k} --out {}/replay-{k}`", dir.display(), dir.display()),
+                ]
+            })
+            .collect();
+        b.push(Block::Heading(2, "Failed and out-of-region samples".into()));
+        if rows.is_empty() {
+            b.push(Block::Para("None: every sample reached the end inside the certified region.".into()));
+            return;
+        }
+        b.push(Block::Table(
+            ["sample", "status", "at t [s]", "message", "replay"].map(String::from).to_vec(),
+            rows,
+        ));
+    }
+
+    /// One line: failures and the out-of-region count with their intervals.
+    pub fn headline(&self) -> &str {
+        &self.headline
+    }
+
+    /// The figures as `(relative path, SVG)`.
+    pub fn figure_files(&self) -> Vec<(String, String)> {
+        self.blocks
+            .iter()
+            .filter_map(|b| match b {
+                Block::Figure { file, svg } => Some((file.clone(), svg.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// `sweep.md`.
+    pub fn markdown(&self) -> String {
+        let mut s = String::new();
+        for b in &self.blocks {
+            match b {
+                Block::Heading(l, h) => {
+                    let _ = writeln!(s, "{} {h}\n", "#".repeat(*l));
+                }
+                Block::Para(p) => {
+                    let _ = writeln!(s, "{p}\n");
+                }
+                Block::Table(head, rows) => {
+                    let _ = writeln!(s, "| {} |", head.join(" | "));
+                    let _ = writeln!(s, "|{}", "---|".repeat(head.len()));
+                    for r in rows {
+                        let cells: Vec<String> = r.iter().map(|c| c.replace('|', "\\|")).collect();
+                        let _ = writeln!(s, "| {} |", cells.join(" | "));
+                    }
+                    s.push('\n');
+                }
+                Block::Figure { file, .. } => {
+                    let _ = writeln!(s, "![{file}]({file})\n");
+                }
+            }
+        }
+        s
+    }
+
+    /// `sweep.html`: self-contained (styles and figures inline).
+    pub fn html(&self) -> String {
+        let mut s = String::from(
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>auv sweep</title>\n<style>body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:.25em .6em;text-align:left}code{background:#f3f3f3}</style></head><body>\n",
+        );
+        let code = |x: &str| {
+            let e = esc(x);
+            let mut out = String::new();
+            for (i, part) in e.split('`').enumerate() {
+                if i % 2 == 1 {
+                    let _ = write!(out, "<code>{part}</code>");
+                } else {
+                    out.push_str(part);
+                }
+            }
+            out
+        };
+        for b in &self.blocks {
+            match b {
+                Block::Heading(l, h) => {
+                    let _ = writeln!(s, "<h{l}>{}</h{l}>", code(h));
+                }
+                Block::Para(p) => {
+                    let _ = writeln!(s, "<p>{}</p>", code(p));
+                }
+                Block::Table(head, rows) => {
+                    s.push_str("<table><tr>");
+                    for h in head {
+                        let _ = write!(s, "<th>{}</th>", code(h));
+                    }
+                    s.push_str("</tr>\n");
+                    for r in rows {
+                        s.push_str("<tr>");
+                        for c in r {
+                            let _ = write!(s, "<td>{}</td>", code(c));
+                        }
+                        s.push_str("</tr>\n");
+                    }
+                    s.push_str("</table>\n");
+                }
+                Block::Figure { svg, .. } => {
+                    let _ = writeln!(s, "<figure>{svg}</figure>");
+                }
+            }
+        }
+        s.push_str("</body></html>\n");
+        s
+    }
+}
+
+fn rank_corr(t: &Table, x: &str, y: &str) -> Option<f64> {
+    let (xs, ys) = (values(t, x)?, values(t, y)?);
+    let (a, b): (Vec<f64>, Vec<f64>) = xs
+        .iter()
+        .zip(&ys)
+        .filter_map(|(a, b)| Some(((*a)?, (*b)?)))
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .unzip();
+    spearman(&a, &b)
+}
