@@ -254,6 +254,11 @@ pub fn lu_solve_transposed(lu_t: &[f64], n: usize, piv: &[usize], b: &mut [f64])
 pub trait Observer {
     /// Called with `t` and `x(t)` for every output time, in order.
     fn observe(&mut self, t: f64, x: &[f64]) -> Result<(), SimError>;
+    /// Called after every accepted step with its end point (before the output times it
+    /// covers are observed); an error stops the run there. Default: nothing.
+    fn accepted(&mut self, _t: f64, _x: &[f64]) -> Result<(), SimError> {
+        Ok(())
+    }
 }
 
 fn hermite(
@@ -481,6 +486,7 @@ pub fn integrate(
         stats.steps_accepted += 1;
         stats.min_step = stats.min_step.min(step);
         stats.max_step = stats.max_step.max(step);
+        obs.accepted(t1, &ws.y1)?;
         while next_out <= n_out {
             let to = output_time(t0, dt_out, next_out, t_end);
             if to > t1 + 1e-12 * t1.abs().max(1.0) {

@@ -184,7 +184,8 @@ impl MetricsObserver {
         }
     }
 
-    fn tracking(&mut self, t: f64, x: &[f64], eta_d: &[f64]) -> Result<(), SimError> {
+    /// `|η₁ − η₁d|`, or the divergence error when it passes the plan's bound.
+    fn position_error(&self, t: f64, x: &[f64], eta_d: &[f64]) -> Result<f64, SimError> {
         let pos = (0..3)
             .map(|i| (x[i] - eta_d[i]).powi(2))
             .sum::<f64>()
@@ -198,6 +199,11 @@ impl MetricsObserver {
                 ),
             });
         }
+        Ok(pos)
+    }
+
+    fn tracking(&mut self, t: f64, x: &[f64], eta_d: &[f64]) -> Result<(), SimError> {
+        let pos = self.position_error(t, x, eta_d)?;
         if t >= self.settle_time {
             self.n_win += 1;
             self.sq_pos_win += pos * pos;
@@ -292,6 +298,13 @@ impl MetricsObserver {
 }
 
 impl Observer for MetricsObserver {
+    /// The divergence bound is checked after every step, not only at output times: a
+    /// plant that runs off would otherwise collapse the step size before the next one.
+    fn accepted(&mut self, t: f64, x: &[f64]) -> Result<(), SimError> {
+        let traj = self.trajectory.sample(t);
+        self.position_error(t, x, &traj[..6]).map(|_| ())
+    }
+
     fn observe(&mut self, t: f64, x: &[f64]) -> Result<(), SimError> {
         let traj = self.trajectory.sample(t);
         self.region(t, x);

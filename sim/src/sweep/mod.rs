@@ -506,3 +506,31 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
     let manifests = found.into_iter().map(|(_, m)| m).collect();
     Ok(Merged { plan, manifests, table })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env<'a>(vars: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
+        move |k| vars.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+    }
+
+    #[test]
+    fn shards_come_from_the_flag_or_the_scheduler() {
+        assert_eq!(Shard::parse("2/5").unwrap(), Shard { index: 2, count: 5 });
+        for bad in ["5/5", "1", "a/2", "0/0"] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+        assert_eq!(Shard::from_env(env(&[])).unwrap(), None);
+        let slurm = [("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_COUNT", "4"), ("SLURM_ARRAY_TASK_MIN", "1")];
+        assert_eq!(Shard::from_env(env(&slurm)).unwrap(), Shard::new(3, 4));
+        let k8s = [("JOB_COMPLETION_INDEX", "0"), ("AUV_SHARD_COUNT", "2")];
+        assert_eq!(Shard::from_env(env(&k8s)).unwrap(), Shard::new(0, 2));
+        let e = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "0")])).unwrap_err();
+        assert!(e.to_string().contains("AUV_SHARD_COUNT"), "{e}");
+        let e = Shard::from_env(env(&[("AWS_BATCH_JOB_ARRAY_INDEX", "3"), ("AWS_BATCH_JOB_ARRAY_SIZE", "3")])).unwrap_err();
+        assert!(e.to_string().contains("AWS_BATCH_JOB_ARRAY_SIZE = 3"), "{e}");
+        assert_eq!(Shard::new(1, 3).unwrap().samples(8), [1, 4, 7]);
+        assert_eq!(Shard::new(1, 3).unwrap().stem(), "part-00001-of-00003");
+    }
+}

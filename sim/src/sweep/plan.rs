@@ -773,3 +773,118 @@ fn grid_axes(a: Vec<Value>, base: &Table, file: &str) -> Result<Vec<GridAxis>, S
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PLAN: &str = r#"
+name = "t"
+base = "paper-ideal"
+samples = 4
+seed = 7
+[scenario]
+duration = 2.0
+[[vary.plant]]
+parameters = ["m11", "d11"]
+distribution = "uniform"
+relative = 0.2
+[[vary.plant]]
+parameters = ["neg_wb", "bx"]
+distribution = "normal"
+relative = 0.1
+shared = true
+[vary.initial]
+eta = { distribution = "normal", absolute = [0.1, 0.1, 0.1, 0.0, 0.0, 0.0] }
+[vary.disturbance]
+distribution = "uniform"
+absolute = 1.0
+[[grid]]
+field = "gains.kd"
+scale = [0.5, 2.0]
+"#;
+
+    fn plan(text: &str) -> Result<Plan, SweepError> {
+        let base = Scenario::resolve("base = \"paper-ideal\"\n", "paper-ideal")?;
+        Plan::from_parts(text, &base, "plan.toml")
+    }
+
+    fn field_of(e: SweepError) -> String {
+        match e {
+            SweepError::Plan { field, .. } => field,
+            other => panic!("not a plan error: {other}"),
+        }
+    }
+
+    #[test]
+    fn samples_depend_only_on_the_plan_and_their_index() {
+        let p = plan(PLAN).unwrap();
+        assert_eq!((p.total(), p.grid_points()), (8, 2));
+        let forward: Vec<Vec<f64>> = (0..8).map(|k| p.sample(k).unwrap().values).collect();
+        let backward: Vec<Vec<f64>> = (0..8).rev().map(|k| p.sample(k).unwrap().values).collect();
+        assert_eq!(forward, backward.into_iter().rev().collect::<Vec<_>>());
+        // common random numbers: replicate r draws the same plant at every grid point
+        let n = p.varied.len();
+        assert_eq!(forward[1][..n], forward[5][..n]);
+        assert_ne!(forward[1][..n], forward[2][..n]);
+        assert_eq!((forward[1][n], forward[5][n]), (0.5, 2.0));
+        // a shared group moves together: the same relative offset
+        let col = |c: &str| p.value_columns().iter().position(|x| x == c).unwrap();
+        let (w, b) = (col("plant.neg_wb"), col("plant.bx"));
+        let rel = |j: usize, v: &[f64]| v[j] / p.varied[j].base - 1.0;
+        assert!((rel(w, &forward[3]) - rel(b, &forward[3])).abs() < 1e-12);
+        // uniform within ±20 %
+        let m = col("plant.m11");
+        assert!(forward.iter().all(|v| rel(m, v).abs() <= 0.2));
+    }
+
+    #[test]
+    fn a_sample_is_a_scenario_file_that_loads_and_keeps_the_design() {
+        let p = plan(PLAN).unwrap();
+        let s = p.sample(6).unwrap();
+        let text = s.scenario_text().unwrap();
+        let from_text = Scenario::from_str(&text, "sample.toml").unwrap();
+        let direct = s.scenario("sample").unwrap();
+        assert_eq!(from_text.theta_true(), direct.theta_true());
+        assert_eq!(from_text.kd(), direct.kd());
+        assert_eq!(direct.kd(), p.base().kd().map(|k| 2.0 * k));
+        // the ideal controller keeps the base plant it was designed for
+        assert_eq!(direct.theta_design(), p.base().theta_true());
+        assert_ne!(direct.theta_true(), p.base().theta_true());
+        assert!(direct.has_design_mismatch());
+    }
+
+    #[test]
+    fn bad_plans_name_the_field() {
+        let cases = [
+            (PLAN.replace("samples = 4", "samples = 0"), "samples"),
+            (PLAN.replace("[\"m11\", \"d11\"]", "[\"m11\", \"nope\"]"), "vary.plant[0].parameters"),
+            (PLAN.replace("relative = 0.1", "relative = -0.1"), "vary.plant[1].relative"),
+            (PLAN.replace("scale = [0.5, 2.0]", "scale = []"), "grid[0].scale"),
+            (PLAN.replace("field = \"gains.kd\"", "field = \"gains.kq\""), "grid[0].field"),
+            (PLAN.replace("distribution = \"uniform\"\nabsolute", "distribution = \"cauchy\"\nabsolute"), "vary.disturbance.distribution"),
+            (PLAN.replace("seed = 7", "seed = 7\nsamplez = 3"), "samplez"),
+            (PLAN.replace("[vary.initial]\neta", "[vary.initial]\nomega"), "vary.initial.omega"),
+        ];
+        for (text, field) in cases {
+            assert_eq!(field_of(plan(&text).unwrap_err()), field, "{text}");
+        }
+        // a grid value the scenario refuses is named with the grid point
+        let bad = PLAN.replace("field = \"gains.kd\"\nscale = [0.5, 2.0]", "field = \"gains.kd\"\nvalues = [100.0, -1.0]");
+        let f = field_of(plan(&bad).unwrap_err());
+        assert!(f.starts_with("grid (point 1)") && f.ends_with("gains.kd"), "{f}");
+    }
+
+    #[test]
+    fn noise_seeds_are_drawn_per_sample() {
+        let text = PLAN.replace(
+            "[scenario]\nduration = 2.0",
+            "[scenario]\nduration = 2.0\nsensor_noise = { rate = 10.0, eta_std = 0.01 }",
+        );
+        let p = plan(&text).unwrap();
+        let seeds: Vec<u64> = (0..4).map(|k| p.sample(k).unwrap().noise_seed.unwrap()).collect();
+        assert!(seeds.windows(2).all(|w| w[0] != w[1]));
+        let s = p.sample(2).unwrap().scenario("s").unwrap();
+        assert_eq!(s.sensor_noise().unwrap().seed, seeds[2]);
+    }
+}

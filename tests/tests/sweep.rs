@@ -1,0 +1,179 @@
+//! Sweeps across crates: shards run through each scheduler's environment merge into
+//! the one-process table row for row; a diverging sample is a row, not an abort; the
+//! Parquet written reads back with the parquet crate; a replayed sample reproduces its
+//! metrics exactly; sensor noise reaches the controller and is seeded.
+
+use std::path::Path;
+
+use sim::sweep::{self, Plan, Shard, Status, Table};
+
+const PLAN: &str = r#"
+name = "shards"
+base = "paper-ideal"
+samples = 4
+seed = 11
+[scenario]
+duration = 3.0
+sensor_noise = { rate = 20.0, eta_std = 0.01, nu_std = 0.01 }
+[[vary.plant]]
+parameters = ["m11", "m22", "d11", "d22"]
+distribution = "uniform"
+relative = 0.2
+[vary.initial]
+eta = { distribution = "normal", absolute = [0.2, 0.2, 0.2, 0.0, 0.0, 0.0] }
+[[grid]]
+field = "gains.kp"
+scale = [0.5, 1.0]
+"#;
+
+fn plan_in(dir: &Path, text: &str) -> Plan {
+    let path = dir.join("plan.toml");
+    std::fs::write(&path, text).unwrap();
+    Plan::load(&path).unwrap()
+}
+
+fn run_shard(plan: &Plan, shard: Shard, out: &Path, threads: usize) {
+    sweep::store_plan(plan, out).unwrap();
+    let records = sweep::run_samples(plan, &shard.samples(plan.total()), threads, &|_| {}).unwrap();
+    sweep::write_part(plan, shard, &records, out, threads, 0.0).unwrap();
+}
+
+#[test]
+fn three_shards_from_each_scheduler_merge_into_the_one_process_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan = plan_in(tmp.path(), PLAN);
+    let one = tmp.path().join("one");
+    run_shard(&plan, Shard::ALL, &one, 2);
+    let whole = sweep::merge(&one).unwrap().table;
+    assert_eq!(whole.rows(), 8);
+
+    let env: [&[(&str, &str)]; 3] = [
+        &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_MIN", "1")],
+        &[("JOB_COMPLETION_INDEX", "1"), ("AUV_SHARD_COUNT", "3")],
+        &[("AWS_BATCH_JOB_ARRAY_INDEX", "2"), ("AWS_BATCH_JOB_ARRAY_SIZE", "3")],
+    ];
+    let three = tmp.path().join("three");
+    let mut shards = Vec::new();
+    for vars in env {
+        let shard = Shard::from_env(|k| vars.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string()))
+            .unwrap()
+            .unwrap();
+        shards.push(shard.index);
+        // one thread here, two above: the thread count must not matter
+        run_shard(&plan, shard, &three, 1);
+    }
+    assert_eq!(shards, [0, 1, 2]);
+    let merged = sweep::merge(&three).unwrap();
+    assert_eq!(merged.table, whole, "merged shards differ from the one-process table");
+    assert_eq!(merged.table.to_parquet().unwrap(), whole.to_parquet().unwrap());
+    assert_eq!(merged.manifests.len(), 3);
+    // sample k belongs to shard k mod 3
+    assert_eq!(merged.manifests[1].samples, [1, 4, 7]);
+
+    // a rerun shard is idempotent; a missing part is named
+    run_shard(&plan, Shard::new(1, 3).unwrap(), &three, 2);
+    assert_eq!(sweep::merge(&three).unwrap().table, whole);
+    std::fs::remove_file(three.join("part-00002-of-00003.manifest.json")).unwrap();
+    let e = sweep::merge(&three).err().unwrap().to_string();
+    assert!(e.contains("part-00002-of-00003"), "{e}");
+    // a part from another plan is refused by name
+    let other = plan_in(&tmp.path().join("..").join(tmp.path().file_name().unwrap()), &PLAN.replace("seed = 11", "seed = 12"));
+    assert!(sweep::store_plan(&other, &three).is_err());
+}
+
+#[test]
+fn a_diverging_sample_is_a_row_with_its_time_and_the_sweep_completes() {
+    let tmp = tempfile::tempdir().unwrap();
+    // the surge mass so uncertain that some drawn plants have m11 < 0: the controller,
+    // designed for the nominal plant, pushes them the wrong way and they run off
+    let plan = plan_in(
+        tmp.path(),
+        r#"
+name = "diverge"
+base = "paper-ideal"
+samples = 6
+seed = 3
+[scenario]
+duration = 2.0
+[[vary.plant]]
+parameters = ["m11"]
+distribution = "normal"
+relative = 2.0
+"#,
+    );
+    let records = sweep::run_samples(&plan, &(0..plan.total()).collect::<Vec<_>>(), 2, &|_| {}).unwrap();
+    assert_eq!(records.len(), 6);
+    let diverged: Vec<_> = records
+        .iter()
+        .filter(|r| r.metrics.status.failed())
+        .collect();
+    assert!(records.iter().any(|r| r.metrics.status == Status::Diverged));
+    assert!(!diverged.is_empty(), "{:?}", records.iter().map(|r| r.metrics.status).collect::<Vec<_>>());
+    for r in &diverged {
+        let t = r.metrics.status_time.unwrap();
+        assert!(t > 0.0 && t < 2.0, "{t}");
+        assert!(r.metrics.message.contains("t ="), "{}", r.metrics.message);
+        assert!(r.metrics.completed.is_none());
+    }
+    assert!(records.iter().any(|r| !r.metrics.status.failed()));
+    let table = sweep::records_table(&plan, &records);
+    let back = Table::from_parquet(table.to_parquet().unwrap()).unwrap();
+    let st = back.strs("status").unwrap();
+    let time = back.f64s("status_time").unwrap();
+    for (k, r) in records.iter().enumerate() {
+        assert_eq!(st[k], r.metrics.status.as_str());
+        assert_eq!(time[k], r.metrics.status_time);
+    }
+}
+
+#[test]
+fn parquet_reads_back_and_a_replay_reproduces_the_metrics_exactly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan = plan_in(tmp.path(), PLAN);
+    let out = tmp.path().join("out");
+    run_shard(&plan, Shard::ALL, &out, 2);
+    let bytes = std::fs::read(out.join("part-00000-of-00001.parquet")).unwrap();
+    let table = Table::from_parquet(bytes).unwrap();
+    let k = 5;
+    let again = sweep::run_sample(&sweep::load_plan(&out).unwrap(), k).unwrap();
+    let row = sweep::records_table(&plan, &[again.clone()]);
+    assert_eq!(table.select(&[k]), row);
+    // the columns carry what was asked for
+    let m11 = table.f64s("plant.m11").unwrap()[k].unwrap();
+    assert_eq!(m11, again.values[0]);
+    assert!(table.f64s("rms_position_error").unwrap()[k].unwrap() > 0.0);
+    assert!(table.i64s("noise_seed").unwrap()[k].is_some());
+    // and the sample's scenario text, run by `simulate`, is the same closed loop
+    let s = sim::Scenario::from_str(&plan.sample(k).unwrap().scenario_text().unwrap(), "replay.toml").unwrap();
+    let full = sim::simulate(&s).unwrap();
+    let c = again.metrics.completed.unwrap();
+    assert_eq!(full.summary.tracking.peak_abs_tau, c.peak_abs_tau);
+    assert_eq!(full.summary.stats.steps_accepted, again.metrics.steps_accepted.unwrap());
+}
+
+#[test]
+fn sensor_noise_reaches_the_controller_and_is_seeded() {
+    let run = |noise: &str| {
+        let text = format!("base = \"paper-ideal\"\nduration = 5.0\n{noise}");
+        sim::simulate(&sim::Scenario::from_str(&text, "noise.toml").unwrap()).unwrap()
+    };
+    let clean = run("");
+    let zero = run("[sensor_noise]\nrate = 20.0\nseed = 1\n");
+    let a = run("[sensor_noise]\nrate = 20.0\neta_std = 0.05\nnu_std = 0.05\nseed = 1\n");
+    let b = run("[sensor_noise]\nrate = 20.0\neta_std = 0.05\nnu_std = 0.05\nseed = 1\n");
+    let c = run("[sensor_noise]\nrate = 20.0\neta_std = 0.05\nnu_std = 0.05\nseed = 2\n");
+    let rms = |r: &sim::RunOutput| r.summary.tracking.rms_position_error;
+    // zero noise: the same run up to the integrator's tolerance (steps end on the samples)
+    assert!((rms(&zero) - rms(&clean)).abs() < 1e-6 * rms(&clean), "{} {}", rms(&zero), rms(&clean));
+    assert!(zero.summary.stats.steps_accepted >= 100, "one step per sample at least");
+    assert_eq!(a.rows, b.rows, "the same seed must give the same run");
+    assert_ne!(a.rows, c.rows);
+    // the plant moves with what the controller commanded from the noisy measurement:
+    // the commanded force jumps between samples, which the noise-free run never does
+    let tau = |r: &sim::RunOutput| r.column("tau1").unwrap();
+    let jumps = |v: &[f64]| v.windows(2).map(|w| (w[1] - w[0]).abs()).fold(0.0, f64::max);
+    assert!(jumps(&tau(&a)) > 10.0 * jumps(&tau(&clean)), "{} {}", jumps(&tau(&a)), jumps(&tau(&clean)));
+    // a negative standard deviation is refused by name
+    let e = sim::Scenario::from_str("base = \"paper-ideal\"\n[sensor_noise]\nrate = 1.0\neta_std = [0,0,-1,0,0,0]\n", "n.toml").unwrap_err();
+    assert!(e.to_string().contains("sensor_noise.eta_std[2]"), "{e}");
+}
