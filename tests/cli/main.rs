@@ -759,3 +759,116 @@ fn excite_refuses_an_ideal_scenario_and_bad_amplitudes_without_writing() {
         assert!(!out.exists(), "{args:?} wrote output");
     }
 }
+
+const SWEEP_PLAN: &str = r#"
+name = "cli"
+base = "paper-ideal"
+samples = 3
+seed = 5
+[scenario]
+duration = 2.0
+[[vary.plant]]
+parameters = ["m11", "d11"]
+distribution = "uniform"
+relative = 0.2
+[[vary.plant]]
+parameters = ["m55"]
+distribution = "normal"
+relative = 2.0
+"#;
+
+#[test]
+fn sweep_runs_shards_merges_reports_and_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.toml");
+    std::fs::write(&plan, SWEEP_PLAN).unwrap();
+    let out = dir.path().join("sw");
+    for i in 0..2 {
+        let st = auv()
+            .args(["sweep", "--quiet", "--out"])
+            .arg(&out)
+            .arg(&plan)
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .env("SLURM_ARRAY_TASK_COUNT", "2")
+            .status()
+            .unwrap();
+        assert!(st.success());
+        if i == 0 {
+            // one part of two: merge names the missing one and writes nothing
+            let o = auv().args(["sweep", "merge"]).arg(&out).output().unwrap();
+            assert!(!o.status.success());
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(err.contains("part-00001-of-00002"), "{err}");
+            assert!(!out.join("sweep.md").exists());
+        }
+    }
+    let o = auv().args(["sweep", "merge"]).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+    let html = std::fs::read_to_string(out.join("sweep.html")).unwrap();
+    for section in ["## Outcome", "## What varied", "## Metrics", "## Failed and out-of-region samples"] {
+        assert!(md.contains(section), "missing {section}");
+    }
+    assert!(html.contains("<svg") && !html.contains("src=\"figures/"), "html must be self-contained");
+    roxmltree::Document::parse(&std::fs::read_to_string(out.join("figures/ecdf.svg")).unwrap()).unwrap();
+    // the report's counts are the table's
+    let table = sim::sweep::Table::from_parquet(std::fs::read(out.join("sweep.parquet")).unwrap()).unwrap();
+    let status = table.strs("status").unwrap();
+    let ok = status.iter().filter(|s| *s == "ok").count();
+    assert!(md.contains(&format!("| ok | {ok} |")), "{md}");
+    // every non-ok sample has its replay command, and the replay reproduces its row
+    let k = status.iter().position(|s| s != "ok").unwrap_or(1);
+    if status[k] != "ok" {
+        assert!(md.contains(&format!("--sample {k} ")));
+    }
+    let run = dir.path().join("replay");
+    let o = auv()
+        .args(["sweep", "replay"])
+        .arg(&out)
+        .args(["--sample", &k.to_string(), "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("metrics identical"));
+    assert!(run.join("scenario.toml").is_file() && run.join("metrics.json").is_file());
+    // the replayed scenario is a scenario file `simulate` runs
+    let o = auv()
+        .args(["simulate", "--out"])
+        .arg(dir.path().join("sim"))
+        .arg(run.join("scenario.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.success(), status[k] == "ok" || status[k] == "left_region");
+}
+
+#[test]
+fn sweep_refuses_bad_plans_by_field_and_mixed_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (SWEEP_PLAN.replace("samples = 3", "samples = 0"), "field `samples`"),
+        (SWEEP_PLAN.replace("\"d11\"", "\"d99\""), "vary.plant[0].parameters"),
+        (SWEEP_PLAN.replace("relative = 2.0", "relative = -2.0"), "vary.plant[1].relative"),
+        (SWEEP_PLAN.replace("seed = 5", "seed = 5\n[[grid]]\nfield = \"gains.kd\"\nscale = []"), "grid[0].scale"),
+    ];
+    for (i, (text, field)) in cases.iter().enumerate() {
+        let plan = dir.path().join(format!("bad{i}.toml"));
+        std::fs::write(&plan, text).unwrap();
+        let out = dir.path().join(format!("out{i}"));
+        let o = auv().args(["sweep", "--quiet", "--out"]).arg(&out).arg(&plan).output().unwrap();
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(field) && err.contains(&format!("bad{i}.toml")), "{err}");
+        assert!(!out.exists(), "a refused plan must write nothing");
+    }
+    // a folder holds one sweep: another plan is refused, the first one's files untouched
+    let (a, b) = (dir.path().join("a.toml"), dir.path().join("b.toml"));
+    std::fs::write(&a, SWEEP_PLAN).unwrap();
+    std::fs::write(&b, SWEEP_PLAN.replace("seed = 5", "seed = 6")).unwrap();
+    let out = dir.path().join("one");
+    assert!(auv().args(["sweep", "--quiet", "--shard", "0/3", "--out"]).arg(&out).arg(&a).status().unwrap().success());
+    let o = auv().args(["sweep", "--quiet", "--shard", "1/3", "--out"]).arg(&out).arg(&b).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("another plan"));
+    assert!(!out.join("part-00001-of-00003.parquet").exists());
+}
