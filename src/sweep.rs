@@ -38,11 +38,9 @@ fn progress(quiet: bool, len: usize) -> ProgressBar {
         },
     );
     b.set_style(
-        ProgressStyle::with_template(
-            "{msg} [{bar:30}] {pos}/{len} samples, {per_sec}, {eta} left",
-        )
-        .expect("style")
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} samples, {per_sec}, {eta} left")
+            .expect("style")
+            .progress_chars("=> "),
     );
     b
 }
@@ -218,9 +216,13 @@ fn compare_with_sweep(dir: &Path, row: &sweep::Table, sample: usize) -> Result<S
         .context("sample not in the table")?;
     let theirs = table.select(&[r]);
     let same = theirs.columns.len() == row.columns.len()
-        && theirs.columns.iter().zip(&row.columns).all(|((a, x), (b, y))| {
-            a == b && format!("{x:?}") == format!("{y:?}") // NaN-aware, bit-for-bit text
-        });
+        && theirs
+            .columns
+            .iter()
+            .zip(&row.columns)
+            .all(|((a, x), (b, y))| {
+                a == b && format!("{x:?}") == format!("{y:?}") // NaN-aware, bit-for-bit text
+            });
     Ok(if same {
         format!("metrics identical to row {sample} of {}", path.display())
     } else {

@@ -27,11 +27,17 @@ pub struct Report {
 /// Metrics summarised, with labels: `(column, label)`.
 const METRICS: [(&str, &str); 10] = [
     ("rms_position_error", "RMS position error on the window [m]"),
-    ("max_position_error", "largest position error on the window [m]"),
+    (
+        "max_position_error",
+        "largest position error on the window [m]",
+    ),
     ("convergence_time", "convergence time [s]"),
     ("rms_tau", "RMS |τ| [N, N m]"),
     ("saturation_fraction", "fraction of time saturated"),
-    ("max_estimate_error", "largest final estimate error (relative)"),
+    (
+        "max_estimate_error",
+        "largest final estimate error (relative)",
+    ),
     ("lambda_min_z_final", "λ_min(Z(T))"),
     ("max_velocity_fraction", "max |v_i| / v_max,i"),
     ("max_pitch_fraction", "max |θ| / θ_max"),
@@ -59,7 +65,12 @@ fn values(t: &Table, col: &str) -> Option<Vec<Option<f64>>> {
 }
 
 fn sorted_finite(v: &[Option<f64>]) -> Vec<f64> {
-    let mut s: Vec<f64> = v.iter().flatten().copied().filter(|x| x.is_finite()).collect();
+    let mut s: Vec<f64> = v
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|x| x.is_finite())
+        .collect();
     s.sort_by(f64::total_cmp);
     s
 }
@@ -143,7 +154,11 @@ impl Report {
             .iter()
             .map(|s| {
                 let c = count(*s);
-                vec![s.as_str().into(), c.to_string(), g(c as f64 / n.max(1) as f64)]
+                vec![
+                    s.as_str().into(),
+                    c.to_string(),
+                    g(c as f64 / n.max(1) as f64),
+                ]
             })
             .collect(),
         ));
@@ -160,12 +175,21 @@ impl Report {
         )));
         b.push(Block::Heading(2, "What varied".into()));
         b.push(Block::Table(
-            vec!["column".into(), "base value".into(), "min drawn".into(), "max drawn".into()],
+            vec![
+                "column".into(),
+                "base value".into(),
+                "min drawn".into(),
+                "max drawn".into(),
+            ],
             plan.value_columns()
                 .iter()
                 .map(|c| {
                     let v = sorted_finite(&values(t, c).unwrap_or_default());
-                    let base = plan.varied.iter().find(|x| &x.column == c).map_or("grid".into(), |x| g(x.base));
+                    let base = plan
+                        .varied
+                        .iter()
+                        .find(|x| &x.column == c)
+                        .map_or("grid".into(), |x| g(x.base));
                     vec![
                         format!("`{c}`"),
                         base,
@@ -175,25 +199,47 @@ impl Report {
                 })
                 .collect(),
         ));
-        b.push(Block::Heading(2, "Metrics of the samples that reached the end".into()));
+        b.push(Block::Heading(
+            2,
+            "Metrics of the samples that reached the end".into(),
+        ));
         let mut rows = Vec::new();
         for (col, label) in METRICS {
             let Some(v) = values(t, col) else { continue };
             let s = sorted_finite(&v);
             let q = |p: f64| quantile(&s, p).map_or("-".into(), g);
-            rows.push(vec![label.to_string(), s.len().to_string(), q(0.0), q(0.05), q(0.5), q(0.95), q(1.0)]);
+            rows.push(vec![
+                label.to_string(),
+                s.len().to_string(),
+                q(0.0),
+                q(0.05),
+                q(0.5),
+                q(0.95),
+                q(1.0),
+            ]);
         }
         b.push(Block::Table(
-            ["metric", "n", "min", "5 %", "median", "95 %", "max"].map(String::from).to_vec(),
+            ["metric", "n", "min", "5 %", "median", "95 %", "max"]
+                .map(String::from)
+                .to_vec(),
             rows,
         ));
         Report::influence(&mut b, t, plan);
-        Report::figures(&mut b, t, base.controller() == sim::ControllerKind::Adaptive);
+        Report::figures(
+            &mut b,
+            t,
+            base.controller() == sim::ControllerKind::Adaptive,
+        );
         Report::grid(&mut b, t, plan, &status);
         Report::failures(&mut b, t, &status, dir);
-        b.push(Block::Heading(2, "Timing (wall clock, from the manifests)".into()));
+        b.push(Block::Heading(
+            2,
+            "Timing (wall clock, from the manifests)".into(),
+        ));
         b.push(Block::Table(
-            ["shard", "samples", "threads", "wall [s]", "samples/s"].map(String::from).to_vec(),
+            ["shard", "samples", "threads", "wall [s]", "samples/s"]
+                .map(String::from)
+                .to_vec(),
             m.manifests
                 .iter()
                 .map(|mf| {
@@ -202,12 +248,18 @@ impl Report {
                         mf.samples.len().to_string(),
                         mf.threads.to_string(),
                         format!("{:.2}", mf.wall_time_seconds),
-                        format!("{:.2}", mf.samples.len() as f64 / mf.wall_time_seconds.max(1e-9)),
+                        format!(
+                            "{:.2}",
+                            mf.samples.len() as f64 / mf.wall_time_seconds.max(1e-9)
+                        ),
                     ]
                 })
                 .collect(),
         ));
-        Report { blocks: b, headline }
+        Report {
+            blocks: b,
+            headline,
+        }
     }
 
     /// Spearman correlation of the headline metrics with every varied column.
@@ -229,7 +281,11 @@ impl Report {
             "Spearman rank correlation between each varied quantity and a metric, over the samples that reached the end (±1: the metric is a monotone function of it; near 0: no monotone dependence).".into(),
         ));
         b.push(Block::Table(
-            vec!["varied".into(), "RMS position error".into(), "largest estimate error".into()],
+            vec![
+                "varied".into(),
+                "RMS position error".into(),
+                "largest estimate error".into(),
+            ],
             rows,
         ));
     }
@@ -244,20 +300,38 @@ impl Report {
                 }
             }
         };
-        add("rms_position_error", "RMS position error on the window", "m");
+        add(
+            "rms_position_error",
+            "RMS position error on the window",
+            "m",
+        );
         add("convergence_time", "convergence time", "s");
         add("rms_tau", "RMS control effort", "|τ|");
         if adaptive {
-            add("max_estimate_error", "largest final estimate error", "relative error");
+            add(
+                "max_estimate_error",
+                "largest final estimate error",
+                "relative error",
+            );
         }
-        add("max_velocity_fraction", "max |v_i| / v_max,i", "fraction of the region");
+        add(
+            "max_velocity_fraction",
+            "max |v_i| / v_max,i",
+            "fraction of the region",
+        );
         if panels.is_empty() {
             return;
         }
         b.push(Block::Heading(2, "Distributions (empirical CDFs)".into()));
         b.push(Block::Figure {
             file: "figures/ecdf.svg".into(),
-            svg: figure("Empirical distribution functions of the metrics", &panels, 2, 420.0, 280.0),
+            svg: figure(
+                "Empirical distribution functions of the metrics",
+                &panels,
+                2,
+                420.0,
+                280.0,
+            ),
         });
         // the headline metric against the varied quantity it depends on most
         let metric = "rms_position_error";
@@ -265,11 +339,20 @@ impl Report {
             .columns
             .iter()
             .map(|(c, _)| c.clone())
-            .filter(|c| c.starts_with("plant.") || c.starts_with("initial.") || c.starts_with("disturbance.") || c.starts_with("actuators.") || c.starts_with("grid."))
+            .filter(|c| {
+                c.starts_with("plant.")
+                    || c.starts_with("initial.")
+                    || c.starts_with("disturbance.")
+                    || c.starts_with("actuators.")
+                    || c.starts_with("grid.")
+            })
             .filter_map(|c| rank_corr(t, &c, metric).map(|r| (c, r)))
             .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
         if let Some((col, r)) = best {
-            let (x, y) = (values(t, &col).unwrap_or_default(), values(t, metric).unwrap_or_default());
+            let (x, y) = (
+                values(t, &col).unwrap_or_default(),
+                values(t, metric).unwrap_or_default(),
+            );
             let points: Vec<(f64, f64)> = x
                 .iter()
                 .zip(&y)
@@ -279,7 +362,13 @@ impl Report {
                 title: format!("RMS position error against {col} (Spearman {r:+.2})"),
                 x_label: col.clone(),
                 y_label: "RMS position error on the window [m]".into(),
-                series: vec![Series { name: String::new(), points, color: COLORS[1], dashed: false, markers: true }],
+                series: vec![Series {
+                    name: String::new(),
+                    points,
+                    color: COLORS[1],
+                    dashed: false,
+                    markers: true,
+                }],
                 log_y: false,
                 x_range: None,
                 equal_aspect: false,
@@ -289,7 +378,13 @@ impl Report {
             )));
             b.push(Block::Figure {
                 file: "figures/scatter.svg".into(),
-                svg: figure("The headline metric against its most influential varied quantity", &[p], 1, 640.0, 360.0),
+                svg: figure(
+                    "The headline metric against its most influential varied quantity",
+                    &[p],
+                    1,
+                    640.0,
+                    360.0,
+                ),
             });
         }
     }
@@ -321,7 +416,14 @@ impl Report {
             rows.push(row);
         }
         let mut head: Vec<String> = plan.grid.iter().map(|a| a.column()).collect();
-        head.extend(["failed (95 % interval)", "median RMS error [m]", "95 % RMS error [m]"].map(String::from));
+        head.extend(
+            [
+                "failed (95 % interval)",
+                "median RMS error [m]",
+                "95 % RMS error [m]",
+            ]
+            .map(String::from),
+        );
         b.push(Block::Heading(2, "By grid point".into()));
         b.push(Block::Para("Every grid point meets the same drawn plants (common random numbers), so differences between rows are due to the grid values.".into()));
         b.push(Block::Table(head, rows));
@@ -339,18 +441,30 @@ impl Report {
                     k.to_string(),
                     status[r].as_str().into(),
                     time[r].map_or("-".into(), g),
-                    if msg[r].is_empty() { "-".into() } else { msg[r].clone() },
-                    format!("`auv sweep replay {} --sample {k} --out {}/replay-{k}`", dir.display(), dir.display()),
+                    if msg[r].is_empty() {
+                        "-".into()
+                    } else {
+                        msg[r].clone()
+                    },
+                    format!(
+                        "`auv sweep replay {} --sample {k} --out {}/replay-{k}`",
+                        dir.display(),
+                        dir.display()
+                    ),
                 ]
             })
             .collect();
         b.push(Block::Heading(2, "Failed and out-of-region samples".into()));
         if rows.is_empty() {
-            b.push(Block::Para("None: every sample reached the end inside the certified region.".into()));
+            b.push(Block::Para(
+                "None: every sample reached the end inside the certified region.".into(),
+            ));
             return;
         }
         b.push(Block::Table(
-            ["sample", "status", "at t [s]", "message", "replay"].map(String::from).to_vec(),
+            ["sample", "status", "at t [s]", "message", "replay"]
+                .map(String::from)
+                .to_vec(),
             rows,
         ));
     }

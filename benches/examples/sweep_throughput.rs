@@ -22,9 +22,7 @@ fn best_of(n: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn one_sample(tol: f64) {
-    let text = format!(
-        "base = \"paper-adaptive\"\n[integrator]\nrtol = {tol:e}\natol = {tol:e}\n"
-    );
+    let text = format!("base = \"paper-adaptive\"\n[integrator]\nrtol = {tol:e}\natol = {tol:e}\n");
     let s = sim::Scenario::from_str(&text, "bench.toml").expect("scenario");
     let settings = sweep::plan::MetricSettings {
         convergence_tolerance: 0.05,

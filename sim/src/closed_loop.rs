@@ -188,6 +188,19 @@ fn observed(m: &Option<Measurement>, x: &[f64]) -> [f64; 12] {
     }
 }
 
+/// The end of the current sensor sample (no breakpoint without sensor noise).
+fn breakpoint(m: &Option<Measurement>) -> f64 {
+    m.as_ref()
+        .map_or(f64::INFINITY, Measurement::next_breakpoint)
+}
+
+/// Enter the sensor sample in force at `t`.
+fn enter_piece(m: &mut Option<Measurement>, t: f64) {
+    if let Some(m) = m {
+        m.enter(t);
+    }
+}
+
 impl IdealLoop {
     /// The ideal loop of a scenario.
     pub fn new(s: &Scenario) -> Result<IdealLoop, SimError> {
@@ -220,8 +233,16 @@ impl StiffSystem for IdealLoop {
         let seen = observed(&self.measurement, x);
         let mut tau = [0.0; 6];
         let (eta_m, nu_m) = seen.split_at(6);
-        self.model
-            .control(t, false, eta_m, nu_m, &tr, &self.gains, &self.design, &mut tau)?;
+        self.model.control(
+            t,
+            false,
+            eta_m,
+            nu_m,
+            &tr,
+            &self.gains,
+            &self.design,
+            &mut tau,
+        )?;
         let (plant, du) = dx.split_at_mut(12);
         let applied = match &mut self.actuators {
             Some(act) => act.force(&tau, &x[12..], du),
@@ -232,15 +253,11 @@ impl StiffSystem for IdealLoop {
     }
 
     fn next_breakpoint(&self) -> f64 {
-        self.measurement
-            .as_ref()
-            .map_or(f64::INFINITY, Measurement::next_breakpoint)
+        breakpoint(&self.measurement)
     }
 
     fn enter_piece(&mut self, t: f64) {
-        if let Some(m) = &mut self.measurement {
-            m.enter(t);
-        }
+        enter_piece(&mut self.measurement, t);
     }
 
     /// The closed loop's Jacobian without saturation: with thrusters that saturate it is
@@ -363,15 +380,11 @@ impl StiffSystem for AdaptiveLoop {
     }
 
     fn next_breakpoint(&self) -> f64 {
-        self.measurement
-            .as_ref()
-            .map_or(f64::INFINITY, Measurement::next_breakpoint)
+        breakpoint(&self.measurement)
     }
 
     fn enter_piece(&mut self, t: f64) {
-        if let Some(m) = &mut self.measurement {
-            m.enter(t);
-        }
+        enter_piece(&mut self.measurement, t);
     }
 
     fn jacobian(

@@ -411,7 +411,11 @@ pub fn integrate(
     while t < t_end {
         // a step ends on the end of the run or of the current smooth piece
         let breakpoint = sys.next_breakpoint();
-        let stop = if breakpoint > t { t_end.min(breakpoint) } else { t_end };
+        let stop = if breakpoint > t {
+            t_end.min(breakpoint)
+        } else {
+            t_end
+        };
         let remaining = stop - t;
         let mut step = h.min(remaining).min(max_step);
         if remaining - step < 1e-12 * remaining.max(1.0) {

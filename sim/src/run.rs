@@ -738,17 +738,18 @@ fn run(
     let gains = control_gains(s);
     let adaptive = s.controller == ControllerKind::Adaptive;
     let probe = ExcitationProbe::new(&layout);
-    let actuators = crate::closed_loop::Actuation::of(&model, s.actuator_limit_scale())?.map(|actuation| {
-        let n = actuation.u.len();
-        ActuatorAcc {
-            in_loop: true,
-            actuation,
-            saturated_rows: vec![0; n],
-            peak: vec![0.0; n],
-            worst_error_saturated: None,
-            rows: 0,
-        }
-    });
+    let actuators =
+        crate::closed_loop::Actuation::of(&model, s.actuator_limit_scale())?.map(|actuation| {
+            let n = actuation.u.len();
+            ActuatorAcc {
+                in_loop: true,
+                actuation,
+                saturated_rows: vec![0; n],
+                peak: vec![0.0; n],
+                worst_error_saturated: None,
+                rows: 0,
+            }
+        });
     let n_act = actuators.as_ref().map_or(0, |a| a.peak.len());
     let cols = columns(adaptive, &layout.theta_names, probe.nulls.len(), n_act);
     let inertia = model.inertia(&theta)?;

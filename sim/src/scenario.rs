@@ -778,7 +778,11 @@ fn set_named(names: &[String], th: &mut [f64], values: &[(String, f64)]) {
 }
 
 /// A table `key` of `parameter = value` over the model file's plant parameters.
-fn parameter_table(f: &mut Fields, key: &str, model: &Model) -> Result<Vec<(String, f64)>, SimError> {
+fn parameter_table(
+    f: &mut Fields,
+    key: &str,
+    model: &Model,
+) -> Result<Vec<(String, f64)>, SimError> {
     let Some(v) = f.table.remove(key) else {
         return Ok(Vec::new());
     };
@@ -856,7 +860,8 @@ fn actuator_limit_scale(f: &mut Fields, model: &Model) -> Result<f64, SimError> 
     Ok(scale)
 }
 
-fn merge(base: &mut Table, over: Table) {
+/// Merge `over` into `base`: tables recursively, any other value replaced.
+pub(crate) fn merge(base: &mut Table, over: Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
             (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),
@@ -867,7 +872,8 @@ fn merge(base: &mut Table, over: Table) {
     }
 }
 
-fn number(v: &Value) -> Option<f64> {
+/// A TOML number (integer or float) as `f64`.
+pub(crate) fn number(v: &Value) -> Option<f64> {
     match v {
         Value::Float(x) => Some(*x),
         Value::Integer(i) => Some(*i as f64),

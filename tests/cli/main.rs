@@ -806,13 +806,23 @@ fn sweep_runs_shards_merges_reports_and_replays() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
     let html = std::fs::read_to_string(out.join("sweep.html")).unwrap();
-    for section in ["## Outcome", "## What varied", "## Metrics", "## Failed and out-of-region samples"] {
+    for section in [
+        "## Outcome",
+        "## What varied",
+        "## Metrics",
+        "## Failed and out-of-region samples",
+    ] {
         assert!(md.contains(section), "missing {section}");
     }
-    assert!(html.contains("<svg") && !html.contains("src=\"figures/"), "html must be self-contained");
-    roxmltree::Document::parse(&std::fs::read_to_string(out.join("figures/ecdf.svg")).unwrap()).unwrap();
+    assert!(
+        html.contains("<svg") && !html.contains("src=\"figures/"),
+        "html must be self-contained"
+    );
+    roxmltree::Document::parse(&std::fs::read_to_string(out.join("figures/ecdf.svg")).unwrap())
+        .unwrap();
     // the report's counts are the table's
-    let table = sim::sweep::Table::from_parquet(std::fs::read(out.join("sweep.parquet")).unwrap()).unwrap();
+    let table =
+        sim::sweep::Table::from_parquet(std::fs::read(out.join("sweep.parquet")).unwrap()).unwrap();
     let status = table.strs("status").unwrap();
     let ok = status.iter().filter(|s| *s == "ok").count();
     assert!(md.contains(&format!("| ok | {ok} |")), "{md}");
@@ -839,26 +849,52 @@ fn sweep_runs_shards_merges_reports_and_replays() {
         .arg(run.join("scenario.toml"))
         .output()
         .unwrap();
-    assert_eq!(o.status.success(), status[k] == "ok" || status[k] == "left_region");
+    assert_eq!(
+        o.status.success(),
+        status[k] == "ok" || status[k] == "left_region"
+    );
 }
 
 #[test]
 fn sweep_refuses_bad_plans_by_field_and_mixed_folders() {
     let dir = tempfile::tempdir().unwrap();
     let cases = [
-        (SWEEP_PLAN.replace("samples = 3", "samples = 0"), "field `samples`"),
-        (SWEEP_PLAN.replace("\"d11\"", "\"d99\""), "vary.plant[0].parameters"),
-        (SWEEP_PLAN.replace("relative = 2.0", "relative = -2.0"), "vary.plant[1].relative"),
-        (SWEEP_PLAN.replace("seed = 5", "seed = 5\n[[grid]]\nfield = \"gains.kd\"\nscale = []"), "grid[0].scale"),
+        (
+            SWEEP_PLAN.replace("samples = 3", "samples = 0"),
+            "field `samples`",
+        ),
+        (
+            SWEEP_PLAN.replace("\"d11\"", "\"d99\""),
+            "vary.plant[0].parameters",
+        ),
+        (
+            SWEEP_PLAN.replace("relative = 2.0", "relative = -2.0"),
+            "vary.plant[1].relative",
+        ),
+        (
+            SWEEP_PLAN.replace(
+                "seed = 5",
+                "seed = 5\n[[grid]]\nfield = \"gains.kd\"\nscale = []",
+            ),
+            "grid[0].scale",
+        ),
     ];
     for (i, (text, field)) in cases.iter().enumerate() {
         let plan = dir.path().join(format!("bad{i}.toml"));
         std::fs::write(&plan, text).unwrap();
         let out = dir.path().join(format!("out{i}"));
-        let o = auv().args(["sweep", "--quiet", "--out"]).arg(&out).arg(&plan).output().unwrap();
+        let o = auv()
+            .args(["sweep", "--quiet", "--out"])
+            .arg(&out)
+            .arg(&plan)
+            .output()
+            .unwrap();
         assert!(!o.status.success());
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains(field) && err.contains(&format!("bad{i}.toml")), "{err}");
+        assert!(
+            err.contains(field) && err.contains(&format!("bad{i}.toml")),
+            "{err}"
+        );
         assert!(!out.exists(), "a refused plan must write nothing");
     }
     // a folder holds one sweep: another plan is refused, the first one's files untouched
@@ -866,8 +902,21 @@ fn sweep_refuses_bad_plans_by_field_and_mixed_folders() {
     std::fs::write(&a, SWEEP_PLAN).unwrap();
     std::fs::write(&b, SWEEP_PLAN.replace("seed = 5", "seed = 6")).unwrap();
     let out = dir.path().join("one");
-    assert!(auv().args(["sweep", "--quiet", "--shard", "0/3", "--out"]).arg(&out).arg(&a).status().unwrap().success());
-    let o = auv().args(["sweep", "--quiet", "--shard", "1/3", "--out"]).arg(&out).arg(&b).output().unwrap();
+    assert!(
+        auv()
+            .args(["sweep", "--quiet", "--shard", "0/3", "--out"])
+            .arg(&out)
+            .arg(&a)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let o = auv()
+        .args(["sweep", "--quiet", "--shard", "1/3", "--out"])
+        .arg(&out)
+        .arg(&b)
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("another plan"));
     assert!(!out.join("part-00001-of-00003.parquet").exists());

@@ -48,24 +48,41 @@ fn three_shards_from_each_scheduler_merge_into_the_one_process_table() {
     assert_eq!(whole.rows(), 8);
 
     let env: [&[(&str, &str)]; 3] = [
-        &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_MIN", "1")],
+        &[
+            ("SLURM_ARRAY_TASK_ID", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+        ],
         &[("JOB_COMPLETION_INDEX", "1"), ("AUV_SHARD_COUNT", "3")],
-        &[("AWS_BATCH_JOB_ARRAY_INDEX", "2"), ("AWS_BATCH_JOB_ARRAY_SIZE", "3")],
+        &[
+            ("AWS_BATCH_JOB_ARRAY_INDEX", "2"),
+            ("AWS_BATCH_JOB_ARRAY_SIZE", "3"),
+        ],
     ];
     let three = tmp.path().join("three");
     let mut shards = Vec::new();
     for vars in env {
-        let shard = Shard::from_env(|k| vars.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string()))
-            .unwrap()
-            .unwrap();
+        let shard = Shard::from_env(|k| {
+            vars.iter()
+                .find(|(n, _)| *n == k)
+                .map(|(_, v)| v.to_string())
+        })
+        .unwrap()
+        .unwrap();
         shards.push(shard.index);
         // one thread here, two above: the thread count must not matter
         run_shard(&plan, shard, &three, 1);
     }
     assert_eq!(shards, [0, 1, 2]);
     let merged = sweep::merge(&three).unwrap();
-    assert_eq!(merged.table, whole, "merged shards differ from the one-process table");
-    assert_eq!(merged.table.to_parquet().unwrap(), whole.to_parquet().unwrap());
+    assert_eq!(
+        merged.table, whole,
+        "merged shards differ from the one-process table"
+    );
+    assert_eq!(
+        merged.table.to_parquet().unwrap(),
+        whole.to_parquet().unwrap()
+    );
     assert_eq!(merged.manifests.len(), 3);
     // sample k belongs to shard k mod 3
     assert_eq!(merged.manifests[1].samples, [1, 4, 7]);
@@ -77,7 +94,10 @@ fn three_shards_from_each_scheduler_merge_into_the_one_process_table() {
     let e = sweep::merge(&three).err().unwrap().to_string();
     assert!(e.contains("part-00002-of-00003"), "{e}");
     // a part from another plan is refused by name
-    let other = plan_in(&tmp.path().join("..").join(tmp.path().file_name().unwrap()), &PLAN.replace("seed = 11", "seed = 12"));
+    let other = plan_in(
+        &tmp.path().join("..").join(tmp.path().file_name().unwrap()),
+        &PLAN.replace("seed = 11", "seed = 12"),
+    );
     assert!(sweep::store_plan(&other, &three).is_err());
 }
 
@@ -101,14 +121,19 @@ distribution = "normal"
 relative = 2.0
 "#,
     );
-    let records = sweep::run_samples(&plan, &(0..plan.total()).collect::<Vec<_>>(), 2, &|_| {}).unwrap();
+    let records =
+        sweep::run_samples(&plan, &(0..plan.total()).collect::<Vec<_>>(), 2, &|_| {}).unwrap();
     assert_eq!(records.len(), 6);
     let diverged: Vec<_> = records
         .iter()
         .filter(|r| r.metrics.status.failed())
         .collect();
     assert!(records.iter().any(|r| r.metrics.status == Status::Diverged));
-    assert!(!diverged.is_empty(), "{:?}", records.iter().map(|r| r.metrics.status).collect::<Vec<_>>());
+    assert!(
+        !diverged.is_empty(),
+        "{:?}",
+        records.iter().map(|r| r.metrics.status).collect::<Vec<_>>()
+    );
     for r in &diverged {
         let t = r.metrics.status_time.unwrap();
         assert!(t > 0.0 && t < 2.0, "{t}");
@@ -136,7 +161,7 @@ fn parquet_reads_back_and_a_replay_reproduces_the_metrics_exactly() {
     let table = Table::from_parquet(bytes).unwrap();
     let k = 5;
     let again = sweep::run_sample(&sweep::load_plan(&out).unwrap(), k).unwrap();
-    let row = sweep::records_table(&plan, &[again.clone()]);
+    let row = sweep::records_table(&plan, std::slice::from_ref(&again));
     assert_eq!(table.select(&[k]), row);
     // the columns carry what was asked for
     let m11 = table.f64s("plant.m11").unwrap()[k].unwrap();
@@ -144,11 +169,18 @@ fn parquet_reads_back_and_a_replay_reproduces_the_metrics_exactly() {
     assert!(table.f64s("rms_position_error").unwrap()[k].unwrap() > 0.0);
     assert!(table.i64s("noise_seed").unwrap()[k].is_some());
     // and the sample's scenario text, run by `simulate`, is the same closed loop
-    let s = sim::Scenario::from_str(&plan.sample(k).unwrap().scenario_text().unwrap(), "replay.toml").unwrap();
+    let s = sim::Scenario::from_str(
+        &plan.sample(k).unwrap().scenario_text().unwrap(),
+        "replay.toml",
+    )
+    .unwrap();
     let full = sim::simulate(&s).unwrap();
     let c = again.metrics.completed.unwrap();
     assert_eq!(full.summary.tracking.peak_abs_tau, c.peak_abs_tau);
-    assert_eq!(full.summary.stats.steps_accepted, again.metrics.steps_accepted.unwrap());
+    assert_eq!(
+        full.summary.stats.steps_accepted,
+        again.metrics.steps_accepted.unwrap()
+    );
 }
 
 #[test]
@@ -164,16 +196,37 @@ fn sensor_noise_reaches_the_controller_and_is_seeded() {
     let c = run("[sensor_noise]\nrate = 20.0\neta_std = 0.05\nnu_std = 0.05\nseed = 2\n");
     let rms = |r: &sim::RunOutput| r.summary.tracking.rms_position_error;
     // zero noise: the same run up to the integrator's tolerance (steps end on the samples)
-    assert!((rms(&zero) - rms(&clean)).abs() < 1e-6 * rms(&clean), "{} {}", rms(&zero), rms(&clean));
-    assert!(zero.summary.stats.steps_accepted >= 100, "one step per sample at least");
+    assert!(
+        (rms(&zero) - rms(&clean)).abs() < 1e-6 * rms(&clean),
+        "{} {}",
+        rms(&zero),
+        rms(&clean)
+    );
+    assert!(
+        zero.summary.stats.steps_accepted >= 100,
+        "one step per sample at least"
+    );
     assert_eq!(a.rows, b.rows, "the same seed must give the same run");
     assert_ne!(a.rows, c.rows);
     // the plant moves with what the controller commanded from the noisy measurement:
     // the commanded force jumps between samples, which the noise-free run never does
     let tau = |r: &sim::RunOutput| r.column("tau1").unwrap();
-    let jumps = |v: &[f64]| v.windows(2).map(|w| (w[1] - w[0]).abs()).fold(0.0, f64::max);
-    assert!(jumps(&tau(&a)) > 10.0 * jumps(&tau(&clean)), "{} {}", jumps(&tau(&a)), jumps(&tau(&clean)));
+    let jumps = |v: &[f64]| {
+        v.windows(2)
+            .map(|w| (w[1] - w[0]).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        jumps(&tau(&a)) > 10.0 * jumps(&tau(&clean)),
+        "{} {}",
+        jumps(&tau(&a)),
+        jumps(&tau(&clean))
+    );
     // a negative standard deviation is refused by name
-    let e = sim::Scenario::from_str("base = \"paper-ideal\"\n[sensor_noise]\nrate = 1.0\neta_std = [0,0,-1,0,0,0]\n", "n.toml").unwrap_err();
+    let e = sim::Scenario::from_str(
+        "base = \"paper-ideal\"\n[sensor_noise]\nrate = 1.0\neta_std = [0,0,-1,0,0,0]\n",
+        "n.toml",
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("sensor_noise.eta_std[2]"), "{e}");
 }

@@ -272,7 +272,11 @@ impl MetricsObserver {
                 .map(|(h, t)| (h - t).abs() / if *t == 0.0 { 1.0 } else { t.abs() })
                 .collect();
             let z: DMatrix<f64> = crate::run::memory_matrix(layout, &self.last_state);
-            let lam = z.symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min);
+            let lam = z
+                .symmetric_eigenvalues()
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min);
             (Some(errors), Some(lam))
         } else {
             (None, None)

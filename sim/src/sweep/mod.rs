@@ -104,16 +104,24 @@ impl Shard {
     /// (`AWS_BATCH_JOB_ARRAY_INDEX` of `AWS_BATCH_JOB_ARRAY_SIZE`). `None` when none is set.
     pub fn from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<Shard>, SweepError> {
         let schedulers = [
-            ("SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT", Some("SLURM_ARRAY_TASK_MIN")),
+            (
+                "SLURM_ARRAY_TASK_ID",
+                "SLURM_ARRAY_TASK_COUNT",
+                Some("SLURM_ARRAY_TASK_MIN"),
+            ),
             ("JOB_COMPLETION_INDEX", "AUV_SHARD_COUNT", None),
-            ("AWS_BATCH_JOB_ARRAY_INDEX", "AWS_BATCH_JOB_ARRAY_SIZE", None),
+            (
+                "AWS_BATCH_JOB_ARRAY_INDEX",
+                "AWS_BATCH_JOB_ARRAY_SIZE",
+                None,
+            ),
         ];
         for (id_var, count_var, min_var) in schedulers {
             let Some(id) = var(id_var) else { continue };
             let num = |name: &str, v: &str| -> Result<usize, SweepError> {
-                v.trim().parse().map_err(|_| {
-                    SweepError::Shard(format!("{name} = `{v}` is not a whole number"))
-                })
+                v.trim()
+                    .parse()
+                    .map_err(|_| SweepError::Shard(format!("{name} = `{v}` is not a whole number")))
             };
             let count = var(count_var).ok_or_else(|| {
                 SweepError::Shard(format!("{id_var} is set but {count_var} is not"))
@@ -124,7 +132,9 @@ impl Shard {
                 None => 0,
             };
             let index = id.checked_sub(min).ok_or_else(|| {
-                SweepError::Shard(format!("{id_var} = {id} is below the array's first index {min}"))
+                SweepError::Shard(format!(
+                    "{id_var} = {id} is below the array's first index {min}"
+                ))
             })?;
             return Shard::new(index, count).map(Some).ok_or_else(|| {
                 SweepError::Shard(format!(
@@ -219,19 +229,22 @@ pub fn records_table(plan: &Plan, records: &[SampleRecord]) -> Table {
     let adaptive = base.controller() == crate::ControllerKind::Adaptive;
     let has_actuators = base.model().layout().actuators.is_some();
     let mut cols: Vec<(String, ColumnData)> = Vec::new();
-    let int = |f: &dyn Fn(&SampleRecord) -> Option<i64>| {
-        ColumnData::I64(records.iter().map(f).collect())
-    };
-    let dbl = |f: &dyn Fn(&SampleRecord) -> Option<f64>| {
-        ColumnData::F64(records.iter().map(f).collect())
-    };
+    let int =
+        |f: &dyn Fn(&SampleRecord) -> Option<i64>| ColumnData::I64(records.iter().map(f).collect());
+    let dbl =
+        |f: &dyn Fn(&SampleRecord) -> Option<f64>| ColumnData::F64(records.iter().map(f).collect());
     let done = |r: &SampleRecord| r.metrics.completed.clone();
     cols.push(("sample".into(), int(&|r| Some(r.index as i64))));
     cols.push(("grid_point".into(), int(&|r| Some(r.grid_point as i64))));
     cols.push(("replicate".into(), int(&|r| Some(r.replicate as i64))));
     cols.push((
         "status".into(),
-        ColumnData::Str(records.iter().map(|r| r.metrics.status.as_str().into()).collect()),
+        ColumnData::Str(
+            records
+                .iter()
+                .map(|r| r.metrics.status.as_str().into())
+                .collect(),
+        ),
     ));
     cols.push(("status_time".into(), dbl(&|r| r.metrics.status_time)));
     cols.push((
@@ -242,41 +255,87 @@ pub fn records_table(plan: &Plan, records: &[SampleRecord]) -> Table {
         cols.push((name, dbl(&|r| Some(r.values[j]))));
     }
     if plan.has_noise() {
-        cols.push(("noise_seed".into(), int(&|r| r.noise_seed.map(|s| s as i64))));
+        cols.push((
+            "noise_seed".into(),
+            int(&|r| r.noise_seed.map(|s| s as i64)),
+        ));
     }
-    cols.push(("rms_position_error".into(), dbl(&|r| done(r).map(|c| c.rms_position_error))));
-    cols.push(("max_position_error".into(), dbl(&|r| done(r).map(|c| c.max_position_error))));
+    cols.push((
+        "rms_position_error".into(),
+        dbl(&|r| done(r).map(|c| c.rms_position_error)),
+    ));
+    cols.push((
+        "max_position_error".into(),
+        dbl(&|r| done(r).map(|c| c.max_position_error)),
+    ));
     for (a, axis) in crate::run::AXES.iter().enumerate() {
-        cols.push((format!("max_abs_error.{axis}"), dbl(&|r| done(r).map(|c| c.max_abs_error[a]))));
+        cols.push((
+            format!("max_abs_error.{axis}"),
+            dbl(&|r| done(r).map(|c| c.max_abs_error[a])),
+        ));
     }
-    cols.push(("convergence_time".into(), dbl(&|r| done(r).and_then(|c| c.convergence_time))));
+    cols.push((
+        "convergence_time".into(),
+        dbl(&|r| done(r).and_then(|c| c.convergence_time)),
+    ));
     for a in 0..6 {
-        cols.push((format!("peak_abs_tau.{}", a + 1), dbl(&|r| done(r).map(|c| c.peak_abs_tau[a]))));
+        cols.push((
+            format!("peak_abs_tau.{}", a + 1),
+            dbl(&|r| done(r).map(|c| c.peak_abs_tau[a])),
+        ));
     }
     cols.push(("rms_tau".into(), dbl(&|r| done(r).map(|c| c.rms_tau))));
     if has_actuators {
-        cols.push(("saturation_fraction".into(), dbl(&|r| done(r).and_then(|c| c.saturation_fraction))));
+        cols.push((
+            "saturation_fraction".into(),
+            dbl(&|r| done(r).and_then(|c| c.saturation_fraction)),
+        ));
     }
     if adaptive {
         let names = &base.model().layout().theta_names;
-        let err = |r: &SampleRecord, j: usize| done(r).and_then(|c| c.estimate_errors).map(|e| e[j]);
+        let err =
+            |r: &SampleRecord, j: usize| done(r).and_then(|c| c.estimate_errors).map(|e| e[j]);
         cols.push((
             "max_estimate_error".into(),
-            dbl(&|r| done(r).and_then(|c| c.estimate_errors).map(|e| e.iter().copied().fold(0.0, f64::max))),
+            dbl(&|r| {
+                done(r)
+                    .and_then(|c| c.estimate_errors)
+                    .map(|e| e.iter().copied().fold(0.0, f64::max))
+            }),
         ));
         for (j, n) in names.iter().enumerate() {
             cols.push((format!("estimate_error.{n}"), dbl(&|r| err(r, j))));
         }
-        cols.push(("lambda_min_z_final".into(), dbl(&|r| done(r).and_then(|c| c.lambda_min_z_final))));
+        cols.push((
+            "lambda_min_z_final".into(),
+            dbl(&|r| done(r).and_then(|c| c.lambda_min_z_final)),
+        ));
     }
-    cols.push(("max_velocity_fraction".into(), dbl(&|r| Some(r.metrics.max_velocity_fraction))));
-    cols.push(("max_pitch_fraction".into(), dbl(&|r| Some(r.metrics.max_pitch_fraction))));
+    cols.push((
+        "max_velocity_fraction".into(),
+        dbl(&|r| Some(r.metrics.max_velocity_fraction)),
+    ));
+    cols.push((
+        "max_pitch_fraction".into(),
+        dbl(&|r| Some(r.metrics.max_pitch_fraction)),
+    ));
     cols.push((
         "left_region".into(),
-        ColumnData::Bool(records.iter().map(|r| r.metrics.status == Status::LeftRegion).collect()),
+        ColumnData::Bool(
+            records
+                .iter()
+                .map(|r| r.metrics.status == Status::LeftRegion)
+                .collect(),
+        ),
     ));
-    cols.push(("steps_accepted".into(), int(&|r| r.metrics.steps_accepted.map(|s| s as i64))));
-    cols.push(("rhs_evaluations".into(), int(&|r| r.metrics.rhs_evaluations.map(|s| s as i64))));
+    cols.push((
+        "steps_accepted".into(),
+        int(&|r| r.metrics.steps_accepted.map(|s| s as i64)),
+    ));
+    cols.push((
+        "rhs_evaluations".into(),
+        int(&|r| r.metrics.rhs_evaluations.map(|s| s as i64)),
+    ));
     Table { columns: cols }
 }
 
@@ -348,7 +407,9 @@ pub fn load_plan(dir: &Path) -> Result<Plan, SweepError> {
     };
     let (text, base) = (read("plan.toml")?, read("base.toml")?);
     let file = dir.join("plan.toml").display().to_string();
-    let base_table = base.parse::<toml::Table>().map_err(|e| io_err(&dir.join("base.toml"), e))?;
+    let base_table = base
+        .parse::<toml::Table>()
+        .map_err(|e| io_err(&dir.join("base.toml"), e))?;
     Plan::from_parts(&text, &base_table, &file)
 }
 
@@ -439,7 +500,10 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
     let plan = load_plan(dir)?;
     let found = read_manifests(dir)?;
     if found.is_empty() {
-        return Err(incomplete(dir, "no part-*.manifest.json: no shard has finished".into()));
+        return Err(incomplete(
+            dir,
+            "no part-*.manifest.json: no shard has finished".into(),
+        ));
     }
     let foreign: Vec<String> = found
         .iter()
@@ -447,17 +511,24 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
         .map(|(p, m)| format!("{} (plan sha256 {})", p.display(), m.plan_sha256))
         .collect();
     if !foreign.is_empty() {
-        return Err(incomplete(dir, format!(
-            "mixed plans: the folder's plan.toml is sha256 {}, but {} come from another plan",
-            plan.hash,
-            foreign.join(", ")
-        )));
+        return Err(incomplete(
+            dir,
+            format!(
+                "mixed plans: the folder's plan.toml is sha256 {}, but {} come from another plan",
+                plan.hash,
+                foreign.join(", ")
+            ),
+        ));
     }
-    let counts: std::collections::BTreeSet<usize> = found.iter().map(|(_, m)| m.shard.count).collect();
+    let counts: std::collections::BTreeSet<usize> =
+        found.iter().map(|(_, m)| m.shard.count).collect();
     if counts.len() > 1 {
-        return Err(incomplete(dir, format!(
-            "parts of different shard counts {counts:?}: rerun with one count, or remove the others"
-        )));
+        return Err(incomplete(
+            dir,
+            format!(
+                "parts of different shard counts {counts:?}: rerun with one count, or remove the others"
+            ),
+        ));
     }
     let n = found[0].1.shard.count;
     let have: Vec<usize> = found.iter().map(|(_, m)| m.shard.index).collect();
@@ -466,29 +537,48 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
         .map(|i| Shard { index: i, count: n }.stem())
         .collect();
     if !missing.is_empty() {
-        return Err(incomplete(dir, format!(
-            "{} of {n} parts missing: {} (rerun those shards: auv sweep PLAN --out DIR --shard I/{n})",
-            missing.len(),
-            missing.join(", ")
-        )));
+        return Err(incomplete(
+            dir,
+            format!(
+                "{} of {n} parts missing: {} (rerun those shards: auv sweep PLAN --out DIR --shard I/{n})",
+                missing.len(),
+                missing.join(", ")
+            ),
+        ));
     }
     let mut seen = vec![false; plan.total()];
     let mut tables = Vec::new();
     for (path, m) in &found {
         let part = dir.join(&m.part);
         let bytes = std::fs::read(&part).map_err(|e| {
-            incomplete(dir, format!("{} names {}, which cannot be read: {e}", path.display(), part.display()))
+            incomplete(
+                dir,
+                format!(
+                    "{} names {}, which cannot be read: {e}",
+                    path.display(),
+                    part.display()
+                ),
+            )
         })?;
         if codegen::sha256_hex(&bytes) != m.part_sha256 {
-            return Err(incomplete(dir, format!(
-                "{} does not hold the bytes its manifest names (rerun shard {}/{n})",
-                part.display(),
-                m.shard.index
-            )));
+            return Err(incomplete(
+                dir,
+                format!(
+                    "{} does not hold the bytes its manifest names (rerun shard {}/{n})",
+                    part.display(),
+                    m.shard.index
+                ),
+            ));
         }
         for &k in &m.samples {
             if k >= seen.len() || seen[k] {
-                return Err(incomplete(dir, format!("sample {k} appears twice or is not in the plan ({})", part.display())));
+                return Err(incomplete(
+                    dir,
+                    format!(
+                        "sample {k} appears twice or is not in the plan ({})",
+                        part.display()
+                    ),
+                ));
             }
             seen[k] = true;
         }
@@ -496,15 +586,23 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
     }
     if let Some(k) = seen.iter().position(|s| !s) {
         let count = seen.iter().filter(|s| !**s).count();
-        return Err(incomplete(dir, format!("{count} samples missing, the first is {k}")));
+        return Err(incomplete(
+            dir,
+            format!("{count} samples missing, the first is {k}"),
+        ));
     }
-    let all = Table::concat(&tables).ok_or_else(|| incomplete(dir, "parts have different columns".into()))?;
+    let all = Table::concat(&tables)
+        .ok_or_else(|| incomplete(dir, "parts have different columns".into()))?;
     let samples = all.i64s("sample").unwrap_or_default();
     let mut order: Vec<usize> = (0..all.rows()).collect();
     order.sort_by_key(|&r| samples[r]);
     let table = all.select(&order);
     let manifests = found.into_iter().map(|(_, m)| m).collect();
-    Ok(Merged { plan, manifests, table })
+    Ok(Merged {
+        plan,
+        manifests,
+        table,
+    })
 }
 
 #[cfg(test)]
@@ -512,7 +610,11 @@ mod tests {
     use super::*;
 
     fn env<'a>(vars: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
-        move |k| vars.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+        move |k| {
+            vars.iter()
+                .find(|(n, _)| *n == k)
+                .map(|(_, v)| v.to_string())
+        }
     }
 
     #[test]
@@ -522,14 +624,25 @@ mod tests {
             assert!(Shard::parse(bad).is_err(), "{bad}");
         }
         assert_eq!(Shard::from_env(env(&[])).unwrap(), None);
-        let slurm = [("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_COUNT", "4"), ("SLURM_ARRAY_TASK_MIN", "1")];
+        let slurm = [
+            ("SLURM_ARRAY_TASK_ID", "4"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+        ];
         assert_eq!(Shard::from_env(env(&slurm)).unwrap(), Shard::new(3, 4));
         let k8s = [("JOB_COMPLETION_INDEX", "0"), ("AUV_SHARD_COUNT", "2")];
         assert_eq!(Shard::from_env(env(&k8s)).unwrap(), Shard::new(0, 2));
         let e = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "0")])).unwrap_err();
         assert!(e.to_string().contains("AUV_SHARD_COUNT"), "{e}");
-        let e = Shard::from_env(env(&[("AWS_BATCH_JOB_ARRAY_INDEX", "3"), ("AWS_BATCH_JOB_ARRAY_SIZE", "3")])).unwrap_err();
-        assert!(e.to_string().contains("AWS_BATCH_JOB_ARRAY_SIZE = 3"), "{e}");
+        let e = Shard::from_env(env(&[
+            ("AWS_BATCH_JOB_ARRAY_INDEX", "3"),
+            ("AWS_BATCH_JOB_ARRAY_SIZE", "3"),
+        ]))
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("AWS_BATCH_JOB_ARRAY_SIZE = 3"),
+            "{e}"
+        );
         assert_eq!(Shard::new(1, 3).unwrap().samples(8), [1, 4, 7]);
         assert_eq!(Shard::new(1, 3).unwrap().stem(), "part-00001-of-00003");
     }

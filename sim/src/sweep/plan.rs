@@ -17,6 +17,7 @@ use toml::{Table, Value};
 use super::SweepError;
 use crate::Scenario;
 use crate::run::AXES;
+use crate::scenario::{merge, number};
 
 /// Velocity axis names, for column names.
 const VELOCITY_AXES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
@@ -191,14 +192,6 @@ fn plan_err(file: &str, field: &str, message: impl Into<String>) -> SweepError {
     }
 }
 
-fn number(v: &Value) -> Option<f64> {
-    match v {
-        Value::Float(x) => Some(*x),
-        Value::Integer(i) => Some(*i as f64),
-        _ => None,
-    }
-}
-
 impl Plan {
     /// Load a plan file; a `base` that is not a built-in scenario is a scenario file,
     /// relative to the plan's folder.
@@ -217,10 +210,12 @@ impl Plan {
         let base_text = if crate::scenario::BUILTIN.iter().any(|(n, _)| *n == base) {
             format!("base = \"{base}\"\n")
         } else {
-            let p = path.parent().unwrap_or(std::path::Path::new(".")).join(&base);
-            std::fs::read_to_string(&p).map_err(|e| {
-                plan_err(&file, "base", format!("{}: {e}", p.display()))
-            })?
+            let p = path
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join(&base);
+            std::fs::read_to_string(&p)
+                .map_err(|e| plan_err(&file, "base", format!("{}: {e}", p.display())))?
         };
         let resolved = Scenario::resolve(&base_text, &base)?;
         Plan::from_parts(&text, &resolved, &file)
@@ -249,13 +244,23 @@ impl Plan {
         };
         let seed = match t.remove("seed") {
             Some(Value::Integer(n)) if n >= 0 => n as u64,
-            Some(v) => return Err(plan_err(file, "seed", format!("{v}: expected a whole number ≥ 0"))),
+            Some(v) => {
+                return Err(plan_err(
+                    file,
+                    "seed",
+                    format!("{v}: expected a whole number ≥ 0"),
+                ));
+            }
             None => return Err(plan_err(file, "seed", "missing")),
         };
         let mut base_table = base_table.clone();
         if let Some(over) = t.remove("scenario") {
             let Value::Table(over) = over else {
-                return Err(plan_err(file, "scenario", "expected a table of scenario fields"));
+                return Err(plan_err(
+                    file,
+                    "scenario",
+                    "expected a table of scenario fields",
+                ));
             };
             let shortened = over.contains_key("duration")
                 && !matches!(over.get("metrics"), Some(Value::Table(m)) if m.contains_key("settle_time"));
@@ -263,13 +268,16 @@ impl Plan {
             let duration = base_table.get("duration").and_then(number);
             if shortened
                 && let (Some(d), Some(Value::Table(m))) = (duration, base_table.get_mut("metrics"))
-                && m.get("settle_time").and_then(number).is_some_and(|st| st >= d)
+                && m.get("settle_time")
+                    .and_then(number)
+                    .is_some_and(|st| st >= d)
             {
                 // as for a scenario file: the inherited window does not fit the shorter run
                 m.remove("settle_time");
             }
         }
-        let base_text = toml::to_string(&base_table).map_err(|e| plan_err(file, "scenario", e.to_string()))?;
+        let base_text =
+            toml::to_string(&base_table).map_err(|e| plan_err(file, "scenario", e.to_string()))?;
         let base = Scenario::from_table(base_table.clone(), &base_text, file)?;
         let metrics = metric_settings(&mut t, file)?;
         let mut varied = Vec::new();
@@ -307,11 +315,9 @@ impl Plan {
             let mut table = plan.base_table.clone();
             plan.apply_grid(g, &mut table)?;
             Scenario::from_table(table, "", file).map_err(|e| match e {
-                crate::SimError::Scenario { field, message, .. } => plan_err(
-                    file,
-                    &format!("grid (point {g}): {field}"),
-                    message,
-                ),
+                crate::SimError::Scenario { field, message, .. } => {
+                    plan_err(file, &format!("grid (point {g}): {field}"), message)
+                }
                 other => SweepError::Scenario(other),
             })?;
         }
@@ -351,7 +357,10 @@ impl Plan {
             return Err(plan_err(
                 &self.file,
                 "samples",
-                format!("sample {k} does not exist: the plan has {} samples", self.total()),
+                format!(
+                    "sample {k} does not exist: the plan has {} samples",
+                    self.total()
+                ),
             ));
         }
         let (g, r) = (k / self.samples, k % self.samples);
@@ -411,11 +420,19 @@ impl Plan {
     fn apply_grid(&self, g: usize, table: &mut Table) -> Result<(), SweepError> {
         for (axis, i) in self.grid.iter().zip(self.grid_index(g)) {
             let slot = field_mut(table, &axis.field).ok_or_else(|| {
-                plan_err(&self.file, "grid.field", format!("`{}` is not a field of the base scenario", axis.field))
+                plan_err(
+                    &self.file,
+                    "grid.field",
+                    format!("`{}` is not a field of the base scenario", axis.field),
+                )
             })?;
             *slot = match &axis.points {
                 GridPoints::Scale(s) => scaled(slot, s[i]).ok_or_else(|| {
-                    plan_err(&self.file, "grid.scale", format!("`{}` is not numeric", axis.field))
+                    plan_err(
+                        &self.file,
+                        "grid.scale",
+                        format!("`{}` is not numeric", axis.field),
+                    )
                 })?,
                 GridPoints::Values(v) => v[i].clone(),
             };
@@ -442,7 +459,11 @@ impl Plan {
                 }
             }
             Target::Eta(i) | Target::Nu(i) => {
-                let key = if matches!(target, Target::Eta(_)) { "eta" } else { "nu" };
+                let key = if matches!(target, Target::Eta(_)) {
+                    "eta"
+                } else {
+                    "nu"
+                };
                 let mut init = sub(table, "initial");
                 let mut v = match key {
                     "eta" => self.base.eta0(),
@@ -521,17 +542,6 @@ fn parse(text: &str, file: &str) -> Result<Table, SweepError> {
     })
 }
 
-fn merge(base: &mut Table, over: Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
 fn field_mut<'a>(table: &'a mut Table, dotted: &str) -> Option<&'a mut Value> {
     let mut parts = dotted.split('.');
     let first = parts.next()?;
@@ -548,7 +558,11 @@ fn field_mut<'a>(table: &'a mut Table, dotted: &str) -> Option<&'a mut Value> {
 /// `v` times `s`: numbers, lists of numbers and tables of numbers.
 fn scaled(v: &Value, s: f64) -> Option<Value> {
     match v {
-        Value::Array(a) => a.iter().map(|e| scaled(e, s)).collect::<Option<Vec<_>>>().map(Value::Array),
+        Value::Array(a) => a
+            .iter()
+            .map(|e| scaled(e, s))
+            .collect::<Option<Vec<_>>>()
+            .map(Value::Array),
         Value::Table(t) => {
             let mut out = Table::new();
             for (k, e) in t {
@@ -571,7 +585,11 @@ fn metric_settings(t: &mut Table, file: &str) -> Result<MetricSettings, SweepErr
             None => Ok(default),
             Some(v) => match number(&v) {
                 Some(x) if x > 0.0 && x.is_finite() => Ok(x),
-                _ => Err(plan_err(file, &format!("metrics.{key}"), format!("{v}: expected a positive number"))),
+                _ => Err(plan_err(
+                    file,
+                    &format!("metrics.{key}"),
+                    format!("{v}: expected a positive number"),
+                )),
             },
         }
     };
@@ -589,19 +607,37 @@ fn metric_settings(t: &mut Table, file: &str) -> Result<MetricSettings, SweepErr
 /// each relative spread multiplied by its base value.
 fn spreads(v: &Value, field: &str, base: &[f64], file: &str) -> Result<Vec<Spread>, SweepError> {
     let Value::Table(t) = v else {
-        return Err(plan_err(file, field, "expected { distribution = \"normal\" | \"uniform\", relative = … | absolute = … }"));
+        return Err(plan_err(
+            file,
+            field,
+            "expected { distribution = \"normal\" | \"uniform\", relative = … | absolute = … }",
+        ));
     };
     let mut t = t.clone();
     let dist = match t.remove("distribution") {
         Some(Value::String(s)) if s == "normal" || s == "uniform" => s,
-        Some(v) => return Err(plan_err(file, &format!("{field}.distribution"), format!("{v}: expected \"normal\" or \"uniform\""))),
+        Some(v) => {
+            return Err(plan_err(
+                file,
+                &format!("{field}.distribution"),
+                format!("{v}: expected \"normal\" or \"uniform\""),
+            ));
+        }
         None => return Err(plan_err(file, &format!("{field}.distribution"), "missing")),
     };
     let (key, width) = match (t.remove("relative"), t.remove("absolute")) {
         (Some(r), None) => ("relative", r),
         (None, Some(a)) => ("absolute", a),
-        (Some(_), Some(_)) => return Err(plan_err(file, field, "give relative or absolute, not both")),
-        (None, None) => return Err(plan_err(file, field, "give relative (a fraction of the base value) or absolute (in its unit)")),
+        (Some(_), Some(_)) => {
+            return Err(plan_err(file, field, "give relative or absolute, not both"));
+        }
+        (None, None) => {
+            return Err(plan_err(
+                file,
+                field,
+                "give relative (a fraction of the base value) or absolute (in its unit)",
+            ));
+        }
     };
     t.remove("parameters");
     t.remove("shared");
@@ -610,9 +646,26 @@ fn spreads(v: &Value, field: &str, base: &[f64], file: &str) -> Result<Vec<Sprea
     }
     let n = base.len();
     let widths: Vec<f64> = match &width {
-        Value::Array(a) if a.len() == n => a.iter().map(number).collect::<Option<Vec<_>>>().ok_or_else(|| plan_err(file, &format!("{field}.{key}"), "expected numbers"))?,
-        Value::Array(a) => return Err(plan_err(file, &format!("{field}.{key}"), format!("expected {n} numbers, found {}", a.len()))),
-        other => vec![number(other).ok_or_else(|| plan_err(file, &format!("{field}.{key}"), "expected a number or a list"))?; n],
+        Value::Array(a) if a.len() == n => a
+            .iter()
+            .map(number)
+            .collect::<Option<Vec<_>>>()
+            .ok_or_else(|| plan_err(file, &format!("{field}.{key}"), "expected numbers"))?,
+        Value::Array(a) => {
+            return Err(plan_err(
+                file,
+                &format!("{field}.{key}"),
+                format!("expected {n} numbers, found {}", a.len()),
+            ));
+        }
+        other => vec![
+            number(other).ok_or_else(|| plan_err(
+                file,
+                &format!("{field}.{key}"),
+                "expected a number or a list"
+            ))?;
+            n
+        ],
     };
     widths
         .iter()
@@ -620,11 +673,23 @@ fn spreads(v: &Value, field: &str, base: &[f64], file: &str) -> Result<Vec<Sprea
         .enumerate()
         .map(|(i, (&w, &b))| {
             if !w.is_finite() || w < 0.0 {
-                let what = if dist == "normal" { "standard deviation" } else { "half-width" };
-                return Err(plan_err(file, &format!("{field}.{key}"), format!("{w}: a {what} must be a finite number ≥ 0 (entry {i})")));
+                let what = if dist == "normal" {
+                    "standard deviation"
+                } else {
+                    "half-width"
+                };
+                return Err(plan_err(
+                    file,
+                    &format!("{field}.{key}"),
+                    format!("{w}: a {what} must be a finite number ≥ 0 (entry {i})"),
+                ));
             }
             let w = if key == "relative" { w * b.abs() } else { w };
-            Ok(if dist == "normal" { Spread::Normal(w) } else { Spread::Uniform(w) })
+            Ok(if dist == "normal" {
+                Spread::Normal(w)
+            } else {
+                Spread::Uniform(w)
+            })
         })
         .collect()
 }
@@ -633,7 +698,11 @@ fn variations(mut v: Table, base: &Scenario, file: &str) -> Result<Vec<Varied>, 
     let mut out = Vec::new();
     if let Some(p) = v.remove("plant") {
         let Value::Array(groups) = p else {
-            return Err(plan_err(file, "vary.plant", "expected [[vary.plant]] entries"));
+            return Err(plan_err(
+                file,
+                "vary.plant",
+                "expected [[vary.plant]] entries",
+            ));
         };
         let (names, values) = base.plant_theta_full();
         for (gi, g) in groups.iter().enumerate() {
@@ -647,20 +716,47 @@ fn variations(mut v: Table, base: &Scenario, file: &str) -> Result<Vec<Varied>, 
                     .iter()
                     .map(|x| x.as_str().map(str::to_string))
                     .collect::<Option<Vec<_>>>()
-                    .ok_or_else(|| plan_err(file, &format!("{field}.parameters"), "expected parameter names"))?,
-                Some(Value::Array(_)) => return Err(plan_err(file, &format!("{field}.parameters"), "empty list")),
-                _ => return Err(plan_err(file, &format!("{field}.parameters"), "expected a list of parameter names or \"all\"")),
+                    .ok_or_else(|| {
+                        plan_err(
+                            file,
+                            &format!("{field}.parameters"),
+                            "expected parameter names",
+                        )
+                    })?,
+                Some(Value::Array(_)) => {
+                    return Err(plan_err(file, &format!("{field}.parameters"), "empty list"));
+                }
+                _ => {
+                    return Err(plan_err(
+                        file,
+                        &format!("{field}.parameters"),
+                        "expected a list of parameter names or \"all\"",
+                    ));
+                }
             };
             let shared = match gt.get("shared") {
                 None => false,
                 Some(Value::Boolean(b)) => *b,
-                Some(_) => return Err(plan_err(file, &format!("{field}.shared"), "expected true or false")),
+                Some(_) => {
+                    return Err(plan_err(
+                        file,
+                        &format!("{field}.shared"),
+                        "expected true or false",
+                    ));
+                }
             };
             let idx: Vec<usize> = members
                 .iter()
                 .map(|m| {
                     names.iter().position(|n| n == m).ok_or_else(|| {
-                        plan_err(file, &format!("{field}.parameters"), format!("`{m}` is not a plant parameter of the model ({})", names.join(", ")))
+                        plan_err(
+                            file,
+                            &format!("{field}.parameters"),
+                            format!(
+                                "`{m}` is not a plant parameter of the model ({})",
+                                names.join(", ")
+                            ),
+                        )
                     })
                 })
                 .collect::<Result<_, _>>()?;
@@ -668,64 +764,143 @@ fn variations(mut v: Table, base: &Scenario, file: &str) -> Result<Vec<Varied>, 
             let sp = spreads(g, &field, &b, file)?;
             let first = out.len();
             for (j, (&i, s)) in idx.iter().zip(sp).enumerate() {
-                push_unique(&mut out, Varied {
-                    column: format!("plant.{}", names[i]),
-                    target: Target::Plant(names[i].clone()),
-                    base: values[i],
-                    spread: s,
-                    shared_with: (shared && j > 0).then_some(first),
-                }, file, &field)?;
+                push_unique(
+                    &mut out,
+                    Varied {
+                        column: format!("plant.{}", names[i]),
+                        target: Target::Plant(names[i].clone()),
+                        base: values[i],
+                        spread: s,
+                        shared_with: (shared && j > 0).then_some(first),
+                    },
+                    file,
+                    &field,
+                )?;
             }
         }
     }
     if let Some(init) = v.remove("initial") {
         let Value::Table(mut init) = init else {
-            return Err(plan_err(file, "vary.initial", "expected a table with eta and/or nu"));
+            return Err(plan_err(
+                file,
+                "vary.initial",
+                "expected a table with eta and/or nu",
+            ));
         };
-        for (key, base6, axes) in [("eta", base.eta0(), AXES), ("nu", base.nu0(), VELOCITY_AXES)] {
+        for (key, base6, axes) in [
+            ("eta", base.eta0(), AXES),
+            ("nu", base.nu0(), VELOCITY_AXES),
+        ] {
             if let Some(spec) = init.remove(key) {
                 let field = format!("vary.initial.{key}");
-                for (i, s) in spreads(&spec, &field, &base6, file)?.into_iter().enumerate() {
-                    let target = if key == "eta" { Target::Eta(i) } else { Target::Nu(i) };
-                    push_unique(&mut out, Varied { column: format!("initial.{key}.{}", axes[i]), target, base: base6[i], spread: s, shared_with: None }, file, &field)?;
+                for (i, s) in spreads(&spec, &field, &base6, file)?
+                    .into_iter()
+                    .enumerate()
+                {
+                    let target = if key == "eta" {
+                        Target::Eta(i)
+                    } else {
+                        Target::Nu(i)
+                    };
+                    push_unique(
+                        &mut out,
+                        Varied {
+                            column: format!("initial.{key}.{}", axes[i]),
+                            target,
+                            base: base6[i],
+                            spread: s,
+                            shared_with: None,
+                        },
+                        file,
+                        &field,
+                    )?;
                 }
             }
         }
         if let Some(k) = init.keys().next() {
-            return Err(plan_err(file, &format!("vary.initial.{k}"), "unknown field (eta, nu)"));
+            return Err(plan_err(
+                file,
+                &format!("vary.initial.{k}"),
+                "unknown field (eta, nu)",
+            ));
         }
     }
     if let Some(spec) = v.remove("disturbance") {
         let d = base.disturbance();
-        for (i, s) in spreads(&spec, "vary.disturbance", &d, file)?.into_iter().enumerate() {
-            push_unique(&mut out, Varied { column: format!("disturbance.{}", i + 1), target: Target::Disturbance(i), base: d[i], spread: s, shared_with: None }, file, "vary.disturbance")?;
+        for (i, s) in spreads(&spec, "vary.disturbance", &d, file)?
+            .into_iter()
+            .enumerate()
+        {
+            push_unique(
+                &mut out,
+                Varied {
+                    column: format!("disturbance.{}", i + 1),
+                    target: Target::Disturbance(i),
+                    base: d[i],
+                    spread: s,
+                    shared_with: None,
+                },
+                file,
+                "vary.disturbance",
+            )?;
         }
     }
     if let Some(a) = v.remove("actuators") {
         let Value::Table(mut a) = a else {
-            return Err(plan_err(file, "vary.actuators", "expected a table with limit_scale"));
+            return Err(plan_err(
+                file,
+                "vary.actuators",
+                "expected a table with limit_scale",
+            ));
         };
         if base.model().layout().actuators.is_none() {
-            return Err(plan_err(file, "vary.actuators", format!("the model `{}` has no [actuators]", base.model().name())));
+            return Err(plan_err(
+                file,
+                "vary.actuators",
+                format!("the model `{}` has no [actuators]", base.model().name()),
+            ));
         }
         if let Some(spec) = a.remove("limit_scale") {
             let b = base.actuator_limit_scale();
             let s = spreads(&spec, "vary.actuators.limit_scale", &[b], file)?[0];
-            out.push(Varied { column: "actuators.limit_scale".into(), target: Target::LimitScale, base: b, spread: s, shared_with: None });
+            out.push(Varied {
+                column: "actuators.limit_scale".into(),
+                target: Target::LimitScale,
+                base: b,
+                spread: s,
+                shared_with: None,
+            });
         }
         if let Some(k) = a.keys().next() {
-            return Err(plan_err(file, &format!("vary.actuators.{k}"), "unknown field (limit_scale)"));
+            return Err(plan_err(
+                file,
+                &format!("vary.actuators.{k}"),
+                "unknown field (limit_scale)",
+            ));
         }
     }
     if let Some(k) = v.keys().next() {
-        return Err(plan_err(file, &format!("vary.{k}"), "unknown field (plant, initial, disturbance, actuators)"));
+        return Err(plan_err(
+            file,
+            &format!("vary.{k}"),
+            "unknown field (plant, initial, disturbance, actuators)",
+        ));
     }
     Ok(out)
 }
 
-fn push_unique(out: &mut Vec<Varied>, v: Varied, file: &str, field: &str) -> Result<(), SweepError> {
+fn push_unique(
+    out: &mut Vec<Varied>,
+    v: Varied,
+    file: &str,
+    field: &str,
+) -> Result<(), SweepError> {
     if out.iter().any(|o| o.column == v.column) {
-        return Err(plan_err(file, field, format!("`{}` is varied twice", v.column)));
+        return Err(plan_err(
+            file,
+            field,
+            format!("`{}` is varied twice", v.column),
+        ));
     }
     out.push(v);
     Ok(())
@@ -740,21 +915,42 @@ fn grid_axes(a: Vec<Value>, base: &Table, file: &str) -> Result<Vec<GridAxis>, S
         };
         let target = match e.remove("field") {
             Some(Value::String(s)) => s,
-            _ => return Err(plan_err(file, &format!("{field}.field"), "expected a dotted scenario field such as \"gains.kd\"")),
+            _ => {
+                return Err(plan_err(
+                    file,
+                    &format!("{field}.field"),
+                    "expected a dotted scenario field such as \"gains.kd\"",
+                ));
+            }
         };
         let mut probe = base.clone();
         if field_mut(&mut probe, &target).is_none() {
-            return Err(plan_err(file, &format!("{field}.field"), format!("`{target}` is not a field of the base scenario")));
+            return Err(plan_err(
+                file,
+                &format!("{field}.field"),
+                format!("`{target}` is not a field of the base scenario"),
+            ));
         }
         if out.iter().any(|g| g.field == target) {
-            return Err(plan_err(file, &format!("{field}.field"), format!("`{target}` has two grid axes")));
+            return Err(plan_err(
+                file,
+                &format!("{field}.field"),
+                format!("`{target}` has two grid axes"),
+            ));
         }
         let points = match (e.remove("scale"), e.remove("values")) {
             (Some(Value::Array(s)), None) => {
                 if s.is_empty() {
                     return Err(plan_err(file, &format!("{field}.scale"), "empty grid"));
                 }
-                let v = s.iter().map(number).collect::<Option<Vec<f64>>>().filter(|v| v.iter().all(|x| x.is_finite() && *x > 0.0)).ok_or_else(|| plan_err(file, &format!("{field}.scale"), "expected positive numbers"))?;
+                let v = s
+                    .iter()
+                    .map(number)
+                    .collect::<Option<Vec<f64>>>()
+                    .filter(|v| v.iter().all(|x| x.is_finite() && *x > 0.0))
+                    .ok_or_else(|| {
+                        plan_err(file, &format!("{field}.scale"), "expected positive numbers")
+                    })?;
                 GridPoints::Scale(v)
             }
             (None, Some(Value::Array(v))) => {
@@ -763,13 +959,28 @@ fn grid_axes(a: Vec<Value>, base: &Table, file: &str) -> Result<Vec<GridAxis>, S
                 }
                 GridPoints::Values(v)
             }
-            (None, None) => return Err(plan_err(file, &field, "give scale = [factors] or values = [values]")),
-            _ => return Err(plan_err(file, &field, "give one of scale or values, as a list")),
+            (None, None) => {
+                return Err(plan_err(
+                    file,
+                    &field,
+                    "give scale = [factors] or values = [values]",
+                ));
+            }
+            _ => {
+                return Err(plan_err(
+                    file,
+                    &field,
+                    "give one of scale or values, as a list",
+                ));
+            }
         };
         if let Some(k) = e.keys().next() {
             return Err(plan_err(file, &format!("{field}.{k}"), "unknown field"));
         }
-        out.push(GridAxis { field: target, points });
+        out.push(GridAxis {
+            field: target,
+            points,
+        });
     }
     Ok(out)
 }
@@ -858,21 +1069,48 @@ scale = [0.5, 2.0]
     fn bad_plans_name_the_field() {
         let cases = [
             (PLAN.replace("samples = 4", "samples = 0"), "samples"),
-            (PLAN.replace("[\"m11\", \"d11\"]", "[\"m11\", \"nope\"]"), "vary.plant[0].parameters"),
-            (PLAN.replace("relative = 0.1", "relative = -0.1"), "vary.plant[1].relative"),
-            (PLAN.replace("scale = [0.5, 2.0]", "scale = []"), "grid[0].scale"),
-            (PLAN.replace("field = \"gains.kd\"", "field = \"gains.kq\""), "grid[0].field"),
-            (PLAN.replace("distribution = \"uniform\"\nabsolute", "distribution = \"cauchy\"\nabsolute"), "vary.disturbance.distribution"),
+            (
+                PLAN.replace("[\"m11\", \"d11\"]", "[\"m11\", \"nope\"]"),
+                "vary.plant[0].parameters",
+            ),
+            (
+                PLAN.replace("relative = 0.1", "relative = -0.1"),
+                "vary.plant[1].relative",
+            ),
+            (
+                PLAN.replace("scale = [0.5, 2.0]", "scale = []"),
+                "grid[0].scale",
+            ),
+            (
+                PLAN.replace("field = \"gains.kd\"", "field = \"gains.kq\""),
+                "grid[0].field",
+            ),
+            (
+                PLAN.replace(
+                    "distribution = \"uniform\"\nabsolute",
+                    "distribution = \"cauchy\"\nabsolute",
+                ),
+                "vary.disturbance.distribution",
+            ),
             (PLAN.replace("seed = 7", "seed = 7\nsamplez = 3"), "samplez"),
-            (PLAN.replace("[vary.initial]\neta", "[vary.initial]\nomega"), "vary.initial.omega"),
+            (
+                PLAN.replace("[vary.initial]\neta", "[vary.initial]\nomega"),
+                "vary.initial.omega",
+            ),
         ];
         for (text, field) in cases {
             assert_eq!(field_of(plan(&text).unwrap_err()), field, "{text}");
         }
         // a grid value the scenario refuses is named with the grid point
-        let bad = PLAN.replace("field = \"gains.kd\"\nscale = [0.5, 2.0]", "field = \"gains.kd\"\nvalues = [100.0, -1.0]");
+        let bad = PLAN.replace(
+            "field = \"gains.kd\"\nscale = [0.5, 2.0]",
+            "field = \"gains.kd\"\nvalues = [100.0, -1.0]",
+        );
         let f = field_of(plan(&bad).unwrap_err());
-        assert!(f.starts_with("grid (point 1)") && f.ends_with("gains.kd"), "{f}");
+        assert!(
+            f.starts_with("grid (point 1)") && f.ends_with("gains.kd"),
+            "{f}"
+        );
     }
 
     #[test]
@@ -882,7 +1120,9 @@ scale = [0.5, 2.0]
             "[scenario]\nduration = 2.0\nsensor_noise = { rate = 10.0, eta_std = 0.01 }",
         );
         let p = plan(&text).unwrap();
-        let seeds: Vec<u64> = (0..4).map(|k| p.sample(k).unwrap().noise_seed.unwrap()).collect();
+        let seeds: Vec<u64> = (0..4)
+            .map(|k| p.sample(k).unwrap().noise_seed.unwrap())
+            .collect();
         assert!(seeds.windows(2).all(|w| w[0] != w[1]));
         let s = p.sample(2).unwrap().scenario("s").unwrap();
         assert_eq!(s.sensor_noise().unwrap().seed, seeds[2]);

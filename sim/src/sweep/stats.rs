@@ -88,7 +88,10 @@ mod tests {
         assert!((hi - 0.0370).abs() < 1e-4, "{hi}");
         // 10 of 100: (0.0552, 0.1744)
         let (lo, hi) = wilson(10, 100, 1.96);
-        assert!((lo - 0.0552).abs() < 1e-4 && (hi - 0.1744).abs() < 1e-4, "{lo} {hi}");
+        assert!(
+            (lo - 0.0552).abs() < 1e-4 && (hi - 0.1744).abs() < 1e-4,
+            "{lo} {hi}"
+        );
     }
 
     #[test]

@@ -315,12 +315,18 @@ mod tests {
     fn sample() -> Table {
         Table {
             columns: vec![
-                ("sample".into(), ColumnData::I64(vec![Some(0), Some(3), Some(6)])),
+                (
+                    "sample".into(),
+                    ColumnData::I64(vec![Some(0), Some(3), Some(6)]),
+                ),
                 (
                     "plant.m11".into(),
                     ColumnData::F64(vec![Some(0.5), None, Some(f64::NAN)]),
                 ),
-                ("left_region".into(), ColumnData::Bool(vec![false, true, false])),
+                (
+                    "left_region".into(),
+                    ColumnData::Bool(vec![false, true, false]),
+                ),
                 (
                     "status".into(),
                     ColumnData::Str(vec!["ok".into(), "diverged".into(), "ok".into()]),
