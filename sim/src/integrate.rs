@@ -484,6 +484,10 @@ pub fn integrate(
             }
         }
         let t1 = if step == remaining { stop } else { t + step };
+        if step != remaining && step < 1e-12 * (1.0 + t.abs()) {
+            // accepted, but only because the step shrank to nothing: the solution runs off
+            return Err(SimError::StepSizeTooSmall { time: t, step });
+        }
         check_finite(t1, &ws.y1)?;
         sys.rhs(t1, &ws.y1, &mut ws.f1)?;
         stats.rhs_evaluations += 1;
