@@ -1,7 +1,10 @@
 //! Accuracy and speed study of the integrators on a paper scenario: every recorded output
 //! (η and v, the estimates θ̂, the control τ) at t = 10, 30, 60, 100 s against a
-//! tight-tolerance reference, per group, and wall time.
-//! `cargo run --release -p sim --example accuracy -- paper-adaptive 2e-4 1e-4`
+//! reference (ROS34PW2 at 1e-12), cross-checked by a second method (RODAS4 at 1e-12 for
+//! the ideal loop, whose Jacobian is exact; RK4 at the smallest step given for the
+//! adaptive loop), per group, with steps and wall time, for ROS34PW2 and RODAS4.
+//! `cargo run --release -p sim --example accuracy -- paper-adaptive 2e-4 1e-4 5e-5`
+//! `cargo run --release -p sim --example accuracy -- paper-ideal`
 use std::time::Instant;
 
 /// Output groups: η and v, θ̂, τ, each as `[time][value]`.
@@ -54,24 +57,53 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let name = args.next().unwrap_or("paper-adaptive".into());
     let steps: Vec<f64> = args.map(|a| a.parse().unwrap()).collect();
+    // outputs every 1 s (the study reads t = 10, 30, 60, 100 s)
     let scen = |extra: &str| {
-        sim::Scenario::from_str(&format!("base = \"{name}\"\n{extra}"), "study").unwrap()
+        sim::Scenario::from_str(
+            &format!("base = \"{name}\"\noutput_interval = 1.0\n{extra}"),
+            "study",
+        )
+        .unwrap()
     };
+    // the reference: two different methods at 1e-12, and how far apart they are
     let (reference, wall_ref, n_ref) = states(&scen("[integrator]\nrtol = 1e-12\natol = 1e-12\n"));
-    println!("reference rtol=atol=1e-12: {n_ref} steps, {wall_ref:.3} s");
+    println!("reference ROS34PW2 rtol=atol=1e-12: {n_ref} steps, {wall_ref:.3} s");
+    let adaptive = scen("").controller() == sim::ControllerKind::Adaptive;
+    // RODAS4 needs an exact Jacobian, which the ideal loop has; for the adaptive loop
+    // the cross-check is RK4 at the smallest step given
+    let cross = if adaptive {
+        let h = steps.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(h.is_finite(), "give RK4 steps for the adaptive cross-check");
+        format!("[integrator]\nmethod = \"rk4\"\nstep = {h:e}\n")
+    } else {
+        "[integrator]\nmethod = \"rodas4\"\nrtol = 1e-12\natol = 1e-12\n".to_string()
+    };
+    let (cross_ref, wall_cr, n_cr) = states(&scen(&cross));
+    println!(
+        "cross-check {}: {n_cr} steps, {wall_cr:.3} s, max rel diff from the reference {}",
+        cross.lines().skip(1).collect::<Vec<_>>().join(" "),
+        rel(&cross_ref, &reference)
+    );
     let (def, wall_def, n_def) = states(&scen(""));
     println!(
         "default tolerance: {n_def} steps, {wall_def:.3} s, max rel diff at 10/30/60/100 s: {}",
         rel(&def, &reference)
     );
-    for tol in [1e-6, 1e-7, 1e-8, 1e-9] {
-        let (x, w, n) = states(&scen(&format!(
-            "[integrator]\nrtol = {tol:e}\natol = {tol:e}\n"
-        )));
-        println!(
-            "rosenbrock tol {tol:e}: {n} steps, {w:.3} s, max rel diff {}",
-            rel(&x, &reference)
-        );
+    for method in ["rosenbrock", "rodas4"] {
+        let tols: &[f64] = if adaptive && method == "rodas4" {
+            &[1e-6] // its order is lost to the structured Jacobian: one point shows it
+        } else {
+            &[1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
+        };
+        for &tol in tols {
+            let (x, w, n) = states(&scen(&format!(
+                "[integrator]\nmethod = \"{method}\"\nrtol = {tol:e}\natol = {tol:e}\n"
+            )));
+            println!(
+                "{method} tol {tol:e}: {n} steps, {w:.3} s, max rel diff {}",
+                rel(&x, &reference)
+            );
+        }
     }
     if name == "paper-adaptive" {
         let (w, n) = integrate_only(&scen("[integrator]\nrtol = 1e-7\natol = 1e-7\n"));

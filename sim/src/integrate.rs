@@ -55,13 +55,37 @@ pub enum Method {
         /// Largest step allowed.
         max_step: f64,
         /// Steps between Jacobian evaluations (1 = every step; W-method, so any is valid).
+        /// Ignored by Rodas4, which needs the Jacobian of every step.
         jacobian_refresh: u32,
+        /// Which Rosenbrock method.
+        scheme: Scheme,
     },
     /// Classical RK4 with a fixed step.
     Rk4 {
         /// Step size.
         step: f64,
     },
+}
+
+/// The Rosenbrock methods.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scheme {
+    /// ROS34PW2 (Rang & Angermann 2005): 4 stages, order 3, embedded 2, a W-method — its
+    /// order holds for any matrix in place of the Jacobian (stale, structured, approximate).
+    Ros34pw2,
+    /// RODAS4 (Hairer & Wanner, `rodas.f`): 6 stages, order 4, embedded 3, stiffly
+    /// accurate, L-stable. Not a W-method: its order needs the exact Jacobian and `∂f/∂t`
+    /// (a central difference here), so the Jacobian is evaluated and factored every step;
+    /// with the structured approximation of the adaptive loop its order drops.
+    Rodas4,
+}
+
+impl Scheme {
+    /// Whether the order holds for an approximate Jacobian.
+    pub fn is_w_method(self) -> bool {
+        matches!(self, Scheme::Ros34pw2)
+    }
 }
 
 /// Step statistics of a run.
@@ -120,24 +144,44 @@ const B_HAT: [f64; 4] = [
     0.217_933_260_754_229_5,
 ];
 
-/// The method in transformed variables `uᵢ = Σⱼ γᵢⱼ kⱼ`, which avoids products with
-/// the Jacobian: `(I/(hγ) − W) uᵢ = f(t + αᵢh, y + Σ aᵢⱼ uⱼ) + Σ cᵢⱼ uⱼ / h`,
-/// `y₁ = y + Σ mᵢ uᵢ`, error `Σ eᵢ uᵢ`.
+/// Most stages of a tableau.
+pub const MAX_STAGES: usize = 6;
+
+/// A Rosenbrock method in transformed variables `uᵢ = Σⱼ γᵢⱼ kⱼ`, which avoids
+/// products with the Jacobian: `(I/(hγ) − W) uᵢ = f(t + αᵢh, y + Σ aᵢⱼ uⱼ) + Σ cᵢⱼ uⱼ / h
+/// + h dᵢ ∂f/∂t`, `y₁ = y + Σ mᵢ uᵢ`, error `Σ eᵢ uᵢ`.
 #[derive(Clone, Copy, Debug)]
 pub struct Tableau {
+    /// Number of stages.
+    pub stages: usize,
+    /// `γ`.
+    pub gamma: f64,
     /// `A = α Γ⁻¹` (strictly lower).
-    pub a: [[f64; 4]; 4],
+    pub a: [[f64; MAX_STAGES]; MAX_STAGES],
     /// `C = −Γ⁻¹` off the diagonal (strictly lower).
-    pub c: [[f64; 4]; 4],
+    pub c: [[f64; MAX_STAGES]; MAX_STAGES],
     /// `m = bᵀ Γ⁻¹`.
-    pub m: [f64; 4],
+    pub m: [f64; MAX_STAGES],
     /// `e = (b − b̂)ᵀ Γ⁻¹`.
-    pub e: [f64; 4],
+    pub e: [f64; MAX_STAGES],
     /// Stage times `αᵢ = Σⱼ αᵢⱼ`.
-    pub alpha: [f64; 4],
+    pub alpha: [f64; MAX_STAGES],
+    /// `dᵢ = Σⱼ γᵢⱼ`, the weights of `∂f/∂t` (zero for a W-method, which treats `t` as
+    /// a state whose Jacobian column is approximated by zero).
+    pub d: [f64; MAX_STAGES],
+    /// Order of the embedded solution plus one: the error is `O(h^q)`.
+    pub error_order: f64,
 }
 
 impl Tableau {
+    /// The tableau of `scheme`.
+    pub fn of(scheme: Scheme) -> Tableau {
+        match scheme {
+            Scheme::Ros34pw2 => Tableau::ros34pw2(),
+            Scheme::Rodas4 => Tableau::rodas4(),
+        }
+    }
+
     /// ROS34PW2, transformed.
     pub fn ros34pw2() -> Tableau {
         let mut g = [[0.0; 4]; 4];
@@ -155,21 +199,85 @@ impl Tableau {
                 gi[i][col] = (rhs - s) / g[i][i];
             }
         }
-        let mut a = [[0.0; 4]; 4];
-        let mut c = [[0.0; 4]; 4];
-        let mut m = [0.0; 4];
-        let mut e = [0.0; 4];
-        let mut alpha = [0.0; 4];
+        let mut t = Tableau {
+            stages: 4,
+            gamma: GAMMA,
+            a: [[0.0; MAX_STAGES]; MAX_STAGES],
+            c: [[0.0; MAX_STAGES]; MAX_STAGES],
+            m: [0.0; MAX_STAGES],
+            e: [0.0; MAX_STAGES],
+            alpha: [0.0; MAX_STAGES],
+            d: [0.0; MAX_STAGES],
+            error_order: 3.0,
+        };
         for i in 0..4 {
-            alpha[i] = ALPHA[i].iter().sum();
+            t.alpha[i] = ALPHA[i].iter().sum();
             for j in 0..i {
-                a[i][j] = (0..4).map(|k| ALPHA[i][k] * gi[k][j]).sum();
-                c[i][j] = -gi[i][j];
+                t.a[i][j] = (0..4).map(|k| ALPHA[i][k] * gi[k][j]).sum();
+                t.c[i][j] = -gi[i][j];
             }
-            m[i] = (0..4).map(|k| B[k] * gi[k][i]).sum();
-            e[i] = (0..4).map(|k| (B[k] - B_HAT[k]) * gi[k][i]).sum();
+            t.m[i] = (0..4).map(|k| B[k] * gi[k][i]).sum();
+            t.e[i] = (0..4).map(|k| (B[k] - B_HAT[k]) * gi[k][i]).sum();
         }
-        Tableau { a, c, m, e, alpha }
+        t
+    }
+
+    /// RODAS4 (Hairer & Wanner, *Solving ODEs II*, §VI.4; the coefficients of `rodas.f`,
+    /// `METH = 1`), already in transformed form. Stiffly accurate: stage 6's input is the
+    /// embedded solution and `u₆` the error.
+    #[allow(clippy::excessive_precision)]
+    pub fn rodas4() -> Tableau {
+        let mut t = Tableau {
+            stages: 6,
+            gamma: 0.25,
+            a: [[0.0; MAX_STAGES]; MAX_STAGES],
+            c: [[0.0; MAX_STAGES]; MAX_STAGES],
+            m: [0.0; MAX_STAGES],
+            e: [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            alpha: [0.0, 0.386, 0.21, 0.63, 1.0, 1.0],
+            d: [0.25, -0.1043, 0.1035, -0.3620000000000023e-01, 0.0, 0.0],
+            error_order: 4.0,
+        };
+        let a5 = [
+            0.1221224509226641e+01,
+            0.6019134481288629e+01,
+            0.1253708332932087e+02,
+            -0.6878860361058950e+00,
+        ];
+        t.a[1][0] = 0.1544000000000000e+01;
+        t.a[2][..2].copy_from_slice(&[0.9466785280815826e+00, 0.2557011698983284e+00]);
+        t.a[3][..3].copy_from_slice(&[
+            0.3314825187068521e+01,
+            0.2896124015972201e+01,
+            0.9986419139977817e+00,
+        ]);
+        t.a[4][..4].copy_from_slice(&a5);
+        t.a[5][..4].copy_from_slice(&a5);
+        t.a[5][4] = 1.0;
+        t.c[1][0] = -0.5668800000000000e+01;
+        t.c[2][..2].copy_from_slice(&[-0.2430093356833875e+01, -0.2063599157091915e+00]);
+        t.c[3][..3].copy_from_slice(&[
+            -0.1073529058151375e+00,
+            -0.9594562251023355e+01,
+            -0.2047028614809616e+02,
+        ]);
+        t.c[4][..4].copy_from_slice(&[
+            0.7496443313967647e+01,
+            -0.1024680431464352e+02,
+            -0.3399990352819905e+02,
+            0.1170890893206160e+02,
+        ]);
+        t.c[5][..5].copy_from_slice(&[
+            0.8083246795921522e+01,
+            -0.7981132988064893e+01,
+            -0.3152159432874371e+02,
+            0.1631930543123136e+02,
+            -0.6058818238834054e+01,
+        ]);
+        t.m[..4].copy_from_slice(&a5);
+        t.m[4] = 1.0;
+        t.m[5] = 1.0;
+        t
     }
 }
 
@@ -299,7 +407,9 @@ pub struct Workspace {
     f1: Vec<f64>,
     ys: Vec<f64>,
     fs: Vec<f64>,
-    u: [Vec<f64>; 4],
+    u: Vec<Vec<f64>>,
+    /// `∂f/∂t` (central difference; Rodas4 only).
+    ft: Vec<f64>,
     err: Vec<f64>,
     out: Vec<f64>,
     diag: Vec<f64>,
@@ -331,7 +441,8 @@ impl Workspace {
             f1: v(),
             ys: v(),
             fs: v(),
-            u: [v(), v(), v(), v()],
+            u: (0..MAX_STAGES).map(|_| v()).collect(),
+            ft: v(),
             err: v(),
             out: v(),
             diag: v(),
@@ -394,7 +505,10 @@ pub fn integrate(
     sys.enter_piece(t);
     sys.rhs(t, &ws.y, &mut ws.f0)?;
     stats.rhs_evaluations += 1;
-    let tab = Tableau::ros34pw2();
+    let tab = match method {
+        Method::Rosenbrock { scheme, .. } => Tableau::of(scheme),
+        Method::Rk4 { .. } => Tableau::ros34pw2(),
+    };
     let (mut h, max_step) = match method {
         Method::Rk4 { step } => (step, step),
         Method::Rosenbrock { rtol, max_step, .. } => (
@@ -426,22 +540,29 @@ pub fn integrate(
                 rk4_step(sys, t, step, ws)?;
                 stats.rhs_evaluations += 4;
             }
-            Method::Rosenbrock { rtol, atol, .. } => {
-                let refresh = match method {
-                    Method::Rosenbrock {
-                        jacobian_refresh, ..
-                    } => jacobian_refresh.max(1),
-                    Method::Rk4 { .. } => 1,
-                };
+            Method::Rosenbrock {
+                rtol,
+                atol,
+                jacobian_refresh,
+                scheme,
+                ..
+            } => {
+                let w_method = scheme.is_w_method();
+                let refresh = if w_method { jacobian_refresh.max(1) } else { 1 };
                 if jac_age >= refresh {
                     sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
                     stats.jacobian_evaluations += 1;
                     jac_age = 0;
                     lu_step = f64::NAN;
+                    if !w_method {
+                        time_derivative(sys, t, ws)?;
+                        stats.rhs_evaluations += 2;
+                    }
                 }
                 // W-method: an LU of I/(h'γ) − J also serves step h as I/(hγ) − (h'/h)J
                 // (rescaled solutions), so it is refactored only when h drifts by > 30 %.
-                let refactor = !(lu_step.is_finite() && (step / lu_step - 1.0).abs() <= 0.3);
+                let refactor =
+                    !w_method || !(lu_step.is_finite() && (step / lu_step - 1.0).abs() <= 0.3);
                 ws.lu_scale = if refactor { 1.0 } else { step / lu_step };
                 let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats, refactor)?;
                 lu_step = if refactor && ws.lu_ok {
@@ -456,7 +577,7 @@ pub fn integrate(
                     // retry with a fresh Jacobian
                     jac_age = u32::MAX;
                     let factor = if err.is_finite() {
-                        (0.9 * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
+                        (0.9 * err.powf(-1.0 / tab.error_order)).clamp(0.1, 0.9)
                     } else {
                         0.1
                     };
@@ -471,7 +592,7 @@ pub fn integrate(
                     continue;
                 }
                 let factor = if err > 0.0 {
-                    (0.9 * err.powf(-1.0 / 3.0)).clamp(0.2, 5.0)
+                    (0.9 * err.powf(-1.0 / tab.error_order)).clamp(0.2, 5.0)
                 } else {
                     5.0
                 };
@@ -555,6 +676,19 @@ fn rk4_step(
 
 /// One ROS34PW2 attempt; returns the scaled error norm.
 #[allow(clippy::too_many_arguments)]
+/// `∂f/∂t` at `(t, y)` into `ws.ft` by a central difference (error `O(ε^{2/3})`: a
+/// forward difference's `O(√ε)` would cap the accuracy at tight tolerances); two
+/// right-hand sides, `ws.ys` as scratch.
+fn time_derivative(sys: &mut impl StiffSystem, t: f64, ws: &mut Workspace) -> Result<(), SimError> {
+    let dt = f64::EPSILON.cbrt() * (1.0 + t.abs());
+    sys.rhs(t + dt, &ws.y, &mut ws.ft)?;
+    sys.rhs(t - dt, &ws.y, &mut ws.ys)?;
+    for (d, b) in ws.ft.iter_mut().zip(&ws.ys) {
+        *d = (*d - b) / (2.0 * dt);
+    }
+    Ok(())
+}
+
 fn ros_step(
     sys: &mut impl StiffSystem,
     tab: &Tableau,
@@ -567,7 +701,7 @@ fn ros_step(
     refactor: bool,
 ) -> Result<f64, SimError> {
     let (n, s) = (ws.n, ws.s);
-    let inv_hg = 1.0 / (h * GAMMA);
+    let inv_hg = 1.0 / (h * tab.gamma);
     if refactor {
         for (w, j) in ws.w.iter_mut().zip(&ws.stiff) {
             *w = -j;
@@ -586,7 +720,7 @@ fn ros_step(
     for i in s..n {
         ws.diag_inv[i] = 1.0 / (inv_hg - ws.diag[i]);
     }
-    for stage in 0..4 {
+    for stage in 0..tab.stages {
         if stage == 0 {
             ws.fs.copy_from_slice(&ws.f0);
         } else {
@@ -615,6 +749,12 @@ fn ros_step(
         let (done, rest) = ws.u.split_at_mut(stage);
         let ui = &mut rest[0];
         ui.copy_from_slice(&ws.fs);
+        let hd = h * tab.d[stage];
+        if hd != 0.0 {
+            for (x, d) in ui.iter_mut().zip(&ws.ft) {
+                *x += hd * d;
+            }
+        }
         for (j, uj) in done.iter().enumerate() {
             let c = tab.c[stage][j] / h;
             for (x, u) in ui.iter_mut().zip(uj) {
@@ -635,7 +775,7 @@ fn ros_step(
     for i in 0..n {
         let mut y1 = ws.y[i];
         let mut e = 0.0;
-        for s in 0..4 {
+        for s in 0..tab.stages {
             y1 += tab.m[s] * ws.u[s][i];
             e += tab.e[s] * ws.u[s][i];
         }
@@ -787,6 +927,7 @@ mod tests {
             atol: 1e-10,
             max_step: 1.0,
             jacobian_refresh: 1,
+            scheme: Scheme::Ros34pw2,
         };
         let st = integrate(
             &mut Stiff,
@@ -829,6 +970,111 @@ mod tests {
                 &mut small
             )
             .is_err()
+        );
+    }
+
+    /// A non-autonomous test problem with a known solution: `y' = λ(y − φ) + φ'`,
+    /// `φ = sin 5t` (so `y = φ` from `y(0) = 0`), plus a linear slow state
+    /// `z' = −z/2 + y` that the Jacobian may ignore (as the adaptive loop's couplings are).
+    /// `jac_factor` scales the stiff entry the integrator is given (1: exact).
+    struct Known {
+        lambda: f64,
+        jac_factor: f64,
+        /// Whether `z` is driven by `y` (a coupling the structured Jacobian ignores) or
+        /// by `φ` itself (the Jacobian is then exact).
+        coupled: bool,
+    }
+    impl StiffSystem for Known {
+        fn dims(&self) -> (usize, usize) {
+            (2, 1)
+        }
+        fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
+            dx[0] = self.lambda * (x[0] - (5.0 * t).sin()) + 5.0 * (5.0 * t).cos();
+            dx[1] = -0.5 * x[1] + if self.coupled { x[0] } else { (5.0 * t).sin() };
+            Ok(())
+        }
+        fn jacobian(
+            &mut self,
+            _t: f64,
+            _x: &[f64],
+            s: &mut [f64],
+            d: &mut [f64],
+        ) -> Result<(), SimError> {
+            s[0] = self.jac_factor * self.lambda;
+            d[1] = -0.5;
+            Ok(())
+        }
+    }
+
+    /// `z(2)` of [`Known`]: `z' = −z/2 + sin 5t`, `z(0) = 0`.
+    fn known_z(t: f64) -> f64 {
+        // z = (0.5 sin 5t − 5 cos 5t + 5 e^{−t/2}) / (0.25 + 25)
+        (0.5 * (5.0 * t).sin() - 5.0 * (5.0 * t).cos() + 5.0 * (-0.5 * t).exp()) / 25.25
+    }
+
+    /// Global error at t = 2 with fixed steps h (tolerances so loose that no step is
+    /// rejected and every step is `max_step`).
+    fn global_error(scheme: Scheme, sys: &mut Known, h: f64, refresh: u32) -> f64 {
+        let mut ws = Workspace::for_system(sys);
+        let mut obs = Last(0.0, [0.0; 2]);
+        let m = Method::Rosenbrock {
+            rtol: 1e9,
+            atol: 1e9,
+            max_step: h,
+            jacobian_refresh: refresh,
+            scheme,
+        };
+        integrate(sys, m, 0.0, 2.0, &[0.0, 0.0], 2.0, &mut obs, &mut ws).unwrap();
+        assert_eq!(obs.0, 2.0);
+        (obs.1[0] - 10f64.sin())
+            .abs()
+            .max((obs.1[1] - known_z(2.0)).abs())
+    }
+
+    /// Least-squares slope of log(error) against log(h).
+    fn order(scheme: Scheme, jac_factor: f64, coupled: bool, refresh: u32) -> f64 {
+        let hs = [0.04, 0.02, 0.01, 0.005];
+        let pts: Vec<(f64, f64)> = hs
+            .iter()
+            .map(|&h| {
+                let mut sys = Known {
+                    lambda: -2.0,
+                    jac_factor,
+                    coupled,
+                };
+                let e = global_error(scheme, &mut sys, h, refresh);
+                (h.ln(), e.ln())
+            })
+            .collect();
+        let n = pts.len() as f64;
+        let (mx, my) = (
+            pts.iter().map(|p| p.0).sum::<f64>() / n,
+            pts.iter().map(|p| p.1).sum::<f64>() / n,
+        );
+        let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        sxy / sxx
+    }
+
+    #[test]
+    fn measured_orders_are_the_nominal_ones() {
+        // exact Jacobian
+        let ros = order(Scheme::Ros34pw2, 1.0, false, 1);
+        let rodas = order(Scheme::Rodas4, 1.0, false, 1);
+        assert!((ros - 3.0).abs() <= 0.3, "ROS34PW2 order {ros}");
+        assert!((rodas - 4.0).abs() <= 0.3, "RODAS4 order {rodas}");
+        // ROS34PW2 is a W-method: a wrong (half) Jacobian, refreshed every third step,
+        // with the stiff→slow coupling ignored, leaves its order at 3
+        let ros_w = order(Scheme::Ros34pw2, 0.5, true, 3);
+        assert!(
+            (ros_w - 3.0).abs() <= 0.3,
+            "ROS34PW2, approximate Jacobian: order {ros_w}"
+        );
+        // RODAS4 is not: the ignored coupling alone costs it its order
+        let rodas_w = order(Scheme::Rodas4, 1.0, true, 1);
+        assert!(rodas_w < 2.0, "RODAS4, coupling ignored: order {rodas_w}");
+        eprintln!(
+            "measured orders: ROS34PW2 {ros:.3} (approximate Jacobian {ros_w:.3}), RODAS4 {rodas:.3} (coupling ignored {rodas_w:.3})"
         );
     }
 }

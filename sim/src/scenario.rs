@@ -685,7 +685,12 @@ impl Scenario {
             .as_deref()
             .unwrap_or("rosenbrock")
         {
-            "rosenbrock" => Method::Rosenbrock {
+            m @ ("rosenbrock" | "rodas4") => Method::Rosenbrock {
+                scheme: if m == "rodas4" {
+                    crate::integrate::Scheme::Rodas4
+                } else {
+                    crate::integrate::Scheme::Ros34pw2
+                },
                 rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
                 atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
                 max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
@@ -706,7 +711,7 @@ impl Scenario {
             other => {
                 return Err(err(
                     "integrator.method",
-                    format!("`{other}`: expected \"rosenbrock\" or \"rk4\""),
+                    format!("`{other}`: expected \"rosenbrock\", \"rodas4\" or \"rk4\""),
                 ));
             }
         };

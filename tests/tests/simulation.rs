@@ -485,3 +485,83 @@ fn thrusters_with_time_constants_lag_their_commands() {
         .unwrap_err();
     assert!(e.to_string().contains("actuators.time_constant"), "{e}");
 }
+
+/// Every recorded output of a run: η, v, τ and θ̂ columns, row by row.
+fn recorded_outputs(s: &Scenario) -> Vec<(String, Vec<f64>)> {
+    let r = simulate(s).unwrap();
+    r.columns
+        .iter()
+        .filter(|c| {
+            [
+                "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
+            ]
+            .contains(&c.as_str())
+                || c.starts_with("tau")
+                || c.starts_with("hat_")
+        })
+        .map(|c| (c.clone(), r.column(c).unwrap()))
+        .collect()
+}
+
+#[test]
+fn every_output_is_within_1e_6_of_an_independent_reference() {
+    // the reference is another method: RK4 at a step 70× inside its stability limit
+    for (name, methods) in [
+        (
+            "paper-ideal",
+            vec!["", "[integrator]\nmethod = \"rodas4\"\n"],
+        ),
+        ("paper-adaptive", vec![""]),
+    ] {
+        let with = |integ: &str| shortened(name, 5.0, &format!("output_interval = 0.5\n{integ}"));
+        let reference = recorded_outputs(&with("[integrator]\nmethod = \"rk4\"\nstep = 2e-5\n"));
+        for m in methods {
+            let got = recorded_outputs(&with(m));
+            let mut worst = (0.0f64, String::new());
+            for ((c, a), (_, b)) in got.iter().zip(&reference) {
+                let e = rel_diff(a, b);
+                if e > worst.0 {
+                    worst = (e, c.clone());
+                }
+            }
+            assert!(
+                worst.0 <= 1e-6,
+                "{name} {m:?}: worst output {} off by {:.2e}",
+                worst.1,
+                worst.0
+            );
+            assert!(got.iter().any(|(c, _)| c == "tau1"));
+        }
+    }
+}
+
+#[test]
+fn rodas4_keeps_the_step_loop_allocation_free() {
+    let s = shortened("paper-ideal", 1.0, "[integrator]\nmethod = \"rodas4\"\n");
+    let mut sys = sim::closed_loop::IdealLoop::new(&s).unwrap();
+    let mut x0 = vec![0.0; 12];
+    x0[..6].copy_from_slice(&s.eta0());
+    let mut ws = Workspace::for_system(&sys);
+    let before = ALLOCS.with(Cell::get);
+    let st = integrate(
+        &mut sys,
+        s.integrator(),
+        0.0,
+        1.0,
+        &x0,
+        0.01,
+        &mut Nop,
+        &mut ws,
+    )
+    .unwrap();
+    let after = ALLOCS.with(Cell::get);
+    assert!(
+        st.steps_accepted > 10 && st.jacobian_evaluations == st.steps_accepted + st.steps_rejected
+    );
+    assert_eq!(
+        after - before,
+        0,
+        "allocations in {} steps",
+        st.steps_accepted
+    );
+}
