@@ -562,7 +562,7 @@ pub fn integrate(
                 // W-method: an LU of I/(h'γ) − J also serves step h as I/(hγ) − (h'/h)J
                 // (rescaled solutions), so it is refactored only when h drifts by > 30 %.
                 let refactor =
-                    !w_method || !(lu_step.is_finite() && (step / lu_step - 1.0).abs() <= 0.3);
+                    !(w_method && lu_step.is_finite() && (step / lu_step - 1.0).abs() <= 0.3);
                 ws.lu_scale = if refactor { 1.0 } else { step / lu_step };
                 let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats, refactor)?;
                 lu_step = if refactor && ws.lu_ok {
