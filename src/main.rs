@@ -8,7 +8,6 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 mod export;
-mod plot;
 mod reproduce;
 mod sweep;
 mod sweep_report;

@@ -8,7 +8,7 @@ use std::path::Path;
 use sim::sweep::stats::{quantile, spearman, wilson};
 use sim::sweep::{Merged, Status, Table};
 
-use crate::plot::{COLORS, Panel, Series, figure};
+use sim::plot::{COLORS, Panel, Series, figure};
 
 /// One block of the report.
 enum Block {

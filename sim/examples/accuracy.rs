@@ -53,10 +53,42 @@ fn rel(a: &Groups, b: &Groups) -> String {
     format!("η,v {:.1e}  θ̂ {hat}  τ {:.1e}", e[0], e[2])
 }
 
+/// The worst of the three groups: the error on every output.
+fn worst(a: &Groups, b: &Groups) -> f64 {
+    (0..3)
+        .flat_map(|g| {
+            a[g].iter().zip(&b[g]).flat_map(|(x, y)| {
+                x.iter()
+                    .zip(y)
+                    .map(|(p, q)| (p - q).abs() / (1.0 + q.abs()))
+            })
+        })
+        .fold(0.0, f64::max)
+}
+
+/// One line of the work–precision diagram: `(wall, error on every output)` points.
+struct Line {
+    name: String,
+    color: &'static str,
+    points: Vec<(f64, f64)>,
+}
+
 fn main() {
+    let mut name = "paper-adaptive".to_string();
+    let mut steps: Vec<f64> = Vec::new();
+    let mut svg: Option<String> = None;
     let mut args = std::env::args().skip(1);
-    let name = args.next().unwrap_or("paper-adaptive".into());
-    let steps: Vec<f64> = args.map(|a| a.parse().unwrap()).collect();
+    let mut first = true;
+    while let Some(a) = args.next() {
+        if a == "--svg" {
+            svg = args.next();
+        } else if first && a.parse::<f64>().is_err() {
+            name = a;
+        } else {
+            steps.push(a.parse().expect("an RK4 step"));
+        }
+        first = false;
+    }
     // outputs every 1 s (the study reads t = 10, 30, 60, 100 s)
     let scen = |extra: &str| {
         sim::Scenario::from_str(
@@ -65,16 +97,19 @@ fn main() {
         )
         .unwrap()
     };
-    // the reference: two different methods at 1e-12, and how far apart they are
+    // the reference: two different methods, and how far apart they are
     let (reference, wall_ref, n_ref) = states(&scen("[integrator]\nrtol = 1e-12\natol = 1e-12\n"));
     println!("reference ROS34PW2 rtol=atol=1e-12: {n_ref} steps, {wall_ref:.3} s");
     let adaptive = scen("").controller() == sim::ControllerKind::Adaptive;
     // RODAS4 needs an exact Jacobian, which the ideal loop has; for the adaptive loop
     // the cross-check is RK4 at the smallest step given
+    let h_min = steps.iter().copied().fold(f64::INFINITY, f64::min);
     let cross = if adaptive {
-        let h = steps.iter().copied().fold(f64::INFINITY, f64::min);
-        assert!(h.is_finite(), "give RK4 steps for the adaptive cross-check");
-        format!("[integrator]\nmethod = \"rk4\"\nstep = {h:e}\n")
+        assert!(
+            h_min.is_finite(),
+            "give RK4 steps for the adaptive cross-check"
+        );
+        format!("[integrator]\nmethod = \"rk4\"\nstep = {h_min:e}\n")
     } else {
         "[integrator]\nmethod = \"rodas4\"\nrtol = 1e-12\natol = 1e-12\n".to_string()
     };
@@ -84,16 +119,25 @@ fn main() {
         cross.lines().skip(1).collect::<Vec<_>>().join(" "),
         rel(&cross_ref, &reference)
     );
-    let (def, wall_def, n_def) = states(&scen(""));
-    println!(
-        "default tolerance: {n_def} steps, {wall_def:.3} s, max rel diff at 10/30/60/100 s: {}",
-        rel(&def, &reference)
-    );
-    for method in ["rosenbrock", "rodas4"] {
+    let mut lines = Vec::new();
+    for (method, label, color) in [
+        ("rosenbrock", "ROS34PW2", "#1f77b4"),
+        ("rodas4", "RODAS4", "#d62728"),
+    ] {
         let tols: &[f64] = if adaptive && method == "rodas4" {
-            &[1e-6] // its order is lost to the structured Jacobian: one point shows it
+            &[1e-5, 1e-6] // its order is lost to the structured Jacobian: two points show it
         } else {
             &[1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
+        };
+        let name = format!(
+            "{label} (rtol = atol = {:e} … {:e})",
+            tols[0],
+            tols[tols.len() - 1]
+        );
+        let mut line = Line {
+            name,
+            color,
+            points: Vec::new(),
         };
         for &tol in tols {
             let (x, w, n) = states(&scen(&format!(
@@ -103,32 +147,82 @@ fn main() {
                 "{method} tol {tol:e}: {n} steps, {w:.3} s, max rel diff {}",
                 rel(&x, &reference)
             );
+            line.points.push((w, worst(&x, &reference)));
         }
+        lines.push(line);
     }
-    if name == "paper-adaptive" {
-        let (w, n) = integrate_only(&scen("[integrator]\nrtol = 1e-7\natol = 1e-7\n"));
-        println!("integration only, rosenbrock 1e-7: {n} steps, {w:.3} s");
-        for &h in &steps {
-            let (w, n) = integrate_only(&scen(&format!(
-                "[integrator]\nmethod = \"rk4\"\nstep = {h:e}\n"
-            )));
-            println!("integration only, rk4 h = {h:e}: {n} steps, {w:.3} s");
-        }
-    }
+    let mut rk4 = Line {
+        name: "RK4 (fixed steps that are stable)".into(),
+        color: "#2ca02c",
+        points: Vec::new(),
+    };
     for h in steps {
         let s = scen(&format!("[integrator]\nmethod = \"rk4\"\nstep = {h:e}\n"));
-        let t0 = Instant::now();
-        match sim::simulate(&s) {
-            Ok(_) => {
-                let (x, w, n) = states(&s);
+        let run = if adaptive && h == h_min {
+            Ok((cross_ref.clone(), wall_cr, n_cr))
+        } else {
+            sim::simulate(&s).map(|_| states(&s))
+        };
+        match run {
+            Ok((x, w, n)) => {
                 println!(
                     "rk4 h = {h:e}: {n} steps, {w:.3} s, max rel diff {}",
                     rel(&x, &reference)
                 );
+                rk4.points.push((w, worst(&x, &reference)));
             }
-            Err(e) => println!("rk4 h = {h:e}: {e} ({:.3} s)", t0.elapsed().as_secs_f64()),
+            Err(e) => println!("rk4 h = {h:e}: {e}"),
         }
     }
+    lines.push(rk4);
+    if let Some(path) = svg {
+        std::fs::write(&path, diagram(&name, &lines)).expect("write the diagram");
+        println!("wrote {path}");
+    }
+}
+
+/// The work–precision diagram: error on every output against wall time, both on
+/// log scales (x as log₁₀ of the wall time, since the chart's log axis is y only).
+fn diagram(name: &str, lines: &[Line]) -> String {
+    use sim::plot::{Panel, Series, figure};
+    let series = lines
+        .iter()
+        .flat_map(|l| {
+            let pts: Vec<(f64, f64)> = l.points.iter().map(|(w, e)| (w.log10(), *e)).collect();
+            [
+                Series {
+                    name: l.name.clone(),
+                    points: pts.clone(),
+                    color: l.color,
+                    dashed: false,
+                    markers: false,
+                },
+                Series {
+                    name: String::new(),
+                    points: pts,
+                    color: l.color,
+                    dashed: false,
+                    markers: true,
+                },
+            ]
+        })
+        .collect();
+    let panel = Panel {
+        title: format!("{name}: error on every output (η, v, θ̂, τ) against wall time"),
+        x_label: "log₁₀ of the wall time [s] (integration and recording, outputs every 1 s)".into(),
+        y_label: "max |x − x_ref| / (1 + |x_ref|)".into(),
+        series,
+        log_y: true,
+        x_range: None,
+        equal_aspect: false,
+    };
+    figure(
+        &format!("Work–precision, {name}"),
+        &[panel],
+        1,
+        760.0,
+        460.0,
+    )
 }
 
 /// Integration alone (no recording): the same loop with an observer that does nothing.

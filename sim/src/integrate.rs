@@ -1,6 +1,10 @@
-//! Time integrators for the closed loops: classical RK4 (fixed step, the baseline) and
-//! an adaptive Rosenbrock-W method, ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
-//! embedded order 2, L-stable, stiffly accurate).
+//! Time integrators for the closed loops: classical RK4 (fixed step, the baseline), the
+//! adaptive Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
+//! embedded order 2, L-stable, stiffly accurate; the default), and RODAS4 (Hairer &
+//! Wanner: 6 stages, order 4, embedded 3), which needs the exact Jacobian and so wins
+//! only where the loop's Jacobian is exact (the ideal loop; measured in
+//! `benches/README.md`). Any system may end its smooth pieces at breakpoints (held
+//! sensor samples), where a step ends and the next starts afresh.
 //!
 //! Why a W-method: the adaptive loop has 348 states, of which only `[η; v; θ̂]` (34) are
 //! stiff (`K_D/m₄₄ ≈ 2000 s⁻¹`, `Γ K_θ λ_max(Z)` in the thousands); the memory `Z`, `q`

@@ -26,6 +26,7 @@ pub mod integrate;
 pub mod measurement;
 pub mod model;
 pub mod output;
+pub mod plot;
 pub mod run;
 pub mod sampled;
 pub mod scenario;

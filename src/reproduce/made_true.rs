@@ -84,7 +84,7 @@ pub fn claim(m: &MadeTrue, paper_lambda2: f64) -> Claim {
 /// Before/after figure: λ_min(Z(t)), the relative errors of the roll parameters, and the
 /// desired roll and pitch with and without the designed excitation.
 fn figure(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
-    use crate::plot::{COLORS, Panel, Series};
+    use sim::plot::{COLORS, Panel, Series};
     let Some(before) = &m.design.unexcited else {
         return Ok(());
     };
@@ -179,7 +179,7 @@ fn figure(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
             false,
         ),
     ];
-    let svg = crate::plot::figure(
+    let svg = sim::plot::figure(
         "identifiable parameterisation: unexcited against the designed excitation",
         &panels,
         3,

@@ -1,5 +1,6 @@
-//! Small, dependency-free SVG line charts for the report: panels with axes, ticks,
-//! labels, legends, optional log scale; deterministic output (fixed number formatting).
+//! Small, dependency-free SVG charts (lines and scatters) for the reports and the
+//! benchmarks: panels with axes, ticks, labels, legends, optional log scale;
+//! deterministic output (fixed number formatting).
 
 use std::fmt::Write;
 
