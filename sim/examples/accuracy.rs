@@ -123,6 +123,7 @@ fn main() {
     for (method, label, color) in [
         ("rosenbrock", "ROS34PW2", "#1f77b4"),
         ("rodas4", "RODAS4", "#d62728"),
+        ("radau5", "Radau IIA 5", "#9467bd"),
     ] {
         let tols: &[f64] = if adaptive && method == "rodas4" {
             &[1e-5, 1e-6] // its order is lost to the structured Jacobian: two points show it

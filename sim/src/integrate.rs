@@ -64,6 +64,16 @@ pub enum Method {
         /// Which Rosenbrock method.
         scheme: Scheme,
     },
+    /// Radau IIA of order 5 (three stages, simplified Newton with the same structured
+    /// Jacobian approximation; `crate::radau`).
+    Radau5 {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance.
+        atol: f64,
+        /// Largest step allowed.
+        max_step: f64,
+    },
     /// Classical RK4 with a fixed step.
     Rk4 {
         /// Step size.
@@ -430,6 +440,8 @@ pub struct Workspace {
     lu_ok: bool,
     /// `h / h_lu`: rescaling of solutions when the LU of another step size is reused.
     lu_scale: f64,
+    /// Radau IIA's stages and factorisations.
+    radau: crate::radau::RadauWorkspace,
 }
 
 impl Workspace {
@@ -457,6 +469,7 @@ impl Workspace {
             stage_error: None,
             lu_ok: false,
             lu_scale: 1.0,
+            radau: crate::radau::RadauWorkspace::new(n, s),
         }
     }
 
@@ -511,11 +524,11 @@ pub fn integrate(
     stats.rhs_evaluations += 1;
     let tab = match method {
         Method::Rosenbrock { scheme, .. } => Tableau::of(scheme),
-        Method::Rk4 { .. } => Tableau::ros34pw2(),
+        Method::Rk4 { .. } | Method::Radau5 { .. } => Tableau::ros34pw2(),
     };
     let (mut h, max_step) = match method {
         Method::Rk4 { step } => (step, step),
-        Method::Rosenbrock { rtol, max_step, .. } => (
+        Method::Radau5 { rtol, max_step, .. } | Method::Rosenbrock { rtol, max_step, .. } => (
             (rtol.powf(1.0 / 3.0) * 0.01).min(max_step).min(1e-3),
             max_step,
         ),
@@ -526,6 +539,8 @@ pub fn integrate(
     // held back so that it does).
     let mut jac_age = u32::MAX;
     let mut lu_step = f64::NAN;
+    // Radau: no growth on the step after a rejection
+    let mut radau_rejected = false;
     while t < t_end {
         // a step ends on the end of the run or of the current smooth piece
         let breakpoint = sys.next_breakpoint();
@@ -543,6 +558,46 @@ pub fn integrate(
             Method::Rk4 { .. } => {
                 rk4_step(sys, t, step, ws)?;
                 stats.rhs_evaluations += 4;
+            }
+            Method::Radau5 { rtol, atol, .. } => {
+                sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
+                stats.jacobian_evaluations += 1;
+                stats.lu_factorizations += 2;
+                let err = crate::radau::radau_step(
+                    sys,
+                    &mut ws.radau,
+                    t,
+                    step,
+                    &ws.y,
+                    &ws.f0,
+                    &ws.stiff,
+                    &ws.diag,
+                    rtol,
+                    atol,
+                    &mut ws.y1,
+                    &mut stats.rhs_evaluations,
+                )?;
+                // radau5.f's safety factor: smaller after many Newton iterations
+                let iters = ws.radau.last_iterations as f64;
+                let safe = (0.9 * 15.0 / (iters + 15.0)).min(0.9);
+                if !err.is_finite() || err > 1.0 {
+                    stats.steps_rejected += 1;
+                    radau_rejected = true;
+                    let factor = if err.is_finite() {
+                        (safe * err.powf(-0.25)).clamp(0.1, 0.9)
+                    } else {
+                        0.5 // the Newton iteration did not converge
+                    };
+                    h = step * factor;
+                    if h < 1e-12 * (1.0 + t.abs()) {
+                        return Err(SimError::StepSizeTooSmall { time: t, step: h });
+                    }
+                    continue;
+                }
+                ws.radau.accept(step);
+                let grow = if radau_rejected { 1.0 } else { 5.0 };
+                h = step * (safe * err.powf(-0.25)).clamp(0.2, grow);
+                radau_rejected = false;
             }
             Method::Rosenbrock {
                 rtol,
@@ -641,6 +696,7 @@ pub fn integrate(
         if t == stop && t < t_end {
             // f jumps here: the next step starts from f of the new piece
             sys.enter_piece(t);
+            ws.radau.restart();
             sys.rhs(t, &ws.y, &mut ws.f0)?;
             stats.rhs_evaluations += 1;
         }

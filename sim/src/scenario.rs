@@ -705,13 +705,20 @@ impl Scenario {
                     }
                 },
             },
+            "radau5" => Method::Radau5 {
+                rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
+                atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
+                max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
+            },
             "rk4" => Method::Rk4 {
                 step: integ.opt_positive("step")?.unwrap_or(1e-4),
             },
             other => {
                 return Err(err(
                     "integrator.method",
-                    format!("`{other}`: expected \"rosenbrock\", \"rodas4\" or \"rk4\""),
+                    format!(
+                        "`{other}`: expected \"rosenbrock\", \"rodas4\", \"radau5\" or \"rk4\""
+                    ),
                 ));
             }
         };

@@ -1,0 +1,480 @@
+//! Radau IIA of order 5 (three stages; Hairer & Wanner, *Solving ODEs II*, §IV.8, the
+//! algorithm of `radau5.f`): the collocation equations are solved by a simplified
+//! Newton iteration whose matrix may be any approximation of the Jacobian — an
+//! approximation costs iterations, never order. So the structured W of the closed loops
+//! (generated stiff block, exact diagonal of the slow linear states) serves as it does
+//! for the W-method. The 3n-dimensional Newton system splits, through the eigenvectors
+//! of the collocation matrix, into one real system `(γ/h − W)` and one complex system
+//! `((α + iβ)/h − W)`, each solved as a small dense LU of the stiff block (the complex one
+//! in real form, twice its size) plus a closed form on the slow diagonal.
+
+use crate::SimError;
+use crate::integrate::{StiffSystem, lu_factor, lu_solve_transposed, transpose_in_place};
+
+const SQ6: f64 = 2.449_489_742_783_178;
+/// Collocation nodes `c₁ = (4 − √6)/10`, `c₂ = (4 + √6)/10`, `c₃ = 1`.
+const C1: f64 = (4.0 - SQ6) / 10.0;
+const C2: f64 = (4.0 + SQ6) / 10.0;
+/// Eigenvector matrix `T` of the inverse collocation matrix and its inverse (radau5.f).
+#[allow(clippy::excessive_precision)]
+const T: [[f64; 3]; 3] = [
+    [
+        9.1232394870892942792e-02,
+        -0.14125529502095420843,
+        -3.0029194105147424492e-02,
+    ],
+    [
+        0.24171793270710701896,
+        0.20412935229379993199,
+        0.38294211275726193779,
+    ],
+    [0.96604818261509293619, 1.0, 0.0],
+];
+#[allow(clippy::excessive_precision)]
+const TI: [[f64; 3]; 3] = [
+    [
+        4.3255798900631553510,
+        0.33919925181580986954,
+        0.54177053993587487119,
+    ],
+    [
+        -4.1787185915519047273,
+        -0.32768282076106238708,
+        0.47662355450055045196,
+    ],
+    [
+        -0.50287263494578687595,
+        2.5719269498556054292,
+        -0.59603920482822492497,
+    ],
+];
+/// Error-estimate weights `(−13 − 7√6)/3`, `(−13 + 7√6)/3`, `−1/3`.
+const DD: [f64; 3] = [
+    -(13.0 + 7.0 * SQ6) / 3.0,
+    (-13.0 + 7.0 * SQ6) / 3.0,
+    -1.0 / 3.0,
+];
+/// Most Newton iterations per step (radau5.f's default), and from a cold start (no
+/// previous step to extrapolate: the first step, and after a breakpoint).
+const MAX_NEWTON: usize = 7;
+const MAX_NEWTON_COLD: usize = 14;
+
+/// Eigenvalues of the inverse collocation matrix: `γ` (real), `α ± iβ`.
+fn eigenvalues() -> (f64, f64, f64) {
+    let (c81, c9) = (81f64.cbrt(), 9f64.cbrt());
+    let u1 = 30.0 / (6.0 + c81 - c9);
+    let (a, b) = ((12.0 - c81 + c9) / 60.0, (c81 + c9) * 3f64.sqrt() / 60.0);
+    let cno = a * a + b * b;
+    (u1, a / cno, b / cno)
+}
+
+/// Working memory of the Radau steps (sized once).
+pub struct RadauWorkspace {
+    n: usize,
+    s: usize,
+    /// Stage increments `zᵢ = Yᵢ − y` and their transforms `w = T⁻¹ z`.
+    z: [Vec<f64>; 3],
+    w: [Vec<f64>; 3],
+    /// Stage right-hand sides.
+    f: [Vec<f64>; 3],
+    scratch: Vec<f64>,
+    scal: Vec<f64>,
+    /// `γ/h − W` (stiff block, LU transposed) and its pivots.
+    e1: Vec<f64>,
+    p1: Vec<usize>,
+    /// `[[α/h − A, −β/h], [β/h, α/h − A]]` (2s × 2s, LU transposed) and its pivots.
+    e2: Vec<f64>,
+    p2: Vec<usize>,
+    rhs2: Vec<f64>,
+    /// Newton iterations, all steps (statistics).
+    pub newton_iterations: u64,
+    /// Newton iterations of the last step.
+    pub last_iterations: usize,
+    /// Stage increments of the last accepted step and its size (NaN: none usable), for
+    /// the next step's starting values by extrapolating its collocation polynomial.
+    z_accepted: [Vec<f64>; 3],
+    h_accepted: f64,
+}
+
+impl RadauWorkspace {
+    /// For `n` states, `s` of them stiff.
+    pub fn new(n: usize, s: usize) -> RadauWorkspace {
+        let v = || vec![0.0; n];
+        RadauWorkspace {
+            n,
+            s,
+            z: [v(), v(), v()],
+            w: [v(), v(), v()],
+            f: [v(), v(), v()],
+            scratch: v(),
+            scal: v(),
+            e1: vec![0.0; s * s],
+            p1: vec![0; s],
+            e2: vec![0.0; 4 * s * s],
+            p2: vec![0; 2 * s],
+            rhs2: vec![0.0; 2 * s],
+            newton_iterations: 0,
+            last_iterations: 0,
+            z_accepted: [v(), v(), v()],
+            h_accepted: f64::NAN,
+        }
+    }
+
+    /// The step just computed was accepted: keep its stages for the next start.
+    pub fn accept(&mut self, h: f64) {
+        for k in 0..3 {
+            self.z_accepted[k].copy_from_slice(&self.z[k]);
+        }
+        self.h_accepted = h;
+    }
+
+    /// Forget the last step (the right-hand side jumps here: do not extrapolate).
+    pub fn restart(&mut self) {
+        self.h_accepted = f64::NAN;
+    }
+
+    /// Starting values for a step of size `h`: the last accepted step's collocation
+    /// polynomial (through 0, z₁, z₂, z₃ at 0, c₁, c₂, 1) extrapolated to the new nodes,
+    /// relative to the new start; zero without one (then `false`: a cold start).
+    fn start(&mut self, h: f64) -> bool {
+        if !self.h_accepted.is_finite() {
+            for k in 0..3 {
+                self.z[k].fill(0.0);
+                self.w[k].fill(0.0);
+            }
+            return false;
+        }
+        let x = [0.0, C1, C2, 1.0];
+        let lagrange = |k: usize, s: f64| -> f64 {
+            (0..4)
+                .filter(|&m| m != k)
+                .map(|m| (s - x[m]) / (x[k] - x[m]))
+                .product()
+        };
+        let r = h / self.h_accepted;
+        let mut wts = [[0.0; 3]; 3];
+        for (i, c) in [C1, C2, 1.0].into_iter().enumerate() {
+            let s = 1.0 + c * r;
+            for k in 0..3 {
+                wts[i][k] = lagrange(k + 1, s);
+            }
+        }
+        for j in 0..self.n {
+            let (a1, a2, a3) = (
+                self.z_accepted[0][j],
+                self.z_accepted[1][j],
+                self.z_accepted[2][j],
+            );
+            let z: [f64; 3] =
+                std::array::from_fn(|i| wts[i][0] * a1 + wts[i][1] * a2 + wts[i][2] * a3 - a3);
+            for i in 0..3 {
+                self.z[i][j] = z[i];
+                self.w[i][j] = TI[i][0] * z[0] + TI[i][1] * z[1] + TI[i][2] * z[2];
+            }
+        }
+        true
+    }
+
+    /// Factor both iteration matrices for step `h` from the stiff block `stiff` (row
+    /// major `s × s`); `false` if singular.
+    fn factor(&mut self, stiff: &[f64], h: f64) -> bool {
+        let (s, (g, a, b)) = (self.s, eigenvalues());
+        let (g, a, b) = (g / h, a / h, b / h);
+        for i in 0..s {
+            for j in 0..s {
+                let jij = stiff[i * s + j];
+                let d = if i == j { 1.0 } else { 0.0 };
+                self.e1[i * s + j] = g * d - jij;
+                let m = 2 * s;
+                self.e2[i * m + j] = a * d - jij;
+                self.e2[(i + s) * m + j + s] = a * d - jij;
+                self.e2[i * m + j + s] = -b * d;
+                self.e2[(i + s) * m + j] = b * d;
+            }
+        }
+        if lu_factor(&mut self.e1, s, &mut self.p1).is_none()
+            || lu_factor(&mut self.e2, 2 * s, &mut self.p2).is_none()
+        {
+            return false;
+        }
+        transpose_in_place(&mut self.e1, s);
+        transpose_in_place(&mut self.e2, 2 * s);
+        true
+    }
+
+    /// Solve `(γ/h − W) x = r` in place (stiff block by LU, slow diagonal in closed form).
+    fn solve_real(&self, x: &mut [f64], diag: &[f64], h: f64) {
+        let (s, (g, _, _)) = (self.s, eigenvalues());
+        lu_solve_transposed(&self.e1, s, &self.p1, &mut x[..s]);
+        for i in s..self.n {
+            x[i] /= g / h - diag[i];
+        }
+    }
+
+    /// Solve `((α + iβ)/h − W)(u + iv) = r2 + i r3` in place.
+    fn solve_complex(&mut self, u: &mut [f64], v: &mut [f64], diag: &[f64], h: f64) {
+        let (s, (_, a, b)) = (self.s, eigenvalues());
+        let (a, b) = (a / h, b / h);
+        self.rhs2[..s].copy_from_slice(&u[..s]);
+        self.rhs2[s..].copy_from_slice(&v[..s]);
+        lu_solve_transposed(&self.e2, 2 * s, &self.p2, &mut self.rhs2);
+        u[..s].copy_from_slice(&self.rhs2[..s]);
+        v[..s].copy_from_slice(&self.rhs2[s..]);
+        for i in s..self.n {
+            // [[a − d, −b], [b, a − d]] [u; v] = [r2; r3]
+            let (p, r2, r3) = (a - diag[i], u[i], v[i]);
+            let det = p * p + b * b;
+            u[i] = (p * r2 + b * r3) / det;
+            v[i] = (p * r3 - b * r2) / det;
+        }
+    }
+}
+
+/// One Radau IIA step of size `h` from `(t, y)` with `f0 = f(t, y)` and the Jacobian
+/// approximation `(stiff, diag)`: the new state in `y1` and the scaled error norm
+/// (`∞` when the Newton iteration diverges or a stage is refused, so the step is retried
+/// smaller).
+#[allow(clippy::too_many_arguments)]
+pub fn radau_step(
+    sys: &mut impl StiffSystem,
+    rw: &mut RadauWorkspace,
+    t: f64,
+    h: f64,
+    y: &[f64],
+    f0: &[f64],
+    stiff: &[f64],
+    diag: &[f64],
+    rtol: f64,
+    atol: f64,
+    y1: &mut [f64],
+    rhs_evaluations: &mut u64,
+) -> Result<f64, SimError> {
+    let n = rw.n;
+    if !rw.factor(stiff, h) {
+        return Ok(f64::INFINITY);
+    }
+    let (g, a, b) = eigenvalues();
+    let (g, a, b) = (g / h, a / h, b / h);
+    for i in 0..n {
+        rw.scal[i] = atol + rtol * y[i].abs();
+    }
+    let fnewt = (10.0 * f64::EPSILON / rtol).max(0.03f64.min(rtol.sqrt()));
+    let max_newton = if rw.start(h) {
+        MAX_NEWTON
+    } else {
+        MAX_NEWTON_COLD
+    };
+    let nodes = [C1, C2, 1.0];
+    let (mut dyno_old, mut theta_old, mut faccon) = (0.0f64, 0.0f64, 1.0f64);
+    let mut converged = false;
+    for newt in 0..max_newton {
+        for k in 0..3 {
+            for i in 0..n {
+                rw.scratch[i] = y[i] + rw.z[k][i];
+            }
+            match sys.rhs(t + nodes[k] * h, &rw.scratch, &mut rw.f[k]) {
+                Ok(()) => {}
+                Err(SimError::Kernel { .. }) => return Ok(f64::INFINITY),
+                Err(e) => return Err(e),
+            }
+            *rhs_evaluations += 1;
+        }
+        // right-hand sides of the transformed Newton system, into f
+        for i in 0..n {
+            let (f1, f2, f3) = (rw.f[0][i], rw.f[1][i], rw.f[2][i]);
+            let t1 = TI[0][0] * f1 + TI[0][1] * f2 + TI[0][2] * f3;
+            let t2 = TI[1][0] * f1 + TI[1][1] * f2 + TI[1][2] * f3;
+            let t3 = TI[2][0] * f1 + TI[2][1] * f2 + TI[2][2] * f3;
+            let (w1, w2, w3) = (rw.w[0][i], rw.w[1][i], rw.w[2][i]);
+            rw.f[0][i] = t1 - g * w1;
+            rw.f[1][i] = t2 - a * w2 + b * w3;
+            rw.f[2][i] = t3 - a * w3 - b * w2;
+        }
+        let mut f = std::mem::take(&mut rw.f);
+        rw.solve_real(&mut f[0], diag, h);
+        let (f1, f23) = f.split_at_mut(2);
+        rw.solve_complex(&mut f1[1], &mut f23[0], diag, h);
+        rw.f = f;
+        let mut dyno = 0.0;
+        for i in 0..n {
+            let sc = rw.scal[i];
+            dyno +=
+                (rw.f[0][i] / sc).powi(2) + (rw.f[1][i] / sc).powi(2) + (rw.f[2][i] / sc).powi(2);
+        }
+        let dyno = (dyno / (3 * n) as f64).sqrt();
+        rw.newton_iterations += 1;
+        if newt >= 1 {
+            let thq = dyno / dyno_old.max(f64::MIN_POSITIVE);
+            let theta = if newt == 1 {
+                thq
+            } else {
+                (thq * theta_old).sqrt()
+            };
+            theta_old = thq;
+            if theta >= 0.99 {
+                return Ok(f64::INFINITY);
+            }
+            faccon = theta / (1.0 - theta);
+        }
+        dyno_old = dyno;
+        for i in 0..n {
+            let w1 = rw.w[0][i] + rw.f[0][i];
+            let w2 = rw.w[1][i] + rw.f[1][i];
+            let w3 = rw.w[2][i] + rw.f[2][i];
+            rw.w[0][i] = w1;
+            rw.w[1][i] = w2;
+            rw.w[2][i] = w3;
+            rw.z[0][i] = T[0][0] * w1 + T[0][1] * w2 + T[0][2] * w3;
+            rw.z[1][i] = T[1][0] * w1 + T[1][1] * w2 + T[1][2] * w3;
+            rw.z[2][i] = T[2][0] * w1 + w2;
+        }
+        if newt >= 1 && faccon * dyno <= fnewt {
+            converged = true;
+            rw.last_iterations = newt + 1;
+            break;
+        }
+    }
+    if !converged {
+        return Ok(f64::INFINITY);
+    }
+    for i in 0..n {
+        y1[i] = y[i] + rw.z[2][i];
+    }
+    // error estimate (radau5.f, ESTRAD): (γ/h − W)⁻¹ (f0 + Σ ddᵢ zᵢ / h)
+    for i in 0..n {
+        let e = (DD[0] * rw.z[0][i] + DD[1] * rw.z[1][i] + DD[2] * rw.z[2][i]) / h;
+        rw.scratch[i] = f0[i] + e;
+    }
+    let mut est = std::mem::take(&mut rw.scratch);
+    rw.solve_real(&mut est, diag, h);
+    let err = norm(&est, &rw.scal);
+    rw.scratch = est;
+    Ok(err.max(1e-10))
+}
+
+fn norm(x: &[f64], scal: &[f64]) -> f64 {
+    let s: f64 = x.iter().zip(scal).map(|(v, s)| (v / s) * (v / s)).sum();
+    (s / x.len() as f64).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `y' = −2(y − sin 5t) + 5 cos 5t` (so `y = sin 5t`) and `z' = −z/2 + y`, whose
+    /// Jacobian is given without the `z ← y` coupling (an approximation, as in the loops)
+    /// and, in `off`, with the stiff entry 20 % off.
+    struct Known {
+        off: bool,
+    }
+    impl StiffSystem for Known {
+        fn dims(&self) -> (usize, usize) {
+            (2, 1)
+        }
+        fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
+            dx[0] = -2.0 * (x[0] - (5.0 * t).sin()) + 5.0 * (5.0 * t).cos();
+            dx[1] = -0.5 * x[1] + x[0];
+            Ok(())
+        }
+        fn jacobian(
+            &mut self,
+            _t: f64,
+            _x: &[f64],
+            s: &mut [f64],
+            d: &mut [f64],
+        ) -> Result<(), SimError> {
+            s[0] = if self.off { -1.6 } else { -2.0 };
+            d[1] = -0.5;
+            Ok(())
+        }
+    }
+
+    fn z_exact(t: f64) -> f64 {
+        (0.5 * (5.0 * t).sin() - 5.0 * (5.0 * t).cos() + 5.0 * (-0.5 * t).exp()) / 25.25
+    }
+
+    /// Global error at t = 2 with fixed steps `h`, the Newton iteration converged tightly.
+    fn global_error(h: f64, off: bool) -> f64 {
+        let mut sys = Known { off };
+        let mut rw = RadauWorkspace::new(2, 1);
+        let (mut y, mut y1, mut f0) = (vec![0.0, 0.0], vec![0.0; 2], vec![0.0; 2]);
+        let (mut stiff, mut diag) = (vec![0.0], vec![0.0; 2]);
+        let mut evals = 0;
+        let steps = (2.0 / h).round() as usize;
+        for k in 0..steps {
+            let t = k as f64 * h;
+            sys.rhs(t, &y, &mut f0).unwrap();
+            sys.jacobian(t, &y, &mut stiff, &mut diag).unwrap();
+            let tol = 1e-12;
+            let err = radau_step(
+                &mut sys, &mut rw, t, h, &y, &f0, &stiff, &diag, tol, tol, &mut y1, &mut evals,
+            )
+            .unwrap();
+            assert!(err.is_finite(), "Newton failed at t = {t}");
+            rw.accept(h);
+            y.copy_from_slice(&y1);
+        }
+        (y[0] - 10f64.sin()).abs().max((y[1] - z_exact(2.0)).abs())
+    }
+
+    fn order(off: bool) -> f64 {
+        let pts: Vec<(f64, f64)> = [0.1, 0.05, 0.025, 0.0125]
+            .iter()
+            .map(|&h| (f64::ln(h), global_error(h, off).ln()))
+            .collect();
+        let n = pts.len() as f64;
+        let (mx, my) = (
+            pts.iter().map(|p| p.0).sum::<f64>() / n,
+            pts.iter().map(|p| p.1).sum::<f64>() / n,
+        );
+        let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        sxy / sxx
+    }
+
+    #[test]
+    fn the_transformation_diagonalises_the_inverse_collocation_matrix() {
+        // Radau IIA (order 5) collocation matrix, from its nodes
+        let c = [C1, C2, 1.0];
+        let mut a = nalgebra::Matrix3::<f64>::zeros();
+        for i in 0..3 {
+            for j in 0..3 {
+                // ∫₀^{cᵢ} ℓⱼ(s) ds for the Lagrange basis on the nodes, by 3-point Gauss on [0, cᵢ]
+                let l = |s: f64| {
+                    (0..3)
+                        .filter(|&m| m != j)
+                        .map(|m| (s - c[m]) / (c[j] - c[m]))
+                        .product::<f64>()
+                };
+                let (g, w) = (
+                    [-(0.6f64.sqrt()), 0.0, 0.6f64.sqrt()],
+                    [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0],
+                );
+                a[(i, j)] = (0..3)
+                    .map(|q| w[q] * l(c[i] * (g[q] + 1.0) / 2.0))
+                    .sum::<f64>()
+                    * c[i]
+                    / 2.0;
+            }
+        }
+        let ainv = a.try_inverse().unwrap();
+        let t = nalgebra::Matrix3::from_fn(|i, j| T[i][j]);
+        let ti = nalgebra::Matrix3::from_fn(|i, j| TI[i][j]);
+        let d = ti * ainv * t;
+        let (g, al, be) = eigenvalues();
+        let want = nalgebra::Matrix3::new(g, 0.0, 0.0, 0.0, al, -be, 0.0, be, al);
+        assert!((d - want).abs().max() < 1e-12, "{d}");
+        assert!((ti * t - nalgebra::Matrix3::identity()).abs().max() < 1e-14);
+    }
+
+    #[test]
+    fn order_five_holds_with_an_approximate_jacobian() {
+        let exact_stiff = order(false);
+        let off = order(true);
+        eprintln!(
+            "Radau IIA measured order: {exact_stiff:.3} (coupling ignored), {off:.3} (and the stiff entry 20 % off)"
+        );
+        assert!((exact_stiff - 5.0).abs() <= 0.3, "order {exact_stiff}");
+        assert!((off - 5.0).abs() <= 0.3, "order {off}");
+    }
+}
