@@ -590,10 +590,16 @@ pub fn integrate(
                     };
                     h = step * factor;
                     if h < 1e-12 * (1.0 + t.abs()) {
-                        return Err(SimError::StepSizeTooSmall { time: t, step: h });
+                        // a kernel refusing the stages is the real cause
+                        return Err(ws
+                            .radau
+                            .stage_error
+                            .take()
+                            .unwrap_or(SimError::StepSizeTooSmall { time: t, step: h }));
                     }
                     continue;
                 }
+                ws.radau.stage_error = None;
                 ws.radau.accept(step);
                 let grow = if radau_rejected { 1.0 } else { 5.0 };
                 h = step * (safe * err.powf(-0.25)).clamp(0.2, grow);

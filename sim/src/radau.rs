@@ -94,6 +94,8 @@ pub struct RadauWorkspace {
     /// the next step's starting values by extrapolating its collocation polynomial.
     z_accepted: [Vec<f64>; 3],
     h_accepted: f64,
+    /// Why the last failed attempt failed, when a kernel refused a stage state.
+    pub stage_error: Option<SimError>,
 }
 
 impl RadauWorkspace {
@@ -117,6 +119,7 @@ impl RadauWorkspace {
             last_iterations: 0,
             z_accepted: [v(), v(), v()],
             h_accepted: f64::NAN,
+            stage_error: None,
         }
     }
 
@@ -274,7 +277,11 @@ pub fn radau_step(
             }
             match sys.rhs(t + nodes[k] * h, &rw.scratch, &mut rw.f[k]) {
                 Ok(()) => {}
-                Err(SimError::Kernel { .. }) => return Ok(f64::INFINITY),
+                // a stage outside the valid region (θ near ±π/2) is a failed attempt
+                Err(e @ SimError::Kernel { .. }) => {
+                    rw.stage_error = Some(e);
+                    return Ok(f64::INFINITY);
+                }
                 Err(e) => return Err(e),
             }
             *rhs_evaluations += 1;

@@ -680,11 +680,7 @@ impl Scenario {
             }
         };
         let mut integ = f.sub("integrator")?;
-        let integrator = match integ
-            .opt_string("method")?
-            .as_deref()
-            .unwrap_or("rosenbrock")
-        {
+        let integrator = match integ.opt_string("method")?.as_deref().unwrap_or("radau5") {
             m @ ("rosenbrock" | "rodas4") => Method::Rosenbrock {
                 scheme: if m == "rodas4" {
                     crate::integrate::Scheme::Rodas4
@@ -706,8 +702,8 @@ impl Scenario {
                 },
             },
             "radau5" => Method::Radau5 {
-                rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
-                atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
+                rtol: integ.opt_positive("rtol")?.unwrap_or(1e-8),
+                atol: integ.opt_positive("atol")?.unwrap_or(1e-8),
                 max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
             },
             "rk4" => Method::Rk4 {
