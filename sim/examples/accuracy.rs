@@ -98,7 +98,9 @@ fn main() {
         .unwrap()
     };
     // the reference: two different methods, and how far apart they are
-    let (reference, wall_ref, n_ref) = states(&scen("[integrator]\nrtol = 1e-12\natol = 1e-12\n"));
+    let (reference, wall_ref, n_ref) = states(&scen(
+        "[integrator]\nmethod = \"rosenbrock\"\nrtol = 1e-12\natol = 1e-12\n",
+    ));
     println!("reference ROS34PW2 rtol=atol=1e-12: {n_ref} steps, {wall_ref:.3} s");
     let adaptive = scen("").controller() == sim::ControllerKind::Adaptive;
     // RODAS4 needs an exact Jacobian, which the ideal loop has; for the adaptive loop

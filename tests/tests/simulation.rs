@@ -46,7 +46,7 @@ fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
 }
 
 #[test]
-fn rosenbrock_agrees_with_rk4_and_with_a_tight_run() {
+fn the_default_integrator_agrees_with_rk4_and_with_a_tight_run() {
     for name in ["paper-ideal", "paper-adaptive"] {
         let d = 3.0;
         let ros = final_state(&shortened(name, d, ""));
