@@ -856,6 +856,7 @@ fn ros_step(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_problems::{Known, error_at};
 
     #[test]
     fn transformed_tableau_reproduces_the_original_coefficients() {
@@ -1039,45 +1040,6 @@ mod tests {
         );
     }
 
-    /// A non-autonomous test problem with a known solution: `y' = λ(y − φ) + φ'`,
-    /// `φ = sin 5t` (so `y = φ` from `y(0) = 0`), plus a linear slow state
-    /// `z' = −z/2 + y` that the Jacobian may ignore (as the adaptive loop's couplings are).
-    /// `jac_factor` scales the stiff entry the integrator is given (1: exact).
-    struct Known {
-        lambda: f64,
-        jac_factor: f64,
-        /// Whether `z` is driven by `y` (a coupling the structured Jacobian ignores) or
-        /// by `φ` itself (the Jacobian is then exact).
-        coupled: bool,
-    }
-    impl StiffSystem for Known {
-        fn dims(&self) -> (usize, usize) {
-            (2, 1)
-        }
-        fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
-            dx[0] = self.lambda * (x[0] - (5.0 * t).sin()) + 5.0 * (5.0 * t).cos();
-            dx[1] = -0.5 * x[1] + if self.coupled { x[0] } else { (5.0 * t).sin() };
-            Ok(())
-        }
-        fn jacobian(
-            &mut self,
-            _t: f64,
-            _x: &[f64],
-            s: &mut [f64],
-            d: &mut [f64],
-        ) -> Result<(), SimError> {
-            s[0] = self.jac_factor * self.lambda;
-            d[1] = -0.5;
-            Ok(())
-        }
-    }
-
-    /// `z(2)` of [`Known`]: `z' = −z/2 + sin 5t`, `z(0) = 0`.
-    fn known_z(t: f64) -> f64 {
-        // z = (0.5 sin 5t − 5 cos 5t + 5 e^{−t/2}) / (0.25 + 25)
-        (0.5 * (5.0 * t).sin() - 5.0 * (5.0 * t).cos() + 5.0 * (-0.5 * t).exp()) / 25.25
-    }
-
     /// Global error at t = 2 with fixed steps h (tolerances so loose that no step is
     /// rejected and every step is `max_step`).
     fn global_error(scheme: Scheme, sys: &mut Known, h: f64, refresh: u32) -> f64 {
@@ -1092,15 +1054,12 @@ mod tests {
         };
         integrate(sys, m, 0.0, 2.0, &[0.0, 0.0], 2.0, &mut obs, &mut ws).unwrap();
         assert_eq!(obs.0, 2.0);
-        (obs.1[0] - 10f64.sin())
-            .abs()
-            .max((obs.1[1] - known_z(2.0)).abs())
+        error_at(2.0, &obs.1)
     }
 
-    /// Least-squares slope of log(error) against log(h).
+    /// The measured order over h = 0.04 … 0.005.
     fn order(scheme: Scheme, jac_factor: f64, coupled: bool, refresh: u32) -> f64 {
-        let hs = [0.04, 0.02, 0.01, 0.005];
-        let pts: Vec<(f64, f64)> = hs
+        let pts: Vec<(f64, f64)> = [0.04, 0.02, 0.01, 0.005]
             .iter()
             .map(|&h| {
                 let mut sys = Known {
@@ -1108,18 +1067,10 @@ mod tests {
                     jac_factor,
                     coupled,
                 };
-                let e = global_error(scheme, &mut sys, h, refresh);
-                (h.ln(), e.ln())
+                (h, global_error(scheme, &mut sys, h, refresh))
             })
             .collect();
-        let n = pts.len() as f64;
-        let (mx, my) = (
-            pts.iter().map(|p| p.0).sum::<f64>() / n,
-            pts.iter().map(|p| p.1).sum::<f64>() / n,
-        );
-        let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-        let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
-        sxy / sxx
+        crate::test_problems::order(&pts)
     }
 
     #[test]

@@ -32,6 +32,8 @@ pub mod run;
 pub mod sampled;
 pub mod scenario;
 pub mod sweep;
+#[cfg(test)]
+pub(crate) mod test_problems;
 
 pub use integrate::{Method, Stats};
 pub use run::{RunOutput, Summary, simulate, simulate_into};

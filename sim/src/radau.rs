@@ -367,42 +367,15 @@ fn norm(x: &[f64], scal: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// `y' = −2(y − sin 5t) + 5 cos 5t` (so `y = sin 5t`) and `z' = −z/2 + y`, whose
-    /// Jacobian is given without the `z ← y` coupling (an approximation, as in the loops)
-    /// and, in `off`, with the stiff entry 20 % off.
-    struct Known {
-        off: bool,
-    }
-    impl StiffSystem for Known {
-        fn dims(&self) -> (usize, usize) {
-            (2, 1)
-        }
-        fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), SimError> {
-            dx[0] = -2.0 * (x[0] - (5.0 * t).sin()) + 5.0 * (5.0 * t).cos();
-            dx[1] = -0.5 * x[1] + x[0];
-            Ok(())
-        }
-        fn jacobian(
-            &mut self,
-            _t: f64,
-            _x: &[f64],
-            s: &mut [f64],
-            d: &mut [f64],
-        ) -> Result<(), SimError> {
-            s[0] = if self.off { -1.6 } else { -2.0 };
-            d[1] = -0.5;
-            Ok(())
-        }
-    }
-
-    fn z_exact(t: f64) -> f64 {
-        (0.5 * (5.0 * t).sin() - 5.0 * (5.0 * t).cos() + 5.0 * (-0.5 * t).exp()) / 25.25
-    }
+    use crate::test_problems::{Known, error_at};
 
     /// Global error at t = 2 with fixed steps `h`, the Newton iteration converged tightly.
     fn global_error(h: f64, off: bool) -> f64 {
-        let mut sys = Known { off };
+        let mut sys = Known {
+            lambda: -2.0,
+            jac_factor: if off { 0.8 } else { 1.0 },
+            coupled: true,
+        };
         let mut rw = RadauWorkspace::new(2, 1);
         let (mut y, mut y1, mut f0) = (vec![0.0, 0.0], vec![0.0; 2], vec![0.0; 2]);
         let (mut stiff, mut diag) = (vec![0.0], vec![0.0; 2]);
@@ -421,22 +394,15 @@ mod tests {
             rw.accept(h);
             y.copy_from_slice(&y1);
         }
-        (y[0] - 10f64.sin()).abs().max((y[1] - z_exact(2.0)).abs())
+        error_at(2.0, &y)
     }
 
     fn order(off: bool) -> f64 {
         let pts: Vec<(f64, f64)> = [0.1, 0.05, 0.025, 0.0125]
             .iter()
-            .map(|&h| (f64::ln(h), global_error(h, off).ln()))
+            .map(|&h| (h, global_error(h, off)))
             .collect();
-        let n = pts.len() as f64;
-        let (mx, my) = (
-            pts.iter().map(|p| p.0).sum::<f64>() / n,
-            pts.iter().map(|p| p.1).sum::<f64>() / n,
-        );
-        let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-        let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
-        sxy / sxx
+        crate::test_problems::order(&pts)
     }
 
     #[test]
