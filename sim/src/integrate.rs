@@ -81,6 +81,43 @@ pub enum Method {
     },
 }
 
+impl std::fmt::Display for Method {
+    /// The method and its settings in words, for reports.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Method::Radau5 {
+                rtol,
+                atol,
+                max_step,
+            } => write!(
+                f,
+                "Radau IIA order 5 (rtol = {rtol:e}, atol = {atol:e}, max step {max_step} s)"
+            ),
+            Method::Rosenbrock {
+                rtol,
+                atol,
+                max_step,
+                jacobian_refresh,
+                scheme,
+            } => {
+                let name = match scheme {
+                    Scheme::Ros34pw2 => "ROS34PW2",
+                    Scheme::Rodas4 => "RODAS4",
+                };
+                write!(
+                    f,
+                    "{name} (rtol = {rtol:e}, atol = {atol:e}, max step {max_step} s"
+                )?;
+                if scheme.is_w_method() {
+                    write!(f, ", Jacobian every {jacobian_refresh} steps")?;
+                }
+                write!(f, ")")
+            }
+            Method::Rk4 { step } => write!(f, "RK4 (fixed step {step} s)"),
+        }
+    }
+}
+
 /// The Rosenbrock methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -1092,6 +1129,30 @@ mod tests {
         assert!(rodas_w < 2.0, "RODAS4, coupling ignored: order {rodas_w}");
         eprintln!(
             "measured orders: ROS34PW2 {ros:.3} (approximate Jacobian {ros_w:.3}), RODAS4 {rodas:.3} (coupling ignored {rodas_w:.3})"
+        );
+    }
+
+    #[test]
+    fn methods_describe_themselves_in_words() {
+        let r = Method::Radau5 {
+            rtol: 1e-8,
+            atol: 1e-8,
+            max_step: 0.5,
+        };
+        assert_eq!(
+            r.to_string(),
+            "Radau IIA order 5 (rtol = 1e-8, atol = 1e-8, max step 0.5 s)"
+        );
+        let w = Method::Rosenbrock {
+            rtol: 1e-9,
+            atol: 1e-9,
+            max_step: 0.5,
+            jacobian_refresh: 2,
+            scheme: Scheme::Ros34pw2,
+        };
+        assert_eq!(
+            w.to_string(),
+            "ROS34PW2 (rtol = 1e-9, atol = 1e-9, max step 0.5 s, Jacobian every 2 steps)"
         );
     }
 }

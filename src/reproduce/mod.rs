@@ -370,7 +370,7 @@ fn scenario_section(
     let st = &run.summary.stats;
     doc.h(2, &format!("Scenario {}", s.name()), s.name());
     doc.p(&format!(
-        "{}. Integrator {:?}; {} steps accepted, {} rejected, {} right-hand-side and {} Jacobian evaluations; simulated {} s in {:.3} s of wall time (timing). Files: {n}/timeseries.csv, {n}/summary.json, {n}/certificate.md.",
+        "{}. Integrator {}; {} steps accepted, {} rejected, {} right-hand-side and {} Jacobian evaluations; simulated {} s in {:.3} s of wall time (timing). Files: {n}/timeseries.csv, {n}/summary.json, {n}/certificate.md.",
         s.description(),
         s.integrator(),
         st.steps_accepted,
