@@ -513,14 +513,7 @@ impl CHarness {
             .collect();
         let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
         let out = Command::new(&cc)
-            .args([
-                "-std=c99",
-                "-O2",
-                "-Wall",
-                "-Wextra",
-                "-Werror",
-                "-pedantic",
-            ])
+            .args(codegen::export::STRICT_C_FLAGS)
             .arg("-I")
             .arg(package)
             .arg(package.join("test/harness.c"))

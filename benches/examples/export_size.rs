@@ -80,15 +80,8 @@ fn c_ns_per_step(dir: &Path, init: &[f64], frame: &[f64], n: u32) -> f64 {
         .filter(|p| p.extension().is_some_and(|x| x == "c"))
         .collect();
     run(Command::new("cc")
-        .args([
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-I",
-        ])
+        .args(codegen::export::STRICT_C_FLAGS)
+        .arg("-I")
         .arg(dir)
         .arg(dir.join("test/harness.c"))
         .args(&sources)

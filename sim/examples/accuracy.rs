@@ -32,19 +32,23 @@ fn states(s: &sim::Scenario) -> (Groups, f64, u64) {
     (groups, wall, r.summary.stats.steps_accepted)
 }
 
-/// Largest `|x − x_ref| / (1 + |x_ref|)` per group.
-fn rel(a: &Groups, b: &Groups) -> String {
-    let one = |a: &[Vec<f64>], b: &[Vec<f64>]| -> f64 {
-        a.iter()
-            .zip(b)
+/// Largest `|x − x_ref| / (1 + |x_ref|)` per group (η and v, θ̂, τ).
+fn group_errors(a: &Groups, b: &Groups) -> [f64; 3] {
+    std::array::from_fn(|g| {
+        a[g].iter()
+            .zip(&b[g])
             .flat_map(|(x, y)| {
                 x.iter()
                     .zip(y)
                     .map(|(p, q)| (p - q).abs() / (1.0 + q.abs()))
             })
             .fold(0.0, f64::max)
-    };
-    let e: Vec<f64> = (0..3).map(|g| one(&a[g], &b[g])).collect();
+    })
+}
+
+/// [`group_errors`] in words.
+fn rel(a: &Groups, b: &Groups) -> String {
+    let e = group_errors(a, b);
     let hat = if a[1].iter().all(|r| r.is_empty()) {
         "—".to_string()
     } else {
@@ -55,15 +59,7 @@ fn rel(a: &Groups, b: &Groups) -> String {
 
 /// The worst of the three groups: the error on every output.
 fn worst(a: &Groups, b: &Groups) -> f64 {
-    (0..3)
-        .flat_map(|g| {
-            a[g].iter().zip(&b[g]).flat_map(|(x, y)| {
-                x.iter()
-                    .zip(y)
-                    .map(|(p, q)| (p - q).abs() / (1.0 + q.abs()))
-            })
-        })
-        .fold(0.0, f64::max)
+    group_errors(a, b).into_iter().fold(0.0, f64::max)
 }
 
 /// One line of the work–precision diagram: `(wall, error on every output)` points.

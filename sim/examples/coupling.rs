@@ -55,7 +55,7 @@ fn main() {
         b.norm(),
         c.norm()
     );
-    let gamma = 0.435_866_521_508_459; // ROS34PW2
+    let gamma = sim::integrate::Tableau::ros34pw2().gamma;
     println!("| h [s] | ‖(M − A)⁻¹ E‖₂ | ‖(M − A)⁻¹ B‖‖(M − D)⁻¹ C‖ |\n|---|---|---|");
     for h in [1e-4, 1e-3, 1.5e-3, 1e-2, 1e-1] {
         let m = 1.0 / (h * gamma);

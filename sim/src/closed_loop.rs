@@ -420,6 +420,66 @@ impl StiffSystem for AdaptiveLoop {
     }
 }
 
+/// What the controller commands along a recorded run: the control law on the measured
+/// `[η; v]` (sensor noise at the output instant, when the scenario has it) with θ̂ from
+/// the adaptive state or, for the ideal controller, the Θ it was designed with. Shared by
+/// the time-series recorder and the sweeps' metrics observer.
+pub struct CommandedForce {
+    model: Model,
+    gains: ControlGains,
+    adaptive: bool,
+    design: Vec<f64>,
+    measurement: Option<Measurement>,
+    theta_hat: Vec<f64>,
+}
+
+impl CommandedForce {
+    /// The controller of scenario `s`.
+    pub fn new(s: &Scenario) -> CommandedForce {
+        CommandedForce {
+            model: s.model().clone(),
+            gains: control_gains(s),
+            adaptive: s.controller() == crate::ControllerKind::Adaptive,
+            design: s.theta_design(),
+            measurement: measurement_of(s),
+            theta_hat: vec![0.0; s.model().n_theta()],
+        }
+    }
+
+    /// `τ` at `(t, x)` with the desired trajectory sample `traj`.
+    pub fn at(&mut self, t: f64, x: &[f64], traj: &TrajectorySample) -> Result<[f64; 6], SimError> {
+        if self.adaptive {
+            let l = self.model.layout().adaptive;
+            self.theta_hat
+                .copy_from_slice(&x[l.theta_hat..l.theta_hat + l.n_theta]);
+        } else {
+            self.theta_hat.copy_from_slice(&self.design);
+        }
+        let seen = match &self.measurement {
+            Some(m) => m.measure_at(t, x),
+            None => std::array::from_fn(|i| x[i]),
+        };
+        let mut tau = [0.0; 6];
+        let (eta_m, nu_m) = seen.split_at(6);
+        self.model.control(
+            t,
+            self.adaptive,
+            eta_m,
+            nu_m,
+            traj,
+            &self.gains,
+            &self.theta_hat,
+            &mut tau,
+        )?;
+        Ok(tau)
+    }
+
+    /// The parameters of the last [`CommandedForce::at`] (θ̂, or the design Θ).
+    pub fn parameters(&self) -> &[f64] {
+        &self.theta_hat
+    }
+}
+
 /// Gains of a scenario in kernel form.
 pub fn control_gains(s: &Scenario) -> ControlGains {
     ControlGains {

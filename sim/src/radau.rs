@@ -72,6 +72,8 @@ fn eigenvalues() -> (f64, f64, f64) {
 pub struct RadauWorkspace {
     n: usize,
     s: usize,
+    /// Eigenvalues `γ`, `α ± iβ` of the inverse collocation matrix (computed once).
+    eig: (f64, f64, f64),
     /// Stage increments `zᵢ = Yᵢ − y` and their transforms `w = T⁻¹ z`.
     z: [Vec<f64>; 3],
     w: [Vec<f64>; 3],
@@ -105,6 +107,7 @@ impl RadauWorkspace {
         RadauWorkspace {
             n,
             s,
+            eig: eigenvalues(),
             z: [v(), v(), v()],
             w: [v(), v(), v()],
             f: [v(), v(), v()],
@@ -181,7 +184,7 @@ impl RadauWorkspace {
     /// Factor both iteration matrices for step `h` from the stiff block `stiff` (row
     /// major `s × s`); `false` if singular.
     fn factor(&mut self, stiff: &[f64], h: f64) -> bool {
-        let (s, (g, a, b)) = (self.s, eigenvalues());
+        let (s, (g, a, b)) = (self.s, self.eig);
         let (g, a, b) = (g / h, a / h, b / h);
         for i in 0..s {
             for j in 0..s {
@@ -207,7 +210,7 @@ impl RadauWorkspace {
 
     /// Solve `(γ/h − W) x = r` in place (stiff block by LU, slow diagonal in closed form).
     fn solve_real(&self, x: &mut [f64], diag: &[f64], h: f64) {
-        let (s, (g, _, _)) = (self.s, eigenvalues());
+        let (s, (g, _, _)) = (self.s, self.eig);
         lu_solve_transposed(&self.e1, s, &self.p1, &mut x[..s]);
         for i in s..self.n {
             x[i] /= g / h - diag[i];
@@ -216,7 +219,7 @@ impl RadauWorkspace {
 
     /// Solve `((α + iβ)/h − W)(u + iv) = r2 + i r3` in place.
     fn solve_complex(&mut self, u: &mut [f64], v: &mut [f64], diag: &[f64], h: f64) {
-        let (s, (_, a, b)) = (self.s, eigenvalues());
+        let (s, (_, a, b)) = (self.s, self.eig);
         let (a, b) = (a / h, b / h);
         self.rhs2[..s].copy_from_slice(&u[..s]);
         self.rhs2[s..].copy_from_slice(&v[..s]);
@@ -256,7 +259,7 @@ pub fn radau_step(
     if !rw.factor(stiff, h) {
         return Ok(f64::INFINITY);
     }
-    let (g, a, b) = eigenvalues();
+    let (g, a, b) = rw.eig;
     let (g, a, b) = (g / h, a / h, b / h);
     for i in 0..n {
         rw.scal[i] = atol + rtol * y[i].abs();

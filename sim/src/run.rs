@@ -562,9 +562,8 @@ struct Recorder {
     model: crate::model::Model,
     gains: ControlGains,
     theta: Vec<f64>,
-    /// What the ideal controller uses (`[design]`), and the sensor noise it sees.
-    design: Vec<f64>,
-    measurement: Option<crate::measurement::Measurement>,
+    /// What the controller commands (measured state, θ̂ or the design Θ).
+    force: crate::closed_loop::CommandedForce,
     trajectory: TrajectorySource,
     adaptive: bool,
     lambda_f: f64,
@@ -577,8 +576,7 @@ struct Recorder {
     estimates: EstimateAcc,
     last_state: Vec<f64>,
     actuators: Option<ActuatorAcc>,
-    /// Scratch: θ̂, `Φ_f`, `Z`.
-    theta_hat: Vec<f64>,
+    /// Scratch: `Φ_f`, `Z`.
     phi_f: Vec<f64>,
     z: DMatrix<f64>,
 }
@@ -589,27 +587,7 @@ impl Recorder {
         let nu: [f64; 6] = std::array::from_fn(|i| x[6 + i]);
         let tr = self.trajectory.sample(t);
         let l = self.model.layout().adaptive;
-        if self.adaptive {
-            self.theta_hat
-                .copy_from_slice(&x[l.theta_hat..l.theta_hat + l.n_theta]);
-        } else {
-            self.theta_hat.copy_from_slice(&self.design);
-        }
-        let seen = match &self.measurement {
-            Some(m) => m.measure_at(t, x),
-            None => std::array::from_fn(|i| x[i]),
-        };
-        let mut tau = [0.0; 6];
-        self.model.control(
-            t,
-            self.adaptive,
-            &seen[..6],
-            &seen[6..],
-            &tr,
-            &self.gains,
-            &self.theta_hat,
-            &mut tau,
-        )?;
+        let tau = self.force.at(t, x, &tr)?;
         let mut nu_r = [0.0; 6];
         self.model
             .reference_velocity(t, &eta, &tr, &self.gains, &mut nu_r)?;
@@ -622,7 +600,7 @@ impl Recorder {
         self.row.extend_from_slice(&tr[..6]);
         self.row.extend_from_slice(&tau);
         if self.adaptive {
-            self.row.extend_from_slice(&self.theta_hat);
+            self.row.extend_from_slice(self.force.parameters());
             memory_into(self.model.layout(), x, &mut self.z);
             let exc = self.probe.probe(&self.z);
             self.row.push(exc.lambda_min);
@@ -630,7 +608,7 @@ impl Recorder {
                 self.row.push(exc.lambda_min_identifiable);
                 self.row.push(exc.structural_null);
             }
-            self.estimates.add(t, &self.theta_hat, &exc);
+            self.estimates.add(t, self.force.parameters(), &exc);
             self.filter_identity(t, x, &nu)?;
             self.last_state.clear();
             self.last_state.extend_from_slice(x);
@@ -758,8 +736,7 @@ fn run(
         model,
         gains,
         theta: theta.clone(),
-        design: s.theta_design(),
-        measurement: crate::closed_loop::measurement_of(s),
+        force: crate::closed_loop::CommandedForce::new(s),
         trajectory: TrajectorySource::from_spec(&s.trajectory, &s.source)?,
         adaptive,
         lambda_f: s.adaptive.as_ref().map_or(1.0, |a| a.lambda_f),
@@ -772,7 +749,6 @@ fn run(
         estimates: EstimateAcc::new(layout.theta_names.clone(), theta, s.settle_time),
         last_state: Vec::new(),
         actuators,
-        theta_hat: vec![0.0; nt],
         phi_f: vec![0.0; 6 * nt],
         z: DMatrix::zeros(nt, nt),
     };

@@ -420,18 +420,7 @@ impl Scenario {
             field: field.to_string(),
             message,
         };
-        let mut table: Table = text.parse::<Table>().map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-            err(
-                "(syntax)",
-                match line {
-                    Some(l) => format!("line {l}: {}", e.message().trim()),
-                    None => e.message().trim().to_string(),
-                },
-            )
-        })?;
+        let mut table = parse_toml(text).map_err(|m| err("(syntax)", m))?;
         if let Some(base) = table.remove("base") {
             let Value::String(b) = base else {
                 return Err(err(
@@ -443,28 +432,7 @@ impl Scenario {
                 return Err(err("base", format!("`{b}` is not a built-in scenario")));
             };
             let mut merged: Table = btext.parse().expect("built-in scenarios parse");
-            let user_settle = matches!(table.get("metrics"), Some(Value::Table(m)) if m.contains_key("settle_time"));
-            let user_method = match table.get("integrator") {
-                Some(Value::Table(i)) => i.get("method").cloned(),
-                _ => None,
-            };
-            if let (Some(m), Some(Value::Table(bi))) = (&user_method, merged.get_mut("integrator"))
-                && bi.get("method") != Some(m)
-            {
-                // another method: the base's settings of its own method do not apply
-                bi.clear();
-            }
-            let user_duration = table.get("duration").and_then(number);
-            merge(&mut merged, table);
-            if !user_settle
-                && let (Some(d), Some(Value::Table(m))) = (user_duration, merged.get_mut("metrics"))
-                && m.get("settle_time")
-                    .and_then(number)
-                    .is_some_and(|st| st >= d)
-            {
-                // the inherited window does not fit the shortened run: use the default
-                m.remove("settle_time");
-            }
+            merge_overrides(&mut merged, table);
             table = merged;
         }
         Ok(table)
@@ -868,8 +836,51 @@ fn actuator_limit_scale(f: &mut Fields, model: &Model) -> Result<f64, SimError> 
     Ok(scale)
 }
 
+/// A TOML document as a table, or the syntax error with its line.
+pub(crate) fn parse_toml(text: &str) -> Result<Table, String> {
+    text.parse::<Table>().map_err(|e| {
+        let line = e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+        match line {
+            Some(l) => format!("line {l}: {}", e.message().trim()),
+            None => e.message().trim().to_string(),
+        }
+    })
+}
+
+/// Apply a scenario's fields `over` to the fields of the scenario it starts from (a
+/// built-in, or a sweep's base): tables merge recursively; another integrator method
+/// drops the base's settings of its own method; a shorter `duration` without its own
+/// `metrics.settle_time` drops an inherited window that no longer fits.
+pub(crate) fn merge_overrides(base: &mut Table, over: Table) {
+    let user_settle =
+        matches!(over.get("metrics"), Some(Value::Table(m)) if m.contains_key("settle_time"));
+    let user_method = match over.get("integrator") {
+        Some(Value::Table(i)) => i.get("method").cloned(),
+        _ => None,
+    };
+    if let (Some(m), Some(Value::Table(bi))) = (&user_method, base.get_mut("integrator"))
+        && bi.get("method") != Some(m)
+    {
+        // another method: the base's settings of its own method do not apply
+        bi.clear();
+    }
+    let user_duration = over.get("duration").and_then(number);
+    merge(base, over);
+    if !user_settle
+        && let (Some(d), Some(Value::Table(m))) = (user_duration, base.get_mut("metrics"))
+        && m.get("settle_time")
+            .and_then(number)
+            .is_some_and(|st| st >= d)
+    {
+        // the inherited window does not fit the shortened run: use the default
+        m.remove("settle_time");
+    }
+}
+
 /// Merge `over` into `base`: tables recursively, any other value replaced.
-pub(crate) fn merge(base: &mut Table, over: Table) {
+fn merge(base: &mut Table, over: Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
             (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),

@@ -669,15 +669,8 @@ fn exported_c_compiles_with_strict_flags_and_closes_the_loop_like_the_rust_expor
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let o = Command::new(cc)
-        .args([
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-c",
-        ])
+        .args(codegen::export::STRICT_C_FLAGS)
+        .arg("-c")
         .arg(rov.join("auv_bluerov2_controller.c"))
         .arg("-o")
         .arg(dir.path().join("rov.o"))

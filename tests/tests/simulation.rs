@@ -116,35 +116,36 @@ impl Observer for Nop {
     }
 }
 
+/// Allocations made while `integrate` runs `sys` over 1 s from `x0` (one right-hand side
+/// first: the interpreter's and the tables' one-time set-up is not the loop).
+fn allocations_in(
+    sys: &mut impl sim::integrate::StiffSystem,
+    method: sim::Method,
+    x0: &[f64],
+) -> (sim::Stats, usize) {
+    let mut ws = Workspace::for_system(sys);
+    let mut dx = vec![0.0; x0.len()];
+    sys.rhs(0.0, x0, &mut dx).unwrap();
+    let before = ALLOCS.with(Cell::get);
+    let st = integrate(sys, method, 0.0, 1.0, x0, 0.01, &mut Nop, &mut ws).unwrap();
+    (st, ALLOCS.with(Cell::get) - before)
+}
+
 #[test]
 fn the_step_loop_does_not_allocate() {
-    let s = shortened("paper-adaptive", 1.0, "");
-    let mut sys = sim::closed_loop::AdaptiveLoop::new(&s).unwrap().unwrap();
-    let x0 = sim::closed_loop::adaptive_initial_state(&s);
-    let mut ws = Workspace::for_system(&sys);
-    // one call first: the interpreter's and the tables' one-time set-up is not the loop
-    let mut dx = vec![0.0; x0.len()];
-    sim::integrate::StiffSystem::rhs(&mut sys, 0.0, &x0, &mut dx).unwrap();
-    let before = ALLOCS.with(Cell::get);
-    let st = integrate(
-        &mut sys,
-        s.integrator(),
-        0.0,
-        1.0,
-        &x0,
-        0.01,
-        &mut Nop,
-        &mut ws,
-    )
-    .unwrap();
-    let after = ALLOCS.with(Cell::get);
-    assert!(st.steps_accepted > 100);
-    assert_eq!(
-        after - before,
-        0,
-        "allocations in {} steps",
-        st.steps_accepted
-    );
+    // the default (Radau IIA) and ROS34PW2 on the adaptive loop
+    for integ in ["", "[integrator]\nmethod = \"rosenbrock\"\n"] {
+        let s = shortened("paper-adaptive", 1.0, integ);
+        let mut sys = sim::closed_loop::AdaptiveLoop::new(&s).unwrap().unwrap();
+        let x0 = sim::closed_loop::adaptive_initial_state(&s);
+        let (st, allocs) = allocations_in(&mut sys, s.integrator(), &x0);
+        assert!(st.steps_accepted > 100);
+        assert_eq!(
+            allocs, 0,
+            "{integ:?}: allocations in {} steps",
+            st.steps_accepted
+        );
+    }
 }
 
 #[test]
@@ -541,27 +542,9 @@ fn rodas4_keeps_the_step_loop_allocation_free() {
     let mut sys = sim::closed_loop::IdealLoop::new(&s).unwrap();
     let mut x0 = vec![0.0; 12];
     x0[..6].copy_from_slice(&s.eta0());
-    let mut ws = Workspace::for_system(&sys);
-    let before = ALLOCS.with(Cell::get);
-    let st = integrate(
-        &mut sys,
-        s.integrator(),
-        0.0,
-        1.0,
-        &x0,
-        0.01,
-        &mut Nop,
-        &mut ws,
-    )
-    .unwrap();
-    let after = ALLOCS.with(Cell::get);
+    let (st, allocs) = allocations_in(&mut sys, s.integrator(), &x0);
     assert!(
         st.steps_accepted > 10 && st.jacobian_evaluations == st.steps_accepted + st.steps_rejected
     );
-    assert_eq!(
-        after - before,
-        0,
-        "allocations in {} steps",
-        st.steps_accepted
-    );
+    assert_eq!(allocs, 0, "allocations in {} steps", st.steps_accepted);
 }

@@ -5,9 +5,8 @@
 use nalgebra::DMatrix;
 
 use super::plan::MetricSettings;
-use crate::closed_loop::{Actuation, TrajectorySource, control_gains, measurement_of};
+use crate::closed_loop::{Actuation, CommandedForce, TrajectorySource};
 use crate::integrate::Observer;
-use crate::measurement::Measurement;
 use crate::model::Model;
 use crate::{ControllerKind, Scenario, SimError};
 
@@ -106,16 +105,19 @@ pub struct SampleMetrics {
     pub rhs_evaluations: Option<u64>,
 }
 
+impl SampleMetrics {
+    /// A sample whose scenario was refused before it ran.
+    pub fn refused(message: String) -> SampleMetrics {
+        failed(Status::Invalid, None, message, None)
+    }
+}
+
 /// The observer: running sums over the output instants.
 struct MetricsObserver {
     model: Model,
-    gains: generated::vehicle::ControlGains,
     adaptive: bool,
-    /// What the ideal controller uses; θ̂ is read from the state for the adaptive one.
-    design: Vec<f64>,
-    theta_hat: Vec<f64>,
+    force: CommandedForce,
     trajectory: TrajectorySource,
-    measurement: Option<Measurement>,
     actuation: Option<Actuation>,
     settings: MetricSettings,
     settle_time: f64,
@@ -143,12 +145,9 @@ impl MetricsObserver {
         let model = s.model().clone();
         let layout = model.layout();
         Ok(MetricsObserver {
-            gains: control_gains(s),
             adaptive: s.controller() == ControllerKind::Adaptive,
-            design: s.theta_design(),
-            theta_hat: vec![0.0; layout.n_theta()],
+            force: CommandedForce::new(s),
             trajectory: TrajectorySource::from_spec(s.trajectory(), s.source())?,
-            measurement: measurement_of(s),
             actuation: Actuation::of(&model, s.actuator_limit_scale())?,
             settings,
             settle_time: s.settle_time(),
@@ -222,29 +221,7 @@ impl MetricsObserver {
     }
 
     fn effort(&mut self, t: f64, x: &[f64], traj: &[f64; 18]) -> Result<(), SimError> {
-        let seen = match &self.measurement {
-            Some(m) => m.measure_at(t, x),
-            None => std::array::from_fn(|i| x[i]),
-        };
-        if self.adaptive {
-            let l = self.model.layout().adaptive;
-            self.theta_hat
-                .copy_from_slice(&x[l.theta_hat..l.theta_hat + l.n_theta]);
-        } else {
-            self.theta_hat.copy_from_slice(&self.design);
-        }
-        let mut tau = [0.0; 6];
-        let (eta_m, nu_m) = seen.split_at(6);
-        self.model.control(
-            t,
-            self.adaptive,
-            eta_m,
-            nu_m,
-            traj,
-            &self.gains,
-            &self.theta_hat,
-            &mut tau,
-        )?;
+        let tau = self.force.at(t, x, traj)?;
         for a in 0..6 {
             self.peak_tau[a] = self.peak_tau[a].max(tau[a].abs());
             self.sq_tau += tau[a] * tau[a];
@@ -326,7 +303,7 @@ impl Observer for MetricsObserver {
 pub fn run_metrics(s: &Scenario, settings: MetricSettings) -> SampleMetrics {
     let mut obs = match MetricsObserver::new(s, settings) {
         Ok(o) => o,
-        Err(e) => return failed(Status::Invalid, None, e.to_string(), None),
+        Err(e) => return SampleMetrics::refused(e.to_string()),
     };
     match crate::run::integrate_scenario(s, &mut obs) {
         Ok(stats) => {

@@ -178,16 +178,7 @@ pub fn run_sample(plan: &Plan, k: usize) -> Result<SampleRecord, SweepError> {
     let spec = plan.sample(k)?;
     let metrics = match spec.scenario(&format!("{} (sample {k})", plan.file)) {
         Ok(s) => run_metrics(&s, plan.metrics),
-        Err(e) => SampleMetrics {
-            status: Status::Invalid,
-            status_time: None,
-            message: e.to_string(),
-            completed: None,
-            max_velocity_fraction: f64::NAN,
-            max_pitch_fraction: f64::NAN,
-            steps_accepted: None,
-            rhs_evaluations: None,
-        },
+        Err(e) => SampleMetrics::refused(e.to_string()),
     };
     Ok(SampleRecord {
         index: k,

@@ -17,7 +17,7 @@ use toml::{Table, Value};
 use super::SweepError;
 use crate::Scenario;
 use crate::run::AXES;
-use crate::scenario::{merge, number};
+use crate::scenario::{merge_overrides, number, parse_toml};
 
 /// Velocity axis names, for column names.
 const VELOCITY_AXES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
@@ -262,19 +262,8 @@ impl Plan {
                     "expected a table of scenario fields",
                 ));
             };
-            let shortened = over.contains_key("duration")
-                && !matches!(over.get("metrics"), Some(Value::Table(m)) if m.contains_key("settle_time"));
-            merge(&mut base_table, over);
-            let duration = base_table.get("duration").and_then(number);
-            if shortened
-                && let (Some(d), Some(Value::Table(m))) = (duration, base_table.get_mut("metrics"))
-                && m.get("settle_time")
-                    .and_then(number)
-                    .is_some_and(|st| st >= d)
-            {
-                // as for a scenario file: the inherited window does not fit the shorter run
-                m.remove("settle_time");
-            }
+            // as for a scenario file over its built-in
+            merge_overrides(&mut base_table, over);
         }
         let base_text =
             toml::to_string(&base_table).map_err(|e| plan_err(file, "scenario", e.to_string()))?;
@@ -527,19 +516,7 @@ fn spread_width(s: Spread) -> f64 {
 }
 
 fn parse(text: &str, file: &str) -> Result<Table, SweepError> {
-    text.parse::<Table>().map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-        plan_err(
-            file,
-            "(syntax)",
-            match line {
-                Some(l) => format!("line {l}: {}", e.message().trim()),
-                None => e.message().trim().to_string(),
-            },
-        )
-    })
+    parse_toml(text).map_err(|m| plan_err(file, "(syntax)", m))
 }
 
 fn field_mut<'a>(table: &'a mut Table, dotted: &str) -> Option<&'a mut Value> {
