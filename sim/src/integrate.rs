@@ -613,6 +613,7 @@ pub fn integrate(
                     atol,
                     &mut ws.y1,
                     &mut stats.rhs_evaluations,
+                    &mut ws.stage_error,
                 )?;
                 // radau5.f's safety factor: smaller after many Newton iterations
                 let iters = ws.radau.last_iterations as f64;
@@ -620,23 +621,10 @@ pub fn integrate(
                 if !err.is_finite() || err > 1.0 {
                     stats.steps_rejected += 1;
                     radau_rejected = true;
-                    let factor = if err.is_finite() {
-                        (safe * err.powf(-0.25)).clamp(0.1, 0.9)
-                    } else {
-                        0.5 // the Newton iteration did not converge
-                    };
-                    h = step * factor;
-                    if h < 1e-12 * (1.0 + t.abs()) {
-                        // a kernel refusing the stages is the real cause
-                        return Err(ws
-                            .radau
-                            .stage_error
-                            .take()
-                            .unwrap_or(SimError::StepSizeTooSmall { time: t, step: h }));
-                    }
+                    // an outright failure is the Newton iteration not converging
+                    h = retry_step(step, err, safe, 4.0, 0.5, t, &mut ws.stage_error)?;
                     continue;
                 }
-                ws.radau.stage_error = None;
                 ws.radau.accept(step);
                 let grow = if radau_rejected { 1.0 } else { 5.0 };
                 h = step * (safe * err.powf(-0.25)).clamp(0.2, grow);
@@ -678,19 +666,7 @@ pub fn integrate(
                     stats.steps_rejected += 1;
                     // retry with a fresh Jacobian
                     jac_age = u32::MAX;
-                    let factor = if err.is_finite() {
-                        (0.9 * err.powf(-1.0 / tab.error_order)).clamp(0.1, 0.9)
-                    } else {
-                        0.1
-                    };
-                    h = step * factor;
-                    if h < 1e-12 * (1.0 + t.abs()) {
-                        // a kernel refusing the stages (e.g. θ at the singular margin) is the real cause
-                        return Err(ws
-                            .stage_error
-                            .take()
-                            .unwrap_or(SimError::StepSizeTooSmall { time: t, step: h }));
-                    }
+                    h = retry_step(step, err, 0.9, tab.error_order, 0.1, t, &mut ws.stage_error)?;
                     continue;
                 }
                 let factor = if err > 0.0 {
@@ -748,6 +724,33 @@ pub fn integrate(
         stats.min_step = 0.0;
     }
     Ok(stats)
+}
+
+/// The step after a rejected attempt of size `step` with scaled error `err` (`safety ·
+/// err^(−1/order)`, within [0.1, 0.9]; `∞`, an attempt that failed outright, retries at
+/// `fallback · step`). A step collapsed below `1e-12 (1 + |t|)` ends the run, naming the
+/// kernel that refused the stages when one did (e.g. θ at the singular margin).
+fn retry_step(
+    step: f64,
+    err: f64,
+    safety: f64,
+    order: f64,
+    fallback: f64,
+    t: f64,
+    stage_error: &mut Option<SimError>,
+) -> Result<f64, SimError> {
+    let factor = if err.is_finite() {
+        (safety * err.powf(-1.0 / order)).clamp(0.1, 0.9)
+    } else {
+        fallback
+    };
+    let h = step * factor;
+    if h < 1e-12 * (1.0 + t.abs()) {
+        return Err(stage_error
+            .take()
+            .unwrap_or(SimError::StepSizeTooSmall { time: t, step: h }));
+    }
+    Ok(h)
 }
 
 fn rk4_step(

@@ -96,8 +96,6 @@ pub struct RadauWorkspace {
     /// the next step's starting values by extrapolating its collocation polynomial.
     z_accepted: [Vec<f64>; 3],
     h_accepted: f64,
-    /// Why the last failed attempt failed, when a kernel refused a stage state.
-    pub stage_error: Option<SimError>,
 }
 
 impl RadauWorkspace {
@@ -122,7 +120,6 @@ impl RadauWorkspace {
             last_iterations: 0,
             z_accepted: [v(), v(), v()],
             h_accepted: f64::NAN,
-            stage_error: None,
         }
     }
 
@@ -238,8 +235,8 @@ impl RadauWorkspace {
 
 /// One Radau IIA step of size `h` from `(t, y)` with `f0 = f(t, y)` and the Jacobian
 /// approximation `(stiff, diag)`: the new state in `y1` and the scaled error norm
-/// (`∞` when the Newton iteration diverges or a stage is refused, so the step is retried
-/// smaller).
+/// (`∞` when the Newton iteration diverges or a stage is refused — the refusal is kept in
+/// `stage_error` — so the step is retried smaller).
 #[allow(clippy::too_many_arguments)]
 pub fn radau_step(
     sys: &mut impl StiffSystem,
@@ -254,6 +251,7 @@ pub fn radau_step(
     atol: f64,
     y1: &mut [f64],
     rhs_evaluations: &mut u64,
+    stage_error: &mut Option<SimError>,
 ) -> Result<f64, SimError> {
     let n = rw.n;
     if !rw.factor(stiff, h) {
@@ -282,7 +280,7 @@ pub fn radau_step(
                 Ok(()) => {}
                 // a stage outside the valid region (θ near ±π/2) is a failed attempt
                 Err(e @ SimError::Kernel { .. }) => {
-                    rw.stage_error = Some(e);
+                    *stage_error = Some(e);
                     return Ok(f64::INFINITY);
                 }
                 Err(e) => return Err(e),
@@ -391,6 +389,7 @@ mod tests {
             let tol = 1e-12;
             let err = radau_step(
                 &mut sys, &mut rw, t, h, &y, &f0, &stiff, &diag, tol, tol, &mut y1, &mut evals,
+                &mut None,
             )
             .unwrap();
             assert!(err.is_finite(), "Newton failed at t = {t}");
