@@ -1,7 +1,21 @@
-//! Plain-f64 interpreter of expression DAGs: the reference evaluator in tests and the
+//! Interpreter of expression DAGs, in f64 and in interval arithmetic: the reference
+//! evaluator in tests, the interval enclosures of the verifier, and the
 //! way to evaluate a model (or a user trajectory) that has not been compiled.
 
-use crate::expr::{Arena, Node, NodeId};
+use crate::expr::{Arena, Func, Node, NodeId};
+use crate::interval::Interval;
+
+/// `f` over an interval.
+fn apply_interval(f: Func, x: Interval) -> Interval {
+    match f {
+        Func::Sin => x.sin(),
+        Func::Cos => x.cos(),
+        Func::Abs => x.abs(),
+        Func::Sign => x.sign(),
+        Func::Sqrt => x.sqrt(),
+        Func::Atan => x.atan(),
+    }
+}
 
 /// One instruction of a compiled tape.
 #[derive(Clone, Debug)]
@@ -103,6 +117,31 @@ impl Tape {
         for (o, &s) in out.iter_mut().zip(&self.outputs) {
             *o = scratch[s];
         }
+    }
+
+    /// Evaluate in interval arithmetic: every output encloses the exact (real) value of its
+    /// expression for every choice of inputs inside `inputs` (see [`crate::interval`]).
+    pub fn eval_interval(&self, inputs: &[Interval]) -> Vec<Interval> {
+        assert_eq!(inputs.len(), self.n_inputs, "tape input length");
+        let mut scratch: Vec<Interval> = Vec::with_capacity(self.ops.len());
+        for op in &self.ops {
+            let v = match op {
+                Op::Const(c) => Interval::from(*c),
+                Op::Input(k) => inputs[*k],
+                Op::Add { constant, terms } => terms
+                    .iter()
+                    .fold(Interval::from(*constant), |acc, &(t, c)| {
+                        acc + c * scratch[t]
+                    }),
+                Op::Mul(fs) => fs.iter().fold(Interval::point(1.0), |acc, &(f, e)| {
+                    acc * scratch[f].powi(e)
+                }),
+                Op::Func(f, a) => apply_interval(*f, scratch[*a]),
+                Op::Atan2(y, x) => scratch[*y].atan2(scratch[*x]),
+            };
+            scratch.push(v);
+        }
+        self.outputs.iter().map(|&s| scratch[s]).collect()
     }
 
     /// Evaluate into a new vector.

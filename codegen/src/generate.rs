@@ -21,6 +21,10 @@ pub const BATCHED: &[&str] = &[
     "virtual_jacobian_ideal_sym",
 ];
 
+/// Kernels that also get an interval-arithmetic version `interval::NAME` (the verifier's
+/// enclosures over a region): the same printed body, on [`crate::Interval`]s.
+pub const INTERVAL: &[&str] = &["virtual_jacobian_ideal"];
+
 /// Shape, sparsity and cost of one generated kernel.
 #[derive(Clone, Debug, PartialEq)]
 pub struct KernelReport {
@@ -111,6 +115,7 @@ pub fn generate_model_source(
             items.push(crate::emit::emit_kernel_lanes(&derived.arena, k));
         }
     }
+    items.push(interval_module(&derived)?);
     let nt = model.theta.len();
     let l = derived.layout;
     let name = &model.name;
@@ -197,6 +202,50 @@ pub fn generate_model_source(
     })
 }
 
+/// `pub mod interval`: the kernels of [`INTERVAL`] with the host kernel's printed body on
+/// [`crate::Interval`]s (its operators and `sin_cos`/`sign` helpers are overloaded), so the
+/// enclosure is of the same formula, operation for operation.
+fn interval_module(derived: &crate::Derived) -> Result<TokenStream, GenerateError> {
+    let mut fns = Vec::new();
+    for k in derived
+        .kernels
+        .iter()
+        .filter(|k| INTERVAL.contains(&k.name.as_str()))
+    {
+        let b = crate::emit::emit_kernel_body(&derived.arena, k, crate::emit::Target::HOST)?;
+        let (prologue, body) = (&b.prologue, &b.body);
+        let outputs = b.outputs.iter().map(|o| quote!(Interval::from(#o)));
+        let name = quote::format_ident!("{}", k.name);
+        let args = k.inputs.iter().map(|i| {
+            let a = quote::format_ident!("{}", i.name);
+            let n = usize_lit(i.symbols.len());
+            quote!(#a: &[Interval; #n])
+        });
+        let n_out = usize_lit(k.outputs.len());
+        let doc = format!(
+            " [`super::{}`] in interval arithmetic: encloses its exact value for every input in the boxes.",
+            k.name
+        );
+        fns.push(quote! {
+            #[doc = #doc]
+            #[allow(unused_variables, clippy::all)]
+            pub fn #name(#(#args),*) -> [Interval; #n_out] {
+                #(#prologue)*
+                #(#body)*
+                [#(#outputs),*]
+            }
+        });
+    }
+    Ok(quote! {
+        /// Interval versions of some kernels (see `codegen::generate::INTERVAL`).
+        pub mod interval {
+            #[allow(unused_imports)]
+            use codegen::interval::{Interval, sin_cos, sign};
+            #(#fns)*
+        }
+    })
+}
+
 /// `TABLE`: every kernel of the module behind [`crate::KernelTable`], so code that handles
 /// any model (compiled or interpreted) calls them by name through slices.
 fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
@@ -217,10 +266,23 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
         let f = quote::format_ident!("{}", s.name);
         let args = s.inputs.iter().enumerate().map(|(i, (n, len))| {
             let (i, len) = (usize_lit(i), usize_lit(*len));
-            quote!(codegen::table::arg::<#len>(k, #n, inputs[#i])?)
+            quote!(codegen::table::arg::<f64, #len>(k, #n, inputs[#i])?)
         });
         quote!(#idx => out.copy_from_slice(&#f(#(#args),*)),)
     });
+    let interval_arms = specs
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| INTERVAL.contains(&s.name.as_str()))
+        .map(|(k, s)| {
+            let idx = usize_lit(k);
+            let f = quote::format_ident!("{}", s.name);
+            let args = s.inputs.iter().enumerate().map(|(i, (n, len))| {
+                let (i, len) = (usize_lit(i), usize_lit(*len));
+                quote!(codegen::table::arg::<codegen::Interval, #len>(k, #n, inputs[#i])?)
+            });
+            quote!(#idx => out.copy_from_slice(&interval::#f(#(#args),*)),)
+        });
     quote! {
         /// This module's kernels behind [`codegen::KernelTable`] (by name, through slices).
         pub struct Table;
@@ -278,6 +340,14 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
                 match kernel {
                     #(#arms)*
                     _ => unreachable!("checked above"),
+                }
+                Ok(())
+            }
+            fn eval_interval(&self, kernel: usize, inputs: &[&[codegen::Interval]], out: &mut [codegen::Interval]) -> Result<(), codegen::TableError> {
+                let k = codegen::table::check(MODEL_NAME, self.specs(), kernel, inputs, out)?.name.as_str();
+                match kernel {
+                    #(#interval_arms)*
+                    _ => return Err(codegen::TableError::NoIntervalKernel { model: MODEL_NAME.to_string(), kernel: k.to_string() }),
                 }
                 Ok(())
             }

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use crate::derive::{DeriveError, derive};
 use crate::eval::{Tape, TapeError};
+use crate::interval::Interval;
 use crate::model::{Model, ModelError};
 use crate::table::{KernelSpec, KernelTable, ModelLayout, TableError, check, specs_of};
 
@@ -100,6 +101,17 @@ impl KernelTable for InterpretedModel {
         });
         Ok(())
     }
+    fn eval_interval(
+        &self,
+        kernel: usize,
+        inputs: &[&[Interval]],
+        out: &mut [Interval],
+    ) -> Result<(), TableError> {
+        check(&self.name, &self.specs, kernel, inputs, out)?;
+        let flat: Vec<Interval> = inputs.iter().flat_map(|x| x.iter().copied()).collect();
+        out.copy_from_slice(&self.tapes[kernel].eval_interval(&flat));
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -132,5 +144,36 @@ mod tests {
         let e = t.eval(k, &[&[0.0; 3]], &mut [0.0; 4]).unwrap_err();
         assert!(e.to_string().contains("`out` must have 9 entries"), "{e}");
         assert!(t.index("no_such_kernel").is_err());
+    }
+
+    #[test]
+    fn interval_evaluation_encloses_every_kernel_at_points_of_its_box() {
+        let m = Model::from_str(include_str!("../../models/toy.toml"), "toy.toml").unwrap();
+        let t = InterpretedModel::from_model(&m).unwrap();
+        for (k, spec) in t.specs().iter().enumerate() {
+            // a box around 0.3 in every input, and points at its ends and centre
+            let boxes: Vec<Vec<Interval>> = spec
+                .inputs
+                .iter()
+                .map(|(_, n)| vec![Interval::new(0.2, 0.4); *n])
+                .collect();
+            let refs: Vec<&[Interval]> = boxes.iter().map(|b| b.as_slice()).collect();
+            let mut enclosure = vec![Interval::ENTIRE; spec.outputs];
+            t.eval_interval(k, &refs, &mut enclosure).unwrap();
+            for x in [0.2, 0.3, 0.4] {
+                let points: Vec<Vec<f64>> = spec.inputs.iter().map(|(_, n)| vec![x; *n]).collect();
+                let prefs: Vec<&[f64]> = points.iter().map(|p| p.as_slice()).collect();
+                let mut out = vec![0.0; spec.outputs];
+                t.eval(k, &prefs, &mut out).unwrap();
+                for (v, iv) in out.iter().zip(&enclosure) {
+                    let slack = 1e-12 * (1.0 + v.abs());
+                    assert!(
+                        !v.is_finite() || (iv.lo - slack <= *v && *v <= iv.hi + slack),
+                        "{}: {v} outside {iv:?}",
+                        spec.name
+                    );
+                }
+            }
+        }
     }
 }

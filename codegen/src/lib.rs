@@ -34,6 +34,7 @@ pub mod export;
 pub mod expr;
 pub mod generate;
 pub mod interpret;
+pub mod interval;
 pub mod model;
 pub mod parse;
 pub mod reparameterise;
@@ -53,6 +54,7 @@ pub use generate::{
     generate_trajectories_source,
 };
 pub use interpret::{InterpretError, InterpretedModel};
+pub use interval::Interval;
 pub use model::{Model, ModelError, Trajectory, sha256_hex};
 pub use reparameterise::Reduction;
 pub use structure::{StructuralFacts, structural_facts};

@@ -4,6 +4,8 @@
 //! lengths, evaluated through slices. Lengths are checked; a wrong call is an error
 //! value, never a panic.
 
+use crate::interval::Interval;
+
 /// Name, inputs and output length of one kernel.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct KernelSpec {
@@ -24,6 +26,14 @@ pub enum TableError {
         /// Model name.
         model: String,
         /// The index or name asked for.
+        kernel: String,
+    },
+    /// The kernel has no interval version.
+    #[error("model `{model}` has no interval version of kernel `{kernel}`")]
+    NoIntervalKernel {
+        /// Model name.
+        model: String,
+        /// Kernel name.
         kernel: String,
     },
     /// Wrong number of input slices.
@@ -135,6 +145,25 @@ pub trait KernelTable: Send + Sync {
     /// Evaluate kernel `kernel` (an index into [`KernelTable::specs`]) into `out`.
     fn eval(&self, kernel: usize, inputs: &[&[f64]], out: &mut [f64]) -> Result<(), TableError>;
 
+    /// Evaluate kernel `kernel` in interval arithmetic: every output encloses the kernel's
+    /// exact value for every input inside `inputs` ([`crate::interval`]). Compiled models
+    /// have interval versions of the kernels in [`crate::generate::INTERVAL`] only.
+    fn eval_interval(
+        &self,
+        kernel: usize,
+        inputs: &[&[Interval]],
+        out: &mut [Interval],
+    ) -> Result<(), TableError> {
+        let _ = (inputs, out);
+        Err(TableError::NoIntervalKernel {
+            model: self.model_name().to_string(),
+            kernel: self
+                .specs()
+                .get(kernel)
+                .map_or_else(|| format!("#{kernel}"), |s| s.name.clone()),
+        })
+    }
+
     /// Index of a kernel by name.
     fn index(&self, name: &str) -> Result<usize, TableError> {
         self.specs()
@@ -148,12 +177,12 @@ pub trait KernelTable: Send + Sync {
 }
 
 /// Check a call against its spec: the kernel exists, and every length matches.
-pub fn check<'a>(
+pub fn check<'a, T>(
     model: &str,
     specs: &'a [KernelSpec],
     kernel: usize,
-    inputs: &[&[f64]],
-    out: &[f64],
+    inputs: &[&[T]],
+    out: &[T],
 ) -> Result<&'a KernelSpec, TableError> {
     let spec = specs.get(kernel).ok_or_else(|| TableError::UnknownKernel {
         model: model.to_string(),
@@ -184,11 +213,11 @@ pub fn check<'a>(
 }
 
 /// A checked slice as a fixed-size array reference (used by the emitted tables).
-pub fn arg<'a, const N: usize>(
+pub fn arg<'a, T, const N: usize>(
     kernel: &str,
     argument: &str,
-    x: &'a [f64],
-) -> Result<&'a [f64; N], TableError> {
+    x: &'a [T],
+) -> Result<&'a [T; N], TableError> {
     x.try_into().map_err(|_| TableError::Length {
         kernel: kernel.to_string(),
         argument: argument.to_string(),

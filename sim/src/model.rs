@@ -62,6 +62,14 @@ impl KernelTable for Compiled {
     ) -> Result<(), codegen::TableError> {
         self.0.eval(k, inputs, out)
     }
+    fn eval_interval(
+        &self,
+        k: usize,
+        inputs: &[&[codegen::Interval]],
+        out: &mut [codegen::Interval],
+    ) -> Result<(), codegen::TableError> {
+        self.0.eval_interval(k, inputs, out)
+    }
 }
 
 impl std::fmt::Debug for Model {
@@ -472,6 +480,26 @@ impl Model {
         })?;
         let mut out = vec![0.0; self.table.specs()[k].outputs];
         self.call(0.0, k, pitch, inputs, &mut out)?;
+        Ok(out)
+    }
+
+    /// Any kernel by name in interval arithmetic (`(name, boxes)` in argument order): every
+    /// output encloses the kernel's exact value for every input in the boxes. Compiled
+    /// models have interval versions of `codegen::generate::INTERVAL` only.
+    pub fn eval_interval_named(
+        &self,
+        kernel: &str,
+        inputs: &[(&'static str, &[codegen::Interval])],
+    ) -> Result<Vec<codegen::Interval>, SimError> {
+        let io = |e: codegen::TableError| SimError::Io {
+            path: format!("model `{}`", self.name()),
+            message: e.to_string(),
+        };
+        let k = self.table.index(kernel).map_err(io)?;
+        let spec = &self.table.specs()[k];
+        let mut out = vec![codegen::Interval::ENTIRE; spec.outputs];
+        let slices: Vec<&[codegen::Interval]> = inputs.iter().map(|(_, x)| *x).collect();
+        self.table.eval_interval(k, &slices, &mut out).map_err(io)?;
         Ok(out)
     }
 

@@ -195,11 +195,134 @@ fn the_run_is_proved_to_stay_in_the_region_only_when_it_does() {
         c.invariance.status
     );
     assert!(c.invariance.needed_region.is_some());
-    // the paper's own start is too far from the trajectory for the metric-ball argument
-    let paper = verify::certify::certify(&Scenario::load("paper-ideal").unwrap(), None).unwrap();
+    // the paper's own start is too far from the trajectory for the metric ball (its |θ|
+    // bound is d(0) ≈ 7.9 rad), but the comparison system closes on a smaller box
+    let s = Scenario::load("paper-ideal").unwrap();
+    let run = simulate(&s).unwrap();
+    let paper = verify::certify::certify(&s, Some(&run)).unwrap();
+    let inv = &paper.invariance;
+    assert!(inv.covered, "{}", inv.status);
     assert!(
-        !paper.invariance.covered && paper.invariance.status.contains("|θ|"),
+        inv.argument.starts_with("comparison system"),
         "{}",
-        paper.invariance.status
+        inv.argument
     );
+    let cmp = inv.comparison.as_ref().unwrap();
+    assert!(cmp.proved && cmp.reason.is_empty());
+    assert!((0..6).all(|i| cmp.velocity_box[i] <= 3.0) && cmp.theta_box <= 1.3);
+    // a proved bound is a bound: the simulated run stays below every one of them
+    let obs = paper.observed.as_ref().unwrap();
+    let max_v = inv.bounds[..6]
+        .iter()
+        .map(|b| b.bound / 3.0)
+        .fold(0.0, f64::max);
+    assert!(
+        obs.max_velocity_fraction <= max_v,
+        "{} > {max_v}",
+        obs.max_velocity_fraction
+    );
+    assert!(obs.max_pitch_fraction * 1.3 <= inv.bounds[6].bound);
+    for (k, name) in ["u", "v", "w", "p", "q", "r", "theta"].iter().enumerate() {
+        let peak = run
+            .column(name)
+            .unwrap()
+            .iter()
+            .map(|x| x.abs())
+            .fold(0.0, f64::max);
+        assert!(
+            peak <= inv.bounds[k].bound,
+            "{name}: {peak} > {:?}",
+            inv.bounds[k]
+        );
+    }
+    // and it is tight enough to mean something: within 2× of what the run reached
+    assert!(
+        inv.bounds[6].bound < 2.0 * obs.max_pitch_fraction * 1.3,
+        "{}",
+        inv.bounds[6].bound
+    );
+}
+
+/// The comparison argument rests on the error `z = (η − η_d, v − v_r)` of the ideal closed
+/// loop obeying `Metric·ż = J1(x)·z` exactly; checked here by central differences of `z`
+/// along the closed-loop vector field, at random states of every compiled model.
+#[test]
+fn the_ideal_error_obeys_the_generalized_jacobian() {
+    use rand::{Rng, SeedableRng};
+    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let gains = generated::ControlGains {
+        kp: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+        kd: [50.0, 40.0, 30.0, 20.0, 10.0, 5.0],
+    };
+    for name in ["remus", "bluerov2", "toy"] {
+        let m = sim::model::Model::compiled_by_name(name).unwrap();
+        let th = m.layout().theta_nominal.clone();
+        let inertia = m.inertia(&th).unwrap();
+        for _ in 0..20 {
+            let t: f64 = r.gen_range(0.0..100.0);
+            let x: Vec<f64> = (0..12)
+                .map(|i| match i {
+                    4 => r.gen_range(-1.0..1.0),
+                    0..6 => r.gen_range(-3.0..3.0),
+                    _ => r.gen_range(-1.5..1.5),
+                })
+                .collect();
+            let z = |x: &[f64], t: f64| -> Vec<f64> {
+                let tr = generated::vehicle::helix(t);
+                let mut v_r = [0.0; 6];
+                m.reference_velocity(t, &x[..6], &tr, &gains, &mut v_r)
+                    .unwrap();
+                (0..12)
+                    .map(|i| {
+                        if i < 6 {
+                            x[i] - tr[i]
+                        } else {
+                            x[i] - v_r[i - 6]
+                        }
+                    })
+                    .collect()
+            };
+            let mut dx = vec![0.0; 12];
+            let tr = generated::vehicle::helix(t);
+            m.ideal_closed_loop_rhs(t, &x, &tr, &gains, &th, &mut dx)
+                .unwrap();
+            let h = 1e-5;
+            let shifted =
+                |s: f64| -> Vec<f64> { x.iter().zip(&dx).map(|(a, d)| a + s * h * d).collect() };
+            let (zp, zm) = (z(&shifted(1.0), t + h), z(&shifted(-1.0), t - h));
+            let zdot: Vec<f64> = zp
+                .iter()
+                .zip(&zm)
+                .map(|(a, b)| (a - b) / (2.0 * h))
+                .collect();
+            let z0 = z(&x, t);
+            let eta2 = [x[3], x[4], x[5]];
+            let nu: [f64; 6] = std::array::from_fn(|i| x[6 + i]);
+            let j1 = m
+                .eval_named(
+                    "virtual_jacobian_ideal",
+                    x[4],
+                    &[
+                        ("eta2", &eta2),
+                        ("nu", &nu),
+                        ("kp", &gains.kp),
+                        ("kd", &gains.kd),
+                        ("params", &th),
+                    ],
+                )
+                .unwrap();
+            for i in 0..12 {
+                let lhs: f64 = if i < 6 {
+                    zdot[i]
+                } else {
+                    (0..6).map(|j| inertia[(i - 6) * 6 + j] * zdot[6 + j]).sum()
+                };
+                let rhs: f64 = (0..12).map(|j| j1[i * 12 + j] * z0[j]).sum();
+                assert!(
+                    (lhs - rhs).abs() <= 1e-5 * (1.0 + lhs.abs().max(rhs.abs())),
+                    "{name}, row {i}: Metric·ż = {lhs}, J1·z = {rhs}"
+                );
+            }
+        }
+    }
 }

@@ -892,3 +892,87 @@ fn the_matrix_benchmark_baselines_agree_with_the_generated_kernels() {
         }
     }
 }
+
+#[test]
+fn the_interval_kernel_encloses_the_f64_kernel_on_random_boxes() {
+    use codegen::Interval;
+    let mut r = rng();
+    let kp = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+    let kd = [500.0, 400.0, 300.0, 200.0, 100.0, 50.0];
+    let pts = |x: &[f64]| -> Vec<Interval> { x.iter().map(|&v| Interval::point(v)).collect() };
+    let (kpi, kdi) = (pts(&kp), pts(&kd));
+    for _ in 0..50 {
+        let th = random_theta(&mut r);
+        let thi = pts(&th);
+        let (c, v) = (random_attitude(&mut r), random_velocity(&mut r));
+        let width: f64 = r.gen_range(0.0..0.3);
+        let eta_box: [Interval; 3] =
+            std::array::from_fn(|i| Interval::new(c[i] - width, c[i] + width));
+        let nu_box: [Interval; 6] =
+            std::array::from_fn(|i| Interval::new(v[i] - width, v[i] + width));
+        let enclosure = k::interval::virtual_jacobian_ideal(
+            &eta_box,
+            &nu_box,
+            &kpi.clone().try_into().unwrap(),
+            &kdi.clone().try_into().unwrap(),
+            &thi.clone().try_into().unwrap(),
+        );
+        for _ in 0..20 {
+            let e: [f64; 3] = std::array::from_fn(|i| c[i] + width * r.gen_range(-1.0..=1.0));
+            let n: [f64; 6] = std::array::from_fn(|i| v[i] + width * r.gen_range(-1.0..=1.0));
+            let value = k::virtual_jacobian_ideal(&e, &n, &kp, &kd, &th);
+            for (x, iv) in value.iter().zip(&enclosure) {
+                // the f64 kernel's own rounding: a few ulp
+                let slack = 1e-13 * (1.0 + x.abs());
+                assert!(
+                    iv.lo - slack <= *x && *x <= iv.hi + slack,
+                    "{x} outside {iv:?} at η₂ = {e:?}, v = {n:?}"
+                );
+            }
+        }
+        // a point box gives (almost) the point value: the enclosure is not vacuous
+        let at = k::interval::virtual_jacobian_ideal(
+            &c.map(Interval::point),
+            &v.map(Interval::point),
+            &kpi.clone().try_into().unwrap(),
+            &kdi.clone().try_into().unwrap(),
+            &thi.clone().try_into().unwrap(),
+        );
+        let value = k::virtual_jacobian_ideal(&c, &v, &kp, &kd, &th);
+        for (x, iv) in value.iter().zip(&at) {
+            assert!(
+                iv.hi - iv.lo <= 1e-12 * (1.0 + x.abs()),
+                "{iv:?} around {x}"
+            );
+        }
+    }
+    // the same through the model table, and the kernels without an interval version refuse
+    let m = sim::model::Model::compiled_by_name("remus").unwrap();
+    let th = vehicle::Vehicle::default().theta_nominal();
+    let got = m
+        .eval_interval_named(
+            "virtual_jacobian_ideal",
+            &[
+                (
+                    "eta2",
+                    &[Interval::ENTIRE, Interval::symmetric(1.3), Interval::ENTIRE],
+                ),
+                ("nu", &[Interval::symmetric(3.0); 6]),
+                ("kp", &kpi),
+                ("kd", &kdi),
+                ("params", &pts(&th)),
+            ],
+        )
+        .unwrap();
+    // J1[(θ row), (ψ̇ from r)]: the entry cos φ / cos θ, at most 1/cos 1.3
+    let sec = 1.0 / 1.3f64.cos();
+    let entry = got[5 * 12 + 11];
+    assert!(
+        entry.hi >= sec && entry.hi < sec * (1.0 + 1e-12),
+        "{entry:?}"
+    );
+    let err = m
+        .eval_interval_named("rotation", &[("eta2", &[Interval::point(0.0); 3])])
+        .unwrap_err();
+    assert!(err.to_string().contains("no interval version"), "{err}");
+}

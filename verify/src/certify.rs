@@ -17,10 +17,11 @@ use crate::VerifyError;
 use crate::sdp::{self, Feasibility};
 use crate::verified::{self, ProvedRate};
 
+mod comparison;
 mod invariance;
 mod render;
 
-pub use invariance::{Invariance, InvarianceBound};
+pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
 
 /// Seed of every sampler here.
 pub const SEED: u64 = 0;
@@ -819,6 +820,7 @@ fn invariance_setting(ctx: &Context) -> invariance::Setting<'_> {
         vm: ctx.vm,
         theta_max: ctx.theta_max,
         row_bounds: ctx.facts.euler_rate_inverse_row_bounds,
+        params: &ctx.theta,
     }
 }
 

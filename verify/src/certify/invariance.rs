@@ -16,6 +16,9 @@ use serde::Serialize;
 use sim::Scenario;
 use sim::closed_loop::TrajectorySource;
 
+use codegen::Interval;
+
+use super::comparison::{Comparison, up};
 use crate::VerifyError;
 use crate::verified::{self, UNIT_ROUNDOFF};
 
@@ -31,6 +34,8 @@ pub struct Setting<'a> {
     pub theta_max: f64,
     /// Bounds on the row norms of `T⁻¹` (generator).
     pub row_bounds: [f64; 3],
+    /// The plant's parameters Θ (the kernels' `params`).
+    pub params: &'a [f64],
 }
 
 /// One bounded quantity.
@@ -67,6 +72,27 @@ pub struct Invariance {
     pub assumptions: Vec<String>,
     /// When not proved: the region the bounds would need.
     pub needed_region: Option<String>,
+    /// Which argument gave the bounds, in words.
+    pub argument: String,
+    /// The refined argument (comparison system), when it was tried.
+    pub comparison: Option<ComparisonOutcome>,
+}
+
+/// What the comparison-system argument found.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ComparisonOutcome {
+    /// Whether it closed (every bound strictly inside its box).
+    pub proved: bool,
+    /// The velocity box `|v_i| ≤ box_i` it was closed on (last one tried if not).
+    pub velocity_box: [f64; 6],
+    /// The pitch bound of that box.
+    pub theta_box: f64,
+    /// Boxes tried.
+    pub rounds: usize,
+    /// Steps of the rigorous integration on the last box.
+    pub steps: usize,
+    /// Why it did not apply or did not close (empty when proved).
+    pub reason: String,
 }
 
 const NAMES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
@@ -87,8 +113,312 @@ fn inverse_diagonal_roots(metric: &DMatrix<f64>) -> Result<Vec<f64>, VerifyError
     Ok(vec![(1.0 / lb).sqrt() * (1.0 + 4.0 * UNIT_ROUNDOFF); n])
 }
 
+/// The error at `t = 0` in the metric's coordinates, and its metric length `d(0)`.
+struct Start {
+    /// `(η − η_d, v − v_r, θ̂ − Θ)` at `t = 0`.
+    error: Vec<f64>,
+    /// `d(0) = √(eᵀ G e)`, rounded up.
+    distance: f64,
+}
+
+fn start(
+    s: &Scenario,
+    set: &Setting<'_>,
+    traj: &mut TrajectorySource,
+    metric: &DMatrix<f64>,
+    theta_err: &[f64],
+) -> Result<Start, VerifyError> {
+    let tr0 = traj.sample(0.0);
+    let mut v_r0 = [0.0; 6];
+    set.model
+        .reference_velocity(0.0, &s.eta0(), &tr0, set.gains, &mut v_r0)?;
+    let n = metric.nrows();
+    let mut e0 = vec![0.0; n];
+    for i in 0..6 {
+        e0[i] = s.eta0()[i] - tr0[i];
+        e0[6 + i] = s.nu0()[i] - v_r0[i];
+    }
+    for (k, e) in theta_err.iter().enumerate() {
+        e0[12 + k] = *e;
+    }
+    // |e|ᵀ|G||e| ≥ eᵀGe, a sum of non-negative terms: its rounding is relative
+    let quad: f64 = (0..n)
+        .flat_map(|i| (0..n).map(move |j| (i, j)))
+        .map(|(i, j)| e0[i].abs() * metric[(i, j)].abs() * e0[j].abs())
+        .sum();
+    Ok(Start {
+        error: e0,
+        distance: quad.sqrt() * (1.0 + 4.0 * (n * n + 4) as f64 * UNIT_ROUNDOFF),
+    })
+}
+
+/// What the state bounds need from the errors at one time (all upper bounds).
+struct ErrorBounds {
+    /// `‖K_p e_lin‖₂`.
+    kp_e_lin: f64,
+    /// `‖K_p e_ang‖₂`.
+    kp_e_ang: f64,
+    /// `|v_i − v_r,i|`.
+    s: [f64; 6],
+    /// `|θ − θ_d|`.
+    e_theta: f64,
+}
+
+/// Bounds on `|u|, …, |r|, |θ|` at the trajectory samples `trs` (the sup over a step is
+/// taken at its ends) from bounds on the errors: `v = v_r + s` with
+/// `v_r = J⁻¹(η̇_d − K_p e)` bounded row by row, `θ = θ_d + e_θ`.
+fn state_bounds(set: &Setting<'_>, trs: &[&[f64; 18]], e: &ErrorBounds) -> [f64; 7] {
+    let norm = |x: &[f64]| up(x.iter().map(|a| a * a).sum::<f64>().sqrt());
+    let sup = |f: &dyn Fn(&[f64; 18]) -> f64| trs.iter().map(|t| f(t)).fold(0.0, f64::max);
+    let y_lin = up(sup(&|t| norm(&t[6..9])) + e.kp_e_lin);
+    let y_ang = up(sup(&|t| norm(&t[9..12])) + e.kp_e_ang);
+    let mut out = [0.0; 7];
+    for i in 0..6 {
+        let v_r = if i < 3 {
+            y_lin
+        } else {
+            up(set.row_bounds[i - 3] * y_ang)
+        };
+        out[i] = up(v_r + e.s[i]);
+    }
+    out[6] = up(sup(&|t| t[4].abs()) + e.e_theta);
+    out
+}
+
+/// Per-quantity worst `(bound, time)`, folded over time.
+type Worst = [(f64, f64); 7];
+
+fn fold_worst(worst: &mut Worst, b: &[f64; 7], t: f64) {
+    for (w, &x) in worst.iter_mut().zip(b) {
+        if x > w.0 || x.is_nan() {
+            *w = (x, t);
+        }
+    }
+}
+
+/// The metric-ball argument: `d(t) ≤ d(0)e^{−λt}` and `|z_i| ≤ d(t)·√((G⁻¹)_ii)`.
+fn ball_bounds(
+    s: &Scenario,
+    set: &Setting<'_>,
+    traj: &mut TrajectorySource,
+    d0: f64,
+    roots: &[f64],
+    rate: f64,
+    h: f64,
+) -> Worst {
+    let steps = (s.duration() / h).ceil() as usize;
+    let kp_lin = set.gains.kp[..3].iter().copied().fold(0.0, f64::max);
+    let kp_ang = set.gains.kp[3..].iter().copied().fold(0.0, f64::max);
+    let mut worst = [(0.0f64, 0.0f64); 7];
+    for k in 0..=steps {
+        let t = (k as f64 * h).min(s.duration());
+        let tr = traj.sample(t);
+        let d = up(d0 * (-rate * t).exp());
+        let max_root = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
+        let e = ErrorBounds {
+            kp_e_lin: up(kp_lin * d * max_root(&roots[..3])),
+            kp_e_ang: up(kp_ang * d * max_root(&roots[3..6])),
+            s: std::array::from_fn(|i| up(d * roots[6 + i])),
+            e_theta: up(d * roots[4]),
+        };
+        fold_worst(&mut worst, &state_bounds(set, &[&tr], &e), t);
+    }
+    worst
+}
+
+/// The comparison system of `G ż = J1(x) z` (diagonal `G`) with `J1`'s entries enclosed
+/// over the box `|v_i| ≤ bv_i`, `|θ| ≤ θ_b` (φ, ψ anything) by the generated interval
+/// kernel; `Err` says why there is none.
+fn comparison_on_box(
+    set: &Setting<'_>,
+    g: &[f64],
+    bv: &[f64; 6],
+    theta_b: f64,
+) -> Result<Result<Comparison, String>, VerifyError> {
+    let eta2 = [
+        Interval::ENTIRE,
+        Interval::symmetric(theta_b),
+        Interval::ENTIRE,
+    ];
+    let nu: Vec<Interval> = bv.iter().map(|&b| Interval::symmetric(b)).collect();
+    let pts = |x: &[f64]| x.iter().map(|&v| Interval::point(v)).collect::<Vec<_>>();
+    let entries = set.model.eval_interval_named(
+        "virtual_jacobian_ideal",
+        &[
+            ("eta2", &eta2),
+            ("nu", &nu),
+            ("kp", &pts(&set.gains.kp)),
+            ("kd", &pts(&set.gains.kd)),
+            ("params", &pts(set.params)),
+        ],
+    )?;
+    let n = g.len();
+    let mut c = Comparison {
+        diag: vec![0.0; n],
+        off: vec![vec![0.0; n]; n],
+    };
+    for i in 0..n {
+        for j in 0..n {
+            let f = entries[i * n + j] / Interval::point(g[i]);
+            let (value, finite) = if i == j {
+                (f.hi, f.hi.is_finite())
+            } else {
+                (f.magnitude(), f.is_bounded())
+            };
+            if !finite {
+                return Ok(Err(format!(
+                    "entry ({i}, {j}) of J1 is not bounded on the box (interval {:?})",
+                    [f.lo, f.hi]
+                )));
+            }
+            if i == j {
+                c.diag[i] = value;
+            } else {
+                c.off[i][j] = value;
+            }
+        }
+    }
+    Ok(Ok(c))
+}
+
+/// Worst bounds of the comparison argument on one box, and the steps it took.
+fn comparison_bounds(
+    s: &Scenario,
+    set: &Setting<'_>,
+    traj: &mut TrajectorySource,
+    c: &Comparison,
+    st: &Start,
+    roots: &[f64],
+    rate: f64,
+    h_max: f64,
+) -> (Worst, usize) {
+    let w0: Vec<f64> = st.error.iter().map(|e| up(e.abs())).collect();
+    let d0 = st.distance;
+    let caps = |t: f64| -> Vec<f64> {
+        let d = up(d0 * (-rate * t).exp());
+        roots.iter().map(|r| up(d * r)).collect()
+    };
+    // resolve the fastest mode at the start, then grow the step to the trajectory grid
+    let fastest = c.diag.iter().map(|a| a.abs()).fold(1e-9, f64::max);
+    let h0 = (0.02 / fastest).min(h_max);
+    let mut worst = [(0.0f64, 0.0f64); 7];
+    let mut steps = 0;
+    let kp = set.gains.kp;
+    let mut tr_prev = traj.sample(0.0);
+    c.integrate(
+        &w0,
+        s.duration(),
+        caps,
+        |k| (h0 * 1.05f64.powi(k as i32)).min(h_max),
+        |step| {
+            let b = &step.enclosure;
+            let tr1 = traj.sample(step.t1);
+            let kp_norm = |r: std::ops::Range<usize>| {
+                up(r.map(|i| (kp[i] * b[i]).powi(2)).sum::<f64>().sqrt())
+            };
+            let e = ErrorBounds {
+                kp_e_lin: kp_norm(0..3),
+                kp_e_ang: kp_norm(3..6),
+                s: std::array::from_fn(|i| b[6 + i]),
+                e_theta: b[4],
+            };
+            let bounds = state_bounds(set, &[&tr_prev, &tr1], &e);
+            fold_worst(&mut worst, &bounds, step.t0);
+            tr_prev = tr1;
+            steps += 1;
+        },
+    );
+    (worst, steps)
+}
+
+/// The comparison argument, on boxes inside the region until one closes: a box
+/// `|v| ≤ bv`, `|θ| ≤ θ_b` inside the region is invariant when every bound computed on it
+/// stays strictly inside it (the bootstrap), and the rate λ used for the caps holds there.
+fn comparison_proof(
+    s: &Scenario,
+    set: &Setting<'_>,
+    metric: &DMatrix<f64>,
+    st: &Start,
+    roots: &[f64],
+    rate: f64,
+    h_max: f64,
+) -> Result<(ComparisonOutcome, Worst), VerifyError> {
+    let n = metric.nrows();
+    let mut outcome = ComparisonOutcome {
+        proved: false,
+        velocity_box: set.vm,
+        theta_box: set.theta_max,
+        rounds: 0,
+        steps: 0,
+        reason: String::new(),
+    };
+    let diagonal = (0..n).all(|i| (0..n).all(|j| i == j || metric[(i, j)] == 0.0));
+    if n != 12 || !diagonal {
+        outcome.reason =
+            "the comparison argument needs the ideal controller's diagonal metric".into();
+        return Ok((outcome, [(f64::INFINITY, 0.0); 7]));
+    }
+    let g: Vec<f64> = (0..n).map(|i| metric[(i, i)]).collect();
+    let (mut bv, mut theta_b) = (set.vm, set.theta_max);
+    let mut worst = [(f64::INFINITY, 0.0); 7];
+    for round in 1..=8 {
+        outcome.rounds = round;
+        outcome.velocity_box = bv;
+        outcome.theta_box = theta_b;
+        let c = match comparison_on_box(set, &g, &bv, theta_b)? {
+            Ok(c) => c,
+            Err(why) => {
+                outcome.reason = why;
+                return Ok((outcome, worst));
+            }
+        };
+        let mut traj = TrajectorySource::from_spec(s.trajectory(), s.source())
+            .map_err(|e| VerifyError::Solver(e.to_string()))?;
+        let (w, steps) = comparison_bounds(s, set, &mut traj, &c, st, roots, rate, h_max);
+        worst = w;
+        outcome.steps = steps;
+        let inside = (0..6).all(|i| w[i].0 < bv[i]) && w[6].0 < theta_b;
+        if inside {
+            outcome.proved = true;
+            return Ok((outcome, worst));
+        }
+        // the next box: around the bounds just found, never outside the region
+        let next: [f64; 6] = std::array::from_fn(|i| (1.05 * w[i].0).min(set.vm[i]));
+        let next_theta = (1.05 * w[6].0).min(set.theta_max);
+        let same = next.iter().zip(&bv).all(|(a, b)| (a - b).abs() <= 1e-3 * b)
+            && (next_theta - theta_b).abs() <= 1e-3 * theta_b;
+        if same {
+            break;
+        }
+        (bv, theta_b) = (next, next_theta);
+    }
+    let violated: Vec<String> = (0..7)
+        .filter(|&i| w_exceeds(&worst, i, &bv, theta_b))
+        .map(quantity_name)
+        .collect();
+    outcome.reason = format!(
+        "no box closed after {} rounds (on the last, {} reached the box)",
+        outcome.rounds,
+        violated.join(", ")
+    );
+    Ok((outcome, worst))
+}
+
+fn w_exceeds(w: &Worst, i: usize, bv: &[f64; 6], theta_b: f64) -> bool {
+    w[i].0 >= if i < 6 { bv[i] } else { theta_b }
+}
+
+fn quantity_name(i: usize) -> String {
+    if i < 6 {
+        format!("|{}|", NAMES[i])
+    } else {
+        "|θ|".to_string()
+    }
+}
+
 /// Prove (or fail to prove) that the run of `s` stays in the box. `rate` must be proved on
-/// the region (0 otherwise); `theta_err`: `θ̂(0) − Θ` for λ2 (empty for λ1).
+/// the region (0 otherwise); `theta_err`: `θ̂(0) − Θ` for λ2 (empty for λ1). The metric
+/// ball is tried first; when it does not close, the comparison system (ideal controller).
 pub fn prove(
     s: &Scenario,
     set: Setting<'_>,
@@ -98,75 +428,44 @@ pub fn prove(
 ) -> Result<Invariance, VerifyError> {
     let mut traj = TrajectorySource::from_spec(s.trajectory(), s.source())
         .map_err(|e| VerifyError::Solver(e.to_string()))?;
-    let tr0 = traj.sample(0.0);
-    let mut v_r0 = [0.0; 6];
-    set.model
-        .reference_velocity(0.0, &s.eta0(), &tr0, set.gains, &mut v_r0)?;
-    let mut e0 = DMatrix::<f64>::zeros(metric.nrows(), 1);
-    for i in 0..6 {
-        e0[i] = s.eta0()[i] - tr0[i];
-        e0[6 + i] = s.nu0()[i] - v_r0[i];
-    }
-    for (k, e) in theta_err.iter().enumerate() {
-        e0[12 + k] = *e;
-    }
-    // |e|ᵀ|G||e| ≥ eᵀGe, a sum of non-negative terms: its rounding is relative
-    let n = metric.nrows();
-    let quad: f64 = (0..n)
-        .flat_map(|i| (0..n).map(move |j| (i, j)))
-        .map(|(i, j)| e0[i].abs() * metric[(i, j)].abs() * e0[j].abs())
-        .sum();
-    let d0 = quad.sqrt() * (1.0 + 4.0 * (n * n + 4) as f64 * UNIT_ROUNDOFF);
+    let st = start(s, &set, &mut traj, metric, theta_err)?;
+    let d0 = st.distance;
     let roots = inverse_diagonal_roots(metric)?;
     let h = s.output_interval().clamp(1e-4, 0.01);
-    let steps = (s.duration() / h).ceil() as usize;
-    let kp_lin = set.gains.kp[..3].iter().copied().fold(0.0, f64::max);
-    let kp_ang = set.gains.kp[3..].iter().copied().fold(0.0, f64::max);
-    // (bound, time) per quantity: u, v, w, p, q, r, θ
-    let mut worst = [(0.0f64, 0.0f64); 7];
-    for k in 0..=steps {
-        let t = (k as f64 * h).min(s.duration());
-        let tr = traj.sample(t);
-        let d = d0 * (-rate * t).exp() * (1.0 + 4.0 * UNIT_ROUNDOFF);
-        let norm =
-            |x: &[f64]| x.iter().map(|a| a * a).sum::<f64>().sqrt() * (1.0 + 4.0 * UNIT_ROUNDOFF);
-        let e_lin = d * roots[..3].iter().copied().fold(0.0, f64::max);
-        let e_ang = d * roots[3..6].iter().copied().fold(0.0, f64::max);
-        let y_lin = norm(&tr[6..9]) + kp_lin * e_lin;
-        let y_ang = norm(&tr[9..12]) + kp_ang * e_ang;
-        for i in 0..6 {
-            let v_r = if i < 3 {
-                y_lin
-            } else {
-                set.row_bounds[i - 3] * y_ang
-            };
-            let b = (v_r + d * roots[6 + i]) * (1.0 + 8.0 * UNIT_ROUNDOFF);
-            if b > worst[i].0 {
-                worst[i] = (b, t);
-            }
+    let ball = ball_bounds(s, &set, &mut traj, d0, &roots, rate, h);
+    let limit = |i: usize| if i < 6 { set.vm[i] } else { set.theta_max };
+    let ball_closes = (0..7).all(|i| ball[i].0 < limit(i));
+    let usable = rate > 0.0 && d0.is_finite();
+    let mut comparison = None;
+    let mut worst = ball;
+    let mut argument = format!(
+        "metric ball: d(t) ≤ d(0)·e^(−λt) with d(0) = {d0:.6e}, each error component |z_i| ≤ d(t)·√((Metric⁻¹)_ii), and v_r = J⁻¹(η̇_d − K_p e) bounded row by row"
+    );
+    if usable && !ball_closes && theta_err.is_empty() {
+        let (outcome, w) = comparison_proof(s, &set, metric, &st, &roots, rate, h)?;
+        if outcome.proved {
+            worst = w;
+            argument = format!(
+                "comparison system: |z(t)| bounded componentwise by the Metzler system of Metric·ż = J1(x)·z, whose entries the generated interval kernel encloses on the box |v_i| ≤ {:?}, |θ| ≤ {:.4} (φ, ψ anything), integrated rigorously ({} steps, rounded upwards) and capped by the metric ball d(t) ≤ d(0)·e^(−λt); the box is invariant because every bound stays strictly inside it, and it lies inside the region where λ is certified",
+                outcome.velocity_box.map(|b| (b * 1e4).ceil() / 1e4),
+                outcome.theta_box,
+                outcome.steps
+            );
         }
-        let b = (tr[4].abs() + d * roots[4]) * (1.0 + 4.0 * UNIT_ROUNDOFF);
-        if b > worst[6].0 {
-            worst[6] = (b, t);
-        }
+        comparison = Some(outcome);
     }
     let mut bounds = Vec::new();
     for (i, &(b, t)) in worst.iter().enumerate() {
-        let (quantity, limit) = if i < 6 {
-            (format!("|{}|", NAMES[i]), set.vm[i])
-        } else {
-            ("|θ|".to_string(), set.theta_max)
-        };
         bounds.push(InvarianceBound {
-            quantity,
+            quantity: quantity_name(i),
             bound: b,
-            limit,
-            margin: limit - b,
+            limit: limit(i),
+            margin: limit(i) - b,
             at_time: t,
         });
     }
     let violated: Vec<&InvarianceBound> = bounds.iter().filter(|b| b.margin <= 0.0).collect();
-    let covered = rate > 0.0 && violated.is_empty() && d0.is_finite();
+    let covered = usable && violated.is_empty();
     let status = if covered {
         "proved".to_string()
     } else if rate <= 0.0 {
@@ -200,8 +499,11 @@ pub fn prove(
         bounds,
         assumptions: vec![
             "R(η₂) is orthogonal, so the rows of Rᵀ have unit norm (`auv check` verifies RᵀR = I on 500 attitudes)".into(),
-            format!("the sup-norms of η̇_d and θ_d on [0, {}] s are taken on a {h} s grid (the desired trajectory is data, not proved between grid points)", s.duration()),
+            format!("the sup-norms of η̇_d and θ_d over each step are taken at its ends, on a grid of at most {h} s (the desired trajectory is data, not proved between grid points)", ),
+            "the initial reference velocity v_r(0) comes from the f64 kernel".into(),
         ],
         needed_region,
+        argument,
+        comparison,
     })
 }

@@ -169,8 +169,8 @@ impl Certificate {
     fn push_invariance(&self, s: &mut String) {
         let inv = &self.invariance;
         s.push_str(&format!(
-            "\n## Does the certificate cover this run?\n\n{}. From the rate {:.6e} proved on the region and the initial metric distance d(0) = {:.6e}: d(t) ≤ d(0)·e^(−λt), each error component |e_i| ≤ d(t)·√((Metric⁻¹)_ii), and v_r = J⁻¹(η̇_d − K_p e) bounded row by row, over [0, {}] s:\n\n| quantity | proved bound | limit | margin | largest at t [s] |\n|---|---|---|---|---|\n",
-            inv.status, inv.rate, inv.initial_distance, human(inv.horizon)
+            "\n## Does the certificate cover this run?\n\n{}. From the rate {:.6e} proved on the region, over [0, {}] s, by the {}:\n\n| quantity | proved bound | limit | margin | largest at t [s] |\n|---|---|---|---|---|\n",
+            inv.status, inv.rate, human(inv.horizon), inv.argument
         ));
         for b in &inv.bounds {
             s.push_str(&format!(
@@ -180,6 +180,12 @@ impl Certificate {
                 human(b.limit),
                 b.margin,
                 human(b.at_time)
+            ));
+        }
+        if let Some(c) = inv.comparison.as_ref().filter(|c| !c.proved) {
+            s.push_str(&format!(
+                "\nThe comparison-system argument was tried and did not close: {}.\n",
+                c.reason
             ));
         }
         if let Some(n) = &inv.needed_region {
