@@ -778,6 +778,25 @@ fn assemble(
         region_rate,
         &p.theta_err,
     )?;
+    if invariance.covered {
+        let tightest = invariance
+            .bounds
+            .iter()
+            .min_by(|a, b| (a.margin / a.limit).total_cmp(&(b.margin / b.limit)))
+            .expect("seven bounds");
+        ctx.proofs.push(ProofNote {
+            quantity: format!(
+                "the run stays in the region on [0, {}] s (tightest: {} ≤ {:.4} < {})",
+                invariance.horizon, tightest.quantity, tightest.bound, tightest.limit
+            ),
+            value: tightest.margin,
+            how: format!(
+                "{}; assuming {}",
+                invariance.argument,
+                invariance.assumptions.join("; ")
+            ),
+        });
+    }
     let observed = run.map(|r| observed_rate(r, s, &ctx.vm, ctx.theta_max));
     finish(Certificate {
         provenance: provenance(s),
