@@ -276,7 +276,7 @@ fn simulator(c: &mut Criterion) {
     g.sample_size(10);
     for name in ["paper-ideal", "paper-adaptive"] {
         let s = sim::Scenario::load(name).unwrap();
-        g.bench_function(format!("{name}/100s/rosenbrock"), |b| {
+        g.bench_function(format!("{name}/100s/default-method"), |b| {
             b.iter(|| black_box(sim::simulate(&s).unwrap().summary.stats))
         });
     }
@@ -510,8 +510,35 @@ fn interpreter(c: &mut Criterion) {
     g.finish();
 }
 
+/// `λ_min(Z)` of the paper-adaptive memory at t = 30 s (22×22), as the recorder computes it
+/// on every output row: the project's tridiagonal-QL routine against `nalgebra` and `faer`.
+fn memory_eigenvalues(c: &mut Criterion) {
+    let s = sim::Scenario::from_str(
+        "base = \"paper-adaptive\"\nduration = 30.0\noutput_interval = 1.0\n",
+        "bench.toml",
+    )
+    .unwrap();
+    let run = sim::simulate(&s).unwrap();
+    let z = sim::run::memory_matrix(s.model().layout(), &run.final_state);
+    let n = z.nrows();
+    let zf = faer::Mat::<f64>::from_fn(n, n, |i, j| z[(i, j)]);
+    let mut w = sim::eigen::SymmetricEigenvalues::default();
+    let mut g = c.benchmark_group("memory_eigenvalues_22x22");
+    g.bench_function("sim::eigen (tridiagonal QL)", |b| {
+        b.iter(|| black_box(w.compute(n, |i, j| z[(i, j)]).unwrap()[0]))
+    });
+    g.bench_function("nalgebra symmetric_eigenvalues", |b| {
+        b.iter(|| black_box(z.clone().symmetric_eigenvalues().min()))
+    });
+    g.bench_function("faer self_adjoint_eigenvalues", |b| {
+        b.iter(|| black_box(zf.self_adjoint_eigenvalues(faer::Side::Lower).unwrap()[0]))
+    });
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    memory_eigenvalues,
     kernels,
     every_kernel,
     batched,

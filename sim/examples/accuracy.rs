@@ -62,12 +62,7 @@ fn worst(a: &Groups, b: &Groups) -> f64 {
     group_errors(a, b).into_iter().fold(0.0, f64::max)
 }
 
-/// One line of the work–precision diagram: `(wall, error on every output)` points.
-struct Line {
-    name: String,
-    color: &'static str,
-    points: Vec<(f64, f64)>,
-}
+use sim::plot::{WorkPrecisionLine as Line, work_precision_diagram as diagram};
 
 fn main() {
     let mut name = "paper-adaptive".to_string();
@@ -178,50 +173,6 @@ fn main() {
         std::fs::write(&path, diagram(&name, &lines)).expect("write the diagram");
         println!("wrote {path}");
     }
-}
-
-/// The work–precision diagram: error on every output against wall time, both on
-/// log scales (x as log₁₀ of the wall time, since the chart's log axis is y only).
-fn diagram(name: &str, lines: &[Line]) -> String {
-    use sim::plot::{Panel, Series, figure};
-    let series = lines
-        .iter()
-        .flat_map(|l| {
-            let pts: Vec<(f64, f64)> = l.points.iter().map(|(w, e)| (w.log10(), *e)).collect();
-            [
-                Series {
-                    name: l.name.clone(),
-                    points: pts.clone(),
-                    color: l.color,
-                    dashed: false,
-                    markers: false,
-                },
-                Series {
-                    name: String::new(),
-                    points: pts,
-                    color: l.color,
-                    dashed: false,
-                    markers: true,
-                },
-            ]
-        })
-        .collect();
-    let panel = Panel {
-        title: format!("{name}: error on every output (η, v, θ̂, τ) against wall time"),
-        x_label: "log₁₀ of the wall time [s] (integration and recording, outputs every 1 s)".into(),
-        y_label: "max |x − x_ref| / (1 + |x_ref|)".into(),
-        series,
-        log_y: true,
-        x_range: None,
-        equal_aspect: false,
-    };
-    figure(
-        &format!("Work–precision, {name}"),
-        &[panel],
-        1,
-        760.0,
-        460.0,
-    )
 }
 
 /// Integration alone (no recording): the same loop with an observer that does nothing.

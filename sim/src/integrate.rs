@@ -576,8 +576,7 @@ pub fn integrate(
     // held back so that it does).
     let mut jac_age = u32::MAX;
     let mut lu_step = f64::NAN;
-    // Radau: no growth on the step after a rejection
-    let mut radau_rejected = false;
+    let mut radau = RadauControl::default();
     while t < t_end {
         // a step ends on the end of the run or of the current smooth piece
         let breakpoint = sys.next_breakpoint();
@@ -597,9 +596,14 @@ pub fn integrate(
                 stats.rhs_evaluations += 4;
             }
             Method::Radau5 { rtol, atol, .. } => {
-                sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
-                stats.jacobian_evaluations += 1;
-                stats.lu_factorizations += 2;
+                if radau.need_jacobian {
+                    sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
+                    stats.jacobian_evaluations += 1;
+                    ws.radau.new_jacobian();
+                    radau.need_jacobian = false;
+                    radau.fresh = true;
+                }
+                let factored = ws.radau.factorizations;
                 let err = crate::radau::radau_step(
                     sys,
                     &mut ws.radau,
@@ -615,20 +619,28 @@ pub fn integrate(
                     &mut stats.rhs_evaluations,
                     &mut ws.stage_error,
                 )?;
+                stats.lu_factorizations += 2 * (ws.radau.factorizations - factored);
                 // radau5.f's safety factor: smaller after many Newton iterations
                 let iters = ws.radau.last_iterations as f64;
                 let safe = (0.9 * 15.0 / (iters + 15.0)).min(0.9);
                 if !err.is_finite() || err > 1.0 {
                     stats.steps_rejected += 1;
-                    radau_rejected = true;
+                    radau.rejected = true;
+                    // a Jacobian kept from earlier steps is renewed; a fresh one is only
+                    // refactored for the smaller step
+                    radau.need_jacobian |= !radau.fresh;
                     // an outright failure is the Newton iteration not converging
                     h = retry_step(step, err, safe, 4.0, 0.5, t, &mut ws.stage_error)?;
                     continue;
                 }
                 ws.radau.accept(step);
-                let grow = if radau_rejected { 1.0 } else { 5.0 };
-                h = step * (safe * err.powf(-0.25)).clamp(0.2, grow);
-                radau_rejected = false;
+                let grow = if radau.rejected { 1.0 } else { 5.0 };
+                h = radau.next_step(
+                    step,
+                    (safe * err.powf(-0.25)).clamp(0.2, grow),
+                    ws.radau.last_theta,
+                );
+                radau.rejected = false;
             }
             Method::Rosenbrock {
                 rtol,
@@ -716,6 +728,7 @@ pub fn integrate(
             // f jumps here: the next step starts from f of the new piece
             sys.enter_piece(t);
             ws.radau.restart();
+            radau.need_jacobian = true;
             sys.rhs(t, &ws.y, &mut ws.f0)?;
             stats.rhs_evaluations += 1;
         }
@@ -724,6 +737,50 @@ pub fn integrate(
         stats.min_step = 0.0;
     }
     Ok(stats)
+}
+
+/// Radau IIA's reuse of the Jacobian and of the factorisations between steps (radau5.f):
+/// the Jacobian is kept while the simplified Newton iteration contracts fast
+/// (θ ≤ [`RadauControl::THETA_KEEP`]), and then also the step, and with it the LU, when
+/// the new step would be within `[1, 1.2]` times the old. The order is that of the
+/// collocation method whatever Jacobian the Newton iteration uses (it only changes how
+/// fast the iteration converges).
+struct RadauControl {
+    need_jacobian: bool,
+    /// The Jacobian was computed at the start of the current step.
+    fresh: bool,
+    /// The last attempt was rejected: no growth on the next step.
+    rejected: bool,
+}
+
+impl Default for RadauControl {
+    fn default() -> Self {
+        RadauControl {
+            need_jacobian: true,
+            fresh: false,
+            rejected: false,
+        }
+    }
+}
+
+impl RadauControl {
+    /// radau5.f's `THET`.
+    const THETA_KEEP: f64 = 0.1;
+
+    /// The step after an accepted step of size `step`, whose error proposed `factor`, and
+    /// whether the next step needs a new Jacobian.
+    fn next_step(&mut self, step: f64, factor: f64, theta: f64) -> f64 {
+        self.fresh = false;
+        if theta > Self::THETA_KEEP {
+            self.need_jacobian = true;
+            return step * factor;
+        }
+        if (1.0..=1.2).contains(&factor) {
+            step
+        } else {
+            step * factor
+        }
+    }
 }
 
 /// The step after a rejected attempt of size `step` with scaled error `err` (`safety ·

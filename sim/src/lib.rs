@@ -21,6 +21,7 @@
 
 pub mod allocation;
 pub mod closed_loop;
+pub mod eigen;
 pub mod finite_json;
 pub mod integrate;
 pub mod measurement;

@@ -87,6 +87,13 @@ pub fn fmt_f64(x: f64) -> String {
     format!("{x:?}")
 }
 
+/// [`fmt_f64`] appended to `out`, without a temporary string (the CSV writers' path).
+pub fn write_f64(out: &mut String, x: f64) {
+    use std::fmt::Write;
+    // writing into a String cannot fail
+    let _ = write!(out, "{x:?}");
+}
+
 /// A number as a person writes it: rounded to 10 significant digits, then the shortest
 /// text of that (`31.51`, not `31.509999999999998`); exponent form outside
 /// `1e-4 ≤ |x| < 1e9`. For inputs, limits and times in reports; data files keep

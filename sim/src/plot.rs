@@ -305,6 +305,60 @@ pub fn figure(title: &str, panels: &[Panel], cols: usize, panel_w: f64, panel_h:
     svg
 }
 
+/// One line of a work–precision diagram: `(wall seconds, error)` points.
+pub struct WorkPrecisionLine {
+    /// Legend text.
+    pub name: String,
+    /// Stroke colour.
+    pub color: &'static str,
+    /// `(wall, error on every output)` per run.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The work–precision diagram (error on every output against wall time, the field's
+/// standard comparison of integrators), both on log scales (x as log₁₀ of the wall
+/// time, since the chart's log axis is y only).
+pub fn work_precision_diagram(name: &str, lines: &[WorkPrecisionLine]) -> String {
+    let series = lines
+        .iter()
+        .flat_map(|l| {
+            let pts: Vec<(f64, f64)> = l.points.iter().map(|(w, e)| (w.log10(), *e)).collect();
+            [
+                Series {
+                    name: l.name.clone(),
+                    points: pts.clone(),
+                    color: l.color,
+                    dashed: false,
+                    markers: false,
+                },
+                Series {
+                    name: String::new(),
+                    points: pts,
+                    color: l.color,
+                    dashed: false,
+                    markers: true,
+                },
+            ]
+        })
+        .collect();
+    let panel = Panel {
+        title: format!("{name}: error on every output (η, v, θ̂, τ) against wall time"),
+        x_label: "log₁₀ of the wall time [s] (integration and recording, outputs every 1 s)".into(),
+        y_label: "max |x − x_ref| / (1 + |x_ref|)".into(),
+        series,
+        log_y: true,
+        x_range: None,
+        equal_aspect: false,
+    };
+    figure(
+        &format!("Work–precision, {name}"),
+        &[panel],
+        1,
+        760.0,
+        460.0,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -80,6 +80,7 @@ pub struct RadauWorkspace {
     /// Stage right-hand sides.
     f: [Vec<f64>; 3],
     scratch: Vec<f64>,
+    /// Inverse error weights `1 / (atol + rtol·|y|)`.
     scal: Vec<f64>,
     /// `γ/h − W` (stiff block, LU transposed) and its pivots.
     e1: Vec<f64>,
@@ -92,6 +93,12 @@ pub struct RadauWorkspace {
     pub newton_iterations: u64,
     /// Newton iterations of the last step.
     pub last_iterations: usize,
+    /// Contraction rate θ of the last step's Newton iteration (radau5.f's `THETA`).
+    pub last_theta: f64,
+    /// Pairs of LU factorisations done (statistics).
+    pub factorizations: u64,
+    /// Step size the current factorisations belong to (NaN: none, or a new Jacobian).
+    factored_h: f64,
     /// Stage increments of the last accepted step and its size (NaN: none usable), for
     /// the next step's starting values by extrapolating its collocation polynomial.
     z_accepted: [Vec<f64>; 3],
@@ -118,6 +125,9 @@ impl RadauWorkspace {
             rhs2: vec![0.0; 2 * s],
             newton_iterations: 0,
             last_iterations: 0,
+            last_theta: 0.0,
+            factorizations: 0,
+            factored_h: f64::NAN,
             z_accepted: [v(), v(), v()],
             h_accepted: f64::NAN,
         }
@@ -129,6 +139,11 @@ impl RadauWorkspace {
             self.z_accepted[k].copy_from_slice(&self.z[k]);
         }
         self.h_accepted = h;
+    }
+
+    /// The Jacobian approximation changed: the next step refactors.
+    pub fn new_jacobian(&mut self) {
+        self.factored_h = f64::NAN;
     }
 
     /// Forget the last step (the right-hand side jumps here: do not extrapolate).
@@ -254,13 +269,19 @@ pub fn radau_step(
     stage_error: &mut Option<SimError>,
 ) -> Result<f64, SimError> {
     let n = rw.n;
-    if !rw.factor(stiff, h) {
-        return Ok(f64::INFINITY);
+    // the factorisations of the same Jacobian and step are reused (radau5.f)
+    if rw.factored_h != h {
+        rw.factored_h = f64::NAN;
+        if !rw.factor(stiff, h) {
+            return Ok(f64::INFINITY);
+        }
+        rw.factored_h = h;
+        rw.factorizations += 1;
     }
     let (g, a, b) = rw.eig;
     let (g, a, b) = (g / h, a / h, b / h);
-    for i in 0..n {
-        rw.scal[i] = atol + rtol * y[i].abs();
+    for (sc, yi) in rw.scal.iter_mut().zip(y) {
+        *sc = 1.0 / (atol + rtol * yi.abs());
     }
     let fnewt = (10.0 * f64::EPSILON / rtol).max(0.03f64.min(rtol.sqrt()));
     let max_newton = if rw.start(h) {
@@ -270,11 +291,12 @@ pub fn radau_step(
     };
     let nodes = [C1, C2, 1.0];
     let (mut dyno_old, mut theta_old, mut faccon) = (0.0f64, 0.0f64, 1.0f64);
+    rw.last_theta = 0.0;
     let mut converged = false;
     for newt in 0..max_newton {
         for k in 0..3 {
-            for i in 0..n {
-                rw.scratch[i] = y[i] + rw.z[k][i];
+            for ((p, yi), zi) in rw.scratch.iter_mut().zip(y).zip(&rw.z[k]) {
+                *p = yi + zi;
             }
             match sys.rhs(t + nodes[k] * h, &rw.scratch, &mut rw.f[k]) {
                 Ok(()) => {}
@@ -287,29 +309,13 @@ pub fn radau_step(
             }
             *rhs_evaluations += 1;
         }
-        // right-hand sides of the transformed Newton system, into f
-        for i in 0..n {
-            let (f1, f2, f3) = (rw.f[0][i], rw.f[1][i], rw.f[2][i]);
-            let t1 = TI[0][0] * f1 + TI[0][1] * f2 + TI[0][2] * f3;
-            let t2 = TI[1][0] * f1 + TI[1][1] * f2 + TI[1][2] * f3;
-            let t3 = TI[2][0] * f1 + TI[2][1] * f2 + TI[2][2] * f3;
-            let (w1, w2, w3) = (rw.w[0][i], rw.w[1][i], rw.w[2][i]);
-            rw.f[0][i] = t1 - g * w1;
-            rw.f[1][i] = t2 - a * w2 + b * w3;
-            rw.f[2][i] = t3 - a * w3 - b * w2;
-        }
+        transformed_residuals(&mut rw.f, &rw.w, g, a, b);
         let mut f = std::mem::take(&mut rw.f);
         rw.solve_real(&mut f[0], diag, h);
         let (f1, f23) = f.split_at_mut(2);
         rw.solve_complex(&mut f1[1], &mut f23[0], diag, h);
         rw.f = f;
-        let mut dyno = 0.0;
-        for i in 0..n {
-            let sc = rw.scal[i];
-            dyno +=
-                (rw.f[0][i] / sc).powi(2) + (rw.f[1][i] / sc).powi(2) + (rw.f[2][i] / sc).powi(2);
-        }
-        let dyno = (dyno / (3 * n) as f64).sqrt();
+        let dyno = scaled_rms(&rw.f, &rw.scal);
         rw.newton_iterations += 1;
         if newt >= 1 {
             let thq = dyno / dyno_old.max(f64::MIN_POSITIVE);
@@ -319,23 +325,14 @@ pub fn radau_step(
                 (thq * theta_old).sqrt()
             };
             theta_old = thq;
+            rw.last_theta = theta;
             if theta >= 0.99 {
                 return Ok(f64::INFINITY);
             }
             faccon = theta / (1.0 - theta);
         }
         dyno_old = dyno;
-        for i in 0..n {
-            let w1 = rw.w[0][i] + rw.f[0][i];
-            let w2 = rw.w[1][i] + rw.f[1][i];
-            let w3 = rw.w[2][i] + rw.f[2][i];
-            rw.w[0][i] = w1;
-            rw.w[1][i] = w2;
-            rw.w[2][i] = w3;
-            rw.z[0][i] = T[0][0] * w1 + T[0][1] * w2 + T[0][2] * w3;
-            rw.z[1][i] = T[1][0] * w1 + T[1][1] * w2 + T[1][2] * w3;
-            rw.z[2][i] = T[2][0] * w1 + w2;
-        }
+        apply_increments(&mut rw.w, &mut rw.z, &rw.f);
         if newt >= 1 && faccon * dyno <= fnewt {
             converged = true;
             rw.last_iterations = newt + 1;
@@ -360,9 +357,68 @@ pub fn radau_step(
     Ok(err.max(1e-10))
 }
 
-fn norm(x: &[f64], scal: &[f64]) -> f64 {
-    let s: f64 = x.iter().zip(scal).map(|(v, s)| (v / s) * (v / s)).sum();
+/// RMS of `x` scaled by the inverse weights `inv_scal`.
+fn norm(x: &[f64], inv_scal: &[f64]) -> f64 {
+    let s: f64 = x.iter().zip(inv_scal).map(|(v, s)| (v * s) * (v * s)).sum();
     (s / x.len() as f64).sqrt()
+}
+
+/// RMS over the three stages of the Newton increments, scaled by `inv_scal`.
+fn scaled_rms(f: &[Vec<f64>; 3], inv_scal: &[f64]) -> f64 {
+    let [f0, f1, f2] = f;
+    let s: f64 = f0
+        .iter()
+        .zip(f1)
+        .zip(f2)
+        .zip(inv_scal)
+        .map(|(((a, b), c), s)| (a * s) * (a * s) + (b * s) * (b * s) + (c * s) * (c * s))
+        .sum();
+    (s / (3 * f0.len()) as f64).sqrt()
+}
+
+/// The right-hand sides of the transformed Newton system, in place of the stage values:
+/// `T⁻¹ F − Λ w` with `Λ` the (real, complex-pair) eigenvalues over `h`.
+fn transformed_residuals(f: &mut [Vec<f64>; 3], w: &[Vec<f64>; 3], g: f64, a: f64, b: f64) {
+    let [f0, f1, f2] = f;
+    let [w0, w1, w2] = w;
+    for (((((f0, f1), f2), w1), w2), w3) in f0
+        .iter_mut()
+        .zip(f1.iter_mut())
+        .zip(f2.iter_mut())
+        .zip(w0)
+        .zip(w1)
+        .zip(w2)
+    {
+        let (x1, x2, x3) = (*f0, *f1, *f2);
+        let t1 = TI[0][0] * x1 + TI[0][1] * x2 + TI[0][2] * x3;
+        let t2 = TI[1][0] * x1 + TI[1][1] * x2 + TI[1][2] * x3;
+        let t3 = TI[2][0] * x1 + TI[2][1] * x2 + TI[2][2] * x3;
+        *f0 = t1 - g * w1;
+        *f1 = t2 - a * w2 + b * w3;
+        *f2 = t3 - a * w3 - b * w2;
+    }
+}
+
+/// `w += Δw` and `z = T w` for the Newton increments `dw`.
+fn apply_increments(w: &mut [Vec<f64>; 3], z: &mut [Vec<f64>; 3], dw: &[Vec<f64>; 3]) {
+    let [w0, w1, w2] = w;
+    let [z0, z1, z2] = z;
+    let [d0, d1, d2] = dw;
+    for ((((((w0, w1), w2), z0), z1), z2), ((d0, d1), d2)) in w0
+        .iter_mut()
+        .zip(w1.iter_mut())
+        .zip(w2.iter_mut())
+        .zip(z0.iter_mut())
+        .zip(z1.iter_mut())
+        .zip(z2.iter_mut())
+        .zip(d0.iter().zip(d1).zip(d2))
+    {
+        let (a, b, c) = (*w0 + d0, *w1 + d1, *w2 + d2);
+        (*w0, *w1, *w2) = (a, b, c);
+        *z0 = T[0][0] * a + T[0][1] * b + T[0][2] * c;
+        *z1 = T[1][0] * a + T[1][1] * b + T[1][2] * c;
+        *z2 = T[2][0] * a + b;
+    }
 }
 
 #[cfg(test)]

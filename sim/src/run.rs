@@ -14,7 +14,7 @@ use crate::closed_loop::{
     AdaptiveLoop, IdealLoop, TrajectorySource, adaptive_initial_state, control_gains,
 };
 use crate::integrate::{Observer, Stats, StiffSystem, Workspace, integrate};
-use crate::output::{AtomicFile, fmt_f64};
+use crate::output::AtomicFile;
 use crate::scenario::{ControllerKind, Scenario};
 
 /// Names of the six position/attitude axes.
@@ -341,7 +341,7 @@ fn csv_line(out: &mut String, row: &[f64]) {
         if j > 0 {
             out.push(',');
         }
-        out.push_str(&fmt_f64(*v));
+        crate::output::write_f64(out, *v);
     }
     out.push('\n');
 }
@@ -510,6 +510,8 @@ struct ExcitationProbe {
     nulls: Vec<DVector<f64>>,
     /// Number of independent null directions.
     rank: usize,
+    /// Eigenvalue workspace (one per recorder: no allocation per row).
+    eigen: crate::eigen::SymmetricEigenvalues,
 }
 
 impl ExcitationProbe {
@@ -539,22 +541,29 @@ impl ExcitationProbe {
         ExcitationProbe {
             nulls,
             rank: q.len(),
+            eigen: Default::default(),
         }
     }
 
-    fn probe(&self, z: &DMatrix<f64>) -> Excitation {
-        let mut eig: Vec<f64> = z.symmetric_eigenvalues().iter().copied().collect();
-        eig.sort_by(f64::total_cmp);
+    fn probe(&mut self, t: f64, z: &DMatrix<f64>) -> Result<Excitation, SimError> {
+        let eig = self
+            .eigen
+            .compute(z.nrows(), |i, j| z[(i, j)])
+            .map_err(|e| SimError::Diverged {
+                time: t,
+                message: format!("memory Z: {e}"),
+            })?;
+        let (lambda_min, lambda_min_identifiable) = (eig[0], eig[self.rank.min(eig.len() - 1)]);
         let structural_null = self
             .nulls
             .iter()
             .map(|n| n.dot(&(z * n)))
             .fold(0.0f64, |m, x| if x.abs() > m.abs() { x } else { m });
-        Excitation {
-            lambda_min: eig[0],
-            lambda_min_identifiable: eig[self.rank.min(eig.len() - 1)],
+        Ok(Excitation {
+            lambda_min,
+            lambda_min_identifiable,
             structural_null,
-        }
+        })
     }
 }
 
@@ -602,7 +611,7 @@ impl Recorder {
         if self.adaptive {
             self.row.extend_from_slice(self.force.parameters());
             memory_into(self.model.layout(), x, &mut self.z);
-            let exc = self.probe.probe(&self.z);
+            let exc = self.probe.probe(t, &self.z)?;
             self.row.push(exc.lambda_min);
             if !self.probe.nulls.is_empty() {
                 self.row.push(exc.lambda_min_identifiable);

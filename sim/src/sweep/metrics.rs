@@ -249,11 +249,9 @@ impl MetricsObserver {
                 .map(|(h, t)| (h - t).abs() / if *t == 0.0 { 1.0 } else { t.abs() })
                 .collect();
             let z: DMatrix<f64> = crate::run::memory_matrix(layout, &self.last_state);
-            let lam = z
-                .symmetric_eigenvalues()
-                .iter()
-                .copied()
-                .fold(f64::INFINITY, f64::min);
+            let lam = crate::eigen::SymmetricEigenvalues::default()
+                .compute(z.nrows(), |i, j| z[(i, j)])
+                .map_or(f64::NAN, |e| e[0]);
             (Some(errors), Some(lam))
         } else {
             (None, None)
