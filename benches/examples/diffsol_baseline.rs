@@ -12,6 +12,7 @@ use std::cell::RefCell;
 use std::time::Instant;
 
 use diffsol::{FaerSparseLU, FaerSparseMat, OdeBuilder, OdeSolverMethod};
+use sim::accuracy::{Groups, group_errors, groups_at};
 use sim::integrate::StiffSystem;
 use sim::plot::{WorkPrecisionLine as Line, work_precision_diagram};
 
@@ -46,9 +47,6 @@ struct Jacobian {
     diag: Vec<f64>,
 }
 
-/// Output groups at [`TIMES`]: η and v, θ̂, τ (each `[time][value]`).
-type Groups = [Vec<Vec<f64>>; 3];
-
 fn groups_of(s: &sim::Scenario, states: &[Vec<f64>]) -> Groups {
     let mut force = sim::closed_loop::CommandedForce::new(s);
     let mut traj =
@@ -74,42 +72,7 @@ fn project(s: &sim::Scenario) -> (Groups, f64, u64) {
     let t0 = Instant::now();
     let r = sim::simulate(s).unwrap();
     let wall = t0.elapsed().as_secs_f64();
-    let n = r.n_cols();
-    let t = r.column("t").unwrap();
-    let adaptive = s.controller() == sim::ControllerKind::Adaptive;
-    let hat: Vec<usize> = (0..n)
-        .filter(|&j| r.columns[j].starts_with("hat_"))
-        .collect();
-    let tau: Vec<usize> = (0..n)
-        .filter(|&j| r.columns[j].starts_with("tau"))
-        .collect();
-    let mut g: Groups = Default::default();
-    for tt in TIMES {
-        let k = t.iter().position(|x| (x - tt).abs() < 1e-9).unwrap();
-        let row = &r.rows[k * n..(k + 1) * n];
-        g[0].push(row[1..13].to_vec());
-        g[1].push(if adaptive {
-            hat.iter().map(|&j| row[j]).collect()
-        } else {
-            Vec::new()
-        });
-        g[2].push(tau.iter().map(|&j| row[j]).collect());
-    }
-    (g, wall, r.summary.stats.steps_accepted)
-}
-
-/// Largest `|x − x_ref| / (1 + |x_ref|)` per group.
-fn errors(a: &Groups, b: &Groups) -> [f64; 3] {
-    std::array::from_fn(|k| {
-        a[k].iter()
-            .zip(&b[k])
-            .flat_map(|(x, y)| {
-                x.iter()
-                    .zip(y)
-                    .map(|(p, q)| (p - q).abs() / (1.0 + q.abs()))
-            })
-            .fold(0.0, f64::max)
-    })
+    (groups_at(&r, &TIMES), wall, r.summary.stats.steps_accepted)
 }
 
 /// One diffsol run: `(groups, wall, steps)`, or why it failed.
@@ -202,7 +165,7 @@ fn main() {
         "[integrator]\nmethod = \"rosenbrock\"\nrtol = 1e-12\natol = 1e-12\n",
     ));
     let show = |label: &str, tol: f64, g: &Groups, wall: f64, steps: usize| -> f64 {
-        let e = errors(g, &reference);
+        let e = group_errors(g, &reference);
         println!(
             "| {label} | {tol:e} | {steps} | {wall:.3} s | {:.1e} | {} | {:.1e} |",
             e[0],

@@ -162,8 +162,7 @@ impl Interval {
 
     /// `sign x` with `sign 0 = 0`.
     pub fn sign(self) -> Interval {
-        let s = |x: f64| f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0));
-        Interval::new(s(self.lo), s(self.hi))
+        Interval::new(crate::expr::sign(self.lo), crate::expr::sign(self.hi))
     }
 }
 
@@ -296,7 +295,7 @@ mod tests {
                 ("sin", a.sin(), x.sin()),
                 ("cos", a.cos(), x.cos()),
                 ("atan", a.atan(), x.atan()),
-                ("sign", a.sign(), sign_of(x)),
+                ("sign", a.sign(), crate::expr::sign(x)),
                 ("atan2", a.atan2(b), x.atan2(y)),
             ];
             for (name, iv, v) in checks {
@@ -311,16 +310,6 @@ mod tests {
             if n >= 0 || !a.contains(0.0) {
                 prop_assert!(a.powi(n).contains(x.powi(n)), "{a:?}^{n} ∌ {}", x.powi(n));
             }
-        }
-    }
-
-    fn sign_of(x: f64) -> f64 {
-        if x > 0.0 {
-            1.0
-        } else if x < 0.0 {
-            -1.0
-        } else {
-            0.0
         }
     }
 

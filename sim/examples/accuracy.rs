@@ -7,43 +7,14 @@
 //! `cargo run --release -p sim --example accuracy -- paper-ideal`
 use std::time::Instant;
 
-/// Output groups: η and v, θ̂, τ, each as `[time][value]`.
-type Groups = [Vec<Vec<f64>>; 3];
+use sim::accuracy::{Groups, group_errors, groups_at};
 
 fn states(s: &sim::Scenario) -> (Groups, f64, u64) {
     let t0 = Instant::now();
     let r = sim::simulate(s).unwrap();
     let wall = t0.elapsed().as_secs_f64();
-    let n = r.n_cols();
-    let t = r.column("t").unwrap();
-    let group = |pred: &dyn Fn(&str) -> bool| -> Vec<Vec<f64>> {
-        let cols: Vec<usize> = (0..n).filter(|&j| pred(&r.columns[j])).collect();
-        [10.0, 30.0, 60.0, 100.0]
-            .iter()
-            .filter_map(|tt| t.iter().position(|x| (x - tt).abs() < 1e-9))
-            .map(|k| cols.iter().map(|&j| r.rows[k * n + j]).collect())
-            .collect()
-    };
-    let groups = [
-        group(&|c: &str| (1..13).any(|j| r.columns[j] == c)),
-        group(&|c: &str| c.starts_with("hat_")),
-        group(&|c: &str| c.starts_with("tau")),
-    ];
+    let groups = groups_at(&r, &[10.0, 30.0, 60.0, 100.0]);
     (groups, wall, r.summary.stats.steps_accepted)
-}
-
-/// Largest `|x − x_ref| / (1 + |x_ref|)` per group (η and v, θ̂, τ).
-fn group_errors(a: &Groups, b: &Groups) -> [f64; 3] {
-    std::array::from_fn(|g| {
-        a[g].iter()
-            .zip(&b[g])
-            .flat_map(|(x, y)| {
-                x.iter()
-                    .zip(y)
-                    .map(|(p, q)| (p - q).abs() / (1.0 + q.abs()))
-            })
-            .fold(0.0, f64::max)
-    })
 }
 
 /// [`group_errors`] in words.
