@@ -231,7 +231,7 @@ fn ball_bounds(
 /// kernel; `Err` says why there is none.
 fn comparison_on_box(
     set: &Setting<'_>,
-    g: &[f64],
+    g_inv: &[Interval],
     bv: &[f64; 6],
     theta_b: f64,
 ) -> Result<Result<Comparison, String>, VerifyError> {
@@ -252,14 +252,19 @@ fn comparison_on_box(
             ("params", &pts(set.params)),
         ],
     )?;
-    let n = g.len();
+    let n = 12;
     let mut c = Comparison {
         diag: vec![0.0; n],
         off: vec![vec![0.0; n]; n],
     };
     for i in 0..n {
         for j in 0..n {
-            let f = entries[i * n + j] / Interval::point(g[i]);
+            // F = Metric⁻¹ J1, entry by entry in interval arithmetic
+            let f = (0..n)
+                .filter(|&k| g_inv[i * n + k] != Interval::point(0.0))
+                .fold(Interval::point(0.0), |acc, k| {
+                    acc + g_inv[i * n + k] * entries[k * n + j]
+                });
             let (value, finite) = if i == j {
                 (f.hi, f.hi.is_finite())
             } else {
@@ -267,7 +272,7 @@ fn comparison_on_box(
             };
             if !finite {
                 return Ok(Err(format!(
-                    "entry ({i}, {j}) of J1 is not bounded on the box (interval {:?})",
+                    "entry ({i}, {j}) of Metric⁻¹·J1 is not bounded on the box (interval {:?})",
                     [f.lo, f.hi]
                 )));
             }
@@ -279,6 +284,55 @@ fn comparison_on_box(
         }
     }
     Ok(Ok(c))
+}
+
+/// A rigorous enclosure of `G⁻¹` (row-major intervals): exact zeros and exact
+/// reciprocals where `G` is diagonal; otherwise `X ± δ` around a floating-point inverse
+/// `X`, with `R = I − G X` enclosed in interval arithmetic, `ρ = ‖R‖∞ < 1` and
+/// `|G⁻¹ − X|_ij = |(X R (I − R)⁻¹)_ij| ≤ ‖row_i X‖₁ · ρ / (1 − ρ)`. `None` if `ρ ≥ 1`.
+fn inverse_enclosure(g: &DMatrix<f64>) -> Option<Vec<Interval>> {
+    let n = g.nrows();
+    let diagonal = (0..n).all(|i| (0..n).all(|j| i == j || g[(i, j)] == 0.0));
+    if diagonal {
+        return Some(
+            (0..n * n)
+                .map(|k| {
+                    let (i, j) = (k / n, k % n);
+                    if i == j {
+                        Interval::point(1.0) / Interval::point(g[(i, i)])
+                    } else {
+                        Interval::point(0.0)
+                    }
+                })
+                .collect(),
+        );
+    }
+    let x = g.clone().try_inverse()?;
+    let rho = up((0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| {
+                    let gx = (0..n).fold(Interval::point(0.0), |acc, k| {
+                        acc + Interval::point(g[(i, k)]) * Interval::point(x[(k, j)])
+                    });
+                    (Interval::point(if i == j { 1.0 } else { 0.0 }) - gx).magnitude()
+                })
+                .sum::<f64>()
+        })
+        .fold(0.0, f64::max));
+    if rho >= 1.0 || !rho.is_finite() {
+        return None;
+    }
+    let factor = up(rho / (1.0 - rho).next_down());
+    Some(
+        (0..n * n)
+            .map(|k| {
+                let (i, j) = (k / n, k % n);
+                let row: f64 = up((0..n).map(|m| x[(i, m)].abs()).sum());
+                Interval::point(x[(i, j)]) + Interval::symmetric(up(row * factor))
+            })
+            .collect(),
+    )
 }
 
 /// Worst bounds of the comparison argument on one box, and the steps it took.
@@ -352,20 +406,20 @@ fn comparison_proof(
         steps: 0,
         reason: String::new(),
     };
-    let diagonal = (0..n).all(|i| (0..n).all(|j| i == j || metric[(i, j)] == 0.0));
-    if n != 12 || !diagonal {
-        outcome.reason =
-            "the comparison argument needs the ideal controller's diagonal metric".into();
-        return Ok((outcome, [(f64::INFINITY, 0.0); 7]));
-    }
-    let g: Vec<f64> = (0..n).map(|i| metric[(i, i)]).collect();
+    let g_inv = match (n == 12).then(|| inverse_enclosure(metric)).flatten() {
+        Some(g) => g,
+        None => {
+            outcome.reason = "the comparison argument needs the ideal controller's 12×12 metric with an enclosable inverse".into();
+            return Ok((outcome, [(f64::INFINITY, 0.0); 7]));
+        }
+    };
     let (mut bv, mut theta_b) = (set.vm, set.theta_max);
     let mut worst = [(f64::INFINITY, 0.0); 7];
     for round in 1..=8 {
         outcome.rounds = round;
         outcome.velocity_box = bv;
         outcome.theta_box = theta_b;
-        let c = match comparison_on_box(set, &g, &bv, theta_b)? {
+        let c = match comparison_on_box(set, &g_inv, &bv, theta_b)? {
             Ok(c) => c,
             Err(why) => {
                 outcome.reason = why;
@@ -394,7 +448,7 @@ fn comparison_proof(
     }
     let violated: Vec<String> = (0..7)
         .filter(|&i| w_exceeds(&worst, i, &bv, theta_b))
-        .map(quantity_name)
+        .map(|i| format!("{} ≤ {:.4}", quantity_name(i), worst[i].0))
         .collect();
     outcome.reason = format!(
         "no box closed after {} rounds (on the last, {} reached the box)",
@@ -506,4 +560,29 @@ pub fn prove(
         argument,
         comparison,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_inverse_enclosure_contains_the_exact_inverse_and_is_tight() {
+        // [[2, 1], [1, 1]]⁻¹ = [[1, −1], [−1, 2]] exactly
+        let g = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 1.0, 1.0]);
+        let inv = inverse_enclosure(&g).unwrap();
+        for (iv, exact) in inv.iter().zip([1.0, -1.0, -1.0, 2.0]) {
+            assert!(
+                iv.contains(exact) && iv.hi - iv.lo < 1e-13,
+                "{iv:?} ∌ {exact}"
+            );
+        }
+        // a diagonal metric: exact zeros, reciprocals rounded outwards
+        let d = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![1.0, 3.0]));
+        let inv = inverse_enclosure(&d).unwrap();
+        assert_eq!(inv[1], Interval::point(0.0));
+        assert!(inv[3].lo < 1.0 / 3.0 && inv[3].hi > 1.0 / 3.0);
+        // singular: no enclosure
+        assert!(inverse_enclosure(&DMatrix::from_element(2, 2, 1.0)).is_none());
+    }
 }
