@@ -42,7 +42,9 @@ fn initial_state(s: &sim::Scenario) -> Vec<f64> {
 /// The structured Jacobian at the last `(t, x)` it was asked for (diffsol asks for one
 /// product per colour at the same point).
 struct Jacobian {
-    key: Option<(u64, Vec<u64>)>,
+    /// The `(t, x)` it was evaluated at (`t` NaN: never).
+    at_t: f64,
+    at_x: Vec<f64>,
     stiff: Vec<f64>,
     diag: Vec<f64>,
 }
@@ -81,7 +83,8 @@ fn diffsol_run(s: &sim::Scenario, method: &str, tol: f64) -> Result<(Groups, f64
     let (n, ns) = sys.borrow().dims();
     let x0 = initial_state(s);
     let jac = RefCell::new(Jacobian {
-        key: None,
+        at_t: f64::NAN,
+        at_x: vec![0.0; n],
         stiff: vec![0.0; ns * ns],
         diag: vec![0.0; n],
     });
@@ -94,16 +97,14 @@ fn diffsol_run(s: &sim::Scenario, method: &str, tol: f64) -> Result<(Groups, f64
     };
     let jvp = |x: &[f64], _p: &[f64], t: f64, v: &[f64], y: &mut [f64]| {
         let mut j = jac.borrow_mut();
-        let key = (
-            t.to_bits(),
-            x.iter().map(|a| a.to_bits()).collect::<Vec<_>>(),
-        );
-        if j.key.as_ref() != Some(&key) {
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        if !same(j.at_t, t) || !j.at_x.iter().zip(x).all(|(a, b)| same(*a, *b)) {
             let Jacobian { stiff, diag, .. } = &mut *j;
             if let Err(e) = sys.borrow_mut().jacobian(t, x, stiff, diag) {
                 failure.borrow_mut().get_or_insert(e.to_string());
             }
-            j.key = Some(key);
+            j.at_t = t;
+            j.at_x.copy_from_slice(x);
         }
         // structural: only the stiff block's columns enter its rows, only the diagonal
         // elsewhere, so diffsol's colouring sees the true sparsity

@@ -5,9 +5,9 @@
 //! steps are backward stable, so every eigenvalue is within a small multiple of
 //! `ε·‖Z‖₂` of the exact one, like LAPACK's `dsyev`.
 //!
-//! The recorder computes `λ_min(Z)` of the 22×22 memory on every output row; this is
-//! several times faster there than `nalgebra`'s general `symmetric_eigenvalues` (and than
-//! `faer`'s at this size), see `benches/README.md`.
+//! The recorder computes `λ_min(Z)` of the 22×22 memory on every output row; there this
+//! takes about two thirds of the time of `nalgebra`'s `symmetric_eigenvalues` and a third
+//! of `faer`'s (criterion group `memory_eigenvalues_22x22`, figures in `benches/README.md`).
 
 /// Reusable workspace for [`SymmetricEigenvalues::compute`].
 #[derive(Clone, Debug, Default)]

@@ -249,7 +249,9 @@ impl RadauWorkspace {
 }
 
 /// One Radau IIA step of size `h` from `(t, y)` with `f0 = f(t, y)` and the Jacobian
-/// approximation `(stiff, diag)`: the new state in `y1` and the scaled error norm
+/// approximation `(stiff, diag)`. The factorisations of the last call are reused while `h`
+/// is the same and [`RadauWorkspace::new_jacobian`] has not been called: a caller that
+/// changes `stiff` calls it first. Returns the new state in `y1` and the scaled error norm
 /// (`∞` when the Newton iteration diverges or a stage is refused — the refusal is kept in
 /// `stage_error` — so the step is retried smaller).
 #[allow(clippy::too_many_arguments)]

@@ -557,7 +557,7 @@ impl ExcitationProbe {
         let structural_null = self
             .nulls
             .iter()
-            .map(|n| n.dot(&(z * n)))
+            .map(|n| quadratic_form(z, n))
             .fold(0.0f64, |m, x| if x.abs() > m.abs() { x } else { m });
         Ok(Excitation {
             lambda_min,
@@ -565,6 +565,14 @@ impl ExcitationProbe {
             structural_null,
         })
     }
+}
+
+/// `nᵀ Z n` without forming `Z n` (no allocation per output row).
+fn quadratic_form(z: &DMatrix<f64>, n: &DVector<f64>) -> f64 {
+    (0..n.len())
+        .filter(|&i| n[i] != 0.0)
+        .map(|i| n[i] * (0..n.len()).map(|j| z[(i, j)] * n[j]).sum::<f64>())
+        .sum()
 }
 
 struct Recorder {

@@ -209,19 +209,22 @@ fn the_run_is_proved_to_stay_in_the_region_only_when_it_does() {
     );
     let cmp = inv.comparison.as_ref().unwrap();
     assert!(cmp.proved && cmp.reason.is_empty());
-    assert!((0..6).all(|i| cmp.velocity_box[i] <= 3.0) && cmp.theta_box <= 1.3);
+    assert!(
+        (0..6).all(|i| cmp.velocity_box[i] <= paper.velocity_max[i])
+            && cmp.theta_box <= paper.theta_max
+    );
     // a proved bound is a bound: the simulated run stays below every one of them
     let obs = paper.observed.as_ref().unwrap();
     let max_v = inv.bounds[..6]
         .iter()
-        .map(|b| b.bound / 3.0)
+        .map(|b| b.bound / b.limit)
         .fold(0.0, f64::max);
     assert!(
         obs.max_velocity_fraction <= max_v,
         "{} > {max_v}",
         obs.max_velocity_fraction
     );
-    assert!(obs.max_pitch_fraction * 1.3 <= inv.bounds[6].bound);
+    assert!(obs.max_pitch_fraction * paper.theta_max <= inv.bounds[6].bound);
     for (k, name) in ["u", "v", "w", "p", "q", "r", "theta"].iter().enumerate() {
         let peak = run
             .column(name)
@@ -237,7 +240,7 @@ fn the_run_is_proved_to_stay_in_the_region_only_when_it_does() {
     }
     // and it is tight enough to mean something: within 2× of what the run reached
     assert!(
-        inv.bounds[6].bound < 2.0 * obs.max_pitch_fraction * 1.3,
+        inv.bounds[6].bound < 2.0 * obs.max_pitch_fraction * paper.theta_max,
         "{}",
         inv.bounds[6].bound
     );

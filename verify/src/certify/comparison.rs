@@ -11,7 +11,7 @@
 //! solution of the scalar comparison `y' = a_ii y + f_i` (monotone in τ, so its supremum is
 //! at an end of the step). Every quantity is non-negative and rounded upwards.
 
-use super::super::verified::UNIT_ROUNDOFF;
+use crate::verified::UNIT_ROUNDOFF;
 
 /// `x` rounded up past the error of a compound of at most a few dozen roundings.
 pub fn up(x: f64) -> f64 {

@@ -97,11 +97,16 @@ pub struct ComparisonOutcome {
 
 const NAMES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
 
+/// Whether every off-diagonal entry is exactly zero.
+fn is_diagonal(m: &DMatrix<f64>) -> bool {
+    let n = m.nrows();
+    (0..n).all(|i| (0..n).all(|j| i == j || m[(i, j)] == 0.0))
+}
+
 /// Per-component factors `√((G⁻¹)_ii)` of the metric, rounded up.
 fn inverse_diagonal_roots(metric: &DMatrix<f64>) -> Result<Vec<f64>, VerifyError> {
     let n = metric.nrows();
-    let diagonal = (0..n).all(|i| (0..n).all(|j| i == j || metric[(i, j)] == 0.0));
-    if diagonal {
+    if is_diagonal(metric) {
         return Ok((0..n)
             .map(|i| (1.0 / metric[(i, i)]).sqrt() * (1.0 + 4.0 * UNIT_ROUNDOFF))
             .collect());
@@ -292,8 +297,7 @@ fn comparison_on_box(
 /// `|G⁻¹ − X|_ij = |(X R (I − R)⁻¹)_ij| ≤ ‖row_i X‖₁ · ρ / (1 − ρ)`. `None` if `ρ ≥ 1`.
 fn inverse_enclosure(g: &DMatrix<f64>) -> Option<Vec<Interval>> {
     let n = g.nrows();
-    let diagonal = (0..n).all(|i| (0..n).all(|j| i == j || g[(i, j)] == 0.0));
-    if diagonal {
+    if is_diagonal(g) {
         return Some(
             (0..n * n)
                 .map(|k| {
