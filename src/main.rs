@@ -111,7 +111,10 @@ enum Command {
         #[arg(long, default_value = "out/simulate")]
         out: PathBuf,
     },
-    /// Certify the contraction rates λ1 and λ2 with Clarabel SDP/LMI programs.
+    /// Certify the contraction rates λ1 and λ2 with Clarabel SDP/LMI programs. Exits 0 only
+    /// when every certificate proves its run as configured (a positive rate on the region
+    /// without assumptions, nothing the proofs do not model, the run covered), 1 otherwise,
+    /// and 2 when a simulation contradicts a bound called proved.
     Certify {
         /// Scenarios to certify (default: both paper scenarios).
         #[arg(long)]
@@ -241,7 +244,18 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            // a simulation that contradicts a proved bound is a bug, not a failed proof
+            let inconsistent = e.chain().any(|c| {
+                matches!(
+                    c.downcast_ref::<verify::VerifyError>(),
+                    Some(verify::VerifyError::Inconsistent { .. })
+                )
+            });
+            if inconsistent {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }
@@ -322,7 +336,6 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 scenario
             };
-            let mut any = false;
             let mut all = Vec::new();
             for name in &names {
                 let s = sim::Scenario::load_with_model(name, model.as_deref())?;
@@ -335,7 +348,6 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 if !json {
                     println!("{}", cert.one_line());
                 }
-                any |= cert.any_certified();
                 all.push(cert);
             }
             if json {
@@ -344,9 +356,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     sim::finite_json::to_string_pretty(&all).map_err(anyhow::Error::msg)?
                 );
             }
-            if !any {
+            let unproved: Vec<String> = all
+                .iter()
+                .filter(|c| !c.proves_this_run)
+                .map(|c| format!("`{}`: {}", c.scenario, c.not_proved_because.join("; ")))
+                .collect();
+            if !unproved.is_empty() {
                 bail!(
-                    "no positive contraction rate could be certified (the certificates were written to {})",
+                    "not proved for the run as configured — {} (the certificates were written to {})",
+                    unproved.join(" | "),
                     out.display()
                 );
             }

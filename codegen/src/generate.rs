@@ -22,8 +22,16 @@ pub const BATCHED: &[&str] = &[
 ];
 
 /// Kernels that also get an interval-arithmetic version `interval::NAME` (the verifier's
-/// enclosures over a region): the same printed body, on [`crate::Interval`]s.
-pub const INTERVAL: &[&str] = &["virtual_jacobian_ideal"];
+/// enclosures over a region, and the rounding of the kernels themselves inside its proofs):
+/// the same printed body, on [`crate::Interval`]s.
+pub const INTERVAL: &[&str] = &[
+    "inertia",
+    "rotation",
+    "reference_velocity",
+    "virtual_jacobian_ideal",
+    "virtual_jacobian_ideal_sym",
+    "virtual_jacobian_adaptive_sym",
+];
 
 /// Shape, sparsity and cost of one generated kernel.
 #[derive(Clone, Debug, PartialEq)]

@@ -25,26 +25,32 @@ pub enum TrajectorySource {
     },
 }
 
+/// The trajectory file the generated `helix` kernel was derived from (build time), for
+/// its interval enclosure.
+const HELIX_SOURCE: &str = include_str!("../../models/trajectories/helix.toml");
+
+/// The tape `t ↦ [η_d, η̇_d, η̈_d]` of a trajectory file's text.
+fn trajectory_tape(source: &str, file: &str) -> Result<Tape, SimError> {
+    let mut t = codegen::Trajectory::from_str(source, file).map_err(|e| SimError::Scenario {
+        file: file.to_string(),
+        field: e.field.clone(),
+        message: e.message.clone(),
+    })?;
+    let outs = t.with_derivatives();
+    Tape::new(&t.arena, &[t.time], &outs).map_err(|e| SimError::Scenario {
+        file: file.to_string(),
+        field: "trajectory".into(),
+        message: e.to_string(),
+    })
+}
+
 impl TrajectorySource {
     /// Build from a scenario's specification.
     pub fn from_spec(spec: &TrajectorySpec, file: &str) -> Result<Self, SimError> {
         match spec {
             TrajectorySpec::Builtin { .. } => Ok(TrajectorySource::Helix),
             TrajectorySpec::Expressions { source, .. } => {
-                let mut t = codegen::Trajectory::from_str(source, file).map_err(|e| {
-                    SimError::Scenario {
-                        file: file.to_string(),
-                        field: e.field.clone(),
-                        message: e.message.clone(),
-                    }
-                })?;
-                let outs = t.with_derivatives();
-                let tape =
-                    Tape::new(&t.arena, &[t.time], &outs).map_err(|e| SimError::Scenario {
-                        file: file.to_string(),
-                        field: "trajectory".into(),
-                        message: e.to_string(),
-                    })?;
+                let tape = trajectory_tape(source, file)?;
                 let scratch = Vec::with_capacity(4096);
                 Ok(TrajectorySource::Interpreted { tape, scratch })
             }
@@ -61,6 +67,36 @@ impl TrajectorySource {
                 out
             }
         }
+    }
+}
+
+/// `[η_d, η̇_d, η̈_d]` enclosed over whole time intervals (interval arithmetic on the
+/// trajectory's symbolic derivatives, outward rounded): what a proof needs between the
+/// points where [`TrajectorySource::sample`] is evaluated. The built-in `helix` is enclosed
+/// from the trajectory file its generated kernel was derived from.
+pub struct TrajectoryEnclosure {
+    tape: Tape,
+}
+
+impl TrajectoryEnclosure {
+    /// Build from a scenario's specification.
+    pub fn from_spec(spec: &TrajectorySpec, file: &str) -> Result<Self, SimError> {
+        let tape = match spec {
+            TrajectorySpec::Builtin { .. } => {
+                trajectory_tape(HELIX_SOURCE, "models/trajectories/helix.toml")?
+            }
+            TrajectorySpec::Expressions { source, .. } => trajectory_tape(source, file)?,
+        };
+        Ok(TrajectoryEnclosure { tape })
+    }
+
+    /// Every output encloses its exact value for every `t ∈ [t0, t1]`.
+    pub fn over(&self, t0: f64, t1: f64) -> Vec<codegen::Interval> {
+        let t = codegen::Interval {
+            lo: t0.min(t1),
+            hi: t0.max(t1),
+        };
+        self.tape.eval_interval(&[t])
     }
 }
 

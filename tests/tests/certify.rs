@@ -20,6 +20,22 @@ fn lambda1_is_certified_on_the_region_and_below_the_observed_rate() {
         "{}",
         c.certified_rate
     );
+    // the whole run is proved as configured (exit 0 of `auv certify`)
+    assert!(c.proves_this_run, "{:?}", c.not_proved_because);
+    assert!(c.unmodelled.is_empty() && c.rate_holds_from == Some(0.0));
+    // the kernels' rounding is inside the proof, enclosed by the generated interval kernels
+    let [s_radius, m_radius] = c.region.kernel_rounding.expect("enclosed");
+    assert!(
+        s_radius > 0.0 && s_radius < 1e-9 && m_radius < 1e-12,
+        "{s_radius} {m_radius}"
+    );
+    assert!(
+        !c.hidden_assumptions
+            .iter()
+            .any(|h| h.contains("outside the proof")),
+        "{:?}",
+        c.hidden_assumptions
+    );
     // the proof is the verified test, and it says how
     let proof = c.region.proof.as_ref().unwrap();
     assert!(proof.smallest_lower_bound > 0.0 && proof.matrices == 64);
@@ -142,16 +158,30 @@ fn a_damping_that_turns_negative_at_large_speed_fails_the_region_certificate_at_
     let metric = DMatrix::<f64>::identity(12, 12);
     let good = Model::from_str(&text, "toy.toml").unwrap();
     let (syms, applicable) = interpreted_sym_parts(&good, 1.0, &verts);
-    let r = verify::certify::region_certificate(&syms, &metric, &verts, applicable, Vec::new())
-        .unwrap();
+    let r = verify::certify::region_certificate(
+        &syms,
+        &verify::verified::Radii::default(),
+        &metric,
+        &verts,
+        applicable,
+        Vec::new(),
+    )
+    .unwrap();
     assert!(r.certified.is_some_and(|x| x > 0.0), "{}", r.reason);
     // roll damping d11·(lin − 4|p|): 2 at rest, −14 at |p| = 1
     let bad_text = text.replace("\"d11*(abs(p) + lin)\"", "\"d11*(lin - 4*abs(p))\"");
     assert_ne!(bad_text, text);
     let bad = Model::from_str(&bad_text, "toy-negative-roll-damping.toml").unwrap();
     let (syms, applicable) = interpreted_sym_parts(&bad, 1.0, &verts);
-    let r = verify::certify::region_certificate(&syms, &metric, &verts, applicable, Vec::new())
-        .unwrap();
+    let r = verify::certify::region_certificate(
+        &syms,
+        &verify::verified::Radii::default(),
+        &metric,
+        &verts,
+        applicable,
+        Vec::new(),
+    )
+    .unwrap();
     assert!(r.certified.is_none_or(|x| x <= 0.0), "{r:?}");
     assert_eq!(r.binding_vertex[3], 1.0, "{:?}", r.binding_vertex);
     assert!(
@@ -328,4 +358,227 @@ fn the_ideal_error_obeys_the_generalized_jacobian() {
             }
         }
     }
+}
+
+/// Certify a scenario text with its run; the certificate must never be an error here.
+fn certify_text(
+    text: &str,
+    file: &str,
+) -> (Scenario, sim::RunOutput, verify::certify::Certificate) {
+    let s = Scenario::from_str(text, file).unwrap();
+    let run = simulate(&s).unwrap();
+    let c = verify::certify::certify(&s, Some(&run)).unwrap();
+    (s, run, c)
+}
+
+/// Nothing called proved for this run: no coverage, no "proves this run", and a reason
+/// that names `what`.
+fn assert_not_proved_for_the_run(c: &verify::certify::Certificate, what: &str) {
+    assert!(!c.invariance.covered, "{}", c.invariance.status);
+    assert!(!c.proves_this_run);
+    let why = c.not_proved_because.join("; ");
+    assert!(why.contains(what), "{why}");
+    assert!(
+        !c.one_line().contains("covers this run: proved"),
+        "{}",
+        c.one_line()
+    );
+}
+
+#[test]
+fn design_mismatch_and_sensor_noise_are_never_proved_for_the_run() {
+    // the controller designed for a surge inertia ten times the plant's
+    let (_, _, c) = certify_text(
+        "base = \"paper-ideal\"\nname = \"mismatch\"\nduration = 20.0\n[design]\nm11 = 300.0\n",
+        "mismatch.toml",
+    );
+    assert_not_proved_for_the_run(&c, "design mismatch");
+    assert!(c.unmodelled[0].contains("m11 = 300"), "{:?}", c.unmodelled);
+    assert!(c.invariance.status.contains("nominal continuous-time loop"));
+    assert!(c.scope.contains("not this run"), "{}", c.scope);
+    assert_eq!(c.rate_holds_from, None);
+    // strong sensor noise: the observed rate is negative, and nothing claims otherwise
+    let (_, _, c) = certify_text(
+        "base = \"paper-ideal\"\nname = \"noise\"\nduration = 10.0\n[sensor_noise]\nrate = 50.0\neta_std = [0.5, 0.5, 0.5, 0.1, 0.1, 0.1]\nnu_std = [0.5, 0.5, 0.5, 0.1, 0.1, 0.1]\nseed = 1\n",
+        "noise.toml",
+    );
+    assert_not_proved_for_the_run(&c, "sensor noise");
+    // thrusters with limits (BlueROV2): the nominal rate stands, the run is not proved
+    let (_, _, c) = certify_text(
+        "base = \"bluerov2-ideal\"\nduration = 10.0\n[metrics]\nsettle_time = 5.0\n",
+        "rov.toml",
+    );
+    assert_not_proved_for_the_run(&c, "thrust allocation");
+    assert!(c.certified_rate > 0.4999 && c.certified_rate <= 0.5);
+}
+
+#[test]
+fn a_wiggle_between_output_points_is_seen_by_the_trajectory_enclosure() {
+    // started on the desired trajectory: covered without the wiggle
+    let helix = "[trajectory]\nname = \"h\"\neta_d = [\"20*cos(0.05*t)\", \"20*sin(0.05*t)\", \"-0.1*t\", 0, \"atan(0.1*t/20)\", \"0.05*t\"]\n";
+    // 0.012·sin²(100πt): zero with zero slope at every multiple of 0.01 s (the old grid),
+    // up to 3.8 m/s of sway rate between them
+    let wiggle = helix.replace(
+        "20*sin(0.05*t)",
+        "20*sin(0.05*t) + 0.012*sin(314.1592653589793*t)^2",
+    );
+    let start = |traj: &str| -> Scenario {
+        let base = format!("base = \"paper-ideal\"\nname = \"w\"\nduration = 20.0\n{traj}");
+        let s = Scenario::from_str(&base, "w.toml").unwrap();
+        let mut src =
+            sim::closed_loop::TrajectorySource::from_spec(s.trajectory(), "w.toml").unwrap();
+        let tr = src.sample(0.0);
+        let eta0: [f64; 6] = std::array::from_fn(|i| tr[i]);
+        let gains = generated::ControlGains {
+            kp: [0.1; 6],
+            kd: [500.0; 6],
+        };
+        let nu0 = generated::Vehicle::default()
+            .reference_velocity(&eta0, &tr, &gains)
+            .unwrap();
+        let text = format!("{base}[initial]\neta = {eta0:?}\nnu = {nu0:?}\n");
+        Scenario::from_str(&text, "w.toml").unwrap()
+    };
+    let smooth = verify::certify::certify(&start(helix), None).unwrap();
+    assert!(smooth.invariance.covered, "{}", smooth.invariance.status);
+    // at the old grid points the wiggle is invisible: position and rate equal the helix's
+    let s = start(&wiggle);
+    let mut src = sim::closed_loop::TrajectorySource::from_spec(s.trajectory(), "w.toml").unwrap();
+    let mut plain =
+        sim::closed_loop::TrajectorySource::from_spec(start(helix).trajectory(), "h").unwrap();
+    for k in [0, 7, 100] {
+        let t = k as f64 * 0.01;
+        let (a, b) = (src.sample(t), plain.sample(t));
+        assert!(
+            (a[1] - b[1]).abs() < 1e-9 && (a[7] - b[7]).abs() < 1e-6,
+            "{t}: {a:?}"
+        );
+    }
+    let c = verify::certify::certify(&s, None).unwrap();
+    assert!(!c.invariance.covered, "{}", c.invariance.status);
+    assert!(!c.proves_this_run);
+    assert!(
+        c.invariance.status.contains("|v|"),
+        "{}",
+        c.invariance.status
+    );
+}
+
+#[test]
+fn adaptive_coverage_is_not_proved_from_a_measured_lambda_z_and_the_conditional_bound_holds() {
+    // a richly excited identifiable run: λ_z > 0 is measured after the settling time
+    let text = "base = \"paper-adaptive\"\nname = \"excited\"\nduration = 30.0\n[adaptive]\nparameterisation = \"identifiable\"\n[metrics]\nsettle_time = 20.0\n[trajectory]\nname = \"rich\"\neta_d = [\"20*cos(0.05*t) + sin(t)\", \"20*sin(0.05*t) + sin(1.3*t)\", \"-0.1*t + sin(0.7*t)\", \"0.3*sin(0.9*t)\", \"0.2*sin(1.1*t)\", \"0.05*t + 0.2*sin(0.8*t)\"]\n";
+    let (s, run, c) = certify_text(text, "excited.toml");
+    let lz = c.lambda_z.as_ref().unwrap();
+    assert!(lz.used > 0.0, "{lz:?}");
+    assert!(c.certified_rate > 0.0, "{}", c.verdict);
+    // the λ2 headline says it rests on the measurement, from the settling time on
+    assert!(c.scope.contains("measured"), "{}", c.scope);
+    assert!(c.verdict.contains("measured"), "{}", c.verdict);
+    assert_eq!(c.rate_holds_from, Some(20.0));
+    assert_not_proved_for_the_run(&c, "measured");
+    // no bound is called proved from t = 0; the conditional one holds on its window
+    let d = verify::certify::observed_distance(&run, &s);
+    let t: Vec<f64> = run.convergence.iter().map(|r| r[0]).collect();
+    let k1 = t.iter().position(|x| *x >= s.settle_time()).unwrap();
+    for k in k1..t.len() {
+        let bound = d[k1] * (-c.certified_rate * (t[k] - t[k1])).exp();
+        assert!(
+            d[k] <= bound * (1.0 + 1e-6) + 1e-7 * d[k1],
+            "t = {}: {} > {bound}",
+            t[k],
+            d[k]
+        );
+    }
+}
+
+#[test]
+fn a_simulation_that_contradicts_a_proved_bound_is_an_inconsistency() {
+    let s = Scenario::load("paper-ideal").unwrap();
+    let run = simulate(&s).unwrap();
+    let c = verify::certify::certify(&s, Some(&run)).unwrap();
+    assert!(c.invariance.covered);
+    let t: Vec<f64> = run.convergence.iter().map(|r| r[0]).collect();
+    let distance: Vec<(f64, f64)> = t
+        .iter()
+        .copied()
+        .zip(verify::certify::observed_distance(&run, &s))
+        .collect();
+    verify::certify::check_consistency(&c, &distance).unwrap();
+    // a run that leaves the box (velocity fraction > 1) while coverage says proved
+    let mut left = c.clone();
+    let o = left.observed.as_mut().unwrap();
+    o.max_velocity_fraction = 1.2;
+    o.peaks[0] = (3.6, 42.0);
+    match verify::certify::check_consistency(&left, &distance) {
+        Err(verify::VerifyError::Inconsistent {
+            claimed,
+            observed,
+            at,
+            ..
+        }) => {
+            assert_eq!((observed, at), (3.6, 42.0));
+            assert_eq!(claimed, c.invariance.bounds[0].bound);
+        }
+        other => panic!("{other:?}"),
+    }
+    // a distance above d(0)·e^(−λt) inside the region
+    let mut slow = distance.clone();
+    let k = slow.len() / 2;
+    slow[k].1 = slow[0].1 * (-0.5 * c.certified_rate * slow[k].0).exp();
+    let err = verify::certify::check_consistency(&c, &slow).unwrap_err();
+    assert!(err.to_string().contains("internal inconsistency"), "{err}");
+    // no claim about this run (coverage not proved, rate not for this loop): nothing to contradict
+    let mut unclaimed = left.clone();
+    unclaimed.invariance.covered = false;
+    unclaimed.rate_holds_from = None;
+    verify::certify::check_consistency(&unclaimed, &slow).unwrap();
+}
+
+#[test]
+fn a_damping_that_dips_negative_between_samples_is_never_proved() {
+    // roll damping 4·(|p| + 0.1 − 1/(1 + 10⁶(p − 0.537)²)): negative only for
+    // |p − 0.537| < 7.5e-4, which no vertex and few random samples hit
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/toy.toml"))
+        .unwrap();
+    let dip = text.replace(
+        "\"d11*(abs(p) + lin)\"",
+        "\"d11*(abs(p) + 0.1 - 1/(1 + 1000000*(p - 0.537)^2))\"",
+    );
+    assert_ne!(dip, text);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("dip.toml");
+    std::fs::write(&path, &dip).unwrap();
+    let model = Model::from_str(&dip, "dip.toml").unwrap();
+    let report = verify::check::check_model(&model, 0);
+    let damping = report
+        .properties
+        .iter()
+        .find(|p| p.id == "damping_psd")
+        .unwrap();
+    assert!(
+        !damping.passed || damping.evidence == verify::check::Evidence::Sampled,
+        "{damping:?}"
+    );
+    let line = report.to_text();
+    assert!(
+        line.contains("[sampled] D(v)") || line.contains("[FAIL] D(v)"),
+        "{line}"
+    );
+    assert!(!line.contains("[ok] D(v)"), "{line}");
+    let s = Scenario::load_with_model("paper-ideal", Some(path.to_str().unwrap())).unwrap();
+    let run = simulate(&s).unwrap();
+    let c = verify::certify::certify(&s, Some(&run)).unwrap();
+    assert!(c.region.certified.is_none(), "{}", c.region.reason);
+    assert_eq!(c.certified_rate, 0.0);
+    assert!(!c.proves_this_run && !c.invariance.covered);
+    assert!(
+        c.scope.starts_with("no positive rate proved"),
+        "{}",
+        c.scope
+    );
+    assert!(
+        !c.to_markdown().contains("**certified on"),
+        "sampled is never certified"
+    );
 }

@@ -20,8 +20,10 @@ use crate::verified::{self, ProvedRate};
 mod comparison;
 mod invariance;
 mod render;
+mod scope;
 
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
+pub use scope::{check_consistency, unmodelled};
 
 /// Seed of every sampler here.
 pub const SEED: u64 = 0;
@@ -125,6 +127,10 @@ pub struct RegionCertificate {
     pub block_rates: Vec<(String, f64)>,
     /// The block that limits the rate.
     pub limiting_block: String,
+    /// `[largest ‖S_exact − S‖₂ over the vertices, ‖Metric_exact − Metric‖₂]`: the kernels'
+    /// own rounding, enclosed by the generated interval kernels and added to the verified
+    /// shift (`None`: not enclosed; then it is an assumption).
+    pub kernel_rounding: Option<[f64; 2]>,
     /// Which gain would raise it.
     pub raise_with: String,
 }
@@ -178,6 +184,8 @@ pub struct ObservedRate {
     pub max_velocity_fraction: f64,
     /// Largest `|θ| / θ_max` along the run (observed).
     pub max_pitch_fraction: f64,
+    /// `(peak, time)` of `|u|, |v|, |w|, |p|, |q|, |r|, |θ|` along the run (observed).
+    pub peaks: Vec<(f64, f64)>,
 }
 
 /// How λ_z was decided.
@@ -242,9 +250,22 @@ pub struct Certificate {
     pub hidden_assumptions: Vec<String>,
     /// "How this was checked": one line per certified number.
     pub proofs: Vec<ProofNote>,
-    /// The headline number: the best proved rate (region if applicable, else samples);
-    /// 0 when no positive rate is proved.
+    /// The headline number: the rate proved on the region (with the assumptions in
+    /// `scope`, if any); 0 when none is proved. A rate proved only on samples is never it.
     pub certified_rate: f64,
+    /// What this run configures beyond the nominal continuous-time loop the proofs are
+    /// about (design mismatch, sensor noise, thrust allocation with limits); empty: none.
+    pub unmodelled: Vec<String>,
+    /// From when the certified rate bounds this run's metric distance (while it is in the
+    /// region): 0 when it is proved for this run, the start of the window where λ_z was
+    /// measured when it rests on that measurement, `None` when it is not about this run.
+    pub rate_holds_from: Option<f64>,
+    /// Whether the certificate proves the run as configured: a positive rate on the region
+    /// without assumptions, nothing unmodelled, and the run covered (`auv certify` exits 0
+    /// only then).
+    pub proves_this_run: bool,
+    /// Why not, one reason a line (empty when it does).
+    pub not_proved_because: Vec<String>,
 }
 
 fn mat(n: usize, flat: &[f64]) -> DMatrix<f64> {
@@ -402,9 +423,97 @@ struct Context {
     hidden: Vec<String>,
     calls: Vec<SolverCall>,
     proofs: Vec<ProofNote>,
+    /// The sampled `RᵀR = I` check: `(passed, what was checked)`.
+    rotation: (bool, String),
+}
+
+/// Frobenius norm (≥ the 2-norm) of the distance from the f64 values `f` to the ends of
+/// their enclosures, rounded up: how far the exact matrix can lie from the computed one.
+fn enclosure_radius(f: &[f64], enclosure: &[codegen::Interval]) -> f64 {
+    let sum: f64 = f
+        .iter()
+        .zip(enclosure)
+        .map(|(x, iv)| {
+            let d = comparison::up((iv.hi - x).max(x - iv.lo).max(0.0));
+            if d.is_nan() { f64::INFINITY } else { d * d }
+        })
+        .sum();
+    comparison::up(sum.sqrt())
 }
 
 impl Context {
+    /// A kernel in f64 and the radius of its interval enclosure at the same point (`None`:
+    /// the kernel has no interval version or it is not finite there).
+    fn kernel_enclosed(
+        &self,
+        name: &str,
+        pitch: f64,
+        inputs: &[(&'static str, &[f64])],
+    ) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
+        let f = self.kernel(name, pitch, inputs)?;
+        let boxes: Vec<Vec<codegen::Interval>> = inputs
+            .iter()
+            .map(|(_, x)| x.iter().map(|&v| codegen::Interval::point(v)).collect())
+            .collect();
+        let named: Vec<(&'static str, &[codegen::Interval])> = inputs
+            .iter()
+            .zip(&boxes)
+            .map(|((n, _), b)| (*n, b.as_slice()))
+            .collect();
+        let radius = self
+            .model
+            .eval_interval_named(name, &named)
+            .ok()
+            .map(|e| enclosure_radius(&f, &e))
+            .filter(|r| r.is_finite());
+        Ok((f, radius))
+    }
+
+    /// How far the exact metric `blockdiag(I₆, M(Θ), extra)` can lie from the f64 one (M by
+    /// the interval `inertia` kernel, each `1/γ` by one rounding); `None`: not enclosed.
+    fn metric_radius(&self, extra_diagonal: &[f64]) -> Option<f64> {
+        let params: Vec<codegen::Interval> = self
+            .theta
+            .iter()
+            .map(|&v| codegen::Interval::point(v))
+            .collect();
+        let m = self
+            .model
+            .eval_interval_named("inertia", &[("params", &params)])
+            .ok()?;
+        let r_m = enclosure_radius(&self.inertia, &m);
+        let r_extra = extra_diagonal
+            .iter()
+            .fold(0.0f64, |a, e| a.max(e.abs() * verified::UNIT_ROUNDOFF));
+        Some(comparison::up(r_m + r_extra)).filter(|r| r.is_finite())
+    }
+
+    /// The symmetric parts at the vertices `verts` by `eval` (values and enclosure radii),
+    /// with the metric's radius: the radii are empty when any kernel has no enclosure.
+    fn enclosed_parts(
+        &self,
+        verts: &[[f64; 6]],
+        extra_diagonal: &[f64],
+        eval: impl Fn(&Context, &[f64; 6]) -> Result<(Vec<f64>, Option<f64>), VerifyError>,
+    ) -> Result<(Vec<DMatrix<f64>>, verified::Radii), VerifyError> {
+        let n = 12 + extra_diagonal.len();
+        let mut syms = Vec::with_capacity(verts.len());
+        let mut radii = Some(Vec::with_capacity(verts.len()));
+        for v in verts {
+            let (f, r) = eval(self, v)?;
+            syms.push(mat(n, &f));
+            radii = radii.zip(r).map(|(mut all, r)| {
+                all.push(r);
+                all
+            });
+        }
+        let enclosed = radii.zip(self.metric_radius(extra_diagonal));
+        Ok(match enclosed {
+            Some((sym, metric)) => (syms, verified::Radii { sym, metric }),
+            None => (syms, verified::Radii::default()),
+        })
+    }
+
     fn kernel(
         &self,
         name: &str,
@@ -416,8 +525,13 @@ impl Context {
 
     /// `sym(J1)`, eq (36).
     fn j1_sym(&self, nu: &[f64; 6]) -> Result<Vec<f64>, VerifyError> {
+        Ok(self.j1_sym_enclosed(nu)?.0)
+    }
+
+    /// `sym(J1)` and the radius of its interval enclosure.
+    fn j1_sym_enclosed(&self, nu: &[f64; 6]) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
         let g = &self.gains;
-        self.kernel(
+        self.kernel_enclosed(
             "virtual_jacobian_ideal_sym",
             0.0,
             &[
@@ -447,8 +561,18 @@ impl Context {
 
     /// `sym(J2)`, eq (50).
     fn j2_sym(&self, nu: &[f64; 6], k_theta: &[f64], z: &[f64]) -> Result<Vec<f64>, VerifyError> {
+        Ok(self.j2_sym_enclosed(nu, k_theta, z)?.0)
+    }
+
+    /// `sym(J2)` and the radius of its interval enclosure.
+    fn j2_sym_enclosed(
+        &self,
+        nu: &[f64; 6],
+        k_theta: &[f64],
+        z: &[f64],
+    ) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
         let g = &self.gains;
-        self.kernel(
+        self.kernel_enclosed(
             "virtual_jacobian_adaptive_sym",
             0.0,
             &[
@@ -538,11 +662,12 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
         hidden: vec![
             "the rate holds only on the region where the metric and the bounds were checked (abs(v_i) ≤ v_max,i, abs(θ) ≤ θ_max); the paper states it globally, but T(η₂) and J⁻¹ are singular at θ = ±π/2 (Assumption 3.1), so no global certificate exists".to_string(),
             "M is constant (Assumption 3.3), so the metric has no time derivative".to_string(),
-            "what is proved is the statement about the matrices the generated f64 kernels return; the kernels' own rounding (a few ulp per entry) is outside the proof".to_string(),
         ],
         calls: Vec::new(),
         proofs: Vec::new(),
+        rotation: (false, String::new()),
     };
+    ctx.rotation = scope::rotation_check(&ctx.model)?;
     match s.controller() {
         ControllerKind::Ideal => certify_ideal(s, run, &mut ctx),
         ControllerKind::Adaptive => certify_adaptive(s, run, &mut ctx),
@@ -594,20 +719,26 @@ fn sampled_certificate(
 }
 
 /// Region certificate from symmetric parts `syms[k]` evaluated at the `|v|` vertices
-/// `verts[k]`; `applicable` is the generator's affine-in-`|v|` fact.
+/// `verts[k]`; `applicable` is the generator's affine-in-`|v|` fact; `radii` bound how far
+/// the exact matrices lie from `syms` and `metric` (empty: not enclosed, and the
+/// certificate then lists the kernels' rounding as an assumption).
 pub fn region_certificate(
     syms: &[DMatrix<f64>],
+    radii: &verified::Radii,
     metric: &DMatrix<f64>,
     verts: &[[f64; 6]],
     applicable: Result<(), String>,
-    assumptions: Vec<String>,
+    mut assumptions: Vec<String>,
 ) -> Result<RegionCertificate, VerifyError> {
     let (exact, k) = sdp::exact_rate(syms, metric).ok_or(VerifyError::MetricNotPositiveDefinite)?;
     let proof = if applicable.is_ok() {
-        verified::proved_rate(syms, metric, exact)
+        verified::proved_rate_within(syms, radii, metric, exact)
     } else {
         None
     };
+    if radii.sym.is_empty() {
+        assumptions.push("the kernels' own rounding (a few ulp per entry) is outside the proof: the symmetric part or M has no interval version to enclose it".into());
+    }
     let reason = match &applicable {
         Ok(()) => format!(
             "the generator shows the symmetric part depends on the state only through abs(v_i) ∈ [0, v_max,i], affinely, so −S(v) − λ·Metric is a convex combination of its values at the {} vertices of that box: positive definite at every vertex ⇒ on the whole region",
@@ -635,6 +766,8 @@ pub fn region_certificate(
         block_rates: Vec::new(),
         limiting_block: String::new(),
         raise_with: String::new(),
+        kernel_rounding: (!radii.sym.is_empty())
+            .then(|| [radii.sym.iter().copied().fold(0.0, f64::max), radii.metric]),
     })
 }
 
@@ -669,14 +802,17 @@ fn set_block_rates(ctx: &Context, region: &mut RegionCertificate, extra: Option<
     (region.limiting_block, region.raise_with) = limiting(&region.block_rates);
 }
 
+/// Where the headline rate holds. Only the region proof makes a headline; a rate proved
+/// on samples alone is "sampled (not proved)".
 fn scope_of(region: &RegionCertificate, sampled: &SampledCertificate) -> String {
-    if region.certified.unwrap_or(sampled.certified) <= 0.0 {
-        return "no positive rate proved".into();
-    }
-    match (region.certified, region.assumptions.is_empty()) {
-        (Some(_), true) => "on the region".into(),
-        (Some(_), false) => format!("on the region, assuming {}", region.assumptions.join("; ")),
-        (None, _) => format!("on {} samples", sampled.samples),
+    match region.certified.filter(|r| *r > 0.0) {
+        Some(_) if region.assumptions.is_empty() => "on the region".into(),
+        Some(_) => format!("on the region, assuming {}", region.assumptions.join("; ")),
+        None if sampled.certified > 0.0 => format!(
+            "no positive rate proved on the region (sampled, not proved: {:.6e} on {} samples)",
+            sampled.certified, sampled.samples
+        ),
+        None => "no positive rate proved".into(),
     }
 }
 
@@ -698,12 +834,9 @@ fn certify_ideal(
     let states: Vec<Vec<f64>> = vels.iter().map(|v| v.to_vec()).collect();
     let sampled = sampled_certificate(ctx, &syms, &metric, &states, 64)?;
     let verts = abs_velocity_vertices(&ctx.vm);
-    let vsyms: Vec<DMatrix<f64>> = verts
-        .iter()
-        .map(|v| sym_at(ctx, v))
-        .collect::<Result<_, _>>()?;
+    let (vsyms, radii) = ctx.enclosed_parts(&verts, &[], |c, v| c.j1_sym_enclosed(v))?;
     let applicable = ctx.facts.sym_ideal_affine_in_abs_v.clone();
-    let mut region = region_certificate(&vsyms, &metric, &verts, applicable, Vec::new())?;
+    let mut region = region_certificate(&vsyms, &radii, &metric, &verts, applicable, Vec::new())?;
     set_block_rates(ctx, &mut region, None);
     let metric_search = Some(metric_search(ctx, &metric)?);
     let (kp_min, kd_min, m_max) = paper_terms(ctx);
@@ -729,7 +862,7 @@ fn certify_ideal(
                 rate / paper
             )
         } else {
-            "no positive rate certified".into()
+            format!("no positive rate certified: {scope}")
         }
     })
 }
@@ -752,8 +885,9 @@ struct RateParts {
 }
 
 /// What every certificate concludes from its parts: the headline rate and where it holds,
-/// how it was proved, the observed rate, and whether the run is covered; `verdict` words
-/// the rate and its scope.
+/// how it was proved, the observed rate, whether the run is covered, whether the whole
+/// run is proved, and the check that the simulation contradicts nothing called proved;
+/// `verdict` words the rate and its scope.
 fn assemble(
     ctx: &mut Context,
     s: &Scenario,
@@ -761,16 +895,92 @@ fn assemble(
     p: RateParts,
     verdict: impl FnOnce(f64, &str) -> String,
 ) -> Result<Certificate, VerifyError> {
-    let certified_rate = p.region.certified.unwrap_or(p.sampled.certified).max(0.0);
-    let scope = scope_of(&p.region, &p.sampled);
+    let certified_rate = p.region.certified.unwrap_or(0.0).max(0.0);
+    let unmodelled = scope::unmodelled(s);
+    let mut scope = scope_of(&p.region, &p.sampled);
+    if certified_rate > 0.0 && !unmodelled.is_empty() {
+        scope.push_str(", for the nominal continuous-time loop only (not this run)");
+    }
     add_rate_proofs(ctx, &p.sampled, &p.region, &p.metric);
-    // the coverage proof needs the rate on the region, without assumptions
-    let region_rate = p
-        .region
-        .certified
-        .filter(|_| p.region.assumptions.is_empty())
-        .unwrap_or(0.0)
-        .max(0.0);
+    let invariance = coverage(ctx, s, &p, &unmodelled)?;
+    let rate_holds_from = rate_holds_from(&p, certified_rate, &unmodelled, s);
+    let observed = run.map(|r| observed_rate(r, s, &ctx.vm, ctx.theta_max));
+    let not_proved_because =
+        run_blockers(&p.region, &scope, certified_rate, &unmodelled, &invariance);
+    let c = Certificate {
+        provenance: provenance(s),
+        scenario: s.name().to_string(),
+        rate: p.rate.into(),
+        controller: s.controller(),
+        metric: p.metric_name.into(),
+        velocity_max: ctx.vm,
+        theta_max: ctx.theta_max,
+        lambda_z: p.lambda_z,
+        solver_calls: std::mem::take(&mut ctx.calls),
+        paper_bound: p.paper_bound,
+        paper_formula: p.paper_formula.into(),
+        sampled: p.sampled,
+        region: p.region,
+        metric_search: p.metric_search,
+        null_direction: p.null_direction,
+        lambda2_vs_lambda_z: p.lambda2_vs_lambda_z,
+        observed,
+        invariance,
+        verdict: verdict(certified_rate, &scope),
+        scope,
+        hidden_assumptions: std::mem::take(&mut ctx.hidden),
+        proofs: std::mem::take(&mut ctx.proofs),
+        certified_rate,
+        unmodelled,
+        rate_holds_from,
+        proves_this_run: not_proved_because.is_empty(),
+        not_proved_because,
+    };
+    if let Some(r) = run {
+        let t = r.convergence.iter().map(|c| c[0]);
+        let distance: Vec<(f64, f64)> = t.zip(observed_distance(r, s)).collect();
+        check_consistency(&c, &distance)?;
+    }
+    Ok(c)
+}
+
+/// Whether the run is covered: the invariance proof when its rate is proved on the region
+/// without assumptions for this very loop, else "not proved" with the reason.
+fn coverage(
+    ctx: &mut Context,
+    s: &Scenario,
+    p: &RateParts,
+    unmodelled: &[String],
+) -> Result<Invariance, VerifyError> {
+    let horizon = s.duration();
+    if !unmodelled.is_empty() {
+        return Ok(Invariance::not_applied(
+            format!(
+                "not proved: the argument assumes the nominal continuous-time loop; this run has {}",
+                unmodelled.join("; ")
+            ),
+            horizon,
+        ));
+    }
+    if !ctx.rotation.0 {
+        return Ok(Invariance::not_applied(
+            format!(
+                "not proved: the argument needs RᵀR = I, and {}",
+                ctx.rotation.1
+            ),
+            horizon,
+        ));
+    }
+    let region_rate = p.region.certified.unwrap_or(0.0).max(0.0);
+    if region_rate > 0.0 && !p.region.assumptions.is_empty() {
+        return Ok(Invariance::not_applied(
+            format!(
+                "not proved: the rate it needs rests on an assumption ({})",
+                p.region.assumptions.join("; ")
+            ),
+            horizon,
+        ));
+    }
     let invariance = invariance::prove(
         s,
         invariance_setting(ctx),
@@ -797,32 +1007,54 @@ fn assemble(
             ),
         });
     }
-    let observed = run.map(|r| observed_rate(r, s, &ctx.vm, ctx.theta_max));
-    finish(Certificate {
-        provenance: provenance(s),
-        scenario: s.name().to_string(),
-        rate: p.rate.into(),
-        controller: s.controller(),
-        metric: p.metric_name.into(),
-        velocity_max: ctx.vm,
-        theta_max: ctx.theta_max,
-        lambda_z: p.lambda_z,
-        solver_calls: std::mem::take(&mut ctx.calls),
-        paper_bound: p.paper_bound,
-        paper_formula: p.paper_formula.into(),
-        sampled: p.sampled,
-        region: p.region,
-        metric_search: p.metric_search,
-        null_direction: p.null_direction,
-        lambda2_vs_lambda_z: p.lambda2_vs_lambda_z,
-        observed,
-        invariance,
-        verdict: verdict(certified_rate, &scope),
-        scope,
-        hidden_assumptions: std::mem::take(&mut ctx.hidden),
-        proofs: std::mem::take(&mut ctx.proofs),
-        certified_rate,
-    })
+    Ok(invariance)
+}
+
+/// See [`Certificate::rate_holds_from`].
+fn rate_holds_from(
+    p: &RateParts,
+    certified_rate: f64,
+    unmodelled: &[String],
+    s: &Scenario,
+) -> Option<f64> {
+    if certified_rate <= 0.0 || !unmodelled.is_empty() {
+        return None;
+    }
+    let measured_only =
+        p.lambda_z.as_ref().is_some_and(|l| l.used > 0.0) && p.region.assumptions.len() == 1;
+    if p.region.assumptions.is_empty() {
+        Some(0.0)
+    } else if measured_only {
+        Some(s.settle_time())
+    } else {
+        None
+    }
+}
+
+/// Why the certificate does not prove the run as configured (empty: it does).
+fn run_blockers(
+    region: &RegionCertificate,
+    scope: &str,
+    certified_rate: f64,
+    unmodelled: &[String],
+    invariance: &Invariance,
+) -> Vec<String> {
+    let mut why = Vec::new();
+    if certified_rate <= 0.0 {
+        why.push(scope.to_string());
+    } else if !region.assumptions.is_empty() {
+        why.push(format!(
+            "the rate rests on assumptions: {}",
+            region.assumptions.join("; ")
+        ));
+    }
+    for u in unmodelled {
+        why.push(format!("this run has {u}, which the proofs do not cover"));
+    }
+    if !invariance.covered && unmodelled.is_empty() {
+        why.push(format!("coverage {}", invariance.status));
+    }
+    why
 }
 
 /// `λ_min(K_p)`, `λ_min(K_D)` and the largest `m_ii`: the terms of the paper's bounds.
@@ -840,6 +1072,7 @@ fn invariance_setting(ctx: &Context) -> invariance::Setting<'_> {
         theta_max: ctx.theta_max,
         row_bounds: ctx.facts.euler_rate_inverse_row_bounds,
         params: &ctx.theta,
+        rotation_check: ctx.rotation.1.clone(),
     }
 }
 
@@ -861,22 +1094,31 @@ fn add_rate_proofs(
     };
     match &sampled.proof {
         Some(p) => ctx.proofs.push(ProofNote {
-            quantity: format!("rate on {} samples", sampled.samples),
+            quantity: format!(
+                "rate at {} samples (sampled: each LMI proved, nothing between them)",
+                sampled.samples
+            ),
             value: p.rate,
             how: how(p, "samples"),
         }),
         None => ctx.proofs.push(ProofNote {
-            quantity: format!("rate on {} samples", sampled.samples),
+            quantity: format!("rate at {} samples (sampled)", sampled.samples),
             value: f64::NAN,
             how: "not proved: the verified test failed at every back-off".into(),
         }),
     }
     if let Some(p) = &region.proof {
+        let rounding = match region.kernel_rounding {
+            Some([s, m]) => format!(
+                "the kernels' own rounding is inside the proof: every vertex matrix is enclosed by the generated interval kernel (outward rounded) within ‖ΔS‖₂ ≤ {s:.3e}, and M by the interval inertia kernel within {m:.3e}; both join the shift"
+            ),
+            None => "the kernels' own rounding is outside the proof (no interval kernel)".into(),
+        };
         ctx.proofs.push(ProofNote {
             quantity: "rate on the region".into(),
             value: p.rate,
             how: format!(
-                "{}; {}",
+                "{}; {rounding}; {}",
                 how(p, "vertices of the abs(v) box"),
                 region.reason
             ),
@@ -1039,12 +1281,9 @@ fn certify_adaptive(
     let sampled = adaptive_samples(ctx, &kt, lambda_z, &metric)?;
     // region: kernel at the |v| vertices with Z = λ_z I (the worst case, see reason)
     let verts = abs_velocity_vertices(&ctx.vm);
-    let region_syms = |ctx: &Context, lz: f64| -> Result<Vec<DMatrix<f64>>, VerifyError> {
+    let region_syms = |ctx: &Context, lz: f64| {
         let z = ctx.pack_memory(&(DMatrix::<f64>::identity(ctx.nt, ctx.nt) * lz));
-        verts
-            .iter()
-            .map(|v| Ok(mat(12 + ctx.nt, &ctx.j2_sym(v, &kt, &z)?)))
-            .collect()
+        ctx.enclosed_parts(&verts, &inv_gamma, |c, v| c.j2_sym_enclosed(v, &kt, &z))
     };
     let f = &ctx.facts;
     let applicable = match (
@@ -1055,7 +1294,7 @@ fn certify_adaptive(
         (Err(e), _) => Err(e.clone()),
         (Ok(()), false) => Err("depends on Z other than through the block −½(K_θZ + ZK_θ)".into()),
     };
-    let assumptions = if scalar_kt {
+    let mut assumptions = if scalar_kt {
         Vec::new()
     } else {
         vec![
@@ -1063,8 +1302,23 @@ fn certify_adaptive(
                 .to_string(),
         ]
     };
-    let syms0 = region_syms(ctx, lambda_z)?;
-    let mut region = region_certificate(&syms0, &metric, &verts, applicable.clone(), assumptions)?;
+    if lambda_z > 0.0 {
+        assumptions.push(format!(
+            "Z(t) ⪰ λ_z I with λ_z = {lambda_z:.3e} on [{}, {}] s (measured in the simulation, not proved; before {} s no positive rate is proved)",
+            s.settle_time(),
+            s.duration(),
+            s.settle_time()
+        ));
+    }
+    let (syms0, radii0) = region_syms(ctx, lambda_z)?;
+    let mut region = region_certificate(
+        &syms0,
+        &radii0,
+        &metric,
+        &verts,
+        applicable.clone(),
+        assumptions,
+    )?;
     region.reason = format!(
         "{}; Z enters only through the θ block −½(K_θZ + ZK_θ) (generator), which for K_θ = k·I is −kZ ⪯ −kλ_z I whenever Z ⪰ λ_z I, so Z = λ_z I is the worst case",
         region.reason
@@ -1081,10 +1335,10 @@ fn certify_adaptive(
     );
     let mut table = Vec::new();
     for lz_k in [0.0, 1e-8, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0] {
-        let syms = region_syms(ctx, lz_k)?;
+        let (syms, radii) = region_syms(ctx, lz_k)?;
         let rate = sdp::exact_rate(&syms, &metric)
             .filter(|_| applicable.is_ok())
-            .and_then(|(e, _)| verified::proved_rate(&syms, &metric, e))
+            .and_then(|(e, _)| verified::proved_rate_within(&syms, &radii, &metric, e))
             .map_or(0.0, |p| p.rate.max(0.0));
         table.push((lz_k, rate));
     }
@@ -1296,6 +1550,17 @@ fn observed_rate(run: &RunOutput, s: &Scenario, vm: &[f64; 6], theta_max: f64) -
         .iter()
         .enumerate()
         .fold(0.0f64, |m, (j, n)| m.max(frac(n, vm[j])));
+    let peak = |name: &str| {
+        let col = run.column(name).unwrap_or_default();
+        col.iter().zip(&t).fold((0.0f64, 0.0f64), |m, (x, tt)| {
+            if x.abs() > m.0 || x.is_nan() {
+                (x.abs(), *tt)
+            } else {
+                m
+            }
+        })
+    };
+    let peaks = ["u", "v", "w", "p", "q", "r", "theta"].map(peak).to_vec();
     ObservedRate {
         window: [t[i1], t[i2]],
         endpoint_rate: endpoint,
@@ -1303,27 +1568,13 @@ fn observed_rate(run: &RunOutput, s: &Scenario, vm: &[f64; 6], theta_max: f64) -
         fitted_log_intercept: my - (sxy / sxx) * mx,
         max_velocity_fraction: vfrac,
         max_pitch_fraction: frac("theta", theta_max),
+        peaks,
     }
-}
-
-/// A certified rate above the observed convergence rate is impossible inside the region: a bug.
-fn finish(c: Certificate) -> Result<Certificate, VerifyError> {
-    if let Some(o) = &c.observed
-        && o.max_velocity_fraction <= 1.0
-        && o.max_pitch_fraction <= 1.0
-        && c.certified_rate > o.endpoint_rate * (1.0 + 1e-3) + 1e-9
-    {
-        return Err(VerifyError::Inconsistent {
-            scenario: c.scenario.clone(),
-            certified: c.certified_rate,
-            observed: o.endpoint_rate,
-        });
-    }
-    Ok(c)
 }
 
 impl Certificate {
-    /// Whether a positive (exponential) rate was certified; semi-contraction is not.
+    /// Whether a positive (exponential) rate was certified on the region; semi-contraction
+    /// and a rate proved only on samples are not.
     pub fn any_certified(&self) -> bool {
         self.certified_rate > 0.0
     }

@@ -23,10 +23,23 @@ pub struct Property {
     pub name: String,
     /// Which part of the paper relies on it.
     pub used_by: String,
-    /// Whether it holds.
+    /// Whether it holds (a sampled property: whether every sample satisfies it).
     pub passed: bool,
+    /// How it was established: a proof, or samples only.
+    pub evidence: Evidence,
     /// What was checked and the worst case found.
     pub detail: String,
+}
+
+/// How a property was established.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Evidence {
+    /// Symbolically, structurally, or by a verified floating-point test: it holds everywhere
+    /// it is stated.
+    Proved,
+    /// On samples only: nothing is known between them (`[sampled]` in the report).
+    Sampled,
 }
 
 /// A parameter combination that no trajectory can identify.
@@ -71,7 +84,11 @@ impl CheckReport {
         for p in &self.properties {
             s.push_str(&format!(
                 "  [{}] {}: {}\n",
-                if p.passed { "ok" } else { "FAIL" },
+                match (p.passed, p.evidence) {
+                    (false, _) => "FAIL",
+                    (true, Evidence::Proved) => "ok",
+                    (true, Evidence::Sampled) => "sampled",
+                },
                 p.name,
                 p.detail
             ));
@@ -103,8 +120,15 @@ fn prop(id: &'static str, name: &str, used_by: &str, passed: bool, detail: Strin
         name: name.into(),
         used_by: used_by.into(),
         passed,
+        evidence: Evidence::Proved,
         detail,
     }
+}
+
+/// A property checked on samples only.
+fn sampled(mut p: Property) -> Property {
+    p.evidence = Evidence::Sampled;
+    p
 }
 
 /// Check a model file. Parse errors are returned as `Err`; failed properties are in the report.
@@ -143,13 +167,30 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
     let mv = m_tape.eval(th_val);
     let m_mat = SMatrix::<f64, 6, 6>::from_fn(|i, j| mv[i * 6 + j]);
     let m_min = m_mat.symmetric_eigenvalues().min();
+    // proved: a verified lower bound on λ_min of the f64 M, less how far the exact M can lie
+    // from it (interval evaluation of the same expressions, Frobenius norm)
+    let points: Vec<codegen::Interval> = th_val
+        .iter()
+        .map(|&v| codegen::Interval::point(v))
+        .collect();
+    let m_radius = m_tape
+        .eval_interval(&points)
+        .iter()
+        .zip(&mv)
+        .map(|(iv, x)| (iv.hi - x).max(x - iv.lo).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        * 2.0;
+    let m_dm = DMatrix::from_fn(6, 6, |i, j| mv[i * 6 + j]);
+    let m_lb = crate::verified::lambda_min_lower_bound(&m_dm).map(|l| l - m_radius);
     props.push(prop(
         "inertia_spd",
         "M symmetric positive definite",
         "Remark 3.1(1); the metrics M1, M2",
-        m_sym && m_min > 0.0,
+        m_sym && m_lb.is_some_and(|l| l > 0.0),
         format!(
-            "symbolically symmetric: {m_sym}; smallest eigenvalue at the nominal Θ: {m_min:.6e}"
+            "symbolically symmetric: {m_sym}; smallest eigenvalue at the nominal Θ: {m_min:.6e} (proved ≥ {})",
+            m_lb.map_or("nothing".to_string(), |l| format!("{l:.6e}"))
         ),
     ));
 
@@ -221,19 +262,29 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
             ),
         ),
         Err(e) => (
-            worst >= -1e-12,
+            worst >= 0.0,
             format!(
-                "sampled, not proved (sym D {e}): smallest eigenvalue over 64 sign-pattern vertices and {n_random} random velocities {worst:.6e} at v = {worst_at:?}"
+                "sampled, not proved (sym D {e}): smallest eigenvalue over 64 sign-pattern vertices and {n_random} random velocities {worst:.6e} at v = {worst_at:?}{}",
+                if worst < 0.0 {
+                    " (violated at that sample)"
+                } else {
+                    "; nothing is known between the samples"
+                }
             ),
         ),
     };
-    props.push(prop(
+    let damping = prop(
         "damping_psd",
         "D(v) positive semidefinite on the box",
         "Remark 3.1(3); eqs (36), (50)",
         passed,
         how,
-    ));
+    );
+    props.push(if affine.is_ok() {
+        damping
+    } else {
+        sampled(damping)
+    });
 
     // R orthogonal, det 1; T·T⁻¹ = I.
     let r_tape = Tape::new(&a, &att, &model.rotation).expect("R depends on η₂");
@@ -271,20 +322,20 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
             tinv_err = tinv_err.max((v - if k % 4 == 0 { 1.0 } else { 0.0 }).abs());
         }
     }
-    props.push(prop(
+    props.push(sampled(prop(
         "rotation_orthogonal",
         "R orthogonal with det R = 1",
         "eq (14); J⁻¹ = blockdiag(Rᵀ, T⁻¹); Φ_c of eq (21)",
         orth < 1e-12 && det_err < 1e-12,
         format!("over 500 attitudes with φ ≠ θ: max |RᵀR − I| = {orth:.3e} (at η₂ = {orth_at:.3?}), max |det R − 1| = {det_err:.3e}"),
-    ));
-    props.push(prop(
+    )));
+    props.push(sampled(prop(
         "euler_rate_inverse",
         "declared T⁻¹ inverts T",
         "eq (15); reference velocity eq (29)",
         tinv_err < 1e-12,
         format!("over 500 attitudes: max |T T⁻¹ − I| = {tinv_err:.3e}"),
-    ));
+    )));
 
     // Linearity in Θ, regressor identity, structure of the symmetric parts.
     match codegen::derive(model) {
@@ -349,7 +400,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
                     }
                 }
             }
-            props.push(prop(
+            props.push(sampled(prop(
                 "regressor_identity",
                 "regressor identity Φ(η₂,v,a)Θ = M a + C v + D v + G + τ_c",
                 "eqs (22)-(25)",
@@ -357,7 +408,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
                 format!(
                     "largest relative difference over {samples} random states: {ident_err:.3e}"
                 ),
-            ));
+            )));
             // Off-diagonal blocks of the symmetric parts (skew coupling J vs −Jᵀ, Φ vs −Φᵀ).
             let off_nonzero = |name: &str, n: usize, blocks: &[usize]| -> Vec<String> {
                 codegen::structure::off_block_nonzeros(&d.arena, &kernel(name).outputs, n, blocks)

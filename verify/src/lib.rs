@@ -44,17 +44,22 @@ pub enum VerifyError {
     /// The metric is not positive definite.
     #[error("the metric is not positive definite")]
     MetricNotPositiveDefinite,
-    /// A certified rate exceeds the rate observed in simulation: a bug somewhere.
+    /// The simulation contradicts a bound the certificate calls proved: a bug somewhere
+    /// (`auv certify` exits 2 on it).
     #[error(
-        "scenario `{scenario}`: the certified rate {certified} exceeds the rate {observed} observed in simulation — this is impossible and means a bug in the certificate or the simulator"
+        "scenario `{scenario}`: internal inconsistency: {claim} is proved to be at most {claimed:.9e}, but the simulation gives {observed:.9e} at t = {at} s — a proved bound cannot be violated, so this is a bug in the certificate or the simulator"
     )]
     Inconsistent {
         /// Scenario.
         scenario: String,
-        /// Certified.
-        certified: f64,
-        /// Observed.
+        /// The bound, in words.
+        claim: String,
+        /// Its proved value.
+        claimed: f64,
+        /// What the simulation gives.
         observed: f64,
+        /// Where.
+        at: f64,
     },
     /// Writing output failed.
     #[error("{0}")]

@@ -324,15 +324,21 @@ pub fn metric_feasible(
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
             // bounds on the traces of the slacks of a feasible point, cone by cone
             let nf = n as f64;
-            let mut trace_bounds = vec![nf * (cap - 1.0), nf * (cap - 1.0)];
+            // every bound rounded upward: n² roundings in ‖A‖_F, a few more around it
+            let up = |x: f64| {
+                (x * (1.0 + 4.0 * (nf * nf + 8.0) * crate::verified::UNIT_ROUNDOFF)).next_up()
+            };
+            let mut trace_bounds = vec![up(nf * (cap - 1.0)), up(nf * (cap - 1.0))];
             for a in jacobians {
-                trace_bounds.push(2.0 * a.norm() * nf.sqrt() * cap + 2.0 * lambda.abs() * nf * cap);
+                trace_bounds.push(up(
+                    2.0 * a.norm() * nf.sqrt() * cap + 2.0 * lambda.abs() * nf * cap
+                ));
             }
             let proof = InfeasibilityData {
                 columns: &cols,
                 b: &b,
                 cone_dims: &vec![n; cones.len()],
-                x_norm_bound: nf.sqrt() * cap,
+                x_norm_bound: up(nf.sqrt() * cap),
                 slack_trace_bounds: &trace_bounds,
             };
             let verified = verify_infeasibility(&proof, &sol.z);

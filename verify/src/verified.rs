@@ -26,9 +26,10 @@
 //! inflated by `1 + 64·n·u`, which dominates the few roundings of its own evaluation.
 //!
 //! The matrices tested here are formed from kernel outputs (`X = −S − λ·Metric`); the
-//! rounding of that formation is bounded the same way ([`lmi_is_proved`]). What is proved
-//! is the statement about the matrices the generated f64 kernels return; the kernels'
-//! own rounding (a few ulp per entry) is outside the proof, and the certificate says so.
+//! rounding of that formation is bounded the same way ([`lmi_is_proved`]). The kernels'
+//! own rounding enters through [`Radii`]: the certificate encloses each exact matrix with
+//! the generated interval kernels and adds the radius to the shift
+//! ([`lmi_is_proved_within`]), so the statement proved is about the exact matrices.
 
 use nalgebra::DMatrix;
 use serde::Serialize;
@@ -170,13 +171,27 @@ pub fn prove_positive_definite(a: &DMatrix<f64>, extra: f64) -> PdOutcome {
 /// floating-point matrices `S`, `Metric`. The rounding of forming `X` in floating point is
 /// bounded by `2u(|S| + |λ||Metric|)` entrywise and covered via the Frobenius norm.
 pub fn lmi_is_proved(sym: &DMatrix<f64>, metric: &DMatrix<f64>, lambda: f64) -> PdOutcome {
+    lmi_is_proved_within(sym, metric, lambda, 0.0, 0.0)
+}
+
+/// [`lmi_is_proved`] for every pair of exact matrices within `sym_radius` of `S` and
+/// `metric_radius` of `Metric` in the 2-norm (e.g. the enclosures of the kernels that
+/// computed them): `‖ΔX‖₂ ≤ sym_radius + |λ|·metric_radius` joins the verified shift.
+pub fn lmi_is_proved_within(
+    sym: &DMatrix<f64>,
+    metric: &DMatrix<f64>,
+    lambda: f64,
+    sym_radius: f64,
+    metric_radius: f64,
+) -> PdOutcome {
     let x = lmi_matrix(sym, metric, lambda);
     let mut frob = 0.0f64;
     for (s, m) in sym.iter().zip(metric.iter()) {
         let e = 2.0 * UNIT_ROUNDOFF * (s.abs() + lambda.abs() * m.abs());
         frob += e * e;
     }
-    let extra = frob.sqrt() * (1.0 + 8.0 * UNIT_ROUNDOFF) + f64::MIN_POSITIVE;
+    let enclosed = (sym_radius + lambda.abs() * metric_radius) * (1.0 + 4.0 * UNIT_ROUNDOFF);
+    let extra = (frob.sqrt() + enclosed) * (1.0 + 8.0 * UNIT_ROUNDOFF) + f64::MIN_POSITIVE;
     prove_positive_definite(&x, extra)
 }
 
@@ -197,9 +212,33 @@ pub fn proved_rate(
     metric: &DMatrix<f64>,
     lambda: f64,
 ) -> Option<ProvedRate> {
+    proved_rate_within(sym_parts, &Radii::default(), metric, lambda)
+}
+
+/// How far the exact matrices may lie from the floating-point ones a proof is run on
+/// (2-norm bounds; empty `sym`: zero for every matrix).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Radii {
+    /// One bound per symmetric part.
+    pub sym: Vec<f64>,
+    /// The metric's.
+    pub metric: f64,
+}
+
+/// [`proved_rate`] for every exact matrix within `radii` of the floating-point ones.
+pub fn proved_rate_within(
+    sym_parts: &[DMatrix<f64>],
+    radii: &Radii,
+    metric: &DMatrix<f64>,
+    lambda: f64,
+) -> Option<ProvedRate> {
     if !lambda.is_finite() || sym_parts.is_empty() {
         return None;
     }
+    if !radii.sym.is_empty() && radii.sym.len() != sym_parts.len() {
+        return None;
+    }
+    let radius = |k: usize| radii.sym.get(k).copied().unwrap_or(0.0);
     // back-off scale: the rounding level of the matrices involved
     let scale = sym_parts
         .iter()
@@ -216,15 +255,15 @@ pub fn proved_rate(
         let back = step0 * 2f64.powi(k);
         let lam = lambda - back;
         let mut worst = f64::INFINITY;
-        let all = sym_parts
-            .iter()
-            .all(|s| match lmi_is_proved(s, metric, lam) {
+        let all = sym_parts.iter().enumerate().all(|(k, s)| {
+            match lmi_is_proved_within(s, metric, lam, radius(k), radii.metric) {
                 PdOutcome::Proved { lower_bound } => {
                     worst = worst.min(lower_bound);
                     true
                 }
                 _ => false,
-            });
+            }
+        });
         if all {
             return Some(ProvedRate {
                 rate: lam,

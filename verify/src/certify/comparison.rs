@@ -39,12 +39,26 @@ pub struct Step {
     pub enclosure: Vec<f64>,
 }
 
-/// `(e^{a h}, (e^{a h} − 1)/a)` rounded up (both non-negative for `h ≥ 0`).
+/// `(e^{a h}, (e^{a h} − 1)/a)` rounded up (both non-negative for `h ≥ 0`). The product
+/// `a·h` is itself rounded: the exact `x = ah(1 + δ)`, `|δ| ≤ u`, so `e^x ≤ e^{fl(ah)}·e^{u|ah|}`
+/// and, since `g(x) = (e^x − 1)/x` has `0 < (ln g)' < 1`, `g(x) ≤ g(fl(ah))·e^{u|ah|}`; both
+/// take the factor `1 + 2u|ah| ≥ e^{u|ah|}` (valid while `u|ah| ≤ 1`; beyond that the
+/// bound is infinite).
 fn propagators(a: f64, h: f64) -> (f64, f64) {
     let ah = a * h;
-    let decay = up(ah.exp());
+    let spread = UNIT_ROUNDOFF * ah.abs();
+    let factor = if spread <= 1.0 {
+        1.0 + 2.0 * spread
+    } else {
+        f64::INFINITY
+    };
+    let decay = up(up(ah.exp()) * factor);
     // (e^{ah} − 1)/a = h·(e^{ah} − 1)/(ah), and (e^x − 1)/x ∈ (0, ∞) is increasing
-    let phi = if ah == 0.0 { h } else { up(ah.exp_m1() / a) };
+    let phi = if ah == 0.0 {
+        h
+    } else {
+        up(up(ah.exp_m1() / a) * factor)
+    };
     (decay, phi.max(0.0))
 }
 

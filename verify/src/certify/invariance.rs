@@ -14,7 +14,7 @@ use generated::vehicle::ControlGains;
 use nalgebra::DMatrix;
 use serde::Serialize;
 use sim::Scenario;
-use sim::closed_loop::TrajectorySource;
+use sim::closed_loop::TrajectoryEnclosure;
 
 use codegen::Interval;
 
@@ -36,6 +36,8 @@ pub struct Setting<'a> {
     pub row_bounds: [f64; 3],
     /// The plant's parameters Θ (the kernels' `params`).
     pub params: &'a [f64],
+    /// What the bound on `Rᵀ`'s rows rests on (the one assumption of the argument), in words.
+    pub rotation_check: String,
 }
 
 /// One bounded quantity.
@@ -60,8 +62,8 @@ pub struct Invariance {
     pub covered: bool,
     /// "proved" or "not proved (…)".
     pub status: String,
-    /// Initial metric distance `d(0)`.
-    pub initial_distance: f64,
+    /// Initial metric distance `d(0)` (`None`: coverage not tried).
+    pub initial_distance: Option<f64>,
     /// The rate used.
     pub rate: f64,
     /// Horizon `T`.
@@ -93,6 +95,24 @@ pub struct ComparisonOutcome {
     pub steps: usize,
     /// Why it did not apply or did not close (empty when proved).
     pub reason: String,
+}
+
+impl Invariance {
+    /// Coverage not tried, with the reason as its status (no bounds, nothing assumed).
+    pub fn not_applied(status: String, horizon: f64) -> Invariance {
+        Invariance {
+            covered: false,
+            status,
+            initial_distance: None,
+            rate: 0.0,
+            horizon,
+            bounds: Vec::new(),
+            assumptions: Vec::new(),
+            needed_region: None,
+            argument: "not applied".into(),
+            comparison: None,
+        }
+    }
 }
 
 const NAMES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
@@ -129,32 +149,68 @@ struct Start {
 fn start(
     s: &Scenario,
     set: &Setting<'_>,
-    traj: &mut TrajectorySource,
+    traj: &TrajectoryEnclosure,
     metric: &DMatrix<f64>,
     theta_err: &[f64],
 ) -> Result<Start, VerifyError> {
-    let tr0 = traj.sample(0.0);
-    let mut v_r0 = [0.0; 6];
-    set.model
-        .reference_velocity(0.0, &s.eta0(), &tr0, set.gains, &mut v_r0)?;
+    // η_d(0) and v_r(0) enclosed (trajectory tape and generated interval kernel), so the
+    // rounding of both is inside the bound on |e(0)|
+    let tr0 = traj.over(0.0, 0.0);
+    let eta0: Vec<Interval> = s.eta0().iter().map(|&x| Interval::point(x)).collect();
+    let kp: Vec<Interval> = set.gains.kp.iter().map(|&x| Interval::point(x)).collect();
+    let v_r0 = set.model.eval_interval_named(
+        "reference_velocity",
+        &[("eta", &eta0), ("traj", &tr0), ("kp", &kp)],
+    )?;
     let n = metric.nrows();
     let mut e0 = vec![0.0; n];
     for i in 0..6 {
-        e0[i] = s.eta0()[i] - tr0[i];
-        e0[6 + i] = s.nu0()[i] - v_r0[i];
+        e0[i] = (eta0[i] - tr0[i]).magnitude();
+        e0[6 + i] = (Interval::point(s.nu0()[i]) - v_r0[i]).magnitude();
     }
     for (k, e) in theta_err.iter().enumerate() {
-        e0[12 + k] = *e;
+        e0[12 + k] = e.abs();
+    }
+    if e0.iter().any(|e| !e.is_finite()) {
+        return Err(VerifyError::Unsupported(
+            "the initial error is not bounded: η_d(0) or v_r(0) could not be enclosed".into(),
+        ));
     }
     // |e|ᵀ|G||e| ≥ eᵀGe, a sum of non-negative terms: its rounding is relative
     let quad: f64 = (0..n)
         .flat_map(|i| (0..n).map(move |j| (i, j)))
-        .map(|(i, j)| e0[i].abs() * metric[(i, j)].abs() * e0[j].abs())
+        .map(|(i, j)| e0[i] * metric[(i, j)].abs() * e0[j])
         .sum();
     Ok(Start {
         error: e0,
         distance: quad.sqrt() * (1.0 + 4.0 * (n * n + 4) as f64 * UNIT_ROUNDOFF),
     })
+}
+
+/// Bounds over one time interval of what the state bounds need from the desired
+/// trajectory: `sup ‖η̇_d,lin‖₂`, `sup ‖η̇_d,ang‖₂`, `sup |θ_d|`.
+#[derive(Clone, Copy)]
+struct TrajectoryBounds {
+    lin_rate: f64,
+    ang_rate: f64,
+    pitch: f64,
+}
+
+impl TrajectoryBounds {
+    /// From an enclosure of `[η_d, η̇_d, η̈_d]` over the interval.
+    fn of(enclosure: &[Interval]) -> TrajectoryBounds {
+        let norm = |r: std::ops::Range<usize>| {
+            up(r.map(|i| enclosure[i].magnitude().powi(2))
+                .sum::<f64>()
+                .sqrt())
+        };
+        let finite = |x: f64| if x.is_nan() { f64::INFINITY } else { x };
+        TrajectoryBounds {
+            lin_rate: finite(norm(6..9)),
+            ang_rate: finite(norm(9..12)),
+            pitch: finite(enclosure[4].magnitude()),
+        }
+    }
 }
 
 /// What the state bounds need from the errors at one time (all upper bounds).
@@ -169,14 +225,12 @@ struct ErrorBounds {
     e_theta: f64,
 }
 
-/// Bounds on `|u|, …, |r|, |θ|` at the trajectory samples `trs` (the sup over a step is
-/// taken at its ends) from bounds on the errors: `v = v_r + s` with
-/// `v_r = J⁻¹(η̇_d − K_p e)` bounded row by row, `θ = θ_d + e_θ`.
-fn state_bounds(set: &Setting<'_>, trs: &[&[f64; 18]], e: &ErrorBounds) -> [f64; 7] {
-    let norm = |x: &[f64]| up(x.iter().map(|a| a * a).sum::<f64>().sqrt());
-    let sup = |f: &dyn Fn(&[f64; 18]) -> f64| trs.iter().map(|t| f(t)).fold(0.0, f64::max);
-    let y_lin = up(sup(&|t| norm(&t[6..9])) + e.kp_e_lin);
-    let y_ang = up(sup(&|t| norm(&t[9..12])) + e.kp_e_ang);
+/// Bounds on `|u|, …, |r|, |θ|` over a time interval from bounds on the errors and on the
+/// desired trajectory over the same interval: `v = v_r + s` with `v_r = J⁻¹(η̇_d − K_p e)`
+/// bounded row by row, `θ = θ_d + e_θ`.
+fn state_bounds(set: &Setting<'_>, tr: &TrajectoryBounds, e: &ErrorBounds) -> [f64; 7] {
+    let y_lin = up(tr.lin_rate + e.kp_e_lin);
+    let y_ang = up(tr.ang_rate + e.kp_e_ang);
     let mut out = [0.0; 7];
     for i in 0..6 {
         let v_r = if i < 3 {
@@ -186,7 +240,7 @@ fn state_bounds(set: &Setting<'_>, trs: &[&[f64; 18]], e: &ErrorBounds) -> [f64;
         };
         out[i] = up(v_r + e.s[i]);
     }
-    out[6] = up(sup(&|t| t[4].abs()) + e.e_theta);
+    out[6] = up(tr.pitch + e.e_theta);
     out
 }
 
@@ -201,11 +255,12 @@ fn fold_worst(worst: &mut Worst, b: &[f64; 7], t: f64) {
     }
 }
 
-/// The metric-ball argument: `d(t) ≤ d(0)e^{−λt}` and `|z_i| ≤ d(t)·√((G⁻¹)_ii)`.
+/// The metric-ball argument: `d(t) ≤ d(0)e^{−λt}` and `|z_i| ≤ d(t)·√((G⁻¹)_ii)`, on steps
+/// of `h`: on each, `d` at its start (it decreases) and the trajectory enclosed over it.
 fn ball_bounds(
     s: &Scenario,
     set: &Setting<'_>,
-    traj: &mut TrajectorySource,
+    traj: &TrajectoryEnclosure,
     d0: f64,
     roots: &[f64],
     rate: f64,
@@ -214,19 +269,20 @@ fn ball_bounds(
     let steps = (s.duration() / h).ceil() as usize;
     let kp_lin = set.gains.kp[..3].iter().copied().fold(0.0, f64::max);
     let kp_ang = set.gains.kp[3..].iter().copied().fold(0.0, f64::max);
+    let max_root = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
     let mut worst = [(0.0f64, 0.0f64); 7];
-    for k in 0..=steps {
-        let t = (k as f64 * h).min(s.duration());
-        let tr = traj.sample(t);
-        let d = up(d0 * (-rate * t).exp());
-        let max_root = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
+    for k in 0..steps.max(1) {
+        let t0 = (k as f64 * h).min(s.duration());
+        let t1 = ((k + 1) as f64 * h).min(s.duration());
+        let tr = TrajectoryBounds::of(&traj.over(t0, t1));
+        let d = up(d0 * (-rate * t0).exp());
         let e = ErrorBounds {
             kp_e_lin: up(kp_lin * d * max_root(&roots[..3])),
             kp_e_ang: up(kp_ang * d * max_root(&roots[3..6])),
             s: std::array::from_fn(|i| up(d * roots[6 + i])),
             e_theta: up(d * roots[4]),
         };
-        fold_worst(&mut worst, &state_bounds(set, &[&tr], &e), t);
+        fold_worst(&mut worst, &state_bounds(set, &tr, &e), t0);
     }
     worst
 }
@@ -343,7 +399,7 @@ fn inverse_enclosure(g: &DMatrix<f64>) -> Option<Vec<Interval>> {
 fn comparison_bounds(
     s: &Scenario,
     set: &Setting<'_>,
-    traj: &mut TrajectorySource,
+    traj: &TrajectoryEnclosure,
     c: &Comparison,
     st: &Start,
     roots: &[f64],
@@ -362,7 +418,6 @@ fn comparison_bounds(
     let mut worst = [(0.0f64, 0.0f64); 7];
     let mut steps = 0;
     let kp = set.gains.kp;
-    let mut tr_prev = traj.sample(0.0);
     c.integrate(
         &w0,
         s.duration(),
@@ -370,7 +425,7 @@ fn comparison_bounds(
         |k| (h0 * 1.05f64.powi(k as i32)).min(h_max),
         |step| {
             let b = &step.enclosure;
-            let tr1 = traj.sample(step.t1);
+            let tr = TrajectoryBounds::of(&traj.over(step.t0, step.t1));
             let kp_norm = |r: std::ops::Range<usize>| {
                 up(r.map(|i| (kp[i] * b[i]).powi(2)).sum::<f64>().sqrt())
             };
@@ -380,9 +435,8 @@ fn comparison_bounds(
                 s: std::array::from_fn(|i| b[6 + i]),
                 e_theta: b[4],
             };
-            let bounds = state_bounds(set, &[&tr_prev, &tr1], &e);
+            let bounds = state_bounds(set, &tr, &e);
             fold_worst(&mut worst, &bounds, step.t0);
-            tr_prev = tr1;
             steps += 1;
         },
     );
@@ -395,6 +449,7 @@ fn comparison_bounds(
 fn comparison_proof(
     s: &Scenario,
     set: &Setting<'_>,
+    traj: &TrajectoryEnclosure,
     metric: &DMatrix<f64>,
     st: &Start,
     roots: &[f64],
@@ -430,9 +485,7 @@ fn comparison_proof(
                 return Ok((outcome, worst));
             }
         };
-        let mut traj = TrajectorySource::from_spec(s.trajectory(), s.source())
-            .map_err(|e| VerifyError::Solver(e.to_string()))?;
-        let (w, steps) = comparison_bounds(s, set, &mut traj, &c, st, roots, rate, h_max);
+        let (w, steps) = comparison_bounds(s, set, traj, &c, st, roots, rate, h_max);
         worst = w;
         outcome.steps = steps;
         let inside = (0..6).all(|i| w[i].0 < bv[i]) && w[6].0 < theta_b;
@@ -484,13 +537,12 @@ pub fn prove(
     rate: f64,
     theta_err: &[f64],
 ) -> Result<Invariance, VerifyError> {
-    let mut traj = TrajectorySource::from_spec(s.trajectory(), s.source())
-        .map_err(|e| VerifyError::Solver(e.to_string()))?;
-    let st = start(s, &set, &mut traj, metric, theta_err)?;
+    let traj = TrajectoryEnclosure::from_spec(s.trajectory(), s.source())?;
+    let st = start(s, &set, &traj, metric, theta_err)?;
     let d0 = st.distance;
     let roots = inverse_diagonal_roots(metric)?;
     let h = s.output_interval().clamp(1e-4, 0.01);
-    let ball = ball_bounds(s, &set, &mut traj, d0, &roots, rate, h);
+    let ball = ball_bounds(s, &set, &traj, d0, &roots, rate, h);
     let limit = |i: usize| if i < 6 { set.vm[i] } else { set.theta_max };
     let ball_closes = (0..7).all(|i| ball[i].0 < limit(i));
     let usable = rate > 0.0 && d0.is_finite();
@@ -500,7 +552,7 @@ pub fn prove(
         "metric ball: d(t) ≤ d(0)·e^(−λt) with d(0) = {d0:.6e}, each error component |z_i| ≤ d(t)·√((Metric⁻¹)_ii), and v_r = J⁻¹(η̇_d − K_p e) bounded row by row"
     );
     if usable && !ball_closes && theta_err.is_empty() {
-        let (outcome, w) = comparison_proof(s, &set, metric, &st, &roots, rate, h)?;
+        let (outcome, w) = comparison_proof(s, &set, &traj, metric, &st, &roots, rate, h)?;
         if outcome.proved {
             worst = w;
             argument = format!(
@@ -551,15 +603,11 @@ pub fn prove(
     Ok(Invariance {
         covered,
         status,
-        initial_distance: d0,
+        initial_distance: Some(d0),
         rate,
         horizon: s.duration(),
         bounds,
-        assumptions: vec![
-            "R(η₂) is orthogonal, so the rows of Rᵀ have unit norm (`auv check` verifies RᵀR = I on 500 attitudes)".into(),
-            format!("the sup-norms of η̇_d and θ_d over each step are taken at its ends, on a grid of at most {h} s (the desired trajectory is data, not proved between grid points)", ),
-            "the initial reference velocity v_r(0) comes from the f64 kernel".into(),
-        ],
+        assumptions: vec![set.rotation_check.clone()],
         needed_region,
         argument,
         comparison,

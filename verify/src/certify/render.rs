@@ -17,7 +17,7 @@ impl Certificate {
     /// One-line summary.
     pub fn one_line(&self) -> String {
         format!(
-            "{} {}: certified {:.6e} ({}), paper bound {:.6e}, observed {}; covers this run: {}",
+            "{} {}: certified {:.6e} ({}), paper bound {:.6e}, observed {}; covers this run: {}; proves this run as configured: {}",
             self.scenario,
             self.rate,
             self.certified_rate,
@@ -27,7 +27,8 @@ impl Certificate {
                 .as_ref()
                 .map(|o| format!("{:.6e}", o.endpoint_rate))
                 .unwrap_or_else(|| "n/a".into()),
-            self.invariance.status
+            self.invariance.status,
+            if self.proves_this_run { "yes" } else { "no" }
         )
     }
 
@@ -42,6 +43,15 @@ impl Certificate {
             "**The certificate covers this run:** {}.\n\n",
             self.invariance.status
         ));
+        if self.proves_this_run {
+            s.push_str("**Proves this run as configured:** yes.\n\n");
+        } else {
+            s.push_str("**Proves this run as configured:** no —\n\n");
+            for w in &self.not_proved_because {
+                s.push_str(&format!("- {w}\n"));
+            }
+            s.push('\n');
+        }
         let p = &self.provenance;
         s.push_str(&format!(
             "Model `{}` (`{}`, SHA-256 {}); scenario `{}` (SHA-256 {}); tool {}; Clarabel {}; BLAS/LAPACK {}; seed {}; schema {}.\n\n",
@@ -98,7 +108,7 @@ impl Certificate {
             sm.exact, sm.binding_sample, sm.binding_state
         ));
         s.push_str(&format!(
-            "| **certified on {} samples** | {} | proved by the verified test (see How this was checked); the solver sat {:.2e} above it |\n",
+            "| rate at the {} samples (sampled, not proved on the region) | {} | the LMI at each sample passed the verified test (see How this was checked), which says nothing between samples; the solver sat {:.2e} above it |\n",
             sm.samples, num(sm.certified), sm.solver_margin
         ));
         match self.region.certified {
@@ -168,6 +178,13 @@ impl Certificate {
 
     fn push_invariance(&self, s: &mut String) {
         let inv = &self.invariance;
+        if inv.bounds.is_empty() {
+            s.push_str(&format!(
+                "\n## Does the certificate cover this run?\n\n{}.\n",
+                inv.status
+            ));
+            return;
+        }
         s.push_str(&format!(
             "\n## Does the certificate cover this run?\n\n{}. From the rate {:.6e} proved on the region, over [0, {}] s, by the {}:\n\n| quantity | proved bound | limit | margin | largest at t [s] |\n|---|---|---|---|---|\n",
             inv.status, inv.rate, human(inv.horizon), inv.argument

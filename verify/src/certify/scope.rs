@@ -1,0 +1,147 @@
+//! What a certificate's proofs cover of the run as it is configured, and the check that a
+//! simulated run never contradicts a bound the certificate calls proved.
+//!
+//! The rate and coverage proofs are about the *nominal continuous-time loop*: the ideal
+//! controller knows the plant's Θ, measures the state exactly, and its force reaches the
+//! plant unchanged. [`unmodelled`] names everything a scenario configures beyond that, so a
+//! certificate says "not proved" for such a run instead of proving the wrong loop.
+
+use nalgebra::SMatrix;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sim::Scenario;
+
+use super::{Certificate, SEED};
+use crate::VerifyError;
+
+/// Everything the scenario configures that the nominal continuous-time loop does not have,
+/// in words (empty: the proofs are about this very loop).
+pub fn unmodelled(s: &Scenario) -> Vec<String> {
+    let mut out = Vec::new();
+    let layout = s.model().layout();
+    if s.controller() == sim::ControllerKind::Ideal && s.has_design_mismatch() {
+        let (truth, design) = (s.theta_true(), s.theta_design());
+        let differ: Vec<String> = layout
+            .theta_names
+            .iter()
+            .zip(truth.iter().zip(&design))
+            .filter(|(_, (t, d))| t != d)
+            .map(|(n, (t, d))| format!("{n} = {d} (plant {t})"))
+            .collect();
+        out.push(format!(
+            "design mismatch: the controller's [design] Θ differs from the plant's ({})",
+            differ.join(", ")
+        ));
+    }
+    if let Some(n) = s.sensor_noise() {
+        out.push(format!(
+            "sensor noise: the controller runs on measurements sampled at {} Hz and held, with σ_η = {:?}, σ_v = {:?}",
+            n.rate, n.eta_std, n.nu_std
+        ));
+    }
+    if let Some(a) = &layout.actuators {
+        let lagged = a.time_constants.iter().any(|t| *t > 0.0);
+        out.push(format!(
+            "thrust allocation onto {} actuators with command limits (× {}){}: saturation is not excluded by a proof",
+            a.count,
+            s.actuator_limit_scale(),
+            if lagged { " and first-order actuator lags" } else { "" }
+        ));
+    }
+    out
+}
+
+/// The sampled orthogonality check of `R(η₂)` the coverage argument rests on (its rows of
+/// `Rᵀ` are taken to have unit norm): `(passed, what was checked)`, on 500 seeded attitudes
+/// with `|θ| ≤ θ_max`, by the model's own `rotation` kernel.
+pub fn rotation_check(model: &sim::model::Model) -> Result<(bool, String), VerifyError> {
+    let mut r = ChaCha8Rng::seed_from_u64(SEED + 3);
+    let theta_max = model.layout().theta_max;
+    let mut worst = 0.0f64;
+    let samples = 500;
+    for _ in 0..samples {
+        let e = [
+            r.gen_range(-3.1..3.1),
+            r.gen_range(-theta_max..=theta_max),
+            r.gen_range(-3.1..3.1),
+        ];
+        let rv = model.eval_named("rotation", e[1], &[("eta2", &e)])?;
+        let rm = SMatrix::<f64, 3, 3>::from_row_slice(&rv);
+        let o = (rm.transpose() * rm - SMatrix::<f64, 3, 3>::identity())
+            .abs()
+            .max();
+        worst = worst.max(if o.is_nan() { f64::INFINITY } else { o });
+    }
+    let passed = worst < 1e-12;
+    Ok((
+        passed,
+        format!(
+            "R(η₂) is orthogonal, so the rows of Rᵀ have unit norm: checked inside certify on {samples} attitudes with abs(θ) ≤ θ_max (max abs(RᵀR − I) = {worst:.3e}{}), sampled, not proved",
+            if passed { "" } else { ": FAILS" }
+        ),
+    ))
+}
+
+/// Relative and absolute (in units of the starting distance) slack of a simulated distance
+/// against a proved bound: the integration error of the run, not of the proof.
+const DISTANCE_RELATIVE_SLACK: f64 = 1e-6;
+const DISTANCE_ABSOLUTE_SLACK: f64 = 1e-7;
+
+/// `Err(Inconsistent)` when the simulation contradicts a bound the certificate calls proved
+/// (or a conditional bound whose condition this very run measured): a state bound of the
+/// coverage proof, the region, or the metric distance's decay at the certified rate.
+/// `distance`: the run's `(t, d(t))` in the certificate's metric.
+pub fn check_consistency(c: &Certificate, distance: &[(f64, f64)]) -> Result<(), VerifyError> {
+    let Some(o) = &c.observed else {
+        return Ok(());
+    };
+    let inconsistent = |claim: String, claimed: f64, observed: f64, at: f64| {
+        Err(VerifyError::Inconsistent {
+            scenario: c.scenario.clone(),
+            claim,
+            claimed,
+            observed,
+            at,
+        })
+    };
+    if c.invariance.covered {
+        for (b, &(peak, at)) in c.invariance.bounds.iter().zip(&o.peaks) {
+            if peak > b.bound * (1.0 + DISTANCE_RELATIVE_SLACK) {
+                return inconsistent(
+                    format!(
+                        "{} on [0, {}] s (the certificate covers this run: proved)",
+                        b.quantity, c.invariance.horizon
+                    ),
+                    b.bound,
+                    peak,
+                    at,
+                );
+            }
+        }
+    }
+    let in_region = o.max_velocity_fraction <= 1.0 && o.max_pitch_fraction <= 1.0;
+    let Some(from) = c
+        .rate_holds_from
+        .filter(|_| in_region && c.certified_rate > 0.0)
+    else {
+        return Ok(());
+    };
+    let Some(&(t1, d1)) = distance.iter().find(|(t, _)| *t >= from) else {
+        return Ok(());
+    };
+    for &(t, d) in distance.iter().filter(|(t, _)| *t >= t1) {
+        let bound = d1 * (-c.certified_rate * (t - t1)).exp();
+        if d > bound * (1.0 + DISTANCE_RELATIVE_SLACK) + DISTANCE_ABSOLUTE_SLACK * d1 {
+            return inconsistent(
+                format!(
+                    "the metric distance d(t) ≤ d({t1})·e^(−{}·(t − {t1})) ({}; the run stayed in the region)",
+                    c.certified_rate, c.scope
+                ),
+                bound,
+                d,
+                t,
+            );
+        }
+    }
+    Ok(())
+}
