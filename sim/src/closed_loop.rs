@@ -536,3 +536,36 @@ pub fn adaptive_initial_state(s: &Scenario) -> Vec<f64> {
     x[l.velocity_filter..l.velocity_filter + 6].copy_from_slice(&s.nu0());
     x
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_enclosure_contains_every_sample_of_its_interval_and_is_tight() {
+        let spec = TrajectorySpec::Builtin {
+            name: "helix".into(),
+        };
+        let enclosure = TrajectoryEnclosure::from_spec(&spec, "builtin").unwrap();
+        let mut source = TrajectorySource::from_spec(&spec, "builtin").unwrap();
+        for (t0, t1) in [(0.0, 0.0), (0.0, 0.01), (37.3, 37.31), (99.99, 100.0)] {
+            let e = enclosure.over(t0, t1);
+            for k in 0..=10 {
+                let t = t0 + (t1 - t0) * k as f64 / 10.0;
+                let x = source.sample(t);
+                for i in 0..18 {
+                    // the generated kernel's own rounding lies within a few ulp of the box
+                    let slack = 1e-12 * (1.0 + x[i].abs());
+                    assert!(
+                        e[i].lo - slack <= x[i] && x[i] <= e[i].hi + slack,
+                        "t = {t}, output {i}: {} ∉ {:?}",
+                        x[i],
+                        e[i]
+                    );
+                }
+            }
+            // a 0.01 s box of a 1 m/s trajectory is a few cm wide, not a blanket bound
+            assert!(e[0].hi - e[0].lo < 0.05, "{:?}", e[0]);
+        }
+    }
+}

@@ -185,13 +185,7 @@ fn rate(run: &sim::RunOutput, cert: &verify::certify::Certificate) -> Claim {
         .into(),
         measured: format!(
             "paper's bound {:.4e}; certified {:.4e} ({}); observed {observed}",
-            cert.paper_bound,
-            cert.certified_rate,
-            if cert.region.certified.is_some() {
-                "on the region"
-            } else {
-                "on samples"
-            },
+            cert.paper_bound, cert.certified_rate, cert.scope,
         ),
         verdict: if cert.certified_rate > 0.0 && cert.certified_rate >= cert.paper_bound {
             "reproduced (the paper's bound holds and is conservative)".into()
@@ -219,7 +213,7 @@ fn remark_3_1(check: &verify::check::CheckReport) -> Claim {
         measured: if all {
             found
                 .iter()
-                .map(|p| format!("{}: {}", p.name, if p.passed { "holds" } else { "FAILS" }))
+                .map(|p| format!("{}: {}", p.name, p.outcome()))
                 .collect::<Vec<_>>()
                 .join("; ")
         } else {

@@ -57,7 +57,7 @@ pub fn claim(m: &MadeTrue, paper_lambda2: f64) -> Claim {
     let holds = n == total && rate > 0.0 && a.lambda_min_z_after_settle > 0.0;
     let verdict = match (paper_lambda2 > 0.0, holds) {
         (false, true) => format!(
-            "not reproduced as printed; holds after reparameterisation and designed excitation (λ2 = {rate:.4e}, certified)"
+            "not reproduced as printed; holds after reparameterisation and designed excitation (λ2 = {rate:.4e} certified on the region, assuming the measured Z(t) ⪰ λ_z I; the run's coverage is not proved)"
         ),
         (false, false) => {
             "not reproduced as printed, nor after reparameterisation and designed excitation".into()
@@ -69,12 +69,13 @@ pub fn claim(m: &MadeTrue, paper_lambda2: f64) -> Claim {
             .into(),
         source: "Theorem 4.2, eqs (42)-(50)".into(),
         measured: format!(
-            "as printed: λ2 certified {}; identifiable parameterisation ({}) with the designed excitation: {n} of {total} parameters within 1 % at t = {} s, λ_z = {:.3e} (unexcited {:.3e}), λ2 certified {rate:.4e}",
+            "as printed: λ2 certified {}; identifiable parameterisation ({}) with the designed excitation: {n} of {total} parameters within 1 % at t = {} s, λ_z = {:.3e} (unexcited {:.3e}), λ2 certified {rate:.4e} ({})",
             human(paper_lambda2),
             m.design.combinations.join("; "),
             human(m.run.summary.scenario.duration()),
             a.lambda_min_z_after_settle,
             m.design.lambda_z_before,
+            m.cert.scope,
         ),
         verdict,
         explanation: "made-true".into(),

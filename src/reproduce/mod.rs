@@ -303,7 +303,7 @@ fn checks_section(doc: &mut Doc, check: &verify::check::CheckReport) {
             vec![
                 p.name.clone(),
                 p.used_by.clone(),
-                if p.passed { "holds" } else { "FAILS" }.into(),
+                p.outcome().into(),
                 p.detail.clone(),
             ]
         })

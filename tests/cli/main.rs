@@ -323,9 +323,31 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
         .arg(&cdir)
         .output()
         .unwrap();
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no positive contraction rate"));
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("not proved for the run as configured")
+            && err.contains("no positive rate proved"),
+        "{err}"
+    );
     assert!(cdir.join("paper-adaptive/certificate.md").is_file());
+    // a run the certificate proves as configured: exit 0, and the line says so
+    let o = auv()
+        .args(["certify", "--scenario", "paper-ideal", "--out"])
+        .arg(&cdir)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let line = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        line.contains("covers this run: proved; proves this run as configured: yes"),
+        "{line}"
+    );
     let o = auv().args(["check"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
     assert!(String::from_utf8_lossy(&o.stdout).contains("not identifiable"));
@@ -373,7 +395,14 @@ fn simulate_runs_any_model_compiled_or_interpreted_and_says_which() {
         .arg(dir.path().join("cert"))
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // the nominal rate is proved; the run has thrusters with limits, which it does not cover
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("thrust allocation"));
     assert!(String::from_utf8_lossy(&o.stdout).contains("certified 5.000000e-1"));
     assert_eq!(
         String::from_utf8_lossy(&o.stderr)
@@ -476,8 +505,12 @@ fn every_command_runs_for_the_toy_model() {
     ];
     for args in &runs {
         let o = auv().args(args).output().unwrap();
-        assert!(
-            o.status.success(),
+        // the paper's start lies outside the toy's small region: the rate is proved, the
+        // run is not covered, and `certify` says so with exit 1
+        let expected = if args[0] == "certify" { 1 } else { 0 };
+        assert_eq!(
+            o.status.code(),
+            Some(expected),
             "{args:?}: {}",
             String::from_utf8_lossy(&o.stderr)
         );

@@ -971,8 +971,22 @@ fn the_interval_kernel_encloses_the_f64_kernel_on_random_boxes() {
         entry.hi >= sec && entry.hi < sec * (1.0 + 1e-12),
         "{entry:?}"
     );
-    let err = m
+    // the rotation has one (the certificate's R enclosure), and encloses the identity at 0
+    let r = m
         .eval_interval_named("rotation", &[("eta2", &[Interval::point(0.0); 3])])
+        .unwrap();
+    for (k, iv) in r.iter().enumerate() {
+        assert!(
+            iv.contains(if k % 4 == 0 { 1.0 } else { 0.0 }),
+            "{k}: {iv:?}"
+        );
+    }
+    let x = [Interval::point(0.0); 6];
+    let err = m
+        .eval_interval_named(
+            "plant_rhs",
+            &[("eta", &x), ("nu", &x), ("tau", &x), ("params", &pts(&th))],
+        )
         .unwrap_err();
     assert!(err.to_string().contains("no interval version"), "{err}");
 }

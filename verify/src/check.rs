@@ -125,6 +125,17 @@ fn prop(id: &'static str, name: &str, used_by: &str, passed: bool, detail: Strin
     }
 }
 
+impl Property {
+    /// `holds`, `holds on samples (not proved)` or `FAILS`: the words of reports.
+    pub fn outcome(&self) -> &'static str {
+        match (self.passed, self.evidence) {
+            (false, _) => "FAILS",
+            (true, Evidence::Proved) => "holds",
+            (true, Evidence::Sampled) => "holds on samples (not proved)",
+        }
+    }
+}
+
 /// A property checked on samples only.
 fn sampled(mut p: Property) -> Property {
     p.evidence = Evidence::Sampled;

@@ -439,6 +439,30 @@ mod tests {
     }
 
     #[test]
+    fn an_enclosure_radius_joins_the_shift() {
+        // −S − λ·I with S = −I: λ_min = 1 − λ; at λ = 0.5 the margin is 0.5
+        let s = -DMatrix::<f64>::identity(4, 4);
+        let m = DMatrix::<f64>::identity(4, 4);
+        // the shift is taken as twice what it must cover, so a radius well inside proves it
+        assert!(lmi_is_proved_within(&s, &m, 0.5, 0.1, 0.1).is_proved());
+        // a radius of 0.5 + λ·0.1 = 0.55 exceeds the margin: refused
+        assert!(!lmi_is_proved_within(&s, &m, 0.5, 0.5, 0.1).is_proved());
+        // the rate backs off until the radius fits: at least 1 − λ > 0.1 + 0.1·λ
+        let radii = Radii {
+            sym: vec![0.1],
+            metric: 0.1,
+        };
+        let r = proved_rate_within(std::slice::from_ref(&s), &radii, &m, 1.0).unwrap();
+        assert!(r.rate < 0.9 / 1.1 && r.rate > 0.0, "{r:?}");
+        // radii that do not match the matrices prove nothing
+        let wrong = Radii {
+            sym: vec![0.0, 0.0],
+            metric: 0.0,
+        };
+        assert!(proved_rate_within(&[s], &wrong, &m, 0.5).is_none());
+    }
+
+    #[test]
     fn proved_rate_backs_off_below_the_exact_optimum() {
         // −S = diag(1, 4), Metric = diag(1, 2): exact rate 1
         let s = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![-1.0, -4.0]));

@@ -218,6 +218,22 @@ mod tests {
     }
 
     #[test]
+    fn propagators_cover_the_rounding_of_a_h_for_large_products() {
+        // |ah| = 600: the rounding of a·h alone moves e^{ah} by up to 600u relative, more
+        // than the 64u of `up`; the factor 1 + 2u|ah| covers it
+        for (a, h) in [(-600.0, 1.0), (600.0, 1.0), (-3.0e5, 1.0e-3), (0.7, 0.3)] {
+            let (decay, phi) = propagators(a, h);
+            let ah = a * h;
+            let need = (ah.exp() * (1.0 + UNIT_ROUNDOFF * ah.abs())).max(ah.exp());
+            assert!(decay >= need, "{a}·{h}: {decay} < {need}");
+            let phi_need = ah.exp_m1() / a * (1.0 + UNIT_ROUNDOFF * ah.abs());
+            assert!(phi >= phi_need, "{a}·{h}: {phi} < {phi_need}");
+        }
+        // beyond u·|ah| = 1 nothing is claimed
+        assert_eq!(propagators(-1e300, 1e300).0, f64::INFINITY);
+    }
+
+    #[test]
     fn caps_are_taken_in_and_a_growing_system_is_bounded_by_them() {
         // unstable comparison system (loop gain 4): only the caps keep the bound finite
         let c = Comparison {
