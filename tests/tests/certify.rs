@@ -155,33 +155,22 @@ fn a_damping_that_turns_negative_at_large_speed_fails_the_region_certificate_at_
     let verts: Vec<[f64; 6]> = (0..64)
         .map(|k| std::array::from_fn(|i| if (k >> i) & 1 == 1 { 1.0 } else { 0.0 }))
         .collect();
-    let metric = DMatrix::<f64>::identity(12, 12);
+    let region = |syms: &[DMatrix<f64>], verts: &[[f64; 6]], applicable| {
+        let metric = DMatrix::<f64>::identity(12, 12);
+        let radii = verify::verified::Radii::default();
+        verify::certify::region_certificate(syms, &radii, &metric, verts, applicable, Vec::new())
+            .unwrap()
+    };
     let good = Model::from_str(&text, "toy.toml").unwrap();
     let (syms, applicable) = interpreted_sym_parts(&good, 1.0, &verts);
-    let r = verify::certify::region_certificate(
-        &syms,
-        &verify::verified::Radii::default(),
-        &metric,
-        &verts,
-        applicable,
-        Vec::new(),
-    )
-    .unwrap();
+    let r = region(&syms, &verts, applicable);
     assert!(r.certified.is_some_and(|x| x > 0.0), "{}", r.reason);
     // roll damping d11·(lin − 4|p|): 2 at rest, −14 at |p| = 1
     let bad_text = text.replace("\"d11*(abs(p) + lin)\"", "\"d11*(lin - 4*abs(p))\"");
     assert_ne!(bad_text, text);
     let bad = Model::from_str(&bad_text, "toy-negative-roll-damping.toml").unwrap();
     let (syms, applicable) = interpreted_sym_parts(&bad, 1.0, &verts);
-    let r = verify::certify::region_certificate(
-        &syms,
-        &verify::verified::Radii::default(),
-        &metric,
-        &verts,
-        applicable,
-        Vec::new(),
-    )
-    .unwrap();
+    let r = region(&syms, &verts, applicable);
     assert!(r.certified.is_none_or(|x| x <= 0.0), "{r:?}");
     assert_eq!(r.binding_vertex[3], 1.0, "{:?}", r.binding_vertex);
     assert!(
@@ -504,13 +493,13 @@ fn a_simulation_that_contradicts_a_proved_bound_is_an_inconsistency() {
         .copied()
         .zip(verify::certify::observed_distance(&run, &s))
         .collect();
-    verify::certify::check_consistency(&c, &distance).unwrap();
+    verify::certify::check_consistency(&c, &distance, 1e-6).unwrap();
     // a run that leaves the box (velocity fraction > 1) while coverage says proved
     let mut left = c.clone();
     let o = left.observed.as_mut().unwrap();
     o.max_velocity_fraction = 1.2;
     o.peaks[0] = (3.6, 42.0);
-    match verify::certify::check_consistency(&left, &distance) {
+    match verify::certify::check_consistency(&left, &distance, 1e-6) {
         Err(verify::VerifyError::Inconsistent {
             claimed,
             observed,
@@ -526,13 +515,13 @@ fn a_simulation_that_contradicts_a_proved_bound_is_an_inconsistency() {
     let mut slow = distance.clone();
     let k = slow.len() / 2;
     slow[k].1 = slow[0].1 * (-0.5 * c.certified_rate * slow[k].0).exp();
-    let err = verify::certify::check_consistency(&c, &slow).unwrap_err();
+    let err = verify::certify::check_consistency(&c, &slow, 1e-6).unwrap_err();
     assert!(err.to_string().contains("internal inconsistency"), "{err}");
     // no claim about this run (coverage not proved, rate not for this loop): nothing to contradict
     let mut unclaimed = left.clone();
     unclaimed.invariance.covered = false;
     unclaimed.rate_holds_from = None;
-    verify::certify::check_consistency(&unclaimed, &slow).unwrap();
+    verify::certify::check_consistency(&unclaimed, &slow, 1e-6).unwrap();
 }
 
 #[test]

@@ -23,7 +23,7 @@ mod render;
 mod scope;
 
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
-pub use scope::{check_consistency, unmodelled};
+pub use scope::{check_consistency, integration_slack, unmodelled};
 
 /// Seed of every sampler here.
 pub const SEED: u64 = 0;
@@ -939,7 +939,7 @@ fn assemble(
     if let Some(r) = run {
         let t = r.convergence.iter().map(|c| c[0]);
         let distance: Vec<(f64, f64)> = t.zip(observed_distance(r, s)).collect();
-        check_consistency(&c, &distance)?;
+        check_consistency(&c, &distance, scope::integration_slack(s))?;
     }
     Ok(c)
 }
@@ -983,7 +983,8 @@ fn coverage(
     }
     let invariance = invariance::prove(
         s,
-        invariance_setting(ctx),
+        // an unenclosed metric cannot reach here: its region claim carries an assumption
+        invariance_setting(ctx, p.region.kernel_rounding.map_or(0.0, |[_, m]| m)),
         &p.metric,
         region_rate,
         &p.theta_err,
@@ -1064,7 +1065,7 @@ fn paper_terms(ctx: &Context) -> (f64, f64, f64) {
     (min(&ctx.gains.kp), min(&ctx.gains.kd), m_max)
 }
 
-fn invariance_setting(ctx: &Context) -> invariance::Setting<'_> {
+fn invariance_setting(ctx: &Context, metric_radius: f64) -> invariance::Setting<'_> {
     invariance::Setting {
         model: &ctx.model,
         gains: &ctx.gains,
@@ -1073,6 +1074,7 @@ fn invariance_setting(ctx: &Context) -> invariance::Setting<'_> {
         row_bounds: ctx.facts.euler_rate_inverse_row_bounds,
         params: &ctx.theta,
         rotation_check: ctx.rotation.1.clone(),
+        metric_radius,
     }
 }
 

@@ -171,39 +171,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
     let vel = model.velocity.clone();
     let mut props = Vec::new();
 
-    // M symmetric positive definite (Remark 3.1(1)).
-    let m_sym =
-        (0..6).all(|i| (0..6).all(|j| model.inertia[i * 6 + j] == model.inertia[j * 6 + i]));
-    let m_tape = Tape::new(&a, th, &model.inertia).expect("inertia depends on Θ only");
-    let mv = m_tape.eval(th_val);
-    let m_mat = SMatrix::<f64, 6, 6>::from_fn(|i, j| mv[i * 6 + j]);
-    let m_min = m_mat.symmetric_eigenvalues().min();
-    // proved: a verified lower bound on λ_min of the f64 M, less how far the exact M can lie
-    // from it (interval evaluation of the same expressions, Frobenius norm)
-    let points: Vec<codegen::Interval> = th_val
-        .iter()
-        .map(|&v| codegen::Interval::point(v))
-        .collect();
-    let m_radius = m_tape
-        .eval_interval(&points)
-        .iter()
-        .zip(&mv)
-        .map(|(iv, x)| (iv.hi - x).max(x - iv.lo).powi(2))
-        .sum::<f64>()
-        .sqrt()
-        * 2.0;
-    let m_dm = DMatrix::from_fn(6, 6, |i, j| mv[i * 6 + j]);
-    let m_lb = crate::verified::lambda_min_lower_bound(&m_dm).map(|l| l - m_radius);
-    props.push(prop(
-        "inertia_spd",
-        "M symmetric positive definite",
-        "Remark 3.1(1); the metrics M1, M2",
-        m_sym && m_lb.is_some_and(|l| l > 0.0),
-        format!(
-            "symbolically symmetric: {m_sym}; smallest eigenvalue at the nominal Θ: {m_min:.6e} (proved ≥ {})",
-            m_lb.map_or("nothing".to_string(), |l| format!("{l:.6e}"))
-        ),
-    ));
+    props.push(inertia_property(model, &a));
 
     // C(v) skew-symmetric, symbolically.
     let mut offending = Vec::new();
@@ -465,6 +433,43 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         samples: 0,
         seed,
     }
+}
+
+/// `M` symmetric positive definite (Remark 3.1(1)), proved: symbolic symmetry, and a
+/// verified lower bound on `λ_min` of the f64 `M` at the nominal Θ less how far the exact
+/// `M` can lie from it (interval evaluation of the same expressions, Frobenius norm).
+fn inertia_property(model: &Model, a: &Arena) -> Property {
+    let (th, th_val) = (&model.theta, &model.theta_values);
+    let m_sym =
+        (0..6).all(|i| (0..6).all(|j| model.inertia[i * 6 + j] == model.inertia[j * 6 + i]));
+    let m_tape = Tape::new(a, th, &model.inertia).expect("inertia depends on Θ only");
+    let mv = m_tape.eval(th_val);
+    let m_mat = SMatrix::<f64, 6, 6>::from_fn(|i, j| mv[i * 6 + j]);
+    let m_min = m_mat.symmetric_eigenvalues().min();
+    let points: Vec<codegen::Interval> = th_val
+        .iter()
+        .map(|&v| codegen::Interval::point(v))
+        .collect();
+    let m_radius = m_tape
+        .eval_interval(&points)
+        .iter()
+        .zip(&mv)
+        .map(|(iv, x)| (iv.hi - x).max(x - iv.lo).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        * 2.0;
+    let m_dm = DMatrix::from_fn(6, 6, |i, j| mv[i * 6 + j]);
+    let m_lb = crate::verified::lambda_min_lower_bound(&m_dm).map(|l| l - m_radius);
+    prop(
+        "inertia_spd",
+        "M symmetric positive definite",
+        "Remark 3.1(1); the metrics M1, M2",
+        m_sym && m_lb.is_some_and(|l| l > 0.0),
+        format!(
+            "symbolically symmetric: {m_sym}; smallest eigenvalue at the nominal Θ: {m_min:.6e} (proved ≥ {})",
+            m_lb.map_or("nothing".to_string(), |l| format!("{l:.6e}"))
+        ),
+    )
 }
 
 fn mat_vec(a: &mut Arena, m: &[NodeId], v: &[NodeId]) -> Vec<NodeId> {

@@ -38,6 +38,32 @@ pub struct Setting<'a> {
     pub params: &'a [f64],
     /// What the bound on `Rᵀ`'s rows rests on (the one assumption of the argument), in words.
     pub rotation_check: String,
+    /// `‖Metric_exact − Metric‖₂`: how far the exact metric (the one the rate is proved in,
+    /// with the exact `M(Θ)`) can lie from the f64 one these bounds compute with.
+    pub metric_radius: f64,
+}
+
+/// The exact metric `G_e` within `r` of `G` in the 2-norm, with `ρ = r/λ_min(G)`:
+/// `(1 − ρ)G ⪯ G_e ⪯ (1 + ρ)G`, so distances in `G_e` are at most `√(1 + ρ)` times those in
+/// `G`, `√((G_e⁻¹)_ii) ≤ √((G⁻¹)_ii)/√(1 − ρ)`, and `|G_e⁻¹ − G⁻¹|_ij ≤ ρ/(λ_min(1 − ρ))`.
+/// `(distance factor, root factor, inverse widening)`, all 1, 1, 0 when `r = 0`.
+fn metric_slack(metric: &DMatrix<f64>, radius: f64) -> Result<(f64, f64, f64), VerifyError> {
+    if radius == 0.0 {
+        return Ok((1.0, 1.0, 0.0));
+    }
+    let lb = verified::lambda_min_lower_bound(metric)
+        .filter(|l| *l > 0.0)
+        .ok_or(VerifyError::MetricNotPositiveDefinite)?;
+    let rho = up(radius / lb);
+    if rho.is_nan() || rho >= 0.5 {
+        return Err(VerifyError::MetricNotPositiveDefinite);
+    }
+    let below = (1.0 - rho).next_down();
+    Ok((
+        up((1.0 + rho).sqrt()),
+        up(1.0 / below.sqrt()),
+        up(rho / (lb * below).next_down()),
+    ))
 }
 
 /// One bounded quantity.
@@ -451,6 +477,7 @@ fn comparison_proof(
     set: &Setting<'_>,
     traj: &TrajectoryEnclosure,
     metric: &DMatrix<f64>,
+    widen: f64,
     st: &Start,
     roots: &[f64],
     rate: f64,
@@ -466,7 +493,11 @@ fn comparison_proof(
         reason: String::new(),
     };
     let g_inv = match (n == 12).then(|| inverse_enclosure(metric)).flatten() {
-        Some(g) => g,
+        // widened to enclose the exact metric's inverse too
+        Some(g) => g
+            .into_iter()
+            .map(|x| x + Interval::symmetric(widen))
+            .collect::<Vec<_>>(),
         None => {
             outcome.reason = "the comparison argument needs the ideal controller's 12×12 metric with an enclosable inverse".into();
             return Ok((outcome, [(f64::INFINITY, 0.0); 7]));
@@ -539,8 +570,27 @@ pub fn prove(
 ) -> Result<Invariance, VerifyError> {
     let traj = TrajectoryEnclosure::from_spec(s.trajectory(), s.source())?;
     let st = start(s, &set, &traj, metric, theta_err)?;
+    // distances and components in the exact metric the rate is proved in
+    let (d_factor, root_factor, widen) = metric_slack(metric, set.metric_radius)?;
+    let st = Start {
+        distance: if d_factor == 1.0 {
+            st.distance
+        } else {
+            up(st.distance * d_factor)
+        },
+        error: st.error,
+    };
     let d0 = st.distance;
-    let roots = inverse_diagonal_roots(metric)?;
+    let roots: Vec<f64> = inverse_diagonal_roots(metric)?
+        .into_iter()
+        .map(|r| {
+            if root_factor == 1.0 {
+                r
+            } else {
+                up(r * root_factor)
+            }
+        })
+        .collect();
     let h = s.output_interval().clamp(1e-4, 0.01);
     let ball = ball_bounds(s, &set, &traj, d0, &roots, rate, h);
     let limit = |i: usize| if i < 6 { set.vm[i] } else { set.theta_max };
@@ -552,7 +602,7 @@ pub fn prove(
         "metric ball: d(t) ≤ d(0)·e^(−λt) with d(0) = {d0:.6e}, each error component |z_i| ≤ d(t)·√((Metric⁻¹)_ii), and v_r = J⁻¹(η̇_d − K_p e) bounded row by row"
     );
     if usable && !ball_closes && theta_err.is_empty() {
-        let (outcome, w) = comparison_proof(s, &set, &traj, metric, &st, &roots, rate, h)?;
+        let (outcome, w) = comparison_proof(s, &set, &traj, metric, widen, &st, &roots, rate, h)?;
         if outcome.proved {
             worst = w;
             argument = format!(
@@ -617,6 +667,31 @@ pub fn prove(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_metric_slack_bounds_distances_in_every_nearby_metric() {
+        assert_eq!(
+            metric_slack(&DMatrix::identity(2, 2), 0.0).unwrap(),
+            (1.0, 1.0, 0.0)
+        );
+        // G = diag(1, 4), exact metric G + 0.1·I (radius 0.1, ρ = 0.1)
+        let g = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![1.0, 4.0]));
+        let (d, r, w) = metric_slack(&g, 0.1).unwrap();
+        let ge = &g + DMatrix::identity(2, 2) * 0.1;
+        let x = nalgebra::DVector::from_vec(vec![0.7, -0.3]);
+        let dist = |m: &DMatrix<f64>| (x.transpose() * m * &x)[(0, 0)].sqrt();
+        assert!(dist(&ge) <= d * dist(&g), "{d}");
+        let gi = g.clone().try_inverse().unwrap();
+        let gei = ge.try_inverse().unwrap();
+        for i in 0..2 {
+            assert!(gei[(i, i)].sqrt() <= r * gi[(i, i)].sqrt());
+            for j in 0..2 {
+                assert!((gei[(i, j)] - gi[(i, j)]).abs() <= w);
+            }
+        }
+        // a radius comparable to λ_min: refused
+        assert!(metric_slack(&g, 0.6).is_err());
+    }
 
     #[test]
     fn the_inverse_enclosure_contains_the_exact_inverse_and_is_tight() {

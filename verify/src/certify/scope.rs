@@ -28,10 +28,12 @@ pub fn unmodelled(s: &Scenario) -> Vec<String> {
             .filter(|(_, (t, d))| t != d)
             .map(|(n, (t, d))| format!("{n} = {d} (plant {t})"))
             .collect();
-        out.push(format!(
-            "design mismatch: the controller's [design] Θ differs from the plant's ({})",
-            differ.join(", ")
-        ));
+        if !differ.is_empty() {
+            out.push(format!(
+                "design mismatch: the controller's [design] Θ differs from the plant's ({})",
+                differ.join(", ")
+            ));
+        }
     }
     if let Some(n) = s.sensor_noise() {
         out.push(format!(
@@ -82,16 +84,29 @@ pub fn rotation_check(model: &sim::model::Model) -> Result<(bool, String), Verif
     ))
 }
 
-/// Relative and absolute (in units of the starting distance) slack of a simulated distance
-/// against a proved bound: the integration error of the run, not of the proof.
-const DISTANCE_RELATIVE_SLACK: f64 = 1e-6;
-const DISTANCE_ABSOLUTE_SLACK: f64 = 1e-7;
+/// How far a simulated quantity may exceed a proved bound by the integration's own error
+/// (relative, and absolute in units of the starting distance): 1e-6, or 1000× the
+/// integrator's tolerance (`h⁴` for RK4's fixed step) when that is larger, so a loosely
+/// integrated run is not called a bug.
+pub fn integration_slack(s: &Scenario) -> f64 {
+    let tolerance = match s.integrator() {
+        sim::integrate::Method::Rosenbrock { rtol, atol, .. }
+        | sim::integrate::Method::Radau5 { rtol, atol, .. } => rtol.max(atol),
+        sim::integrate::Method::Rk4 { step } => step.powi(4),
+    };
+    (1e3 * tolerance).max(1e-6)
+}
 
 /// `Err(Inconsistent)` when the simulation contradicts a bound the certificate calls proved
 /// (or a conditional bound whose condition this very run measured): a state bound of the
 /// coverage proof, the region, or the metric distance's decay at the certified rate.
-/// `distance`: the run's `(t, d(t))` in the certificate's metric.
-pub fn check_consistency(c: &Certificate, distance: &[(f64, f64)]) -> Result<(), VerifyError> {
+/// `distance`: the run's `(t, d(t))` in the certificate's metric; `slack`: the
+/// integration's share ([`integration_slack`]).
+pub fn check_consistency(
+    c: &Certificate,
+    distance: &[(f64, f64)],
+    slack: f64,
+) -> Result<(), VerifyError> {
     let Some(o) = &c.observed else {
         return Ok(());
     };
@@ -106,7 +121,7 @@ pub fn check_consistency(c: &Certificate, distance: &[(f64, f64)]) -> Result<(),
     };
     if c.invariance.covered {
         for (b, &(peak, at)) in c.invariance.bounds.iter().zip(&o.peaks) {
-            if peak > b.bound * (1.0 + DISTANCE_RELATIVE_SLACK) {
+            if peak > b.bound * (1.0 + slack) {
                 return inconsistent(
                     format!(
                         "{} on [0, {}] s (the certificate covers this run: proved)",
@@ -131,7 +146,7 @@ pub fn check_consistency(c: &Certificate, distance: &[(f64, f64)]) -> Result<(),
     };
     for &(t, d) in distance.iter().filter(|(t, _)| *t >= t1) {
         let bound = d1 * (-c.certified_rate * (t - t1)).exp();
-        if d > bound * (1.0 + DISTANCE_RELATIVE_SLACK) + DISTANCE_ABSOLUTE_SLACK * d1 {
+        if d > bound * (1.0 + slack) + slack * d1 {
             return inconsistent(
                 format!(
                     "the metric distance d(t) ≤ d({t1})·e^(−{}·(t − {t1})) ({}; the run stayed in the region)",
