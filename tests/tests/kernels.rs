@@ -990,3 +990,84 @@ fn the_interval_kernel_encloses_the_f64_kernel_on_random_boxes() {
         .unwrap_err();
     assert!(err.to_string().contains("no interval version"), "{err}");
 }
+
+/// The region proof's vertex matrices and `M` are enclosed by the generated interval kernels:
+/// the f64 kernel's value lies inside every entry's interval (same printed body, every
+/// operation rounded outwards), and the intervals are a few ulp wide, not vacuous.
+#[test]
+fn interval_kernel_vertex_matrices_enclose_the_f64_ones() {
+    use codegen::Interval;
+    let m = sim::model::Model::compiled_by_name("remus").unwrap();
+    let th = vehicle::Vehicle::default().theta_nominal();
+    let nt = th.len();
+    let pts = |x: &[f64]| -> Vec<Interval> { x.iter().map(|&v| Interval::point(v)).collect() };
+    let (kp, kd, kt) = ([0.1; 6], [500.0; 6], vec![1.0; nt]);
+    let mut z = vec![0.0; nt * (nt + 1) / 2];
+    for i in 0..nt {
+        z[m.layout().memory_index(i, i)] = 1e-3 * (i + 1) as f64;
+    }
+    let check = |name: &str, f: Vec<f64>, e: Vec<Interval>| {
+        assert_eq!(f.len(), e.len());
+        for (k, (x, iv)) in f.iter().zip(&e).enumerate() {
+            assert!(iv.contains(*x), "{name}[{k}]: {x} ∉ {iv:?}");
+            assert!(
+                iv.hi - iv.lo <= 1e-13 * (1.0 + x.abs()),
+                "{name}[{k}]: {iv:?}"
+            );
+        }
+    };
+    for k in 0..64 {
+        let nu: [f64; 6] = std::array::from_fn(|i| if (k >> i) & 1 == 1 { 3.0 } else { 0.0 });
+        let ideal = [
+            ("nu", &nu[..]),
+            ("kp", &kp[..]),
+            ("kd", &kd[..]),
+            ("params", &th[..]),
+        ];
+        let f = m
+            .eval_named("virtual_jacobian_ideal_sym", 0.0, &ideal)
+            .unwrap();
+        let boxes: Vec<Vec<Interval>> = ideal.iter().map(|(_, x)| pts(x)).collect();
+        let named: Vec<(&'static str, &[Interval])> = ideal
+            .iter()
+            .zip(&boxes)
+            .map(|((n, _), b)| (*n, &b[..]))
+            .collect();
+        check(
+            "ideal",
+            f,
+            m.eval_interval_named("virtual_jacobian_ideal_sym", &named)
+                .unwrap(),
+        );
+        let adaptive = [
+            ("nu", &nu[..]),
+            ("kp", &kp[..]),
+            ("kd", &kd[..]),
+            ("k_theta", &kt[..]),
+            ("z", &z[..]),
+            ("params", &th[..]),
+        ];
+        let f = m
+            .eval_named("virtual_jacobian_adaptive_sym", 0.0, &adaptive)
+            .unwrap();
+        let boxes: Vec<Vec<Interval>> = adaptive.iter().map(|(_, x)| pts(x)).collect();
+        let named: Vec<(&'static str, &[Interval])> = adaptive
+            .iter()
+            .zip(&boxes)
+            .map(|((n, _), b)| (*n, &b[..]))
+            .collect();
+        check(
+            "adaptive",
+            f,
+            m.eval_interval_named("virtual_jacobian_adaptive_sym", &named)
+                .unwrap(),
+        );
+    }
+    let f = m.inertia(&th).unwrap().to_vec();
+    check(
+        "inertia",
+        f,
+        m.eval_interval_named("inertia", &[("params", &pts(&th))])
+            .unwrap(),
+    );
+}

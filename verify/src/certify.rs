@@ -28,7 +28,7 @@ pub use scope::{check_consistency, integration_slack, unmodelled};
 /// Seed of every sampler here.
 pub const SEED: u64 = 0;
 /// Version of the `certificate.json` layout.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 /// Upper bound `c` of the metric search `I ⪯ P ⪯ c·I`: part of every claim it makes.
 pub const METRIC_CAP: f64 = 1e6;
 
@@ -98,7 +98,9 @@ pub struct SampledCertificate {
     pub binding_state: Vec<f64>,
     /// The verified proof on the samples, if one succeeded.
     pub proof: Option<ProvedRate>,
-    /// The proved rate on the samples (`−∞` when nothing was proved).
+    /// The rate proved at the samples (`−∞` when nothing was proved): sampled, never a
+    /// claim about the region (`proved_at_samples` in `certificate.json`).
+    #[serde(rename = "proved_at_samples")]
     pub certified: f64,
     /// `solver − certified`: how far the interior-point answer sat above the proved value.
     pub solver_margin: f64,
@@ -138,7 +140,9 @@ pub struct RegionCertificate {
 /// The metric search.
 #[derive(Clone, Debug, Serialize)]
 pub struct MetricSearch {
-    /// Largest λ whose metric (found by Clarabel) was proved by the verified test on the samples.
+    /// Largest λ whose metric (found by Clarabel) was proved by the verified test on the
+    /// samples: sampled (`proved_on_samples` in `certificate.json`).
+    #[serde(rename = "proved_on_samples")]
     pub certified: f64,
     /// Smallest λ for which the solver said "infeasible" (upper end of the bracket), if any.
     pub infeasible: Option<f64>,
