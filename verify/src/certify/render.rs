@@ -165,7 +165,7 @@ impl Certificate {
     }
 
     fn push_proofs(&self, s: &mut String) {
-        s.push_str("\n## How this was checked\n\nNumbers called *certified* passed a test that is a proof in IEEE double precision: a Cholesky factorisation of −S − λ·Metric − c·I with a rigorous shift c (Demmel's backward-error bound of floating-point Cholesky, as in Rump, BIT 46 (2006)); underflow and overflow are refused, not trusted. Clarabel and exact eigenvalues only *find* candidate rates.\n\n| certified number | value | how |\n|---|---|---|\n");
+        s.push_str("\n## How this was checked\n\nNumbers called *certified* passed a test that is a proof in IEEE double precision: a Cholesky factorisation of −S − λ·Metric − c·I with a rigorous shift c (Demmel's backward-error bound of floating-point Cholesky, as in Rump, BIT 46 (2006)); underflow and overflow are refused, not trusted. Clarabel and exact eigenvalues only *find* candidate rates.\n\n| proved statement | value | how |\n|---|---|---|\n");
         for p in &self.proofs {
             s.push_str(&format!(
                 "| {} | {} | {} |\n",
