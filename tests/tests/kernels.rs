@@ -1016,51 +1016,33 @@ fn interval_kernel_vertex_matrices_enclose_the_f64_ones() {
             );
         }
     };
+    // one kernel in f64 and in interval arithmetic at the same point
+    let both = |name: &str, inputs: &[(&'static str, &[f64])]| {
+        let f = m.eval_named(name, 0.0, inputs).unwrap();
+        let boxes: Vec<Vec<Interval>> = inputs.iter().map(|(_, x)| pts(x)).collect();
+        let named: Vec<(&'static str, &[Interval])> = inputs
+            .iter()
+            .zip(&boxes)
+            .map(|((n, _), b)| (*n, &b[..]))
+            .collect();
+        check(name, f, m.eval_interval_named(name, &named).unwrap());
+    };
     for k in 0..64 {
         let nu: [f64; 6] = std::array::from_fn(|i| if (k >> i) & 1 == 1 { 3.0 } else { 0.0 });
-        let ideal = [
-            ("nu", &nu[..]),
-            ("kp", &kp[..]),
-            ("kd", &kd[..]),
-            ("params", &th[..]),
-        ];
-        let f = m
-            .eval_named("virtual_jacobian_ideal_sym", 0.0, &ideal)
-            .unwrap();
-        let boxes: Vec<Vec<Interval>> = ideal.iter().map(|(_, x)| pts(x)).collect();
-        let named: Vec<(&'static str, &[Interval])> = ideal
-            .iter()
-            .zip(&boxes)
-            .map(|((n, _), b)| (*n, &b[..]))
-            .collect();
-        check(
-            "ideal",
-            f,
-            m.eval_interval_named("virtual_jacobian_ideal_sym", &named)
-                .unwrap(),
+        both(
+            "virtual_jacobian_ideal_sym",
+            &[("nu", &nu), ("kp", &kp), ("kd", &kd), ("params", &th)],
         );
-        let adaptive = [
-            ("nu", &nu[..]),
-            ("kp", &kp[..]),
-            ("kd", &kd[..]),
-            ("k_theta", &kt[..]),
-            ("z", &z[..]),
-            ("params", &th[..]),
-        ];
-        let f = m
-            .eval_named("virtual_jacobian_adaptive_sym", 0.0, &adaptive)
-            .unwrap();
-        let boxes: Vec<Vec<Interval>> = adaptive.iter().map(|(_, x)| pts(x)).collect();
-        let named: Vec<(&'static str, &[Interval])> = adaptive
-            .iter()
-            .zip(&boxes)
-            .map(|((n, _), b)| (*n, &b[..]))
-            .collect();
-        check(
-            "adaptive",
-            f,
-            m.eval_interval_named("virtual_jacobian_adaptive_sym", &named)
-                .unwrap(),
+        both(
+            "virtual_jacobian_adaptive_sym",
+            &[
+                ("nu", &nu),
+                ("kp", &kp),
+                ("kd", &kd),
+                ("k_theta", &kt),
+                ("z", &z),
+                ("params", &th),
+            ],
         );
     }
     let f = m.inertia(&th).unwrap().to_vec();

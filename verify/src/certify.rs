@@ -433,7 +433,7 @@ struct Context {
 
 /// Frobenius norm (≥ the 2-norm) of the distance from the f64 values `f` to the ends of
 /// their enclosures, rounded up: how far the exact matrix can lie from the computed one.
-fn enclosure_radius(f: &[f64], enclosure: &[codegen::Interval]) -> f64 {
+pub(crate) fn enclosure_radius(f: &[f64], enclosure: &[codegen::Interval]) -> f64 {
     let sum: f64 = f
         .iter()
         .zip(enclosure)

@@ -450,14 +450,7 @@ fn inertia_property(model: &Model, a: &Arena) -> Property {
         .iter()
         .map(|&v| codegen::Interval::point(v))
         .collect();
-    let m_radius = m_tape
-        .eval_interval(&points)
-        .iter()
-        .zip(&mv)
-        .map(|(iv, x)| (iv.hi - x).max(x - iv.lo).powi(2))
-        .sum::<f64>()
-        .sqrt()
-        * 2.0;
+    let m_radius = crate::certify::enclosure_radius(&mv, &m_tape.eval_interval(&points));
     let m_dm = DMatrix::from_fn(6, 6, |i, j| mv[i * 6 + j]);
     let m_lb = crate::verified::lambda_min_lower_bound(&m_dm).map(|l| l - m_radius);
     prop(
