@@ -51,6 +51,24 @@ fn exported_controllers(model: &codegen::Model) -> Result<Vec<(String, String)>,
     Ok(out)
 }
 
+/// The registry of embedded source files: each model and trajectory file's text, by its
+/// path relative to the workspace root, so that the binary can check, re-derive and
+/// export its compiled models from any folder.
+fn embedded_sources(rels: &[String]) -> String {
+    let items: Vec<String> = rels
+        .iter()
+        .map(|rel| {
+            format!(
+                "    (\"{rel}\", include_str!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/../{rel}\"))),\n"
+            )
+        })
+        .collect();
+    format!(
+        "/// The model and trajectory files this build was generated from, embedded: `(path\n/// relative to the workspace root, text)`, models first, in file order.\npub static SOURCES: &[(&str, &str)] = &[\n{}];\n",
+        items.concat()
+    )
+}
+
 fn main() {
     let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("CARGO_MANIFEST_DIR"));
     let root = manifest.parent().expect("workspace root").to_path_buf();
@@ -69,6 +87,8 @@ fn main() {
     let mut outputs: Vec<(String, String)> = Vec::new();
     let mut names: Vec<String> = Vec::new();
     let mut identifiable_names: Vec<String> = Vec::new();
+    // model and trajectory files, embedded in the binary (`SOURCES`)
+    let mut sources: Vec<String> = Vec::new();
     for path in toml_files(&models_dir) {
         println!("cargo:rerun-if-changed={}", path.display());
         let rel = path
@@ -107,6 +127,7 @@ fn main() {
         };
         let m = &generated.module;
         names.push(m.clone());
+        sources.push(rel.clone());
         let mut export_modules = String::new();
         for (variant, text) in exports {
             let file = format!("{m}_export_{variant}.rs");
@@ -174,8 +195,10 @@ fn main() {
         let t = codegen::Trajectory::from_file(&path)
             .unwrap_or_else(|e| fail(&format!("trajectory file {rel} is invalid: {e}")));
         trajectories.push(t);
+        sources.push(rel.clone());
         rels.push(rel);
     }
+    modules.push_str(&embedded_sources(&sources));
     let generated = codegen::generate_trajectories_source(&mut trajectories, &rels)
         .unwrap_or_else(|e| fail(&format!("cannot generate trajectory kernels: {e}")));
     modules.push_str(

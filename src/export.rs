@@ -65,8 +65,7 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
             req.kind.name()
         );
     }
-    let model_path = PathBuf::from(&s.model().layout().file);
-    let model = codegen::Model::from_file(&model_path)?;
+    let model = s.model().parsed()?;
     let derived = codegen::derive(&model)?;
     let gains = sampled_gains(&s);
     let defaults = ExportDefaults {

@@ -82,9 +82,10 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "out/codegen")]
         out: PathBuf,
-        /// Folder of model files.
-        #[arg(long, default_value = "models")]
-        models: PathBuf,
+        /// Folder of model files (and `trajectories/`) [default: the files the compiled
+        /// models were built from, embedded in this binary].
+        #[arg(long)]
+        models: Option<PathBuf>,
         /// Only this model: a compiled model's name or a model file.
         #[arg(long)]
         model: Option<String>,
@@ -92,7 +93,7 @@ enum Command {
     /// Parse a model file and check every property the proofs rely on (no compilation).
     Check {
         /// A model file, or a compiled model's name.
-        #[arg(long, default_value = "models/remus.toml")]
+        #[arg(long, default_value = "remus")]
         model: String,
         /// Print the report as JSON.
         #[arg(long)]
@@ -262,9 +263,12 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Command::Codegen { out, models, model } => codegen_cmd(&out, &models, model.as_deref()),
+        Command::Codegen { out, models, model } => {
+            codegen_cmd(&out, models.as_deref(), model.as_deref())
+        }
         Command::Check { model, json } => {
-            let report = verify::check::check_model_file(&model_file(&model)?)?;
+            let (text, file) = model_source(&model)?;
+            let report = verify::check::check_model_text(&text, &file)?;
             if json {
                 println!(
                     "{}",
@@ -510,17 +514,61 @@ pub fn note_if_interpreted(model: &sim::model::Model) {
     }
 }
 
-/// A model argument as a file: a path as given, or a compiled model's file by its name.
-fn model_file(model: &str) -> Result<PathBuf> {
-    let path = PathBuf::from(model);
-    if path.is_file() {
-        return Ok(path);
+/// A model argument's text and the name of its file: a file as given, or a compiled
+/// model's embedded source by its name (from any working folder).
+fn model_source(model: &str) -> Result<(String, String)> {
+    let path = Path::new(model);
+    if !path.is_file() {
+        if let Some(m) = sim::model::Model::compiled_by_name(model) {
+            return Ok((m.source_text().to_string(), m.layout().file.clone()));
+        }
+        if !model.ends_with(".toml") && !model.contains('/') {
+            let compiled: Vec<&str> = generated::MODELS.iter().map(|t| t.model_name()).collect();
+            bail!(
+                "`{model}` is neither a compiled model ({}) nor a model file",
+                compiled.join(", ")
+            );
+        }
     }
-    match sim::model::Model::compiled_by_name(model) {
-        Some(m) => Ok(PathBuf::from(&m.layout().file)),
-        // the path as given: reading it reports the error with the file name
-        None => Ok(path),
+    // reading it reports a missing file with its name
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("{model}: field `(file)`: cannot read: {e}"))?;
+    Ok((text, model.to_string()))
+}
+
+/// Source files as `(text, file name)`.
+type Sources = Vec<(String, String)>;
+
+/// The model and trajectory files `auv codegen` generates from: one model, a folder's
+/// files, or the compiled models' embedded files.
+fn codegen_sources(models: Option<&Path>, model: Option<&str>) -> Result<(Sources, Sources)> {
+    if let Some(m) = model {
+        return Ok((vec![model_source(m)?], Vec::new()));
     }
+    let Some(dir) = models else {
+        let (trajs, models): (Vec<_>, Vec<_>) = generated::SOURCES
+            .iter()
+            .map(|(f, t)| (t.to_string(), f.to_string()))
+            .partition(|(_, f)| f.starts_with("models/trajectories/"));
+        return Ok((models, trajs));
+    };
+    let read = |files: Vec<PathBuf>| -> Result<Sources> {
+        files
+            .iter()
+            .map(|p| {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                Ok((text, p.display().to_string()))
+            })
+            .collect()
+    };
+    let traj_dir = dir.join("trajectories");
+    let trajs = if traj_dir.is_dir() {
+        read(toml_files(&traj_dir)?)?
+    } else {
+        Vec::new()
+    };
+    Ok((read(toml_files(dir)?)?, trajs))
 }
 
 /// The `.toml` files of a folder, sorted (deterministic order).
@@ -534,18 +582,14 @@ fn toml_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn codegen_cmd(out: &Path, models: &Path, model: Option<&str>) -> Result<ExitCode> {
-    let files = match model {
-        Some(m) => vec![model_file(m)?],
-        None => toml_files(models)?,
-    };
+fn codegen_cmd(out: &Path, models: Option<&Path>, model: Option<&str>) -> Result<ExitCode> {
+    let (files, traj_files) = codegen_sources(models, model)?;
     println!(
         "{:<40} {:>9} {:>8} {:>8} {:>6}",
         "kernel", "shape", "nonzero", "ops", "libm"
     );
-    for path in files {
-        let model = codegen::Model::from_file(&path)?;
-        let rel = path.display().to_string();
+    for (text, rel) in files {
+        let model = codegen::Model::from_str(&text, &rel)?;
         let g = codegen::generate_model_source(&model, &rel)?;
         sim::output::write_atomic(&out.join(format!("{}.rs", g.module)), g.source.as_bytes())?;
         println!(
@@ -567,14 +611,12 @@ fn codegen_cmd(out: &Path, models: &Path, model: Option<&str>) -> Result<ExitCod
             );
         }
     }
-    let traj_dir = models.join("trajectories");
-    if model.is_none() && traj_dir.is_dir() {
-        let files = toml_files(&traj_dir)?;
+    if !traj_files.is_empty() {
         let mut trajs = Vec::new();
         let mut rels = Vec::new();
-        for f in &files {
-            trajs.push(codegen::Trajectory::from_file(f)?);
-            rels.push(f.display().to_string());
+        for (text, rel) in traj_files {
+            trajs.push(codegen::Trajectory::from_str(&text, &rel)?);
+            rels.push(rel);
         }
         let g = codegen::generate_trajectories_source(&mut trajs, &rels)?;
         sim::output::write_atomic(&out.join("trajectories.rs"), g.source.as_bytes())?;

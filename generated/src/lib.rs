@@ -30,3 +30,12 @@ pub mod vehicle;
 pub use facts::ModelFacts;
 
 pub use vehicle::{AdaptiveGains, ControlGains, KernelError, Vehicle};
+
+/// The embedded text of a model or trajectory file this build was generated from, by its
+/// path relative to the workspace root (`models/remus.toml`), as [`SOURCES`] holds it.
+pub fn embedded_source(file: &str) -> Option<&'static str> {
+    SOURCES
+        .iter()
+        .find(|(f, _)| *f == file)
+        .map(|(_, text)| *text)
+}

@@ -15,6 +15,9 @@ use crate::SimError;
 #[derive(Clone)]
 pub struct Model {
     table: Arc<dyn KernelTable>,
+    /// The model file's text: embedded in the binary for a compiled model, as read for
+    /// an interpreted one (checks and re-derivations never re-read a file by path).
+    source: Arc<str>,
     /// Kernel indices, looked up once.
     idx: Indices,
     margin: f64,
@@ -88,7 +91,11 @@ impl std::fmt::Debug for Model {
 }
 
 impl Model {
-    fn from_table(table: Arc<dyn KernelTable>, file: &str) -> Result<Model, SimError> {
+    fn from_table(
+        table: Arc<dyn KernelTable>,
+        source: Arc<str>,
+        file: &str,
+    ) -> Result<Model, SimError> {
         let find = |name: &str| {
             table.index(name).map_err(|e| SimError::Scenario {
                 file: file.to_string(),
@@ -111,6 +118,7 @@ impl Model {
         };
         Ok(Model {
             table,
+            source,
             idx,
             margin: generated::vehicle::DEFAULT_SINGULARITY_MARGIN,
         })
@@ -119,7 +127,22 @@ impl Model {
     /// A compiled model by name (`remus`, `bluerov2`, `toy`, …).
     pub fn compiled_by_name(name: &str) -> Option<Model> {
         let t = generated::MODELS.iter().find(|t| t.model_name() == name)?;
-        Model::from_table(Arc::new(Compiled(*t)), name).ok()
+        Model::compiled_table(*t, name).ok()
+    }
+
+    /// A compiled table with its embedded source text.
+    fn compiled_table(t: &'static dyn KernelTable, file: &str) -> Result<Model, SimError> {
+        let source =
+            generated::embedded_source(&t.layout().file).ok_or_else(|| SimError::Scenario {
+                file: file.to_string(),
+                field: "model".into(),
+                message: format!(
+                    "compiled model `{}` has no embedded source `{}`",
+                    t.model_name(),
+                    t.layout().file
+                ),
+            })?;
+        Model::from_table(Arc::new(Compiled(t)), source.into(), file)
     }
 
     /// A model by compiled name, or a model file: a file with the bytes of a compiled
@@ -143,11 +166,15 @@ impl Model {
         })?;
         let sha = codegen::sha256_hex(&bytes);
         if let Some(t) = generated::MODELS.iter().find(|t| t.source_sha256() == sha) {
-            return Model::from_table(Arc::new(Compiled(*t)), file);
+            return Model::compiled_table(*t, file);
         }
+        let text = String::from_utf8(bytes)
+            .map_err(|e| err(format!("{name_or_path}: not UTF-8 text: {e}")))?;
+        let parsed =
+            codegen::Model::from_str(&text, name_or_path).map_err(|e| err(e.to_string()))?;
         let interpreted =
-            codegen::InterpretedModel::from_file(path).map_err(|e| err(e.to_string()))?;
-        Model::from_table(Arc::new(interpreted), file)
+            codegen::InterpretedModel::from_model(&parsed).map_err(|e| err(e.to_string()))?;
+        Model::from_table(Arc::new(interpreted), text.into(), file)
     }
 
     /// The identifiable parameterisation of this model (proportional regressor columns
@@ -166,7 +193,7 @@ impl Model {
             .iter()
             .find(|t| t.model_name() == name && t.source_sha256() == self.sha256())
         {
-            return Model::from_table(Arc::new(Compiled(*t)), file)
+            return Model::from_table(Arc::new(Compiled(*t)), self.source.clone(), file)
                 .map(|m| Some(m.with_margin(self.margin)));
         }
         let err = |message: String| SimError::Scenario {
@@ -174,14 +201,15 @@ impl Model {
             field: "adaptive.parameterisation".into(),
             message,
         };
-        let path = Path::new(&self.layout().file);
-        let full = codegen::Model::from_file(path).map_err(|e| err(e.to_string()))?;
+        let full = codegen::Model::from_str(&self.source, &self.layout().file)
+            .map_err(|e| err(e.to_string()))?;
         let reduced = codegen::reparameterise::identifiable(&full)
             .map_err(|e| err(e.to_string()))?
             .ok_or_else(|| err("the model file has no proportional regressor columns".into()))?;
         let interpreted =
             codegen::InterpretedModel::from_model(&reduced).map_err(|e| err(e.to_string()))?;
-        Model::from_table(Arc::new(interpreted), file).map(|m| Some(m.with_margin(self.margin)))
+        Model::from_table(Arc::new(interpreted), self.source.clone(), file)
+            .map(|m| Some(m.with_margin(self.margin)))
     }
 
     /// The same model with another singularity margin.
@@ -198,6 +226,17 @@ impl Model {
     /// SHA-256 of the model file.
     pub fn sha256(&self) -> &str {
         self.table.source_sha256()
+    }
+
+    /// The model file's text (embedded for a compiled model): what `auv check`, the
+    /// export and the identifiable parameterisation parse, from any working folder.
+    pub fn source_text(&self) -> &str {
+        &self.source
+    }
+
+    /// The parsed model file (for checks and re-derivation), named by its file.
+    pub fn parsed(&self) -> Result<codegen::Model, codegen::ModelError> {
+        codegen::Model::from_str(&self.source, &self.layout().file)
     }
 
     /// Whether the kernels are compiled (else interpreted).
@@ -522,4 +561,26 @@ pub struct AdaptiveGains {
     pub lambda_f: f64,
     /// Memory `ε_m`.
     pub eps_m: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_compiled_model_carries_the_text_it_was_built_from() {
+        let m = Model::compiled_by_name("remus").unwrap();
+        assert_eq!(m.source_text(), include_str!("../../models/remus.toml"));
+        assert_eq!(codegen::sha256_hex(m.source_text().as_bytes()), m.sha256());
+        // parsed from the embedded text, not from a path relative to the working folder
+        let parsed = m.parsed().unwrap();
+        assert_eq!(parsed.file, "models/remus.toml");
+        assert_eq!(parsed.theta_names, m.layout().theta_names);
+        // the identifiable parameterisation is derived from the same text
+        let reduced = m.identifiable("test").unwrap().unwrap();
+        assert_eq!(reduced.source_text(), m.source_text());
+        for (file, text) in generated::SOURCES {
+            assert_eq!(generated::embedded_source(file), Some(*text));
+        }
+    }
 }

@@ -1,4 +1,4 @@
-//! `auv` as a user runs it (the binary cargo builds for this test, `CARGO_BIN_EXE_auv`): reproduce into a temporary folder, every file parses, the
+//! `auv` as a user runs it (the binary cargo builds for this test, `CARGO_BIN_EXE_auv`, started outside the repository): reproduce into a temporary folder, every file parses, the
 //! report has every section and its numbers equal those in the JSON files; bad input
 //! gives a clear error and a non-zero exit. Golden report structure: `UPDATE_GOLDEN=1`.
 
@@ -6,10 +6,22 @@ use std::path::Path;
 use std::process::Command;
 
 fn auv() -> Command {
-    // the binary cargo built for this test target (never a stale one from another build)
+    // the binary cargo built for this test target (never a stale one from another build),
+    // started outside the repository: every command must work from any folder
     let mut c = Command::new(env!("CARGO_BIN_EXE_auv"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c.current_dir(outside_the_repository());
     c
+}
+
+/// A folder outside the repository for the binary to start in: the system's temporary
+/// folder, or `/` when the repository lies inside it (a clean clone under `/tmp`).
+fn outside_the_repository() -> std::path::PathBuf {
+    let tmp = std::env::temp_dir();
+    if Path::new(env!("CARGO_MANIFEST_DIR")).starts_with(&tmp) {
+        "/".into()
+    } else {
+        tmp
+    }
 }
 
 fn structure(md: &str) -> String {
@@ -252,13 +264,20 @@ fn reproduce_runs_the_pipeline_on_user_scenarios_and_states_only_what_they_show(
             "fit {line} against data {d} at t = {end}"
         );
     }
-    // the terminal table prints every verdict whole
+    // the terminal table prints every verdict whole, in lines that fit 100 columns
     let stdout = String::from_utf8_lossy(&run.stdout);
+    let table: Vec<&str> = stdout
+        .lines()
+        .take_while(|l| !l.starts_with("report:"))
+        .collect();
+    assert!(table.iter().all(|l| l.chars().count() <= 100), "{stdout}");
+    let at = table
+        .iter()
+        .position(|l| l.starts_with("not reproduced ") && l.contains("contraction rate λ2"))
+        .expect("the λ2 row");
+    let row = table[at..].join(" ");
     assert!(
-        stdout
-            .lines()
-            .any(|l| l.starts_with("not reproduced: semi-contraction only ")
-                && l.ends_with("/ λmax(M2)")),
+        row.contains("λmax(M2)") && row.contains("(semi-contraction only)"),
         "{stdout}"
     );
 }

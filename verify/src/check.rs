@@ -148,6 +148,13 @@ pub fn check_model_file(path: &Path) -> Result<CheckReport, VerifyError> {
     Ok(check_model(&model, 0))
 }
 
+/// Check a model file's text (a compiled model's embedded source, or a file already
+/// read); `file` names it in the report and in errors.
+pub fn check_model_text(text: &str, file: &str) -> Result<CheckReport, VerifyError> {
+    let model = Model::from_str(text, file).map_err(VerifyError::Model)?;
+    Ok(check_model(&model, 0))
+}
+
 fn attitude_samples(r: &mut ChaCha8Rng, theta_max: f64) -> [f64; 3] {
     loop {
         let e: [f64; 3] = [
