@@ -137,16 +137,18 @@ fn main() {
             outputs.push((file, text));
         }
         modules.push_str(&format!(
-            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\"));\n/// Typed, validated API over this model's kernels.\n#[allow(non_snake_case)]\npub mod vehicle {{ include!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/src/vehicle_api.rs\")); }}\n/// The exported sampled controllers, compiled in-tree.\npub mod export {{\n{export_modules}include!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/src/export_glue.rs\")); }} }}\n"
+            "#[doc = \"Kernels generated from `{rel}`.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {m} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{m}.rs\"));\ninclude!(concat!(env!(\"OUT_DIR\"), \"/{m}_glue.rs\"));\n/// Typed, validated API over this model's kernels.\n#[allow(non_snake_case)]\npub mod vehicle {{ include!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/src/vehicle_api.rs\")); }}\n/// The exported sampled controllers, compiled in-tree.\npub mod export {{\n{export_modules}include!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/src/export_glue.rs\")); }} }}\n"
         ));
-        outputs.push((format!("{}.rs", generated.module), generated.source));
+        outputs.push((format!("{m}.rs"), generated.source));
+        outputs.extend(generated.glue.map(|g| (format!("{m}_glue.rs"), g)));
         if let Some(reduced) = identifiable {
             let r = &reduced.module;
             modules.push_str(&format!(
-                "#[doc = \"Kernels of the identifiable parameterisation of `{rel}` (proportional regressor columns merged).\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {r} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{r}.rs\"));\n/// Typed, validated API over this model's kernels.\n#[allow(non_snake_case)]\npub mod vehicle {{ include!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/src/vehicle_api.rs\")); }} }}\n"
+                "#[doc = \"Kernels of the identifiable parameterisation of `{rel}` (proportional regressor columns merged).\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {r} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{r}.rs\"));\ninclude!(concat!(env!(\"OUT_DIR\"), \"/{r}_glue.rs\"));\n/// Typed, validated API over this model's kernels.\n#[allow(non_snake_case)]\npub mod vehicle {{ include!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/src/vehicle_api.rs\")); }} }}\n"
             ));
             identifiable_names.push(r.clone());
             outputs.push((format!("{r}.rs"), reduced.source));
+            outputs.extend(reduced.glue.map(|g| (format!("{r}_glue.rs"), g)));
         }
     }
     // registries over every compiled model, in file order
@@ -160,11 +162,11 @@ fn main() {
     modules.push_str(&registry(
         "Every compiled model's kernel table, in file order.",
         "MODELS",
-        "&dyn codegen::KernelTable",
+        "&dyn kernel_api::KernelTable",
         "TABLE",
     ));
     modules.push_str(&format!(
-        "/// The identifiable parameterisations of the compiled models that have proportional\n/// regressor columns (`NAME_identifiable`), in file order.\npub static IDENTIFIABLE: &[&dyn codegen::KernelTable] = &[{}];\n",
+        "/// The identifiable parameterisations of the compiled models that have proportional\n/// regressor columns (`NAME_identifiable`), in file order.\npub static IDENTIFIABLE: &[&dyn kernel_api::KernelTable] = &[{}];\n",
         identifiable_names
             .iter()
             .map(|m| format!("&{m}::TABLE"))
@@ -180,7 +182,7 @@ fn main() {
         })
         .collect();
     modules.push_str(&format!(
-        "/// The in-tree copy of compiled model `model`'s exported controller (adaptive or ideal,\n/// `f32` or `f64`), or `None` when the model is not compiled.\npub fn exported_controller(\n    model: &str,\n    adaptive: bool,\n    single: bool,\n    gains: &codegen::sampled::SampledGains,\n    theta0: &[f64],\n) -> Option<Result<Box<dyn codegen::sampled::SampledController>, String>> {{\n    match model {{\n{}        _ => None,\n    }}\n}}\n",
+        "/// The in-tree copy of compiled model `model`'s exported controller (adaptive or ideal,\n/// `f32` or `f64`), or `None` when the model is not compiled.\npub fn exported_controller(\n    model: &str,\n    adaptive: bool,\n    single: bool,\n    gains: &kernel_api::SampledGains,\n    theta0: &[f64],\n) -> Option<Result<Box<dyn kernel_api::SampledController>, String>> {{\n    match model {{\n{}        _ => None,\n    }}\n}}\n",
         arms.concat()
     ));
     let mut trajectories = Vec::new();

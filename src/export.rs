@@ -10,7 +10,7 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, ExitCode, Stdio};
 use anyhow::{Context, Result, bail};
 use codegen::emit::{Dialect, Float};
 use codegen::export::{ControllerKind, ExportDefaults, export_package, float_name};
-use codegen::sampled::{SampledCommand, SampledController};
+use kernel_api::sampled::{SampledCommand, SampledController};
 use serde::Serialize;
 use sim::sampled::{SampledOptions, SampledRun, run_sampled, sampled_gains, sampled_theta0};
 
@@ -288,9 +288,11 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
             sweep.push((p, run.rms_position_error_in_window, status_text(&run)));
         }
     }
-    let inertia = s
-        .model()
-        .eval_named("inertia", 0.0, &[("params", &s.theta_true())])?;
+    let inertia = s.model().eval_kernel(
+        kernel_api::KernelId::Inertia,
+        0.0,
+        &[("params", &s.theta_true())],
+    )?;
     let hold_ratio = std::array::from_fn(|i| gains.kd[i] * req.period / inertia[i * 7]);
     Ok(CheckReport {
         hold_ratio,
@@ -500,7 +502,7 @@ impl CHarness {
     fn build(
         package: &Path,
         req: &ExportRequest,
-        gains: &codegen::sampled::SampledGains,
+        gains: &kernel_api::sampled::SampledGains,
         theta0: &[f64],
         adaptive: bool,
     ) -> Result<CHarness> {

@@ -592,6 +592,9 @@ fn codegen_cmd(out: &Path, models: Option<&Path>, model: Option<&str>) -> Result
         let model = codegen::Model::from_str(&text, &rel)?;
         let g = codegen::generate_model_source(&model, &rel)?;
         sim::output::write_atomic(&out.join(format!("{}.rs", g.module)), g.source.as_bytes())?;
+        if let Some(glue) = &g.glue {
+            sim::output::write_atomic(&out.join(format!("{}_glue.rs", g.module)), glue.as_bytes())?;
+        }
         println!(
             "model {} ({rel}): generated in {:.3} s, {} kernels, {} bytes / {} lines of Rust",
             g.module,

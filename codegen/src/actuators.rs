@@ -3,65 +3,7 @@
 //! time constants, evaluated to numbers at load time. A vehicle whose `T` does not have
 //! rank 6 cannot realise an arbitrary 6-DOF `τ`; that is refused when the file is loaded.
 
-/// Numeric actuator description.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Actuators {
-    /// Number of actuators `n`.
-    pub count: usize,
-    /// `T`, row-major 6×n: `τ = T u`.
-    pub configuration: Vec<f64>,
-    /// `[min, max]` of each actuator's command.
-    pub limits: Vec<[f64; 2]>,
-    /// First-order time constant of each actuator (0: instantaneous).
-    pub time_constants: Vec<f64>,
-    /// Weights of the weighted pseudo-inverse (larger = used less).
-    pub weights: Vec<f64>,
-}
-
-impl Actuators {
-    /// The weighted pseudo-inverse `T_W⁺ = W⁻¹Tᵀ(T W⁻¹ Tᵀ)⁻¹`, row-major `n × 6` (the
-    /// least-`uᵀWu` solution of `T u = τ`), by a Cholesky factorisation of the 6×6 Gram
-    /// matrix; `None` when that matrix is not numerically positive definite (the
-    /// actuators do not span the six degrees of freedom).
-    pub fn weighted_pseudo_inverse(&self) -> Option<Vec<f64>> {
-        let n = self.count;
-        let t = &self.configuration;
-        let mut g = [[0.0f64; 6]; 6];
-        for (i, row) in g.iter_mut().enumerate() {
-            for (j, x) in row.iter_mut().enumerate() {
-                *x = (0..n)
-                    .map(|k| t[i * n + k] * t[j * n + k] / self.weights[k])
-                    .sum();
-            }
-        }
-        // G = L Lᵀ
-        let scale = (0..6).map(|i| g[i][i]).fold(0.0f64, f64::max);
-        let mut l = [[0.0f64; 6]; 6];
-        for j in 0..6 {
-            let d = g[j][j] - (0..j).map(|k| l[j][k] * l[j][k]).sum::<f64>();
-            if d.is_nan() || d <= 64.0 * f64::EPSILON * scale {
-                return None;
-            }
-            l[j][j] = d.sqrt();
-            for i in j + 1..6 {
-                l[i][j] = (g[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>()) / l[j][j];
-            }
-        }
-        // row k of T_W⁺ is G⁻¹ (W⁻¹Tᵀ)ᵀ's column: solve G x = t_k / w_k for every actuator
-        let mut pinv = vec![0.0; n * 6];
-        for k in 0..n {
-            let mut x: [f64; 6] = std::array::from_fn(|i| t[i * n + k] / self.weights[k]);
-            for i in 0..6 {
-                x[i] = (x[i] - (0..i).map(|m| l[i][m] * x[m]).sum::<f64>()) / l[i][i];
-            }
-            for i in (0..6).rev() {
-                x[i] = (x[i] - (i + 1..6).map(|m| l[m][i] * x[m]).sum::<f64>()) / l[i][i];
-            }
-            pinv[k * 6..k * 6 + 6].copy_from_slice(&x);
-        }
-        Some(pinv)
-    }
-}
+pub use kernel_api::Actuators;
 
 /// Numerical rank of a row-major `rows × cols` matrix by Gaussian elimination with
 /// complete pivoting, with the tolerance `max(rows, cols) · ε · max |a_ij|`; also the

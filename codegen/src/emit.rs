@@ -13,49 +13,9 @@ use proc_macro2::{Ident, Literal, Span, TokenStream};
 use quote::{format_ident, quote};
 
 use crate::expr::{Arena, Func, Node, NodeId};
-use crate::schedule::{EGraph, ENode};
+use crate::schedule::{EmissionGraph, EmissionNode};
 
-/// One input argument of a kernel: a fixed-size `&[f64; N]` array of symbols.
-#[derive(Clone, Debug)]
-pub struct KernelInput {
-    /// Argument name.
-    pub name: String,
-    /// What it is (documented on the kernel).
-    pub doc: String,
-    /// The symbols, in array order.
-    pub symbols: Vec<NodeId>,
-}
-
-/// A kernel: a named, documented function from input arrays to a row-major matrix.
-#[derive(Clone, Debug)]
-pub struct Kernel {
-    /// Function name.
-    pub name: String,
-    /// One-line summary.
-    pub summary: String,
-    /// Paper equation(s) implemented.
-    pub equation: String,
-    /// Inputs, in argument order.
-    pub inputs: Vec<KernelInput>,
-    /// Output rows.
-    pub rows: usize,
-    /// Output columns.
-    pub cols: usize,
-    /// Output expressions, row-major.
-    pub outputs: Vec<NodeId>,
-}
-
-impl Kernel {
-    /// Row-major `(row, col)` of every structurally non-zero output.
-    pub fn nonzeros(&self, arena: &Arena) -> Vec<(usize, usize)> {
-        self.outputs
-            .iter()
-            .enumerate()
-            .filter(|(_, o)| !arena.is_zero(**o))
-            .map(|(k, _)| (k / self.cols, k % self.cols))
-            .collect()
-    }
-}
+pub use crate::kernel::{Kernel, KernelInput};
 
 /// Operation counts of an emitted kernel.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -234,7 +194,7 @@ pub fn literal_for(v: f64, target: Target) -> TokenStream {
 
 struct Emitter<'a> {
     arena: &'a Arena,
-    g: EGraph,
+    g: EmissionGraph,
     uses: Vec<usize>,
     /// Nodes bound with `let` to keep inlined expressions shallow.
     forced: Vec<bool>,
@@ -250,7 +210,7 @@ type Prec = u8;
 impl Emitter<'_> {
     fn emission_children(&self, id: usize) -> Vec<(usize, usize)> {
         match &self.g.nodes[id] {
-            ENode::Mul(fs) => fs
+            EmissionNode::Mul(fs) => fs
                 .iter()
                 .map(|&(f, e)| (self.g.resolve(f), if e.abs() == 2 { 2 } else { 1 }))
                 .collect(),
@@ -260,9 +220,9 @@ impl Emitter<'_> {
 
     fn needs_binding(&self, id: usize) -> bool {
         match &self.g.nodes[id] {
-            ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_) => false,
-            ENode::Func(f, _) if f.is_libm() => true,
-            ENode::Atan2(..) => true,
+            EmissionNode::Const(_) | EmissionNode::Sym(_) | EmissionNode::Alias(_) => false,
+            EmissionNode::Func(f, _) if f.is_libm() => true,
+            EmissionNode::Atan2(..) => true,
             _ => self.uses[id] >= 2 || self.forced[id],
         }
     }
@@ -305,7 +265,7 @@ impl Emitter<'_> {
         if let Some(i) = self.locals.get(&id) {
             return (quote!(#i), 4);
         }
-        if let ENode::Const(v) = self.g.nodes[id] {
+        if let EmissionNode::Const(v) = self.g.nodes[id] {
             if v < 0.0 {
                 let l = self.lit(-v);
                 return (quote!(-#l), 3);
@@ -360,8 +320,10 @@ impl Emitter<'_> {
     fn build(&mut self, id: usize) -> (TokenStream, Prec) {
         let id = self.g.resolve(id);
         match self.g.nodes[id].clone() {
-            ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_) => self.reference(id),
-            ENode::Add { constant, terms } => {
+            EmissionNode::Const(_) | EmissionNode::Sym(_) | EmissionNode::Alias(_) => {
+                self.reference(id)
+            }
+            EmissionNode::Add { constant, terms } => {
                 let mut pieces: Vec<(bool, TokenStream)> = Vec::new();
                 for &(t, c) in &terms {
                     let base = self.reference(t);
@@ -416,7 +378,7 @@ impl Emitter<'_> {
                 }
                 (acc, prec)
             }
-            ENode::Mul(fs) => {
+            EmissionNode::Mul(fs) => {
                 let num: Vec<(usize, i32)> = fs.iter().copied().filter(|f| f.1 > 0).collect();
                 let den: Vec<(usize, i32)> = fs.iter().copied().filter(|f| f.1 < 0).collect();
                 let n = self.product_tokens(&num);
@@ -438,7 +400,7 @@ impl Emitter<'_> {
                     }
                 }
             }
-            ENode::Func(f, a) => {
+            EmissionNode::Func(f, a) => {
                 let arg = self.reference(a);
                 let arg4 = Self::wrap(arg.clone(), 4);
                 if f.is_libm() {
@@ -449,7 +411,7 @@ impl Emitter<'_> {
                 let t = self.call(f, arg.0, arg4);
                 (t, 4)
             }
-            ENode::Atan2(y, x) => {
+            EmissionNode::Atan2(y, x) => {
                 let y = self.reference(y);
                 let x = self.reference(x).0;
                 self.ops.libm += 1;
@@ -471,14 +433,18 @@ impl Emitter<'_> {
 /// For every sine or cosine node in `order`: its argument and the sine and cosine nodes
 /// of that argument (either may be absent), so both come from one `sin_cos` call.
 fn trig_pairs(
-    g: &EGraph,
+    g: &EmissionGraph,
     order: &[usize],
 ) -> HashMap<usize, (usize, Option<usize>, Option<usize>)> {
     let mut by_arg: HashMap<usize, (Option<usize>, Option<usize>)> = HashMap::new();
     for &id in order {
         match g.nodes[id] {
-            ENode::Func(Func::Sin, a) => by_arg.entry(g.resolve(a)).or_default().0 = Some(id),
-            ENode::Func(Func::Cos, a) => by_arg.entry(g.resolve(a)).or_default().1 = Some(id),
+            EmissionNode::Func(Func::Sin, a) => {
+                by_arg.entry(g.resolve(a)).or_default().0 = Some(id)
+            }
+            EmissionNode::Func(Func::Cos, a) => {
+                by_arg.entry(g.resolve(a)).or_default().1 = Some(id)
+            }
             _ => {}
         }
     }
@@ -588,16 +554,16 @@ fn validate(arena: &Arena, kernel: &Kernel) -> Result<(), EmitError> {
 /// The emission graph a kernel is printed from: deterministic pass orders, keeping the
 /// first that prints the fewest operations (the same graph for every [`Target`], so an
 /// export computes exactly what the host kernel computes).
-fn best_graph(arena: &Arena, kernel: &Kernel) -> Result<(EGraph, KernelBody), EmitError> {
+fn best_graph(arena: &Arena, kernel: &Kernel) -> Result<(EmissionGraph, KernelBody), EmitError> {
     validate(arena, kernel)?;
     // P = product pairs, S = sum factors, B = (scaled) sub-sums of sums computed
     // anyway. Value numbering and shared reciprocals run last in every order. These
     // four are the ones that win on the bundled models (a variant restricted to common
     // denominators never did once B existed, and was removed).
     const ORDERS: [&str; 4] = ["PSP", "SPSP", "PSPB", "PSPBSP"];
-    let mut best: Option<(EGraph, KernelBody)> = None;
+    let mut best: Option<(EmissionGraph, KernelBody)> = None;
     for (variant, order) in ORDERS.iter().enumerate() {
-        let mut g = EGraph::from_arena(arena, &kernel.outputs);
+        let mut g = EmissionGraph::from_arena(arena, &kernel.outputs);
         for pass in order.chars() {
             match pass {
                 'P' => g.extract_product_pairs(),
@@ -657,7 +623,7 @@ pub fn emit_kernel_body(
     })
 }
 
-fn emit_body(arena: &Arena, kernel: &Kernel, g: EGraph, target: Target) -> KernelBody {
+fn emit_body(arena: &Arena, kernel: &Kernel, g: EmissionGraph, target: Target) -> KernelBody {
     let uses = g.use_counts();
     let forced = vec![false; g.nodes.len()];
     let mut em = Emitter {
@@ -717,7 +683,7 @@ fn emit_body(arena: &Arena, kernel: &Kernel, g: EGraph, target: Target) -> Kerne
         if d > 32
             && !matches!(
                 em.g.nodes[id],
-                ENode::Const(_) | ENode::Sym(_) | ENode::Alias(_)
+                EmissionNode::Const(_) | EmissionNode::Sym(_) | EmissionNode::Alias(_)
             )
         {
             em.forced[id] = true;
@@ -732,7 +698,7 @@ fn emit_body(arena: &Arena, kernel: &Kernel, g: EGraph, target: Target) -> Kerne
             .iter()
             .enumerate()
             .filter_map(|(e, n)| {
-                if let ENode::Sym(s) = n {
+                if let EmissionNode::Sym(s) = n {
                     Some((*s, e))
                 } else {
                     None
@@ -1278,13 +1244,13 @@ mod tests {
         let mut a = Arena::new();
         let x = a.symbol("x");
         let y = a.symbol("y");
-        let mut g = EGraph::from_arena(&a, &[x, y]);
+        let mut g = EmissionGraph::from_arena(&a, &[x, y]);
         let s1 = g.nodes.len();
-        g.nodes.push(ENode::Add {
+        g.nodes.push(EmissionNode::Add {
             constant: 0.0,
             terms: vec![(0, 1.0), (1, 2.0)],
         });
-        g.nodes.push(ENode::Add {
+        g.nodes.push(EmissionNode::Add {
             constant: 0.0,
             terms: vec![(1, 2.0), (0, 1.0)],
         });
@@ -1321,7 +1287,7 @@ mod tests {
         let src = format_file("test", emit_kernel(&a, &k).unwrap().tokens).unwrap();
         assert_eq!(src.matches(" / ").count(), 1, "{src}");
         assert!(src.contains("1.0 / c"), "{src}");
-        let mut g = EGraph::from_arena(&a, &k.outputs);
+        let mut g = EmissionGraph::from_arena(&a, &k.outputs);
         g.merge_duplicates();
         g.extract_reciprocals();
         assert!(!g.has_cycle());

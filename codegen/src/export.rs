@@ -36,10 +36,10 @@ impl ControllerKind {
         }
     }
 
-    fn kernel(self) -> &'static str {
+    fn kernel(self) -> kernel_api::KernelId {
         match self {
-            ControllerKind::Ideal => "ideal_control",
-            ControllerKind::Adaptive => "adaptive_law_terms",
+            ControllerKind::Ideal => kernel_api::KernelId::IdealControl,
+            ControllerKind::Adaptive => kernel_api::KernelId::AdaptiveLawTerms,
         }
     }
 }
@@ -149,9 +149,7 @@ impl<'a> Source<'a> {
         float: Float,
     ) -> Result<Source<'a>, ExportError> {
         let kernel = derived
-            .kernels
-            .iter()
-            .find(|k| k.name == kind.kernel())
+            .kernel(kind.kernel())
             .expect("derive emits the controller kernels of every model");
         let s = Source {
             model,

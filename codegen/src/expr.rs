@@ -70,16 +70,7 @@ impl Func {
     }
 }
 
-/// `sign(x)` with `sign(0) = 0` and `sign(NaN) = 0`.
-pub fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
-}
+pub use kernel_api::sign;
 
 /// A node. Floats are stored as bits so nodes can be hashed; `-0.0` is stored as `0.0`.
 #[derive(Clone, PartialEq, Eq, Hash, Debug)]

@@ -9,7 +9,7 @@ use crate::derive::{DeriveError, derive};
 use crate::eval::{Tape, TapeError};
 use crate::interval::Interval;
 use crate::model::{Model, ModelError};
-use crate::table::{KernelSpec, KernelTable, ModelLayout, TableError, check, specs_of};
+use crate::table::{KernelSpec, KernelTable, ModelLayout, TableError, check, layout_of, specs_of};
 
 /// Why a model could not be prepared for interpretation.
 #[derive(Debug, thiserror::Error)]
@@ -63,7 +63,7 @@ impl InterpretedModel {
             sha256: model.source_sha256.clone(),
             specs: specs_of(&derived.kernels),
             tapes,
-            layout: ModelLayout::of(model, &derived),
+            layout: layout_of(model, &derived),
         })
     }
 

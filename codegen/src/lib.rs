@@ -28,27 +28,34 @@
 
 pub mod actuators;
 pub mod derive;
+#[cfg(feature = "emit")]
 pub mod emit;
 pub mod eval;
+#[cfg(feature = "emit")]
 pub mod export;
 pub mod expr;
+#[cfg(feature = "emit")]
 pub mod generate;
 pub mod interpret;
-pub mod interval;
+pub mod kernel;
 pub mod model;
 pub mod parse;
 pub mod reparameterise;
 pub mod rigid_body;
-pub mod sampled;
+#[cfg(feature = "emit")]
 pub mod schedule;
 pub mod structure;
 pub mod table;
+#[cfg(feature = "emit")]
 pub mod testgen;
+
+pub use kernel_api::{interval, sampled};
 
 pub use actuators::Actuators;
 pub use derive::{AdaptiveLayout, DeriveError, Derived, derive};
 pub use eval::Tape;
 pub use expr::{Arena, Func, Node, NodeId};
+#[cfg(feature = "emit")]
 pub use generate::{
     GenerateError, GeneratedSource, KernelReport, generate_model_source,
     generate_trajectories_source,

@@ -313,7 +313,7 @@ pub struct Model {
     pub actuators: Option<crate::actuators::Actuators>,
     /// Set on an identifiable parameterisation ([`crate::reparameterise::identifiable`]):
     /// how its parameters combine the file's.
-    pub reduction: Option<crate::reparameterise::Reduction>,
+    pub reduction: Option<kernel_api::Reduction>,
 }
 
 /// A desired trajectory `η_d(t)` given as expressions of `t`.

@@ -11,30 +11,7 @@ use crate::derive::{DeriveError, derive};
 use crate::expr::NodeId;
 use crate::model::Model;
 
-/// How a reduced model's parameters are built from the full model's: `Θ_r = T Θ`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Reduction {
-    /// The full model's parameter names (what a scenario's `[plant]` and `disturbance`
-    /// refer to).
-    pub full_names: Vec<String>,
-    /// The full model's nominal values.
-    pub full_nominal: Vec<f64>,
-    /// `T`, row-major `n_r × n`.
-    pub map: Vec<f64>,
-    /// One readable line per merged parameter, e.g. `neg_wb_plus_tc3 = neg_wb + tc3`.
-    pub combinations: Vec<String>,
-}
-
-impl Reduction {
-    /// `Θ_r = T Θ`.
-    pub fn reduce(&self, full: &[f64]) -> Vec<f64> {
-        let n = self.full_names.len();
-        self.map
-            .chunks(n)
-            .map(|row| row.iter().zip(full).map(|(t, x)| t * x).sum())
-            .collect()
-    }
-}
+pub use kernel_api::Reduction;
 
 fn coefficient_text(c: f64) -> String {
     if c == 1.0 {
@@ -50,9 +27,7 @@ pub fn identifiable(model: &Model) -> Result<Option<Model>, DeriveError> {
     let derived = derive(model)?;
     let nt = model.theta.len();
     let phi = &derived
-        .kernels
-        .iter()
-        .find(|k| k.name == "plant_regressor")
+        .kernel(kernel_api::KernelId::PlantRegressor)
         .expect("derive emits the plant regressor")
         .outputs;
     let pairs = crate::structure::proportional_columns(&derived.arena, phi, nt);

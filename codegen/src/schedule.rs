@@ -12,7 +12,7 @@ use crate::expr::{Arena, Func, Node, NodeId};
 
 /// A node of the emission graph.
 #[derive(Clone, Debug, PartialEq)]
-pub enum ENode {
+pub enum EmissionNode {
     /// A constant.
     Const(f64),
     /// An input symbol (arena id, for its name).
@@ -36,44 +36,44 @@ pub enum ENode {
 
 /// The emission graph: nodes in creation order (children before parents).
 #[derive(Clone, Debug)]
-pub struct EGraph {
+pub struct EmissionGraph {
     /// Nodes.
-    pub nodes: Vec<ENode>,
+    pub nodes: Vec<EmissionNode>,
     /// Output node of each kernel output.
     pub outputs: Vec<usize>,
 }
 
-impl EGraph {
+impl EmissionGraph {
     /// Build from the arena nodes reachable from `outputs`.
-    pub fn from_arena(arena: &Arena, outputs: &[NodeId]) -> EGraph {
+    pub fn from_arena(arena: &Arena, outputs: &[NodeId]) -> EmissionGraph {
         let order = arena.reachable(outputs);
         let mut map: HashMap<NodeId, usize> = HashMap::with_capacity(order.len());
         let mut nodes = Vec::with_capacity(order.len());
         for id in order {
             let n = match arena.node(id) {
-                Node::Const(b) => ENode::Const(f64::from_bits(*b)),
-                Node::Sym(_) => ENode::Sym(id),
-                Node::Add { constant, terms } => ENode::Add {
+                Node::Const(b) => EmissionNode::Const(f64::from_bits(*b)),
+                Node::Sym(_) => EmissionNode::Sym(id),
+                Node::Add { constant, terms } => EmissionNode::Add {
                     constant: f64::from_bits(*constant),
                     terms: terms
                         .iter()
                         .map(|&(t, c)| (map[&t], f64::from_bits(c)))
                         .collect(),
                 },
-                Node::Mul(fs) => ENode::Mul(fs.iter().map(|&(f, e)| (map[&f], e)).collect()),
-                Node::Func(f, a) => ENode::Func(*f, map[a]),
-                Node::Atan2(y, x) => ENode::Atan2(map[y], map[x]),
+                Node::Mul(fs) => EmissionNode::Mul(fs.iter().map(|&(f, e)| (map[&f], e)).collect()),
+                Node::Func(f, a) => EmissionNode::Func(*f, map[a]),
+                Node::Atan2(y, x) => EmissionNode::Atan2(map[y], map[x]),
             };
             map.insert(id, nodes.len());
             nodes.push(n);
         }
         let outputs = outputs.iter().map(|o| map[o]).collect();
-        EGraph { nodes, outputs }
+        EmissionGraph { nodes, outputs }
     }
 
     /// Follow aliases.
     pub fn resolve(&self, mut id: usize) -> usize {
-        while let ENode::Alias(t) = self.nodes[id] {
+        while let EmissionNode::Alias(t) = self.nodes[id] {
             id = t;
         }
         id
@@ -82,12 +82,12 @@ impl EGraph {
     /// Children of a node (aliases resolved).
     pub fn children(&self, id: usize) -> Vec<usize> {
         match &self.nodes[id] {
-            ENode::Const(_) | ENode::Sym(_) => vec![],
-            ENode::Add { terms, .. } => terms.iter().map(|t| self.resolve(t.0)).collect(),
-            ENode::Mul(fs) => fs.iter().map(|f| self.resolve(f.0)).collect(),
-            ENode::Func(_, a) => vec![self.resolve(*a)],
-            ENode::Atan2(y, x) => vec![self.resolve(*y), self.resolve(*x)],
-            ENode::Alias(t) => vec![self.resolve(*t)],
+            EmissionNode::Const(_) | EmissionNode::Sym(_) => vec![],
+            EmissionNode::Add { terms, .. } => terms.iter().map(|t| self.resolve(t.0)).collect(),
+            EmissionNode::Mul(fs) => fs.iter().map(|f| self.resolve(f.0)).collect(),
+            EmissionNode::Func(_, a) => vec![self.resolve(*a)],
+            EmissionNode::Atan2(y, x) => vec![self.resolve(*y), self.resolve(*x)],
+            EmissionNode::Alias(t) => vec![self.resolve(*t)],
         }
     }
 
@@ -122,7 +122,7 @@ impl EGraph {
         self.use_counts().iter().map(|&u| u > 0).collect()
     }
 
-    fn push(&mut self, n: ENode) -> usize {
+    fn push(&mut self, n: EmissionNode) -> usize {
         self.nodes.push(n);
         self.nodes.len() - 1
     }
@@ -138,16 +138,16 @@ impl EGraph {
             if !live[id] {
                 continue;
             }
-            if let ENode::Mul(fs) = &self.nodes[id] {
+            if let EmissionNode::Mul(fs) = &self.nodes[id] {
                 let fs: Vec<Atom> = fs.iter().map(|&(f, e)| (self.resolve(f), e)).collect();
-                self.nodes[id] = ENode::Mul(fs);
+                self.nodes[id] = EmissionNode::Mul(fs);
                 muls.push(id);
             }
         }
         // existing two-factor products can be reused as the pair's node
         let mut existing: HashMap<(Atom, Atom), usize> = HashMap::new();
         for &m in &muls {
-            if let ENode::Mul(fs) = &self.nodes[m]
+            if let EmissionNode::Mul(fs) = &self.nodes[m]
                 && fs.len() == 2
             {
                 let key = if fs[0] <= fs[1] {
@@ -175,7 +175,7 @@ impl EGraph {
         let mut counts: BTreeMap<(Atom, Atom), usize> = BTreeMap::new();
         let mut holders: HashMap<(Atom, Atom), Vec<usize>> = HashMap::new();
         for &m in &muls {
-            if let ENode::Mul(fs) = &self.nodes[m]
+            if let EmissionNode::Mul(fs) = &self.nodes[m]
                 && fs.len() >= 3
             {
                 for p in pairs_of(fs) {
@@ -201,14 +201,14 @@ impl EGraph {
             let node = match existing.get(&key) {
                 Some(&m) => m,
                 None => {
-                    let id = self.push(ENode::Mul(vec![key.0, key.1]));
+                    let id = self.push(EmissionNode::Mul(vec![key.0, key.1]));
                     existing.insert(key, id);
                     id
                 }
             };
             let users = holders.remove(&key).unwrap_or_default();
             for m in users {
-                let ENode::Mul(fs) = self.nodes[m].clone() else {
+                let EmissionNode::Mul(fs) = self.nodes[m].clone() else {
                     continue;
                 };
                 if fs.len() < 3 || !fs.contains(&key.0) || !fs.contains(&key.1) || m == node {
@@ -247,7 +247,7 @@ impl EGraph {
                     }
                     existing.entry(k2).or_insert(m);
                 }
-                self.nodes[m] = ENode::Mul(rest);
+                self.nodes[m] = EmissionNode::Mul(rest);
             }
             counts.remove(&key);
         }
@@ -268,7 +268,7 @@ impl EGraph {
                 continue;
             }
             match &self.nodes[i] {
-                ENode::Add { constant, terms } if *constant == 0.0 => {
+                EmissionNode::Add { constant, terms } if *constant == 0.0 => {
                     let mut key: Vec<(usize, u64)> = terms
                         .iter()
                         .map(|t| (self.resolve(t.0), t.1.to_bits()))
@@ -276,7 +276,7 @@ impl EGraph {
                     key.sort_unstable();
                     sums.entry(key).or_insert(i);
                 }
-                ENode::Mul(fs) => {
+                EmissionNode::Mul(fs) => {
                     let mut key: Vec<(usize, i32)> =
                         fs.iter().map(|&(f, e)| (self.resolve(f), e)).collect();
                     key.sort_unstable();
@@ -289,7 +289,7 @@ impl EGraph {
             }
         }
         let mut work: Vec<usize> = (0..self.nodes.len())
-            .filter(|&i| uses[i] > 0 && matches!(self.nodes[i], ENode::Add { .. }))
+            .filter(|&i| uses[i] > 0 && matches!(self.nodes[i], EmissionNode::Add { .. }))
             .collect();
         let mut guard = 0usize;
         while let Some(id) = work.pop() {
@@ -297,7 +297,7 @@ impl EGraph {
             if guard > 1_000_000 {
                 break;
             }
-            let ENode::Add { constant, terms } = self.nodes[id].clone() else {
+            let EmissionNode::Add { constant, terms } = self.nodes[id].clone() else {
                 continue;
             };
             // candidate terms: products used once (here)
@@ -307,7 +307,7 @@ impl EGraph {
                 if uses.get(t).copied().unwrap_or(2) != 1 {
                     continue;
                 }
-                if let ENode::Mul(fs) = &self.nodes[t] {
+                if let EmissionNode::Mul(fs) = &self.nodes[t] {
                     let mut seen: Vec<(usize, i32)> = Vec::new();
                     for &(f, e) in fs {
                         let a = (self.resolve(f), e);
@@ -329,12 +329,12 @@ impl EGraph {
             for &(t, c) in &terms {
                 let tr = self.resolve(t);
                 let takes = uses.get(tr).copied().unwrap_or(2) == 1
-                    && matches!(&self.nodes[tr], ENode::Mul(fs) if fs.iter().any(|&(f, e)| (self.resolve(f), e) == atom));
+                    && matches!(&self.nodes[tr], EmissionNode::Mul(fs) if fs.iter().any(|&(f, e)| (self.resolve(f), e) == atom));
                 if !takes {
                     outer.push((t, c));
                     continue;
                 }
-                let ENode::Mul(fs) = self.nodes[tr].clone() else {
+                let EmissionNode::Mul(fs) = self.nodes[tr].clone() else {
                     unreachable!()
                 };
                 let mut rest: Vec<(usize, i32)> = Vec::new();
@@ -359,7 +359,7 @@ impl EGraph {
                                 r
                             }
                             None => {
-                                self.nodes.push(ENode::Mul(key.clone()));
+                                self.nodes.push(EmissionNode::Mul(key.clone()));
                                 uses.push(1);
                                 let r = self.nodes.len() - 1;
                                 reduced_products.insert(key, r);
@@ -392,7 +392,7 @@ impl EGraph {
                     i
                 }
                 None => {
-                    let i = self.push(ENode::Add {
+                    let i = self.push(EmissionNode::Add {
                         constant: 0.0,
                         terms: inner,
                     });
@@ -408,7 +408,7 @@ impl EGraph {
                     p
                 }
                 None => {
-                    let p = self.push(ENode::Mul(vec![atom, (inner_id, 1)]));
+                    let p = self.push(EmissionNode::Mul(vec![atom, (inner_id, 1)]));
                     uses.push(1);
                     prods.insert((atom, inner_id), p);
                     p
@@ -416,21 +416,21 @@ impl EGraph {
             };
             outer.push((prod, sign));
             self.nodes[id] = if outer.len() == 1 && constant == 0.0 && sign > 0.0 {
-                ENode::Alias(prod)
+                EmissionNode::Alias(prod)
             } else {
-                ENode::Add {
+                EmissionNode::Add {
                     constant,
                     terms: outer,
                 }
             };
-            if matches!(self.nodes[id], ENode::Add { .. }) {
+            if matches!(self.nodes[id], EmissionNode::Add { .. }) {
                 work.push(id);
             }
         }
     }
 }
 
-impl EGraph {
+impl EmissionGraph {
     /// Whether the graph reachable from the outputs has a cycle (a pass bug).
     pub fn has_cycle(&self) -> bool {
         let n = self.nodes.len();
@@ -446,11 +446,11 @@ impl EGraph {
                     color[id] = 1;
                 }
                 let ch = match &self.nodes[id] {
-                    ENode::Add { terms, .. } => terms.iter().map(|t| t.0).collect(),
-                    ENode::Mul(fs) => fs.iter().map(|f| f.0).collect(),
-                    ENode::Func(_, a) => vec![*a],
-                    ENode::Atan2(y, x) => vec![*y, *x],
-                    ENode::Alias(t) => vec![*t],
+                    EmissionNode::Add { terms, .. } => terms.iter().map(|t| t.0).collect(),
+                    EmissionNode::Mul(fs) => fs.iter().map(|f| f.0).collect(),
+                    EmissionNode::Func(_, a) => vec![*a],
+                    EmissionNode::Atan2(y, x) => vec![*y, *x],
+                    EmissionNode::Alias(t) => vec![*t],
                     _ => vec![],
                 };
                 if *k < ch.len() {
@@ -472,7 +472,7 @@ impl EGraph {
     }
 }
 
-impl EGraph {
+impl EmissionGraph {
     /// Atoms of a term: its product factors, with nested products flattened.
     fn expanded_atoms(&self, id: usize) -> Vec<(usize, i32)> {
         let id = self.resolve(id);
@@ -481,7 +481,7 @@ impl EGraph {
         while let Some((n, e)) = stack.pop() {
             let n = self.resolve(n);
             match &self.nodes[n] {
-                ENode::Mul(fs) => {
+                EmissionNode::Mul(fs) => {
                     for &(f, fe) in fs {
                         stack.push((f, fe * e));
                     }
@@ -510,15 +510,15 @@ impl EGraph {
         let adds: Vec<usize> = (0..self.nodes.len())
             .filter(|&i| {
                 uses[i] > 0
-                    && matches!(&self.nodes[i], ENode::Add { terms, .. } if terms.len() >= 2)
+                    && matches!(&self.nodes[i], EmissionNode::Add { terms, .. } if terms.len() >= 2)
             })
             .collect();
         if adds.len() > 400 {
             return;
         }
-        let sig = |g: &EGraph, id: usize| -> Vec<(Vec<(usize, i32)>, f64)> {
+        let sig = |g: &EmissionGraph, id: usize| -> Vec<(Vec<(usize, i32)>, f64)> {
             match &g.nodes[id] {
-                ENode::Add { terms, .. } => terms
+                EmissionNode::Add { terms, .. } => terms
                     .iter()
                     .map(|&(t, c)| (g.expanded_atoms(t), c))
                     .collect(),
@@ -526,7 +526,7 @@ impl EGraph {
             }
         };
         for &b in &adds {
-            let ENode::Add { constant: bc, .. } = self.nodes[b] else {
+            let EmissionNode::Add { constant: bc, .. } = self.nodes[b] else {
                 continue;
             };
             if bc != 0.0 {
@@ -537,7 +537,7 @@ impl EGraph {
                 if a == b {
                     continue;
                 }
-                let ENode::Add { constant, terms } = self.nodes[a].clone() else {
+                let EmissionNode::Add { constant, terms } = self.nodes[a].clone() else {
                     continue;
                 };
                 if terms.len() < bs.len() {
@@ -581,7 +581,7 @@ impl EGraph {
                     continue;
                 };
                 let prod = match extra {
-                    Some(extra) => self.push(ENode::Mul(vec![extra, (b, 1)])),
+                    Some(extra) => self.push(EmissionNode::Mul(vec![extra, (b, 1)])),
                     None => b,
                 };
                 let mut new_terms: Vec<(usize, f64)> = terms
@@ -592,9 +592,9 @@ impl EGraph {
                     .collect();
                 new_terms.push((prod, lambda));
                 self.nodes[a] = if constant == 0.0 && new_terms == [(prod, 1.0)] {
-                    ENode::Alias(prod)
+                    EmissionNode::Alias(prod)
                 } else {
-                    ENode::Add {
+                    EmissionNode::Add {
                         constant,
                         terms: new_terms,
                     }
@@ -604,7 +604,7 @@ impl EGraph {
     }
 }
 
-impl EGraph {
+impl EmissionGraph {
     /// Value numbering: nodes with the same operation and the same (resolved)
     /// children become aliases of the first of them. Rewrites by the other passes can
     /// rebuild a sum or product that already exists (`u + t35 − t38 − t41` turned into
@@ -626,10 +626,10 @@ impl EGraph {
             let mut changed = false;
             for id in 0..self.nodes.len() {
                 let key = match &self.nodes[id] {
-                    ENode::Alias(_) => continue,
-                    ENode::Const(v) => Key::Const(v.to_bits()),
-                    ENode::Sym(s) => Key::Sym(*s),
-                    ENode::Add { constant, terms } => {
+                    EmissionNode::Alias(_) => continue,
+                    EmissionNode::Const(v) => Key::Const(v.to_bits()),
+                    EmissionNode::Sym(s) => Key::Sym(*s),
+                    EmissionNode::Add { constant, terms } => {
                         let mut t: Vec<(usize, u64)> = terms
                             .iter()
                             .map(|&(x, c)| (self.resolve(x), c.to_bits()))
@@ -637,18 +637,18 @@ impl EGraph {
                         t.sort_unstable();
                         Key::Add(constant.to_bits(), t)
                     }
-                    ENode::Mul(fs) => {
+                    EmissionNode::Mul(fs) => {
                         let mut f: Vec<(usize, i32)> =
                             fs.iter().map(|&(x, e)| (self.resolve(x), e)).collect();
                         f.sort_unstable();
                         Key::Mul(f)
                     }
-                    ENode::Func(f, a) => Key::Func(*f, self.resolve(*a)),
-                    ENode::Atan2(y, x) => Key::Atan2(self.resolve(*y), self.resolve(*x)),
+                    EmissionNode::Func(f, a) => Key::Func(*f, self.resolve(*a)),
+                    EmissionNode::Atan2(y, x) => Key::Atan2(self.resolve(*y), self.resolve(*x)),
                 };
                 match seen.get(&key) {
                     Some(&first) => {
-                        self.nodes[id] = ENode::Alias(first);
+                        self.nodes[id] = EmissionNode::Alias(first);
                         changed = true;
                     }
                     None => {
@@ -663,7 +663,7 @@ impl EGraph {
     }
 }
 
-impl EGraph {
+impl EmissionGraph {
     /// Shared reciprocals: a base that divides three or more live products gets one node
     /// `1/b` and those products multiply by it (`x/b, y/b → r = 1/b; x·r, y·r`). One
     /// division replaces several: a division costs several multiplications in
@@ -678,7 +678,7 @@ impl EGraph {
             if !live[id] {
                 continue;
             }
-            if let ENode::Mul(fs) = &self.nodes[id] {
+            if let EmissionNode::Mul(fs) = &self.nodes[id] {
                 if let [(f, -1)] = fs[..] {
                     existing.entry(self.resolve(f)).or_insert(id);
                 }
@@ -696,7 +696,7 @@ impl EGraph {
             if n >= 3 {
                 let inv = match existing.get(&base) {
                     Some(&i) => i,
-                    None => self.push(ENode::Mul(vec![(base, -1)])),
+                    None => self.push(EmissionNode::Mul(vec![(base, -1)])),
                 };
                 inv_of.insert(base, inv);
             }
@@ -709,7 +709,7 @@ impl EGraph {
             if !live[id] || invs.contains(&id) {
                 continue;
             }
-            let ENode::Mul(fs) = &self.nodes[id] else {
+            let EmissionNode::Mul(fs) = &self.nodes[id] else {
                 continue;
             };
             let mut out: Vec<(usize, i32)> = Vec::with_capacity(fs.len());
@@ -735,9 +735,9 @@ impl EGraph {
             }
             out.retain(|x| x.1 != 0);
             self.nodes[id] = match out[..] {
-                [] => ENode::Const(1.0),
-                [(f, 1)] => ENode::Alias(f),
-                _ => ENode::Mul(out),
+                [] => EmissionNode::Const(1.0),
+                [(f, 1)] => EmissionNode::Alias(f),
+                _ => EmissionNode::Mul(out),
             };
         }
     }

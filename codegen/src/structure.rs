@@ -11,29 +11,8 @@ use crate::derive::{AdaptiveLayout, Derived};
 use crate::expr::{Arena, NodeId};
 use crate::model::Model;
 
-/// What the generator proved about a model.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StructuralFacts {
-    /// `sym(J1)` depends on the state only through `|v_i|`, affinely (`Err`: why not).
-    pub sym_ideal_affine_in_abs_v: Result<(), String>,
-    /// `sym(J2)` depends on the state only through `|v_i|`, affinely (`Err`: why not).
-    pub sym_adaptive_affine_in_abs_v: Result<(), String>,
-    /// Every entry of `sym(J1)` and `sym(J2)` outside the diagonal blocks (η, v, θ) is
-    /// structurally zero.
-    pub sym_block_diagonal: bool,
-    /// The θ block of `sym(J2)` is exactly `−½(K_θ Z + Z K_θ)` (diagonal `K_θ`) and no
-    /// other entry depends on `Z` or `K_θ`.
-    pub sym_adaptive_memory_block_exact: bool,
-    /// `sym D(v)` is affine in `|v_i|` (so `D ⪰ 0` on the box follows from its vertices).
-    pub damping_affine_in_abs_v: bool,
-    /// `D(v)` is structurally diagonal.
-    pub damping_diagonal: bool,
-    /// `(j, k, c)`: regressor column `j` equals `c` times column `k` for every state.
-    pub proportional_columns: Vec<(usize, usize, f64)>,
-    /// Upper bounds on the 2-norms of the rows of `T⁻¹(η₂)` for every attitude, from
-    /// [`magnitude_bound`] (`|sin|, |cos| ≤ 1`); infinite when an entry is unbounded.
-    pub euler_rate_inverse_row_bounds: [f64; 3],
-}
+use kernel_api::KernelId;
+pub use kernel_api::StructuralFacts;
 
 /// An upper bound on `|e|` for every value of the symbols, by the triangle inequality:
 /// constants by their magnitude, `sin`/`cos` by 1, sums by the sum of bounds, products by
@@ -61,10 +40,6 @@ pub fn magnitude_bound(arena: &Arena, id: NodeId) -> f64 {
         Node::Func(Func::Atan, _) | Node::Atan2(..) => std::f64::consts::PI,
         Node::Func(Func::Sqrt, _) => f64::INFINITY,
     }
-}
-
-fn find_kernel<'a>(d: &'a Derived, name: &str) -> Option<&'a crate::emit::Kernel> {
-    d.kernels.iter().find(|k| k.name == name)
 }
 
 /// Show that `outputs` depend on the model's state (η, v) only through `|v_i|`, affinely.
@@ -136,7 +111,7 @@ pub fn off_block_nonzeros(
 }
 
 /// Is the θ block of `sym(J2)` exactly `−½(K_θ Z + Z K_θ)`, with `Z` and `K_θ` nowhere else?
-fn memory_block_exact(arena: &Arena, k: &crate::emit::Kernel, nt: usize) -> bool {
+fn memory_block_exact(arena: &Arena, k: &crate::kernel::Kernel, nt: usize) -> bool {
     let input = |name: &str| {
         k.inputs
             .iter()
@@ -212,8 +187,8 @@ pub fn proportional_columns(arena: &Arena, phi: &[NodeId], nt: usize) -> Vec<(us
 pub fn structural_facts(model: &Model, d: &Derived) -> StructuralFacts {
     let nt = model.theta.len();
     let missing = |n: &str| Err(format!("no kernel {n}"));
-    let sym1 = find_kernel(d, "virtual_jacobian_ideal_sym");
-    let sym2 = find_kernel(d, "virtual_jacobian_adaptive_sym");
+    let sym1 = d.kernel(KernelId::VirtualJacobianIdealSym);
+    let sym2 = d.kernel(KernelId::VirtualJacobianAdaptiveSym);
     let sym_ideal_affine_in_abs_v = sym1.map_or_else(
         || missing("virtual_jacobian_ideal_sym"),
         |k| affine_in_abs_velocity(&d.arena, model, &k.outputs),
@@ -230,7 +205,8 @@ pub fn structural_facts(model: &Model, d: &Derived) -> StructuralFacts {
     let sym_adaptive_memory_block_exact = sym2.is_some_and(|k| memory_block_exact(&d.arena, k, nt));
     let damping_affine_in_abs_v = damping_affine_in_abs_velocity(&d.arena, model).is_ok();
     let damping_diagonal = (0..36).all(|k| k / 6 == k % 6 || d.arena.is_zero(model.damping[k]));
-    let proportional = find_kernel(d, "plant_regressor")
+    let proportional = d
+        .kernel(KernelId::PlantRegressor)
         .map(|k| proportional_columns(&d.arena, &k.outputs, nt))
         .unwrap_or_default();
     let euler_rate_inverse_row_bounds = std::array::from_fn(|i| {

@@ -1,8 +1,8 @@
 //! Deterministic random expression DAGs for property tests of the engine and of the
 //! emitted code (the build script of `generated` compiles the same expressions).
 
-use crate::emit::{Kernel, KernelInput};
 use crate::expr::{Arena, NodeId};
+use crate::kernel::{Kernel, KernelInput};
 
 /// SplitMix64: a tiny deterministic generator (no dependency, same stream everywhere).
 #[derive(Clone, Debug)]

@@ -3,7 +3,7 @@
 // the text `auv export` writes) and the simulator's `SampledController` interface.
 // Included once per model by `generated/build.rs`.
 
-use codegen::sampled::{SampledCommand, SampledController, SampledGains};
+use kernel_api::{SampledCommand, SampledController, SampledGains};
 
 fn to_array<R: Copy + Default, const N: usize>(v: &[f64], f: impl Fn(f64) -> R) -> Result<[R; N], String> {
     if v.len() != N {

@@ -3,7 +3,7 @@
 //! solution of `T u = τ`, defined because the model loader requires rank `T` = 6), then
 //! saturation to each actuator's limits; the plant receives `T u`.
 
-use codegen::Actuators;
+use kernel_api::Actuators;
 
 use crate::SimError;
 

@@ -91,8 +91,8 @@ impl TrajectoryEnclosure {
     }
 
     /// Every output encloses its exact value for every `t ∈ [t0, t1]`.
-    pub fn over(&self, t0: f64, t1: f64) -> Vec<codegen::Interval> {
-        let t = codegen::Interval {
+    pub fn over(&self, t0: f64, t1: f64) -> Vec<kernel_api::Interval> {
+        let t = kernel_api::Interval {
             lo: t0.min(t1),
             hi: t0.max(t1),
         };

@@ -22,6 +22,7 @@
 pub mod accuracy;
 pub mod allocation;
 pub mod closed_loop;
+pub mod dense_lu;
 pub mod eigen;
 pub mod finite_json;
 pub mod integrate;
@@ -34,6 +35,7 @@ pub mod run;
 pub mod sampled;
 pub mod scenario;
 pub mod sweep;
+pub mod system;
 #[cfg(test)]
 pub(crate) mod test_problems;
 

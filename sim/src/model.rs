@@ -1,13 +1,13 @@
 //! The model a scenario runs: a compiled model (`generated::MODELS`) or a model file read
-//! at run time and interpreted, behind [`codegen::KernelTable`], with every call checked
+//! at run time and interpreted, behind [`kernel_api::KernelTable`], with every call checked
 //! the way the typed API checks it (finite inputs, pitch outside the margin of
 //! `θ = ±π/2`). Sizes (Θ, the adaptive state) are the model's, known at run time.
 
 use std::path::Path;
 use std::sync::Arc;
 
-use codegen::{KernelTable, ModelLayout};
 use generated::{ControlGains, KernelError};
+use kernel_api::{KernelId, KernelTable, ModelLayout};
 
 use crate::SimError;
 
@@ -51,7 +51,7 @@ impl KernelTable for Compiled {
     fn source_sha256(&self) -> &str {
         self.0.source_sha256()
     }
-    fn specs(&self) -> &[codegen::KernelSpec] {
+    fn specs(&self) -> &[kernel_api::KernelSpec] {
         self.0.specs()
     }
     fn compiled(&self) -> bool {
@@ -62,15 +62,15 @@ impl KernelTable for Compiled {
         k: usize,
         inputs: &[&[f64]],
         out: &mut [f64],
-    ) -> Result<(), codegen::TableError> {
+    ) -> Result<(), kernel_api::TableError> {
         self.0.eval(k, inputs, out)
     }
     fn eval_interval(
         &self,
         k: usize,
-        inputs: &[&[codegen::Interval]],
-        out: &mut [codegen::Interval],
-    ) -> Result<(), codegen::TableError> {
+        inputs: &[&[kernel_api::Interval]],
+        out: &mut [kernel_api::Interval],
+    ) -> Result<(), kernel_api::TableError> {
         self.0.eval_interval(k, inputs, out)
     }
 }
@@ -96,25 +96,25 @@ impl Model {
         source: Arc<str>,
         file: &str,
     ) -> Result<Model, SimError> {
-        let find = |name: &str| {
-            table.index(name).map_err(|e| SimError::Scenario {
+        let find = |id: KernelId| {
+            table.kernel_index(id).map_err(|e| SimError::Scenario {
                 file: file.to_string(),
                 field: "model".into(),
                 message: e.to_string(),
             })
         };
         let idx = Indices {
-            ideal_rhs: find("ideal_closed_loop_rhs")?,
-            ideal_jacobian: find("ideal_closed_loop_jacobian")?,
-            adaptive_rhs: find("adaptive_closed_loop_rhs")?,
-            adaptive_rhs_applied: find("adaptive_closed_loop_rhs_applied")?,
-            adaptive_jacobian: find("adaptive_closed_loop_stiff_jacobian")?,
-            ideal_control: find("ideal_control")?,
-            adaptive_control: find("adaptive_control")?,
-            reference_velocity: find("reference_velocity")?,
-            filtered_regressor: find("filtered_regressor")?,
-            inertia: find("inertia")?,
-            plant_rhs: find("plant_rhs")?,
+            ideal_rhs: find(KernelId::IdealClosedLoopRhs)?,
+            ideal_jacobian: find(KernelId::IdealClosedLoopJacobian)?,
+            adaptive_rhs: find(KernelId::AdaptiveClosedLoopRhs)?,
+            adaptive_rhs_applied: find(KernelId::AdaptiveClosedLoopRhsApplied)?,
+            adaptive_jacobian: find(KernelId::AdaptiveClosedLoopStiffJacobian)?,
+            ideal_control: find(KernelId::IdealControl)?,
+            adaptive_control: find(KernelId::AdaptiveControl)?,
+            reference_velocity: find(KernelId::ReferenceVelocity)?,
+            filtered_regressor: find(KernelId::FilteredRegressor)?,
+            inertia: find(KernelId::Inertia)?,
+            plant_rhs: find(KernelId::PlantRhs)?,
         };
         Ok(Model {
             table,
@@ -504,16 +504,16 @@ impl Model {
         self.call(t, self.idx.plant_rhs, eta[4], &inputs, out)
     }
 
-    /// Any kernel by name with checked inputs (`(name, values)` in argument order), into a
-    /// new vector; `pitch` is checked against the singularity margin. For analyses outside
-    /// the step loop (certificates), where one allocation per call does not matter.
-    pub fn eval_named(
+    /// Any kernel with checked inputs (`(name, values)` in argument order), into a new
+    /// vector; `pitch` is checked against the singularity margin. For analyses outside the
+    /// step loop (certificates), where one allocation per call does not matter.
+    pub fn eval_kernel(
         &self,
-        kernel: &str,
+        kernel: KernelId,
         pitch: f64,
         inputs: &[(&'static str, &[f64])],
     ) -> Result<Vec<f64>, SimError> {
-        let k = self.table.index(kernel).map_err(|e| SimError::Io {
+        let k = self.table.kernel_index(kernel).map_err(|e| SimError::Io {
             path: format!("model `{}`", self.name()),
             message: e.to_string(),
         })?;
@@ -522,22 +522,22 @@ impl Model {
         Ok(out)
     }
 
-    /// Any kernel by name in interval arithmetic (`(name, boxes)` in argument order): every
-    /// output encloses the kernel's exact value for every input in the boxes. Compiled
-    /// models have interval versions of `codegen::generate::INTERVAL` only.
-    pub fn eval_interval_named(
+    /// Any kernel in interval arithmetic (`(name, boxes)` in argument order): every output
+    /// encloses the kernel's exact value for every input in the boxes. Compiled models
+    /// have interval versions of `codegen::generate::INTERVAL` only.
+    pub fn eval_kernel_interval(
         &self,
-        kernel: &str,
-        inputs: &[(&'static str, &[codegen::Interval])],
-    ) -> Result<Vec<codegen::Interval>, SimError> {
-        let io = |e: codegen::TableError| SimError::Io {
+        kernel: KernelId,
+        inputs: &[(&'static str, &[kernel_api::Interval])],
+    ) -> Result<Vec<kernel_api::Interval>, SimError> {
+        let io = |e: kernel_api::TableError| SimError::Io {
             path: format!("model `{}`", self.name()),
             message: e.to_string(),
         };
-        let k = self.table.index(kernel).map_err(io)?;
+        let k = self.table.kernel_index(kernel).map_err(io)?;
         let spec = &self.table.specs()[k];
-        let mut out = vec![codegen::Interval::ENTIRE; spec.outputs];
-        let slices: Vec<&[codegen::Interval]> = inputs.iter().map(|(_, x)| *x).collect();
+        let mut out = vec![kernel_api::Interval::ENTIRE; spec.outputs];
+        let slices: Vec<&[kernel_api::Interval]> = inputs.iter().map(|(_, x)| *x).collect();
         self.table.eval_interval(k, &slices, &mut out).map_err(io)?;
         Ok(out)
     }

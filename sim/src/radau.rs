@@ -9,7 +9,8 @@
 //! in real form, twice its size) plus a closed form on the slow diagonal.
 
 use crate::SimError;
-use crate::integrate::{StiffSystem, lu_factor, lu_solve_transposed, transpose_in_place};
+use crate::dense_lu::{lu_factor, lu_solve_transposed, transpose_in_place};
+use crate::system::StiffSystem;
 
 const SQ6: f64 = 2.449_489_742_783_178;
 /// Collocation nodes `c₁ = (4 − √6)/10`, `c₂ = (4 + √6)/10`, `c₃ = 1`.

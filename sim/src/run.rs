@@ -4,8 +4,8 @@
 use std::path::Path;
 use std::time::Instant;
 
-use codegen::ModelLayout;
 use generated::vehicle::ControlGains;
+use kernel_api::ModelLayout;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 

@@ -4,7 +4,7 @@
 //! number of sub-steps per period; tracking and estimate errors are measured at the
 //! samples, on the same window as the continuous run.
 
-use codegen::sampled::{SampledController, SampledGains};
+use kernel_api::sampled::{SampledController, SampledGains};
 use serde::Serialize;
 
 use crate::SimError;

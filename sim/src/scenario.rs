@@ -48,7 +48,7 @@ pub enum Parameterisation {
 /// `γ_r k_r = Σ_k T_rk² γ_k k_k` (the merged columns are proportional, so the full law
 /// moves their combination exactly so).
 fn equivalent_gains(
-    r: &codegen::Reduction,
+    r: &kernel_api::Reduction,
     gamma: &[f64],
     k_theta: &[f64],
 ) -> (Vec<f64>, Vec<f64>) {
@@ -978,7 +978,7 @@ trait FieldAccess {
     fn parameter_vec(
         &mut self,
         key: &str,
-        layout: &codegen::ModelLayout,
+        layout: &kernel_api::ModelLayout,
         gain: bool,
     ) -> Result<Option<(Vec<f64>, bool)>, SimError> {
         let n = layout.n_theta();

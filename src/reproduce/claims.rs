@@ -299,8 +299,8 @@ pub fn error_equations(s: &sim::Scenario) -> anyhow::Result<ErrorEquations> {
         let nu: [f64; 6] = std::array::from_fn(|i| 0.5 * (1.1 * x + 2.0 * i as f64).cos());
         let eta2 = [eta[3], eta[4], eta[5]];
         let pitch = eta[4];
-        let tau = m.eval_named(
-            "ideal_control",
+        let tau = m.eval_kernel(
+            kernel_api::KernelId::IdealControl,
             pitch,
             &[
                 ("eta", &eta),
@@ -311,8 +311,8 @@ pub fn error_equations(s: &sim::Scenario) -> anyhow::Result<ErrorEquations> {
                 ("params", &theta),
             ],
         )?;
-        let rhs = m.eval_named(
-            "plant_rhs",
+        let rhs = m.eval_kernel(
+            kernel_api::KernelId::PlantRhs,
             pitch,
             &[
                 ("eta", &eta),
@@ -321,20 +321,32 @@ pub fn error_equations(s: &sim::Scenario) -> anyhow::Result<ErrorEquations> {
                 ("params", &theta),
             ],
         )?;
-        let nu_r = m.eval_named(
-            "reference_velocity",
+        let nu_r = m.eval_kernel(
+            kernel_api::KernelId::ReferenceVelocity,
             pitch,
             &[("eta", &eta), ("traj", &tr), ("kp", kp)],
         )?;
-        let a_r = m.eval_named(
-            "reference_acceleration",
+        let a_r = m.eval_kernel(
+            kernel_api::KernelId::ReferenceAcceleration,
             pitch,
             &[("eta", &eta), ("nu", &nu), ("traj", &tr), ("kp", kp)],
         )?;
-        let j = m.eval_named("kinematic_jacobian", pitch, &[("eta2", &eta2)])?;
-        let mm = m.eval_named("inertia", 0.0, &[("params", &theta)])?;
-        let c = m.eval_named("coriolis", 0.0, &[("nu", &nu), ("params", &theta)])?;
-        let d = m.eval_named("damping", 0.0, &[("nu", &nu), ("params", &theta)])?;
+        let j = m.eval_kernel(
+            kernel_api::KernelId::KinematicJacobian,
+            pitch,
+            &[("eta2", &eta2)],
+        )?;
+        let mm = m.eval_kernel(kernel_api::KernelId::Inertia, 0.0, &[("params", &theta)])?;
+        let c = m.eval_kernel(
+            kernel_api::KernelId::Coriolis,
+            0.0,
+            &[("nu", &nu), ("params", &theta)],
+        )?;
+        let d = m.eval_kernel(
+            kernel_api::KernelId::Damping,
+            0.0,
+            &[("nu", &nu), ("params", &theta)],
+        )?;
         let sv: [f64; 6] = std::array::from_fn(|i| nu[i] - nu_r[i]);
         let e: [f64; 6] = std::array::from_fn(|i| eta[i] - tr[i]);
         for i in 0..6 {

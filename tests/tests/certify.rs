@@ -321,8 +321,8 @@ fn the_ideal_error_obeys_the_generalized_jacobian() {
             let eta2 = [x[3], x[4], x[5]];
             let nu: [f64; 6] = std::array::from_fn(|i| x[6 + i]);
             let j1 = m
-                .eval_named(
-                    "virtual_jacobian_ideal",
+                .eval_kernel(
+                    kernel_api::KernelId::VirtualJacobianIdeal,
                     x[4],
                     &[
                         ("eta2", &eta2),

@@ -4,6 +4,7 @@
 
 use generated::remus as k;
 use generated::vehicle::{self, N_THETA, Theta};
+use kernel_api::KernelId;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -950,8 +951,8 @@ fn the_interval_kernel_encloses_the_f64_kernel_on_random_boxes() {
     let m = sim::model::Model::compiled_by_name("remus").unwrap();
     let th = vehicle::Vehicle::default().theta_nominal();
     let got = m
-        .eval_interval_named(
-            "virtual_jacobian_ideal",
+        .eval_kernel_interval(
+            KernelId::VirtualJacobianIdeal,
             &[
                 (
                     "eta2",
@@ -973,7 +974,7 @@ fn the_interval_kernel_encloses_the_f64_kernel_on_random_boxes() {
     );
     // the rotation has one (the certificate's R enclosure), and encloses the identity at 0
     let r = m
-        .eval_interval_named("rotation", &[("eta2", &[Interval::point(0.0); 3])])
+        .eval_kernel_interval(KernelId::Rotation, &[("eta2", &[Interval::point(0.0); 3])])
         .unwrap();
     for (k, iv) in r.iter().enumerate() {
         assert!(
@@ -983,8 +984,8 @@ fn the_interval_kernel_encloses_the_f64_kernel_on_random_boxes() {
     }
     let x = [Interval::point(0.0); 6];
     let err = m
-        .eval_interval_named(
-            "plant_rhs",
+        .eval_kernel_interval(
+            KernelId::PlantRhs,
             &[("eta", &x), ("nu", &x), ("tau", &x), ("params", &pts(&th))],
         )
         .unwrap_err();
@@ -1017,24 +1018,25 @@ fn interval_kernel_vertex_matrices_enclose_the_f64_ones() {
         }
     };
     // one kernel in f64 and in interval arithmetic at the same point
-    let both = |name: &str, inputs: &[(&'static str, &[f64])]| {
-        let f = m.eval_named(name, 0.0, inputs).unwrap();
+    let both = |id: KernelId, inputs: &[(&'static str, &[f64])]| {
+        let name = id.name();
+        let f = m.eval_kernel(id, 0.0, inputs).unwrap();
         let boxes: Vec<Vec<Interval>> = inputs.iter().map(|(_, x)| pts(x)).collect();
         let named: Vec<(&'static str, &[Interval])> = inputs
             .iter()
             .zip(&boxes)
             .map(|((n, _), b)| (*n, &b[..]))
             .collect();
-        check(name, f, m.eval_interval_named(name, &named).unwrap());
+        check(name, f, m.eval_kernel_interval(id, &named).unwrap());
     };
     for k in 0..64 {
         let nu: [f64; 6] = std::array::from_fn(|i| if (k >> i) & 1 == 1 { 3.0 } else { 0.0 });
         both(
-            "virtual_jacobian_ideal_sym",
+            KernelId::VirtualJacobianIdealSym,
             &[("nu", &nu), ("kp", &kp), ("kd", &kd), ("params", &th)],
         );
         both(
-            "virtual_jacobian_adaptive_sym",
+            KernelId::VirtualJacobianAdaptiveSym,
             &[
                 ("nu", &nu),
                 ("kp", &kp),
@@ -1049,7 +1051,7 @@ fn interval_kernel_vertex_matrices_enclose_the_f64_ones() {
     check(
         "inertia",
         f,
-        m.eval_interval_named("inertia", &[("params", &pts(&th))])
+        m.eval_kernel_interval(KernelId::Inertia, &[("params", &pts(&th))])
             .unwrap(),
     );
 }

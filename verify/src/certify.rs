@@ -7,6 +7,7 @@
 //! not) that the run stays in the certified region, and the provenance of every input.
 
 use generated::vehicle::ControlGains;
+use kernel_api::KernelId;
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -417,7 +418,7 @@ pub fn structural_null_pair(model: &sim::model::Model) -> Option<String> {
 
 struct Context {
     model: sim::model::Model,
-    facts: codegen::StructuralFacts,
+    facts: kernel_api::StructuralFacts,
     nt: usize,
     theta: Vec<f64>,
     gains: ControlGains,
@@ -433,7 +434,7 @@ struct Context {
 
 /// Frobenius norm (≥ the 2-norm) of the distance from the f64 values `f` to the ends of
 /// their enclosures, rounded up: how far the exact matrix can lie from the computed one.
-pub(crate) fn enclosure_radius(f: &[f64], enclosure: &[codegen::Interval]) -> f64 {
+pub(crate) fn enclosure_radius(f: &[f64], enclosure: &[kernel_api::Interval]) -> f64 {
     let sum: f64 = f
         .iter()
         .zip(enclosure)
@@ -450,23 +451,23 @@ impl Context {
     /// the kernel has no interval version or it is not finite there).
     fn kernel_enclosed(
         &self,
-        name: &str,
+        name: KernelId,
         pitch: f64,
         inputs: &[(&'static str, &[f64])],
     ) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
         let f = self.kernel(name, pitch, inputs)?;
-        let boxes: Vec<Vec<codegen::Interval>> = inputs
+        let boxes: Vec<Vec<kernel_api::Interval>> = inputs
             .iter()
-            .map(|(_, x)| x.iter().map(|&v| codegen::Interval::point(v)).collect())
+            .map(|(_, x)| x.iter().map(|&v| kernel_api::Interval::point(v)).collect())
             .collect();
-        let named: Vec<(&'static str, &[codegen::Interval])> = inputs
+        let named: Vec<(&'static str, &[kernel_api::Interval])> = inputs
             .iter()
             .zip(&boxes)
             .map(|((n, _), b)| (*n, b.as_slice()))
             .collect();
         let radius = self
             .model
-            .eval_interval_named(name, &named)
+            .eval_kernel_interval(name, &named)
             .ok()
             .map(|e| enclosure_radius(&f, &e))
             .filter(|r| r.is_finite());
@@ -476,14 +477,14 @@ impl Context {
     /// How far the exact metric `blockdiag(I₆, M(Θ), extra)` can lie from the f64 one (M by
     /// the interval `inertia` kernel, each `1/γ` by one rounding); `None`: not enclosed.
     fn metric_radius(&self, extra_diagonal: &[f64]) -> Option<f64> {
-        let params: Vec<codegen::Interval> = self
+        let params: Vec<kernel_api::Interval> = self
             .theta
             .iter()
-            .map(|&v| codegen::Interval::point(v))
+            .map(|&v| kernel_api::Interval::point(v))
             .collect();
         let m = self
             .model
-            .eval_interval_named("inertia", &[("params", &params)])
+            .eval_kernel_interval(KernelId::Inertia, &[("params", &params)])
             .ok()?;
         let r_m = enclosure_radius(&self.inertia, &m);
         let r_extra = extra_diagonal
@@ -520,11 +521,11 @@ impl Context {
 
     fn kernel(
         &self,
-        name: &str,
+        name: KernelId,
         pitch: f64,
         inputs: &[(&'static str, &[f64])],
     ) -> Result<Vec<f64>, VerifyError> {
-        Ok(self.model.eval_named(name, pitch, inputs)?)
+        Ok(self.model.eval_kernel(name, pitch, inputs)?)
     }
 
     /// `sym(J1)`, eq (36).
@@ -536,7 +537,7 @@ impl Context {
     fn j1_sym_enclosed(&self, nu: &[f64; 6]) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
         let g = &self.gains;
         self.kernel_enclosed(
-            "virtual_jacobian_ideal_sym",
+            KernelId::VirtualJacobianIdealSym,
             0.0,
             &[
                 ("nu", nu),
@@ -551,7 +552,7 @@ impl Context {
     fn j1(&self, eta2: &[f64; 3], nu: &[f64; 6]) -> Result<Vec<f64>, VerifyError> {
         let g = &self.gains;
         self.kernel(
-            "virtual_jacobian_ideal",
+            KernelId::VirtualJacobianIdeal,
             eta2[1],
             &[
                 ("eta2", eta2),
@@ -577,7 +578,7 @@ impl Context {
     ) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
         let g = &self.gains;
         self.kernel_enclosed(
-            "virtual_jacobian_adaptive_sym",
+            KernelId::VirtualJacobianAdaptiveSym,
             0.0,
             &[
                 ("nu", nu),
@@ -603,7 +604,7 @@ impl Context {
     ) -> Result<Vec<f64>, VerifyError> {
         let g = &self.gains;
         self.kernel(
-            "virtual_jacobian_adaptive",
+            KernelId::VirtualJacobianAdaptive,
             eta2[1],
             &[
                 ("eta2", eta2),
@@ -627,7 +628,7 @@ impl Context {
         accel: &[f64; 6],
     ) -> Result<Vec<f64>, VerifyError> {
         self.kernel(
-            "plant_regressor",
+            KernelId::PlantRegressor,
             eta2[1],
             &[("eta2", eta2), ("nu", nu), ("accel", accel)],
         )

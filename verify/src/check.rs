@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use codegen::{Arena, Model, NodeId, Tape};
+use kernel_api::KernelId;
 use nalgebra::{DMatrix, DVector, SMatrix};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -340,9 +341,9 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
                 true,
                 format!("every row of M a + C v + D v + G + τ_c is linear in the {} declared parameters and fully parameterized", th.len()),
             ));
-            let kernel = |name: &str| d.kernels.iter().find(|k| k.name == name).expect("kernel");
+            let kernel = |id: KernelId| d.kernel(id).expect("derive emits every kernel");
             // Regressor identity, evaluated with the interpreter.
-            let phi = kernel("plant_regressor");
+            let phi = kernel(KernelId::PlantRegressor);
             let acc = phi.inputs[2].symbols.clone();
             // the derived arena extends the model's, so model node ids stay valid in it
             let mut a = d.arena.clone();
@@ -396,14 +397,14 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
                 ),
             )));
             // Off-diagonal blocks of the symmetric parts (skew coupling J vs −Jᵀ, Φ vs −Φᵀ).
-            let off_nonzero = |name: &str, n: usize, blocks: &[usize]| -> Vec<String> {
-                codegen::structure::off_block_nonzeros(&d.arena, &kernel(name).outputs, n, blocks)
+            let off_nonzero = |id: KernelId, n: usize, blocks: &[usize]| -> Vec<String> {
+                codegen::structure::off_block_nonzeros(&d.arena, &kernel(id).outputs, n, blocks)
                     .iter()
                     .map(|(i, j)| format!("({i},{j})"))
                     .collect()
             };
-            let b1 = off_nonzero("virtual_jacobian_ideal_sym", 12, &[6]);
-            let b2 = off_nonzero("virtual_jacobian_adaptive_sym", 12 + nt, &[6, 12]);
+            let b1 = off_nonzero(KernelId::VirtualJacobianIdealSym, 12, &[6]);
+            let b2 = off_nonzero(KernelId::VirtualJacobianAdaptiveSym, 12 + nt, &[6, 12]);
             props.push(prop(
         "skew_coupling_cancels",
                 "skew coupling cancels in the symmetric parts",
@@ -453,9 +454,9 @@ fn inertia_property(model: &Model, a: &Arena) -> Property {
     let mv = m_tape.eval(th_val);
     let m_mat = SMatrix::<f64, 6, 6>::from_fn(|i, j| mv[i * 6 + j]);
     let m_min = m_mat.symmetric_eigenvalues().min();
-    let points: Vec<codegen::Interval> = th_val
+    let points: Vec<kernel_api::Interval> = th_val
         .iter()
-        .map(|&v| codegen::Interval::point(v))
+        .map(|&v| kernel_api::Interval::point(v))
         .collect();
     let m_radius = crate::certify::enclosure_radius(&mv, &m_tape.eval_interval(&points));
     let m_dm = DMatrix::from_fn(6, 6, |i, j| mv[i * 6 + j]);
@@ -483,7 +484,7 @@ fn mat_vec(a: &mut Arena, m: &[NodeId], v: &[NodeId]) -> Vec<NodeId> {
 
 /// The actuators: the loader has already refused a configuration of rank below 6; this
 /// reports the allocation's authority along each body axis before any actuator saturates.
-fn actuator_property(model: &Model, a: &codegen::Actuators) -> Property {
+fn actuator_property(model: &Model, a: &kernel_api::Actuators) -> Property {
     let (rank, pivot) = codegen::actuators::numerical_rank(&a.configuration, 6, a.count);
     match sim::allocation::Allocation::new(a, &model.file) {
         Ok(alloc) => {

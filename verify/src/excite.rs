@@ -290,7 +290,7 @@ fn lambda_min(z: &DMatrix<f64>) -> f64 {
 
 /// Why a run breaks a bound (`None`: admissible). Bounds: the model's region, or what the
 /// unexcited run already reaches (its initial transient), whichever is larger.
-fn violation(f: &RunFacts, base: &RunFacts, layout: &codegen::ModelLayout) -> Option<String> {
+fn violation(f: &RunFacts, base: &RunFacts, layout: &kernel_api::ModelLayout) -> Option<String> {
     if f.saturated {
         return Some("a thruster saturates".into());
     }
@@ -423,7 +423,7 @@ fn designed_run(
     s: &sim::Scenario,
     candidates: &[Candidate],
     base: &RunFacts,
-    layout: &codegen::ModelLayout,
+    layout: &kernel_api::ModelLayout,
 ) -> Result<(sim::Scenario, String, RunFacts, f64), VerifyError> {
     let mut scale = 1.0;
     for _ in 0..8 {

@@ -16,7 +16,7 @@ use serde::Serialize;
 use sim::Scenario;
 use sim::closed_loop::TrajectoryEnclosure;
 
-use codegen::Interval;
+use kernel_api::Interval;
 
 use super::comparison::{Comparison, up};
 use crate::VerifyError;
@@ -184,8 +184,8 @@ fn start(
     let tr0 = traj.over(0.0, 0.0);
     let eta0: Vec<Interval> = s.eta0().iter().map(|&x| Interval::point(x)).collect();
     let kp: Vec<Interval> = set.gains.kp.iter().map(|&x| Interval::point(x)).collect();
-    let v_r0 = set.model.eval_interval_named(
-        "reference_velocity",
+    let v_r0 = set.model.eval_kernel_interval(
+        kernel_api::KernelId::ReferenceVelocity,
         &[("eta", &eta0), ("traj", &tr0), ("kp", &kp)],
     )?;
     let n = metric.nrows();
@@ -329,8 +329,8 @@ fn comparison_on_box(
     ];
     let nu: Vec<Interval> = bv.iter().map(|&b| Interval::symmetric(b)).collect();
     let pts = |x: &[f64]| x.iter().map(|&v| Interval::point(v)).collect::<Vec<_>>();
-    let entries = set.model.eval_interval_named(
-        "virtual_jacobian_ideal",
+    let entries = set.model.eval_kernel_interval(
+        kernel_api::KernelId::VirtualJacobianIdeal,
         &[
             ("eta2", &eta2),
             ("nu", &nu),

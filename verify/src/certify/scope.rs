@@ -67,7 +67,7 @@ pub fn rotation_check(model: &sim::model::Model) -> Result<(bool, String), Verif
             r.gen_range(-theta_max..=theta_max),
             r.gen_range(-3.1..3.1),
         ];
-        let rv = model.eval_named("rotation", e[1], &[("eta2", &e)])?;
+        let rv = model.eval_kernel(kernel_api::KernelId::Rotation, e[1], &[("eta2", &e)])?;
         let rm = SMatrix::<f64, 3, 3>::from_row_slice(&rv);
         let o = (rm.transpose() * rm - SMatrix::<f64, 3, 3>::identity())
             .abs()

@@ -1,5 +1,5 @@
 //! Outward-rounded interval arithmetic: the number type of the generated *interval
-//! kernels* (`<model>::interval::*`) and of [`crate::Tape::eval_interval`]. Every
+//! kernels* (`<model>::interval::*`) and of the interpreter's `codegen::Tape::eval_interval`. Every
 //! operation returns an interval that contains the exact real result for every choice of
 //! real operands inside its arguments, so a kernel evaluated on boxes encloses the
 //! kernel's exact value (the formula in real arithmetic) over the whole box. That is what
@@ -162,7 +162,7 @@ impl Interval {
 
     /// `sign x` with `sign 0 = 0`.
     pub fn sign(self) -> Interval {
-        Interval::new(crate::expr::sign(self.lo), crate::expr::sign(self.hi))
+        Interval::new(crate::sign(self.lo), crate::sign(self.hi))
     }
 }
 
@@ -295,7 +295,7 @@ mod tests {
                 ("sin", a.sin(), x.sin()),
                 ("cos", a.cos(), x.cos()),
                 ("atan", a.atan(), x.atan()),
-                ("sign", a.sign(), crate::expr::sign(x)),
+                ("sign", a.sign(), crate::sign(x)),
                 ("atan2", a.atan2(b), x.atan2(y)),
             ];
             for (name, iv, v) in checks {
