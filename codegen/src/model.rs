@@ -813,6 +813,323 @@ fn check_free(
     Ok(())
 }
 
+/// `model.name`: a lower-case identifier (it names the generated module).
+fn model_name(ctx: &Ctx, meta: &RawMeta) -> Result<String, ModelError> {
+    let name = meta.name.get_ref().clone();
+    if !is_identifier(&name)
+        || name.starts_with('_')
+        || name.chars().any(|c| c.is_ascii_uppercase())
+    {
+        return Err(ctx.err(
+            Some(meta.name.span()),
+            "model.name",
+            "must be a lower-case identifier (it names the generated module)",
+        ));
+    }
+    Ok(name)
+}
+
+/// `[states]`: the six position and six velocity symbols, in scope from here on.
+fn declare_states(
+    ctx: &Ctx,
+    states: &RawStates,
+    arena: &mut Arena,
+    scope: &mut HashMap<String, NodeId>,
+) -> Result<(Vec<NodeId>, Vec<NodeId>), ModelError> {
+    let pos_names = names_list(ctx, "states.position", &states.position, Some(6))?;
+    let vel_names = names_list(ctx, "states.velocity", &states.velocity, Some(6))?;
+    let mut position = Vec::new();
+    let mut velocity = Vec::new();
+    for (i, n) in pos_names.iter().enumerate() {
+        position.push(arena.symbol(n));
+        scope.insert(n.clone(), position[i]);
+    }
+    for (i, n) in vel_names.iter().enumerate() {
+        if scope.contains_key(n) {
+            return Err(ctx.err(
+                Some(states.velocity.span()),
+                format!("states.velocity[{i}]"),
+                format!("`{n}` is also a position name"),
+            ));
+        }
+        velocity.push(arena.symbol(n));
+        scope.insert(n.clone(), velocity[i]);
+    }
+    Ok((position, velocity))
+}
+
+/// `[parameters]`: numbers (expressions of numbers), evaluated with the states out of
+/// scope; a name that is also a state's is refused.
+fn numeric_parameters(
+    ctx: &Ctx,
+    raw: &BTreeMap<String, SExpr>,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<BTreeMap<String, f64>, ModelError> {
+    // Numeric parameters: evaluated with the states out of scope.
+    let mut param_scope: HashMap<String, NodeId> = HashMap::new();
+    for (pname, v) in raw {
+        if scope.contains_key(pname) {
+            return Err(ctx.err(
+                Some(v.span()),
+                format!("parameters.{pname}"),
+                format!("`{pname}` is also a state name"),
+            ));
+        }
+    }
+    resolve_table(ctx, "parameters", raw, arena, &mut param_scope)?;
+    let mut parameters = BTreeMap::new();
+    for (pname, v) in raw {
+        let node = param_scope[pname];
+        match arena.as_const(node) {
+            Some(x) if x.is_finite() => {
+                parameters.insert(pname.clone(), x);
+            }
+            Some(x) => {
+                return Err(ctx.err(
+                    Some(v.span()),
+                    format!("parameters.{pname}"),
+                    format!("value is not finite ({x})"),
+                ));
+            }
+            None => {
+                return Err(ctx.err(
+                    Some(v.span()),
+                    format!("parameters.{pname}"),
+                    "value must be a number",
+                ));
+            }
+        }
+    }
+    Ok(parameters)
+}
+
+/// `[identified] parameters`: Θ, each a declared parameter, as symbols with their values.
+fn identified_parameters(
+    ctx: &Ctx,
+    identified: &RawIdentified,
+    parameters: &BTreeMap<String, f64>,
+    arena: &mut Arena,
+) -> Result<Identified, ModelError> {
+    let theta_names = names_list(ctx, "identified.parameters", &identified.parameters, None)?;
+    if theta_names.is_empty() {
+        return Err(ctx.err(
+            Some(identified.parameters.span()),
+            "identified.parameters",
+            "declare at least one identified parameter",
+        ));
+    }
+    let mut theta = Vec::new();
+    let mut theta_values = Vec::new();
+    for (i, n) in theta_names.iter().enumerate() {
+        let Some(&value) = parameters.get(n) else {
+            return Err(ctx.err(
+                Some(identified.parameters.get_ref()[i].span()),
+                format!("identified.parameters[{i}]"),
+                format!("`{n}` is not a declared parameter"),
+            ));
+        };
+        theta_values.push(value);
+        let s = arena.symbol(n);
+        theta.push(s);
+    }
+    Ok(Identified {
+        names: theta_names,
+        symbols: theta,
+        values: theta_values,
+    })
+}
+
+/// Θ: names, symbols and nominal values, in the order of `[identified] parameters`.
+struct Identified {
+    names: Vec<String>,
+    symbols: Vec<NodeId>,
+    values: Vec<f64>,
+}
+
+/// `[kinematics]`: `R`, `T` and `T⁻¹`, each a function of the attitude only.
+fn parse_kinematics(
+    ctx: &Ctx,
+    kin: &RawKinematics,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+    attitude: &[NodeId],
+) -> Result<[Vec<NodeId>; 3], ModelError> {
+    let rotation = parse_matrix(ctx, "kinematics.rotation", &kin.rotation, 3, arena, scope)?;
+    let euler_rate = parse_matrix(
+        ctx,
+        "kinematics.euler_rate",
+        &kin.euler_rate,
+        3,
+        arena,
+        scope,
+    )?;
+    let euler_rate_inverse = parse_matrix(
+        ctx,
+        "kinematics.euler_rate_inverse",
+        &kin.euler_rate_inverse,
+        3,
+        arena,
+        scope,
+    )?;
+    for (f, m, e) in [
+        ("kinematics.rotation", &kin.rotation, &rotation),
+        ("kinematics.euler_rate", &kin.euler_rate, &euler_rate),
+        (
+            "kinematics.euler_rate_inverse",
+            &kin.euler_rate_inverse,
+            &euler_rate_inverse,
+        ),
+    ] {
+        check_free(ctx, arena, f, m.span(), e, attitude)?;
+    }
+    Ok([rotation, euler_rate, euler_rate_inverse])
+}
+
+/// The symbols each dynamics term may depend on.
+struct StateSymbols<'a> {
+    velocity: &'a [NodeId],
+    attitude: &'a [NodeId],
+    theta: &'a [NodeId],
+}
+
+/// The parsed `[dynamics]`.
+struct ParsedDynamics {
+    inertia: Vec<NodeId>,
+    coriolis: Vec<NodeId>,
+    damping: Vec<NodeId>,
+    restoring: Vec<NodeId>,
+    disturbance: Vec<NodeId>,
+}
+
+/// `[dynamics]`: `M` (of Θ only), `C` and `D` (of v and Θ), restoring forces and the
+/// disturbance (of the attitude and Θ).
+fn parse_dynamics(
+    ctx: &Ctx,
+    dy: &RawDynamics,
+    rotation: &[NodeId],
+    symbols: &StateSymbols,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<ParsedDynamics, ModelError> {
+    let StateSymbols {
+        velocity,
+        attitude,
+        theta,
+    } = *symbols;
+    let inertia = parse_inertia(ctx, &dy.inertia, arena, scope)?;
+    check_free(
+        ctx,
+        arena,
+        "dynamics.inertia",
+        dy.inertia.span(),
+        &inertia,
+        theta,
+    )?;
+    let raw_c = dy.coriolis.get_ref();
+    let coriolis = match raw_c.derived {
+        Some(true) if raw_c.rows.is_none() && raw_c.diagonal.is_none() => {
+            crate::rigid_body::coriolis_from_inertia(arena, &inertia, velocity)
+        }
+        Some(_) => {
+            return Err(ctx.err(
+                Some(dy.coriolis.span()),
+                "dynamics.coriolis.derived",
+                "give `derived = true` alone, or `rows` / `diagonal`",
+            ));
+        }
+        None => parse_matrix_parts(
+            ctx,
+            "dynamics.coriolis",
+            &MatrixParts {
+                span: dy.coriolis.span(),
+                rows: &raw_c.rows,
+                diagonal: &raw_c.diagonal,
+            },
+            6,
+            arena,
+            scope,
+        )?,
+    };
+    let damping = parse_matrix(ctx, "dynamics.damping", &dy.damping, 6, arena, scope)?;
+    let vel_theta: Vec<NodeId> = velocity.iter().chain(theta).copied().collect();
+    check_free(
+        ctx,
+        arena,
+        "dynamics.coriolis",
+        dy.coriolis.span(),
+        &coriolis,
+        &vel_theta,
+    )?;
+    check_free(
+        ctx,
+        arena,
+        "dynamics.damping",
+        dy.damping.span(),
+        &damping,
+        &vel_theta,
+    )?;
+    let restoring = parse_restoring(ctx, &dy.restoring, rotation, arena, scope)?;
+    let disturbance = parse_vector(
+        ctx,
+        "dynamics.disturbance",
+        &dy.disturbance,
+        6,
+        arena,
+        scope,
+    )?;
+    let att_theta: Vec<NodeId> = attitude.iter().chain(theta).copied().collect();
+    check_free(
+        ctx,
+        arena,
+        "dynamics.restoring",
+        dy.restoring.span(),
+        &restoring,
+        &att_theta,
+    )?;
+    check_free(
+        ctx,
+        arena,
+        "dynamics.disturbance",
+        dy.disturbance.span(),
+        &disturbance,
+        &att_theta,
+    )?;
+
+    Ok(ParsedDynamics {
+        inertia,
+        coriolis,
+        damping,
+        restoring,
+        disturbance,
+    })
+}
+
+/// `[region]`: the velocity box and the pitch bound the certificates cover.
+fn parse_region(ctx: &Ctx, raw: &RawRegion) -> Result<Region, ModelError> {
+    let vm = raw.velocity_max.get_ref();
+    if vm.len() != 6 || vm.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+        return Err(ctx.err(
+            Some(raw.velocity_max.span()),
+            "region.velocity_max",
+            "expected 6 positive finite bounds",
+        ));
+    }
+    let tm = *raw.theta_max.get_ref();
+    if !(tm > 0.0 && tm < std::f64::consts::FRAC_PI_2) {
+        return Err(ctx.err(
+            Some(raw.theta_max.span()),
+            "region.theta_max",
+            "must lie in (0, π/2)",
+        ));
+    }
+    let region = Region {
+        velocity_max: [vm[0], vm[1], vm[2], vm[3], vm[4], vm[5]],
+        theta_max: tm,
+    };
+    Ok(region)
+}
+
 impl Model {
     /// Parse a model file from disk.
     pub fn from_file(path: &Path) -> Result<Model, ModelError> {
@@ -830,106 +1147,16 @@ impl Model {
     pub fn from_str(text: &str, file: &str) -> Result<Model, ModelError> {
         let ctx = Ctx { file, text };
         let raw: RawModel = toml::from_str(text).map_err(|e| ctx.toml_err(e))?;
-        let name = raw.model.name.get_ref().clone();
-        if !is_identifier(&name)
-            || name.starts_with('_')
-            || name.chars().any(|c| c.is_ascii_uppercase())
-        {
-            return Err(ctx.err(
-                Some(raw.model.name.span()),
-                "model.name",
-                "must be a lower-case identifier (it names the generated module)",
-            ));
-        }
+        let name = model_name(&ctx, &raw.model)?;
         let mut arena = Arena::new();
         let mut scope: HashMap<String, NodeId> = HashMap::new();
-        let pos_names = names_list(&ctx, "states.position", &raw.states.position, Some(6))?;
-        let vel_names = names_list(&ctx, "states.velocity", &raw.states.velocity, Some(6))?;
-        let mut position = Vec::new();
-        let mut velocity = Vec::new();
-        for (i, n) in pos_names.iter().enumerate() {
-            position.push(arena.symbol(n));
-            scope.insert(n.clone(), position[i]);
-        }
-        for (i, n) in vel_names.iter().enumerate() {
-            if scope.contains_key(n) {
-                return Err(ctx.err(
-                    Some(raw.states.velocity.span()),
-                    format!("states.velocity[{i}]"),
-                    format!("`{n}` is also a position name"),
-                ));
-            }
-            velocity.push(arena.symbol(n));
-            scope.insert(n.clone(), velocity[i]);
-        }
-        // Numeric parameters: evaluated with the states out of scope.
-        let mut param_scope: HashMap<String, NodeId> = HashMap::new();
-        for (pname, v) in &raw.parameters {
-            if scope.contains_key(pname) {
-                return Err(ctx.err(
-                    Some(v.span()),
-                    format!("parameters.{pname}"),
-                    format!("`{pname}` is also a state name"),
-                ));
-            }
-        }
-        resolve_table(
-            &ctx,
-            "parameters",
-            &raw.parameters,
-            &mut arena,
-            &mut param_scope,
-        )?;
-        let mut parameters = BTreeMap::new();
-        for (pname, v) in &raw.parameters {
-            let node = param_scope[pname];
-            match arena.as_const(node) {
-                Some(x) if x.is_finite() => {
-                    parameters.insert(pname.clone(), x);
-                }
-                Some(x) => {
-                    return Err(ctx.err(
-                        Some(v.span()),
-                        format!("parameters.{pname}"),
-                        format!("value is not finite ({x})"),
-                    ));
-                }
-                None => {
-                    return Err(ctx.err(
-                        Some(v.span()),
-                        format!("parameters.{pname}"),
-                        "value must be a number",
-                    ));
-                }
-            }
-        }
-        let theta_names = names_list(
-            &ctx,
-            "identified.parameters",
-            &raw.identified.parameters,
-            None,
-        )?;
-        if theta_names.is_empty() {
-            return Err(ctx.err(
-                Some(raw.identified.parameters.span()),
-                "identified.parameters",
-                "declare at least one identified parameter",
-            ));
-        }
-        let mut theta = Vec::new();
-        let mut theta_values = Vec::new();
-        for (i, n) in theta_names.iter().enumerate() {
-            let Some(&value) = parameters.get(n) else {
-                return Err(ctx.err(
-                    Some(raw.identified.parameters.get_ref()[i].span()),
-                    format!("identified.parameters[{i}]"),
-                    format!("`{n}` is not a declared parameter"),
-                ));
-            };
-            theta_values.push(value);
-            let s = arena.symbol(n);
-            theta.push(s);
-        }
+        let (position, velocity) = declare_states(&ctx, &raw.states, &mut arena, &mut scope)?;
+        let parameters = numeric_parameters(&ctx, &raw.parameters, &mut arena, &scope)?;
+        let Identified {
+            names: theta_names,
+            symbols: theta,
+            values: theta_values,
+        } = identified_parameters(&ctx, &raw.identified, &parameters, &mut arena)?;
         for (pname, &value) in &parameters {
             let node = if theta_names.contains(pname) {
                 arena.symbol(pname)
@@ -945,144 +1172,17 @@ impl Model {
             &mut arena,
             &mut scope,
         )?;
-
-        let kin = &raw.kinematics;
-        let rotation = parse_matrix(
-            &ctx,
-            "kinematics.rotation",
-            &kin.rotation,
-            3,
-            &mut arena,
-            &scope,
-        )?;
-        let euler_rate = parse_matrix(
-            &ctx,
-            "kinematics.euler_rate",
-            &kin.euler_rate,
-            3,
-            &mut arena,
-            &scope,
-        )?;
-        let euler_rate_inverse = parse_matrix(
-            &ctx,
-            "kinematics.euler_rate_inverse",
-            &kin.euler_rate_inverse,
-            3,
-            &mut arena,
-            &scope,
-        )?;
         let attitude = position[3..6].to_vec();
-        for (f, m, e) in [
-            ("kinematics.rotation", &kin.rotation, &rotation),
-            ("kinematics.euler_rate", &kin.euler_rate, &euler_rate),
-            (
-                "kinematics.euler_rate_inverse",
-                &kin.euler_rate_inverse,
-                &euler_rate_inverse,
-            ),
-        ] {
-            check_free(&ctx, &arena, f, m.span(), e, &attitude)?;
-        }
-        let dy = &raw.dynamics;
-        let inertia = parse_inertia(&ctx, &dy.inertia, &mut arena, &scope)?;
-        check_free(
-            &ctx,
-            &arena,
-            "dynamics.inertia",
-            dy.inertia.span(),
-            &inertia,
-            &theta,
-        )?;
-        let raw_c = dy.coriolis.get_ref();
-        let coriolis = match raw_c.derived {
-            Some(true) if raw_c.rows.is_none() && raw_c.diagonal.is_none() => {
-                crate::rigid_body::coriolis_from_inertia(&mut arena, &inertia, &velocity)
-            }
-            Some(_) => {
-                return Err(ctx.err(
-                    Some(dy.coriolis.span()),
-                    "dynamics.coriolis.derived",
-                    "give `derived = true` alone, or `rows` / `diagonal`",
-                ));
-            }
-            None => parse_matrix_parts(
-                &ctx,
-                "dynamics.coriolis",
-                &MatrixParts {
-                    span: dy.coriolis.span(),
-                    rows: &raw_c.rows,
-                    diagonal: &raw_c.diagonal,
-                },
-                6,
-                &mut arena,
-                &scope,
-            )?,
+        let [rotation, euler_rate, euler_rate_inverse] =
+            parse_kinematics(&ctx, &raw.kinematics, &mut arena, &scope, &attitude)?;
+        let symbols = StateSymbols {
+            velocity: &velocity,
+            attitude: &attitude,
+            theta: &theta,
         };
-        let damping = parse_matrix(&ctx, "dynamics.damping", &dy.damping, 6, &mut arena, &scope)?;
-        let vel_theta: Vec<NodeId> = velocity.iter().chain(&theta).copied().collect();
-        check_free(
-            &ctx,
-            &arena,
-            "dynamics.coriolis",
-            dy.coriolis.span(),
-            &coriolis,
-            &vel_theta,
-        )?;
-        check_free(
-            &ctx,
-            &arena,
-            "dynamics.damping",
-            dy.damping.span(),
-            &damping,
-            &vel_theta,
-        )?;
-        let restoring = parse_restoring(&ctx, &dy.restoring, &rotation, &mut arena, &scope)?;
-        let disturbance = parse_vector(
-            &ctx,
-            "dynamics.disturbance",
-            &dy.disturbance,
-            6,
-            &mut arena,
-            &scope,
-        )?;
-        let att_theta: Vec<NodeId> = attitude.iter().chain(&theta).copied().collect();
-        check_free(
-            &ctx,
-            &arena,
-            "dynamics.restoring",
-            dy.restoring.span(),
-            &restoring,
-            &att_theta,
-        )?;
-        check_free(
-            &ctx,
-            &arena,
-            "dynamics.disturbance",
-            dy.disturbance.span(),
-            &disturbance,
-            &att_theta,
-        )?;
-
-        let vm = raw.region.velocity_max.get_ref();
-        if vm.len() != 6 || vm.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
-            return Err(ctx.err(
-                Some(raw.region.velocity_max.span()),
-                "region.velocity_max",
-                "expected 6 positive finite bounds",
-            ));
-        }
-        let tm = *raw.region.theta_max.get_ref();
-        if !(tm > 0.0 && tm < std::f64::consts::FRAC_PI_2) {
-            return Err(ctx.err(
-                Some(raw.region.theta_max.span()),
-                "region.theta_max",
-                "must lie in (0, π/2)",
-            ));
-        }
-        let region = Region {
-            velocity_max: [vm[0], vm[1], vm[2], vm[3], vm[4], vm[5]],
-            theta_max: tm,
-        };
+        let dynamics =
+            parse_dynamics(&ctx, &raw.dynamics, &rotation, &symbols, &mut arena, &scope)?;
+        let region = parse_region(&ctx, &raw.region)?;
         let actuators = match &raw.actuators {
             None => None,
             Some(a) => Some(parse_actuators(&ctx, a, &mut arena, &scope)?),
@@ -1102,11 +1202,11 @@ impl Model {
             rotation,
             euler_rate,
             euler_rate_inverse,
-            inertia,
-            coriolis,
-            damping,
-            restoring,
-            disturbance,
+            inertia: dynamics.inertia,
+            coriolis: dynamics.coriolis,
+            damping: dynamics.damping,
+            restoring: dynamics.restoring,
+            disturbance: dynamics.disturbance,
             region,
             actuators,
             reduction: None,

@@ -447,6 +447,276 @@ pub fn integrate(
             ),
         });
     }
+    let (h0, max_step) = match method {
+        Method::Rk4 { step } => (step, step),
+        Method::Radau5 { rtol, max_step, .. } | Method::Rosenbrock { rtol, max_step, .. } => (
+            (rtol.powf(1.0 / 3.0) * 0.01).min(max_step).min(1e-3),
+            max_step,
+        ),
+    };
+    let span = Span {
+        t0,
+        t_end,
+        dt_out,
+        h0,
+        max_step,
+    };
+    match method {
+        Method::Rk4 { step } => drive(sys, &mut Rk4 { step }, &span, x0, obs, ws),
+        Method::Radau5 { rtol, atol, .. } => {
+            let mut radau = Radau {
+                rtol,
+                atol,
+                control: RadauControl::default(),
+            };
+            drive(sys, &mut radau, &span, x0, obs, ws)
+        }
+        Method::Rosenbrock {
+            rtol,
+            atol,
+            jacobian_refresh,
+            scheme,
+            ..
+        } => {
+            let w_method = scheme.is_w_method();
+            let mut ros = Rosenbrock {
+                tab: Tableau::of(scheme),
+                rtol,
+                atol,
+                w_method,
+                refresh: if w_method { jacobian_refresh.max(1) } else { 1 },
+                jac_age: u32::MAX,
+                lu_step: f64::NAN,
+            };
+            drive(sys, &mut ros, &span, x0, obs, ws)
+        }
+    }
+}
+
+/// The interval of a run, its output spacing, and the first and largest step.
+struct Span {
+    t0: f64,
+    t_end: f64,
+    dt_out: f64,
+    h0: f64,
+    max_step: f64,
+}
+
+/// What one attempted step did, with the step to try next.
+enum Attempt {
+    /// `ws.y1` holds the solution at `t + step`.
+    Accepted { next: f64 },
+    /// The error was too large (or the stages failed): retry from `t`.
+    Rejected { next: f64 },
+}
+
+/// One integration method: attempt a step of size `step` from `(t, ws.y, ws.f0)` into
+/// `ws.y1`. The driver ([`drive`]) owns time, breakpoints and output.
+trait Stepper {
+    fn attempt<S: StiffSystem>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        step: f64,
+        ws: &mut Workspace,
+        stats: &mut Stats,
+    ) -> Result<Attempt, SimError>;
+
+    /// `f` jumps at `t` (a breakpoint): forget what depends on the old piece.
+    fn restart(&mut self, _ws: &mut Workspace) {}
+}
+
+/// Classical RK4 with a fixed step.
+struct Rk4 {
+    step: f64,
+}
+
+impl Stepper for Rk4 {
+    fn attempt<S: StiffSystem>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        step: f64,
+        ws: &mut Workspace,
+        stats: &mut Stats,
+    ) -> Result<Attempt, SimError> {
+        rk4_step(sys, t, step, ws)?;
+        stats.rhs_evaluations += 4;
+        Ok(Attempt::Accepted { next: self.step })
+    }
+}
+
+/// Radau IIA of order 5 ([`crate::radau`]) with radau5.f's step and Jacobian control.
+struct Radau {
+    rtol: f64,
+    atol: f64,
+    control: RadauControl,
+}
+
+impl Stepper for Radau {
+    fn attempt<S: StiffSystem>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        step: f64,
+        ws: &mut Workspace,
+        stats: &mut Stats,
+    ) -> Result<Attempt, SimError> {
+        if self.control.need_jacobian {
+            sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
+            stats.jacobian_evaluations += 1;
+            ws.radau.new_jacobian();
+            self.control.need_jacobian = false;
+            self.control.fresh = true;
+        }
+        let factored = ws.radau.factorizations;
+        let err = crate::radau::radau_step(
+            sys,
+            &mut ws.radau,
+            t,
+            step,
+            &ws.y,
+            &ws.f0,
+            &ws.stiff,
+            &ws.diag,
+            self.rtol,
+            self.atol,
+            &mut ws.y1,
+            &mut stats.rhs_evaluations,
+            &mut ws.stage_error,
+        )?;
+        stats.lu_factorizations += 2 * (ws.radau.factorizations - factored);
+        // radau5.f's safety factor: smaller after many Newton iterations
+        let iters = ws.radau.last_iterations as f64;
+        let safe = (0.9 * 15.0 / (iters + 15.0)).min(0.9);
+        if !err.is_finite() || err > 1.0 {
+            stats.steps_rejected += 1;
+            self.control.rejected = true;
+            // a Jacobian kept from earlier steps is renewed; a fresh one is only
+            // refactored for the smaller step
+            self.control.need_jacobian |= !self.control.fresh;
+            // an outright failure is the Newton iteration not converging
+            return Ok(Attempt::Rejected {
+                next: retry_step(step, err, safe, 4.0, 0.5, t, &mut ws.stage_error)?,
+            });
+        }
+        ws.radau.accept(step);
+        let grow = if self.control.rejected { 1.0 } else { 5.0 };
+        let next = self.control.next_step(
+            step,
+            (safe * err.powf(-0.25)).clamp(0.2, grow),
+            ws.radau.last_theta,
+        );
+        self.control.rejected = false;
+        Ok(Attempt::Accepted { next })
+    }
+
+    fn restart(&mut self, ws: &mut Workspace) {
+        ws.radau.restart();
+        self.control.need_jacobian = true;
+    }
+}
+
+/// The Rosenbrock methods (ROS34PW2, a W-method, and RODAS4). W-method: the Jacobian may
+/// be stale, so it is refreshed every few steps (scenario field
+/// `integrator.jacobian_refresh`, default 2), and the LU of I/(hγ) − W is reused while
+/// the step size stays the same (small increases are held back so that it does).
+struct Rosenbrock {
+    tab: Tableau,
+    rtol: f64,
+    atol: f64,
+    w_method: bool,
+    /// Steps between Jacobian evaluations (1 for RODAS4).
+    refresh: u32,
+    jac_age: u32,
+    /// The step the current LU was factored for (`NaN`: none).
+    lu_step: f64,
+}
+
+impl Stepper for Rosenbrock {
+    fn attempt<S: StiffSystem>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        step: f64,
+        ws: &mut Workspace,
+        stats: &mut Stats,
+    ) -> Result<Attempt, SimError> {
+        if self.jac_age >= self.refresh {
+            sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
+            stats.jacobian_evaluations += 1;
+            self.jac_age = 0;
+            self.lu_step = f64::NAN;
+            if !self.w_method {
+                time_derivative(sys, t, ws)?;
+                stats.rhs_evaluations += 2;
+            }
+        }
+        // W-method: an LU of I/(h'γ) − J also serves step h as I/(hγ) − (h'/h)J
+        // (rescaled solutions), so it is refactored only when h drifts by > 30 %.
+        let refactor = !(self.w_method
+            && self.lu_step.is_finite()
+            && (step / self.lu_step - 1.0).abs() <= 0.3);
+        ws.lu_scale = if refactor { 1.0 } else { step / self.lu_step };
+        let err = ros_step(
+            sys, &self.tab, t, step, self.rtol, self.atol, ws, stats, refactor,
+        )?;
+        self.lu_step = if refactor && ws.lu_ok {
+            step
+        } else if refactor {
+            f64::NAN
+        } else {
+            self.lu_step
+        };
+        if !err.is_finite() || err > 1.0 {
+            stats.steps_rejected += 1;
+            // retry with a fresh Jacobian
+            self.jac_age = u32::MAX;
+            return Ok(Attempt::Rejected {
+                next: retry_step(
+                    step,
+                    err,
+                    0.9,
+                    self.tab.error_order,
+                    0.1,
+                    t,
+                    &mut ws.stage_error,
+                )?,
+            });
+        }
+        let factor = if err > 0.0 {
+            (0.9 * err.powf(-1.0 / self.tab.error_order)).clamp(0.2, 5.0)
+        } else {
+            5.0
+        };
+        let next = if (1.0..=1.3).contains(&factor) {
+            step
+        } else {
+            step * factor
+        };
+        self.jac_age = self.jac_age.saturating_add(1);
+        Ok(Attempt::Accepted { next })
+    }
+}
+
+/// The step loop every method shares: steps end on breakpoints and on `t_end`, accepted
+/// steps are checked finite and observed, output times between them are interpolated
+/// (cubic Hermite), and at a breakpoint the next piece starts afresh.
+fn drive<S: StiffSystem, M: Stepper>(
+    sys: &mut S,
+    stepper: &mut M,
+    span: &Span,
+    x0: &[f64],
+    obs: &mut impl Observer,
+    ws: &mut Workspace,
+) -> Result<Stats, SimError> {
+    let Span {
+        t0,
+        t_end,
+        dt_out,
+        h0,
+        max_step,
+    } = *span;
     let mut stats = Stats {
         min_step: f64::INFINITY,
         ..Stats::default()
@@ -457,27 +727,10 @@ pub fn integrate(
     obs.observe(t0, &ws.y)?;
     let mut next_out = 1u64;
     let mut t = t0;
+    let mut h = h0;
     sys.enter_piece(t);
     sys.rhs(t, &ws.y, &mut ws.f0)?;
     stats.rhs_evaluations += 1;
-    let tab = match method {
-        Method::Rosenbrock { scheme, .. } => Tableau::of(scheme),
-        Method::Rk4 { .. } | Method::Radau5 { .. } => Tableau::ros34pw2(),
-    };
-    let (mut h, max_step) = match method {
-        Method::Rk4 { step } => (step, step),
-        Method::Radau5 { rtol, max_step, .. } | Method::Rosenbrock { rtol, max_step, .. } => (
-            (rtol.powf(1.0 / 3.0) * 0.01).min(max_step).min(1e-3),
-            max_step,
-        ),
-    };
-    // W-method: the Jacobian may be stale, so it is refreshed every few steps (scenario
-    // field `integrator.jacobian_refresh`, default 2), and the LU
-    // of I/(hγ) − W is reused while the step size stays the same (small increases are
-    // held back so that it does).
-    let mut jac_age = u32::MAX;
-    let mut lu_step = f64::NAN;
-    let mut radau = RadauControl::default();
     while t < t_end {
         // a step ends on the end of the run or of the current smooth piece
         let breakpoint = sys.next_breakpoint();
@@ -491,109 +744,12 @@ pub fn integrate(
         if remaining - step < 1e-12 * remaining.max(1.0) {
             step = remaining;
         }
-        match method {
-            Method::Rk4 { .. } => {
-                rk4_step(sys, t, step, ws)?;
-                stats.rhs_evaluations += 4;
+        match stepper.attempt(sys, t, step, ws, &mut stats)? {
+            Attempt::Rejected { next } => {
+                h = next;
+                continue;
             }
-            Method::Radau5 { rtol, atol, .. } => {
-                if radau.need_jacobian {
-                    sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
-                    stats.jacobian_evaluations += 1;
-                    ws.radau.new_jacobian();
-                    radau.need_jacobian = false;
-                    radau.fresh = true;
-                }
-                let factored = ws.radau.factorizations;
-                let err = crate::radau::radau_step(
-                    sys,
-                    &mut ws.radau,
-                    t,
-                    step,
-                    &ws.y,
-                    &ws.f0,
-                    &ws.stiff,
-                    &ws.diag,
-                    rtol,
-                    atol,
-                    &mut ws.y1,
-                    &mut stats.rhs_evaluations,
-                    &mut ws.stage_error,
-                )?;
-                stats.lu_factorizations += 2 * (ws.radau.factorizations - factored);
-                // radau5.f's safety factor: smaller after many Newton iterations
-                let iters = ws.radau.last_iterations as f64;
-                let safe = (0.9 * 15.0 / (iters + 15.0)).min(0.9);
-                if !err.is_finite() || err > 1.0 {
-                    stats.steps_rejected += 1;
-                    radau.rejected = true;
-                    // a Jacobian kept from earlier steps is renewed; a fresh one is only
-                    // refactored for the smaller step
-                    radau.need_jacobian |= !radau.fresh;
-                    // an outright failure is the Newton iteration not converging
-                    h = retry_step(step, err, safe, 4.0, 0.5, t, &mut ws.stage_error)?;
-                    continue;
-                }
-                ws.radau.accept(step);
-                let grow = if radau.rejected { 1.0 } else { 5.0 };
-                h = radau.next_step(
-                    step,
-                    (safe * err.powf(-0.25)).clamp(0.2, grow),
-                    ws.radau.last_theta,
-                );
-                radau.rejected = false;
-            }
-            Method::Rosenbrock {
-                rtol,
-                atol,
-                jacobian_refresh,
-                scheme,
-                ..
-            } => {
-                let w_method = scheme.is_w_method();
-                let refresh = if w_method { jacobian_refresh.max(1) } else { 1 };
-                if jac_age >= refresh {
-                    sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
-                    stats.jacobian_evaluations += 1;
-                    jac_age = 0;
-                    lu_step = f64::NAN;
-                    if !w_method {
-                        time_derivative(sys, t, ws)?;
-                        stats.rhs_evaluations += 2;
-                    }
-                }
-                // W-method: an LU of I/(h'γ) − J also serves step h as I/(hγ) − (h'/h)J
-                // (rescaled solutions), so it is refactored only when h drifts by > 30 %.
-                let refactor =
-                    !(w_method && lu_step.is_finite() && (step / lu_step - 1.0).abs() <= 0.3);
-                ws.lu_scale = if refactor { 1.0 } else { step / lu_step };
-                let err = ros_step(sys, &tab, t, step, rtol, atol, ws, &mut stats, refactor)?;
-                lu_step = if refactor && ws.lu_ok {
-                    step
-                } else if refactor {
-                    f64::NAN
-                } else {
-                    lu_step
-                };
-                if !err.is_finite() || err > 1.0 {
-                    stats.steps_rejected += 1;
-                    // retry with a fresh Jacobian
-                    jac_age = u32::MAX;
-                    h = retry_step(step, err, 0.9, tab.error_order, 0.1, t, &mut ws.stage_error)?;
-                    continue;
-                }
-                let factor = if err > 0.0 {
-                    (0.9 * err.powf(-1.0 / tab.error_order)).clamp(0.2, 5.0)
-                } else {
-                    5.0
-                };
-                h = if (1.0..=1.3).contains(&factor) {
-                    step
-                } else {
-                    step * factor
-                };
-                jac_age = jac_age.saturating_add(1);
-            }
+            Attempt::Accepted { next } => h = next,
         }
         let t1 = if step == remaining { stop } else { t + step };
         if step != remaining && step < 1e-12 * (1.0 + t.abs()) {
@@ -628,8 +784,7 @@ pub fn integrate(
         if t == stop && t < t_end {
             // f jumps here: the next step starts from f of the new piece
             sys.enter_piece(t);
-            ws.radau.restart();
-            radau.need_jacobian = true;
+            stepper.restart(ws);
             sys.rhs(t, &ws.y, &mut ws.f0)?;
             stats.rhs_evaluations += 1;
         }

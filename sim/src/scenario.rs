@@ -441,11 +441,7 @@ impl Scenario {
     /// Read a resolved table (see [`Scenario::resolve`]); `text` is kept as the
     /// scenario's text, `file` names it in errors.
     pub fn from_table(mut table: Table, text: &str, file: &str) -> Result<Scenario, SimError> {
-        let err = |field: &str, message: String| SimError::Scenario {
-            file: file.to_string(),
-            field: field.to_string(),
-            message,
-        };
+        let err = |field: &str, message: String| scenario_error(file, field, message);
         let mut f = Fields {
             file,
             table: &mut table,
@@ -461,7 +457,6 @@ impl Scenario {
             Parameterisation::Full => model,
             Parameterisation::Identifiable => model.identifiable(file)?.unwrap_or(model),
         };
-        let n_theta = model.n_theta();
         let description = f.opt_string("description")?.unwrap_or_default();
         let controller = match f.string("controller")?.as_str() {
             "ideal" => ControllerKind::Ideal,
@@ -473,91 +468,9 @@ impl Scenario {
                 ));
             }
         };
-        let trajectory = match f.table.remove("trajectory") {
-            None => return Err(err("trajectory", "missing".into())),
-            Some(Value::String(s)) => {
-                if s != "helix" {
-                    return Err(err(
-                        "trajectory",
-                        format!(
-                            "`{s}` is not a built-in trajectory (built-ins: helix); give a table with `eta_d` for your own"
-                        ),
-                    ));
-                }
-                TrajectorySpec::Builtin { name: s }
-            }
-            Some(Value::Table(t)) => {
-                let mut t = t;
-                let defs = t.remove("definitions");
-                let mut doc = Table::new();
-                let eta_d: Vec<String> = match t.get("eta_d") {
-                    Some(Value::Array(a)) => a.iter().map(|v| v.to_string()).collect(),
-                    _ => {
-                        return Err(err(
-                            "trajectory.eta_d",
-                            "expected a list of 6 expressions".into(),
-                        ));
-                    }
-                };
-                let tname = t
-                    .get("name")
-                    .and_then(|v| v.as_str())
-                    .unwrap_or("custom")
-                    .to_string();
-                t.entry("name")
-                    .or_insert_with(|| Value::String("custom".into()));
-                doc.insert("trajectory".into(), Value::Table(t));
-                if let Some(d) = defs {
-                    doc.insert("definitions".into(), d);
-                }
-                let source = toml::to_string(&doc).map_err(|e| err("trajectory", e.to_string()))?;
-                // parsed here only to report errors against the scenario's fields
-                codegen::Trajectory::from_str(&source, file).map_err(|e| {
-                    err(
-                        &format!("trajectory.{}", e.field.trim_start_matches("trajectory.")),
-                        e.message,
-                    )
-                })?;
-                TrajectorySpec::Expressions {
-                    name: tname,
-                    eta_d,
-                    source,
-                }
-            }
-            Some(_) => {
-                return Err(err(
-                    "trajectory",
-                    "expected a built-in name or a table".into(),
-                ));
-            }
-        };
+        let trajectory = trajectory_spec(&mut f)?;
         let duration = f.positive("duration")?;
-        let output_interval = f.opt_positive("output_interval")?.unwrap_or(0.01);
-        if output_interval > duration {
-            return Err(err(
-                "output_interval",
-                format!("{output_interval} exceeds the duration {duration}"),
-            ));
-        }
-        let max_output_rows = match f.opt_positive("max_output_rows")? {
-            None => DEFAULT_MAX_OUTPUT_ROWS,
-            Some(x) if x.fract() == 0.0 && x <= 1e12 => x as usize,
-            Some(x) => {
-                return Err(err(
-                    "max_output_rows",
-                    format!("{x}: expected a whole number of rows"),
-                ));
-            }
-        };
-        let rows = (duration / output_interval).ceil() + 1.0;
-        if rows > max_output_rows as f64 {
-            return Err(err(
-                "output_interval",
-                format!(
-                    "duration {duration} s / output_interval {output_interval} s is {rows} output rows, above max_output_rows = {max_output_rows}; raise output_interval, or max_output_rows if the memory and disk are there"
-                ),
-            ));
-        }
+        let (output_interval, max_output_rows) = output_settings(&mut f, duration)?;
         let disturbance = f.vec6("disturbance", false)?.unwrap_or([0.0; 6]);
         let singularity_margin = f
             .opt_positive("singularity_margin")?
@@ -566,27 +479,11 @@ impl Scenario {
         let design_overrides = parameter_table(&mut f, "design", &model)?;
         let sensor_noise = sensor_noise(&mut f)?;
         let actuator_limit_scale = actuator_limit_scale(&mut f, &model)?;
-        let mut init = f.sub("initial")?;
-        let eta0 = init
-            .vec6("eta", false)?
-            .ok_or_else(|| err("initial.eta", "missing".into()))?;
-        let nu0 = init.vec6("nu", false)?.unwrap_or([0.0; 6]);
-        let theta_hat0 =
-            init.parameter_vec("theta_hat", model.layout(), false)?
-                .map(|(v, full)| match (&model.layout().reduction, full) {
-                    (Some(r), true) => r.reduce(&v),
-                    _ => v,
-                });
-        init.finish()?;
-        if generated::vehicle::check_pitch(eta0[4], singularity_margin).is_err() {
-            return Err(err(
-                "initial.eta",
-                format!(
-                    "θ(0) = {} rad is within {singularity_margin} rad of the singularity θ = ±π/2",
-                    eta0[4]
-                ),
-            ));
-        }
+        let InitialState {
+            eta0,
+            nu0,
+            theta_hat0,
+        } = initial_state(&mut f, &model, singularity_margin)?;
         let mut gains = f.sub("gains")?;
         let kp = gains
             .vec6("kp", true)?
@@ -595,98 +492,14 @@ impl Scenario {
             .vec6("kd", true)?
             .ok_or_else(|| err("gains.kd", "missing".into()))?;
         gains.finish()?;
-        let adaptive = match controller {
-            ControllerKind::Ideal => {
-                if f.table.contains_key("adaptive") {
-                    return Err(err("adaptive", "only for controller = \"adaptive\"".into()));
-                }
-                if theta_hat0.is_some() {
-                    return Err(err(
-                        "initial.theta_hat",
-                        "only for controller = \"adaptive\"".into(),
-                    ));
-                }
-                None
-            }
-            ControllerKind::Adaptive => {
-                if !design_overrides.is_empty() {
-                    return Err(err(
-                        "design",
-                        "only for controller = \"ideal\" (the adaptive controller starts from initial.theta_hat)".into(),
-                    ));
-                }
-                let mut a = f.sub("adaptive")?;
-                let gamma = a
-                    .parameter_vec("gamma", model.layout(), true)?
-                    .ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
-                let k_theta = a
-                    .parameter_vec("k_theta", model.layout(), true)?
-                    .ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
-                let (gamma, k_theta) = match (&model.layout().reduction, gamma, k_theta) {
-                    (_, (g, false), (k, false)) => (g, k),
-                    (Some(r), (g, true), (k, true)) => equivalent_gains(r, &g, &k),
-                    _ => {
-                        return Err(err(
-                            "adaptive.k_theta",
-                            format!(
-                                "give gamma and k_theta both for the model file's {} parameters (numbers count as such) or both for the {n_theta} of the identifiable parameterisation",
-                                model.layout().plant_parameters().0.len()
-                            ),
-                        ));
-                    }
-                };
-                let eps_m = a.positive("eps_m")?;
-                let lambda_f = a.positive("lambda_f")?;
-                a.finish()?;
-                Some(AdaptiveSettings {
-                    gamma,
-                    k_theta,
-                    eps_m,
-                    lambda_f,
-                    theta_hat0: theta_hat0.unwrap_or_else(|| vec![0.0; n_theta]),
-                })
-            }
-        };
-        let mut integ = f.sub("integrator")?;
-        let integrator = match integ.opt_string("method")?.as_deref().unwrap_or("radau5") {
-            m @ ("rosenbrock" | "rodas4") => Method::Rosenbrock {
-                scheme: if m == "rodas4" {
-                    crate::integrate::Scheme::Rodas4
-                } else {
-                    crate::integrate::Scheme::Ros34pw2
-                },
-                rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
-                atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
-                max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
-                jacobian_refresh: match integ.opt_positive("jacobian_refresh")? {
-                    None => 2,
-                    Some(x) if x.fract() == 0.0 && x <= 1000.0 => x as u32,
-                    Some(x) => {
-                        return Err(err(
-                            "integrator.jacobian_refresh",
-                            format!("{x}: expected a whole number of steps from 1 to 1000"),
-                        ));
-                    }
-                },
-            },
-            "radau5" => Method::Radau5 {
-                rtol: integ.opt_positive("rtol")?.unwrap_or(1e-8),
-                atol: integ.opt_positive("atol")?.unwrap_or(1e-8),
-                max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
-            },
-            "rk4" => Method::Rk4 {
-                step: integ.opt_positive("step")?.unwrap_or(1e-4),
-            },
-            other => {
-                return Err(err(
-                    "integrator.method",
-                    format!(
-                        "`{other}`: expected \"rosenbrock\", \"rodas4\", \"radau5\" or \"rk4\""
-                    ),
-                ));
-            }
-        };
-        integ.finish()?;
+        let adaptive = adaptive_settings(
+            &mut f,
+            controller,
+            &model,
+            !design_overrides.is_empty(),
+            theta_hat0,
+        )?;
+        let integrator = integrator_method(&mut f)?;
         let mut metrics = f.sub("metrics")?;
         let settle_time = metrics.opt_nonneg("settle_time")?.unwrap_or(0.6 * duration);
         metrics.finish()?;
@@ -727,6 +540,270 @@ impl Scenario {
             model: model.with_margin(singularity_margin),
         })
     }
+}
+
+/// A scenario error naming the file and the field.
+fn scenario_error(file: &str, field: &str, message: String) -> SimError {
+    SimError::Scenario {
+        file: file.to_string(),
+        field: field.to_string(),
+        message,
+    }
+}
+
+/// `trajectory`: a built-in name, or a table with `eta_d` (and `definitions`), checked
+/// by parsing it as a trajectory file.
+fn trajectory_spec(f: &mut Fields) -> Result<TrajectorySpec, SimError> {
+    let file = f.file;
+    let err = |field: &str, message: String| scenario_error(file, field, message);
+    let trajectory = match f.table.remove("trajectory") {
+        None => return Err(err("trajectory", "missing".into())),
+        Some(Value::String(s)) => {
+            if s != "helix" {
+                return Err(err(
+                    "trajectory",
+                    format!(
+                        "`{s}` is not a built-in trajectory (built-ins: helix); give a table with `eta_d` for your own"
+                    ),
+                ));
+            }
+            TrajectorySpec::Builtin { name: s }
+        }
+        Some(Value::Table(t)) => {
+            let mut t = t;
+            let defs = t.remove("definitions");
+            let mut doc = Table::new();
+            let eta_d: Vec<String> = match t.get("eta_d") {
+                Some(Value::Array(a)) => a.iter().map(|v| v.to_string()).collect(),
+                _ => {
+                    return Err(err(
+                        "trajectory.eta_d",
+                        "expected a list of 6 expressions".into(),
+                    ));
+                }
+            };
+            let tname = t
+                .get("name")
+                .and_then(|v| v.as_str())
+                .unwrap_or("custom")
+                .to_string();
+            t.entry("name")
+                .or_insert_with(|| Value::String("custom".into()));
+            doc.insert("trajectory".into(), Value::Table(t));
+            if let Some(d) = defs {
+                doc.insert("definitions".into(), d);
+            }
+            let source = toml::to_string(&doc).map_err(|e| err("trajectory", e.to_string()))?;
+            // parsed here only to report errors against the scenario's fields
+            codegen::Trajectory::from_str(&source, file).map_err(|e| {
+                err(
+                    &format!("trajectory.{}", e.field.trim_start_matches("trajectory.")),
+                    e.message,
+                )
+            })?;
+            TrajectorySpec::Expressions {
+                name: tname,
+                eta_d,
+                source,
+            }
+        }
+        Some(_) => {
+            return Err(err(
+                "trajectory",
+                "expected a built-in name or a table".into(),
+            ));
+        }
+    };
+    Ok(trajectory)
+}
+
+/// `output_interval` and `max_output_rows`, checked against the duration.
+fn output_settings(f: &mut Fields, duration: f64) -> Result<(f64, usize), SimError> {
+    let file = f.file;
+    let err = |field: &str, message: String| scenario_error(file, field, message);
+    let output_interval = f.opt_positive("output_interval")?.unwrap_or(0.01);
+    if output_interval > duration {
+        return Err(err(
+            "output_interval",
+            format!("{output_interval} exceeds the duration {duration}"),
+        ));
+    }
+    let max_output_rows = match f.opt_positive("max_output_rows")? {
+        None => DEFAULT_MAX_OUTPUT_ROWS,
+        Some(x) if x.fract() == 0.0 && x <= 1e12 => x as usize,
+        Some(x) => {
+            return Err(err(
+                "max_output_rows",
+                format!("{x}: expected a whole number of rows"),
+            ));
+        }
+    };
+    let rows = (duration / output_interval).ceil() + 1.0;
+    if rows > max_output_rows as f64 {
+        return Err(err(
+            "output_interval",
+            format!(
+                "duration {duration} s / output_interval {output_interval} s is {rows} output rows, above max_output_rows = {max_output_rows}; raise output_interval, or max_output_rows if the memory and disk are there"
+            ),
+        ));
+    }
+    Ok((output_interval, max_output_rows))
+}
+
+/// `[initial]`: `η(0)` (away from the singularity), `v(0)` and `θ̂(0)` (reduced to the
+/// identifiable parameterisation when given for the model file's parameters).
+fn initial_state(
+    f: &mut Fields,
+    model: &Model,
+    singularity_margin: f64,
+) -> Result<InitialState, SimError> {
+    let file = f.file;
+    let err = |field: &str, message: String| scenario_error(file, field, message);
+    let mut init = f.sub("initial")?;
+    let eta0 = init
+        .vec6("eta", false)?
+        .ok_or_else(|| err("initial.eta", "missing".into()))?;
+    let nu0 = init.vec6("nu", false)?.unwrap_or([0.0; 6]);
+    let theta_hat0 =
+        init.parameter_vec("theta_hat", model.layout(), false)?
+            .map(|(v, full)| match (&model.layout().reduction, full) {
+                (Some(r), true) => r.reduce(&v),
+                _ => v,
+            });
+    init.finish()?;
+    if generated::vehicle::check_pitch(eta0[4], singularity_margin).is_err() {
+        return Err(err(
+            "initial.eta",
+            format!(
+                "θ(0) = {} rad is within {singularity_margin} rad of the singularity θ = ±π/2",
+                eta0[4]
+            ),
+        ));
+    }
+    Ok(InitialState {
+        eta0,
+        nu0,
+        theta_hat0,
+    })
+}
+
+/// `[initial]`, read.
+struct InitialState {
+    eta0: [f64; 6],
+    nu0: [f64; 6],
+    theta_hat0: Option<Vec<f64>>,
+}
+
+/// `[adaptive]` for the adaptive controller (refused for the ideal one, as are
+/// `initial.theta_hat`; `[design]` is refused for the adaptive one).
+fn adaptive_settings(
+    f: &mut Fields,
+    controller: ControllerKind,
+    model: &Model,
+    has_design: bool,
+    theta_hat0: Option<Vec<f64>>,
+) -> Result<Option<AdaptiveSettings>, SimError> {
+    let file = f.file;
+    let err = |field: &str, message: String| scenario_error(file, field, message);
+    let n_theta = model.n_theta();
+    let adaptive = match controller {
+        ControllerKind::Ideal => {
+            if f.table.contains_key("adaptive") {
+                return Err(err("adaptive", "only for controller = \"adaptive\"".into()));
+            }
+            if theta_hat0.is_some() {
+                return Err(err(
+                    "initial.theta_hat",
+                    "only for controller = \"adaptive\"".into(),
+                ));
+            }
+            None
+        }
+        ControllerKind::Adaptive => {
+            if has_design {
+                return Err(err(
+                    "design",
+                    "only for controller = \"ideal\" (the adaptive controller starts from initial.theta_hat)".into(),
+                ));
+            }
+            let mut a = f.sub("adaptive")?;
+            let gamma = a
+                .parameter_vec("gamma", model.layout(), true)?
+                .ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
+            let k_theta = a
+                .parameter_vec("k_theta", model.layout(), true)?
+                .ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
+            let (gamma, k_theta) = match (&model.layout().reduction, gamma, k_theta) {
+                (_, (g, false), (k, false)) => (g, k),
+                (Some(r), (g, true), (k, true)) => equivalent_gains(r, &g, &k),
+                _ => {
+                    return Err(err(
+                        "adaptive.k_theta",
+                        format!(
+                            "give gamma and k_theta both for the model file's {} parameters (numbers count as such) or both for the {n_theta} of the identifiable parameterisation",
+                            model.layout().plant_parameters().0.len()
+                        ),
+                    ));
+                }
+            };
+            let eps_m = a.positive("eps_m")?;
+            let lambda_f = a.positive("lambda_f")?;
+            a.finish()?;
+            Some(AdaptiveSettings {
+                gamma,
+                k_theta,
+                eps_m,
+                lambda_f,
+                theta_hat0: theta_hat0.unwrap_or_else(|| vec![0.0; n_theta]),
+            })
+        }
+    };
+    Ok(adaptive)
+}
+
+/// `[integrator]`: the method and its settings (Radau IIA 5 at 1e-8 by default).
+fn integrator_method(f: &mut Fields) -> Result<Method, SimError> {
+    let file = f.file;
+    let err = |field: &str, message: String| scenario_error(file, field, message);
+    let mut integ = f.sub("integrator")?;
+    let integrator = match integ.opt_string("method")?.as_deref().unwrap_or("radau5") {
+        m @ ("rosenbrock" | "rodas4") => Method::Rosenbrock {
+            scheme: if m == "rodas4" {
+                crate::integrate::Scheme::Rodas4
+            } else {
+                crate::integrate::Scheme::Ros34pw2
+            },
+            rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
+            atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
+            max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
+            jacobian_refresh: match integ.opt_positive("jacobian_refresh")? {
+                None => 2,
+                Some(x) if x.fract() == 0.0 && x <= 1000.0 => x as u32,
+                Some(x) => {
+                    return Err(err(
+                        "integrator.jacobian_refresh",
+                        format!("{x}: expected a whole number of steps from 1 to 1000"),
+                    ));
+                }
+            },
+        },
+        "radau5" => Method::Radau5 {
+            rtol: integ.opt_positive("rtol")?.unwrap_or(1e-8),
+            atol: integ.opt_positive("atol")?.unwrap_or(1e-8),
+            max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
+        },
+        "rk4" => Method::Rk4 {
+            step: integ.opt_positive("step")?.unwrap_or(1e-4),
+        },
+        other => {
+            return Err(err(
+                "integrator.method",
+                format!("`{other}`: expected \"rosenbrock\", \"rodas4\", \"radau5\" or \"rk4\""),
+            ));
+        }
+    };
+    integ.finish()?;
+    Ok(integrator)
 }
 
 /// Seeded Gaussian noise on the measured `η` and `v` (`[sensor_noise]`): the controller

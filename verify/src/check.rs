@@ -173,14 +173,64 @@ fn attitude_samples(r: &mut ChaCha8Rng, theta_max: f64) -> [f64; 3] {
 pub fn check_model(model: &Model, seed: u64) -> CheckReport {
     let mut a = model.arena.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let th = &model.theta;
-    let th_val = &model.theta_values;
-    let att = model.attitude().to_vec();
-    let vel = model.velocity.clone();
-    let mut props = Vec::new();
+    let nt = model.theta.len();
+    let mut props = vec![
+        inertia_property(model, &a),
+        coriolis_property(model, &mut a),
+        damping_property(model, &a, &mut rng),
+    ];
+    props.extend(kinematics_properties(model, &mut a, &mut rng));
+    let mut report = CheckReport {
+        file: model.file.clone(),
+        model: model.name.clone(),
+        properties: Vec::new(),
+        unidentifiable: Vec::new(),
+        regressor_rank: (0, nt),
+        samples: 0,
+        seed,
+    };
+    // Linearity in Θ, regressor identity, structure of the symmetric parts.
+    match codegen::derive(model) {
+        Err(e) => props.push(prop(
+            "linear_in_theta",
+            "dynamics linear in Θ",
+            "eq (22); the adaptive law",
+            false,
+            e.to_string(),
+        )),
+        Ok(d) => {
+            props.push(prop(
+                "linear_in_theta",
+                "dynamics linear in Θ",
+                "eq (22); the adaptive law",
+                true,
+                format!("every row of M a + C v + D v + G + τ_c is linear in the {nt} declared parameters and fully parameterized"),
+            ));
+            let (identity, stacked) = regressor_identity(model, &d, &mut rng);
+            props.push(identity);
+            props.push(skew_coupling_property(&d, nt));
+            if let Some(a) = &model.actuators {
+                props.push(actuator_property(model, a));
+            }
+            // Identifiability.
+            let phi = d
+                .kernel(KernelId::PlantRegressor)
+                .expect("derive emits every kernel");
+            let (rank, unident) = identifiability(&stacked, model, &d.arena, &phi.outputs);
+            report.unidentifiable = unident;
+            report.regressor_rank = (rank, nt);
+            report.samples = REGRESSOR_SAMPLES;
+        }
+    }
+    report.properties = props;
+    report
+}
 
-    props.push(inertia_property(model, &a));
+/// States at which the regressor identity is checked (and the rank is taken).
+const REGRESSOR_SAMPLES: usize = 200;
 
+/// `C(v)` skew-symmetric, symbolically (Remark 3.1(2)).
+fn coriolis_property(model: &Model, a: &mut Arena) -> Property {
     // C(v) skew-symmetric, symbolically.
     let mut offending = Vec::new();
     for i in 0..6 {
@@ -191,7 +241,7 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
             }
         }
     }
-    props.push(prop(
+    prop(
         "coriolis_skew",
         "C(v) skew-symmetric",
         "Remark 3.1(2); cancellation in eqs (35), (49)",
@@ -201,15 +251,20 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         } else {
             format!("non-zero entries of C + Cᵀ: {}", offending.join("; "))
         },
-    ));
+    )
+}
 
-    // D(v) ⪰ 0 on the declared box: by the vertex argument when sym D is affine in |v_i|
-    // (then exactly at the 64 vertices of the |v| box), sampled otherwise.
+/// `D(v) ⪰ 0` on the declared box (Remark 3.1(3)): by the vertex argument when `sym D` is
+/// affine in `|v_i|` (then exactly at the 64 vertices of the `|v|` box), sampled otherwise.
+fn damping_property(model: &Model, a: &Arena, rng: &mut ChaCha8Rng) -> Property {
+    let th = &model.theta;
+    let th_val = &model.theta_values;
+    let vel = model.velocity.clone();
     let vm = model.region.velocity_max;
     let mut inputs: Vec<NodeId> = vel.clone();
     inputs.extend(th);
-    let d_tape = Tape::new(&a, &inputs, &model.damping).expect("damping depends on v and Θ");
-    let affine = codegen::structure::damping_affine_in_abs_velocity(&a, model);
+    let d_tape = Tape::new(a, &inputs, &model.damping).expect("damping depends on v and Θ");
+    let affine = codegen::structure::damping_affine_in_abs_velocity(a, model);
     let n_random = if affine.is_ok() { 0 } else { 200 };
     let mut worst = f64::INFINITY;
     let mut worst_at = [0.0; 6];
@@ -267,14 +322,18 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
         passed,
         how,
     );
-    props.push(if affine.is_ok() {
+    if affine.is_ok() {
         damping
     } else {
         sampled(damping)
-    });
+    }
+}
 
-    // R orthogonal, det 1; T·T⁻¹ = I.
-    let r_tape = Tape::new(&a, &att, &model.rotation).expect("R depends on η₂");
+/// `R` orthogonal with `det R = 1`, and the declared `T⁻¹` inverts `T`: on 500 sampled
+/// attitudes.
+fn kinematics_properties(model: &Model, a: &mut Arena, rng: &mut ChaCha8Rng) -> [Property; 2] {
+    let att = model.attitude().to_vec();
+    let r_tape = Tape::new(a, &att, &model.rotation).expect("R depends on η₂");
     let mut t_prod = Vec::new();
     for i in 0..3 {
         for j in 0..3 {
@@ -289,11 +348,11 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
             t_prod.push(a.sum(&terms));
         }
     }
-    let t_tape = Tape::new(&a, &att, &t_prod).expect("T depends on η₂");
+    let t_tape = Tape::new(a, &att, &t_prod).expect("T depends on η₂");
     let (mut orth, mut det_err, mut tinv_err) = (0.0f64, 0.0f64, 0.0f64);
     let mut orth_at = [0.0; 3];
     for _ in 0..500 {
-        let e = attitude_samples(&mut rng, model.region.theta_max);
+        let e = attitude_samples(rng, model.region.theta_max);
         let r = r_tape.eval(&e);
         let rm = SMatrix::<f64, 3, 3>::from_fn(|i, j| r[i * 3 + j]);
         let o = (rm.transpose() * rm - SMatrix::<f64, 3, 3>::identity())
@@ -309,138 +368,116 @@ pub fn check_model(model: &Model, seed: u64) -> CheckReport {
             tinv_err = tinv_err.max((v - if k % 4 == 0 { 1.0 } else { 0.0 }).abs());
         }
     }
-    props.push(sampled(prop(
+    let orthogonal = sampled(prop(
         "rotation_orthogonal",
         "R orthogonal with det R = 1",
         "eq (14); J⁻¹ = blockdiag(Rᵀ, T⁻¹); Φ_c of eq (21)",
         orth < 1e-12 && det_err < 1e-12,
-        format!("over 500 attitudes with φ ≠ θ: max |RᵀR − I| = {orth:.3e} (at η₂ = {orth_at:.3?}), max |det R − 1| = {det_err:.3e}"),
-    )));
-    props.push(sampled(prop(
+        format!(
+            "over 500 attitudes with φ ≠ θ: max |RᵀR − I| = {orth:.3e} (at η₂ = {orth_at:.3?}), max |det R − 1| = {det_err:.3e}"
+        ),
+    ));
+    let inverse = sampled(prop(
         "euler_rate_inverse",
         "declared T⁻¹ inverts T",
         "eq (15); reference velocity eq (29)",
         tinv_err < 1e-12,
         format!("over 500 attitudes: max |T T⁻¹ − I| = {tinv_err:.3e}"),
-    )));
+    ));
+    [orthogonal, inverse]
+}
 
-    // Linearity in Θ, regressor identity, structure of the symmetric parts.
-    match codegen::derive(model) {
-        Err(e) => props.push(prop(
-            "linear_in_theta",
-            "dynamics linear in Θ",
-            "eq (22); the adaptive law",
-            false,
-            e.to_string(),
-        )),
-        Ok(d) => {
-            props.push(prop(
-        "linear_in_theta",
-                "dynamics linear in Θ",
-                "eq (22); the adaptive law",
-                true,
-                format!("every row of M a + C v + D v + G + τ_c is linear in the {} declared parameters and fully parameterized", th.len()),
-            ));
-            let kernel = |id: KernelId| d.kernel(id).expect("derive emits every kernel");
-            // Regressor identity, evaluated with the interpreter.
-            let phi = kernel(KernelId::PlantRegressor);
-            let acc = phi.inputs[2].symbols.clone();
-            // the derived arena extends the model's, so model node ids stay valid in it
-            let mut a = d.arena.clone();
-            let ma = mat_vec(&mut a, &model.inertia, &acc);
-            let cv = mat_vec(&mut a, &model.coriolis, &vel);
-            let dv = mat_vec(&mut a, &model.damping, &vel);
-            let mut direct = Vec::new();
-            for i in 0..6 {
-                direct.push(a.sum(&[
-                    ma[i],
-                    cv[i],
-                    dv[i],
-                    model.restoring[i],
-                    model.disturbance[i],
-                ]));
+/// The regressor identity `Φ(η₂,v,a)Θ = M a + C v + D v + g + τ_c` on sampled states
+/// (evaluated with the interpreter), and the stacked regressor of those states (for the
+/// rank).
+fn regressor_identity(
+    model: &Model,
+    d: &codegen::Derived,
+    rng: &mut ChaCha8Rng,
+) -> (Property, DMatrix<f64>) {
+    let th = &model.theta;
+    let th_val = &model.theta_values;
+    let att = model.attitude().to_vec();
+    let vel = model.velocity.clone();
+    let phi = d
+        .kernel(KernelId::PlantRegressor)
+        .expect("derive emits every kernel");
+    let acc = phi.inputs[2].symbols.clone();
+    // the derived arena extends the model's, so model node ids stay valid in it
+    let mut a = d.arena.clone();
+    let ma = mat_vec(&mut a, &model.inertia, &acc);
+    let cv = mat_vec(&mut a, &model.coriolis, &vel);
+    let dv = mat_vec(&mut a, &model.damping, &vel);
+    let mut direct = Vec::new();
+    for i in 0..6 {
+        direct.push(a.sum(&[
+            ma[i],
+            cv[i],
+            dv[i],
+            model.restoring[i],
+            model.disturbance[i],
+        ]));
+    }
+    let mut ins: Vec<NodeId> = att.clone();
+    ins.extend(&vel);
+    ins.extend(&acc);
+    let phi_tape = Tape::new(&d.arena, &ins, &phi.outputs).expect("regressor inputs");
+    let mut ins2 = ins.clone();
+    ins2.extend(th);
+    let dir_tape = Tape::new(&a, &ins2, &direct).expect("dynamics inputs");
+    let nt = th.len();
+    let mut ident_err = 0.0f64;
+    let samples = REGRESSOR_SAMPLES;
+    let mut stacked = DMatrix::<f64>::zeros(6 * samples, nt);
+    for k in 0..samples {
+        let e = attitude_samples(rng, model.region.theta_max);
+        let mut x: Vec<f64> = e.to_vec();
+        x.extend((0..12).map(|_| rng.gen_range(-2.0..2.0)));
+        let p = phi_tape.eval(&x);
+        let mut x2 = x.clone();
+        x2.extend(th_val);
+        let dvv = dir_tape.eval(&x2);
+        for i in 0..6 {
+            let lhs: f64 = (0..nt).map(|j| p[i * nt + j] * th_val[j]).sum();
+            ident_err = ident_err.max((lhs - dvv[i]).abs() / (1.0 + dvv[i].abs()));
+            for j in 0..nt {
+                stacked[(6 * k + i, j)] = p[i * nt + j];
             }
-            let mut ins: Vec<NodeId> = att.clone();
-            ins.extend(&vel);
-            ins.extend(&acc);
-            let phi_tape = Tape::new(&d.arena, &ins, &phi.outputs).expect("regressor inputs");
-            let mut ins2 = ins.clone();
-            ins2.extend(th);
-            let dir_tape = Tape::new(&a, &ins2, &direct).expect("dynamics inputs");
-            let nt = th.len();
-            let mut ident_err = 0.0f64;
-            let samples = 200;
-            let mut stacked = DMatrix::<f64>::zeros(6 * samples, nt);
-            for k in 0..samples {
-                let e = attitude_samples(&mut rng, model.region.theta_max);
-                let mut x: Vec<f64> = e.to_vec();
-                x.extend((0..12).map(|_| rng.gen_range(-2.0..2.0)));
-                let p = phi_tape.eval(&x);
-                let mut x2 = x.clone();
-                x2.extend(th_val);
-                let dvv = dir_tape.eval(&x2);
-                for i in 0..6 {
-                    let lhs: f64 = (0..nt).map(|j| p[i * nt + j] * th_val[j]).sum();
-                    ident_err = ident_err.max((lhs - dvv[i]).abs() / (1.0 + dvv[i].abs()));
-                    for j in 0..nt {
-                        stacked[(6 * k + i, j)] = p[i * nt + j];
-                    }
-                }
-            }
-            props.push(sampled(prop(
-                "regressor_identity",
-                "regressor identity Φ(η₂,v,a)Θ = M a + C v + D v + G + τ_c",
-                "eqs (22)-(25)",
-                ident_err < 1e-12,
-                format!(
-                    "largest relative difference over {samples} random states: {ident_err:.3e}"
-                ),
-            )));
-            // Off-diagonal blocks of the symmetric parts (skew coupling J vs −Jᵀ, Φ vs −Φᵀ).
-            let off_nonzero = |id: KernelId, n: usize, blocks: &[usize]| -> Vec<String> {
-                codegen::structure::off_block_nonzeros(&d.arena, &kernel(id).outputs, n, blocks)
-                    .iter()
-                    .map(|(i, j)| format!("({i},{j})"))
-                    .collect()
-            };
-            let b1 = off_nonzero(KernelId::VirtualJacobianIdealSym, 12, &[6]);
-            let b2 = off_nonzero(KernelId::VirtualJacobianAdaptiveSym, 12 + nt, &[6, 12]);
-            props.push(prop(
-        "skew_coupling_cancels",
-                "skew coupling cancels in the symmetric parts",
-                "eqs (36), (50); Theorem 2.2",
-                b1.is_empty() && b2.is_empty(),
-                if b1.is_empty() && b2.is_empty() {
-                    "every off-diagonal block of sym(J1) and sym(J2) is structurally zero in the generated code".into()
-                } else {
-                    format!("structural non-zeros off the diagonal blocks: J1s {b1:?}, J2s {b2:?}")
-                },
-            ));
-            if let Some(a) = &model.actuators {
-                props.push(actuator_property(model, a));
-            }
-            // Identifiability.
-            let (rank, unident) = identifiability(&stacked, model, &d.arena, &phi.outputs);
-            return CheckReport {
-                file: model.file.clone(),
-                model: model.name.clone(),
-                properties: props,
-                unidentifiable: unident,
-                regressor_rank: (rank, nt),
-                samples,
-                seed,
-            };
         }
     }
-    CheckReport {
-        file: model.file.clone(),
-        model: model.name.clone(),
-        properties: props,
-        unidentifiable: Vec::new(),
-        regressor_rank: (0, th.len()),
-        samples: 0,
-        seed,
-    }
+    let identity = sampled(prop(
+        "regressor_identity",
+        "regressor identity Φ(η₂,v,a)Θ = M a + C v + D v + G + τ_c",
+        "eqs (22)-(25)",
+        ident_err < 1e-12,
+        format!("largest relative difference over {samples} random states: {ident_err:.3e}"),
+    ));
+    (identity, stacked)
+}
+
+/// Skew coupling cancels in the symmetric parts: every off-diagonal block of `sym(J1)`,
+/// `sym(J2)` structurally zero (`J` against `−Jᵀ`, `Φ` against `−Φᵀ`; eqs (36), (50)).
+fn skew_coupling_property(d: &codegen::Derived, nt: usize) -> Property {
+    let kernel = |id: KernelId| d.kernel(id).expect("derive emits every kernel");
+    let off_nonzero = |id: KernelId, n: usize, blocks: &[usize]| -> Vec<String> {
+        codegen::structure::off_block_nonzeros(&d.arena, &kernel(id).outputs, n, blocks)
+            .iter()
+            .map(|(i, j)| format!("({i},{j})"))
+            .collect()
+    };
+    let b1 = off_nonzero(KernelId::VirtualJacobianIdealSym, 12, &[6]);
+    let b2 = off_nonzero(KernelId::VirtualJacobianAdaptiveSym, 12 + nt, &[6, 12]);
+    prop(
+        "skew_coupling_cancels",
+        "skew coupling cancels in the symmetric parts",
+        "eqs (36), (50); Theorem 2.2",
+        b1.is_empty() && b2.is_empty(),
+        if b1.is_empty() && b2.is_empty() {
+            "every off-diagonal block of sym(J1) and sym(J2) is structurally zero in the generated code".into()
+        } else {
+            format!("structural non-zeros off the diagonal blocks: J1s {b1:?}, J2s {b2:?}")
+        },
+    )
 }
 
 /// `M` symmetric positive definite (Remark 3.1(1)), proved: symbolic symmetry, and a

@@ -681,180 +681,30 @@ fn variations(mut v: Table, base: &Scenario, file: &str) -> Result<Vec<Varied>, 
                 "expected [[vary.plant]] entries",
             ));
         };
-        let (names, values) = base.plant_theta_full();
-        for (gi, g) in groups.iter().enumerate() {
-            let field = format!("vary.plant[{gi}]");
-            let Value::Table(gt) = g else {
-                return Err(plan_err(file, &field, "expected a table"));
-            };
-            let members: Vec<String> = match gt.get("parameters") {
-                Some(Value::String(s)) if s == "all" => names.clone(),
-                Some(Value::Array(a)) if !a.is_empty() => a
-                    .iter()
-                    .map(|x| x.as_str().map(str::to_string))
-                    .collect::<Option<Vec<_>>>()
-                    .ok_or_else(|| {
-                        plan_err(
-                            file,
-                            &format!("{field}.parameters"),
-                            "expected parameter names",
-                        )
-                    })?,
-                Some(Value::Array(_)) => {
-                    return Err(plan_err(file, &format!("{field}.parameters"), "empty list"));
-                }
-                _ => {
-                    return Err(plan_err(
-                        file,
-                        &format!("{field}.parameters"),
-                        "expected a list of parameter names or \"all\"",
-                    ));
-                }
-            };
-            let shared = match gt.get("shared") {
-                None => false,
-                Some(Value::Boolean(b)) => *b,
-                Some(_) => {
-                    return Err(plan_err(
-                        file,
-                        &format!("{field}.shared"),
-                        "expected true or false",
-                    ));
-                }
-            };
-            let idx: Vec<usize> = members
-                .iter()
-                .map(|m| {
-                    names.iter().position(|n| n == m).ok_or_else(|| {
-                        plan_err(
-                            file,
-                            &format!("{field}.parameters"),
-                            format!(
-                                "`{m}` is not a plant parameter of the model ({})",
-                                names.join(", ")
-                            ),
-                        )
-                    })
-                })
-                .collect::<Result<_, _>>()?;
-            let b: Vec<f64> = idx.iter().map(|&i| values[i]).collect();
-            let sp = spreads(g, &field, &b, file)?;
-            let first = out.len();
-            for (j, (&i, s)) in idx.iter().zip(sp).enumerate() {
-                push_unique(
-                    &mut out,
-                    Varied {
-                        column: format!("plant.{}", names[i]),
-                        target: Target::Plant(names[i].clone()),
-                        base: values[i],
-                        spread: s,
-                        shared_with: (shared && j > 0).then_some(first),
-                    },
-                    file,
-                    &field,
-                )?;
-            }
-        }
+        plant_variations(&groups, base, file, &mut out)?;
     }
     if let Some(init) = v.remove("initial") {
-        let Value::Table(mut init) = init else {
+        let Value::Table(init) = init else {
             return Err(plan_err(
                 file,
                 "vary.initial",
                 "expected a table with eta and/or nu",
             ));
         };
-        for (key, base6, axes) in [
-            ("eta", base.eta0(), AXES),
-            ("nu", base.nu0(), VELOCITY_AXES),
-        ] {
-            if let Some(spec) = init.remove(key) {
-                let field = format!("vary.initial.{key}");
-                for (i, s) in spreads(&spec, &field, &base6, file)?
-                    .into_iter()
-                    .enumerate()
-                {
-                    let target = if key == "eta" {
-                        Target::Eta(i)
-                    } else {
-                        Target::Nu(i)
-                    };
-                    push_unique(
-                        &mut out,
-                        Varied {
-                            column: format!("initial.{key}.{}", axes[i]),
-                            target,
-                            base: base6[i],
-                            spread: s,
-                            shared_with: None,
-                        },
-                        file,
-                        &field,
-                    )?;
-                }
-            }
-        }
-        if let Some(k) = init.keys().next() {
-            return Err(plan_err(
-                file,
-                &format!("vary.initial.{k}"),
-                "unknown field (eta, nu)",
-            ));
-        }
+        initial_variations(init, base, file, &mut out)?;
     }
     if let Some(spec) = v.remove("disturbance") {
-        let d = base.disturbance();
-        for (i, s) in spreads(&spec, "vary.disturbance", &d, file)?
-            .into_iter()
-            .enumerate()
-        {
-            push_unique(
-                &mut out,
-                Varied {
-                    column: format!("disturbance.{}", i + 1),
-                    target: Target::Disturbance(i),
-                    base: d[i],
-                    spread: s,
-                    shared_with: None,
-                },
-                file,
-                "vary.disturbance",
-            )?;
-        }
+        disturbance_variations(&spec, base, file, &mut out)?;
     }
     if let Some(a) = v.remove("actuators") {
-        let Value::Table(mut a) = a else {
+        let Value::Table(a) = a else {
             return Err(plan_err(
                 file,
                 "vary.actuators",
                 "expected a table with limit_scale",
             ));
         };
-        if base.model().layout().actuators.is_none() {
-            return Err(plan_err(
-                file,
-                "vary.actuators",
-                format!("the model `{}` has no [actuators]", base.model().name()),
-            ));
-        }
-        if let Some(spec) = a.remove("limit_scale") {
-            let b = base.actuator_limit_scale();
-            let s = spreads(&spec, "vary.actuators.limit_scale", &[b], file)?[0];
-            out.push(Varied {
-                column: "actuators.limit_scale".into(),
-                target: Target::LimitScale,
-                base: b,
-                spread: s,
-                shared_with: None,
-            });
-        }
-        if let Some(k) = a.keys().next() {
-            return Err(plan_err(
-                file,
-                &format!("vary.actuators.{k}"),
-                "unknown field (limit_scale)",
-            ));
-        }
+        actuator_variations(a, base, file, &mut out)?;
     }
     if let Some(k) = v.keys().next() {
         return Err(plan_err(
@@ -864,6 +714,201 @@ fn variations(mut v: Table, base: &Scenario, file: &str) -> Result<Vec<Varied>, 
         ));
     }
     Ok(out)
+}
+
+/// `[[vary.plant]]`: groups of plant parameters (or `"all"`), each with its spread,
+/// optionally `shared` (one draw for the whole group).
+fn plant_variations(
+    groups: &[Value],
+    base: &Scenario,
+    file: &str,
+    out: &mut Vec<Varied>,
+) -> Result<(), SweepError> {
+    let (names, values) = base.plant_theta_full();
+    for (gi, g) in groups.iter().enumerate() {
+        let field = format!("vary.plant[{gi}]");
+        let Value::Table(gt) = g else {
+            return Err(plan_err(file, &field, "expected a table"));
+        };
+        let members: Vec<String> = match gt.get("parameters") {
+            Some(Value::String(s)) if s == "all" => names.clone(),
+            Some(Value::Array(a)) if !a.is_empty() => a
+                .iter()
+                .map(|x| x.as_str().map(str::to_string))
+                .collect::<Option<Vec<_>>>()
+                .ok_or_else(|| {
+                    plan_err(
+                        file,
+                        &format!("{field}.parameters"),
+                        "expected parameter names",
+                    )
+                })?,
+            Some(Value::Array(_)) => {
+                return Err(plan_err(file, &format!("{field}.parameters"), "empty list"));
+            }
+            _ => {
+                return Err(plan_err(
+                    file,
+                    &format!("{field}.parameters"),
+                    "expected a list of parameter names or \"all\"",
+                ));
+            }
+        };
+        let shared = match gt.get("shared") {
+            None => false,
+            Some(Value::Boolean(b)) => *b,
+            Some(_) => {
+                return Err(plan_err(
+                    file,
+                    &format!("{field}.shared"),
+                    "expected true or false",
+                ));
+            }
+        };
+        let idx: Vec<usize> = members
+            .iter()
+            .map(|m| {
+                names.iter().position(|n| n == m).ok_or_else(|| {
+                    plan_err(
+                        file,
+                        &format!("{field}.parameters"),
+                        format!(
+                            "`{m}` is not a plant parameter of the model ({})",
+                            names.join(", ")
+                        ),
+                    )
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        let b: Vec<f64> = idx.iter().map(|&i| values[i]).collect();
+        let sp = spreads(g, &field, &b, file)?;
+        let first = out.len();
+        for (j, (&i, s)) in idx.iter().zip(sp).enumerate() {
+            push_unique(
+                out,
+                Varied {
+                    column: format!("plant.{}", names[i]),
+                    target: Target::Plant(names[i].clone()),
+                    base: values[i],
+                    spread: s,
+                    shared_with: (shared && j > 0).then_some(first),
+                },
+                file,
+                &field,
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// `[vary.initial]`: spreads of `η(0)` and `v(0)`.
+fn initial_variations(
+    mut init: Table,
+    base: &Scenario,
+    file: &str,
+    out: &mut Vec<Varied>,
+) -> Result<(), SweepError> {
+    for (key, base6, axes) in [
+        ("eta", base.eta0(), AXES),
+        ("nu", base.nu0(), VELOCITY_AXES),
+    ] {
+        if let Some(spec) = init.remove(key) {
+            let field = format!("vary.initial.{key}");
+            for (i, s) in spreads(&spec, &field, &base6, file)?
+                .into_iter()
+                .enumerate()
+            {
+                let target = if key == "eta" {
+                    Target::Eta(i)
+                } else {
+                    Target::Nu(i)
+                };
+                push_unique(
+                    out,
+                    Varied {
+                        column: format!("initial.{key}.{}", axes[i]),
+                        target,
+                        base: base6[i],
+                        spread: s,
+                        shared_with: None,
+                    },
+                    file,
+                    &field,
+                )?;
+            }
+        }
+    }
+    if let Some(k) = init.keys().next() {
+        return Err(plan_err(
+            file,
+            &format!("vary.initial.{k}"),
+            "unknown field (eta, nu)",
+        ));
+    }
+    Ok(())
+}
+
+/// `vary.disturbance`: spreads of the six disturbance components.
+fn disturbance_variations(
+    spec: &Value,
+    base: &Scenario,
+    file: &str,
+    out: &mut Vec<Varied>,
+) -> Result<(), SweepError> {
+    let d = base.disturbance();
+    for (i, s) in spreads(spec, "vary.disturbance", &d, file)?
+        .into_iter()
+        .enumerate()
+    {
+        push_unique(
+            out,
+            Varied {
+                column: format!("disturbance.{}", i + 1),
+                target: Target::Disturbance(i),
+                base: d[i],
+                spread: s,
+                shared_with: None,
+            },
+            file,
+            "vary.disturbance",
+        )?;
+    }
+    Ok(())
+}
+
+/// `[vary.actuators]`: the spread of the thrust-limit scale (models with `[actuators]`).
+fn actuator_variations(
+    mut a: Table,
+    base: &Scenario,
+    file: &str,
+    out: &mut Vec<Varied>,
+) -> Result<(), SweepError> {
+    if base.model().layout().actuators.is_none() {
+        return Err(plan_err(
+            file,
+            "vary.actuators",
+            format!("the model `{}` has no [actuators]", base.model().name()),
+        ));
+    }
+    if let Some(spec) = a.remove("limit_scale") {
+        let b = base.actuator_limit_scale();
+        let s = spreads(&spec, "vary.actuators.limit_scale", &[b], file)?[0];
+        out.push(Varied {
+            column: "actuators.limit_scale".into(),
+            target: Target::LimitScale,
+            base: b,
+            spread: s,
+            shared_with: None,
+        });
+    }
+    if let Some(k) = a.keys().next() {
+        return Err(plan_err(
+            file,
+            &format!("vary.actuators.{k}"),
+            "unknown field (limit_scale)",
+        ));
+    }
+    Ok(())
 }
 
 fn push_unique(
