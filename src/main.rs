@@ -266,114 +266,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Codegen { out, models, model } => {
             codegen_cmd(&out, models.as_deref(), model.as_deref())
         }
-        Command::Check { model, json } => {
-            let (text, file) = model_source(&model)?;
-            let report = verify::check::check_model_text(&text, &file)?;
-            if json {
-                println!(
-                    "{}",
-                    sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?
-                );
-            } else {
-                print!("{}", report.to_text());
-            }
-            Ok(if report.all_passed() {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::FAILURE
-            })
-        }
+        Command::Check { model, json } => check_cmd(&model, json),
         Command::Simulate {
             scenario,
             out,
             model,
-        } => {
-            let s = sim::Scenario::load_with_model(&scenario, model.as_deref())?;
-            note_if_interpreted(s.model());
-            // rows are streamed to timeseries.csv; nothing in `out` changes unless the run succeeds
-            let summary = sim::simulate_into(&s, &out)
-                .with_context(|| format!("simulating `{}` (nothing was written)", s.name()))?;
-            let st = &summary.stats;
-            println!(
-                "{}: {} steps accepted, {} rejected, {} rhs and {} Jacobian evaluations in {:.3} s ({:.0} simulated s per s)",
-                s.name(),
-                st.steps_accepted,
-                st.steps_rejected,
-                st.rhs_evaluations,
-                st.jacobian_evaluations,
-                summary.wall_time_seconds,
-                summary.wall_sim_seconds_per_second
-            );
-            let tr = &summary.tracking;
-            println!(
-                "max |η − η_d| on [{}, {}] s: {:?}",
-                tr.window[0],
-                tr.window[1],
-                tr.max_abs_error_in_window.map(|e| format!("{e:.2e}"))
-            );
-            if let Some(a) = &summary.adaptive {
-                if !a.combinations.is_empty() {
-                    println!(
-                        "identifiable parameterisation: {} (the file's parameters in a combination are identified only through it)",
-                        a.combinations.join("; ")
-                    );
-                }
-                println!(
-                    "estimates within 1 %: {} of {}; not within 5 %: {:?}; max |Φ_f Θ − τ_f| = {:.2e}",
-                    a.converged_1pct.len(),
-                    a.parameters.len(),
-                    a.not_converged_5pct,
-                    a.max_filter_identity_residual
-                );
-            }
-            println!("wrote {}", out.display());
-            Ok(ExitCode::SUCCESS)
-        }
+        } => simulate_cmd(&scenario, model.as_deref(), &out),
         Command::Certify {
             scenario,
             out,
             json,
             model,
-        } => {
-            let names = if scenario.is_empty() {
-                vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
-            } else {
-                scenario
-            };
-            let mut all = Vec::new();
-            for name in &names {
-                let s = sim::Scenario::load_with_model(name, model.as_deref())?;
-                note_if_interpreted(s.model());
-                let run =
-                    sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
-                let cert = verify::certify::certify(&s, Some(&run))?;
-                let dir = out.join(s.name());
-                cert.write(&dir)?;
-                if !json {
-                    println!("{}", cert.one_line());
-                }
-                all.push(cert);
-            }
-            if json {
-                println!(
-                    "{}",
-                    sim::finite_json::to_string_pretty(&all).map_err(anyhow::Error::msg)?
-                );
-            }
-            let unproved: Vec<String> = all
-                .iter()
-                .filter(|c| !c.proves_this_run)
-                .map(|c| format!("`{}`: {}", c.scenario, c.not_proved_because.join("; ")))
-                .collect();
-            if !unproved.is_empty() {
-                bail!(
-                    "not proved for the run as configured — {} (the certificates were written to {})",
-                    unproved.join(" | "),
-                    out.display()
-                );
-            }
-            Ok(ExitCode::SUCCESS)
-        }
+        } => certify_cmd(scenario, model.as_deref(), &out, json),
         Command::Reproduce {
             out,
             scenario,
@@ -436,6 +340,115 @@ fn run(cli: Cli) -> Result<ExitCode> {
             no_check,
         }),
     }
+}
+
+/// `auv check`: exit 0 when every property holds.
+fn check_cmd(model: &str, json: bool) -> Result<ExitCode> {
+    let (text, file) = model_source(model)?;
+    let report = verify::check::check_model_text(&text, &file)?;
+    if json {
+        println!(
+            "{}",
+            sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?
+        );
+    } else {
+        print!("{}", report.to_text());
+    }
+    Ok(if report.all_passed() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// `auv simulate`: one scenario into `out`, with a summary on the terminal.
+fn simulate_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let s = sim::Scenario::load_with_model(scenario, model)?;
+    note_if_interpreted(s.model());
+    // rows are streamed to timeseries.csv; nothing in `out` changes unless the run succeeds
+    let summary = sim::simulate_into(&s, out)
+        .with_context(|| format!("simulating `{}` (nothing was written)", s.name()))?;
+    let st = &summary.stats;
+    println!(
+        "{}: {} steps accepted, {} rejected, {} rhs and {} Jacobian evaluations in {:.3} s ({:.0} simulated s per s)",
+        s.name(),
+        st.steps_accepted,
+        st.steps_rejected,
+        st.rhs_evaluations,
+        st.jacobian_evaluations,
+        summary.wall_time_seconds,
+        summary.wall_sim_seconds_per_second
+    );
+    let tr = &summary.tracking;
+    println!(
+        "max |η − η_d| on [{}, {}] s: {:?}",
+        tr.window[0],
+        tr.window[1],
+        tr.max_abs_error_in_window.map(|e| format!("{e:.2e}"))
+    );
+    if let Some(a) = &summary.adaptive {
+        if !a.combinations.is_empty() {
+            println!(
+                "identifiable parameterisation: {} (the file's parameters in a combination are identified only through it)",
+                a.combinations.join("; ")
+            );
+        }
+        println!(
+            "estimates within 1 %: {} of {}; not within 5 %: {:?}; max |Φ_f Θ − τ_f| = {:.2e}",
+            a.converged_1pct.len(),
+            a.parameters.len(),
+            a.not_converged_5pct,
+            a.max_filter_identity_residual
+        );
+    }
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `auv certify`: exit 0 only when every certificate proves its run as configured.
+fn certify_cmd(
+    scenario: Vec<String>,
+    model: Option<&str>,
+    out: &Path,
+    json: bool,
+) -> Result<ExitCode> {
+    let names = if scenario.is_empty() {
+        vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
+    } else {
+        scenario
+    };
+    let mut all = Vec::new();
+    for name in &names {
+        let s = sim::Scenario::load_with_model(name, model)?;
+        note_if_interpreted(s.model());
+        let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
+        let cert = verify::certify::certify(&s, Some(&run))?;
+        let dir = out.join(s.name());
+        cert.write(&dir)?;
+        if !json {
+            println!("{}", cert.one_line());
+        }
+        all.push(cert);
+    }
+    if json {
+        println!(
+            "{}",
+            sim::finite_json::to_string_pretty(&all).map_err(anyhow::Error::msg)?
+        );
+    }
+    let unproved: Vec<String> = all
+        .iter()
+        .filter(|c| !c.proves_this_run)
+        .map(|c| format!("`{}`: {}", c.scenario, c.not_proved_because.join("; ")))
+        .collect();
+    if !unproved.is_empty() {
+        bail!(
+            "not proved for the run as configured — {} (the certificates were written to {})",
+            unproved.join(" | "),
+            out.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn excite_cmd(

@@ -173,32 +173,7 @@ impl Report {
         b.push(Block::Para(format!(
             "{headline}. A failed sample did not reach the end (it diverged, the integrator failed, or its drawn plant was refused); leaving the region means |v_i| > v_max,i or |θ| > θ_max of the model's [region], the box on which the contraction rate is certified, so the certificate does not cover that run."
         )));
-        b.push(Block::Heading(2, "What varied".into()));
-        b.push(Block::Table(
-            vec![
-                "column".into(),
-                "base value".into(),
-                "min drawn".into(),
-                "max drawn".into(),
-            ],
-            plan.value_columns()
-                .iter()
-                .map(|c| {
-                    let v = sorted_finite(&values(t, c).unwrap_or_default());
-                    let base = plan
-                        .varied
-                        .iter()
-                        .find(|x| &x.column == c)
-                        .map_or("grid".into(), |x| g(x.base));
-                    vec![
-                        format!("`{c}`"),
-                        base,
-                        v.first().map_or("-".into(), |x| g(*x)),
-                        v.last().map_or("-".into(), |x| g(*x)),
-                    ]
-                })
-                .collect(),
-        ));
+        Report::varied(&mut b, t, plan);
         b.push(Block::Heading(
             2,
             "Metrics of the samples that reached the end".into(),
@@ -232,6 +207,45 @@ impl Report {
         );
         Report::grid(&mut b, t, plan, &status);
         Report::failures(&mut b, t, &status, dir);
+        Report::timing(&mut b, m);
+        Report {
+            blocks: b,
+            headline,
+        }
+    }
+
+    /// What varied: each column's base value and the range drawn.
+    fn varied(b: &mut Vec<Block>, t: &Table, plan: &sim::sweep::Plan) {
+        b.push(Block::Heading(2, "What varied".into()));
+        b.push(Block::Table(
+            vec![
+                "column".into(),
+                "base value".into(),
+                "min drawn".into(),
+                "max drawn".into(),
+            ],
+            plan.value_columns()
+                .iter()
+                .map(|c| {
+                    let v = sorted_finite(&values(t, c).unwrap_or_default());
+                    let base = plan
+                        .varied
+                        .iter()
+                        .find(|x| &x.column == c)
+                        .map_or("grid".into(), |x| g(x.base));
+                    vec![
+                        format!("`{c}`"),
+                        base,
+                        v.first().map_or("-".into(), |x| g(*x)),
+                        v.last().map_or("-".into(), |x| g(*x)),
+                    ]
+                })
+                .collect(),
+        ));
+    }
+
+    /// Wall-clock time per shard, from the manifests.
+    fn timing(b: &mut Vec<Block>, m: &Merged) {
         b.push(Block::Heading(
             2,
             "Timing (wall clock, from the manifests)".into(),
@@ -256,10 +270,6 @@ impl Report {
                 })
                 .collect(),
         ));
-        Report {
-            blocks: b,
-            headline,
-        }
     }
 
     /// Spearman correlation of the headline metrics with every varied column.

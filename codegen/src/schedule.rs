@@ -258,11 +258,57 @@ impl EmissionGraph {
     pub fn extract_sum_factors(&mut self) {
         // use counts, kept up to date for the nodes this pass creates
         let mut uses = self.use_counts();
-        // new sums and products are hash-consed so equal ones (up to sign) are shared
+        let mut tables = self.factor_tables(&uses);
+        let mut work: Vec<usize> = (0..self.nodes.len())
+            .filter(|&i| uses[i] > 0 && matches!(self.nodes[i], EmissionNode::Add { .. }))
+            .collect();
+        let mut guard = 0usize;
+        while let Some(id) = work.pop() {
+            guard += 1;
+            if guard > 1_000_000 {
+                break;
+            }
+            let EmissionNode::Add { constant, terms } = self.nodes[id].clone() else {
+                continue;
+            };
+            let Some(atom) = self.best_common_factor(&terms, &uses) else {
+                continue;
+            };
+            let (mut inner, mut outer) = self.split_on_factor(&terms, atom, &mut uses, &mut tables);
+            // sign-normalise the inner sum (first coefficient positive) so that
+            // `f·(a + b)` and `g·(−a − b)` share `a + b`
+            inner.sort_by_key(|t| t.0);
+            let sign = if inner.first().is_some_and(|t| t.1 < 0.0) {
+                -1.0
+            } else {
+                1.0
+            };
+            for t in &mut inner {
+                t.1 *= sign;
+            }
+            let inner_id = self.intern_sum(inner, &mut uses, &mut tables, &mut work);
+            let prod = self.intern_factor_product(atom, inner_id, &mut uses, &mut tables);
+            outer.push((prod, sign));
+            self.nodes[id] = if outer.len() == 1 && constant == 0.0 && sign > 0.0 {
+                EmissionNode::Alias(prod)
+            } else {
+                EmissionNode::Add {
+                    constant,
+                    terms: outer,
+                }
+            };
+            if matches!(self.nodes[id], EmissionNode::Add { .. }) {
+                work.push(id);
+            }
+        }
+    }
+
+    /// The hash-consing tables of [`EmissionGraph::extract_sum_factors`], seeded with the
+    /// live nodes so that rewrites find what earlier passes built.
+    fn factor_tables(&self, uses: &[usize]) -> FactorTables {
         let mut sums: HashMap<Vec<(usize, u64)>, usize> = HashMap::new();
         let mut prods: HashMap<((usize, i32), usize), usize> = HashMap::new();
         let mut reduced_products: HashMap<Vec<(usize, i32)>, usize> = HashMap::new();
-        // seed the tables with the live nodes, so rewrites find what earlier passes built
         for i in 0..self.nodes.len() {
             if uses[i] == 0 {
                 continue;
@@ -288,143 +334,148 @@ impl EmissionGraph {
                 _ => {}
             }
         }
-        let mut work: Vec<usize> = (0..self.nodes.len())
-            .filter(|&i| uses[i] > 0 && matches!(self.nodes[i], EmissionNode::Add { .. }))
-            .collect();
-        let mut guard = 0usize;
-        while let Some(id) = work.pop() {
-            guard += 1;
-            if guard > 1_000_000 {
-                break;
-            }
-            let EmissionNode::Add { constant, terms } = self.nodes[id].clone() else {
+        FactorTables {
+            sums,
+            prods,
+            reduced_products,
+        }
+    }
+
+    /// The factor (node, exponent) shared by the most products used only by this sum
+    /// (at least two; ties to the smallest), if any.
+    fn best_common_factor(&self, terms: &[(usize, f64)], uses: &[usize]) -> Option<(usize, i32)> {
+        // candidate terms: products used once (here)
+        let mut factor_count: BTreeMap<(usize, i32), usize> = BTreeMap::new();
+        for &(t, _) in terms {
+            let t = self.resolve(t);
+            if uses.get(t).copied().unwrap_or(2) != 1 {
                 continue;
-            };
-            // candidate terms: products used once (here)
-            let mut factor_count: BTreeMap<(usize, i32), usize> = BTreeMap::new();
-            for &(t, _) in &terms {
-                let t = self.resolve(t);
-                if uses.get(t).copied().unwrap_or(2) != 1 {
-                    continue;
+            }
+            if let EmissionNode::Mul(fs) = &self.nodes[t] {
+                let mut seen: Vec<(usize, i32)> = Vec::new();
+                for &(f, e) in fs {
+                    let a = (self.resolve(f), e);
+                    if !seen.contains(&a) {
+                        seen.push(a);
+                        *factor_count.entry(a).or_insert(0) += 1;
+                    }
                 }
-                if let EmissionNode::Mul(fs) = &self.nodes[t] {
-                    let mut seen: Vec<(usize, i32)> = Vec::new();
-                    for &(f, e) in fs {
-                        let a = (self.resolve(f), e);
-                        if !seen.contains(&a) {
-                            seen.push(a);
-                            *factor_count.entry(a).or_insert(0) += 1;
+            }
+        }
+        factor_count
+            .iter()
+            .filter(|(_, c)| **c >= 2)
+            .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+            .map(|(k, _)| *k)
+    }
+
+    /// The terms that contain `atom` (with it removed: the inner sum) and the rest.
+    fn split_on_factor(
+        &mut self,
+        terms: &[(usize, f64)],
+        atom: (usize, i32),
+        uses: &mut Vec<usize>,
+        tables: &mut FactorTables,
+    ) -> (Terms, Terms) {
+        let mut inner: Vec<(usize, f64)> = Vec::new();
+        let mut outer: Vec<(usize, f64)> = Vec::new();
+        for &(t, c) in terms {
+            let tr = self.resolve(t);
+            let takes = uses.get(tr).copied().unwrap_or(2) == 1
+                && matches!(&self.nodes[tr], EmissionNode::Mul(fs) if fs.iter().any(|&(f, e)| (self.resolve(f), e) == atom));
+            if !takes {
+                outer.push((t, c));
+                continue;
+            }
+            let EmissionNode::Mul(fs) = self.nodes[tr].clone() else {
+                unreachable!()
+            };
+            let mut rest: Vec<(usize, i32)> = Vec::new();
+            let mut removed = false;
+            for (f, e) in fs {
+                if !removed && (self.resolve(f), e) == atom {
+                    removed = true;
+                } else {
+                    rest.push((f, e));
+                }
+            }
+            // a fresh node (never mutate in place: interned keys must stay valid)
+            let reduced = match rest.as_slice() {
+                [(f, 1)] => self.resolve(*f),
+                _ => {
+                    let mut key: Vec<(usize, i32)> =
+                        rest.iter().map(|&(f, e)| (self.resolve(f), e)).collect();
+                    key.sort_unstable();
+                    match tables.reduced_products.get(&key) {
+                        Some(&r) => {
+                            uses[r] += 1;
+                            r
+                        }
+                        None => {
+                            self.nodes.push(EmissionNode::Mul(key.clone()));
+                            uses.push(1);
+                            let r = self.nodes.len() - 1;
+                            tables.reduced_products.insert(key, r);
+                            r
                         }
                     }
                 }
+            };
+            inner.push((reduced, c));
+        }
+        (inner, outer)
+    }
+
+    /// The sum `Σ cᵢ·tᵢ`, shared with an equal one already built (a new one goes on the
+    /// work list).
+    fn intern_sum(
+        &mut self,
+        inner: Vec<(usize, f64)>,
+        uses: &mut Vec<usize>,
+        tables: &mut FactorTables,
+        work: &mut Vec<usize>,
+    ) -> usize {
+        let mut key: Vec<(usize, u64)> = inner
+            .iter()
+            .map(|t| (self.resolve(t.0), t.1.to_bits()))
+            .collect();
+        key.sort_unstable();
+        match tables.sums.get(&key) {
+            Some(&i) => {
+                uses[i] += 1;
+                i
             }
-            let best = factor_count
-                .iter()
-                .filter(|(_, c)| **c >= 2)
-                .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
-                .map(|(k, _)| *k);
-            let Some(atom) = best else { continue };
-            let mut inner: Vec<(usize, f64)> = Vec::new();
-            let mut outer: Vec<(usize, f64)> = Vec::new();
-            for &(t, c) in &terms {
-                let tr = self.resolve(t);
-                let takes = uses.get(tr).copied().unwrap_or(2) == 1
-                    && matches!(&self.nodes[tr], EmissionNode::Mul(fs) if fs.iter().any(|&(f, e)| (self.resolve(f), e) == atom));
-                if !takes {
-                    outer.push((t, c));
-                    continue;
-                }
-                let EmissionNode::Mul(fs) = self.nodes[tr].clone() else {
-                    unreachable!()
-                };
-                let mut rest: Vec<(usize, i32)> = Vec::new();
-                let mut removed = false;
-                for (f, e) in fs {
-                    if !removed && (self.resolve(f), e) == atom {
-                        removed = true;
-                    } else {
-                        rest.push((f, e));
-                    }
-                }
-                // a fresh node (never mutate in place: interned keys must stay valid)
-                let reduced = match rest.as_slice() {
-                    [(f, 1)] => self.resolve(*f),
-                    _ => {
-                        let mut key: Vec<(usize, i32)> =
-                            rest.iter().map(|&(f, e)| (self.resolve(f), e)).collect();
-                        key.sort_unstable();
-                        match reduced_products.get(&key) {
-                            Some(&r) => {
-                                uses[r] += 1;
-                                r
-                            }
-                            None => {
-                                self.nodes.push(EmissionNode::Mul(key.clone()));
-                                uses.push(1);
-                                let r = self.nodes.len() - 1;
-                                reduced_products.insert(key, r);
-                                r
-                            }
-                        }
-                    }
-                };
-                inner.push((reduced, c));
+            None => {
+                let i = self.push(EmissionNode::Add {
+                    constant: 0.0,
+                    terms: inner,
+                });
+                uses.push(1);
+                tables.sums.insert(key, i);
+                work.push(i);
+                i
             }
-            // sign-normalise the inner sum (first coefficient positive) so that
-            // `f·(a + b)` and `g·(−a − b)` share `a + b`
-            inner.sort_by_key(|t| t.0);
-            let sign = if inner.first().is_some_and(|t| t.1 < 0.0) {
-                -1.0
-            } else {
-                1.0
-            };
-            for t in &mut inner {
-                t.1 *= sign;
+        }
+    }
+
+    /// The product `atom · inner`, shared with an equal one already built.
+    fn intern_factor_product(
+        &mut self,
+        atom: (usize, i32),
+        inner_id: usize,
+        uses: &mut Vec<usize>,
+        tables: &mut FactorTables,
+    ) -> usize {
+        match tables.prods.get(&(atom, inner_id)) {
+            Some(&p) => {
+                uses[p] += 1;
+                p
             }
-            let mut key: Vec<(usize, u64)> = inner
-                .iter()
-                .map(|t| (self.resolve(t.0), t.1.to_bits()))
-                .collect();
-            key.sort_unstable();
-            let inner_id = match sums.get(&key) {
-                Some(&i) => {
-                    uses[i] += 1;
-                    i
-                }
-                None => {
-                    let i = self.push(EmissionNode::Add {
-                        constant: 0.0,
-                        terms: inner,
-                    });
-                    uses.push(1);
-                    sums.insert(key, i);
-                    work.push(i);
-                    i
-                }
-            };
-            let prod = match prods.get(&(atom, inner_id)) {
-                Some(&p) => {
-                    uses[p] += 1;
-                    p
-                }
-                None => {
-                    let p = self.push(EmissionNode::Mul(vec![atom, (inner_id, 1)]));
-                    uses.push(1);
-                    prods.insert((atom, inner_id), p);
-                    p
-                }
-            };
-            outer.push((prod, sign));
-            self.nodes[id] = if outer.len() == 1 && constant == 0.0 && sign > 0.0 {
-                EmissionNode::Alias(prod)
-            } else {
-                EmissionNode::Add {
-                    constant,
-                    terms: outer,
-                }
-            };
-            if matches!(self.nodes[id], EmissionNode::Add { .. }) {
-                work.push(id);
+            None => {
+                let p = self.push(EmissionNode::Mul(vec![atom, (inner_id, 1)]));
+                uses.push(1);
+                tables.prods.insert((atom, inner_id), p);
+                p
             }
         }
     }
@@ -785,4 +836,15 @@ fn single_extra(big: &[(usize, i32)], small: &[(usize, i32)]) -> Option<(usize, 
         return None;
     }
     extra
+}
+
+/// Terms `(node, coefficient)` of a sum.
+type Terms = Vec<(usize, f64)>;
+
+/// Hash-consing tables of the sum-factor pass: sums by their sorted terms, products
+/// `factor · sum`, and reduced products by their sorted factors.
+struct FactorTables {
+    sums: HashMap<Vec<(usize, u64)>, usize>,
+    prods: HashMap<((usize, i32), usize), usize>,
+    reduced_products: HashMap<Vec<(usize, i32)>, usize>,
 }

@@ -94,6 +94,63 @@ fn thin(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
 fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
     let (ml, mr, mt, mb) = (62.0, 12.0, 26.0, 42.0);
     let (pw, ph) = (w - ml - mr, h - mt - mb);
+    let (xs, ys) = panel_ranges(p, pw, ph);
+    let f = Frame {
+        ox,
+        oy,
+        h,
+        ml,
+        mt,
+        pw,
+        ph,
+        xs,
+        ys,
+        log_y: p.log_y,
+    };
+    draw_axes(svg, p, &f);
+    draw_series(svg, p, &f);
+    draw_legend(svg, p, &f);
+}
+
+/// Where a panel's plot area lies on the page and which data ranges it shows.
+struct Frame {
+    ox: f64,
+    oy: f64,
+    h: f64,
+    ml: f64,
+    mt: f64,
+    pw: f64,
+    ph: f64,
+    xs: (f64, f64),
+    /// In plotted units (`log10 y` for a log axis).
+    ys: (f64, f64),
+    log_y: bool,
+}
+
+impl Frame {
+    fn left(&self) -> f64 {
+        self.ox + self.ml
+    }
+    fn top(&self) -> f64 {
+        self.oy + self.mt
+    }
+    fn px(&self, x: f64) -> f64 {
+        self.left() + (x - self.xs.0) / (self.xs.1 - self.xs.0) * self.pw
+    }
+    /// A data value's page `y`.
+    fn py(&self, y: f64) -> f64 {
+        let t = if self.log_y { y.max(1e-300).log10() } else { y };
+        self.pyt(t)
+    }
+    /// A plotted-unit value's page `y`.
+    fn pyt(&self, t: f64) -> f64 {
+        self.top() + self.ph - (t - self.ys.0) / (self.ys.1 - self.ys.0) * self.ph
+    }
+}
+
+/// The x range and the (plotted-unit) y range of a panel: the data's, padded, or
+/// `x_range`; equal scales on both axes for `equal_aspect`.
+fn panel_ranges(p: &Panel, pw: f64, ph: f64) -> ((f64, f64), (f64, f64)) {
     let tr = |y: f64| if p.log_y { y.max(1e-300).log10() } else { y };
     let mut xs = (f64::INFINITY, f64::NEG_INFINITY);
     let mut ys = (f64::INFINITY, f64::NEG_INFINITY);
@@ -134,55 +191,58 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
         xs = (cx - 0.5 * s * pw, cx + 0.5 * s * pw);
         ys = (cy - 0.5 * s * ph, cy + 0.5 * s * ph);
     }
-    let px = |x: f64| ox + ml + (x - xs.0) / (xs.1 - xs.0) * pw;
-    let py = |y: f64| oy + mt + ph - (tr(y) - ys.0) / (ys.1 - ys.0) * ph;
-    let pyt = |t: f64| oy + mt + ph - (t - ys.0) / (ys.1 - ys.0) * ph;
+    (xs, ys)
+}
+
+/// Frame, title, ticks, grid and axis labels.
+fn draw_axes(svg: &mut String, p: &Panel, f: &Frame) {
+    let (pw, ph) = (f.pw, f.ph);
     let _ = writeln!(
         svg,
         r##"<rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}" fill="#ffffff" stroke="#444444" stroke-width="1"/>"##,
-        ox + ml,
-        oy + mt
+        f.left(),
+        f.top()
     );
     let _ = writeln!(
         svg,
         r##"<text x="{:.1}" y="{:.1}" font-size="13" font-weight="bold" text-anchor="middle">{}</text>"##,
-        ox + ml + pw / 2.0,
-        oy + 17.0,
+        f.left() + pw / 2.0,
+        f.oy + 17.0,
         esc(&p.title)
     );
-    for t in nice_ticks(xs.0, xs.1, 6) {
-        let x = px(t);
+    for t in nice_ticks(f.xs.0, f.xs.1, 6) {
+        let x = f.px(t);
         let _ = writeln!(
             svg,
             r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="#dddddd"/><text x="{x:.1}" y="{:.1}" font-size="10" text-anchor="middle">{}</text>"##,
-            oy + mt,
-            oy + mt + ph,
-            oy + mt + ph + 13.0,
+            f.top(),
+            f.top() + ph,
+            f.top() + ph + 13.0,
             fmt_tick(t)
         );
     }
     let yticks: Vec<(f64, String)> = if p.log_y {
-        let (a, b) = (ys.0.floor() as i32, ys.1.ceil() as i32);
+        let (a, b) = (f.ys.0.floor() as i32, f.ys.1.ceil() as i32);
         let every = ((b - a) / 6).max(1);
         (a..=b)
             .filter(|e| (e - a) % every == 0)
             .map(|e| (e as f64, format!("1e{e}")))
-            .filter(|(t, _)| *t >= ys.0 && *t <= ys.1)
+            .filter(|(t, _)| *t >= f.ys.0 && *t <= f.ys.1)
             .collect()
     } else {
-        nice_ticks(ys.0, ys.1, 5)
+        nice_ticks(f.ys.0, f.ys.1, 5)
             .into_iter()
             .map(|t| (t, fmt_tick(t)))
             .collect()
     };
     for (t, label) in yticks {
-        let y = pyt(t);
+        let y = f.pyt(t);
         let _ = writeln!(
             svg,
             r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#dddddd"/><text x="{:.1}" y="{:.1}" font-size="10" text-anchor="end">{}</text>"##,
-            ox + ml,
-            ox + ml + pw,
-            ox + ml - 4.0,
+            f.left(),
+            f.left() + pw,
+            f.left() - 4.0,
             y + 3.5,
             label
         );
@@ -190,27 +250,31 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
     let _ = writeln!(
         svg,
         r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{}</text>"##,
-        ox + ml + pw / 2.0,
-        oy + h - 8.0,
+        f.left() + pw / 2.0,
+        f.oy + f.h - 8.0,
         esc(&p.x_label)
     );
     let _ = writeln!(
         svg,
         r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle" transform="rotate(-90 {:.1} {:.1})">{}</text>"##,
-        ox + 14.0,
-        oy + mt + ph / 2.0,
-        ox + 14.0,
-        oy + mt + ph / 2.0,
+        f.ox + 14.0,
+        f.top() + ph / 2.0,
+        f.ox + 14.0,
+        f.top() + ph / 2.0,
         esc(&p.y_label)
     );
     let _ = writeln!(
         svg,
         r#"<clipPath id="c{:.0}_{:.0}"><rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}"/></clipPath>"#,
-        ox,
-        oy,
-        ox + ml,
-        oy + mt
+        f.ox,
+        f.oy,
+        f.left(),
+        f.top()
     );
+}
+
+/// Each series as a clipped path (thinned to 1500 points) or as markers.
+fn draw_series(svg: &mut String, p: &Panel, f: &Frame) {
     for s in &p.series {
         let pts: Vec<(f64, f64)> = s
             .points
@@ -224,8 +288,8 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
                 let _ = writeln!(
                     svg,
                     r#"<circle cx="{:.1}" cy="{:.1}" r="2.2" fill="{}" fill-opacity="0.7"/>"#,
-                    px(*x),
-                    py(*y),
+                    f.px(*x),
+                    f.py(*y),
                     s.color
                 );
             }
@@ -241,8 +305,8 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
                 d,
                 "{}{:.1},{:.1}",
                 if k == 0 { "M" } else { " L" },
-                px(*x),
-                py(*y)
+                f.px(*x),
+                f.py(*y)
             );
         }
         let dash = if s.dashed {
@@ -253,16 +317,19 @@ fn draw_panel(svg: &mut String, p: &Panel, ox: f64, oy: f64, w: f64, h: f64) {
         let _ = writeln!(
             svg,
             r#"<path d="{d}" fill="none" stroke="{}" stroke-width="1.4"{dash} clip-path="url(#c{:.0}_{:.0})"/>"#,
-            s.color, ox, oy
+            s.color, f.ox, f.oy
         );
     }
-    // legend
-    let mut ly = oy + mt + 12.0;
+}
+
+/// The legend, top right, for the named series.
+fn draw_legend(svg: &mut String, p: &Panel, f: &Frame) {
+    let mut ly = f.top() + 12.0;
     for s in &p.series {
         if s.name.is_empty() {
             continue;
         }
-        let lx = ox + ml + pw - 118.0;
+        let lx = f.left() + f.pw - 118.0;
         let dash = if s.dashed {
             r#" stroke-dasharray="6,4""#
         } else {

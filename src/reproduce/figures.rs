@@ -41,11 +41,30 @@ pub fn scenario_figures(
     run: &sim::RunOutput,
     cert: Option<&verify::certify::Certificate>,
 ) -> Result<()> {
-    let s = &run.summary.scenario;
-    let name = s.name();
-    let t = col(run, "t");
-    let axes = sim::run::AXES;
-    // 3-D trajectory (isometric projection) and top view.
+    let name = run.summary.scenario.name();
+    trajectory_figure(doc, out, run)?;
+    error_figure(doc, out, run)?;
+    input_figure(doc, out, run)?;
+    let panels = vec![convergence_panel(run, cert)];
+    if let Some(a) = &run.summary.adaptive {
+        adaptive_figures(doc, out, run, a, panels)?;
+    } else {
+        let svg = figure(&format!("{name}: convergence"), &panels, 1, 640.0, 340.0);
+        doc.figure(
+            out,
+            &format!("{name}-convergence.svg"),
+            &svg,
+            &format!(
+                "{name}: metric distance; the observed rate is the least-squares line on its fitting window, the certified rate a bound from the window's start"
+            ),
+        )?;
+    }
+    Ok(())
+}
+
+/// The 3-D trajectory (isometric projection) and the top view, actual against desired.
+fn trajectory_figure(doc: &mut Doc, out: &Path, run: &sim::RunOutput) -> Result<()> {
+    let name = run.summary.scenario.name();
     let (x, y, z) = (col(run, "x"), col(run, "y"), col(run, "z"));
     let (xd, yd, zd) = (col(run, "x_d"), col(run, "y_d"), col(run, "z_d"));
     let (c30, s30) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
@@ -99,7 +118,14 @@ pub fn scenario_figures(
         &svg,
         &format!("{name}: 3-D trajectory (isometric projection) and top view"),
     )?;
-    // errors
+    Ok(())
+}
+
+/// Position and attitude errors, and the velocity error (log scale, and its first seconds).
+fn error_figure(doc: &mut Doc, out: &Path, run: &sim::RunOutput) -> Result<()> {
+    let name = run.summary.scenario.name();
+    let t = col(run, "t");
+    let axes = sim::run::AXES;
     let mut pos = Vec::new();
     let mut att = Vec::new();
     for (k, a) in axes.iter().enumerate() {
@@ -145,7 +171,13 @@ pub fn scenario_figures(
         &svg,
         &format!("{name}: position/attitude errors, velocity error and its first seconds"),
     )?;
-    // control inputs
+    Ok(())
+}
+
+/// The control forces and torques.
+fn input_figure(doc: &mut Doc, out: &Path, run: &sim::RunOutput) -> Result<()> {
+    let name = run.summary.scenario.name();
+    let t = col(run, "t");
     let tau_series = |axes: std::ops::Range<usize>| -> Vec<Series> {
         axes.map(|k| {
             series(
@@ -180,20 +212,6 @@ pub fn scenario_figures(
         &svg,
         &format!("{name}: control forces and torques"),
     )?;
-    let panels = vec![convergence_panel(run, cert)];
-    if let Some(a) = &run.summary.adaptive {
-        adaptive_figures(doc, out, run, a, panels)?;
-    } else {
-        let svg = figure(&format!("{name}: convergence"), &panels, 1, 640.0, 340.0);
-        doc.figure(
-            out,
-            &format!("{name}-convergence.svg"),
-            &svg,
-            &format!(
-                "{name}: metric distance; the observed rate is the least-squares line on its fitting window, the certified rate a bound from the window's start"
-            ),
-        )?;
-    }
     Ok(())
 }
 
