@@ -382,18 +382,38 @@ fn controller_kernels(p: &Parts) -> Vec<Kernel> {
 fn closed_loop_kernels(p: &Parts) -> Vec<Kernel> {
     let nt = p.i.theta.len();
     let n_stiff = 12 + nt;
+    let ideal_inputs = || {
+        vec![
+            input("state", "`[η; v]`", &p.ideal.state),
+            p.traj_input(),
+            p.kp_input(),
+            p.kd_input(),
+            p.theta_input(),
+        ]
+    };
+    // the adaptive state, the trajectory and the gains, then `rest`
+    let adaptive_inputs = |rest: Vec<KernelInput>| {
+        let mut inputs = vec![
+            input(
+                "state",
+                "adaptive state (see `adaptive_layout`)",
+                &p.aloop.state,
+            ),
+            p.traj_input(),
+            p.kp_input(),
+            p.kd_input(),
+            input("gamma", "diagonal of `Γ`", &p.st.gamma),
+            p.k_theta_input(),
+        ];
+        inputs.extend(rest);
+        inputs
+    };
     vec![
         kernel(
             KernelId::IdealClosedLoopRhs,
             "Right-hand side of the ideal closed loop, state `[η; v]`.",
             "eqs (11)-(12) with (28)-(30)",
-            vec![
-                input("state", "`[η; v]`", &p.ideal.state),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                p.theta_input(),
-            ],
+            ideal_inputs(),
             12,
             1,
             p.ideal.rhs.clone(),
@@ -402,13 +422,7 @@ fn closed_loop_kernels(p: &Parts) -> Vec<Kernel> {
             KernelId::IdealClosedLoopJacobian,
             "Jacobian of the ideal closed loop with respect to `[η; v]`.",
             "eqs (11)-(12) with (28)-(30), differentiated",
-            vec![
-                input("state", "`[η; v]`", &p.ideal.state),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                p.theta_input(),
-            ],
+            ideal_inputs(),
             12,
             12,
             p.ideal.jacobian.clone(),
@@ -417,20 +431,10 @@ fn closed_loop_kernels(p: &Parts) -> Vec<Kernel> {
             KernelId::AdaptiveClosedLoopRhs,
             "Right-hand side of the adaptive closed loop: plant, controller, adaptive law with `β = Z θ̂ − q`, filters and memory.",
             "eqs (11)-(12), (38)-(41), docs/model.md exact form",
-            vec![
-                input(
-                    "state",
-                    "adaptive state (see `adaptive_layout`)",
-                    &p.aloop.state,
-                ),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                input("gamma", "diagonal of `Γ`", &p.st.gamma),
-                p.k_theta_input(),
+            adaptive_inputs(vec![
                 input("filter", "`[λ_f, 1/ε_m]`", &[p.st.lambda_f, p.st.inv_eps]),
                 input("params", "true parameter vector Θ of the plant", &p.i.theta),
-            ],
+            ]),
             p.layout.len,
             1,
             p.aloop.rhs.clone(),
@@ -439,17 +443,7 @@ fn closed_loop_kernels(p: &Parts) -> Vec<Kernel> {
             KernelId::AdaptiveClosedLoopRhsApplied,
             "Right-hand side of the adaptive closed loop when the plant receives an applied force `τ_applied` (allocated to thrusters and saturated) instead of the controller's `τ`; the torque filter takes the applied force too.",
             "eqs (11)-(12), (38)-(41) with actuators",
-            vec![
-                input(
-                    "state",
-                    "adaptive state (see `adaptive_layout`)",
-                    &p.aloop.state,
-                ),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                input("gamma", "diagonal of `Γ`", &p.st.gamma),
-                p.k_theta_input(),
+            adaptive_inputs(vec![
                 input("filter", "`[λ_f, 1/ε_m]`", &[p.st.lambda_f, p.st.inv_eps]),
                 input("params", "true parameter vector Θ of the plant", &p.i.theta),
                 input(
@@ -457,7 +451,7 @@ fn closed_loop_kernels(p: &Parts) -> Vec<Kernel> {
                     "the force and moment the plant receives",
                     &p.aloop.tau_in,
                 ),
-            ],
+            ]),
             p.layout.len,
             1,
             p.aloop.rhs_applied.clone(),
@@ -466,19 +460,11 @@ fn closed_loop_kernels(p: &Parts) -> Vec<Kernel> {
             KernelId::AdaptiveClosedLoopStiffJacobian,
             "Jacobian of the stiff part `[η̇; v̇; θ̂']` of the adaptive closed loop with respect to `[η; v; θ̂]`.",
             "eqs (11)-(12), (38)-(39), differentiated",
-            vec![
-                input(
-                    "state",
-                    "adaptive state (see `adaptive_layout`)",
-                    &p.aloop.state,
-                ),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                input("gamma", "diagonal of `Γ`", &p.st.gamma),
-                p.k_theta_input(),
-                input("params", "true parameter vector Θ of the plant", &p.i.theta),
-            ],
+            adaptive_inputs(vec![input(
+                "params",
+                "true parameter vector Θ of the plant",
+                &p.i.theta,
+            )]),
             n_stiff,
             n_stiff,
             p.aloop.stiff_jacobian.clone(),
