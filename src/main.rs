@@ -544,9 +544,7 @@ fn model_source(model: &str) -> Result<(String, String)> {
         }
     }
     // reading it reports a missing file with its name
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| anyhow::anyhow!("{model}: field `(file)`: cannot read: {e}"))?;
-    Ok((text, model.to_string()))
+    Ok((codegen::model::read_source(path)?, model.to_string()))
 }
 
 /// Source files as `(text, file name)`.

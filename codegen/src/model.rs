@@ -1130,17 +1130,22 @@ fn parse_region(ctx: &Ctx, raw: &RawRegion) -> Result<Region, ModelError> {
     Ok(region)
 }
 
+/// The text of a model or trajectory file; a file that cannot be read is an error naming
+/// it (field `(file)`).
+pub fn read_source(path: &Path) -> Result<String, ModelError> {
+    std::fs::read_to_string(path).map_err(|e| ModelError {
+        file: path.display().to_string(),
+        line: None,
+        field: "(file)".into(),
+        message: format!("cannot read: {e}"),
+    })
+}
+
 impl Model {
     /// Parse a model file from disk.
     pub fn from_file(path: &Path) -> Result<Model, ModelError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ModelError {
-            file: file.clone(),
-            line: None,
-            field: "(file)".into(),
-            message: format!("cannot read: {e}"),
-        })?;
-        Model::from_str(&text, &file)
+        Model::from_str(&read_source(path)?, &file)
     }
 
     /// Parse model text; `file` names it in errors.
@@ -1228,13 +1233,7 @@ impl Trajectory {
     /// Parse a trajectory file from disk.
     pub fn from_file(path: &Path) -> Result<Trajectory, ModelError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ModelError {
-            file: file.clone(),
-            line: None,
-            field: "(file)".into(),
-            message: format!("cannot read: {e}"),
-        })?;
-        Trajectory::from_str(&text, &file)
+        Trajectory::from_str(&read_source(path)?, &file)
     }
 
     /// Parse trajectory text (a `[trajectory]` table with `name` and `eta_d`, plus optional

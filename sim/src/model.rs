@@ -201,8 +201,7 @@ impl Model {
             field: "adaptive.parameterisation".into(),
             message,
         };
-        let full = codegen::Model::from_str(&self.source, &self.layout().file)
-            .map_err(|e| err(e.to_string()))?;
+        let full = self.parsed().map_err(|e| err(e.to_string()))?;
         let reduced = codegen::reparameterise::identifiable(&full)
             .map_err(|e| err(e.to_string()))?
             .ok_or_else(|| err("the model file has no proportional regressor columns".into()))?;
