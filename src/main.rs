@@ -130,6 +130,15 @@ enum Command {
         /// scenario's own).
         #[arg(long)]
         model: Option<String>,
+        /// Also prove a robust tube (ideal controller): a bound on the tracking error for
+        /// every plant whose parameters lie within ± this many percent of the controller's
+        /// design values (`robust_tube` in certificate.json).
+        #[arg(long, value_name = "PERCENT")]
+        mismatch: Option<f64>,
+        /// The parameters the mismatch box varies (comma-separated; default: every
+        /// identified parameter).
+        #[arg(long, value_delimiter = ',', requires = "mismatch")]
+        mismatch_parameters: Vec<String>,
     },
     /// Export a model's sampled controller for the vehicle (no_std Rust crate or C99
     /// source, f64 or f32), then close the loop through the exported code and compare
@@ -277,7 +286,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
             out,
             json,
             model,
-        } => certify_cmd(scenario, model.as_deref(), &out, json),
+            mismatch,
+            mismatch_parameters,
+        } => certify_cmd(
+            scenario,
+            model.as_deref(),
+            &out,
+            json,
+            mismatch.map(|m| (m, mismatch_parameters)),
+        ),
         Command::Reproduce {
             out,
             scenario,
@@ -405,12 +422,15 @@ fn simulate_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Result<ExitC
     Ok(ExitCode::SUCCESS)
 }
 
-/// `auv certify`: exit 0 only when every certificate proves its run as configured.
+/// `auv certify`: exit 0 only when every certificate proves its run as configured (by
+/// itself, or by the robust tube asked for with `mismatch = (percent, parameters)`), and
+/// every robust tube asked for is proved.
 fn certify_cmd(
     scenario: Vec<String>,
     model: Option<&str>,
     out: &Path,
     json: bool,
+    mismatch: Option<(f64, Vec<String>)>,
 ) -> Result<ExitCode> {
     let names = if scenario.is_empty() {
         vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
@@ -422,7 +442,12 @@ fn certify_cmd(
         let s = sim::Scenario::load_with_model(name, model)?;
         note_if_interpreted(s.model());
         let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
-        let cert = verify::certify::certify(&s, Some(&run))?;
+        let mut cert = verify::certify::certify(&s, Some(&run))?;
+        if let Some((percent, names)) = &mismatch {
+            let pbox = verify::certify::ParameterBox::relative(&s, names, percent / 100.0)
+                .context("--mismatch")?;
+            cert.robust_tube = Some(verify::certify::robust_tube(&s, &pbox, Some(&run))?);
+        }
         let dir = out.join(s.name());
         cert.write(&dir)?;
         if !json {
@@ -438,8 +463,17 @@ fn certify_cmd(
     }
     let unproved: Vec<String> = all
         .iter()
-        .filter(|c| !c.proves_this_run)
-        .map(|c| format!("`{}`: {}", c.scenario, c.not_proved_because.join("; ")))
+        .filter_map(|c| {
+            let tube = c.robust_tube.as_ref().filter(|t| t.status != "proved");
+            let mut why = Vec::new();
+            if !c.run_is_proved() {
+                why.extend(c.not_proved_because.iter().cloned());
+            }
+            if let Some(t) = tube {
+                why.push(format!("robust tube {}", t.status));
+            }
+            (!why.is_empty()).then(|| format!("`{}`: {}", c.scenario, why.join("; ")))
+        })
         .collect();
     if !unproved.is_empty() {
         bail!(

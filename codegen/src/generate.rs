@@ -28,6 +28,8 @@ pub const INTERVAL: &[&str] = &[
     "inertia",
     "rotation",
     "reference_velocity",
+    "reference_acceleration",
+    "controller_regressor",
     "virtual_jacobian_ideal",
     "virtual_jacobian_ideal_sym",
     "virtual_jacobian_adaptive_sym",

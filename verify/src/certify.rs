@@ -22,9 +22,14 @@ mod comparison;
 mod invariance;
 mod render;
 mod scope;
+mod tube;
 
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
 pub use scope::{check_consistency, integration_slack, unmodelled};
+pub use tube::{
+    DisturbanceBound, ObservedTube, ParameterBox, ParameterRange, RobustTube, robust_tube,
+    robust_tube_scaled,
+};
 
 /// Seed of every sampler here.
 pub const SEED: u64 = 0;
@@ -271,6 +276,26 @@ pub struct Certificate {
     pub proves_this_run: bool,
     /// Why not, one reason a line (empty when it does).
     pub not_proved_because: Vec<String>,
+    /// The robust tube for a parameter box, when one was asked for ([`robust_tube`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust_tube: Option<RobustTube>,
+}
+
+impl Certificate {
+    /// Whether the run as configured is proved: by the certificate itself, or — for a run
+    /// whose only deviation from the nominal loop is a design mismatch — by a robust tube
+    /// that is proved and whose box contains the run's plant.
+    pub fn run_is_proved(&self) -> bool {
+        self.proves_this_run
+            || self.robust_tube.as_ref().is_some_and(|t| {
+                t.status == "proved"
+                    && t.covers_this_run
+                    && self
+                        .unmodelled
+                        .iter()
+                        .all(|u| u.starts_with("design mismatch"))
+            })
+    }
 }
 
 fn mat(n: usize, flat: &[f64]) -> DMatrix<f64> {
@@ -940,6 +965,7 @@ fn assemble(
         rate_holds_from,
         proves_this_run: not_proved_because.is_empty(),
         not_proved_because,
+        robust_tube: None,
     };
     if let Some(r) = run {
         let t = r.convergence.iter().map(|c| c[0]);

@@ -28,6 +28,18 @@ pub struct Comparison {
     pub off: Vec<Vec<f64>>,
 }
 
+/// What [`Comparison::integrate_forced`] takes on one step.
+pub struct StepBounds {
+    /// The comparison matrix on this step (`None`: the integrator's own).
+    pub system: Option<Comparison>,
+    /// An additive forcing `g ≥ 0` (`None`: none).
+    pub forcing: Option<Vec<f64>>,
+    /// A bound of `|z|` over the whole step.
+    pub cap_over: Vec<f64>,
+    /// A bound of `|z|` at its end.
+    pub cap_end: Vec<f64>,
+}
+
 /// One step of the bound: the enclosure of the step and the bound at its end.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step {
@@ -44,7 +56,7 @@ pub struct Step {
 /// and, since `g(x) = (e^x − 1)/x` has `0 < (ln g)' < 1`, `g(x) ≤ g(fl(ah))·e^{u|ah|}`; both
 /// take the factor `1 + 2u|ah| ≥ e^{u|ah|}` (valid while `u|ah| ≤ 1`; beyond that the
 /// bound is infinite).
-fn propagators(a: f64, h: f64) -> (f64, f64) {
+pub(super) fn propagators(a: f64, h: f64) -> (f64, f64) {
     let ah = a * h;
     let spread = UNIT_ROUNDOFF * ah.abs();
     let factor = if spread <= 1.0 {
@@ -119,7 +131,33 @@ impl Comparison {
         w0: &[f64],
         horizon: f64,
         caps: impl Fn(f64) -> Vec<f64>,
+        step_size: impl FnMut(usize) -> f64,
+        visit: impl FnMut(&Step),
+    ) {
+        self.integrate_forced(
+            w0,
+            horizon,
+            step_size,
+            |_, t0, t1| StepBounds {
+                system: None,
+                forcing: None,
+                cap_over: caps(t0),
+                cap_end: caps(t1),
+            },
+            visit,
+        );
+    }
+
+    /// [`Comparison::integrate`] of `D⁺|z_i| ≤ a_ii|z_i| + Σ_j a_ij|z_j| + g_i` with what
+    /// [`StepBounds`] gives on each step `k` (`[t0, t1]`): its own comparison matrix, an
+    /// additive forcing and the caps. All must hold for as long as the bound itself does (a
+    /// bootstrap on the bound is the caller's).
+    pub fn integrate_forced(
+        &self,
+        w0: &[f64],
+        horizon: f64,
         mut step_size: impl FnMut(usize) -> f64,
+        mut per_step: impl FnMut(usize, f64, f64) -> StepBounds,
         mut visit: impl FnMut(&Step),
     ) {
         let n = self.len();
@@ -130,16 +168,24 @@ impl Comparison {
             let h = step_size(k).min(horizon - t).max(0.0);
             let t1 = if horizon - t <= h { horizon } else { t + h };
             let h = (t1 - t).next_up();
-            let props: Vec<(f64, f64)> = (0..n).map(|i| propagators(self.diag[i], h)).collect();
+            let bounds = per_step(k, t, t1);
+            let sys = bounds.system.as_ref().unwrap_or(self);
+            let props: Vec<(f64, f64)> = (0..n).map(|i| propagators(sys.diag[i], h)).collect();
+            let extra = bounds.forcing;
             let end_of = |b: &[f64]| -> Vec<f64> {
-                let f = self.forcing(b);
+                let mut f = sys.forcing(b);
+                if let Some(g) = &extra {
+                    for (f, g) in f.iter_mut().zip(g) {
+                        *f = up(*f + g);
+                    }
+                }
                 (0..n)
                     .map(|i| up(w[i] * props[i].0 + f[i] * props[i].1))
                     .collect()
             };
-            let cap0 = caps(t);
+            let (cap0, cap1) = (bounds.cap_over, bounds.cap_end);
             let mut b: Vec<f64> = (0..n).map(|i| cap0[i].max(w[i])).collect();
-            if let Some(a_priori) = self.a_priori_enclosure(&w, &end_of) {
+            if let Some(a_priori) = sys.a_priori_enclosure(&w, &end_of) {
                 for i in 0..n {
                     b[i] = b[i].min(a_priori[i]);
                 }
@@ -160,7 +206,6 @@ impl Comparison {
                 }
             }
             // `end` was computed with the last enclosure, which is valid at every sweep
-            let cap1 = caps(t1);
             for i in 0..n {
                 w[i] = end[i].min(cap1[i]).min(b[i]);
             }
@@ -215,6 +260,43 @@ mod tests {
         );
         // the enclosure of a step lags by at most one step of growth
         assert!(worst_ratio < 1.01, "{worst_ratio}");
+    }
+
+    /// `ż₁ = −2z₁ + 1`, `ż₂ = −z₂ + z₁` from 0: the forced bound contains
+    /// `z₁ = ½(1 − e^{−2t})` and is close to it, and `z₂` tends to ½.
+    #[test]
+    fn a_constant_forcing_is_bounded_by_its_exact_response() {
+        let c = Comparison {
+            diag: vec![-2.0, -1.0],
+            off: vec![vec![0.0, 0.0], vec![1.0, 0.0]],
+        };
+        let mut worst_ratio = 0.0f64;
+        let mut last = vec![];
+        let inf = || vec![f64::INFINITY; 2];
+        c.integrate_forced(
+            &[0.0, 0.0],
+            8.0,
+            |_| 1e-3,
+            |_, _, _| StepBounds {
+                system: None,
+                forcing: Some(vec![1.0, 0.0]),
+                cap_over: inf(),
+                cap_end: inf(),
+            },
+            |s| {
+                let z = 0.5 * (1.0 - (-2.0 * s.t1).exp());
+                assert!(
+                    s.enclosure[0] >= z,
+                    "t = {}: {} < {z}",
+                    s.t1,
+                    s.enclosure[0]
+                );
+                worst_ratio = worst_ratio.max(s.enclosure[0] / z);
+                last = s.enclosure.clone();
+            },
+        );
+        assert!(worst_ratio < 1.01, "{worst_ratio}");
+        assert!(last[1] > 0.49 && last[1] < 0.51, "{last:?}");
     }
 
     #[test]

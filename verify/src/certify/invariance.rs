@@ -165,14 +165,14 @@ fn inverse_diagonal_roots(metric: &DMatrix<f64>) -> Result<Vec<f64>, VerifyError
 }
 
 /// The error at `t = 0` in the metric's coordinates, and its metric length `d(0)`.
-struct Start {
+pub(super) struct Start {
     /// `(η − η_d, v − v_r, θ̂ − Θ)` at `t = 0`.
-    error: Vec<f64>,
+    pub error: Vec<f64>,
     /// `d(0) = √(eᵀ G e)`, rounded up.
-    distance: f64,
+    pub distance: f64,
 }
 
-fn start(
+pub(super) fn start(
     s: &Scenario,
     set: &Setting<'_>,
     traj: &TrajectoryEnclosure,
@@ -216,7 +216,7 @@ fn start(
 /// Bounds over one time interval of what the state bounds need from the desired
 /// trajectory: `sup ‖η̇_d,lin‖₂`, `sup ‖η̇_d,ang‖₂`, `sup |θ_d|`.
 #[derive(Clone, Copy)]
-struct TrajectoryBounds {
+pub(super) struct TrajectoryBounds {
     lin_rate: f64,
     ang_rate: f64,
     pitch: f64,
@@ -224,7 +224,7 @@ struct TrajectoryBounds {
 
 impl TrajectoryBounds {
     /// From an enclosure of `[η_d, η̇_d, η̈_d]` over the interval.
-    fn of(enclosure: &[Interval]) -> TrajectoryBounds {
+    pub fn of(enclosure: &[Interval]) -> TrajectoryBounds {
         let norm = |r: std::ops::Range<usize>| {
             up(r.map(|i| enclosure[i].magnitude().powi(2))
                 .sum::<f64>()
@@ -240,21 +240,21 @@ impl TrajectoryBounds {
 }
 
 /// What the state bounds need from the errors at one time (all upper bounds).
-struct ErrorBounds {
+pub(super) struct ErrorBounds {
     /// `‖K_p e_lin‖₂`.
-    kp_e_lin: f64,
+    pub kp_e_lin: f64,
     /// `‖K_p e_ang‖₂`.
-    kp_e_ang: f64,
+    pub kp_e_ang: f64,
     /// `|v_i − v_r,i|`.
-    s: [f64; 6],
+    pub s: [f64; 6],
     /// `|θ − θ_d|`.
-    e_theta: f64,
+    pub e_theta: f64,
 }
 
 /// Bounds on `|u|, …, |r|, |θ|` over a time interval from bounds on the errors and on the
 /// desired trajectory over the same interval: `v = v_r + s` with `v_r = J⁻¹(η̇_d − K_p e)`
 /// bounded row by row, `θ = θ_d + e_θ`.
-fn state_bounds(set: &Setting<'_>, tr: &TrajectoryBounds, e: &ErrorBounds) -> [f64; 7] {
+pub(super) fn state_bounds(set: &Setting<'_>, tr: &TrajectoryBounds, e: &ErrorBounds) -> [f64; 7] {
     let y_lin = up(tr.lin_rate + e.kp_e_lin);
     let y_ang = up(tr.ang_rate + e.kp_e_ang);
     let mut out = [0.0; 7];
@@ -271,9 +271,9 @@ fn state_bounds(set: &Setting<'_>, tr: &TrajectoryBounds, e: &ErrorBounds) -> [f
 }
 
 /// Per-quantity worst `(bound, time)`, folded over time.
-type Worst = [(f64, f64); 7];
+pub(super) type Worst = [(f64, f64); 7];
 
-fn fold_worst(worst: &mut Worst, b: &[f64; 7], t: f64) {
+pub(super) fn fold_worst(worst: &mut Worst, b: &[f64; 7], t: f64) {
     for (w, &x) in worst.iter_mut().zip(b) {
         if x > w.0 || x.is_nan() {
             *w = (x, t);
@@ -316,9 +316,10 @@ fn ball_bounds(
 /// The comparison system of `G ż = J1(x) z` (diagonal `G`) with `J1`'s entries enclosed
 /// over the box `|v_i| ≤ bv_i`, `|θ| ≤ θ_b` (φ, ψ anything) by the generated interval
 /// kernel; `Err` says why there is none.
-fn comparison_on_box(
+pub(super) fn comparison_on_box(
     set: &Setting<'_>,
     g_inv: &[Interval],
+    params: &[Interval],
     bv: &[f64; 6],
     theta_b: f64,
 ) -> Result<Result<Comparison, String>, VerifyError> {
@@ -328,15 +329,28 @@ fn comparison_on_box(
         Interval::ENTIRE,
     ];
     let nu: Vec<Interval> = bv.iter().map(|&b| Interval::symmetric(b)).collect();
+    comparison_of(set, g_inv, params, &eta2, &nu)
+}
+
+/// The comparison system of `G ż = J1(x) z` with `J1`'s entries enclosed over the attitudes
+/// `eta2`, the velocities `nu` and the parameters `params` (boxes), `G⁻¹` enclosed by
+/// `g_inv`; `Err` says why there is none.
+pub(super) fn comparison_of(
+    set: &Setting<'_>,
+    g_inv: &[Interval],
+    params: &[Interval],
+    eta2: &[Interval],
+    nu: &[Interval],
+) -> Result<Result<Comparison, String>, VerifyError> {
     let pts = |x: &[f64]| x.iter().map(|&v| Interval::point(v)).collect::<Vec<_>>();
     let entries = set.model.eval_kernel_interval(
         kernel_api::KernelId::VirtualJacobianIdeal,
         &[
-            ("eta2", &eta2),
-            ("nu", &nu),
+            ("eta2", eta2),
+            ("nu", nu),
             ("kp", &pts(&set.gains.kp)),
             ("kd", &pts(&set.gains.kd)),
-            ("params", &pts(set.params)),
+            ("params", params),
         ],
     )?;
     let n = 12;
@@ -373,33 +387,50 @@ fn comparison_on_box(
     Ok(Ok(c))
 }
 
-/// A rigorous enclosure of `G⁻¹` (row-major intervals): exact zeros and exact
-/// reciprocals where `G` is diagonal; otherwise `X ± δ` around a floating-point inverse
-/// `X`, with `R = I − G X` enclosed in interval arithmetic, `ρ = ‖R‖∞ < 1` and
-/// `|G⁻¹ − X|_ij = |(X R (I − R)⁻¹)_ij| ≤ ‖row_i X‖₁ · ρ / (1 − ρ)`. `None` if `ρ ≥ 1`.
+/// A rigorous enclosure of `G⁻¹` (row-major intervals) for a point matrix `G`; see
+/// [`interval_inverse`].
 fn inverse_enclosure(g: &DMatrix<f64>) -> Option<Vec<Interval>> {
     let n = g.nrows();
-    if is_diagonal(g) {
-        return Some(
-            (0..n * n)
-                .map(|k| {
-                    let (i, j) = (k / n, k % n);
-                    if i == j {
-                        Interval::point(1.0) / Interval::point(g[(i, i)])
-                    } else {
-                        Interval::point(0.0)
-                    }
-                })
-                .collect(),
-        );
+    let entries: Vec<Interval> = (0..n * n)
+        .map(|k| Interval::point(g[(k / n, k % n)]))
+        .collect();
+    interval_inverse(&entries, n)
+}
+
+/// A rigorous enclosure of `G⁻¹` for every `G` in the interval matrix `g` (row-major,
+/// n×n): exact zeros and outward-rounded reciprocals where every off-diagonal entry is
+/// exactly zero; otherwise `X ± δ` around the floating-point inverse `X` of the midpoint,
+/// with `R = I − G X` enclosed in interval arithmetic (over the whole box), `ρ = ‖R‖∞ < 1`
+/// and `|G⁻¹ − X|_ij = |(X R (I − R)⁻¹)_ij| ≤ ‖row_i X‖₁ · ρ / (1 − ρ)`. `None` if `ρ ≥ 1`
+/// or an entry is unbounded.
+pub(super) fn interval_inverse(g: &[Interval], n: usize) -> Option<Vec<Interval>> {
+    let zero = Interval::point(0.0);
+    let diagonal = (0..n * n).all(|k| k / n == k % n || g[k] == zero);
+    if g.iter().any(|x| !x.is_bounded()) {
+        return None;
     }
-    let x = g.clone().try_inverse()?;
+    if diagonal {
+        return (0..n * n)
+            .map(|k| {
+                let (i, j) = (k / n, k % n);
+                if i != j {
+                    Some(zero)
+                } else if g[k].lo > 0.0 || g[k].hi < 0.0 {
+                    Some(Interval::point(1.0) / g[k])
+                } else {
+                    None
+                }
+            })
+            .collect();
+    }
+    let mid = DMatrix::from_fn(n, n, |i, j| 0.5 * g[i * n + j].lo + 0.5 * g[i * n + j].hi);
+    let x = mid.try_inverse()?;
     let rho = up((0..n)
         .map(|i| {
             (0..n)
                 .map(|j| {
-                    let gx = (0..n).fold(Interval::point(0.0), |acc, k| {
-                        acc + Interval::point(g[(i, k)]) * Interval::point(x[(k, j)])
+                    let gx = (0..n).fold(zero, |acc, k| {
+                        acc + g[i * n + k] * Interval::point(x[(k, j)])
                     });
                     (Interval::point(if i == j { 1.0 } else { 0.0 }) - gx).magnitude()
                 })
@@ -509,7 +540,8 @@ fn comparison_proof(
         outcome.rounds = round;
         outcome.velocity_box = bv;
         outcome.theta_box = theta_b;
-        let c = match comparison_on_box(set, &g_inv, &bv, theta_b)? {
+        let params: Vec<Interval> = set.params.iter().map(|&x| Interval::point(x)).collect();
+        let c = match comparison_on_box(set, &g_inv, &params, &bv, theta_b)? {
             Ok(c) => c,
             Err(why) => {
                 outcome.reason = why;
@@ -550,7 +582,7 @@ fn w_exceeds(w: &Worst, i: usize, bv: &[f64; 6], theta_b: f64) -> bool {
     w[i].0 >= if i < 6 { bv[i] } else { theta_b }
 }
 
-fn quantity_name(i: usize) -> String {
+pub(super) fn quantity_name(i: usize) -> String {
     if i < 6 {
         format!("|{}|", NAMES[i])
     } else {

@@ -13,6 +13,18 @@ fn num(x: f64) -> String {
     }
 }
 
+/// A bound for people: four decimals between 0.01 and 1000, else three significant
+/// digits in exponent form.
+fn short(x: f64) -> String {
+    if !x.is_finite() {
+        "not proved".into()
+    } else if (0.01..1000.0).contains(&x.abs()) {
+        format!("{x:.4}")
+    } else {
+        format!("{x:.3e}")
+    }
+}
+
 impl Certificate {
     /// One-line summary.
     pub fn one_line(&self) -> String {
@@ -29,7 +41,13 @@ impl Certificate {
                 .unwrap_or_else(|| "n/a".into()),
             self.invariance.status,
             if self.proves_this_run { "yes" } else { "no" }
-        )
+        ) + &self.robust_tube.as_ref().map_or(String::new(), |t| {
+            format!(
+                "; robust tube ({}): {}",
+                t.parameter_box.description,
+                t.one_line()
+            )
+        })
     }
 
     /// `certificate.md`.
@@ -70,6 +88,9 @@ impl Certificate {
         self.push_table(&mut s);
         self.push_proofs(&mut s);
         self.push_invariance(&mut s);
+        if let Some(t) = &self.robust_tube {
+            push_tube(&mut s, t);
+        }
         if !self.lambda2_vs_lambda_z.is_empty() {
             s.push_str("\n## λ2 as a function of λ_z\n\nEach row: `virtual_jacobian_adaptive_sym` evaluated at the 64 vertices with Z = λ_z I, rate found by exact eigenvalues and proved by the verified test (0: no positive rate proved).\n\n| λ_z | proved λ2 |\n|---|---|\n");
             for (lz, r) in &self.lambda2_vs_lambda_z {
@@ -212,5 +233,67 @@ impl Certificate {
         for a in &inv.assumptions {
             s.push_str(&format!("- {a}\n"));
         }
+    }
+}
+
+impl super::RobustTube {
+    /// The tube's verdict in one line.
+    pub fn one_line(&self) -> String {
+        match (self.position_error_bound, self.attitude_error_bound) {
+            (Some(p), Some(a)) => format!(
+                "proved: |p − p_d| ≤ {} m and ‖η₂ − η₂d‖ ≤ {} rad for t in [{}, {}] s, for every plant in the box{}",
+                short(p),
+                short(a),
+                human(self.from_time),
+                human(self.horizon),
+                self.observed.as_ref().map_or(String::new(), |o| format!(
+                    " (this run: {} m, {} rad)",
+                    short(o.position_error_max),
+                    short(o.attitude_error_max)
+                ))
+            ),
+            _ => self.status.clone(),
+        }
+    }
+}
+
+/// The `## Robust tube` section of `certificate.md`.
+fn push_tube(s: &mut String, t: &super::RobustTube) {
+    s.push_str(&format!(
+        "\n## Robust tube\n\nBox: {}. {}.\n\n",
+        t.parameter_box.description,
+        t.one_line()
+    ));
+    let d = &t.disturbance;
+    if !d.not_included.is_empty() {
+        s.push_str(&format!("Not included: {}.\n\n", d.not_included.join("; ")));
+    }
+    let (Some(f), Some(norm), Some(lambda), Some(mu), Some(radius)) = (
+        d.mismatch_force,
+        d.force_norm,
+        d.lambda,
+        d.mu,
+        d.steady_radius,
+    ) else {
+        return;
+    };
+    s.push_str(&format!(
+        "Disturbance: the force the controller gets wrong, |Φ(Θ_d − Θ)| ≤ {} [N, N·m] per axis (x, y, z, φ, θ, ψ), ‖·‖₂ ≤ {}; proved rate λ = {} and velocity margin μ = {}, so the tube settles to √V ≤ ‖f‖/(2√(λμ)) = {}.\n\nHow: {}.\n\nAssumes: {}. This run's plant {} the box.\n\n| quantity | proved bound on [0, T] | limit |\n|---|---|---|\n",
+        human_list(&f),
+        short(norm),
+        short(lambda),
+        short(mu),
+        short(radius),
+        t.argument,
+        t.assumptions.join("; "),
+        if t.covers_this_run { "lies in" } else { "is outside" }
+    ));
+    for b in &t.state_bounds {
+        s.push_str(&format!(
+            "| {} | {:.6} | {} |\n",
+            b.quantity,
+            b.bound,
+            human(b.limit)
+        ));
     }
 }

@@ -1,0 +1,175 @@
+//! The robust tube of the ideal controller (issue 26): proved for a design-mismatch box,
+//! it contains every simulated run whose plant is drawn from the box; a plant outside the
+//! box may leave it; a tube computed with half the disturbance bound is exceeded by the
+//! same runs (so the test sees a bound that is too small); and a box the argument cannot
+//! close is "not proved", with the reason.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sim::{Scenario, simulate};
+use verify::certify::{ParameterBox, RobustTube, robust_tube, robust_tube_scaled};
+
+/// The paper's spiral and gains, started on the trajectory (η(0) = η_d(0), v(0) ≈ v_r(0)),
+/// so the tube is what the mismatch does, not the paper's 3.5 m initial error.
+const ON_TRAJECTORY: &str = "base = \"paper-ideal\"\n[initial]\neta = [20.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nnu = [0.0, 1.0, -0.1, 0.0, 0.0, 0.05]\n";
+
+fn on_trajectory() -> Scenario {
+    Scenario::from_str(ON_TRAJECTORY, "on-trajectory.toml").unwrap()
+}
+
+const VARIED: [&str; 9] = [
+    "m11", "m22", "m33", "m44", "m55", "m66", "d11", "d22", "d33",
+];
+
+/// A ±`r` box on mass, inertia and the translational damping.
+fn mismatch_box(s: &Scenario, r: f64) -> ParameterBox {
+    let names: Vec<String> = VARIED.iter().map(|n| n.to_string()).collect();
+    ParameterBox::relative(s, &names, r).unwrap()
+}
+
+/// `base` run on a plant with the given parameter factors, the controller keeping the
+/// base's design values.
+fn with_plant(base: &Scenario, factors: &[(String, f64)]) -> Scenario {
+    let layout = base.model().layout();
+    let design = base.theta_design();
+    let mut plant = String::from("[plant]\n");
+    let mut designed = String::from("[design]\n");
+    for (name, f) in factors {
+        let i = layout.theta_names.iter().position(|n| n == name).unwrap();
+        plant.push_str(&format!("{name} = {:?}\n", design[i] * f));
+        designed.push_str(&format!("{name} = {:?}\n", design[i]));
+    }
+    let head = if base.name() == "paper-ideal" {
+        "base = \"paper-ideal\"\n"
+    } else {
+        ON_TRAJECTORY
+    };
+    let text = format!("{head}{plant}{designed}");
+    Scenario::from_str(&text, "tube-sample.toml").unwrap()
+}
+
+fn proved_bound(t: &RobustTube) -> f64 {
+    assert_eq!(t.status, "proved", "{}", t.status);
+    t.position_error_bound.unwrap()
+}
+
+/// Plants of the ±`r` box: the two corners (every parameter low, every parameter high),
+/// the alternating corner, and random plants.
+fn plants(r: f64, n_random: usize) -> Vec<Vec<(String, f64)>> {
+    let all = |f: &dyn Fn(usize) -> f64| -> Vec<(String, f64)> {
+        VARIED
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.to_string(), f(i)))
+            .collect()
+    };
+    let mut out = vec![
+        all(&|_| 1.0 - r),
+        all(&|_| 1.0 + r),
+        all(&|i| if i % 2 == 0 { 1.0 - r } else { 1.0 + r }),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(26);
+    for _ in 0..n_random {
+        let draws: Vec<f64> = (0..VARIED.len())
+            .map(|_| rng.gen_range(1.0 - r..1.0 + r))
+            .collect();
+        out.push(all(&|i| draws[i]));
+    }
+    out
+}
+
+#[test]
+fn the_tube_contains_every_run_with_a_plant_from_the_box() {
+    let base = on_trajectory();
+    let r = 0.05;
+    let pbox = mismatch_box(&base, r);
+    let tube = robust_tube(&base, &pbox, None).unwrap();
+    let bound = proved_bound(&tube);
+    assert!(bound.is_finite() && bound < 1.0, "{bound}");
+    assert!(tube.covers_this_run, "the nominal plant is in the box");
+    let halved = robust_tube_scaled(&base, &pbox, 0.5).unwrap();
+    assert!(
+        halved.status.starts_with("not a proof"),
+        "{}",
+        halved.status
+    );
+    let halved_bound = halved.position_error_bound.unwrap();
+    assert!(halved_bound < bound);
+    let mut worst = 0.0f64;
+    let samples = plants(r, 3);
+    for plant in &samples {
+        let s = with_plant(&base, plant);
+        assert_eq!(
+            mismatch_box(&s, r),
+            pbox,
+            "the sample's design is the base's"
+        );
+        let run = simulate(&s).unwrap();
+        // the tube is checked against the run inside: Err(Inconsistent) if it leaves it
+        let observed = tube.observe(&run);
+        let mut covering = tube.clone();
+        covering.covers_this_run = pbox.contains(&s.theta_true());
+        assert!(covering.covers_this_run, "{plant:?}");
+        covering.check_run(&s, &observed).unwrap();
+        assert!(observed.position_error_max <= bound);
+        worst = worst.max(observed.position_error_max);
+    }
+    println!(
+        "±{} % box: |p − p_d| ≤ {bound:.4} m on [{}, {}] s; worst of {} plants {worst:.4} m (proved/observed {:.2}); with w̄ halved {halved_bound:.4} m",
+        100.0 * r,
+        tube.from_time,
+        tube.horizon,
+        samples.len(),
+        bound / worst
+    );
+    // a disturbance bound half as large as the proof's no longer contains the runs
+    assert!(
+        worst > halved_bound,
+        "halving w̄ went unnoticed: worst {worst} ≤ {halved_bound}"
+    );
+}
+
+#[test]
+fn a_plant_outside_the_box_is_not_covered_and_leaves_the_tube() {
+    let base = on_trajectory();
+    let pbox = mismatch_box(&base, 0.05);
+    let tube = robust_tube(&base, &pbox, None).unwrap();
+    let bound = proved_bound(&tube);
+    // every varied parameter 60 % too small: outside the box, so the tube says nothing
+    let factors: Vec<(String, f64)> = VARIED.iter().map(|n| (n.to_string(), 0.4)).collect();
+    let s = with_plant(&base, &factors);
+    let run = simulate(&s).unwrap();
+    let own = robust_tube(&s, &pbox, Some(&run)).unwrap();
+    assert!(!own.covers_this_run);
+    let observed = own.observed.unwrap().position_error_max;
+    println!("plant outside the box: {observed:.4} m against the box's bound {bound:.4} m");
+    assert!(observed > bound, "{observed} ≤ {bound}");
+}
+
+#[test]
+fn the_paper_start_is_proved_for_a_small_box_and_not_for_ten_percent() {
+    let paper = Scenario::load("paper-ideal").unwrap();
+    let run = simulate(&paper).unwrap();
+    let small = robust_tube(&paper, &mismatch_box(&paper, 0.01), Some(&run)).unwrap();
+    let bound = proved_bound(&small);
+    assert!(small.covers_this_run && bound < 0.2, "{bound}");
+    // the run of the nominal plant is inside (checked in robust_tube), and reported
+    assert!(small.observed.as_ref().unwrap().position_error_max <= bound);
+    let large = robust_tube(&paper, &mismatch_box(&paper, 0.1), Some(&run)).unwrap();
+    assert!(large.status.starts_with("not proved"), "{}", large.status);
+    assert!(large.position_error_bound.is_none() && large.disturbance.force_norm.is_none());
+    println!("±1 %: {}; ±10 %: {}", small.one_line(), large.status);
+}
+
+#[test]
+fn a_bad_box_is_refused_with_its_name() {
+    let base = Scenario::load("paper-ideal").unwrap();
+    let e = ParameterBox::relative(&base, &["m77".to_string()], 0.1).unwrap_err();
+    assert!(e.to_string().contains("m77"), "{e}");
+    let e = ParameterBox::relative(&base, &[], -0.1).unwrap_err();
+    assert!(e.to_string().contains("-0.1"), "{e}");
+    // the adaptive controller has no tube (yet): said, not proved
+    let adaptive = Scenario::load("paper-adaptive").unwrap();
+    let t = robust_tube(&adaptive, &mismatch_box(&adaptive, 0.01), None).unwrap();
+    assert!(t.status.contains("ideal controller"), "{}", t.status);
+}
