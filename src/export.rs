@@ -126,6 +126,23 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
     );
     if let Some(r) = &report {
         print!("{}", r.terminal());
+        if let Some(v) = r.requested.as_ref().filter(|v| !v.tracks) {
+            bail!(
+                "the {} controller does not track at the requested period {} s: {} (a run tracks when it completes with an RMS position error of at most {} m); {}. The package was written to {} with this check in closed-loop.md; `--no-check` skips the check",
+                v.what,
+                sim::output::human(r.period),
+                v.detail,
+                sim::output::human(r.track_bound),
+                match r.largest_tracking_period {
+                    Some(p) => format!(
+                        "the largest period tried that tracks is {} s (pass it with --period)",
+                        sim::output::human(p)
+                    ),
+                    None => "no period tried tracks".into(),
+                },
+                req.out.display()
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -199,7 +216,21 @@ struct CheckReport {
     sweep: Vec<(f64, Option<f64>, String)>,
     track_bound: f64,
     largest_tracking_period: Option<f64>,
+    /// Whether the exported controller (the requested language and float type) tracks at
+    /// the requested period (`None`: it could not be run here).
+    requested: Option<Verdict>,
     notes: Vec<String>,
+}
+
+/// The closed-loop check's verdict on the controller that was exported.
+#[derive(Serialize)]
+struct Verdict {
+    /// Which run it is (`exported C f32`, …).
+    what: String,
+    /// Completed with the window's RMS position error within the bound.
+    tracks: bool,
+    /// Its status and error, in words.
+    detail: String,
 }
 
 fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<CheckReport> {
@@ -239,16 +270,17 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
             "model `{model_name}` is not compiled, so the Rust export was not run in-tree (put its file in models/ and rebuild)"
         ));
     }
+    let mut requested = None;
     for float in [Float::F64, Float::F32] {
         let Some(mut c) = in_tree(float == Float::F32)? else {
             break;
         };
         let run = run_sampled(s, c.as_mut(), opts)?;
-        rows.push(row(
-            &run,
-            &cont_est,
-            &format!("exported Rust {}", float_name(float)),
-        ));
+        let what = format!("exported Rust {}", float_name(float));
+        if req.dialect == Dialect::Rust && float == req.float {
+            requested = Some(verdict(&run, &what, req.track_bound));
+        }
+        rows.push(row(&run, &cont_est, &what));
         rust_runs.push((float, run));
     }
     let mut c_vs_rust_max_ulps = None;
@@ -256,11 +288,9 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
         match CHarness::build(package, req, &gains, &theta0, adaptive) {
             Ok(mut h) => {
                 let run = run_sampled(s, &mut h, opts)?;
-                rows.push(row(
-                    &run,
-                    &cont_est,
-                    &format!("exported C {}", float_name(req.float)),
-                ));
+                let what = format!("exported C {}", float_name(req.float));
+                requested = Some(verdict(&run, &what, req.track_bound));
+                rows.push(row(&run, &cont_est, &what));
                 if let Some((_, r)) = rust_runs.iter().find(|(f, _)| *f == req.float) {
                     c_vs_rust_max_ulps = Some(max_ulps(&run.commands, &r.commands, req.float));
                 }
@@ -271,7 +301,7 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
     let mut sweep = Vec::new();
     let mut largest = None;
     if has_in_tree {
-        for &p in &req.periods {
+        let mut try_period = |p: f64| -> Result<bool> {
             let mut c = in_tree(false)?.expect("checked above");
             let run = run_sampled(
                 s,
@@ -282,11 +312,27 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
                     record_commands: false,
                 },
             )?;
-            if run.tracks(req.track_bound) {
+            let tracks = run.tracks(req.track_bound);
+            if tracks {
                 largest = Some(largest.map_or(p, |l: f64| l.max(p)));
             }
             sweep.push((p, run.rms_position_error_in_window, status_text(&run)));
+            Ok(tracks)
+        };
+        for &p in &req.periods {
+            try_period(p)?;
         }
+        // the requested period does not track: halve it until a period does (or give up
+        // at 1/64 of it), so the failure says what would work
+        if requested.as_ref().is_some_and(|v| !v.tracks) {
+            let below = (1..=6).map(|k| req.period / f64::from(1u32 << k));
+            for p in below.filter(|p| req.periods.iter().all(|q| q != p)) {
+                if try_period(p)? {
+                    break;
+                }
+            }
+        }
+        sweep.sort_by(|a, b| a.0.total_cmp(&b.0));
     }
     let inertia = s.model().eval_kernel(
         kernel_api::KernelId::Inertia,
@@ -307,8 +353,21 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
         sweep,
         track_bound: req.track_bound,
         largest_tracking_period: largest,
+        requested,
         notes,
     })
+}
+
+fn verdict(run: &SampledRun, what: &str, bound: f64) -> Verdict {
+    Verdict {
+        what: what.to_string(),
+        tracks: run.tracks(bound),
+        detail: format!(
+            "{}, RMS position error in the window {}",
+            status_text(run),
+            metres(run.rms_position_error_in_window)
+        ),
+    }
 }
 
 fn metres(e: Option<f64>) -> String {
@@ -415,6 +474,16 @@ impl CheckReport {
                 _ => String::new(),
             }
         ));
+        m.push_str(&match &self.requested {
+            Some(v) => format!(
+                "\n**Verdict:** the {} controller {} at this period ({}; a run tracks when it completes with an RMS position error of at most {} m).\n",
+                v.what,
+                if v.tracks { "tracks" } else { "does not track" },
+                v.detail,
+                sim::output::human(self.track_bound)
+            ),
+            None => "\n**Verdict:** none — the exported controller could not be run here (see the notes).\n".into(),
+        });
         if let Some(u) = self.c_vs_rust_max_ulps {
             m.push_str(&format!(
                 "\nThe C build's τ differs from the Rust export's by at most {u} ulp over every step of the run.\n"

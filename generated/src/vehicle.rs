@@ -21,7 +21,7 @@ pub const DEFAULT_SINGULARITY_MARGIN: f64 = 0.05;
 pub enum KernelError {
     /// The pitch is within the margin of `±π/2`, where `T(η₂)` is singular.
     #[error(
-        "pitch θ = {theta} rad is within {margin} rad of the singularity θ = ±π/2 (Assumption 3.1: T(η₂) is singular there)"
+        "pitch θ = {theta:.4} rad is within {margin} rad of the singularity θ = ±π/2 (Assumption 3.1: T(η₂) is singular there)"
     )]
     NearSingularity {
         /// The pitch angle.

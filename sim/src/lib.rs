@@ -57,7 +57,7 @@ pub enum SimError {
         message: String,
     },
     /// The state stopped being finite.
-    #[error("the simulation diverged at t = {time} s: state entry {index} is not finite")]
+    #[error("the simulation diverged at t = {} s: state entry {index} is not finite", output::human(*time))]
     NonFinite {
         /// Simulated time.
         time: f64,
@@ -66,7 +66,8 @@ pub enum SimError {
     },
     /// The adaptive step size collapsed.
     #[error(
-        "the step size collapsed to {step:e} s at t = {time} s (the problem is too stiff or discontinuous here)"
+        "the step size collapsed to {step:e} s at t = {} s (the problem is too stiff or discontinuous here)",
+        output::human(*time)
     )]
     StepSizeTooSmall {
         /// Simulated time.
@@ -75,7 +76,7 @@ pub enum SimError {
         step: f64,
     },
     /// A kernel refused its input (e.g. θ entered the singular margin).
-    #[error("at t = {time} s: {source}")]
+    #[error("at t = {} s: {source}", output::human(*time))]
     Kernel {
         /// Simulated time.
         time: f64,
@@ -83,7 +84,7 @@ pub enum SimError {
         source: generated::KernelError,
     },
     /// A run was stopped because it left any sensible range (a sweep's divergence bound).
-    #[error("the simulation diverged at t = {time} s: {message}")]
+    #[error("the simulation diverged at t = {} s: {message}", output::human(*time))]
     Diverged {
         /// Simulated time.
         time: f64,

@@ -780,6 +780,109 @@ fn export_refuses_a_mismatched_scenario_and_keeps_the_old_package() {
 }
 
 #[test]
+fn certify_proves_a_robust_tube_for_a_small_box_and_fails_for_a_large_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |percent: &str, out: &Path| {
+        auv()
+            .args([
+                "certify",
+                "--scenario",
+                "paper-ideal",
+                "--mismatch",
+                percent,
+            ])
+            .args(["--mismatch-parameters", "m11,m22,m33,d11,d22,d33", "--out"])
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let small = dir.path().join("small");
+    let o = run("1", &small);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cert: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(small.join("paper-ideal/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    let tube = &cert["robust_tube"];
+    assert_eq!(tube["status"], "proved", "{tube}");
+    let bound = tube["position_error_bound"].as_f64().unwrap();
+    let observed = tube["observed"]["position_error_max"].as_f64().unwrap();
+    assert!(observed <= bound && bound < 0.2, "{observed} {bound}");
+    assert_eq!(tube["box"]["parameters"].as_array().unwrap().len(), 22);
+    let md = std::fs::read_to_string(small.join("paper-ideal/certificate.md")).unwrap();
+    assert!(md.contains("## Robust tube"), "{md}");
+    // ±10 % is not proved from the paper's start: exit 1, with the reason
+    let o = run("10", &dir.path().join("large"));
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("robust tube not proved"), "{err}");
+    // a parameter the model does not have
+    let o = auv()
+        .args(["certify", "--scenario", "paper-ideal", "--mismatch", "1"])
+        .args(["--mismatch-parameters", "m77", "--out"])
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("m77"));
+}
+
+#[test]
+fn export_exits_non_zero_when_the_exported_controller_does_not_track() {
+    let dir = tempfile::tempdir().unwrap();
+    // the paper's adaptive gains at the default 100 Hz diverge (K_D·dt/M ≫ 2); shortened
+    let scenario = dir.path().join("short.toml");
+    std::fs::write(
+        &scenario,
+        "base = \"paper-adaptive\"\nduration = 10.0\n[metrics]\nsettle_time = 5.0\n",
+    )
+    .unwrap();
+    let out = dir.path().join("paper");
+    let o = auv()
+        .args(["export", "--model", "remus", "--controller", "adaptive"])
+        .args(["--periods", "0.01", "--track-bound", "5", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("does not track at the requested period 0.01 s")
+            && err.contains("diverged at t = 3.64 s")
+            && err.contains("the largest period tried that tracks is"),
+        "{err}"
+    );
+    // numbers for people: no 17-digit times or angles
+    assert!(!err.contains("3.6329999"), "{err}");
+    // the package is written, with the verdict in its report
+    let md = std::fs::read_to_string(out.join("closed-loop.md")).unwrap();
+    assert!(
+        md.contains("controller does not track at this period"),
+        "{md}"
+    );
+    // the shipped 100 Hz examples track: exit 0
+    for kind in ["ideal", "adaptive"] {
+        let example = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("examples/export/remus-100hz-{kind}.toml"));
+        let o = auv()
+            .args(["export", "--model", "remus", "--controller", kind])
+            .arg("--scenario")
+            .arg(&example)
+            .arg("--out")
+            .arg(dir.path().join(kind))
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{kind}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}
+
+#[test]
 fn excite_refuses_an_ideal_scenario_and_bad_amplitudes_without_writing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("excite");

@@ -278,8 +278,8 @@ fn push_tube(s: &mut String, t: &super::RobustTube) {
         return;
     };
     s.push_str(&format!(
-        "Disturbance: the force the controller gets wrong, |Φ(Θ_d − Θ)| ≤ {} [N, N·m] per axis (x, y, z, φ, θ, ψ), ‖·‖₂ ≤ {}; proved rate λ = {} and velocity margin μ = {}, so the tube settles to √V ≤ ‖f‖/(2√(λμ)) = {}.\n\nHow: {}.\n\nAssumes: {}. This run's plant {} the box.\n\n| quantity | proved bound on [0, T] | limit |\n|---|---|---|\n",
-        human_list(&f),
+        "Disturbance: the force the controller gets wrong, |Φ(Θ_d − Θ)| ≤ [{}] [N, N·m] per axis (x, y, z, φ, θ, ψ), ‖·‖₂ ≤ {}; proved rate λ = {} and velocity margin μ = {}, so the tube settles to √V ≤ ‖f‖/(2√(λμ)) = {}.\n\nHow: {}.\n\nAssumes: {}. This run's plant {} the box.\n\n| quantity | proved bound on [0, T] | limit |\n|---|---|---|\n",
+        f.iter().map(|x| short(*x)).collect::<Vec<_>>().join(", "),
         short(norm),
         short(lambda),
         short(mu),
