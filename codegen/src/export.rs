@@ -757,13 +757,16 @@ fn c_tables(
 }
 
 /// The flags the C export is checked with (and promised to compile under).
-pub const STRICT_C_FLAGS: [&str; 6] = [
+pub const STRICT_C_FLAGS: [&str; 8] = [
     "-std=c99",
     "-O2",
     "-Wall",
     "-Wextra",
     "-Werror",
     "-pedantic",
+    // on a single-precision FPU a promotion to double is a software double
+    "-Wdouble-promotion",
+    "-Wconversion",
 ];
 
 /// Order of the gains in the harness's init frame (shared with the simulator's side).
@@ -816,7 +819,7 @@ fn readme(
             }
         ),
         Dialect::C => format!(
-            "One header and one source, C99, no libm and no allocation:\n\n```sh\ngcc -std=c99 -O2 -Wall -Wextra -Werror -pedantic -c {prefix}_controller.c\n```\n\n```c\n{prefix}_controller c;\n{prefix}_command cmd;\n{prefix}_controller_init(&c, &{up}_DEFAULT_GAINS, {up}_DEFAULT_ESTIMATE);\n/* every control period dt: */\nif ({prefix}_controller_step(&c, dt, eta, nu, eta_d, eta_d_dot, eta_d_ddot, &cmd) != {up}_OK) {{ /* refused: state unchanged */ }}\n```\n\n`test/harness.c` is the pipe harness the toolkit's simulator closes the loop through\n(not needed on the vehicle). Do not compile with `-ffp-contract=fast` if you want\nresults bit-identical to the Rust export.\n",
+            "One header and one source, C99, no libm and no allocation:\n\n```sh\ngcc -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wdouble-promotion -Wconversion -c {prefix}_controller.c\n```\n\n```c\n{prefix}_controller c;\n{prefix}_command cmd;\n{prefix}_controller_init(&c, &{up}_DEFAULT_GAINS, {up}_DEFAULT_ESTIMATE);\n/* every control period dt: */\nif ({prefix}_controller_step(&c, dt, eta, nu, eta_d, eta_d_dot, eta_d_ddot, &cmd) != {up}_OK) {{ /* refused: state unchanged */ }}\n```\n\n`test/harness.c` is the pipe harness the toolkit's simulator closes the loop through\n(not needed on the vehicle). Do not compile with `-ffp-contract=fast` if you want\nresults bit-identical to the Rust export.\n",
             up = prefix.to_uppercase()
         ),
     };

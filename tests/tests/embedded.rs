@@ -1,0 +1,224 @@
+//! The C export as a firmware engineer builds it (issue 26): cross-compiled for a
+//! Cortex-M4F (`arm-none-eabi-gcc`, single-precision FPU, freestanding) with the strict
+//! flags, only `memcpy`/`memset` left undefined and no double-precision helper; and built
+//! for ARM Linux (`arm-linux-gnueabihf-gcc`) and run under `qemu-arm` on a recorded
+//! trajectory, its outputs bit-identical to the host build's.
+//!
+//! The tools are Debian packages (`gcc-arm-none-eabi`, `gcc-arm-linux-gnueabihf`,
+//! `qemu-user`) that `.ci/run` installs; where one is missing the test prints why it
+//! skipped, and fails instead when `AUV_REQUIRE_CROSS=1` (set by `.ci/run` once they are
+//! installed) — a skip never passes silently in CI.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use codegen::emit::{Dialect, Float};
+use codegen::export::{ControllerKind, ExportDefaults, STRICT_C_FLAGS, export_package};
+use sim::Scenario;
+use sim::sampled::{sampled_gains, sampled_theta0};
+
+/// Whether `tool` runs; otherwise the reason to skip (or a failure under
+/// `AUV_REQUIRE_CROSS=1`).
+fn have(tool: &str, package: &str) -> bool {
+    let ok = Command::new(tool)
+        .arg("--version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        let why = format!("`{tool}` not found (Debian package {package}; `.ci/run` installs it)");
+        assert!(
+            std::env::var("AUV_REQUIRE_CROSS").as_deref() != Ok("1"),
+            "AUV_REQUIRE_CROSS=1 but {why}"
+        );
+        println!("skipped: {why}");
+    }
+    ok
+}
+
+/// The exported C package of `scenario`'s controller, written into `dir`.
+fn package(dir: &Path, scenario: &str, kind: ControllerKind, float: Float) -> (PathBuf, Scenario) {
+    let s = Scenario::load(scenario).unwrap();
+    let model = s.model().parsed().unwrap();
+    let derived = codegen::derive(&model).unwrap();
+    let defaults = ExportDefaults {
+        scenario: s.name().to_string(),
+        gains: sampled_gains(&s),
+        theta0: sampled_theta0(&s),
+    };
+    let files = export_package(&model, &derived, kind, Dialect::C, float, &defaults).unwrap();
+    let out = dir.join(format!("{scenario}-{}", codegen::export::float_name(float)));
+    for f in files {
+        let p = out.join(&f.path);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, f.text).unwrap();
+    }
+    (out, s)
+}
+
+fn controller_source(pkg: &Path) -> PathBuf {
+    std::fs::read_dir(pkg)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "c"))
+        .unwrap()
+}
+
+fn run(cmd: &mut Command) -> std::process::Output {
+    let o = cmd.output().unwrap();
+    assert!(
+        o.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+const CASES: [(&str, ControllerKind); 4] = [
+    ("paper-ideal", ControllerKind::Ideal),
+    ("paper-adaptive", ControllerKind::Adaptive),
+    ("bluerov2-ideal", ControllerKind::Ideal),
+    ("bluerov2-adaptive", ControllerKind::Adaptive),
+];
+
+#[test]
+fn the_f32_export_builds_for_a_cortex_m4f_with_only_memcpy_and_memset_undefined() {
+    if !have("arm-none-eabi-gcc", "gcc-arm-none-eabi") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for (scenario, kind) in CASES {
+        let (pkg, _) = package(dir.path(), scenario, kind, Float::F32);
+        let obj = pkg.join("controller.o");
+        run(Command::new("arm-none-eabi-gcc")
+            .args(["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16"])
+            .args(["-mfloat-abi=hard", "-ffreestanding"])
+            .args(STRICT_C_FLAGS)
+            .arg("-c")
+            .arg(controller_source(&pkg))
+            .arg("-o")
+            .arg(&obj));
+        let nm = run(Command::new("arm-none-eabi-nm").arg("-u").arg(&obj));
+        let undefined: Vec<String> = String::from_utf8_lossy(&nm.stdout)
+            .lines()
+            .filter_map(|l| l.split_whitespace().last().map(str::to_string))
+            .collect();
+        // a double-precision helper (__aeabi_dadd, …) would be a software double
+        assert!(
+            undefined.iter().all(|u| u == "memcpy" || u == "memset"),
+            "{scenario}: undefined {undefined:?}"
+        );
+        let size = run(Command::new("arm-none-eabi-size").arg(&obj));
+        let text = String::from_utf8_lossy(&size.stdout)
+            .lines()
+            .nth(1)
+            .and_then(|l| l.split_whitespace().next().map(str::to_string))
+            .unwrap();
+        println!("{scenario} f32 on Cortex-M4F: text {text} bytes, undefined {undefined:?}");
+    }
+}
+
+/// The harness input of a recorded run: the init frame, then one step frame per 10 ms of
+/// the scenario's continuous simulation (its states, and the desired trajectory there).
+fn recorded_frames(s: &Scenario, adaptive: bool, seconds: f64) -> Vec<u8> {
+    let mut frames = sampled_gains(s).harness_frame(adaptive);
+    frames.extend(sampled_theta0(s));
+    let short = Scenario::from_str(
+        &format!(
+            "base = \"{}\"\nduration = {seconds}\noutput_interval = 0.01\n[metrics]\nsettle_time = 0.0\n",
+            s.name()
+        ),
+        "recorded.toml",
+    )
+    .unwrap();
+    let out = sim::simulate(&short).unwrap();
+    let traj = sim::closed_loop::TrajectoryEnclosure::from_spec(short.trajectory(), short.source())
+        .unwrap();
+    let col = |n: &str| out.column(n).unwrap();
+    let t = col("t");
+    let state: Vec<Vec<f64>> = [
+        "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
+    ]
+    .iter()
+    .map(|n| col(n))
+    .collect();
+    for (k, &tk) in t.iter().enumerate() {
+        frames.push(0.01);
+        frames.extend(state.iter().map(|c| c[k]));
+        // η_d, η̇_d, η̈_d at t (the lower end of the point enclosure: any fixed input will do)
+        frames.extend(traj.over(tk, tk).iter().map(|iv| iv.lo));
+    }
+    frames.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn replies(exe: &mut Command, input: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut child = exe
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let bytes = input.to_vec();
+    let writer = std::thread::spawn(move || stdin.write_all(&bytes));
+    let o = child.wait_with_output().unwrap();
+    writer.join().unwrap().unwrap();
+    assert!(o.status.success(), "{exe:?} exited {:?}", o.status);
+    o.stdout
+}
+
+#[test]
+fn the_arm_linux_build_under_qemu_equals_the_host_build_bit_for_bit() {
+    if !have("arm-linux-gnueabihf-gcc", "gcc-arm-linux-gnueabihf") || !have("qemu-arm", "qemu-user")
+    {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for (scenario, kind) in [CASES[1], CASES[2]] {
+        for float in [Float::F32, Float::F64] {
+            let (pkg, s) = package(dir.path(), scenario, kind, float);
+            let sources = [pkg.join("test/harness.c"), controller_source(&pkg)];
+            let host = pkg.join("host");
+            let arm = pkg.join("arm");
+            run(
+                Command::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
+                    .args(STRICT_C_FLAGS)
+                    .arg("-I")
+                    .arg(&pkg)
+                    .args(&sources)
+                    .arg("-o")
+                    .arg(&host),
+            );
+            run(Command::new("arm-linux-gnueabihf-gcc")
+                .args(STRICT_C_FLAGS)
+                .arg("-static")
+                .arg("-I")
+                .arg(&pkg)
+                .args(&sources)
+                .arg("-o")
+                .arg(&arm));
+            let input = recorded_frames(&s, kind == ControllerKind::Adaptive, 5.0);
+            let on_host = replies(&mut Command::new(&host), &input);
+            let on_arm = replies(Command::new("qemu-arm").arg(&arm), &input);
+            let width = 8 * (13 + s.theta_true().len());
+            let steps = on_host.len() / width;
+            assert!(steps > 400, "{scenario}: {steps} replies");
+            // the controller ran (status OK) on the recorded states, not refused them
+            let ok = on_host
+                .chunks(width)
+                .filter(|r| f64::from_le_bytes(r[..8].try_into().unwrap()) == 0.0)
+                .count();
+            assert_eq!(ok, steps, "{scenario}: {ok} of {steps} steps OK");
+            assert!(
+                on_host == on_arm,
+                "{scenario} {}: the ARM build's outputs differ from the host's",
+                codegen::export::float_name(float)
+            );
+            println!(
+                "{scenario} {}: {steps} steps, ARM (qemu) = host bit for bit",
+                codegen::export::float_name(float)
+            );
+        }
+    }
+}
