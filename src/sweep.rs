@@ -49,11 +49,32 @@ fn progress(quiet: bool, len: usize) -> ProgressBar {
 /// merged and reported at once.
 pub fn run(req: &RunRequest) -> Result<ExitCode> {
     let plan = Plan::load(req.plan)?;
+    sweep::store_plan(&plan, req.out)?;
     let shard = match req.shard {
         Some(s) => Shard::parse(s)?,
-        None => Shard::from_env(|k| std::env::var(k).ok())?.unwrap_or(Shard::ALL),
+        None => match sweep::ArrayTask::from_env(|k| std::env::var(k).ok())? {
+            // the folder's layout, not this submission's task count, sets the shard count
+            Some(task) => {
+                let (shard, layout) = task.settle(req.out)?;
+                if (layout.count, layout.first_id) != (task.count, task.first) && !req.quiet {
+                    println!(
+                        "{} = {}: this submission has {} task(s) from id {}, the sweep in {} has {} shards from id {} (shards.json): running shard {}/{}",
+                        task.source,
+                        task.id,
+                        task.count,
+                        task.first,
+                        req.out.display(),
+                        layout.count,
+                        layout.first_id,
+                        shard.index,
+                        shard.count
+                    );
+                }
+                shard
+            }
+            None => Shard::ALL,
+        },
     };
-    sweep::store_plan(&plan, req.out)?;
     let samples = shard.samples(plan.total());
     let threads = if req.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())

@@ -9,6 +9,10 @@
 # `auv sweep` reads them, so each task runs the samples k with k mod N = its index and
 # writes part-IIIII-of-NNNNN.parquet and its manifest into the shared folder, atomically
 # (a task that is killed or requeued leaves no partial part; a rerun replaces it).
+# The first task to start records the sweep's shard count and first id in OUT/shards.json;
+# every later task uses them, so rerunning one failed task the usual way,
+#   sbatch --array=1 examples/cluster/slurm.sh PLAN OUT
+# (whose own SLURM_ARRAY_TASK_COUNT is 1) computes shard 1 of the original 16.
 #SBATCH --job-name=auv-sweep
 #SBATCH --cpus-per-task=2
 #SBATCH --mem=2G

@@ -950,6 +950,27 @@ fn sweep_runs_shards_merges_reports_and_replays() {
             assert!(!out.join("sweep.md").exists());
         }
     }
+    // rerunning one task the Slurm way (`sbatch --array=1`: a submission of one task,
+    // first id 1) still computes shard 1 of 2, with the same bytes
+    let part = out.join("part-00001-of-00002.parquet");
+    let before = std::fs::read(&part).unwrap();
+    let o = auv()
+        .args(["sweep", "--out"])
+        .arg(&out)
+        .arg(&plan)
+        .env("SLURM_ARRAY_TASK_ID", "1")
+        .env("SLURM_ARRAY_TASK_COUNT", "1")
+        .env("SLURM_ARRAY_TASK_MIN", "1")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("running shard 1/2"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert_eq!(std::fs::read(&part).unwrap(), before);
+    assert!(!out.join("part-00000-of-00001.parquet").exists());
     let o = auv().args(["sweep", "merge"]).arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();

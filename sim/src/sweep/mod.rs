@@ -98,11 +98,59 @@ impl Shard {
         (count > 0 && index < count).then_some(Shard { index, count })
     }
 
+    /// The shard the scheduler's array-job variables give on their own (see
+    /// [`ArrayTask::from_env`]); a sweep folder should settle it with
+    /// [`ArrayTask::settle`] instead, so that a rerun of one task keeps the sweep's count.
+    pub fn from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<Shard>, SweepError> {
+        ArrayTask::from_env(var)?
+            .map(|t| t.shard(t.count, t.first))
+            .transpose()
+    }
+
+    /// This shard's samples of a sweep of `total`.
+    pub fn samples(self, total: usize) -> Vec<usize> {
+        (self.index..total).step_by(self.count).collect()
+    }
+
+    /// `part-IIIII-of-NNNNN`.
+    pub fn stem(self) -> String {
+        format!("part-{:05}-of-{:05}", self.index, self.count)
+    }
+}
+
+/// One task of an array job as the scheduler describes it: its id, and the number of tasks
+/// and first id *of the submission it belongs to* — which, for a rerun of one task
+/// (`sbatch --array=1`), is not the sweep's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ArrayTask {
+    /// The task's id.
+    pub id: usize,
+    /// Tasks in this submission.
+    pub count: usize,
+    /// The submission's first id.
+    pub first: usize,
+    /// The variable the id came from.
+    pub source: &'static str,
+    /// The variable the count came from.
+    pub count_source: &'static str,
+}
+
+/// `shards.json` of a sweep folder: the shard count and first array id of the first task
+/// that ran there, which every later task uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ShardLayout {
+    /// Shards of the sweep.
+    pub count: usize,
+    /// The array id of shard 0.
+    pub first_id: usize,
+}
+
+impl ArrayTask {
     /// The scheduler's array-job variables, looked up with `var`: Slurm
-    /// (`SLURM_ARRAY_TASK_ID` − `SLURM_ARRAY_TASK_MIN`, of `SLURM_ARRAY_TASK_COUNT`),
+    /// (`SLURM_ARRAY_TASK_ID`, `SLURM_ARRAY_TASK_COUNT`, `SLURM_ARRAY_TASK_MIN`),
     /// Kubernetes Indexed Jobs (`JOB_COMPLETION_INDEX` of `AUV_SHARD_COUNT`), AWS Batch
     /// (`AWS_BATCH_JOB_ARRAY_INDEX` of `AWS_BATCH_JOB_ARRAY_SIZE`). `None` when none is set.
-    pub fn from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<Shard>, SweepError> {
+    pub fn from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<ArrayTask>, SweepError> {
         let schedulers = [
             (
                 "SLURM_ARRAY_TASK_ID",
@@ -127,32 +175,68 @@ impl Shard {
                 SweepError::Shard(format!("{id_var} is set but {count_var} is not"))
             })?;
             let (id, count) = (num(id_var, &id)?, num(count_var, &count)?);
-            let min = match min_var.and_then(&var) {
+            let first = match min_var.and_then(&var) {
                 Some(m) => num(min_var.unwrap_or_default(), &m)?,
                 None => 0,
             };
-            let index = id.checked_sub(min).ok_or_else(|| {
-                SweepError::Shard(format!(
-                    "{id_var} = {id} is below the array's first index {min}"
-                ))
-            })?;
-            return Shard::new(index, count).map(Some).ok_or_else(|| {
-                SweepError::Shard(format!(
-                    "{id_var} gives shard {index}, not below {count_var} = {count}"
-                ))
-            });
+            return Ok(Some(ArrayTask {
+                id,
+                count,
+                first,
+                source: id_var,
+                count_source: count_var,
+            }));
         }
         Ok(None)
     }
 
-    /// This shard's samples of a sweep of `total`.
-    pub fn samples(self, total: usize) -> Vec<usize> {
-        (self.index..total).step_by(self.count).collect()
+    /// This task's shard of a sweep of `count` shards whose shard 0 is array id `first_id`.
+    pub fn shard(self, count: usize, first_id: usize) -> Result<Shard, SweepError> {
+        let index = self.id.checked_sub(first_id).ok_or_else(|| {
+            SweepError::Shard(format!(
+                "{} = {} is below the array's first index {first_id}",
+                self.source, self.id
+            ))
+        })?;
+        Shard::new(index, count).ok_or_else(|| {
+            let of = if (count, first_id) == (self.count, self.first) {
+                format!("{} = {count}", self.count_source)
+            } else {
+                format!("the sweep's {count} shards (shards.json)")
+            };
+            SweepError::Shard(format!(
+                "{} = {} gives shard {index}, not below {of}",
+                self.source, self.id
+            ))
+        })
     }
 
-    /// `part-IIIII-of-NNNNN`.
-    pub fn stem(self) -> String {
-        format!("part-{:05}-of-{:05}", self.index, self.count)
+    /// This task's shard in the sweep folder `dir`: the layout its first task recorded in
+    /// `shards.json` (created atomically, first writer wins), else this submission's,
+    /// recorded now. So rerunning one task of a 4-task array (`sbatch --array=1`, whose
+    /// own count is 1) still computes shard 1 of 4. Returns the shard and the layout.
+    pub fn settle(self, dir: &Path) -> Result<(Shard, ShardLayout), SweepError> {
+        let path = dir.join("shards.json");
+        let mine = ShardLayout {
+            count: self.count,
+            first_id: self.first,
+        };
+        if !path.exists() {
+            let json = serde_json::to_string_pretty(&mine).map_err(|e| io_err(&path, e))? + "\n";
+            let tmp = dir.join(format!(".shards.json.{}.tmp", std::process::id()));
+            std::fs::write(&tmp, json).map_err(|e| io_err(&tmp, e))?;
+            // a hard link fails when the target exists: exactly one task's layout wins
+            let linked = std::fs::hard_link(&tmp, &path);
+            let _ = std::fs::remove_file(&tmp);
+            match linked {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+                Err(e) => return Err(io_err(&path, e)),
+            }
+        }
+        let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
+        let layout: ShardLayout = serde_json::from_str(&text).map_err(|e| io_err(&path, e))?;
+        Ok((self.shard(layout.count, layout.first_id)?, layout))
     }
 }
 
@@ -635,6 +719,28 @@ mod tests {
             "{e}"
         );
         assert_eq!(Shard::new(1, 3).unwrap().samples(8), [1, 4, 7]);
+        // the folder keeps the first submission's layout: a rerun of one task of four
+        // (Slurm gives it a count of 1 and a first id of 1) is still shard 1 of 4
+        let dir = tempfile::tempdir().unwrap();
+        let task = |id: &str, count: &str, min: &str| {
+            let vars = [
+                ("SLURM_ARRAY_TASK_ID", id),
+                ("SLURM_ARRAY_TASK_COUNT", count),
+                ("SLURM_ARRAY_TASK_MIN", min),
+            ];
+            ArrayTask::from_env(env(&vars)).unwrap().unwrap()
+        };
+        let (first, layout) = task("2", "4", "0").settle(dir.path()).unwrap();
+        assert_eq!((first, layout.count), (Shard { index: 2, count: 4 }, 4));
+        let (rerun, _) = task("1", "1", "1").settle(dir.path()).unwrap();
+        assert_eq!(rerun, Shard { index: 1, count: 4 });
+        // on its own the rerun would be the whole sweep
+        assert_eq!(task("1", "1", "1").shard(1, 1).unwrap(), Shard::ALL);
+        let e = task("7", "1", "7").settle(dir.path()).unwrap_err();
+        assert!(
+            e.to_string().contains("not below the sweep's 4 shards"),
+            "{e}"
+        );
         assert_eq!(Shard::new(1, 3).unwrap().stem(), "part-00001-of-00003");
     }
 }
