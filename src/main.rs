@@ -139,6 +139,11 @@ enum Command {
         /// identified parameter).
         #[arg(long, value_delimiter = ',', requires = "mismatch")]
         mismatch_parameters: Vec<String>,
+        /// Certify a sweep plan's base scenario and prove the robust tube for the box its
+        /// uniform plant and current variations span (what else it varies is named as not
+        /// covered).
+        #[arg(long, value_name = "PLAN.toml", conflicts_with_all = ["mismatch", "scenario", "model"])]
+        plan: Option<PathBuf>,
     },
     /// Export a model's sampled controller for the vehicle (no_std Rust crate or C99
     /// source, f64 or f32), then close the loop through the exported code and compare
@@ -288,13 +293,17 @@ fn run(cli: Cli) -> Result<ExitCode> {
             model,
             mismatch,
             mismatch_parameters,
-        } => certify_cmd(
-            scenario,
-            model.as_deref(),
-            &out,
-            json,
-            mismatch.map(|m| (m, mismatch_parameters)),
-        ),
+            plan,
+        } => match plan {
+            Some(plan) => certify_plan_cmd(&plan, &out, json),
+            None => certify_cmd(
+                scenario,
+                model.as_deref(),
+                &out,
+                json,
+                mismatch.map(|m| (m, mismatch_parameters)),
+            ),
+        },
         Command::Reproduce {
             out,
             scenario,
@@ -480,6 +489,45 @@ fn certify_cmd(
             "not proved for the run as configured — {} (the certificates were written to {})",
             unproved.join(" | "),
             out.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `auv certify --plan`: the plan's base scenario, with the robust tube of its box.
+fn certify_plan_cmd(plan: &Path, out: &Path, json: bool) -> Result<ExitCode> {
+    let plan = sim::sweep::Plan::load(plan)?;
+    let (pbox, uncovered) = verify::certify::ParameterBox::from_plan(&plan)?;
+    let s = plan.base().clone();
+    note_if_interpreted(s.model());
+    let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
+    let mut cert = verify::certify::certify(&s, Some(&run))?;
+    let mut tube = verify::certify::robust_tube(&s, &pbox, Some(&run))?;
+    if !uncovered.is_empty() {
+        tube.disturbance.not_included.push(format!(
+            "the plan also varies {}, which the box does not cover (the tube is for the base scenario's initial state and gains)",
+            uncovered.join(", ")
+        ));
+    }
+    cert.robust_tube = Some(tube);
+    let dir = out.join(&plan.name);
+    cert.write(&dir)?;
+    if json {
+        println!(
+            "{}",
+            sim::finite_json::to_string_pretty(&cert).map_err(anyhow::Error::msg)?
+        );
+    } else {
+        println!("{}", cert.one_line());
+        println!("certificate written to {}", dir.display());
+    }
+    let tube = cert.robust_tube.as_ref().expect("set above");
+    if tube.status != "proved" {
+        bail!(
+            "plan `{}`: robust tube {} (the certificate was written to {})",
+            plan.name,
+            tube.status,
+            dir.display()
         );
     }
     Ok(ExitCode::SUCCESS)

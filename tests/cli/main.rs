@@ -828,6 +828,87 @@ fn certify_proves_a_robust_tube_for_a_small_box_and_fails_for_a_large_one() {
 }
 
 #[test]
+fn certify_plan_proves_the_plans_box_and_its_sweep_stays_inside() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.toml");
+    std::fs::write(
+        &plan,
+        "name = \"ideal-1pct\"\nbase = \"paper-ideal\"\nsamples = 6\nseed = 3\n[[vary.plant]]\nparameters = [\"m11\", \"m22\", \"m33\", \"d11\", \"d22\", \"d33\"]\ndistribution = \"uniform\"\nrelative = 0.01\n[vary.disturbance]\ndistribution = \"uniform\"\nrelative = 0.01\n",
+    )
+    .unwrap();
+    let out = dir.path().join("cert");
+    let o = auv()
+        .args(["certify", "--plan"])
+        .arg(&plan)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cert: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("ideal-1pct/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    let tube = &cert["robust_tube"];
+    assert_eq!(tube["status"], "proved", "{tube}");
+    let bound = tube["position_error_bound"].as_f64().unwrap();
+    // the box is the plan's: m11 within ±1 %, the current's tc1 too, m44 fixed
+    let range = |name: &str| {
+        let p = tube["box"]["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap()
+            .clone();
+        (
+            p["lo"].as_f64().unwrap(),
+            p["design"].as_f64().unwrap(),
+            p["hi"].as_f64().unwrap(),
+        )
+    };
+    let (lo, d, hi) = range("m11");
+    assert!((hi - lo - 0.02 * d).abs() < 1e-9 * d, "{lo} {d} {hi}");
+    let (lo, d, hi) = range("tc1");
+    assert!((hi - lo - 0.02 * d.abs()).abs() < 1e-9, "{lo} {d} {hi}");
+    let (lo, _, hi) = range("m44");
+    assert_eq!(lo, hi);
+    // every sample of the plan's own sweep stays inside the proved bound
+    let sw = dir.path().join("sw");
+    let o = auv()
+        .args(["sweep", "--quiet", "--out"])
+        .arg(&sw)
+        .arg(&plan)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table =
+        sim::sweep::Table::from_parquet(std::fs::read(sw.join("sweep.parquet")).unwrap()).unwrap();
+    let errors = table.f64s("max_position_error").unwrap();
+    assert_eq!(errors.len(), 6);
+    for e in errors {
+        let e = e.unwrap();
+        assert!(e <= bound, "sample error {e} > proved {bound}");
+    }
+    // a normal distribution has no box: refused, naming the column
+    std::fs::write(
+        &plan,
+        "name = \"n\"\nbase = \"paper-ideal\"\nsamples = 2\nseed = 1\n[[vary.plant]]\nparameters = [\"m11\"]\ndistribution = \"normal\"\nrelative = 0.01\n",
+    )
+    .unwrap();
+    let o = auv()
+        .args(["certify", "--plan"])
+        .arg(&plan)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("plant.m11") && err.contains("normal"), "{err}");
+}
+
+#[test]
 fn export_exits_non_zero_when_the_exported_controller_does_not_track() {
     let dir = tempfile::tempdir().unwrap();
     // the paper's adaptive gains at the default 100 Hz diverge (K_D·dt/M ≫ 2); shortened

@@ -74,6 +74,33 @@ pub struct Varied {
     shared_with: Option<usize>,
 }
 
+impl Varied {
+    /// The plant parameter this varies (`[plant] NAME`), if it varies one.
+    pub fn plant_parameter(&self) -> Option<&str> {
+        match &self.target {
+            Target::Plant(name) => Some(name),
+            _ => None,
+        }
+    }
+
+    /// The component `i` of the current `disturbance[i]` (Θ_c, eq 20) this varies, if any.
+    pub fn disturbance_component(&self) -> Option<usize> {
+        match self.target {
+            Target::Disturbance(i) => Some(i),
+            _ => None,
+        }
+    }
+
+    /// The half-width of the offset when it is uniform (`None`: normal, so no box holds
+    /// every draw).
+    pub fn uniform_half_width(&self) -> Option<f64> {
+        match self.spread {
+            Spread::Uniform(w) => Some(w.abs()),
+            Spread::Normal(_) => None,
+        }
+    }
+}
+
 /// One axis of the gain grid.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridAxis {

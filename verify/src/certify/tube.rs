@@ -112,6 +112,77 @@ impl ParameterBox {
         })
     }
 
+    /// The box a sweep plan's bounded variations span: every plant parameter and current
+    /// component it varies uniformly, within its half-width of the base scenario's value,
+    /// and what else the plan varies, which the box does not cover (initial states,
+    /// actuator limits: their columns; a gain grid). A parameter drawn from a normal
+    /// distribution has no box: refused, named.
+    pub fn from_plan(plan: &sim::sweep::Plan) -> Result<(ParameterBox, Vec<String>), VerifyError> {
+        let s = plan.base();
+        let names = &s.model().layout().theta_names;
+        let design = s.theta_design();
+        let mut lo = design.clone();
+        let mut hi = design.clone();
+        let mut varied = Vec::new();
+        let mut uncovered = Vec::new();
+        for v in &plan.varied {
+            let name = match (v.plant_parameter(), v.disturbance_component()) {
+                (Some(n), _) => n.to_string(),
+                (None, Some(i)) => format!("tc{}", i + 1),
+                (None, None) => {
+                    uncovered.push(format!("`{}`", v.column));
+                    continue;
+                }
+            };
+            let Some(w) = v.uniform_half_width() else {
+                return Err(VerifyError::Unsupported(format!(
+                    "{}: `{}` is drawn from a normal distribution, so no box holds every draw: use `distribution = \"uniform\"` to certify it",
+                    plan.file, v.column
+                )));
+            };
+            let Some(i) = names.iter().position(|n| *n == name) else {
+                return Err(VerifyError::Unsupported(format!(
+                    "{}: `{}` is not one of model `{}`'s identified parameters, which the box is on",
+                    plan.file,
+                    v.column,
+                    s.model().name()
+                )));
+            };
+            lo[i] = lo[i].min((v.base - w).next_down());
+            hi[i] = hi[i].max((v.base + w).next_up());
+            varied.push(name);
+        }
+        if !plan.grid.is_empty() {
+            uncovered.push(format!("a grid of {} gain settings", plan.grid_points()));
+        }
+        let parameters = names
+            .iter()
+            .zip(&design)
+            .enumerate()
+            .map(|(i, (name, &d))| ParameterRange {
+                name: name.clone(),
+                design: d,
+                lo: lo[i],
+                hi: hi[i],
+            })
+            .collect();
+        Ok((
+            ParameterBox {
+                description: format!(
+                    "the uniform variations of plan `{}` ({})",
+                    plan.name,
+                    if varied.is_empty() {
+                        "none".to_string()
+                    } else {
+                        varied.join(", ")
+                    }
+                ),
+                parameters,
+            },
+            uncovered,
+        ))
+    }
+
     /// Whether a plant's Θ (the kernels' order) lies in the box.
     pub fn contains(&self, theta: &[f64]) -> bool {
         theta.len() == self.parameters.len()
