@@ -216,7 +216,7 @@ pub(super) fn start(
 /// Bounds over one time interval of what the state bounds need from the desired
 /// trajectory: `sup ‖η̇_d,lin‖₂`, `sup ‖η̇_d,ang‖₂`, `sup |θ_d|`.
 #[derive(Clone, Copy)]
-pub(super) struct TrajectoryBounds {
+struct TrajectoryBounds {
     lin_rate: f64,
     ang_rate: f64,
     pitch: f64,
@@ -224,7 +224,7 @@ pub(super) struct TrajectoryBounds {
 
 impl TrajectoryBounds {
     /// From an enclosure of `[η_d, η̇_d, η̈_d]` over the interval.
-    pub fn of(enclosure: &[Interval]) -> TrajectoryBounds {
+    fn of(enclosure: &[Interval]) -> TrajectoryBounds {
         let norm = |r: std::ops::Range<usize>| {
             up(r.map(|i| enclosure[i].magnitude().powi(2))
                 .sum::<f64>()
@@ -240,21 +240,21 @@ impl TrajectoryBounds {
 }
 
 /// What the state bounds need from the errors at one time (all upper bounds).
-pub(super) struct ErrorBounds {
+struct ErrorBounds {
     /// `‖K_p e_lin‖₂`.
-    pub kp_e_lin: f64,
+    kp_e_lin: f64,
     /// `‖K_p e_ang‖₂`.
-    pub kp_e_ang: f64,
+    kp_e_ang: f64,
     /// `|v_i − v_r,i|`.
-    pub s: [f64; 6],
+    s: [f64; 6],
     /// `|θ − θ_d|`.
-    pub e_theta: f64,
+    e_theta: f64,
 }
 
 /// Bounds on `|u|, …, |r|, |θ|` over a time interval from bounds on the errors and on the
 /// desired trajectory over the same interval: `v = v_r + s` with `v_r = J⁻¹(η̇_d − K_p e)`
 /// bounded row by row, `θ = θ_d + e_θ`.
-pub(super) fn state_bounds(set: &Setting<'_>, tr: &TrajectoryBounds, e: &ErrorBounds) -> [f64; 7] {
+fn state_bounds(set: &Setting<'_>, tr: &TrajectoryBounds, e: &ErrorBounds) -> [f64; 7] {
     let y_lin = up(tr.lin_rate + e.kp_e_lin);
     let y_ang = up(tr.ang_rate + e.kp_e_ang);
     let mut out = [0.0; 7];
@@ -268,6 +268,27 @@ pub(super) fn state_bounds(set: &Setting<'_>, tr: &TrajectoryBounds, e: &ErrorBo
     }
     out[6] = up(tr.pitch + e.e_theta);
     out
+}
+
+/// [`state_bounds`] from a comparison step's enclosure of `|z| = (|e|, |v − v_r|)` and the
+/// trajectory enclosed over the same step.
+pub(super) fn enclosure_state_bounds(
+    set: &Setting<'_>,
+    traj: &TrajectoryEnclosure,
+    step: &super::comparison::Step,
+) -> [f64; 7] {
+    let b = &step.enclosure;
+    let kp = set.gains.kp;
+    let tr = TrajectoryBounds::of(&traj.over(step.t0, step.t1));
+    let kp_norm =
+        |r: std::ops::Range<usize>| up(r.map(|i| (kp[i] * b[i]).powi(2)).sum::<f64>().sqrt());
+    let e = ErrorBounds {
+        kp_e_lin: kp_norm(0..3),
+        kp_e_ang: kp_norm(3..6),
+        s: std::array::from_fn(|i| b[6 + i]),
+        e_theta: b[4],
+    };
+    state_bounds(set, &tr, &e)
 }
 
 /// Per-quantity worst `(bound, time)`, folded over time.
@@ -474,26 +495,17 @@ fn comparison_bounds(
     let h0 = (0.02 / fastest).min(h_max);
     let mut worst = [(0.0f64, 0.0f64); 7];
     let mut steps = 0;
-    let kp = set.gains.kp;
     c.integrate(
         &w0,
         s.duration(),
         caps,
         |k| (h0 * 1.05f64.powi(k as i32)).min(h_max),
         |step| {
-            let b = &step.enclosure;
-            let tr = TrajectoryBounds::of(&traj.over(step.t0, step.t1));
-            let kp_norm = |r: std::ops::Range<usize>| {
-                up(r.map(|i| (kp[i] * b[i]).powi(2)).sum::<f64>().sqrt())
-            };
-            let e = ErrorBounds {
-                kp_e_lin: kp_norm(0..3),
-                kp_e_ang: kp_norm(3..6),
-                s: std::array::from_fn(|i| b[6 + i]),
-                e_theta: b[4],
-            };
-            let bounds = state_bounds(set, &tr, &e);
-            fold_worst(&mut worst, &bounds, step.t0);
+            fold_worst(
+                &mut worst,
+                &enclosure_state_bounds(set, traj, step),
+                step.t0,
+            );
             steps += 1;
         },
     );

@@ -31,7 +31,7 @@ use sim::closed_loop::TrajectoryEnclosure;
 use std::cell::RefCell;
 
 use super::comparison::{Comparison, Step, StepBounds, up};
-use super::invariance::{self, ErrorBounds, Setting, TrajectoryBounds, Worst};
+use super::invariance::{self, Setting, Worst};
 use crate::VerifyError;
 
 /// One parameter's range in the box.
@@ -500,110 +500,153 @@ fn prove(
                 return Ok(tube);
             }
         };
-    let mut candidate: Option<Vec<Vec<f64>>> = None;
-    let mut forced = false;
-    let mut growth = GROWTH[0];
-    let mut closed: Option<Round> = None;
-    let mut refinements = 0;
-    let mut outside = 0;
-    let mut stalled = 0;
-    let mut left_region: Option<String> = None;
-    for round in 1..=MAX_ROUNDS {
-        tube.rounds = round;
+    let mut search = Search::new();
+    let stop = loop {
+        tube.rounds += 1;
+        if tube.rounds > MAX_ROUNDS {
+            break None;
+        }
         let r = tube_round(
             &p,
             &region_system,
-            candidate.as_deref(),
-            forced,
+            search.candidate.as_deref(),
+            search.forced,
             s.duration(),
         )?;
-        let inside_tube = candidate
-            .as_ref()
-            .is_some_and(|w| strictly_inside(&r.enclosures, w));
-        let inside_box = (0..6).all(|i| r.worst[i].0 < bv[i]) && r.worst[6].0 < theta_b;
-        if forced && inside_tube && inside_box {
-            // a proof; then try to tighten it from above (the bound of a closed round is
-            // itself a candidate below the last one)
-            let tighter = closed.as_ref().is_none_or(|c| {
-                position_sup(&r, tube.from_time) < 0.99 * position_sup(c, tube.from_time)
-            });
-            let improved = tighter && closed.is_some();
-            if tighter {
-                candidate = Some(inflate(&r.enclosures, REFINE));
-                closed = Some(r);
-            }
-            refinements += 1;
-            if (!improved && refinements > 1) || refinements > MAX_REFINEMENTS {
-                break;
-            }
-            continue;
+        if let Some(stop) = search.after(r, &bv, theta_b, tube.from_time) {
+            break Some(stop);
         }
-        if closed.is_some() {
-            // a refinement that did not close: the last proof stands
-            break;
-        }
-        if r.enclosures.iter().flatten().any(|x| !x.is_finite()) {
-            tube.status = format!(
-                "not proved: the bound is not finite on round {round} (the force error is unbounded on the candidate tube: it leaves the region)"
-            );
-            tube.wall_seconds = clock.elapsed().as_secs_f64();
-            return Ok(tube);
-        }
-        outside = if forced && !inside_box {
-            outside + 1
-        } else {
-            0
-        };
-        if outside == 1 {
-            left_region = Some(leaves_region(&r.worst, &bv, theta_b));
-        }
-        if outside > MAX_OUTSIDE {
-            // with the force error the bound keeps leaving the region: a larger candidate
-            // only makes the force bound larger
-            tube.status = format!(
-                "not proved: with the force error of the box the bound leaves the region ({}); a smaller box or larger gains may close",
-                left_region.take().unwrap_or_default()
-            );
-            tube.wall_seconds = clock.elapsed().as_secs_f64();
-            return Ok(tube);
-        }
-        if forced && inside_box {
-            // a candidate that the bound exceeds: after a few rounds at one factor, grow
-            // it faster (a larger candidate that the bound stays inside is as much a proof)
-            stalled += 1;
-            if stalled % ROUNDS_PER_GROWTH == 0 {
-                match GROWTH.iter().copied().find(|g| *g > growth) {
-                    Some(g) => growth = g,
-                    None => break,
-                }
-            }
-        }
-        // the forcing is switched on once the unforced bound stays in the region (before,
-        // the candidate can reach outside it, where the force error is unbounded)
-        forced |= inside_box;
-        candidate = Some(inflate(
-            &r.enclosures,
-            if forced { growth } else { GROWTH[0] },
-        ));
-    }
-    match closed {
-        Some(r) => {
+    };
+    tube.rounds = tube.rounds.min(MAX_ROUNDS);
+    match (search.closed.take(), stop) {
+        (Some(r), _) => {
             tube.velocity_box = bv;
             tube.theta_box = theta_b;
             conclude(&mut tube, &p, &r);
         }
-        None if !forced => {
+        (None, Some(Err(why))) => tube.status = format!("not proved: {why}"),
+        (None, _) if !search.forced => {
             tube.status = "not proved: even without the force error the bound does not stay in the region (the coverage argument does not close for this box of plants)".into();
         }
-        None => {
+        (None, _) => {
             tube.status = format!(
                 "not proved: no candidate tube closed ({} rounds, candidates grown up to {}×): the force error grows with the tube faster than the loop contracts it on this box",
-                tube.rounds, growth
+                tube.rounds, search.growth
             );
         }
     }
     tube.wall_seconds = clock.elapsed().as_secs_f64();
     Ok(tube)
+}
+
+/// The search for a candidate tube that the bound stays inside.
+struct Search {
+    /// The candidate of the next round (`None`: none yet).
+    candidate: Option<Vec<Vec<f64>>>,
+    /// Whether the force error is on (once an unforced bound stays in the region).
+    forced: bool,
+    /// Factor the next candidate is grown by.
+    growth: f64,
+    /// The tightest round that closed.
+    closed: Option<Round>,
+    refinements: usize,
+    /// Forced rounds in a row whose bound left the region.
+    outside: usize,
+    /// Forced rounds that did not close, inside the region.
+    stalled: usize,
+    /// How the first of the current run of outside rounds left the region.
+    left_region: Option<String>,
+}
+
+impl Search {
+    fn new() -> Search {
+        Search {
+            candidate: None,
+            forced: false,
+            growth: GROWTH[0],
+            closed: None,
+            refinements: 0,
+            outside: 0,
+            stalled: 0,
+            left_region: None,
+        }
+    }
+
+    /// Take one round's result: `Some(Ok)` to stop (a proof is kept, or the growth is
+    /// exhausted), `Some(Err(why))` to stop without one, `None` to go on.
+    fn after(
+        &mut self,
+        r: Round,
+        bv: &[f64; 6],
+        theta_b: f64,
+        from: f64,
+    ) -> Option<Result<(), String>> {
+        let inside_tube = self
+            .candidate
+            .as_ref()
+            .is_some_and(|w| strictly_inside(&r.enclosures, w));
+        let inside_box = (0..6).all(|i| r.worst[i].0 < bv[i]) && r.worst[6].0 < theta_b;
+        if self.forced && inside_tube && inside_box {
+            return self.closed_round(r, from);
+        }
+        if self.closed.is_some() {
+            // a refinement that did not close: the last proof stands
+            return Some(Ok(()));
+        }
+        if r.enclosures.iter().flatten().any(|x| !x.is_finite()) {
+            return Some(Err("the bound is not finite (the force error is unbounded on the candidate tube: it leaves the region)".into()));
+        }
+        self.outside = if self.forced && !inside_box {
+            self.outside + 1
+        } else {
+            0
+        };
+        if self.outside == 1 {
+            self.left_region = Some(leaves_region(&r.worst, bv, theta_b));
+        }
+        if self.outside > MAX_OUTSIDE {
+            // with the force error the bound keeps leaving the region: a larger candidate
+            // only makes the force bound larger
+            return Some(Err(format!(
+                "with the force error of the box the bound leaves the region ({}); a smaller box or larger gains may close",
+                self.left_region.take().unwrap_or_default()
+            )));
+        }
+        if self.forced && inside_box {
+            // a candidate that the bound exceeds: after a few rounds at one factor, grow
+            // it faster (a larger candidate that the bound stays inside is as much a proof)
+            self.stalled += 1;
+            if self.stalled.is_multiple_of(ROUNDS_PER_GROWTH) {
+                match GROWTH.iter().copied().find(|g| *g > self.growth) {
+                    Some(g) => self.growth = g,
+                    None => return Some(Ok(())),
+                }
+            }
+        }
+        // the forcing is switched on once the unforced bound stays in the region (before,
+        // the candidate can reach outside it, where the force error is unbounded)
+        self.forced |= inside_box;
+        let factor = if self.forced { self.growth } else { GROWTH[0] };
+        self.candidate = Some(inflate(&r.enclosures, factor));
+        None
+    }
+
+    /// A round that closed: a proof. Keep it if it is tighter, and try to tighten it from
+    /// above (the bound of a closed round is itself a candidate below the last one).
+    fn closed_round(&mut self, r: Round, from: f64) -> Option<Result<(), String>> {
+        let tighter = self
+            .closed
+            .as_ref()
+            .is_none_or(|c| position_sup(&r, from) < 0.99 * position_sup(c, from));
+        let improved = tighter && self.closed.is_some();
+        if tighter {
+            self.candidate = Some(inflate(&r.enclosures, REFINE));
+            self.closed = Some(r);
+        }
+        self.refinements += 1;
+        ((!improved && self.refinements > 1) || self.refinements > MAX_REFINEMENTS)
+            .then_some(Ok(()))
+    }
 }
 
 /// Factors a candidate tube is grown by, in turn, while the bound does not stay inside it.
@@ -890,7 +933,6 @@ fn tube_round(
         failed: None,
     });
     let (mut enclosures, mut steps, mut worst) = (Vec::new(), Vec::new(), [(0.0f64, 0.0f64); 7]);
-    let kp = p.set.gains.kp;
     let scale = |x: f64| if p.factor == 1.0 { x } else { x * p.factor };
     let caps_of = |v: f64| -> Vec<f64> {
         let root = up(v.sqrt());
@@ -962,23 +1004,9 @@ fn tube_round(
             }
         },
         |step: &Step| {
-            let b = &step.enclosure;
-            let tr = TrajectoryBounds::of(&p.traj.over(step.t0, step.t1));
-            let kp_norm = |r: std::ops::Range<usize>| {
-                up(r.map(|i| (kp[i] * b[i]).powi(2)).sum::<f64>().sqrt())
-            };
-            let e = ErrorBounds {
-                kp_e_lin: kp_norm(0..3),
-                kp_e_ang: kp_norm(3..6),
-                s: std::array::from_fn(|i| b[6 + i]),
-                e_theta: b[4],
-            };
-            invariance::fold_worst(
-                &mut worst,
-                &invariance::state_bounds(&p.set, &tr, &e),
-                step.t0,
-            );
-            enclosures.push(b.clone());
+            let bounds = invariance::enclosure_state_bounds(&p.set, &p.traj, step);
+            invariance::fold_worst(&mut worst, &bounds, step.t0);
+            enclosures.push(step.enclosure.clone());
             steps.push((step.t0, step.t1));
         },
     );
