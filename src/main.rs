@@ -45,6 +45,10 @@ struct SweepArgs {
     /// No progress bar and no summary line.
     #[arg(long)]
     quiet: bool,
+    /// Check the merged samples against the robust tube of this certificate.json
+    /// (`auv certify --plan`); a sample in its box above its bound exits 2.
+    #[arg(long, value_name = "CERTIFICATE.json")]
+    tube: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -57,6 +61,10 @@ enum SweepAction {
         /// Print nothing.
         #[arg(long)]
         quiet: bool,
+        /// Check the samples against the robust tube of this certificate.json
+        /// (`auv certify --plan`); a sample in its box above its bound exits 2.
+        #[arg(long, value_name = "CERTIFICATE.json")]
+        tube: Option<PathBuf>,
     },
     /// Run one sample of a sweep in full (`simulate` output, its scenario.toml and its
     /// metrics, checked against the sweep's row).
@@ -312,7 +320,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             json,
         } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
         Command::Sweep(a) => match a.action {
-            Some(SweepAction::Merge { dir, quiet }) => sweep::merge(&dir, quiet),
+            Some(SweepAction::Merge { dir, quiet, tube }) => {
+                sweep::merge(&dir, quiet, tube.as_deref())
+            }
             Some(SweepAction::Replay {
                 dir,
                 sample,
@@ -325,6 +335,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 shard: a.shard.as_deref(),
                 threads: a.threads,
                 quiet: a.quiet,
+                tube: a.tube.as_deref(),
             }),
         },
         Command::Excite {

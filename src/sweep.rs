@@ -26,6 +26,8 @@ pub struct RunRequest<'a> {
     pub threads: usize,
     /// No progress bar.
     pub quiet: bool,
+    /// A certificate whose robust tube the merged samples are checked against.
+    pub tube: Option<&'a Path>,
 }
 
 fn progress(quiet: bool, len: usize) -> ProgressBar {
@@ -108,7 +110,7 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
         );
     }
     if shard.count == 1 {
-        return merge(req.out, req.quiet);
+        return merge(req.out, req.quiet, req.tube);
     }
     if !req.quiet {
         println!(
@@ -120,13 +122,27 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
 }
 
 /// `auv sweep merge DIR`: check the parts, write `sweep.parquet`, `sweep.md`, `sweep.html`.
-pub fn merge(dir: &Path, quiet: bool) -> Result<ExitCode> {
+pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
     let merged = sweep::merge(dir)?;
     let bytes = merged.table.to_parquet()?;
     let report = sweep_report::Report::new(&merged, dir);
+    let against = match tube {
+        Some(file) => {
+            let text = std::fs::read_to_string(file)
+                .with_context(|| format!("{}: cannot read", file.display()))?;
+            let claim =
+                verify::certify::TubeClaim::from_certificate(&text, &file.display().to_string())?;
+            Some(claim.check_sweep(&merged.plan, &merged.table))
+        }
+        None => None,
+    };
+    let mut markdown = report.markdown();
+    if let Some(a) = &against {
+        markdown.push_str(&a.markdown());
+    }
     let mut files = vec![
         ("sweep.parquet".to_string(), bytes),
-        ("sweep.md".to_string(), report.markdown().into_bytes()),
+        ("sweep.md".to_string(), markdown.into_bytes()),
         ("sweep.html".to_string(), report.html().into_bytes()),
     ];
     for (name, svg) in report.figure_files() {
@@ -150,6 +166,24 @@ pub fn merge(dir: &Path, quiet: bool) -> Result<ExitCode> {
             dir.join("sweep.md").display(),
             dir.join("sweep.html").display()
         );
+    }
+    if let Some(a) = &against {
+        if !quiet {
+            println!("{}", a.markdown().trim().replace("\n\n", "\n"));
+        }
+        if let Some(&(k, e)) = a.exceeded.first() {
+            return Err(verify::VerifyError::Inconsistent {
+                scenario: format!("sweep sample {k}"),
+                claim: format!(
+                    "the robust tube of {} ({})",
+                    a.claim.file, a.claim.description
+                ),
+                claimed: a.claim.position_error_bound,
+                observed: e,
+                at: a.claim.from_time,
+            }
+            .into());
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

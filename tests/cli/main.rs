@@ -873,15 +873,46 @@ fn certify_plan_proves_the_plans_box_and_its_sweep_stays_inside() {
     assert!((hi - lo - 0.02 * d.abs()).abs() < 1e-9, "{lo} {d} {hi}");
     let (lo, _, hi) = range("m44");
     assert_eq!(lo, hi);
-    // every sample of the plan's own sweep stays inside the proved bound
+    // every sample of the plan's own sweep stays inside the proved bound, checked by the
+    // sweep itself against the certificate
     let sw = dir.path().join("sw");
+    let cert_file = out.join("ideal-1pct/certificate.json");
     let o = auv()
         .args(["sweep", "--quiet", "--out"])
         .arg(&sw)
         .arg(&plan)
+        .arg("--tube")
+        .arg(&cert_file)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(sw.join("sweep.md")).unwrap();
+    assert!(
+        md.contains("## Against the robust tube")
+            && md.contains("6 of the 6 samples that reached the end lie in the box")
+            && md.contains("None exceeds the bound"),
+        "{md}"
+    );
+    // a bound the samples exceed (a certificate edited to claim too much) is an
+    // inconsistency: named, exit 2
+    let text = std::fs::read_to_string(&cert_file).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["robust_tube"]["position_error_bound"] = serde_json::json!(1e-6);
+    let forged = dir.path().join("forged.json");
+    std::fs::write(&forged, v.to_string()).unwrap();
+    let o = auv()
+        .args(["sweep", "merge", "--quiet"])
+        .arg(&sw)
+        .arg("--tube")
+        .arg(&forged)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("sweep sample") && err.contains("robust tube"),
+        "{err}"
+    );
     let table =
         sim::sweep::Table::from_parquet(std::fs::read(sw.join("sweep.parquet")).unwrap()).unwrap();
     let errors = table.f64s("max_position_error").unwrap();

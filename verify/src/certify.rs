@@ -27,8 +27,8 @@ mod tube;
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
 pub use scope::{check_consistency, integration_slack, unmodelled};
 pub use tube::{
-    DisturbanceBound, ObservedTube, ParameterBox, ParameterRange, RobustTube, robust_tube,
-    robust_tube_scaled,
+    DisturbanceBound, ObservedTube, ParameterBox, ParameterRange, RobustTube, SweepAgainstTube,
+    TubeClaim, robust_tube, robust_tube_scaled,
 };
 
 /// Seed of every sampler here.
