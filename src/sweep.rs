@@ -125,7 +125,7 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
 pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
     let merged = sweep::merge(dir)?;
     let bytes = merged.table.to_parquet()?;
-    let report = sweep_report::Report::new(&merged, dir);
+    let mut report = sweep_report::Report::new(&merged, dir);
     let against = match tube {
         Some(file) => {
             let text = std::fs::read_to_string(file)
@@ -136,13 +136,12 @@ pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
         }
         None => None,
     };
-    let mut markdown = report.markdown();
     if let Some(a) = &against {
-        markdown.push_str(&a.markdown());
+        report.add_tube(a);
     }
     let mut files = vec![
         ("sweep.parquet".to_string(), bytes),
-        ("sweep.md".to_string(), markdown.into_bytes()),
+        ("sweep.md".to_string(), report.markdown().into_bytes()),
         ("sweep.html".to_string(), report.html().into_bytes()),
     ];
     for (name, svg) in report.figure_files() {

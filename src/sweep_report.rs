@@ -484,6 +484,47 @@ impl Report {
         &self.headline
     }
 
+    /// Add the section "Against the robust tube": the check's text and, when samples are
+    /// covered, the distribution of their largest position error with the proved bound
+    /// drawn over it (`figures/tube.svg`).
+    pub fn add_tube(&mut self, a: &verify::certify::SweepAgainstTube) {
+        self.blocks
+            .push(Block::Heading(2, "Against the robust tube".into()));
+        self.blocks
+            .push(Block::Para(a.summary().trim().to_string()));
+        let mut errors = a.covered_errors.clone();
+        if errors.is_empty() {
+            return;
+        }
+        errors.sort_by(f64::total_cmp);
+        let bound = a.claim.position_error_bound;
+        let mut p = ecdf_panel(
+            "covered samples against the proved bound",
+            "largest position error on the window [m]",
+            &errors,
+        );
+        p.series[0].name = "samples in the box".into();
+        p.series.push(Series {
+            name: "proved bound".into(),
+            points: vec![(bound, 0.0), (bound, 1.0)],
+            color: COLORS[1],
+            dashed: true,
+            markers: false,
+        });
+        let right = bound.max(*errors.last().expect("non-empty"));
+        p.x_range = Some((0.0, 1.1 * right));
+        self.blocks.push(Block::Figure {
+            file: "figures/tube.svg".into(),
+            svg: figure(
+                "The robust tube's bound over the distribution of observed errors",
+                &[p],
+                1,
+                640.0,
+                360.0,
+            ),
+        });
+    }
+
     /// The figures as `(relative path, SVG)`.
     pub fn figure_files(&self) -> Vec<(String, String)> {
         self.blocks

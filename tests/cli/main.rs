@@ -890,9 +890,16 @@ fn certify_plan_proves_the_plans_box_and_its_sweep_stays_inside() {
     assert!(
         md.contains("## Against the robust tube")
             && md.contains("6 of the 6 samples that reached the end lie in the box")
-            && md.contains("None exceeds the bound"),
+            && md.contains("None exceeds the bound")
+            && md.contains("figures/tube.svg"),
         "{md}"
     );
+    // the bound is drawn over the covered samples' distribution, a valid SVG
+    let svg = std::fs::read_to_string(sw.join("figures/tube.svg")).unwrap();
+    roxmltree::Document::parse(&svg).unwrap();
+    assert!(svg.contains("proved bound"));
+    let html = std::fs::read_to_string(sw.join("sweep.html")).unwrap();
+    assert!(html.contains("Against the robust tube"));
     // a bound the samples exceed (a certificate edited to claim too much) is an
     // inconsistency: named, exit 2
     let text = std::fs::read_to_string(&cert_file).unwrap();

@@ -32,6 +32,8 @@ pub struct SweepAgainstTube {
     pub worst: Option<(i64, f64)>,
     /// Samples in the box above the bound (each an inconsistency).
     pub exceeded: Vec<(i64, f64)>,
+    /// The largest position error on the window of every covered sample.
+    pub covered_errors: Vec<f64>,
     /// Why no sample is covered, when none is (the plan varies what the box does not).
     pub uncovered: Option<String>,
 }
@@ -87,6 +89,7 @@ impl TubeClaim {
             in_box: 0,
             worst: None,
             exceeded: Vec::new(),
+            covered_errors: Vec::new(),
             uncovered: None,
         };
         let other: Vec<&str> = plan
@@ -124,6 +127,7 @@ impl TubeClaim {
                 continue;
             }
             out.in_box += 1;
+            out.covered_errors.push(error);
             if out.worst.is_none_or(|(_, w)| error > w) {
                 out.worst = Some((sample, error));
             }
@@ -153,9 +157,15 @@ impl TubeClaim {
 impl SweepAgainstTube {
     /// The `## Against the robust tube` section of `sweep.md`.
     pub fn markdown(&self) -> String {
+        format!("\n## Against the robust tube\n\n{}", self.summary())
+    }
+
+    /// The section's text: the claim, the covered samples, the worst of them against the
+    /// bound, and every exceedance.
+    pub fn summary(&self) -> String {
         let c = &self.claim;
         let mut m = format!(
-            "\n## Against the robust tube\n\n`{}` proves |p − p_d| ≤ {} m from t = {} s for every plant of its box ({}).\n\n",
+            "`{}` proves |p − p_d| ≤ {} m from t = {} s for every plant of its box ({}).\n\n",
             c.file,
             sim::output::human(c.position_error_bound),
             sim::output::human(c.from_time),
