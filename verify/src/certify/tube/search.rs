@@ -363,6 +363,12 @@ fn contraction_margin(
     plant: &[Interval],
     m: &[Interval],
 ) -> Result<Result<(f64, f64), String>, VerifyError> {
+    // the vertex argument below needs the generator's fact; without it, nothing is proved
+    if let Err(why) = &set.model.layout().facts.sym_ideal_affine_in_abs_v {
+        return Ok(Err(format!(
+            "the vertex argument needs sym J1 affine in |v| (generator fact), and {why}"
+        )));
+    }
     let kp_min = set.gains.kp.iter().copied().fold(f64::INFINITY, f64::min);
     let mut syms = Vec::with_capacity(64);
     for mask in 0..64u32 {
@@ -386,7 +392,14 @@ fn contraction_margin(
     }
     let mut best: Option<(f64, f64)> = None;
     for lambda in [kp_min, 0.5 * kp_min, 0.25 * kp_min] {
-        // the position block −sym = K_p: K_p − λI ⪰ 0 for these λ, exactly
+        // the position block is diagonal (checked above): −sym_ii − λ ≥ 0 at every vertex,
+        // on the enclosure's worst end (K_p − λI ⪰ 0 for the paper's structure, exactly)
+        let position_ok = syms
+            .iter()
+            .all(|sym| (0..6).all(|i| sym[i * 12 + i].hi <= -lambda));
+        if !position_ok {
+            continue;
+        }
         let mu = syms
             .iter()
             .map(|sym| velocity_margin(sym, m, lambda))
@@ -396,7 +409,7 @@ fn contraction_margin(
         }
     }
     Ok(best.ok_or_else(|| {
-        "the velocity block −sym J1_vv − λM is not proved positive definite over the box at any λ tried (the box's damping or inertia is too far from the design)".to_string()
+        "−sym J1 − λG is not proved positive definite over the box at any λ tried (λ_min(K_p) and its half and quarter: the box's damping or inertia is too far from the design)".to_string()
     }))
 }
 
