@@ -151,6 +151,9 @@ struct Search {
     stalled: usize,
     /// How the first of the current run of outside rounds left the region.
     left_region: Option<String>,
+    /// Unforced rounds: the smallest `max_i bound_i / limit_i` so far, and the rounds since
+    /// it last fell by 1 %.
+    unforced_best: (f64, usize),
 }
 
 impl Search {
@@ -164,6 +167,7 @@ impl Search {
             outside: 0,
             stalled: 0,
             left_region: None,
+            unforced_best: (f64::INFINITY, 0),
         }
     }
 
@@ -203,7 +207,7 @@ impl Search {
             // with the force error the bound keeps leaving the region: a larger candidate
             // only makes the force bound larger
             return Some(Err(format!(
-                "with the force error of the box the bound leaves the region ({}); a smaller box or larger gains may close",
+                "with the force error of the box the bound leaves the region ({}, on the first round with the force); a smaller box or larger gains may close",
                 self.left_region.take().unwrap_or_default()
             )));
         }
@@ -216,6 +220,24 @@ impl Search {
                     Some(g) => self.growth = g,
                     None => return Some(Ok(())),
                 }
+            }
+        }
+        if !self.forced && !inside_box {
+            // the unforced bound does not shrink into the region any more: it never will
+            let limit = |i: usize| if i < 6 { bv[i] } else { theta_b };
+            let ratio = (0..7).map(|i| r.worst[i].0 / limit(i)).fold(0.0, f64::max);
+            let (best, since) = self.unforced_best;
+            self.unforced_best = if ratio < 0.99 * best {
+                (ratio, 0)
+            } else {
+                (best, since + 1)
+            };
+            if self.unforced_best.1 >= UNFORCED_PATIENCE {
+                return Some(Err(format!(
+                    "even without the force error the bound does not stay in the region: it stays at {:.2}× its limit ({}); the coverage argument does not close for this box of plants",
+                    self.unforced_best.0,
+                    leaves_region(&r.worst, bv, theta_b)
+                )));
             }
         }
         // the forcing is switched on once the unforced bound stays in the region (before,
@@ -246,6 +268,8 @@ impl Search {
 
 /// Factors a candidate tube is grown by, in turn, while the bound does not stay inside it.
 const GROWTH: [f64; 7] = [1.05, 1.3, 1.6, 2.0, 2.5, 3.0, 4.0];
+/// Unforced rounds without progress into the region before giving up.
+const UNFORCED_PATIENCE: usize = 4;
 /// Rounds at one growth factor before the next.
 const ROUNDS_PER_GROWTH: usize = 4;
 /// Forced rounds in a row whose bound leaves the region before giving up.
@@ -255,16 +279,17 @@ const REFINE: f64 = 1.01;
 /// Tightening rounds after the first proof.
 const MAX_REFINEMENTS: usize = 6;
 
-/// The first bound of `worst` that reaches the box, in words.
+/// The bound of `worst` farthest beyond the box (relative to its limit), in words.
 fn leaves_region(worst: &Worst, bv: &[f64; 6], theta_b: f64) -> String {
     let limit = |i: usize| if i < 6 { bv[i] } else { theta_b };
     worst
         .iter()
         .enumerate()
-        .find(|(i, (b, _))| *b >= limit(*i))
+        .filter(|(i, (b, _))| *b >= limit(*i))
+        .max_by(|(i, (a, _)), (j, (b, _))| (a / limit(*i)).total_cmp(&(b / limit(*j))))
         .map(|(i, (b, t))| {
             format!(
-                "{} ≤ {:.4} reaches its limit {} at t = {} s, on the first round with the force",
+                "{} ≤ {:.4} reaches its limit {} at t = {} s",
                 invariance::quantity_name(i),
                 b,
                 sim::output::human(limit(i)),
