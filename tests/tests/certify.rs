@@ -3,6 +3,8 @@
 //! null direction; λ_z round-off; a damping that turns negative at a vertex; a run that
 //! leaves the box.
 
+mod common;
+
 use codegen::{Model, Tape};
 use nalgebra::DMatrix;
 use sim::{Scenario, simulate};
@@ -526,18 +528,8 @@ fn a_simulation_that_contradicts_a_proved_bound_is_an_inconsistency() {
 
 #[test]
 fn a_damping_that_dips_negative_between_samples_is_never_proved() {
-    // roll damping 4·(|p| + 0.1 − 1/(1 + 10⁶(p − 0.537)²)): negative only for
-    // |p − 0.537| < 7.5e-4, which no vertex and few random samples hit
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/toy.toml"))
-        .unwrap();
-    let dip = text.replace(
-        "\"d11*(abs(p) + lin)\"",
-        "\"d11*(abs(p) + 0.1 - 1/(1 + 1000000*(p - 0.537)^2))\"",
-    );
-    assert_ne!(dip, text);
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("dip.toml");
-    std::fs::write(&path, &dip).unwrap();
+    // roll damping negative only in a narrow dip between the vertices
+    let (_dir, path, dip) = common::toy_with_damping_dip();
     let model = Model::from_str(&dip, "dip.toml").unwrap();
     let report = verify::check::check_model(&model, 0);
     let damping = report

@@ -4,6 +4,8 @@
 //! same runs (so the test sees a bound that is too small); and a box the argument cannot
 //! close is "not proved", with the reason.
 
+mod common;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim::{Scenario, simulate};
@@ -178,16 +180,7 @@ fn a_bad_box_is_refused_with_its_name() {
 fn a_damping_that_is_not_affine_in_abs_v_gets_no_tube() {
     // the vertex argument of the contraction margin needs the generator's fact; a damping
     // with a narrow dip between the vertices has no such fact, so nothing is proved
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/toy.toml"))
-        .unwrap();
-    let dip = text.replace(
-        "\"d11*(abs(p) + lin)\"",
-        "\"d11*(abs(p) + 0.1 - 1/(1 + 1000000*(p - 0.537)^2))\"",
-    );
-    assert_ne!(dip, text);
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("dip.toml");
-    std::fs::write(&path, &dip).unwrap();
+    let (_dir, path, _) = common::toy_with_damping_dip();
     let s = Scenario::load_with_model("paper-ideal", Some(path.to_str().unwrap())).unwrap();
     let t = robust_tube(&s, &ParameterBox::relative(&s, &[], 0.01).unwrap(), None).unwrap();
     assert!(

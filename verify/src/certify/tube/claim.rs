@@ -95,7 +95,7 @@ impl TubeClaim {
         let other: Vec<&str> = plan
             .varied
             .iter()
-            .filter(|v| v.plant_parameter().is_none() && v.disturbance_component().is_none())
+            .filter(|v| super::parameter_box::box_parameter(v).is_none())
             .map(|v| v.column.as_str())
             .collect();
         if !other.is_empty() || !plan.grid.is_empty() {
@@ -140,10 +140,8 @@ impl TubeClaim {
 
     fn row_in_box(&self, plan: &sim::sweep::Plan, table: &sim::sweep::Table, row: usize) -> bool {
         plan.varied.iter().all(|v| {
-            let name = match (v.plant_parameter(), v.disturbance_component()) {
-                (Some(n), _) => n.to_string(),
-                (None, Some(i)) => format!("tc{}", i + 1),
-                (None, None) => return false,
+            let Some(name) = super::parameter_box::box_parameter(v) else {
+                return false;
             };
             let value = table
                 .f64s(&v.column)

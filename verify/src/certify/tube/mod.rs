@@ -53,10 +53,6 @@ pub struct RobustTube {
     pub from_time: f64,
     /// End of it (the scenario's duration).
     pub horizon: f64,
-    /// The velocity box `|v_i| ≤` the Jacobian was enclosed on (inside the region).
-    pub velocity_box: [f64; 6],
-    /// Pitch bound of that box.
-    pub theta_box: f64,
     /// Proved bounds on `|u| … |r|, |θ|` over `[0, horizon]` (inside the region).
     pub state_bounds: Vec<invariance::InvarianceBound>,
     /// Candidate tubes tried.
@@ -279,8 +275,6 @@ pub(super) fn empty_tube(s: &Scenario, pbox: &ParameterBox) -> RobustTube {
         attitude_error_bound: None,
         from_time: s.settle_time(),
         horizon: s.duration(),
-        velocity_box: [0.0; 6],
-        theta_box: 0.0,
         state_bounds: Vec::new(),
         rounds: 0,
         steps: 0,

@@ -99,13 +99,9 @@ impl ParameterBox {
         let mut varied = Vec::new();
         let mut uncovered = Vec::new();
         for v in &plan.varied {
-            let name = match (v.plant_parameter(), v.disturbance_component()) {
-                (Some(n), _) => n.to_string(),
-                (None, Some(i)) => format!("tc{}", i + 1),
-                (None, None) => {
-                    uncovered.push(format!("`{}`", v.column));
-                    continue;
-                }
+            let Some(name) = box_parameter(v) else {
+                uncovered.push(format!("`{}`", v.column));
+                continue;
             };
             let Some(w) = v.uniform_half_width() else {
                 return Err(VerifyError::Unsupported(format!(
@@ -179,5 +175,15 @@ impl ParameterBox {
             .iter()
             .map(|p| Interval::point(p.design) - Interval::new(p.lo, p.hi))
             .collect()
+    }
+}
+
+/// The parameter of the box a plan's variation moves: a plant parameter by name, or the
+/// current component `disturbance[i]` as `tc{i+1}` (eq 20); `None` for anything else.
+pub(super) fn box_parameter(v: &sim::sweep::plan::Varied) -> Option<String> {
+    match (v.plant_parameter(), v.disturbance_component()) {
+        (Some(n), _) => Some(n.to_string()),
+        (None, Some(i)) => Some(format!("tc{}", i + 1)),
+        (None, None) => None,
     }
 }

@@ -114,11 +114,7 @@ pub(super) fn prove(
     };
     tube.rounds = tube.rounds.min(MAX_ROUNDS);
     match (search.closed.take(), stop) {
-        (Some(r), _) => {
-            tube.velocity_box = bv;
-            tube.theta_box = theta_b;
-            conclude(&mut tube, &p, &r);
-        }
+        (Some(r), _) => conclude(&mut tube, &p, &r),
         (None, Some(Err(why))) => tube.status = format!("not proved: {why}"),
         (None, _) if !search.forced => {
             tube.status = "not proved: even without the force error the bound does not stay in the region (the coverage argument does not close for this box of plants)".into();
@@ -254,7 +250,7 @@ impl Search {
         let tighter = self
             .closed
             .as_ref()
-            .is_none_or(|c| position_sup(&r, from) < 0.99 * position_sup(c, from));
+            .is_none_or(|c| error_sups(&r, from).0 < 0.99 * error_sups(c, from).0);
         let improved = tighter && self.closed.is_some();
         if tighter {
             self.candidate = Some(inflate(&r.enclosures, REFINE));
@@ -299,19 +295,19 @@ fn leaves_region(worst: &Worst, bv: &[f64; 6], theta_b: f64) -> String {
         .unwrap_or_default()
 }
 
-/// Largest `‖e_lin‖` bound of a round on `[from, T]`.
-fn position_sup(r: &Round, from: f64) -> f64 {
-    r.enclosures
-        .iter()
-        .zip(&r.energy)
-        .zip(&r.steps)
-        .filter(|(_, (_, t1))| *t1 > from)
-        .map(|((b, v), _)| {
-            (b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
-                .sqrt()
-                .min(v.sqrt())
-        })
-        .fold(0.0, f64::max)
+/// A round's proved `(‖e_lin‖, ‖e_ang‖)` bounds on `[from, T]`: on each step the smaller of
+/// `√V` and the norm of the step's enclosure, rounded up.
+fn error_sups(r: &Round, from: f64) -> (f64, f64) {
+    let (mut pos, mut att) = (0.0f64, 0.0f64);
+    for ((b, v), &(_, t1)) in r.enclosures.iter().zip(&r.energy).zip(&r.steps) {
+        if t1 > from {
+            let root = up(v.sqrt());
+            let norm = |r: std::ops::Range<usize>| up(r.map(|i| b[i] * b[i]).sum::<f64>().sqrt());
+            pos = pos.max(norm(0..3).min(root));
+            att = att.max(norm(3..6).min(root));
+        }
+    }
+    (pos, att)
 }
 
 /// Whether every step's enclosure is strictly inside the candidate's.
@@ -396,11 +392,9 @@ fn contraction_margin(
     }
     let kp_min = set.gains.kp.iter().copied().fold(f64::INFINITY, f64::min);
     let mut syms = Vec::with_capacity(64);
-    for mask in 0..64u32 {
-        let nu: Vec<Interval> = (0..6)
-            .map(|i| Interval::point(if mask >> i & 1 == 1 { set.vm[i] } else { 0.0 }))
-            .collect();
-        let pts = |x: &[f64]| x.iter().map(|&v| Interval::point(v)).collect::<Vec<_>>();
+    let pts = |x: &[f64]| x.iter().map(|&v| Interval::point(v)).collect::<Vec<_>>();
+    for vertex in super::super::abs_velocity_vertices(&set.vm) {
+        let nu = pts(&vertex);
         let sym = set.model.eval_kernel_interval(
             KernelId::VirtualJacobianIdealSym,
             &[
@@ -519,7 +513,8 @@ fn tube_round(
         failed: None,
     });
     let (mut enclosures, mut steps, mut worst) = (Vec::new(), Vec::new(), [(0.0f64, 0.0f64); 7]);
-    let scale = |x: f64| if p.factor == 1.0 { x } else { x * p.factor };
+    // × 1 is exact, so the proof's own factor changes nothing
+    let scale = |x: f64| x * p.factor;
     let caps_of = |v: f64| -> Vec<f64> {
         let root = up(v.sqrt());
         (0..6)
@@ -696,17 +691,7 @@ fn inflate(enclosures: &[Vec<f64>], factor: f64) -> Vec<Vec<f64>> {
 
 /// Fill the tube from the round that closed.
 fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
-    let from = tube.from_time;
-    let (mut pos, mut att) = (0.0f64, 0.0f64);
-    for ((b, v), &(_, t1)) in r.enclosures.iter().zip(&r.energy).zip(&r.steps) {
-        if t1 > from {
-            // ‖e_lin‖ and ‖e_ang‖ are at most √V, and at most the norm of their enclosures
-            let root = up(v.sqrt());
-            let norm = |r: std::ops::Range<usize>| up(r.map(|i| b[i] * b[i]).sum::<f64>().sqrt());
-            pos = pos.max(norm(0..3).min(root));
-            att = att.max(norm(3..6).min(root));
-        }
-    }
+    let (pos, att) = error_sups(r, tube.from_time);
     tube.position_error_bound = Some(pos);
     tube.attitude_error_bound = Some(att);
     tube.steps = r.enclosures.len();
@@ -731,11 +716,11 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
         .collect();
     tube.status = "proved".into();
     tube.argument = format!(
-        "V = zᵀG_Θz with −sym J1 − λG_Θ − μ·diag(0, I) ⪰ 0 proved for every plant of the box at the 64 vertices of the region's |v| box (λ = {}, μ = {}; interval kernels, verified eigenvalue bound minus the enclosure radius), so V̇ ≤ −2λV + ‖f‖²/(2μ) with the force error f = Φ(Θ_d − Θ); under it, the comparison system of G_Θ·ż = J1(x, Θ)·z + (0, f) with J1 and M enclosed over the box and the state box |v_i| ≤ {:?}, |θ| ≤ {:.4}, forced by |M⁻¹f| and capped by √V; f enclosed by the generated interval kernels on each of {} steps (≤ {} s, rounded upwards) over a candidate tube that the bound stays strictly inside ({} candidates tried), and the state bounds strictly inside the box, which lies inside the region",
+        "V = zᵀG_Θz with −sym J1 − λG_Θ − μ·diag(0, I) ⪰ 0 proved for every plant of the box at the 64 vertices of the region's |v| box (λ = {}, μ = {}; interval kernels, verified eigenvalue bound minus the enclosure radius), so V̇ ≤ −2λV + ‖f‖²/(2μ) with the force error f = Φ(Θ_d − Θ); under it, the comparison system of G_Θ·ż = J1(x, Θ)·z + (0, f) with J1 and M enclosed over the box and each step's states inside the region |v_i| ≤ {:?}, |θ| ≤ {}, forced by |M⁻¹f| and capped by √V; f enclosed by the generated interval kernels on each of {} steps (≤ {} s, rounded upwards) over a candidate tube that the bound stays strictly inside ({} candidates tried), and the state bounds strictly inside the region",
         sim::output::human(p.lambda),
         sim::output::human(p.mu),
-        tube.velocity_box.map(|b| (b * 1e4).ceil() / 1e4),
-        tube.theta_box,
+        p.set.vm,
+        p.set.theta_max,
         tube.steps,
         H_MAX,
         tube.rounds
