@@ -147,6 +147,12 @@ enum Command {
         /// identified parameter).
         #[arg(long, value_delimiter = ',', requires = "mismatch")]
         mismatch_parameters: Vec<String>,
+        /// Also prove the sampled-data tube (ideal controller): the controller computed
+        /// at this period [s] and held (zero-order hold, as `auv export` runs it), for the
+        /// scenario's plant (or every plant of `--mismatch`'s box), and search the largest
+        /// period that is proved (`sampled_data` in certificate.json).
+        #[arg(long, value_name = "SECONDS")]
+        period: Option<f64>,
         /// Certify a sweep plan's base scenario and prove the robust tube for the box its
         /// uniform plant and current variations span (what else it varies is named as not
         /// covered).
@@ -301,6 +307,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             model,
             mismatch,
             mismatch_parameters,
+            period,
             plan,
         } => match plan {
             Some(plan) => certify_plan_cmd(&plan, &out, json),
@@ -309,7 +316,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 model.as_deref(),
                 &out,
                 json,
-                mismatch.map(|m| (m, mismatch_parameters)),
+                TubeRequest {
+                    mismatch: mismatch.map(|m| (m, mismatch_parameters)),
+                    period,
+                },
             ),
         },
         Command::Reproduce {
@@ -442,15 +452,23 @@ fn simulate_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Result<ExitC
     Ok(ExitCode::SUCCESS)
 }
 
+/// The tubes `auv certify` is asked for besides the certificate.
+struct TubeRequest {
+    /// The robust tube's box: `(percent, parameters)`.
+    mismatch: Option<(f64, Vec<String>)>,
+    /// The sampled-data tube's period [s].
+    period: Option<f64>,
+}
+
 /// `auv certify`: exit 0 only when every certificate proves its run as configured (by
 /// itself, or by the robust tube asked for with `mismatch = (percent, parameters)`), and
-/// every robust tube asked for is proved.
+/// every tube asked for is proved.
 fn certify_cmd(
     scenario: Vec<String>,
     model: Option<&str>,
     out: &Path,
     json: bool,
-    mismatch: Option<(f64, Vec<String>)>,
+    tubes: TubeRequest,
 ) -> Result<ExitCode> {
     let names = if scenario.is_empty() {
         vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
@@ -463,10 +481,27 @@ fn certify_cmd(
         note_if_interpreted(s.model());
         let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
         let mut cert = verify::certify::certify(&s, Some(&run))?;
-        if let Some((percent, names)) = &mismatch {
-            let pbox = verify::certify::ParameterBox::relative(&s, names, percent / 100.0)
-                .context("--mismatch")?;
-            cert.robust_tube = Some(verify::certify::robust_tube(&s, &pbox, Some(&run))?);
+        let pbox = match &tubes.mismatch {
+            Some((percent, names)) => Some(
+                verify::certify::ParameterBox::relative(&s, names, percent / 100.0)
+                    .context("--mismatch")?,
+            ),
+            None => None,
+        };
+        if let Some(pbox) = &pbox {
+            cert.robust_tube = Some(verify::certify::robust_tube(&s, pbox, Some(&run))?);
+        }
+        if let Some(h) = tubes.period {
+            let point;
+            let pbox = match &pbox {
+                Some(b) => b,
+                None => {
+                    point = verify::certify::ParameterBox::relative(&s, &[], 0.0)?;
+                    &point
+                }
+            };
+            cert.sampled_data =
+                Some(verify::certify::sampled_data(&s, pbox, h, true).context("--period")?);
         }
         let dir = out.join(s.name());
         cert.write(&dir)?;
@@ -491,6 +526,17 @@ fn certify_cmd(
             }
             if let Some(t) = tube {
                 why.push(format!("robust tube {}", t.status));
+            }
+            if let Some(d) = c
+                .sampled_data
+                .as_ref()
+                .filter(|d| d.tube.status != "proved")
+            {
+                why.push(format!(
+                    "sampled-data tube at {} s {}",
+                    sim::output::human(d.period),
+                    d.tube.status
+                ));
             }
             (!why.is_empty()).then(|| format!("`{}`: {}", c.scenario, why.join("; ")))
         })

@@ -30,6 +30,8 @@ pub const INTERVAL: &[&str] = &[
     "reference_velocity",
     "reference_acceleration",
     "controller_regressor",
+    "kinematic_jacobian",
+    "ideal_feedforward_jacobian",
     "virtual_jacobian_ideal",
     "virtual_jacobian_ideal_sym",
     "virtual_jacobian_adaptive_sym",

@@ -1288,6 +1288,15 @@ impl Trajectory {
         let d2 = self.arena.diff(&d1, self.time);
         self.eta_d.iter().chain(&d1).chain(&d2).copied().collect()
     }
+
+    /// `[η̇_d, η̈_d, η⃛_d]`: the time derivative of [`Trajectory::with_derivatives`]'s
+    /// outputs (what a bound on the change of the reference over a hold needs).
+    pub fn rates(&mut self) -> Vec<NodeId> {
+        let d1 = self.arena.diff(&self.eta_d, self.time);
+        let d2 = self.arena.diff(&d1, self.time);
+        let d3 = self.arena.diff(&d2, self.time);
+        d1.iter().chain(&d2).chain(&d3).copied().collect()
+    }
 }
 
 /// SHA-256 of `bytes`, lower-case hex.

@@ -31,12 +31,21 @@ const HELIX_SOURCE: &str = include_str!("../../models/trajectories/helix.toml");
 
 /// The tape `t ↦ [η_d, η̇_d, η̈_d]` of a trajectory file's text.
 fn trajectory_tape(source: &str, file: &str) -> Result<Tape, SimError> {
+    trajectory_tape_of(source, file, codegen::Trajectory::with_derivatives)
+}
+
+/// The tape of `outputs` of the trajectory in `source`.
+fn trajectory_tape_of(
+    source: &str,
+    file: &str,
+    outputs: fn(&mut codegen::Trajectory) -> Vec<codegen::NodeId>,
+) -> Result<Tape, SimError> {
     let mut t = codegen::Trajectory::from_str(source, file).map_err(|e| SimError::Scenario {
         file: file.to_string(),
         field: e.field.clone(),
         message: e.message.clone(),
     })?;
-    let outs = t.with_derivatives();
+    let outs = outputs(&mut t);
     Tape::new(&t.arena, &[t.time], &outs).map_err(|e| SimError::Scenario {
         file: file.to_string(),
         field: "trajectory".into(),
@@ -76,27 +85,39 @@ impl TrajectorySource {
 /// from the trajectory file its generated kernel was derived from.
 pub struct TrajectoryEnclosure {
     tape: Tape,
+    /// `[η̇_d, η̈_d, η⃛_d]`.
+    rates: Tape,
 }
 
 impl TrajectoryEnclosure {
     /// Build from a scenario's specification.
     pub fn from_spec(spec: &TrajectorySpec, file: &str) -> Result<Self, SimError> {
-        let tape = match spec {
-            TrajectorySpec::Builtin { .. } => {
-                trajectory_tape(HELIX_SOURCE, "models/trajectories/helix.toml")?
-            }
-            TrajectorySpec::Expressions { source, .. } => trajectory_tape(source, file)?,
+        let (source, file) = match spec {
+            TrajectorySpec::Builtin { .. } => (HELIX_SOURCE, "models/trajectories/helix.toml"),
+            TrajectorySpec::Expressions { source, .. } => (source.as_str(), file),
         };
-        Ok(TrajectoryEnclosure { tape })
+        Ok(TrajectoryEnclosure {
+            tape: trajectory_tape(source, file)?,
+            rates: trajectory_tape_of(source, file, codegen::Trajectory::rates)?,
+        })
     }
 
     /// Every output encloses its exact value for every `t ∈ [t0, t1]`.
     pub fn over(&self, t0: f64, t1: f64) -> Vec<kernel_api::Interval> {
-        let t = kernel_api::Interval {
+        self.tape.eval_interval(&[Self::time(t0, t1)])
+    }
+
+    /// `[η̇_d, η̈_d, η⃛_d]` (the rates of [`TrajectoryEnclosure::over`]'s outputs), enclosed
+    /// for every `t ∈ [t0, t1]`.
+    pub fn rates_over(&self, t0: f64, t1: f64) -> Vec<kernel_api::Interval> {
+        self.rates.eval_interval(&[Self::time(t0, t1)])
+    }
+
+    fn time(t0: f64, t1: f64) -> kernel_api::Interval {
+        kernel_api::Interval {
             lo: t0.min(t1),
             hi: t0.max(t1),
-        };
-        self.tape.eval_interval(&[t])
+        }
     }
 }
 

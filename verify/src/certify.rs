@@ -27,8 +27,9 @@ mod tube;
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
 pub use scope::{check_consistency, integration_slack, unmodelled};
 pub use tube::{
-    DisturbanceBound, ObservedTube, ParameterBox, ParameterRange, RobustTube, SweepAgainstTube,
-    TubeClaim, robust_tube, robust_tube_scaled,
+    DisturbanceBound, ObservedTube, ParameterBox, ParameterRange, PeriodTried, RobustTube,
+    SampledData, SweepAgainstTube, TubeClaim, robust_tube, robust_tube_scaled, sampled_data,
+    sampled_data_tube,
 };
 
 /// Seed of every sampler here.
@@ -279,6 +280,10 @@ pub struct Certificate {
     /// The robust tube for a parameter box, when one was asked for ([`robust_tube`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust_tube: Option<RobustTube>,
+    /// The sampled-data tube at a controller period, when one was asked for
+    /// ([`sampled_data`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sampled_data: Option<SampledData>,
 }
 
 impl Certificate {
@@ -966,6 +971,7 @@ fn assemble(
         proves_this_run: not_proved_because.is_empty(),
         not_proved_because,
         robust_tube: None,
+        sampled_data: None,
     };
     if let Some(r) = run {
         let t = r.convergence.iter().map(|c| c[0]);

@@ -324,6 +324,22 @@ fn controller_kernels(p: &Parts) -> Vec<Kernel> {
             p.c.tau_ideal.clone(),
         ),
         kernel(
+            KernelId::IdealFeedforwardJacobian,
+            "Jacobian of the ideal law without its velocity feedback, `τ + K_D (v − v_r) = M v̇_r + C v_r + D v_r + G + τ_c − Jᵀ e`, with respect to `[η; v; η_d; η̇_d; η̈_d]` (6×30): with `−K_D ṡ`, the rate `τ̇` along a run, which bounds the zero-order hold's error `τ(t_k) − τ(t)`.",
+            "eqs (28)-(31), differentiated",
+            vec![
+                p.eta_input(),
+                p.nu_input(),
+                p.traj_input(),
+                p.kp_input(),
+                p.kd_input(),
+                p.theta_input(),
+            ],
+            6,
+            30,
+            p.ideal.feedforward_jacobian.clone(),
+        ),
+        kernel(
             KernelId::AdaptiveControl,
             "Adaptive control law `τ = Φ(η₂, v, v_r, v̇_r) θ̂ − Jᵀ e − K_D (v − v_r)` (pass θ̂ as `params`).",
             "eq (38)",

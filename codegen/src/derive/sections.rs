@@ -311,6 +311,9 @@ pub(super) struct Controllers {
     pub m_ar: Vec<NodeId>,
     /// The ideal controller's `τ`, eqs (28)–(30).
     pub tau_ideal: Vec<NodeId>,
+    /// `τ + K_D s = M v̇_r + C v_r + D v_r + G + τ_c − Jᵀe`: the law without its velocity
+    /// feedback.
+    pub tau_feedforward: Vec<NodeId>,
     /// `Φ(η, v, v_r, v̇_r)` with `v_r`, `v̇_r` substituted.
     pub phi_ctrl_cl: Vec<NodeId>,
     /// The adaptive controller's `τ = Φ Θ − Jᵀe − K_D s` (Θ still the true symbols).
@@ -350,6 +353,14 @@ pub(super) fn controllers(
         (&jt_e, -1.0),
         (&kd_s, -1.0),
     ]);
+    let tau_feedforward = b.add_vec(&[
+        (&m_ar, 1.0),
+        (&c_vr, 1.0),
+        (&d_vr, 1.0),
+        (&d.g, 1.0),
+        (&d.tc, 1.0),
+        (&jt_e, -1.0),
+    ]);
     let ref_map: HashMap<NodeId, NodeId> = i
         .nu_r
         .iter()
@@ -366,6 +377,7 @@ pub(super) fn controllers(
         s,
         m_ar,
         tau_ideal,
+        tau_feedforward,
         phi_ctrl_cl,
         tau_adaptive,
     }
@@ -378,6 +390,8 @@ pub(super) struct IdealLoop {
     pub state: Vec<NodeId>,
     pub rhs: Vec<NodeId>,
     pub jacobian: Vec<NodeId>,
+    /// `∂(τ + K_D s)/∂[η; v; traj]` of the ideal law (6×30, row-major).
+    pub feedforward_jacobian: Vec<NodeId>,
 }
 
 pub(super) fn ideal_loop(b: &mut Builder, i: &Inputs, d: &Dynamics, c: &Controllers) -> IdealLoop {
@@ -394,10 +408,13 @@ pub(super) fn ideal_loop(b: &mut Builder, i: &Inputs, d: &Dynamics, c: &Controll
     let rhs: Vec<NodeId> = d.eta_dot.iter().chain(&nu_dot_ideal).copied().collect();
     let state: Vec<NodeId> = i.eta.iter().chain(&i.nu).copied().collect();
     let jacobian = b.a.jacobian(&rhs, &state);
+    let control_inputs: Vec<NodeId> = state.iter().chain(&i.traj).copied().collect();
+    let feedforward_jacobian = b.a.jacobian(&c.tau_feedforward, &control_inputs);
     IdealLoop {
         state,
         rhs,
         jacobian,
+        feedforward_jacobian,
     }
 }
 

@@ -47,7 +47,10 @@ impl Certificate {
                 t.parameter_box.description,
                 t.one_line()
             )
-        })
+        }) + &self
+            .sampled_data
+            .as_ref()
+            .map_or(String::new(), |d| format!("; {}", d.one_line()))
     }
 
     /// `certificate.md`.
@@ -89,7 +92,10 @@ impl Certificate {
         self.push_proofs(&mut s);
         self.push_invariance(&mut s);
         if let Some(t) = &self.robust_tube {
-            push_tube(&mut s, t);
+            push_tube(&mut s, "Robust tube", t);
+        }
+        if let Some(d) = &self.sampled_data {
+            push_sampled(&mut s, d);
         }
         if !self.lambda2_vs_lambda_z.is_empty() {
             s.push_str("\n## λ2 as a function of λ_z\n\nEach row: `virtual_jacobian_adaptive_sym` evaluated at the 64 vertices with Z = λ_z I, rate found by exact eigenvalues and proved by the verified test (0: no positive rate proved).\n\n| λ_z | proved λ2 |\n|---|---|\n");
@@ -258,9 +264,9 @@ impl super::RobustTube {
 }
 
 /// The `## Robust tube` section of `certificate.md`.
-fn push_tube(s: &mut String, t: &super::RobustTube) {
+pub(crate) fn push_tube(s: &mut String, title: &str, t: &super::RobustTube) {
     s.push_str(&format!(
-        "\n## Robust tube\n\nBox: {}. {}.\n\n",
+        "\n## {title}\n\nBox: {}. {}.\n\n",
         t.parameter_box.description,
         t.one_line()
     ));
@@ -277,8 +283,15 @@ fn push_tube(s: &mut String, t: &super::RobustTube) {
     ) else {
         return;
     };
+    if let Some(h) = d.hold_force {
+        s.push_str(&format!(
+            "Zero-order hold at {} s: |τ(x(t_k), t_k) − τ(x(t), t)| ≤ [{}] [N, N·m] per axis.\n\n",
+            human(t.period.unwrap_or(f64::NAN)),
+            h.iter().map(|x| short(*x)).collect::<Vec<_>>().join(", ")
+        ));
+    }
     s.push_str(&format!(
-        "Disturbance: the force the controller gets wrong, |Φ(Θ_d − Θ)| ≤ [{}] [N, N·m] per axis (x, y, z, φ, θ, ψ), ‖·‖₂ ≤ {}; proved rate λ = {} and velocity margin μ = {}, so the tube settles to √V ≤ ‖f‖/(2√(λμ)) = {}.\n\nHow: {}.\n\nAssumes: {}. This run's plant {} the box.\n\n| quantity | proved bound on [0, T] | limit |\n|---|---|---|\n",
+        "Disturbance: the force the controller gets wrong, |Φ(Θ_d − Θ)| ≤ [{}] [N, N·m] per axis (x, y, z, φ, θ, ψ), ‖f‖₂ ≤ {} (f with the hold's error when sampled); proved rate λ = {} and velocity margin μ = {}, so the tube settles to √V ≤ ‖f‖/(2√(λμ)) = {}.\n\nHow: {}.\n\nAssumes: {}. This run's plant {} the box.\n\n| quantity | proved bound on [0, T] | limit |\n|---|---|---|\n",
         f.iter().map(|x| short(*x)).collect::<Vec<_>>().join(", "),
         short(norm),
         short(lambda),
@@ -294,6 +307,28 @@ fn push_tube(s: &mut String, t: &super::RobustTube) {
             b.quantity,
             b.bound,
             human(b.limit)
+        ));
+    }
+}
+
+/// The `## Sampled-data tube` section: the tube at the period and the periods tried.
+fn push_sampled(s: &mut String, d: &super::SampledData) {
+    push_tube(
+        s,
+        &format!("Sampled-data tube at {} s", human(d.period)),
+        &d.tube,
+    );
+    s.push_str(&format!(
+        "\nLargest proved period: {}; smallest unproved period tried: {}.\n\n| period [s] | tube | proved position bound [m] |\n|---|---|---|\n",
+        d.largest_proved_period.map_or("none".into(), |p| format!("{} s", human(p))),
+        d.smallest_unproved_period.map_or("none".into(), |p| format!("{} s", human(p)))
+    ));
+    for p in &d.periods {
+        s.push_str(&format!(
+            "| {} | {} | {} |\n",
+            human(p.period),
+            if p.proved { "proved" } else { "not proved" },
+            p.position_error_bound.map_or("—".into(), short)
         ));
     }
 }

@@ -29,11 +29,14 @@ use super::invariance::{self, Setting};
 use crate::VerifyError;
 
 mod claim;
+mod hold;
 mod parameter_box;
+mod sampled;
 mod search;
 
 pub use claim::{SweepAgainstTube, TubeClaim};
 pub use parameter_box::{ParameterBox, ParameterRange};
+pub use sampled::{PeriodTried, SampledData, sampled_data};
 
 /// What the robust tube proves (or why it does not).
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -53,6 +56,10 @@ pub struct RobustTube {
     pub from_time: f64,
     /// End of it (the scenario's duration).
     pub horizon: f64,
+    /// The controller's period [s] when the tube is for the sampled controller (a
+    /// zero-order hold of the law computed at each sample); absent: continuous.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub period: Option<f64>,
     /// Proved bounds on `|u| … |r|, |θ|` over `[0, horizon]` (inside the region).
     pub state_bounds: Vec<invariance::InvarianceBound>,
     /// Candidate tubes tried.
@@ -90,7 +97,11 @@ pub struct DisturbanceBound {
     /// wrong (the current `tc1..tc6` is part of Θ, so a box on it is the current's part).
     /// `None`: not proved.
     pub mismatch_force: Option<[f64; 6]>,
-    /// `sup ‖Φ(Θ_d − Θ)‖₂` over the tube.
+    /// `sup |τ(x(t_k), t_k) − τ(x(t), t)|` per axis over the tube [N, N·m]: the zero-order
+    /// hold's error (sampled controller only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold_force: Option<[f64; 6]>,
+    /// `sup ‖f‖₂` over the tube, `f` the mismatch's force plus the hold's error.
     pub force_norm: Option<f64>,
     /// The proved rate `λ` of `V = zᵀG_Θz` (`−sym J1 − λG_Θ − μ·diag(0, I) ⪰ 0`).
     pub lambda: Option<f64>,
@@ -111,7 +122,7 @@ pub fn robust_tube(
     pbox: &ParameterBox,
     run: Option<&sim::RunOutput>,
 ) -> Result<RobustTube, VerifyError> {
-    let mut tube = tube_with_factor(s, pbox, 1.0)?;
+    let mut tube = tube_with(s, pbox, 1.0, None)?;
     if let Some(run) = run {
         let observed = tube.observe(run);
         tube.check_run(s, &observed)?;
@@ -129,7 +140,7 @@ pub fn robust_tube_scaled(
     pbox: &ParameterBox,
     factor: f64,
 ) -> Result<RobustTube, VerifyError> {
-    let mut tube = tube_with_factor(s, pbox, factor)?;
+    let mut tube = tube_with(s, pbox, factor, None)?;
     if factor != 1.0 && tube.status == "proved" {
         tube.status = format!(
             "not a proof: the disturbance bound was multiplied by {} (sensitivity study)",
@@ -140,10 +151,30 @@ pub fn robust_tube_scaled(
     Ok(tube)
 }
 
-fn tube_with_factor(
+/// The robust tube of the ideal controller of `s` run as a **sampled** controller: the
+/// law computed from the exact state and the reference at `t_k = k·period` and held
+/// (zero-order hold) until the next sample, for every plant of `pbox`. The hold's error
+/// `τ(x(t_k), t_k) − τ(x(t), t)` is a second force beside the mismatch's (module `hold`).
+pub fn sampled_data_tube(
+    s: &Scenario,
+    pbox: &ParameterBox,
+    period: f64,
+) -> Result<RobustTube, VerifyError> {
+    if !(period.is_finite() && period > 0.0) {
+        return Err(VerifyError::Unsupported(format!(
+            "the sampled-data tube needs a period > 0 s, not {period}"
+        )));
+    }
+    let mut tube = tube_with(s, pbox, 1.0, Some(period))?;
+    tube.period = Some(period);
+    Ok(tube)
+}
+
+fn tube_with(
     s: &Scenario,
     pbox: &ParameterBox,
     factor: f64,
+    hold: Option<f64>,
 ) -> Result<RobustTube, VerifyError> {
     let model = s.model();
     let layout = model.layout();
@@ -164,7 +195,7 @@ fn tube_with_factor(
         metric_radius: 0.0,
     };
     if rotation_ok {
-        search::prove(s, set, pbox, factor)
+        search::prove(s, set, pbox, factor, hold)
     } else {
         let mut t = empty_tube(s, pbox);
         t.status = format!(
@@ -265,6 +296,7 @@ pub(super) fn empty_tube(s: &Scenario, pbox: &ParameterBox) -> RobustTube {
         parameter_box: pbox.clone(),
         disturbance: DisturbanceBound {
             mismatch_force: None,
+            hold_force: None,
             force_norm: None,
             lambda: None,
             mu: None,
@@ -275,6 +307,7 @@ pub(super) fn empty_tube(s: &Scenario, pbox: &ParameterBox) -> RobustTube {
         attitude_error_bound: None,
         from_time: s.settle_time(),
         horizon: s.duration(),
+        period: None,
         state_bounds: Vec::new(),
         rounds: 0,
         steps: 0,

@@ -20,15 +20,15 @@ const H_MAX: f64 = 0.02;
 const MAX_ROUNDS: usize = 40;
 
 /// Everything one round needs that does not change between rounds.
-struct Problem<'a> {
-    set: Setting<'a>,
-    traj: TrajectoryEnclosure,
+pub(super) struct Problem<'a> {
+    pub(super) set: Setting<'a>,
+    pub(super) traj: TrajectoryEnclosure,
     /// The plant's Θ over the box.
-    plant: Vec<Interval>,
+    pub(super) plant: Vec<Interval>,
     /// `Θ_d − Θ` over the box.
     mismatch: Vec<Interval>,
     /// `M⁻¹` over the parameter box (6×6, row-major).
-    m_inv: Vec<Interval>,
+    pub(super) m_inv: Vec<Interval>,
     /// `diag(I, M)⁻¹` over the parameter box (12×12).
     g_inv: Vec<Interval>,
     /// The proved rate and velocity margin.
@@ -41,6 +41,94 @@ struct Problem<'a> {
     h0: f64,
     /// Factor on the disturbance bound (1 for the proof).
     factor: f64,
+    /// The controller's period (zero-order hold), `None`: continuous.
+    hold: Option<f64>,
+}
+
+/// The states a candidate tube allows over a time interval.
+pub(super) struct StateBox {
+    /// `η = η_d + e`, the pitch also inside the region.
+    pub(super) eta: Vec<Interval>,
+    /// `v_r` on them.
+    pub(super) v_r: Vec<Interval>,
+    /// `v = v_r + s`, also inside the region.
+    pub(super) nu: Vec<Interval>,
+    /// `[η_d, η̇_d, η̈_d]` over the interval.
+    pub(super) traj: Vec<Interval>,
+}
+
+impl Problem<'_> {
+    /// The states with `|e_i| ≤ w_i`, `|s_i| ≤ w_{6+i}` over `[t0, t1]`, inside the region
+    /// (the bootstrap keeps them there).
+    pub(super) fn state_box(&self, w: &[f64], t0: f64, t1: f64) -> Result<StateBox, VerifyError> {
+        let traj = self.traj.over(t0, t1);
+        let kp: Vec<Interval> = self
+            .set
+            .gains
+            .kp
+            .iter()
+            .map(|&x| Interval::point(x))
+            .collect();
+        let mut eta: Vec<Interval> = (0..6)
+            .map(|i| traj[i] + Interval::symmetric(w[i]))
+            .collect();
+        eta[4] = intersect(eta[4], Interval::symmetric(self.set.theta_max));
+        let v_r = self.set.model.eval_kernel_interval(
+            KernelId::ReferenceVelocity,
+            &[("eta", &eta), ("traj", &traj), ("kp", &kp)],
+        )?;
+        let nu = (0..6)
+            .map(|i| {
+                intersect(
+                    v_r[i] + Interval::symmetric(w[6 + i]),
+                    Interval::symmetric(self.set.vm[i]),
+                )
+            })
+            .collect();
+        Ok(StateBox { eta, v_r, nu, traj })
+    }
+
+    /// On `b`'s states, `v̇_r` and the force the controller gets wrong, `Φ(Θ_d − Θ)`.
+    pub(super) fn mismatch_force(
+        &self,
+        b: &StateBox,
+    ) -> Result<(Vec<Interval>, Vec<Interval>), VerifyError> {
+        let model = self.set.model;
+        let kp: Vec<Interval> = self
+            .set
+            .gains
+            .kp
+            .iter()
+            .map(|&x| Interval::point(x))
+            .collect();
+        let a_r = model.eval_kernel_interval(
+            KernelId::ReferenceAcceleration,
+            &[
+                ("eta", &b.eta),
+                ("nu", &b.nu),
+                ("traj", &b.traj),
+                ("kp", &kp),
+            ],
+        )?;
+        let phi = model.eval_kernel_interval(
+            KernelId::ControllerRegressor,
+            &[
+                ("eta2", &b.eta[3..6]),
+                ("nu", &b.nu),
+                ("nu_r", &b.v_r),
+                ("a_r", &a_r),
+            ],
+        )?;
+        let nt = self.mismatch.len();
+        let f = (0..6)
+            .map(|i| {
+                (0..nt).fold(Interval::point(0.0), |acc, j| {
+                    acc + phi[i * nt + j] * self.mismatch[j]
+                })
+            })
+            .collect();
+        Ok((a_r, f))
+    }
 }
 
 /// One round's result.
@@ -52,8 +140,12 @@ struct Round {
     /// `[t0, t1]` of each step.
     steps: Vec<(f64, f64)>,
     worst: Worst,
-    /// `sup |f_i|` per axis over the whole run.
+    /// `sup |f_i|` per axis over the whole run (the mismatch's part).
     force: [f64; 6],
+    /// `sup |τ(t_k) − τ(t)|` per axis over the whole run (the hold's part).
+    hold: [f64; 6],
+    /// The first step where the hold was too slow for the loop: `(t0, q)`.
+    too_slow: Option<(f64, f64)>,
     /// `sup ‖f‖₂` over the whole run.
     force_norm: f64,
 }
@@ -66,6 +158,7 @@ pub(super) fn prove(
     set: Setting<'_>,
     pbox: &ParameterBox,
     factor: f64,
+    hold: Option<f64>,
 ) -> Result<RobustTube, VerifyError> {
     let clock = std::time::Instant::now();
     let mut tube = empty_tube(s, pbox);
@@ -76,7 +169,7 @@ pub(super) fn prove(
     let others = other_deviations(s);
     tube.covers_this_run = others.is_empty() && pbox.contains(&s.theta_true());
     tube.disturbance.not_included = others;
-    let p = match problem(s, set, pbox, factor)? {
+    let p = match problem(s, set, pbox, factor, hold)? {
         Ok(p) => p,
         Err(why) => {
             tube.status = format!("not proved: {why}");
@@ -150,6 +243,10 @@ struct Search {
     /// Unforced rounds: the smallest `max_i bound_i / limit_i` so far, and the rounds since
     /// it last fell by 1 %.
     unforced_best: (f64, usize),
+    /// Forced rounds: the last bound's largest component, and the rounds in a row it grew
+    /// by the factor `DIVERGING`.
+    last_sup: f64,
+    growing: usize,
 }
 
 impl Search {
@@ -164,6 +261,8 @@ impl Search {
             stalled: 0,
             left_region: None,
             unforced_best: (f64::INFINITY, 0),
+            last_sup: f64::INFINITY,
+            growing: 0,
         }
     }
 
@@ -188,8 +287,35 @@ impl Search {
             // a refinement that did not close: the last proof stands
             return Some(Ok(()));
         }
+        if let (Some((t, q)), true) = (
+            r.too_slow,
+            r.enclosures.iter().flatten().any(|x| !x.is_finite()),
+        ) {
+            return Some(Err(format!(
+                "the zero-order hold is too slow for the loop: from t = {} s on the candidate tube, ρ(h·|(∂τ_ff/∂v − K_D)M⁻¹|) < 1 is not proved (its Collatz–Wielandt bound is {q:.3}); a shorter period, or a smaller K_D relative to M, may close",
+                sim::output::human((t * 100.0).round() / 100.0),
+            )));
+        }
         if r.enclosures.iter().flatten().any(|x| !x.is_finite()) {
             return Some(Err("the bound is not finite (the force error is unbounded on the candidate tube: it leaves the region)".into()));
+        }
+        if self.forced {
+            // a bound that grows by a quarter every round is the force growing with the
+            // tube faster than the loop contracts it: larger candidates only feed it
+            let sup = r.enclosures.iter().flatten().copied().fold(0.0, f64::max);
+            self.growing = if sup >= DIVERGING * self.last_sup {
+                self.growing + 1
+            } else {
+                0
+            };
+            self.last_sup = sup;
+            if self.growing >= DIVERGING_ROUNDS {
+                return Some(Err(format!(
+                    "the bound grows by ≥ {} % a round for {DIVERGING_ROUNDS} rounds in a row (to {}): the force error grows with the tube faster than the loop contracts it",
+                    ((DIVERGING - 1.0) * 100.0).round(),
+                    sim::output::human(sup)
+                )));
+            }
         }
         self.outside = if self.forced && !inside_box {
             self.outside + 1
@@ -264,6 +390,10 @@ impl Search {
 
 /// Factors a candidate tube is grown by, in turn, while the bound does not stay inside it.
 const GROWTH: [f64; 7] = [1.05, 1.3, 1.6, 2.0, 2.5, 3.0, 4.0];
+/// A forced round's bound that exceeds the last one's by this factor is growing …
+const DIVERGING: f64 = 1.25;
+/// … and this many such rounds in a row end the search.
+const DIVERGING_ROUNDS: usize = 4;
 /// Unforced rounds without progress into the region before giving up.
 const UNFORCED_PATIENCE: usize = 4;
 /// Rounds at one growth factor before the next.
@@ -325,6 +455,7 @@ fn problem<'a>(
     set: Setting<'a>,
     pbox: &ParameterBox,
     factor: f64,
+    hold: Option<f64>,
 ) -> Result<Result<Problem<'a>, String>, VerifyError> {
     let plant = pbox.plant();
     let m = set
@@ -374,6 +505,7 @@ fn problem<'a>(
         v0,
         h0,
         factor,
+        hold,
     }))
 }
 
@@ -486,9 +618,78 @@ struct Pass {
     /// `‖f‖₂²` on the step.
     norm2: f64,
     force: [f64; 6],
+    hold: [f64; 6],
     force_norm: f64,
     energy: Vec<f64>,
     failed: Option<VerifyError>,
+    /// `[t0, t1]` of every step so far (the hold looks back over them).
+    grid: Vec<(f64, f64)>,
+    /// `sup |τ(t_k) − τ(t)|` on every step so far (sampled controller).
+    hold_history: Vec<[f64; 6]>,
+    /// The first step where the hold was too slow for the loop: `(t0, q)`.
+    too_slow: Option<(f64, f64)>,
+}
+
+impl Pass {
+    /// Record one step's forces (their sups and `‖f‖₂²`) and return the comparison
+    /// system's forcing `|M⁻¹f|` (scaled by the study's factor) for `f` their sum.
+    fn take_forces(
+        &mut self,
+        f: &StepForces,
+        p: &Problem<'_>,
+        scale: impl Fn(f64) -> f64,
+    ) -> Vec<f64> {
+        let total: Vec<Interval> = match &f.hold {
+            Some(h) => f.mismatch.iter().zip(h).map(|(a, b)| *a + *b).collect(),
+            None => f.mismatch.clone(),
+        };
+        let mags: Vec<f64> = total.iter().map(|x| magnitude(*x)).collect();
+        self.norm2 = up(mags.iter().map(|x| x * x).sum::<f64>());
+        for i in 0..6 {
+            self.force[i] = self.force[i].max(magnitude(f.mismatch[i]));
+            if let Some(h) = &f.hold {
+                self.hold[i] = self.hold[i].max(magnitude(h[i]));
+            }
+        }
+        if let (None, Some(q)) = (self.too_slow, f.too_slow) {
+            self.too_slow = self.grid.last().map(|g| (g.0, q));
+        }
+        if p.hold.is_some() {
+            // aligned with the steps: a step without a bound has an unbounded one
+            let h: [f64; 6] = match &f.hold {
+                Some(h) => std::array::from_fn(|i| magnitude(h[i])),
+                None => [f64::INFINITY; 6],
+            };
+            self.hold_history.push(h);
+        }
+        self.force_norm = self.force_norm.max(up(self.norm2.sqrt()));
+        let mut g = vec![0.0; 12];
+        for i in 0..6 {
+            let a = (0..6).fold(Interval::point(0.0), |acc, j| {
+                acc + p.m_inv[i * 6 + j] * total[j]
+            });
+            g[6 + i] = scale(magnitude(a));
+        }
+        g
+    }
+}
+
+/// The forces on one step: the mismatch's `Φ(Θ_d − Θ)` and the zero-order hold's error.
+struct StepForces {
+    mismatch: Vec<Interval>,
+    hold: Option<Vec<Interval>>,
+    /// `q ≥ 1`: the hold is too slow for the loop on this step (no bound).
+    too_slow: Option<f64>,
+}
+
+impl StepForces {
+    fn unbounded() -> StepForces {
+        StepForces {
+            mismatch: vec![Interval::ENTIRE; 6],
+            hold: None,
+            too_slow: None,
+        }
+    }
 }
 
 /// One pass over the run. On each step, from the candidate tube (none on the first round):
@@ -508,7 +709,11 @@ fn tube_round(
         v: p.v0,
         norm2: 0.0,
         force: [0.0; 6],
+        hold: [0.0; 6],
         force_norm: 0.0,
+        grid: Vec::new(),
+        hold_history: Vec::new(),
+        too_slow: None,
         energy: Vec::new(),
         failed: None,
     });
@@ -530,30 +735,19 @@ fn tube_round(
             let mut st = pass.borrow_mut();
             let (mut system, mut forcing) = (None, None);
             st.norm2 = 0.0;
+            st.grid.push((t0, t1));
             if let Some(ws) = candidate {
-                let model = match ws.get(k) {
+                let model = if k < ws.len() {
+                    step_model(p, ws, &st.grid, &st.hold_history, k, forced)
+                } else {
                     // cannot happen on the same grid; unbounded, so nothing is claimed
-                    None => Ok((None, Some(vec![Interval::ENTIRE; 6]))),
-                    Some(w) => step_model(p, w, t0, t1, forced),
+                    Ok((None, Some(StepForces::unbounded())))
                 };
                 match model {
                     Ok((sys, f)) => {
                         system = sys;
                         if let Some(f) = f {
-                            let mags: Vec<f64> = f.iter().map(|x| magnitude(*x)).collect();
-                            st.norm2 = up(mags.iter().map(|x| x * x).sum::<f64>());
-                            for i in 0..6 {
-                                st.force[i] = st.force[i].max(mags[i]);
-                            }
-                            st.force_norm = st.force_norm.max(up(st.norm2.sqrt()));
-                            let mut g = vec![0.0; 12];
-                            for i in 0..6 {
-                                let a = (0..6).fold(Interval::point(0.0), |acc, j| {
-                                    acc + p.m_inv[i * 6 + j] * f[j]
-                                });
-                                g[6 + i] = scale(magnitude(a));
-                            }
-                            forcing = Some(g);
+                            forcing = Some(st.take_forces(&f, p, scale));
                         }
                     }
                     Err(e) => {
@@ -602,6 +796,8 @@ fn tube_round(
         steps,
         worst,
         force: st.force,
+        hold: st.hold,
+        too_slow: st.too_slow,
         force_norm: st.force_norm,
     })
 }
@@ -612,61 +808,40 @@ fn magnitude(x: Interval) -> f64 {
     if m.is_nan() { f64::INFINITY } else { m }
 }
 
-/// On the step `[t0, t1]`, for every plant of the box and every state with `|e_i| ≤ w_i`,
-/// `|s_i| ≤ w_{6+i}` inside the region: the comparison matrix (`None`: not bounded there,
-/// the region's is used) and, when `forced`, the force error `Φ(Θ_d − Θ)` (6 intervals).
+/// On step `k` (`grid[k] = [t0, t1]`), for every plant of the box and every state with
+/// `|e_i| ≤ w_i`, `|s_i| ≤ w_{6+i}` (`w = ws[k]`) inside the region: the comparison matrix
+/// (`None`: not bounded there, the region's is used) and, when `forced`, the force error
+/// `Φ(Θ_d − Θ)` and, for a sampled controller, the hold's error.
 fn step_model(
     p: &Problem<'_>,
-    w: &[f64],
-    t0: f64,
-    t1: f64,
+    ws: &[Vec<f64>],
+    grid: &[(f64, f64)],
+    history: &[[f64; 6]],
+    k: usize,
     forced: bool,
-) -> Result<(Option<Comparison>, Option<Vec<Interval>>), VerifyError> {
-    let model = p.set.model;
-    let tr = p.traj.over(t0, t1);
-    let kp: Vec<Interval> = p.set.gains.kp.iter().map(|&x| Interval::point(x)).collect();
-    // η = η_d + e with |e| ≤ w; the pitch and the velocity also inside the region (the
-    // bootstrap keeps them there)
-    let mut eta: Vec<Interval> = (0..6).map(|i| tr[i] + Interval::symmetric(w[i])).collect();
-    eta[4] = intersect(eta[4], Interval::symmetric(p.set.theta_max));
-    let v_r = model.eval_kernel_interval(
-        KernelId::ReferenceVelocity,
-        &[("eta", &eta), ("traj", &tr), ("kp", &kp)],
-    )?;
-    let nu: Vec<Interval> = (0..6)
-        .map(|i| {
-            intersect(
-                v_r[i] + Interval::symmetric(w[6 + i]),
-                Interval::symmetric(p.set.vm[i]),
-            )
-        })
-        .collect();
-    let system = invariance::comparison_of(&p.set, &p.g_inv, &p.plant, &eta[3..6], &nu)?.ok();
+) -> Result<(Option<Comparison>, Option<StepForces>), VerifyError> {
+    let (t0, t1) = grid[k];
+    let b = p.state_box(&ws[k], t0, t1)?;
+    let system = invariance::comparison_of(&p.set, &p.g_inv, &p.plant, &b.eta[3..6], &b.nu)?.ok();
     if !forced {
         return Ok((system, None));
     }
-    let a_r = model.eval_kernel_interval(
-        KernelId::ReferenceAcceleration,
-        &[("eta", &eta), ("nu", &nu), ("traj", &tr), ("kp", &kp)],
-    )?;
-    let phi = model.eval_kernel_interval(
-        KernelId::ControllerRegressor,
-        &[
-            ("eta2", &eta[3..6]),
-            ("nu", &nu),
-            ("nu_r", &v_r),
-            ("a_r", &a_r),
-        ],
-    )?;
-    let nt = p.mismatch.len();
-    let f = (0..6)
-        .map(|i| {
-            (0..nt).fold(Interval::point(0.0), |acc, j| {
-                acc + phi[i * nt + j] * p.mismatch[j]
-            })
-        })
-        .collect();
-    Ok((system, Some(f)))
+    let (_, mismatch) = p.mismatch_force(&b)?;
+    let (hold, too_slow) = match p.hold {
+        Some(h) => {
+            let (bound, q) = super::hold::hold_error(p, ws, grid, history, k, h)?;
+            (Some(bound), q)
+        }
+        None => (None, None),
+    };
+    Ok((
+        system,
+        Some(StepForces {
+            mismatch,
+            hold,
+            too_slow,
+        }),
+    ))
 }
 
 /// The intersection of two intervals that are known to overlap (the second is a box the
@@ -697,6 +872,7 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
     tube.steps = r.enclosures.len();
     let d = &mut tube.disturbance;
     d.mismatch_force = Some(r.force);
+    d.hold_force = p.hold.map(|_| r.hold);
     d.force_norm = Some(r.force_norm);
     d.steady_radius = Some(up(
         r.force_norm / (2.0 * (p.lambda * p.mu).sqrt()).next_down()
@@ -725,9 +901,22 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
         H_MAX,
         tube.rounds
     );
+    let measures = match p.hold {
+        None => "the controller measures the state exactly and continuously and its force reaches the plant unchanged".to_string(),
+        Some(h) => {
+            tube.argument.push_str(&format!(
+                "; the controller is sampled: f also holds the zero-order hold's error τ(x(t_k), t_k) − τ(x(t), t) = −∫τ̇ over less than one period h = {} s, with τ̇ = ∂τ/∂[η; v; traj]·[J v; v̇; traj̇] enclosed by the generated ideal_control_jacobian on the tube's states over the window [t − h, t], v̇ the plant's under the held force (ideal_control over [t − 2h, t]) and traj̇ the trajectory's symbolic rates",
+                sim::output::human(h)
+            ));
+            format!(
+                "the controller measures the state exactly at t_k = k·{} s, computes the law without delay, and holds its force until the next sample (zero-order hold); the force reaches the plant unchanged",
+                sim::output::human(h)
+            )
+        }
+    };
     tube.assumptions = vec![
         p.set.rotation_check.clone(),
         "the plant is one fixed Θ of the box for the whole run (not a time-varying one)".into(),
-        "the controller measures the state exactly and continuously and its force reaches the plant unchanged".into(),
+        measures,
     ];
 }

@@ -1,0 +1,151 @@
+//! The sampled-data tube (issue 26): the ideal controller computed at `t_k = k·h` and held
+//! (what `auv export` runs). Its bound tends to the continuous tube's as `h → 0` and grows
+//! with `h`; the exported controller run at a proved period stays inside it (and outside the
+//! continuous-time tube, so a hold bound of zero would be caught); at the period where the
+//! exported paper controller diverges in simulation, nothing is proved, with the reason.
+
+use sim::Scenario;
+use sim::sampled::{SampledOptions, SampledStatus, run_sampled, sampled_gains, sampled_theta0};
+use verify::certify::{ParameterBox, RobustTube, robust_tube, sampled_data, sampled_data_tube};
+
+/// BlueROV2 surging at 0.3 m/s while heaving sinusoidally (a time-varying force in the
+/// body frame, so the hold has something to miss), started on the path, 30 s.
+fn rov_on_trajectory() -> Scenario {
+    Scenario::from_str(
+        "base = \"bluerov2-ideal\"\nduration = 30.0\n[metrics]\nsettle_time = 15.0\n[trajectory]\nname = \"surge_heave\"\neta_d = [\"0.3*t\", 0, \"0.5*sin(0.2*t)\", 0, 0, 0]\n[initial]\neta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nnu = [0.3, 0.0, 0.1, 0.0, 0.0, 0.0]\n",
+        "rov-on-trajectory.toml",
+    )
+    .unwrap()
+}
+
+/// The scenario's own plant only.
+fn point_box(s: &Scenario) -> ParameterBox {
+    ParameterBox::relative(s, &[], 0.0).unwrap()
+}
+
+fn bound(t: &RobustTube) -> f64 {
+    assert_eq!(t.status, "proved", "{}", t.status);
+    t.position_error_bound.unwrap()
+}
+
+/// The exported controller of `s`'s model at `period`.
+fn exported_run(s: &Scenario, period: f64) -> sim::sampled::SampledRun {
+    let mut c = generated::exported_controller(
+        s.model().name(),
+        false,
+        false,
+        &sampled_gains(s),
+        &sampled_theta0(s),
+    )
+    .expect("a compiled model")
+    .expect("valid gains");
+    let opts = SampledOptions {
+        period,
+        substeps: 10,
+        record_commands: false,
+    };
+    run_sampled(s, c.as_mut(), opts).unwrap()
+}
+
+#[test]
+fn the_bound_tends_to_the_continuous_one_and_grows_with_the_period() {
+    let s = rov_on_trajectory();
+    let pbox = point_box(&s);
+    let continuous = bound(&robust_tube(&s, &pbox, None).unwrap());
+    let periods = [0.0005, 0.001, 0.002];
+    let bounds: Vec<f64> = periods
+        .iter()
+        .map(|&h| bound(&sampled_data_tube(&s, &pbox, h).unwrap()))
+        .collect();
+    println!("continuous {continuous:.3e} m; sampled {periods:?} s: {bounds:?} m");
+    for w in bounds.windows(2) {
+        assert!(
+            w[0] < w[1],
+            "the bound must grow with the period: {bounds:?}"
+        );
+    }
+    // first order in h: halving the period at least nearly halves what the hold adds
+    for w in bounds.windows(2) {
+        assert!(
+            w[0] - continuous < 0.6 * (w[1] - continuous),
+            "{bounds:?} against {continuous}"
+        );
+    }
+    assert!(continuous <= bounds[0]);
+}
+
+#[test]
+fn the_exported_controller_at_a_proved_period_stays_in_the_tube() {
+    let s = rov_on_trajectory();
+    let pbox = point_box(&s);
+    let h = 0.002;
+    let tube = sampled_data_tube(&s, &pbox, h).unwrap();
+    let proved = bound(&tube);
+    let run = exported_run(&s, h);
+    assert_eq!(run.status, SampledStatus::Completed);
+    let e = run.max_abs_error_in_window.unwrap();
+    let observed = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
+    let continuous = bound(&robust_tube(&s, &pbox, None).unwrap());
+    println!(
+        "h = {h} s: proved {proved:.3e} m, exported run {observed:.3e} m (ratio {:.1}); continuous tube {continuous:.3e} m",
+        proved / observed
+    );
+    assert!(observed <= proved, "{observed} > {proved}");
+    // the hold's error is what the tube must add: without it the run leaves the bound
+    assert!(observed > continuous, "{observed} ≤ {continuous}");
+    assert!(
+        tube.assumptions
+            .iter()
+            .any(|a| a.contains("zero-order hold"))
+    );
+    assert!(tube.disturbance.hold_force.is_some());
+}
+
+#[test]
+fn the_paper_gains_at_100_hz_diverge_and_get_no_proof() {
+    let s = Scenario::from_str(
+        "base = \"paper-ideal\"\nduration = 60.0\n[metrics]\nsettle_time = 30.0\n",
+        "short.toml",
+    )
+    .unwrap();
+    let run = exported_run(&s, 0.01);
+    assert!(
+        matches!(run.status, SampledStatus::Diverged { .. }),
+        "{:?}",
+        run.status
+    );
+    let d = sampled_data(&s, &point_box(&s), 0.01, false).unwrap();
+    assert!(
+        d.tube.status.contains("too slow for the loop"),
+        "{}",
+        d.tube.status
+    );
+    assert_eq!(d.largest_proved_period, None);
+    assert!(d.tube.position_error_bound.is_none());
+}
+
+#[test]
+fn the_period_search_brackets_the_largest_proved_period() {
+    let s = rov_on_trajectory();
+    let d = sampled_data(&s, &point_box(&s), 0.01, true).unwrap();
+    let good = d.largest_proved_period.expect("a proved period");
+    let bad = d.smallest_unproved_period.expect("an unproved period");
+    println!(
+        "largest proved {good} s, smallest unproved {bad} s, {} periods in {:.1} s",
+        d.periods.len(),
+        d.wall_seconds
+    );
+    assert!(good < bad && bad <= 0.01);
+    for p in &d.periods {
+        assert_eq!(p.proved, p.period <= good, "{:?}", d.periods);
+    }
+    assert!(d.one_line().contains("largest proved period"));
+}
+
+#[test]
+fn a_bad_period_is_refused() {
+    let s = rov_on_trajectory();
+    for h in [0.0, -1.0, f64::NAN] {
+        assert!(sampled_data_tube(&s, &point_box(&s), h).is_err());
+    }
+}
