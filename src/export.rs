@@ -147,6 +147,38 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The `## Sampled-data certificate` section of `closed-loop.md`.
+fn sampled_data_section(d: &verify::certify::SampledData, tracking: Option<f64>) -> String {
+    let h = sim::output::human;
+    let mut m = format!(
+        "\n## Sampled-data certificate\n\nThe robust tube of the ideal controller computed at each sample and held over the period (docs/certificates.md, \"Sampled-data tube\"), for the scenario's design plant. At {} s: {}.\n\n| period [s] | tube | proved position bound [m] |\n|---|---|---|\n",
+        h(d.period),
+        d.tube.one_line()
+    );
+    for p in &d.periods {
+        m.push_str(&format!(
+            "| {} | {} | {} |\n",
+            h(p.period),
+            p.status,
+            p.position_error_bound
+                .map_or("—".into(), |b| format!("{b:.3e}"))
+        ));
+    }
+    m.push_str(&format!(
+        "\nLargest proved period: {}; largest period that tracks in simulation: {}.{}\n",
+        d.largest_proved_period.map_or("none".into(), |p| format!("{} s", h(p))),
+        tracking.map_or("none".into(), |p| format!("{} s", h(p))),
+        match (d.largest_proved_period, tracking) {
+            (Some(p), Some(t)) if t > p => format!(
+                " The proof is {:.0}× short of the simulation: it bounds the held feedback as a disturbance (a small-gain argument), not as the discrete-time loop it is.",
+                t / p
+            ),
+            _ => String::new(),
+        }
+    ));
+    m
+}
+
 fn lang_name(d: Dialect) -> &'static str {
     match d {
         Dialect::Rust => "Rust",
@@ -219,6 +251,9 @@ struct CheckReport {
     /// Whether the exported controller (the requested language and float type) tracks at
     /// the requested period (`None`: it could not be run here).
     requested: Option<Verdict>,
+    /// The sampled-data tube at the requested period and the largest proved period
+    /// (docs/certificates.md, "Sampled-data tube"); ideal controller only.
+    sampled_data: Option<verify::certify::SampledData>,
     notes: Vec<String>,
 }
 
@@ -340,7 +375,18 @@ fn check(req: &ExportRequest, s: &sim::Scenario, package: &Path) -> Result<Check
         &[("params", &s.theta_true())],
     )?;
     let hold_ratio = std::array::from_fn(|i| gains.kd[i] * req.period / inertia[i * 7]);
+    let sampled_data = if adaptive {
+        notes.push(
+            "the sampled-data certificate is for the ideal controller; the adaptive one has none"
+                .into(),
+        );
+        None
+    } else {
+        let pbox = verify::certify::ParameterBox::relative(s, &[], 0.0)?;
+        Some(verify::certify::sampled_data(s, &pbox, req.period, true)?)
+    };
     Ok(CheckReport {
+        sampled_data,
         hold_ratio,
         scenario: s.name().to_string(),
         model: model_name,
@@ -508,6 +554,9 @@ impl CheckReport {
                 ),
                 None => "\nNo period of the sweep tracks.\n".into(),
             });
+        }
+        if let Some(d) = &self.sampled_data {
+            m.push_str(&sampled_data_section(d, self.largest_tracking_period));
         }
         for n in &self.notes {
             m.push_str(&format!("\nNote: {n}\n"));

@@ -998,7 +998,68 @@ fn export_exits_non_zero_when_the_exported_controller_does_not_track() {
             "{kind}: {}",
             String::from_utf8_lossy(&o.stderr)
         );
+        // the ideal package carries the sampled-data certificate; the adaptive one says
+        // it has none
+        let report: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(kind).join("closed-loop.json")).unwrap(),
+        )
+        .unwrap();
+        let md = std::fs::read_to_string(dir.path().join(kind).join("closed-loop.md")).unwrap();
+        if kind == "ideal" {
+            let periods = report["sampled_data"]["periods"].as_array().unwrap();
+            assert_eq!(periods[0]["period"].as_f64(), Some(0.01));
+            assert!(md.contains("## Sampled-data certificate"), "{md}");
+        } else {
+            assert!(report["sampled_data"].is_null());
+            assert!(md.contains("the adaptive one has none"), "{md}");
+        }
     }
+}
+
+#[test]
+fn certify_period_says_why_the_paper_gains_have_no_sampled_data_proof() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("short.toml");
+    std::fs::write(
+        &scenario,
+        "base = \"paper-ideal\"\nduration = 20.0\n[metrics]\nsettle_time = 10.0\n",
+    )
+    .unwrap();
+    let out = dir.path().join("cert");
+    let o = auv()
+        .args(["certify", "--period", "0.01", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    // the nominal certificate does not cover the paper's start, and the hold is too slow
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("sampled-data tube at 0.01 s not proved") && err.contains("20.214"),
+        "{err}"
+    );
+    let cert: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("paper-ideal/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    let d = &cert["sampled_data"];
+    assert_eq!(d["period"].as_f64(), Some(0.01));
+    assert_eq!(d["tube"]["period"].as_f64(), Some(0.01));
+    assert!(d["periods"].as_array().unwrap().len() > 1, "{d}");
+    let md = std::fs::read_to_string(out.join("paper-ideal/certificate.md")).unwrap();
+    assert!(md.contains("## Sampled-data tube at 0.01 s"), "{md}");
+    // a period that is not one
+    let o = auv()
+        .args(["certify", "--period=-1", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("period > 0"));
 }
 
 #[test]

@@ -327,7 +327,7 @@ fn push_sampled(s: &mut String, d: &super::SampledData) {
         s.push_str(&format!(
             "| {} | {} | {} |\n",
             human(p.period),
-            if p.proved { "proved" } else { "not proved" },
+            p.status,
             p.position_error_bound.map_or("—".into(), short)
         ));
     }

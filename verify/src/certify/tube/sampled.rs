@@ -41,6 +41,8 @@ pub struct PeriodTried {
     pub proved: bool,
     /// Its proved position bound on the scenario's window [m].
     pub position_error_bound: Option<f64>,
+    /// Its tube's status ("proved" or why not).
+    pub status: String,
 }
 
 impl SampledData {
@@ -123,5 +125,6 @@ fn tried(period: f64, t: &RobustTube) -> PeriodTried {
         period,
         proved: t.status == "proved",
         position_error_bound: t.position_error_bound,
+        status: t.status.clone(),
     }
 }
