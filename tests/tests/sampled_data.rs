@@ -11,11 +11,11 @@ use verify::certify::{ParameterBox, RobustTube, robust_tube, sampled_data, sampl
 /// BlueROV2 surging at 0.3 m/s while heaving sinusoidally (a time-varying force in the
 /// body frame, so the hold has something to miss), started on the path, 30 s.
 fn rov_on_trajectory() -> Scenario {
-    Scenario::from_str(
-        "base = \"bluerov2-ideal\"\nduration = 30.0\n[metrics]\nsettle_time = 15.0\n[trajectory]\nname = \"surge_heave\"\neta_d = [\"0.3*t\", 0, \"0.5*sin(0.2*t)\", 0, 0, 0]\n[initial]\neta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nnu = [0.3, 0.0, 0.1, 0.0, 0.0, 0.0]\n",
-        "rov-on-trajectory.toml",
-    )
-    .unwrap()
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/certify/bluerov2-surge-heave.toml"
+    );
+    Scenario::load(file).unwrap()
 }
 
 /// The scenario's own plant only.
