@@ -3,10 +3,12 @@
 //! in f32, the f32 `sin_cos` accuracy, the ZOH coefficient, input refusals, and the
 //! sampled closed loop of both paper scenarios against the continuous controller.
 
+mod common;
+
 use generated::{bluerov2, remus};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim::sampled::{SampledOptions, SampledStatus, run_sampled, sampled_gains, sampled_theta0};
+use sim::sampled::SampledStatus;
 
 fn uniform<const N: usize>(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> [f64; N] {
     std::array::from_fn(|_| rng.gen_range(lo..hi))
@@ -209,24 +211,8 @@ fn shortened(base: &str, duration: f64, settle: f64) -> sim::Scenario {
     .unwrap()
 }
 
-/// Scenario `s` through the in-tree copy of its model's exported controller (`single`:
-/// the f32 one) at `period`.
 fn sampled(s: &sim::Scenario, single: bool, period: f64) -> sim::sampled::SampledRun {
-    let mut c = generated::exported_controller(
-        s.model().name(),
-        s.adaptive().is_some(),
-        single,
-        &sampled_gains(s),
-        &sampled_theta0(s),
-    )
-    .expect("a compiled model")
-    .expect("valid gains");
-    let opts = SampledOptions {
-        period,
-        substeps: 10,
-        record_commands: false,
-    };
-    run_sampled(s, c.as_mut(), opts).unwrap()
+    common::exported_run(s, single, period)
 }
 
 #[test]

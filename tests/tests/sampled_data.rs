@@ -4,8 +4,10 @@
 //! continuous-time tube, so a hold bound of zero would be caught); at the period where the
 //! exported paper controller diverges in simulation, nothing is proved, with the reason.
 
+mod common;
+
 use sim::Scenario;
-use sim::sampled::{SampledOptions, SampledStatus, run_sampled, sampled_gains, sampled_theta0};
+use sim::sampled::SampledStatus;
 use verify::certify::{ParameterBox, RobustTube, robust_tube, sampled_data, sampled_data_tube};
 
 /// BlueROV2 surging at 0.3 m/s while heaving sinusoidally (a time-varying force in the
@@ -26,25 +28,6 @@ fn point_box(s: &Scenario) -> ParameterBox {
 fn bound(t: &RobustTube) -> f64 {
     assert_eq!(t.status, "proved", "{}", t.status);
     t.position_error_bound.unwrap()
-}
-
-/// The exported controller of `s`'s model at `period`.
-fn exported_run(s: &Scenario, period: f64) -> sim::sampled::SampledRun {
-    let mut c = generated::exported_controller(
-        s.model().name(),
-        false,
-        false,
-        &sampled_gains(s),
-        &sampled_theta0(s),
-    )
-    .expect("a compiled model")
-    .expect("valid gains");
-    let opts = SampledOptions {
-        period,
-        substeps: 10,
-        record_commands: false,
-    };
-    run_sampled(s, c.as_mut(), opts).unwrap()
 }
 
 #[test]
@@ -81,7 +64,7 @@ fn the_exported_controller_at_a_proved_period_stays_in_the_tube() {
     let h = 0.002;
     let tube = sampled_data_tube(&s, &pbox, h).unwrap();
     let proved = bound(&tube);
-    let run = exported_run(&s, h);
+    let run = common::exported_run(&s, false, h);
     assert_eq!(run.status, SampledStatus::Completed);
     let e = run.max_abs_error_in_window.unwrap();
     let observed = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
@@ -108,7 +91,7 @@ fn the_paper_gains_at_100_hz_diverge_and_get_no_proof() {
         "short.toml",
     )
     .unwrap();
-    let run = exported_run(&s, 0.01);
+    let run = common::exported_run(&s, false, 0.01);
     assert!(
         matches!(run.status, SampledStatus::Diverged { .. }),
         "{:?}",

@@ -55,6 +55,17 @@ impl Parts {
     fn kp_input(&self) -> KernelInput {
         input("kp", "diagonal of the position gain `K_p`", &self.i.kp)
     }
+    /// `eta, nu, traj, kp, kd, params`: the ideal law's inputs.
+    fn control_inputs(&self) -> Vec<KernelInput> {
+        vec![
+            self.eta_input(),
+            self.nu_input(),
+            self.traj_input(),
+            self.kp_input(),
+            self.kd_input(),
+            self.theta_input(),
+        ]
+    }
     fn kd_input(&self) -> KernelInput {
         input("kd", "diagonal of the velocity gain `K_D`", &self.i.kd)
     }
@@ -311,14 +322,7 @@ fn controller_kernels(p: &Parts) -> Vec<Kernel> {
             KernelId::IdealControl,
             "Ideal control law `τ = M v̇_r + C v_r + D v_r + G + τ_c − Jᵀ e − K_D (v − v_r)`.",
             "eqs (28)-(31), docs/model.md reading",
-            vec![
-                p.eta_input(),
-                p.nu_input(),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                p.theta_input(),
-            ],
+            p.control_inputs(),
             6,
             1,
             p.c.tau_ideal.clone(),
@@ -327,14 +331,7 @@ fn controller_kernels(p: &Parts) -> Vec<Kernel> {
             KernelId::IdealFeedforwardJacobian,
             "Jacobian of the ideal law without its velocity feedback, `τ + K_D (v − v_r) = M v̇_r + C v_r + D v_r + G + τ_c − Jᵀ e`, with respect to `[η; v; η_d; η̇_d; η̈_d]` (6×30): with `−K_D ṡ`, the rate `τ̇` along a run, which bounds the zero-order hold's error `τ(t_k) − τ(t)`.",
             "eqs (28)-(31), differentiated",
-            vec![
-                p.eta_input(),
-                p.nu_input(),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                p.theta_input(),
-            ],
+            p.control_inputs(),
             6,
             30,
             p.ideal.feedforward_jacobian.clone(),
@@ -343,14 +340,7 @@ fn controller_kernels(p: &Parts) -> Vec<Kernel> {
             KernelId::AdaptiveControl,
             "Adaptive control law `τ = Φ(η₂, v, v_r, v̇_r) θ̂ − Jᵀ e − K_D (v − v_r)` (pass θ̂ as `params`).",
             "eq (38)",
-            vec![
-                p.eta_input(),
-                p.nu_input(),
-                p.traj_input(),
-                p.kp_input(),
-                p.kd_input(),
-                p.theta_input(),
-            ],
+            p.control_inputs(),
             6,
             1,
             p.c.tau_adaptive.clone(),

@@ -20,7 +20,7 @@
 
 use kernel_api::{Interval, KernelId};
 
-use super::search::Problem;
+use super::search::{Problem, points};
 use crate::VerifyError;
 use crate::certify::comparison::up;
 
@@ -47,8 +47,7 @@ pub(super) fn hold_error(
     let w = hull(ws, grid, k, from);
     let b = p.state_box(&w, from, t1)?;
     let model = p.set.model;
-    let pts = |x: &[f64]| x.iter().map(|&v| Interval::point(v)).collect::<Vec<_>>();
-    let (kp, kd) = (pts(&p.set.gains.kp), pts(&p.set.gains.kd));
+    let (kp, kd) = (points(&p.set.gains.kp), points(&p.set.gains.kd));
     let (a_r, mismatch) = p.mismatch_force(&b)?;
     // M ṡ₀ = [J1 z]_s + Φ(Θ_d − Θ): the error dynamics without the hold's error
     let j1 = model.eval_kernel_interval(
@@ -80,7 +79,7 @@ pub(super) fn hold_error(
             ("traj", &b.traj),
             ("kp", &kp),
             ("kd", &kd),
-            ("params", &pts(p.set.params)),
+            ("params", &points(p.set.params)),
         ],
     )?;
     // in error coordinates, η = η_d + e: ∂τ_ff/∂η·ė + (∂τ_ff/∂η + ∂τ_ff/∂η_d)·η̇_d, so that

@@ -62,13 +62,7 @@ impl Problem<'_> {
     /// (the bootstrap keeps them there).
     pub(super) fn state_box(&self, w: &[f64], t0: f64, t1: f64) -> Result<StateBox, VerifyError> {
         let traj = self.traj.over(t0, t1);
-        let kp: Vec<Interval> = self
-            .set
-            .gains
-            .kp
-            .iter()
-            .map(|&x| Interval::point(x))
-            .collect();
+        let kp = points(&self.set.gains.kp);
         let mut eta: Vec<Interval> = (0..6)
             .map(|i| traj[i] + Interval::symmetric(w[i]))
             .collect();
@@ -94,13 +88,7 @@ impl Problem<'_> {
         b: &StateBox,
     ) -> Result<(Vec<Interval>, Vec<Interval>), VerifyError> {
         let model = self.set.model;
-        let kp: Vec<Interval> = self
-            .set
-            .gains
-            .kp
-            .iter()
-            .map(|&x| Interval::point(x))
-            .collect();
+        let kp = points(&self.set.gains.kp);
         let a_r = model.eval_kernel_interval(
             KernelId::ReferenceAcceleration,
             &[
@@ -842,6 +830,11 @@ fn step_model(
             too_slow,
         }),
     ))
+}
+
+/// Point intervals.
+pub(super) fn points(x: &[f64]) -> Vec<Interval> {
+    x.iter().map(|&v| Interval::point(v)).collect()
 }
 
 /// The intersection of two intervals that are known to overlap (the second is a box the
