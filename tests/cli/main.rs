@@ -1270,3 +1270,113 @@ fn sweep_refuses_bad_plans_by_field_and_mixed_folders() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("another plan"));
     assert!(!out.join("part-00001-of-00003.parquet").exists());
 }
+
+/// Whether a Slurm cluster takes jobs here: `None` when it does, the reason when not.
+fn slurm_unavailable() -> Option<String> {
+    // without a configuration sinfo retries for a minute: ask for 10 s at most
+    let o = match Command::new("timeout")
+        .args(["10", "sinfo", "-h", "-N", "-o", "%T"])
+        .output()
+    {
+        Ok(o) => o,
+        Err(e) => return Some(format!("could not run `timeout 10 sinfo` ({e})")),
+    };
+    let states = String::from_utf8_lossy(&o.stdout).to_string();
+    let up = o.status.success()
+        && states
+            .lines()
+            .any(|s| matches!(s.trim(), "idle" | "mixed" | "allocated"));
+    (!up).then(|| {
+        format!(
+            "no node takes jobs (sinfo: {}{}); examples/cluster/single-node-slurm.sh brings one up",
+            states.trim(),
+            String::from_utf8_lossy(&o.stderr).trim()
+        )
+    })
+}
+
+/// `sbatch --wait` of `examples/cluster/slurm.sh` on `args`, with the binary cargo built
+/// first on the jobs' `PATH`, submitted from `dir`.
+fn sbatch_sweep(dir: &Path, array: &str, plan: &Path, out: &Path) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/cluster/slurm.sh");
+    let bin = Path::new(env!("CARGO_BIN_EXE_auv")).parent().unwrap();
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let o = Command::new("timeout")
+        .args(["600", "sbatch", "--wait", "--time=10", "--mem=1G"])
+        .arg(format!("--array={array}"))
+        .arg(&script)
+        .arg(plan)
+        .arg(out)
+        .env("PATH", path)
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "sbatch --array={array}: {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn slurm_array_sweep_merges_byte_for_byte() {
+    // a real cluster: `.ci/run` installs Debian's slurmd, slurmctld and munge and starts a
+    // single node (examples/cluster/single-node-slurm.sh), then requires this test to run
+    if let Some(why) = slurm_unavailable() {
+        assert!(
+            std::env::var("AUV_REQUIRE_SLURM").is_err(),
+            "AUV_REQUIRE_SLURM is set but {why}"
+        );
+        eprintln!("skipping the Slurm cluster test: {why}");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.toml");
+    std::fs::write(&plan, SWEEP_PLAN).unwrap();
+    // one process
+    let single = dir.path().join("single");
+    let o = auv()
+        .args(["sweep", "--quiet", "--out"])
+        .arg(&single)
+        .arg(&plan)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let expected = std::fs::read(single.join("sweep.parquet")).unwrap();
+    // a three-task array, merged
+    let out = dir.path().join("array");
+    sbatch_sweep(dir.path(), "0-2", &plan, &out);
+    for i in 0..3 {
+        assert!(out.join(format!("part-0000{i}-of-00003.parquet")).is_file());
+    }
+    let merge = || {
+        let o = auv()
+            .args(["sweep", "merge", "--quiet"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(out.join("sweep.parquet")).unwrap()
+    };
+    assert_eq!(
+        merge(),
+        expected,
+        "the array's merge differs from one process"
+    );
+    // one task lost and rerun the usual way: a submission of one task, first id 1
+    let part = out.join("part-00001-of-00003.parquet");
+    std::fs::remove_file(&part).unwrap();
+    sbatch_sweep(dir.path(), "1", &plan, &out);
+    assert!(part.is_file() && !out.join("part-00000-of-00001.parquet").exists());
+    assert_eq!(
+        merge(),
+        expected,
+        "the rerun's merge differs from one process"
+    );
+}
