@@ -20,7 +20,7 @@
 
 use kernel_api::{Interval, KernelId};
 
-use super::search::{Problem, points};
+use super::search::{Problem, magnitude};
 use crate::VerifyError;
 use crate::certify::comparison::up;
 
@@ -47,7 +47,7 @@ pub(super) fn hold_error(
     let w = hull(ws, grid, k, from);
     let b = p.state_box(&w, from, t1)?;
     let model = p.set.model;
-    let (kp, kd) = (points(&p.set.gains.kp), points(&p.set.gains.kd));
+    let (kp, kd) = (&p.kp, &p.kd);
     let (a_r, mismatch) = p.mismatch_force(&b)?;
     // M ṡ₀ = [J1 z]_s + Φ(Θ_d − Θ): the error dynamics without the hold's error
     let j1 = model.eval_kernel_interval(
@@ -55,8 +55,8 @@ pub(super) fn hold_error(
         &[
             ("eta2", &b.eta[3..6]),
             ("nu", &b.nu),
-            ("kp", &kp),
-            ("kd", &kd),
+            ("kp", kp),
+            ("kd", kd),
             ("params", &p.plant),
         ],
     )?;
@@ -77,9 +77,9 @@ pub(super) fn hold_error(
             ("eta", &b.eta),
             ("nu", &b.nu),
             ("traj", &b.traj),
-            ("kp", &kp),
-            ("kd", &kd),
-            ("params", &points(p.set.params)),
+            ("kp", kp),
+            ("kd", kd),
+            ("params", &p.design),
         ],
     )?;
     // in error coordinates, η = η_d + e: ∂τ_ff/∂η·ė + (∂τ_ff/∂η + ∂τ_ff/∂η_d)·η̇_d, so that
@@ -196,10 +196,4 @@ fn dot(a: &[Interval], b: &[Interval]) -> Interval {
     a.iter()
         .zip(b)
         .fold(Interval::point(0.0), |acc, (x, y)| acc + *x * *y)
-}
-
-/// `|x|`, `∞` for a NaN end.
-fn magnitude(x: Interval) -> f64 {
-    let m = x.magnitude();
-    if m.is_nan() { f64::INFINITY } else { m }
 }

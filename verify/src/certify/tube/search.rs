@@ -43,6 +43,10 @@ pub(super) struct Problem<'a> {
     factor: f64,
     /// The controller's period (zero-order hold), `None`: continuous.
     hold: Option<f64>,
+    /// `K_p`, `K_D` and the design's `Θ_d` as point intervals (built once, not per step).
+    pub(super) kp: Vec<Interval>,
+    pub(super) kd: Vec<Interval>,
+    pub(super) design: Vec<Interval>,
 }
 
 /// The states a candidate tube allows over a time interval.
@@ -62,14 +66,13 @@ impl Problem<'_> {
     /// (the bootstrap keeps them there).
     pub(super) fn state_box(&self, w: &[f64], t0: f64, t1: f64) -> Result<StateBox, VerifyError> {
         let traj = self.traj.over(t0, t1);
-        let kp = points(&self.set.gains.kp);
         let mut eta: Vec<Interval> = (0..6)
             .map(|i| traj[i] + Interval::symmetric(w[i]))
             .collect();
         eta[4] = intersect(eta[4], Interval::symmetric(self.set.theta_max));
         let v_r = self.set.model.eval_kernel_interval(
             KernelId::ReferenceVelocity,
-            &[("eta", &eta), ("traj", &traj), ("kp", &kp)],
+            &[("eta", &eta), ("traj", &traj), ("kp", &self.kp)],
         )?;
         let nu = (0..6)
             .map(|i| {
@@ -88,14 +91,13 @@ impl Problem<'_> {
         b: &StateBox,
     ) -> Result<(Vec<Interval>, Vec<Interval>), VerifyError> {
         let model = self.set.model;
-        let kp = points(&self.set.gains.kp);
         let a_r = model.eval_kernel_interval(
             KernelId::ReferenceAcceleration,
             &[
                 ("eta", &b.eta),
                 ("nu", &b.nu),
                 ("traj", &b.traj),
-                ("kp", &kp),
+                ("kp", &self.kp),
             ],
         )?;
         let phi = model.eval_kernel_interval(
@@ -481,7 +483,6 @@ fn problem<'a>(
         Err(why) => return Ok(Err(why)),
     };
     Ok(Ok(Problem {
-        set,
         traj,
         mismatch: pbox.mismatch(),
         plant,
@@ -494,6 +495,10 @@ fn problem<'a>(
         h0,
         factor,
         hold,
+        kp: points(&set.gains.kp),
+        kd: points(&set.gains.kd),
+        design: points(set.params),
+        set,
     }))
 }
 
@@ -705,7 +710,7 @@ fn tube_round(
         energy: Vec::new(),
         failed: None,
     });
-    let (mut enclosures, mut steps, mut worst) = (Vec::new(), Vec::new(), [(0.0f64, 0.0f64); 7]);
+    let (mut enclosures, mut worst) = (Vec::new(), [(0.0f64, 0.0f64); 7]);
     // × 1 is exact, so the proof's own factor changes nothing
     let scale = |x: f64| x * p.factor;
     let caps_of = |v: f64| -> Vec<f64> {
@@ -771,7 +776,6 @@ fn tube_round(
             let bounds = invariance::enclosure_state_bounds(&p.set, &p.traj, step);
             invariance::fold_worst(&mut worst, &bounds, step.t0);
             enclosures.push(step.enclosure.clone());
-            steps.push((step.t0, step.t1));
         },
     );
     let st = pass.into_inner();
@@ -781,7 +785,7 @@ fn tube_round(
     Ok(Round {
         enclosures,
         energy: st.energy,
-        steps,
+        steps: st.grid,
         worst,
         force: st.force,
         hold: st.hold,
@@ -791,7 +795,7 @@ fn tube_round(
 }
 
 /// `|x|` of an interval, `∞` for a NaN end.
-fn magnitude(x: Interval) -> f64 {
+pub(super) fn magnitude(x: Interval) -> f64 {
     let m = x.magnitude();
     if m.is_nan() { f64::INFINITY } else { m }
 }
@@ -833,7 +837,7 @@ fn step_model(
 }
 
 /// Point intervals.
-pub(super) fn points(x: &[f64]) -> Vec<Interval> {
+fn points(x: &[f64]) -> Vec<Interval> {
     x.iter().map(|&v| Interval::point(v)).collect()
 }
 
