@@ -286,11 +286,21 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
     let spec_items = specs.iter().map(|s| {
         let name = &s.name;
         let outputs = usize_lit(s.outputs);
+        let (rows, cols) = (usize_lit(s.rows), usize_lit(s.cols));
+        let (summary, equation) = (&s.summary, &s.equation);
         let inputs = s.inputs.iter().map(|(n, len)| {
             let len = usize_lit(*len);
             quote!((#n.to_string(), #len))
         });
-        quote!(kernel_api::KernelSpec { name: #name.to_string(), inputs: vec![#(#inputs),*], outputs: #outputs })
+        quote!(kernel_api::KernelSpec {
+            name: #name.to_string(),
+            inputs: vec![#(#inputs),*],
+            outputs: #outputs,
+            rows: #rows,
+            cols: #cols,
+            summary: #summary.to_string(),
+            equation: #equation.to_string(),
+        })
     });
     let arms = specs.iter().enumerate().map(|(k, s)| {
         let idx = usize_lit(k);

@@ -30,6 +30,10 @@ pub fn specs_of(kernels: &[crate::kernel::Kernel]) -> Vec<KernelSpec> {
                 .map(|i| (i.name.clone(), i.symbols.len()))
                 .collect(),
             outputs: k.outputs.len(),
+            rows: k.rows,
+            cols: k.cols,
+            summary: k.summary.clone(),
+            equation: k.equation.clone(),
         })
         .collect()
 }

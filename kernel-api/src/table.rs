@@ -13,8 +13,16 @@ pub struct KernelSpec {
     pub name: String,
     /// `(argument name, length)` in argument order.
     pub inputs: Vec<(String, usize)>,
-    /// Length of the row-major output.
+    /// Length of the row-major output (`rows · cols`).
     pub outputs: usize,
+    /// Output rows.
+    pub rows: usize,
+    /// Output columns.
+    pub cols: usize,
+    /// One-line summary the generator writes into the kernel's doc comment.
+    pub summary: String,
+    /// The paper's equation(s) the kernel implements.
+    pub equation: String,
 }
 
 /// A kernel call that does not fit the kernel.

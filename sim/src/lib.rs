@@ -40,7 +40,7 @@ pub mod system;
 pub(crate) mod test_problems;
 
 pub use integrate::{Method, Stats};
-pub use run::{RunOutput, Summary, simulate, simulate_into};
+pub use run::{RunOutput, Summary, simulate, simulate_into, simulate_watched};
 pub use scenario::{ControllerKind, Parameterisation, Scenario};
 
 /// Why a simulation could not be set up or did not finish.
@@ -74,6 +74,12 @@ pub enum SimError {
         time: f64,
         /// Last step tried.
         step: f64,
+    },
+    /// The caller's watcher asked the run to stop (e.g. Ctrl-C in a notebook).
+    #[error("the simulation was cancelled at t = {} s", output::human(*time))]
+    Cancelled {
+        /// Simulated time reached.
+        time: f64,
     },
     /// A kernel refused its input (e.g. θ entered the singular margin).
     #[error("at t = {} s: {source}", output::human(*time))]

@@ -130,6 +130,14 @@ impl Model {
         Model::compiled_table(*t, name).ok()
     }
 
+    /// Names of the models compiled into this build (`remus`, `bluerov2`, …).
+    pub fn compiled_names() -> Vec<String> {
+        generated::MODELS
+            .iter()
+            .map(|t| t.model_name().to_string())
+            .collect()
+    }
+
     /// A compiled table with its embedded source text.
     fn compiled_table(t: &'static dyn KernelTable, file: &str) -> Result<Model, SimError> {
         let source =
@@ -501,6 +509,29 @@ impl Model {
             ("params", theta),
         ];
         self.call(t, self.idx.plant_rhs, eta[4], &inputs, out)
+    }
+
+    /// Every kernel of the model, in table order: names, argument lengths, output shape
+    /// and the generator's summary (what bindings list and call by index).
+    pub fn kernel_specs(&self) -> &[kernel_api::KernelSpec] {
+        self.table.specs()
+    }
+
+    /// Margin (rad) to `θ = ±π/2` inside which the checked kernels refuse a state.
+    pub fn singularity_margin(&self) -> f64 {
+        self.margin
+    }
+
+    /// Kernel `k` (an index into [`Model::kernel_specs`]) with only its lengths checked:
+    /// for callers that validate the values themselves (the Python bindings check every
+    /// entry for NaN and the pitch against [`Model::singularity_margin`] first).
+    pub fn eval_index(
+        &self,
+        k: usize,
+        inputs: &[&[f64]],
+        out: &mut [f64],
+    ) -> Result<(), kernel_api::TableError> {
+        self.table.eval(k, inputs, out)
     }
 
     /// Any kernel with checked inputs (`(name, values)` in argument order), into a new

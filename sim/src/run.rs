@@ -682,17 +682,39 @@ pub fn memory_matrix(layout: &ModelLayout, x: &[f64]) -> DMatrix<f64> {
     z
 }
 
-struct Obs<'a>(&'a mut Recorder);
-impl Observer for Obs<'_> {
+/// What [`simulate_watched`] calls at every output time: `false` stops the run.
+pub type Watch<'a> = &'a mut dyn FnMut(f64) -> bool;
+
+struct Obs<'a, 'w> {
+    recorder: &'a mut Recorder,
+    watch: Option<Watch<'w>>,
+}
+
+impl Observer for Obs<'_, '_> {
     fn observe(&mut self, t: f64, x: &[f64]) -> Result<(), SimError> {
-        self.0.record(t, x)
+        if let Some(watch) = self.watch.as_mut()
+            && !watch(t)
+        {
+            return Err(SimError::Cancelled { time: t });
+        }
+        self.recorder.record(t, x)
     }
 }
 
 /// Run a scenario to completion, keeping the time series in memory.
 pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
+    simulate_in_memory(s, None)
+}
+
+/// [`simulate`], calling `watch(t)` at every output time: for progress bars, and to
+/// cancel (`watch` returns `false`, the run ends with [`SimError::Cancelled`]).
+pub fn simulate_watched(s: &Scenario, watch: Watch<'_>) -> Result<RunOutput, SimError> {
+    simulate_in_memory(s, Some(watch))
+}
+
+fn simulate_in_memory(s: &Scenario, watch: Option<Watch<'_>>) -> Result<RunOutput, SimError> {
     let n_rows = (s.duration / s.output_interval).ceil() as usize + 1;
-    let mut out = run(s, |cols| {
+    let mut out = run(s, watch, |cols| {
         Ok(RowSink::Memory(Vec::with_capacity(n_rows * cols.len())))
     })?;
     if let RowSink::Memory(rows) = out.1 {
@@ -706,7 +728,7 @@ pub fn simulate(s: &Scenario) -> Result<RunOutput, SimError> {
 /// the time series). Nothing in `dir` changes unless the run succeeds: every file is
 /// written to a temporary name and renamed at the end.
 pub fn simulate_into(s: &Scenario, dir: &Path) -> Result<Summary, SimError> {
-    let (out, sink) = run(s, |columns| {
+    let (out, sink) = run(s, None, |columns| {
         let mut file = AtomicFile::create(&dir.join("timeseries.csv"))?;
         file.write_all((columns.join(",") + "\n").as_bytes())?;
         Ok(RowSink::Csv {
@@ -725,6 +747,7 @@ pub fn simulate_into(s: &Scenario, dir: &Path) -> Result<Summary, SimError> {
 
 fn run(
     s: &Scenario,
+    watch: Option<Watch<'_>>,
     sink: impl FnOnce(&[String]) -> Result<RowSink, SimError>,
 ) -> Result<(RunOutput, RowSink), SimError> {
     let model = s.model().clone();
@@ -770,7 +793,11 @@ fn run(
         z: DMatrix::zeros(nt, nt),
     };
     let start = Instant::now();
-    let stats = integrate_scenario(s, &mut Obs(&mut rec))?;
+    let mut obs = Obs {
+        recorder: &mut rec,
+        watch,
+    };
+    let stats = integrate_scenario(s, &mut obs)?;
     let wall = start.elapsed().as_secs_f64();
     let adaptive_summary = adaptive.then(|| adaptive_summary(&rec, &layout));
     let n = rec.tracking.n;

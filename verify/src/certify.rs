@@ -1543,14 +1543,17 @@ pub fn observed_distance(run: &RunOutput, s: &Scenario) -> Vec<f64> {
         .collect()
 }
 
-/// Rate observed in simulation: decay of the metric distance over `[5, 60]` s (or the first
-/// 60 %) for the ideal loop; for the adaptive loop over `[settle_time, T]`, where λ2's
+/// Rate observed in simulation: decay of the metric distance over `[5, 60]` s (or from 20 %
+/// to 60 % of a shorter run) for the ideal loop; for the adaptive loop over `[settle_time, T]`, where λ2's
 /// assumption `Z(t) ⪰ λ_z I` holds (λ_z is measured there); either ends earlier where
 /// the distance has fallen by 10⁶.
 fn observed_rate(run: &RunOutput, s: &Scenario, vm: &[f64; 6], theta_max: f64) -> ObservedRate {
     let window = match s.adaptive() {
         Some(_) => [s.settle_time(), s.duration()],
-        None => [5.0, 60.0_f64.min(0.6 * s.duration())],
+        None => [
+            5.0_f64.min(0.2 * s.duration()),
+            60.0_f64.min(0.6 * s.duration()),
+        ],
     };
     let t: Vec<f64> = run.convergence.iter().map(|c| c[0]).collect();
     let dist = observed_distance(run, s);

@@ -327,6 +327,8 @@ pub fn run_metrics(s: &Scenario, settings: MetricSettings) -> SampleMetrics {
                 | SimError::Diverged { time, .. } => (Status::Diverged, Some(*time)),
                 SimError::StepSizeTooSmall { time, .. } => (Status::IntegratorFailure, Some(*time)),
                 SimError::Scenario { .. } | SimError::Io { .. } => (Status::Invalid, None),
+                // a sweep sample is never watched, so never cancelled
+                SimError::Cancelled { time } => (Status::Invalid, Some(*time)),
             };
             failed(status, time, e.to_string(), Some(&obs))
         }

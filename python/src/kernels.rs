@@ -1,0 +1,270 @@
+//! Models and their generated kernels for Python: a model by compiled name or file, its
+//! parameters and kernel specs, and one kernel evaluated on one state or a batch of
+//! states (rows), checked first (shapes, NaN, pitch near ±π/2), then computed with the
+//! GIL released, on one or several threads.
+
+use numpy::{PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// A model loaded from its compiled name or a model file (`auv.Model`'s native half).
+#[pyclass(module = "auv._native", frozen)]
+pub struct NativeModel {
+    pub(crate) model: sim::model::Model,
+}
+
+/// Where an argument carries the pitch `θ` (checked against the singularity margin).
+fn pitch_index(argument: &str, len: usize) -> Option<usize> {
+    match (argument, len) {
+        ("eta" | "state", n) if n >= 6 => Some(4),
+        ("eta2", 3) => Some(1),
+        _ => None,
+    }
+}
+
+#[pymethods]
+impl NativeModel {
+    /// A compiled model by name (`remus`, `bluerov2`, `toy`, …), or a model file (a file
+    /// with a compiled model's bytes uses the compiled kernels, any other is interpreted).
+    #[new]
+    fn new(name_or_path: &str) -> PyResult<Self> {
+        let model = sim::model::Model::load(name_or_path, name_or_path)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(NativeModel { model })
+    }
+
+    /// Model name.
+    #[getter]
+    fn name(&self) -> &str {
+        self.model.name()
+    }
+
+    /// Model file the kernels come from.
+    #[getter]
+    fn file(&self) -> &str {
+        &self.model.layout().file
+    }
+
+    /// Whether the kernels are compiled Rust (else interpreted from the file).
+    #[getter]
+    fn compiled(&self) -> bool {
+        self.model.compiled()
+    }
+
+    /// SHA-256 of the model file.
+    #[getter]
+    fn sha256(&self) -> &str {
+        self.model.sha256()
+    }
+
+    /// The model file's text.
+    #[getter]
+    fn source(&self) -> &str {
+        self.model.source_text()
+    }
+
+    /// Margin (rad) to `θ = ±π/2` inside which a state is refused.
+    #[getter]
+    fn singularity_margin(&self) -> f64 {
+        self.model.singularity_margin()
+    }
+
+    /// `(names, nominal values)` of the identified parameters Θ.
+    fn parameters(&self) -> (Vec<String>, Vec<f64>) {
+        let l = self.model.layout();
+        (l.theta_names.clone(), l.theta_nominal.clone())
+    }
+
+    /// Every kernel as a dict: `name`, `inputs` (`[(argument, length)]`), `rows`,
+    /// `cols`, `summary`, `equation`.
+    fn kernel_specs<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        self.model
+            .kernel_specs()
+            .iter()
+            .map(|s| {
+                let d = PyDict::new(py);
+                d.set_item("name", &s.name)?;
+                d.set_item("inputs", s.inputs.clone())?;
+                d.set_item("rows", s.rows)?;
+                d.set_item("cols", s.cols)?;
+                d.set_item("summary", &s.summary)?;
+                d.set_item("equation", &s.equation)?;
+                Ok(d)
+            })
+            .collect()
+    }
+
+    /// Evaluate kernel `kernel` (an index into `kernel_specs`) on `rows` states: every
+    /// input is a C-contiguous float64 array of shape `(rows, length)` or `(1, length)`
+    /// (shared by every row). Returns `(rows, outputs)`. Refuses (ValueError, naming the
+    /// kernel, the argument and the row) a wrong shape, a non-finite entry or a pitch
+    /// inside the singularity margin.
+    #[pyo3(signature = (kernel, inputs, rows, threads = 1))]
+    fn eval<'py>(
+        &self,
+        py: Python<'py>,
+        kernel: usize,
+        inputs: Vec<PyReadonlyArray2<'py, f64>>,
+        rows: usize,
+        threads: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let spec = self.model.kernel_specs().get(kernel).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "model `{}` has no kernel #{kernel}",
+                self.model.name()
+            ))
+        })?;
+        if inputs.len() != spec.inputs.len() {
+            return Err(PyValueError::new_err(format!(
+                "{} takes {} arguments ({}), got {}",
+                spec.name,
+                spec.inputs.len(),
+                arg_names(spec),
+                inputs.len()
+            )));
+        }
+        let mut args: Vec<Arg<'_>> = Vec::with_capacity(inputs.len());
+        for (x, (name, len)) in inputs.iter().zip(&spec.inputs) {
+            args.push(self.checked_arg(spec, name, *len, x, rows)?);
+        }
+        let n_out = spec.outputs;
+        let model = &self.model;
+        let out = py.detach(|| evaluate(model, kernel, &args, rows, n_out, threads.max(1)));
+        let out = out.map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
+        numpy::PyArray1::from_vec(py, out).reshape([rows, n_out])
+    }
+}
+
+/// A validated input: its values, its length, and whether one row is shared by all.
+struct Arg<'a> {
+    values: &'a [f64],
+    len: usize,
+    shared: bool,
+}
+
+impl Arg<'_> {
+    fn row(&self, r: usize) -> &[f64] {
+        if self.shared {
+            self.values
+        } else {
+            &self.values[r * self.len..(r + 1) * self.len]
+        }
+    }
+}
+
+fn arg_names(spec: &kernel_api::KernelSpec) -> String {
+    spec.inputs
+        .iter()
+        .map(|(n, l)| format!("{n}[{l}]"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl NativeModel {
+    fn checked_arg<'a>(
+        &self,
+        spec: &kernel_api::KernelSpec,
+        name: &str,
+        len: usize,
+        x: &'a PyReadonlyArray2<'_, f64>,
+        rows: usize,
+    ) -> PyResult<Arg<'a>> {
+        let shape = x.shape();
+        let bad =
+            |why: String| PyValueError::new_err(format!("{}: argument `{name}` {why}", spec.name));
+        if shape[1] != len || (shape[0] != rows && shape[0] != 1) {
+            return Err(bad(format!(
+                "must have {len} entries per state ({rows} state(s)), got shape {:?}",
+                shape
+            )));
+        }
+        let values = x
+            .as_slice()
+            .map_err(|_| bad("is not a C-contiguous float64 array".into()))?;
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!(
+                "row {} entry {} is {} (every entry must be finite)",
+                k / len,
+                k % len,
+                values[k]
+            )));
+        }
+        if let Some(i) = pitch_index(name, len) {
+            let margin = self.model.singularity_margin();
+            for (r, row) in values.chunks_exact(len).enumerate() {
+                let theta = row[i];
+                if std::f64::consts::FRAC_PI_2 - theta.abs() < margin {
+                    return Err(bad(format!(
+                        "row {r}: pitch θ = {theta} is within {margin} rad of ±π/2, where the Euler-angle kinematics are singular"
+                    )));
+                }
+            }
+        }
+        Ok(Arg {
+            values,
+            len,
+            shared: shape[0] == 1 && rows != 1,
+        })
+    }
+}
+
+/// Rows `[from, to)` of the kernel into `out` (`(to − from) · n_out` entries).
+fn eval_rows(
+    model: &sim::model::Model,
+    kernel: usize,
+    args: &[Arg<'_>],
+    from: usize,
+    out: &mut [f64],
+    n_out: usize,
+) -> Result<(), kernel_api::TableError> {
+    let mut slices: Vec<&[f64]> = Vec::with_capacity(args.len());
+    for (k, chunk) in out.chunks_exact_mut(n_out).enumerate() {
+        slices.clear();
+        slices.extend(args.iter().map(|a| a.row(from + k)));
+        model.eval_index(kernel, &slices, chunk)?;
+    }
+    Ok(())
+}
+
+/// Every row, split into contiguous blocks over `threads` threads: each row is
+/// independent, so the result does not depend on the thread count.
+fn evaluate(
+    model: &sim::model::Model,
+    kernel: usize,
+    args: &[Arg<'_>],
+    rows: usize,
+    n_out: usize,
+    threads: usize,
+) -> Result<Vec<f64>, String> {
+    let mut out = vec![0.0; rows * n_out];
+    if n_out == 0 || rows == 0 {
+        return Ok(out);
+    }
+    let per = rows.div_ceil(threads.min(rows));
+    if per == rows {
+        eval_rows(model, kernel, args, 0, &mut out, n_out).map_err(|e| e.to_string())?;
+        return Ok(out);
+    }
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = out
+            .chunks_mut(per * n_out)
+            .enumerate()
+            .map(|(b, block)| {
+                scope.spawn(move || eval_rows(model, kernel, args, b * per, block, n_out))
+            })
+            .collect();
+        // a kernel thread cannot panic (lengths are checked before, the kernels are
+        // branch-free arithmetic); should one, it is an error here, not an unwind into Python
+        handles.into_iter().try_for_each(|h| match h.join() {
+            Ok(r) => r.map_err(|e| e.to_string()),
+            Err(_) => Err("a kernel thread panicked".to_string()),
+        })
+    })?;
+    Ok(out)
+}
+
+/// Names of the models compiled into this build.
+pub fn compiled_models() -> Vec<String> {
+    sim::model::Model::compiled_names()
+}

@@ -1,0 +1,290 @@
+//! Scenarios, simulations, model checks, certificates, sweeps and excitation designs for
+//! Python. Every long computation runs with the GIL released; a simulation calls back
+//! for progress and stops on Ctrl-C. Reports cross as the JSON the CLI writes
+//! (`certificate.json`, `summary.json`, `check --json`), so Python sees the same fields.
+
+use std::time::{Duration, Instant};
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::kernels::NativeModel;
+
+pyo3::create_exception!(
+    _native,
+    SimulationError,
+    PyRuntimeError,
+    "A simulation that did not finish: it diverged, its step size collapsed, or a kernel refused a state along the run (the message names the time)."
+);
+
+/// A scenario, loaded and checked (`auv.Scenario`'s native half).
+#[pyclass(module = "auv._native", frozen)]
+pub struct NativeScenario {
+    scenario: sim::Scenario,
+}
+
+fn invalid(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn json<T: serde::Serialize + ?Sized>(value: &T) -> PyResult<String> {
+    sim::finite_json::to_string_pretty(value).map_err(PyRuntimeError::new_err)
+}
+
+/// A simulation error as Python sees it: bad input is a ValueError, a run that did not
+/// finish a SimulationError.
+fn sim_error(e: sim::SimError) -> PyErr {
+    match e {
+        sim::SimError::Scenario { .. } | sim::SimError::Io { .. } => invalid(e),
+        _ => SimulationError::new_err(e.to_string()),
+    }
+}
+
+#[pymethods]
+impl NativeScenario {
+    /// A built-in scenario by name, a scenario file, or (with `text`) scenario TOML,
+    /// optionally on another model (`model`: a compiled name or a model file).
+    #[new]
+    #[pyo3(signature = (spec, model = None, text = false, file = "<dict>"))]
+    fn new(spec: &str, model: Option<&str>, text: bool, file: &str) -> PyResult<Self> {
+        let scenario = if text {
+            let s = sim::Scenario::from_str(spec, file).map_err(invalid)?;
+            match model {
+                Some(m) => {
+                    let with = format!("model = {}\n{spec}", toml::Value::String(m.into()));
+                    sim::Scenario::from_str(&with, file).map_err(invalid)?
+                }
+                None => s,
+            }
+        } else {
+            sim::Scenario::load_with_model(spec, model).map_err(invalid)?
+        };
+        Ok(NativeScenario { scenario })
+    }
+
+    /// Scenario name.
+    #[getter]
+    fn name(&self) -> &str {
+        self.scenario.name()
+    }
+
+    /// The scenario's TOML text, as loaded.
+    #[getter]
+    fn text(&self) -> &str {
+        self.scenario.text()
+    }
+
+    /// Simulated duration [s].
+    #[getter]
+    fn duration(&self) -> f64 {
+        self.scenario.duration()
+    }
+
+    /// The model the scenario runs.
+    #[getter]
+    fn model(&self) -> NativeModel {
+        NativeModel {
+            model: self.scenario.model().clone(),
+        }
+    }
+}
+
+/// Scenario TOML from the JSON of a Python dict (tables, arrays, numbers, strings,
+/// booleans; `None` has no TOML form and is refused by name).
+#[pyfunction]
+pub fn toml_from_json(json: &str) -> PyResult<String> {
+    let table: toml::Table = serde_json::from_str(json).map_err(|e| {
+        invalid(format!(
+            "scenario dict: {e} (TOML has no null: drop the key instead of None)"
+        ))
+    })?;
+    toml::to_string(&table).map_err(|e| invalid(format!("scenario dict: {e}")))
+}
+
+/// Wall time between progress callbacks (and checks for Ctrl-C).
+const WATCH_EVERY: Duration = Duration::from_millis(100);
+
+/// Run a scenario: `(columns, rows (n × columns), convergence (n × 3: t, metric
+/// distance, ‖s‖), summary JSON)`. `progress(t, duration)` is called about ten times a
+/// second; Ctrl-C (a pending signal) stops the run and raises KeyboardInterrupt.
+#[pyfunction]
+#[pyo3(signature = (scenario, progress = None))]
+pub fn simulate<'py>(
+    py: Python<'py>,
+    scenario: &NativeScenario,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = &scenario.scenario;
+    let duration = s.duration();
+    let mut raised: Option<PyErr> = None;
+    let mut last = Instant::now();
+    let result = py.detach(|| {
+        let mut watch = |t: f64| {
+            if last.elapsed() < WATCH_EVERY {
+                return true;
+            }
+            last = Instant::now();
+            Python::attach(|py| {
+                let r = py.check_signals().and_then(|()| match &progress {
+                    Some(f) => f.call1(py, (t, duration)).map(|_| ()),
+                    None => Ok(()),
+                });
+                r.map_err(|e| raised = Some(e)).is_ok()
+            })
+        };
+        sim::simulate_watched(s, &mut watch)
+    });
+    let run = match (result, raised) {
+        (Err(sim::SimError::Cancelled { .. }), Some(e)) => return Err(e),
+        (r, _) => r.map_err(sim_error)?,
+    };
+    if let Some(f) = &progress {
+        f.call1(py, (duration, duration))?;
+    }
+    let d = PyDict::new(py);
+    let n_cols = run.n_cols();
+    let n_rows = run.rows.len() / n_cols.max(1);
+    d.set_item("columns", run.columns.clone())?;
+    d.set_item(
+        "rows",
+        PyArray1::from_slice(py, &run.rows).reshape([n_rows, n_cols])?,
+    )?;
+    let conv: Vec<f64> = run.convergence.iter().flatten().copied().collect();
+    let n_conv = run.convergence.len();
+    d.set_item(
+        "convergence",
+        PyArray1::from_vec(py, conv).reshape([n_conv, 3])?,
+    )?;
+    d.set_item("summary", json(&run.summary)?)?;
+    d.set_item("final_state", PyArray1::from_slice(py, &run.final_state))?;
+    Ok(d)
+}
+
+/// `auv check`: the model property checks as JSON, and whether all passed.
+#[pyfunction]
+pub fn check(py: Python<'_>, model: &NativeModel) -> PyResult<(String, bool, String)> {
+    let m = &model.model;
+    let report = py
+        .detach(|| verify::check::check_model_text(m.source_text(), &m.layout().file))
+        .map_err(invalid)?;
+    Ok((json(&report)?, report.all_passed(), report.to_text()))
+}
+
+/// `auv certify`: simulate the scenario, certify it (and its robust tube for
+/// `mismatch = (percent, parameters)`, its sampled-data tube at `period`), returning
+/// `(certificate JSON, one-line verdict, proves the run as configured)`.
+#[pyfunction]
+#[pyo3(signature = (scenario, mismatch = None, period = None))]
+pub fn certify(
+    py: Python<'_>,
+    scenario: &NativeScenario,
+    mismatch: Option<(f64, Vec<String>)>,
+    period: Option<f64>,
+) -> PyResult<(String, String, bool)> {
+    let s = &scenario.scenario;
+    let cert = py.detach(|| -> Result<verify::certify::Certificate, String> {
+        let run = sim::simulate(s).map_err(|e| format!("simulating `{}`: {e}", s.name()))?;
+        let mut cert = verify::certify::certify(s, Some(&run)).map_err(|e| e.to_string())?;
+        let (percent, names) = mismatch.clone().unwrap_or((0.0, Vec::new()));
+        let pbox = verify::certify::ParameterBox::relative(s, &names, percent / 100.0)
+            .map_err(|e| format!("mismatch: {e}"))?;
+        if mismatch.is_some() {
+            cert.robust_tube = Some(
+                verify::certify::robust_tube(s, &pbox, Some(&run)).map_err(|e| e.to_string())?,
+            );
+        }
+        if let Some(h) = period {
+            cert.sampled_data = Some(
+                verify::certify::sampled_data(s, &pbox, h, true)
+                    .map_err(|e| format!("period: {e}"))?,
+            );
+        }
+        Ok(cert)
+    });
+    let cert = cert.map_err(invalid)?;
+    let proved = cert.run_is_proved()
+        && cert
+            .robust_tube
+            .as_ref()
+            .is_none_or(|t| t.status == "proved")
+        && cert
+            .sampled_data
+            .as_ref()
+            .is_none_or(|d| d.tube.status == "proved");
+    Ok((json(&cert)?, cert.one_line(), proved))
+}
+
+/// `auv excite`: the excitation design for an adaptive scenario, as JSON.
+#[pyfunction]
+#[pyo3(signature = (scenario, frequencies = None, amplitudes = None, threads = 0))]
+pub fn excite(
+    py: Python<'_>,
+    scenario: &NativeScenario,
+    frequencies: Option<Vec<f64>>,
+    amplitudes: Option<[f64; 6]>,
+    threads: usize,
+) -> PyResult<String> {
+    let mut opts = verify::excite::ExciteOptions::default();
+    if let Some(f) = frequencies {
+        opts.frequencies = f;
+    }
+    if let Some(a) = amplitudes {
+        opts.amplitudes = a;
+    }
+    if threads > 0 {
+        opts.threads = threads;
+    }
+    let s = &scenario.scenario;
+    let report = py
+        .detach(|| verify::excite::design(s, &opts))
+        .map_err(invalid)?;
+    json(&report)
+}
+
+/// One column of the sweep table: `(name, kind, values)`.
+type SweepColumn<'py> = (String, String, Bound<'py, PyAny>);
+
+/// `auv sweep`: every sample of a plan on `threads` threads (0: one per core), as the
+/// columns of `sweep.parquet` (`{name: (kind, values)}` with kind `f64`, `i64` or
+/// `str`, missing values as None) and the Parquet bytes themselves.
+#[pyfunction]
+#[pyo3(signature = (plan, threads = 0))]
+pub fn sweep<'py>(
+    py: Python<'py>,
+    plan: std::path::PathBuf,
+    threads: usize,
+) -> PyResult<(Vec<SweepColumn<'py>>, Vec<u8>)> {
+    use sim::sweep::ColumnData;
+    let plan = sim::sweep::Plan::load(&plan).map_err(invalid)?;
+    let threads = if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    };
+    let table = py.detach(|| -> Result<sim::sweep::Table, String> {
+        let samples: Vec<usize> = (0..plan.total()).collect();
+        let records = sim::sweep::run_samples(&plan, &samples, threads, &|_| {})
+            .map_err(|e| e.to_string())?;
+        Ok(sim::sweep::records_table(&plan, &records))
+    });
+    let table = table.map_err(invalid)?;
+    let bytes = table
+        .to_parquet()
+        .map_err(|e| PyRuntimeError::new_err(e.0))?;
+    let cols = table
+        .columns
+        .iter()
+        .map(|(name, data)| {
+            let (kind, values) = match data {
+                ColumnData::F64(v) => ("f64", v.clone().into_pyobject(py)?.into_any()),
+                ColumnData::I64(v) => ("i64", v.clone().into_pyobject(py)?.into_any()),
+                ColumnData::Str(v) => ("str", v.clone().into_pyobject(py)?.into_any()),
+                ColumnData::Bool(v) => ("bool", v.clone().into_pyobject(py)?.into_any()),
+            };
+            Ok((name.clone(), kind.to_string(), values))
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    Ok((cols, bytes))
+}
