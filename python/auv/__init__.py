@@ -28,11 +28,11 @@ from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Seque
 
 import numpy as np
 
-from . import _native
+from . import _native as _rs
 from ._native import SimulationError
 
-__version__: str = _native.__version__
-COMPILED_MODELS: Tuple[str, ...] = tuple(_native.COMPILED_MODELS)
+__version__: str = _rs.__version__
+COMPILED_MODELS: Tuple[str, ...] = tuple(_rs.COMPILED_MODELS)
 
 __all__ = [
     "COMPILED_MODELS",
@@ -104,17 +104,11 @@ class Record:
 
     def to_dict(self) -> Dict[str, Any]:
         """The plain data (dicts, lists, numbers, strings, None), as in the JSON file."""
-        return json.loads(json.dumps(self._data))
+        plain: Dict[str, Any] = json.loads(json.dumps(self._data))
+        return plain
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({', '.join(self._data)})"
-
-
-def _floats(name: str, x: Any) -> np.ndarray:
-    try:
-        return np.ascontiguousarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"argument `{name}`: not an array of numbers ({e})") from None
 
 
 class Kernel:
@@ -142,7 +136,7 @@ class Kernel:
         args = ", ".join(f"{n}[{k}]" for n, k in self.inputs)
         return f"<kernel {self._model.name}.{self.name}({args}) -> {self.shape[0]}x{self.shape[1]}>"
 
-    def _arguments(self, args: Sequence[Any], kwargs: Mapping[str, Any]) -> List[np.ndarray]:
+    def _positional(self, args: Sequence[Any], kwargs: Mapping[str, Any]) -> List[Any]:
         names = [n for n, _ in self.inputs]
         if len(args) > len(names):
             raise ValueError(f"{self.name} takes {len(names)} arguments ({', '.join(names)}), got {len(args)}")
@@ -156,28 +150,12 @@ class Kernel:
         missing = [n for n in names if n not in values]
         if missing:
             raise ValueError(f"{self.name}: missing argument(s) {', '.join(missing)}")
-        return [_floats(n, values[n]) for n in names]
+        return [values[n] for n in names]
 
     def __call__(self, *args: Any, threads: int = 1, **kwargs: Any) -> np.ndarray:
-        arrays = self._arguments(args, kwargs)
-        batch: Optional[int] = None
-        for (name, length), a in zip(self.inputs, arrays):
-            if a.ndim == 2:
-                if batch is not None and a.shape[0] != batch:
-                    raise ValueError(
-                        f"{self.name}: argument `{name}` has {a.shape[0]} rows, another argument has {batch}"
-                    )
-                batch = a.shape[0]
-            elif a.ndim != 1:
-                raise ValueError(
-                    f"{self.name}: argument `{name}` must be 1-D ({length},) or 2-D (n, {length}), got shape {a.shape}"
-                )
-        rows = 1 if batch is None else batch
-        two_d = [a.reshape(1, -1) if a.ndim == 1 else a for a in arrays]
-        out = self._model._native.eval(self._index, two_d, rows, int(threads))
-        r, c = self.shape
-        shape: Tuple[int, ...] = (r,) if c == 1 else (r, c)
-        return out.reshape(shape if batch is None else (rows,) + shape)
+        if kwargs or len(args) != len(self.inputs):
+            args = tuple(self._positional(args, kwargs))
+        return self._model._native.call(self._index, list(args), threads)
 
 
 class Model:
@@ -187,8 +165,11 @@ class Model:
     file is parsed, derived and interpreted (the same kernels, slower).
     """
 
+    _native: _rs.NativeModel
+    _kernels: Dict[str, Kernel]
+
     def __init__(self, name: str) -> None:
-        self._native = _native.NativeModel(str(name))
+        self._native = _rs.NativeModel(str(name))
         self._kernels = {
             spec["name"]: Kernel(self, i, spec) for i, spec in enumerate(self._native.kernel_specs())
         }
@@ -199,7 +180,7 @@ class Model:
         return cls(os.fspath(path))
 
     @classmethod
-    def _of(cls, native: "_native.NativeModel") -> "Model":
+    def _of(cls, native: _rs.NativeModel) -> "Model":
         m = cls.__new__(cls)
         m._native = native
         m._kernels = {spec["name"]: Kernel(m, i, spec) for i, spec in enumerate(native.kernel_specs())}
@@ -256,7 +237,7 @@ class Model:
             ) from None
 
     def __getattr__(self, name: str) -> Kernel:
-        kernels = self.__dict__.get("_kernels", {})
+        kernels: Dict[str, Kernel] = self.__dict__.get("_kernels", {})
         if name in kernels:
             return kernels[name]
         raise AttributeError(f"model has no attribute or kernel {name!r}")
@@ -277,15 +258,17 @@ class Scenario:
     scenario file, or a dict with the scenario file's fields (``{"base": "paper-ideal",
     "duration": 10.0}``), optionally on another model (a compiled name or a model file)."""
 
+    _native: _rs.NativeScenario
+
     def __init__(self, scenario: ScenarioLike, model: Optional[PathLike] = None) -> None:
         m = None if model is None else os.fspath(model)
         if isinstance(scenario, Scenario):
-            self._native = scenario._native if m is None else _native.NativeScenario(scenario.text, m, True)
+            self._native = scenario._native if m is None else _rs.NativeScenario(scenario.text, m, True)
         elif isinstance(scenario, Mapping):
-            text = _native.toml_from_json(json.dumps(dict(scenario), allow_nan=False))
-            self._native = _native.NativeScenario(text, m, True, "<dict>")
+            text = _rs.toml_from_json(json.dumps(dict(scenario), allow_nan=False))
+            self._native = _rs.NativeScenario(text, m, True, "<dict>")
         else:
-            self._native = _native.NativeScenario(os.fspath(scenario), m)
+            self._native = _rs.NativeScenario(os.fspath(scenario), m)
 
     @property
     def name(self) -> str:
@@ -407,7 +390,7 @@ def _progress(progress: Union[bool, Callable[[float, float], Any], None], name: 
     if callable(progress):
         return progress
     try:
-        from tqdm.auto import tqdm  # type: ignore[import-untyped]
+        from tqdm.auto import tqdm
     except ImportError:
         return _TextProgress(name)
     bar = tqdm(total=1.0, desc=name, unit="run", bar_format="{l_bar}{bar}| {n:.0%} [{elapsed}<{remaining}]")
@@ -434,7 +417,7 @@ def simulate(
     raises :class:`SimulationError` naming the time.
     """
     s = _scenario(scenario, model)
-    return SimulationResult(_native.simulate(s._native, _progress(progress, s.name)))
+    return SimulationResult(_rs.simulate(s._native, _progress(progress, s.name)))
 
 
 class CheckReport(Record):
@@ -455,7 +438,7 @@ class CheckReport(Record):
 def check(model: Union[Model, PathLike]) -> CheckReport:
     """Check a model (``auv check``): M = Mᵀ ≻ 0, C skew-symmetric, D ⪰ 0 on the region, …"""
     m = model if isinstance(model, Model) else Model(os.fspath(model))
-    data, passed, text = _native.check(m._native)
+    data, passed, text = _rs.check(m._native)
     return CheckReport(json.loads(data), passed, text)
 
 
@@ -489,7 +472,7 @@ def certify(
     """
     s = _scenario(scenario, model)
     box = None if mismatch is None else (float(mismatch[0]), [str(n) for n in mismatch[1]])
-    data, verdict, proved = _native.certify(s._native, box, None if period is None else float(period))
+    data, verdict, proved = _rs.certify(s._native, box, None if period is None else float(period))
     return Certificate(json.loads(data), verdict, proved)
 
 
@@ -529,7 +512,7 @@ def excite(
     a = None if amplitudes is None else [float(x) for x in amplitudes]
     if a is not None and len(a) != 6:
         raise ValueError(f"amplitudes: one per axis of η_d (6), got {len(a)}")
-    return ExciteReport(json.loads(_native.excite(s._native, f, a, int(threads))))
+    return ExciteReport(json.loads(_rs.excite(s._native, f, a, int(threads))))
 
 
 def sweep(plan: PathLike, threads: int = 0, arrow: bool = False) -> Any:
@@ -537,7 +520,7 @@ def sweep(plan: PathLike, threads: int = 0, arrow: bool = False) -> Any:
     core) and return the table of ``sweep.parquet``: a pandas DataFrame, or with
     ``arrow=True`` a ``pyarrow.Table`` read from the same Parquet bytes the command line
     writes. The rows do not depend on the thread count."""
-    columns, parquet = _native.sweep(os.fspath(plan), int(threads))
+    columns, parquet = _rs.sweep(os.fspath(plan), int(threads))
     if arrow:
         import pyarrow as pa
         import pyarrow.parquet as pq

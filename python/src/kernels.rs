@@ -3,7 +3,11 @@
 //! states (rows), checked first (shapes, NaN, pitch near ±π/2), then computed with the
 //! GIL released, on one or several threads.
 
-use numpy::{PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use std::borrow::Cow;
+
+use numpy::{
+    AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -95,20 +99,20 @@ impl NativeModel {
             .collect()
     }
 
-    /// Evaluate kernel `kernel` (an index into `kernel_specs`) on `rows` states: every
-    /// input is a C-contiguous float64 array of shape `(rows, length)` or `(1, length)`
-    /// (shared by every row). Returns `(rows, outputs)`. Refuses (ValueError, naming the
-    /// kernel, the argument and the row) a wrong shape, a non-finite entry or a pitch
-    /// inside the singularity margin.
-    #[pyo3(signature = (kernel, inputs, rows, threads = 1))]
-    fn eval<'py>(
+    /// Evaluate kernel `kernel` (an index into `kernel_specs`) on one state (every
+    /// input 1-D) or a batch (2-D inputs, one row per state; a 1-D input is shared by
+    /// every row). Anything numpy can turn into float64 is taken. The result has the
+    /// kernel's shape (`(rows,)` for a column), with the batch's length in front.
+    /// Refuses (ValueError, naming the kernel, the argument and the row) a wrong shape,
+    /// a non-finite entry or a pitch inside the singularity margin.
+    #[pyo3(signature = (kernel, inputs, threads = 1))]
+    fn call<'py>(
         &self,
         py: Python<'py>,
         kernel: usize,
-        inputs: Vec<PyReadonlyArray2<'py, f64>>,
-        rows: usize,
+        inputs: Vec<Bound<'py, PyAny>>,
         threads: usize,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let spec = self.model.kernel_specs().get(kernel).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "model `{}` has no kernel #{kernel}",
@@ -124,21 +128,73 @@ impl NativeModel {
                 inputs.len()
             )));
         }
-        let mut args: Vec<Arg<'_>> = Vec::with_capacity(inputs.len());
-        for (x, (name, len)) in inputs.iter().zip(&spec.inputs) {
+        let arrays = spec
+            .inputs
+            .iter()
+            .zip(&inputs)
+            .map(|((name, _), x)| {
+                x.extract::<PyArrayLikeDyn<'py, f64, AllowTypeChange>>()
+                    .map_err(|e| {
+                        PyValueError::new_err(format!(
+                            "{}: argument `{name}`: not an array of numbers ({e})",
+                            spec.name
+                        ))
+                    })
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let batch = batch_rows(spec, &arrays)?;
+        let rows = batch.unwrap_or(1);
+        let mut args: Vec<Arg<'_>> = Vec::with_capacity(arrays.len());
+        for (x, (name, len)) in arrays.iter().zip(&spec.inputs) {
             args.push(self.checked_arg(spec, name, *len, x, rows)?);
         }
         let n_out = spec.outputs;
         let model = &self.model;
         let out = py.detach(|| evaluate(model, kernel, &args, rows, n_out, threads.max(1)));
         let out = out.map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
-        numpy::PyArray1::from_vec(py, out).reshape([rows, n_out])
+        let mut shape: Vec<usize> = batch.into_iter().collect();
+        shape.push(spec.rows);
+        if spec.cols != 1 {
+            shape.push(spec.cols);
+        }
+        PyArray1::from_vec(py, out).reshape(shape)
     }
 }
 
-/// A validated input: its values, its length, and whether one row is shared by all.
+/// The batch length (`None`: every input is 1-D, one state), or a ValueError naming the
+/// argument whose shape does not fit.
+fn batch_rows(
+    spec: &kernel_api::KernelSpec,
+    arrays: &[PyArrayLikeDyn<'_, f64, AllowTypeChange>],
+) -> PyResult<Option<usize>> {
+    let mut batch: Option<usize> = None;
+    for ((name, len), x) in spec.inputs.iter().zip(arrays) {
+        match x.shape() {
+            [_] => {}
+            [n, _] => match batch {
+                Some(b) if b != *n => {
+                    return Err(PyValueError::new_err(format!(
+                        "{}: argument `{name}` has {n} rows, another argument has {b}",
+                        spec.name
+                    )));
+                }
+                _ => batch = Some(*n),
+            },
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "{}: argument `{name}` must be 1-D ({len},) or 2-D (n, {len}), got shape {other:?}",
+                    spec.name
+                )));
+            }
+        }
+    }
+    Ok(batch)
+}
+
+/// A validated input: its values (row-major), its length, and whether one row is shared
+/// by all.
 struct Arg<'a> {
-    values: &'a [f64],
+    values: Cow<'a, [f64]>,
     len: usize,
     shared: bool,
 }
@@ -146,7 +202,7 @@ struct Arg<'a> {
 impl Arg<'_> {
     fn row(&self, r: usize) -> &[f64] {
         if self.shared {
-            self.values
+            &self.values
         } else {
             &self.values[r * self.len..(r + 1) * self.len]
         }
@@ -167,21 +223,23 @@ impl NativeModel {
         spec: &kernel_api::KernelSpec,
         name: &str,
         len: usize,
-        x: &'a PyReadonlyArray2<'_, f64>,
+        x: &'a PyArrayLikeDyn<'_, f64, AllowTypeChange>,
         rows: usize,
     ) -> PyResult<Arg<'a>> {
         let shape = x.shape();
         let bad =
             |why: String| PyValueError::new_err(format!("{}: argument `{name}` {why}", spec.name));
-        if shape[1] != len || (shape[0] != rows && shape[0] != 1) {
+        let per_row = *shape.last().unwrap_or(&0);
+        if per_row != len {
             return Err(bad(format!(
-                "must have {len} entries per state ({rows} state(s)), got shape {:?}",
-                shape
+                "must have {len} entries per state, got shape {shape:?}"
             )));
         }
-        let values = x
-            .as_slice()
-            .map_err(|_| bad("is not a C-contiguous float64 array".into()))?;
+        // a C-contiguous array is read in place, any other layout copied in row-major order
+        let values: Cow<'a, [f64]> = match x.as_slice() {
+            Ok(v) => Cow::Borrowed(v),
+            Err(_) => Cow::Owned(x.as_array().iter().copied().collect()),
+        };
         if let Some(k) = values.iter().position(|v| !v.is_finite()) {
             return Err(bad(format!(
                 "row {} entry {} is {} (every entry must be finite)",
@@ -204,7 +262,7 @@ impl NativeModel {
         Ok(Arg {
             values,
             len,
-            shared: shape[0] == 1 && rows != 1,
+            shared: shape.len() == 1 && rows != 1,
         })
     }
 }

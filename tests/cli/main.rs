@@ -1380,3 +1380,85 @@ fn slurm_array_sweep_merges_byte_for_byte() {
         "the rerun's merge differs from one process"
     );
 }
+
+/// The Python interpreter of a virtual environment the package tests may install into
+/// (`AUV_PYTHON`), or why there is none.
+fn python_venv() -> Result<String, String> {
+    let python = std::env::var("AUV_PYTHON")
+        .map_err(|_| "AUV_PYTHON is not set (the Python interpreter of a virtual environment with maturin, pytest and mypy; .ci/run makes one)".to_string())?;
+    let probe = Command::new(&python)
+        .args(["-c", "import maturin, pytest, mypy, numpy"])
+        .output()
+        .map_err(|e| format!("cannot run AUV_PYTHON={python}: {e}"))?;
+    if !probe.status.success() {
+        return Err(format!(
+            "AUV_PYTHON={python} lacks maturin, pytest, mypy or numpy: {}",
+            String::from_utf8_lossy(&probe.stderr).trim()
+        ));
+    }
+    Ok(python)
+}
+
+#[test]
+fn python_package_installs_and_its_tests_pass() {
+    // a real interpreter: `.ci/run` makes a virtual environment and requires this test
+    let python = match python_venv() {
+        Ok(p) => p,
+        Err(why) => {
+            assert!(
+                std::env::var("AUV_REQUIRE_PYTHON").is_err(),
+                "AUV_REQUIRE_PYTHON is set but {why}"
+            );
+            eprintln!("skipping the Python package tests: {why}");
+            return;
+        }
+    };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // the environment's own `bin` first, as when it is activated (pip runs `maturin`)
+    let bin = Path::new(&python).parent().unwrap_or(Path::new("."));
+    let path = std::env::join_paths(std::iter::once(bin.to_path_buf()).chain(
+        std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()),
+    ))
+    .unwrap();
+    // installed from this tree now, so the tests never see a stale package
+    let o = Command::new(&python)
+        .env("PATH", &path)
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--force-reinstall",
+        ])
+        .arg(root.join("python"))
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "pip install ./python failed:\n{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let o = Command::new(&python)
+        .args(["-m", "pytest", "-q", "-rs"])
+        .arg(root.join("python").join("tests"))
+        .env("AUV_BIN", env!("CARGO_BIN_EXE_auv"))
+        .env("PATH", &path)
+        .current_dir(outside_the_repository())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{text}");
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains(" passed"), "{text}");
+    assert!(
+        !text.contains("skipped"),
+        "no Python test may skip here: {text}"
+    );
+}
