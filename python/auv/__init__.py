@@ -124,11 +124,13 @@ class Kernel:
     def __init__(self, model: "Model", index: int, spec: Mapping[str, Any]) -> None:
         self._model = model
         self._index = index
+        self._call = model._native.call
         self.name: str = spec["name"]
         self.inputs: Tuple[Tuple[str, int], ...] = tuple((str(n), int(k)) for n, k in spec["inputs"])
         self.shape: Tuple[int, int] = (int(spec["rows"]), int(spec["cols"]))
         self.summary: str = spec["summary"]
         self.equation: str = spec["equation"]
+        self._arity = len(self.inputs)
         args = ", ".join(f"{n}[{k}]" for n, k in self.inputs)
         self.__doc__ = f"{self.name}({args}) -> {self.shape[0]}×{self.shape[1]}\n\n{self.summary}\n\nPaper: {self.equation}."
 
@@ -153,9 +155,9 @@ class Kernel:
         return [values[n] for n in names]
 
     def __call__(self, *args: Any, threads: int = 1, **kwargs: Any) -> np.ndarray:
-        if kwargs or len(args) != len(self.inputs):
+        if kwargs or len(args) != self._arity:
             args = tuple(self._positional(args, kwargs))
-        return self._model._native.call(self._index, list(args), threads)
+        return self._call(self._index, args, threads)
 
 
 class Model:
@@ -169,10 +171,15 @@ class Model:
     _kernels: Dict[str, Kernel]
 
     def __init__(self, name: str) -> None:
-        self._native = _rs.NativeModel(str(name))
-        self._kernels = {
-            spec["name"]: Kernel(self, i, spec) for i, spec in enumerate(self._native.kernel_specs())
-        }
+        self._attach(_rs.NativeModel(str(name)))
+
+    def _attach(self, native: _rs.NativeModel) -> None:
+        self._native = native
+        self._kernels = {spec["name"]: Kernel(self, i, spec) for i, spec in enumerate(native.kernel_specs())}
+        # every kernel is also an attribute (`model.plant_rhs`), found in the instance's
+        # dict (properties of the class keep their names)
+        for name, kernel in self._kernels.items():
+            self.__dict__.setdefault(name, kernel)
 
     @classmethod
     def from_file(cls, path: PathLike) -> "Model":
@@ -182,8 +189,7 @@ class Model:
     @classmethod
     def _of(cls, native: _rs.NativeModel) -> "Model":
         m = cls.__new__(cls)
-        m._native = native
-        m._kernels = {spec["name"]: Kernel(m, i, spec) for i, spec in enumerate(native.kernel_specs())}
+        m._attach(native)
         return m
 
     @property
@@ -322,6 +328,12 @@ class SimulationResult:
         hats = [i for i, c in enumerate(self.columns) if c.startswith("hat_")]
         self.parameter_names: List[str] = [self.columns[i][4:] for i in hats]
         self.theta_hat: Optional[np.ndarray] = self.data[:, hats] if hats else None
+        self._files: _rs.NativeRun = raw["files"]
+
+    def write(self, out: PathLike) -> None:
+        """Write ``timeseries.csv``, ``convergence.csv`` and ``summary.json`` into ``out`` —
+        the bytes ``auv simulate`` writes (wall-time fields aside), each file atomically."""
+        self._files.write(os.fspath(out))
 
     def column(self, name: str) -> np.ndarray:
         """One column of ``timeseries.csv`` by name."""
@@ -448,11 +460,18 @@ class Certificate(Record):
 
     proved: bool
     verdict: str
+    _files: _rs.NativeCertificate
 
-    def __init__(self, data: Mapping[str, Any], verdict: str, proved: bool) -> None:
+    def __init__(self, data: Mapping[str, Any], verdict: str, proved: bool, files: _rs.NativeCertificate) -> None:
         super().__init__(data)
         object.__setattr__(self, "verdict", verdict)
         object.__setattr__(self, "proved", proved)
+        object.__setattr__(self, "_files", files)
+
+    def write(self, out: PathLike) -> None:
+        """Write ``certificate.json`` and ``certificate.md`` into ``out`` — the bytes
+        ``auv certify`` writes (wall-time fields aside), atomically."""
+        self._files.write(os.fspath(out))
 
     def __repr__(self) -> str:
         return self.verdict
@@ -472,8 +491,8 @@ def certify(
     """
     s = _scenario(scenario, model)
     box = None if mismatch is None else (float(mismatch[0]), [str(n) for n in mismatch[1]])
-    data, verdict, proved = _rs.certify(s._native, box, None if period is None else float(period))
-    return Certificate(json.loads(data), verdict, proved)
+    data, verdict, proved, files = _rs.certify(s._native, box, None if period is None else float(period))
+    return Certificate(json.loads(data), verdict, proved, files)
 
 
 class ExciteReport(Record):
@@ -515,17 +534,24 @@ def excite(
     return ExciteReport(json.loads(_rs.excite(s._native, f, a, int(threads))))
 
 
-def sweep(plan: PathLike, threads: int = 0, arrow: bool = False) -> Any:
+def sweep(plan: PathLike, threads: int = 0, arrow: bool = False, parquet: Optional[PathLike] = None) -> Any:
     """Run every sample of a sweep plan (``auv sweep``) on ``threads`` threads (0: one per
     core) and return the table of ``sweep.parquet``: a pandas DataFrame, or with
     ``arrow=True`` a ``pyarrow.Table`` read from the same Parquet bytes the command line
-    writes. The rows do not depend on the thread count."""
-    columns, parquet = _rs.sweep(os.fspath(plan), int(threads))
+    writes. ``parquet=path`` also writes those bytes (to a temporary name, then renamed).
+    The rows and the bytes do not depend on the thread count."""
+    columns, data_bytes = _rs.sweep(os.fspath(plan), int(threads))
+    if parquet is not None:
+        target = os.fspath(parquet)
+        partial = f"{target}.partial-{os.getpid()}"
+        with open(partial, "wb") as f:
+            f.write(data_bytes)
+        os.replace(partial, target)
     if arrow:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        return pq.read_table(pa.BufferReader(parquet))
+        return pq.read_table(pa.BufferReader(data_bytes))
     import pandas as pd
 
     data: Dict[str, Any] = {}

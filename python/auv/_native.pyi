@@ -45,6 +45,14 @@ class NativeScenario:
     @property
     def model(self) -> NativeModel: ...
 
+@final
+class NativeRun:
+    def write(self, dir: str) -> None: ...
+
+@final
+class NativeCertificate:
+    def write(self, dir: str) -> None: ...
+
 def toml_from_json(json: str) -> str: ...
 def simulate(
     scenario: NativeScenario, progress: Optional[Callable[[float, float], Any]] = None
@@ -54,7 +62,7 @@ def certify(
     scenario: NativeScenario,
     mismatch: Optional[Tuple[float, List[str]]] = None,
     period: Optional[float] = None,
-) -> Tuple[str, str, bool]: ...
+) -> Tuple[str, str, bool, NativeCertificate]: ...
 def excite(
     scenario: NativeScenario,
     frequencies: Optional[List[float]] = None,

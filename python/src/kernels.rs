@@ -5,9 +5,7 @@
 
 use std::borrow::Cow;
 
-use numpy::{
-    AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods,
-};
+use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -128,6 +126,9 @@ impl NativeModel {
                 inputs.len()
             )));
         }
+        if let Some(out) = self.call_one(py, kernel, spec, &inputs)? {
+            return Ok(out);
+        }
         let arrays = spec
             .inputs
             .iter()
@@ -152,12 +153,66 @@ impl NativeModel {
         let model = &self.model;
         let out = py.detach(|| evaluate(model, kernel, &args, rows, n_out, threads.max(1)));
         let out = out.map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
-        let mut shape: Vec<usize> = batch.into_iter().collect();
-        shape.push(spec.rows);
-        if spec.cols != 1 {
-            shape.push(spec.cols);
+        output(py, spec, batch, out)
+    }
+}
+
+/// The kernel's result as an array of its shape (`(rows,)` for a column, `(rows, cols)`
+/// for a matrix), with the batch's length in front.
+fn output<'py>(
+    py: Python<'py>,
+    spec: &kernel_api::KernelSpec,
+    batch: Option<usize>,
+    out: Vec<f64>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let mut shape: Vec<usize> = batch.into_iter().collect();
+    shape.push(spec.rows);
+    if spec.cols != 1 {
+        shape.push(spec.cols);
+    }
+    let array = numpy::ndarray::ArrayD::from_shape_vec(numpy::ndarray::IxDyn(&shape), out)
+        .map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
+    Ok(PyArrayDyn::from_owned_array(py, array))
+}
+
+impl NativeModel {
+    /// One state given as 1-D C-contiguous float64 arrays (the common single call): read
+    /// in place and evaluated with the GIL held (`None`: another form, for the general
+    /// path). Nothing here calls into Python, so no other code can write the arrays while
+    /// they are read; releasing the GIL would cost more than the kernel.
+    fn call_one<'py>(
+        &self,
+        py: Python<'py>,
+        kernel: usize,
+        spec: &kernel_api::KernelSpec,
+        inputs: &[Bound<'py, PyAny>],
+    ) -> PyResult<Option<Bound<'py, PyArrayDyn<f64>>>> {
+        let mut slices: [&[f64]; 12] = [&[]; 12];
+        if inputs.len() > slices.len() {
+            return Ok(None);
         }
-        PyArray1::from_vec(py, out).reshape(shape)
+        for ((slot, x), (name, len)) in slices.iter_mut().zip(inputs).zip(&spec.inputs) {
+            let Ok(a) = x.cast::<numpy::PyArray1<f64>>() else {
+                return Ok(None);
+            };
+            if !a.is_c_contiguous() {
+                return Ok(None);
+            }
+            // SAFETY: the GIL is held from here until the kernel has run, and nothing in
+            // between calls into Python, so the array cannot be resized or written meanwhile
+            let values =
+                unsafe { a.as_slice() }.map_err(|e| PyValueError::new_err(e.to_string()))?;
+            if values.len() != *len {
+                return Ok(None); // the general path names the argument and the shape
+            }
+            self.check_values(spec, name, *len, values)?;
+            *slot = values;
+        }
+        let mut out = vec![0.0; spec.outputs];
+        self.model
+            .eval_index(kernel, &slices[..inputs.len()], &mut out)
+            .map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
+        output(py, spec, None, out).map(Some)
     }
 }
 
@@ -218,6 +273,39 @@ fn arg_names(spec: &kernel_api::KernelSpec) -> String {
 }
 
 impl NativeModel {
+    /// Every entry finite, and the pitch (when the argument carries one) outside the
+    /// singularity margin; a ValueError naming the kernel, the argument and the row.
+    fn check_values(
+        &self,
+        spec: &kernel_api::KernelSpec,
+        name: &str,
+        len: usize,
+        values: &[f64],
+    ) -> PyResult<()> {
+        let bad =
+            |why: String| PyValueError::new_err(format!("{}: argument `{name}` {why}", spec.name));
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!(
+                "row {} entry {} is {} (every entry must be finite)",
+                k / len,
+                k % len,
+                values[k]
+            )));
+        }
+        if let Some(i) = pitch_index(name, len) {
+            let margin = self.model.singularity_margin();
+            for (r, row) in values.chunks_exact(len).enumerate() {
+                let theta = row[i];
+                if std::f64::consts::FRAC_PI_2 - theta.abs() < margin {
+                    return Err(bad(format!(
+                        "row {r}: pitch θ = {theta} is within {margin} rad of ±π/2, where the Euler-angle kinematics are singular"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
     fn checked_arg<'a>(
         &self,
         spec: &kernel_api::KernelSpec,
@@ -240,25 +328,7 @@ impl NativeModel {
             Ok(v) => Cow::Borrowed(v),
             Err(_) => Cow::Owned(x.as_array().iter().copied().collect()),
         };
-        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
-            return Err(bad(format!(
-                "row {} entry {} is {} (every entry must be finite)",
-                k / len,
-                k % len,
-                values[k]
-            )));
-        }
-        if let Some(i) = pitch_index(name, len) {
-            let margin = self.model.singularity_margin();
-            for (r, row) in values.chunks_exact(len).enumerate() {
-                let theta = row[i];
-                if std::f64::consts::FRAC_PI_2 - theta.abs() < margin {
-                    return Err(bad(format!(
-                        "row {r}: pitch θ = {theta} is within {margin} rad of ±π/2, where the Euler-angle kinematics are singular"
-                    )));
-                }
-            }
-        }
+        self.check_values(spec, name, len, &values)?;
         Ok(Arg {
             values,
             len,

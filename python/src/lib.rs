@@ -13,6 +13,8 @@ pub mod runs;
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<kernels::NativeModel>()?;
     m.add_class::<runs::NativeScenario>()?;
+    m.add_class::<runs::NativeRun>()?;
+    m.add_class::<runs::NativeCertificate>()?;
     m.add(
         "SimulationError",
         m.py().get_type::<runs::SimulationError>(),

@@ -159,7 +159,41 @@ pub fn simulate<'py>(
     )?;
     d.set_item("summary", json(&run.summary)?)?;
     d.set_item("final_state", PyArray1::from_slice(py, &run.final_state))?;
+    d.set_item("files", NativeRun { run })?;
     Ok(d)
+}
+
+/// A finished run, kept to write the command line's files.
+#[pyclass(module = "auv._native", frozen)]
+pub struct NativeRun {
+    run: sim::RunOutput,
+}
+
+#[pymethods]
+impl NativeRun {
+    /// Write `timeseries.csv`, `convergence.csv` and `summary.json` into `dir` (made if
+    /// missing), with the same code and bytes as `auv simulate` (wall-time fields aside);
+    /// each file is written to a temporary name and renamed.
+    fn write(&self, dir: std::path::PathBuf) -> PyResult<()> {
+        std::fs::create_dir_all(&dir).map_err(|e| invalid(format!("{}: {e}", dir.display())))?;
+        self.run.write(&dir).map_err(invalid)
+    }
+}
+
+/// A certificate, kept to write the command line's files.
+#[pyclass(module = "auv._native", frozen)]
+pub struct NativeCertificate {
+    certificate: verify::certify::Certificate,
+}
+
+#[pymethods]
+impl NativeCertificate {
+    /// Write `certificate.json` and `certificate.md` into `dir` (made if missing), with the
+    /// same code and bytes as `auv certify` (wall-time fields aside), atomically.
+    fn write(&self, dir: std::path::PathBuf) -> PyResult<()> {
+        std::fs::create_dir_all(&dir).map_err(|e| invalid(format!("{}: {e}", dir.display())))?;
+        self.certificate.write(&dir).map_err(invalid)
+    }
 }
 
 /// `auv check`: the model property checks as JSON, and whether all passed.
@@ -174,7 +208,8 @@ pub fn check(py: Python<'_>, model: &NativeModel) -> PyResult<(String, bool, Str
 
 /// `auv certify`: simulate the scenario, certify it (and its robust tube for
 /// `mismatch = (percent, parameters)`, its sampled-data tube at `period`), returning
-/// `(certificate JSON, one-line verdict, proves the run as configured)`.
+/// `(certificate JSON, one-line verdict, proves the run as configured, the certificate
+/// to write its files)`.
 #[pyfunction]
 #[pyo3(signature = (scenario, mismatch = None, period = None))]
 pub fn certify(
@@ -182,7 +217,7 @@ pub fn certify(
     scenario: &NativeScenario,
     mismatch: Option<(f64, Vec<String>)>,
     period: Option<f64>,
-) -> PyResult<(String, String, bool)> {
+) -> PyResult<(String, String, bool, NativeCertificate)> {
     let s = &scenario.scenario;
     let cert = py.detach(|| -> Result<verify::certify::Certificate, String> {
         let run = sim::simulate(s).map_err(|e| format!("simulating `{}`: {e}", s.name()))?;
@@ -213,7 +248,12 @@ pub fn certify(
             .sampled_data
             .as_ref()
             .is_none_or(|d| d.tube.status == "proved");
-    Ok((json(&cert)?, cert.one_line(), proved))
+    Ok((
+        json(&cert)?,
+        cert.one_line(),
+        proved,
+        NativeCertificate { certificate: cert },
+    ))
 }
 
 /// `auv excite`: the excitation design for an adaptive scenario, as JSON.

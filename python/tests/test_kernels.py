@@ -1,6 +1,8 @@
 """Models and kernels from numpy: shapes, batches, threads, and refusals (ValueError)."""
 
+import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -111,3 +113,28 @@ def test_an_uncompiled_model_file_is_interpreted_with_the_same_values(remus, tmp
     bad.write_text("[model]\nname = 3\n")
     with pytest.raises(ValueError, match="bad.toml"):
         auv.Model.from_file(bad)
+
+
+def test_kernels_equal_the_rust_ones_bit_for_bit():
+    # written by tests/cli/main.rs (python_package_installs_and_its_tests_pass): every kernel
+    # of every compiled model on three states, evaluated in Rust
+    path = os.environ.get("AUV_KERNEL_REFERENCE")
+    if not path:
+        pytest.skip("AUV_KERNEL_REFERENCE is not set (cargo test sets it: tests/cli/main.rs)")
+    with open(path) as f:
+        reference = json.load(f)
+    assert set(reference) == set(auv.COMPILED_MODELS)
+    checked = 0
+    for name, kernels in reference.items():
+        model = auv.Model(name)
+        assert sorted(kernels) == sorted(model.kernels)
+        for kernel, cases in kernels.items():
+            k = model.kernels[kernel]
+            expected = [np.array([int(b, 16) for b in c["bits"]], dtype=np.uint64) for c in cases]
+            for c, bits in zip(cases, expected):
+                one = k(*[np.array(x) for x in c["inputs"]])
+                assert np.array_equal(one.reshape(-1).view(np.uint64), bits), (name, kernel)
+            batch = k(*[np.array([c["inputs"][i] for c in cases]) for i in range(len(k.inputs))], threads=2)
+            assert np.array_equal(batch.reshape(len(cases), -1).view(np.uint64), np.stack(expected)), (name, kernel)
+            checked += 1
+    assert checked >= 3 * 30

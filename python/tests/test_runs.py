@@ -144,3 +144,53 @@ def test_excite_refuses_an_ideal_scenario():
         auv.excite(SHORT_IDEAL)
     with pytest.raises(ValueError, match="one per axis"):
         auv.excite("paper-adaptive", amplitudes=[1.0])
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    cli = os.environ.get("AUV_BIN")
+    if not cli:
+        pytest.skip("AUV_BIN is not set (cargo test sets it to the binary it built: tests/cli/main.rs)")
+    return subprocess.run([cli, *args], capture_output=True, check=True)
+
+
+WALL_TIME = ("wall", "solve_seconds")  # the reports' wall-time fields: wall_*, solve_seconds
+
+
+def _without_wall_time(path) -> dict:
+    data = json.loads(path.read_text())
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if not k.startswith(WALL_TIME)}
+        if isinstance(x, list):
+            return [strip(v) for v in x]
+        return x
+
+    return strip(data)
+
+
+def test_files_equal_the_command_lines_byte_for_byte(tmp_path):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text('base = "paper-adaptive"\nduration = 3.0\n')
+    _cli("simulate", str(scenario), "--out", str(tmp_path / "cli-sim"))
+    auv.simulate(scenario).write(tmp_path / "py-sim")
+    for f in ("timeseries.csv", "convergence.csv"):
+        assert (tmp_path / "py-sim" / f).read_bytes() == (tmp_path / "cli-sim" / f).read_bytes(), f
+    assert _without_wall_time(tmp_path / "py-sim" / "summary.json") == _without_wall_time(
+        tmp_path / "cli-sim" / "summary.json"
+    )
+
+    ideal = tmp_path / "ideal.toml"
+    ideal.write_text('base = "paper-ideal"\nduration = 5.0\n')
+    _cli("certify", "--scenario", str(ideal), "--out", str(tmp_path / "cli-cert"))
+    auv.certify(ideal).write(tmp_path / "py-cert")
+    cli_dir = tmp_path / "cli-cert" / "paper-ideal"
+    assert _without_wall_time(tmp_path / "py-cert" / "certificate.json") == _without_wall_time(
+        cli_dir / "certificate.json"
+    )
+
+    plan = tmp_path / "plan.toml"
+    plan.write_text(SWEEP_PLAN)
+    _cli("sweep", "--quiet", "--out", str(tmp_path / "cli-sweep"), str(plan))
+    auv.sweep(plan, threads=2, parquet=tmp_path / "py.parquet")
+    assert (tmp_path / "py.parquet").read_bytes() == (tmp_path / "cli-sweep" / "sweep.parquet").read_bytes()

@@ -1441,8 +1441,14 @@ fn python_package_installs_and_its_tests_pass() {
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
+    // every kernel of every compiled model evaluated here in Rust, for the package's
+    // kernels to equal bit for bit (python/tests/test_kernels.py)
+    let dir = tempfile::tempdir().unwrap();
+    let reference = dir.path().join("kernels.json");
+    std::fs::write(&reference, kernel_reference().to_string()).unwrap();
     let o = Command::new(&python)
         .args(["-m", "pytest", "-q", "-rs"])
+        .env("AUV_KERNEL_REFERENCE", &reference)
         .arg(root.join("python").join("tests"))
         .env("AUV_BIN", env!("CARGO_BIN_EXE_auv"))
         .env("PATH", &path)
@@ -1461,4 +1467,47 @@ fn python_package_installs_and_its_tests_pass() {
         !text.contains("skipped"),
         "no Python test may skip here: {text}"
     );
+}
+
+/// `{model: {kernel: [{inputs: [[…]], bits: ["…"]}]}}`: three deterministic states per
+/// kernel (every entry in [−0.3, 0.3], so the pitch is far from ±π/2) and the output's
+/// IEEE bits as hex, from the compiled kernels through `sim::model::Model`.
+fn kernel_reference() -> serde_json::Value {
+    let mut models = serde_json::Map::new();
+    for name in sim::model::Model::compiled_names() {
+        let model = sim::model::Model::compiled_by_name(&name).unwrap();
+        let mut kernels = serde_json::Map::new();
+        for (k, spec) in model.kernel_specs().iter().enumerate() {
+            let cases: Vec<serde_json::Value> = (0..3)
+                .map(|state| {
+                    let inputs: Vec<Vec<f64>> = spec
+                        .inputs
+                        .iter()
+                        .enumerate()
+                        .map(|(i, (_, len))| {
+                            (0..*len)
+                                .map(|j| {
+                                    0.3 * (1.7 * (state as f64 + 1.0)
+                                        + 0.37 * j as f64
+                                        + 0.11 * i as f64)
+                                        .sin()
+                                })
+                                .collect()
+                        })
+                        .collect();
+                    let slices: Vec<&[f64]> = inputs.iter().map(Vec::as_slice).collect();
+                    let mut out = vec![0.0; spec.outputs];
+                    model.eval_index(k, &slices, &mut out).unwrap();
+                    let bits: Vec<String> = out
+                        .iter()
+                        .map(|x| format!("{:016x}", x.to_bits()))
+                        .collect();
+                    serde_json::json!({ "inputs": inputs, "bits": bits })
+                })
+                .collect();
+            kernels.insert(spec.name.clone(), serde_json::Value::Array(cases));
+        }
+        models.insert(name, serde_json::Value::Object(kernels));
+    }
+    serde_json::Value::Object(models)
 }
