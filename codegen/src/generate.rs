@@ -311,6 +311,27 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
         });
         quote!(#idx => out.copy_from_slice(&#f(#(#args),*)),)
     });
+    let batch_arms = specs
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| BATCHED.contains(&s.name.as_str()))
+        .map(|(k, s)| {
+            let idx = usize_lit(k);
+            let lanes = quote::format_ident!("{}_lanes", s.name);
+            let nonzeros = quote::format_ident!("{}_NONZEROS", s.name.to_uppercase());
+            let (cols, n_out) = (usize_lit(s.cols), usize_lit(s.outputs));
+            let args = s.inputs.iter().enumerate().map(|(i, (_, len))| {
+                let (i, len) = (usize_lit(i), usize_lit(*len));
+                quote!(&kernel_api::table::gather_lanes::<{ kernel_api::table::LANES }, #len>(inputs[#i], first, count))
+            });
+            quote!(#idx => {
+                for (g, block) in out.chunks_mut(kernel_api::table::LANES * #n_out).enumerate() {
+                    let (first, count) = (g * kernel_api::table::LANES, block.len() / #n_out);
+                    let r = #lanes::<{ kernel_api::table::LANES }>(#(#args),*);
+                    kernel_api::table::scatter_lanes(&r, &#nonzeros, #cols, #n_out, count, block);
+                }
+            })
+        });
     let interval_arms = specs
         .iter()
         .enumerate()
@@ -381,6 +402,17 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
                 match kernel {
                     #(#arms)*
                     _ => unreachable!("checked above"),
+                }
+                Ok(())
+            }
+            fn eval_batch(&self, kernel: usize, inputs: &[&[f64]], n: usize, out: &mut [f64]) -> Result<(), kernel_api::TableError> {
+                let spec = kernel_api::table::check_batch(MODEL_NAME, self.specs(), kernel, inputs, n, out)?;
+                if n == 0 || spec.outputs == 0 {
+                    return Ok(());
+                }
+                match kernel {
+                    #(#batch_arms)*
+                    _ => return kernel_api::table::eval_row_by_row(self, spec, kernel, inputs, out),
                 }
                 Ok(())
             }

@@ -138,6 +138,23 @@ pub trait KernelTable: Send + Sync {
     /// Evaluate kernel `kernel` (an index into [`KernelTable::specs`]) into `out`.
     fn eval(&self, kernel: usize, inputs: &[&[f64]], out: &mut [f64]) -> Result<(), TableError>;
 
+    /// Evaluate kernel `kernel` on `n` states: `inputs[i]` holds `n` rows of argument `i`
+    /// back to back, or one row shared by every state; `out` receives `n` rows. Compiled
+    /// tables evaluate the kernels in `codegen::generate::BATCHED` with their
+    /// structure-of-arrays `_lanes` versions, [`LANES`] states at a time (bit-identical
+    /// to row-by-row calls: the lanes are independent and Rust never fuses operations);
+    /// this default calls [`KernelTable::eval`] row by row.
+    fn eval_batch(
+        &self,
+        kernel: usize,
+        inputs: &[&[f64]],
+        n: usize,
+        out: &mut [f64],
+    ) -> Result<(), TableError> {
+        let spec = check_batch(self.model_name(), self.specs(), kernel, inputs, n, out)?;
+        eval_row_by_row(self, spec, kernel, inputs, out)
+    }
+
     /// Evaluate kernel `kernel` in interval arithmetic: every output encloses the kernel's
     /// exact value for every input inside `inputs` ([`crate::interval`]). Compiled models
     /// have interval versions of the kernels in `codegen::generate::INTERVAL` only.
@@ -222,4 +239,115 @@ pub fn arg<'a, T, const N: usize>(
         expected: N,
         got: x.len(),
     })
+}
+
+/// States per structure-of-arrays call in [`KernelTable::eval_batch`].
+pub const LANES: usize = 8;
+
+/// Row `r` of a batch argument (`x` itself when it is one shared row of length `len`).
+pub fn batch_row(x: &[f64], len: usize, r: usize) -> &[f64] {
+    if x.len() == len {
+        x
+    } else {
+        &x[r * len..(r + 1) * len]
+    }
+}
+
+/// A checked batch call (see [`check_batch`]) one state at a time through
+/// [`KernelTable::eval`].
+pub fn eval_row_by_row<T: KernelTable + ?Sized>(
+    table: &T,
+    spec: &KernelSpec,
+    kernel: usize,
+    inputs: &[&[f64]],
+    out: &mut [f64],
+) -> Result<(), TableError> {
+    if spec.outputs == 0 {
+        return Ok(());
+    }
+    let mut rows: Vec<&[f64]> = Vec::with_capacity(inputs.len());
+    for (r, o) in out.chunks_exact_mut(spec.outputs).enumerate() {
+        rows.clear();
+        rows.extend(
+            inputs
+                .iter()
+                .zip(&spec.inputs)
+                .map(|(x, (_, len))| batch_row(x, *len, r)),
+        );
+        table.eval(kernel, &rows, o)?;
+    }
+    Ok(())
+}
+
+/// Check a batch call: the kernel exists, every input has `n` rows or one, `out` `n` rows.
+pub fn check_batch<'a>(
+    model: &str,
+    specs: &'a [KernelSpec],
+    kernel: usize,
+    inputs: &[&[f64]],
+    n: usize,
+    out: &[f64],
+) -> Result<&'a KernelSpec, TableError> {
+    let spec = specs.get(kernel).ok_or_else(|| TableError::UnknownKernel {
+        model: model.to_string(),
+        kernel: format!("#{kernel}"),
+    })?;
+    if inputs.len() != spec.inputs.len() {
+        return Err(TableError::Arity {
+            kernel: spec.name.clone(),
+            expected: spec.inputs.len(),
+            got: inputs.len(),
+        });
+    }
+    let length = |argument: &str, expected: usize, got: usize| TableError::Length {
+        kernel: spec.name.clone(),
+        argument: argument.to_string(),
+        expected,
+        got,
+    };
+    for ((name, len), x) in spec.inputs.iter().zip(inputs) {
+        if x.len() != len * n && x.len() != *len {
+            return Err(length(name, len * n, x.len()));
+        }
+    }
+    if out.len() != spec.outputs * n {
+        return Err(length("out", spec.outputs * n, out.len()));
+    }
+    Ok(spec)
+}
+
+/// Argument `x` of states `first .. first + count` as `N` lanes-wide rows (lanes past
+/// `count` repeat the last state; their results are dropped by [`scatter_lanes`]).
+pub fn gather_lanes<const L: usize, const N: usize>(
+    x: &[f64],
+    first: usize,
+    count: usize,
+) -> [[f64; L]; N] {
+    let mut a = [[0.0; L]; N];
+    for lane in 0..L {
+        let row = batch_row(x, N, first + lane.min(count - 1));
+        for (j, v) in row.iter().enumerate() {
+            a[j][lane] = *v;
+        }
+    }
+    a
+}
+
+/// The structural non-zeros `r` of `count` states (in the order of `nonzeros`, `(row,
+/// col)` pairs of a `cols`-wide output) into their rows of `out` (zero elsewhere).
+pub fn scatter_lanes<const L: usize, const K: usize>(
+    r: &[[f64; L]; K],
+    nonzeros: &[(usize, usize)],
+    cols: usize,
+    n_out: usize,
+    count: usize,
+    out: &mut [f64],
+) {
+    for lane in 0..count {
+        let o = &mut out[lane * n_out..(lane + 1) * n_out];
+        o.fill(0.0);
+        for (m, (row, col)) in nonzeros.iter().enumerate() {
+            o[row * cols + col] = r[m][lane];
+        }
+    }
 }

@@ -111,53 +111,26 @@ class Record:
         return f"{type(self).__name__}({', '.join(self._data)})"
 
 
-class Kernel:
+class Kernel(_rs.NativeKernel):
     """One generated kernel of a model, callable on numpy arrays.
 
-    Call with one state (1-D arguments, one per input) or a batch (2-D arguments, one row
-    per state; a 1-D argument is shared by every row). The result has shape
-    ``(rows, cols)`` (``(rows,)`` for a column vector) for one state and
+    Call with one state (1-D arguments, one per input, positionally or by name) or a
+    batch (2-D arguments, one row per state; a 1-D argument is shared by every row). The
+    result has shape ``(rows, cols)`` (``(rows,)`` for a column vector) for one state and
     ``(n, rows, cols)`` for a batch. ``threads`` splits a batch over threads; the result
-    does not depend on it. The GIL is released while the kernel runs.
+    does not depend on it. The GIL is released while a batch runs. ``name``, ``inputs``
+    (``(argument, length)`` pairs), ``shape``, ``summary`` and ``equation`` describe it.
     """
 
-    def __init__(self, model: "Model", index: int, spec: Mapping[str, Any]) -> None:
-        self._model = model
-        self._index = index
-        self._call = model._native.call
-        self.name: str = spec["name"]
-        self.inputs: Tuple[Tuple[str, int], ...] = tuple((str(n), int(k)) for n, k in spec["inputs"])
-        self.shape: Tuple[int, int] = (int(spec["rows"]), int(spec["cols"]))
-        self.summary: str = spec["summary"]
-        self.equation: str = spec["equation"]
-        self._arity = len(self.inputs)
+    def __init__(self, native: _rs.NativeModel, index: int, model_name: str) -> None:
+        self._model_name = model_name
         args = ", ".join(f"{n}[{k}]" for n, k in self.inputs)
-        self.__doc__ = f"{self.name}({args}) -> {self.shape[0]}×{self.shape[1]}\n\n{self.summary}\n\nPaper: {self.equation}."
+        rows, cols = self.shape
+        self.__doc__ = f"{self.name}({args}) -> {rows}×{cols}\n\n{self.summary}\n\nPaper: {self.equation}."
 
     def __repr__(self) -> str:
         args = ", ".join(f"{n}[{k}]" for n, k in self.inputs)
-        return f"<kernel {self._model.name}.{self.name}({args}) -> {self.shape[0]}x{self.shape[1]}>"
-
-    def _positional(self, args: Sequence[Any], kwargs: Mapping[str, Any]) -> List[Any]:
-        names = [n for n, _ in self.inputs]
-        if len(args) > len(names):
-            raise ValueError(f"{self.name} takes {len(names)} arguments ({', '.join(names)}), got {len(args)}")
-        values: Dict[str, Any] = dict(zip(names, args))
-        for k, v in kwargs.items():
-            if k not in names:
-                raise ValueError(f"{self.name} has no argument `{k}` (arguments: {', '.join(names)})")
-            if k in values:
-                raise ValueError(f"{self.name}: argument `{k}` given twice")
-            values[k] = v
-        missing = [n for n in names if n not in values]
-        if missing:
-            raise ValueError(f"{self.name}: missing argument(s) {', '.join(missing)}")
-        return [values[n] for n in names]
-
-    def __call__(self, *args: Any, threads: int = 1, **kwargs: Any) -> np.ndarray:
-        if kwargs or len(args) != self._arity:
-            args = tuple(self._positional(args, kwargs))
-        return self._call(self._index, args, threads)
+        return f"<kernel {self._model_name}.{self.name}({args}) -> {self.shape[0]}x{self.shape[1]}>"
 
 
 class Model:
@@ -175,7 +148,9 @@ class Model:
 
     def _attach(self, native: _rs.NativeModel) -> None:
         self._native = native
-        self._kernels = {spec["name"]: Kernel(self, i, spec) for i, spec in enumerate(native.kernel_specs())}
+        self._kernels = {
+            spec["name"]: Kernel(native, i, native.name) for i, spec in enumerate(native.kernel_specs())
+        }
         # every kernel is also an attribute (`model.plant_rhs`), found in the instance's
         # dict (properties of the class keep their names)
         for name, kernel in self._kernels.items():

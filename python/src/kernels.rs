@@ -1,28 +1,16 @@
 //! Models and their generated kernels for Python: a model by compiled name or file, its
-//! parameters and kernel specs, and one kernel evaluated on one state or a batch of
-//! states (rows), checked first (shapes, NaN, pitch near ±π/2), then computed with the
-//! GIL released, on one or several threads.
+//! parameters and kernel specs, and each kernel as a callable object (evaluation:
+//! [`crate::eval`]).
 
-use std::borrow::Cow;
-
-use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::PyArrayDyn;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyTuple};
 
 /// A model loaded from its compiled name or a model file (`auv.Model`'s native half).
 #[pyclass(module = "auv._native", frozen)]
 pub struct NativeModel {
     pub(crate) model: sim::model::Model,
-}
-
-/// Where an argument carries the pitch `θ` (checked against the singularity margin).
-fn pitch_index(argument: &str, len: usize) -> Option<usize> {
-    match (argument, len) {
-        ("eta" | "state", n) if n >= 6 => Some(4),
-        ("eta2", 3) => Some(1),
-        _ => None,
-    }
 }
 
 #[pymethods]
@@ -96,300 +84,134 @@ impl NativeModel {
             })
             .collect()
     }
+}
 
-    /// Evaluate kernel `kernel` (an index into `kernel_specs`) on one state (every
-    /// input 1-D) or a batch (2-D inputs, one row per state; a 1-D input is shared by
-    /// every row). Anything numpy can turn into float64 is taken. The result has the
-    /// kernel's shape (`(rows,)` for a column), with the batch's length in front.
-    /// Refuses (ValueError, naming the kernel, the argument and the row) a wrong shape,
-    /// a non-finite entry or a pitch inside the singularity margin.
-    #[pyo3(signature = (kernel, inputs, threads = 1))]
-    fn call<'py>(
-        &self,
-        py: Python<'py>,
-        kernel: usize,
-        inputs: Vec<Bound<'py, PyAny>>,
-        threads: usize,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let spec = self.model.kernel_specs().get(kernel).ok_or_else(|| {
-            PyValueError::new_err(format!(
-                "model `{}` has no kernel #{kernel}",
-                self.model.name()
-            ))
-        })?;
-        if inputs.len() != spec.inputs.len() {
+/// One kernel of a model, callable on numpy arrays (`auv.Kernel`'s native half): the
+/// call goes straight to Rust, without a Python frame.
+#[pyclass(module = "auv._native", subclass, frozen)]
+pub struct NativeKernel {
+    model: sim::model::Model,
+    index: usize,
+}
+
+#[pymethods]
+impl NativeKernel {
+    /// Kernel `index` of `model` (further arguments are for subclasses' `__init__`).
+    #[new]
+    #[pyo3(signature = (model, index, *_rest))]
+    fn new(model: &NativeModel, index: usize, _rest: &Bound<'_, PyTuple>) -> PyResult<Self> {
+        if index >= model.model.kernel_specs().len() {
             return Err(PyValueError::new_err(format!(
-                "{} takes {} arguments ({}), got {}",
-                spec.name,
-                spec.inputs.len(),
-                arg_names(spec),
-                inputs.len()
+                "model `{}` has no kernel #{index}",
+                model.model.name()
             )));
         }
-        if let Some(out) = self.call_one(py, kernel, spec, &inputs)? {
-            return Ok(out);
-        }
-        let arrays = spec
-            .inputs
-            .iter()
-            .zip(&inputs)
-            .map(|((name, _), x)| {
-                x.extract::<PyArrayLikeDyn<'py, f64, AllowTypeChange>>()
-                    .map_err(|e| {
-                        PyValueError::new_err(format!(
-                            "{}: argument `{name}`: not an array of numbers ({e})",
-                            spec.name
-                        ))
-                    })
-            })
-            .collect::<PyResult<Vec<_>>>()?;
-        let batch = batch_rows(spec, &arrays)?;
-        let rows = batch.unwrap_or(1);
-        let mut args: Vec<Arg<'_>> = Vec::with_capacity(arrays.len());
-        for (x, (name, len)) in arrays.iter().zip(&spec.inputs) {
-            args.push(self.checked_arg(spec, name, *len, x, rows)?);
-        }
-        let n_out = spec.outputs;
-        let model = &self.model;
-        let out = py.detach(|| evaluate(model, kernel, &args, rows, n_out, threads.max(1)));
-        let out = out.map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
-        output(py, spec, batch, out)
+        Ok(NativeKernel {
+            model: model.model.clone(),
+            index,
+        })
     }
-}
 
-/// The kernel's result as an array of its shape (`(rows,)` for a column, `(rows, cols)`
-/// for a matrix), with the batch's length in front.
-fn output<'py>(
-    py: Python<'py>,
-    spec: &kernel_api::KernelSpec,
-    batch: Option<usize>,
-    out: Vec<f64>,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let mut shape: Vec<usize> = batch.into_iter().collect();
-    shape.push(spec.rows);
-    if spec.cols != 1 {
-        shape.push(spec.cols);
+    /// Kernel (function) name.
+    #[getter]
+    fn name(&self) -> &str {
+        &self.spec().name
     }
-    let array = numpy::ndarray::ArrayD::from_shape_vec(numpy::ndarray::IxDyn(&shape), out)
-        .map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
-    Ok(PyArrayDyn::from_owned_array(py, array))
-}
 
-impl NativeModel {
-    /// One state given as 1-D C-contiguous float64 arrays (the common single call): read
-    /// in place and evaluated with the GIL held (`None`: another form, for the general
-    /// path). Nothing here calls into Python, so no other code can write the arrays while
-    /// they are read; releasing the GIL would cost more than the kernel.
-    fn call_one<'py>(
+    /// `(argument, length)` in argument order.
+    #[getter]
+    fn inputs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        PyTuple::new(py, self.spec().inputs.iter().map(|(n, l)| (n.as_str(), *l)))
+    }
+
+    /// `(rows, cols)` of the output.
+    #[getter]
+    fn shape(&self) -> (usize, usize) {
+        (self.spec().rows, self.spec().cols)
+    }
+
+    /// The generator's one-line summary.
+    #[getter]
+    fn summary(&self) -> &str {
+        &self.spec().summary
+    }
+
+    /// The paper's equation(s).
+    #[getter]
+    fn equation(&self) -> &str {
+        &self.spec().equation
+    }
+
+    /// Evaluate on one state (1-D arguments) or a batch (2-D, one row per state; a 1-D
+    /// argument is shared by every row), positionally or by argument name.
+    #[pyo3(signature = (*args, threads = 1, **kwargs))]
+    fn __call__<'py>(
         &self,
         py: Python<'py>,
-        kernel: usize,
-        spec: &kernel_api::KernelSpec,
-        inputs: &[Bound<'py, PyAny>],
-    ) -> PyResult<Option<Bound<'py, PyArrayDyn<f64>>>> {
-        let mut slices: [&[f64]; 12] = [&[]; 12];
-        if inputs.len() > slices.len() {
-            return Ok(None);
-        }
-        for ((slot, x), (name, len)) in slices.iter_mut().zip(inputs).zip(&spec.inputs) {
-            let Ok(a) = x.cast::<numpy::PyArray1<f64>>() else {
-                return Ok(None);
+        args: &Bound<'py, PyTuple>,
+        threads: usize,
+        kwargs: Option<&Bound<'py, PyDict>>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let spec = self.spec();
+        let keywords = kwargs.filter(|k| !k.is_empty());
+        let inputs: Vec<Bound<'py, PyAny>> =
+            if keywords.is_none() && args.len() == spec.inputs.len() {
+                args.iter().collect()
+            } else {
+                positional(spec, args, keywords)?
             };
-            if !a.is_c_contiguous() {
-                return Ok(None);
-            }
-            // SAFETY: the GIL is held from here until the kernel has run, and nothing in
-            // between calls into Python, so the array cannot be resized or written meanwhile
-            let values =
-                unsafe { a.as_slice() }.map_err(|e| PyValueError::new_err(e.to_string()))?;
-            if values.len() != *len {
-                return Ok(None); // the general path names the argument and the shape
-            }
-            self.check_values(spec, name, *len, values)?;
-            *slot = values;
-        }
-        let mut out = vec![0.0; spec.outputs];
-        self.model
-            .eval_index(kernel, &slices[..inputs.len()], &mut out)
-            .map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
-        output(py, spec, None, out).map(Some)
+        crate::eval::call(&self.model, py, self.index, &inputs, threads)
     }
 }
 
-/// The batch length (`None`: every input is 1-D, one state), or a ValueError naming the
-/// argument whose shape does not fit.
-fn batch_rows(
+impl NativeKernel {
+    fn spec(&self) -> &kernel_api::KernelSpec {
+        &self.model.kernel_specs()[self.index]
+    }
+}
+
+/// Positional and keyword arguments in argument order, or a ValueError naming what is
+/// unknown, given twice or missing.
+fn positional<'py>(
     spec: &kernel_api::KernelSpec,
-    arrays: &[PyArrayLikeDyn<'_, f64, AllowTypeChange>],
-) -> PyResult<Option<usize>> {
-    let mut batch: Option<usize> = None;
-    for ((name, len), x) in spec.inputs.iter().zip(arrays) {
-        match x.shape() {
-            [_] => {}
-            [n, _] => match batch {
-                Some(b) if b != *n => {
-                    return Err(PyValueError::new_err(format!(
-                        "{}: argument `{name}` has {n} rows, another argument has {b}",
-                        spec.name
-                    )));
-                }
-                _ => batch = Some(*n),
-            },
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "{}: argument `{name}` must be 1-D ({len},) or 2-D (n, {len}), got shape {other:?}",
-                    spec.name
-                )));
-            }
-        }
+    args: &Bound<'py, PyTuple>,
+    kwargs: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    let names: Vec<&str> = spec.inputs.iter().map(|(n, _)| n.as_str()).collect();
+    let bad = |why: String| PyValueError::new_err(format!("{}: {why}", spec.name));
+    if args.len() > names.len() {
+        return Err(bad(format!(
+            "takes {} arguments ({}), got {}",
+            names.len(),
+            names.join(", "),
+            args.len()
+        )));
     }
-    Ok(batch)
-}
-
-/// A validated input: its values (row-major), its length, and whether one row is shared
-/// by all.
-struct Arg<'a> {
-    values: Cow<'a, [f64]>,
-    len: usize,
-    shared: bool,
-}
-
-impl Arg<'_> {
-    fn row(&self, r: usize) -> &[f64] {
-        if self.shared {
-            &self.values
-        } else {
-            &self.values[r * self.len..(r + 1) * self.len]
-        }
-    }
-}
-
-fn arg_names(spec: &kernel_api::KernelSpec) -> String {
-    spec.inputs
-        .iter()
-        .map(|(n, l)| format!("{n}[{l}]"))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-impl NativeModel {
-    /// Every entry finite, and the pitch (when the argument carries one) outside the
-    /// singularity margin; a ValueError naming the kernel, the argument and the row.
-    fn check_values(
-        &self,
-        spec: &kernel_api::KernelSpec,
-        name: &str,
-        len: usize,
-        values: &[f64],
-    ) -> PyResult<()> {
-        let bad =
-            |why: String| PyValueError::new_err(format!("{}: argument `{name}` {why}", spec.name));
-        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+    let mut values: Vec<Option<Bound<'py, PyAny>>> = args.iter().map(Some).collect();
+    values.resize(names.len(), None);
+    for (key, value) in kwargs.into_iter().flat_map(|k| k.iter()) {
+        let key: String = key.extract()?;
+        let Some(i) = names.iter().position(|n| *n == key) else {
             return Err(bad(format!(
-                "row {} entry {} is {} (every entry must be finite)",
-                k / len,
-                k % len,
-                values[k]
+                "has no argument `{key}` (arguments: {})",
+                names.join(", ")
             )));
-        }
-        if let Some(i) = pitch_index(name, len) {
-            let margin = self.model.singularity_margin();
-            for (r, row) in values.chunks_exact(len).enumerate() {
-                let theta = row[i];
-                if std::f64::consts::FRAC_PI_2 - theta.abs() < margin {
-                    return Err(bad(format!(
-                        "row {r}: pitch θ = {theta} is within {margin} rad of ±π/2, where the Euler-angle kinematics are singular"
-                    )));
-                }
-            }
-        }
-        Ok(())
-    }
-
-    fn checked_arg<'a>(
-        &self,
-        spec: &kernel_api::KernelSpec,
-        name: &str,
-        len: usize,
-        x: &'a PyArrayLikeDyn<'_, f64, AllowTypeChange>,
-        rows: usize,
-    ) -> PyResult<Arg<'a>> {
-        let shape = x.shape();
-        let bad =
-            |why: String| PyValueError::new_err(format!("{}: argument `{name}` {why}", spec.name));
-        let per_row = *shape.last().unwrap_or(&0);
-        if per_row != len {
-            return Err(bad(format!(
-                "must have {len} entries per state, got shape {shape:?}"
-            )));
-        }
-        // a C-contiguous array is read in place, any other layout copied in row-major order
-        let values: Cow<'a, [f64]> = match x.as_slice() {
-            Ok(v) => Cow::Borrowed(v),
-            Err(_) => Cow::Owned(x.as_array().iter().copied().collect()),
         };
-        self.check_values(spec, name, len, &values)?;
-        Ok(Arg {
-            values,
-            len,
-            shared: shape.len() == 1 && rows != 1,
-        })
+        if values[i].is_some() {
+            return Err(bad(format!("argument `{key}` given twice")));
+        }
+        values[i] = Some(value);
     }
-}
-
-/// Rows `[from, to)` of the kernel into `out` (`(to − from) · n_out` entries).
-fn eval_rows(
-    model: &sim::model::Model,
-    kernel: usize,
-    args: &[Arg<'_>],
-    from: usize,
-    out: &mut [f64],
-    n_out: usize,
-) -> Result<(), kernel_api::TableError> {
-    let mut slices: Vec<&[f64]> = Vec::with_capacity(args.len());
-    for (k, chunk) in out.chunks_exact_mut(n_out).enumerate() {
-        slices.clear();
-        slices.extend(args.iter().map(|a| a.row(from + k)));
-        model.eval_index(kernel, &slices, chunk)?;
+    let missing: Vec<&str> = names
+        .iter()
+        .zip(&values)
+        .filter(|(_, v)| v.is_none())
+        .map(|(n, _)| *n)
+        .collect();
+    if !missing.is_empty() {
+        return Err(bad(format!("missing argument(s) {}", missing.join(", "))));
     }
-    Ok(())
-}
-
-/// Every row, split into contiguous blocks over `threads` threads: each row is
-/// independent, so the result does not depend on the thread count.
-fn evaluate(
-    model: &sim::model::Model,
-    kernel: usize,
-    args: &[Arg<'_>],
-    rows: usize,
-    n_out: usize,
-    threads: usize,
-) -> Result<Vec<f64>, String> {
-    let mut out = vec![0.0; rows * n_out];
-    if n_out == 0 || rows == 0 {
-        return Ok(out);
-    }
-    let per = rows.div_ceil(threads.min(rows));
-    if per == rows {
-        eval_rows(model, kernel, args, 0, &mut out, n_out).map_err(|e| e.to_string())?;
-        return Ok(out);
-    }
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = out
-            .chunks_mut(per * n_out)
-            .enumerate()
-            .map(|(b, block)| {
-                scope.spawn(move || eval_rows(model, kernel, args, b * per, block, n_out))
-            })
-            .collect();
-        // a kernel thread cannot panic (lengths are checked before, the kernels are
-        // branch-free arithmetic); should one, it is an error here, not an unwind into Python
-        handles.into_iter().try_for_each(|h| match h.join() {
-            Ok(r) => r.map_err(|e| e.to_string()),
-            Err(_) => Err("a kernel thread panicked".to_string()),
-        })
-    })?;
-    Ok(out)
+    Ok(values.into_iter().flatten().collect())
 }
 
 /// Names of the models compiled into this build.

@@ -6,12 +6,14 @@
 
 use pyo3::prelude::*;
 
+pub mod eval;
 pub mod kernels;
 pub mod runs;
 
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<kernels::NativeModel>()?;
+    m.add_class::<kernels::NativeKernel>()?;
     m.add_class::<runs::NativeScenario>()?;
     m.add_class::<runs::NativeRun>()?;
     m.add_class::<runs::NativeCertificate>()?;

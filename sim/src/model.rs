@@ -65,6 +65,15 @@ impl KernelTable for Compiled {
     ) -> Result<(), kernel_api::TableError> {
         self.0.eval(k, inputs, out)
     }
+    fn eval_batch(
+        &self,
+        k: usize,
+        inputs: &[&[f64]],
+        n: usize,
+        out: &mut [f64],
+    ) -> Result<(), kernel_api::TableError> {
+        self.0.eval_batch(k, inputs, n, out)
+    }
     fn eval_interval(
         &self,
         k: usize,
@@ -520,6 +529,19 @@ impl Model {
     /// Margin (rad) to `θ = ±π/2` inside which the checked kernels refuse a state.
     pub fn singularity_margin(&self) -> f64 {
         self.margin
+    }
+
+    /// Kernel `k` on `n` states ([`kernel_api::KernelTable::eval_batch`]: inputs of `n`
+    /// rows or one shared row; the compiled `_lanes` kernels where they exist), with only
+    /// the lengths checked, like [`Model::eval_index`].
+    pub fn eval_batch_index(
+        &self,
+        k: usize,
+        inputs: &[&[f64]],
+        n: usize,
+        out: &mut [f64],
+    ) -> Result<(), kernel_api::TableError> {
+        self.table.eval_batch(k, inputs, n, out)
     }
 
     /// Kernel `k` (an index into [`Model::kernel_specs`]) with only its lengths checked:

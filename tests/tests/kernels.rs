@@ -1055,3 +1055,74 @@ fn interval_kernel_vertex_matrices_enclose_the_f64_ones() {
             .unwrap(),
     );
 }
+
+/// `eval_batch` (the `_lanes` kernels for the batched ones, row by row for the rest) equals
+/// `eval` state by state, bit for bit, for every kernel of every compiled model and of the
+/// interpreter — with a batch that is not a multiple of the lane count and one argument
+/// shared by every state — and refuses inputs of the wrong length.
+#[test]
+fn batch_evaluation_equals_row_by_row_bit_for_bit() {
+    let interpreted = codegen::InterpretedModel::from_model(
+        &codegen::Model::from_str(
+            generated::embedded_source("models/toy.toml").unwrap(),
+            "models/toy.toml",
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let tables: Vec<&dyn kernel_api::KernelTable> = generated::MODELS
+        .iter()
+        .copied()
+        .chain(std::iter::once(
+            &interpreted as &dyn kernel_api::KernelTable,
+        ))
+        .collect();
+    let n = 2 * kernel_api::table::LANES + 3;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut batched = 0;
+    for table in tables {
+        for (k, spec) in table.specs().iter().enumerate() {
+            // the last argument is shared (one row for every state)
+            let inputs: Vec<Vec<f64>> = spec
+                .inputs
+                .iter()
+                .enumerate()
+                .map(|(i, (_, len))| {
+                    let rows = if i + 1 == spec.inputs.len() { 1 } else { n };
+                    (0..rows * len).map(|_| rng.gen_range(-0.4..0.4)).collect()
+                })
+                .collect();
+            let slices: Vec<&[f64]> = inputs.iter().map(Vec::as_slice).collect();
+            let mut out = vec![f64::NAN; n * spec.outputs];
+            table.eval_batch(k, &slices, n, &mut out).unwrap();
+            for r in 0..n {
+                let row: Vec<&[f64]> = slices
+                    .iter()
+                    .zip(&spec.inputs)
+                    .map(|(x, (_, len))| kernel_api::table::batch_row(x, *len, r))
+                    .collect();
+                let mut one = vec![0.0; spec.outputs];
+                table.eval(k, &row, &mut one).unwrap();
+                let got = &out[r * spec.outputs..(r + 1) * spec.outputs];
+                assert!(
+                    got.iter()
+                        .zip(&one)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{}::{} state {r}",
+                    table.model_name(),
+                    spec.name
+                );
+            }
+            if table.compiled() && codegen::generate::BATCHED.contains(&spec.name.as_str()) {
+                batched += 1;
+            }
+            let mut short = slices.clone();
+            short[0] = &inputs[0][..inputs[0].len() - 1];
+            assert!(matches!(
+                table.eval_batch(k, &short, n, &mut out),
+                Err(kernel_api::TableError::Length { .. })
+            ));
+        }
+    }
+    assert!(batched >= 3 * 6, "{batched} batched kernels checked");
+}

@@ -1,4 +1,5 @@
-"""Kernels from Python: `auv` against CasADi, in the same process.
+"""The Python package's speed: kernels against CasADi in the same process, and a
+simulation against the command line.
 
 The baseline is the REMUS plant right-hand side (eqs (11)-(12)) written by hand in
 CasADi from `models/remus.toml` (an independent oracle: its values are checked against
@@ -9,21 +10,34 @@ CasADi from `models/remus.toml` (an independent oracle: its values are checked a
   numpy and from `DM`, its JIT-compiled map (`compiler: shell`, gcc -O3) from `DM`, and
   `map(N, "thread", 2)`; `auv` with 1 and 2 threads from numpy.
 
-    pip install casadi      # into the environment that has `auv`
-    python benches/python/kernels.py [--states 200000]
+Then `auv.simulate("paper-adaptive")` against `auv simulate paper-adaptive` (the CLI
+binary given by `--cli`, or `auv` on PATH), best of three each: the whole call / process,
+and the integration alone (`summary.wall_time_seconds`, measured the same way by both).
 
-Prints one table (µs per state / per call, and the ratios CasADi / auv).
+    pip install casadi      # into the environment that has `auv`
+    python python/bench.py [--states 200000] [--cli target/release/auv]
+
+Prints the tables (µs per state / per call and the ratios CasADi / auv; seconds and the
+ratio Python / CLI).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
 from typing import Any, Callable, Dict, List
 
 import numpy as np
 
-import auv
+# run as `python python/bench.py`: import the installed package, not the source folder
+# next to this script
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
+import auv  # noqa: E402
 
 
 def casadi_plant_rhs(theta: Dict[str, float]) -> Any:
@@ -90,6 +104,7 @@ def best(f: Callable[[], Any], repeat: int = 5, number: int = 1) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description="auv kernels against CasADi from Python")
     parser.add_argument("--states", type=int, default=200_000)
+    parser.add_argument("--cli", default=shutil.which("auv"), help="the auv binary to compare simulate with")
     args = parser.parse_args()
     import casadi as ca
 
@@ -109,9 +124,10 @@ def main() -> None:
     assert err < 1e-12, f"CasADi and auv disagree: {err:.3e}"
 
     rows = []
-    one = best(lambda: remus.plant_rhs(eta[0], nu[0], tau[0], theta), number=20000)
-    ca_one = best(lambda: np.asarray(f(eta[0], nu[0], tau[0], theta)), number=5000)
-    dm_one = [ca.DM(x) for x in (eta[0], nu[0], tau[0], theta)]
+    e0, n0, t0 = eta[0].copy(), nu[0].copy(), tau[0].copy()
+    one = best(lambda: remus.plant_rhs(e0, n0, t0, theta), number=20000)
+    ca_one = best(lambda: np.asarray(f(e0, n0, t0, theta)), number=5000)
+    dm_one = [ca.DM(x) for x in (e0, n0, t0, theta)]
     ca_one_dm = best(lambda: f(*dm_one), number=5000)
     rows.append(("one call, numpy in/out", ca_one, one))
     rows.append(("one call, CasADi DM in/out", ca_one_dm, one))
@@ -138,6 +154,35 @@ def main() -> None:
     print(f"{'':28} {'CasADi µs':>10} {'auv µs':>10} {'CasADi/auv':>11}")
     for name, c, a in rows:
         print(f"{name:28} {c * 1e6:10.3f} {a * 1e6:10.3f} {c / a:10.1f}×")
+    if args.cli:
+        simulate_against_cli(args.cli)
+    else:
+        print("no `auv` binary (--cli): simulate not compared")
+
+
+def simulate_against_cli(cli: str) -> None:
+    """`auv.simulate` against the CLI on the paper's adaptive run, best of three."""
+    py_total, py_integrate, cli_total, cli_integrate = [], [], [], []
+    for _ in range(3):
+        start = time.perf_counter()
+        run = auv.simulate("paper-adaptive")
+        py_total.append(time.perf_counter() - start)
+        py_integrate.append(run.summary["wall_time_seconds"])
+        with tempfile.TemporaryDirectory() as out:
+            start = time.perf_counter()
+            subprocess.run([cli, "simulate", "paper-adaptive", "--out", out], check=True, capture_output=True)
+            cli_total.append(time.perf_counter() - start)
+            import json
+
+            with open(f"{out}/summary.json") as f:
+                cli_integrate.append(json.load(f)["wall_time_seconds"])
+    print(f"\nsimulate paper-adaptive (100 s, 10 001 rows), best of 3; CLI: {cli}")
+    print(f"{'':34} {'Python s':>9} {'CLI s':>9} {'Python/CLI':>11}")
+    for name, p, c in (
+        ("whole call / whole process", min(py_total), min(cli_total)),
+        ("integration (wall_time_seconds)", min(py_integrate), min(cli_integrate)),
+    ):
+        print(f"{name:34} {p:9.3f} {c:9.3f} {p / c:10.2f}×")
 
 
 if __name__ == "__main__":
