@@ -199,32 +199,7 @@ pub fn check<'a, T>(
     inputs: &[&[T]],
     out: &[T],
 ) -> Result<&'a KernelSpec, TableError> {
-    let spec = specs.get(kernel).ok_or_else(|| TableError::UnknownKernel {
-        model: model.to_string(),
-        kernel: format!("#{kernel}"),
-    })?;
-    if inputs.len() != spec.inputs.len() {
-        return Err(TableError::Arity {
-            kernel: spec.name.clone(),
-            expected: spec.inputs.len(),
-            got: inputs.len(),
-        });
-    }
-    let length = |argument: &str, expected: usize, got: usize| TableError::Length {
-        kernel: spec.name.clone(),
-        argument: argument.to_string(),
-        expected,
-        got,
-    };
-    for ((name, n), x) in spec.inputs.iter().zip(inputs) {
-        if x.len() != *n {
-            return Err(length(name, *n, x.len()));
-        }
-    }
-    if out.len() != spec.outputs {
-        return Err(length("out", spec.outputs, out.len()));
-    }
-    Ok(spec)
+    check_batch(model, specs, kernel, inputs, 1, out)
 }
 
 /// A checked slice as a fixed-size array reference (used by the emitted tables).
@@ -280,13 +255,13 @@ pub fn eval_row_by_row<T: KernelTable + ?Sized>(
 }
 
 /// Check a batch call: the kernel exists, every input has `n` rows or one, `out` `n` rows.
-pub fn check_batch<'a>(
+pub fn check_batch<'a, T>(
     model: &str,
     specs: &'a [KernelSpec],
     kernel: usize,
-    inputs: &[&[f64]],
+    inputs: &[&[T]],
     n: usize,
-    out: &[f64],
+    out: &[T],
 ) -> Result<&'a KernelSpec, TableError> {
     let spec = specs.get(kernel).ok_or_else(|| TableError::UnknownKernel {
         model: model.to_string(),

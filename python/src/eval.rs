@@ -80,14 +80,19 @@ fn output<'py>(
     batch: Option<usize>,
     out: Vec<f64>,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let array = numpy::ndarray::ArrayD::from_shape_vec(output_shape(spec, batch), out)
+        .map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
+    Ok(PyArrayDyn::from_owned_array(py, array))
+}
+
+/// `(rows,)` for a column, `(rows, cols)` for a matrix, with the batch's length in front.
+fn output_shape(spec: &kernel_api::KernelSpec, batch: Option<usize>) -> numpy::ndarray::IxDyn {
     let mut shape: Vec<usize> = batch.into_iter().collect();
     shape.push(spec.rows);
     if spec.cols != 1 {
         shape.push(spec.cols);
     }
-    let array = numpy::ndarray::ArrayD::from_shape_vec(numpy::ndarray::IxDyn(&shape), out)
-        .map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
-    Ok(PyArrayDyn::from_owned_array(py, array))
+    numpy::ndarray::IxDyn(&shape)
 }
 
 /// One state given as 1-D C-contiguous float64 arrays (the common single call): read
@@ -121,11 +126,16 @@ fn call_one<'py>(
         check_values(model, spec, name, *len, values)?;
         *slot = values;
     }
-    let mut out = vec![0.0; spec.outputs];
+    // straight into a new numpy array of the kernel's shape. SAFETY: the array is
+    // uninitialised until the kernel writes every entry (or it is dropped on an error,
+    // unread); f64 has no invalid bit patterns
+    let array = unsafe { PyArrayDyn::<f64>::new(py, output_shape(spec, None), false) };
+    // SAFETY: the array was just created here and nothing else refers to it yet
+    let out = unsafe { array.as_slice_mut() }.map_err(|e| PyValueError::new_err(e.to_string()))?;
     model
-        .eval_index(kernel, &slices[..inputs.len()], &mut out)
+        .eval_index(kernel, &slices[..inputs.len()], out)
         .map_err(|e| PyValueError::new_err(format!("{}: {e}", spec.name)))?;
-    output(py, spec, None, out).map(Some)
+    Ok(Some(array))
 }
 
 /// The batch length (`None`: every input is 1-D, one state), or a ValueError naming the
