@@ -509,13 +509,50 @@ def excite(
     return ExciteReport(json.loads(_rs.excite(s._native, f, a, int(threads))))
 
 
-def sweep(plan: PathLike, threads: int = 0, arrow: bool = False, parquet: Optional[PathLike] = None) -> Any:
+def _sweep_progress(
+    progress: Union[bool, Callable[[int, int], Any], None], name: str
+) -> Optional[Callable[[int, int], Any]]:
+    if progress is None or progress is False:
+        return None
+    if callable(progress):
+        return progress
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+
+        def line(done: int, total: int) -> None:
+            sys.stderr.write(f"{name}: {done} / {total} samples{chr(10) if done >= total else chr(13)}")
+            sys.stderr.flush()
+
+        return line
+    bar = tqdm(desc=name, unit="sample")
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return update
+
+
+def sweep(
+    plan: PathLike,
+    threads: int = 0,
+    arrow: bool = False,
+    parquet: Optional[PathLike] = None,
+    progress: Union[bool, Callable[[int, int], Any], None] = None,
+) -> Any:
     """Run every sample of a sweep plan (``auv sweep``) on ``threads`` threads (0: one per
     core) and return the table of ``sweep.parquet``: a pandas DataFrame, or with
     ``arrow=True`` a ``pyarrow.Table`` read from the same Parquet bytes the command line
     writes. ``parquet=path`` also writes those bytes (to a temporary name, then renamed).
-    The rows and the bytes do not depend on the thread count."""
-    columns, data_bytes = _rs.sweep(os.fspath(plan), int(threads))
+    The rows and the bytes do not depend on the thread count. ``progress=True`` shows a
+    bar (tqdm, else a stderr line), a callable is called as ``progress(done, total)``
+    about ten times a second; Ctrl-C starts no new sample, lets the running ones finish
+    and raises ``KeyboardInterrupt``."""
+    columns, data_bytes = _rs.sweep(os.fspath(plan), int(threads), _sweep_progress(progress, os.fspath(plan)))
     if parquet is not None:
         target = os.fspath(parquet)
         partial = f"{target}.partial-{os.getpid()}"

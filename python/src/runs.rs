@@ -283,6 +283,64 @@ pub fn excite(
     json(&report)
 }
 
+/// Every sample of `plan`, run on a worker thread with the GIL released while this
+/// thread watches: `progress(done, total)` and a check for Ctrl-C every 100 ms. On a
+/// signal no new sample starts, the running ones finish, and the signal is raised.
+fn watched_samples(
+    py: Python<'_>,
+    plan: &sim::sweep::Plan,
+    threads: usize,
+    progress: Option<&Py<PyAny>>,
+) -> PyResult<Vec<sim::sweep::SampleRecord>> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let samples: Vec<usize> = (0..plan.total()).collect();
+    let (stop, count) = (AtomicBool::new(false), AtomicUsize::new(0));
+    let mut raised: Option<PyErr> = None;
+    let result = py.detach(|| {
+        std::thread::scope(|scope| {
+            let worker = scope.spawn(|| {
+                let done = |_: &sim::sweep::SampleRecord| {
+                    count.fetch_add(1, Ordering::Relaxed);
+                };
+                sim::sweep::run_samples_until(plan, &samples, threads, &done, &|| {
+                    stop.load(Ordering::Relaxed)
+                })
+            });
+            let mut last = Instant::now();
+            while !worker.is_finished() {
+                std::thread::sleep(Duration::from_millis(5));
+                if last.elapsed() < WATCH_EVERY || raised.is_some() {
+                    continue;
+                }
+                last = Instant::now();
+                let n = count.load(Ordering::Relaxed);
+                let r = Python::attach(|py| {
+                    py.check_signals().and_then(|()| match progress {
+                        Some(f) => f.call1(py, (n, samples.len())).map(|_| ()),
+                        None => Ok(()),
+                    })
+                });
+                if let Err(e) = r {
+                    stop.store(true, Ordering::Relaxed);
+                    raised = Some(e);
+                }
+            }
+            worker.join()
+        })
+    });
+    match (result, raised) {
+        (_, Some(e)) => Err(e),
+        (Ok(r), None) => {
+            let records = r.map_err(invalid)?;
+            if let Some(f) = progress {
+                f.call1(py, (records.len(), records.len()))?;
+            }
+            Ok(records)
+        }
+        (Err(_), None) => Err(PyRuntimeError::new_err("a sweep thread panicked")),
+    }
+}
+
 /// One column of the sweep table: `(name, kind, values)`.
 type SweepColumn<'py> = (String, String, Bound<'py, PyAny>);
 
@@ -290,11 +348,12 @@ type SweepColumn<'py> = (String, String, Bound<'py, PyAny>);
 /// columns of `sweep.parquet` (`{name: (kind, values)}` with kind `f64`, `i64` or
 /// `str`, missing values as None) and the Parquet bytes themselves.
 #[pyfunction]
-#[pyo3(signature = (plan, threads = 0))]
+#[pyo3(signature = (plan, threads = 0, progress = None))]
 pub fn sweep<'py>(
     py: Python<'py>,
     plan: std::path::PathBuf,
     threads: usize,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<(Vec<SweepColumn<'py>>, Vec<u8>)> {
     use sim::sweep::ColumnData;
     let plan = sim::sweep::Plan::load(&plan).map_err(invalid)?;
@@ -303,13 +362,8 @@ pub fn sweep<'py>(
     } else {
         threads
     };
-    let table = py.detach(|| -> Result<sim::sweep::Table, String> {
-        let samples: Vec<usize> = (0..plan.total()).collect();
-        let records = sim::sweep::run_samples(&plan, &samples, threads, &|_| {})
-            .map_err(|e| e.to_string())?;
-        Ok(sim::sweep::records_table(&plan, &records))
-    });
-    let table = table.map_err(invalid)?;
+    let records = watched_samples(py, &plan, threads, progress.as_ref())?;
+    let table = sim::sweep::records_table(&plan, &records);
     let bytes = table
         .to_parquet()
         .map_err(|e| PyRuntimeError::new_err(e.0))?;

@@ -194,3 +194,20 @@ def test_files_equal_the_command_lines_byte_for_byte(tmp_path):
     _cli("sweep", "--quiet", "--out", str(tmp_path / "cli-sweep"), str(plan))
     auv.sweep(plan, threads=2, parquet=tmp_path / "py.parquet")
     assert (tmp_path / "py.parquet").read_bytes() == (tmp_path / "cli-sweep" / "sweep.parquet").read_bytes()
+
+
+def test_sweep_reports_progress_and_stops_on_ctrl_c(tmp_path):
+    plan = tmp_path / "plan.toml"
+    plan.write_text(SWEEP_PLAN)
+    seen = []
+    auv.sweep(plan, threads=1, progress=lambda done, total: seen.append((done, total)))
+    assert seen[-1] == (4, 4)
+    long = tmp_path / "long.toml"
+    long.write_text(SWEEP_PLAN.replace("samples = 4", "samples = 2000"))
+    timer = threading.Timer(0.5, _thread.interrupt_main)
+    timer.start()
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        auv.sweep(long, threads=2)
+    timer.cancel()
+    assert time.monotonic() - start < 20.0

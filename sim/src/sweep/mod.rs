@@ -60,6 +60,14 @@ pub enum SweepError {
     /// The shard specification is invalid.
     #[error("shard: {0}")]
     Shard(String),
+    /// The caller asked the sweep to stop (e.g. Ctrl-C in a notebook).
+    #[error("the sweep was cancelled after {done} of {total} samples")]
+    Cancelled {
+        /// Samples finished.
+        done: usize,
+        /// Samples asked for.
+        total: usize,
+    },
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> SweepError {
@@ -282,6 +290,19 @@ pub fn run_samples(
     threads: usize,
     done: &(dyn Fn(&SampleRecord) + Sync),
 ) -> Result<Vec<SampleRecord>, SweepError> {
+    run_samples_until(plan, samples, threads, done, &|| false)
+}
+
+/// [`run_samples`], asking `stop()` before each sample: once it answers `true` no sample
+/// starts, those running finish, and the result is [`SweepError::Cancelled`].
+pub fn run_samples_until(
+    plan: &Plan,
+    samples: &[usize],
+    threads: usize,
+    done: &(dyn Fn(&SampleRecord) + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Vec<SampleRecord>, SweepError> {
+    let finished = std::sync::atomic::AtomicUsize::new(0);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -290,7 +311,14 @@ pub fn run_samples(
         samples
             .par_iter()
             .map(|&k| {
+                if stop() {
+                    return Err(SweepError::Cancelled {
+                        done: finished.load(std::sync::atomic::Ordering::Relaxed),
+                        total: samples.len(),
+                    });
+                }
                 let r = run_sample(plan, k)?;
+                finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 done(&r);
                 Ok(r)
             })
