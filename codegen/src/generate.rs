@@ -311,27 +311,7 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
         });
         quote!(#idx => out.copy_from_slice(&#f(#(#args),*)),)
     });
-    let batch_arms = specs
-        .iter()
-        .enumerate()
-        .filter(|(_, s)| BATCHED.contains(&s.name.as_str()))
-        .map(|(k, s)| {
-            let idx = usize_lit(k);
-            let lanes = quote::format_ident!("{}_lanes", s.name);
-            let nonzeros = quote::format_ident!("{}_NONZEROS", s.name.to_uppercase());
-            let (cols, n_out) = (usize_lit(s.cols), usize_lit(s.outputs));
-            let args = s.inputs.iter().enumerate().map(|(i, (_, len))| {
-                let (i, len) = (usize_lit(i), usize_lit(*len));
-                quote!(&kernel_api::table::gather_lanes::<{ kernel_api::table::LANES }, #len>(inputs[#i], first, count))
-            });
-            quote!(#idx => {
-                for (g, block) in out.chunks_mut(kernel_api::table::LANES * #n_out).enumerate() {
-                    let (first, count) = (g * kernel_api::table::LANES, block.len() / #n_out);
-                    let r = #lanes::<{ kernel_api::table::LANES }>(#(#args),*);
-                    kernel_api::table::scatter_lanes(&r, &#nonzeros, #cols, #n_out, count, block);
-                }
-            })
-        });
+    let batch_arms = batch_arm_tokens(&specs);
     let interval_arms = specs
         .iter()
         .enumerate()
@@ -426,6 +406,34 @@ fn table_tokens(kernels: &[crate::emit::Kernel], model: &Model) -> TokenStream {
             }
         }
     }
+}
+
+/// The `eval_batch` match arms of the kernels in [`BATCHED`]: groups of
+/// `kernel_api::table::LANES` states through the structure-of-arrays `NAME_lanes` kernel,
+/// the last group padded with its last state and only its real states stored.
+fn batch_arm_tokens(specs: &[kernel_api::KernelSpec]) -> Vec<TokenStream> {
+    specs
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| BATCHED.contains(&s.name.as_str()))
+        .map(|(k, s)| {
+            let idx = usize_lit(k);
+            let lanes = quote::format_ident!("{}_lanes", s.name);
+            let nonzeros = quote::format_ident!("{}_NONZEROS", s.name.to_uppercase());
+            let (cols, n_out) = (usize_lit(s.cols), usize_lit(s.outputs));
+            let args = s.inputs.iter().enumerate().map(|(i, (_, len))| {
+                let (i, len) = (usize_lit(i), usize_lit(*len));
+                quote!(&kernel_api::table::gather_lanes::<{ kernel_api::table::LANES }, #len>(inputs[#i], first, count))
+            });
+            quote!(#idx => {
+                for (g, block) in out.chunks_mut(kernel_api::table::LANES * #n_out).enumerate() {
+                    let (first, count) = (g * kernel_api::table::LANES, block.len() / #n_out);
+                    let r = #lanes::<{ kernel_api::table::LANES }>(#(#args),*);
+                    kernel_api::table::scatter_lanes(&r, &#nonzeros, #cols, #n_out, count, block);
+                }
+            })
+        })
+        .collect()
 }
 
 /// The model's reduction as a `kernel_api::Reduction` expression (or `None`).
