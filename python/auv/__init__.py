@@ -359,19 +359,11 @@ class SimulationResult:
         )
 
 
-class _TextProgress:
-    """A one-line progress display on stderr (when tqdm is not installed)."""
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def __call__(self, t: float, duration: float) -> None:
-        end = "\n" if t >= duration else "\r"
-        sys.stderr.write(f"{self.name}: t = {t:.1f} / {duration:g} s{end}")
-        sys.stderr.flush()
-
-
-def _progress(progress: Union[bool, Callable[[float, float], Any], None], name: str) -> Optional[Callable[[float, float], Any]]:
+def _progress(
+    progress: Union[bool, Callable[[Any, Any], Any], None], name: str, unit: str
+) -> Optional[Callable[[Any, Any], Any]]:
+    """A callable ``update(done, total)`` for ``progress=``: the caller's own, a tqdm bar
+    when tqdm is installed, else one line on stderr; ``None`` for no progress."""
     if progress is None or progress is False:
         return None
     if callable(progress):
@@ -379,13 +371,20 @@ def _progress(progress: Union[bool, Callable[[float, float], Any], None], name: 
     try:
         from tqdm.auto import tqdm
     except ImportError:
-        return _TextProgress(name)
-    bar = tqdm(total=1.0, desc=name, unit="run", bar_format="{l_bar}{bar}| {n:.0%} [{elapsed}<{remaining}]")
 
-    def update(t: float, duration: float) -> None:
-        bar.n = min(t / duration, 1.0) if duration > 0 else 1.0
+        def line(done: Any, total: Any) -> None:
+            end = "\n" if done >= total else "\r"
+            sys.stderr.write(f"{name}: {done:g} / {total:g} {unit}{end}")
+            sys.stderr.flush()
+
+        return line
+    bar = tqdm(desc=name, unit=unit)
+
+    def update(done: Any, total: Any) -> None:
+        bar.total = total
+        bar.n = done
         bar.refresh()
-        if t >= duration:
+        if done >= total:
             bar.close()
 
     return update
@@ -404,7 +403,7 @@ def simulate(
     raises :class:`SimulationError` naming the time.
     """
     s = _scenario(scenario, model)
-    return SimulationResult(_rs.simulate(s._native, _progress(progress, s.name)))
+    return SimulationResult(_rs.simulate(s._native, _progress(progress, s.name, "s")))
 
 
 class CheckReport(Record):
@@ -509,34 +508,6 @@ def excite(
     return ExciteReport(json.loads(_rs.excite(s._native, f, a, int(threads))))
 
 
-def _sweep_progress(
-    progress: Union[bool, Callable[[int, int], Any], None], name: str
-) -> Optional[Callable[[int, int], Any]]:
-    if progress is None or progress is False:
-        return None
-    if callable(progress):
-        return progress
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:
-
-        def line(done: int, total: int) -> None:
-            sys.stderr.write(f"{name}: {done} / {total} samples{chr(10) if done >= total else chr(13)}")
-            sys.stderr.flush()
-
-        return line
-    bar = tqdm(desc=name, unit="sample")
-
-    def update(done: int, total: int) -> None:
-        bar.total = total
-        bar.n = done
-        bar.refresh()
-        if done >= total:
-            bar.close()
-
-    return update
-
-
 def sweep(
     plan: PathLike,
     threads: int = 0,
@@ -552,7 +523,7 @@ def sweep(
     bar (tqdm, else a stderr line), a callable is called as ``progress(done, total)``
     about ten times a second; Ctrl-C starts no new sample, lets the running ones finish
     and raises ``KeyboardInterrupt``."""
-    columns, data_bytes = _rs.sweep(os.fspath(plan), int(threads), _sweep_progress(progress, os.fspath(plan)))
+    columns, data_bytes = _rs.sweep(os.fspath(plan), int(threads), _progress(progress, os.fspath(plan), "samples"))
     if parquet is not None:
         target = os.fspath(parquet)
         partial = f"{target}.partial-{os.getpid()}"

@@ -24,6 +24,8 @@ fn pitch_index(argument: &str, len: usize) -> Option<usize> {
 /// kernel's shape (`(rows,)` for a column), with the batch's length in front.
 /// Refuses (ValueError, naming the kernel, the argument and the row) a wrong shape,
 /// a non-finite entry or a pitch inside the singularity margin.
+/// `inputs` are in argument order, one per argument (the caller maps keywords and
+/// refuses a wrong count).
 pub fn call<'py>(
     model: &sim::model::Model,
     py: Python<'py>,
@@ -31,18 +33,8 @@ pub fn call<'py>(
     inputs: &[Bound<'py, PyAny>],
     threads: usize,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let spec = model.kernel_specs().get(kernel).ok_or_else(|| {
-        PyValueError::new_err(format!("model `{}` has no kernel #{kernel}", model.name()))
-    })?;
-    if inputs.len() != spec.inputs.len() {
-        return Err(PyValueError::new_err(format!(
-            "{} takes {} arguments ({}), got {}",
-            spec.name,
-            spec.inputs.len(),
-            arg_names(spec),
-            inputs.len()
-        )));
-    }
+    let spec = &model.kernel_specs()[kernel];
+    debug_assert_eq!(inputs.len(), spec.inputs.len());
     if let Some(out) = call_one(model, py, kernel, spec, inputs)? {
         return Ok(out);
     }
@@ -174,14 +166,6 @@ struct Arg<'a> {
     values: Cow<'a, [f64]>,
     len: usize,
     shared: bool,
-}
-
-fn arg_names(spec: &kernel_api::KernelSpec) -> String {
-    spec.inputs
-        .iter()
-        .map(|(n, l)| format!("{n}[{l}]"))
-        .collect::<Vec<_>>()
-        .join(", ")
 }
 
 /// Every entry finite, and the pitch (when the argument carries one) outside the

@@ -50,14 +50,7 @@ impl NativeScenario {
     #[pyo3(signature = (spec, model = None, text = false, file = "<dict>"))]
     fn new(spec: &str, model: Option<&str>, text: bool, file: &str) -> PyResult<Self> {
         let scenario = if text {
-            let s = sim::Scenario::from_str(spec, file).map_err(invalid)?;
-            match model {
-                Some(m) => {
-                    let with = format!("model = {}\n{spec}", toml::Value::String(m.into()));
-                    sim::Scenario::from_str(&with, file).map_err(invalid)?
-                }
-                None => s,
-            }
+            sim::Scenario::from_str_with_model(spec, file, model).map_err(invalid)?
         } else {
             sim::Scenario::load_with_model(spec, model).map_err(invalid)?
         };
@@ -106,6 +99,21 @@ pub fn toml_from_json(json: &str) -> PyResult<String> {
 /// Wall time between progress callbacks (and checks for Ctrl-C).
 const WATCH_EVERY: Duration = Duration::from_millis(100);
 
+/// From a thread without the GIL: a pending signal (Ctrl-C) as its error, else
+/// `progress(args)` (its error, should it raise).
+fn poll_python<A>(progress: Option<&Py<PyAny>>, args: A) -> PyResult<()>
+where
+    A: for<'py> pyo3::call::PyCallArgs<'py>,
+{
+    Python::attach(|py| {
+        py.check_signals()?;
+        match progress {
+            Some(f) => f.call1(py, args).map(|_| ()),
+            None => Ok(()),
+        }
+    })
+}
+
 /// Run a scenario: `(columns, rows (n × columns), convergence (n × 3: t, metric
 /// distance, ‖s‖), summary JSON)`. `progress(t, duration)` is called about ten times a
 /// second; Ctrl-C (a pending signal) stops the run and raises KeyboardInterrupt.
@@ -126,13 +134,9 @@ pub fn simulate<'py>(
                 return true;
             }
             last = Instant::now();
-            Python::attach(|py| {
-                let r = py.check_signals().and_then(|()| match &progress {
-                    Some(f) => f.call1(py, (t, duration)).map(|_| ()),
-                    None => Ok(()),
-                });
-                r.map_err(|e| raised = Some(e)).is_ok()
-            })
+            poll_python(progress.as_ref(), (t, duration))
+                .map_err(|e| raised = Some(e))
+                .is_ok()
         };
         sim::simulate_watched(s, &mut watch)
     });
@@ -222,6 +226,10 @@ pub fn certify(
     let cert = py.detach(|| -> Result<verify::certify::Certificate, String> {
         let run = sim::simulate(s).map_err(|e| format!("simulating `{}`: {e}", s.name()))?;
         let mut cert = verify::certify::certify(s, Some(&run)).map_err(|e| e.to_string())?;
+        if mismatch.is_none() && period.is_none() {
+            return Ok(cert);
+        }
+        // the mismatch box, or the design point alone for a sampled-data tube without one
         let (percent, names) = mismatch.clone().unwrap_or((0.0, Vec::new()));
         let pbox = verify::certify::ParameterBox::relative(s, &names, percent / 100.0)
             .map_err(|e| format!("mismatch: {e}"))?;
@@ -314,13 +322,7 @@ fn watched_samples(
                 }
                 last = Instant::now();
                 let n = count.load(Ordering::Relaxed);
-                let r = Python::attach(|py| {
-                    py.check_signals().and_then(|()| match progress {
-                        Some(f) => f.call1(py, (n, samples.len())).map(|_| ()),
-                        None => Ok(()),
-                    })
-                });
-                if let Err(e) = r {
+                if let Err(e) = poll_python(progress, (n, samples.len())) {
                     stop.store(true, Ordering::Relaxed);
                     raised = Some(e);
                 }

@@ -89,7 +89,7 @@ def test_bad_input_raises_value_error_naming_kernel_and_argument(remus):
         with pytest.raises(ValueError) as e:
             k(*args)
         assert message in str(e.value), (message, str(e.value))
-        assert "plant_rhs" in str(e.value) or "argument" in str(e.value)
+        assert str(e.value).startswith("plant_rhs"), str(e.value)
     batch = np.zeros((5, 6))
     batch[3, 4] = -1.55
     with pytest.raises(ValueError, match="row 3: pitch"):

@@ -35,7 +35,9 @@ def test_adaptive_run_has_estimates_and_progress_is_reported():
     run = auv.simulate({"base": "paper-adaptive", "duration": 3.0}, progress=lambda t, d: seen.append((t, d)))
     assert run.theta_hat.shape == (301, 22) and run.parameter_names[0] == "m11"
     assert seen and seen[-1] == (3.0, 3.0)
-    assert run.theta_hat[0, 0] == pytest.approx(run.summary["adaptive"]["parameters"][0]["true_value"], rel=1.0)
+    # the last row's estimates are the summary's final estimates, exactly
+    finals = [p["final_estimate"] for p in run.summary["adaptive"]["parameters"]]
+    assert run.theta_hat[-1].tolist() == finals
 
 
 def test_ctrl_c_stops_a_simulation_with_keyboard_interrupt():
@@ -68,7 +70,7 @@ def test_check_returns_the_report_fields():
     report = auv.check("remus")
     assert report.passed and "all checks passed" in repr(report)
     assert report.model == "remus"
-    assert report.keys() == list(json.loads(json.dumps(report.to_dict())))
+    assert report.keys() == ["file", "model", "properties", "unidentifiable", "regressor_rank", "samples", "seed"]
     assert report.properties and all(p.passed for p in report.properties)
     assert [p.id for p in report.properties] == [
         "inertia_spd",

@@ -370,20 +370,33 @@ impl Scenario {
                 name_or_path.to_string(),
             ),
         };
+        Scenario::from_str_with_model(&text, &file, Some(model))
+    }
+
+    /// [`Scenario::from_str`] with the scenario's `model` replaced (a compiled model's name
+    /// or a model file; `None` keeps the scenario's own).
+    pub fn from_str_with_model(
+        text: &str,
+        file: &str,
+        model: Option<&str>,
+    ) -> Result<Scenario, SimError> {
+        let Some(model) = model else {
+            return Scenario::from_str(text, file);
+        };
         let mut table: Table = text
             .parse()
             .map_err(|e: toml::de::Error| SimError::Scenario {
-                file: file.clone(),
+                file: file.to_string(),
                 field: "(syntax)".into(),
                 message: e.message().trim().to_string(),
             })?;
         table.insert("model".into(), Value::String(model.to_string()));
         let text = toml::to_string(&table).map_err(|e| SimError::Scenario {
-            file: file.clone(),
+            file: file.to_string(),
             field: "model".into(),
             message: e.to_string(),
         })?;
-        Scenario::from_str(&text, &file)
+        Scenario::from_str(&text, file)
     }
 
     /// Load a built-in by name or a file by path.

@@ -1295,16 +1295,18 @@ fn slurm_unavailable() -> Option<String> {
     })
 }
 
+/// `PATH` with `dir` first.
+fn path_with(dir: &Path) -> std::ffi::OsString {
+    let rest = std::env::var_os("PATH").unwrap_or_default();
+    std::env::join_paths(std::iter::once(dir.to_path_buf()).chain(std::env::split_paths(&rest)))
+        .unwrap()
+}
+
 /// `sbatch --wait` of `examples/cluster/slurm.sh` on `args`, with the binary cargo built
 /// first on the jobs' `PATH`, submitted from `dir`.
 fn sbatch_sweep(dir: &Path, array: &str, plan: &Path, out: &Path) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/cluster/slurm.sh");
-    let bin = Path::new(env!("CARGO_BIN_EXE_auv")).parent().unwrap();
-    let path = format!(
-        "{}:{}",
-        bin.display(),
-        std::env::var("PATH").unwrap_or_default()
-    );
+    let path = path_with(Path::new(env!("CARGO_BIN_EXE_auv")).parent().unwrap());
     let o = Command::new("timeout")
         .args(["600", "sbatch", "--wait", "--time=10", "--mem=1G"])
         .arg(format!("--array={array}"))
