@@ -144,23 +144,17 @@ impl Report {
         b.push(Block::Heading(2, "Outcome".into()));
         b.push(Block::Table(
             vec!["status".into(), "samples".into(), "fraction".into()],
-            [
-                Status::Ok,
-                Status::LeftRegion,
-                Status::Diverged,
-                Status::IntegratorFailure,
-                Status::Invalid,
-            ]
-            .iter()
-            .map(|s| {
-                let c = count(*s);
-                vec![
-                    s.as_str().into(),
-                    c.to_string(),
-                    g(c as f64 / n.max(1) as f64),
-                ]
-            })
-            .collect(),
+            Status::ALL
+                .iter()
+                .map(|s| {
+                    let c = count(*s);
+                    vec![
+                        s.as_str().into(),
+                        c.to_string(),
+                        g(c as f64 / n.max(1) as f64),
+                    ]
+                })
+                .collect(),
         ));
         let headline = format!(
             "{failed} of {n} samples failed: failure rate {} (95 % Wilson interval {}–{}); {left} left the certified region ({}–{})",
@@ -171,7 +165,7 @@ impl Report {
             g(lhi)
         );
         b.push(Block::Para(format!(
-            "{headline}. A failed sample did not reach the end (it diverged, the integrator failed, or its drawn plant was refused); leaving the region means |v_i| > v_max,i or |θ| > θ_max of the model's [region], the box on which the contraction rate is certified, so the certificate does not cover that run."
+            "{headline}. A failed sample did not reach the end (it diverged, the integrator failed, it used up the plan's work budget, or its drawn plant was refused); leaving the region means |v_i| > v_max,i or |θ| > θ_max of the model's [region], the box on which the contraction rate is certified, so the certificate does not cover that run."
         )));
         Report::varied(&mut b, t, plan);
         b.push(Block::Heading(

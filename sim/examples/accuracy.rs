@@ -164,6 +164,7 @@ pub fn integrate_only(s: &sim::Scenario) -> (f64, u64) {
     let st = sim::integrate::integrate(
         &mut sys,
         s.integrator(),
+        s.work_budget(),
         0.0,
         s.duration(),
         &x0,

@@ -423,11 +423,58 @@ fn output_time(t0: f64, dt: f64, k: u64, t_end: f64) -> f64 {
     (t0 + k as f64 * dt).min(t_end)
 }
 
-/// Integrate from `t0` to `t_end`, reporting every `dt_out` to `obs`.
+/// A deterministic limit on the work of one run (scenario fields
+/// `integrator.max_steps` and `integrator.max_rhs_evaluations`; a sweep plan sets them
+/// for every sample in `[scenario.integrator]`). Unlike a wall-time limit it stops a run
+/// at the same point on any machine, so a sweep's table stays the same bytes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct WorkBudget {
+    /// Most attempted steps (accepted and rejected).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_steps: Option<u64>,
+    /// Most right-hand-side evaluations.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_rhs_evaluations: Option<u64>,
+}
+
+impl WorkBudget {
+    /// No limit.
+    pub const UNLIMITED: WorkBudget = WorkBudget {
+        max_steps: None,
+        max_rhs_evaluations: None,
+    };
+
+    /// Whether neither limit is set.
+    pub fn is_unlimited(&self) -> bool {
+        *self == Self::UNLIMITED
+    }
+
+    /// `Err` once the work done so far (`stats`, at time `t`) has reached a limit.
+    fn check(&self, t: f64, stats: &Stats) -> Result<(), SimError> {
+        let steps = stats.steps_accepted + stats.steps_rejected;
+        let over = |used: u64, limit: Option<u64>, field: &'static str| match limit {
+            Some(l) if used >= l => Err(SimError::WorkBudgetExceeded {
+                time: t,
+                field,
+                limit: l,
+            }),
+            _ => Ok(()),
+        };
+        over(steps, self.max_steps, "integrator.max_steps")?;
+        over(
+            stats.rhs_evaluations,
+            self.max_rhs_evaluations,
+            "integrator.max_rhs_evaluations",
+        )
+    }
+}
+
+/// Integrate from `t0` to `t_end`, reporting every `dt_out` to `obs`, within `budget`.
 #[allow(clippy::too_many_arguments)]
 pub fn integrate(
     sys: &mut impl StiffSystem,
     method: Method,
+    budget: WorkBudget,
     t0: f64,
     t_end: f64,
     x0: &[f64],
@@ -460,6 +507,7 @@ pub fn integrate(
         dt_out,
         h0,
         max_step,
+        budget,
     };
     match method {
         Method::Rk4 { step } => drive(sys, &mut Rk4 { step }, &span, x0, obs, ws),
@@ -493,13 +541,15 @@ pub fn integrate(
     }
 }
 
-/// The interval of a run, its output spacing, and the first and largest step.
+/// The interval of a run, its output spacing, the first and largest step, and the work
+/// it may take.
 struct Span {
     t0: f64,
     t_end: f64,
     dt_out: f64,
     h0: f64,
     max_step: f64,
+    budget: WorkBudget,
 }
 
 /// What one attempted step did, with the step to try next.
@@ -584,6 +634,7 @@ impl Stepper for Radau {
             &mut ws.y1,
             &mut stats.rhs_evaluations,
             &mut ws.stage_error,
+            self.control.first || self.control.rejected,
         )?;
         stats.lu_factorizations += 2 * (ws.radau.factorizations - factored);
         // radau5.f's safety factor: smaller after many Newton iterations
@@ -601,6 +652,7 @@ impl Stepper for Radau {
             });
         }
         ws.radau.accept(step);
+        self.control.first = false;
         let grow = if self.control.rejected { 1.0 } else { 5.0 };
         let next = self.control.next_step(
             step,
@@ -613,7 +665,7 @@ impl Stepper for Radau {
 
     fn restart(&mut self, ws: &mut Workspace) {
         ws.radau.restart();
-        self.control.need_jacobian = true;
+        self.control.first = true;
     }
 }
 
@@ -716,6 +768,7 @@ fn drive<S: StiffSystem, M: Stepper>(
         dt_out,
         h0,
         max_step,
+        budget,
     } = *span;
     let mut stats = Stats {
         min_step: f64::INFINITY,
@@ -728,10 +781,16 @@ fn drive<S: StiffSystem, M: Stepper>(
     let mut next_out = 1u64;
     let mut t = t0;
     let mut h = h0;
+    // the first step of the current piece is still to be taken, and the size of the
+    // step proposed after the last piece's first
+    let (mut piece_start, mut first_step) = (true, h0);
+    // nothing of an earlier run in the same workspace carries over
+    stepper.restart(ws);
     sys.enter_piece(t);
     sys.rhs(t, &ws.y, &mut ws.f0)?;
     stats.rhs_evaluations += 1;
     while t < t_end {
+        budget.check(t, &stats)?;
         // a step ends on the end of the run or of the current smooth piece
         let breakpoint = sys.next_breakpoint();
         let stop = if breakpoint > t {
@@ -743,13 +802,24 @@ fn drive<S: StiffSystem, M: Stepper>(
         let mut step = h.min(remaining).min(max_step);
         if remaining - step < 1e-12 * remaining.max(1.0) {
             step = remaining;
+        } else if stop < t_end {
+            // land on the breakpoint in equal steps rather than with a short last one
+            step = remaining / (remaining / step).ceil();
         }
         match stepper.attempt(sys, t, step, ws, &mut stats)? {
             Attempt::Rejected { next } => {
                 h = next;
                 continue;
             }
-            Attempt::Accepted { next } => h = next,
+            Attempt::Accepted { next } => {
+                h = next;
+                if piece_start {
+                    // what the first step of this piece allows is the best guess for
+                    // the first step of the next (a jump of the same kind)
+                    first_step = next;
+                    piece_start = false;
+                }
+            }
         }
         let t1 = if step == remaining { stop } else { t + step };
         if step != remaining && step < 1e-12 * (1.0 + t.abs()) {
@@ -787,6 +857,8 @@ fn drive<S: StiffSystem, M: Stepper>(
             stepper.restart(ws);
             sys.rhs(t, &ws.y, &mut ws.f0)?;
             stats.rhs_evaluations += 1;
+            h = first_step;
+            piece_start = true;
         }
     }
     if stats.min_step == f64::INFINITY {
@@ -807,6 +879,8 @@ struct RadauControl {
     fresh: bool,
     /// The last attempt was rejected: no growth on the next step.
     rejected: bool,
+    /// No step accepted yet in this piece (the start of the run, or a breakpoint).
+    first: bool,
 }
 
 impl Default for RadauControl {
@@ -815,6 +889,7 @@ impl Default for RadauControl {
             need_jacobian: true,
             fresh: false,
             rejected: false,
+            first: true,
         }
     }
 }
@@ -1081,6 +1156,7 @@ mod tests {
         let st = integrate(
             &mut Stiff,
             m,
+            WorkBudget::UNLIMITED,
             0.0,
             10.0,
             &[1.0, 1.0],
@@ -1097,6 +1173,7 @@ mod tests {
         let r = integrate(
             &mut Stiff,
             Method::Rk4 { step: 0.01 },
+            WorkBudget::UNLIMITED,
             0.0,
             10.0,
             &[1.0, 1.0],
@@ -1111,6 +1188,7 @@ mod tests {
             integrate(
                 &mut Stiff,
                 m,
+                WorkBudget::UNLIMITED,
                 0.0,
                 1.0,
                 &[1.0, 1.0],
@@ -1119,6 +1197,63 @@ mod tests {
                 &mut small
             )
             .is_err()
+        );
+    }
+
+    #[test]
+    fn a_work_budget_stops_the_run_where_it_runs_out() {
+        let mut ws = Workspace::for_system(&Stiff);
+        let mut obs = Last(0.0, [0.0; 2]);
+        let m = Method::Radau5 {
+            rtol: 1e-8,
+            atol: 1e-8,
+            max_step: 1.0,
+        };
+        let unlimited = integrate(
+            &mut Stiff,
+            m,
+            WorkBudget::UNLIMITED,
+            0.0,
+            10.0,
+            &[1.0, 1.0],
+            0.5,
+            &mut obs,
+            &mut ws,
+        )
+        .unwrap();
+        let steps = unlimited.steps_accepted + unlimited.steps_rejected;
+        let run = |budget: WorkBudget, obs: &mut Last, ws: &mut Workspace| {
+            integrate(&mut Stiff, m, budget, 0.0, 10.0, &[1.0, 1.0], 0.5, obs, ws)
+        };
+        // a budget of exactly the work needed is enough; one step less is not
+        let exact = WorkBudget {
+            max_steps: Some(steps + 1),
+            max_rhs_evaluations: None,
+        };
+        assert_eq!(run(exact, &mut obs, &mut ws).unwrap(), unlimited);
+        let short = WorkBudget {
+            max_steps: Some(steps / 2),
+            max_rhs_evaluations: None,
+        };
+        match run(short, &mut obs, &mut ws) {
+            Err(SimError::WorkBudgetExceeded { time, field, limit }) => {
+                assert!(time > 0.0 && time < 10.0, "{time}");
+                assert_eq!((field, limit), ("integrator.max_steps", steps / 2));
+            }
+            other => panic!("{other:?}"),
+        }
+        // the same budget stops at the same time: deterministic
+        let again = run(short, &mut obs, &mut ws).unwrap_err();
+        assert_eq!(again, run(short, &mut obs, &mut ws).unwrap_err());
+        let rhs = WorkBudget {
+            max_steps: None,
+            max_rhs_evaluations: Some(unlimited.rhs_evaluations / 3),
+        };
+        let e = run(rhs, &mut obs, &mut ws).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`integrator.max_rhs_evaluations` = "),
+            "{e}"
         );
     }
 
@@ -1134,7 +1269,19 @@ mod tests {
             jacobian_refresh: refresh,
             scheme,
         };
-        integrate(sys, m, 0.0, 2.0, &[0.0, 0.0], 2.0, &mut obs, &mut ws).unwrap();
+        let budget = WorkBudget::UNLIMITED;
+        integrate(
+            sys,
+            m,
+            budget,
+            0.0,
+            2.0,
+            &[0.0, 0.0],
+            2.0,
+            &mut obs,
+            &mut ws,
+        )
+        .unwrap();
         assert_eq!(obs.0, 2.0);
         error_at(2.0, &obs.1)
     }

@@ -39,7 +39,7 @@ pub mod system;
 #[cfg(test)]
 pub(crate) mod test_problems;
 
-pub use integrate::{Method, Stats};
+pub use integrate::{Method, Stats, WorkBudget};
 pub use run::{RunOutput, Summary, simulate, simulate_into, simulate_watched};
 pub use scenario::{ControllerKind, Parameterisation, Scenario};
 
@@ -74,6 +74,19 @@ pub enum SimError {
         time: f64,
         /// Last step tried.
         step: f64,
+    },
+    /// The run used up its work budget ([`integrate::WorkBudget`]).
+    #[error(
+        "the work budget ran out at t = {} s: `{field}` = {limit} reached",
+        output::human(*time)
+    )]
+    WorkBudgetExceeded {
+        /// Simulated time reached.
+        time: f64,
+        /// The scenario field that set the limit.
+        field: &'static str,
+        /// The limit.
+        limit: u64,
     },
     /// The caller's watcher asked the run to stop (e.g. Ctrl-C in a notebook).
     #[error("the simulation was cancelled at t = {} s", output::human(*time))]

@@ -254,7 +254,9 @@ impl RadauWorkspace {
 /// is the same and [`RadauWorkspace::new_jacobian`] has not been called: a caller that
 /// changes `stiff` calls it first. Returns the new state in `y1` and the scaled error norm
 /// (`∞` when the Newton iteration diverges or a stage is refused — the refusal is kept in
-/// `stage_error` — so the step is retried smaller).
+/// `stage_error` — so the step is retried smaller). `refine`: the step is a first one
+/// (start of the run or of a piece) or follows a rejection, where an estimate above 1
+/// is computed again as radau5.f does.
 #[allow(clippy::too_many_arguments)]
 pub fn radau_step(
     sys: &mut impl StiffSystem,
@@ -270,6 +272,7 @@ pub fn radau_step(
     y1: &mut [f64],
     rhs_evaluations: &mut u64,
     stage_error: &mut Option<SimError>,
+    refine: bool,
 ) -> Result<f64, SimError> {
     let n = rw.n;
     // the factorisations of the same Jacobian and step are reused (radau5.f)
@@ -355,7 +358,32 @@ pub fn radau_step(
     }
     let mut est = std::mem::take(&mut rw.scratch);
     rw.solve_real(&mut est, diag, h);
-    let err = norm(&est, &rw.scal);
+    let mut err = norm(&est, &rw.scal);
+    if err >= 1.0 && refine {
+        // radau5.f: on a first step (the start, after a breakpoint) or after a rejection
+        // the estimate overstates the stiff components; estimate again from
+        // f(t, y + err₁) in place of f₀ (Hairer & Wanner, §IV.8, as radau5.f's ESTRAD)
+        let [perturbed, f_perturbed, _] = &mut rw.f;
+        for ((p, yi), ei) in perturbed.iter_mut().zip(y).zip(&est) {
+            *p = yi + ei;
+        }
+        match sys.rhs(t, perturbed, f_perturbed) {
+            Ok(()) => {}
+            Err(e @ SimError::Kernel { .. }) => {
+                *stage_error = Some(e);
+                rw.scratch = est;
+                return Ok(f64::INFINITY);
+            }
+            Err(e) => return Err(e),
+        }
+        *rhs_evaluations += 1;
+        for i in 0..n {
+            let e = (DD[0] * rw.z[0][i] + DD[1] * rw.z[1][i] + DD[2] * rw.z[2][i]) / h;
+            est[i] = f_perturbed[i] + e;
+        }
+        rw.solve_real(&mut est, diag, h);
+        err = norm(&est, &rw.scal);
+    }
     rw.scratch = est;
     Ok(err.max(1e-10))
 }
@@ -448,7 +476,7 @@ mod tests {
             let tol = 1e-12;
             let err = radau_step(
                 &mut sys, &mut rw, t, h, &y, &f0, &stiff, &diag, tol, tol, &mut y1, &mut evals,
-                &mut None,
+                &mut None, false,
             )
             .unwrap();
             assert!(err.is_finite(), "Newton failed at t = {t}");

@@ -836,6 +836,7 @@ pub(crate) fn integrate_scenario(s: &Scenario, obs: &mut impl Observer) -> Resul
             integrate(
                 &mut sys,
                 s.integrator,
+                s.work_budget,
                 0.0,
                 s.duration,
                 &x0,
@@ -851,6 +852,7 @@ pub(crate) fn integrate_scenario(s: &Scenario, obs: &mut impl Observer) -> Resul
             integrate(
                 &mut sys,
                 s.integrator,
+                s.work_budget,
                 0.0,
                 s.duration,
                 &x0,

@@ -9,7 +9,7 @@ use crate::model::Model;
 use toml::{Table, Value};
 
 use crate::SimError;
-use crate::integrate::Method;
+use crate::integrate::{Method, WorkBudget};
 
 /// Built-in scenarios, by name.
 pub const BUILTIN: &[(&str, &str)] = &[
@@ -184,6 +184,9 @@ pub struct Scenario {
     pub(crate) adaptive: Option<AdaptiveSettings>,
     /// Integrator.
     pub(crate) integrator: Method,
+    /// Most work a run may take (`integrator.max_steps`, `integrator.max_rhs_evaluations`).
+    #[serde(skip_serializing_if = "WorkBudget::is_unlimited")]
+    pub(crate) work_budget: WorkBudget,
     /// Margin (rad) to `θ = ±π/2` inside which the run stops.
     pub(crate) singularity_margin: f64,
     /// Start of the window on which tracking errors are judged.
@@ -262,6 +265,10 @@ impl Scenario {
     /// Integrator.
     pub fn integrator(&self) -> Method {
         self.integrator
+    }
+    /// Most work a run may take.
+    pub fn work_budget(&self) -> WorkBudget {
+        self.work_budget
     }
     /// Margin (rad) to `θ = ±π/2` inside which the run stops.
     pub fn singularity_margin(&self) -> f64 {
@@ -512,7 +519,7 @@ impl Scenario {
             !design_overrides.is_empty(),
             theta_hat0,
         )?;
-        let integrator = integrator_method(&mut f)?;
+        let (integrator, work_budget) = integrator_method(&mut f)?;
         let mut metrics = f.sub("metrics")?;
         let settle_time = metrics.opt_nonneg("settle_time")?.unwrap_or(0.6 * duration);
         metrics.finish()?;
@@ -542,6 +549,7 @@ impl Scenario {
             kd,
             adaptive,
             integrator,
+            work_budget,
             singularity_margin,
             settle_time,
             max_output_rows,
@@ -774,8 +782,9 @@ fn adaptive_settings(
     Ok(adaptive)
 }
 
-/// `[integrator]`: the method and its settings (Radau IIA 5 at 1e-8 by default).
-fn integrator_method(f: &mut Fields) -> Result<Method, SimError> {
+/// `[integrator]`: the method and its settings (Radau IIA 5 at 1e-8 by default), and
+/// the work budget (no limit by default).
+fn integrator_method(f: &mut Fields) -> Result<(Method, WorkBudget), SimError> {
     let file = f.file;
     let err = |field: &str, message: String| scenario_error(file, field, message);
     let mut integ = f.sub("integrator")?;
@@ -815,8 +824,22 @@ fn integrator_method(f: &mut Fields) -> Result<Method, SimError> {
             ));
         }
     };
+    let mut count = |field: &str| -> Result<Option<u64>, SimError> {
+        match integ.opt_positive(field)? {
+            None => Ok(None),
+            Some(x) if x.fract() == 0.0 && x <= 1e15 => Ok(Some(x as u64)),
+            Some(x) => Err(err(
+                &format!("integrator.{field}"),
+                format!("{x}: expected a whole number from 1 to 1e15"),
+            )),
+        }
+    };
+    let budget = WorkBudget {
+        max_steps: count("max_steps")?,
+        max_rhs_evaluations: count("max_rhs_evaluations")?,
+    };
     integ.finish()?;
-    Ok(integrator)
+    Ok((integrator, budget))
 }
 
 /// Seeded Gaussian noise on the measured `η` and `v` (`[sensor_noise]`): the controller
@@ -953,8 +976,9 @@ pub(crate) fn merge_overrides(base: &mut Table, over: Table) {
     if let (Some(m), Some(Value::Table(bi))) = (&user_method, base.get_mut("integrator"))
         && bi.get("method") != Some(m)
     {
-        // another method: the base's settings of its own method do not apply
-        bi.clear();
+        // another method: the base's settings of its own method do not apply (its work
+        // budget does)
+        bi.retain(|k, _| k == "max_steps" || k == "max_rhs_evaluations");
     }
     let user_duration = over.get("duration").and_then(number);
     merge(base, over);

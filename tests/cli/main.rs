@@ -302,6 +302,28 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
         "{err}"
     );
     assert!(!out.exists(), "no output for a rejected scenario");
+    // a run past its work budget stops with the field and the time, and writes nothing
+    let budget = dir.path().join("budget.toml");
+    std::fs::write(
+        &budget,
+        "base = \"paper-ideal\"\n[integrator]\nmax_steps = 50\n",
+    )
+    .unwrap();
+    let o = auv()
+        .args(["simulate"])
+        .arg(&budget)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("work budget ran out at t = ") && err.contains("`integrator.max_steps` = 50"),
+        "{err}"
+    );
+    let written = std::fs::read_dir(&out).map_or(0, |d| d.count());
+    assert_eq!(written, 0, "no output for a run that ran out of budget");
     // reproduce on a model without built-in scenarios asks for one, before writing anything
     let toy = dir.path().join("toy.toml");
     std::fs::copy(

@@ -127,7 +127,8 @@ fn allocations_in(
     let mut dx = vec![0.0; x0.len()];
     sys.rhs(0.0, x0, &mut dx).unwrap();
     let before = ALLOCS.with(Cell::get);
-    let st = integrate(sys, method, 0.0, 1.0, x0, 0.01, &mut Nop, &mut ws).unwrap();
+    let budget = sim::WorkBudget::UNLIMITED;
+    let st = integrate(sys, method, budget, 0.0, 1.0, x0, 0.01, &mut Nop, &mut ws).unwrap();
     (st, ALLOCS.with(Cell::get) - before)
 }
 

@@ -151,6 +151,97 @@ relative = 2.0
     }
 }
 
+/// The budget plan: runs of 2 to 16 s, so some samples need far more steps than
+/// others.
+fn budget_plan(dir: &Path, budget: &str) -> Plan {
+    plan_in(
+        dir,
+        &format!(
+            r#"
+name = "budget"
+base = "paper-ideal"
+samples = 1
+seed = 5
+[scenario]
+duration = 4.0
+integrator = {{ {budget} }}
+[[grid]]
+field = "duration"
+scale = [0.5, 1.0, 2.0, 4.0]
+"#
+        ),
+    )
+}
+
+#[test]
+fn a_sample_past_the_work_budget_is_a_row_with_its_status_and_the_shard_completes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let all = |plan: &Plan| {
+        sweep::run_samples(plan, &(0..plan.total()).collect::<Vec<_>>(), 2, &|_| {}).unwrap()
+    };
+    let free = all(&budget_plan(tmp.path(), "method = \"radau5\""));
+    let work: Vec<u64> = free
+        .iter()
+        .map(|r| r.metrics.rhs_evaluations.unwrap())
+        .collect();
+    let (lo, hi) = (*work.iter().min().unwrap(), *work.iter().max().unwrap());
+    assert!(hi > lo + 200, "the grid does not spread the work: {work:?}");
+    let limit = (lo + hi) / 2;
+    let plan = budget_plan(
+        tmp.path(),
+        &format!("method = \"radau5\", max_rhs_evaluations = {limit}"),
+    );
+    let limited = all(&plan);
+    // the budget is checked before each attempt (at most 3·7 + 2 evaluations each)
+    for (r, w) in limited.iter().zip(&work) {
+        let m = &r.metrics;
+        if *w < limit {
+            assert_eq!(m.status, Status::Ok, "{w} of {limit}: {}", m.message);
+            assert_eq!(
+                m, &free[r.index].metrics,
+                "a budget that is not reached changes nothing"
+            );
+        } else if *w > limit + 30 {
+            assert_eq!(m.status, Status::BudgetExceeded, "{w} of {limit}");
+            let t = m.status_time.unwrap();
+            assert!(t > 0.0 && t < 16.0, "{t}");
+            assert!(
+                m.message.contains("`integrator.max_rhs_evaluations` = ")
+                    && m.message.contains(&limit.to_string()),
+                "{}",
+                m.message
+            );
+        }
+    }
+    assert!(
+        limited
+            .iter()
+            .any(|r| r.metrics.status == Status::BudgetExceeded)
+    );
+    assert!(limited.iter().any(|r| r.metrics.status == Status::Ok));
+    // the shard completes and the table says which samples ran out, the same bytes again
+    let out = tmp.path().join("out");
+    run_shard(&plan, Shard::ALL, &out, 2);
+    let table = sweep::merge(&out).unwrap().table;
+    let st = table.strs("status").unwrap();
+    for (k, r) in limited.iter().enumerate() {
+        assert_eq!(st[k], r.metrics.status.as_str());
+    }
+    assert_eq!(table, sweep::records_table(&plan, &all(&plan)));
+    // a budget that is not a whole number is refused by field
+    let path = tmp.path().join("bad.toml");
+    std::fs::write(
+        &path,
+        "name = \"b\"\nbase = \"paper-ideal\"\nsamples = 1\nseed = 1\n[scenario]\nintegrator = { max_steps = 2.5 }\n",
+    )
+    .unwrap();
+    let e = Plan::load(&path).err().unwrap().to_string();
+    assert!(
+        e.contains("integrator.max_steps") && e.contains("whole number"),
+        "{e}"
+    );
+}
+
 #[test]
 fn parquet_reads_back_and_a_replay_reproduces_the_metrics_exactly() {
     let tmp = tempfile::tempdir().unwrap();

@@ -23,6 +23,9 @@ pub enum Status {
     Diverged,
     /// The integrator's step size collapsed.
     IntegratorFailure,
+    /// The sample used up the plan's work budget (`integrator.max_steps` or
+    /// `integrator.max_rhs_evaluations`) before the end.
+    BudgetExceeded,
     /// The sample's scenario was refused (e.g. a drawn plant that is not physical).
     Invalid,
 }
@@ -35,21 +38,24 @@ impl Status {
             Status::LeftRegion => "left_region",
             Status::Diverged => "diverged",
             Status::IntegratorFailure => "integrator_failure",
+            Status::BudgetExceeded => "budget_exceeded",
             Status::Invalid => "invalid",
         }
     }
 
+    /// Every status, in the order reports list them.
+    pub const ALL: [Status; 6] = [
+        Status::Ok,
+        Status::LeftRegion,
+        Status::Diverged,
+        Status::IntegratorFailure,
+        Status::BudgetExceeded,
+        Status::Invalid,
+    ];
+
     /// Parse [`Status::as_str`].
     pub fn parse(s: &str) -> Option<Status> {
-        [
-            Status::Ok,
-            Status::LeftRegion,
-            Status::Diverged,
-            Status::IntegratorFailure,
-            Status::Invalid,
-        ]
-        .into_iter()
-        .find(|x| x.as_str() == s)
+        Status::ALL.into_iter().find(|x| x.as_str() == s)
     }
 
     /// Whether the run failed (did not reach the end).
@@ -326,6 +332,7 @@ pub fn run_metrics(s: &Scenario, settings: MetricSettings) -> SampleMetrics {
                 | SimError::Kernel { time, .. }
                 | SimError::Diverged { time, .. } => (Status::Diverged, Some(*time)),
                 SimError::StepSizeTooSmall { time, .. } => (Status::IntegratorFailure, Some(*time)),
+                SimError::WorkBudgetExceeded { time, .. } => (Status::BudgetExceeded, Some(*time)),
                 SimError::Scenario { .. } | SimError::Io { .. } => (Status::Invalid, None),
                 // a sweep sample is never watched, so never cancelled
                 SimError::Cancelled { time } => (Status::Invalid, Some(*time)),

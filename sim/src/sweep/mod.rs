@@ -574,6 +574,46 @@ pub struct Merged {
     pub table: Table,
 }
 
+/// How to rerun the shards `indices` of `n` into `dir`: with `--shard I/N` anywhere, and
+/// with each scheduler's own command. A Slurm rerun uses the array ids of the folder's
+/// `shards.json` (its first id, usually 0 or 1), so the task computes the same shard.
+fn rerun_commands(dir: &Path, indices: &[usize], n: usize) -> String {
+    let d = dir.display();
+    let first_id = std::fs::read_to_string(dir.join("shards.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<ShardLayout>(&t).ok())
+        .filter(|l| l.count == n)
+        .map(|l| l.first_id);
+    let list = |f: &dyn Fn(usize) -> String| indices.iter().map(|&i| f(i)).collect::<Vec<_>>();
+    let shard_flags = list(&|i| format!("auv sweep PLAN --out {d} --shard {i}/{n}"));
+    let slurm = match first_id {
+        Some(first) => format!(
+            "sbatch --array={} examples/cluster/slurm.sh PLAN {d}",
+            list(&|i| (first + i).to_string()).join(",")
+        ),
+        None => format!(
+            "sbatch --wrap \"{}\" (no shards.json here: the parts were not run as a Slurm array)",
+            shard_flags[0]
+        ),
+    };
+    let k8s = list(&|i| {
+        format!(
+            "kubectl create job auv-shard-{i} --image=IMAGE -- auv sweep PLAN --out {d} --shard {i}/{n}"
+        )
+    });
+    let aws = list(&|i| {
+        format!(
+            "aws batch submit-job --job-name auv-shard-{i} --job-queue QUEUE --job-definition DEFINITION --container-overrides 'command=[\"auv\",\"sweep\",\"PLAN\",\"--out\",\"{d}\",\"--shard\",\"{i}/{n}\"]'"
+        )
+    });
+    format!(
+        "Rerun them with any of:\n  anywhere:   {}\n  Slurm:      {slurm}\n  Kubernetes: {}\n  AWS Batch:  {}",
+        shard_flags.join("; "),
+        k8s.join("; "),
+        aws.join("; ")
+    )
+}
+
 fn incomplete(dir: &Path, message: String) -> SweepError {
     SweepError::Incomplete {
         dir: dir.display().to_string(),
@@ -640,12 +680,14 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
         .map(|i| Shard { index: i, count: n }.stem())
         .collect();
     if !missing.is_empty() {
+        let indices: Vec<usize> = (0..n).filter(|i| !have.contains(i)).collect();
         return Err(incomplete(
             dir,
             format!(
-                "{} of {n} parts missing: {} (rerun those shards: auv sweep PLAN --out DIR --shard I/{n})",
+                "{} of {n} parts missing: {}. {}",
                 missing.len(),
-                missing.join(", ")
+                missing.join(", "),
+                rerun_commands(dir, &indices, n)
             ),
         ));
     }
@@ -718,6 +760,51 @@ mod tests {
                 .find(|(n, _)| *n == k)
                 .map(|(_, v)| v.to_string())
         }
+    }
+
+    #[test]
+    fn the_rerun_message_gives_each_schedulers_command_for_the_same_shard() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().display().to_string();
+        // no shards.json: the parts ran with --shard, so Slurm gets the flag, not ids
+        let m = rerun_commands(dir.path(), &[2], 4);
+        assert!(
+            m.contains(&format!("auv sweep PLAN --out {d} --shard 2/4")),
+            "{m}"
+        );
+        assert!(
+            m.contains("sbatch --wrap") && m.contains("no shards.json"),
+            "{m}"
+        );
+        // an array whose first id is 1: shards 1 and 3 are array ids 2 and 4
+        let layout = ShardLayout {
+            count: 4,
+            first_id: 1,
+        };
+        std::fs::write(
+            dir.path().join("shards.json"),
+            serde_json::to_string(&layout).unwrap(),
+        )
+        .unwrap();
+        let m = rerun_commands(dir.path(), &[1, 3], 4);
+        assert!(
+            m.contains(&format!(
+                "sbatch --array=2,4 examples/cluster/slurm.sh PLAN {d}"
+            )),
+            "{m}"
+        );
+        assert!(
+            m.contains("kubectl create job auv-shard-3 --image=IMAGE -- auv sweep PLAN"),
+            "{m}"
+        );
+        assert!(
+            m.contains("aws batch submit-job --job-name auv-shard-1 "),
+            "{m}"
+        );
+        assert!(m.contains(r#""--shard","3/4"]"#), "{m}");
+        // a layout of another count is not this merge's: no ids from it
+        let m = rerun_commands(dir.path(), &[1], 8);
+        assert!(m.contains("sbatch --wrap"), "{m}");
     }
 
     #[test]
