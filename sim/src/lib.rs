@@ -30,7 +30,7 @@ pub mod measurement;
 pub mod model;
 pub mod output;
 pub mod plot;
-pub mod radau;
+
 pub mod run;
 pub mod sampled;
 pub mod scenario;

@@ -1,5 +1,6 @@
 //! Radau IIA of order 5 (three stages; Hairer & Wanner, *Solving ODEs II*, §IV.8, the
-//! algorithm of `radau5.f`): the collocation equations are solved by a simplified
+//! algorithm of `radau5.f`, with its step-size and Jacobian control at the end of this
+//! file): the collocation equations are solved by a simplified
 //! Newton iteration whose matrix may be any approximation of the Jacobian — an
 //! approximation costs iterations, never order. So the structured W of the closed loops
 //! (generated stiff block, exact diagonal of the slow linear states) serves as it does
@@ -8,6 +9,7 @@
 //! `((α + iβ)/h − W)`, each solved as a small dense LU of the stiff block (the complex one
 //! in real form, twice its size) plus a closed form on the slow diagonal.
 
+use super::{Attempt, Stats, Stepper, Workspace, retry_step};
 use crate::SimError;
 use crate::dense_lu::{lu_factor, lu_solve_transposed, transpose_in_place};
 use crate::system::StiffSystem;
@@ -449,6 +451,126 @@ fn apply_increments(w: &mut [Vec<f64>; 3], z: &mut [Vec<f64>; 3], dw: &[Vec<f64>
         *z0 = T[0][0] * a + T[0][1] * b + T[0][2] * c;
         *z1 = T[1][0] * a + T[1][1] * b + T[1][2] * c;
         *z2 = T[2][0] * a + b;
+    }
+}
+
+/// Radau IIA of order 5 (the step above) with radau5.f's step and Jacobian control.
+pub(super) struct Radau {
+    pub(super) rtol: f64,
+    pub(super) atol: f64,
+    pub(super) control: RadauControl,
+}
+
+impl Stepper for Radau {
+    fn attempt<S: StiffSystem>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        step: f64,
+        ws: &mut Workspace,
+        stats: &mut Stats,
+    ) -> Result<Attempt, SimError> {
+        if self.control.need_jacobian {
+            sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
+            stats.jacobian_evaluations += 1;
+            ws.radau.new_jacobian();
+            self.control.need_jacobian = false;
+            self.control.fresh = true;
+        }
+        let factored = ws.radau.factorizations;
+        let err = radau_step(
+            sys,
+            &mut ws.radau,
+            t,
+            step,
+            &ws.y,
+            &ws.f0,
+            &ws.stiff,
+            &ws.diag,
+            self.rtol,
+            self.atol,
+            &mut ws.y1,
+            &mut stats.rhs_evaluations,
+            &mut ws.stage_error,
+            self.control.first || self.control.rejected,
+        )?;
+        stats.lu_factorizations += 2 * (ws.radau.factorizations - factored);
+        // radau5.f's safety factor: smaller after many Newton iterations
+        let iters = ws.radau.last_iterations as f64;
+        let safe = (0.9 * 15.0 / (iters + 15.0)).min(0.9);
+        if !err.is_finite() || err > 1.0 {
+            stats.steps_rejected += 1;
+            self.control.rejected = true;
+            // a Jacobian kept from earlier steps is renewed; a fresh one is only
+            // refactored for the smaller step
+            self.control.need_jacobian |= !self.control.fresh;
+            // an outright failure is the Newton iteration not converging
+            return Ok(Attempt::Rejected {
+                next: retry_step(step, err, safe, 4.0, 0.5, t, &mut ws.stage_error)?,
+            });
+        }
+        ws.radau.accept(step);
+        self.control.first = false;
+        let grow = if self.control.rejected { 1.0 } else { 5.0 };
+        let next = self.control.next_step(
+            step,
+            (safe * err.powf(-0.25)).clamp(0.2, grow),
+            ws.radau.last_theta,
+        );
+        self.control.rejected = false;
+        Ok(Attempt::Accepted { next })
+    }
+
+    fn restart(&mut self, ws: &mut Workspace) {
+        ws.radau.restart();
+        self.control.first = true;
+    }
+}
+
+/// Radau IIA's reuse of the Jacobian and of the factorisations between steps (radau5.f):
+/// the Jacobian is kept while the simplified Newton iteration contracts fast
+/// (θ ≤ [`RadauControl::THETA_KEEP`]), and then also the step, and with it the LU, when
+/// the new step would be within `[1, 1.2]` times the old. The order is that of the
+/// collocation method whatever Jacobian the Newton iteration uses (it only changes how
+/// fast the iteration converges).
+pub(super) struct RadauControl {
+    need_jacobian: bool,
+    /// The Jacobian was computed at the start of the current step.
+    fresh: bool,
+    /// The last attempt was rejected: no growth on the next step.
+    rejected: bool,
+    /// No step accepted yet in this piece (the start of the run, or a breakpoint).
+    first: bool,
+}
+
+impl Default for RadauControl {
+    fn default() -> Self {
+        RadauControl {
+            need_jacobian: true,
+            fresh: false,
+            rejected: false,
+            first: true,
+        }
+    }
+}
+
+impl RadauControl {
+    /// radau5.f's `THET`.
+    const THETA_KEEP: f64 = 0.1;
+
+    /// The step after an accepted step of size `step`, whose error proposed `factor`, and
+    /// whether the next step needs a new Jacobian.
+    fn next_step(&mut self, step: f64, factor: f64, theta: f64) -> f64 {
+        self.fresh = false;
+        if theta > Self::THETA_KEEP {
+            self.need_jacobian = true;
+            return step * factor;
+        }
+        if (1.0..=1.2).contains(&factor) {
+            step
+        } else {
+            step * factor
+        }
     }
 }
 

@@ -1,17 +1,18 @@
-//! Time integrators for the closed loops: classical RK4 (fixed step, the baseline), the
-//! adaptive Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
-//! embedded order 2, L-stable, stiffly accurate), RODAS4 (Hairer & Wanner: 6 stages,
-//! order 4, embedded 3), which needs the exact Jacobian and so wins only where the loop's
-//! Jacobian is exact (the ideal loop), and Radau IIA 5 (`crate::radau`; the built-in
-//! scenarios' method, measured in `benches/README.md`). Any system may end its smooth pieces at breakpoints (held
-//! sensor samples), where a step ends and the next starts afresh.
+//! Time integrators for the closed loops, one file per method behind one `Stepper`
+//! trait: Radau IIA 5 ([`radau`]; the default and the built-in scenarios' method,
+//! measured in `benches/README.md`), the Rosenbrock methods ROS34PW2 (a W-method) and
+//! RODAS4 (`rosenbrock.rs`), and classical RK4 with a fixed step (`rk4.rs`, the
+//! baseline). This file holds what they share: the step loop ([`integrate`]), which owns
+//! time, output, sample-instant breakpoints (held sensor samples end a step, and the
+//! next piece starts afresh), the work budget and the workspace. The dense LU is in
+//! `crate::dense_lu`.
 //!
-//! Why a W-method: the adaptive loop has 348 states, of which only `[η; v; θ̂]` (34) are
-//! stiff (`K_D/m₄₄ ≈ 2000 s⁻¹`, `Γ K_θ λ_max(Z)` in the thousands); the memory `Z`, `q`
-//! and the filters are slow and linear. A W-method keeps its order for *any* matrix in
-//! place of the Jacobian, so we use the generated 34×34 stiff block plus the exact
-//! diagonal of the slow linear states and ignore the weak slow→stiff couplings: one
-//! dense 34×34 LU per step instead of a 348×348 one, with no loss of order. Steps are
+//! Why a W-method or a simplified Newton iteration: the adaptive loop has 348 states, of
+//! which only `[η; v; θ̂]` (34) are stiff (`K_D/m₄₄ ≈ 2000 s⁻¹`, `Γ K_θ λ_max(Z)` in the
+//! thousands); the memory `Z`, `q` and the filters are slow and linear. Both keep their
+//! order for *any* matrix in place of the Jacobian, so they use the generated 34×34 stiff
+//! block plus the exact diagonal of the slow linear states and ignore the weak slow→stiff
+//! couplings: dense 34×34 LUs instead of a 348×348 one, with no loss of order. Steps are
 //! controlled by the embedded error estimate; dense output is cubic Hermite between
 //! accepted steps (using `f` at both ends, which the next step needs anyway).
 //!
@@ -21,6 +22,15 @@
 use crate::SimError;
 
 pub use crate::system::StiffSystem;
+
+pub mod radau;
+mod rk4;
+mod rosenbrock;
+
+use radau::{Radau, RadauControl};
+use rk4::Rk4;
+use rosenbrock::Rosenbrock;
+pub use rosenbrock::{MAX_STAGES, Scheme, Tableau};
 
 /// Integrator choice.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -41,7 +51,7 @@ pub enum Method {
         scheme: Scheme,
     },
     /// Radau IIA of order 5 (three stages, simplified Newton with the same structured
-    /// Jacobian approximation; `crate::radau`).
+    /// Jacobian approximation; `radau`).
     Radau5 {
         /// Relative tolerance.
         rtol: f64,
@@ -94,27 +104,6 @@ impl std::fmt::Display for Method {
     }
 }
 
-/// The Rosenbrock methods.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Scheme {
-    /// ROS34PW2 (Rang & Angermann 2005): 4 stages, order 3, embedded 2, a W-method — its
-    /// order holds for any matrix in place of the Jacobian (stale, structured, approximate).
-    Ros34pw2,
-    /// RODAS4 (Hairer & Wanner, `rodas.f`): 6 stages, order 4, embedded 3, stiffly
-    /// accurate, L-stable. Not a W-method: its order needs the exact Jacobian and `∂f/∂t`
-    /// (a central difference here), so the Jacobian is evaluated and factored every step;
-    /// with the structured approximation of the adaptive loop its order drops.
-    Rodas4,
-}
-
-impl Scheme {
-    /// Whether the order holds for an approximate Jacobian.
-    pub fn is_w_method(self) -> bool {
-        matches!(self, Scheme::Ros34pw2)
-    }
-}
-
 /// Step statistics of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
@@ -132,180 +121,6 @@ pub struct Stats {
     pub min_step: f64,
     /// Largest accepted step.
     pub max_step: f64,
-}
-
-/// ROS34PW2 in the Hairer–Wanner form (α, γ, b, b̂).
-const GAMMA: f64 = 0.435_866_521_508_459;
-const ALPHA: [[f64; 4]; 4] = [
-    [0.0, 0.0, 0.0, 0.0],
-    [0.871_733_043_016_918, 0.0, 0.0, 0.0],
-    [0.844_570_600_153_694_2, -0.112_990_642_364_841_85, 0.0, 0.0],
-    [0.0, 0.0, 1.0, 0.0],
-];
-const GAMMA_OFF: [[f64; 4]; 4] = [
-    [0.0, 0.0, 0.0, 0.0],
-    [-0.871_733_043_016_918, 0.0, 0.0, 0.0],
-    [
-        -0.903_380_570_130_440_8,
-        0.054_180_672_388_095_326,
-        0.0,
-        0.0,
-    ],
-    [
-        0.242_123_807_060_953_46,
-        -1.223_250_583_904_514_7,
-        0.545_260_255_335_102_1,
-        0.0,
-    ],
-];
-const B: [f64; 4] = [
-    0.242_123_807_060_953_46,
-    -1.223_250_583_904_514_7,
-    1.545_260_255_335_102,
-    GAMMA,
-];
-const B_HAT: [f64; 4] = [
-    0.378_109_031_458_193_7,
-    -0.096_042_292_212_423_18,
-    0.5,
-    0.217_933_260_754_229_5,
-];
-
-/// Most stages of a tableau.
-pub const MAX_STAGES: usize = 6;
-
-/// A Rosenbrock method in transformed variables `uᵢ = Σⱼ γᵢⱼ kⱼ`, which avoids
-/// products with the Jacobian: `(I/(hγ) − W) uᵢ = f(t + αᵢh, y + Σ aᵢⱼ uⱼ) + Σ cᵢⱼ uⱼ / h
-/// + h dᵢ ∂f/∂t`, `y₁ = y + Σ mᵢ uᵢ`, error `Σ eᵢ uᵢ`.
-#[derive(Clone, Copy, Debug)]
-pub struct Tableau {
-    /// Number of stages.
-    pub stages: usize,
-    /// `γ`.
-    pub gamma: f64,
-    /// `A = α Γ⁻¹` (strictly lower).
-    pub a: [[f64; MAX_STAGES]; MAX_STAGES],
-    /// `C = −Γ⁻¹` off the diagonal (strictly lower).
-    pub c: [[f64; MAX_STAGES]; MAX_STAGES],
-    /// `m = bᵀ Γ⁻¹`.
-    pub m: [f64; MAX_STAGES],
-    /// `e = (b − b̂)ᵀ Γ⁻¹`.
-    pub e: [f64; MAX_STAGES],
-    /// Stage times `αᵢ = Σⱼ αᵢⱼ`.
-    pub alpha: [f64; MAX_STAGES],
-    /// `dᵢ = Σⱼ γᵢⱼ`, the weights of `∂f/∂t` (zero for a W-method, which treats `t` as
-    /// a state whose Jacobian column is approximated by zero).
-    pub d: [f64; MAX_STAGES],
-    /// Order of the embedded solution plus one: the error is `O(h^q)`.
-    pub error_order: f64,
-}
-
-impl Tableau {
-    /// The tableau of `scheme`.
-    pub fn of(scheme: Scheme) -> Tableau {
-        match scheme {
-            Scheme::Ros34pw2 => Tableau::ros34pw2(),
-            Scheme::Rodas4 => Tableau::rodas4(),
-        }
-    }
-
-    /// ROS34PW2, transformed.
-    pub fn ros34pw2() -> Tableau {
-        let mut g = [[0.0; 4]; 4];
-        for i in 0..4 {
-            for j in 0..4 {
-                g[i][j] = if i == j { GAMMA } else { GAMMA_OFF[i][j] };
-            }
-        }
-        // inverse of the lower-triangular Γ
-        let mut gi = [[0.0; 4]; 4];
-        for col in 0..4 {
-            for i in 0..4 {
-                let rhs = if i == col { 1.0 } else { 0.0 };
-                let s: f64 = (0..i).map(|k| g[i][k] * gi[k][col]).sum();
-                gi[i][col] = (rhs - s) / g[i][i];
-            }
-        }
-        let mut t = Tableau {
-            stages: 4,
-            gamma: GAMMA,
-            a: [[0.0; MAX_STAGES]; MAX_STAGES],
-            c: [[0.0; MAX_STAGES]; MAX_STAGES],
-            m: [0.0; MAX_STAGES],
-            e: [0.0; MAX_STAGES],
-            alpha: [0.0; MAX_STAGES],
-            d: [0.0; MAX_STAGES],
-            error_order: 3.0,
-        };
-        for i in 0..4 {
-            t.alpha[i] = ALPHA[i].iter().sum();
-            for j in 0..i {
-                t.a[i][j] = (0..4).map(|k| ALPHA[i][k] * gi[k][j]).sum();
-                t.c[i][j] = -gi[i][j];
-            }
-            t.m[i] = (0..4).map(|k| B[k] * gi[k][i]).sum();
-            t.e[i] = (0..4).map(|k| (B[k] - B_HAT[k]) * gi[k][i]).sum();
-        }
-        t
-    }
-
-    /// RODAS4 (Hairer & Wanner, *Solving ODEs II*, §VI.4; the coefficients of `rodas.f`,
-    /// `METH = 1`), already in transformed form. Stiffly accurate: stage 6's input is the
-    /// embedded solution and `u₆` the error.
-    #[allow(clippy::excessive_precision)]
-    pub fn rodas4() -> Tableau {
-        let mut t = Tableau {
-            stages: 6,
-            gamma: 0.25,
-            a: [[0.0; MAX_STAGES]; MAX_STAGES],
-            c: [[0.0; MAX_STAGES]; MAX_STAGES],
-            m: [0.0; MAX_STAGES],
-            e: [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-            alpha: [0.0, 0.386, 0.21, 0.63, 1.0, 1.0],
-            d: [0.25, -0.1043, 0.1035, -0.3620000000000023e-01, 0.0, 0.0],
-            error_order: 4.0,
-        };
-        let a5 = [
-            0.1221224509226641e+01,
-            0.6019134481288629e+01,
-            0.1253708332932087e+02,
-            -0.6878860361058950e+00,
-        ];
-        t.a[1][0] = 0.1544000000000000e+01;
-        t.a[2][..2].copy_from_slice(&[0.9466785280815826e+00, 0.2557011698983284e+00]);
-        t.a[3][..3].copy_from_slice(&[
-            0.3314825187068521e+01,
-            0.2896124015972201e+01,
-            0.9986419139977817e+00,
-        ]);
-        t.a[4][..4].copy_from_slice(&a5);
-        t.a[5][..4].copy_from_slice(&a5);
-        t.a[5][4] = 1.0;
-        t.c[1][0] = -0.5668800000000000e+01;
-        t.c[2][..2].copy_from_slice(&[-0.2430093356833875e+01, -0.2063599157091915e+00]);
-        t.c[3][..3].copy_from_slice(&[
-            -0.1073529058151375e+00,
-            -0.9594562251023355e+01,
-            -0.2047028614809616e+02,
-        ]);
-        t.c[4][..4].copy_from_slice(&[
-            0.7496443313967647e+01,
-            -0.1024680431464352e+02,
-            -0.3399990352819905e+02,
-            0.1170890893206160e+02,
-        ]);
-        t.c[5][..5].copy_from_slice(&[
-            0.8083246795921522e+01,
-            -0.7981132988064893e+01,
-            -0.3152159432874371e+02,
-            0.1631930543123136e+02,
-            -0.6058818238834054e+01,
-        ]);
-        t.m[..4].copy_from_slice(&a5);
-        t.m[4] = 1.0;
-        t.m[5] = 1.0;
-        t
-    }
 }
 
 pub use crate::dense_lu::{lu_factor, lu_solve_transposed, transpose_in_place};
@@ -379,7 +194,7 @@ pub struct Workspace {
     /// `h / h_lu`: rescaling of solutions when the LU of another step size is reused.
     lu_scale: f64,
     /// Radau IIA's stages and factorisations.
-    radau: crate::radau::RadauWorkspace,
+    radau: radau::RadauWorkspace,
 }
 
 impl Workspace {
@@ -407,7 +222,7 @@ impl Workspace {
             stage_error: None,
             lu_ok: false,
             lu_scale: 1.0,
-            radau: crate::radau::RadauWorkspace::new(n, s),
+            radau: radau::RadauWorkspace::new(n, s),
         }
     }
 
@@ -576,181 +391,6 @@ trait Stepper {
     fn restart(&mut self, _ws: &mut Workspace) {}
 }
 
-/// Classical RK4 with a fixed step.
-struct Rk4 {
-    step: f64,
-}
-
-impl Stepper for Rk4 {
-    fn attempt<S: StiffSystem>(
-        &mut self,
-        sys: &mut S,
-        t: f64,
-        step: f64,
-        ws: &mut Workspace,
-        stats: &mut Stats,
-    ) -> Result<Attempt, SimError> {
-        rk4_step(sys, t, step, ws)?;
-        stats.rhs_evaluations += 4;
-        Ok(Attempt::Accepted { next: self.step })
-    }
-}
-
-/// Radau IIA of order 5 ([`crate::radau`]) with radau5.f's step and Jacobian control.
-struct Radau {
-    rtol: f64,
-    atol: f64,
-    control: RadauControl,
-}
-
-impl Stepper for Radau {
-    fn attempt<S: StiffSystem>(
-        &mut self,
-        sys: &mut S,
-        t: f64,
-        step: f64,
-        ws: &mut Workspace,
-        stats: &mut Stats,
-    ) -> Result<Attempt, SimError> {
-        if self.control.need_jacobian {
-            sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
-            stats.jacobian_evaluations += 1;
-            ws.radau.new_jacobian();
-            self.control.need_jacobian = false;
-            self.control.fresh = true;
-        }
-        let factored = ws.radau.factorizations;
-        let err = crate::radau::radau_step(
-            sys,
-            &mut ws.radau,
-            t,
-            step,
-            &ws.y,
-            &ws.f0,
-            &ws.stiff,
-            &ws.diag,
-            self.rtol,
-            self.atol,
-            &mut ws.y1,
-            &mut stats.rhs_evaluations,
-            &mut ws.stage_error,
-            self.control.first || self.control.rejected,
-        )?;
-        stats.lu_factorizations += 2 * (ws.radau.factorizations - factored);
-        // radau5.f's safety factor: smaller after many Newton iterations
-        let iters = ws.radau.last_iterations as f64;
-        let safe = (0.9 * 15.0 / (iters + 15.0)).min(0.9);
-        if !err.is_finite() || err > 1.0 {
-            stats.steps_rejected += 1;
-            self.control.rejected = true;
-            // a Jacobian kept from earlier steps is renewed; a fresh one is only
-            // refactored for the smaller step
-            self.control.need_jacobian |= !self.control.fresh;
-            // an outright failure is the Newton iteration not converging
-            return Ok(Attempt::Rejected {
-                next: retry_step(step, err, safe, 4.0, 0.5, t, &mut ws.stage_error)?,
-            });
-        }
-        ws.radau.accept(step);
-        self.control.first = false;
-        let grow = if self.control.rejected { 1.0 } else { 5.0 };
-        let next = self.control.next_step(
-            step,
-            (safe * err.powf(-0.25)).clamp(0.2, grow),
-            ws.radau.last_theta,
-        );
-        self.control.rejected = false;
-        Ok(Attempt::Accepted { next })
-    }
-
-    fn restart(&mut self, ws: &mut Workspace) {
-        ws.radau.restart();
-        self.control.first = true;
-    }
-}
-
-/// The Rosenbrock methods (ROS34PW2, a W-method, and RODAS4). W-method: the Jacobian may
-/// be stale, so it is refreshed every few steps (scenario field
-/// `integrator.jacobian_refresh`, default 2), and the LU of I/(hγ) − W is reused while
-/// the step size stays the same (small increases are held back so that it does).
-struct Rosenbrock {
-    tab: Tableau,
-    rtol: f64,
-    atol: f64,
-    w_method: bool,
-    /// Steps between Jacobian evaluations (1 for RODAS4).
-    refresh: u32,
-    jac_age: u32,
-    /// The step the current LU was factored for (`NaN`: none).
-    lu_step: f64,
-}
-
-impl Stepper for Rosenbrock {
-    fn attempt<S: StiffSystem>(
-        &mut self,
-        sys: &mut S,
-        t: f64,
-        step: f64,
-        ws: &mut Workspace,
-        stats: &mut Stats,
-    ) -> Result<Attempt, SimError> {
-        if self.jac_age >= self.refresh {
-            sys.jacobian(t, &ws.y, &mut ws.stiff, &mut ws.diag)?;
-            stats.jacobian_evaluations += 1;
-            self.jac_age = 0;
-            self.lu_step = f64::NAN;
-            if !self.w_method {
-                time_derivative(sys, t, ws)?;
-                stats.rhs_evaluations += 2;
-            }
-        }
-        // W-method: an LU of I/(h'γ) − J also serves step h as I/(hγ) − (h'/h)J
-        // (rescaled solutions), so it is refactored only when h drifts by > 30 %.
-        let refactor = !(self.w_method
-            && self.lu_step.is_finite()
-            && (step / self.lu_step - 1.0).abs() <= 0.3);
-        ws.lu_scale = if refactor { 1.0 } else { step / self.lu_step };
-        let err = ros_step(
-            sys, &self.tab, t, step, self.rtol, self.atol, ws, stats, refactor,
-        )?;
-        self.lu_step = if refactor && ws.lu_ok {
-            step
-        } else if refactor {
-            f64::NAN
-        } else {
-            self.lu_step
-        };
-        if !err.is_finite() || err > 1.0 {
-            stats.steps_rejected += 1;
-            // retry with a fresh Jacobian
-            self.jac_age = u32::MAX;
-            return Ok(Attempt::Rejected {
-                next: retry_step(
-                    step,
-                    err,
-                    0.9,
-                    self.tab.error_order,
-                    0.1,
-                    t,
-                    &mut ws.stage_error,
-                )?,
-            });
-        }
-        let factor = if err > 0.0 {
-            (0.9 * err.powf(-1.0 / self.tab.error_order)).clamp(0.2, 5.0)
-        } else {
-            5.0
-        };
-        let next = if (1.0..=1.3).contains(&factor) {
-            step
-        } else {
-            step * factor
-        };
-        self.jac_age = self.jac_age.saturating_add(1);
-        Ok(Attempt::Accepted { next })
-    }
-}
-
 /// The step loop every method shares: steps end on breakpoints and on `t_end`, accepted
 /// steps are checked finite and observed, output times between them are interpolated
 /// (cubic Hermite), and at a breakpoint the next piece starts afresh.
@@ -867,53 +507,6 @@ fn drive<S: StiffSystem, M: Stepper>(
     Ok(stats)
 }
 
-/// Radau IIA's reuse of the Jacobian and of the factorisations between steps (radau5.f):
-/// the Jacobian is kept while the simplified Newton iteration contracts fast
-/// (θ ≤ [`RadauControl::THETA_KEEP`]), and then also the step, and with it the LU, when
-/// the new step would be within `[1, 1.2]` times the old. The order is that of the
-/// collocation method whatever Jacobian the Newton iteration uses (it only changes how
-/// fast the iteration converges).
-struct RadauControl {
-    need_jacobian: bool,
-    /// The Jacobian was computed at the start of the current step.
-    fresh: bool,
-    /// The last attempt was rejected: no growth on the next step.
-    rejected: bool,
-    /// No step accepted yet in this piece (the start of the run, or a breakpoint).
-    first: bool,
-}
-
-impl Default for RadauControl {
-    fn default() -> Self {
-        RadauControl {
-            need_jacobian: true,
-            fresh: false,
-            rejected: false,
-            first: true,
-        }
-    }
-}
-
-impl RadauControl {
-    /// radau5.f's `THET`.
-    const THETA_KEEP: f64 = 0.1;
-
-    /// The step after an accepted step of size `step`, whose error proposed `factor`, and
-    /// whether the next step needs a new Jacobian.
-    fn next_step(&mut self, step: f64, factor: f64, theta: f64) -> f64 {
-        self.fresh = false;
-        if theta > Self::THETA_KEEP {
-            self.need_jacobian = true;
-            return step * factor;
-        }
-        if (1.0..=1.2).contains(&factor) {
-            step
-        } else {
-            step * factor
-        }
-    }
-}
-
 /// The step after a rejected attempt of size `step` with scaled error `err` (`safety ·
 /// err^(−1/order)`, within [0.1, 0.9]; `∞`, an attempt that failed outright, retries at
 /// `fallback · step`). A step collapsed below `1e-12 (1 + |t|)` ends the run, naming the
@@ -941,174 +534,9 @@ fn retry_step(
     Ok(h)
 }
 
-fn rk4_step(
-    sys: &mut impl StiffSystem,
-    t: f64,
-    h: f64,
-    ws: &mut Workspace,
-) -> Result<(), SimError> {
-    let n = ws.n;
-    // k1 = f0 (already known)
-    for i in 0..n {
-        ws.ys[i] = ws.y[i] + 0.5 * h * ws.f0[i];
-    }
-    sys.rhs(t + 0.5 * h, &ws.ys, &mut ws.u[1])?;
-    for i in 0..n {
-        ws.ys[i] = ws.y[i] + 0.5 * h * ws.u[1][i];
-    }
-    sys.rhs(t + 0.5 * h, &ws.ys, &mut ws.u[2])?;
-    for i in 0..n {
-        ws.ys[i] = ws.y[i] + h * ws.u[2][i];
-    }
-    sys.rhs(t + h, &ws.ys, &mut ws.u[3])?;
-    for i in 0..n {
-        ws.y1[i] =
-            ws.y[i] + h / 6.0 * (ws.f0[i] + 2.0 * ws.u[1][i] + 2.0 * ws.u[2][i] + ws.u[3][i]);
-    }
-    Ok(())
-}
-
-/// One ROS34PW2 attempt; returns the scaled error norm.
-#[allow(clippy::too_many_arguments)]
-/// `∂f/∂t` at `(t, y)` into `ws.ft` by a central difference (error `O(ε^{2/3})`: a
-/// forward difference's `O(√ε)` would cap the accuracy at tight tolerances); two
-/// right-hand sides, `ws.ys` as scratch.
-fn time_derivative(sys: &mut impl StiffSystem, t: f64, ws: &mut Workspace) -> Result<(), SimError> {
-    let dt = f64::EPSILON.cbrt() * (1.0 + t.abs());
-    sys.rhs(t + dt, &ws.y, &mut ws.ft)?;
-    sys.rhs(t - dt, &ws.y, &mut ws.ys)?;
-    for (d, b) in ws.ft.iter_mut().zip(&ws.ys) {
-        *d = (*d - b) / (2.0 * dt);
-    }
-    Ok(())
-}
-
-fn ros_step(
-    sys: &mut impl StiffSystem,
-    tab: &Tableau,
-    t: f64,
-    h: f64,
-    rtol: f64,
-    atol: f64,
-    ws: &mut Workspace,
-    stats: &mut Stats,
-    refactor: bool,
-) -> Result<f64, SimError> {
-    let (n, s) = (ws.n, ws.s);
-    let inv_hg = 1.0 / (h * tab.gamma);
-    if refactor {
-        for (w, j) in ws.w.iter_mut().zip(&ws.stiff) {
-            *w = -j;
-        }
-        for i in 0..s {
-            ws.w[i * s + i] += inv_hg;
-        }
-        ws.lu_ok = lu_factor(&mut ws.w, s, &mut ws.piv).is_some();
-        if !ws.lu_ok {
-            return Ok(f64::INFINITY);
-        }
-        transpose_in_place(&mut ws.w, s);
-        stats.lu_factorizations += 1;
-    }
-    // one division per slow state and step instead of one per stage
-    for i in s..n {
-        ws.diag_inv[i] = 1.0 / (inv_hg - ws.diag[i]);
-    }
-    for stage in 0..tab.stages {
-        if stage == 0 {
-            ws.fs.copy_from_slice(&ws.f0);
-        } else {
-            // y + Σ a_j u_j, one vectorisable pass per j (same order of operations)
-            ws.ys.copy_from_slice(&ws.y);
-            for j in 0..stage {
-                let a = tab.a[stage][j];
-                for (y, u) in ws.ys.iter_mut().zip(&ws.u[j]) {
-                    *y += a * u;
-                }
-            }
-            if ws.ys.iter().any(|v| !v.is_finite()) {
-                return Ok(f64::INFINITY);
-            }
-            match sys.rhs(t + tab.alpha[stage] * h, &ws.ys, &mut ws.fs) {
-                Ok(()) => {}
-                // A stage outside the valid region (e.g. near θ = ±π/2) is a failed attempt.
-                Err(e @ SimError::Kernel { .. }) => {
-                    ws.stage_error = Some(e);
-                    return Ok(f64::INFINITY);
-                }
-                Err(e) => return Err(e),
-            }
-            stats.rhs_evaluations += 1;
-        }
-        let (done, rest) = ws.u.split_at_mut(stage);
-        let ui = &mut rest[0];
-        ui.copy_from_slice(&ws.fs);
-        let hd = h * tab.d[stage];
-        if hd != 0.0 {
-            for (x, d) in ui.iter_mut().zip(&ws.ft) {
-                *x += hd * d;
-            }
-        }
-        for (j, uj) in done.iter().enumerate() {
-            let c = tab.c[stage][j] / h;
-            for (x, u) in ui.iter_mut().zip(uj) {
-                *x += c * u;
-            }
-        }
-        lu_solve_transposed(&ws.w, s, &ws.piv, &mut ui[..s]);
-        if ws.lu_scale != 1.0 {
-            for x in &mut ui[..s] {
-                *x *= ws.lu_scale;
-            }
-        }
-        for i in s..n {
-            ui[i] *= ws.diag_inv[i];
-        }
-    }
-    let mut acc = 0.0;
-    for i in 0..n {
-        let mut y1 = ws.y[i];
-        let mut e = 0.0;
-        for s in 0..tab.stages {
-            y1 += tab.m[s] * ws.u[s][i];
-            e += tab.e[s] * ws.u[s][i];
-        }
-        ws.y1[i] = y1;
-        ws.err[i] = e;
-        let sc = atol + rtol * ws.y[i].abs().max(y1.abs());
-        acc += (e / sc) * (e / sc);
-    }
-    Ok((acc / n as f64).sqrt())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_problems::{Known, error_at};
-
-    #[test]
-    fn transformed_tableau_reproduces_the_original_coefficients() {
-        let t = Tableau::ros34pw2();
-        let mut g = [[0.0; 4]; 4];
-        for i in 0..4 {
-            for j in 0..4 {
-                g[i][j] = if i == j { GAMMA } else { GAMMA_OFF[i][j] };
-            }
-        }
-        for i in 0..4 {
-            for j in 0..4 {
-                // A Γ = α and mᵀ Γ = bᵀ
-                let ag: f64 = (0..4).map(|k| t.a[i][k] * g[k][j]).sum();
-                assert!((ag - ALPHA[i][j]).abs() < 1e-14, "A Γ [{i},{j}]");
-            }
-            let mg: f64 = (0..4).map(|k| t.m[k] * g[k][i]).sum();
-            assert!((mg - B[i]).abs() < 1e-14, "m Γ [{i}]");
-        }
-        // order conditions of the underlying method: Σ b = 1, Σ b̂ = 1
-        assert!((B.iter().sum::<f64>() - 1.0).abs() < 1e-14);
-        assert!((B_HAT.iter().sum::<f64>() - 1.0).abs() < 1e-14);
-        assert!((t.alpha[1] - 0.871_733_043_016_918).abs() < 1e-15);
-    }
 
     /// A stiff linear test problem: y' = -1000 (y - cos t) - sin t, y = cos t.
     struct Stiff;
@@ -1141,6 +569,7 @@ mod tests {
             Ok(())
         }
     }
+    use crate::test_problems::{Known, error_at};
 
     #[test]
     fn rosenbrock_solves_a_stiff_problem_accurately_with_few_steps() {
