@@ -1324,27 +1324,47 @@ fn path_with(dir: &Path) -> std::ffi::OsString {
         .unwrap()
 }
 
-/// `sbatch --wait` of `examples/cluster/slurm.sh` on `args`, with the binary cargo built
-/// first on the jobs' `PATH`, submitted from `dir`.
-fn sbatch_sweep(dir: &Path, array: &str, plan: &Path, out: &Path) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/cluster/slurm.sh");
+/// `sbatch ARGS` (under `timeout 600`) submitted from `dir`, with the binary cargo built
+/// for the tests first on the jobs' `PATH`.
+fn sbatch(dir: &Path, args: &[std::ffi::OsString]) -> std::process::Output {
     let path = path_with(Path::new(env!("CARGO_BIN_EXE_auv")).parent().unwrap());
-    let o = Command::new("timeout")
-        .args(["600", "sbatch", "--wait", "--time=10", "--mem=1G"])
-        .arg(format!("--array={array}"))
-        .arg(&script)
-        .arg(plan)
-        .arg(out)
+    Command::new("timeout")
+        .args(["600", "sbatch", "--time=10", "--mem=1G"])
+        .args(args)
         .env("PATH", path)
         .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+/// Run `command` (a Slurm client tool) and insist it succeeds.
+fn slurm_ok(command: &str, args: &[&str]) {
+    let o = Command::new("timeout")
+        .arg("60")
+        .arg(command)
+        .args(args)
         .output()
         .unwrap();
     assert!(
         o.status.success(),
-        "sbatch --array={array}: {}{}",
+        "{command} {args:?}: {}{}",
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
+}
+
+/// `examples/cluster/slurm.sh PLAN OUT` as an array job.
+fn slurm_script_args<'a>(
+    extra: &[&'a str],
+    plan: &'a Path,
+    out: &'a Path,
+) -> Vec<std::ffi::OsString> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/cluster/slurm.sh");
+    extra
+        .iter()
+        .map(std::ffi::OsString::from)
+        .chain([script.into_os_string(), plan.into(), out.into()])
+        .collect()
 }
 
 #[test]
@@ -1361,7 +1381,7 @@ fn slurm_array_sweep_merges_byte_for_byte() {
     }
     let dir = tempfile::tempdir().unwrap();
     let plan = dir.path().join("plan.toml");
-    std::fs::write(&plan, SWEEP_PLAN).unwrap();
+    std::fs::write(&plan, SWEEP_PLAN.replace("samples = 3", "samples = 8")).unwrap();
     // one process
     let single = dir.path().join("single");
     let o = auv()
@@ -1373,33 +1393,63 @@ fn slurm_array_sweep_merges_byte_for_byte() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let expected = std::fs::read(single.join("sweep.parquet")).unwrap();
-    // a three-task array, merged
+    // a four-task array, held while task 2 is cancelled, and a merge job that depends on it
     let out = dir.path().join("array");
-    sbatch_sweep(dir.path(), "0-2", &plan, &out);
-    for i in 0..3 {
-        assert!(out.join(format!("part-0000{i}-of-00003.parquet")).is_file());
-    }
-    let merge = || {
-        let o = auv()
-            .args(["sweep", "merge", "--quiet"])
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        std::fs::read(out.join("sweep.parquet")).unwrap()
+    let array = slurm_script_args(&["--parsable", "--hold", "--array=0-3"], &plan, &out);
+    let o = sbatch(dir.path(), &array);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let job = String::from_utf8_lossy(&o.stdout)
+        .trim()
+        .split(';')
+        .next()
+        .unwrap()
+        .to_string();
+    slurm_ok("scancel", &[&format!("{job}_2")]);
+    let merge_log = dir.path().join("merge.log");
+    let merge_job = |log: &Path, dependency: &str| {
+        let wrap = format!("auv sweep merge --quiet {}", out.display());
+        let args: Vec<std::ffi::OsString> = vec![
+            "--wait".into(),
+            format!("--dependency=afterany:{dependency}").into(),
+            format!("--output={}", log.display()).into(),
+            "--wrap".into(),
+            wrap.into(),
+        ];
+        let dir = dir.path().to_path_buf();
+        std::thread::spawn(move || sbatch(&dir, &args))
     };
-    assert_eq!(
-        merge(),
-        expected,
-        "the array's merge differs from one process"
+    let first_merge = merge_job(&merge_log, &job);
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    slurm_ok("scontrol", &["release", &job]);
+    let o = first_merge.join().unwrap();
+    assert!(
+        !o.status.success(),
+        "the merge job succeeded with a task cancelled"
     );
-    // one task lost and rerun the usual way: a submission of one task, first id 1
-    let part = out.join("part-00001-of-00003.parquet");
-    std::fs::remove_file(&part).unwrap();
-    sbatch_sweep(dir.path(), "1", &plan, &out);
-    assert!(part.is_file() && !out.join("part-00000-of-00001.parquet").exists());
+    let log = std::fs::read_to_string(&merge_log).unwrap();
+    // the merge names the missing part and gives the Slurm command that reruns it
+    assert!(
+        log.contains("part-00002-of-00004")
+            && log.contains("sbatch --array=2 examples/cluster/slurm.sh PLAN"),
+        "{log}"
+    );
+    for i in [0, 1, 3] {
+        assert!(out.join(format!("part-0000{i}-of-00004.parquet")).is_file());
+    }
+    assert!(!out.join("part-00002-of-00004.parquet").exists());
+    // the cancelled task rerun the usual way: a submission of one task, array id 2
+    let rerun = slurm_script_args(&["--wait", "--array=2"], &plan, &out);
+    let o = sbatch(dir.path(), &rerun);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!out.join("part-00000-of-00001.parquet").exists());
+    let o = auv()
+        .args(["sweep", "merge", "--quiet"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(
-        merge(),
+        std::fs::read(out.join("sweep.parquet")).unwrap(),
         expected,
         "the rerun's merge differs from one process"
     );
