@@ -288,15 +288,18 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "base = \"paper-ideal\"\n[gains]\nkd = -1\n").unwrap();
     let out = dir.path().join("o");
-    let o = auv()
-        .args(["simulate"])
-        .arg(&bad)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let simulate = |file: &Path| {
+        let o = auv()
+            .args(["simulate"])
+            .arg(file)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let err = simulate(&bad);
     assert!(
         err.contains("bad.toml") && err.contains("gains.kd") && err.contains("positive definite"),
         "{err}"
@@ -309,15 +312,7 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
         "base = \"paper-ideal\"\n[integrator]\nmax_steps = 50\n",
     )
     .unwrap();
-    let o = auv()
-        .args(["simulate"])
-        .arg(&budget)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = simulate(&budget);
     assert!(
         err.contains("work budget ran out at t = ") && err.contains("`integrator.max_steps` = 50"),
         "{err}"

@@ -638,22 +638,11 @@ mod tests {
             atol: 1e-8,
             max_step: 1.0,
         };
-        let unlimited = integrate(
-            &mut Stiff,
-            m,
-            WorkBudget::UNLIMITED,
-            0.0,
-            10.0,
-            &[1.0, 1.0],
-            0.5,
-            &mut obs,
-            &mut ws,
-        )
-        .unwrap();
-        let steps = unlimited.steps_accepted + unlimited.steps_rejected;
         let run = |budget: WorkBudget, obs: &mut Last, ws: &mut Workspace| {
             integrate(&mut Stiff, m, budget, 0.0, 10.0, &[1.0, 1.0], 0.5, obs, ws)
         };
+        let unlimited = run(WorkBudget::UNLIMITED, &mut obs, &mut ws).unwrap();
+        let steps = unlimited.steps_accepted + unlimited.steps_rejected;
         // a budget of exactly the work needed is enough; one step less is not
         let exact = WorkBudget {
             max_steps: Some(steps + 1),
