@@ -63,6 +63,10 @@ class Record:
     nested tables are records too, lists stay lists. :meth:`to_dict` gives the plain data.
     """
 
+    # set in __init__ past the read-only __setattr__; declared so the type checker does not
+    # take it for a field served by __getattr__
+    _data: Dict[str, Any]
+
     def __init__(self, data: Mapping[str, Any]) -> None:
         object.__setattr__(self, "_data", dict(data))
 
