@@ -102,9 +102,15 @@ fn throughput(plan_path: &Path, mut args: impl Iterator<Item = String>) {
     let n: usize = args.next().map_or(100, |a| a.parse().expect("SAMPLES"));
     let threads: usize = args.next().map_or(2, |a| a.parse().expect("THREADS"));
     let mut text = std::fs::read_to_string(plan_path).expect("plan");
-    text = text.replace("samples = 100", &format!("samples = {n}"));
+    assert!(
+        text.contains("\nsamples = 100\n"),
+        "the plan no longer has `samples = 100`"
+    );
+    text = text.replace("\nsamples = 100\n", &format!("\nsamples = {n}\n"));
     if let Some(m) = args.next() {
-        text = text.replace("method = \"rosenbrock\"", &format!("method = \"{m}\""));
+        let method = "method = \"rosenbrock\"";
+        assert!(text.contains(method), "the plan no longer names {method}");
+        text = text.replace(method, &format!("method = \"{m}\""));
     }
     let tmp = tempfile::tempdir().expect("tmp");
     let path = tmp.path().join("plan.toml");

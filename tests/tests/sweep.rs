@@ -192,7 +192,9 @@ fn a_sample_past_the_work_budget_is_a_row_with_its_status_and_the_shard_complete
         &format!("method = \"radau5\", max_rhs_evaluations = {limit}"),
     );
     let limited = all(&plan);
-    // the budget is checked before each attempt (at most 3·7 + 2 evaluations each)
+    // the budget is checked before each attempt, and one pass of the step loop costs at
+    // most 3·14 + 3 evaluations (a cold Radau start's Newton iterations, the second
+    // error estimate, the new end point, a breakpoint's fresh derivative)
     for (r, w) in limited.iter().zip(&work) {
         let m = &r.metrics;
         if *w < limit {
@@ -201,7 +203,7 @@ fn a_sample_past_the_work_budget_is_a_row_with_its_status_and_the_shard_complete
                 m, &free[r.index].metrics,
                 "a budget that is not reached changes nothing"
             );
-        } else if *w > limit + 30 {
+        } else if *w > limit + 45 {
             assert_eq!(m.status, Status::BudgetExceeded, "{w} of {limit}");
             let t = m.status_time.unwrap();
             assert!(t > 0.0 && t < 16.0, "{t}");

@@ -387,7 +387,8 @@ trait Stepper {
         stats: &mut Stats,
     ) -> Result<Attempt, SimError>;
 
-    /// `f` jumps at `t` (a breakpoint): forget what depends on the old piece.
+    /// A new smooth piece starts (the start of a run, or a breakpoint where `f` jumps):
+    /// forget what depends on the last one.
     fn restart(&mut self, _ws: &mut Workspace) {}
 }
 

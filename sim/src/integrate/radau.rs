@@ -306,16 +306,17 @@ pub fn radau_step(
             for ((p, yi), zi) in rw.scratch.iter_mut().zip(y).zip(&rw.z[k]) {
                 *p = yi + zi;
             }
-            match sys.rhs(t + nodes[k] * h, &rw.scratch, &mut rw.f[k]) {
-                Ok(()) => {}
-                // a stage outside the valid region (θ near ±π/2) is a failed attempt
-                Err(e @ SimError::Kernel { .. }) => {
-                    *stage_error = Some(e);
-                    return Ok(f64::INFINITY);
-                }
-                Err(e) => return Err(e),
+            let tk = t + nodes[k] * h;
+            if !stage_rhs(
+                sys,
+                tk,
+                &rw.scratch,
+                &mut rw.f[k],
+                rhs_evaluations,
+                stage_error,
+            )? {
+                return Ok(f64::INFINITY);
             }
-            *rhs_evaluations += 1;
         }
         transformed_residuals(&mut rw.f, &rw.w, g, a, b);
         let mut f = std::mem::take(&mut rw.f);
@@ -354,11 +355,8 @@ pub fn radau_step(
         y1[i] = y[i] + rw.z[2][i];
     }
     // error estimate (radau5.f, ESTRAD): (γ/h − W)⁻¹ (f0 + Σ ddᵢ zᵢ / h)
-    for i in 0..n {
-        let e = (DD[0] * rw.z[0][i] + DD[1] * rw.z[1][i] + DD[2] * rw.z[2][i]) / h;
-        rw.scratch[i] = f0[i] + e;
-    }
     let mut est = std::mem::take(&mut rw.scratch);
+    estimate_residual(&rw.z, f0, h, &mut est);
     rw.solve_real(&mut est, diag, h);
     let mut err = norm(&est, &rw.scal);
     if err >= 1.0 && refine {
@@ -369,25 +367,46 @@ pub fn radau_step(
         for ((p, yi), ei) in perturbed.iter_mut().zip(y).zip(&est) {
             *p = yi + ei;
         }
-        match sys.rhs(t, perturbed, f_perturbed) {
-            Ok(()) => {}
-            Err(e @ SimError::Kernel { .. }) => {
-                *stage_error = Some(e);
-                rw.scratch = est;
-                return Ok(f64::INFINITY);
-            }
-            Err(e) => return Err(e),
+        if !stage_rhs(sys, t, perturbed, f_perturbed, rhs_evaluations, stage_error)? {
+            rw.scratch = est;
+            return Ok(f64::INFINITY);
         }
-        *rhs_evaluations += 1;
-        for i in 0..n {
-            let e = (DD[0] * rw.z[0][i] + DD[1] * rw.z[1][i] + DD[2] * rw.z[2][i]) / h;
-            est[i] = f_perturbed[i] + e;
-        }
+        estimate_residual(&rw.z, f_perturbed, h, &mut est);
         rw.solve_real(&mut est, diag, h);
         err = norm(&est, &rw.scal);
     }
     rw.scratch = est;
     Ok(err.max(1e-10))
+}
+
+/// `f(t, x)` into `f`, counted; `Ok(false)` when a kernel refused the stage state (θ
+/// near ±π/2), kept in `stage_error`: a failed attempt, not a failed run.
+fn stage_rhs(
+    sys: &mut impl StiffSystem,
+    t: f64,
+    x: &[f64],
+    f: &mut [f64],
+    rhs_evaluations: &mut u64,
+    stage_error: &mut Option<SimError>,
+) -> Result<bool, SimError> {
+    match sys.rhs(t, x, f) {
+        Ok(()) => {
+            *rhs_evaluations += 1;
+            Ok(true)
+        }
+        Err(e @ SimError::Kernel { .. }) => {
+            *stage_error = Some(e);
+            Ok(false)
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// The error estimate's right-hand side `f + Σ ddᵢ zᵢ / h` (radau5.f, ESTRAD) into `out`.
+fn estimate_residual(z: &[Vec<f64>; 3], f: &[f64], h: f64, out: &mut [f64]) {
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = f[i] + (DD[0] * z[0][i] + DD[1] * z[1][i] + DD[2] * z[2][i]) / h;
+    }
 }
 
 /// RMS of `x` scaled by the inverse weights `inv_scal`.

@@ -585,20 +585,22 @@ fn rerun_commands(dir: &Path, indices: &[usize], n: usize) -> String {
         .filter(|l| l.count == n)
         .map(|l| l.first_id);
     let list = |f: &dyn Fn(usize) -> String| indices.iter().map(|&i| f(i)).collect::<Vec<_>>();
-    let shard_flags = list(&|i| format!("auv sweep PLAN --out {d} --shard {i}/{n}"));
+    let shard_flags_of = |i: usize| format!("auv sweep PLAN --out {d} --shard {i}/{n}");
+    let shard_flags = list(&shard_flags_of);
     let slurm = match first_id {
         Some(first) => format!(
             "sbatch --array={} examples/cluster/slurm.sh PLAN {d}",
             list(&|i| (first + i).to_string()).join(",")
         ),
         None => format!(
-            "sbatch --wrap \"{}\" (no shards.json here: the parts were not run as a Slurm array)",
-            shard_flags[0]
+            "{} (no shards.json here: the parts were not run as a Slurm array)",
+            list(&|i| format!("sbatch --wrap \"{}\"", shard_flags_of(i))).join("; ")
         ),
     };
     let k8s = list(&|i| {
         format!(
-            "kubectl create job auv-shard-{i} --image=IMAGE -- auv sweep PLAN --out {d} --shard {i}/{n}"
+            "kubectl create job auv-shard-{i} --image=IMAGE -- {}",
+            shard_flags_of(i)
         )
     });
     let aws = list(&|i| {
