@@ -8,6 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 mod export;
+mod identify_cmd;
 mod reproduce;
 mod sweep;
 mod sweep_report;
@@ -216,6 +217,35 @@ enum Command {
         #[arg(long, value_delimiter = ',', default_value = "1,1,1,0.5,0.2,0.2")]
         amplitudes: Vec<f64>,
     },
+    /// Identify a model's parameters from a logged experiment (CSV or Parquet with the
+    /// columns of `auv simulate`'s timeseries.csv): filtered regressor, Huber batch least
+    /// squares, standard errors and 95 % intervals; writes identify.json, identify.md,
+    /// figures and the identified model file (docs/identify.md).
+    Identify {
+        /// The log.
+        log: PathBuf,
+        /// The model: a compiled model's name or a model file.
+        #[arg(long)]
+        model: String,
+        /// Output folder.
+        #[arg(long, default_value = "out/identify")]
+        out: PathBuf,
+        /// Replay the identified and the nominal model open-loop on this second log.
+        #[arg(long, value_name = "LOG2")]
+        validate: Option<PathBuf>,
+        /// Filter gain λ_f [1/s] of f(s) = λ_f/(s + λ_f).
+        #[arg(long, default_value_t = 1.0)]
+        lambda_f: f64,
+        /// How the logged force is taken between samples.
+        #[arg(long, value_enum, default_value = "smooth")]
+        force_hold: HoldArg,
+        /// Identify the model file's full parameterisation (default: the identifiable one).
+        #[arg(long)]
+        full: bool,
+        /// Print identify.json instead of the summary.
+        #[arg(long)]
+        json: bool,
+    },
     /// Monte Carlo robustness sweep: run a plan's samples on every core (or one shard of
     /// an array job: --shard I/N, or Slurm / Kubernetes / AWS Batch variables), then
     /// `sweep merge DIR` for the table and report, `sweep replay` for one sample in full.
@@ -245,6 +275,14 @@ enum Command {
 enum ControllerArg {
     Ideal,
     Adaptive,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum HoldArg {
+    /// Interpolated like the states (quadratic through neighbouring samples).
+    Smooth,
+    /// Held from each sample to the next (a sampled controller).
+    Zoh,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -348,6 +386,31 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 tube: a.tube.as_deref(),
             }),
         },
+        Command::Identify {
+            log,
+            model,
+            out,
+            validate,
+            lambda_f,
+            force_hold,
+            full,
+            json,
+        } => identify_cmd::identify(&identify_cmd::IdentifyRequest {
+            log: &log,
+            model: &model,
+            out: &out,
+            validate: validate.as_deref(),
+            options: identify::Options {
+                lambda_f,
+                force_hold: match force_hold {
+                    HoldArg::Smooth => identify::ForceHold::Smooth,
+                    HoldArg::Zoh => identify::ForceHold::Zoh,
+                },
+                full_parameterisation: full,
+                ..identify::Options::default()
+            },
+            json,
+        }),
         Command::Excite {
             scenario,
             out,

@@ -210,7 +210,14 @@ impl Table {
         Ok(buf)
     }
 
-    /// Read a table written by [`Table::to_parquet`] (any number of row groups).
+    /// The column names, in order.
+    pub fn column_names(&self) -> impl Iterator<Item = &str> {
+        self.columns.iter().map(|(n, _)| n.as_str())
+    }
+
+    /// Read a table written by [`Table::to_parquet`] (any number of row groups), or any
+    /// Parquet file of 64-bit integer, float, double, boolean and string columns
+    /// (uncompressed or Snappy; floats are read as doubles).
     pub fn from_parquet(bytes: Vec<u8>) -> Result<Table, TableError> {
         let reader = SerializedFileReader::new(bytes::Bytes::from(bytes)).map_err(perr)?;
         let schema = reader.metadata().file_metadata().schema_descr_ptr();
@@ -288,6 +295,12 @@ fn read_column(r: ColumnReader, n: usize, optional: bool) -> Result<ColumnData, 
         ColumnReader::DoubleColumnReader(mut r) => {
             let mut v = Vec::new();
             r.read_records(n, defs, None, &mut v).map_err(perr)?;
+            ColumnData::F64(with_nulls(v, &def, optional))
+        }
+        ColumnReader::FloatColumnReader(mut r) => {
+            let mut v = Vec::new();
+            r.read_records(n, defs, None, &mut v).map_err(perr)?;
+            let v: Vec<f64> = v.into_iter().map(f64::from).collect();
             ColumnData::F64(with_nulls(v, &def, optional))
         }
         ColumnReader::BoolColumnReader(mut r) => {
