@@ -21,6 +21,7 @@
 //!   t with the batch-means degrees of freedom `1.5 (N/L − 1)`.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use rayon::prelude::*;
 use sim::model::Model;
 
 use crate::filter::Equations;
@@ -116,9 +117,15 @@ pub struct Estimate {
 /// Axis names of the body force.
 pub const AXES: [&str; 6] = ["X", "Y", "Z", "K", "M", "N"];
 
+/// Samples per chunk of the parallel passes: fixed, so that the sums are added in the
+/// same order — and the results are the same bytes — on any number of threads.
+const CHUNK: usize = 4096;
+
 /// Residual `τ_f − Φ_f θ` of every sample.
 fn residuals(eq: &Equations, theta: &[f64]) -> Vec<[f64; 6]> {
     (0..eq.len())
+        .into_par_iter()
+        .with_min_len(CHUNK)
         .map(|k| {
             let p = eq.predict(k, theta);
             std::array::from_fn(|a| eq.tau_f[k][a] - p[a])
@@ -157,31 +164,30 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// `Σ w φ̃ φ̃ᵀ` and `Σ w φ̃ (τ_f − Φ_f θ_nom)` in the scaled coordinates, with the weight
-/// of each equation from `weight(k, axis)`.
+/// of each equation from `weight(k, axis)`: chunks in parallel, added in chunk order.
 fn normal_equations(
     eq: &Equations,
     scale: &[f64],
     rhs: &[[f64; 6]],
-    weight: impl Fn(usize, usize) -> f64,
+    weight: impl Fn(usize, usize) -> f64 + Sync,
 ) -> (DMatrix<f64>, DVector<f64>) {
     let p = eq.n_theta;
+    let chunks: Vec<(DMatrix<f64>, DVector<f64>)> = (0..eq.len().div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let mut a = DMatrix::zeros(p, p);
+            let mut b = DVector::zeros(p);
+            for k in c * CHUNK..((c + 1) * CHUNK).min(eq.len()) {
+                accumulate(eq, scale, rhs, k, &weight, &mut a, &mut b);
+            }
+            (a, b)
+        })
+        .collect();
     let mut a = DMatrix::zeros(p, p);
     let mut b = DVector::zeros(p);
-    for k in 0..eq.len() {
-        for ax in 0..6 {
-            let w = weight(k, ax);
-            if w == 0.0 {
-                continue;
-            }
-            let (cols, vals) = eq.row(k, ax);
-            for (i, (&ci, &vi)) in cols.iter().zip(vals).enumerate() {
-                let x = w * vi * scale[ci];
-                b[ci] += x * rhs[k][ax];
-                for (&cj, &vj) in cols[..=i].iter().zip(&vals[..=i]) {
-                    a[(ci, cj)] += x * vj * scale[cj];
-                }
-            }
-        }
+    for (ca, cb) in chunks {
+        a += ca;
+        b += cb;
     }
     for i in 0..p {
         for j in 0..i {
@@ -189,6 +195,32 @@ fn normal_equations(
         }
     }
     (a, b)
+}
+
+/// Sample `k`'s six equations into the lower triangle of `a` and into `b`.
+fn accumulate(
+    eq: &Equations,
+    scale: &[f64],
+    rhs: &[[f64; 6]],
+    k: usize,
+    weight: &impl Fn(usize, usize) -> f64,
+    a: &mut DMatrix<f64>,
+    b: &mut DVector<f64>,
+) {
+    for ax in 0..6 {
+        let w = weight(k, ax);
+        if w == 0.0 {
+            continue;
+        }
+        let (cols, vals) = eq.row(k, ax);
+        for (i, (&ci, &vi)) in cols.iter().zip(vals).enumerate() {
+            let x = w * vi * scale[ci];
+            b[ci] += x * rhs[k][ax];
+            for (&cj, &vj) in cols[..=i].iter().zip(&vals[..=i]) {
+                a[(ci, cj)] += x * vj * scale[cj];
+            }
+        }
+    }
 }
 
 /// The identifiable subspace of a scaled information matrix `Ã` (relative changes,
@@ -226,6 +258,31 @@ impl Subspace {
         s
     }
 
+    /// The kept directions as the columns of `U`.
+    fn basis(&self) -> DMatrix<f64> {
+        let n = self.information.len();
+        if self.kept.is_empty() {
+            return DMatrix::zeros(n, 0);
+        }
+        DMatrix::from_columns(&self.kept.iter().map(|(u, _)| u.clone()).collect::<Vec<_>>())
+    }
+
+    /// `U (Uᵀ A U)⁻¹ Uᵀ` for another matrix `A` on the kept directions (a later
+    /// iteration's weights, or the bread).
+    fn restricted_inverse(&self, a: &DMatrix<f64>) -> DMatrix<f64> {
+        let u = self.basis();
+        let inner = u.transpose() * a * &u;
+        let eigen = SymmetricEigen::new(inner);
+        let mut inv = DMatrix::zeros(u.ncols(), u.ncols());
+        for (i, &w) in eigen.eigenvalues.iter().enumerate() {
+            if w > 0.0 {
+                let v = eigen.eigenvectors.column(i);
+                inv += v * v.transpose() / w;
+            }
+        }
+        &u * inv * u.transpose()
+    }
+
     /// `Ã⁺ x` on the kept directions.
     fn solve(&self, x: &DVector<f64>) -> DVector<f64> {
         let mut z = DVector::zeros(x.len());
@@ -233,16 +290,6 @@ impl Subspace {
             z += u * (u.dot(x) / w);
         }
         z
-    }
-
-    /// `Ã⁺` on the kept directions.
-    fn pseudo_inverse(&self) -> DMatrix<f64> {
-        let n = self.information.len();
-        let mut p = DMatrix::zeros(n, n);
-        for (u, w) in &self.kept {
-            p += u * u.transpose() / *w;
-        }
-        p
     }
 
     /// The dropped directions, named.
@@ -295,27 +342,30 @@ struct Irls {
     r: Vec<[f64; 6]>,
     iterations: usize,
     converged: bool,
+    /// The identifiable subspace.
+    sub: Subspace,
 }
 
 fn irls(eq: &Equations, nominal: &[f64], scale: &[f64], c: f64) -> Irls {
     let p = eq.n_theta;
     let base = residuals(eq, nominal);
     let update = |z: &DVector<f64>| -> Vec<f64> { (0..p).map(|j| nominal[j] + scale[j] * z[j]).collect() };
-    // ordinary least squares, then again with the axis weights of its residuals
+    // ordinary least squares for the axis scales, then the weighted information decides
+    // the identifiable subspace once (so the iterations below solve one convex problem)
     let (a, b) = normal_equations(eq, scale, &base, |_, _| 1.0);
-    let mut z = Subspace::of(&a, false).solve(&b);
-    let mut sigma = robust_scales(eq, &residuals(eq, &update(&z)));
+    let z0 = Subspace::of(&a, false).solve(&b);
+    let sigma = robust_scales(eq, &residuals(eq, &update(&z0)));
     let (a, b) = normal_equations(eq, scale, &base, |_, ax| 1.0 / (sigma[ax] * sigma[ax]));
-    z = Subspace::of(&a, true).solve(&b);
+    let sub = Subspace::of(&a, true);
+    let mut z = sub.solve(&b);
     let mut r = residuals(eq, &update(&z));
-    sigma = robust_scales(eq, &r);
     // Huber with the scale fixed
     let (mut iterations, mut converged) = (2, false);
-    while iterations < 50 {
+    while iterations < 100 {
         let (a, b) = normal_equations(eq, scale, &base, |k, ax| {
             huber_weight(r[k][ax] / sigma[ax], c) / (sigma[ax] * sigma[ax])
         });
-        let z_new = Subspace::of(&a, true).solve(&b);
+        let z_new = sub.restricted_inverse(&a) * b;
         let change = (&z_new - &z).amax();
         z = z_new;
         r = residuals(eq, &update(&z));
@@ -331,6 +381,7 @@ fn irls(eq: &Equations, nominal: &[f64], scale: &[f64], c: f64) -> Irls {
         r,
         iterations,
         converged,
+        sub,
     }
 }
 
@@ -503,7 +554,7 @@ pub fn estimate(eq: &Equations, model: &Model, options: &Options, path: &str) ->
         let u = fit.r[k][ax] / fit.sigma[ax];
         if u.abs() <= c { 1.0 / (fit.sigma[ax] * fit.sigma[ax]) } else { 0.0 }
     });
-    let sub = Subspace::of(&bread, true);
+    let sub = &fit.sub;
     let mut scores = vec![0.0; eq.len() * p];
     for k in 0..eq.len() {
         for ax in 0..6 {
@@ -516,7 +567,7 @@ pub fn estimate(eq: &Equations, model: &Model, options: &Options, path: &str) ->
         }
     }
     let omega = batch_means_covariance(&scores, p, l);
-    let binv = sub.pseudo_inverse();
+    let binv = sub.restricted_inverse(&bread);
     let cov_z = &binv * omega * &binv;
     let t = t_quantile_95(dof);
     let identifiable = sub.determined();
