@@ -20,6 +20,8 @@ pub struct IdentifyRequest<'a> {
     pub out: &'a Path,
     /// A second log to validate on.
     pub validate: Option<&'a Path>,
+    /// Replay windows of the validation [s].
+    pub horizon: f64,
     /// Filter, loss and parameterisation.
     pub options: Options,
     /// Print identify.json.
@@ -32,6 +34,9 @@ pub fn identify(r: &IdentifyRequest) -> Result<ExitCode> {
     if !(o.lambda_f.is_finite() && o.lambda_f > 0.0) {
         bail!("--lambda-f must be a positive number of 1/s, not {}", o.lambda_f);
     }
+    if !(r.horizon.is_finite() && r.horizon > 0.0) {
+        bail!("--horizon must be a positive number of seconds, not {}", r.horizon);
+    }
     let file = Model::load(r.model, r.model)?;
     let model = identify::working_model(&file, o.full_parameterisation, r.model)?;
     let start = Instant::now();
@@ -40,7 +45,7 @@ pub fn identify(r: &IdentifyRequest) -> Result<ExitCode> {
     let validation = match r.validate {
         Some(p) => {
             let second = Log::read(p, &model, o.gap_factor)?;
-            Some(identify::validate::validate(&model, &estimate.theta, &second, o)?)
+            Some(identify::validate::validate(&model, &estimate.theta, &second, o, r.horizon)?)
         }
         None => None,
     };

@@ -233,6 +233,10 @@ enum Command {
         /// Replay the identified and the nominal model open-loop on this second log.
         #[arg(long, value_name = "LOG2")]
         validate: Option<PathBuf>,
+        /// Length [s] of the validation's open-loop replay windows, each started from the
+        /// logged state.
+        #[arg(long, default_value_t = 2.0)]
+        horizon: f64,
         /// Filter gain λ_f [1/s] of f(s) = λ_f/(s + λ_f).
         #[arg(long, default_value_t = 1.0)]
         lambda_f: f64,
@@ -391,6 +395,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             model,
             out,
             validate,
+            horizon,
             lambda_f,
             force_hold,
             full,
@@ -400,6 +405,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             model: &model,
             out: &out,
             validate: validate.as_deref(),
+            horizon,
             options: identify::Options {
                 lambda_f,
                 force_hold: match force_hold {

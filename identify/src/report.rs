@@ -261,7 +261,7 @@ impl Identification {
         }
         let _ = writeln!(md, "\n![forces](forces.svg)\n");
         if let Some(v) = &self.validation {
-            let _ = writeln!(md, "## Validation on `{}` ({} rows, {} s)\n\nOpen-loop replay with the logged force from each segment's first state; RMS errors over the replay and R² of the filtered equations.\n\n| parameters | status | RMS v error (u v w p q r) | RMS η error (x y z φ θ ψ) | filtered-force R² (X Y Z K M N) |\n|---|---|---|---|---|", v.log, v.rows, human(v.duration));
+            let _ = writeln!(md, "## Validation on `{}` ({} rows, {} s)\n\nOpen-loop replay with the logged force over windows of {} s, each from the logged state at its start; RMS errors over the replay and R² of the filtered equations.\n\n| parameters | status | RMS v error (u v w p q r) | RMS η error (x y z φ θ ψ) | filtered-force R² (X Y Z K M N) |\n|---|---|---|---|---|", v.log, v.rows, human(v.duration), human(v.horizon));
             for p in &v.predictions {
                 let list = |x: &[f64; 6], f: &dyn Fn(f64) -> String| x.iter().map(|v| f(*v)).collect::<Vec<_>>().join(", ");
                 let _ = writeln!(

@@ -32,6 +32,8 @@ pub struct Prediction {
 pub struct Validation {
     /// The second log.
     pub log: String,
+    /// Length of the replay windows [s].
+    pub horizon: f64,
     /// Rows used.
     pub rows: usize,
     /// Seconds covered.
@@ -82,16 +84,23 @@ fn rk4_step(
     Ok(())
 }
 
-/// Replay `theta` open-loop on every segment of `log`.
-fn replay(model: &Model, theta: &[f64], log: &Log, hold: ForceHold, name: &'static str) -> Prediction {
+/// Replay `theta` open-loop on every segment of `log`, restarting from the logged state
+/// every `horizon` seconds.
+fn replay(model: &Model, theta: &[f64], log: &Log, hold: ForceHold, horizon: f64, name: &'static str) -> Prediction {
     let mut se_eta = [0.0; 6];
     let mut se_nu = [0.0; 6];
     let mut ss_nu = [0.0; 6];
     let mut n = 0usize;
     let mut status = "completed".to_string();
     'segments: for seg in &log.segments {
-        let mut x: [f64; 12] = std::array::from_fn(|i| if i < 6 { log.eta[seg.start][i] } else { log.nu[seg.start][i - 6] });
+        let logged = |k: usize| -> [f64; 12] { std::array::from_fn(|i| if i < 6 { log.eta[k][i] } else { log.nu[k][i - 6] }) };
+        let mut x = logged(seg.start);
+        let mut window_start = log.t[seg.start];
         for k in seg.start + 1..seg.end {
+            if log.t[k - 1] - window_start >= horizon - 1e-9 {
+                x = logged(k - 1);
+                window_start = log.t[k - 1];
+            }
             let h = (log.t[k] - log.t[k - 1]) / SUBSTEPS as f64;
             for j in 0..SUBSTEPS {
                 let t = log.t[k - 1] + j as f64 * h;
@@ -134,21 +143,23 @@ fn filtered_r2(eq: &Equations, theta: &[f64]) -> [f64; 6] {
 }
 
 /// Validate the identified parameters against the nominal ones on `log`.
-pub fn validate(model: &Model, identified: &[f64], log: &Log, options: &Options) -> Result<Validation, IdentifyError> {
+pub fn validate(model: &Model, identified: &[f64], log: &Log, options: &Options, horizon: f64) -> Result<Validation, IdentifyError> {
     let eq = Equations::from_log(log, model, options)?;
     let nominal = model.layout().theta_nominal.clone();
     let predictions = [("identified", identified), ("nominal", &nominal[..])]
         .into_iter()
         .map(|(name, theta)| {
-            let mut p = replay(model, theta, log, options.force_hold, name);
+            let mut p = replay(model, theta, log, options.force_hold, horizon, name);
             p.filtered_force_r2 = filtered_r2(&eq, theta);
             p
         })
         .collect();
     Ok(Validation {
         log: log.path.clone(),
+        horizon,
         rows: log.rows_used(),
         duration: log.duration(),
         predictions,
     })
 }
+

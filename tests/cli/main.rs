@@ -5,6 +5,8 @@
 use std::path::Path;
 use std::process::Command;
 
+mod identify;
+
 fn auv() -> Command {
     // the binary cargo built for this test target (never a stale one from another build),
     // started outside the repository: every command must work from any folder
