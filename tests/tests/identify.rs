@@ -141,3 +141,79 @@ fn a_log_that_never_moves_sway_roll_and_yaw_names_those_parameters_unidentifiabl
         }
     }
 }
+
+/// The CSV log at `path` as an uncompressed Parquet file at `out`.
+fn parquet_copy(path: &Path, out: &Path) {
+    let mut reader = csv::Reader::from_path(path).unwrap();
+    let header: Vec<String> = reader.headers().unwrap().iter().map(str::to_string).collect();
+    let mut columns: Vec<Vec<Option<f64>>> = vec![Vec::new(); header.len()];
+    for record in reader.records() {
+        for (c, v) in record.unwrap().iter().enumerate() {
+            columns[c].push(Some(v.parse().unwrap()));
+        }
+    }
+    let table = sim::sweep::Table {
+        columns: header.into_iter().zip(columns.into_iter().map(sim::sweep::ColumnData::F64)).collect(),
+    };
+    std::fs::write(out, table.to_parquet().unwrap()).unwrap();
+}
+
+#[test]
+fn a_parquet_log_identifies_to_the_same_bytes_as_its_csv_and_any_thread_count_agrees() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = EXCITED.replace("duration = 120.0", "duration = 40.0").replace("settle_time = 60.0", "settle_time = 20.0");
+    let csv_path = simulate(&text, dir.path());
+    let parquet = dir.path().join("log.parquet");
+    parquet_copy(&csv_path, &parquet);
+    let model = bluerov2();
+    let o = Options::default();
+    let run = |p: &Path| identify::identify(&Log::read(p, &model, 3.0).unwrap(), &model, &o).unwrap();
+    let (a, b) = (run(&csv_path), run(&parquet));
+    assert_eq!(a.theta, b.theta);
+    assert_eq!(a.covariance, b.covariance);
+    // one thread gives the same bytes as the default pool
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let c = one.install(|| run(&csv_path));
+    assert_eq!(a.theta, c.theta);
+    assert_eq!(a.covariance, c.covariance);
+}
+
+#[test]
+fn outliers_in_the_log_are_down_weighted_by_the_huber_loss() {
+    let dir = tempfile::tempdir().unwrap();
+    let clean = simulate(EXCITED, dir.path());
+    let noisy = dir.path().join("noisy.csv");
+    noisy_copy(&clean, 3, &noisy);
+    // one row in a hundred with a DVL glitch of 0.3 m/s in surge (a lost bottom lock):
+    // the filtered acceleration λ_f(v − w) takes it at once, a gross error in that
+    // sample's equations (a glitch in the force or in a filtered signal is spread over
+    // the filter's 1 s and stays small)
+    let mut reader = csv::Reader::from_path(&noisy).unwrap();
+    let header = reader.headers().unwrap().clone();
+    let u3 = header.iter().position(|h| h == "u").unwrap();
+    let glitched = dir.path().join("glitched.csv");
+    let mut writer = csv::Writer::from_path(&glitched).unwrap();
+    writer.write_record(&header).unwrap();
+    for (k, record) in reader.records().enumerate() {
+        let mut row: Vec<String> = record.unwrap().iter().map(str::to_string).collect();
+        if k % 100 == 37 {
+            let x: f64 = row[u3].parse().unwrap();
+            row[u3] = format!("{:?}", x + 0.3);
+        }
+        writer.write_record(&row).unwrap();
+    }
+    writer.flush().unwrap();
+    let model = bluerov2();
+    let log = Log::read(&glitched, &model, 3.0).unwrap();
+    let worst = |c: f64| {
+        let o = Options { huber_c: c, ..Options::default() };
+        let e = identify::identify(&log, &model, &o).unwrap();
+        (0..e.names.len()).map(|j| relative_error(e.theta[j], e.nominal[j]) / e.std_error[j].unwrap() * e.nominal[j].abs()).fold(0.0, f64::max)
+    };
+    // the worst error in standard errors: least squares (c = ∞) is pulled off by the
+    // glitches, Huber is not
+    let (huber, least_squares) = (worst(1.345), worst(f64::INFINITY));
+    eprintln!("worst error in standard errors: Huber {huber:.2}, least squares {least_squares:.2}");
+    assert!(huber < 3.5, "{huber}");
+    assert!(least_squares > 1.5 * huber, "Huber {huber} vs least squares {least_squares}");
+}
