@@ -92,17 +92,17 @@ fn read_csv(path: &str, wanted: &dyn Fn(&[String]) -> Vec<String>) -> Result<Col
         .map(|n| header.iter().position(|h| h == n).unwrap_or(usize::MAX))
         .collect();
     let mut values = vec![Vec::new(); names.len()];
-    let mut record = csv::StringRecord::new();
+    let mut record = csv::ByteRecord::new();
     let mut row = 0;
     loop {
-        match reader.read_record(&mut record) {
+        match reader.read_byte_record(&mut record) {
             Ok(false) => break,
             Ok(true) => {}
             Err(e) => return Err(read_error(path, format!("row {}: {e}", row + 1))),
         }
         row += 1;
         for (c, &i) in index.iter().enumerate() {
-            let field = record.get(i).unwrap_or("");
+            let field = record.get(i).and_then(|b| std::str::from_utf8(b).ok()).unwrap_or("?");
             let v = if field.is_empty() || field.eq_ignore_ascii_case("nan") {
                 f64::NAN
             } else {
