@@ -210,12 +210,19 @@ enum Command {
         /// Output folder: scenario.toml, excite.md, excite.json.
         #[arg(long, default_value = "out/excite")]
         out: PathBuf,
-        /// Candidate angular frequencies [rad/s].
-        #[arg(long, value_delimiter = ',', default_value = "0.3,1,2,3")]
+        /// Candidate angular frequencies [rad/s] (default: per axis, {0.5, 1, 2, 4} over
+        /// the vehicle's time constant M_ii/D_ii).
+        #[arg(long, value_delimiter = ',')]
         frequencies: Vec<f64>,
-        /// Candidate amplitude per axis of η_d (x, y, z in m; φ, θ, ψ in rad).
-        #[arg(long, value_delimiter = ',', default_value = "1,1,1,0.5,0.2,0.2")]
+        /// Candidate amplitude per axis of η_d (x, y, z in m; φ, θ, ψ in rad) (default:
+        /// per candidate, the largest within half the region's velocity bound and 30 % of
+        /// the axis's thrust).
+        #[arg(long, value_delimiter = ',')]
         amplitudes: Vec<f64>,
+        /// Keep the scenario's adaptation gains (default: design K_θ for convergence by
+        /// the scenario's settle time when they do not reach it).
+        #[arg(long)]
+        keep_gains: bool,
     },
     /// Identify a model's parameters from a logged experiment (CSV or Parquet with the
     /// columns of `auv simulate`'s timeseries.csv): filtered regressor, Huber batch least
@@ -422,7 +429,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             out,
             frequencies,
             amplitudes,
-        } => excite_cmd(&scenario, &out, frequencies, &amplitudes),
+            keep_gains,
+        } => excite_cmd(&scenario, &out, frequencies, &amplitudes, keep_gains),
         Command::Export {
             model,
             controller,
@@ -664,26 +672,32 @@ fn excite_cmd(
     out: &Path,
     frequencies: Vec<f64>,
     amplitudes: &[f64],
+    keep_gains: bool,
 ) -> Result<ExitCode> {
     let s = sim::Scenario::load(scenario)?;
     note_if_interpreted(s.model());
-    let Ok(amplitudes) = <[f64; 6]>::try_from(amplitudes) else {
-        bail!(
-            "--amplitudes: expected 6 numbers (x, y, z, φ, θ, ψ), got {}",
-            amplitudes.len()
-        );
+    let amplitudes = if amplitudes.is_empty() {
+        None
+    } else {
+        let Ok(a) = <[f64; 6]>::try_from(amplitudes) else {
+            bail!(
+                "--amplitudes: expected 6 numbers (x, y, z, φ, θ, ψ), got {}",
+                amplitudes.len()
+            );
+        };
+        Some(a)
     };
-    if frequencies.is_empty()
-        || frequencies
-            .iter()
-            .chain(&amplitudes)
-            .any(|x| !(x.is_finite() && *x > 0.0))
+    if frequencies
+        .iter()
+        .chain(amplitudes.iter().flatten())
+        .any(|x| !(x.is_finite() && *x > 0.0))
     {
         bail!("--frequencies and --amplitudes must be positive finite numbers");
     }
     let opts = verify::excite::ExciteOptions {
-        frequencies,
+        frequencies: (!frequencies.is_empty()).then_some(frequencies),
         amplitudes,
+        design_gains: !keep_gains,
         ..Default::default()
     };
     let report = verify::excite::design(&s, &opts).with_context(|| {
@@ -720,6 +734,21 @@ fn excite_cmd(
             .count(),
         report.wall_seconds
     );
+    if let Some(g) = &report.gains {
+        let slowest = &g.predicted[0];
+        println!(
+            "adaptation gains: {}; slowest direction predicted to reach 1 % at {:.1} s (target settle_time {:.1} s)",
+            if g.designed { "K_θ designed" } else { "the scenario's" },
+            slowest.time_to_1pct,
+            g.target_time
+        );
+        if let Some(b) = &g.bottleneck {
+            let thrust = report.peak_thrust_fraction.map_or(String::new(), |f| {
+                format!("; the designed run's thrusters peak at {:.0} % of their limits", 100.0 * f)
+            });
+            println!("bottleneck: {b}{thrust}");
+        }
+    }
     println!("wrote {}", out.display());
     Ok(ExitCode::SUCCESS)
 }

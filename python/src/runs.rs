@@ -275,12 +275,8 @@ pub fn excite(
     threads: usize,
 ) -> PyResult<String> {
     let mut opts = verify::excite::ExciteOptions::default();
-    if let Some(f) = frequencies {
-        opts.frequencies = f;
-    }
-    if let Some(a) = amplitudes {
-        opts.amplitudes = a;
-    }
+    opts.frequencies = frequencies;
+    opts.amplitudes = amplitudes;
     if threads > 0 {
         opts.threads = threads;
     }

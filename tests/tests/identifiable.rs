@@ -132,7 +132,8 @@ fn the_designed_excitation_raises_lambda_min_and_respects_its_bounds() {
     )
     .unwrap();
     let opts = verify::excite::ExciteOptions {
-        frequencies: vec![0.3, 3.0],
+        frequencies: Some(vec![0.3, 3.0]),
+        amplitudes: Some([1.0, 1.0, 1.0, 0.5, 0.2, 0.2]),
         ..Default::default()
     };
     let r = verify::excite::design(&s, &opts).unwrap();

@@ -19,6 +19,9 @@
 //!    down until the run is admissible, and is simulated at the scenario's own
 //!    tolerance: `Z(T)` after, and every estimate's final error.
 
+pub mod gains;
+pub mod scale;
+
 use nalgebra::DMatrix;
 use serde::Serialize;
 use toml::{Table, Value};
@@ -33,10 +36,14 @@ const HELIX: &str = include_str!("../../models/trajectories/helix.toml");
 /// Grid of candidate excitations.
 #[derive(Clone, Debug, Serialize)]
 pub struct ExciteOptions {
-    /// Angular frequencies [rad/s].
-    pub frequencies: Vec<f64>,
-    /// Amplitude on each axis of `η_d` (m for x, y, z; rad for φ, θ, ψ).
-    pub amplitudes: [f64; 6],
+    /// Angular frequencies [rad/s] (`None`: per axis, sized to the vehicle; [`scale`]).
+    pub frequencies: Option<Vec<f64>>,
+    /// Amplitude on each axis of `η_d` (m for x, y, z; rad for φ, θ, ψ; `None`: per
+    /// candidate, sized to the vehicle).
+    pub amplitudes: Option<[f64; 6]>,
+    /// Design the adaptation gains `K_θ` for convergence by the scenario's settle time
+    /// when its own do not reach it ([`gains`]).
+    pub design_gains: bool,
     /// Tolerance of the candidate runs (`rtol = atol`): information matrices need not be
     /// integrated to the scenario's tolerance.
     pub candidate_tolerance: f64,
@@ -47,8 +54,9 @@ pub struct ExciteOptions {
 impl Default for ExciteOptions {
     fn default() -> Self {
         ExciteOptions {
-            frequencies: vec![0.3, 1.0, 2.0, 3.0],
-            amplitudes: [1.0, 1.0, 1.0, 0.5, 0.2, 0.2],
+            frequencies: None,
+            amplitudes: None,
+            design_gains: true,
             candidate_tolerance: 1e-7,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
@@ -91,6 +99,8 @@ pub struct ParameterChange {
     pub error_before: f64,
     /// Final error with it.
     pub error_after: f64,
+    /// With it: the time after which the error stays within 1 % (measured; null if never).
+    pub within_1pct_after: Option<f64>,
 }
 
 /// The design and its re-measurement.
@@ -104,6 +114,10 @@ pub struct ExciteReport {
     pub combinations: Vec<String>,
     /// Grid.
     pub options: ExciteOptions,
+    /// How the candidates were sized to the vehicle (when they were).
+    pub vehicle: Option<Vec<scale::AxisScale>>,
+    /// The adaptation gains of the designed run and the predicted convergence times.
+    pub gains: Option<gains::GainDesign>,
     /// Every candidate.
     pub candidates: Vec<Candidate>,
     /// Clarabel's answer.
@@ -128,6 +142,9 @@ pub struct ExciteReport {
     pub velocity_bound: [f64; 6],
     /// The pitch bound, likewise.
     pub pitch_bound: f64,
+    /// Largest thruster command of the designed run over its limit (the smaller side's
+    /// magnitude); `None` without `[actuators]`.
+    pub peak_thrust_fraction: Option<f64>,
     /// Largest `|v_i|` and `|θ|` of the designed run.
     pub design_max_abs_velocity: [f64; 6],
     /// Pitch.
@@ -182,12 +199,14 @@ fn trajectory_parts(s: &sim::Scenario) -> Result<(Vec<String>, Table), VerifyErr
 }
 
 /// The scenario with the identifiable parameterisation, `extra[axis]` added to `η_d`,
-/// and optionally another tolerance.
+/// and optionally another tolerance and other adaptation gains `(Γ, K_θ)` (diagonals of
+/// the identifiable parameterisation's length).
 fn variant(
     s: &sim::Scenario,
     name: &str,
     extra: &[String; 6],
     tolerance: Option<f64>,
+    gains: Option<(&[f64], &[f64])>,
 ) -> Result<(sim::Scenario, String), VerifyError> {
     let mut table = scenario_table(s)?;
     let (eta_d, defs) = trajectory_parts(s)?;
@@ -228,6 +247,11 @@ fn variant(
             "parameterisation".into(),
             Value::String("identifiable".into()),
         );
+        if let Some((gamma, k)) = gains {
+            let list = |v: &[f64]| Value::Array(v.iter().map(|x| Value::Float(*x)).collect());
+            a.insert("gamma".into(), list(gamma));
+            a.insert("k_theta".into(), list(k));
+        }
     }
     let m = s.model();
     let spec = if m.compiled() {
@@ -323,24 +347,22 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         )));
     }
     let none: [String; 6] = Default::default();
-    let (unexcited, _) = variant(s, &format!("{}-unexcited", s.name()), &none, None)?;
+    let (unexcited, _) = variant(s, &format!("{}-unexcited", s.name()), &none, None, None)?;
     let layout = unexcited.model().layout().clone();
     let before = run_facts(&unexcited)?;
     // the bounds candidates are held to: the region, or what the unexcited run reaches
     let base = &before;
-    let grid: Vec<(usize, f64)> = (0..6)
-        .flat_map(|a| opts.frequencies.iter().map(move |&w| (a, w)))
-        .collect();
-    let results = parallel_map(&grid, opts.threads.max(1), |&(axis, omega)| {
+    let (grid, vehicle) = candidate_grid(s, opts)?;
+    let results = parallel_map(&grid, opts.threads.max(1), |&(axis, omega, amplitude)| {
         let mut extra: [String; 6] = Default::default();
-        extra[axis] = sinusoid(opts.amplitudes[axis], omega);
-        let (c, _) = variant(s, "candidate", &extra, Some(opts.candidate_tolerance))?;
+        extra[axis] = sinusoid(amplitude, omega);
+        let (c, _) = variant(s, "candidate", &extra, Some(opts.candidate_tolerance), None)?;
         run_facts(&c)
     });
     let mut candidates = Vec::new();
     let mut infos = Vec::new();
     let mut admissible_idx = Vec::new();
-    for (k, (&(axis, omega), r)) in grid.iter().zip(results).enumerate() {
+    for (k, (&(axis, omega, amplitude), r)) in grid.iter().zip(results).enumerate() {
         let (f, why) = match r {
             Ok(f) => {
                 let why = violation(&f, base, &layout);
@@ -357,7 +379,7 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         candidates.push(Candidate {
             axis: AXES[axis],
             omega,
-            amplitude: opts.amplitudes[axis],
+            amplitude,
             lambda_min_z: f.as_ref().map_or(f64::NAN, |f| lambda_min(&f.z)),
             max_abs_velocity: f.as_ref().map_or([f64::NAN; 6], |f| f.max_abs_velocity),
             max_abs_pitch: f.as_ref().map_or(f64::NAN, |f| f.max_abs_pitch),
@@ -382,8 +404,9 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
     for (w, &k) in answer.weights.iter().zip(&admissible_idx) {
         candidates[k].weight = *w;
     }
+    let designed = designed_run(s, &candidates, base, &layout, opts.design_gains)?;
     let (design_scenario, text, facts, amplitude_scale) =
-        designed_run(s, &candidates, base, &layout)?;
+        (designed.scenario, designed.text, designed.facts, designed.scale);
     let parameters = parameter_changes(&before.run, &facts.run);
     let velocity_bound =
         std::array::from_fn(|i| layout.velocity_max[i].max(before.max_abs_velocity[i]));
@@ -399,6 +422,8 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
             .map(|r| r.combinations.clone())
             .unwrap_or_default(),
         options: opts.clone(),
+        vehicle,
+        gains: designed.gains,
         candidates,
         design: answer,
         design_lambda_verified,
@@ -410,6 +435,7 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         parameters,
         velocity_bound,
         pitch_bound,
+        peak_thrust_fraction: peak_thrust_fraction(&facts.run, &layout),
         design_max_abs_velocity: facts.max_abs_velocity,
         design_max_abs_pitch: facts.max_abs_pitch,
         scenario_toml: text,
@@ -418,30 +444,90 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
     })
 }
 
-/// The design trajectory at the scenario's tolerance, amplitudes halved until admissible.
+/// Largest `|u_i| / limit_i` of a run (the limit: the smaller of `|min|` and `max`).
+fn peak_thrust_fraction(run: &sim::RunOutput, layout: &kernel_api::ModelLayout) -> Option<f64> {
+    let (a, limits) = (run.summary.actuators.as_ref()?, &layout.actuators.as_ref()?.limits);
+    Some(
+        a.peak_abs_command
+            .iter()
+            .zip(limits)
+            .map(|(p, l)| p / l[0].abs().min(l[1].abs()))
+            .fold(0.0, f64::max),
+    )
+}
+
+/// The designed run: its scenario (and TOML), what it showed, the amplitude scale and
+/// the gains.
+struct Designed {
+    scenario: sim::Scenario,
+    text: String,
+    facts: RunFacts,
+    scale: f64,
+    gains: Option<gains::GainDesign>,
+}
+
+/// The design trajectory at the scenario's tolerance, amplitudes halved until admissible;
+/// with `design_gains`, `K_θ` designed from that run's memory ([`gains::design`]) and the
+/// run repeated with it (halving on if the new gains break a bound).
 fn designed_run(
     s: &sim::Scenario,
     candidates: &[Candidate],
     base: &RunFacts,
     layout: &kernel_api::ModelLayout,
-) -> Result<(sim::Scenario, String, RunFacts, f64), VerifyError> {
+    design_gains: bool,
+) -> Result<Designed, VerifyError> {
     let mut scale = 1.0;
+    let name = format!("{}-excited", s.name());
     for _ in 0..8 {
         let mut extra: [String; 6] = Default::default();
         for c in candidates.iter().filter(|c| c.weight > 1e-6) {
             let axis = AXES.iter().position(|a| *a == c.axis).expect("axis");
             extra[axis].push_str(&sinusoid(scale * c.weight.sqrt() * c.amplitude, c.omega));
         }
-        let (scenario, text) = variant(s, &format!("{}-excited", s.name()), &extra, None)?;
+        let (scenario, text) = variant(s, &name, &extra, None, None)?;
+        let facts = run_facts(&scenario)?;
+        if violation(&facts, base, layout).is_some() {
+            scale *= 0.5;
+            continue;
+        }
+        let g = match design_gains.then(|| gains::design(&facts.z, &scenario)).flatten() {
+            Some(g) if g.designed => g,
+            other => return Ok(Designed { scenario, text, facts, scale, gains: other }),
+        };
+        let (scenario, text) = variant(s, &name, &extra, None, Some((&g.gamma, &g.k_theta)))?;
         let facts = run_facts(&scenario)?;
         if violation(&facts, base, layout).is_none() {
-            return Ok((scenario, text, facts, scale));
+            return Ok(Designed { scenario, text, facts, scale, gains: Some(g) });
         }
         scale *= 0.5;
     }
     Err(VerifyError::Io(
         "the designed excitation leaves the bounds even at 1/128 of its amplitude".into(),
     ))
+}
+
+/// The candidates `(axis, ω, A)`: the options' frequencies and amplitudes where given,
+/// sized to the vehicle where not (with the sizing, for the report).
+fn candidate_grid(
+    s: &sim::Scenario,
+    opts: &ExciteOptions,
+) -> Result<(Vec<(usize, f64, f64)>, Option<Vec<scale::AxisScale>>), VerifyError> {
+    let vehicle = scale::vehicle_grid(s)?;
+    let grid = (0..6)
+        .flat_map(|a| {
+            let freqs: Vec<f64> = match &opts.frequencies {
+                Some(f) => f.clone(),
+                None => vehicle[a].candidates.iter().map(|(w, _)| *w).collect(),
+            };
+            let v = &vehicle[a];
+            freqs.into_iter().map(move |w| {
+                let amp = opts.amplitudes.map_or_else(|| v.amplitude(w), |x| x[a]);
+                (a, w, amp)
+            })
+        })
+        .collect();
+    let sized = opts.frequencies.is_none() || opts.amplitudes.is_none();
+    Ok((grid, sized.then_some(vehicle)))
 }
 
 fn parameter_changes(before: &sim::RunOutput, after: &sim::RunOutput) -> Vec<ParameterChange> {
@@ -456,6 +542,7 @@ fn parameter_changes(before: &sim::RunOutput, after: &sim::RunOutput) -> Vec<Par
             true_value: pb.true_value,
             error_before: pb.final_error,
             error_after: pa.final_error,
+            within_1pct_after: pa.within_1pct_after,
         })
         .collect()
 }
@@ -516,7 +603,7 @@ impl ExciteReport {
     pub fn markdown(&self) -> String {
         let h = sim::output::human;
         let mut m = format!(
-            "# Excitation design for `{}`\n\nModel `{}` (identifiable parameterisation: {}). Candidates: one sinusoid `A sin(ω t)` added to one axis of the desired trajectory, ω ∈ {{{}}} rad/s, A = {} (x, y, z in m; φ, θ, ψ in rad), each run in closed loop at rtol = atol = {}. A candidate is admissible when its velocities and pitch stay within the model's region (or within what the unexcited run reaches anyway) and no thruster saturates. Design: E-optimal, maximise λ_min(Σ w_c D^-1/2 Z_c D^-1/2) over the admissible candidates' weights (Σ w = 1, w ≥ 0, D = diag of the mean Z_c), a Clarabel SDP: status {}, {} iterations, t = {:.4e}; verified lower bound at the weights used: {}. The design adds every candidate with amplitude √w_c·A_c{}.\n\n",
+            "# Excitation design for `{}`\n\nModel `{}` (identifiable parameterisation: {}). Candidates: one sinusoid `A sin(ω t)` added to one axis of the desired trajectory ({}), each run in closed loop at rtol = atol = {}. A candidate is admissible when its velocities and pitch stay within the model's region (or within what the unexcited run reaches anyway) and no thruster saturates. Design: E-optimal, maximise λ_min(Σ w_c D^-1/2 Z_c D^-1/2) over the admissible candidates' weights (Σ w = 1, w ≥ 0, D = diag of the mean Z_c), a Clarabel SDP: status {}, {} iterations, t = {:.4e}; verified lower bound at the weights used: {}. The design adds every candidate with amplitude √w_c·A_c{}.\n\n",
             self.scenario,
             self.model,
             if self.combinations.is_empty() {
@@ -524,13 +611,14 @@ impl ExciteReport {
             } else {
                 self.combinations.join("; ")
             },
-            self.options
-                .frequencies
-                .iter()
-                .map(|w| h(*w))
-                .collect::<Vec<_>>()
-                .join(", "),
-            self.options.amplitudes.map(h).join(", "),
+            match (&self.options.frequencies, &self.options.amplitudes) {
+                (Some(f), Some(a)) => format!(
+                    "ω ∈ {{{}}} rad/s, A = {} (x, y, z in m; φ, θ, ψ in rad)",
+                    f.iter().map(|w| h(*w)).collect::<Vec<_>>().join(", "),
+                    a.map(h).join(", ")
+                ),
+                _ => "frequencies and amplitudes sized to the vehicle: see \"Vehicle sizing\"".to_string(),
+            },
             h(self.options.candidate_tolerance),
             self.design.status,
             self.design.iterations,
@@ -570,6 +658,8 @@ impl ExciteReport {
                 .filter(|p| p.error_before <= 0.01)
                 .count()
         ));
+        self.gains_markdown(&mut m);
+        self.vehicle_markdown(&mut m);
         m.push_str("## Candidates\n\n| axis | ω [rad/s] | A | λ_min(Z(T)) | admissible | weight |\n|---|---|---|---|---|---|\n");
         for c in &self.candidates {
             m.push_str(&format!(
@@ -583,5 +673,67 @@ impl ExciteReport {
             ));
         }
         m
+    }
+
+    fn gains_markdown(&self, m: &mut String) {
+        let h = sim::output::human;
+        let Some(g) = &self.gains else { return };
+        m.push_str(&format!(
+            "## Adaptation gains\n\nPredicted from the designed run's memory Z̄ (Γ K_θ Z̄ θ̃ decay from θ̂(0) = 0 while the memory builds up as 1 − e^(−t/ε_m); a direction of rate r reaches 1 % when r (t − ε_m(1 − e^(−t/ε_m))) = ln 100, ε_m = {} s), against the target settle_time = {} s. {}\n\n",
+            h(g.memory),
+            h(g.target_time),
+            if g.designed {
+                format!(
+                    "The scenario's gains would need {} s: K_θ,j = c/(γ_j Z̄_jj) with c = {:.4e} (the Jacobi-scaled memory Ẑ has eigenvalues in [{:.3e}, {:.3e}]).",
+                    h(g.predicted_with_scenario_gains[0].time_to_1pct),
+                    g.rate_scale.unwrap_or(f64::NAN),
+                    g.scaled_memory_range[0],
+                    g.scaled_memory_range[1]
+                )
+            } else {
+                "The scenario's gains reach it: kept.".to_string()
+            }
+        ));
+        m.push_str("| direction (slowest first) | rate [1/s] | predicted time to 1 % [s] |\n|---|---|---|\n");
+        for d in g.predicted.iter().take(6) {
+            let c: Vec<String> = d.combination.iter().map(|(n, w)| format!("{w:+.2}·{n}")).collect();
+            m.push_str(&format!("| {} | {:.3e} | {} |\n", c.join(" "), d.rate, h(d.time_to_1pct)));
+        }
+        let measured = self
+            .parameters
+            .iter()
+            .map(|p| p.within_1pct_after.unwrap_or(f64::INFINITY))
+            .fold(0.0, f64::max);
+        m.push_str(&format!(
+            "\nMeasured on the designed run: the last parameter stays within 1 % from t = {} s on (predicted for the slowest direction: {} s).\n",
+            h(measured),
+            h(g.predicted[0].time_to_1pct)
+        ));
+        if let Some(b) = &g.bottleneck {
+            let thrust = self.peak_thrust_fraction.map_or(String::new(), |f| {
+                format!(" The designed run's thrusters peak at {:.0} % of their limits.", 100.0 * f)
+            });
+            m.push_str(&format!("\n**Bottleneck**: {b}.{thrust}\n"));
+        }
+        m.push('\n');
+    }
+
+    fn vehicle_markdown(&self, m: &mut String) {
+        let h = sim::output::human;
+        let Some(v) = &self.vehicle else { return };
+        m.push_str("## Vehicle sizing\n\nPer axis: M_ii (with added mass), D_ii at 30 % of the region's velocity bound, τ = M_ii/D_ii, the thrust the allocation gives the axis alone without saturating; candidate frequencies {0.5, 1, 2, 4}/τ (0.05–5 rad/s), amplitude the largest within half the velocity bound, 30 % of the thrust and the motion cap.\n\n| axis | M_ii | D_ii | τ [s] | thrust | candidates (ω rad/s: A) |\n|---|---|---|---|---|---|\n");
+        for a in v {
+            let c: Vec<String> = a.candidates.iter().map(|(w, amp)| format!("{}: {}", h(*w), h(*amp))).collect();
+            m.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {} |\n",
+                a.axis,
+                h(a.inertia),
+                h(a.damping),
+                h(a.time_constant),
+                a.thrust.map_or("no limit".to_string(), h),
+                c.join(", ")
+            ));
+        }
+        m.push('\n');
     }
 }
