@@ -744,7 +744,8 @@ fn excite_cmd(
         );
         if let Some(b) = &g.bottleneck {
             let thrust = report.peak_thrust_fraction.map_or(String::new(), |f| {
-                format!("; the designed run's thrusters peak at {:.0} % of their limits", 100.0 * f)
+                let verdict = g.thrust_verdict(f).map_or(String::new(), |v| format!("; {v}"));
+                format!("; the designed run's thrusters peak at {:.0} % of their limits{verdict}", 100.0 * f)
             });
             println!("bottleneck: {b}{thrust}");
         }

@@ -188,3 +188,48 @@ fn bluerov2_thrusters_are_the_published_configuration_and_t_u_drives_the_plant()
         }
     }
 }
+
+/// `auv excite --scenario bluerov2-adaptive`: candidates sized to the vehicle and `K_θ`
+/// designed make every parameter converge within 1 %, with no thruster saturated; the
+/// written scenario runs as it is and shows the same.
+#[test]
+fn the_designed_bluerov2_experiment_identifies_every_parameter_without_saturating() {
+    let s = sim::Scenario::load("bluerov2-adaptive").unwrap();
+    let r = verify::excite::design(&s, &verify::excite::ExciteOptions::default()).unwrap();
+    assert!(r.vehicle.is_some(), "candidates sized to the vehicle");
+    let g = r.gains.as_ref().expect("gain design");
+    assert!(g.designed && g.bottleneck.is_none(), "{:?}", g.bottleneck);
+    assert!(g.predicted[0].time_to_1pct <= s.settle_time());
+    for p in &r.parameters {
+        assert!(p.error_after <= 0.01, "{}: {:.3e}", p.name, p.error_after);
+    }
+    // before the design almost nothing converged
+    assert!(r.parameters.iter().filter(|p| p.error_before <= 0.01).count() <= 2);
+    assert!(r.peak_thrust_fraction.unwrap() < 1.0);
+    let written = sim::Scenario::from_str(&r.scenario_toml, "designed.toml").unwrap();
+    let run = sim::simulate(&written).unwrap();
+    let a = run.summary.adaptive.as_ref().unwrap();
+    assert_eq!(a.converged_1pct.len(), 21, "{:?}", a.not_converged_5pct);
+    let act = run.summary.actuators.as_ref().unwrap();
+    assert!(act.saturated_fraction.iter().all(|f| *f == 0.0), "{:?}", act.saturated_fraction);
+}
+
+/// A target the thrusters cannot meet is named with numbers: the slowest direction, the
+/// settle time it needs, and the thrust a larger amplitude would take.
+#[test]
+fn an_unreachable_convergence_target_names_its_bottleneck_with_numbers() {
+    let s = sim::Scenario::from_str(
+        "base = \"bluerov2-adaptive\"\nduration = 30.0\n[metrics]\nsettle_time = 10.0\n",
+        "short.toml",
+    )
+    .unwrap();
+    let r = verify::excite::design(&s, &verify::excite::ExciteOptions::default()).unwrap();
+    let g = r.gains.as_ref().unwrap();
+    let b = g.bottleneck.as_ref().expect("a bottleneck");
+    let needed = g.needed_settle_time.unwrap();
+    assert!(needed > 10.0 && b.contains("settle_time ≥") && b.contains('W'), "{b}");
+    let verdict = g.thrust_verdict(r.peak_thrust_fraction.unwrap()).unwrap();
+    assert!(verdict.contains("the thrusters cannot"), "{verdict}");
+    let md = r.markdown();
+    assert!(md.contains("**Bottleneck**") && md.contains("the thrusters cannot"), "{md}");
+}

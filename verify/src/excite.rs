@@ -711,7 +711,8 @@ impl ExciteReport {
         ));
         if let Some(b) = &g.bottleneck {
             let thrust = self.peak_thrust_fraction.map_or(String::new(), |f| {
-                format!(" The designed run's thrusters peak at {:.0} % of their limits.", 100.0 * f)
+                let verdict = g.thrust_verdict(f).map_or(String::new(), |v| format!("; {v}"));
+                format!(" The designed run's thrusters peak at {:.0} % of their limits{verdict}.", 100.0 * f)
             });
             m.push_str(&format!("\n**Bottleneck**: {b}.{thrust}\n"));
         }

@@ -59,6 +59,34 @@ pub struct GainDesign {
     pub scaled_memory_range: [f64; 2],
     /// When the target is not reached: which direction, and what it would take.
     pub bottleneck: Option<String>,
+    /// When the target is not reached: the settle time the slowest direction needs [s].
+    pub needed_settle_time: Option<f64>,
+    /// When the target is not reached: the factor on its information (amplitude²) it
+    /// needs at the scenario's duration.
+    pub needed_information_factor: Option<f64>,
+}
+
+impl GainDesign {
+    /// The thrust the needed information would take, estimated: the amplitude factor
+    /// `√(information factor)` times the designed run's peak thrust fraction (thrust
+    /// grows about linearly with the amplitude), and whether that exceeds the limits.
+    pub fn thrust_verdict(&self, peak_fraction: f64) -> Option<String> {
+        let f = self.needed_information_factor?;
+        let need = f.sqrt() * peak_fraction;
+        Some(if need > 1.0 {
+            format!(
+                "amplitudes × {:.2} would need about {:.0} % of the thrusters' limits (estimated, thrust ∝ amplitude): the thrusters cannot, a longer run can",
+                f.sqrt(),
+                100.0 * need
+            )
+        } else {
+            format!(
+                "amplitudes × {:.2} would need about {:.0} % of the thrusters' limits (estimated, thrust ∝ amplitude)",
+                f.sqrt(),
+                100.0 * need
+            )
+        })
+    }
 }
 
 /// `F(t) = t − ε (1 − e^{−t/ε})`: the integral of the memory's build-up `1 − e^{−s/ε}`.
@@ -147,6 +175,8 @@ pub fn design(z: &DMatrix<f64>, s: &sim::Scenario) -> Option<GainDesign> {
         predicted_with_scenario_gains: with_scenario,
         scaled_memory_range: [lo, hi],
         bottleneck: None,
+        needed_settle_time: None,
+        needed_information_factor: None,
     };
     if g.predicted[0].time_to_1pct <= target {
         return Some(g);
@@ -169,6 +199,8 @@ pub fn design(z: &DMatrix<f64>, s: &sim::Scenario) -> Option<GainDesign> {
     if slowest.time_to_1pct > target {
         // the rate this duration would need, over the rate the cap allows
         let info_factor = 100f64.ln() / (slowest.rate * window).max(f64::MIN_POSITIVE);
+        g.needed_settle_time = Some(slowest.time_to_1pct);
+        g.needed_information_factor = Some(info_factor);
         g.bottleneck = Some(format!(
             "direction {} needs {:.1} s to reach 1 % at the largest rate allowed ({:.3e} s⁻¹ fastest): it needs settle_time ≥ {:.1} s (now {:.1} s), or {:.2}× its information (amplitudes × {:.2}) in this duration",
             describe(slowest),
