@@ -32,10 +32,16 @@ pub struct IdentifyRequest<'a> {
 pub fn identify(r: &IdentifyRequest) -> Result<ExitCode> {
     let o = &r.options;
     if !(o.lambda_f.is_finite() && o.lambda_f > 0.0) {
-        bail!("--lambda-f must be a positive number of 1/s, not {}", o.lambda_f);
+        bail!(
+            "--lambda-f must be a positive number of 1/s, not {}",
+            o.lambda_f
+        );
     }
     if !(r.horizon.is_finite() && r.horizon > 0.0) {
-        bail!("--horizon must be a positive number of seconds, not {}", r.horizon);
+        bail!(
+            "--horizon must be a positive number of seconds, not {}",
+            r.horizon
+        );
     }
     let file = Model::load(r.model, r.model)?;
     let model = identify::working_model(&file, o.full_parameterisation, r.model)?;
@@ -45,7 +51,13 @@ pub fn identify(r: &IdentifyRequest) -> Result<ExitCode> {
     let validation = match r.validate {
         Some(p) => {
             let second = Log::read(p, &model, o.gap_factor)?;
-            Some(identify::validate::validate(&model, &estimate.theta, &second, o, r.horizon)?)
+            Some(identify::validate::validate(
+                &model,
+                &estimate.theta,
+                &second,
+                o,
+                r.horizon,
+            )?)
         }
         None => None,
     };

@@ -738,14 +738,23 @@ fn excite_cmd(
         let slowest = &g.predicted[0];
         println!(
             "adaptation gains: {}; slowest direction predicted to reach 1 % at {:.1} s (target settle_time {:.1} s)",
-            if g.designed { "K_θ designed" } else { "the scenario's" },
+            if g.designed {
+                "K_θ designed"
+            } else {
+                "the scenario's"
+            },
             slowest.time_to_1pct,
             g.target_time
         );
         if let Some(b) = &g.bottleneck {
             let thrust = report.peak_thrust_fraction.map_or(String::new(), |f| {
-                let verdict = g.thrust_verdict(f).map_or(String::new(), |v| format!("; {v}"));
-                format!("; the designed run's thrusters peak at {:.0} % of their limits{verdict}", 100.0 * f)
+                let verdict = g
+                    .thrust_verdict(f)
+                    .map_or(String::new(), |v| format!("; {v}"));
+                format!(
+                    "; the designed run's thrusters peak at {:.0} % of their limits{verdict}",
+                    100.0 * f
+                )
             });
             println!("bottleneck: {b}{thrust}");
         }

@@ -28,9 +28,11 @@ fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<f64>().ok()))
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|k| k.parse::<f64>().ok())
+            })
         })
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
@@ -40,7 +42,10 @@ fn main() {
     let seconds: f64 = args.next().map_or(3600.0, |s| s.parse().expect("SECONDS"));
     if let Some(t) = args.next() {
         let threads: usize = t.parse().expect("THREADS");
-        rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().expect("pool");
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .expect("pool");
     }
     let fixture = include_str!("../../tests/fixtures/identify/bluerov2-excited.toml");
     let text = fixture
@@ -55,8 +60,12 @@ fn main() {
     let model = sim::model::Model::compiled_by_name("bluerov2").expect("model");
     let o = Options::default();
     let (read, log) = best_of(3, || Log::read(&path, &model, o.gap_factor).expect("log"));
-    let (filter, eq) = best_of(3, || Equations::from_log(&log, &model, &o).expect("equations"));
-    let (fit, e) = best_of(3, || identify::estimate::estimate(&eq, &model, &o, "log").expect("fit"));
+    let (filter, eq) = best_of(3, || {
+        Equations::from_log(&log, &model, &o).expect("equations")
+    });
+    let (fit, e) = best_of(3, || {
+        identify::estimate::estimate(&eq, &model, &o, "log").expect("fit")
+    });
     let total = read + filter + fit;
     println!(
         "{} rows ({seconds} s at 50 Hz), {} threads: read {read:.3} s, filtered equations {filter:.3} s, fit {fit:.3} s ({} iterations); total {total:.3} s = {:.2}× reading alone; peak RSS {:.0} MB (simulation before: {before:.0} MB)",

@@ -244,7 +244,12 @@ impl Subspace {
         let eigen = SymmetricEigen::new(a.clone());
         let max = eigen.eigenvalues.iter().cloned().fold(0.0, f64::max);
         let round_off = 1e-12 * max;
-        let mut s = Subspace { kept: Vec::new(), dropped: Vec::new(), information: Vec::new(), round_off };
+        let mut s = Subspace {
+            kept: Vec::new(),
+            dropped: Vec::new(),
+            information: Vec::new(),
+            round_off,
+        };
         for (i, &w) in eigen.eigenvalues.iter().enumerate() {
             let u = eigen.eigenvectors.column(i).into_owned();
             if w > round_off && (!noise_scaled || w >= 1.0) {
@@ -298,14 +303,20 @@ impl Subspace {
             .dropped
             .iter()
             .map(|(v, info)| {
-                let big = v.iter().cloned().fold(0.0, |m: f64, x| if x.abs() > m.abs() { x } else { m });
+                let big = v
+                    .iter()
+                    .cloned()
+                    .fold(0.0, |m: f64, x| if x.abs() > m.abs() { x } else { m });
                 let sign = if big < 0.0 { -1.0 } else { 1.0 };
                 let mut combination: Vec<(String, f64)> = (0..v.len())
                     .filter(|&j| v[j].abs() >= 0.1)
                     .map(|j| (names[j].clone(), sign * v[j]))
                     .collect();
                 combination.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()).then(a.0.cmp(&b.0)));
-                Direction { information: *info, combination }
+                Direction {
+                    information: *info,
+                    combination,
+                }
             })
             .collect();
         out.sort_by(|a, b| a.information.total_cmp(&b.information));
@@ -349,7 +360,8 @@ struct Irls {
 fn irls(eq: &Equations, nominal: &[f64], scale: &[f64], c: f64) -> Irls {
     let p = eq.n_theta;
     let base = residuals(eq, nominal);
-    let update = |z: &DVector<f64>| -> Vec<f64> { (0..p).map(|j| nominal[j] + scale[j] * z[j]).collect() };
+    let update =
+        |z: &DVector<f64>| -> Vec<f64> { (0..p).map(|j| nominal[j] + scale[j] * z[j]).collect() };
     // ordinary least squares for the axis scales, then the weighted information decides
     // the identifiable subspace once (so the iterations below solve one convex problem)
     let (a, b) = normal_equations(eq, scale, &base, |_, _| 1.0);
@@ -407,7 +419,9 @@ fn autocorrelation(x: &[f64], lag: usize) -> f64 {
     if var == 0.0 {
         return 0.0;
     }
-    let cov: f64 = (0..n - lag).map(|i| (x[i] - mean) * (x[i + lag] - mean)).sum();
+    let cov: f64 = (0..n - lag)
+        .map(|i| (x[i] - mean) * (x[i + lag] - mean))
+        .sum();
     cov / var
 }
 
@@ -468,12 +482,20 @@ fn axis_residuals(eq: &Equations, fit: &Irls, a: usize, c: f64, l: usize, h: f64
     let ss_tot: f64 = f.iter().map(|x| (x - mean_f).powi(2)).sum();
     let ss_res: f64 = r.iter().map(|x| x * x).sum();
     let lags = [1, (l / 8).max(1), (l / 4).max(1), (l / 2).max(1), l];
-    let batch: Vec<f64> = r.chunks(l).filter(|c| c.len() == l).map(|c| c.iter().sum()).collect();
+    let batch: Vec<f64> = r
+        .chunks(l)
+        .filter(|c| c.len() == l)
+        .map(|c| c.iter().sum())
+        .collect();
     AxisResiduals {
         axis: AXES[a],
         rms_force: rms(f.iter().cloned()),
         rms_residual: rms(r.iter().cloned()),
-        r2: if ss_tot > 0.0 { 1.0 - ss_res / ss_tot } else { f64::NAN },
+        r2: if ss_tot > 0.0 {
+            1.0 - ss_res / ss_tot
+        } else {
+            f64::NAN
+        },
         scale: fit.sigma[a],
         downweighted_fraction: r.iter().filter(|x| x.abs() > c * fit.sigma[a]).count() as f64
             / r.len() as f64,
@@ -495,7 +517,13 @@ fn parameter_scales(nominal: &[f64]) -> Vec<f64> {
 }
 
 /// The batch-means bandwidth from the filter and the residuals' correlation.
-fn bandwidth(eq: &Equations, fit: &Irls, lambda_f: f64, h: f64, warnings: &mut Vec<String>) -> usize {
+fn bandwidth(
+    eq: &Equations,
+    fit: &Irls,
+    lambda_f: f64,
+    h: f64,
+    warnings: &mut Vec<String>,
+) -> usize {
     let n = eq.len();
     let filter = (4.0 / (lambda_f * h)).ceil() as usize;
     let data = (0..6)
@@ -517,11 +545,21 @@ fn bandwidth(eq: &Equations, fit: &Irls, lambda_f: f64, h: f64, warnings: &mut V
 }
 
 /// Identify from the filtered equations.
-pub fn estimate(eq: &Equations, model: &Model, options: &Options, path: &str) -> Result<Estimate, IdentifyError> {
+pub fn estimate(
+    eq: &Equations,
+    model: &Model,
+    options: &Options,
+    path: &str,
+) -> Result<Estimate, IdentifyError> {
     let p = eq.n_theta;
     let names = model.layout().theta_names.clone();
     let nominal = model.layout().theta_nominal.clone();
-    let h = median(eq.t.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect());
+    let h = median(
+        eq.t.windows(2)
+            .map(|w| w[1] - w[0])
+            .filter(|d| *d > 0.0)
+            .collect(),
+    );
     if eq.len() < 2 * p {
         return Err(IdentifyError::TooShort {
             path: path.to_string(),
@@ -552,7 +590,11 @@ pub fn estimate(eq: &Equations, model: &Model, options: &Options, path: &str) ->
     let base = residuals(eq, &nominal);
     let (bread, _) = normal_equations(eq, &scale, &base, |k, ax| {
         let u = fit.r[k][ax] / fit.sigma[ax];
-        if u.abs() <= c { 1.0 / (fit.sigma[ax] * fit.sigma[ax]) } else { 0.0 }
+        if u.abs() <= c {
+            1.0 / (fit.sigma[ax] * fit.sigma[ax])
+        } else {
+            0.0
+        }
     });
     let sub = &fit.sub;
     let mut scores = vec![0.0; eq.len() * p];
@@ -585,10 +627,15 @@ pub fn estimate(eq: &Equations, model: &Model, options: &Options, path: &str) ->
         .collect();
     let eig = sub.information.clone();
     let kept: Vec<f64> = sub.kept.iter().map(|(_, w)| *w).collect();
-    let condition_number = kept.iter().cloned().fold(0.0, f64::max) / kept.iter().cloned().fold(f64::INFINITY, f64::min);
+    let condition_number = kept.iter().cloned().fold(0.0, f64::max)
+        / kept.iter().cloned().fold(f64::INFINITY, f64::min);
     let unidentifiable = sub.dropped(&names);
     for d in &unidentifiable {
-        let combo: Vec<String> = d.combination.iter().map(|(n, w)| format!("{w:+.2}·{n}")).collect();
+        let combo: Vec<String> = d
+            .combination
+            .iter()
+            .map(|(n, w)| format!("{w:+.2}·{n}"))
+            .collect();
         let why = if d.information >= 1.0 {
             format!(
                 "below the round-off level {:.3e}, 10⁻¹² of the best-determined direction's",
@@ -608,7 +655,9 @@ pub fn estimate(eq: &Equations, model: &Model, options: &Options, path: &str) ->
             d.information,
         ));
     }
-    let residuals: Vec<AxisResiduals> = (0..6).map(|a| axis_residuals(eq, &fit, a, c, l, h)).collect();
+    let residuals: Vec<AxisResiduals> = (0..6)
+        .map(|a| axis_residuals(eq, &fit, a, c, l, h))
+        .collect();
     for r in &residuals {
         if r.batch_autocorrelation > 0.3 {
             warnings.push(format!(
@@ -620,7 +669,10 @@ pub fn estimate(eq: &Equations, model: &Model, options: &Options, path: &str) ->
         }
     }
     if !fit.converged {
-        warnings.push(format!("the Huber iterations did not converge in {} iterations", fit.iterations));
+        warnings.push(format!(
+            "the Huber iterations did not converge in {} iterations",
+            fit.iterations
+        ));
     }
     let stride = eq.len().div_ceil(1500).max(1);
     let trace = (0..eq.len())
@@ -661,9 +713,18 @@ mod tests {
     #[test]
     fn the_t_quantile_matches_tables() {
         // two-sided 95 %: t(3) = 3.182, t(5) = 2.571, t(10) = 2.228, t(30) = 2.042
-        for (nu, want) in [(3.0, 3.1824), (5.0, 2.5706), (10.0, 2.2281), (30.0, 2.0423), (1e6, 1.96)] {
+        for (nu, want) in [
+            (3.0, 3.1824),
+            (5.0, 2.5706),
+            (10.0, 2.2281),
+            (30.0, 2.0423),
+            (1e6, 1.96),
+        ] {
             let t = t_quantile_95(nu);
-            assert!((t - want).abs() / want < 2e-3, "t({nu}) = {t}, table {want}");
+            assert!(
+                (t - want).abs() / want < 2e-3,
+                "t({nu}) = {t}, table {want}"
+            );
         }
     }
 

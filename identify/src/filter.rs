@@ -65,19 +65,31 @@ impl Equations {
     }
 
     /// The filtered equations of `log` for `model`.
-    pub fn from_log(log: &Log, model: &Model, options: &Options) -> Result<Equations, IdentifyError> {
+    pub fn from_log(
+        log: &Log,
+        model: &Model,
+        options: &Options,
+    ) -> Result<Equations, IdentifyError> {
         let model_error = |source| IdentifyError::Model {
             path: log.path.clone(),
             source,
         };
         let nt = model.n_theta();
-        let first = log.segments.first().ok_or_else(|| IdentifyError::TooShort {
-            path: log.path.clone(),
-            message: "no segment of three or more usable rows".into(),
-        })?;
-        let ns = signals(model, log.t[first.start], &log.eta[first.start], &log.nu[first.start])
-            .map_err(model_error)?
-            .len();
+        let first = log
+            .segments
+            .first()
+            .ok_or_else(|| IdentifyError::TooShort {
+                path: log.path.clone(),
+                message: "no segment of three or more usable rows".into(),
+            })?;
+        let ns = signals(
+            model,
+            log.t[first.start],
+            &log.eta[first.start],
+            &log.nu[first.start],
+        )
+        .map_err(model_error)?
+        .len();
         let pattern = structural_pattern(model, ns, options.lambda_f).map_err(model_error)?;
         let mut offsets = [0; 7];
         for a in 0..6 {
@@ -117,7 +129,12 @@ impl Equations {
 }
 
 /// The regressor signals at one sample (the filters' inputs besides `v` and `τ`).
-fn signals(model: &Model, t: f64, eta: &[f64; 6], nu: &[f64; 6]) -> Result<Vec<f64>, sim::SimError> {
+fn signals(
+    model: &Model,
+    t: f64,
+    eta: &[f64; 6],
+    nu: &[f64; 6],
+) -> Result<Vec<f64>, sim::SimError> {
     model
         .eval_kernel(
             kernel_api::KernelId::RegressorSignals,
@@ -137,7 +154,11 @@ fn at_time(e: sim::SimError, t: f64) -> sim::SimError {
 
 /// Entries of `Φ_f` that are not structurally zero: those nonzero at either of two
 /// generic inputs (a structural zero is a constant 0 of the kernel).
-fn structural_pattern(model: &Model, ns: usize, lambda_f: f64) -> Result<[Vec<usize>; 6], sim::SimError> {
+fn structural_pattern(
+    model: &Model,
+    ns: usize,
+    lambda_f: f64,
+) -> Result<[Vec<usize>; 6], sim::SimError> {
     let nt = model.n_theta();
     let mut nonzero = vec![false; 6 * nt];
     let mut out = vec![0.0; 6 * nt];
@@ -155,7 +176,6 @@ fn structural_pattern(model: &Model, ns: usize, lambda_f: f64) -> Result<[Vec<us
         (0..nt).filter(|&j| nonzero[a * nt + j]).collect()
     }))
 }
-
 
 /// `J_n = ∫₀¹ x e^{−x(1−σ)} σⁿ dσ` for `n = 0, 1, 2` and `x = λh`: the filter's weights
 /// of `1, s/h, (s/h)²` over one step (series for small `x`, where the recurrence
@@ -234,11 +254,17 @@ impl FilterRun {
     }
 
     /// Filters at rest at the segment's first row; the signals of all its rows.
-    fn start(&mut self, log: &Log, seg: &std::ops::Range<usize>, model: &Model) -> Result<(), sim::SimError> {
+    fn start(
+        &mut self,
+        log: &Log,
+        seg: &std::ops::Range<usize>,
+        model: &Model,
+    ) -> Result<(), sim::SimError> {
         self.sig_f.fill(0.0);
         self.sig.clear();
         for k in seg.clone() {
-            self.sig.extend(signals(model, log.t[k], &log.eta[k], &log.nu[k])?);
+            self.sig
+                .extend(signals(model, log.t[k], &log.eta[k], &log.nu[k])?);
         }
         self.w = log.nu[seg.start];
         self.tau_f = [0.0; 6];
@@ -246,7 +272,14 @@ impl FilterRun {
     }
 
     /// Advance every filter from row `k − 1` to row `k` of `seg` and evaluate `Φ_f` there.
-    fn step(&mut self, log: &Log, seg: &std::ops::Range<usize>, k: usize, model: &Model, o: &Options) -> Result<(), sim::SimError> {
+    fn step(
+        &mut self,
+        log: &Log,
+        seg: &std::ops::Range<usize>,
+        k: usize,
+        model: &Model,
+        o: &Options,
+    ) -> Result<(), sim::SimError> {
         let h = log.t[k] - log.t[k - 1];
         let (third, s2) = third_node(log, seg, k);
         let (a, c) = filter_coefficients(o.lambda_f, h, s2);
@@ -255,7 +288,12 @@ impl FilterRun {
         let row = |r: usize| (r - seg.start) * ns;
         let (r0, r1, r2) = (row(k - 1), row(k), row(third));
         for i in 0..ns {
-            self.sig_f[i] = quad(self.sig_f[i], self.sig[r0 + i], self.sig[r1 + i], self.sig[r2 + i]);
+            self.sig_f[i] = quad(
+                self.sig_f[i],
+                self.sig[r0 + i],
+                self.sig[r1 + i],
+                self.sig[r2 + i],
+            );
         }
         let (f0, f1, f2) = (&log.force[k - 1], &log.force[k], &log.force[third]);
         let (n0, n1, n2) = (&log.nu[k - 1], &log.nu[k], &log.nu[third]);
@@ -267,7 +305,14 @@ impl FilterRun {
             };
         }
         model
-            .filtered_regressor(log.t[k], &self.sig_f, &log.nu[k], &self.w, o.lambda_f, &mut self.phi_f)
+            .filtered_regressor(
+                log.t[k],
+                &self.sig_f,
+                &log.nu[k],
+                &self.w,
+                o.lambda_f,
+                &mut self.phi_f,
+            )
             .map_err(|e| at_time(e, log.t[k]))
     }
 }
@@ -301,13 +346,21 @@ mod tests {
                     let k4 = f(t + dt, reference + dt * k3);
                     reference += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
                 }
-                assert!((x - reference).abs() < 1e-11 * (1.0 + reference.abs()), "λ {lambda} h {h} step {k}: {x} vs {reference}");
+                assert!(
+                    (x - reference).abs() < 1e-11 * (1.0 + reference.abs()),
+                    "λ {lambda} h {h} step {k}: {x} vs {reference}"
+                );
             }
         }
         // the series and the recurrence agree where they meet
         let (lo, hi) = (moments(1.0 - 1e-12), moments(1.0));
         for n in 0..3 {
-            assert!((lo[n] - hi[n]).abs() < 1e-12, "J_{n}: {} vs {}", lo[n], hi[n]);
+            assert!(
+                (lo[n] - hi[n]).abs() < 1e-12,
+                "J_{n}: {} vs {}",
+                lo[n],
+                hi[n]
+            );
         }
     }
 }

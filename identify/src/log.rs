@@ -75,7 +75,10 @@ fn read_error(path: &str, message: impl Into<String>) -> IdentifyError {
 }
 
 /// The columns of a CSV file named in `wanted` (the rest are not parsed).
-fn read_csv(path: &str, wanted: &dyn Fn(&[String]) -> Vec<String>) -> Result<Columns, IdentifyError> {
+fn read_csv(
+    path: &str,
+    wanted: &dyn Fn(&[String]) -> Vec<String>,
+) -> Result<Columns, IdentifyError> {
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_path(path)
@@ -102,7 +105,10 @@ fn read_csv(path: &str, wanted: &dyn Fn(&[String]) -> Vec<String>) -> Result<Col
         }
         row += 1;
         for (c, &i) in index.iter().enumerate() {
-            let field = record.get(i).and_then(|b| std::str::from_utf8(b).ok()).unwrap_or("?");
+            let field = record
+                .get(i)
+                .and_then(|b| std::str::from_utf8(b).ok())
+                .unwrap_or("?");
             let v = if field.is_empty() || field.eq_ignore_ascii_case("nan") {
                 f64::NAN
             } else {
@@ -212,7 +218,12 @@ fn force_columns(model: &Model, header: &[String]) -> (ForceSource, Vec<String>)
     )
 }
 
-fn missing_error(path: &str, model: &Model, header: &[String], missing: Vec<String>) -> IdentifyError {
+fn missing_error(
+    path: &str,
+    model: &Model,
+    header: &[String],
+    missing: Vec<String>,
+) -> IdentifyError {
     let mut hints: Vec<String> = missing
         .iter()
         .filter_map(|m| similar(m, header).map(|h| format!("found `{h}`: rename it to `{m}`")))
@@ -278,7 +289,10 @@ impl Log {
         if !missing.is_empty() {
             return Err(missing_error(&p, model, &header, missing));
         }
-        let data: Vec<&[f64]> = wanted.iter().map(|n| columns.get(n).unwrap_or(&[])).collect();
+        let data: Vec<&[f64]> = wanted
+            .iter()
+            .map(|n| columns.get(n).unwrap_or(&[]))
+            .collect();
         Log::from_columns(p, model, &wanted, &data, source, gap_factor)
     }
 
@@ -354,19 +368,21 @@ impl Log {
         let median = dts.get(dts.len() / 2).copied().unwrap_or(0.0);
         let mut start = 0;
         for k in 1..=n {
-            let cut = k == n || row_of[k] != row_of[k - 1] + 1 || {
-                let dt = self.t[k] - self.t[k - 1];
-                let gap = dt > gap_factor * median;
-                if gap {
-                    self.warnings.push(format!(
+            let cut = k == n
+                || row_of[k] != row_of[k - 1] + 1
+                || {
+                    let dt = self.t[k] - self.t[k - 1];
+                    let gap = dt > gap_factor * median;
+                    if gap {
+                        self.warnings.push(format!(
                         "gap of {} s at t = {} s (median interval {} s): the log is split there and the filters restart",
                         human(dt),
                         human(self.t[k - 1]),
                         human(median)
                     ));
-                }
-                gap
-            };
+                    }
+                    gap
+                };
             if cut {
                 if k - start >= 3 {
                     self.segments.push(start..k);
@@ -494,11 +510,17 @@ mod tests {
         let text = header().replace(",phi,", ",Roll,") + "\n" + &row(0.0) + "\n";
         let p = write(dir.path(), "a.csv", &text);
         let e = Log::read(&p, &remus, 3.0).unwrap_err().to_string();
-        assert!(e.contains("missing column `phi`") && e.contains("found `Roll`: rename it to `phi`"), "{e}");
+        assert!(
+            e.contains("missing column `phi`") && e.contains("found `Roll`: rename it to `phi`"),
+            "{e}"
+        );
         let text = header().replace(",tau6", "") + "\n";
         let p = write(dir.path(), "b.csv", &text);
         let e = Log::read(&p, &remus, 3.0).unwrap_err().to_string();
-        assert!(e.contains("`tau6`") && e.contains("the model has no thrusters"), "{e}");
+        assert!(
+            e.contains("`tau6`") && e.contains("the model has no thrusters"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -508,11 +530,17 @@ mod tests {
         let text = [header(), row(0.0), row(0.1), row(0.05)].join("\n");
         let p = write(dir.path(), "a.csv", &text);
         let e = Log::read(&p, &remus, 3.0).unwrap_err().to_string();
-        assert!(e.contains("row 3 (t = 0.05)") && e.contains("does not increase"), "{e}");
+        assert!(
+            e.contains("row 3 (t = 0.05)") && e.contains("does not increase"),
+            "{e}"
+        );
         let text = [header(), row(0.0), row(0.1).replace("0.1,", "abc,")].join("\n");
         let p = write(dir.path(), "b.csv", &text);
         let e = Log::read(&p, &remus, 3.0).unwrap_err().to_string();
-        assert!(e.contains("row 2") && e.contains("`abc` is not a number"), "{e}");
+        assert!(
+            e.contains("row 2") && e.contains("`abc` is not a number"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -532,8 +560,16 @@ mod tests {
         assert_eq!(log.rows_in_file, 20);
         assert_eq!(log.t.len(), 19);
         assert_eq!(log.segments, vec![0..4, 4..9, 9..19]);
-        assert!(log.warnings[0].contains("row 5 (`y`)"), "{:?}", log.warnings);
-        assert!(log.warnings[1].contains("gap of 4.1 s at t = 0.9 s"), "{:?}", log.warnings);
+        assert!(
+            log.warnings[0].contains("row 5 (`y`)"),
+            "{:?}",
+            log.warnings
+        );
+        assert!(
+            log.warnings[1].contains("gap of 4.1 s at t = 0.9 s"),
+            "{:?}",
+            log.warnings
+        );
     }
 
     #[test]
@@ -555,7 +591,9 @@ mod tests {
         let log = Log::read(&p, &rov, 3.0).unwrap();
         assert_eq!(log.force_source, ForceSource::Thrusters { count: a.count });
         for i in 0..6 {
-            let want: f64 = (0..a.count).map(|k| a.configuration[i * a.count + k] * u[k]).sum();
+            let want: f64 = (0..a.count)
+                .map(|k| a.configuration[i * a.count + k] * u[k])
+                .sum();
             assert!((log.force[0][i] - want).abs() < 1e-12);
         }
     }

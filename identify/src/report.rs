@@ -119,14 +119,27 @@ pub struct Identification {
 
 impl Identification {
     /// The report of `estimate` for `log` and the working `model`.
-    pub fn new(log: &Log, model: &Model, options: &Options, estimate: &Estimate, validation: Option<Validation>) -> Identification {
+    pub fn new(
+        log: &Log,
+        model: &Model,
+        options: &Options,
+        estimate: &Estimate,
+        validation: Option<Validation>,
+    ) -> Identification {
         let l = model.layout();
-        let combos = l.reduction.as_ref().map(|r| r.combinations.clone()).unwrap_or_default();
+        let combos = l
+            .reduction
+            .as_ref()
+            .map(|r| r.combinations.clone())
+            .unwrap_or_default();
         let parameters = (0..estimate.names.len())
             .map(|j| {
                 let name = estimate.names[j].clone();
                 ParameterRow {
-                    combination: combos.iter().find(|c| c.starts_with(&format!("{name} = "))).cloned(),
+                    combination: combos
+                        .iter()
+                        .find(|c| c.starts_with(&format!("{name} = ")))
+                        .cloned(),
                     name,
                     estimate: estimate.theta[j],
                     std_error: estimate.std_error[j],
@@ -153,15 +166,25 @@ impl Identification {
                 name: model.name().to_string(),
                 file: l.file.clone(),
                 sha256: model.sha256().to_string(),
-                parameterisation: if l.reduction.is_some() { "identifiable" } else { "full" },
+                parameterisation: if l.reduction.is_some() {
+                    "identifiable"
+                } else {
+                    "full"
+                },
                 combinations: combos,
             },
             method: MethodSummary {
-                filter: "f(s) = λ_f/(s + λ_f) on every regressor signal and on τ; f(s)[v̇] = λ_f (v − w)".into(),
+                filter:
+                    "f(s) = λ_f/(s + λ_f) on every regressor signal and on τ; f(s)[v̇] = λ_f (v − w)"
+                        .into(),
                 lambda_f: options.lambda_f,
                 force_hold: options.force_hold,
-                loss: format!("Huber (c = {}) per axis, scale 1.4826·median|r|, IRLS", options.huber_c),
-                covariance: "sandwich B⁺ΩB⁺, Ω by overlapping batch means (Bartlett HAC); Student t".into(),
+                loss: format!(
+                    "Huber (c = {}) per axis, scale 1.4826·median|r|, IRLS",
+                    options.huber_c
+                ),
+                covariance:
+                    "sandwich B⁺ΩB⁺, Ω by overlapping batch means (Bartlett HAC); Student t".into(),
                 fit: estimate.fit.clone(),
             },
             parameters,
@@ -178,13 +201,18 @@ impl Identification {
 
     /// `identify.json`.
     pub fn to_json(&self) -> String {
-        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}")) + "\n"
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+            + "\n"
     }
 
     /// `identify.md`.
     pub fn to_markdown(&self) -> String {
         let mut md = String::new();
-        let _ = writeln!(md, "# Identification of `{}` from `{}`\n", self.model.name, self.log.file);
+        let _ = writeln!(
+            md,
+            "# Identification of `{}` from `{}`\n",
+            self.model.name, self.log.file
+        );
         let _ = writeln!(
             md,
             "{} of {} rows used in {} segment(s), {} s at a median interval of {} s; force from {}. Filter `λ_f = {}` 1/s, {}. {} Huber iterations ({}). Covariance: {}, bandwidth {} samples ({} s), {} degrees of freedom (t = {:.3}).\n",
@@ -195,12 +223,17 @@ impl Identification {
             human(self.log.median_interval),
             match self.log.force_source {
                 ForceSource::Tau => "`tau1..tau6`".to_string(),
-                ForceSource::Thrusters { count } => format!("`u1..u{count}` through the allocation"),
+                ForceSource::Thrusters { count } =>
+                    format!("`u1..u{count}` through the allocation"),
             },
             human(self.method.lambda_f),
             self.method.loss,
             self.method.fit.iterations,
-            if self.method.fit.converged { "converged" } else { "NOT converged" },
+            if self.method.fit.converged {
+                "converged"
+            } else {
+                "NOT converged"
+            },
             self.method.covariance,
             self.method.fit.bandwidth_samples,
             human(self.method.fit.bandwidth_seconds),
@@ -213,9 +246,16 @@ impl Identification {
     }
 
     fn parameter_table(&self, md: &mut String) {
-        let _ = writeln!(md, "## Parameters\n\n| parameter | estimate | std. error | 95 % interval | nominal | estimate / nominal |\n|---|---|---|---|---|---|");
+        let _ = writeln!(
+            md,
+            "## Parameters\n\n| parameter | estimate | std. error | 95 % interval | nominal | estimate / nominal |\n|---|---|---|---|---|---|"
+        );
         for p in &self.parameters {
-            let ratio = if p.nominal != 0.0 { format!("{:.4}", p.estimate / p.nominal) } else { "—".into() };
+            let ratio = if p.nominal != 0.0 {
+                format!("{:.4}", p.estimate / p.nominal)
+            } else {
+                "—".into()
+            };
             let (se, ci) = match (p.std_error, p.ci95) {
                 (Some(s), Some([lo, hi])) => (human(s), format!("[{}, {}]", human(lo), human(hi))),
                 _ => ("not identifiable".into(), "—".into()),
@@ -224,7 +264,12 @@ impl Identification {
                 Some(c) => format!("`{}` ({c})", p.name),
                 None => format!("`{}`", p.name),
             };
-            let _ = writeln!(md, "| {name} | {} | {se} | {ci} | {} | {ratio} |", human(p.estimate), human(p.nominal));
+            let _ = writeln!(
+                md,
+                "| {name} | {} | {se} | {ci} | {} | {ratio} |",
+                human(p.estimate),
+                human(p.nominal)
+            );
         }
         let _ = writeln!(
             md,
@@ -232,11 +277,21 @@ impl Identification {
             self.condition_number
         );
         if self.unidentifiable.is_empty() {
-            let _ = writeln!(md, "Every direction of the parameter space is determined by the log.\n");
+            let _ = writeln!(
+                md,
+                "Every direction of the parameter space is determined by the log.\n"
+            );
         } else {
-            let _ = writeln!(md, "Unidentifiable directions (kept at the nominal values, not estimated):\n");
+            let _ = writeln!(
+                md,
+                "Unidentifiable directions (kept at the nominal values, not estimated):\n"
+            );
             for d in &self.unidentifiable {
-                let c: Vec<String> = d.combination.iter().map(|(n, w)| format!("{w:+.3}·`{n}`")).collect();
+                let c: Vec<String> = d
+                    .combination
+                    .iter()
+                    .map(|(n, w)| format!("{w:+.3}·`{n}`"))
+                    .collect();
                 let _ = writeln!(md, "- {} (information {:.3e})", c.join(" "), d.information);
             }
             md.push('\n');
@@ -244,7 +299,10 @@ impl Identification {
     }
 
     fn diagnostics(&self, md: &mut String) {
-        let _ = writeln!(md, "## Residuals of the filtered equations\n\n| axis | RMS force | RMS residual | R² | scale σ | down-weighted | correlation time [s] | batch-sum autocorrelation |\n|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            md,
+            "## Residuals of the filtered equations\n\n| axis | RMS force | RMS residual | R² | scale σ | down-weighted | correlation time [s] | batch-sum autocorrelation |\n|---|---|---|---|---|---|---|---|"
+        );
         for r in &self.residuals {
             let _ = writeln!(
                 md,
@@ -261,9 +319,18 @@ impl Identification {
         }
         let _ = writeln!(md, "\n![forces](forces.svg)\n");
         if let Some(v) = &self.validation {
-            let _ = writeln!(md, "## Validation on `{}` ({} rows, {} s)\n\nOpen-loop replay with the logged force over windows of {} s, each from the logged state at its start; RMS errors over the replay and R² of the filtered equations.\n\n| parameters | status | RMS v error (u v w p q r) | RMS η error (x y z φ θ ψ) | filtered-force R² (X Y Z K M N) |\n|---|---|---|---|---|", v.log, v.rows, human(v.duration), human(v.horizon));
+            let _ = writeln!(
+                md,
+                "## Validation on `{}` ({} rows, {} s)\n\nOpen-loop replay with the logged force over windows of {} s, each from the logged state at its start; RMS errors over the replay and R² of the filtered equations.\n\n| parameters | status | RMS v error (u v w p q r) | RMS η error (x y z φ θ ψ) | filtered-force R² (X Y Z K M N) |\n|---|---|---|---|---|",
+                v.log,
+                v.rows,
+                human(v.duration),
+                human(v.horizon)
+            );
             for p in &v.predictions {
-                let list = |x: &[f64; 6], f: &dyn Fn(f64) -> String| x.iter().map(|v| f(*v)).collect::<Vec<_>>().join(", ");
+                let list = |x: &[f64; 6], f: &dyn Fn(f64) -> String| {
+                    x.iter().map(|v| f(*v)).collect::<Vec<_>>().join(", ")
+                };
                 let _ = writeln!(
                     md,
                     "| {} | {} | {} | {} | {} |",
@@ -292,7 +359,11 @@ pub fn forces_figure(estimate: &Estimate) -> String {
         .map(|a| Panel {
             title: format!("axis {}", crate::estimate::AXES[a]),
             x_label: "t [s]".into(),
-            y_label: if a < 3 { "τ_f [N]".into() } else { "τ_f [N m]".into() },
+            y_label: if a < 3 {
+                "τ_f [N]".into()
+            } else {
+                "τ_f [N m]".into()
+            },
             series: vec![
                 Series {
                     name: "logged τ_f".into(),
@@ -314,7 +385,13 @@ pub fn forces_figure(estimate: &Estimate) -> String {
             equal_aspect: false,
         })
         .collect();
-    figure("Filtered forces: logged against the identified model", &panels, 2, 420.0, 240.0)
+    figure(
+        "Filtered forces: logged against the identified model",
+        &panels,
+        2,
+        420.0,
+        240.0,
+    )
 }
 
 /// `intervals.svg`: estimate and 95 % interval over nominal, per identifiable parameter
@@ -326,7 +403,11 @@ pub fn intervals_figure(report: &Identification) -> String {
         .filter(|p| p.identifiable && p.nominal != 0.0)
         .collect();
     let at = |f: &dyn Fn(&ParameterRow) -> f64| -> Vec<(f64, f64)> {
-        shown.iter().enumerate().map(|(i, p)| (i as f64 + 1.0, f(p))).collect()
+        shown
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i as f64 + 1.0, f(p)))
+            .collect()
     };
     let panel = Panel {
         title: format!(
@@ -384,7 +465,10 @@ fn file_values(model: &Model, estimate: &Estimate) -> Vec<(String, f64)> {
                 let mut first = true;
                 for (k, &t) in chunk.iter().enumerate() {
                     if t != 0.0 {
-                        out.push((r.full_names[k].clone(), if first { estimate.theta[row] } else { 0.0 }));
+                        out.push((
+                            r.full_names[k].clone(),
+                            if first { estimate.theta[row] } else { 0.0 },
+                        ));
                         first = false;
                     }
                 }
@@ -410,7 +494,11 @@ fn split_comment(line: &str) -> (&str, &str) {
 /// The identified model file: `model`'s text with each determined parameter's value
 /// replaced in `[parameters]` and the name suffixed `_identified`; checked by parsing it
 /// back and comparing its parameters with the estimates.
-pub fn identified_model_file(model: &Model, estimate: &Estimate, log: &str) -> Result<String, String> {
+pub fn identified_model_file(
+    model: &Model,
+    estimate: &Estimate,
+    log: &str,
+) -> Result<String, String> {
     let values = file_values(model, estimate);
     let mut remaining: Vec<&(String, f64)> = values.iter().collect();
     let mut out = format!(
@@ -427,7 +515,11 @@ pub fn identified_model_file(model: &Model, estimate: &Estimate, log: &str) -> R
         let (body, comment) = split_comment(line);
         let key = body.split('=').next().unwrap_or("").trim();
         if section == "model" && key == "name" && body.contains('=') {
-            let _ = writeln!(out, "name = \"{}_identified\"", model.name().trim_end_matches("_identifiable"));
+            let _ = writeln!(
+                out,
+                "name = \"{}_identified\"",
+                model.name().trim_end_matches("_identifiable")
+            );
             continue;
         }
         if section == "parameters"
@@ -436,14 +528,20 @@ pub fn identified_model_file(model: &Model, estimate: &Estimate, log: &str) -> R
         {
             let (name, value) = remaining.remove(pos);
             let was = body.split_once('=').map(|(_, v)| v.trim()).unwrap_or("");
-            let _ = writeln!(out, "{name} = {}  # identified (was {was}) {comment}", fmt_f64(*value));
+            let _ = writeln!(
+                out,
+                "{name} = {}  # identified (was {was}) {comment}",
+                fmt_f64(*value)
+            );
             continue;
         }
         out.push_str(line);
         out.push('\n');
     }
     if let Some((name, _)) = remaining.first() {
-        return Err(format!("parameter `{name}` is not on a line of its own in [parameters]"));
+        return Err(format!(
+            "parameter `{name}` is not on a line of its own in [parameters]"
+        ));
     }
     check_model_file(model, estimate, &out)?;
     Ok(out)
@@ -470,14 +568,21 @@ fn check_model_file(model: &Model, estimate: &Estimate, text: &str) -> Result<()
 }
 
 /// Write every output into `dir` (each file atomically).
-pub fn write_outputs(dir: &Path, report: &Identification, estimate: &Estimate, model_file: &str) -> Result<(), IdentifyError> {
+pub fn write_outputs(
+    dir: &Path,
+    report: &Identification,
+    estimate: &Estimate,
+    model_file: &str,
+) -> Result<(), IdentifyError> {
     std::fs::create_dir_all(dir).map_err(|e| {
         IdentifyError::Write(sim::SimError::Io {
             path: dir.display().to_string(),
             message: e.to_string(),
         })
     })?;
-    let w = |name: &str, text: &str| write_atomic(&dir.join(name), text.as_bytes()).map_err(IdentifyError::Write);
+    let w = |name: &str, text: &str| {
+        write_atomic(&dir.join(name), text.as_bytes()).map_err(IdentifyError::Write)
+    };
     w("model.toml", model_file)?;
     w("forces.svg", &forces_figure(estimate))?;
     w("intervals.svg", &intervals_figure(report))?;

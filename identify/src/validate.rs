@@ -48,9 +48,9 @@ const SUBSTEPS: usize = 4;
 fn force_at(log: &Log, k: usize, s: f64, hold: ForceHold) -> [f64; 6] {
     match hold {
         ForceHold::Zoh => log.force[k - 1],
-        ForceHold::Smooth => {
-            std::array::from_fn(|i| log.force[k - 1][i] + s * (log.force[k][i] - log.force[k - 1][i]))
-        }
+        ForceHold::Smooth => std::array::from_fn(|i| {
+            log.force[k - 1][i] + s * (log.force[k][i] - log.force[k - 1][i])
+        }),
     }
 }
 
@@ -67,10 +67,19 @@ fn rk4_step(
 ) -> Result<(), sim::SimError> {
     let f = |tt: f64, s: f64, y: &[f64; 12]| -> Result<[f64; 12], sim::SimError> {
         let mut out = [0.0; 12];
-        model.plant_rhs(tt, &y[..6], &y[6..], &force_at(log, k, s, hold), theta, &mut out)?;
+        model.plant_rhs(
+            tt,
+            &y[..6],
+            &y[6..],
+            &force_at(log, k, s, hold),
+            theta,
+            &mut out,
+        )?;
         Ok(out)
     };
-    let add = |y: &[f64; 12], d: &[f64; 12], c: f64| -> [f64; 12] { std::array::from_fn(|i| y[i] + c * d[i]) };
+    let add = |y: &[f64; 12], d: &[f64; 12], c: f64| -> [f64; 12] {
+        std::array::from_fn(|i| y[i] + c * d[i])
+    };
     let k1 = f(t, s0, x)?;
     let k2 = f(t + h / 2.0, s0 + ds / 2.0, &add(x, &k1, h / 2.0))?;
     let k3 = f(t + h / 2.0, s0 + ds / 2.0, &add(x, &k2, h / 2.0))?;
@@ -79,21 +88,39 @@ fn rk4_step(
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
     if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-        return Err(sim::SimError::NonFinite { time: t + h, index: i });
+        return Err(sim::SimError::NonFinite {
+            time: t + h,
+            index: i,
+        });
     }
     Ok(())
 }
 
 /// Replay `theta` open-loop on every segment of `log`, restarting from the logged state
 /// every `horizon` seconds.
-fn replay(model: &Model, theta: &[f64], log: &Log, hold: ForceHold, horizon: f64, name: &'static str) -> Prediction {
+fn replay(
+    model: &Model,
+    theta: &[f64],
+    log: &Log,
+    hold: ForceHold,
+    horizon: f64,
+    name: &'static str,
+) -> Prediction {
     let mut se_eta = [0.0; 6];
     let mut se_nu = [0.0; 6];
     let mut ss_nu = [0.0; 6];
     let mut n = 0usize;
     let mut status = "completed".to_string();
     'segments: for seg in &log.segments {
-        let logged = |k: usize| -> [f64; 12] { std::array::from_fn(|i| if i < 6 { log.eta[k][i] } else { log.nu[k][i - 6] }) };
+        let logged = |k: usize| -> [f64; 12] {
+            std::array::from_fn(|i| {
+                if i < 6 {
+                    log.eta[k][i]
+                } else {
+                    log.nu[k][i - 6]
+                }
+            })
+        };
         let mut x = logged(seg.start);
         let mut window_start = log.t[seg.start];
         for k in seg.start + 1..seg.end {
@@ -105,7 +132,15 @@ fn replay(model: &Model, theta: &[f64], log: &Log, hold: ForceHold, horizon: f64
             for j in 0..SUBSTEPS {
                 let t = log.t[k - 1] + j as f64 * h;
                 let s0 = j as f64 / SUBSTEPS as f64;
-                if let Err(e) = rk4_step(model, theta, log, k, (t, h, s0, 1.0 / SUBSTEPS as f64), &mut x, hold) {
+                if let Err(e) = rk4_step(
+                    model,
+                    theta,
+                    log,
+                    k,
+                    (t, h, s0, 1.0 / SUBSTEPS as f64),
+                    &mut x,
+                    hold,
+                ) {
                     status = format!("stopped: {e}");
                     break 'segments;
                 }
@@ -138,12 +173,22 @@ fn filtered_r2(eq: &Equations, theta: &[f64]) -> [f64; 6] {
         let ss_res: f64 = (0..eq.len())
             .map(|k| (eq.tau_f[k][a] - eq.predict(k, theta)[a]).powi(2))
             .sum();
-        if ss_tot > 0.0 { 1.0 - ss_res / ss_tot } else { f64::NAN }
+        if ss_tot > 0.0 {
+            1.0 - ss_res / ss_tot
+        } else {
+            f64::NAN
+        }
     })
 }
 
 /// Validate the identified parameters against the nominal ones on `log`.
-pub fn validate(model: &Model, identified: &[f64], log: &Log, options: &Options, horizon: f64) -> Result<Validation, IdentifyError> {
+pub fn validate(
+    model: &Model,
+    identified: &[f64],
+    log: &Log,
+    options: &Options,
+    horizon: f64,
+) -> Result<Validation, IdentifyError> {
     let eq = Equations::from_log(log, model, options)?;
     let nominal = model.layout().theta_nominal.clone();
     let predictions = [("identified", identified), ("nominal", &nominal[..])]
@@ -162,4 +207,3 @@ pub fn validate(model: &Model, identified: &[f64], log: &Log, options: &Options,
         predictions,
     })
 }
-

@@ -274,9 +274,11 @@ pub fn excite(
     amplitudes: Option<[f64; 6]>,
     threads: usize,
 ) -> PyResult<String> {
-    let mut opts = verify::excite::ExciteOptions::default();
-    opts.frequencies = frequencies;
-    opts.amplitudes = amplitudes;
+    let mut opts = verify::excite::ExciteOptions {
+        frequencies,
+        amplitudes,
+        ..Default::default()
+    };
     if threads > 0 {
         opts.threads = threads;
     }

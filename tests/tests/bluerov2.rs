@@ -204,14 +204,24 @@ fn the_designed_bluerov2_experiment_identifies_every_parameter_without_saturatin
         assert!(p.error_after <= 0.01, "{}: {:.3e}", p.name, p.error_after);
     }
     // before the design almost nothing converged
-    assert!(r.parameters.iter().filter(|p| p.error_before <= 0.01).count() <= 2);
+    assert!(
+        r.parameters
+            .iter()
+            .filter(|p| p.error_before <= 0.01)
+            .count()
+            <= 2
+    );
     assert!(r.peak_thrust_fraction.unwrap() < 1.0);
     let written = sim::Scenario::from_str(&r.scenario_toml, "designed.toml").unwrap();
     let run = sim::simulate(&written).unwrap();
     let a = run.summary.adaptive.as_ref().unwrap();
     assert_eq!(a.converged_1pct.len(), 21, "{:?}", a.not_converged_5pct);
     let act = run.summary.actuators.as_ref().unwrap();
-    assert!(act.saturated_fraction.iter().all(|f| *f == 0.0), "{:?}", act.saturated_fraction);
+    assert!(
+        act.saturated_fraction.iter().all(|f| *f == 0.0),
+        "{:?}",
+        act.saturated_fraction
+    );
 }
 
 /// A target the thrusters cannot meet is named with numbers: the slowest direction, the
@@ -227,9 +237,15 @@ fn an_unreachable_convergence_target_names_its_bottleneck_with_numbers() {
     let g = r.gains.as_ref().unwrap();
     let b = g.bottleneck.as_ref().expect("a bottleneck");
     let needed = g.needed_settle_time.unwrap();
-    assert!(needed > 10.0 && b.contains("settle_time ≥") && b.contains('W'), "{b}");
+    assert!(
+        needed > 10.0 && b.contains("settle_time ≥") && b.contains('W'),
+        "{b}"
+    );
     let verdict = g.thrust_verdict(r.peak_thrust_fraction.unwrap()).unwrap();
     assert!(verdict.contains("the thrusters cannot"), "{verdict}");
     let md = r.markdown();
-    assert!(md.contains("**Bottleneck**") && md.contains("the thrusters cannot"), "{md}");
+    assert!(
+        md.contains("**Bottleneck**") && md.contains("the thrusters cannot"),
+        "{md}"
+    );
 }

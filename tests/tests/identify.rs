@@ -34,18 +34,34 @@ fn a_clean_log_recovers_every_parameter_within_a_tenth_of_a_percent() {
     let path = simulate(EXCITED, dir.path());
     let model = bluerov2();
     let log = Log::read(&path, &model, 3.0).unwrap();
-    assert_eq!(log.force_source, identify::ForceSource::Thrusters { count: 8 });
+    assert_eq!(
+        log.force_source,
+        identify::ForceSource::Thrusters { count: 8 }
+    );
     let e = identify::identify(&log, &model, &Options::default()).unwrap();
     // the log's plant is the model file's nominal one
     for j in 0..e.names.len() {
-        assert!(e.identifiable[j], "{} not identified: {:?}", e.names[j], e.unidentifiable);
+        assert!(
+            e.identifiable[j],
+            "{} not identified: {:?}",
+            e.names[j], e.unidentifiable
+        );
         let err = relative_error(e.theta[j], e.nominal[j]);
-        assert!(err < 1e-3, "{}: {} vs {} ({:.3e})", e.names[j], e.theta[j], e.nominal[j], err);
+        assert!(
+            err < 1e-3,
+            "{}: {} vs {} ({:.3e})",
+            e.names[j],
+            e.theta[j],
+            e.nominal[j],
+            err
+        );
     }
     assert!(e.unidentifiable.is_empty());
     // the linear interpolation of the states would miss by 0.4 % at this rate: the
     // quadratic's error is an order smaller
-    let worst = (0..e.names.len()).map(|j| relative_error(e.theta[j], e.nominal[j])).fold(0.0, f64::max);
+    let worst = (0..e.names.len())
+        .map(|j| relative_error(e.theta[j], e.nominal[j]))
+        .fold(0.0, f64::max);
     assert!(worst < 1e-3, "{worst}");
 }
 
@@ -74,7 +90,11 @@ fn noisy_copy(path: &Path, seed: u64, out: &Path) {
             .zip(&sigma)
             .map(|(v, &s)| {
                 let x: f64 = v.parse().unwrap();
-                let n = if s > 0.0 { Normal::new(0.0, s).unwrap().sample(&mut rng) } else { 0.0 };
+                let n = if s > 0.0 {
+                    Normal::new(0.0, s).unwrap().sample(&mut rng)
+                } else {
+                    0.0
+                };
                 format!("{:?}", x + n)
             })
             .collect();
@@ -96,21 +116,31 @@ fn noisy_logs_put_the_truth_inside_the_95_percent_intervals() {
         let log = Log::read(&path, &model, 3.0).unwrap();
         let e = identify::identify(&log, &model, &Options::default()).unwrap();
         for j in 0..e.names.len() {
-            let [lo, hi] = e.ci95[j].unwrap_or_else(|| panic!("seed {seed}: {} not identifiable", e.names[j]));
+            let [lo, hi] =
+                e.ci95[j].unwrap_or_else(|| panic!("seed {seed}: {} not identifiable", e.names[j]));
             total += 1;
             if (lo..=hi).contains(&e.nominal[j]) {
                 inside += 1;
             } else {
-                report.push(format!("seed {seed}: {} {} not in [{lo}, {hi}]", e.names[j], e.nominal[j]));
+                report.push(format!(
+                    "seed {seed}: {} {} not in [{lo}, {hi}]",
+                    e.names[j], e.nominal[j]
+                ));
             }
         }
     }
     let coverage = inside as f64 / total as f64;
     eprintln!("coverage of the 95 % intervals: {inside}/{total} = {coverage:.3}");
-    assert!(coverage >= 0.9, "coverage {inside}/{total} = {coverage:.3}: {report:#?}");
+    assert!(
+        coverage >= 0.9,
+        "coverage {inside}/{total} = {coverage:.3}: {report:#?}"
+    );
     // and the intervals are not vacuous: the noise moves the estimates, the intervals
     // are what a 95 % interval should be, not everything
-    assert!(coverage < 1.0 || total < 100, "every interval covers: too wide?");
+    assert!(
+        coverage < 1.0 || total < 100,
+        "every interval covers: too wide?"
+    );
 }
 
 #[test]
@@ -128,16 +158,35 @@ fn a_log_that_never_moves_sway_roll_and_yaw_names_those_parameters_unidentifiabl
     let unexcited = ["ma2", "dl2", "dq2", "I4", "dl4", "dq4", "I6", "dl6", "dq6"];
     for (j, name) in e.names.iter().enumerate() {
         let expected = !unexcited.contains(&name.as_str());
-        assert_eq!(e.identifiable[j], expected, "{name}: {:?}", e.unidentifiable);
+        assert_eq!(
+            e.identifiable[j], expected,
+            "{name}: {:?}",
+            e.unidentifiable
+        );
         if !expected {
             assert!(e.std_error[j].is_none() && e.ci95[j].is_none());
             // kept at the nominal value, not regularised to something else
-            assert!(relative_error(e.theta[j], e.nominal[j]) < 1e-9, "{name}: {}", e.theta[j]);
-            let named = e.unidentifiable.iter().any(|d| d.combination.iter().any(|(n, _)| n == name));
+            assert!(
+                relative_error(e.theta[j], e.nominal[j]) < 1e-9,
+                "{name}: {}",
+                e.theta[j]
+            );
+            let named = e
+                .unidentifiable
+                .iter()
+                .any(|d| d.combination.iter().any(|(n, _)| n == name));
             assert!(named, "{name} not named in {:?}", e.unidentifiable);
-            assert!(e.warnings.iter().any(|w| w.contains("unidentifiable direction") && w.contains(name.as_str())));
+            assert!(
+                e.warnings
+                    .iter()
+                    .any(|w| w.contains("unidentifiable direction") && w.contains(name.as_str()))
+            );
         } else {
-            assert!(relative_error(e.theta[j], e.nominal[j]) < 1e-3, "{name}: {}", e.theta[j]);
+            assert!(
+                relative_error(e.theta[j], e.nominal[j]) < 1e-3,
+                "{name}: {}",
+                e.theta[j]
+            );
         }
     }
 }
@@ -145,7 +194,12 @@ fn a_log_that_never_moves_sway_roll_and_yaw_names_those_parameters_unidentifiabl
 /// The CSV log at `path` as an uncompressed Parquet file at `out`.
 fn parquet_copy(path: &Path, out: &Path) {
     let mut reader = csv::Reader::from_path(path).unwrap();
-    let header: Vec<String> = reader.headers().unwrap().iter().map(str::to_string).collect();
+    let header: Vec<String> = reader
+        .headers()
+        .unwrap()
+        .iter()
+        .map(str::to_string)
+        .collect();
     let mut columns: Vec<Vec<Option<f64>>> = vec![Vec::new(); header.len()];
     for record in reader.records() {
         for (c, v) in record.unwrap().iter().enumerate() {
@@ -153,7 +207,10 @@ fn parquet_copy(path: &Path, out: &Path) {
         }
     }
     let table = sim::sweep::Table {
-        columns: header.into_iter().zip(columns.into_iter().map(sim::sweep::ColumnData::F64)).collect(),
+        columns: header
+            .into_iter()
+            .zip(columns.into_iter().map(sim::sweep::ColumnData::F64))
+            .collect(),
     };
     std::fs::write(out, table.to_parquet().unwrap()).unwrap();
 }
@@ -161,18 +218,24 @@ fn parquet_copy(path: &Path, out: &Path) {
 #[test]
 fn a_parquet_log_identifies_to_the_same_bytes_as_its_csv_and_any_thread_count_agrees() {
     let dir = tempfile::tempdir().unwrap();
-    let text = EXCITED.replace("duration = 120.0", "duration = 40.0").replace("settle_time = 60.0", "settle_time = 20.0");
+    let text = EXCITED
+        .replace("duration = 120.0", "duration = 40.0")
+        .replace("settle_time = 60.0", "settle_time = 20.0");
     let csv_path = simulate(&text, dir.path());
     let parquet = dir.path().join("log.parquet");
     parquet_copy(&csv_path, &parquet);
     let model = bluerov2();
     let o = Options::default();
-    let run = |p: &Path| identify::identify(&Log::read(p, &model, 3.0).unwrap(), &model, &o).unwrap();
+    let run =
+        |p: &Path| identify::identify(&Log::read(p, &model, 3.0).unwrap(), &model, &o).unwrap();
     let (a, b) = (run(&csv_path), run(&parquet));
     assert_eq!(a.theta, b.theta);
     assert_eq!(a.covariance, b.covariance);
     // one thread gives the same bytes as the default pool
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let c = one.install(|| run(&csv_path));
     assert_eq!(a.theta, c.theta);
     assert_eq!(a.covariance, c.covariance);
@@ -206,14 +269,25 @@ fn outliers_in_the_log_are_down_weighted_by_the_huber_loss() {
     let model = bluerov2();
     let log = Log::read(&glitched, &model, 3.0).unwrap();
     let worst = |c: f64| {
-        let o = Options { huber_c: c, ..Options::default() };
+        let o = Options {
+            huber_c: c,
+            ..Options::default()
+        };
         let e = identify::identify(&log, &model, &o).unwrap();
-        (0..e.names.len()).map(|j| relative_error(e.theta[j], e.nominal[j]) / e.std_error[j].unwrap() * e.nominal[j].abs()).fold(0.0, f64::max)
+        (0..e.names.len())
+            .map(|j| {
+                relative_error(e.theta[j], e.nominal[j]) / e.std_error[j].unwrap()
+                    * e.nominal[j].abs()
+            })
+            .fold(0.0, f64::max)
     };
     // the worst error in standard errors: least squares (c = ∞) is pulled off by the
     // glitches, Huber is not
     let (huber, least_squares) = (worst(1.345), worst(f64::INFINITY));
     eprintln!("worst error in standard errors: Huber {huber:.2}, least squares {least_squares:.2}");
     assert!(huber < 3.5, "{huber}");
-    assert!(least_squares > 1.5 * huber, "Huber {huber} vs least squares {least_squares}");
+    assert!(
+        least_squares > 1.5 * huber,
+        "Huber {huber} vs least squares {least_squares}"
+    );
 }

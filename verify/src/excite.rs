@@ -405,8 +405,12 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         candidates[k].weight = *w;
     }
     let designed = designed_run(s, &candidates, base, &layout, opts.design_gains)?;
-    let (design_scenario, text, facts, amplitude_scale) =
-        (designed.scenario, designed.text, designed.facts, designed.scale);
+    let (design_scenario, text, facts, amplitude_scale) = (
+        designed.scenario,
+        designed.text,
+        designed.facts,
+        designed.scale,
+    );
     let parameters = parameter_changes(&before.run, &facts.run);
     let velocity_bound =
         std::array::from_fn(|i| layout.velocity_max[i].max(before.max_abs_velocity[i]));
@@ -446,7 +450,10 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
 
 /// Largest `|u_i| / limit_i` of a run (the limit: the smaller of `|min|` and `max`).
 fn peak_thrust_fraction(run: &sim::RunOutput, layout: &kernel_api::ModelLayout) -> Option<f64> {
-    let (a, limits) = (run.summary.actuators.as_ref()?, &layout.actuators.as_ref()?.limits);
+    let (a, limits) = (
+        run.summary.actuators.as_ref()?,
+        &layout.actuators.as_ref()?.limits,
+    );
     Some(
         a.peak_abs_command
             .iter()
@@ -490,14 +497,31 @@ fn designed_run(
             scale *= 0.5;
             continue;
         }
-        let g = match design_gains.then(|| gains::design(&facts.z, &scenario)).flatten() {
+        let g = match design_gains
+            .then(|| gains::design(&facts.z, &scenario))
+            .flatten()
+        {
             Some(g) if g.designed => g,
-            other => return Ok(Designed { scenario, text, facts, scale, gains: other }),
+            other => {
+                return Ok(Designed {
+                    scenario,
+                    text,
+                    facts,
+                    scale,
+                    gains: other,
+                });
+            }
         };
         let (scenario, text) = variant(s, &name, &extra, None, Some((&g.gamma, &g.k_theta)))?;
         let facts = run_facts(&scenario)?;
         if violation(&facts, base, layout).is_none() {
-            return Ok(Designed { scenario, text, facts, scale, gains: Some(g) });
+            return Ok(Designed {
+                scenario,
+                text,
+                facts,
+                scale,
+                gains: Some(g),
+            });
         }
         scale *= 0.5;
     }
@@ -506,12 +530,15 @@ fn designed_run(
     ))
 }
 
+/// One candidate before its run: `(axis index, ω, A)`.
+type CandidateSpec = (usize, f64, f64);
+
 /// The candidates `(axis, ω, A)`: the options' frequencies and amplitudes where given,
 /// sized to the vehicle where not (with the sizing, for the report).
 fn candidate_grid(
     s: &sim::Scenario,
     opts: &ExciteOptions,
-) -> Result<(Vec<(usize, f64, f64)>, Option<Vec<scale::AxisScale>>), VerifyError> {
+) -> Result<(Vec<CandidateSpec>, Option<Vec<scale::AxisScale>>), VerifyError> {
     let vehicle = scale::vehicle_grid(s)?;
     let grid = (0..6)
         .flat_map(|a| {
@@ -617,7 +644,8 @@ impl ExciteReport {
                     f.iter().map(|w| h(*w)).collect::<Vec<_>>().join(", "),
                     a.map(h).join(", ")
                 ),
-                _ => "frequencies and amplitudes sized to the vehicle: see \"Vehicle sizing\"".to_string(),
+                _ => "frequencies and amplitudes sized to the vehicle: see \"Vehicle sizing\""
+                    .to_string(),
             },
             h(self.options.candidate_tolerance),
             self.design.status,
@@ -696,8 +724,17 @@ impl ExciteReport {
         ));
         m.push_str("| direction (slowest first) | rate [1/s] | predicted time to 1 % [s] |\n|---|---|---|\n");
         for d in g.predicted.iter().take(6) {
-            let c: Vec<String> = d.combination.iter().map(|(n, w)| format!("{w:+.2}·{n}")).collect();
-            m.push_str(&format!("| {} | {:.3e} | {} |\n", c.join(" "), d.rate, h(d.time_to_1pct)));
+            let c: Vec<String> = d
+                .combination
+                .iter()
+                .map(|(n, w)| format!("{w:+.2}·{n}"))
+                .collect();
+            m.push_str(&format!(
+                "| {} | {:.3e} | {} |\n",
+                c.join(" "),
+                d.rate,
+                h(d.time_to_1pct)
+            ));
         }
         let measured = self
             .parameters
@@ -711,8 +748,13 @@ impl ExciteReport {
         ));
         if let Some(b) = &g.bottleneck {
             let thrust = self.peak_thrust_fraction.map_or(String::new(), |f| {
-                let verdict = g.thrust_verdict(f).map_or(String::new(), |v| format!("; {v}"));
-                format!(" The designed run's thrusters peak at {:.0} % of their limits{verdict}.", 100.0 * f)
+                let verdict = g
+                    .thrust_verdict(f)
+                    .map_or(String::new(), |v| format!("; {v}"));
+                format!(
+                    " The designed run's thrusters peak at {:.0} % of their limits{verdict}.",
+                    100.0 * f
+                )
             });
             m.push_str(&format!("\n**Bottleneck**: {b}.{thrust}\n"));
         }
@@ -724,7 +766,11 @@ impl ExciteReport {
         let Some(v) = &self.vehicle else { return };
         m.push_str("## Vehicle sizing\n\nPer axis: M_ii (with added mass), D_ii at 30 % of the region's velocity bound, τ = M_ii/D_ii, the thrust the allocation gives the axis alone without saturating; candidate frequencies {0.5, 1, 2, 4}/τ (0.05–5 rad/s), amplitude the largest within half the velocity bound, 30 % of the thrust and the motion cap.\n\n| axis | M_ii | D_ii | τ [s] | thrust | candidates (ω rad/s: A) |\n|---|---|---|---|---|---|\n");
         for a in v {
-            let c: Vec<String> = a.candidates.iter().map(|(w, amp)| format!("{}: {}", h(*w), h(*amp))).collect();
+            let c: Vec<String> = a
+                .candidates
+                .iter()
+                .map(|(w, amp)| format!("{}: {}", h(*w), h(*amp)))
+                .collect();
             m.push_str(&format!(
                 "| {} | {} | {} | {} | {} | {} |\n",
                 a.axis,

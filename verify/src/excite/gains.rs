@@ -113,7 +113,13 @@ pub fn time_to_1pct(rate: f64, eps: f64) -> f64 {
 }
 
 /// Rates and predicted times of `Γ K_θ Z` (diagonal gains), slowest first.
-pub fn predict(z: &DMatrix<f64>, gamma: &[f64], k: &[f64], eps_m: f64, names: &[String]) -> Vec<DirectionTime> {
+pub fn predict(
+    z: &DMatrix<f64>,
+    gamma: &[f64],
+    k: &[f64],
+    eps_m: f64,
+    names: &[String],
+) -> Vec<DirectionTime> {
     let n = z.nrows();
     let g: Vec<f64> = (0..n).map(|j| (gamma[j] * k[j]).max(0.0).sqrt()).collect();
     let s = DMatrix::from_fn(n, n, |i, j| g[i] * z[(i, j)] * g[j]);
@@ -122,9 +128,17 @@ pub fn predict(z: &DMatrix<f64>, gamma: &[f64], k: &[f64], eps_m: f64, names: &[
         .map(|i| {
             // the error's direction: (ΓK)^{1/2} v
             let mut u: Vec<f64> = (0..n).map(|j| g[j] * eigen.eigenvectors[(j, i)]).collect();
-            let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
+            let norm = u
+                .iter()
+                .map(|x| x * x)
+                .sum::<f64>()
+                .sqrt()
+                .max(f64::MIN_POSITIVE);
             u.iter_mut().for_each(|x| *x /= norm);
-            let big = u.iter().cloned().fold(0.0, |m: f64, x| if x.abs() > m.abs() { x } else { m });
+            let big = u
+                .iter()
+                .cloned()
+                .fold(0.0, |m: f64, x| if x.abs() > m.abs() { x } else { m });
             let sign = if big < 0.0 { -1.0 } else { 1.0 };
             let mut combination: Vec<(String, f64)> = (0..n)
                 .filter(|&j| u[j].abs() >= 0.1)
@@ -161,7 +175,9 @@ pub fn design(z: &DMatrix<f64>, s: &sim::Scenario) -> Option<GainDesign> {
     let n = z.nrows();
     let d: Vec<f64> = (0..n).map(|j| z[(j, j)]).collect();
     let dmax = d.iter().cloned().fold(0.0, f64::max);
-    let zhat = DMatrix::from_fn(n, n, |i, j| z[(i, j)] / (d[i] * d[j]).max(f64::MIN_POSITIVE).sqrt());
+    let zhat = DMatrix::from_fn(n, n, |i, j| {
+        z[(i, j)] / (d[i] * d[j]).max(f64::MIN_POSITIVE).sqrt()
+    });
     let e = zhat.symmetric_eigenvalues();
     let (lo, hi) = (e.min().max(0.0), e.max());
     let mut g = GainDesign {
@@ -189,7 +205,11 @@ pub fn design(z: &DMatrix<f64>, s: &sim::Scenario) -> Option<GainDesign> {
         return Some(g);
     }
     let window = build_up(target, a.eps_m);
-    let wanted = if window > 0.0 && lo > 0.0 { 2.0 * 100f64.ln() / (lo * window) } else { f64::INFINITY };
+    let wanted = if window > 0.0 && lo > 0.0 {
+        2.0 * 100f64.ln() / (lo * window)
+    } else {
+        f64::INFINITY
+    };
     let c = wanted.min(RATE_MAX / hi);
     g.designed = true;
     g.rate_scale = Some(c);
@@ -234,7 +254,10 @@ mod tests {
         assert!((t - (20.0 + 100f64.ln() / 0.1)).abs() < 1e-6 * t);
         // short against ε_m: about √(2 ε_m ln 100 / r)
         let short = time_to_1pct(1e4, 100.0);
-        assert!((short / (2.0 * 100.0 * 100f64.ln() / 1e4).sqrt() - 1.0).abs() < 1e-2, "{short}");
+        assert!(
+            (short / (2.0 * 100.0 * 100f64.ln() / 1e4).sqrt() - 1.0).abs() < 1e-2,
+            "{short}"
+        );
         let k: Vec<f64> = [1.0, 1e-4].iter().map(|zj| 50.0 / (10.0 * zj)).collect();
         let q = predict(&z, &[10.0, 10.0], &k, 20.0, &names);
         assert!((q[0].rate - 50.0).abs() < 1e-9 && (q[1].rate - 50.0).abs() < 1e-9);

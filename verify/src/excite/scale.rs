@@ -40,7 +40,8 @@ impl AxisScale {
     pub fn amplitude(&self, omega: f64) -> f64 {
         let by_velocity = VELOCITY_SHARE * self.velocity_max / omega;
         let thrust = self.thrust.unwrap_or(f64::INFINITY);
-        let by_thrust = THRUST_SHARE * thrust / (omega * (self.inertia * omega).hypot(self.damping));
+        let by_thrust =
+            THRUST_SHARE * thrust / (omega * (self.inertia * omega).hypot(self.damping));
         by_velocity.min(by_thrust).min(self.motion_cap)
     }
 }
