@@ -495,13 +495,23 @@ fn a_simulation_that_contradicts_a_proved_bound_is_an_inconsistency() {
         .copied()
         .zip(verify::certify::observed_distance(&run, &s))
         .collect();
-    verify::certify::check_consistency(&c, &distance, 1e-6).unwrap();
+    let floor = verify::certify::integration_floor(&s, &run);
+    assert!(floor > 0.0 && floor < 1e-3 * distance[0].1, "{floor}");
+    verify::certify::check_consistency(&c, &distance, 1e-6, floor).unwrap();
+    // a distance that flattens at the integration's error floor while the proved decay
+    // goes on below it is the integrator's accuracy, not a contradiction
+    let mut flat = distance.clone();
+    let last = flat.len() - 1;
+    let bound_last = flat[0].1 * (-c.certified_rate * flat[last].0).exp();
+    flat[last].1 = bound_last + 1e-6 * (flat[0].1 + bound_last) + 0.5 * floor;
+    verify::certify::check_consistency(&c, &flat, 1e-6, floor).unwrap();
+    assert!(verify::certify::check_consistency(&c, &flat, 1e-6, 0.0).is_err());
     // a run that leaves the box (velocity fraction > 1) while coverage says proved
     let mut left = c.clone();
     let o = left.observed.as_mut().unwrap();
     o.max_velocity_fraction = 1.2;
     o.peaks[0] = (3.6, 42.0);
-    match verify::certify::check_consistency(&left, &distance, 1e-6) {
+    match verify::certify::check_consistency(&left, &distance, 1e-6, floor) {
         Err(verify::VerifyError::Inconsistent {
             claimed,
             observed,
@@ -517,13 +527,13 @@ fn a_simulation_that_contradicts_a_proved_bound_is_an_inconsistency() {
     let mut slow = distance.clone();
     let k = slow.len() / 2;
     slow[k].1 = slow[0].1 * (-0.5 * c.certified_rate * slow[k].0).exp();
-    let err = verify::certify::check_consistency(&c, &slow, 1e-6).unwrap_err();
+    let err = verify::certify::check_consistency(&c, &slow, 1e-6, floor).unwrap_err();
     assert!(err.to_string().contains("internal inconsistency"), "{err}");
     // no claim about this run (coverage not proved, rate not for this loop): nothing to contradict
     let mut unclaimed = left.clone();
     unclaimed.invariance.covered = false;
     unclaimed.rate_holds_from = None;
-    verify::certify::check_consistency(&unclaimed, &slow, 1e-6).unwrap();
+    verify::certify::check_consistency(&unclaimed, &slow, 1e-6, floor).unwrap();
 }
 
 #[test]

@@ -33,7 +33,7 @@ pub use observed::observed_distance;
 use observed::observed_rate;
 
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
-pub use scope::{check_consistency, integration_slack, unmodelled};
+pub use scope::{check_consistency, integration_floor, integration_slack, unmodelled};
 pub use tube::{
     DisturbanceBound, ObservedTube, ParameterBox, ParameterRange, PeriodTried, RobustTube,
     SampledData, SweepAgainstTube, TubeClaim, robust_tube, robust_tube_scaled, sampled_data,
@@ -933,7 +933,12 @@ fn assemble(
     if let Some(r) = run {
         let t = r.convergence.iter().map(|c| c[0]);
         let distance: Vec<(f64, f64)> = t.zip(observed_distance(r, s)).collect();
-        check_consistency(&c, &distance, scope::integration_slack(s))?;
+        check_consistency(
+            &c,
+            &distance,
+            scope::integration_slack(s),
+            scope::integration_floor(s, r),
+        )?;
     }
     Ok(c)
 }

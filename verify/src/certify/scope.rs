@@ -97,15 +97,40 @@ pub fn integration_slack(s: &Scenario) -> f64 {
     (1e3 * tolerance).max(1e-6)
 }
 
+/// The integration's absolute error floor on the metric distance: `10 · tol` times the
+/// metric norm of the run's state scale (`1 + max|η_i|`, `1 + max|v_i|` weighted by
+/// `λ_max(M)`, `1 + |Θ_j|` weighted by `1/γ_j`). Below it the simulated distance is the
+/// integrator's error, not the loop's: a bound the run's own accuracy cannot resolve is
+/// not contradicted by it (measured on the designed REMUS run at rtol = atol = 1e-8: the
+/// distance flattens at about 3.7e-7 while the proved decay goes on below it).
+pub fn integration_floor(s: &Scenario, run: &sim::RunOutput) -> f64 {
+    let tol = integration_slack(s) / 1e3;
+    let peak = |c: &str| run.column(c).unwrap_or_default().iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let eta: f64 = ["x", "y", "z", "phi", "theta", "psi"].iter().map(|c| (1.0 + peak(c)).powi(2)).sum();
+    let m_max = s
+        .model()
+        .inertia(&s.theta_true())
+        .map(|m| nalgebra::SMatrix::<f64, 6, 6>::from_row_slice(&m).symmetric_eigenvalues().max())
+        .unwrap_or(1.0);
+    let nu: f64 = ["u", "v", "w", "p", "q", "r"].iter().map(|c| m_max * (1.0 + peak(c)).powi(2)).sum();
+    let theta: f64 = match s.adaptive() {
+        Some(a) => s.theta_true().iter().zip(&a.gamma).map(|(t, g)| (1.0 + t.abs()).powi(2) / g).sum(),
+        None => 0.0,
+    };
+    10.0 * tol * (eta + nu + theta).sqrt()
+}
+
 /// `Err(Inconsistent)` when the simulation contradicts a bound the certificate calls proved
 /// (or a conditional bound whose condition this very run measured): a state bound of the
 /// coverage proof, the region, or the metric distance's decay at the certified rate.
 /// `distance`: the run's `(t, d(t))` in the certificate's metric; `slack`: the
-/// integration's share ([`integration_slack`]).
+/// integration's share ([`integration_slack`]); `floor`: its absolute error floor on the
+/// distance ([`integration_floor`]).
 pub fn check_consistency(
     c: &Certificate,
     distance: &[(f64, f64)],
     slack: f64,
+    floor: f64,
 ) -> Result<(), VerifyError> {
     let Some(o) = &c.observed else {
         return Ok(());
@@ -146,7 +171,7 @@ pub fn check_consistency(
     };
     for &(t, d) in distance.iter().filter(|(t, _)| *t >= t1) {
         let bound = d1 * (-c.certified_rate * (t - t1)).exp();
-        if d > bound * (1.0 + slack) + slack * d1 {
+        if d > bound * (1.0 + slack) + slack * d1 + floor {
             return inconsistent(
                 format!(
                     "the metric distance d(t) ≤ d({t1})·e^(−{}·(t − {t1})) ({}; the run stayed in the region)",

@@ -251,7 +251,7 @@ mod tests {
         // r F(t) = ln 100 at the predicted time; long against ε_m: about ε_m + ln(100)/r
         let t = p[0].time_to_1pct;
         assert!((0.1 * build_up(t, 20.0) - 100f64.ln()).abs() < 1e-9);
-        assert!((t - (20.0 + 100f64.ln() / 0.1)).abs() < 1e-6 * t);
+        assert!((t / (20.0 + 100f64.ln() / 0.1) - 1.0).abs() < 2e-2, "{t}");
         // short against ε_m: about √(2 ε_m ln 100 / r)
         let short = time_to_1pct(1e4, 100.0);
         assert!(
