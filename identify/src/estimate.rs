@@ -544,6 +544,70 @@ fn bandwidth(
     wanted
 }
 
+/// The sandwich `B⁺ Ω B⁺` in the scaled coordinates: `B` the information with Huber's
+/// `ψ'` weights, `Ω` the batch-means covariance of the scores' sum (window `l`).
+fn sandwich(
+    eq: &Equations,
+    nominal: &[f64],
+    scale: &[f64],
+    fit: &Irls,
+    c: f64,
+    l: usize,
+) -> DMatrix<f64> {
+    let p = eq.n_theta;
+    let base = residuals(eq, nominal);
+    let (bread, _) = normal_equations(eq, scale, &base, |k, ax| {
+        let u = fit.r[k][ax] / fit.sigma[ax];
+        if u.abs() <= c {
+            1.0 / (fit.sigma[ax] * fit.sigma[ax])
+        } else {
+            0.0
+        }
+    });
+    let mut scores = vec![0.0; eq.len() * p];
+    for k in 0..eq.len() {
+        for ax in 0..6 {
+            let u = fit.r[k][ax] / fit.sigma[ax];
+            let psi = u * huber_weight(u, c) / fit.sigma[ax];
+            let (cols, vals) = eq.row(k, ax);
+            for (&j, &v) in cols.iter().zip(vals) {
+                scores[k * p + j] += psi * v * scale[j];
+            }
+        }
+    }
+    let omega = batch_means_covariance(&scores, p, l);
+    let binv = fit.sub.restricted_inverse(&bread);
+    &binv * omega * &binv
+}
+
+/// One named warning per unidentifiable direction, saying why.
+fn warn_unidentifiable(dirs: &[Direction], round_off: f64, warnings: &mut Vec<String>) {
+    for d in dirs {
+        let combo: Vec<String> = d
+            .combination
+            .iter()
+            .map(|(n, w)| format!("{w:+.2}·{n}"))
+            .collect();
+        let why = if d.information >= 1.0 {
+            format!(
+                "below the round-off level {round_off:.3e}, 10⁻¹² of the best-determined direction's"
+            )
+        } else if d.information > 0.0 {
+            format!(
+                "a change of 100 % of the nominal along it is within {} standard errors",
+                sim::output::human(1.0 / d.information.sqrt())
+            )
+        } else {
+            "the log does not move it at all".to_string()
+        };
+        warnings.push(format!(
+            "unidentifiable direction {} (information {:.3e}: {why}); the estimate keeps the nominal value along it",
+            combo.join(" "),
+            d.information,
+        ));
+    }
+}
+
 /// Identify from the filtered equations.
 pub fn estimate(
     eq: &Equations,
@@ -587,30 +651,8 @@ pub fn estimate(
         });
     }
     let c = options.huber_c;
-    let base = residuals(eq, &nominal);
-    let (bread, _) = normal_equations(eq, &scale, &base, |k, ax| {
-        let u = fit.r[k][ax] / fit.sigma[ax];
-        if u.abs() <= c {
-            1.0 / (fit.sigma[ax] * fit.sigma[ax])
-        } else {
-            0.0
-        }
-    });
     let sub = &fit.sub;
-    let mut scores = vec![0.0; eq.len() * p];
-    for k in 0..eq.len() {
-        for ax in 0..6 {
-            let u = fit.r[k][ax] / fit.sigma[ax];
-            let psi = u * huber_weight(u, c) / fit.sigma[ax];
-            let (cols, vals) = eq.row(k, ax);
-            for (&j, &v) in cols.iter().zip(vals) {
-                scores[k * p + j] += psi * v * scale[j];
-            }
-        }
-    }
-    let omega = batch_means_covariance(&scores, p, l);
-    let binv = sub.restricted_inverse(&bread);
-    let cov_z = &binv * omega * &binv;
+    let cov_z = sandwich(eq, &nominal, &scale, &fit, c, l);
     let t = t_quantile_95(dof);
     let identifiable = sub.determined();
     let mut covariance = vec![0.0; p * p];
@@ -630,31 +672,7 @@ pub fn estimate(
     let condition_number = kept.iter().cloned().fold(0.0, f64::max)
         / kept.iter().cloned().fold(f64::INFINITY, f64::min);
     let unidentifiable = sub.dropped(&names);
-    for d in &unidentifiable {
-        let combo: Vec<String> = d
-            .combination
-            .iter()
-            .map(|(n, w)| format!("{w:+.2}·{n}"))
-            .collect();
-        let why = if d.information >= 1.0 {
-            format!(
-                "below the round-off level {:.3e}, 10⁻¹² of the best-determined direction's",
-                sub.round_off
-            )
-        } else if d.information > 0.0 {
-            format!(
-                "a change of 100 % of the nominal along it is within {} standard errors",
-                sim::output::human(1.0 / d.information.sqrt())
-            )
-        } else {
-            "the log does not move it at all".to_string()
-        };
-        warnings.push(format!(
-            "unidentifiable direction {} (information {:.3e}: {why}); the estimate keeps the nominal value along it",
-            combo.join(" "),
-            d.information,
-        ));
-    }
+    warn_unidentifiable(&unidentifiable, sub.round_off, &mut warnings);
     let residuals: Vec<AxisResiduals> = (0..6)
         .map(|a| axis_residuals(eq, &fit, a, c, l, h))
         .collect();

@@ -105,10 +105,10 @@ fn read_csv(
         }
         row += 1;
         for (c, &i) in index.iter().enumerate() {
-            let field = record
-                .get(i)
-                .and_then(|b| std::str::from_utf8(b).ok())
-                .unwrap_or("?");
+            let field = match record.get(i) {
+                None => "",
+                Some(b) => std::str::from_utf8(b).unwrap_or("(not UTF-8)"),
+            };
             let v = if field.is_empty() || field.eq_ignore_ascii_case("nan") {
                 f64::NAN
             } else {

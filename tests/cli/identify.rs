@@ -225,3 +225,67 @@ fn bad_logs_are_named_errors_with_no_output() {
         "{err}"
     );
 }
+
+/// What pandas and pyarrow write by default (Snappy-compressed Parquet) reads like the
+/// CSV it came from. Needs `AUV_PYTHON` with pandas and pyarrow (`.ci/run` makes that
+/// environment); skipped with the reason otherwise, failed when `AUV_REQUIRE_PYTHON` is set.
+#[test]
+fn a_snappy_parquet_log_from_pandas_identifies_like_its_csv() {
+    let python = match super::python_venv().and_then(|p| {
+        let o = std::process::Command::new(&p)
+            .args(["-c", "import pandas, pyarrow"])
+            .output()
+            .map_err(|e| e.to_string())?;
+        if o.status.success() {
+            Ok(p)
+        } else {
+            Err(format!("AUV_PYTHON={p} lacks pandas or pyarrow"))
+        }
+    }) {
+        Ok(p) => p,
+        Err(why) => {
+            assert!(
+                std::env::var("AUV_REQUIRE_PYTHON").is_err(),
+                "AUV_REQUIRE_PYTHON is set but {why}"
+            );
+            eprintln!("skipping the pandas Parquet log test: {why}");
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let csv = log(dir.path(), "log", |t| {
+        t.replace("duration = 120.0", "duration = 40.0")
+            .replace("settle_time = 60.0", "settle_time = 20.0")
+    });
+    let parquet = dir.path().join("log.parquet");
+    let script = format!(
+        "import pandas as pd, pyarrow.parquet as pq\ndf = pd.read_csv({:?}, float_precision='round_trip')\ndf.to_parquet({:?}, index=False)\nassert pq.ParquetFile({:?}).metadata.row_group(0).column(0).compression == 'SNAPPY'\n",
+        csv.display().to_string(),
+        parquet.display().to_string(),
+        parquet.display().to_string()
+    );
+    let o = std::process::Command::new(&python)
+        .args(["-c", &script])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let identify = |log: &Path, out: &str| -> serde_json::Value {
+        let out = dir.path().join(out);
+        let o = auv()
+            .args(["identify"])
+            .arg(log)
+            .args(["--model", "bluerov2", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("identify.json")).unwrap())
+                .unwrap();
+        j["parameters"].clone()
+    };
+    assert_eq!(
+        identify(&csv, "from-csv"),
+        identify(&parquet, "from-parquet")
+    );
+}

@@ -291,3 +291,38 @@ fn outliers_in_the_log_are_down_weighted_by_the_huber_loss() {
         "Huber {huber} vs least squares {least_squares}"
     );
 }
+
+#[test]
+fn remus_is_identified_on_its_identifiable_parameterisation_and_its_model_file_merges_back() {
+    // the paper's ideal run: the current enters through Θ_c, and neg_wb and tc3 have
+    // proportional columns, merged into neg_wb_plus_tc3 = neg_wb + tc3
+    let dir = tempfile::tempdir().unwrap();
+    let s = Scenario::load("paper-ideal").unwrap();
+    sim::simulate_into(&s, dir.path()).unwrap();
+    let file = Model::compiled_by_name("remus").unwrap();
+    let model = identify::working_model(&file, false, "remus").unwrap();
+    assert_eq!(model.name(), "remus_identifiable");
+    let log = Log::read(&dir.path().join("timeseries.csv"), &model, 3.0).unwrap();
+    let e = identify::identify(&log, &model, &Options::default()).unwrap();
+    let truth = model
+        .layout()
+        .reduction
+        .as_ref()
+        .unwrap()
+        .reduce(&s.theta_true());
+    let merged = e.names.iter().position(|n| n == "neg_wb_plus_tc3").unwrap();
+    assert!(e.identifiable[merged]);
+    assert!(
+        (e.theta[merged] - truth[merged]).abs() < 1e-4 * truth[merged].abs(),
+        "{} vs {}",
+        e.theta[merged],
+        truth[merged]
+    );
+    let text = identify::report::identified_model_file(&model, &e, "timeseries.csv").unwrap();
+    let parsed = codegen::Model::from_str(&text, "model.toml").unwrap();
+    let value =
+        |n: &str| parsed.theta_values[parsed.theta_names.iter().position(|x| x == n).unwrap()];
+    assert_eq!(value("neg_wb"), e.theta[merged]);
+    assert_eq!(value("tc3"), 0.0);
+    assert!(text.contains("name = \"remus_identified\""));
+}

@@ -105,16 +105,36 @@ pub fn integration_slack(s: &Scenario) -> f64 {
 /// distance flattens at about 3.7e-7 while the proved decay goes on below it).
 pub fn integration_floor(s: &Scenario, run: &sim::RunOutput) -> f64 {
     let tol = integration_slack(s) / 1e3;
-    let peak = |c: &str| run.column(c).unwrap_or_default().iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    let eta: f64 = ["x", "y", "z", "phi", "theta", "psi"].iter().map(|c| (1.0 + peak(c)).powi(2)).sum();
+    let peak = |c: &str| {
+        run.column(c)
+            .unwrap_or_default()
+            .iter()
+            .fold(0.0f64, |m, x| m.max(x.abs()))
+    };
+    let eta: f64 = ["x", "y", "z", "phi", "theta", "psi"]
+        .iter()
+        .map(|c| (1.0 + peak(c)).powi(2))
+        .sum();
     let m_max = s
         .model()
         .inertia(&s.theta_true())
-        .map(|m| nalgebra::SMatrix::<f64, 6, 6>::from_row_slice(&m).symmetric_eigenvalues().max())
+        .map(|m| {
+            nalgebra::SMatrix::<f64, 6, 6>::from_row_slice(&m)
+                .symmetric_eigenvalues()
+                .max()
+        })
         .unwrap_or(1.0);
-    let nu: f64 = ["u", "v", "w", "p", "q", "r"].iter().map(|c| m_max * (1.0 + peak(c)).powi(2)).sum();
+    let nu: f64 = ["u", "v", "w", "p", "q", "r"]
+        .iter()
+        .map(|c| m_max * (1.0 + peak(c)).powi(2))
+        .sum();
     let theta: f64 = match s.adaptive() {
-        Some(a) => s.theta_true().iter().zip(&a.gamma).map(|(t, g)| (1.0 + t.abs()).powi(2) / g).sum(),
+        Some(a) => s
+            .theta_true()
+            .iter()
+            .zip(&a.gamma)
+            .map(|(t, g)| (1.0 + t.abs()).powi(2) / g)
+            .sum(),
         None => 0.0,
     };
     10.0 * tol * (eta + nu + theta).sqrt()
