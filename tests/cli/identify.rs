@@ -231,7 +231,7 @@ fn bad_logs_are_named_errors_with_no_output() {
 /// environment); skipped with the reason otherwise, failed when `AUV_REQUIRE_PYTHON` is set.
 #[test]
 fn a_snappy_parquet_log_from_pandas_identifies_like_its_csv() {
-    let python = match super::python_venv().and_then(|p| {
+    let tool = super::python_venv().and_then(|p| {
         let o = std::process::Command::new(&p)
             .args(["-c", "import pandas, pyarrow"])
             .output()
@@ -241,16 +241,10 @@ fn a_snappy_parquet_log_from_pandas_identifies_like_its_csv() {
         } else {
             Err(format!("AUV_PYTHON={p} lacks pandas or pyarrow"))
         }
-    }) {
-        Ok(p) => p,
-        Err(why) => {
-            assert!(
-                std::env::var("AUV_REQUIRE_PYTHON").is_err(),
-                "AUV_REQUIRE_PYTHON is set but {why}"
-            );
-            eprintln!("skipping the pandas Parquet log test: {why}");
-            return;
-        }
+    });
+    let Some(python) = super::needed(tool, "AUV_REQUIRE_PYTHON", "the pandas Parquet log test")
+    else {
+        return;
     };
     let dir = tempfile::tempdir().unwrap();
     let csv = log(dir.path(), "log", |t| {

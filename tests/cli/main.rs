@@ -1368,12 +1368,8 @@ fn slurm_script_args<'a>(
 fn slurm_array_sweep_merges_byte_for_byte() {
     // a real cluster: `.ci/run` installs Debian's slurmd, slurmctld and munge and starts a
     // single node (examples/cluster/single-node-slurm.sh), then requires this test to run
-    if let Some(why) = slurm_unavailable() {
-        assert!(
-            std::env::var("AUV_REQUIRE_SLURM").is_err(),
-            "AUV_REQUIRE_SLURM is set but {why}"
-        );
-        eprintln!("skipping the Slurm cluster test: {why}");
+    let available = slurm_unavailable().map_or(Ok(()), Err);
+    if needed(available, "AUV_REQUIRE_SLURM", "the Slurm cluster test").is_none() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -1454,6 +1450,22 @@ fn slurm_array_sweep_merges_byte_for_byte() {
 
 /// The Python interpreter of a virtual environment the package tests may install into
 /// (`AUV_PYTHON`), or why there is none.
+/// The tool a test needs, or `None` after printing why the test is skipped; a failure
+/// instead when `require` (`AUV_REQUIRE_SLURM`, `AUV_REQUIRE_PYTHON`, set by `.ci/run`) is.
+fn needed<T>(tool: Result<T, String>, require: &str, what: &str) -> Option<T> {
+    match tool {
+        Ok(t) => Some(t),
+        Err(why) => {
+            assert!(
+                std::env::var(require).is_err(),
+                "{require} is set but {why}"
+            );
+            eprintln!("skipping {what}: {why}");
+            None
+        }
+    }
+}
+
 fn python_venv() -> Result<String, String> {
     let python = std::env::var("AUV_PYTHON")
         .map_err(|_| "AUV_PYTHON is not set (the Python interpreter of a virtual environment with maturin, pytest and mypy; .ci/run makes one)".to_string())?;
@@ -1473,16 +1485,12 @@ fn python_venv() -> Result<String, String> {
 #[test]
 fn python_package_installs_and_its_tests_pass() {
     // a real interpreter: `.ci/run` makes a virtual environment and requires this test
-    let python = match python_venv() {
-        Ok(p) => p,
-        Err(why) => {
-            assert!(
-                std::env::var("AUV_REQUIRE_PYTHON").is_err(),
-                "AUV_REQUIRE_PYTHON is set but {why}"
-            );
-            eprintln!("skipping the Python package tests: {why}");
-            return;
-        }
+    let Some(python) = needed(
+        python_venv(),
+        "AUV_REQUIRE_PYTHON",
+        "the Python package tests",
+    ) else {
+        return;
     };
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     // the environment's own `bin` first, as when it is activated (pip runs `maturin`)
