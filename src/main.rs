@@ -223,6 +223,10 @@ enum Command {
         /// the scenario's settle time when they do not reach it).
         #[arg(long)]
         keep_gains: bool,
+        /// Keep the scenario's duration and settle time when even the designed gains
+        /// cannot reach it (default: lengthen the run to what the slowest direction needs).
+        #[arg(long)]
+        keep_horizon: bool,
     },
     /// Identify a model's parameters from a logged experiment (CSV or Parquet with the
     /// columns of `auv simulate`'s timeseries.csv): filtered regressor, Huber batch least
@@ -430,7 +434,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
             frequencies,
             amplitudes,
             keep_gains,
-        } => excite_cmd(&scenario, &out, frequencies, &amplitudes, keep_gains),
+            keep_horizon,
+        } => excite_cmd(
+            &scenario,
+            &out,
+            frequencies,
+            &amplitudes,
+            [keep_gains, keep_horizon],
+        ),
         Command::Export {
             model,
             controller,
@@ -672,7 +683,7 @@ fn excite_cmd(
     out: &Path,
     frequencies: Vec<f64>,
     amplitudes: &[f64],
-    keep_gains: bool,
+    [keep_gains, keep_horizon]: [bool; 2],
 ) -> Result<ExitCode> {
     let s = sim::Scenario::load(scenario)?;
     note_if_interpreted(s.model());
@@ -698,6 +709,7 @@ fn excite_cmd(
         frequencies: (!frequencies.is_empty()).then_some(frequencies),
         amplitudes,
         design_gains: !keep_gains,
+        design_horizon: !keep_horizon,
         ..Default::default()
     };
     let report = verify::excite::design(&s, &opts).with_context(|| {
@@ -757,6 +769,12 @@ fn excite_cmd(
                 )
             });
             println!("bottleneck: {b}{thrust}");
+        }
+        if let Some(h) = &g.horizon {
+            println!(
+                "horizon lengthened for it: duration {} s → {} s, settle_time {} s → {} s (--keep-horizon to keep the scenario's)",
+                h.duration[0], h.duration[1], h.settle_time[0], h.settle_time[1]
+            );
         }
     }
     println!("wrote {}", out.display());

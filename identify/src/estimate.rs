@@ -7,14 +7,17 @@
 //!   says how well a relative change along its direction is determined
 //!   (standard error `≈ 1/√μ`).
 //! - **Loss.** Huber's, per axis in units of a robust scale `σ_a = 1.4826 · median |r_a|`
-//!   (re-estimated every iteration), minimised by iteratively reweighted least squares.
-//!   Axis weights `1/σ_a²` make forces and moments commensurable.
-//! - **Identifiability.** A direction of the information matrix with `μ < 1` (a change of
-//!   100 % of the nominal along it is within one standard error) or `μ < 10⁻¹² μ_max`
-//!   (round-off) is *unidentifiable*: it is reported by name and the estimate keeps the
-//!   nominal value along it (no silent regularisation elsewhere).
-//! - **Covariance.** The M-estimator's sandwich `B⁺ Ω B⁺`, with the scores' long-run
-//!   covariance `Ω` from overlapping batch means (Bartlett-kernel HAC): the filter makes
+//!   of the ordinary-least-squares residuals (then fixed), minimised by iteratively
+//!   reweighted least squares. Axis weights `1/σ_a²` make forces and moments
+//!   commensurable.
+//! - **Identifiability.** A direction of the σ-weighted information matrix with `μ < 1`
+//!   (a change of 100 % of the nominal along it is within one standard error) or
+//!   `μ < 10⁻¹² μ_max` (round-off) is *unidentifiable*: it is reported by name and the
+//!   estimate keeps the nominal value along it (no silent regularisation elsewhere). The
+//!   subspace is decided once, before the Huber iterations, which then solve one convex
+//!   problem on it.
+//! - **Covariance.** The M-estimator's sandwich `B⁺ Ω B⁺`, with the covariance `Ω` of
+//!   the scores' sum from overlapping batch means (Bartlett-kernel HAC): the filter makes
 //!   the equation errors of neighbouring samples correlated, so the i.i.d. formula would
 //!   be optimistic by the correlation length. The bandwidth is the larger of 4 filter
 //!   time constants and 3 correlation lengths of the residuals; intervals use Student's

@@ -225,7 +225,8 @@ fn the_designed_bluerov2_experiment_identifies_every_parameter_without_saturatin
 }
 
 /// A target the thrusters cannot meet is named with numbers: the slowest direction, the
-/// settle time it needs, and the thrust a larger amplitude would take.
+/// settle time it needs, and the thrust a larger amplitude would take; by default the run
+/// is lengthened to that settle time and converges.
 #[test]
 fn an_unreachable_convergence_target_names_its_bottleneck_with_numbers() {
     let s = sim::Scenario::from_str(
@@ -233,8 +234,13 @@ fn an_unreachable_convergence_target_names_its_bottleneck_with_numbers() {
         "short.toml",
     )
     .unwrap();
-    let r = verify::excite::design(&s, &verify::excite::ExciteOptions::default()).unwrap();
+    let keep = verify::excite::ExciteOptions {
+        design_horizon: false,
+        ..Default::default()
+    };
+    let r = verify::excite::design(&s, &keep).unwrap();
     let g = r.gains.as_ref().unwrap();
+    assert!(g.horizon.is_none());
     let b = g.bottleneck.as_ref().expect("a bottleneck");
     let needed = g.needed_settle_time.unwrap();
     assert!(

@@ -44,6 +44,10 @@ pub struct ExciteOptions {
     /// Design the adaptation gains `K_θ` for convergence by the scenario's settle time
     /// when its own do not reach it ([`gains`]).
     pub design_gains: bool,
+    /// When even the designed gains cannot reach the settle time (the bottleneck),
+    /// lengthen the run: `settle_time` to 1.25× what the slowest direction needs, the
+    /// window after it kept.
+    pub design_horizon: bool,
     /// Tolerance of the candidate runs (`rtol = atol`): information matrices need not be
     /// integrated to the scenario's tolerance.
     pub candidate_tolerance: f64,
@@ -57,6 +61,7 @@ impl Default for ExciteOptions {
             frequencies: None,
             amplitudes: None,
             design_gains: true,
+            design_horizon: true,
             candidate_tolerance: 1e-7,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
@@ -198,16 +203,26 @@ fn trajectory_parts(s: &sim::Scenario) -> Result<(Vec<String>, Table), VerifyErr
     Ok((eta_d, defs))
 }
 
+/// What a variant changes besides the trajectory.
+#[derive(Default)]
+struct Overrides<'a> {
+    /// Another tolerance (`rtol = atol`, ROS34PW2) for the candidate runs.
+    tolerance: Option<f64>,
+    /// Other adaptation gains `(Γ, K_θ)` (diagonals of the identifiable length).
+    gains: Option<(&'a [f64], &'a [f64])>,
+    /// Another `(duration, settle_time)`.
+    horizon: Option<(f64, f64)>,
+}
+
 /// The scenario with the identifiable parameterisation, `extra[axis]` added to `η_d`,
-/// and optionally another tolerance and other adaptation gains `(Γ, K_θ)` (diagonals of
-/// the identifiable parameterisation's length).
+/// and the `overrides`.
 fn variant(
     s: &sim::Scenario,
     name: &str,
     extra: &[String; 6],
-    tolerance: Option<f64>,
-    gains: Option<(&[f64], &[f64])>,
+    overrides: &Overrides,
 ) -> Result<(sim::Scenario, String), VerifyError> {
+    let (tolerance, gains) = (overrides.tolerance, overrides.gains);
     let mut table = scenario_table(s)?;
     let (eta_d, defs) = trajectory_parts(s)?;
     let eta: Vec<Value> = eta_d
@@ -260,6 +275,15 @@ fn variant(
         m.layout().file.clone()
     };
     table.insert("model".into(), Value::String(spec));
+    if let Some((duration, settle)) = overrides.horizon {
+        table.insert("duration".into(), Value::Float(duration));
+        let metrics = table
+            .entry("metrics")
+            .or_insert_with(|| Value::Table(Table::new()));
+        if let Value::Table(m) = metrics {
+            m.insert("settle_time".into(), Value::Float(settle));
+        }
+    }
     if let Some(tol) = tolerance {
         let mut integ = Table::new();
         integ.insert("method".into(), Value::String("rosenbrock".into()));
@@ -347,7 +371,12 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
         )));
     }
     let none: [String; 6] = Default::default();
-    let (unexcited, _) = variant(s, &format!("{}-unexcited", s.name()), &none, None, None)?;
+    let (unexcited, _) = variant(
+        s,
+        &format!("{}-unexcited", s.name()),
+        &none,
+        &Overrides::default(),
+    )?;
     let layout = unexcited.model().layout().clone();
     let before = run_facts(&unexcited)?;
     // the bounds candidates are held to: the region, or what the unexcited run reaches
@@ -356,7 +385,12 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
     let results = parallel_map(&grid, opts.threads.max(1), |&(axis, omega, amplitude)| {
         let mut extra: [String; 6] = Default::default();
         extra[axis] = sinusoid(amplitude, omega);
-        let (c, _) = variant(s, "candidate", &extra, Some(opts.candidate_tolerance), None)?;
+        let tolerance = Some(opts.candidate_tolerance);
+        let overrides = Overrides {
+            tolerance,
+            ..Default::default()
+        };
+        let (c, _) = variant(s, "candidate", &extra, &overrides)?;
         run_facts(&c)
     });
     let mut candidates = Vec::new();
@@ -404,7 +438,7 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
     for (w, &k) in answer.weights.iter().zip(&admissible_idx) {
         candidates[k].weight = *w;
     }
-    let designed = designed_run(s, &candidates, base, &layout, opts.design_gains)?;
+    let designed = designed_run(s, &candidates, base, &layout, opts)?;
     let (design_scenario, text, facts, amplitude_scale) = (
         designed.scenario,
         designed.text,
@@ -475,13 +509,14 @@ struct Designed {
 
 /// The design trajectory at the scenario's tolerance, amplitudes halved until admissible;
 /// with `design_gains`, `K_θ` designed from that run's memory ([`gains::design`]) and the
-/// run repeated with it (halving on if the new gains break a bound).
+/// run repeated with it (halving on if the new gains break a bound); with
+/// `design_horizon`, a bottleneck lengthens the run to what its slowest direction needs.
 fn designed_run(
     s: &sim::Scenario,
     candidates: &[Candidate],
     base: &RunFacts,
     layout: &kernel_api::ModelLayout,
-    design_gains: bool,
+    opts: &ExciteOptions,
 ) -> Result<Designed, VerifyError> {
     let mut scale = 1.0;
     let name = format!("{}-excited", s.name());
@@ -491,13 +526,14 @@ fn designed_run(
             let axis = AXES.iter().position(|a| *a == c.axis).expect("axis");
             extra[axis].push_str(&sinusoid(scale * c.weight.sqrt() * c.amplitude, c.omega));
         }
-        let (scenario, text) = variant(s, &name, &extra, None, None)?;
+        let (scenario, text) = variant(s, &name, &extra, &Overrides::default())?;
         let facts = run_facts(&scenario)?;
         if violation(&facts, base, layout).is_some() {
             scale *= 0.5;
             continue;
         }
-        let g = match design_gains
+        let mut g = match opts
+            .design_gains
             .then(|| gains::design(&facts.z, &scenario))
             .flatten()
         {
@@ -512,7 +548,21 @@ fn designed_run(
                 });
             }
         };
-        let (scenario, text) = variant(s, &name, &extra, None, Some((&g.gamma, &g.k_theta)))?;
+        let horizon = opts
+            .design_horizon
+            .then(|| g.lengthen(s.duration(), s.settle_time()))
+            .flatten();
+        let gains = Some((&g.gamma[..], &g.k_theta[..]));
+        let (scenario, text) = variant(
+            s,
+            &name,
+            &extra,
+            &Overrides {
+                gains,
+                horizon,
+                ..Default::default()
+            },
+        )?;
         let facts = run_facts(&scenario)?;
         if violation(&facts, base, layout).is_none() {
             return Ok(Designed {
@@ -746,6 +796,15 @@ impl ExciteReport {
             h(measured),
             h(g.predicted[0].time_to_1pct)
         ));
+        if let Some(change) = &g.horizon {
+            m.push_str(&format!(
+                "\n**Horizon lengthened** for the bottleneck below: duration {} s → {} s, settle_time {} s → {} s (1.25× what the slowest direction needs, the window after it kept); the parameters above are at the end of the lengthened run.\n",
+                h(change.duration[0]),
+                h(change.duration[1]),
+                h(change.settle_time[0]),
+                h(change.settle_time[1])
+            ));
+        }
         if let Some(b) = &g.bottleneck {
             let thrust = self.peak_thrust_fraction.map_or(String::new(), |f| {
                 let verdict = g

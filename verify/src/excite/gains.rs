@@ -61,12 +61,37 @@ pub struct GainDesign {
     pub bottleneck: Option<String>,
     /// When the target is not reached: the settle time the slowest direction needs [s].
     pub needed_settle_time: Option<f64>,
+    /// The run lengthened for the bottleneck (`auv excite` does unless told not to).
+    pub horizon: Option<HorizonChange>,
     /// When the target is not reached: the factor on its information (amplitude²) it
     /// needs at the scenario's duration.
     pub needed_information_factor: Option<f64>,
 }
 
+/// A run lengthened for a bottleneck: `[from, to]`.
+#[derive(Clone, Debug, Serialize)]
+pub struct HorizonChange {
+    /// Duration [s].
+    pub duration: [f64; 2],
+    /// `settle_time` [s].
+    pub settle_time: [f64; 2],
+}
+
 impl GainDesign {
+    /// With a bottleneck, the run lengthened so that its slowest direction converges:
+    /// `settle_time` 1.25× what it needs (whole seconds), the window after it kept;
+    /// recorded in `horizon`, returned as `(duration, settle_time)`.
+    pub fn lengthen(&mut self, duration: f64, settle: f64) -> Option<(f64, f64)> {
+        let need = self.needed_settle_time.filter(|t| t.is_finite())?;
+        let to_settle = (1.25 * need).ceil();
+        let to_duration = to_settle + (duration - settle);
+        self.horizon = Some(HorizonChange {
+            duration: [duration, to_duration],
+            settle_time: [settle, to_settle],
+        });
+        Some((to_duration, to_settle))
+    }
+
     /// The thrust the needed information would take, estimated: the amplitude factor
     /// `√(information factor)` times the designed run's peak thrust fraction (thrust
     /// grows about linearly with the amplitude), and whether that exceeds the limits.
@@ -192,6 +217,7 @@ pub fn design(z: &DMatrix<f64>, s: &sim::Scenario) -> Option<GainDesign> {
         scaled_memory_range: [lo, hi],
         bottleneck: None,
         needed_settle_time: None,
+        horizon: None,
         needed_information_factor: None,
     };
     if g.predicted[0].time_to_1pct <= target {
