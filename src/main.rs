@@ -758,17 +758,8 @@ fn excite_cmd(
             slowest.time_to_1pct,
             g.target_time
         );
-        if let Some(b) = &g.bottleneck {
-            let thrust = report.peak_thrust_fraction.map_or(String::new(), |f| {
-                let verdict = g
-                    .thrust_verdict(f)
-                    .map_or(String::new(), |v| format!("; {v}"));
-                format!(
-                    "; the designed run's thrusters peak at {:.0} % of their limits{verdict}",
-                    100.0 * f
-                )
-            });
-            println!("bottleneck: {b}{thrust}");
+        if let Some(line) = report.bottleneck_line() {
+            println!("bottleneck: {line}");
         }
         if let Some(h) = &g.horizon {
             println!(

@@ -753,6 +753,22 @@ impl ExciteReport {
         m
     }
 
+    /// The bottleneck in words with the thrust it would take (`None`: no bottleneck).
+    pub fn bottleneck_line(&self) -> Option<String> {
+        let g = self.gains.as_ref()?;
+        let b = g.bottleneck.as_ref()?;
+        let thrust = self.peak_thrust_fraction.map_or(String::new(), |f| {
+            let verdict = g
+                .thrust_verdict(f)
+                .map_or(String::new(), |v| format!("; {v}"));
+            format!(
+                "; the designed run's thrusters peak at {:.0} % of their limits{verdict}",
+                100.0 * f
+            )
+        });
+        Some(format!("{b}{thrust}"))
+    }
+
     fn gains_markdown(&self, m: &mut String) {
         let h = sim::output::human;
         let Some(g) = &self.gains else { return };
@@ -805,17 +821,8 @@ impl ExciteReport {
                 h(change.settle_time[1])
             ));
         }
-        if let Some(b) = &g.bottleneck {
-            let thrust = self.peak_thrust_fraction.map_or(String::new(), |f| {
-                let verdict = g
-                    .thrust_verdict(f)
-                    .map_or(String::new(), |v| format!("; {v}"));
-                format!(
-                    " The designed run's thrusters peak at {:.0} % of their limits{verdict}.",
-                    100.0 * f
-                )
-            });
-            m.push_str(&format!("\n**Bottleneck**: {b}.{thrust}\n"));
+        if let Some(line) = self.bottleneck_line() {
+            m.push_str(&format!("\n**Bottleneck**: {line}.\n"));
         }
         m.push('\n');
     }
