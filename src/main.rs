@@ -11,7 +11,6 @@ mod export;
 mod identify_cmd;
 mod reproduce;
 mod sweep;
-mod sweep_report;
 
 #[derive(Parser)]
 #[command(

@@ -12,8 +12,6 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use sim::output::AtomicFile;
 use sim::sweep::{self, Plan, SampleRecord, Shard};
 
-use crate::sweep_report;
-
 /// `auv sweep PLAN --out DIR`.
 pub struct RunRequest<'a> {
     /// Plan file.
@@ -125,7 +123,7 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
 pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
     let merged = sweep::merge(dir)?;
     let bytes = merged.table.to_parquet()?;
-    let mut report = sweep_report::Report::new(&merged, dir);
+    let mut report = sim::sweep::report::Report::new(&merged, dir);
     let against = match tube {
         Some(file) => {
             let text = std::fs::read_to_string(file)
@@ -137,7 +135,11 @@ pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
         None => None,
     };
     if let Some(a) = &against {
-        report.add_tube(a);
+        report.add_tube(
+            &a.summary(),
+            &a.covered_errors,
+            a.claim.position_error_bound,
+        );
     }
     let mut files = vec![
         ("sweep.parquet".to_string(), bytes),

@@ -323,3 +323,67 @@ fn sensor_noise_reaches_the_controller_and_is_seeded() {
     .unwrap_err();
     assert!(e.to_string().contains("sensor_noise.eta_std[2]"), "{e}");
 }
+
+/// The sweep report is a library (`sim::sweep::report`), so its numbers are checked here
+/// against the merged table: the failure count, every failed sample with its replay
+/// command, and the figures; the tube section draws the bound it is given.
+#[test]
+fn the_sweep_report_states_what_the_merged_table_holds() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan = plan_in(
+        tmp.path(),
+        r#"
+name = "diverge"
+base = "paper-ideal"
+samples = 6
+seed = 3
+[scenario]
+duration = 2.0
+[[vary.plant]]
+parameters = ["m11"]
+distribution = "normal"
+relative = 2.0
+"#,
+    );
+    let out = tmp.path().join("sw");
+    run_shard(&plan, Shard { index: 0, count: 1 }, &out, 2);
+    let merged = sweep::merge(&out).unwrap();
+    let status = merged.table.strs("status").unwrap().to_vec();
+    let failed: Vec<usize> = (0..status.len())
+        .filter(|&k| Status::parse(&status[k]).unwrap().failed())
+        .collect();
+    assert!(!failed.is_empty() && failed.len() < 6, "{status:?}");
+    let mut report = sim::sweep::report::Report::new(&merged, &out);
+    assert!(
+        report
+            .headline()
+            .starts_with(&format!("{} of 6 samples failed", failed.len())),
+        "{}",
+        report.headline()
+    );
+    let md = report.markdown();
+    assert!(md.starts_with("# Sweep `diverge`"), "{md}");
+    let samples = merged.table.i64s("sample").unwrap();
+    for &k in &failed {
+        let replay = format!("--sample {}", samples[k].unwrap());
+        assert!(
+            md.contains(&replay),
+            "no replay command for sample {}",
+            samples[k].unwrap()
+        );
+    }
+    report.add_tube(
+        "2 samples in the box, none above the bound.",
+        &[0.01, 0.02],
+        0.05,
+    );
+    let files = report.figure_files();
+    let tube = files
+        .iter()
+        .find(|(f, _)| f == "figures/tube.svg")
+        .expect("tube figure");
+    assert!(tube.1.contains("proved bound"));
+    assert!(
+        report.html().contains("<svg") && report.markdown().contains("## Against the robust tube")
+    );
+}

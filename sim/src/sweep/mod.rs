@@ -9,6 +9,7 @@
 
 pub mod metrics;
 pub mod plan;
+pub mod report;
 pub mod stats;
 pub mod table;
 

@@ -5,10 +5,9 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use sim::sweep::stats::{quantile, spearman, wilson};
-use sim::sweep::{Merged, Status, Table};
-
-use sim::plot::{COLORS, Panel, Series, figure};
+use crate::plot::{COLORS, Panel, Series, figure};
+use crate::sweep::stats::{quantile, spearman, wilson};
+use crate::sweep::{Merged, Status, Table};
 
 /// One block of the report.
 enum Block {
@@ -133,8 +132,8 @@ impl Report {
             base.model().name(),
             &base.model().sha256()[..12],
             match base.controller() {
-                sim::ControllerKind::Ideal => "ideal",
-                sim::ControllerKind::Adaptive => "adaptive",
+                crate::ControllerKind::Ideal => "ideal",
+                crate::ControllerKind::Adaptive => "adaptive",
             },
             plan.seed,
             &plan.hash[..12],
@@ -197,7 +196,7 @@ impl Report {
         Report::figures(
             &mut b,
             t,
-            base.controller() == sim::ControllerKind::Adaptive,
+            base.controller() == crate::ControllerKind::Adaptive,
         );
         Report::grid(&mut b, t, plan, &status);
         Report::failures(&mut b, t, &status, dir);
@@ -209,7 +208,7 @@ impl Report {
     }
 
     /// What varied: each column's base value and the range drawn.
-    fn varied(b: &mut Vec<Block>, t: &Table, plan: &sim::sweep::Plan) {
+    fn varied(b: &mut Vec<Block>, t: &Table, plan: &crate::sweep::Plan) {
         b.push(Block::Heading(2, "What varied".into()));
         b.push(Block::Table(
             vec![
@@ -267,7 +266,7 @@ impl Report {
     }
 
     /// Spearman correlation of the headline metrics with every varied column.
-    fn influence(b: &mut Vec<Block>, t: &Table, plan: &sim::sweep::Plan) {
+    fn influence(b: &mut Vec<Block>, t: &Table, plan: &crate::sweep::Plan) {
         let targets = ["rms_position_error", "max_estimate_error"];
         let mut rows = Vec::new();
         for c in plan.value_columns() {
@@ -393,7 +392,7 @@ impl Report {
         }
     }
 
-    fn grid(b: &mut Vec<Block>, t: &Table, plan: &sim::sweep::Plan, status: &[Status]) {
+    fn grid(b: &mut Vec<Block>, t: &Table, plan: &crate::sweep::Plan, status: &[Status]) {
         if plan.grid.is_empty() {
             return;
         }
@@ -478,20 +477,18 @@ impl Report {
         &self.headline
     }
 
-    /// Add the section "Against the robust tube": the check's text and, when samples are
-    /// covered, the distribution of their largest position error with the proved bound
-    /// drawn over it (`figures/tube.svg`).
-    pub fn add_tube(&mut self, a: &verify::certify::SweepAgainstTube) {
+    /// Add the section "Against the robust tube": the check's text (`summary`) and, when
+    /// samples are covered, the distribution of their largest position error
+    /// (`covered_errors`) with the proved `bound` drawn over it (`figures/tube.svg`).
+    pub fn add_tube(&mut self, summary: &str, covered_errors: &[f64], bound: f64) {
         self.blocks
             .push(Block::Heading(2, "Against the robust tube".into()));
-        self.blocks
-            .push(Block::Para(a.summary().trim().to_string()));
-        let mut errors = a.covered_errors.clone();
+        self.blocks.push(Block::Para(summary.trim().to_string()));
+        let mut errors = covered_errors.to_vec();
         if errors.is_empty() {
             return;
         }
         errors.sort_by(f64::total_cmp);
-        let bound = a.claim.position_error_bound;
         let mut p = ecdf_panel(
             "covered samples against the proved bound",
             "largest position error on the window [m]",
