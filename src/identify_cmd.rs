@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use identify::report::{Identification, identified_model_file, write_outputs};
 use identify::{Log, Options};
 use sim::model::Model;
@@ -63,9 +63,7 @@ pub fn identify(r: &IdentifyRequest) -> Result<ExitCode> {
     };
     let mut report = Identification::new(&log, &model, o, &estimate, validation);
     report.wall_time_seconds = start.elapsed().as_secs_f64();
-    let model_file = identified_model_file(&model, &estimate, &r.log.display().to_string())
-        .map_err(anyhow::Error::msg)
-        .context("cannot write the identified model file")?;
+    let model_file = identified_model_file(&model, &estimate, &r.log.display().to_string())?;
     write_outputs(r.out, &report, &estimate, &model_file)?;
     if r.json {
         print!("{}", report.to_json());

@@ -124,8 +124,21 @@ pub const AXES: [&str; 6] = ["X", "Y", "Z", "K", "M", "N"];
 /// same order — and the results are the same bytes — on any number of threads.
 const CHUNK: usize = 4096;
 
+/// `1 − SS_res / SS_tot` of `force` (about its mean) with residuals `r`; NaN for a
+/// constant force.
+pub(crate) fn r_squared(force: &[f64], r: &[f64]) -> f64 {
+    let mean = force.iter().sum::<f64>() / force.len() as f64;
+    let ss_tot: f64 = force.iter().map(|x| (x - mean).powi(2)).sum();
+    let ss_res: f64 = r.iter().map(|x| x * x).sum();
+    if ss_tot > 0.0 {
+        1.0 - ss_res / ss_tot
+    } else {
+        f64::NAN
+    }
+}
+
 /// Residual `τ_f − Φ_f θ` of every sample.
-fn residuals(eq: &Equations, theta: &[f64]) -> Vec<[f64; 6]> {
+pub(crate) fn residuals(eq: &Equations, theta: &[f64]) -> Vec<[f64; 6]> {
     (0..eq.len())
         .into_par_iter()
         .with_min_len(CHUNK)
@@ -305,39 +318,22 @@ impl Subspace {
         let mut out: Vec<Direction> = self
             .dropped
             .iter()
-            .map(|(v, info)| {
-                let big = v
-                    .iter()
-                    .cloned()
-                    .fold(0.0, |m: f64, x| if x.abs() > m.abs() { x } else { m });
-                let sign = if big < 0.0 { -1.0 } else { 1.0 };
-                let mut combination: Vec<(String, f64)> = (0..v.len())
-                    .filter(|&j| v[j].abs() >= 0.1)
-                    .map(|j| (names[j].clone(), sign * v[j]))
-                    .collect();
-                combination.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()).then(a.0.cmp(&b.0)));
-                Direction {
-                    information: *info,
-                    combination,
-                }
+            .map(|(v, info)| Direction {
+                information: *info,
+                combination: sim::run::named_components(v.as_slice(), names, 0.1),
             })
             .collect();
         out.sort_by(|a, b| a.information.total_cmp(&b.information));
         out
     }
 
-    /// Per parameter: whether it lies (to 1 %) in the span of the kept directions.
+    /// Per parameter: whether it lies (to 1 %) in the span of the kept directions (unit
+    /// eigenvectors, so already orthonormal).
     fn determined(&self) -> Vec<bool> {
         let n = self.information.len();
-        let kept: Vec<DVector<f64>> = self.kept.iter().map(|(v, _)| v.clone()).collect();
-        if kept.is_empty() {
-            return vec![false; n];
-        }
-        // orthonormal basis of the kept span
-        let basis = DMatrix::from_columns(&kept).qr().q();
         (0..n)
             .map(|j| {
-                let inside: f64 = (0..basis.ncols()).map(|c| basis[(j, c)].powi(2)).sum();
+                let inside: f64 = self.kept.iter().map(|(u, _)| u[j] * u[j]).sum();
                 1.0 - inside < 1e-2
             })
             .collect()
@@ -354,6 +350,8 @@ struct Irls {
     theta: Vec<f64>,
     sigma: [f64; 6],
     r: Vec<[f64; 6]>,
+    /// Residuals at the nominal parameters (the right-hand side of every solve).
+    base: Vec<[f64; 6]>,
     iterations: usize,
     converged: bool,
     /// The identifiable subspace.
@@ -394,6 +392,7 @@ fn irls(eq: &Equations, nominal: &[f64], scale: &[f64], c: f64) -> Irls {
         theta: update(&z),
         sigma,
         r,
+        base,
         iterations,
         converged,
         sub,
@@ -401,7 +400,8 @@ fn irls(eq: &Equations, nominal: &[f64], scale: &[f64], c: f64) -> Irls {
 }
 
 /// Two-sided 95 % quantile of Student's t with `nu` degrees of freedom (Cornish–Fisher
-/// expansion about the normal quantile; relative error below 1e-4 for `nu ≥ 3`).
+/// expansion about the normal quantile; relative error 1.2e-3 at `nu = 3`, 1.1e-4 at 5,
+/// 4e-6 at 10, so about a tenth of a percent narrow at worst).
 pub fn t_quantile_95(nu: f64) -> f64 {
     let z: f64 = 1.959_963_984_540_054;
     let (z3, z5, z7, z9) = (z.powi(3), z.powi(5), z.powi(7), z.powi(9));
@@ -481,9 +481,6 @@ fn batch_means_covariance(scores: &[f64], p: usize, l: usize) -> DMatrix<f64> {
 fn axis_residuals(eq: &Equations, fit: &Irls, a: usize, c: f64, l: usize, h: f64) -> AxisResiduals {
     let r: Vec<f64> = fit.r.iter().map(|x| x[a]).collect();
     let f: Vec<f64> = eq.tau_f.iter().map(|x| x[a]).collect();
-    let mean_f = f.iter().sum::<f64>() / f.len() as f64;
-    let ss_tot: f64 = f.iter().map(|x| (x - mean_f).powi(2)).sum();
-    let ss_res: f64 = r.iter().map(|x| x * x).sum();
     let lags = [1, (l / 8).max(1), (l / 4).max(1), (l / 2).max(1), l];
     let batch: Vec<f64> = r
         .chunks(l)
@@ -494,11 +491,7 @@ fn axis_residuals(eq: &Equations, fit: &Irls, a: usize, c: f64, l: usize, h: f64
         axis: AXES[a],
         rms_force: rms(f.iter().cloned()),
         rms_residual: rms(r.iter().cloned()),
-        r2: if ss_tot > 0.0 {
-            1.0 - ss_res / ss_tot
-        } else {
-            f64::NAN
-        },
+        r2: r_squared(&f, &r),
         scale: fit.sigma[a],
         downweighted_fraction: r.iter().filter(|x| x.abs() > c * fit.sigma[a]).count() as f64
             / r.len() as f64,
@@ -549,17 +542,9 @@ fn bandwidth(
 
 /// The sandwich `B⁺ Ω B⁺` in the scaled coordinates: `B` the information with Huber's
 /// `ψ'` weights, `Ω` the batch-means covariance of the scores' sum (window `l`).
-fn sandwich(
-    eq: &Equations,
-    nominal: &[f64],
-    scale: &[f64],
-    fit: &Irls,
-    c: f64,
-    l: usize,
-) -> DMatrix<f64> {
+fn sandwich(eq: &Equations, scale: &[f64], fit: &Irls, c: f64, l: usize) -> DMatrix<f64> {
     let p = eq.n_theta;
-    let base = residuals(eq, nominal);
-    let (bread, _) = normal_equations(eq, scale, &base, |k, ax| {
+    let (bread, _) = normal_equations(eq, scale, &fit.base, |k, ax| {
         let u = fit.r[k][ax] / fit.sigma[ax];
         if u.abs() <= c {
             1.0 / (fit.sigma[ax] * fit.sigma[ax])
@@ -586,11 +571,6 @@ fn sandwich(
 /// One named warning per unidentifiable direction, saying why.
 fn warn_unidentifiable(dirs: &[Direction], round_off: f64, warnings: &mut Vec<String>) {
     for d in dirs {
-        let combo: Vec<String> = d
-            .combination
-            .iter()
-            .map(|(n, w)| format!("{w:+.2}·{n}"))
-            .collect();
         let why = if d.information >= 1.0 {
             format!(
                 "below the round-off level {round_off:.3e}, 10⁻¹² of the best-determined direction's"
@@ -605,7 +585,7 @@ fn warn_unidentifiable(dirs: &[Direction], round_off: f64, warnings: &mut Vec<St
         };
         warnings.push(format!(
             "unidentifiable direction {} (information {:.3e}: {why}); the estimate keeps the nominal value along it",
-            combo.join(" "),
+            sim::run::describe_components(&d.combination),
             d.information,
         ));
     }
@@ -655,7 +635,7 @@ pub fn estimate(
     }
     let c = options.huber_c;
     let sub = &fit.sub;
-    let cov_z = sandwich(eq, &nominal, &scale, &fit, c, l);
+    let cov_z = sandwich(eq, &scale, &fit, c, l);
     let t = t_quantile_95(dof);
     let identifiable = sub.determined();
     let mut covariance = vec![0.0; p * p];

@@ -34,8 +34,6 @@ pub struct Equations {
     pub tau_f: Vec<[f64; 6]>,
     /// Time of each sample.
     pub t: Vec<f64>,
-    /// Index of each segment's first equation.
-    pub segment_starts: Vec<usize>,
 }
 
 impl Equations {
@@ -75,21 +73,13 @@ impl Equations {
             source,
         };
         let nt = model.n_theta();
-        let first = log
-            .segments
-            .first()
-            .ok_or_else(|| IdentifyError::TooShort {
+        if log.segments.is_empty() {
+            return Err(IdentifyError::TooShort {
                 path: log.path.clone(),
                 message: "no segment of three or more usable rows".into(),
-            })?;
-        let ns = signals(
-            model,
-            log.t[first.start],
-            &log.eta[first.start],
-            &log.nu[first.start],
-        )
-        .map_err(model_error)?
-        .len();
+            });
+        }
+        let ns = model.regressor_signal_count();
         let pattern = structural_pattern(model, ns, options.lambda_f).map_err(model_error)?;
         let mut offsets = [0; 7];
         for a in 0..6 {
@@ -103,11 +93,9 @@ impl Equations {
             values: Vec::with_capacity(samples * offsets[6]),
             tau_f: Vec::with_capacity(samples),
             t: Vec::with_capacity(samples),
-            segment_starts: Vec::new(),
         };
         let mut run = FilterRun::new(ns, nt);
         for seg in &log.segments {
-            eq.segment_starts.push(eq.t.len());
             run.start(log, seg, model).map_err(model_error)?;
             for k in seg.start + 1..seg.end {
                 run.step(log, seg, k, model, options).map_err(model_error)?;
@@ -125,30 +113,6 @@ impl Equations {
         }
         self.tau_f.push(tau_f);
         self.t.push(t);
-    }
-}
-
-/// The regressor signals at one sample (the filters' inputs besides `v` and `τ`).
-fn signals(
-    model: &Model,
-    t: f64,
-    eta: &[f64; 6],
-    nu: &[f64; 6],
-) -> Result<Vec<f64>, sim::SimError> {
-    model
-        .eval_kernel(
-            kernel_api::KernelId::RegressorSignals,
-            eta[4],
-            &[("eta2", &eta[3..6]), ("nu", &nu[..])],
-        )
-        .map_err(|e| at_time(e, t))
-}
-
-/// A kernel error stamped with the log time (kernels outside a simulation report 0).
-fn at_time(e: sim::SimError, t: f64) -> sim::SimError {
-    match e {
-        sim::SimError::Kernel { source, .. } => sim::SimError::Kernel { time: t, source },
-        other => other,
     }
 }
 
@@ -209,8 +173,7 @@ pub fn filter_coefficients(lambda: f64, h: f64, s2: f64) -> (f64, [f64; 3]) {
     let nodes = [0.0, 1.0, s2 / h];
     let c = std::array::from_fn(|i| {
         // the Lagrange basis polynomial of node i, in σ = s/h: (σ − p)(σ − q)/D
-        let others: Vec<f64> = (0..3).filter(|&k| k != i).map(|k| nodes[k]).collect();
-        let (p, q) = (others[0], others[1]);
+        let (p, q) = (nodes[(i + 1) % 3], nodes[(i + 2) % 3]);
         let d = (nodes[i] - p) * (nodes[i] - q);
         (p * q * j[0] - (p + q) * j[1] + j[2]) / d
     });
@@ -261,10 +224,10 @@ impl FilterRun {
         model: &Model,
     ) -> Result<(), sim::SimError> {
         self.sig_f.fill(0.0);
-        self.sig.clear();
-        for k in seg.clone() {
-            self.sig
-                .extend(signals(model, log.t[k], &log.eta[k], &log.nu[k])?);
+        self.sig.resize(seg.len() * self.ns, 0.0);
+        for (k, out) in seg.clone().zip(self.sig.chunks_mut(self.ns)) {
+            // the kernels stamp their errors with the log time
+            model.regressor_signals(log.t[k], &log.eta[k], &log.nu[k], out)?;
         }
         self.w = log.nu[seg.start];
         self.tau_f = [0.0; 6];
@@ -304,16 +267,14 @@ impl FilterRun {
                 ForceHold::Zoh => a * self.tau_f[i] + (1.0 - a) * f0[i],
             };
         }
-        model
-            .filtered_regressor(
-                log.t[k],
-                &self.sig_f,
-                &log.nu[k],
-                &self.w,
-                o.lambda_f,
-                &mut self.phi_f,
-            )
-            .map_err(|e| at_time(e, log.t[k]))
+        model.filtered_regressor(
+            log.t[k],
+            &self.sig_f,
+            &log.nu[k],
+            &self.w,
+            o.lambda_f,
+            &mut self.phi_f,
+        )
     }
 }
 

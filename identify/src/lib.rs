@@ -76,6 +76,10 @@ pub enum IdentifyError {
         /// The kernel's error, with the time.
         source: sim::SimError,
     },
+    /// The identified model file could not be written (a parameter not on a line of its
+    /// own, or the file does not parse back to the estimates).
+    #[error("cannot write the identified model file: {0}")]
+    ModelFile(String),
     /// Writing the outputs failed.
     #[error("{0}")]
     Write(sim::SimError),

@@ -54,10 +54,12 @@ pub struct Log {
     pub warnings: Vec<String>,
 }
 
-/// Named columns as read from the file (NaN where a value is missing).
+/// Named columns as read from the file (NaN where a value is missing), and the file's
+/// whole header (for the hints of a missing column).
 struct Columns {
     names: Vec<String>,
     values: Vec<Vec<f64>>,
+    header: Vec<String>,
 }
 
 impl Columns {
@@ -89,11 +91,12 @@ fn read_csv(
         .iter()
         .map(str::to_string)
         .collect();
-    let names = wanted(&header);
-    let index: Vec<usize> = names
-        .iter()
-        .map(|n| header.iter().position(|h| h == n).unwrap_or(usize::MAX))
-        .collect();
+    // only the wanted columns the file has are parsed; a missing one is reported by the
+    // caller with the whole header
+    let (names, index): (Vec<String>, Vec<usize>) = wanted(&header)
+        .into_iter()
+        .filter_map(|n| header.iter().position(|h| *h == n).map(|i| (n, i)))
+        .unzip();
     let mut values = vec![Vec::new(); names.len()];
     let mut record = csv::ByteRecord::new();
     let mut row = 0;
@@ -122,19 +125,11 @@ fn read_csv(
             values[c].push(v);
         }
     }
-    let names = names
-        .into_iter()
-        .zip(&index)
-        .filter(|(_, i)| **i != usize::MAX)
-        .map(|(n, _)| n)
-        .collect::<Vec<_>>();
-    let values = values
-        .into_iter()
-        .zip(&index)
-        .filter(|(_, i)| **i != usize::MAX)
-        .map(|(v, _)| v)
-        .collect();
-    Ok(Columns { names, values })
+    Ok(Columns {
+        names,
+        values,
+        header,
+    })
 }
 
 /// The numeric columns of a Parquet file (doubles, floats or integers; nulls as NaN).
@@ -158,7 +153,11 @@ fn read_parquet(path: &str) -> Result<Columns, IdentifyError> {
         names.push(name.to_string());
         values.push(v);
     }
-    Ok(Columns { names, values })
+    Ok(Columns {
+        header: names.clone(),
+        names,
+        values,
+    })
 }
 
 /// Other names people give the state columns.
@@ -254,10 +253,7 @@ impl Log {
     /// `gap_factor` median intervals.
     pub fn read(path: &Path, model: &Model, gap_factor: f64) -> Result<Log, IdentifyError> {
         let p = path.display().to_string();
-        let parquet = path.extension().is_some_and(|e| e == "parquet")
-            || std::fs::read(path)
-                .map(|b| b.starts_with(b"PAR1"))
-                .unwrap_or(false);
+        let parquet = path.extension().is_some_and(|e| e == "parquet") || has_parquet_magic(path);
         let columns = if parquet {
             read_parquet(&p)?
         } else {
@@ -268,14 +264,8 @@ impl Log {
                 all
             })?
         };
-        let header = if parquet {
-            columns.names.clone()
-        } else {
-            // the CSV reader kept only the wanted columns that exist; a missing one is
-            // reported with the file's real header below
-            csv_header(&p)?
-        };
-        let (source, force) = force_columns(model, &header);
+        let header = &columns.header;
+        let (source, force) = force_columns(model, header);
         let wanted: Vec<String> = STATE_COLUMNS
             .iter()
             .map(|s| s.to_string())
@@ -287,7 +277,7 @@ impl Log {
             .cloned()
             .collect();
         if !missing.is_empty() {
-            return Err(missing_error(&p, model, &header, missing));
+            return Err(missing_error(&p, model, header, missing));
         }
         let data: Vec<&[f64]> = wanted
             .iter()
@@ -326,6 +316,8 @@ impl Log {
         };
         let mut skipped = Skipped::default();
         let mut row_of = Vec::with_capacity(rows);
+        // the force columns of one row (reused: no allocation per row)
+        let mut f = vec![0.0; data.len() - 13];
         for row in 0..rows {
             if let Some(c) = (0..data.len()).find(|&c| !data[c][row].is_finite()) {
                 skipped.add(row, &names[c]);
@@ -348,7 +340,9 @@ impl Log {
             log.t.push(t);
             log.eta.push(std::array::from_fn(|i| data[1 + i][row]));
             log.nu.push(std::array::from_fn(|i| data[7 + i][row]));
-            let f: Vec<f64> = data[13..].iter().map(|c| c[row]).collect();
+            for (x, c) in f.iter_mut().zip(&data[13..]) {
+                *x = c[row];
+            }
             log.force.push(match &allocation {
                 Some(a) => a.apply(&f),
                 None => std::array::from_fn(|i| f[i]),
@@ -363,9 +357,7 @@ impl Log {
     /// Segments: break where rows were skipped or the time jumps.
     fn split(&mut self, row_of: &[usize], gap_factor: f64) {
         let n = self.t.len();
-        let mut dts: Vec<f64> = self.t.windows(2).map(|w| w[1] - w[0]).collect();
-        dts.sort_by(f64::total_cmp);
-        let median = dts.get(dts.len() / 2).copied().unwrap_or(0.0);
+        let median = median_step(self.t.windows(2).map(|w| w[1] - w[0])).unwrap_or(0.0);
         let mut start = 0;
         for k in 1..=n {
             let cut = k == n
@@ -405,13 +397,11 @@ impl Log {
 
     /// Median sampling interval [s].
     pub fn median_interval(&self) -> f64 {
-        let mut dts: Vec<f64> = self
+        let steps = self
             .segments
             .iter()
-            .flat_map(|s| self.t[s.clone()].windows(2).map(|w| w[1] - w[0]))
-            .collect();
-        dts.sort_by(f64::total_cmp);
-        dts.get(dts.len() / 2).copied().unwrap_or(f64::NAN)
+            .flat_map(|s| self.t[s.clone()].windows(2).map(|w| w[1] - w[0]));
+        median_step(steps).unwrap_or(f64::NAN)
     }
 
     /// Total time covered by the segments [s].
@@ -423,17 +413,21 @@ impl Log {
     }
 }
 
-fn csv_header(path: &str) -> Result<Vec<String>, IdentifyError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_path(path)
-        .map_err(|e| read_error(path, format!("cannot read: {e}")))?;
-    Ok(reader
-        .headers()
-        .map_err(|e| read_error(path, format!("no header row: {e}")))?
-        .iter()
-        .map(str::to_string)
-        .collect())
+/// The median of the time steps (`None` when there are none).
+fn median_step(steps: impl Iterator<Item = f64>) -> Option<f64> {
+    let mut dts: Vec<f64> = steps.collect();
+    dts.sort_by(f64::total_cmp);
+    dts.get(dts.len() / 2).copied()
+}
+
+/// Whether the file starts with Parquet's magic `PAR1` (only its first four bytes read).
+fn has_parquet_magic(path: &Path) -> bool {
+    use std::io::Read;
+    let mut magic = [0u8; 4];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut magic))
+        .is_ok()
+        && &magic == b"PAR1"
 }
 
 /// Rows skipped for a missing or non-finite value, as ranges for the warning.

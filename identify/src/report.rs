@@ -498,7 +498,7 @@ pub fn identified_model_file(
     model: &Model,
     estimate: &Estimate,
     log: &str,
-) -> Result<String, String> {
+) -> Result<String, IdentifyError> {
     let values = file_values(model, estimate);
     let mut remaining: Vec<&(String, f64)> = values.iter().collect();
     let mut out = format!(
@@ -539,9 +539,9 @@ pub fn identified_model_file(
         out.push('\n');
     }
     if let Some((name, _)) = remaining.first() {
-        return Err(format!(
+        return Err(IdentifyError::ModelFile(format!(
             "parameter `{name}` is not on a line of its own in [parameters]"
-        ));
+        )));
     }
     check_model_file(model, estimate, &out)?;
     Ok(out)
@@ -549,8 +549,9 @@ pub fn identified_model_file(
 
 /// Parse the written file back: every parameter the data determine must come out as
 /// estimated.
-fn check_model_file(model: &Model, estimate: &Estimate, text: &str) -> Result<(), String> {
-    let parsed = codegen::Model::from_str(text, "model.toml").map_err(|e| e.to_string())?;
+fn check_model_file(model: &Model, estimate: &Estimate, text: &str) -> Result<(), IdentifyError> {
+    let parsed = codegen::Model::from_str(text, "model.toml")
+        .map_err(|e| IdentifyError::ModelFile(e.to_string()))?;
     let values = match &model.layout().reduction {
         Some(r) => r.reduce(&parsed.theta_values),
         None => parsed.theta_values.clone(),
@@ -558,10 +559,10 @@ fn check_model_file(model: &Model, estimate: &Estimate, text: &str) -> Result<()
     for j in (0..estimate.names.len()).filter(|&j| estimate.identifiable[j]) {
         let (got, want) = (values[j], estimate.theta[j]);
         if (got - want).abs() > 1e-12 * want.abs().max(1e-300) {
-            return Err(format!(
+            return Err(IdentifyError::ModelFile(format!(
                 "the written file gives `{}` = {got}, the estimate is {want}",
                 estimate.names[j]
-            ));
+            )));
         }
     }
     Ok(())

@@ -4,6 +4,7 @@
 //! the filtered equations on that log. Done for the identified and the nominal
 //! parameters, so the report says which model predicts the log better.
 
+use sim::integrate::{Method, Observer, StiffSystem, WorkBudget, Workspace, integrate};
 use sim::model::Model;
 
 use crate::filter::Equations;
@@ -54,50 +55,54 @@ fn force_at(log: &Log, k: usize, s: f64, hold: ForceHold) -> [f64; 6] {
     }
 }
 
-/// One RK4 step of the plant from `x` over `[t, t + h]` with the force at fractions
-/// `s0`, `s0 + ds/2`, `s0 + ds` of the logged interval ending at row `k`.
-fn rk4_step(
-    model: &Model,
-    theta: &[f64],
-    log: &Log,
-    k: usize,
-    (t, h, s0, ds): (f64, f64, f64, f64),
-    x: &mut [f64; 12],
+/// The plant driven by the logged force of the interval ending at row `k` (linear in
+/// time between its samples, or held), for `sim::integrate`'s RK4.
+struct Replay<'a> {
+    model: &'a Model,
+    theta: &'a [f64],
+    log: &'a Log,
     hold: ForceHold,
-) -> Result<(), sim::SimError> {
-    let f = |tt: f64, s: f64, y: &[f64; 12]| -> Result<[f64; 12], sim::SimError> {
-        let mut out = [0.0; 12];
-        model.plant_rhs(
-            tt,
-            &y[..6],
-            &y[6..],
-            &force_at(log, k, s, hold),
-            theta,
-            &mut out,
-        )?;
-        Ok(out)
-    };
-    let add = |y: &[f64; 12], d: &[f64; 12], c: f64| -> [f64; 12] {
-        std::array::from_fn(|i| y[i] + c * d[i])
-    };
-    let k1 = f(t, s0, x)?;
-    let k2 = f(t + h / 2.0, s0 + ds / 2.0, &add(x, &k1, h / 2.0))?;
-    let k3 = f(t + h / 2.0, s0 + ds / 2.0, &add(x, &k2, h / 2.0))?;
-    let k4 = f(t + h, s0 + ds, &add(x, &k3, h))?;
-    for i in 0..12 {
-        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    k: usize,
+}
+
+impl StiffSystem for Replay<'_> {
+    fn dims(&self) -> (usize, usize) {
+        (12, 0)
     }
-    if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-        return Err(sim::SimError::NonFinite {
-            time: t + h,
-            index: i,
-        });
+
+    fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), sim::SimError> {
+        let (t0, t1) = (self.log.t[self.k - 1], self.log.t[self.k]);
+        let force = force_at(self.log, self.k, (t - t0) / (t1 - t0), self.hold);
+        self.model
+            .plant_rhs(t, &x[..6], &x[6..12], &force, self.theta, dx)
     }
-    Ok(())
+
+    fn jacobian(
+        &mut self,
+        _t: f64,
+        _x: &[f64],
+        _stiff: &mut [f64],
+        diag: &mut [f64],
+    ) -> Result<(), sim::SimError> {
+        // RK4 never asks; nothing is stiff
+        diag.fill(0.0);
+        Ok(())
+    }
+}
+
+/// The state at the last output time.
+struct Last([f64; 12]);
+
+impl Observer for Last {
+    fn observe(&mut self, _t: f64, x: &[f64]) -> Result<(), sim::SimError> {
+        self.0.copy_from_slice(x);
+        Ok(())
+    }
 }
 
 /// Replay `theta` open-loop on every segment of `log`, restarting from the logged state
-/// every `horizon` seconds.
+/// every `horizon` seconds: `sim::integrate`'s RK4, [`SUBSTEPS`] steps per logged
+/// interval.
 fn replay(
     model: &Model,
     theta: &[f64],
@@ -111,16 +116,24 @@ fn replay(
     let mut ss_nu = [0.0; 6];
     let mut n = 0usize;
     let mut status = "completed".to_string();
+    let mut sys = Replay {
+        model,
+        theta,
+        log,
+        hold,
+        k: 1,
+    };
+    let mut ws = Workspace::for_system(&sys);
+    let logged = |k: usize| -> [f64; 12] {
+        std::array::from_fn(|i| {
+            if i < 6 {
+                log.eta[k][i]
+            } else {
+                log.nu[k][i - 6]
+            }
+        })
+    };
     'segments: for seg in &log.segments {
-        let logged = |k: usize| -> [f64; 12] {
-            std::array::from_fn(|i| {
-                if i < 6 {
-                    log.eta[k][i]
-                } else {
-                    log.nu[k][i - 6]
-                }
-            })
-        };
         let mut x = logged(seg.start);
         let mut window_start = log.t[seg.start];
         for k in seg.start + 1..seg.end {
@@ -128,23 +141,28 @@ fn replay(
                 x = logged(k - 1);
                 window_start = log.t[k - 1];
             }
-            let h = (log.t[k] - log.t[k - 1]) / SUBSTEPS as f64;
-            for j in 0..SUBSTEPS {
-                let t = log.t[k - 1] + j as f64 * h;
-                let s0 = j as f64 / SUBSTEPS as f64;
-                if let Err(e) = rk4_step(
-                    model,
-                    theta,
-                    log,
-                    k,
-                    (t, h, s0, 1.0 / SUBSTEPS as f64),
-                    &mut x,
-                    hold,
-                ) {
-                    status = format!("stopped: {e}");
-                    break 'segments;
-                }
+            sys.k = k;
+            let (t0, t1) = (log.t[k - 1], log.t[k]);
+            let method = Method::Rk4 {
+                step: (t1 - t0) / SUBSTEPS as f64,
+            };
+            let mut last = Last(x);
+            let run = integrate(
+                &mut sys,
+                method,
+                WorkBudget::UNLIMITED,
+                t0,
+                t1,
+                &x,
+                t1 - t0,
+                &mut last,
+                &mut ws,
+            );
+            if let Err(e) = run {
+                status = format!("stopped: {e}");
+                break 'segments;
             }
+            x = last.0;
             for i in 0..6 {
                 se_eta[i] += (x[i] - log.eta[k][i]).powi(2);
                 se_nu[i] += (x[6 + i] - log.nu[k][i]).powi(2);
@@ -166,18 +184,11 @@ fn replay(
 
 /// `R²` of the filtered equations of `eq` with `theta`, per axis.
 fn filtered_r2(eq: &Equations, theta: &[f64]) -> [f64; 6] {
+    let r = crate::estimate::residuals(eq, theta);
     std::array::from_fn(|a| {
-        let n = eq.len() as f64;
-        let mean = eq.tau_f.iter().map(|f| f[a]).sum::<f64>() / n;
-        let ss_tot: f64 = eq.tau_f.iter().map(|f| (f[a] - mean).powi(2)).sum();
-        let ss_res: f64 = (0..eq.len())
-            .map(|k| (eq.tau_f[k][a] - eq.predict(k, theta)[a]).powi(2))
-            .sum();
-        if ss_tot > 0.0 {
-            1.0 - ss_res / ss_tot
-        } else {
-            f64::NAN
-        }
+        let force: Vec<f64> = eq.tau_f.iter().map(|f| f[a]).collect();
+        let res: Vec<f64> = r.iter().map(|x| x[a]).collect();
+        crate::estimate::r_squared(&force, &res)
     })
 }
 

@@ -34,6 +34,7 @@ struct Indices {
     adaptive_control: usize,
     reference_velocity: usize,
     filtered_regressor: usize,
+    regressor_signals: usize,
     inertia: usize,
     plant_rhs: usize,
 }
@@ -122,6 +123,7 @@ impl Model {
             adaptive_control: find(KernelId::AdaptiveControl)?,
             reference_velocity: find(KernelId::ReferenceVelocity)?,
             filtered_regressor: find(KernelId::FilteredRegressor)?,
+            regressor_signals: find(KernelId::RegressorSignals)?,
             inertia: find(KernelId::Inertia)?,
             plant_rhs: find(KernelId::PlantRhs)?,
         };
@@ -498,6 +500,24 @@ impl Model {
             ("lambda_f", &[lambda_f][..]),
         ];
         self.call(t, self.idx.filtered_regressor, 0.0, &inputs, out)
+    }
+
+    /// Number of distinct regressor signals (the filters' inputs besides `v` and `τ`).
+    pub fn regressor_signal_count(&self) -> usize {
+        self.table.specs()[self.idx.regressor_signals].outputs
+    }
+
+    /// The regressor signals at `(η, v)` into `out`
+    /// ([`Model::regressor_signal_count`] long), eqs (26)-(27).
+    pub fn regressor_signals(
+        &self,
+        t: f64,
+        eta: &[f64],
+        nu: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), SimError> {
+        let inputs = [("eta", &eta[3..6]), ("nu", nu)];
+        self.call(t, self.idx.regressor_signals, eta[4], &inputs, out)
     }
 
     /// Plant right-hand side `[η̇; v̇]` for a given `τ`, eqs (11)-(12).

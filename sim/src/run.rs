@@ -39,6 +39,38 @@ pub struct ParameterResult {
     pub within_5pct_after: Option<f64>,
 }
 
+/// The components `(parameter, weight)` of the unit vector `v` with `|weight| ≥ threshold`,
+/// largest first (ties in parameter order), the sign fixed so that the largest is
+/// positive (deterministic output). How every report names a parameter direction.
+pub fn named_components<S: AsRef<str>>(
+    v: &[f64],
+    names: &[S],
+    threshold: f64,
+) -> Vec<(String, f64)> {
+    let big = (0..v.len())
+        .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+        .unwrap_or(0);
+    let sign = if v.get(big).is_some_and(|x| *x < 0.0) {
+        -1.0
+    } else {
+        1.0
+    };
+    let mut comb: Vec<(String, f64)> = (0..v.len())
+        .filter(|&k| v[k].abs() >= threshold)
+        .map(|k| (names[k].as_ref().to_string(), sign * v[k]))
+        .collect();
+    comb.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
+    comb
+}
+
+/// A named direction in words: `+0.70·W +0.70·B`.
+pub fn describe_components(c: &[(String, f64)]) -> String {
+    c.iter()
+        .map(|(n, w)| format!("{w:+.2}·{n}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// One weakly excited direction of the final memory `Z`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct WeakDirection {
@@ -878,20 +910,10 @@ fn adaptive_summary(rec: &Recorder, layout: &ModelLayout) -> AdaptiveSummary {
         .iter()
         .take(4)
         .map(|&i| {
-            let v = eig.eigenvectors.column(i);
-            // fix the sign so the largest component is positive (deterministic output)
-            let big = (0..nt)
-                .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
-                .unwrap_or(0);
-            let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
-            let mut comb: Vec<(String, f64)> = (0..nt)
-                .filter(|&k| v[k].abs() >= 0.1)
-                .map(|k| (names[k].to_string(), sign * v[k]))
-                .collect();
-            comb.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
+            let v: Vec<f64> = eig.eigenvectors.column(i).iter().copied().collect();
             WeakDirection {
                 eigenvalue: eig.eigenvalues[i],
-                combination: comb,
+                combination: named_components(&v, names, 0.1),
             }
         })
         .collect();

@@ -57,12 +57,6 @@ fn a_clean_log_recovers_every_parameter_within_a_tenth_of_a_percent() {
         );
     }
     assert!(e.unidentifiable.is_empty());
-    // the linear interpolation of the states would miss by 0.4 % at this rate: the
-    // quadratic's error is an order smaller
-    let worst = (0..e.names.len())
-        .map(|j| relative_error(e.theta[j], e.nominal[j]))
-        .fold(0.0, f64::max);
-    assert!(worst < 1e-3, "{worst}");
 }
 
 /// The log at `path` with seeded Gaussian noise on every measured column: position

@@ -26,6 +26,21 @@ field = "gains.kp"
 scale = [0.5, 1.0]
 "#;
 
+/// The surge mass so uncertain that some drawn plants have m11 < 0: the controller,
+/// designed for the nominal plant, pushes them the wrong way and they run off.
+const DIVERGE_PLAN: &str = r#"
+name = "diverge"
+base = "paper-ideal"
+samples = 6
+seed = 3
+[scenario]
+duration = 2.0
+[[vary.plant]]
+parameters = ["m11"]
+distribution = "normal"
+relative = 2.0
+"#;
+
 fn plan_in(dir: &Path, text: &str) -> Plan {
     let path = dir.join("plan.toml");
     std::fs::write(&path, text).unwrap();
@@ -104,23 +119,7 @@ fn three_shards_from_each_scheduler_merge_into_the_one_process_table() {
 #[test]
 fn a_diverging_sample_is_a_row_with_its_time_and_the_sweep_completes() {
     let tmp = tempfile::tempdir().unwrap();
-    // the surge mass so uncertain that some drawn plants have m11 < 0: the controller,
-    // designed for the nominal plant, pushes them the wrong way and they run off
-    let plan = plan_in(
-        tmp.path(),
-        r#"
-name = "diverge"
-base = "paper-ideal"
-samples = 6
-seed = 3
-[scenario]
-duration = 2.0
-[[vary.plant]]
-parameters = ["m11"]
-distribution = "normal"
-relative = 2.0
-"#,
-    );
+    let plan = plan_in(tmp.path(), DIVERGE_PLAN);
     let records =
         sweep::run_samples(&plan, &(0..plan.total()).collect::<Vec<_>>(), 2, &|_| {}).unwrap();
     assert_eq!(records.len(), 6);
@@ -330,21 +329,7 @@ fn sensor_noise_reaches_the_controller_and_is_seeded() {
 #[test]
 fn the_sweep_report_states_what_the_merged_table_holds() {
     let tmp = tempfile::tempdir().unwrap();
-    let plan = plan_in(
-        tmp.path(),
-        r#"
-name = "diverge"
-base = "paper-ideal"
-samples = 6
-seed = 3
-[scenario]
-duration = 2.0
-[[vary.plant]]
-parameters = ["m11"]
-distribution = "normal"
-relative = 2.0
-"#,
-    );
+    let plan = plan_in(tmp.path(), DIVERGE_PLAN);
     let out = tmp.path().join("sw");
     run_shard(&plan, Shard { index: 0, count: 1 }, &out, 2);
     let merged = sweep::merge(&out).unwrap();

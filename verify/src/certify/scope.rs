@@ -89,12 +89,16 @@ pub fn rotation_check(model: &sim::model::Model) -> Result<(bool, String), Verif
 /// integrator's tolerance (`h⁴` for RK4's fixed step) when that is larger, so a loosely
 /// integrated run is not called a bug.
 pub fn integration_slack(s: &Scenario) -> f64 {
-    let tolerance = match s.integrator() {
+    (1e3 * integration_tolerance(s)).max(1e-6)
+}
+
+/// The integrator's tolerance: `max(rtol, atol)`, or `h⁴` for RK4's fixed step.
+fn integration_tolerance(s: &Scenario) -> f64 {
+    match s.integrator() {
         sim::integrate::Method::Rosenbrock { rtol, atol, .. }
         | sim::integrate::Method::Radau5 { rtol, atol, .. } => rtol.max(atol),
         sim::integrate::Method::Rk4 { step } => step.powi(4),
-    };
-    (1e3 * tolerance).max(1e-6)
+    }
 }
 
 /// The integration's absolute error floor on the metric distance: `10 · tol` times the
@@ -104,7 +108,8 @@ pub fn integration_slack(s: &Scenario) -> f64 {
 /// not contradicted by it (measured on the designed REMUS run at rtol = atol = 1e-8: the
 /// distance flattens at about 3.7e-7 while the proved decay goes on below it).
 pub fn integration_floor(s: &Scenario, run: &sim::RunOutput) -> f64 {
-    let tol = integration_slack(s) / 1e3;
+    // tolerances below 1e-9 count as 1e-9, as in the relative slack's 1e-6 floor
+    let tol = integration_tolerance(s).max(1e-9);
     let peak = |c: &str| {
         run.column(c)
             .unwrap_or_default()

@@ -98,19 +98,16 @@ impl GainDesign {
     pub fn thrust_verdict(&self, peak_fraction: f64) -> Option<String> {
         let f = self.needed_information_factor?;
         let need = f.sqrt() * peak_fraction;
-        Some(if need > 1.0 {
-            format!(
-                "amplitudes × {:.2} would need about {:.0} % of the thrusters' limits (estimated, thrust ∝ amplitude): the thrusters cannot, a longer run can",
-                f.sqrt(),
-                100.0 * need
-            )
+        let cannot = if need > 1.0 {
+            ": the thrusters cannot, a longer run can"
         } else {
-            format!(
-                "amplitudes × {:.2} would need about {:.0} % of the thrusters' limits (estimated, thrust ∝ amplitude)",
-                f.sqrt(),
-                100.0 * need
-            )
-        })
+            ""
+        };
+        Some(format!(
+            "amplitudes × {:.2} would need about {:.0} % of the thrusters' limits (estimated, thrust ∝ amplitude){cannot}",
+            f.sqrt(),
+            100.0 * need
+        ))
     }
 }
 
@@ -151,7 +148,7 @@ pub fn predict(
     let eigen = SymmetricEigen::new(s);
     let mut out: Vec<DirectionTime> = (0..n)
         .map(|i| {
-            // the error's direction: (ΓK)^{1/2} v
+            // the error's direction: (ΓK)^{1/2} v, normalised
             let mut u: Vec<f64> = (0..n).map(|j| g[j] * eigen.eigenvectors[(j, i)]).collect();
             let norm = u
                 .iter()
@@ -160,16 +157,7 @@ pub fn predict(
                 .sqrt()
                 .max(f64::MIN_POSITIVE);
             u.iter_mut().for_each(|x| *x /= norm);
-            let big = u
-                .iter()
-                .cloned()
-                .fold(0.0, |m: f64, x| if x.abs() > m.abs() { x } else { m });
-            let sign = if big < 0.0 { -1.0 } else { 1.0 };
-            let mut combination: Vec<(String, f64)> = (0..n)
-                .filter(|&j| u[j].abs() >= 0.1)
-                .map(|j| (names[j].clone(), sign * u[j]))
-                .collect();
-            combination.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()).then(a.0.cmp(&b.0)));
+            let combination = sim::run::named_components(&u, names, 0.1);
             let rate = eigen.eigenvalues[i].max(0.0);
             DirectionTime {
                 combination,
@@ -180,14 +168,6 @@ pub fn predict(
         .collect();
     out.sort_by(|a, b| a.rate.total_cmp(&b.rate));
     out
-}
-
-fn describe(d: &DirectionTime) -> String {
-    d.combination
-        .iter()
-        .map(|(n, w)| format!("{w:+.2}·{n}"))
-        .collect::<Vec<_>>()
-        .join(" ")
 }
 
 /// The gains for memory `z` (`Z̄`, at the end of the designed run with the scenario's
@@ -249,7 +229,7 @@ pub fn design(z: &DMatrix<f64>, s: &sim::Scenario) -> Option<GainDesign> {
         g.needed_information_factor = Some(info_factor);
         g.bottleneck = Some(format!(
             "direction {} needs {:.1} s to reach 1 % at the largest rate allowed ({:.3e} s⁻¹ fastest): it needs settle_time ≥ {:.1} s (now {:.1} s), or {:.2}× its information (amplitudes × {:.2}) in this duration",
-            describe(slowest),
+            sim::run::describe_components(&slowest.combination),
             slowest.time_to_1pct,
             RATE_MAX,
             slowest.time_to_1pct,
