@@ -327,10 +327,8 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             // a simulation that contradicts a proved bound is a bug, not a failed proof
             let inconsistent = e.chain().any(|c| {
-                matches!(
-                    c.downcast_ref::<verify::VerifyError>(),
-                    Some(verify::VerifyError::Inconsistent { .. })
-                )
+                c.downcast_ref::<verify::VerifyError>()
+                    .is_some_and(verify::VerifyError::is_inconsistent)
             });
             if inconsistent {
                 ExitCode::from(2)

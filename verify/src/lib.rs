@@ -23,6 +23,7 @@
 pub mod certify;
 pub mod check;
 pub mod excite;
+pub mod paper;
 pub mod sdp;
 pub mod verified;
 
@@ -67,4 +68,40 @@ pub enum VerifyError {
     /// What was asked is not supported (yet) for this input; the message says what is.
     #[error("{0}")]
     Unsupported(String),
+    /// An error met while doing something, named (`simulating `paper-ideal``).
+    #[error("{during}")]
+    During {
+        /// What was being done.
+        during: String,
+        /// The error.
+        #[source]
+        source: Box<VerifyError>,
+    },
+}
+
+impl VerifyError {
+    /// Whether this error, or one it wraps, is [`VerifyError::Inconsistent`] (a bug, not
+    /// a failed proof: `auv` exits 2 on it).
+    pub fn is_inconsistent(&self) -> bool {
+        match self {
+            VerifyError::Inconsistent { .. } => true,
+            VerifyError::During { source, .. } => source.is_inconsistent(),
+            _ => false,
+        }
+    }
+}
+
+/// Name what was being done when an error happened (like `anyhow::Context`, typed).
+pub trait During<T> {
+    /// Wrap the error with `what` (evaluated only on error).
+    fn during(self, what: impl FnOnce() -> String) -> Result<T, VerifyError>;
+}
+
+impl<T, E: Into<VerifyError>> During<T> for Result<T, E> {
+    fn during(self, what: impl FnOnce() -> String) -> Result<T, VerifyError> {
+        self.map_err(|e| VerifyError::During {
+            during: what(),
+            source: Box::new(e.into()),
+        })
+    }
 }

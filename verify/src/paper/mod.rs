@@ -1,5 +1,7 @@
-//! `auv reproduce`: model checks, both paper scenarios, certificates, figures, and the
-//! report a reviewer reads (`report.md` with linked SVG, `report.html` self-contained).
+//! The paper reproduced, as a library (`auv reproduce` prints what it returns): model
+//! checks, both paper scenarios, their certificates, the identification claim made true
+//! (REMUS), figures, and the report a reviewer reads (`report.md` with linked SVG,
+//! `report.html` self-contained). Every verdict is computed from the run it describes.
 
 mod claims;
 mod doc;
@@ -8,16 +10,17 @@ mod findings;
 mod made_true;
 
 use std::path::Path;
-use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use sim::output::human;
 
-use claims::Claim;
+pub use claims::Claim;
 use doc::Doc;
+
+use crate::{During, VerifyError};
+
+type Result<T> = std::result::Result<T, VerifyError>;
 
 /// The terminal/JSON summary.
 #[derive(Serialize)]
@@ -34,6 +37,245 @@ pub struct ReproduceSummary {
     pub report: String,
     /// Wall time (timing field).
     pub wall_time_seconds: f64,
+}
+
+impl ReproduceSummary {
+    /// The summary as `summary.json` holds it (pretty JSON, a final newline).
+    pub fn to_json(&self) -> Result<String> {
+        json_text(self)
+    }
+}
+
+/// Where a run is (for a progress display): stages, each with a number of steps.
+/// Every method does nothing by default.
+pub trait Progress {
+    /// A stage of `steps` steps starts.
+    fn stage(&mut self, _label: &str, _steps: usize) {}
+    /// What the stage is doing now.
+    fn message(&mut self, _text: &str) {}
+    /// One step of the stage is done.
+    fn step_done(&mut self) {}
+    /// The stage is over.
+    fn stage_done(&mut self) {}
+}
+
+/// No progress display.
+pub struct Silent;
+
+impl Progress for Silent {}
+
+/// What a reproduction runs: the model every part uses, the name of its file in the
+/// report, and the scenarios.
+pub struct Plan {
+    /// The model (a compiled model's name or a model file).
+    pub model: sim::model::Model,
+    /// Its file as the report names it.
+    pub model_file: String,
+    /// Scenario names or files.
+    pub scenarios: Vec<String>,
+    /// The model argument as given (scenarios are loaded against it).
+    model_arg: String,
+    /// Whether the scenarios are the model's own (no `--scenario` given).
+    own_scenarios: bool,
+}
+
+impl Plan {
+    /// The plan for `model` (a compiled model's name or a model file) and `scenarios`
+    /// (none: the model's built-in ideal and adaptive scenarios).
+    pub fn new(model: &str, scenarios: &[String]) -> Result<Plan> {
+        let m = sim::model::Model::load(model, "--model")?;
+        let file = if m.compiled() && !Path::new(model).is_file() {
+            m.layout().file.clone()
+        } else {
+            model.to_string()
+        };
+        let names = if !scenarios.is_empty() {
+            scenarios.to_vec()
+        } else if m.name() == "remus" {
+            vec!["paper-ideal".into(), "paper-adaptive".into()]
+        } else {
+            let own: Vec<String> = ["ideal", "adaptive"]
+                .iter()
+                .map(|c| format!("{}-{c}", m.name()))
+                .filter(|n| sim::scenario::BUILTIN.iter().any(|(b, _)| b == n))
+                .collect();
+            if own.is_empty() {
+                return Err(VerifyError::Unsupported(format!(
+                    "model `{}` has no built-in scenarios: give one or more with --scenario FILE (a file may start with base = \"bluerov2-ideal\")",
+                    m.name()
+                )));
+            }
+            own
+        };
+        Ok(Plan {
+            model: m,
+            model_file: file,
+            scenarios: names,
+            model_arg: model.to_string(),
+            own_scenarios: scenarios.is_empty(),
+        })
+    }
+}
+
+/// One stage with `steps` steps, reported to `progress` around `work`.
+fn stage<T>(
+    progress: &mut dyn Progress,
+    label: &str,
+    steps: usize,
+    work: impl FnOnce(&mut dyn Progress) -> Result<T>,
+) -> Result<T> {
+    progress.stage(label, steps);
+    let value = work(progress)?;
+    progress.stage_done();
+    Ok(value)
+}
+
+/// Run the whole reproduction into `out`: `check/`, one folder per scenario, `excite/`
+/// and the designed run (REMUS with its own scenarios), `figures/`, `report.md`,
+/// `report.html` and `summary.json`.
+pub fn reproduce(plan: &Plan, out: &Path, progress: &mut dyn Progress) -> Result<ReproduceSummary> {
+    let start = Instant::now();
+    let the_model = &plan.model;
+    let model_file = &plan.model_file;
+    let names = &plan.scenarios;
+    // 1. model checks (of the text the kernels were built from: embedded when compiled)
+    let check = stage(progress, "model checks and identifiability", 1, |p| {
+        let check = crate::check::check_model_text(the_model.source_text(), model_file)
+            .during(|| format!("checking {model_file}"))?;
+        sim::output::write_atomic(&out.join("check/check.json"), json_text(&check)?.as_bytes())?;
+        sim::output::write_atomic(&out.join("check/check.txt"), check.to_text().as_bytes())?;
+        p.step_done();
+        Ok(check)
+    })?;
+    // 2. simulations
+    let runs = stage(progress, "closed-loop simulations", names.len(), |p| {
+        let mut runs = Vec::new();
+        for n in names {
+            p.message(&format!("simulating {n}"));
+            let s = sim::Scenario::load_with_model(n, Some(&plan.model_arg))?;
+            let run = sim::simulate(&s).during(|| format!("simulating `{}`", s.name()))?;
+            run.write(&out.join(s.name()))?;
+            runs.push(run);
+            p.step_done();
+        }
+        Ok(runs)
+    })?;
+    // 3. certificates
+    let certs = stage(
+        progress,
+        "contraction certificates (Clarabel)",
+        runs.len(),
+        |p| {
+            let mut certs = Vec::new();
+            for run in &runs {
+                let s = &run.summary.scenario;
+                p.message(&format!("certifying {}", s.name()));
+                let c = crate::certify::certify(s, Some(run))?;
+                c.write(&out.join(s.name()))?;
+                certs.push(c);
+                p.step_done();
+            }
+            Ok(certs)
+        },
+    )?;
+    // 3b. the paper's identification claim made true (REMUS and its own scenarios only)
+    let made_true = if plan.own_scenarios && the_model.name() == "remus" {
+        let label = "identifiable parameterisation and excitation design";
+        Some(stage(progress, label, 1, |p| {
+            let m = made_true::run(out)?;
+            p.step_done();
+            Ok(m)
+        })?)
+    } else {
+        None
+    };
+    // 4. report
+    let claims = stage(progress, "report and figures", 1, |p| {
+        let claims = report(plan, out, &check, &runs, &certs, made_true.as_ref(), start)?;
+        p.step_done();
+        Ok(claims)
+    })?;
+    let summary = ReproduceSummary {
+        tool_version: env!("CARGO_PKG_VERSION"),
+        model: the_model.name().to_string(),
+        model_sha256: the_model.sha256().to_string(),
+        claims,
+        report: out.join("report.md").display().to_string(),
+        wall_time_seconds: start.elapsed().as_secs_f64(),
+    };
+    sim::output::write_atomic(&out.join("summary.json"), summary.to_json()?.as_bytes())?;
+    Ok(summary)
+}
+
+/// The claims, and `report.md`/`report.html` with every section.
+fn report(
+    plan: &Plan,
+    out: &Path,
+    check: &crate::check::CheckReport,
+    runs: &[sim::RunOutput],
+    certs: &[crate::certify::Certificate],
+    made_true: Option<&made_true::MadeTrue>,
+    start: Instant,
+) -> Result<Vec<Claim>> {
+    let the_model = &plan.model;
+    let printed_r = printed_rotation_error();
+    let error_equations = claims::error_equations(&runs[0].summary.scenario)
+        .during(|| "evaluating the error equations (31)".into())?;
+    let mut claims = claims::claims(&claims::Evidence {
+        check,
+        runs,
+        certs,
+        printed_rotation_error: printed_r,
+        error_equations,
+    });
+    if let Some(m) = made_true {
+        let paper_lambda2 = runs
+            .iter()
+            .zip(certs)
+            .find(|(r, _)| r.summary.adaptive.is_some())
+            .map_or(0.0, |(_, c)| c.certified_rate);
+        claims.push(made_true::claim(m, paper_lambda2));
+    }
+    let paper = "“Adaptive trajectory tracking control and parameter identification for AUVs based on contraction theory”";
+    let mut doc = Doc::new(&if the_model.name() == "remus" {
+        format!("Reproduction of {paper}")
+    } else {
+        format!(
+            "The claims of {paper}, tried on model `{}`",
+            the_model.name()
+        )
+    });
+    doc.p(&format!(
+        "Generated by auv {} (`auv reproduce`). Every number below is computed by this run, except where a figure is cited from elsewhere. The model is `{}` ({}, SHA-256 {}, {}): the checks, the simulations and the certificates all use it. Scenarios: {}. Timing fields aside, the output is deterministic.",
+        env!("CARGO_PKG_VERSION"),
+        the_model.name(),
+        plan.model_file,
+        the_model.sha256(),
+        if the_model.compiled() { "compiled" } else { "interpreted" },
+        plan.scenarios.join(", ")
+    ));
+    summary_section(&mut doc, &claims);
+    checks_section(&mut doc, check);
+    identifiability_section(&mut doc, the_model, check, runs);
+    for (run, cert) in runs.iter().zip(certs) {
+        scenario_section(&mut doc, out, run, cert)?;
+    }
+    if let Some(m) = made_true {
+        made_true::section(&mut doc, out, m)?;
+    }
+    readings_section(&mut doc, printed_r);
+    doc.p(&format!(
+        "Total wall time of `auv reproduce`: {:.2} s (timing).",
+        start.elapsed().as_secs_f64()
+    ));
+    doc.html.push_str("</body></html>\n");
+    sim::output::write_atomic(&out.join("report.md"), doc.md.as_bytes())?;
+    sim::output::write_atomic(&out.join("report.html"), doc.html.as_bytes())?;
+    Ok(claims)
+}
+
+fn json_text<T: Serialize>(value: &T) -> Result<String> {
+    Ok(sim::finite_json::to_string_pretty(value).map_err(VerifyError::Io)? + "\n")
 }
 
 /// The printed eq (14) of the paper, evaluated as printed (to show it is not a rotation).
@@ -62,270 +304,6 @@ fn printed_rotation_error() -> f64 {
     worst
 }
 
-fn bar(quiet: bool, len: u64, msg: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let b = ProgressBar::new(len);
-    b.set_style(
-        ProgressStyle::with_template("{spinner} {msg:<44} [{bar:30}] {pos}/{len} {elapsed}")
-            .expect("style")
-            .progress_chars("=> "),
-    );
-    b.set_message(msg.to_string());
-    b
-}
-
-/// The model every part of the run uses (a compiled model's name or a model file), the
-/// name of its file in the report, and the scenarios to run when none are given.
-fn resolve_model(
-    model: &str,
-    scenarios: &[String],
-) -> Result<(sim::model::Model, String, Vec<String>)> {
-    let m = sim::model::Model::load(model, "--model")?;
-    let file = if m.compiled() && !Path::new(model).is_file() {
-        m.layout().file.clone()
-    } else {
-        model.to_string()
-    };
-    let names = if !scenarios.is_empty() {
-        scenarios.to_vec()
-    } else if m.name() == "remus" {
-        vec!["paper-ideal".into(), "paper-adaptive".into()]
-    } else {
-        let own: Vec<String> = ["ideal", "adaptive"]
-            .iter()
-            .map(|c| format!("{}-{c}", m.name()))
-            .filter(|n| sim::scenario::BUILTIN.iter().any(|(b, _)| b == n))
-            .collect();
-        if own.is_empty() {
-            bail!(
-                "model `{}` has no built-in scenarios: give one or more with --scenario FILE (a file may start with base = \"bluerov2-ideal\")",
-                m.name()
-            );
-        }
-        own
-    };
-    Ok((m, file, names))
-}
-
-/// Run the whole pipeline into `out`.
-pub fn reproduce(
-    out: &Path,
-    scenarios: &[String],
-    model: &str,
-    quiet: bool,
-    json: bool,
-) -> Result<ExitCode> {
-    let start = Instant::now();
-    let (the_model, model_file, names) = resolve_model(model, scenarios)?;
-    crate::note_if_interpreted(&the_model);
-    let quiet = quiet || json;
-    // 1. model checks (of the text the kernels were built from: embedded when compiled)
-    let b = bar(quiet, 1, "model checks and identifiability");
-    let check = verify::check::check_model_text(the_model.source_text(), &model_file)
-        .with_context(|| format!("checking {model_file}"))?;
-    sim::output::write_atomic(&out.join("check/check.json"), json_text(&check)?.as_bytes())?;
-    sim::output::write_atomic(&out.join("check/check.txt"), check.to_text().as_bytes())?;
-    b.inc(1);
-    b.finish();
-    // 2. simulations
-    let b = bar(quiet, names.len() as u64, "closed-loop simulations");
-    let mut runs = Vec::new();
-    for n in &names {
-        b.set_message(format!("simulating {n}"));
-        let s = sim::Scenario::load_with_model(n, Some(model))?;
-        let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
-        run.write(&out.join(s.name()))?;
-        runs.push(run);
-        b.inc(1);
-    }
-    b.finish();
-    // 3. certificates
-    let b = bar(
-        quiet,
-        runs.len() as u64,
-        "contraction certificates (Clarabel)",
-    );
-    let mut certs = Vec::new();
-    for run in &runs {
-        let s = &run.summary.scenario;
-        b.set_message(format!("certifying {}", s.name()));
-        let c = verify::certify::certify(s, Some(run))?;
-        c.write(&out.join(s.name()))?;
-        certs.push(c);
-        b.inc(1);
-    }
-    b.finish();
-    // 3b. the paper's identification claim made true (REMUS and its own scenarios only)
-    let made_true = if scenarios.is_empty() && the_model.name() == "remus" {
-        let b = bar(
-            quiet,
-            1,
-            "identifiable parameterisation and excitation design",
-        );
-        let m = made_true::run(out)?;
-        b.inc(1);
-        b.finish();
-        Some(m)
-    } else {
-        None
-    };
-    // 4. report
-    let b = bar(quiet, 1, "report and figures");
-    let printed_r = printed_rotation_error();
-    let error_equations = claims::error_equations(&runs[0].summary.scenario)
-        .context("evaluating the error equations (31)")?;
-    let mut claims = claims::claims(&claims::Evidence {
-        check: &check,
-        runs: &runs,
-        certs: &certs,
-        printed_rotation_error: printed_r,
-        error_equations,
-    });
-    if let Some(m) = &made_true {
-        let paper_lambda2 = runs
-            .iter()
-            .zip(&certs)
-            .find(|(r, _)| r.summary.adaptive.is_some())
-            .map_or(0.0, |(_, c)| c.certified_rate);
-        claims.push(made_true::claim(m, paper_lambda2));
-    }
-    let paper = "“Adaptive trajectory tracking control and parameter identification for AUVs based on contraction theory”";
-    let mut doc = Doc::new(&if the_model.name() == "remus" {
-        format!("Reproduction of {paper}")
-    } else {
-        format!(
-            "The claims of {paper}, tried on model `{}`",
-            the_model.name()
-        )
-    });
-    doc.p(&format!(
-        "Generated by auv {} (`auv reproduce`). Every number below is computed by this run, except where a figure is cited from elsewhere. The model is `{}` ({}, SHA-256 {}, {}): the checks, the simulations and the certificates all use it. Scenarios: {}. Timing fields aside, the output is deterministic.",
-        env!("CARGO_PKG_VERSION"),
-        the_model.name(),
-        model_file,
-        the_model.sha256(),
-        if the_model.compiled() { "compiled" } else { "interpreted" },
-        names.join(", ")
-    ));
-    summary_section(&mut doc, &claims);
-    checks_section(&mut doc, &check);
-    identifiability_section(&mut doc, &the_model, &check, &runs);
-    for (run, cert) in runs.iter().zip(&certs) {
-        scenario_section(&mut doc, out, run, cert)?;
-    }
-    if let Some(m) = &made_true {
-        made_true::section(&mut doc, out, m)?;
-    }
-    readings_section(&mut doc, printed_r);
-    doc.p(&format!(
-        "Total wall time of `auv reproduce`: {:.2} s (timing).",
-        start.elapsed().as_secs_f64()
-    ));
-    doc.html.push_str("</body></html>\n");
-    sim::output::write_atomic(&out.join("report.md"), doc.md.as_bytes())?;
-    sim::output::write_atomic(&out.join("report.html"), doc.html.as_bytes())?;
-    b.inc(1);
-    b.finish();
-    let report = out.join("report.md").display().to_string();
-    let summary = ReproduceSummary {
-        tool_version: env!("CARGO_PKG_VERSION"),
-        model: the_model.name().to_string(),
-        model_sha256: the_model.sha256().to_string(),
-        claims,
-        report: report.clone(),
-        wall_time_seconds: start.elapsed().as_secs_f64(),
-    };
-    let text = json_text(&summary)?;
-    sim::output::write_atomic(&out.join("summary.json"), text.as_bytes())?;
-    if json {
-        print!("{text}");
-    } else if !quiet {
-        println!();
-        print!("{}", verdict_table(&summary.claims));
-        println!(
-            "\nreport: {report} (and report.html) in {:.2} s",
-            summary.wall_time_seconds
-        );
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
-fn json_text<T: Serialize>(value: &T) -> Result<String> {
-    Ok(sim::finite_json::to_string_pretty(value).map_err(anyhow::Error::msg)? + "\n")
-}
-
-/// Width of the terminal summary: every line fits in it.
-const TERMINAL_COLUMNS: usize = 100;
-
-/// The terminal table, at most [`TERMINAL_COLUMNS`] wide: the verdict's head ("reproduced",
-/// "not reproduced", … — the text before its first `:` or ` (`) in a column as wide as the
-/// widest head, the claim beside it, and the rest of the verdict under the claim; long
-/// text wraps at word boundaries and nothing is cut.
-fn verdict_table(claims: &[Claim]) -> String {
-    let split = |v: &str| -> (String, String) {
-        let cut = [v.find(": "), v.find(" (")].into_iter().flatten().min();
-        match cut {
-            Some(k) => (
-                v[..k].to_string(),
-                v[k..].trim_start_matches(':').trim().to_string(),
-            ),
-            None => (v.to_string(), String::new()),
-        }
-    };
-    let parts: Vec<(String, String)> = claims.iter().map(|c| split(&c.verdict)).collect();
-    let width = parts
-        .iter()
-        .map(|(h, _)| h.chars().count())
-        .max()
-        .unwrap_or(0)
-        .min(TERMINAL_COLUMNS / 3);
-    let text_width = TERMINAL_COLUMNS - width - 2;
-    let mut out = String::new();
-    for (c, (head, detail)) in claims.iter().zip(&parts) {
-        let mut lines = wrap(&c.claim, text_width);
-        if !detail.is_empty() {
-            let detail = if detail.starts_with('(') {
-                detail.clone()
-            } else {
-                format!("({detail})")
-            };
-            lines.extend(wrap(&detail, text_width));
-        }
-        let heads = wrap(head, width);
-        for k in 0..lines.len().max(heads.len()) {
-            let h = heads.get(k).map_or("", String::as_str);
-            let l = lines.get(k).map_or("", String::as_str);
-            let pad = width - h.chars().count();
-            out.push_str(format!("{h}{}  {l}", " ".repeat(pad)).trim_end());
-            out.push('\n');
-        }
-    }
-    out
-}
-
-/// `text` in lines of at most `width` characters, broken at spaces (a word longer than
-/// `width` stays whole on its own line).
-fn wrap(text: &str, width: usize) -> Vec<String> {
-    let mut lines: Vec<String> = Vec::new();
-    let mut line = String::new();
-    for word in text.split_whitespace() {
-        let n = line.chars().count();
-        if n > 0 && n + 1 + word.chars().count() > width {
-            lines.push(std::mem::take(&mut line));
-        }
-        if !line.is_empty() {
-            line.push(' ');
-        }
-        line.push_str(word);
-    }
-    if !line.is_empty() || lines.is_empty() {
-        lines.push(line);
-    }
-    lines
-}
-
 fn summary_section(doc: &mut Doc, claims: &[Claim]) {
     doc.h(2, "Summary: the paper's claims against this run", "summary");
     let rows: Vec<Vec<String>> = claims
@@ -347,7 +325,7 @@ fn summary_section(doc: &mut Doc, claims: &[Claim]) {
     );
 }
 
-fn checks_section(doc: &mut Doc, check: &verify::check::CheckReport) {
+fn checks_section(doc: &mut Doc, check: &crate::check::CheckReport) {
     doc.h(2, "Model checks", "checks");
     let rows: Vec<Vec<String>> = check
         .properties
@@ -367,7 +345,7 @@ fn checks_section(doc: &mut Doc, check: &verify::check::CheckReport) {
 fn identifiability_section(
     doc: &mut Doc,
     model: &sim::model::Model,
-    check: &verify::check::CheckReport,
+    check: &crate::check::CheckReport,
     runs: &[sim::RunOutput],
 ) {
     doc.h(2, "Identifiability", "identifiability");
@@ -417,7 +395,7 @@ fn scenario_section(
     doc: &mut Doc,
     out: &Path,
     run: &sim::RunOutput,
-    cert: &verify::certify::Certificate,
+    cert: &crate::certify::Certificate,
 ) -> Result<()> {
     let s = &run.summary.scenario;
     let st = &run.summary.stats;
@@ -547,47 +525,4 @@ fn readings_section(doc: &mut Doc, printed_r: f64) {
         "eq (40): the printed β ODE equals β = Z(θ̂ − Θ) only when Γ commutes with Z; the simulator uses the exact β = Zθ̂ − q with q̇ = (Φ_fᵀτ_f − q)/ε_m.".into(),
         "eq (52): ψ_d = atan(y_d/x_d) jumps by π at t = 10π s; the continuous branch ψ_d = 0.05 t is used.".into(),
     ]);
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_verdict_table_never_cuts_a_verdict_and_fits_the_terminal() {
-        let claim = |claim: &str, verdict: &str| Claim {
-            claim: claim.into(),
-            source: String::new(),
-            measured: String::new(),
-            verdict: verdict.into(),
-            explanation: String::new(),
-        };
-        let long = "reproduced (the paper's bound holds and is conservative)";
-        let wordy = "the paper's identification claim, that every parameter converges to its true value under the adaptive law, on the model as given";
-        let t = verdict_table(&[
-            claim("c1", "reproduced"),
-            claim("c2", long),
-            claim(wordy, "not reproduced: semi-contraction only"),
-        ]);
-        let lines: Vec<&str> = t.lines().collect();
-        assert!(
-            lines.iter().all(|l| l.chars().count() <= TERMINAL_COLUMNS),
-            "{t}"
-        );
-        // every word of every verdict and claim is there
-        let words: Vec<&str> = t.split_whitespace().collect();
-        for w in long.split_whitespace().chain(wordy.split_whitespace()) {
-            let w = w.trim_matches(|c| c == '(' || c == ')');
-            assert!(words.iter().any(|x| x.contains(w)), "{w} missing from\n{t}");
-        }
-        // the claims start in one column
-        let col = |l: &str, c: &str| l.find(c).map(|k| l[..k].chars().count());
-        assert_eq!(col(lines[0], "c1"), col(lines[1], "c2"));
-        assert_eq!(col(lines[0], "c1"), col(lines[3], "the paper's"));
-        assert!(
-            lines[2].trim_start().starts_with("(the paper's bound"),
-            "{t}"
-        );
-        assert!(t.contains("(semi-contraction only)"), "{t}");
-    }
 }

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use super::Result;
 use sim::output::human;
 
 use super::doc::Doc;
@@ -39,7 +39,7 @@ pub fn scenario_figures(
     doc: &mut Doc,
     out: &Path,
     run: &sim::RunOutput,
-    cert: Option<&verify::certify::Certificate>,
+    cert: Option<&crate::certify::Certificate>,
 ) -> Result<()> {
     let name = run.summary.scenario.name();
     trajectory_figure(doc, out, run)?;
@@ -217,10 +217,10 @@ fn input_figure(doc: &mut Doc, out: &Path, run: &sim::RunOutput) -> Result<()> {
 
 /// The metric distance the observed rate was fitted on, with the fitted line drawn on
 /// its window and the certified rate as a bound from the window's start.
-fn convergence_panel(run: &sim::RunOutput, cert: Option<&verify::certify::Certificate>) -> Panel {
+fn convergence_panel(run: &sim::RunOutput, cert: Option<&crate::certify::Certificate>) -> Panel {
     let s = &run.summary.scenario;
     let tc: Vec<f64> = run.convergence.iter().map(|c| c[0]).collect();
-    let d = verify::certify::observed_distance(run, s);
+    let d = crate::certify::observed_distance(run, s);
     let what = if s.adaptive().is_some() {
         "(η, v, θ̂) to (η_d, v_r, Θ), metric M2"
     } else {

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use super::Result;
 
 /// Markdown and HTML written side by side from the same calls.
 pub struct Doc {

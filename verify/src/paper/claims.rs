@@ -24,9 +24,9 @@ pub const TRACKING_TOLERANCE: (f64, f64) = (1e-2, 1e-3);
 
 /// Everything the claims are judged on.
 pub struct Evidence<'a> {
-    pub check: &'a verify::check::CheckReport,
+    pub check: &'a crate::check::CheckReport,
     pub runs: &'a [sim::RunOutput],
-    pub certs: &'a [verify::certify::Certificate],
+    pub certs: &'a [crate::certify::Certificate],
     pub printed_rotation_error: f64,
     pub error_equations: ErrorEquations,
 }
@@ -126,16 +126,16 @@ fn estimates(run: &sim::RunOutput, a: &sim::run::AdaptiveSummary) -> Claim {
 fn excitation(
     run: &sim::RunOutput,
     a: &sim::run::AdaptiveSummary,
-    check: &verify::check::CheckReport,
+    check: &crate::check::CheckReport,
 ) -> Claim {
     let s = &run.summary.scenario;
-    let decided = verify::certify::decide_lambda_z(
+    let decided = crate::certify::decide_lambda_z(
         a.lambda_min_z_after_settle,
         a.final_z_eigenvalues
             .iter()
             .fold(0.0f64, |m, e| m.max(e.abs())),
         s.model().n_theta(),
-        verify::certify::structural_null_pair(s.model()).as_deref(),
+        crate::certify::structural_null_pair(s.model()).as_deref(),
     );
     let identifiable = if a.structural_null_directions > 0 {
         format!(
@@ -162,7 +162,7 @@ fn excitation(
     }
 }
 
-fn rate(run: &sim::RunOutput, cert: &verify::certify::Certificate) -> Claim {
+fn rate(run: &sim::RunOutput, cert: &crate::certify::Certificate) -> Claim {
     let s = &run.summary.scenario;
     let lambda1 = cert.rate == "lambda1";
     let observed = cert
@@ -201,8 +201,8 @@ fn rate(run: &sim::RunOutput, cert: &verify::certify::Certificate) -> Claim {
 /// Ids of the three properties of Remark 3.1 in the check report.
 const REMARK_3_1: [&str; 3] = ["inertia_spd", "coriolis_skew", "damping_psd"];
 
-fn remark_3_1(check: &verify::check::CheckReport) -> Claim {
-    let found: Vec<&verify::check::Property> = REMARK_3_1
+fn remark_3_1(check: &crate::check::CheckReport) -> Claim {
+    let found: Vec<&crate::check::Property> = REMARK_3_1
         .iter()
         .filter_map(|id| check.properties.iter().find(|p| p.id == *id))
         .collect();
@@ -224,7 +224,7 @@ fn remark_3_1(check: &verify::check::CheckReport) -> Claim {
     }
 }
 
-fn rotation(check: &verify::check::CheckReport, printed: f64) -> Claim {
+fn rotation(check: &crate::check::CheckReport, printed: f64) -> Claim {
     let standard = check
         .properties
         .iter()
@@ -282,7 +282,7 @@ pub struct ErrorEquations {
 
 /// Evaluate the error equations of the ideal controller at deterministic states along
 /// the helix, with the scenario's gains and plant.
-pub fn error_equations(s: &sim::Scenario) -> anyhow::Result<ErrorEquations> {
+pub fn error_equations(s: &sim::Scenario) -> super::Result<ErrorEquations> {
     let m = s.model();
     let theta = s.theta_true();
     let g = generated::ControlGains {

@@ -4,7 +4,8 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use super::Result;
+use crate::During;
 use sim::output::human;
 
 use super::claims::Claim;
@@ -13,29 +14,29 @@ use super::doc::Doc;
 /// The designed run and its evidence.
 pub struct MadeTrue {
     /// The design and its re-measurement.
-    pub design: verify::excite::ExciteReport,
+    pub design: crate::excite::ExciteReport,
     /// The designed scenario's run (loaded from the written scenario file).
     pub run: sim::RunOutput,
     /// Its λ2 certificate.
-    pub cert: verify::certify::Certificate,
+    pub cert: crate::certify::Certificate,
 }
 
 /// Design for `paper-adaptive`, write `out/excite/`, run and certify the written scenario.
 pub fn run(out: &Path) -> Result<MadeTrue> {
     let base = sim::Scenario::load("paper-adaptive")?;
-    let design = verify::excite::design(&base, &verify::excite::ExciteOptions::default())
-        .context("designing the excitation")?;
+    let design = crate::excite::design(&base, &crate::excite::ExciteOptions::default())
+        .during(|| "designing the excitation".into())?;
     let dir = out.join("excite");
     sim::output::write_atomic(&dir.join("scenario.toml"), design.scenario_toml.as_bytes())?;
     sim::output::write_atomic(&dir.join("excite.md"), design.markdown().as_bytes())?;
-    let json = sim::finite_json::to_string_pretty(&design).map_err(anyhow::Error::msg)?;
+    let json = sim::finite_json::to_string_pretty(&design).map_err(crate::VerifyError::Io)?;
     sim::output::write_atomic(&dir.join("excite.json"), json.as_bytes())?;
     // the claim rests on the file a user would run, not on the in-memory scenario
     let file = dir.join("scenario.toml");
     let s = sim::Scenario::load(&file.display().to_string())?;
-    let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
+    let run = sim::simulate(&s).during(|| format!("simulating `{}`", s.name()))?;
     run.write(&out.join(s.name()))?;
-    let cert = verify::certify::certify(&s, Some(&run))?;
+    let cert = crate::certify::certify(&s, Some(&run))?;
     cert.write(&out.join(s.name()))?;
     Ok(MadeTrue { design, run, cert })
 }
