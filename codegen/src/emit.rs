@@ -39,35 +39,7 @@ impl OpCount {
 /// vectoriser emit more shuffles and the kernel slower (71.8 ns against 62.7 ns).
 pub const DISPATCH_MIN_OPS: usize = 100;
 
-/// The language a kernel body is printed in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Dialect {
-    /// Rust (`let` bindings, methods from `std` for the host kernels).
-    Rust,
-    /// C99 (`const` declarations, helper functions instead of `math.h`).
-    C,
-}
-
-/// The floating-point type of a printed kernel.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Float {
-    /// IEEE binary64.
-    F64,
-    /// IEEE binary32: literals are rounded to the nearest `f32` once, at generation.
-    F32,
-}
-
-impl Float {
-    /// The type's name in `dialect`.
-    pub fn type_name(self, dialect: Dialect) -> &'static str {
-        match (dialect, self) {
-            (Dialect::Rust, Float::F64) => "f64",
-            (Dialect::Rust, Float::F32) => "f32",
-            (Dialect::C, Float::F64) => "double",
-            (Dialect::C, Float::F32) => "float",
-        }
-    }
-}
+pub use kernel_api::package::{Dialect, Float};
 
 /// Where a kernel body is printed for: the host kernels (Rust, `f64`, `std`) or a
 /// standalone export (Rust `core` only, or C99 without `math.h`; `f64` or `f32`).

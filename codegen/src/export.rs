@@ -18,35 +18,11 @@ use crate::emit::{Dialect, EmitError, Float, Kernel, KernelBody, Target, emit_ke
 use crate::expr::{Func, Node};
 use crate::model::Model;
 
-/// Which controller is exported.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum ControllerKind {
-    /// The ideal controller (eqs 28-31): parameters known, no state.
-    Ideal,
-    /// The adaptive controller and law (eqs 38-41).
-    Adaptive,
-}
-
-impl ControllerKind {
-    /// `ideal` or `adaptive`.
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerKind::Ideal => "ideal",
-            ControllerKind::Adaptive => "adaptive",
-        }
-    }
-
-    fn kernel(self) -> kernel_api::KernelId {
-        match self {
-            ControllerKind::Ideal => kernel_api::KernelId::IdealControl,
-            ControllerKind::Adaptive => kernel_api::KernelId::AdaptiveLawTerms,
-        }
-    }
-}
+pub use kernel_api::package::{ControllerKind, STRICT_C_FLAGS};
 
 /// `f64` or `f32`.
 pub fn float_name(f: Float) -> &'static str {
-    f.type_name(Dialect::Rust)
+    f.name()
 }
 
 /// Gains and initial values baked into the package as its defaults (from a scenario).
@@ -755,19 +731,6 @@ fn c_tables(
         theta = n(&d.theta0),
     )
 }
-
-/// The flags the C export is checked with (and promised to compile under).
-pub const STRICT_C_FLAGS: [&str; 8] = [
-    "-std=c99",
-    "-O2",
-    "-Wall",
-    "-Wextra",
-    "-Werror",
-    "-pedantic",
-    // on a single-precision FPU a promotion to double is a software double
-    "-Wdouble-promotion",
-    "-Wconversion",
-];
 
 /// Order of the gains in the harness's init frame (shared with the simulator's side).
 pub fn harness_gain_count(kind: ControllerKind, n_theta: usize) -> usize {

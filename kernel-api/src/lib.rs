@@ -19,6 +19,7 @@
 pub mod interval;
 pub mod kernel_id;
 pub mod layout;
+pub mod package;
 pub mod sampled;
 pub mod table;
 

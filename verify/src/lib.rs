@@ -23,6 +23,7 @@
 pub mod certify;
 pub mod check;
 pub mod excite;
+pub mod export_check;
 pub mod paper;
 pub mod sdp;
 pub mod verified;
