@@ -100,10 +100,7 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
             &staging,
         )?;
         std::fs::write(staging.join("closed-loop.md"), report.markdown())?;
-        std::fs::write(
-            staging.join("closed-loop.json"),
-            sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?,
-        )?;
+        std::fs::write(staging.join("closed-loop.json"), crate::json_text(&report)?)?;
         Ok(Some(report))
     })();
     let report = match result {

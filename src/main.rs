@@ -366,7 +366,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 model.as_deref(),
                 &out,
                 json,
-                TubeRequest {
+                verify::certify::Tubes {
                     mismatch: mismatch.map(|m| (m, mismatch_parameters)),
                     period,
                 },
@@ -479,10 +479,7 @@ fn check_cmd(model: &str, json: bool) -> Result<ExitCode> {
     let (text, file) = model_source(model)?;
     let report = verify::check::check_model_text(&text, &file)?;
     if json {
-        println!(
-            "{}",
-            sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?
-        );
+        println!("{}", json_text(&report)?);
     } else {
         print!("{}", report.to_text());
     }
@@ -500,60 +497,19 @@ fn simulate_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Result<ExitC
     // rows are streamed to timeseries.csv; nothing in `out` changes unless the run succeeds
     let summary = sim::simulate_into(&s, out)
         .with_context(|| format!("simulating `{}` (nothing was written)", s.name()))?;
-    let st = &summary.stats;
-    println!(
-        "{}: {} steps accepted, {} rejected, {} rhs and {} Jacobian evaluations in {:.3} s ({:.0} simulated s per s)",
-        s.name(),
-        st.steps_accepted,
-        st.steps_rejected,
-        st.rhs_evaluations,
-        st.jacobian_evaluations,
-        summary.wall_time_seconds,
-        summary.wall_sim_seconds_per_second
-    );
-    let tr = &summary.tracking;
-    println!(
-        "max |η − η_d| on [{}, {}] s: {:?}",
-        tr.window[0],
-        tr.window[1],
-        tr.max_abs_error_in_window.map(|e| format!("{e:.2e}"))
-    );
-    if let Some(a) = &summary.adaptive {
-        if !a.combinations.is_empty() {
-            println!(
-                "identifiable parameterisation: {} (the file's parameters in a combination are identified only through it)",
-                a.combinations.join("; ")
-            );
-        }
-        println!(
-            "estimates within 1 %: {} of {}; not within 5 %: {:?}; max |Φ_f Θ − τ_f| = {:.2e}",
-            a.converged_1pct.len(),
-            a.parameters.len(),
-            a.not_converged_5pct,
-            a.max_filter_identity_residual
-        );
-    }
+    print!("{}", summary.terminal());
     println!("wrote {}", out.display());
     Ok(ExitCode::SUCCESS)
 }
 
-/// The tubes `auv certify` is asked for besides the certificate.
-struct TubeRequest {
-    /// The robust tube's box: `(percent, parameters)`.
-    mismatch: Option<(f64, Vec<String>)>,
-    /// The sampled-data tube's period [s].
-    period: Option<f64>,
-}
-
 /// `auv certify`: exit 0 only when every certificate proves its run as configured (by
-/// itself, or by the robust tube asked for with `mismatch = (percent, parameters)`), and
-/// every tube asked for is proved.
+/// itself, or by the robust tube asked for), and every tube asked for is proved.
 fn certify_cmd(
     scenario: Vec<String>,
     model: Option<&str>,
     out: &Path,
     json: bool,
-    tubes: TubeRequest,
+    tubes: verify::certify::Tubes,
 ) -> Result<ExitCode> {
     let names = if scenario.is_empty() {
         vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
@@ -565,67 +521,17 @@ fn certify_cmd(
         let s = sim::Scenario::load_with_model(name, model)?;
         note_if_interpreted(s.model());
         let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
-        let mut cert = verify::certify::certify(&s, Some(&run))?;
-        let pbox = match &tubes.mismatch {
-            Some((percent, names)) => Some(
-                verify::certify::ParameterBox::relative(&s, names, percent / 100.0)
-                    .context("--mismatch")?,
-            ),
-            None => None,
-        };
-        if let Some(pbox) = &pbox {
-            cert.robust_tube = Some(verify::certify::robust_tube(&s, pbox, Some(&run))?);
-        }
-        if let Some(h) = tubes.period {
-            let point;
-            let pbox = match &pbox {
-                Some(b) => b,
-                None => {
-                    point = verify::certify::ParameterBox::relative(&s, &[], 0.0)?;
-                    &point
-                }
-            };
-            cert.sampled_data =
-                Some(verify::certify::sampled_data(&s, pbox, h, true).context("--period")?);
-        }
-        let dir = out.join(s.name());
-        cert.write(&dir)?;
+        let cert = verify::certify::certify_with_tubes(&s, &run, &tubes)?;
+        cert.write(&out.join(s.name()))?;
         if !json {
             println!("{}", cert.one_line());
         }
         all.push(cert);
     }
     if json {
-        println!(
-            "{}",
-            sim::finite_json::to_string_pretty(&all).map_err(anyhow::Error::msg)?
-        );
+        println!("{}", json_text(&all)?);
     }
-    let unproved: Vec<String> = all
-        .iter()
-        .filter_map(|c| {
-            let tube = c.robust_tube.as_ref().filter(|t| t.status != "proved");
-            let mut why = Vec::new();
-            if !c.run_is_proved() {
-                why.extend(c.not_proved_because.iter().cloned());
-            }
-            if let Some(t) = tube {
-                why.push(format!("robust tube {}", t.status));
-            }
-            if let Some(d) = c
-                .sampled_data
-                .as_ref()
-                .filter(|d| d.tube.status != "proved")
-            {
-                why.push(format!(
-                    "sampled-data tube at {} s {}",
-                    sim::output::human(d.period),
-                    d.tube.status
-                ));
-            }
-            (!why.is_empty()).then(|| format!("`{}`: {}", c.scenario, why.join("; ")))
-        })
-        .collect();
+    let unproved: Vec<String> = all.iter().filter_map(|c| c.unproved()).collect();
     if !unproved.is_empty() {
         bail!(
             "not proved for the run as configured — {} (the certificates were written to {})",
@@ -639,31 +545,17 @@ fn certify_cmd(
 /// `auv certify --plan`: the plan's base scenario, with the robust tube of its box.
 fn certify_plan_cmd(plan: &Path, out: &Path, json: bool) -> Result<ExitCode> {
     let plan = sim::sweep::Plan::load(plan)?;
-    let (pbox, uncovered) = verify::certify::ParameterBox::from_plan(&plan)?;
-    let s = plan.base().clone();
-    note_if_interpreted(s.model());
-    let run = sim::simulate(&s).with_context(|| format!("simulating `{}`", s.name()))?;
-    let mut cert = verify::certify::certify(&s, Some(&run))?;
-    let mut tube = verify::certify::robust_tube(&s, &pbox, Some(&run))?;
-    if !uncovered.is_empty() {
-        tube.disturbance.not_included.push(format!(
-            "the plan also varies {}, which the box does not cover (the tube is for the base scenario's initial state and gains)",
-            uncovered.join(", ")
-        ));
-    }
-    cert.robust_tube = Some(tube);
+    note_if_interpreted(plan.base().model());
+    let cert = verify::certify::certify_plan(&plan)?;
     let dir = out.join(&plan.name);
     cert.write(&dir)?;
     if json {
-        println!(
-            "{}",
-            sim::finite_json::to_string_pretty(&cert).map_err(anyhow::Error::msg)?
-        );
+        println!("{}", json_text(&cert)?);
     } else {
         println!("{}", cert.one_line());
         println!("certificate written to {}", dir.display());
     }
-    let tube = cert.robust_tube.as_ref().expect("set above");
+    let tube = cert.robust_tube.as_ref().expect("certify_plan sets it");
     if tube.status != "proved" {
         bail!(
             "plan `{}`: robust tube {} (the certificate was written to {})",
@@ -673,6 +565,11 @@ fn certify_plan_cmd(plan: &Path, out: &Path, json: bool) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Pretty JSON of `value` (non-finite numbers refused by name).
+fn json_text<T: serde::Serialize + ?Sized>(value: &T) -> Result<String> {
+    sim::finite_json::to_string_pretty(value).map_err(anyhow::Error::msg)
 }
 
 fn excite_cmd(
@@ -715,56 +612,11 @@ fn excite_cmd(
             s.name()
         )
     })?;
-    let json = sim::finite_json::to_string_pretty(&report).map_err(anyhow::Error::msg)?;
+    let json = json_text(&report)?;
     sim::output::write_atomic(&out.join("scenario.toml"), report.scenario_toml.as_bytes())?;
     sim::output::write_atomic(&out.join("excite.md"), report.markdown().as_bytes())?;
     sim::output::write_atomic(&out.join("excite.json"), json.as_bytes())?;
-    let admissible = report.candidates.iter().filter(|c| c.admissible).count();
-    println!(
-        "{}: {} candidates ({admissible} admissible), design {} (t = {:.3e}); λ_min(Z(T)) {:.3e} → {:.3e}, λ_z {:.3e} → {:.3e}; {} of {} parameters within 1 % (before: {}); {:.1} s",
-        s.name(),
-        report.candidates.len(),
-        report.design.status,
-        report.design.t,
-        report.lambda_min_z_before,
-        report.lambda_min_z_after,
-        report.lambda_z_before,
-        report.lambda_z_after,
-        report
-            .parameters
-            .iter()
-            .filter(|p| p.error_after <= 0.01)
-            .count(),
-        report.parameters.len(),
-        report
-            .parameters
-            .iter()
-            .filter(|p| p.error_before <= 0.01)
-            .count(),
-        report.wall_seconds
-    );
-    if let Some(g) = &report.gains {
-        let slowest = &g.predicted[0];
-        println!(
-            "adaptation gains: {}; slowest direction predicted to reach 1 % at {:.1} s (target settle_time {:.1} s)",
-            if g.designed {
-                "K_θ designed"
-            } else {
-                "the scenario's"
-            },
-            slowest.time_to_1pct,
-            g.target_time
-        );
-        if let Some(line) = report.bottleneck_line() {
-            println!("bottleneck: {line}");
-        }
-        if let Some(h) = &g.horizon {
-            println!(
-                "horizon lengthened for it: duration {} s → {} s, settle_time {} s → {} s (--keep-horizon to keep the scenario's)",
-                h.duration[0], h.duration[1], h.settle_time[0], h.settle_time[1]
-            );
-        }
-    }
+    print!("{}", report.terminal(s.name()));
     println!("wrote {}", out.display());
     Ok(ExitCode::SUCCESS)
 }
@@ -848,10 +700,7 @@ fn toml_files(dir: &Path) -> Result<Vec<PathBuf>> {
 
 fn codegen_cmd(out: &Path, models: Option<&Path>, model: Option<&str>) -> Result<ExitCode> {
     let (files, traj_files) = codegen_sources(models, model)?;
-    println!(
-        "{:<40} {:>9} {:>8} {:>8} {:>6}",
-        "kernel", "shape", "nonzero", "ops", "libm"
-    );
+    println!("{}", codegen::KernelReport::header());
     for (text, rel) in files {
         let model = codegen::Model::from_str(&text, &rel)?;
         let g = codegen::generate_model_source(&model, &rel)?;
@@ -868,14 +717,7 @@ fn codegen_cmd(out: &Path, models: Option<&Path>, model: Option<&str>) -> Result
             g.source.lines().count()
         );
         for k in &g.kernels {
-            println!(
-                "  {:<38} {:>9} {:>8} {:>8} {:>6}",
-                k.name,
-                format!("{}x{}", k.rows, k.cols),
-                k.nonzeros,
-                k.ops.total(),
-                k.ops.libm
-            );
+            println!("{}", k.row(&k.name));
         }
     }
     if !traj_files.is_empty() {
@@ -888,14 +730,7 @@ fn codegen_cmd(out: &Path, models: Option<&Path>, model: Option<&str>) -> Result
         let g = codegen::generate_trajectories_source(&mut trajs, &rels)?;
         sim::output::write_atomic(&out.join("trajectories.rs"), g.source.as_bytes())?;
         for k in &g.kernels {
-            println!(
-                "  trajectory {:<27} {:>9} {:>8} {:>8} {:>6}",
-                k.name,
-                format!("{}x{}", k.rows, k.cols),
-                k.nonzeros,
-                k.ops.total(),
-                k.ops.libm
-            );
+            println!("{}", k.row(&format!("trajectory {}", k.name)));
         }
     }
     println!("wrote {}", out.display());

@@ -216,7 +216,7 @@ pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<Exit
     std::fs::write(stage.path().join("scenario.toml"), &text)?;
     std::fs::write(
         stage.path().join("metrics.json"),
-        sim::finite_json::to_string_pretty(&json).map_err(anyhow::Error::msg)? + "\n",
+        crate::json_text(&json)? + "\n",
     )?;
     let names: Vec<PathBuf> = std::fs::read_dir(stage.path())?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -225,7 +225,7 @@ pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<Exit
         let name = p.file_name().context("file name")?;
         std::fs::rename(&p, out.join(name))?;
     }
-    let verdict = compare_with_sweep(dir, &row, sample)?;
+    let verdict = sweep::compare_with_sweep(dir, &row, sample)?;
     if !quiet {
         println!(
             "sample {sample}: {} ({}); {verdict}",
@@ -236,59 +236,8 @@ pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<Exit
             }
         );
     }
-    if verdict.starts_with("DIFFERS") {
+    if matches!(verdict, sweep::ReplayComparison::Differs { .. }) {
         bail!("the replayed metrics of sample {sample} differ from the sweep's: {verdict}");
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// Compare the replayed row with the sweep's row of the same sample (from the merged
-/// table, else the shard part that holds it).
-fn compare_with_sweep(dir: &Path, row: &sweep::Table, sample: usize) -> Result<String> {
-    let merged = dir.join("sweep.parquet");
-    let source = if merged.is_file() {
-        Some(merged)
-    } else {
-        std::fs::read_dir(dir)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "parquet"))
-            .find(|p| {
-                std::fs::read(p)
-                    .ok()
-                    .and_then(|b| sweep::Table::from_parquet(b).ok())
-                    .is_some_and(|t| {
-                        t.i64s("sample")
-                            .is_some_and(|s| s.contains(&Some(sample as i64)))
-                    })
-            })
-    };
-    let Some(path) = source else {
-        return Ok("no part of the sweep holds this sample yet: nothing to compare".into());
-    };
-    let table = sweep::Table::from_parquet(std::fs::read(&path)?)?;
-    let r = table
-        .i64s("sample")
-        .and_then(|s| s.iter().position(|x| *x == Some(sample as i64)))
-        .context("sample not in the table")?;
-    let theirs = table.select(&[r]);
-    let same = theirs.columns.len() == row.columns.len()
-        && theirs
-            .columns
-            .iter()
-            .zip(&row.columns)
-            .all(|((a, x), (b, y))| {
-                a == b && format!("{x:?}") == format!("{y:?}") // NaN-aware, bit-for-bit text
-            });
-    Ok(if same {
-        format!("metrics identical to row {sample} of {}", path.display())
-    } else {
-        let diff: Vec<&str> = theirs
-            .columns
-            .iter()
-            .zip(&row.columns)
-            .filter(|((_, x), (_, y))| format!("{x:?}") != format!("{y:?}"))
-            .map(|((a, _), _)| a.as_str())
-            .collect();
-        format!("DIFFERS from {} in {}", path.display(), diff.join(", "))
-    })
 }

@@ -55,6 +55,26 @@ pub struct KernelReport {
 }
 
 impl KernelReport {
+    /// The header of [`KernelReport::row`]'s table (`auv codegen` prints it).
+    pub fn header() -> String {
+        format!(
+            "{:<40} {:>9} {:>8} {:>8} {:>6}",
+            "kernel", "shape", "nonzero", "ops", "libm"
+        )
+    }
+
+    /// One row of the kernel table: `label` (the name, or `trajectory NAME`), shape,
+    /// structural non-zeros, operations and libm calls, indented by two spaces.
+    pub fn row(&self, label: &str) -> String {
+        format!(
+            "  {label:<38} {:>9} {:>8} {:>8} {:>6}",
+            format!("{}x{}", self.rows, self.cols),
+            self.nonzeros,
+            self.ops.total(),
+            self.ops.libm
+        )
+    }
+
     fn of(k: &crate::emit::Kernel, em: &crate::emit::EmittedKernel) -> KernelReport {
         KernelReport {
             name: k.name.clone(),

@@ -159,6 +159,47 @@ pub struct Summary {
     pub actuators: Option<ActuatorSummary>,
 }
 
+impl Summary {
+    /// The lines `auv simulate` prints: integrator work and speed, the window's tracking
+    /// error, and for the adaptive controller the estimates' convergence.
+    pub fn terminal(&self) -> String {
+        let st = &self.stats;
+        let mut t = format!(
+            "{}: {} steps accepted, {} rejected, {} rhs and {} Jacobian evaluations in {:.3} s ({:.0} simulated s per s)\n",
+            self.scenario.name(),
+            st.steps_accepted,
+            st.steps_rejected,
+            st.rhs_evaluations,
+            st.jacobian_evaluations,
+            self.wall_time_seconds,
+            self.wall_sim_seconds_per_second
+        );
+        let tr = &self.tracking;
+        t.push_str(&format!(
+            "max |η − η_d| on [{}, {}] s: {:?}\n",
+            tr.window[0],
+            tr.window[1],
+            tr.max_abs_error_in_window.map(|e| format!("{e:.2e}"))
+        ));
+        if let Some(a) = &self.adaptive {
+            if !a.combinations.is_empty() {
+                t.push_str(&format!(
+                    "identifiable parameterisation: {} (the file's parameters in a combination are identified only through it)\n",
+                    a.combinations.join("; ")
+                ));
+            }
+            t.push_str(&format!(
+                "estimates within 1 %: {} of {}; not within 5 %: {:?}; max |Φ_f Θ − τ_f| = {:.2e}\n",
+                a.converged_1pct.len(),
+                a.parameters.len(),
+                a.not_converged_5pct,
+                a.max_filter_identity_residual
+            ));
+        }
+        t
+    }
+}
+
 /// How the thrusters were used, from the recorded rows.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct ActuatorSummary {

@@ -24,6 +24,7 @@ mod ideal;
 mod invariance;
 mod observed;
 mod render;
+mod request;
 mod scope;
 mod tube;
 
@@ -31,6 +32,7 @@ use adaptive::certify_adaptive;
 use ideal::certify_ideal;
 pub use observed::observed_distance;
 use observed::observed_rate;
+pub use request::{Tubes, certify_plan, certify_with_tubes};
 
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
 pub use scope::{check_consistency, integration_floor, integration_slack, unmodelled};

@@ -676,6 +676,59 @@ fn parallel_map<T: Sync, R: Send>(
 }
 
 impl ExciteReport {
+    /// The lines `auv excite` prints: the design's outcome, then (with designed gains) the
+    /// slowest direction, the bottleneck and a lengthened horizon.
+    pub fn terminal(&self, name: &str) -> String {
+        let mut lines = Vec::new();
+        let admissible = self.candidates.iter().filter(|c| c.admissible).count();
+        lines.push(format!(
+            "{}: {} candidates ({admissible} admissible), design {} (t = {:.3e}); λ_min(Z(T)) {:.3e} → {:.3e}, λ_z {:.3e} → {:.3e}; {} of {} parameters within 1 % (before: {}); {:.1} s",
+            name,
+            self.candidates.len(),
+            self.design.status,
+            self.design.t,
+            self.lambda_min_z_before,
+            self.lambda_min_z_after,
+            self.lambda_z_before,
+            self.lambda_z_after,
+            self
+                .parameters
+                .iter()
+                .filter(|p| p.error_after <= 0.01)
+                .count(),
+            self.parameters.len(),
+            self
+                .parameters
+                .iter()
+                .filter(|p| p.error_before <= 0.01)
+                .count(),
+            self.wall_seconds
+        ));
+        if let Some(g) = &self.gains {
+            let slowest = &g.predicted[0];
+            lines.push(format!(
+                "adaptation gains: {}; slowest direction predicted to reach 1 % at {:.1} s (target settle_time {:.1} s)",
+                if g.designed {
+                    "K_θ designed"
+                } else {
+                    "the scenario's"
+                },
+                slowest.time_to_1pct,
+                g.target_time
+            ));
+            if let Some(line) = self.bottleneck_line() {
+                lines.push(format!("bottleneck: {line}"));
+            }
+            if let Some(h) = &g.horizon {
+                lines.push(format!(
+                    "horizon lengthened for it: duration {} s → {} s, settle_time {} s → {} s (--keep-horizon to keep the scenario's)",
+                    h.duration[0], h.duration[1], h.settle_time[0], h.settle_time[1]
+                ));
+            }
+        }
+        lines.iter().map(|l| format!("{l}\n")).collect()
+    }
+
     /// The markdown report.
     pub fn markdown(&self) -> String {
         let h = sim::output::human;

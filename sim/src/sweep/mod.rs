@@ -9,6 +9,7 @@
 
 pub mod metrics;
 pub mod plan;
+pub mod replay;
 pub mod report;
 pub mod stats;
 pub mod table;
@@ -19,6 +20,7 @@ use rayon::prelude::*;
 
 pub use metrics::{Completed, SampleMetrics, Status, run_metrics};
 pub use plan::{Plan, SampleSpec};
+pub use replay::{ReplayComparison, compare_with_sweep};
 pub use table::{ColumnData, Table};
 
 use crate::output::AtomicFile;
