@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 mod export;
 mod identify_cmd;
 mod reproduce;
-mod sweep;
+mod sweep_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -381,15 +381,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => reproduce::reproduce(&out, &scenario, &model, quiet, json),
         Command::Sweep(a) => match a.action {
             Some(SweepAction::Merge { dir, quiet, tube }) => {
-                sweep::merge(&dir, quiet, tube.as_deref())
+                sweep_cmd::merge(&dir, quiet, tube.as_deref())
             }
             Some(SweepAction::Replay {
                 dir,
                 sample,
                 out,
                 quiet,
-            }) => sweep::replay(&dir, sample, &out, quiet),
-            None => sweep::run(&sweep::RunRequest {
+            }) => sweep_cmd::replay(&dir, sample, &out, quiet),
+            None => sweep_cmd::run(&sweep_cmd::RunRequest {
                 plan: a.plan.as_deref().context("a plan file is required")?,
                 out: &a.out,
                 shard: a.shard.as_deref(),
@@ -544,7 +544,7 @@ fn certify_cmd(
 
 /// `auv certify --plan`: the plan's base scenario, with the robust tube of its box.
 fn certify_plan_cmd(plan: &Path, out: &Path, json: bool) -> Result<ExitCode> {
-    let plan = sim::sweep::Plan::load(plan)?;
+    let plan = sweep::Plan::load(plan)?;
     note_if_interpreted(plan.base().model());
     let cert = verify::certify::certify_plan(&plan)?;
     let dir = out.join(&plan.name);

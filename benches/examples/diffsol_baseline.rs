@@ -12,9 +12,9 @@ use std::cell::RefCell;
 use std::time::Instant;
 
 use diffsol::{FaerSparseLU, FaerSparseMat, OdeBuilder, OdeSolverMethod};
+use plot::{WorkPrecisionLine as Line, work_precision_diagram};
 use sim::accuracy::{Groups, group_errors, groups_at};
 use sim::integrate::StiffSystem;
-use sim::plot::{WorkPrecisionLine as Line, work_precision_diagram};
 
 type M = FaerSparseMat<f64>;
 type LS = FaerSparseLU<f64>;

@@ -13,8 +13,8 @@
 use std::path::Path;
 use std::time::Instant;
 
-use sim::sweep::metrics::SampleMetrics;
-use sim::sweep::{self, Plan};
+use sweep::metrics::SampleMetrics;
+use sweep::{self, Plan};
 
 /// Every recorded metric of a completed sample, in a fixed order.
 fn metric_values(m: &SampleMetrics) -> Vec<f64> {

@@ -15,12 +15,12 @@ fn main() {
         "base = \"paper-adaptive\"\n[integrator]\nmethod = \"{method}\"\nrtol = {tol:e}\natol = {tol:e}\n{refresh_line}"
     );
     let s = sim::Scenario::from_str(&text, "one_sample.toml").expect("scenario");
-    let settings = sim::sweep::plan::MetricSettings {
+    let settings = sweep::plan::MetricSettings {
         convergence_tolerance: 0.05,
         divergence_bound: 100.0,
     };
     let t = std::time::Instant::now();
-    let m = sim::sweep::run_metrics(&s, settings);
+    let m = sweep::run_metrics(&s, settings);
     let c = m.completed.as_ref().expect("completed");
     println!(
         "{method} rtol {tol:e} refresh {refresh}: {:.3} s, {:?} steps, RMS error {:.6e} m, max estimate error {:.6e}",

@@ -9,7 +9,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use sim::sweep::{self, Plan, Shard};
+use sweep::{self, Plan, Shard};
 
 fn best_of(n: usize, mut f: impl FnMut()) -> f64 {
     (0..n)

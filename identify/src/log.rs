@@ -135,16 +135,14 @@ fn read_csv(
 /// The numeric columns of a Parquet file (doubles, floats or integers; nulls as NaN).
 fn read_parquet(path: &str) -> Result<Columns, IdentifyError> {
     let bytes = std::fs::read(path).map_err(|e| read_error(path, format!("cannot read: {e}")))?;
-    let table = sim::sweep::Table::from_parquet(bytes)
+    let table = sweep::Table::from_parquet(bytes)
         .map_err(|e| read_error(path, format!("not a readable Parquet file: {e}")))?;
     let mut names = Vec::new();
     let mut values = Vec::new();
     for name in table.column_names() {
         let v: Vec<f64> = match table.column(name) {
-            Some(sim::sweep::ColumnData::F64(v)) => {
-                v.iter().map(|x| x.unwrap_or(f64::NAN)).collect()
-            }
-            Some(sim::sweep::ColumnData::I64(v)) => v
+            Some(sweep::ColumnData::F64(v)) => v.iter().map(|x| x.unwrap_or(f64::NAN)).collect(),
+            Some(sweep::ColumnData::I64(v)) => v
                 .iter()
                 .map(|x| x.map(|i| i as f64).unwrap_or(f64::NAN))
                 .collect(),

@@ -6,10 +6,10 @@
 use std::fmt::Write;
 use std::path::Path;
 
+use plot::{COLORS, Panel, Series, figure};
 use serde::Serialize;
 use sim::model::Model;
 use sim::output::{fmt_f64, human, write_atomic};
-use sim::plot::{COLORS, Panel, Series, figure};
 
 use crate::estimate::{AxisResiduals, Direction, Estimate, Fit};
 use crate::log::{ForceSource, Log};

@@ -294,10 +294,10 @@ pub fn excite(
 /// signal no new sample starts, the running ones finish, and the signal is raised.
 fn watched_samples(
     py: Python<'_>,
-    plan: &sim::sweep::Plan,
+    plan: &::sweep::Plan,
     threads: usize,
     progress: Option<&Py<PyAny>>,
-) -> PyResult<Vec<sim::sweep::SampleRecord>> {
+) -> PyResult<Vec<::sweep::SampleRecord>> {
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let samples: Vec<usize> = (0..plan.total()).collect();
     let (stop, count) = (AtomicBool::new(false), AtomicUsize::new(0));
@@ -305,10 +305,10 @@ fn watched_samples(
     let result = py.detach(|| {
         std::thread::scope(|scope| {
             let worker = scope.spawn(|| {
-                let done = |_: &sim::sweep::SampleRecord| {
+                let done = |_: &::sweep::SampleRecord| {
                     count.fetch_add(1, Ordering::Relaxed);
                 };
-                sim::sweep::run_samples_until(plan, &samples, threads, &done, &|| {
+                ::sweep::run_samples_until(plan, &samples, threads, &done, &|| {
                     stop.load(Ordering::Relaxed)
                 })
             });
@@ -355,15 +355,15 @@ pub fn sweep<'py>(
     threads: usize,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<(Vec<SweepColumn<'py>>, Vec<u8>)> {
-    use sim::sweep::ColumnData;
-    let plan = sim::sweep::Plan::load(&plan).map_err(invalid)?;
+    use ::sweep::ColumnData;
+    let plan = ::sweep::Plan::load(&plan).map_err(invalid)?;
     let threads = if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
         threads
     };
     let records = watched_samples(py, &plan, threads, progress.as_ref())?;
-    let table = sim::sweep::records_table(&plan, &records);
+    let table = ::sweep::records_table(&plan, &records);
     let bytes = table
         .to_parquet()
         .map_err(|e| PyRuntimeError::new_err(e.0))?;

@@ -33,7 +33,7 @@ fn worst(a: &Groups, b: &Groups) -> f64 {
     group_errors(a, b).into_iter().fold(0.0, f64::max)
 }
 
-use sim::plot::{WorkPrecisionLine as Line, work_precision_diagram as diagram};
+use plot::{WorkPrecisionLine as Line, work_precision_diagram as diagram};
 
 fn main() {
     let mut name = "paper-adaptive".to_string();

@@ -29,12 +29,10 @@ pub mod integrate;
 pub mod measurement;
 pub mod model;
 pub mod output;
-pub mod plot;
 
 pub mod run;
 pub mod sampled;
 pub mod scenario;
-pub mod sweep;
 pub mod system;
 #[cfg(test)]
 pub(crate) mod test_problems;

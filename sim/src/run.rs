@@ -897,7 +897,7 @@ fn run(
 
 /// Integrate a scenario's closed loop from its initial state, reporting every output
 /// interval to `obs`.
-pub(crate) fn integrate_scenario(s: &Scenario, obs: &mut impl Observer) -> Result<Stats, SimError> {
+pub fn integrate_scenario(s: &Scenario, obs: &mut impl Observer) -> Result<Stats, SimError> {
     match AdaptiveLoop::new(s)? {
         None => {
             let mut sys = IdealLoop::new(s)?;

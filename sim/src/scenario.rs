@@ -950,7 +950,7 @@ fn actuator_limit_scale(f: &mut Fields, model: &Model) -> Result<f64, SimError> 
 }
 
 /// A TOML document as a table, or the syntax error with its line.
-pub(crate) fn parse_toml(text: &str) -> Result<Table, String> {
+pub fn parse_toml(text: &str) -> Result<Table, String> {
     text.parse::<Table>().map_err(|e| {
         let line = e
             .span()
@@ -966,7 +966,7 @@ pub(crate) fn parse_toml(text: &str) -> Result<Table, String> {
 /// built-in, or a sweep's base): tables merge recursively; another integrator method
 /// drops the base's settings of its own method; a shorter `duration` without its own
 /// `metrics.settle_time` drops an inherited window that no longer fits.
-pub(crate) fn merge_overrides(base: &mut Table, over: Table) {
+pub fn merge_overrides(base: &mut Table, over: Table) {
     let user_settle =
         matches!(over.get("metrics"), Some(Value::Table(m)) if m.contains_key("settle_time"));
     let user_method = match over.get("integrator") {
@@ -1006,7 +1006,7 @@ fn merge(base: &mut Table, over: Table) {
 }
 
 /// A TOML number (integer or float) as `f64`.
-pub(crate) fn number(v: &Value) -> Option<f64> {
+pub fn number(v: &Value) -> Option<f64> {
     match v {
         Value::Float(x) => Some(*x),
         Value::Integer(i) => Some(*i as f64),

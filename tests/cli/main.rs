@@ -940,7 +940,7 @@ fn certify_plan_proves_the_plans_box_and_its_sweep_stays_inside() {
         "{err}"
     );
     let table =
-        sim::sweep::Table::from_parquet(std::fs::read(sw.join("sweep.parquet")).unwrap()).unwrap();
+        sweep::Table::from_parquet(std::fs::read(sw.join("sweep.parquet")).unwrap()).unwrap();
     let errors = table.f64s("max_position_error").unwrap();
     assert_eq!(errors.len(), 6);
     for e in errors {
@@ -1190,7 +1190,7 @@ fn sweep_runs_shards_merges_reports_and_replays() {
         .unwrap();
     // the report's counts are the table's
     let table =
-        sim::sweep::Table::from_parquet(std::fs::read(out.join("sweep.parquet")).unwrap()).unwrap();
+        sweep::Table::from_parquet(std::fs::read(out.join("sweep.parquet")).unwrap()).unwrap();
     let status = table.strs("status").unwrap();
     let ok = status.iter().filter(|s| *s == "ok").count();
     assert!(md.contains(&format!("| ok | {ok} |")), "{md}");

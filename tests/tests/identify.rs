@@ -200,10 +200,10 @@ fn parquet_copy(path: &Path, out: &Path) {
             columns[c].push(Some(v.parse().unwrap()));
         }
     }
-    let table = sim::sweep::Table {
+    let table = sweep::Table {
         columns: header
             .into_iter()
-            .zip(columns.into_iter().map(sim::sweep::ColumnData::F64))
+            .zip(columns.into_iter().map(sweep::ColumnData::F64))
             .collect(),
     };
     std::fs::write(out, table.to_parquet().unwrap()).unwrap();

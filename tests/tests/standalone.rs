@@ -110,7 +110,14 @@ fn a_broken_kernel_file_does_not_compile_alone() {
 fn the_run_time_crates_do_not_link_the_code_printer() {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    for package in ["kernel-api", "generated", "sim", "verify"] {
+    for package in [
+        "kernel-api",
+        "generated",
+        "sim",
+        "sweep",
+        "verify",
+        "identify",
+    ] {
         let o = Command::new(&cargo)
             .current_dir(&root)
             .args([

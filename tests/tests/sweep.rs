@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use sim::sweep::{self, Plan, Shard, Status, Table};
+use sweep::{self, Plan, Shard, Status, Table};
 
 const PLAN: &str = r#"
 name = "shards"
@@ -323,7 +323,7 @@ fn sensor_noise_reaches_the_controller_and_is_seeded() {
     assert!(e.to_string().contains("sensor_noise.eta_std[2]"), "{e}");
 }
 
-/// The sweep report is a library (`sim::sweep::report`), so its numbers are checked here
+/// The sweep report is a library (`sweep::report`), so its numbers are checked here
 /// against the merged table: the failure count, every failed sample with its replay
 /// command, and the figures; the tube section draws the bound it is given.
 #[test]
@@ -338,7 +338,7 @@ fn the_sweep_report_states_what_the_merged_table_holds() {
         .filter(|&k| Status::parse(&status[k]).unwrap().failed())
         .collect();
     assert!(!failed.is_empty() && failed.len() < 6, "{status:?}");
-    let mut report = sim::sweep::report::Report::new(&merged, &out);
+    let mut report = sweep::report::Report::new(&merged, &out);
     assert!(
         report
             .headline()

@@ -45,7 +45,7 @@ pub fn certify_with_tubes(
 /// The certificate of a sweep plan's base scenario with the robust tube of the box its
 /// bounded variations span; what the plan varies beyond the box is listed in the tube's
 /// `not_included`.
-pub fn certify_plan(plan: &sim::sweep::Plan) -> Result<Certificate, VerifyError> {
+pub fn certify_plan(plan: &sweep::Plan) -> Result<Certificate, VerifyError> {
     let (pbox, uncovered) = ParameterBox::from_plan(plan)?;
     let s = plan.base();
     let run = sim::simulate(s).during(|| format!("simulating `{}`", s.name()))?;

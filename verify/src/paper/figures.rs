@@ -1,4 +1,4 @@
-//! The report's figures (SVG through `sim::plot`): trajectory, errors, inputs,
+//! The report's figures (SVG through `plot`): trajectory, errors, inputs,
 //! convergence with the rates drawn where they were measured, excitation, estimates.
 
 use std::path::Path;
@@ -7,7 +7,7 @@ use super::Result;
 use sim::output::human;
 
 use super::doc::Doc;
-use sim::plot::{COLORS, Panel, Series, figure};
+use plot::{COLORS, Panel, Series, figure};
 
 fn series(t: &[f64], y: &[f64], name: &str, color: &'static str, dashed: bool) -> Series {
     Series {

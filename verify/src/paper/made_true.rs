@@ -86,7 +86,7 @@ pub fn claim(m: &MadeTrue, paper_lambda2: f64) -> Claim {
 /// Before/after figure: λ_min(Z(t)), the relative errors of the roll parameters, and the
 /// desired roll and pitch with and without the designed excitation.
 fn figure(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
-    use sim::plot::{COLORS, Panel, Series};
+    use plot::{COLORS, Panel, Series};
     let Some(before) = &m.design.unexcited else {
         return Ok(());
     };
@@ -181,7 +181,7 @@ fn figure(doc: &mut Doc, out: &Path, m: &MadeTrue) -> Result<()> {
             false,
         ),
     ];
-    let svg = sim::plot::figure(
+    let svg = plot::figure(
         "identifiable parameterisation: unexcited against the designed excitation",
         &panels,
         3,

@@ -78,11 +78,7 @@ impl TubeClaim {
     /// current component lies in the box and the plan varies nothing else (initial states,
     /// limits, gains); each covered sample's largest position error on the window must
     /// stay within the bound.
-    pub fn check_sweep(
-        &self,
-        plan: &sim::sweep::Plan,
-        table: &sim::sweep::Table,
-    ) -> SweepAgainstTube {
+    pub fn check_sweep(&self, plan: &sweep::Plan, table: &sweep::Table) -> SweepAgainstTube {
         let mut out = SweepAgainstTube {
             claim: self.clone(),
             finished: 0,
@@ -138,7 +134,7 @@ impl TubeClaim {
         out
     }
 
-    fn row_in_box(&self, plan: &sim::sweep::Plan, table: &sim::sweep::Table, row: usize) -> bool {
+    fn row_in_box(&self, plan: &sweep::Plan, table: &sweep::Table, row: usize) -> bool {
         plan.varied.iter().all(|v| {
             let Some(name) = super::parameter_box::box_parameter(v) else {
                 return false;

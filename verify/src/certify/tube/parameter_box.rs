@@ -90,7 +90,7 @@ impl ParameterBox {
     /// and what else the plan varies, which the box does not cover (initial states,
     /// actuator limits: their columns; a gain grid). A parameter drawn from a normal
     /// distribution has no box: refused, named.
-    pub fn from_plan(plan: &sim::sweep::Plan) -> Result<(ParameterBox, Vec<String>), VerifyError> {
+    pub fn from_plan(plan: &sweep::Plan) -> Result<(ParameterBox, Vec<String>), VerifyError> {
         let s = plan.base();
         let names = &s.model().layout().theta_names;
         let design = s.theta_design();
@@ -180,7 +180,7 @@ impl ParameterBox {
 
 /// The parameter of the box a plan's variation moves: a plant parameter by name, or the
 /// current component `disturbance[i]` as `tc{i+1}` (eq 20); `None` for anything else.
-pub(super) fn box_parameter(v: &sim::sweep::plan::Varied) -> Option<String> {
+pub(super) fn box_parameter(v: &sweep::plan::Varied) -> Option<String> {
     match (v.plant_parameter(), v.disturbance_component()) {
         (Some(n), _) => Some(n.to_string()),
         (None, Some(i)) => Some(format!("tc{}", i + 1)),

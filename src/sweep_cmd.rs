@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use sim::output::AtomicFile;
-use sim::sweep::{self, Plan, SampleRecord, Shard};
+use sweep::{Plan, SampleRecord, Shard};
 
 /// `auv sweep PLAN --out DIR`.
 pub struct RunRequest<'a> {
@@ -123,7 +123,7 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
 pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
     let merged = sweep::merge(dir)?;
     let bytes = merged.table.to_parquet()?;
-    let mut report = sim::sweep::report::Report::new(&merged, dir);
+    let mut report = sweep::report::Report::new(&merged, dir);
     let against = match tube {
         Some(file) => {
             let text = std::fs::read_to_string(file)

@@ -23,7 +23,7 @@ pub use plan::{Plan, SampleSpec};
 pub use replay::{ReplayComparison, compare_with_sweep};
 pub use table::{ColumnData, Table};
 
-use crate::output::AtomicFile;
+use sim::output::AtomicFile;
 
 /// Version of the manifest and table layout.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -43,7 +43,7 @@ pub enum SweepError {
     },
     /// The base scenario (with the plan's fields) is invalid.
     #[error(transparent)]
-    Scenario(#[from] crate::SimError),
+    Scenario(#[from] sim::SimError),
     /// Reading or writing a file failed.
     #[error("{path}: {message}")]
     Io {
@@ -332,7 +332,7 @@ pub fn run_samples_until(
 /// The results table of `records` for `plan` (one row per record, in order).
 pub fn records_table(plan: &Plan, records: &[SampleRecord]) -> Table {
     let base = plan.base();
-    let adaptive = base.controller() == crate::ControllerKind::Adaptive;
+    let adaptive = base.controller() == sim::ControllerKind::Adaptive;
     let has_actuators = base.model().layout().actuators.is_some();
     let mut cols: Vec<(String, ColumnData)> = Vec::new();
     let int =
@@ -374,7 +374,7 @@ pub fn records_table(plan: &Plan, records: &[SampleRecord]) -> Table {
         "max_position_error".into(),
         dbl(&|r| done(r).map(|c| c.max_position_error)),
     ));
-    for (a, axis) in crate::run::AXES.iter().enumerate() {
+    for (a, axis) in sim::run::AXES.iter().enumerate() {
         cols.push((
             format!("max_abs_error.{axis}"),
             dbl(&|r| done(r).map(|c| c.max_abs_error[a])),

@@ -15,9 +15,9 @@ use rand_distr::{Distribution, StandardNormal, Uniform};
 use toml::{Table, Value};
 
 use super::SweepError;
-use crate::Scenario;
-use crate::run::AXES;
-use crate::scenario::{merge_overrides, number, parse_toml};
+use sim::Scenario;
+use sim::run::AXES;
+use sim::scenario::{merge_overrides, number, parse_toml};
 
 /// Velocity axis names, for column names.
 const VELOCITY_AXES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
@@ -206,7 +206,7 @@ impl SampleSpec {
     }
 
     /// The sample's scenario; `file` names it in errors.
-    pub fn scenario(&self, file: &str) -> Result<Scenario, crate::SimError> {
+    pub fn scenario(&self, file: &str) -> Result<Scenario, sim::SimError> {
         Scenario::from_table(self.table.clone(), "", file)
     }
 }
@@ -234,7 +234,7 @@ impl Plan {
             Some(_) => return Err(plan_err(&file, "base", "expected a scenario name or file")),
             None => return Err(plan_err(&file, "base", "missing")),
         };
-        let base_text = if crate::scenario::BUILTIN.iter().any(|(n, _)| *n == base) {
+        let base_text = if sim::scenario::BUILTIN.iter().any(|(n, _)| *n == base) {
             format!("base = \"{base}\"\n")
         } else {
             let p = path
@@ -331,7 +331,7 @@ impl Plan {
             let mut table = plan.base_table.clone();
             plan.apply_grid(g, &mut table)?;
             Scenario::from_table(table, "", file).map_err(|e| match e {
-                crate::SimError::Scenario { field, message, .. } => {
+                sim::SimError::Scenario { field, message, .. } => {
                     plan_err(file, &format!("grid (point {g}): {field}"), message)
                 }
                 other => SweepError::Scenario(other),
@@ -468,7 +468,7 @@ impl Plan {
                 let mut plant = sub(table, "plant");
                 plant.insert(name.clone(), Value::Float(x));
                 table.insert("plant".into(), Value::Table(plant));
-                if self.base.controller() == crate::ControllerKind::Ideal {
+                if self.base.controller() == sim::ControllerKind::Ideal {
                     let mut design = sub(table, "design");
                     design.entry(name.clone()).or_insert(Value::Float(base));
                     table.insert("design".into(), Value::Table(design));
@@ -503,7 +503,7 @@ impl Plan {
                 }
                 v[*i] = x;
                 table.insert("disturbance".into(), floats(&v));
-                if self.base.controller() == crate::ControllerKind::Ideal {
+                if self.base.controller() == sim::ControllerKind::Ideal {
                     // the ideal controller keeps the current it was designed for
                     let mut design = sub(table, "design");
                     let tc = format!("tc{}", i + 1);

@@ -5,10 +5,10 @@
 use nalgebra::DMatrix;
 
 use super::plan::MetricSettings;
-use crate::closed_loop::{Actuation, CommandedForce, TrajectorySource};
-use crate::integrate::Observer;
-use crate::model::Model;
-use crate::{ControllerKind, Scenario, SimError};
+use sim::closed_loop::{Actuation, CommandedForce, TrajectorySource};
+use sim::integrate::Observer;
+use sim::model::Model;
+use sim::{ControllerKind, Scenario, SimError};
 
 /// How a sample ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -254,8 +254,8 @@ impl MetricsObserver {
                 .zip(&truth)
                 .map(|(h, t)| (h - t).abs() / if *t == 0.0 { 1.0 } else { t.abs() })
                 .collect();
-            let z: DMatrix<f64> = crate::run::memory_matrix(layout, &self.last_state);
-            let lam = crate::eigen::SymmetricEigenvalues::default()
+            let z: DMatrix<f64> = sim::run::memory_matrix(layout, &self.last_state);
+            let lam = sim::eigen::SymmetricEigenvalues::default()
                 .compute(z.nrows(), |i, j| z[(i, j)])
                 .map_or(f64::NAN, |e| e[0]);
             (Some(errors), Some(lam))
@@ -309,7 +309,7 @@ pub fn run_metrics(s: &Scenario, settings: MetricSettings) -> SampleMetrics {
         Ok(o) => o,
         Err(e) => return SampleMetrics::refused(e.to_string()),
     };
-    match crate::run::integrate_scenario(s, &mut obs) {
+    match sim::run::integrate_scenario(s, &mut obs) {
         Ok(stats) => {
             let (status, status_time) = match obs.left_region_at {
                 Some(t) => (Status::LeftRegion, Some(t)),

@@ -5,9 +5,9 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use crate::plot::{COLORS, Panel, Series, figure};
-use crate::sweep::stats::{quantile, spearman, wilson};
-use crate::sweep::{Merged, Status, Table};
+use crate::stats::{quantile, spearman, wilson};
+use crate::{Merged, Status, Table};
+use plot::{COLORS, Panel, Series, figure};
 
 /// One block of the report.
 enum Block {
@@ -132,8 +132,8 @@ impl Report {
             base.model().name(),
             &base.model().sha256()[..12],
             match base.controller() {
-                crate::ControllerKind::Ideal => "ideal",
-                crate::ControllerKind::Adaptive => "adaptive",
+                sim::ControllerKind::Ideal => "ideal",
+                sim::ControllerKind::Adaptive => "adaptive",
             },
             plan.seed,
             &plan.hash[..12],
@@ -196,7 +196,7 @@ impl Report {
         Report::figures(
             &mut b,
             t,
-            base.controller() == crate::ControllerKind::Adaptive,
+            base.controller() == sim::ControllerKind::Adaptive,
         );
         Report::grid(&mut b, t, plan, &status);
         Report::failures(&mut b, t, &status, dir);
@@ -208,7 +208,7 @@ impl Report {
     }
 
     /// What varied: each column's base value and the range drawn.
-    fn varied(b: &mut Vec<Block>, t: &Table, plan: &crate::sweep::Plan) {
+    fn varied(b: &mut Vec<Block>, t: &Table, plan: &crate::Plan) {
         b.push(Block::Heading(2, "What varied".into()));
         b.push(Block::Table(
             vec![
@@ -266,7 +266,7 @@ impl Report {
     }
 
     /// Spearman correlation of the headline metrics with every varied column.
-    fn influence(b: &mut Vec<Block>, t: &Table, plan: &crate::sweep::Plan) {
+    fn influence(b: &mut Vec<Block>, t: &Table, plan: &crate::Plan) {
         let targets = ["rms_position_error", "max_estimate_error"];
         let mut rows = Vec::new();
         for c in plan.value_columns() {
@@ -392,7 +392,7 @@ impl Report {
         }
     }
 
-    fn grid(b: &mut Vec<Block>, t: &Table, plan: &crate::sweep::Plan, status: &[Status]) {
+    fn grid(b: &mut Vec<Block>, t: &Table, plan: &crate::Plan, status: &[Status]) {
         if plan.grid.is_empty() {
             return;
         }
