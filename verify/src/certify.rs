@@ -7,7 +7,6 @@
 //! not) that the run stays in the certified region, and the provenance of every input.
 
 use generated::vehicle::ControlGains;
-use kernel_api::KernelId;
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -20,18 +19,30 @@ use crate::verified::{self, ProvedRate};
 
 mod adaptive;
 mod comparison;
+mod context;
 mod ideal;
 mod invariance;
 mod observed;
+mod provenance;
+mod region;
 mod render;
 mod request;
 mod scope;
 mod tube;
 
 use adaptive::certify_adaptive;
+pub(crate) use context::enclosure_radius;
+use context::{Context, mat, record_call};
 use ideal::certify_ideal;
 pub use observed::observed_distance;
 use observed::observed_rate;
+use provenance::provenance;
+pub use provenance::{ProofNote, Provenance, SolverCall};
+use region::{
+    abs_velocity_vertices, attitude_grid, sampled_certificate, scope_of, set_block_rates,
+    velocity_samples, velocity_vertices,
+};
+pub use region::{region_certificate, virtual_metric};
 pub use request::{Tubes, certify_plan, certify_with_tubes};
 
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
@@ -48,55 +59,6 @@ pub const SEED: u64 = 0;
 pub const SCHEMA_VERSION: u32 = 3;
 /// Upper bound `c` of the metric search `I ⪯ P ⪯ c·I`: part of every claim it makes.
 pub const METRIC_CAP: f64 = 1e6;
-
-/// Where every input came from.
-#[derive(Clone, Debug, Serialize)]
-pub struct Provenance {
-    /// Layout version of `certificate.json`.
-    pub schema_version: u32,
-    /// Version of this toolkit.
-    pub tool_version: String,
-    /// Model name.
-    pub model: String,
-    /// Model file (relative to the workspace).
-    pub model_file: String,
-    /// SHA-256 of the model file the kernels were generated from.
-    pub model_sha256: String,
-    /// Scenario name.
-    pub scenario: String,
-    /// SHA-256 of the scenario as the run used it (canonical JSON).
-    pub scenario_sha256: String,
-    /// Clarabel version, read from the build's `Cargo.lock`.
-    pub clarabel_version: String,
-    /// BLAS/LAPACK provider linked into Clarabel.
-    pub blas_provider: String,
-    /// Seed of every sampler.
-    pub seed: u64,
-}
-
-/// One Clarabel call and what was done with its answer.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct SolverCall {
-    /// What the call was for.
-    pub purpose: String,
-    /// Clarabel's status, verbatim.
-    pub status: String,
-    /// Interior-point iterations.
-    pub iterations: u32,
-    /// What the status means for the claim.
-    pub interpretation: String,
-}
-
-/// One line of "How this was checked".
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct ProofNote {
-    /// The number.
-    pub quantity: String,
-    /// Its value.
-    pub value: f64,
-    /// How it was proved (or that it was not).
-    pub how: String,
-}
 
 /// The sampled certificate.
 #[derive(Clone, Debug, Serialize)]
@@ -313,98 +275,6 @@ impl Certificate {
     }
 }
 
-fn mat(n: usize, flat: &[f64]) -> DMatrix<f64> {
-    DMatrix::from_row_slice(n, n, flat)
-}
-
-/// The metric `blockdiag(I₆, M, extra)` of the virtual systems (M1 of eq 33 with `extra`
-/// empty, M2 of eq 47 with `extra = Γ⁻¹`).
-pub fn virtual_metric(m: &[f64; 36], extra_diagonal: &[f64]) -> DMatrix<f64> {
-    let n = 12 + extra_diagonal.len();
-    let mut g = DMatrix::<f64>::zeros(n, n);
-    for i in 0..6 {
-        g[(i, i)] = 1.0;
-        for j in 0..6 {
-            g[(6 + i, 6 + j)] = m[i * 6 + j];
-        }
-    }
-    for (k, &e) in extra_diagonal.iter().enumerate() {
-        g[(12 + k, 12 + k)] = e;
-    }
-    g
-}
-
-/// Every sign pattern of the velocity box: the 64 true vertices.
-fn velocity_vertices(vm: &[f64; 6]) -> Vec<[f64; 6]> {
-    (0..64)
-        .map(|k| std::array::from_fn(|i| if (k >> i) & 1 == 1 { vm[i] } else { -vm[i] }))
-        .collect()
-}
-
-/// Vertices of the box of `|v_i| ∈ [0, v_max,i]` (the region argument's vertices).
-fn abs_velocity_vertices(vm: &[f64; 6]) -> Vec<[f64; 6]> {
-    (0..64)
-        .map(|k| std::array::from_fn(|i| if (k >> i) & 1 == 1 { vm[i] } else { 0.0 }))
-        .collect()
-}
-
-/// Velocity samples: every vertex, `v = 0`, then `n_random` uniform points.
-fn velocity_samples(vm: &[f64; 6], n_random: usize, rng: &mut ChaCha8Rng) -> Vec<[f64; 6]> {
-    let mut v = velocity_vertices(vm);
-    v.push([0.0; 6]);
-    for _ in 0..n_random {
-        v.push(std::array::from_fn(|i| rng.gen_range(-vm[i]..=vm[i])));
-    }
-    v
-}
-
-/// Attitude samples spanning `|θ| ≤ θ_max`: a grid over φ, θ ∈ {−θ_max, −θ_max/2, 0, θ_max/2, θ_max}, ψ.
-fn attitude_grid(theta_max: f64) -> Vec<[f64; 3]> {
-    let angles = [-3.0, -1.0, 1.0, 3.0];
-    let pitches = [
-        -theta_max,
-        -0.5 * theta_max,
-        0.0,
-        0.5 * theta_max,
-        theta_max,
-    ];
-    let mut out = Vec::new();
-    for &th in &pitches {
-        for (k, &ph) in angles.iter().enumerate() {
-            out.push([ph, th, angles[(k + 1) % angles.len()]]);
-        }
-    }
-    out
-}
-
-fn scenario_hash(s: &Scenario) -> String {
-    codegen::sha256_hex(serde_json::to_string(s).unwrap_or_default().as_bytes())
-}
-
-fn provenance(s: &Scenario) -> Provenance {
-    let m = s.model();
-    Provenance {
-        schema_version: SCHEMA_VERSION,
-        tool_version: env!("CARGO_PKG_VERSION").into(),
-        model: m.name().into(),
-        model_file: m.layout().file.clone(),
-        model_sha256: m.sha256().into(),
-        scenario: s.name().to_string(),
-        scenario_sha256: scenario_hash(s),
-        clarabel_version: env!("AUV_CLARABEL_VERSION").into(),
-        blas_provider: lapack_shim::PROVIDER.into(),
-        seed: SEED,
-    }
-}
-
-fn interpret(status: &str) -> String {
-    match status {
-        "Solved" => "value used as a starting point; the rate is re-derived exactly and proved by the verified test".into(),
-        "AlmostSolved" => "flagged (reduced accuracy); value used only as a starting point, then re-checked and proved".into(),
-        _ => "no answer: not used".into(),
-    }
-}
-
 /// λ_z as used by the certificate: 0 inside `n·ε·‖Z‖₂`, and 0 whenever the generator found a
 /// structural null direction of the regressor (then no trajectory excites it).
 pub fn decide_lambda_z(
@@ -456,237 +326,6 @@ pub fn structural_null_pair(model: &sim::model::Model) -> Option<String> {
     })
 }
 
-struct Context {
-    model: sim::model::Model,
-    facts: kernel_api::StructuralFacts,
-    nt: usize,
-    theta: Vec<f64>,
-    gains: ControlGains,
-    vm: [f64; 6],
-    theta_max: f64,
-    inertia: [f64; 36],
-    hidden: Vec<String>,
-    calls: Vec<SolverCall>,
-    proofs: Vec<ProofNote>,
-    /// The sampled `RᵀR = I` check: `(passed, what was checked)`.
-    rotation: (bool, String),
-}
-
-/// Frobenius norm (≥ the 2-norm) of the distance from the f64 values `f` to the ends of
-/// their enclosures, rounded up: how far the exact matrix can lie from the computed one.
-pub(crate) fn enclosure_radius(f: &[f64], enclosure: &[kernel_api::Interval]) -> f64 {
-    let sum: f64 = f
-        .iter()
-        .zip(enclosure)
-        .map(|(x, iv)| {
-            let d = comparison::up((iv.hi - x).max(x - iv.lo).max(0.0));
-            if d.is_nan() { f64::INFINITY } else { d * d }
-        })
-        .sum();
-    comparison::up(sum.sqrt())
-}
-
-impl Context {
-    /// A kernel in f64 and the radius of its interval enclosure at the same point (`None`:
-    /// the kernel has no interval version or it is not finite there).
-    fn kernel_enclosed(
-        &self,
-        name: KernelId,
-        pitch: f64,
-        inputs: &[(&'static str, &[f64])],
-    ) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
-        let f = self.kernel(name, pitch, inputs)?;
-        let boxes: Vec<Vec<kernel_api::Interval>> = inputs
-            .iter()
-            .map(|(_, x)| x.iter().map(|&v| kernel_api::Interval::point(v)).collect())
-            .collect();
-        let named: Vec<(&'static str, &[kernel_api::Interval])> = inputs
-            .iter()
-            .zip(&boxes)
-            .map(|((n, _), b)| (*n, b.as_slice()))
-            .collect();
-        let radius = self
-            .model
-            .eval_kernel_interval(name, &named)
-            .ok()
-            .map(|e| enclosure_radius(&f, &e))
-            .filter(|r| r.is_finite());
-        Ok((f, radius))
-    }
-
-    /// How far the exact metric `blockdiag(I₆, M(Θ), extra)` can lie from the f64 one (M by
-    /// the interval `inertia` kernel, each `1/γ` by one rounding); `None`: not enclosed.
-    fn metric_radius(&self, extra_diagonal: &[f64]) -> Option<f64> {
-        let params: Vec<kernel_api::Interval> = self
-            .theta
-            .iter()
-            .map(|&v| kernel_api::Interval::point(v))
-            .collect();
-        let m = self
-            .model
-            .eval_kernel_interval(KernelId::Inertia, &[("params", &params)])
-            .ok()?;
-        let r_m = enclosure_radius(&self.inertia, &m);
-        let r_extra = extra_diagonal
-            .iter()
-            .fold(0.0f64, |a, e| a.max(e.abs() * verified::UNIT_ROUNDOFF));
-        Some(comparison::up(r_m + r_extra)).filter(|r| r.is_finite())
-    }
-
-    /// The symmetric parts at the vertices `verts` by `eval` (values and enclosure radii),
-    /// with the metric's radius: the radii are empty when any kernel has no enclosure.
-    fn enclosed_parts(
-        &self,
-        verts: &[[f64; 6]],
-        extra_diagonal: &[f64],
-        eval: impl Fn(&Context, &[f64; 6]) -> Result<(Vec<f64>, Option<f64>), VerifyError>,
-    ) -> Result<(Vec<DMatrix<f64>>, verified::Radii), VerifyError> {
-        let n = 12 + extra_diagonal.len();
-        let mut syms = Vec::with_capacity(verts.len());
-        let mut radii = Some(Vec::with_capacity(verts.len()));
-        for v in verts {
-            let (f, r) = eval(self, v)?;
-            syms.push(mat(n, &f));
-            radii = radii.zip(r).map(|(mut all, r)| {
-                all.push(r);
-                all
-            });
-        }
-        let enclosed = radii.zip(self.metric_radius(extra_diagonal));
-        Ok(match enclosed {
-            Some((sym, metric)) => (syms, verified::Radii { sym, metric }),
-            None => (syms, verified::Radii::default()),
-        })
-    }
-
-    fn kernel(
-        &self,
-        name: KernelId,
-        pitch: f64,
-        inputs: &[(&'static str, &[f64])],
-    ) -> Result<Vec<f64>, VerifyError> {
-        Ok(self.model.eval_kernel(name, pitch, inputs)?)
-    }
-
-    /// `sym(J1)`, eq (36).
-    fn j1_sym(&self, nu: &[f64; 6]) -> Result<Vec<f64>, VerifyError> {
-        Ok(self.j1_sym_enclosed(nu)?.0)
-    }
-
-    /// `sym(J1)` and the radius of its interval enclosure.
-    fn j1_sym_enclosed(&self, nu: &[f64; 6]) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
-        let g = &self.gains;
-        self.kernel_enclosed(
-            KernelId::VirtualJacobianIdealSym,
-            0.0,
-            &[
-                ("nu", nu),
-                ("kp", &g.kp),
-                ("kd", &g.kd),
-                ("params", &self.theta),
-            ],
-        )
-    }
-
-    /// `J1`, eq (35).
-    fn j1(&self, eta2: &[f64; 3], nu: &[f64; 6]) -> Result<Vec<f64>, VerifyError> {
-        let g = &self.gains;
-        self.kernel(
-            KernelId::VirtualJacobianIdeal,
-            eta2[1],
-            &[
-                ("eta2", eta2),
-                ("nu", nu),
-                ("kp", &g.kp),
-                ("kd", &g.kd),
-                ("params", &self.theta),
-            ],
-        )
-    }
-
-    /// `sym(J2)`, eq (50).
-    fn j2_sym(&self, nu: &[f64; 6], k_theta: &[f64], z: &[f64]) -> Result<Vec<f64>, VerifyError> {
-        Ok(self.j2_sym_enclosed(nu, k_theta, z)?.0)
-    }
-
-    /// `sym(J2)` and the radius of its interval enclosure.
-    fn j2_sym_enclosed(
-        &self,
-        nu: &[f64; 6],
-        k_theta: &[f64],
-        z: &[f64],
-    ) -> Result<(Vec<f64>, Option<f64>), VerifyError> {
-        let g = &self.gains;
-        self.kernel_enclosed(
-            KernelId::VirtualJacobianAdaptiveSym,
-            0.0,
-            &[
-                ("nu", nu),
-                ("kp", &g.kp),
-                ("kd", &g.kd),
-                ("k_theta", k_theta),
-                ("z", z),
-                ("params", &self.theta),
-            ],
-        )
-    }
-
-    /// `J2`, eq (49).
-    #[allow(clippy::too_many_arguments)]
-    fn j2(
-        &self,
-        eta2: &[f64; 3],
-        nu: &[f64; 6],
-        nu_r: &[f64; 6],
-        a_r: &[f64; 6],
-        k_theta: &[f64],
-        z: &[f64],
-    ) -> Result<Vec<f64>, VerifyError> {
-        let g = &self.gains;
-        self.kernel(
-            KernelId::VirtualJacobianAdaptive,
-            eta2[1],
-            &[
-                ("eta2", eta2),
-                ("nu", nu),
-                ("nu_r", nu_r),
-                ("a_r", a_r),
-                ("kp", &g.kp),
-                ("kd", &g.kd),
-                ("k_theta", k_theta),
-                ("z", z),
-                ("params", &self.theta),
-            ],
-        )
-    }
-
-    /// `Φ(η₂, v, a)`, eqs (22)-(25).
-    fn plant_regressor(
-        &self,
-        eta2: &[f64; 3],
-        nu: &[f64; 6],
-        accel: &[f64; 6],
-    ) -> Result<Vec<f64>, VerifyError> {
-        self.kernel(
-            KernelId::PlantRegressor,
-            eta2[1],
-            &[("eta2", eta2), ("nu", nu), ("accel", accel)],
-        )
-    }
-
-    /// The packed upper triangle of a memory matrix, as the kernels take it.
-    fn pack_memory(&self, zm: &DMatrix<f64>) -> Vec<f64> {
-        let l = self.model.layout();
-        let mut z = vec![0.0; self.nt * (self.nt + 1) / 2];
-        for i in 0..self.nt {
-            for j in i..self.nt {
-                z[l.memory_index(i, j)] = zm[(i, j)];
-            }
-        }
-        z
-    }
-}
-
 /// Certify the scenario's contraction rate (λ1 for the ideal controller, λ2 for the
 /// adaptive one). `run` (the scenario's simulation) supplies `λ_z` and the observed rate.
 pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, VerifyError> {
@@ -716,148 +355,6 @@ pub fn certify(s: &Scenario, run: Option<&RunOutput>) -> Result<Certificate, Ver
     match s.controller() {
         ControllerKind::Ideal => certify_ideal(s, run, &mut ctx),
         ControllerKind::Adaptive => certify_adaptive(s, run, &mut ctx),
-    }
-}
-
-fn record_call(ctx: &mut Context, purpose: &str, status: &str, iterations: u32) {
-    ctx.calls.push(SolverCall {
-        purpose: purpose.into(),
-        status: status.into(),
-        iterations,
-        interpretation: interpret(status),
-    });
-}
-
-fn sampled_certificate(
-    ctx: &mut Context,
-    syms: &[DMatrix<f64>],
-    metric: &DMatrix<f64>,
-    states: &[Vec<f64>],
-    vertices: usize,
-) -> Result<SampledCertificate, VerifyError> {
-    let solver = sdp::max_rate(syms, metric)?;
-    record_call(
-        ctx,
-        "max λ on the samples",
-        &solver.status,
-        solver.iterations,
-    );
-    let (exact, k) = sdp::exact_rate(syms, metric).ok_or(VerifyError::MetricNotPositiveDefinite)?;
-    let start = if sdp::status_usable(&solver.status) {
-        exact.min(solver.lambda)
-    } else {
-        exact
-    };
-    let proof = verified::proved_rate(syms, metric, start);
-    let certified = proof.as_ref().map_or(f64::NEG_INFINITY, |p| p.rate);
-    Ok(SampledCertificate {
-        samples: syms.len(),
-        vertices,
-        solver_margin: solver.lambda - certified,
-        solver,
-        exact,
-        binding_sample: k,
-        binding_state: states[k].clone(),
-        proof,
-        certified,
-    })
-}
-
-/// Region certificate from symmetric parts `syms[k]` evaluated at the `|v|` vertices
-/// `verts[k]`; `applicable` is the generator's affine-in-`|v|` fact; `radii` bound how far
-/// the exact matrices lie from `syms` and `metric` (empty: not enclosed, and the
-/// certificate then lists the kernels' rounding as an assumption).
-pub fn region_certificate(
-    syms: &[DMatrix<f64>],
-    radii: &verified::Radii,
-    metric: &DMatrix<f64>,
-    verts: &[[f64; 6]],
-    applicable: Result<(), String>,
-    mut assumptions: Vec<String>,
-) -> Result<RegionCertificate, VerifyError> {
-    let (exact, k) = sdp::exact_rate(syms, metric).ok_or(VerifyError::MetricNotPositiveDefinite)?;
-    let proof = if applicable.is_ok() {
-        verified::proved_rate_within(syms, radii, metric, exact)
-    } else {
-        None
-    };
-    if radii.sym.is_empty() {
-        assumptions.push("the kernels' own rounding (a few ulp per entry) is outside the proof: the symmetric part or M has no interval version to enclose it".into());
-    }
-    let reason = match &applicable {
-        Ok(()) => format!(
-            "the generator shows the symmetric part depends on the state only through abs(v_i) ∈ [0, v_max,i], affinely, so −S(v) − λ·Metric is a convex combination of its values at the {} vertices of that box: positive definite at every vertex ⇒ on the whole region",
-            verts.len()
-        ),
-        Err(e) => format!("the vertex argument does not apply: the symmetric part {e}"),
-    };
-    let reason = if exact <= 0.0 {
-        format!(
-            "{reason}; it fails at the vertex abs(v) = {:?}: −S − λ·Metric is not positive definite there for any λ > 0 (exact optimum {exact:.6e})",
-            verts[k]
-        )
-    } else {
-        reason
-    };
-    Ok(RegionCertificate {
-        applicable: applicable.is_ok(),
-        reason,
-        assumptions,
-        certified: proof.as_ref().map(|p| p.rate),
-        proof,
-        exact,
-        vertices: verts.len(),
-        binding_vertex: verts[k],
-        block_rates: Vec::new(),
-        limiting_block: String::new(),
-        raise_with: String::new(),
-        kernel_rounding: (!radii.sym.is_empty())
-            .then(|| [radii.sym.iter().copied().fold(0.0, f64::max), radii.metric]),
-    })
-}
-
-fn limiting(blocks: &[(String, f64)]) -> (String, String) {
-    blocks
-        .iter()
-        .min_by(|x, y| x.1.total_cmp(&y.1))
-        .map(|b| {
-            let raise = if b.0.starts_with("eta") {
-                "raise λ_min(K_p)"
-            } else if b.0.starts_with("v ") {
-                "raise λ_min(K_D) relative to the largest m_ii"
-            } else {
-                "raise λ_z (richer excitation: it is 0 when the regressor is rank-deficient, whatever the gains) or K_θ·Γ"
-            };
-            (b.0.clone(), raise.to_string())
-        })
-        .unwrap_or_default()
-}
-
-/// Set the per-block rates of `region` (η and v, plus `extra` blocks) and the limiting one.
-fn set_block_rates(ctx: &Context, region: &mut RegionCertificate, extra: Option<(String, f64)>) {
-    let (kp_min, _, _) = paper_terms(ctx);
-    let v_rate = (0..6)
-        .map(|i| ctx.gains.kd[i] / ctx.inertia[i * 7])
-        .fold(f64::INFINITY, f64::min);
-    region.block_rates = vec![
-        ("eta (K_p)".into(), kp_min),
-        ("v ((D + K_D) / M at v = 0)".into(), v_rate),
-    ];
-    region.block_rates.extend(extra);
-    (region.limiting_block, region.raise_with) = limiting(&region.block_rates);
-}
-
-/// Where the headline rate holds. Only the region proof makes a headline; a rate proved
-/// on samples alone is "sampled (not proved)".
-fn scope_of(region: &RegionCertificate, sampled: &SampledCertificate) -> String {
-    match region.certified.filter(|r| *r > 0.0) {
-        Some(_) if region.assumptions.is_empty() => "on the region".into(),
-        Some(_) => format!("on the region, assuming {}", region.assumptions.join("; ")),
-        None if sampled.certified > 0.0 => format!(
-            "no positive rate proved on the region (sampled, not proved: {:.6e} on {} samples)",
-            sampled.certified, sampled.samples
-        ),
-        None => "no positive rate proved".into(),
     }
 }
 
