@@ -198,6 +198,9 @@ pub struct Scenario {
     /// The scenario's text as given (a built-in's own text).
     #[serde(skip)]
     pub(crate) text: String,
+    /// The `model` field as written (a compiled model's name or a model file).
+    #[serde(skip)]
+    pub(crate) model_spec: String,
     /// Name of the model (`model`: a compiled model's name or a model file).
     pub(crate) model_name: String,
     /// SHA-256 of the model's file.
@@ -460,7 +463,19 @@ impl Scenario {
 
     /// Read a resolved table (see [`Scenario::resolve`]); `text` is kept as the
     /// scenario's text, `file` names it in errors.
-    pub fn from_table(mut table: Table, text: &str, file: &str) -> Result<Scenario, SimError> {
+    pub fn from_table(table: Table, text: &str, file: &str) -> Result<Scenario, SimError> {
+        Scenario::from_table_with(table, text, file, &LoadedModels::default())
+    }
+
+    /// [`Scenario::from_table`], taking the model from `models` when it holds the one the
+    /// table names (same `model` field and parameterisation): no file is read, hashed,
+    /// parsed or derived again. A sweep gives every sample its base's models.
+    pub fn from_table_with(
+        mut table: Table,
+        text: &str,
+        file: &str,
+        models: &LoadedModels,
+    ) -> Result<Scenario, SimError> {
         let err = |field: &str, message: String| scenario_error(file, field, message);
         let mut f = Fields {
             file,
@@ -471,11 +486,17 @@ impl Scenario {
         let model_spec = f
             .opt_string("model")?
             .unwrap_or_else(|| "remus".to_string());
-        let model = Model::load(&model_spec, file)?;
-        let parameterisation = take_parameterisation(f.table, file)?;
-        let model = match parameterisation {
-            Parameterisation::Full => model,
-            Parameterisation::Identifiable => model.identifiable(file)?.unwrap_or(model),
+        let (model, parameterisation) = match models.get(&model_spec, f.table, file)? {
+            Some(found) => found,
+            None => {
+                let model = Model::load(&model_spec, file)?;
+                let parameterisation = take_parameterisation(f.table, file)?;
+                let model = match parameterisation {
+                    Parameterisation::Full => model,
+                    Parameterisation::Identifiable => model.identifiable(file)?.unwrap_or(model),
+                };
+                (model, parameterisation)
+            }
         };
         let description = f.opt_string("description")?.unwrap_or_default();
         let controller = match f.string("controller")?.as_str() {
@@ -555,11 +576,62 @@ impl Scenario {
             max_output_rows,
             parameterisation,
             text: text.to_string(),
+            model_spec,
             model_name: model.name().to_string(),
             model_sha256: model.sha256().to_string(),
             model_compiled: model.compiled(),
             model: model.with_margin(singularity_margin),
         })
+    }
+}
+
+/// Models already loaded, each under the scenario `model` field and parameterisation it
+/// was loaded for ([`Scenario::from_table_with`]). Cloning shares the kernels.
+#[derive(Clone, Default)]
+pub struct LoadedModels {
+    entries: Vec<(String, Parameterisation, Model)>,
+}
+
+impl std::fmt::Debug for LoadedModels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list()
+            .entries(self.entries.iter().map(|(s, p, m)| (s, p, m.name())))
+            .finish()
+    }
+}
+
+impl LoadedModels {
+    /// The model `s` runs on, under its `model` field and parameterisation.
+    pub fn of(s: &Scenario) -> LoadedModels {
+        let model = s
+            .model
+            .clone()
+            .with_margin(generated::vehicle::DEFAULT_SINGULARITY_MARGIN);
+        LoadedModels {
+            entries: vec![(s.model_spec.clone(), s.parameterisation, model)],
+        }
+    }
+
+    /// The model for `spec` under the table's parameterisation (taken from the table, as
+    /// [`take_parameterisation`] does), or `None` (the table is left as it was).
+    fn get(
+        &self,
+        spec: &str,
+        table: &mut Table,
+        file: &str,
+    ) -> Result<Option<(Model, Parameterisation)>, SimError> {
+        if !self.entries.iter().any(|(s, _, _)| s == spec) {
+            return Ok(None);
+        }
+        let saved = table.clone();
+        let p = take_parameterisation(table, file)?;
+        match self.entries.iter().find(|(s, q, _)| s == spec && *q == p) {
+            Some((_, _, m)) => Ok(Some((m.clone(), p))),
+            None => {
+                *table = saved;
+                Ok(None)
+            }
+        }
     }
 }
 

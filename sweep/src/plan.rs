@@ -17,7 +17,7 @@ use toml::{Table, Value};
 use super::SweepError;
 use sim::Scenario;
 use sim::run::AXES;
-use sim::scenario::{merge_overrides, number, parse_toml};
+use sim::scenario::{LoadedModels, merge_overrides, number, parse_toml};
 
 /// Velocity axis names, for column names.
 const VELOCITY_AXES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
@@ -177,6 +177,8 @@ pub struct Plan {
     base_table: Table,
     /// The base scenario itself.
     base: Scenario,
+    /// The base's model, loaded once and shared by every sample.
+    models: LoadedModels,
 }
 
 /// The scenario of one sample and the values that describe it.
@@ -194,6 +196,8 @@ pub struct SampleSpec {
     pub noise_seed: Option<u64>,
     /// The sample's scenario table (resolved).
     pub table: Table,
+    /// The plan's loaded models (the sample's model is not loaded again).
+    models: LoadedModels,
 }
 
 impl SampleSpec {
@@ -207,7 +211,7 @@ impl SampleSpec {
 
     /// The sample's scenario; `file` names it in errors.
     pub fn scenario(&self, file: &str) -> Result<Scenario, sim::SimError> {
-        Scenario::from_table(self.table.clone(), "", file)
+        Scenario::from_table_with(self.table.clone(), "", file, &self.models)
     }
 }
 
@@ -324,13 +328,14 @@ impl Plan {
             metrics,
             file: file.to_string(),
             base_table,
+            models: LoadedModels::of(&base),
             base,
         };
         // every grid point must make a valid scenario (checked once, not per sample)
         for g in 0..plan.grid_points() {
             let mut table = plan.base_table.clone();
             plan.apply_grid(g, &mut table)?;
-            Scenario::from_table(table, "", file).map_err(|e| match e {
+            Scenario::from_table_with(table, "", file, &plan.models).map_err(|e| match e {
                 sim::SimError::Scenario { field, message, .. } => {
                     plan_err(file, &format!("grid (point {g}): {field}"), message)
                 }
@@ -411,6 +416,7 @@ impl Plan {
             values,
             noise_seed,
             table,
+            models: self.models.clone(),
         })
     }
 

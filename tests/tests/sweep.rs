@@ -372,3 +372,55 @@ fn the_sweep_report_states_what_the_merged_table_holds() {
         report.html().contains("<svg") && report.markdown().contains("## Against the robust tube")
     );
 }
+
+/// A plan over a model file that is not compiled: the file is read, parsed and derived
+/// once, when the plan is loaded; the samples share those kernels. With the file gone
+/// after loading, every sample still runs, to the same bytes.
+#[test]
+fn a_sweep_reads_its_model_file_once_not_per_sample() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let model = tmp.path().join("remus-copy.toml");
+    let text = std::fs::read_to_string(root.join("models/remus.toml")).unwrap();
+    // one more line: other bytes than the compiled model's, so it is interpreted
+    std::fs::write(&model, text + "\n# a user's copy\n").unwrap();
+    let plan_text = format!(
+        r#"
+name = "interpreted"
+base = "paper-ideal"
+samples = 3
+seed = 5
+[scenario]
+duration = 1.0
+model = {:?}
+[[vary.plant]]
+parameters = ["m11"]
+distribution = "uniform"
+relative = 0.1
+"#,
+        model.display().to_string()
+    );
+    let plan = plan_in(tmp.path(), &plan_text);
+    assert!(
+        !plan.base().model().compiled(),
+        "the copy must be interpreted"
+    );
+    let all: Vec<usize> = (0..plan.total()).collect();
+    let with_file = sweep::run_samples(&plan, &all, 1, &|_| {}).unwrap();
+    std::fs::remove_file(&model).unwrap();
+    let without_file = sweep::run_samples(&plan, &all, 2, &|_| {}).unwrap();
+    assert!(
+        with_file
+            .iter()
+            .all(|r| matches!(r.metrics.status, Status::Ok | Status::LeftRegion)),
+        "{:?}",
+        with_file
+            .iter()
+            .map(|r| &r.metrics.status)
+            .collect::<Vec<_>>()
+    );
+    let bytes = |records: &[sweep::SampleRecord]| {
+        sweep::records_table(&plan, records).to_parquet().unwrap()
+    };
+    assert_eq!(bytes(&with_file), bytes(&without_file));
+}
