@@ -32,6 +32,7 @@ pub const INTERVAL: &[&str] = &[
     "controller_regressor",
     "kinematic_jacobian",
     "ideal_feedforward_jacobian",
+    "ideal_control_jacobian",
     "virtual_jacobian_ideal",
     "virtual_jacobian_ideal_sym",
     "virtual_jacobian_adaptive_sym",

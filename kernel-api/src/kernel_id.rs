@@ -70,6 +70,8 @@ kernel_ids! {
     IdealControl = "ideal_control",
     /// Jacobian of the ideal law without its velocity feedback, `τ + K_D (v − v_r) = M v̇_r + C v_r + D v_r + G + τ_c − Jᵀ e`, with respect to `[η; v; η_d; η̇_d; η̈_d]` (6×30): with `−K_D ṡ`, the rate `τ̇` along a run, which bounds the zero-order hold's error `τ(t_k) − τ(t)` (eqs (28)-(31), differentiated).
     IdealFeedforwardJacobian = "ideal_feedforward_jacobian",
+    /// Jacobian of the ideal law with respect to the state it measures, `∂τ/∂[η; v]` (6×12): how far a measurement error moves the command, the sensor-noise part of the robust tube (eqs (28)-(31), differentiated).
+    IdealControlJacobian = "ideal_control_jacobian",
     /// Adaptive control law `τ = Φ(η₂, v, v_r, v̇_r) θ̂ − Jᵀ e − K_D (v − v_r)` (pass θ̂ as `params`) (eq (38)).
     AdaptiveControl = "adaptive_control",
     /// Everything one step of the sampled adaptive controller needs, in one pass: `[τ; Φᵀ s; signals; Φ_fᵀΦ_f (packed upper triangle); Φ_fᵀ τ_f]` (the continuous law is `θ̂' = −Γ(Φᵀ s + K_θ(Z θ̂ − q))`, `ε_m Ż = Φ_fᵀΦ_f − Z`, `ε_m q̇ = Φ_fᵀ τ_f − q`, and every filter `ẋ = λ_f(input − x)`) (eqs (38)-(41), docs/model.md exact form).

@@ -63,6 +63,13 @@ impl NoiseSequence {
     pub fn sample(&self, k: usize) -> &[f64; 12] {
         &self.samples[k]
     }
+
+    /// The largest `|n_i|` of each channel over the run.
+    pub fn largest(&self) -> [f64; 12] {
+        self.samples.iter().fold([0.0; 12], |m, s| {
+            std::array::from_fn(|i| m[i].max(s[i].abs()))
+        })
+    }
 }
 
 /// A loop's view of the noise: the sequence and the sample the current step is in.

@@ -190,3 +190,53 @@ fn a_damping_that_is_not_affine_in_abs_v_gets_no_tube() {
     );
     assert!(t.position_error_bound.is_none());
 }
+
+/// Sensor noise as a part of w̄ (issue 26): the paper's loop started on the spiral, its
+/// controller fed measurements with held Gaussian noise at 50 Hz. The tube bounds the noise
+/// at kσ (k for a run exceeding it with probability ≤ 10⁻³) and its force through the
+/// interval `ideal_control_jacobian`. Every run, each with its own noise seed, stays inside
+/// it; the tube of the same loop without the noise's force is exceeded by those runs, so a
+/// noise force of zero would be caught.
+#[test]
+fn a_noise_tube_contains_every_noisy_run_and_without_its_noise_force_is_exceeded() {
+    let noisy = |seed: u64| {
+        let text = format!(
+            "duration = 30.0\n{ON_TRAJECTORY}[sensor_noise]\nrate = 50.0\nseed = {seed}\neta_std = [0.002, 0.002, 0.002, 0.0002, 0.0002, 0.0002]\nnu_std = [0.002, 0.002, 0.002, 0.0002, 0.0002, 0.0002]\n"
+        );
+        Scenario::from_str(&text, "noisy.toml").unwrap()
+    };
+    let s = noisy(1);
+    let point = ParameterBox::relative(&s, &[], 0.0).unwrap();
+    let tube = robust_tube(&s, &point, None).unwrap();
+    let bound = proved_bound(&tube);
+    let nb = tube.disturbance.sensor_noise.clone().expect("the noise is bounded");
+    assert!(nb.exceed_probability <= 1e-3 && nb.sigmas > 5.0, "{nb:?}");
+    let force = tube.disturbance.noise_force.expect("its force");
+    assert!(force.iter().all(|f| *f > 0.0), "{force:?}");
+    // the same loop without noise: its tube has no noise force
+    let quiet = Scenario::from_str(
+        &format!("duration = 30.0\n{ON_TRAJECTORY}"),
+        "quiet.toml",
+    )
+    .unwrap();
+    let quiet_bound = proved_bound(&robust_tube(&quiet, &point, None).unwrap());
+    let mut worst = 0.0f64;
+    for seed in 1..=4 {
+        let s = noisy(seed);
+        let run = simulate(&s).unwrap();
+        let own = robust_tube(&s, &point, Some(&run)).unwrap();
+        assert!(own.covers_this_run, "seed {seed}: {:?}", own.disturbance.not_included);
+        let observed = tube.observe(&run).position_error_max;
+        assert!(observed <= bound, "seed {seed}: {observed} > {bound}");
+        assert!(observed > quiet_bound, "seed {seed}: {observed} ≤ {quiet_bound}");
+        worst = worst.max(observed);
+    }
+    println!(
+        "noise tube: |p − p_d| ≤ {bound:.4e} m on [{}, {}] s at {}σ (P ≤ {:.1e}); worst of 4 noisy runs {worst:.4e} m (proved/observed {:.0}); the noiseless tube {quiet_bound:.3e} m",
+        tube.from_time,
+        tube.horizon,
+        nb.sigmas,
+        nb.exceed_probability,
+        bound / worst
+    );
+}

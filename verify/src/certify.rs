@@ -48,9 +48,9 @@ pub use request::{Tubes, certify_plan, certify_with_tubes};
 pub use invariance::{ComparisonOutcome, Invariance, InvarianceBound};
 pub use scope::{check_consistency, integration_floor, integration_slack, unmodelled};
 pub use tube::{
-    DisturbanceBound, ObservedTube, ParameterBox, ParameterRange, PeriodTried, RobustTube,
-    SampledData, SweepAgainstTube, TubeClaim, robust_tube, robust_tube_scaled, sampled_data,
-    sampled_data_tube,
+    DisturbanceBound, NOISE_PROBABILITY, NoiseBound, ObservedTube, ParameterBox, ParameterRange,
+    PeriodTried, RobustTube, SampledData, SweepAgainstTube, TubeClaim, gaussian_tail_bound,
+    robust_tube, robust_tube_scaled, sampled_data, sampled_data_tube,
 };
 
 /// Seed of every sampler here.
@@ -260,17 +260,19 @@ pub struct Certificate {
 
 impl Certificate {
     /// Whether the run as configured is proved: by the certificate itself, or — for a run
-    /// whose only deviation from the nominal loop is a design mismatch — by a robust tube
-    /// that is proved and whose box contains the run's plant.
+    /// whose only deviations from the nominal loop are a design mismatch and sensor noise
+    /// — by a robust tube that is proved, whose box contains the run's plant, and that
+    /// bounds the noise (this run's own noise samples checked against its bound).
     pub fn run_is_proved(&self) -> bool {
         self.proves_this_run
             || self.robust_tube.as_ref().is_some_and(|t| {
+                let noise_bounded = t.disturbance.sensor_noise.is_some();
                 t.status == "proved"
                     && t.covers_this_run
-                    && self
-                        .unmodelled
-                        .iter()
-                        .all(|u| u.starts_with("design mismatch"))
+                    && self.unmodelled.iter().all(|u| {
+                        u.starts_with("design mismatch")
+                            || (noise_bounded && u.starts_with("sensor noise"))
+                    })
             })
     }
 }

@@ -337,6 +337,15 @@ fn controller_kernels(p: &Parts) -> Vec<Kernel> {
             p.ideal.feedforward_jacobian.clone(),
         ),
         kernel(
+            KernelId::IdealControlJacobian,
+            "Jacobian of the ideal law with respect to the state it measures, `∂τ/∂[η; v]` (6×12): how far a measurement error moves the command, the sensor-noise part of the robust tube.",
+            "eqs (28)-(31), differentiated",
+            p.control_inputs(),
+            6,
+            12,
+            p.ideal.control_jacobian.clone(),
+        ),
+        kernel(
             KernelId::AdaptiveControl,
             "Adaptive control law `τ = Φ(η₂, v, v_r, v̇_r) θ̂ − Jᵀ e − K_D (v − v_r)` (pass θ̂ as `params`).",
             "eq (38)",

@@ -392,6 +392,8 @@ pub(super) struct IdealLoop {
     pub jacobian: Vec<NodeId>,
     /// `∂(τ + K_D s)/∂[η; v; traj]` of the ideal law (6×30, row-major).
     pub feedforward_jacobian: Vec<NodeId>,
+    /// `∂τ/∂[η; v]` of the ideal law (6×12, row-major): a measurement error's effect.
+    pub control_jacobian: Vec<NodeId>,
 }
 
 pub(super) fn ideal_loop(b: &mut Builder, i: &Inputs, d: &Dynamics, c: &Controllers) -> IdealLoop {
@@ -410,11 +412,13 @@ pub(super) fn ideal_loop(b: &mut Builder, i: &Inputs, d: &Dynamics, c: &Controll
     let jacobian = b.a.jacobian(&rhs, &state);
     let control_inputs: Vec<NodeId> = state.iter().chain(&i.traj).copied().collect();
     let feedforward_jacobian = b.a.jacobian(&c.tau_feedforward, &control_inputs);
+    let control_jacobian = b.a.jacobian(&c.tau_ideal, &state);
     IdealLoop {
         state,
         rhs,
         jacobian,
         feedforward_jacobian,
+        control_jacobian,
     }
 }
 

@@ -290,8 +290,20 @@ pub(crate) fn push_tube(s: &mut String, title: &str, t: &super::RobustTube) {
             h.iter().map(|x| short(*x)).collect::<Vec<_>>().join(", ")
         ));
     }
+    if let (Some(nf), Some(nb)) = (d.noise_force, &d.sensor_noise) {
+        let list = |v: &[f64]| v.iter().map(|x| short(*x)).collect::<Vec<_>>().join(", ");
+        s.push_str(&format!(
+            "Sensor noise bounded at {}σ: |n_η| ≤ [{}], |n_v| ≤ [{}]; a run of {} Gaussian draws exceeds it with probability ≤ {:.1e} (union bound, tail ≤ √(2/π)e^(−k²/2)/k). Its force |τ(x + n) − τ(x)| ≤ [{}] [N, N·m] per axis.\n\n",
+            nb.sigmas,
+            list(&nb.eta),
+            list(&nb.nu),
+            nb.draws,
+            nb.exceed_probability,
+            list(&nf)
+        ));
+    }
     s.push_str(&format!(
-        "Disturbance: the force the controller gets wrong, |Φ(Θ_d − Θ)| ≤ [{}] [N, N·m] per axis (x, y, z, φ, θ, ψ), ‖f‖₂ ≤ {} (f with the hold's error when sampled); proved rate λ = {} and velocity margin μ = {}, so the tube settles to √V ≤ ‖f‖/(2√(λμ)) = {}.\n\nHow: {}.\n\nAssumes: {}. This run's plant {} the box.\n\n| quantity | proved bound on [0, T] | limit |\n|---|---|---|\n",
+        "Disturbance: the force the controller gets wrong, |Φ(Θ_d − Θ)| ≤ [{}] [N, N·m] per axis (x, y, z, φ, θ, ψ), ‖f‖₂ ≤ {} (f with the hold's error and the noise's force, where they are included); proved rate λ = {} and velocity margin μ = {}, so the tube settles to √V ≤ ‖f‖/(2√(λμ)) = {}.\n\nHow: {}.\n\nAssumes: {}. This run's plant {} the box.\n\n| quantity | proved bound on [0, T] | limit |\n|---|---|---|\n",
         f.iter().map(|x| short(*x)).collect::<Vec<_>>().join(", "),
         short(norm),
         short(lambda),

@@ -30,11 +30,13 @@ use crate::VerifyError;
 
 mod claim;
 mod hold;
+mod noise;
 mod parameter_box;
 mod sampled;
 mod search;
 
 pub use claim::{SweepAgainstTube, TubeClaim};
+pub use noise::{NOISE_PROBABILITY, NoiseBound, gaussian_tail_bound};
 pub use parameter_box::{ParameterBox, ParameterRange};
 pub use sampled::{PeriodTried, SampledData, sampled_data};
 
@@ -101,7 +103,14 @@ pub struct DisturbanceBound {
     /// hold's error (sampled controller only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hold_force: Option<[f64; 6]>,
-    /// `sup ‖f‖₂` over the tube, `f` the mismatch's force plus the hold's error.
+    /// `sup |τ(x + n) − τ(x)|` per axis over the tube and every measurement error within
+    /// [`DisturbanceBound::sensor_noise`] [N, N·m]: the sensor noise's part.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_force: Option<[f64; 6]>,
+    /// The noise bound the tube is proved for (scenarios with `[sensor_noise]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor_noise: Option<NoiseBound>,
+    /// `sup ‖f‖₂` over the tube, `f` the sum of the forces above.
     pub force_norm: Option<f64>,
     /// The proved rate `λ` of `V = zᵀG_Θz` (`−sym J1 − λG_Θ − μ·diag(0, I) ⪰ 0`).
     pub lambda: Option<f64>,
@@ -273,11 +282,11 @@ impl RobustTube {
 }
 
 /// What this scenario configures besides a design mismatch that the tube does not model.
-pub(super) fn other_deviations(s: &Scenario) -> Vec<String> {
+pub(super) fn other_deviations(s: &Scenario, sampled: bool) -> Vec<String> {
     let mut out = Vec::new();
-    if let Some(n) = s.sensor_noise() {
+    if let (Some(n), true) = (s.sensor_noise(), sampled) {
         out.push(format!(
-            "sensor noise ({} Hz, held): not bounded by this argument",
+            "sensor noise ({} Hz, held) with a sampled controller: not bounded by this argument (the continuous tube bounds it)",
             sim::output::human(n.rate)
         ));
     }
@@ -297,6 +306,8 @@ pub(super) fn empty_tube(s: &Scenario, pbox: &ParameterBox) -> RobustTube {
         disturbance: DisturbanceBound {
             mismatch_force: None,
             hold_force: None,
+            noise_force: None,
+            sensor_noise: None,
             force_norm: None,
             lambda: None,
             mu: None,

@@ -11,7 +11,9 @@ use sim::closed_loop::TrajectoryEnclosure;
 
 use super::super::comparison::{Comparison, Step, StepBounds, up};
 use super::super::invariance::{self, Setting, Worst};
-use super::{ParameterBox, RobustTube, empty_tube, other_deviations};
+use super::{
+    NOISE_PROBABILITY, NoiseBound, ParameterBox, RobustTube, empty_tube, other_deviations,
+};
 use crate::VerifyError;
 
 /// Step of the tube's integration [s].
@@ -43,6 +45,8 @@ pub(super) struct Problem<'a> {
     factor: f64,
     /// The controller's period (zero-order hold), `None`: continuous.
     hold: Option<f64>,
+    /// The bound on the measurement noise the controller runs on (`None`: none).
+    noise: Option<NoiseBound>,
     /// `K_p`, `K_D` and the design's `Θ_d` as point intervals (built once, not per step).
     pub(super) kp: Vec<Interval>,
     pub(super) kd: Vec<Interval>,
@@ -134,6 +138,8 @@ struct Round {
     force: [f64; 6],
     /// `sup |τ(t_k) − τ(t)|` per axis over the whole run (the hold's part).
     hold: [f64; 6],
+    /// `sup |τ(x + n) − τ(x)|` per axis over the whole run (the sensor noise's part).
+    noise: [f64; 6],
     /// The first step where the hold was too slow for the loop: `(t0, q)`.
     too_slow: Option<(f64, f64)>,
     /// `sup ‖f‖₂` over the whole run.
@@ -156,7 +162,7 @@ pub(super) fn prove(
         tube.status = "not proved: the robust tube is for the ideal controller".into();
         return Ok(tube);
     }
-    let others = other_deviations(s);
+    let others = other_deviations(s, hold.is_some());
     tube.covers_this_run = others.is_empty() && pbox.contains(&s.theta_true());
     tube.disturbance.not_included = others;
     let p = match problem(s, set, pbox, factor, hold)? {
@@ -166,6 +172,10 @@ pub(super) fn prove(
             return Ok(tube);
         }
     };
+    if let Some(Err(why)) = p.noise.as_ref().map(|n| n.covers_run_of(s)) {
+        tube.covers_this_run = false;
+        tube.disturbance.not_included.push(why);
+    }
     tube.disturbance.lambda = Some(p.lambda);
     tube.disturbance.mu = Some(p.mu);
     let (bv, theta_b) = (p.set.vm, p.set.theta_max);
@@ -495,6 +505,10 @@ fn problem<'a>(
         h0,
         factor,
         hold,
+        noise: match (s.sensor_noise(), hold) {
+            (Some(n), None) => Some(NoiseBound::gaussian(n, s.duration(), NOISE_PROBABILITY)),
+            _ => None,
+        },
         kp: points(&set.gains.kp),
         kd: points(&set.gains.kd),
         design: points(set.params),
@@ -612,6 +626,7 @@ struct Pass {
     norm2: f64,
     force: [f64; 6],
     hold: [f64; 6],
+    noise: [f64; 6],
     force_norm: f64,
     energy: Vec<f64>,
     failed: Option<VerifyError>,
@@ -632,16 +647,21 @@ impl Pass {
         p: &Problem<'_>,
         scale: impl Fn(f64) -> f64,
     ) -> Vec<f64> {
-        let total: Vec<Interval> = match &f.hold {
-            Some(h) => f.mismatch.iter().zip(h).map(|(a, b)| *a + *b).collect(),
-            None => f.mismatch.clone(),
-        };
+        let mut total = f.mismatch.clone();
+        for extra in [&f.hold, &f.noise].into_iter().flatten() {
+            for (t, e) in total.iter_mut().zip(extra) {
+                *t = *t + *e;
+            }
+        }
         let mags: Vec<f64> = total.iter().map(|x| magnitude(*x)).collect();
         self.norm2 = up(mags.iter().map(|x| x * x).sum::<f64>());
         for i in 0..6 {
             self.force[i] = self.force[i].max(magnitude(f.mismatch[i]));
             if let Some(h) = &f.hold {
                 self.hold[i] = self.hold[i].max(magnitude(h[i]));
+            }
+            if let Some(n) = &f.noise {
+                self.noise[i] = self.noise[i].max(magnitude(n[i]));
             }
         }
         if let (None, Some(q)) = (self.too_slow, f.too_slow) {
@@ -671,6 +691,8 @@ impl Pass {
 struct StepForces {
     mismatch: Vec<Interval>,
     hold: Option<Vec<Interval>>,
+    /// The sensor noise's `τ(x + n) − τ(x)`.
+    noise: Option<Vec<Interval>>,
     /// `q ≥ 1`: the hold is too slow for the loop on this step (no bound).
     too_slow: Option<f64>,
 }
@@ -680,6 +702,7 @@ impl StepForces {
         StepForces {
             mismatch: vec![Interval::ENTIRE; 6],
             hold: None,
+            noise: None,
             too_slow: None,
         }
     }
@@ -703,6 +726,7 @@ fn tube_round(
         norm2: 0.0,
         force: [0.0; 6],
         hold: [0.0; 6],
+        noise: [0.0; 6],
         force_norm: 0.0,
         grid: Vec::new(),
         hold_history: Vec::new(),
@@ -789,6 +813,7 @@ fn tube_round(
         worst,
         force: st.force,
         hold: st.hold,
+        noise: st.noise,
         too_slow: st.too_slow,
         force_norm: st.force_norm,
     })
@@ -826,11 +851,16 @@ fn step_model(
         }
         None => (None, None),
     };
+    let noise = match &p.noise {
+        Some(n) => Some(super::noise::noise_force(p, &b, n)?),
+        None => None,
+    };
     Ok((
         system,
         Some(StepForces {
             mismatch,
             hold,
+            noise,
             too_slow,
         }),
     ))
@@ -870,6 +900,8 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
     let d = &mut tube.disturbance;
     d.mismatch_force = Some(r.force);
     d.hold_force = p.hold.map(|_| r.hold);
+    d.noise_force = p.noise.as_ref().map(|_| r.noise);
+    d.sensor_noise = p.noise.clone();
     d.force_norm = Some(r.force_norm);
     d.steady_radius = Some(up(
         r.force_norm / (2.0 * (p.lambda * p.mu).sqrt()).next_down()
@@ -899,10 +931,11 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
         tube.rounds
     );
     let measures = match p.hold {
+        None if p.noise.is_some() => "the controller measures the state continuously, up to the noise bound, and its force reaches the plant unchanged".to_string(),
         None => "the controller measures the state exactly and continuously and its force reaches the plant unchanged".to_string(),
         Some(h) => {
             tube.argument.push_str(&format!(
-                "; the controller is sampled: f also holds the zero-order hold's error τ(x(t_k), t_k) − τ(x(t), t) = −∫τ̇ over less than one period h = {} s, with τ̇ = ∂τ/∂[η; v; traj]·[J v; v̇; traj̇] enclosed by the generated ideal_control_jacobian on the tube's states over the window [t − h, t], v̇ the plant's under the held force (ideal_control over [t − 2h, t]) and traj̇ the trajectory's symbolic rates",
+                "; the controller is sampled: f also holds the zero-order hold's error τ(x(t_k), t_k) − τ(x(t), t) = −∫τ̇ over less than one period h = {} s, with τ̇ = ∂τ/∂[η; v; traj]·[J v; v̇; traj̇] enclosed with the generated ideal_feedforward_jacobian (τ = τ_ff − K_D s) on the tube's states over the window [t − h, t], v̇ from the exact error dynamics under the held force and traj̇ the trajectory's symbolic rates",
                 sim::output::human(h)
             ));
             format!(
@@ -916,4 +949,8 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
         "the plant is one fixed Θ of the box for the whole run (not a time-varying one)".into(),
         measures,
     ];
+    if let Some(n) = &p.noise {
+        tube.argument.push_str("; the controller runs on measurements x + n: f also holds τ(x + n) − τ(x), enclosed by the generated interval ideal_control_jacobian ∂τ/∂[η; v] over each step's states widened by the noise bound, times the bound (mean-value theorem)");
+        tube.assumptions.push(n.assumption());
+    }
 }
