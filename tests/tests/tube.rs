@@ -209,26 +209,34 @@ fn a_noise_tube_contains_every_noisy_run_and_without_its_noise_force_is_exceeded
     let point = ParameterBox::relative(&s, &[], 0.0).unwrap();
     let tube = robust_tube(&s, &point, None).unwrap();
     let bound = proved_bound(&tube);
-    let nb = tube.disturbance.sensor_noise.clone().expect("the noise is bounded");
+    let nb = tube
+        .disturbance
+        .sensor_noise
+        .clone()
+        .expect("the noise is bounded");
     assert!(nb.exceed_probability <= 1e-3 && nb.sigmas > 5.0, "{nb:?}");
     let force = tube.disturbance.noise_force.expect("its force");
     assert!(force.iter().all(|f| *f > 0.0), "{force:?}");
     // the same loop without noise: its tube has no noise force
-    let quiet = Scenario::from_str(
-        &format!("duration = 30.0\n{ON_TRAJECTORY}"),
-        "quiet.toml",
-    )
-    .unwrap();
+    let quiet =
+        Scenario::from_str(&format!("duration = 30.0\n{ON_TRAJECTORY}"), "quiet.toml").unwrap();
     let quiet_bound = proved_bound(&robust_tube(&quiet, &point, None).unwrap());
     let mut worst = 0.0f64;
     for seed in 1..=4 {
         let s = noisy(seed);
         let run = simulate(&s).unwrap();
         let own = robust_tube(&s, &point, Some(&run)).unwrap();
-        assert!(own.covers_this_run, "seed {seed}: {:?}", own.disturbance.not_included);
+        assert!(
+            own.covers_this_run,
+            "seed {seed}: {:?}",
+            own.disturbance.not_included
+        );
         let observed = tube.observe(&run).position_error_max;
         assert!(observed <= bound, "seed {seed}: {observed} > {bound}");
-        assert!(observed > quiet_bound, "seed {seed}: {observed} ≤ {quiet_bound}");
+        assert!(
+            observed > quiet_bound,
+            "seed {seed}: {observed} ≤ {quiet_bound}"
+        );
         worst = worst.max(observed);
     }
     println!(

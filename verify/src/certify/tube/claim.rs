@@ -17,6 +17,9 @@ pub struct TubeClaim {
     pub from_time: f64,
     /// The box in words.
     pub description: String,
+    /// `[n̄_η; n̄_v]`: the measurement-noise bound the tube holds under (`None`: the tube
+    /// is for exact measurements).
+    pub noise_bound: Option<[f64; 12]>,
 }
 
 /// A sweep's samples against a [`TubeClaim`].
@@ -65,8 +68,28 @@ impl TubeClaim {
                 Ok((name, num(p, "lo")?, num(p, "hi")?))
             })
             .collect::<Result<_, VerifyError>>()?;
+        let noise_bound = match t["disturbance"].get("sensor_noise") {
+            Some(n) if !n.is_null() => {
+                let part = |key: &str| -> Result<Vec<f64>, VerifyError> {
+                    let v: Option<Vec<f64>> = n[key]
+                        .as_array()
+                        .map(|a| a.iter().filter_map(serde_json::Value::as_f64).collect());
+                    v.filter(|v| v.len() == 6).ok_or_else(|| {
+                        bad(&format!(
+                            "`robust_tube.disturbance.sensor_noise.{key}` is not 6 numbers"
+                        ))
+                    })
+                };
+                let (eta, nu) = (part("eta")?, part("nu")?);
+                Some(std::array::from_fn(
+                    |i| if i < 6 { eta[i] } else { nu[i - 6] },
+                ))
+            }
+            _ => None,
+        };
         Ok(TubeClaim {
             file: file.to_string(),
+            noise_bound,
             parameters,
             position_error_bound: num(t, "position_error_bound")?,
             from_time: num(t, "from_time")?,
@@ -105,6 +128,12 @@ impl TubeClaim {
                 }
             ));
         }
+        if let (Some(_), None) = (plan.base().sensor_noise(), self.noise_bound) {
+            out.uncovered = Some(
+                "the plan's samples have sensor noise, which the tube (for exact measurements) does not bound"
+                    .into(),
+            );
+        }
         if (plan.base().settle_time() - self.from_time).abs() > 1e-12 {
             out.uncovered = Some(format!(
                 "the sweep judges errors from t = {} s, the tube from t = {} s",
@@ -119,7 +148,10 @@ impl TubeClaim {
                 continue;
             };
             out.finished += 1;
-            if out.uncovered.is_some() || !self.row_in_box(plan, table, row) {
+            if out.uncovered.is_some()
+                || !self.row_in_box(plan, table, row)
+                || !self.noise_within(plan, table, row)
+            {
                 continue;
             }
             out.in_box += 1;
@@ -132,6 +164,26 @@ impl TubeClaim {
             }
         }
         out
+    }
+
+    /// Whether the sample's own noise (its seeded sequence) stays within the tube's bound
+    /// (true without noise).
+    fn noise_within(&self, plan: &sweep::Plan, table: &sweep::Table, row: usize) -> bool {
+        let (Some(spec), Some(bound)) = (plan.base().sensor_noise(), self.noise_bound) else {
+            return true;
+        };
+        let Some(seed) = table
+            .i64s("noise_seed")
+            .and_then(|c| c.get(row).copied().flatten())
+        else {
+            return false;
+        };
+        let spec = sim::scenario::SensorNoise {
+            seed: seed as u64,
+            ..spec.clone()
+        };
+        let largest = sim::measurement::NoiseSequence::new(&spec, plan.base().duration()).largest();
+        (0..12).all(|i| largest[i] <= bound[i])
     }
 
     fn row_in_box(&self, plan: &sweep::Plan, table: &sweep::Table, row: usize) -> bool {
