@@ -1,8 +1,9 @@
 //! The robust tube of the ideal controller (issue 26): proved for a design-mismatch box,
 //! it contains every simulated run whose plant is drawn from the box; a plant outside the
 //! box may leave it; a tube computed with half the disturbance bound is exceeded by the
-//! same runs (so the test sees a bound that is too small); and a box the argument cannot
-//! close is "not proved", with the reason.
+//! same runs (so the test sees a bound that is too small); a box the argument cannot
+//! close is "not proved", with the reason; and sensor noise, bounded at kσ, is a force the
+//! tube carries: noisy runs stay inside it and exceed the noiseless one.
 
 mod common;
 
@@ -246,5 +247,44 @@ fn a_noise_tube_contains_every_noisy_run_and_without_its_noise_force_is_exceeded
         nb.sigmas,
         nb.exceed_probability,
         bound / worst
+    );
+}
+
+/// A noisy sweep plan's box (issue 26): the plan's tube bounds the noise, every sample
+/// whose own noise lies within the bound is covered and stays inside; the same samples
+/// against a tube for exact measurements are covered by none, with the reason.
+#[test]
+fn a_noisy_plans_samples_are_covered_only_by_a_tube_that_bounds_the_noise() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan_text = "name = \"noisy-box\"\nbase = \"paper-ideal\"\nsamples = 4\nseed = 7\n[scenario]\nduration = 30.0\n[scenario.initial]\neta = [20.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nnu = [0.0, 1.0, -0.1, 0.0, 0.0, 0.05]\n[scenario.sensor_noise]\nrate = 50.0\neta_std = [0.002, 0.002, 0.002, 0.0002, 0.0002, 0.0002]\nnu_std = [0.002, 0.002, 0.002, 0.0002, 0.0002, 0.0002]\n[[vary.plant]]\nparameters = [\"m11\", \"m22\", \"d11\", \"d22\"]\ndistribution = \"uniform\"\nrelative = 0.02\n";
+    let path = tmp.path().join("plan.toml");
+    std::fs::write(&path, plan_text).unwrap();
+    let plan = sweep::Plan::load(&path).unwrap();
+    let cert = verify::certify::certify_plan(&plan).unwrap();
+    cert.write(tmp.path()).unwrap();
+    let text = std::fs::read_to_string(tmp.path().join("certificate.json")).unwrap();
+    let claim = verify::certify::TubeClaim::from_certificate(&text, "certificate.json").unwrap();
+    assert!(claim.noise_bound.is_some());
+    let all: Vec<usize> = (0..plan.total()).collect();
+    let records = sweep::run_samples(&plan, &all, 2, &|_| {}).unwrap();
+    let table = sweep::records_table(&plan, &records);
+    let against = claim.check_sweep(&plan, &table);
+    assert_eq!(
+        (against.in_box, against.exceeded.len()),
+        (4, 0),
+        "{against:?}"
+    );
+    let worst = against.worst.unwrap().1;
+    assert!(worst <= claim.position_error_bound);
+    let exact = verify::certify::TubeClaim {
+        noise_bound: None,
+        ..claim.clone()
+    };
+    let none = exact.check_sweep(&plan, &table);
+    assert_eq!(none.in_box, 0);
+    assert!(none.uncovered.unwrap().contains("sensor noise"));
+    println!(
+        "noisy plan: {} of 4 samples covered, worst {worst:.4e} m against {:.4e} m",
+        against.in_box, claim.position_error_bound
     );
 }
