@@ -31,6 +31,7 @@ pub const INTERVAL: &[&str] = &[
     "reference_acceleration",
     "controller_regressor",
     "kinematic_jacobian",
+    "ideal_control",
     "ideal_feedforward_jacobian",
     "ideal_control_jacobian",
     "virtual_jacobian_ideal",

@@ -288,3 +288,46 @@ fn a_noisy_plans_samples_are_covered_only_by_a_tube_that_bounds_the_noise() {
         against.in_box, claim.position_error_bound
     );
 }
+
+/// Thrust allocation and saturation as a part of w̄ (issue 26): the BlueROV2 surging and
+/// heaving on its path needs little thrust. With the thrusters' limits at 5 % the tube
+/// proves every command's enclosure inside them (saturation excluded, only the
+/// allocation's rounding residual left), and the run is proved. At 2 % the run saturates
+/// and runs off; the tube is not proved, and the run is far outside the tube that holds
+/// while no thruster saturates (so a tube that ignored the limits would be caught).
+#[test]
+fn saturation_is_excluded_where_the_commands_fit_and_never_proved_where_they_do_not() {
+    let scenario = |scale: f64| {
+        let text = format!(
+            "base = \"bluerov2-ideal\"\nname = \"surge-heave-{scale}\"\nduration = 30.0\n[metrics]\nsettle_time = 15.0\n[trajectory]\nname = \"surge_heave\"\neta_d = [\"0.3*t\", 0, \"0.5*sin(0.2*t)\", 0, 0, 0]\n[initial]\neta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nnu = [0.3, 0.0, 0.1, 0.0, 0.0, 0.0]\n[actuators]\nlimit_scale = {scale}\n"
+        );
+        Scenario::from_str(&text, "surge-heave.toml").unwrap()
+    };
+    let fits = scenario(0.05);
+    let point = ParameterBox::relative(&fits, &[], 0.0).unwrap();
+    let run = simulate(&fits).unwrap();
+    let mut cert = verify::certify::certify(&fits, Some(&run)).unwrap();
+    let tube = robust_tube(&fits, &point, Some(&run)).unwrap();
+    let bound = proved_bound(&tube);
+    assert_eq!(tube.disturbance.commands_within_limits, Some(true));
+    let residual = tube.disturbance.saturation_force.unwrap();
+    assert!(residual.iter().all(|f| *f < 1e-12), "{residual:?}");
+    assert!(tube.covers_this_run);
+    assert!(
+        !cert.run_is_proved(),
+        "the allocation is unmodelled without the tube"
+    );
+    cert.robust_tube = Some(tube);
+    assert!(cert.run_is_proved());
+    let saturates = scenario(0.02);
+    let run = simulate(&saturates).unwrap();
+    let tube = robust_tube(&saturates, &point, Some(&run)).unwrap();
+    assert_ne!(tube.status, "proved");
+    let observed = tube.observe(&run).position_error_max;
+    assert!(observed > 1e3 * bound.max(1e-9), "{observed} vs {bound}");
+    println!(
+        "limits at 5 %: proved {bound:.3e} m, commands within limits, residual ≤ {:.1e} N; at 2 %: {} (the run reaches {observed:.3} m)",
+        residual.iter().copied().fold(0.0, f64::max),
+        tube.status.chars().take(60).collect::<String>()
+    );
+}

@@ -260,18 +260,23 @@ pub struct Certificate {
 
 impl Certificate {
     /// Whether the run as configured is proved: by the certificate itself, or — for a run
-    /// whose only deviations from the nominal loop are a design mismatch and sensor noise
-    /// — by a robust tube that is proved, whose box contains the run's plant, and that
-    /// bounds the noise (this run's own noise samples checked against its bound).
+    /// whose only deviations from the nominal loop are a design mismatch, sensor noise and
+    /// thrust allocation with limits — by a robust tube that is proved, whose box contains
+    /// the run's plant, and that bounds the noise (this run's own noise samples checked
+    /// against its bound) and the allocation's force.
     pub fn run_is_proved(&self) -> bool {
         self.proves_this_run
             || self.robust_tube.as_ref().is_some_and(|t| {
                 let noise_bounded = t.disturbance.sensor_noise.is_some();
+                let allocation_bounded = t.disturbance.saturation_force.is_some();
                 t.status == "proved"
                     && t.covers_this_run
                     && self.unmodelled.iter().all(|u| {
                         u.starts_with("design mismatch")
                             || (noise_bounded && u.starts_with("sensor noise"))
+                            || (allocation_bounded
+                                && u.starts_with("thrust allocation")
+                                && !u.contains("lags"))
                     })
             })
     }

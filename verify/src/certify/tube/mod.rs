@@ -33,6 +33,7 @@ mod hold;
 mod noise;
 mod parameter_box;
 mod sampled;
+mod saturation;
 mod search;
 
 pub use claim::{SweepAgainstTube, TubeClaim};
@@ -110,6 +111,14 @@ pub struct DisturbanceBound {
     /// The noise bound the tube is proved for (scenarios with `[sensor_noise]`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sensor_noise: Option<NoiseBound>,
+    /// `sup |T·sat(T⁺τ) − τ|` per axis over the tube [N, N·m]: what the thrust allocation
+    /// and its limits change in the commanded force (models with `[actuators]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub saturation_force: Option<[f64; 6]>,
+    /// Whether every thruster command stays within its limits on the whole tube (then
+    /// saturation is excluded by the proof).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub commands_within_limits: Option<bool>,
     /// `sup ‖f‖₂` over the tube, `f` the sum of the forces above.
     pub force_norm: Option<f64>,
     /// The proved rate `λ` of `V = zᵀG_Θz` (`−sym J1 − λG_Θ − μ·diag(0, I) ⪰ 0`).
@@ -291,10 +300,17 @@ pub(super) fn other_deviations(s: &Scenario, sampled: bool) -> Vec<String> {
         ));
     }
     if let Some(a) = &s.model().layout().actuators {
-        out.push(format!(
-            "thrust allocation onto {} actuators with limits: saturation is not excluded by this argument",
-            a.count
-        ));
+        if a.time_constants.iter().any(|t| *t > 0.0) {
+            out.push(format!(
+                "first-order lags of the {} actuators: not bounded by this argument",
+                a.count
+            ));
+        } else if sampled {
+            out.push(format!(
+                "thrust allocation onto {} actuators with limits, with a sampled controller: saturation is not excluded by this argument (the continuous tube bounds it)",
+                a.count
+            ));
+        }
     }
     out
 }
@@ -308,6 +324,8 @@ pub(super) fn empty_tube(s: &Scenario, pbox: &ParameterBox) -> RobustTube {
             hold_force: None,
             noise_force: None,
             sensor_noise: None,
+            saturation_force: None,
+            commands_within_limits: None,
             force_norm: None,
             lambda: None,
             mu: None,

@@ -11,6 +11,7 @@ use sim::closed_loop::TrajectoryEnclosure;
 
 use super::super::comparison::{Comparison, Step, StepBounds, up};
 use super::super::invariance::{self, Setting, Worst};
+use super::saturation::AllocationBound;
 use super::{
     NOISE_PROBABILITY, NoiseBound, ParameterBox, RobustTube, empty_tube, other_deviations,
 };
@@ -47,6 +48,8 @@ pub(super) struct Problem<'a> {
     hold: Option<f64>,
     /// The bound on the measurement noise the controller runs on (`None`: none).
     noise: Option<NoiseBound>,
+    /// The thrust allocation with its limits (`None`: τ is applied directly).
+    allocation: Option<AllocationBound>,
     /// `K_p`, `K_D` and the design's `Θ_d` as point intervals (built once, not per step).
     pub(super) kp: Vec<Interval>,
     pub(super) kd: Vec<Interval>,
@@ -140,6 +143,10 @@ struct Round {
     hold: [f64; 6],
     /// `sup |τ(x + n) − τ(x)|` per axis over the whole run (the sensor noise's part).
     noise: [f64; 6],
+    /// `sup |T·sat(T⁺τ) − τ|` per axis over the whole run (the allocation's part), and
+    /// whether every command stayed within its limits on every step.
+    saturation: [f64; 6],
+    within_limits: bool,
     /// The first step where the hold was too slow for the loop: `(t0, q)`.
     too_slow: Option<(f64, f64)>,
     /// `sup ‖f‖₂` over the whole run.
@@ -509,6 +516,11 @@ fn problem<'a>(
             (Some(n), None) => Some(NoiseBound::gaussian(n, s.duration(), NOISE_PROBABILITY)),
             _ => None,
         },
+        // the hold's bound takes the error dynamics without the allocation's force
+        allocation: match (&s.model().layout().actuators, hold) {
+            (Some(a), None) => AllocationBound::new(a, s.actuator_limit_scale()),
+            _ => None,
+        },
         kp: points(&set.gains.kp),
         kd: points(&set.gains.kd),
         design: points(set.params),
@@ -627,6 +639,8 @@ struct Pass {
     force: [f64; 6],
     hold: [f64; 6],
     noise: [f64; 6],
+    saturation: [f64; 6],
+    within_limits: bool,
     force_norm: f64,
     energy: Vec<f64>,
     failed: Option<VerifyError>,
@@ -648,7 +662,7 @@ impl Pass {
         scale: impl Fn(f64) -> f64,
     ) -> Vec<f64> {
         let mut total = f.mismatch.clone();
-        for extra in [&f.hold, &f.noise].into_iter().flatten() {
+        for extra in [&f.hold, &f.noise, &f.saturation].into_iter().flatten() {
             for (t, e) in total.iter_mut().zip(extra) {
                 *t = *t + *e;
             }
@@ -663,7 +677,11 @@ impl Pass {
             if let Some(n) = &f.noise {
                 self.noise[i] = self.noise[i].max(magnitude(n[i]));
             }
+            if let Some(a) = &f.saturation {
+                self.saturation[i] = self.saturation[i].max(magnitude(a[i]));
+            }
         }
+        self.within_limits &= f.saturation.is_none() || f.within_limits;
         if let (None, Some(q)) = (self.too_slow, f.too_slow) {
             self.too_slow = self.grid.last().map(|g| (g.0, q));
         }
@@ -693,6 +711,9 @@ struct StepForces {
     hold: Option<Vec<Interval>>,
     /// The sensor noise's `τ(x + n) − τ(x)`.
     noise: Option<Vec<Interval>>,
+    /// The allocation's `T·sat(T⁺τ) − τ`, and whether no command can saturate.
+    saturation: Option<Vec<Interval>>,
+    within_limits: bool,
     /// `q ≥ 1`: the hold is too slow for the loop on this step (no bound).
     too_slow: Option<f64>,
 }
@@ -703,6 +724,8 @@ impl StepForces {
             mismatch: vec![Interval::ENTIRE; 6],
             hold: None,
             noise: None,
+            saturation: None,
+            within_limits: false,
             too_slow: None,
         }
     }
@@ -727,6 +750,8 @@ fn tube_round(
         force: [0.0; 6],
         hold: [0.0; 6],
         noise: [0.0; 6],
+        saturation: [0.0; 6],
+        within_limits: true,
         force_norm: 0.0,
         grid: Vec::new(),
         hold_history: Vec::new(),
@@ -814,6 +839,8 @@ fn tube_round(
         force: st.force,
         hold: st.hold,
         noise: st.noise,
+        saturation: st.saturation,
+        within_limits: st.within_limits,
         too_slow: st.too_slow,
         force_norm: st.force_norm,
     })
@@ -855,12 +882,22 @@ fn step_model(
         Some(n) => Some(super::noise::noise_force(p, &b, n)?),
         None => None,
     };
+    let (saturation, within_limits) = match &p.allocation {
+        Some(a) => {
+            let (f, within) =
+                super::saturation::allocation_force(p, &b, &ws[k], noise.as_deref(), a)?;
+            (Some(f), within)
+        }
+        None => (None, true),
+    };
     Ok((
         system,
         Some(StepForces {
             mismatch,
             hold,
             noise,
+            saturation,
+            within_limits,
             too_slow,
         }),
     ))
@@ -901,6 +938,8 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
     d.mismatch_force = Some(r.force);
     d.hold_force = p.hold.map(|_| r.hold);
     d.noise_force = p.noise.as_ref().map(|_| r.noise);
+    d.saturation_force = p.allocation.as_ref().map(|_| r.saturation);
+    d.commands_within_limits = p.allocation.as_ref().map(|_| r.within_limits);
     d.sensor_noise = p.noise.clone();
     d.force_norm = Some(r.force_norm);
     d.steady_radius = Some(up(
@@ -949,6 +988,17 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
         "the plant is one fixed Θ of the box for the whole run (not a time-varying one)".into(),
         measures,
     ];
+    if p.allocation.is_some() {
+        tube.argument.push_str(&format!(
+            "; the force reaches the plant through the thrust allocation T·sat(T⁺τ): f also holds T(sat(u) − u) + (T T⁺ − I)τ, with τ = τ_ff − K_D s enclosed on each step's states (τ_ff in centred form: the generated interval ideal_control and reference_velocity at the box's centre, ideal_feedforward_jacobian over the box){} and u = T⁺τ in interval arithmetic; {}",
+            if p.noise.is_some() { ", plus the noise's force" } else { "" },
+            if r.within_limits {
+                "every command's enclosure stays within its limits on every step, so saturation is excluded by the proof"
+            } else {
+                "some command's enclosure reaches past its limits, and the excess is part of the force"
+            }
+        ));
+    }
     if let Some(n) = &p.noise {
         tube.argument.push_str("; the controller runs on measurements x + n: f also holds τ(x + n) − τ(x), enclosed by the generated interval ideal_control_jacobian ∂τ/∂[η; v] over each step's states widened by the noise bound, times the bound (mean-value theorem)");
         tube.assumptions.push(n.assumption());
