@@ -165,6 +165,13 @@ mod tests {
         // 0.01 less would not do
         let smaller = b.draws as f64 * gaussian_tail_bound(b.sigmas - 0.01);
         assert!(smaller > 1e-3, "{} {smaller}", b.sigmas);
-        assert!((b.eta[0] - b.sigmas * 0.01).abs() < 1e-15 && b.eta[3] == 0.0);
+        // kσ, rounded upwards
+        let k_sigma = b.sigmas * 0.01;
+        assert!(
+            b.eta[0] >= k_sigma && b.eta[0] - k_sigma < 1e-12 * k_sigma,
+            "{}",
+            b.eta[0]
+        );
+        assert_eq!(b.eta[3], 0.0);
     }
 }
