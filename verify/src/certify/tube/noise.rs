@@ -60,9 +60,11 @@ impl NoiseBound {
             .map(|c| f64::from(c) / 100.0)
             .find(|&k| risk(k) <= probability)
             .unwrap_or(40.0);
+        // a channel without noise stays exact
+        let bound = |std: f64| if std == 0.0 { 0.0 } else { up(sigmas * std) };
         NoiseBound {
-            eta: std::array::from_fn(|i| up(sigmas * noise.eta_std[i])),
-            nu: std::array::from_fn(|i| up(sigmas * noise.nu_std[i])),
+            eta: std::array::from_fn(|i| bound(noise.eta_std[i])),
+            nu: std::array::from_fn(|i| bound(noise.nu_std[i])),
             sigmas,
             draws,
             exceed_probability: if draws == 0 { 0.0 } else { risk(sigmas) },
