@@ -71,17 +71,7 @@ pub(super) fn hold_error(
     let e_dot: Vec<Interval> = (0..6).map(|i| js[i] - kp[i] * z[i]).collect();
     let nu_dot: Vec<Interval> = (0..6).map(|i| a_r[i] + s_dot[i]).collect();
     let traj_dot = p.traj.rates_over(from, t1);
-    let jff = model.eval_kernel_interval(
-        KernelId::IdealFeedforwardJacobian,
-        &[
-            ("eta", &b.eta),
-            ("nu", &b.nu),
-            ("traj", &b.traj),
-            ("kp", kp),
-            ("kd", kd),
-            ("params", &p.design),
-        ],
-    )?;
+    let jff = p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
     // in error coordinates, η = η_d + e: ∂τ_ff/∂η·ė + (∂τ_ff/∂η + ∂τ_ff/∂η_d)·η̇_d, so that
     // the large, cancelling parts of η̇ and η̇_d are not added as magnitudes
     let ff_rate = |i: usize| -> Interval {

@@ -126,17 +126,7 @@ pub(super) fn noise_force(
     let nu: Vec<Interval> = (0..6)
         .map(|i| b.nu[i] + Interval::symmetric(w[6 + i]))
         .collect();
-    let jac = p.set.model.eval_kernel_interval(
-        KernelId::IdealControlJacobian,
-        &[
-            ("eta", &eta),
-            ("nu", &nu),
-            ("traj", &b.traj),
-            ("kp", &p.kp),
-            ("kd", &p.kd),
-            ("params", &p.design),
-        ],
-    )?;
+    let jac = p.control_kernel(KernelId::IdealControlJacobian, &eta, &nu, &b.traj)?;
     Ok((0..6)
         .map(|i| {
             (0..12).fold(Interval::point(0.0), |acc, j| {

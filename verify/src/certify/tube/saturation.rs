@@ -84,32 +84,12 @@ fn commanded_force(p: &Problem<'_>, b: &StateBox, w: &[f64]) -> Result<Vec<Inter
         .collect();
     let (eta_c, rest) = mid.split_at(6);
     let (nu_c, traj_c) = rest.split_at(6);
-    let tau_c = model.eval_kernel_interval(
-        KernelId::IdealControl,
-        &[
-            ("eta", eta_c),
-            ("nu", nu_c),
-            ("traj", traj_c),
-            ("kp", &p.kp),
-            ("kd", &p.kd),
-            ("params", &p.design),
-        ],
-    )?;
+    let tau_c = p.control_kernel(KernelId::IdealControl, eta_c, nu_c, traj_c)?;
     let vr_c = model.eval_kernel_interval(
         KernelId::ReferenceVelocity,
         &[("eta", eta_c), ("traj", traj_c), ("kp", &p.kp)],
     )?;
-    let jff = model.eval_kernel_interval(
-        KernelId::IdealFeedforwardJacobian,
-        &[
-            ("eta", &b.eta),
-            ("nu", &b.nu),
-            ("traj", &b.traj),
-            ("kp", &p.kp),
-            ("kd", &p.kd),
-            ("params", &p.design),
-        ],
-    )?;
+    let jff = p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
     Ok((0..6)
         .map(|i| {
             // τ_ff at the centre: τ + K_D (v − v_r) there

@@ -92,6 +92,28 @@ impl Problem<'_> {
         Ok(StateBox { eta, v_r, nu, traj })
     }
 
+    /// A kernel of the ideal law (inputs `eta, nu, traj, kp, kd, params`) in interval
+    /// arithmetic, at the given states, with the scenario's gains and the design's Θ.
+    pub(super) fn control_kernel(
+        &self,
+        id: KernelId,
+        eta: &[Interval],
+        nu: &[Interval],
+        traj: &[Interval],
+    ) -> Result<Vec<Interval>, VerifyError> {
+        Ok(self.set.model.eval_kernel_interval(
+            id,
+            &[
+                ("eta", eta),
+                ("nu", nu),
+                ("traj", traj),
+                ("kp", &self.kp),
+                ("kd", &self.kd),
+                ("params", &self.design),
+            ],
+        )?)
+    }
+
     /// On `b`'s states, `v̇_r` and the force the controller gets wrong, `Φ(Θ_d − Θ)`.
     pub(super) fn mismatch_force(
         &self,
