@@ -1590,3 +1590,46 @@ fn kernel_reference() -> serde_json::Value {
     }
     serde_json::Value::Object(models)
 }
+
+/// A run with sensor noise is proved by `auv certify --mismatch` when its robust tube
+/// bounds the noise (kσ, this run's own samples within it): exit 0, and `certificate.md`
+/// states the bound and its probability. Without `--mismatch` the same run is not proved
+/// (the noise is unmodelled): exit 1, naming it.
+#[test]
+fn certify_proves_a_noisy_run_through_its_tube_and_says_at_what_probability() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("noisy.toml");
+    std::fs::write(
+        &scenario,
+        "base = \"paper-ideal\"\nname = \"noisy\"\nduration = 30.0\n[initial]\neta = [20.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nnu = [0.0, 1.0, -0.1, 0.0, 0.0, 0.05]\n[sensor_noise]\nrate = 50.0\neta_std = [0.002, 0.002, 0.002, 0.0002, 0.0002, 0.0002]\nnu_std = [0.002, 0.002, 0.002, 0.0002, 0.0002, 0.0002]\n",
+    )
+    .unwrap();
+    let out = dir.path().join("cert");
+    let run = |extra: &[&str]| {
+        auv()
+            .args(["certify", "--scenario"])
+            .arg(&scenario)
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let plain = run(&[]);
+    assert_eq!(plain.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&plain.stderr).contains("sensor noise"));
+    let o = run(&["--mismatch", "1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("noisy/certificate.md")).unwrap();
+    assert!(md.contains("Sensor noise bounded at"), "{md}");
+    assert!(md.contains("exceeds it with probability ≤"), "{md}");
+    let cert: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("noisy/certificate.json")).unwrap())
+            .unwrap();
+    let noise = &cert["robust_tube"]["disturbance"]["sensor_noise"];
+    assert!(
+        noise["exceed_probability"].as_f64().unwrap() <= 1e-3,
+        "{noise}"
+    );
+    assert_eq!(cert["robust_tube"]["covers_this_run"], true);
+}
