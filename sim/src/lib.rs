@@ -1,7 +1,8 @@
 //! Closed-loop simulation of the vehicle under the ideal and the adaptive controller,
 //! built on the generated kernels: scenarios (section 5 of the paper), integrators
-//! (RK4 baseline, adaptive Rosenbrock-W using the generated stiff Jacobian), metrics,
-//! and atomic CSV/JSON output.
+//! (RK4, ROS34PW2, RODAS4 and Radau IIA 5, the default), thrust allocation, sensor
+//! noise, the sampled (exported) controller's loop, metrics, and atomic CSV/JSON output.
+//! Sweeps are the `sweep` crate, plots the `plot` crate.
 //!
 //! Run a scenario (a built-in, shortened here by overriding its duration):
 //!

@@ -1,7 +1,9 @@
 //! Verification of the paper's claims: model property checks and identifiability
-//! ([`check`]), Clarabel SDP/LMI programs ([`sdp`]), and contraction certificates for
-//! λ1 and λ2 ([`certify`]), and the floating-point proofs behind every number called
-//! certified ([`verified`]).
+//! ([`check`]), Clarabel SDP/LMI programs ([`sdp`]), contraction certificates for λ1 and
+//! λ2 and the robust and sampled-data tubes ([`certify`]), the floating-point proofs
+//! behind every number called certified ([`verified`]), the excitation design
+//! ([`excite`]), the paper's reproduction and its report ([`paper`]), and the closed-loop
+//! check of an exported controller ([`export_check`]).
 //!
 //! Check a model and certify a scenario's contraction rate:
 //!
