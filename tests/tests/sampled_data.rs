@@ -132,3 +132,29 @@ fn a_bad_period_is_refused() {
         assert!(sampled_data_tube(&s, &point_box(&s), h).is_err());
     }
 }
+
+/// Sensor noise and thrust allocation in the sampled-data tube: the sampled command is
+/// computed from a noisy sample inside the window `[t − h, t]` and goes through the
+/// thrusters, so both forces are bounded over the window's states and enter the hold's
+/// error dynamics. The tube at 0.5 ms carries them (nothing left out), lies above the
+/// continuous noise tube, and every command stays within the thrusters' limits.
+#[test]
+fn the_sampled_tube_carries_the_noise_and_the_allocation() {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/certify/bluerov2-surge-heave.toml"
+    );
+    let text = std::fs::read_to_string(file).unwrap()
+        + "\n[sensor_noise]\nrate = 50.0\neta_std = [0.001, 0.001, 0.001, 0.0001, 0.0001, 0.0001]\nnu_std = [0.001, 0.001, 0.001, 0.0001, 0.0001, 0.0001]\n";
+    let s = Scenario::from_str(&text, "noisy-surge-heave.toml").unwrap();
+    let pbox = point_box(&s);
+    let continuous = robust_tube(&s, &pbox, None).unwrap();
+    let sampled = sampled_data_tube(&s, &pbox, 0.0005).unwrap();
+    let (c, h) = (bound(&continuous), bound(&sampled));
+    let d = &sampled.disturbance;
+    assert!(d.not_included.is_empty(), "{:?}", d.not_included);
+    assert!(d.noise_force.is_some() && d.hold_force.is_some());
+    assert_eq!(d.commands_within_limits, Some(true));
+    assert!(h >= c, "sampled {h} < continuous {c}");
+    println!("noise and thrusters: continuous tube {c:.4e} m, sampled at 0.5 ms {h:.4e} m");
+}

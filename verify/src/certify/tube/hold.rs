@@ -20,7 +20,7 @@
 
 use kernel_api::{Interval, KernelId};
 
-use super::search::{Problem, magnitude};
+use super::search::{MeasuredForces, Problem, magnitude, measured_forces};
 use crate::VerifyError;
 use crate::certify::comparison::up;
 
@@ -41,7 +41,7 @@ pub(super) fn hold_error(
     history: &[[f64; 6]],
     k: usize,
     period: f64,
-) -> Result<(Vec<Interval>, Option<f64>), VerifyError> {
+) -> Result<(Vec<Interval>, Option<f64>, MeasuredForces), VerifyError> {
     let (t0, t1) = grid[k];
     let from = (t0 - period).max(0.0);
     let w = hull(ws, grid, k, from);
@@ -49,7 +49,17 @@ pub(super) fn hold_error(
     let model = p.set.model;
     let (kp, kd) = (&p.kp, &p.kd);
     let (a_r, mismatch) = p.mismatch_force(&b)?;
-    // M ṡ₀ = [J1 z]_s + Φ(Θ_d − Θ): the error dynamics without the hold's error
+    // the noise's and the allocation's forces over the window: the step's command comes
+    // from a sample inside it
+    let measured = measured_forces(p, &b, &w)?;
+    let extra = |i: usize| -> Interval {
+        [&measured.noise, &measured.saturation]
+            .into_iter()
+            .flatten()
+            .fold(Interval::point(0.0), |acc, f| acc + f[i])
+    };
+    // M ṡ₀ = [J1 z]_s + Φ(Θ_d − Θ) (+ the noise's and the allocation's forces): the error
+    // dynamics without the hold's error
     let j1 = model.eval_kernel_interval(
         KernelId::VirtualJacobianIdeal,
         &[
@@ -62,7 +72,7 @@ pub(super) fn hold_error(
     )?;
     let z: Vec<Interval> = w.iter().map(|&x| Interval::symmetric(x)).collect();
     let force: Vec<Interval> = (0..6)
-        .map(|i| dot(&j1[(6 + i) * 12..(7 + i) * 12], &z) + mismatch[i])
+        .map(|i| dot(&j1[(6 + i) * 12..(7 + i) * 12], &z) + mismatch[i] + extra(i))
         .collect();
     let s_dot = mat_vec(&p.m_inv, &force);
     let kin = model.eval_kernel_interval(KernelId::KinematicJacobian, &[("eta2", &b.eta[3..6])])?;
@@ -98,8 +108,16 @@ pub(super) fn hold_error(
         .collect();
     let before = window_sup(history, grid, k, t0 - period);
     Ok(match self_bounded(&a, &hb, &before, period) {
-        Ok(y) => (y.into_iter().map(Interval::symmetric).collect(), None),
-        Err(q) => (vec![Interval::ENTIRE; 6], q.is_finite().then_some(q)),
+        Ok(y) => (
+            y.into_iter().map(Interval::symmetric).collect(),
+            None,
+            measured,
+        ),
+        Err(q) => (
+            vec![Interval::ENTIRE; 6],
+            q.is_finite().then_some(q),
+            measured,
+        ),
     })
 }
 

@@ -291,26 +291,15 @@ impl RobustTube {
 }
 
 /// What this scenario configures besides a design mismatch that the tube does not model.
-pub(super) fn other_deviations(s: &Scenario, sampled: bool) -> Vec<String> {
+pub(super) fn other_deviations(s: &Scenario) -> Vec<String> {
     let mut out = Vec::new();
-    if let (Some(n), true) = (s.sensor_noise(), sampled) {
+    if let Some(a) = &s.model().layout().actuators
+        && a.time_constants.iter().any(|t| *t > 0.0)
+    {
         out.push(format!(
-            "sensor noise ({} Hz, held) with a sampled controller: not bounded by this argument (the continuous tube bounds it)",
-            sim::output::human(n.rate)
+            "first-order lags of the {} actuators: not bounded by this argument",
+            a.count
         ));
-    }
-    if let Some(a) = &s.model().layout().actuators {
-        if a.time_constants.iter().any(|t| *t > 0.0) {
-            out.push(format!(
-                "first-order lags of the {} actuators: not bounded by this argument",
-                a.count
-            ));
-        } else if sampled {
-            out.push(format!(
-                "thrust allocation onto {} actuators with limits, with a sampled controller: saturation is not excluded by this argument (the continuous tube bounds it)",
-                a.count
-            ));
-        }
     }
     out
 }

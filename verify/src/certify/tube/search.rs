@@ -191,7 +191,7 @@ pub(super) fn prove(
         tube.status = "not proved: the robust tube is for the ideal controller".into();
         return Ok(tube);
     }
-    let others = other_deviations(s, hold.is_some());
+    let others = other_deviations(s);
     tube.covers_this_run = others.is_empty() && pbox.contains(&s.theta_true());
     tube.disturbance.not_included = others;
     let p = match problem(s, set, pbox, factor, hold)? {
@@ -534,15 +534,15 @@ fn problem<'a>(
         h0,
         factor,
         hold,
-        noise: match (s.sensor_noise(), hold) {
-            (Some(n), None) => Some(NoiseBound::gaussian(n, s.duration(), NOISE_PROBABILITY)),
-            _ => None,
-        },
-        // the hold's bound takes the error dynamics without the allocation's force
-        allocation: match (&s.model().layout().actuators, hold) {
-            (Some(a), None) => AllocationBound::new(a, s.actuator_limit_scale()),
-            _ => None,
-        },
+        noise: s
+            .sensor_noise()
+            .map(|n| NoiseBound::gaussian(n, s.duration(), NOISE_PROBABILITY)),
+        allocation: s
+            .model()
+            .layout()
+            .actuators
+            .as_ref()
+            .and_then(|a| AllocationBound::new(a, s.actuator_limit_scale())),
         kp: points(&set.gains.kp),
         kd: points(&set.gains.kd),
         design: points(set.params),
@@ -893,25 +893,20 @@ fn step_model(
         return Ok((system, None));
     }
     let (_, mismatch) = p.mismatch_force(&b)?;
-    let (hold, too_slow) = match p.hold {
+    // sampled: the command of step k is computed at a sample inside the window
+    // [t0 − h, t1], so the noise and the allocation are bounded over the window's states
+    let (hold, too_slow, measured) = match p.hold {
         Some(h) => {
-            let (bound, q) = super::hold::hold_error(p, ws, grid, history, k, h)?;
-            (Some(bound), q)
+            let (bound, q, measured) = super::hold::hold_error(p, ws, grid, history, k, h)?;
+            (Some(bound), q, measured)
         }
-        None => (None, None),
+        None => (None, None, measured_forces(p, &b, &ws[k])?),
     };
-    let noise = match &p.noise {
-        Some(n) => Some(super::noise::noise_force(p, &b, n)?),
-        None => None,
-    };
-    let (saturation, within_limits) = match &p.allocation {
-        Some(a) => {
-            let (f, within) =
-                super::saturation::allocation_force(p, &b, &ws[k], noise.as_deref(), a)?;
-            (Some(f), within)
-        }
-        None => (None, true),
-    };
+    let MeasuredForces {
+        noise,
+        saturation,
+        within_limits,
+    } = measured;
     Ok((
         system,
         Some(StepForces {
@@ -923,6 +918,39 @@ fn step_model(
             too_slow,
         }),
     ))
+}
+
+/// The forces of what the controller measures and what its command becomes: the
+/// sensor noise's `τ(x + n) − τ(x)` and the allocation's `T·sat(T⁺τ) − τ`.
+pub(super) struct MeasuredForces {
+    pub(super) noise: Option<Vec<Interval>>,
+    pub(super) saturation: Option<Vec<Interval>>,
+    /// Whether no command can saturate (true without an allocation).
+    pub(super) within_limits: bool,
+}
+
+/// [`MeasuredForces`] over `b`'s states (`w` the candidate tube's bound on them).
+pub(super) fn measured_forces(
+    p: &Problem<'_>,
+    b: &StateBox,
+    w: &[f64],
+) -> Result<MeasuredForces, VerifyError> {
+    let noise = match &p.noise {
+        Some(n) => Some(super::noise::noise_force(p, b, n)?),
+        None => None,
+    };
+    let (saturation, within_limits) = match &p.allocation {
+        Some(a) => {
+            let (f, within) = super::saturation::allocation_force(p, b, w, noise.as_deref(), a)?;
+            (Some(f), within)
+        }
+        None => (None, true),
+    };
+    Ok(MeasuredForces {
+        noise,
+        saturation,
+        within_limits,
+    })
 }
 
 /// Point intervals.
