@@ -39,13 +39,13 @@ fn fail(message: &str) -> ! {
 /// `ideal_f64` etc.
 fn exported_controllers(model: &codegen::Model) -> Result<Vec<(String, String)>, String> {
     use codegen::emit::Float;
-    use codegen::export::{ControllerKind, float_name, rust_controller};
+    use codegen::export::{ControllerKind, rust_controller};
     let derived = codegen::derive(model).map_err(|e| e.to_string())?;
     let mut out = Vec::new();
     for kind in [ControllerKind::Ideal, ControllerKind::Adaptive] {
         for float in [Float::F64, Float::F32] {
             let text = rust_controller(model, &derived, kind, float).map_err(|e| e.to_string())?;
-            out.push((format!("{}_{}", kind.name(), float_name(float)), text));
+            out.push((format!("{}_{}", kind.name(), float.name()), text));
         }
     }
     Ok(out)

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use codegen::emit::{Dialect, Float};
-use codegen::export::{ControllerKind, ExportDefaults, export_package, float_name};
+use codegen::export::{ControllerKind, ExportDefaults, export_package};
 use sim::sampled::{sampled_gains, sampled_theta0};
 use verify::export_check::{CheckReport, ExportCheck};
 
@@ -119,7 +119,7 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
         req.kind.name(),
         model.name,
         req.dialect.name(),
-        float_name(req.float),
+        req.float.name(),
         req.out.display(),
         files
             .iter()

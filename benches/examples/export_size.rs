@@ -13,7 +13,7 @@ use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use codegen::emit::{Dialect, Float};
-use codegen::export::{ControllerKind, ExportDefaults, export_package, float_name};
+use codegen::export::{ControllerKind, ExportDefaults, export_package};
 use sim::sampled::{sampled_gains, sampled_theta0};
 
 fn text_bytes(object: &Path) -> usize {
@@ -154,7 +154,7 @@ fn main() {
                     let dir = tmp.path().join(format!(
                         "{model_name}-{}-{i}-{}",
                         kind.name(),
-                        float_name(float)
+                        float.name()
                     ));
                     for f in
                         export_package(&model, &derived, kind, dialect, float, &defaults).unwrap()
@@ -189,7 +189,7 @@ fn main() {
                 println!(
                     "| {model_name} | {} | {} | {} | {} | {} | {:.0} | {:.0} |",
                     kind.name(),
-                    float_name(float),
+                    float.name(),
                     text[0],
                     text[1],
                     state_bytes(model_name, adaptive, single),

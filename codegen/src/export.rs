@@ -20,11 +20,6 @@ use crate::model::Model;
 
 pub use kernel_api::package::{ControllerKind, STRICT_C_FLAGS};
 
-/// `f64` or `f32`.
-pub fn float_name(f: Float) -> &'static str {
-    f.name()
-}
-
 /// Gains and initial values baked into the package as its defaults (from a scenario).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExportDefaults {
@@ -206,7 +201,7 @@ impl<'a> Source<'a> {
             self.model.source_sha256,
             self.model.name,
             self.kind.name(),
-            float_name(self.float)
+            self.float.name()
         )
     }
 }
@@ -259,7 +254,7 @@ fn float_pairs(float: Float) -> Vec<(&'static str, String)> {
         Float::F32 => ("32", "u32", "127", "23", "80.0", "9", "8"),
     };
     vec![
-        ("FLOAT", float_name(float).to_string()),
+        ("FLOAT", float.name().to_string()),
         ("BITS", bits.to_string()),
         ("UINT", uint.to_string()),
         ("EXP_BIAS", bias.to_string()),
@@ -541,13 +536,13 @@ fn rust_package(
         "[package]\nname = \"{crate_name}\"\nversion = \"0.1.0\"\nedition = \"2024\"\ndescription = \"The sampled {} controller of `{}`, exported by `auv export` ({})\"\npublish = false\n\n[dependencies]\n\n[lib]\npath = \"src/lib.rs\"\n",
         kind.name(),
         model.name,
-        float_name(float)
+        float.name()
     );
     let lib = format!(
         "//! The sampled {kind} controller of `{model}` ({float}), exported by `auv export` from\n//! `{file}` (sha256 {sha}). No dependencies, no allocation, no `std`; see README.md\n//! for the discretisation and its order.\n#![no_std]\n#![forbid(unsafe_code)]\n// Generated kernels: long argument lists, constants printed to the last digit, and the\n// model file's parameter names (`W`, `B`, `I4`, …) as local names.\n#![allow(\n    non_snake_case,\n    clippy::too_many_arguments,\n    clippy::excessive_precision,\n    clippy::approx_constant,\n    clippy::needless_range_loop,\n    clippy::unnecessary_cast\n)]\n\nmod controller;\nmod defaults;\n\npub use controller::*;\npub use defaults::*;\n",
         kind = kind.name(),
         model = model.name,
-        float = float_name(float),
+        float = float.name(),
         file = model.file,
         sha = model.source_sha256,
     );
@@ -599,7 +594,7 @@ fn c_package(
         ("MODEL", model.name.clone()),
         ("SHA", model.source_sha256.clone()),
         ("KIND", kind.name().to_string()),
-        ("FLOATNAME", float_name(float).to_string()),
+        ("FLOATNAME", float.name().to_string()),
         ("P", prefix.clone()),
         ("PU", upper.clone()),
         ("CFLOAT", float.type_name(Dialect::C).to_string()),
@@ -798,7 +793,7 @@ fn readme(
         "# Sampled {kind} controller of `{model}` ({float}, {lang})\n\nExported by `auv export` from `{file}` (sha256 `{sha}`). Default gains and\ninitial values: scenario `{scenario}`.\n\n## Use\n\n{usage}\n## Discretisation\n\n{discretisation}\nThe sine and cosine are the package's own branch-free `sin_cos` ({trig}).\n",
         kind = kind.name(),
         model = model.name,
-        float = float_name(float),
+        float = float.name(),
         lang = match dialect {
             Dialect::Rust => "Rust",
             Dialect::C => "C99",

@@ -128,6 +128,19 @@ pub struct Actuators {
 }
 
 impl Actuators {
+    /// The same actuators with every command limit multiplied by `scale` (a scenario's
+    /// `[actuators] limit_scale`).
+    pub fn with_limit_scale(&self, scale: f64) -> Actuators {
+        Actuators {
+            limits: self
+                .limits
+                .iter()
+                .map(|l| [l[0] * scale, l[1] * scale])
+                .collect(),
+            ..self.clone()
+        }
+    }
+
     /// The weighted pseudo-inverse `T_W⁺ = W⁻¹Tᵀ(T W⁻¹ Tᵀ)⁻¹`, row-major `n × 6` (the
     /// least-`uᵀWu` solution of `T u = τ`), by a Cholesky factorisation of the 6×6 Gram
     /// matrix; `None` when that matrix is not numerically positive definite (the

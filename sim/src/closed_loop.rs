@@ -167,10 +167,7 @@ impl Actuation {
             return Ok(None);
         };
         let file = &model.layout().file;
-        let mut a = a.clone();
-        for l in &mut a.limits {
-            *l = [l[0] * limit_scale, l[1] * limit_scale];
-        }
+        let a = a.with_limit_scale(limit_scale);
         let allocation = crate::allocation::Allocation::new(&a, file)?;
         let n = allocation.count();
         let lagged = a.time_constants.iter().filter(|t| **t > 0.0).count();

@@ -22,9 +22,14 @@ pub struct NoiseSequence {
 }
 
 impl NoiseSequence {
+    /// How many samples cover `[0, duration]`.
+    pub fn instants(spec: &SensorNoise, duration: f64) -> usize {
+        (duration * spec.rate).ceil() as usize + 1
+    }
+
     /// The samples covering `[0, duration]`.
     pub fn new(spec: &SensorNoise, duration: f64) -> NoiseSequence {
-        let n = (duration * spec.rate).ceil() as usize + 1;
+        let n = NoiseSequence::instants(spec, duration);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed);
         let std: [f64; 12] = std::array::from_fn(|i| {
             if i < 6 {

@@ -486,18 +486,23 @@ impl Scenario {
         let model_spec = f
             .opt_string("model")?
             .unwrap_or_else(|| "remus".to_string());
-        let (model, parameterisation) = match models.get(&model_spec, f.table, file)? {
-            Some(found) => found,
+        // its error is reported after the model's, as when the model is loaded
+        let parameterisation = take_parameterisation(f.table, file);
+        let loaded = parameterisation
+            .as_ref()
+            .ok()
+            .and_then(|p| models.get(&model_spec, *p));
+        let model = match loaded {
+            Some(m) => m,
             None => {
                 let model = Model::load(&model_spec, file)?;
-                let parameterisation = take_parameterisation(f.table, file)?;
-                let model = match parameterisation {
+                match parameterisation.clone()? {
                     Parameterisation::Full => model,
                     Parameterisation::Identifiable => model.identifiable(file)?.unwrap_or(model),
-                };
-                (model, parameterisation)
+                }
             }
         };
+        let parameterisation = parameterisation?;
         let description = f.opt_string("description")?.unwrap_or_default();
         let controller = match f.string("controller")?.as_str() {
             "ideal" => ControllerKind::Ideal,
@@ -585,18 +590,17 @@ impl Scenario {
     }
 }
 
-/// Models already loaded, each under the scenario `model` field and parameterisation it
-/// was loaded for ([`Scenario::from_table_with`]). Cloning shares the kernels.
+/// A model already loaded, under the scenario `model` field and parameterisation it was
+/// loaded for ([`Scenario::from_table_with`]). Cloning shares the kernels.
 #[derive(Clone, Default)]
 pub struct LoadedModels {
-    entries: Vec<(String, Parameterisation, Model)>,
+    entry: Option<(String, Parameterisation, Model)>,
 }
 
 impl std::fmt::Debug for LoadedModels {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_list()
-            .entries(self.entries.iter().map(|(s, p, m)| (s, p, m.name())))
-            .finish()
+        let e = self.entry.as_ref().map(|(s, p, m)| (s, p, m.name()));
+        f.debug_struct("LoadedModels").field("entry", &e).finish()
     }
 }
 
@@ -608,30 +612,16 @@ impl LoadedModels {
             .clone()
             .with_margin(generated::vehicle::DEFAULT_SINGULARITY_MARGIN);
         LoadedModels {
-            entries: vec![(s.model_spec.clone(), s.parameterisation, model)],
+            entry: Some((s.model_spec.clone(), s.parameterisation, model)),
         }
     }
 
-    /// The model for `spec` under the table's parameterisation (taken from the table, as
-    /// [`take_parameterisation`] does), or `None` (the table is left as it was).
-    fn get(
-        &self,
-        spec: &str,
-        table: &mut Table,
-        file: &str,
-    ) -> Result<Option<(Model, Parameterisation)>, SimError> {
-        if !self.entries.iter().any(|(s, _, _)| s == spec) {
-            return Ok(None);
-        }
-        let saved = table.clone();
-        let p = take_parameterisation(table, file)?;
-        match self.entries.iter().find(|(s, q, _)| s == spec && *q == p) {
-            Some((_, _, m)) => Ok(Some((m.clone(), p))),
-            None => {
-                *table = saved;
-                Ok(None)
-            }
-        }
+    /// The model loaded for `spec` under `parameterisation`, if it is the one held.
+    fn get(&self, spec: &str, parameterisation: Parameterisation) -> Option<Model> {
+        self.entry
+            .as_ref()
+            .filter(|(s, p, _)| s == spec && *p == parameterisation)
+            .map(|(_, _, m)| m.clone())
     }
 }
 

@@ -48,7 +48,7 @@ fn package(dir: &Path, scenario: &str, kind: ControllerKind, float: Float) -> (P
         theta0: sampled_theta0(&s),
     };
     let files = export_package(&model, &derived, kind, Dialect::C, float, &defaults).unwrap();
-    let out = dir.join(format!("{scenario}-{}", codegen::export::float_name(float)));
+    let out = dir.join(format!("{scenario}-{}", float.name()));
     for f in files {
         let p = out.join(&f.path);
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();
@@ -213,11 +213,11 @@ fn the_arm_linux_build_under_qemu_equals_the_host_build_bit_for_bit() {
             assert!(
                 on_host == on_arm,
                 "{scenario} {}: the ARM build's outputs differ from the host's",
-                codegen::export::float_name(float)
+                float.name()
             );
             println!(
                 "{scenario} {}: {steps} steps, ARM (qemu) = host bit for bit",
-                codegen::export::float_name(float)
+                float.name()
             );
         }
     }

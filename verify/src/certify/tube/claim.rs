@@ -182,8 +182,7 @@ impl TubeClaim {
             seed: seed as u64,
             ..spec.clone()
         };
-        let largest = sim::measurement::NoiseSequence::new(&spec, plan.base().duration()).largest();
-        (0..12).all(|i| largest[i] <= bound[i])
+        super::noise::first_beyond(&spec, plan.base().duration(), &bound).is_none()
     }
 
     fn row_in_box(&self, plan: &sweep::Plan, table: &sweep::Table, row: usize) -> bool {

@@ -46,7 +46,7 @@ impl NoiseBound {
     /// The bound for `noise` over a run of `duration` s, at which a run exceeds it with
     /// probability at most `probability` (in (0, 1)).
     pub fn gaussian(noise: &sim::scenario::SensorNoise, duration: f64, probability: f64) -> Self {
-        let instants = (duration * noise.rate).ceil() as u64 + 1;
+        let instants = sim::measurement::NoiseSequence::instants(noise, duration) as u64;
         let channels = noise
             .eta_std
             .iter()
@@ -77,13 +77,12 @@ impl NoiseBound {
         let Some(spec) = s.sensor_noise() else {
             return Ok(());
         };
-        let largest = sim::measurement::NoiseSequence::new(spec, s.duration()).largest();
         let w = self.widths();
-        match (0..12).find(|&i| largest[i] > w[i]) {
+        match first_beyond(spec, s.duration(), &w) {
             None => Ok(()),
-            Some(i) => Err(format!(
-                "this run's noise leaves the bound: |n| reaches {:.3e} on channel {} of [η; v], beyond {:.3e} ({}σ)",
-                largest[i], i, w[i], self.sigmas
+            Some((i, largest)) => Err(format!(
+                "this run's noise leaves the bound: |n| reaches {largest:.3e} on channel {i} of [η; v], beyond {:.3e} ({}σ)",
+                w[i], self.sigmas
             )),
         }
     }
@@ -110,6 +109,19 @@ impl NoiseBound {
             self.exceed_probability
         )
     }
+}
+
+/// The first channel of `[η; v]` where the seeded noise of `spec` over `[0, duration]`
+/// goes beyond `bound`, with its largest `|n|` there (`None`: it stays within).
+pub fn first_beyond(
+    spec: &sim::scenario::SensorNoise,
+    duration: f64,
+    bound: &[f64; 12],
+) -> Option<(usize, f64)> {
+    let largest = sim::measurement::NoiseSequence::new(spec, duration).largest();
+    (0..12)
+        .find(|&i| largest[i] > bound[i])
+        .map(|i| (i, largest[i]))
 }
 
 /// `τ(x̂) − τ(x)` per axis over the states of `b` and every measurement error within `n`,

@@ -60,11 +60,7 @@ impl AllocationBound {
             count: n,
             t,
             pinv,
-            limits: a
-                .limits
-                .iter()
-                .map(|l| [l[0] * limit_scale, l[1] * limit_scale])
-                .collect(),
+            limits: a.with_limit_scale(limit_scale).limits,
             residual,
         })
     }

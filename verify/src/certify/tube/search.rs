@@ -684,7 +684,8 @@ impl Pass {
         scale: impl Fn(f64) -> f64,
     ) -> Vec<f64> {
         let mut total = f.mismatch.clone();
-        for extra in [&f.hold, &f.noise, &f.saturation].into_iter().flatten() {
+        let m = &f.measured;
+        for extra in [&f.hold, &m.noise, &m.saturation].into_iter().flatten() {
             for (t, e) in total.iter_mut().zip(extra) {
                 *t = *t + *e;
             }
@@ -696,14 +697,14 @@ impl Pass {
             if let Some(h) = &f.hold {
                 self.hold[i] = self.hold[i].max(magnitude(h[i]));
             }
-            if let Some(n) = &f.noise {
+            if let Some(n) = &m.noise {
                 self.noise[i] = self.noise[i].max(magnitude(n[i]));
             }
-            if let Some(a) = &f.saturation {
+            if let Some(a) = &m.saturation {
                 self.saturation[i] = self.saturation[i].max(magnitude(a[i]));
             }
         }
-        self.within_limits &= f.saturation.is_none() || f.within_limits;
+        self.within_limits &= m.saturation.is_none() || m.within_limits;
         if let (None, Some(q)) = (self.too_slow, f.too_slow) {
             self.too_slow = self.grid.last().map(|g| (g.0, q));
         }
@@ -731,11 +732,8 @@ impl Pass {
 struct StepForces {
     mismatch: Vec<Interval>,
     hold: Option<Vec<Interval>>,
-    /// The sensor noise's `τ(x + n) − τ(x)`.
-    noise: Option<Vec<Interval>>,
-    /// The allocation's `T·sat(T⁺τ) − τ`, and whether no command can saturate.
-    saturation: Option<Vec<Interval>>,
-    within_limits: bool,
+    /// The noise's and the allocation's forces.
+    measured: MeasuredForces,
     /// `q ≥ 1`: the hold is too slow for the loop on this step (no bound).
     too_slow: Option<f64>,
 }
@@ -745,9 +743,11 @@ impl StepForces {
         StepForces {
             mismatch: vec![Interval::ENTIRE; 6],
             hold: None,
-            noise: None,
-            saturation: None,
-            within_limits: false,
+            measured: MeasuredForces {
+                noise: None,
+                saturation: None,
+                within_limits: false,
+            },
             too_slow: None,
         }
     }
@@ -902,19 +902,12 @@ fn step_model(
         }
         None => (None, None, measured_forces(p, &b, &ws[k])?),
     };
-    let MeasuredForces {
-        noise,
-        saturation,
-        within_limits,
-    } = measured;
     Ok((
         system,
         Some(StepForces {
             mismatch,
             hold,
-            noise,
-            saturation,
-            within_limits,
+            measured,
             too_slow,
         }),
     ))
@@ -1019,16 +1012,25 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
         H_MAX,
         tube.rounds
     );
+    let how = if p.noise.is_some() {
+        "up to the noise bound"
+    } else {
+        "exactly"
+    };
+    let reaches = if p.allocation.is_some() {
+        "its force reaches the plant through the thrust allocation and the thrusters' limits (no lag)"
+    } else {
+        "its force reaches the plant unchanged"
+    };
     let measures = match p.hold {
-        None if p.noise.is_some() => "the controller measures the state continuously, up to the noise bound, and its force reaches the plant unchanged".to_string(),
-        None => "the controller measures the state exactly and continuously and its force reaches the plant unchanged".to_string(),
+        None => format!("the controller measures the state {how} and continuously, and {reaches}"),
         Some(h) => {
             tube.argument.push_str(&format!(
                 "; the controller is sampled: f also holds the zero-order hold's error τ(x(t_k), t_k) − τ(x(t), t) = −∫τ̇ over less than one period h = {} s, with τ̇ = ∂τ/∂[η; v; traj]·[J v; v̇; traj̇] enclosed with the generated ideal_feedforward_jacobian (τ = τ_ff − K_D s) on the tube's states over the window [t − h, t], v̇ from the exact error dynamics under the held force and traj̇ the trajectory's symbolic rates",
                 sim::output::human(h)
             ));
             format!(
-                "the controller measures the state exactly at t_k = k·{} s, computes the law without delay, and holds its force until the next sample (zero-order hold); the force reaches the plant unchanged",
+                "the controller measures the state {how} at t_k = k·{} s, computes the law without delay, and holds its force until the next sample (zero-order hold); {reaches}",
                 sim::output::human(h)
             )
         }
@@ -1040,7 +1042,7 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
     ];
     if p.allocation.is_some() {
         tube.argument.push_str(&format!(
-            "; the force reaches the plant through the thrust allocation T·sat(T⁺τ): f also holds T(sat(u) − u) + (T T⁺ − I)τ, with τ = τ_ff − K_D s enclosed on each step's states (τ_ff in centred form: the generated interval ideal_control and reference_velocity at the box's centre, ideal_feedforward_jacobian over the box){} and u = T⁺τ in interval arithmetic; {}",
+            "; the force reaches the plant through the thrust allocation T·sat(T⁺τ): f also holds T(sat(u) − u) + (T T⁺ − I)τ, with τ = τ_ff − K_D s enclosed on each step's states (the hold's window, when sampled; τ_ff in centred form: the generated interval ideal_control and reference_velocity at the box's centre, ideal_feedforward_jacobian over the box){} and u = T⁺τ in interval arithmetic; {}",
             if p.noise.is_some() { ", plus the noise's force" } else { "" },
             if r.within_limits {
                 "every command's enclosure stays within its limits on every step, so saturation is excluded by the proof"
@@ -1050,7 +1052,7 @@ fn conclude(tube: &mut RobustTube, p: &Problem<'_>, r: &Round) {
         ));
     }
     if let Some(n) = &p.noise {
-        tube.argument.push_str("; the controller runs on measurements x + n: f also holds τ(x + n) − τ(x), enclosed by the generated interval ideal_control_jacobian ∂τ/∂[η; v] over each step's states widened by the noise bound, times the bound (mean-value theorem)");
+        tube.argument.push_str("; the controller runs on measurements x + n: f also holds τ(x + n) − τ(x), enclosed by the generated interval ideal_control_jacobian ∂τ/∂[η; v] over each step's states (the hold's window, when sampled) widened by the noise bound, times the bound (mean-value theorem)");
         tube.assumptions.push(n.assumption());
     }
 }
