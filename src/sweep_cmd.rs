@@ -196,7 +196,7 @@ pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<Exit
     let spec = plan.sample(sample)?;
     let text = spec.scenario_text()?;
     let file = format!("{} (sample {sample})", dir.join("plan.toml").display());
-    let scenario = sim::Scenario::from_table(spec.table.clone(), &text, &file)?;
+    let scenario = sim::Scenario::from_spec(spec.spec.clone(), &text, &file, &Default::default())?;
     let record = sweep::run_sample(&plan, sample)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let stage = tempfile::Builder::new()

@@ -76,22 +76,24 @@ fn worst_relative(a: &SampleMetrics, reference: &SampleMetrics) -> (f64, String)
 }
 
 fn run(
-    table: &toml::Table,
+    spec: &sim::ScenarioSpec,
     noisy: bool,
     method: &str,
     tol: f64,
     settings: sweep::plan::MetricSettings,
 ) -> (SampleMetrics, f64) {
-    let mut t = table.clone();
+    let mut t = spec.clone();
     if !noisy {
-        t.remove("sensor_noise");
+        t.sensor_noise = None;
     }
-    let mut integ = toml::Table::new();
-    integ.insert("method".into(), method.into());
-    integ.insert("rtol".into(), tol.into());
-    integ.insert("atol".into(), tol.into());
-    t.insert("integrator".into(), integ.into());
-    let s = sim::Scenario::from_table(t, "", "noisy_cost.toml").expect("scenario");
+    t.integrator = Some(sim::scenario::spec::IntegratorSpec {
+        method: Some(method.to_string()),
+        rtol: Some(tol),
+        atol: Some(tol),
+        ..Default::default()
+    });
+    let s =
+        sim::Scenario::from_spec(t, "", "noisy_cost.toml", &Default::default()).expect("scenario");
     let start = Instant::now();
     let m = sweep::run_metrics(&s, settings);
     (m, start.elapsed().as_secs_f64())
@@ -155,9 +157,9 @@ fn main() {
     for k in 0..n {
         let spec = plan.sample(k).expect("sample");
         for &noisy in &modes {
-            let (reference, _) = run(&spec.table, noisy, "radau5", 1e-10, settings);
+            let (reference, _) = run(&spec.spec, noisy, "radau5", 1e-10, settings);
             for &tol in &tols {
-                let (m, wall) = run(&spec.table, noisy, &method, tol, settings);
+                let (m, wall) = run(&spec.spec, noisy, &method, tol, settings);
                 let (worst, which) = worst_relative(&m, &reference);
                 println!(
                     "| {k} | {noisy} | {tol:e} | {wall:.3} s | {:?} | {:?} | {worst:.2e} ({which}) |",

@@ -247,6 +247,20 @@ struct RawTrajectoryMeta {
     #[serde(default)]
     description: String,
     eta_d: Spanned<Vec<SExpr>>,
+    #[serde(default)]
+    sinusoids: Vec<Spanned<RawSinusoid>>,
+}
+
+/// `A sin(ω t)` added to one axis of `η_d` (`[[trajectory.sinusoids]]`): what an
+/// excitation design adds, kept apart from the expressions it is added to.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSinusoid {
+    /// Index into `η_d` (0 = x … 5 = ψ).
+    axis: usize,
+    amplitude: f64,
+    /// Angular frequency [rad/s].
+    omega: f64,
 }
 
 #[derive(Deserialize)]
@@ -1257,7 +1271,7 @@ impl Trajectory {
         let time = arena.symbol("t");
         let mut scope = HashMap::from([("t".to_string(), time)]);
         resolve_table(ctx, "definitions", &raw.definitions, &mut arena, &mut scope)?;
-        let eta_d = parse_vector(
+        let mut eta_d = parse_vector(
             ctx,
             "trajectory.eta_d",
             &raw.trajectory.eta_d,
@@ -1265,6 +1279,7 @@ impl Trajectory {
             &mut arena,
             &scope,
         )?;
+        add_sinusoids(ctx, &raw.trajectory.sinusoids, &mut arena, time, &mut eta_d)?;
         check_free(
             ctx,
             &arena,
@@ -1297,6 +1312,36 @@ impl Trajectory {
         let d3 = self.arena.diff(&d2, self.time);
         d1.iter().chain(&d2).chain(&d3).copied().collect()
     }
+}
+
+/// `η_d[axis] + A sin(ω t)` for each of `sinusoids`, in order (the nodes `(e) + A*sin(ω*t)`
+/// parses to).
+fn add_sinusoids(
+    ctx: &Ctx,
+    sinusoids: &[Spanned<RawSinusoid>],
+    arena: &mut Arena,
+    time: NodeId,
+    eta_d: &mut [NodeId],
+) -> Result<(), ModelError> {
+    for (k, s) in sinusoids.iter().enumerate() {
+        let field = format!("trajectory.sinusoids[{k}]");
+        let r = s.get_ref();
+        if r.axis >= eta_d.len() {
+            let message = format!("axis {} is not an axis of η_d (0 to 5)", r.axis);
+            return Err(ctx.err(Some(s.span()), format!("{field}.axis"), message));
+        }
+        if !(r.amplitude.is_finite() && r.omega.is_finite()) {
+            let message = "amplitude and omega must be finite numbers";
+            return Err(ctx.err(Some(s.span()), field, message));
+        }
+        let amplitude = arena.constant(r.amplitude);
+        let omega = arena.constant(r.omega);
+        let phase = arena.mul(omega, time);
+        let wave = arena.sin(phase);
+        let term = arena.mul(amplitude, wave);
+        eta_d[r.axis] = arena.add(eta_d[r.axis], term);
+    }
+    Ok(())
 }
 
 /// SHA-256 of `bytes`, lower-case hex.
@@ -1440,5 +1485,30 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e.field, "trajectory.eta_d[1]");
+    }
+
+    #[test]
+    fn sinusoids_add_the_terms_the_same_text_would() {
+        let head = "[trajectory]\nname = \"w\"\n";
+        let typed = format!(
+            "{head}eta_d = [\"0.5*t\", 0, 0, 0, 0, \"cos(t)\"]\nsinusoids = [{{ axis = 0, amplitude = 0.3, omega = 0.7 }}, {{ axis = 0, amplitude = 0.1, omega = 2.5 }}, {{ axis = 5, amplitude = 0.2, omega = 0.4 }}]\n"
+        );
+        let text = format!(
+            "{head}eta_d = [\"(0.5*t) + 0.3*sin(0.7*t) + 0.1*sin(2.5*t)\", 0, 0, 0, 0, \"(cos(t)) + 0.2*sin(0.4*t)\"]\n"
+        );
+        let values = |src: &str| {
+            let mut t = Trajectory::from_str(src, "w.toml").unwrap();
+            let outs = t.with_derivatives();
+            let tape = crate::eval::Tape::new(&t.arena, &[t.time], &outs).unwrap();
+            [0.0, 0.37, 4.2, 31.0].map(|x| tape.eval(&[x]))
+        };
+        let (a, b) = (values(&typed), values(&text));
+        for (x, y) in a.iter().flatten().zip(b.iter().flatten()) {
+            assert_eq!(x.to_bits(), y.to_bits());
+        }
+        assert!(a[1][0] != 0.5 * 0.37, "the sinusoids were added");
+        let bad = typed.replacen("axis = 5", "axis = 6", 1);
+        let e = Trajectory::from_str(&bad, "w.toml").unwrap_err();
+        assert_eq!(e.field, "trajectory.sinusoids[2].axis");
     }
 }

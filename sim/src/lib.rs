@@ -40,7 +40,7 @@ pub(crate) mod test_problems;
 
 pub use integrate::{Method, Stats, WorkBudget};
 pub use run::{RunOutput, Summary, simulate, simulate_into, simulate_watched};
-pub use scenario::{ControllerKind, Parameterisation, Scenario};
+pub use scenario::{ControllerKind, Parameterisation, Scenario, ScenarioSpec};
 
 /// Why a simulation could not be set up or did not finish.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

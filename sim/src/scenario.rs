@@ -8,6 +8,11 @@ use std::path::Path;
 use crate::model::Model;
 use toml::{Table, Value};
 
+mod check;
+pub mod spec;
+
+pub use spec::ScenarioSpec;
+
 use crate::SimError;
 use crate::integrate::{Method, WorkBudget};
 
@@ -33,7 +38,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
 pub const DEFAULT_MAX_OUTPUT_ROWS: usize = 1_000_000;
 
 /// How the adaptive law is parameterised (`[adaptive] parameterisation`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Parameterisation {
     /// The model file's Θ, as the paper (default).
@@ -67,25 +72,8 @@ fn equivalent_gains(
         .unzip()
 }
 
-/// Remove and read `[adaptive] parameterisation` (before the model's size is used).
-fn take_parameterisation(table: &mut Table, file: &str) -> Result<Parameterisation, SimError> {
-    let Some(Value::Table(a)) = table.get_mut("adaptive") else {
-        return Ok(Parameterisation::Full);
-    };
-    match a.remove("parameterisation") {
-        None => Ok(Parameterisation::Full),
-        Some(Value::String(s)) if s == "full" => Ok(Parameterisation::Full),
-        Some(Value::String(s)) if s == "identifiable" => Ok(Parameterisation::Identifiable),
-        Some(other) => Err(SimError::Scenario {
-            file: file.to_string(),
-            field: "adaptive.parameterisation".into(),
-            message: format!("{other}: expected \"full\" or \"identifiable\""),
-        }),
-    }
-}
-
 /// Which controller closes the loop.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ControllerKind {
     /// Ideal controller, eqs (28)-(31): parameters known.
@@ -136,6 +124,9 @@ pub enum TrajectorySpec {
         name: String,
         /// `η_d` expressions as written.
         eta_d: Vec<String>,
+        /// `A sin(ω t)` terms added to `η_d` (`[[trajectory.sinusoids]]`).
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        sinusoids: Vec<spec::Sinusoid>,
         /// The TOML text of the trajectory (for re-parsing).
         #[serde(skip)]
         source: String,
@@ -210,6 +201,10 @@ pub struct Scenario {
     /// The model itself.
     #[serde(skip)]
     pub(crate) model: Model,
+    /// The fields it was read from, `base = …` resolved (what sweeps and the
+    /// excitation design start from).
+    #[serde(skip)]
+    pub(crate) spec: ScenarioSpec,
 }
 
 impl Scenario {
@@ -355,6 +350,12 @@ impl Scenario {
         &self.text
     }
 
+    /// The fields the scenario was read from, `base = …` resolved: edit them and check
+    /// them again with [`Scenario::from_spec`].
+    pub fn spec(&self) -> &ScenarioSpec {
+        &self.spec
+    }
+
     /// How the adaptive law is parameterised (`[adaptive] parameterisation`).
     pub fn parameterisation(&self) -> Parameterisation {
         self.parameterisation
@@ -393,20 +394,9 @@ impl Scenario {
         let Some(model) = model else {
             return Scenario::from_str(text, file);
         };
-        let mut table: Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| SimError::Scenario {
-                file: file.to_string(),
-                field: "(syntax)".into(),
-                message: e.message().trim().to_string(),
-            })?;
-        table.insert("model".into(), Value::String(model.to_string()));
-        let text = toml::to_string(&table).map_err(|e| SimError::Scenario {
-            file: file.to_string(),
-            field: "model".into(),
-            message: e.to_string(),
-        })?;
-        Scenario::from_str(&text, file)
+        let mut spec = ScenarioSpec::parse(text, file)?;
+        spec.model = Some(model.to_string());
+        Scenario::from_str(&spec.to_toml()?, file)
     }
 
     /// Load a built-in by name or a file by path.
@@ -432,133 +422,86 @@ impl Scenario {
 
     /// Parse scenario text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<Scenario, SimError> {
-        Scenario::from_table(Scenario::resolve(text, file)?, text, file)
+        let spec = ScenarioSpec::resolve(text, file)?;
+        Scenario::from_spec(spec, text, file, &LoadedModels::default())
     }
 
-    /// The scenario's fields as one table: the TOML text parsed and, with `base = …`,
-    /// merged over the built-in it names (the table `from_table` reads; sweeps edit it).
-    pub fn resolve(text: &str, file: &str) -> Result<Table, SimError> {
-        let err = |field: &str, message: String| SimError::Scenario {
-            file: file.to_string(),
-            field: field.to_string(),
-            message,
-        };
-        let mut table = parse_toml(text).map_err(|m| err("(syntax)", m))?;
-        if let Some(base) = table.remove("base") {
-            let Value::String(b) = base else {
-                return Err(err(
-                    "base",
-                    "must be the name of a built-in scenario".into(),
-                ));
-            };
-            let Some((_, btext)) = BUILTIN.iter().find(|(n, _)| *n == b) else {
-                return Err(err("base", format!("`{b}` is not a built-in scenario")));
-            };
-            let mut merged: Table = btext.parse().expect("built-in scenarios parse");
-            merge_overrides(&mut merged, table);
-            table = merged;
-        }
-        Ok(table)
-    }
-
-    /// Read a resolved table (see [`Scenario::resolve`]); `text` is kept as the
-    /// scenario's text, `file` names it in errors.
-    pub fn from_table(table: Table, text: &str, file: &str) -> Result<Scenario, SimError> {
-        Scenario::from_table_with(table, text, file, &LoadedModels::default())
-    }
-
-    /// [`Scenario::from_table`], taking the model from `models` when it holds the one the
-    /// table names (same `model` field and parameterisation): no file is read, hashed,
-    /// parsed or derived again. A sweep gives every sample its base's models.
-    pub fn from_table_with(
-        mut table: Table,
+    /// Check a scenario's fields (`base = …` is resolved first); `text` is kept as the
+    /// scenario's text, `file` names it in errors. The model comes from `models` when it
+    /// holds the one the spec names (same `model` field and parameterisation): no file
+    /// is read, hashed, parsed or derived again. A sweep gives every sample its base's.
+    pub fn from_spec(
+        spec: ScenarioSpec,
         text: &str,
         file: &str,
         models: &LoadedModels,
     ) -> Result<Scenario, SimError> {
-        let err = |field: &str, message: String| scenario_error(file, field, message);
-        let mut f = Fields {
-            file,
-            table: &mut table,
-            prefix: String::new(),
-        };
-        let name = f.string("name")?;
-        let model_spec = f
-            .opt_string("model")?
-            .unwrap_or_else(|| "remus".to_string());
-        // its error is reported after the model's, as when the model is loaded
-        let parameterisation = take_parameterisation(f.table, file);
-        let loaded = parameterisation
+        let spec = spec.resolved(file)?;
+        let c = check::Check { file };
+        let name = c.required("name", spec.name.clone())?;
+        let model_spec = spec.model.clone().unwrap_or_else(|| "remus".to_string());
+        let parameterisation = spec
+            .adaptive
             .as_ref()
-            .ok()
-            .and_then(|p| models.get(&model_spec, *p));
-        let model = match loaded {
+            .and_then(|a| a.parameterisation)
+            .unwrap_or(Parameterisation::Full);
+        let model = match models.get(&model_spec, parameterisation) {
             Some(m) => m,
             None => {
                 let model = Model::load(&model_spec, file)?;
-                match parameterisation.clone()? {
+                match parameterisation {
                     Parameterisation::Full => model,
                     Parameterisation::Identifiable => model.identifiable(file)?.unwrap_or(model),
                 }
             }
         };
-        let parameterisation = parameterisation?;
-        let description = f.opt_string("description")?.unwrap_or_default();
-        let controller = match f.string("controller")?.as_str() {
-            "ideal" => ControllerKind::Ideal,
-            "adaptive" => ControllerKind::Adaptive,
-            other => {
-                return Err(err(
-                    "controller",
-                    format!("`{other}`: expected \"ideal\" or \"adaptive\""),
-                ));
-            }
-        };
-        let trajectory = trajectory_spec(&mut f)?;
-        let duration = f.positive("duration")?;
-        let (output_interval, max_output_rows) = output_settings(&mut f, duration)?;
-        let disturbance = f.vec6("disturbance", false)?.unwrap_or([0.0; 6]);
-        let singularity_margin = f
-            .opt_positive("singularity_margin")?
+        let controller = c.required("controller", spec.controller)?;
+        let trajectory = check::trajectory_spec(&c, spec.trajectory.as_ref())?;
+        let duration = c.required("duration", c.positive("duration", spec.duration)?)?;
+        let (output_interval, max_output_rows) = check::output_settings(&c, &spec, duration)?;
+        let disturbance = c
+            .six("disturbance", spec.disturbance.as_ref(), false)?
+            .unwrap_or([0.0; 6]);
+        let singularity_margin = c
+            .positive("singularity_margin", spec.singularity_margin)?
             .unwrap_or(generated::vehicle::DEFAULT_SINGULARITY_MARGIN);
-        let plant_overrides = parameter_table(&mut f, "plant", &model)?;
-        let design_overrides = parameter_table(&mut f, "design", &model)?;
-        let sensor_noise = sensor_noise(&mut f)?;
-        let actuator_limit_scale = actuator_limit_scale(&mut f, &model)?;
-        let InitialState {
+        let plant_overrides = check::parameter_table(&c, "plant", spec.plant.as_ref(), &model)?;
+        let design_overrides = check::parameter_table(&c, "design", spec.design.as_ref(), &model)?;
+        let sensor_noise = check::sensor_noise(&c, spec.sensor_noise.as_ref())?;
+        let actuator_limit_scale =
+            check::actuator_limit_scale(&c, spec.actuators.as_ref(), &model)?;
+        let check::InitialState {
             eta0,
             nu0,
             theta_hat0,
-        } = initial_state(&mut f, &model, singularity_margin)?;
-        let mut gains = f.sub("gains")?;
-        let kp = gains
-            .vec6("kp", true)?
-            .ok_or_else(|| err("gains.kp", "missing".into()))?;
-        let kd = gains
-            .vec6("kd", true)?
-            .ok_or_else(|| err("gains.kd", "missing".into()))?;
-        gains.finish()?;
-        let adaptive = adaptive_settings(
-            &mut f,
+        } = check::initial_state(&c, spec.initial.as_ref(), &model, singularity_margin)?;
+        let gains = spec.gains.clone().unwrap_or_default();
+        let kp = c.required("gains.kp", c.six("gains.kp", gains.kp.as_ref(), true)?)?;
+        let kd = c.required("gains.kd", c.six("gains.kd", gains.kd.as_ref(), true)?)?;
+        let adaptive = check::adaptive_settings(
+            &c,
+            spec.adaptive.as_ref(),
             controller,
             &model,
             !design_overrides.is_empty(),
             theta_hat0,
         )?;
-        let (integrator, work_budget) = integrator_method(&mut f)?;
-        let mut metrics = f.sub("metrics")?;
-        let settle_time = metrics.opt_nonneg("settle_time")?.unwrap_or(0.6 * duration);
-        metrics.finish()?;
+        let (integrator, work_budget) = check::integrator_method(&c, spec.integrator.as_ref())?;
+        let settle_time = c
+            .nonneg(
+                "metrics.settle_time",
+                spec.metrics.as_ref().and_then(|m| m.settle_time),
+            )?
+            .unwrap_or(0.6 * duration);
         if settle_time >= duration {
-            return Err(err(
+            return Err(c.err(
                 "metrics.settle_time",
                 format!("{settle_time} must be below the duration {duration}"),
             ));
         }
-        f.finish()?;
         Ok(Scenario {
             name,
-            description,
+            description: spec.description.clone().unwrap_or_default(),
             source: file.to_string(),
             controller,
             trajectory,
@@ -586,6 +529,7 @@ impl Scenario {
             model_sha256: model.sha256().to_string(),
             model_compiled: model.compiled(),
             model: model.with_margin(singularity_margin),
+            spec,
         })
     }
 }
@@ -625,285 +569,6 @@ impl LoadedModels {
     }
 }
 
-/// A scenario error naming the file and the field.
-fn scenario_error(file: &str, field: &str, message: String) -> SimError {
-    SimError::Scenario {
-        file: file.to_string(),
-        field: field.to_string(),
-        message,
-    }
-}
-
-/// `trajectory`: a built-in name, or a table with `eta_d` (and `definitions`), checked
-/// by parsing it as a trajectory file.
-fn trajectory_spec(f: &mut Fields) -> Result<TrajectorySpec, SimError> {
-    let file = f.file;
-    let err = |field: &str, message: String| scenario_error(file, field, message);
-    let trajectory = match f.table.remove("trajectory") {
-        None => return Err(err("trajectory", "missing".into())),
-        Some(Value::String(s)) => {
-            if s != "helix" {
-                return Err(err(
-                    "trajectory",
-                    format!(
-                        "`{s}` is not a built-in trajectory (built-ins: helix); give a table with `eta_d` for your own"
-                    ),
-                ));
-            }
-            TrajectorySpec::Builtin { name: s }
-        }
-        Some(Value::Table(t)) => {
-            let mut t = t;
-            let defs = t.remove("definitions");
-            let mut doc = Table::new();
-            let eta_d: Vec<String> = match t.get("eta_d") {
-                Some(Value::Array(a)) => a.iter().map(|v| v.to_string()).collect(),
-                _ => {
-                    return Err(err(
-                        "trajectory.eta_d",
-                        "expected a list of 6 expressions".into(),
-                    ));
-                }
-            };
-            let tname = t
-                .get("name")
-                .and_then(|v| v.as_str())
-                .unwrap_or("custom")
-                .to_string();
-            t.entry("name")
-                .or_insert_with(|| Value::String("custom".into()));
-            doc.insert("trajectory".into(), Value::Table(t));
-            if let Some(d) = defs {
-                doc.insert("definitions".into(), d);
-            }
-            let source = toml::to_string(&doc).map_err(|e| err("trajectory", e.to_string()))?;
-            // parsed here only to report errors against the scenario's fields
-            codegen::Trajectory::from_str(&source, file).map_err(|e| {
-                err(
-                    &format!("trajectory.{}", e.field.trim_start_matches("trajectory.")),
-                    e.message,
-                )
-            })?;
-            TrajectorySpec::Expressions {
-                name: tname,
-                eta_d,
-                source,
-            }
-        }
-        Some(_) => {
-            return Err(err(
-                "trajectory",
-                "expected a built-in name or a table".into(),
-            ));
-        }
-    };
-    Ok(trajectory)
-}
-
-/// `output_interval` and `max_output_rows`, checked against the duration.
-fn output_settings(f: &mut Fields, duration: f64) -> Result<(f64, usize), SimError> {
-    let file = f.file;
-    let err = |field: &str, message: String| scenario_error(file, field, message);
-    let output_interval = f.opt_positive("output_interval")?.unwrap_or(0.01);
-    if output_interval > duration {
-        return Err(err(
-            "output_interval",
-            format!("{output_interval} exceeds the duration {duration}"),
-        ));
-    }
-    let max_output_rows = match f.opt_positive("max_output_rows")? {
-        None => DEFAULT_MAX_OUTPUT_ROWS,
-        Some(x) if x.fract() == 0.0 && x <= 1e12 => x as usize,
-        Some(x) => {
-            return Err(err(
-                "max_output_rows",
-                format!("{x}: expected a whole number of rows"),
-            ));
-        }
-    };
-    let rows = (duration / output_interval).ceil() + 1.0;
-    if rows > max_output_rows as f64 {
-        return Err(err(
-            "output_interval",
-            format!(
-                "duration {duration} s / output_interval {output_interval} s is {rows} output rows, above max_output_rows = {max_output_rows}; raise output_interval, or max_output_rows if the memory and disk are there"
-            ),
-        ));
-    }
-    Ok((output_interval, max_output_rows))
-}
-
-/// `[initial]`: `η(0)` (away from the singularity), `v(0)` and `θ̂(0)` (reduced to the
-/// identifiable parameterisation when given for the model file's parameters).
-fn initial_state(
-    f: &mut Fields,
-    model: &Model,
-    singularity_margin: f64,
-) -> Result<InitialState, SimError> {
-    let file = f.file;
-    let err = |field: &str, message: String| scenario_error(file, field, message);
-    let mut init = f.sub("initial")?;
-    let eta0 = init
-        .vec6("eta", false)?
-        .ok_or_else(|| err("initial.eta", "missing".into()))?;
-    let nu0 = init.vec6("nu", false)?.unwrap_or([0.0; 6]);
-    let theta_hat0 =
-        init.parameter_vec("theta_hat", model.layout(), false)?
-            .map(|(v, full)| match (&model.layout().reduction, full) {
-                (Some(r), true) => r.reduce(&v),
-                _ => v,
-            });
-    init.finish()?;
-    if generated::vehicle::check_pitch(eta0[4], singularity_margin).is_err() {
-        return Err(err(
-            "initial.eta",
-            format!(
-                "θ(0) = {} rad is within {singularity_margin} rad of the singularity θ = ±π/2",
-                eta0[4]
-            ),
-        ));
-    }
-    Ok(InitialState {
-        eta0,
-        nu0,
-        theta_hat0,
-    })
-}
-
-/// `[initial]`, read.
-struct InitialState {
-    eta0: [f64; 6],
-    nu0: [f64; 6],
-    theta_hat0: Option<Vec<f64>>,
-}
-
-/// `[adaptive]` for the adaptive controller (refused for the ideal one, as are
-/// `initial.theta_hat`; `[design]` is refused for the adaptive one).
-fn adaptive_settings(
-    f: &mut Fields,
-    controller: ControllerKind,
-    model: &Model,
-    has_design: bool,
-    theta_hat0: Option<Vec<f64>>,
-) -> Result<Option<AdaptiveSettings>, SimError> {
-    let file = f.file;
-    let err = |field: &str, message: String| scenario_error(file, field, message);
-    let n_theta = model.n_theta();
-    let adaptive = match controller {
-        ControllerKind::Ideal => {
-            if f.table.contains_key("adaptive") {
-                return Err(err("adaptive", "only for controller = \"adaptive\"".into()));
-            }
-            if theta_hat0.is_some() {
-                return Err(err(
-                    "initial.theta_hat",
-                    "only for controller = \"adaptive\"".into(),
-                ));
-            }
-            None
-        }
-        ControllerKind::Adaptive => {
-            if has_design {
-                return Err(err(
-                    "design",
-                    "only for controller = \"ideal\" (the adaptive controller starts from initial.theta_hat)".into(),
-                ));
-            }
-            let mut a = f.sub("adaptive")?;
-            let gamma = a
-                .parameter_vec("gamma", model.layout(), true)?
-                .ok_or_else(|| err("adaptive.gamma", "missing".into()))?;
-            let k_theta = a
-                .parameter_vec("k_theta", model.layout(), true)?
-                .ok_or_else(|| err("adaptive.k_theta", "missing".into()))?;
-            let (gamma, k_theta) = match (&model.layout().reduction, gamma, k_theta) {
-                (_, (g, false), (k, false)) => (g, k),
-                (Some(r), (g, true), (k, true)) => equivalent_gains(r, &g, &k),
-                _ => {
-                    return Err(err(
-                        "adaptive.k_theta",
-                        format!(
-                            "give gamma and k_theta both for the model file's {} parameters (numbers count as such) or both for the {n_theta} of the identifiable parameterisation",
-                            model.layout().plant_parameters().0.len()
-                        ),
-                    ));
-                }
-            };
-            let eps_m = a.positive("eps_m")?;
-            let lambda_f = a.positive("lambda_f")?;
-            a.finish()?;
-            Some(AdaptiveSettings {
-                gamma,
-                k_theta,
-                eps_m,
-                lambda_f,
-                theta_hat0: theta_hat0.unwrap_or_else(|| vec![0.0; n_theta]),
-            })
-        }
-    };
-    Ok(adaptive)
-}
-
-/// `[integrator]`: the method and its settings (Radau IIA 5 at 1e-8 by default), and
-/// the work budget (no limit by default).
-fn integrator_method(f: &mut Fields) -> Result<(Method, WorkBudget), SimError> {
-    let file = f.file;
-    let err = |field: &str, message: String| scenario_error(file, field, message);
-    let mut integ = f.sub("integrator")?;
-    let integrator = match integ.opt_string("method")?.as_deref().unwrap_or("radau5") {
-        m @ ("rosenbrock" | "rodas4") => Method::Rosenbrock {
-            scheme: if m == "rodas4" {
-                crate::integrate::Scheme::Rodas4
-            } else {
-                crate::integrate::Scheme::Ros34pw2
-            },
-            rtol: integ.opt_positive("rtol")?.unwrap_or(1e-9),
-            atol: integ.opt_positive("atol")?.unwrap_or(1e-9),
-            max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
-            jacobian_refresh: match integ.opt_positive("jacobian_refresh")? {
-                None => 2,
-                Some(x) if x.fract() == 0.0 && x <= 1000.0 => x as u32,
-                Some(x) => {
-                    return Err(err(
-                        "integrator.jacobian_refresh",
-                        format!("{x}: expected a whole number of steps from 1 to 1000"),
-                    ));
-                }
-            },
-        },
-        "radau5" => Method::Radau5 {
-            rtol: integ.opt_positive("rtol")?.unwrap_or(1e-8),
-            atol: integ.opt_positive("atol")?.unwrap_or(1e-8),
-            max_step: integ.opt_positive("max_step")?.unwrap_or(0.5),
-        },
-        "rk4" => Method::Rk4 {
-            step: integ.opt_positive("step")?.unwrap_or(1e-4),
-        },
-        other => {
-            return Err(err(
-                "integrator.method",
-                format!("`{other}`: expected \"rosenbrock\", \"rodas4\", \"radau5\" or \"rk4\""),
-            ));
-        }
-    };
-    let mut count = |field: &str| -> Result<Option<u64>, SimError> {
-        match integ.opt_positive(field)? {
-            None => Ok(None),
-            Some(x) if x.fract() == 0.0 && x <= 1e15 => Ok(Some(x as u64)),
-            Some(x) => Err(err(
-                &format!("integrator.{field}"),
-                format!("{x}: expected a whole number from 1 to 1e15"),
-            )),
-        }
-    };
-    let budget = WorkBudget {
-        max_steps: count("max_steps")?,
-        max_rhs_evaluations: count("max_rhs_evaluations")?,
-    };
-    integ.finish()?;
-    Ok((integrator, budget))
-}
-
 /// Seeded Gaussian noise on the measured `η` and `v` (`[sensor_noise]`): the controller
 /// (and the adaptive law's filters) run on `η + n_η`, `v + n_v`, where each noise sample
 /// is drawn at `rate` Hz and held until the next (zero-order hold); the plant moves with
@@ -928,88 +593,8 @@ fn set_named(names: &[String], th: &mut [f64], values: &[(String, f64)]) {
     }
 }
 
-/// A table `key` of `parameter = value` over the model file's plant parameters.
-fn parameter_table(
-    f: &mut Fields,
-    key: &str,
-    model: &Model,
-) -> Result<Vec<(String, f64)>, SimError> {
-    let Some(v) = f.table.remove(key) else {
-        return Ok(Vec::new());
-    };
-    let Value::Table(t) = v else {
-        return Err(f.err(key, "expected a table of parameter = value"));
-    };
-    let names = model.layout().plant_parameters().0;
-    let mut out = Vec::new();
-    for (k, v) in t {
-        let field = format!("{key}.{k}");
-        if !names.contains(&k) {
-            return Err(f.err(
-                &field,
-                format!(
-                    "`{k}` is not an identified parameter of the model ({})",
-                    names.join(", ")
-                ),
-            ));
-        }
-        let x = number(&v)
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| f.err(&field, "expected a finite number"))?;
-        out.push((k, x));
-    }
-    Ok(out)
-}
-
 /// Largest number of noise samples a run may draw (rate × duration).
 pub const MAX_NOISE_SAMPLES: f64 = 1e7;
-
-fn sensor_noise(f: &mut Fields) -> Result<Option<SensorNoise>, SimError> {
-    if !f.table.contains_key("sensor_noise") {
-        return Ok(None);
-    }
-    let mut n = f.sub("sensor_noise")?;
-    let rate = n.positive("rate")?;
-    let mut std = |key: &str| -> Result<[f64; 6], SimError> {
-        let v = n.vec6(key, false)?.unwrap_or([0.0; 6]);
-        match v.iter().position(|x| *x < 0.0) {
-            Some(i) => Err(n.err(
-                &format!("{key}[{i}]"),
-                format!("{}: a standard deviation must not be negative", v[i]),
-            )),
-            None => Ok(v),
-        }
-    };
-    let (eta_std, nu_std) = (std("eta_std")?, std("nu_std")?);
-    let seed = match n.table.remove("seed") {
-        None => 0,
-        Some(Value::Integer(i)) if i >= 0 => i as u64,
-        Some(_) => return Err(n.err("seed", "expected a whole number ≥ 0")),
-    };
-    n.finish()?;
-    Ok(Some(SensorNoise {
-        rate,
-        eta_std,
-        nu_std,
-        seed,
-    }))
-}
-
-fn actuator_limit_scale(f: &mut Fields, model: &Model) -> Result<f64, SimError> {
-    if !f.table.contains_key("actuators") {
-        return Ok(1.0);
-    }
-    let mut a = f.sub("actuators")?;
-    let scale = a.opt_positive("limit_scale")?.unwrap_or(1.0);
-    a.finish()?;
-    if model.layout().actuators.is_none() {
-        return Err(a.err(
-            "limit_scale",
-            format!("the model `{}` has no [actuators]", model.name()),
-        ));
-    }
-    Ok(scale)
-}
 
 /// A TOML document as a table, or the syntax error with its line.
 pub fn parse_toml(text: &str) -> Result<Table, String> {
@@ -1024,247 +609,12 @@ pub fn parse_toml(text: &str) -> Result<Table, String> {
     })
 }
 
-/// Apply a scenario's fields `over` to the fields of the scenario it starts from (a
-/// built-in, or a sweep's base): tables merge recursively; another integrator method
-/// drops the base's settings of its own method; a shorter `duration` without its own
-/// `metrics.settle_time` drops an inherited window that no longer fits.
-pub fn merge_overrides(base: &mut Table, over: Table) {
-    let user_settle =
-        matches!(over.get("metrics"), Some(Value::Table(m)) if m.contains_key("settle_time"));
-    let user_method = match over.get("integrator") {
-        Some(Value::Table(i)) => i.get("method").cloned(),
-        _ => None,
-    };
-    if let (Some(m), Some(Value::Table(bi))) = (&user_method, base.get_mut("integrator"))
-        && bi.get("method") != Some(m)
-    {
-        // another method: the base's settings of its own method do not apply (its work
-        // budget does)
-        bi.retain(|k, _| k == "max_steps" || k == "max_rhs_evaluations");
-    }
-    let user_duration = over.get("duration").and_then(number);
-    merge(base, over);
-    if !user_settle
-        && let (Some(d), Some(Value::Table(m))) = (user_duration, base.get_mut("metrics"))
-        && m.get("settle_time")
-            .and_then(number)
-            .is_some_and(|st| st >= d)
-    {
-        // the inherited window does not fit the shortened run: use the default
-        m.remove("settle_time");
-    }
-}
-
-/// Merge `over` into `base`: tables recursively, any other value replaced.
-fn merge(base: &mut Table, over: Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
 /// A TOML number (integer or float) as `f64`.
 pub fn number(v: &Value) -> Option<f64> {
     match v {
         Value::Float(x) => Some(*x),
         Value::Integer(i) => Some(*i as f64),
         _ => None,
-    }
-}
-
-struct Fields<'a> {
-    file: &'a str,
-    table: &'a mut Table,
-    prefix: String,
-}
-
-struct SubFields {
-    file: String,
-    table: Table,
-    prefix: String,
-}
-
-trait FieldAccess {
-    fn file(&self) -> &str;
-    fn table(&mut self) -> &mut Table;
-    fn prefix(&self) -> &str;
-
-    fn err(&self, key: &str, message: impl Into<String>) -> SimError {
-        SimError::Scenario {
-            file: self.file().to_string(),
-            field: format!("{}{key}", self.prefix()),
-            message: message.into(),
-        }
-    }
-
-    fn string(&mut self, key: &str) -> Result<String, SimError> {
-        self.opt_string(key)?
-            .ok_or_else(|| self.err(key, "missing"))
-    }
-
-    fn opt_string(&mut self, key: &str) -> Result<Option<String>, SimError> {
-        match self.table().remove(key) {
-            None => Ok(None),
-            Some(Value::String(s)) => Ok(Some(s)),
-            Some(_) => Err(self.err(key, "expected a string")),
-        }
-    }
-
-    fn opt_number(&mut self, key: &str) -> Result<Option<f64>, SimError> {
-        match self.table().remove(key) {
-            None => Ok(None),
-            Some(v) => match number(&v) {
-                Some(x) if x.is_finite() => Ok(Some(x)),
-                Some(x) => Err(self.err(key, format!("{x} is not finite"))),
-                None => Err(self.err(key, "expected a number")),
-            },
-        }
-    }
-
-    fn opt_positive(&mut self, key: &str) -> Result<Option<f64>, SimError> {
-        match self.opt_number(key)? {
-            Some(x) if x <= 0.0 => Err(self.err(key, format!("{x} must be positive"))),
-            other => Ok(other),
-        }
-    }
-
-    fn opt_nonneg(&mut self, key: &str) -> Result<Option<f64>, SimError> {
-        match self.opt_number(key)? {
-            Some(x) if x < 0.0 => Err(self.err(key, format!("{x} must not be negative"))),
-            other => Ok(other),
-        }
-    }
-
-    fn positive(&mut self, key: &str) -> Result<f64, SimError> {
-        self.opt_positive(key)?
-            .ok_or_else(|| self.err(key, "missing"))
-    }
-
-    /// A list of `n` numbers, or one number meaning that multiple of the identity
-    /// (`gain = true`: every entry must be positive, i.e. the diagonal gain matrix is
-    /// symmetric positive definite).
-    /// A per-parameter vector for a model that may be a reduced (identifiable)
-    /// parameterisation: a list of the reduced length is taken as it is (`false`); a
-    /// number or a list of the model file's length is read for the full Θ (`true`), for
-    /// the caller to map.
-    fn parameter_vec(
-        &mut self,
-        key: &str,
-        layout: &kernel_api::ModelLayout,
-        gain: bool,
-    ) -> Result<Option<(Vec<f64>, bool)>, SimError> {
-        let n = layout.n_theta();
-        let n_full = layout.plant_parameters().0.len();
-        let reduced_list = matches!(self.table().get(key), Some(Value::Array(a)) if a.len() == n);
-        if layout.reduction.is_none() || reduced_list {
-            return Ok(self.vec_n(key, n, gain)?.map(|v| (v, false)));
-        }
-        Ok(self.vec_n(key, n_full, gain)?.map(|v| (v, true)))
-    }
-
-    fn vec_n(&mut self, key: &str, n: usize, gain: bool) -> Result<Option<Vec<f64>>, SimError> {
-        let Some(v) = self.table().remove(key) else {
-            return Ok(None);
-        };
-        let values: Vec<f64> = match &v {
-            Value::Array(a) => {
-                if a.len() != n {
-                    return Err(self.err(key, format!("expected {n} numbers, found {}", a.len())));
-                }
-                let mut out = Vec::with_capacity(n);
-                for (i, x) in a.iter().enumerate() {
-                    match number(x) {
-                        Some(x) if x.is_finite() => out.push(x),
-                        _ => {
-                            return Err(
-                                self.err(&format!("{key}[{i}]"), "expected a finite number")
-                            );
-                        }
-                    }
-                }
-                out
-            }
-            other => match number(other) {
-                Some(x) if x.is_finite() => vec![x; n],
-                _ => {
-                    return Err(
-                        self.err(key, format!("expected a number or a list of {n} numbers"))
-                    );
-                }
-            },
-        };
-        if gain
-            && let Some((i, x)) = values
-                .iter()
-                .enumerate()
-                .find(|(_, x)| x.is_nan() || **x <= 0.0)
-        {
-            return Err(self.err(
-                key,
-                format!(
-                    "the gain must be symmetric positive definite, but diagonal entry {i} is {x}"
-                ),
-            ));
-        }
-        Ok(Some(values))
-    }
-
-    fn vec6(&mut self, key: &str, gain: bool) -> Result<Option<[f64; 6]>, SimError> {
-        Ok(self
-            .vec_n(key, 6, gain)?
-            .map(|v| [v[0], v[1], v[2], v[3], v[4], v[5]]))
-    }
-
-    fn sub(&mut self, key: &str) -> Result<SubFields, SimError> {
-        let file = self.file().to_string();
-        match self.table().remove(key) {
-            None => Ok(SubFields {
-                file,
-                table: Table::new(),
-                prefix: format!("{}{key}.", self.prefix()),
-            }),
-            Some(Value::Table(t)) => Ok(SubFields {
-                file,
-                table: t,
-                prefix: format!("{}{key}.", self.prefix()),
-            }),
-            Some(_) => Err(self.err(key, "expected a table")),
-        }
-    }
-
-    fn finish(&mut self) -> Result<(), SimError> {
-        if let Some(k) = self.table().keys().next().cloned() {
-            return Err(self.err(&k, "unknown field"));
-        }
-        Ok(())
-    }
-}
-
-impl FieldAccess for Fields<'_> {
-    fn file(&self) -> &str {
-        self.file
-    }
-    fn table(&mut self) -> &mut Table {
-        self.table
-    }
-    fn prefix(&self) -> &str {
-        &self.prefix
-    }
-}
-
-impl FieldAccess for SubFields {
-    fn file(&self) -> &str {
-        &self.file
-    }
-    fn table(&mut self) -> &mut Table {
-        &mut self.table
-    }
-    fn prefix(&self) -> &str {
-        &self.prefix
     }
 }
 

@@ -513,10 +513,9 @@ pub fn load_plan(dir: &Path) -> Result<Plan, SweepError> {
     };
     let (text, base) = (read("plan.toml")?, read("base.toml")?);
     let file = dir.join("plan.toml").display().to_string();
-    let base_table = base
-        .parse::<toml::Table>()
-        .map_err(|e| io_err(&dir.join("base.toml"), e))?;
-    Plan::from_parts(&text, &base_table, &file)
+    let base_file = dir.join("base.toml").display().to_string();
+    let base = sim::scenario::ScenarioSpec::resolve(&base, &base_file)?;
+    Plan::from_parts(&text, &base, &file)
 }
 
 /// Write a shard's part and manifest into `dir`. The Parquet file is written to a

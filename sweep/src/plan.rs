@@ -17,7 +17,8 @@ use toml::{Table, Value};
 use super::SweepError;
 use sim::Scenario;
 use sim::run::AXES;
-use sim::scenario::{LoadedModels, merge_overrides, number, parse_toml};
+use sim::scenario::spec::Numbers;
+use sim::scenario::{LoadedModels, ScenarioSpec, number, parse_toml};
 
 /// Velocity axis names, for column names.
 const VELOCITY_AXES: [&str; 6] = ["u", "v", "w", "p", "q", "r"];
@@ -173,8 +174,11 @@ pub struct Plan {
     pub metrics: MetricSettings,
     /// Where the plan came from (errors name it).
     pub file: String,
-    /// The resolved base scenario table.
-    base_table: Table,
+    /// The resolved base scenario's fields.
+    base_spec: ScenarioSpec,
+    /// The fields of each grid point (the base with the grid's values), built and
+    /// checked once when the plan loads; a sample adds its draws to its point's.
+    grid_specs: Vec<ScenarioSpec>,
     /// The base scenario itself.
     base: Scenario,
     /// The base's model, loaded once and shared by every sample.
@@ -194,8 +198,8 @@ pub struct SampleSpec {
     pub values: Vec<f64>,
     /// Seed of the sensor noise (when the scenario has `[sensor_noise]`).
     pub noise_seed: Option<u64>,
-    /// The sample's scenario table (resolved).
-    pub table: Table,
+    /// The sample's scenario fields (resolved).
+    pub spec: ScenarioSpec,
     /// The plan's loaded models (the sample's model is not loaded again).
     models: LoadedModels,
 }
@@ -203,15 +207,12 @@ pub struct SampleSpec {
 impl SampleSpec {
     /// The sample's scenario as TOML text (`auv simulate` runs it as it is).
     pub fn scenario_text(&self) -> Result<String, SweepError> {
-        toml::to_string(&self.table).map_err(|e| SweepError::Io {
-            path: "(sample scenario)".into(),
-            message: e.to_string(),
-        })
+        Ok(self.spec.to_toml()?)
     }
 
     /// The sample's scenario; `file` names it in errors.
     pub fn scenario(&self, file: &str) -> Result<Scenario, sim::SimError> {
-        Scenario::from_table_with(self.table.clone(), "", file, &self.models)
+        Scenario::from_spec(self.spec.clone(), "", file, &self.models)
     }
 }
 
@@ -248,13 +249,13 @@ impl Plan {
             std::fs::read_to_string(&p)
                 .map_err(|e| plan_err(&file, "base", format!("{}: {e}", p.display())))?
         };
-        let resolved = Scenario::resolve(&base_text, &base)?;
+        let resolved = ScenarioSpec::resolve(&base_text, &base)?;
         Plan::from_parts(&text, &resolved, &file)
     }
 
-    /// A plan from its text and its base scenario's resolved table (what a sweep's
+    /// A plan from its text and its base scenario's resolved fields (what a sweep's
     /// folder keeps: `plan.toml` and `base.toml`).
-    pub fn from_parts(text: &str, base_table: &Table, file: &str) -> Result<Plan, SweepError> {
+    pub fn from_parts(text: &str, base: &ScenarioSpec, file: &str) -> Result<Plan, SweepError> {
         let mut t: Table = parse(text, file)?;
         t.remove("base");
         let name = match t.remove("name") {
@@ -284,7 +285,7 @@ impl Plan {
             }
             None => return Err(plan_err(file, "seed", "missing")),
         };
-        let mut base_table = base_table.clone();
+        let mut base_spec = base.clone();
         if let Some(over) = t.remove("scenario") {
             let Value::Table(over) = over else {
                 return Err(plan_err(
@@ -294,11 +295,15 @@ impl Plan {
                 ));
             };
             // as for a scenario file over its built-in
-            merge_overrides(&mut base_table, over);
+            base_spec.merge(ScenarioSpec::from_table(over, file, "scenario.")?);
         }
-        let base_text =
-            toml::to_string(&base_table).map_err(|e| plan_err(file, "scenario", e.to_string()))?;
-        let base = Scenario::from_table(base_table.clone(), &base_text, file)?;
+        let base_text = base_spec.to_toml()?;
+        let base = Scenario::from_spec(
+            base_spec.clone(),
+            &base_text,
+            file,
+            &LoadedModels::default(),
+        )?;
         let metrics = metric_settings(&mut t, file)?;
         let mut varied = Vec::new();
         if let Some(v) = t.remove("vary") {
@@ -309,14 +314,14 @@ impl Plan {
         }
         let grid = match t.remove("grid") {
             None => Vec::new(),
-            Some(Value::Array(a)) => grid_axes(a, &base_table, file)?,
+            Some(Value::Array(a)) => grid_axes(a, &base_spec.to_table()?, file)?,
             Some(_) => return Err(plan_err(file, "grid", "expected [[grid]] entries")),
         };
         if let Some(k) = t.keys().next() {
             return Err(plan_err(file, k, "unknown field"));
         }
         let hash = codegen::sha256_hex(format!("{text}\n--- base ---\n{base_text}").as_bytes());
-        let plan = Plan {
+        let mut plan = Plan {
             name,
             text: text.to_string(),
             base_text,
@@ -327,22 +332,69 @@ impl Plan {
             grid,
             metrics,
             file: file.to_string(),
-            base_table,
+            base_spec,
+            grid_specs: Vec::new(),
             models: LoadedModels::of(&base),
             base,
         };
+        plan.check_overlap()?;
         // every grid point must make a valid scenario (checked once, not per sample)
         for g in 0..plan.grid_points() {
-            let mut table = plan.base_table.clone();
-            plan.apply_grid(g, &mut table)?;
-            Scenario::from_table_with(table, "", file, &plan.models).map_err(|e| match e {
+            let spec = plan.grid_spec(g)?;
+            let point_err = |e| match e {
                 sim::SimError::Scenario { field, message, .. } => {
                     plan_err(file, &format!("grid (point {g}): {field}"), message)
                 }
                 other => SweepError::Scenario(other),
-            })?;
+            };
+            Scenario::from_spec(spec.clone(), "", file, &plan.models).map_err(point_err)?;
+            plan.grid_specs.push(spec);
         }
         Ok(plan)
+    }
+
+    /// The fields of grid point `g`: the grid's values put into the base's fields by
+    /// their dotted names, and read back as typed fields.
+    fn grid_spec(&self, g: usize) -> Result<ScenarioSpec, SweepError> {
+        if self.grid.is_empty() {
+            return Ok(self.base_spec.clone());
+        }
+        let mut table = self.base_spec.to_table()?;
+        self.apply_grid(g, &mut table)?;
+        ScenarioSpec::from_table(table, &self.file, "").map_err(|e| match e {
+            sim::SimError::Scenario { field, message, .. } => {
+                plan_err(&self.file, &format!("grid (point {g}): {field}"), message)
+            }
+            other => SweepError::Scenario(other),
+        })
+    }
+
+    /// A grid axis may not set a field a varied quantity (or the noise seed) sets: the
+    /// grid's value and the draw would each overwrite the other.
+    fn check_overlap(&self) -> Result<(), SweepError> {
+        let ideal = self.base.controller() == sim::ControllerKind::Ideal;
+        let mut drawn: Vec<String> = self
+            .varied
+            .iter()
+            .flat_map(|v| v.target.fields(ideal))
+            .collect();
+        if self.has_noise() {
+            drawn.push("sensor_noise.seed".into());
+        }
+        let within = |a: &str, b: &str| a == b || a.starts_with(&format!("{b}."));
+        for (i, axis) in self.grid.iter().enumerate() {
+            let f = &axis.field;
+            if let Some(d) = drawn.iter().find(|d| within(d, f) || within(f, d)) {
+                return Err(plan_err(
+                    &self.file,
+                    &format!("grid[{i}].field"),
+                    format!(
+                        "`{f}` is also set by the plan's draws (`{d}`): vary it or put it on the grid, not both"
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The base scenario (every field the plan sets for all samples applied).
@@ -387,7 +439,7 @@ impl Plan {
         let (g, r) = (k / self.samples, k % self.samples);
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         rng.set_stream(r as u64);
-        let mut table = self.base_table.clone();
+        let mut spec = self.grid_specs[g].clone();
         let mut values = Vec::with_capacity(self.varied.len() + self.grid.len());
         let mut unit_draws: Vec<f64> = Vec::with_capacity(self.varied.len());
         for v in &self.varied {
@@ -398,16 +450,15 @@ impl Plan {
             unit_draws.push(unit);
             let x = v.base + unit * spread_width(v.spread);
             values.push(x);
-            self.set(&v.target, x, v.base, &mut table);
+            self.set(&v.target, x, v.base, &mut spec);
         }
         let noise_seed = self.has_noise().then(|| {
             let s = rand::Rng::r#gen::<u64>(&mut rng) >> 1; // TOML integers are i64
-            if let Some(Value::Table(n)) = table.get_mut("sensor_noise") {
-                n.insert("seed".into(), Value::Integer(s as i64));
+            if let Some(n) = spec.sensor_noise.as_mut() {
+                n.seed = Some(s);
             }
             s
         });
-        self.apply_grid(g, &mut table)?;
         values.extend(self.grid_values(g));
         Ok(SampleSpec {
             index: k,
@@ -415,7 +466,7 @@ impl Plan {
             replicate: r,
             values,
             noise_seed,
-            table,
+            spec,
             models: self.models.clone(),
         })
     }
@@ -462,73 +513,67 @@ impl Plan {
         Ok(())
     }
 
-    fn set(&self, target: &Target, x: f64, base: f64, table: &mut Table) {
-        let sub = |table: &mut Table, key: &str| -> Table {
-            match table.remove(key) {
-                Some(Value::Table(t)) => t,
-                _ => Table::new(),
-            }
-        };
+    /// Put the draw `x` of `target` (base value `base`) into the sample's fields.
+    fn set(&self, target: &Target, x: f64, base: f64, spec: &mut ScenarioSpec) {
+        let ideal = self.base.controller() == sim::ControllerKind::Ideal;
         match target {
             Target::Plant(name) => {
-                let mut plant = sub(table, "plant");
-                plant.insert(name.clone(), Value::Float(x));
-                table.insert("plant".into(), Value::Table(plant));
-                if self.base.controller() == sim::ControllerKind::Ideal {
-                    let mut design = sub(table, "design");
-                    design.entry(name.clone()).or_insert(Value::Float(base));
-                    table.insert("design".into(), Value::Table(design));
+                spec.plant.get_or_insert_default().insert(name.clone(), x);
+                if ideal {
+                    // the ideal controller keeps the parameters it was designed with
+                    let design = spec.design.get_or_insert_default();
+                    design.entry(name.clone()).or_insert(base);
                 }
             }
             Target::Eta(i) | Target::Nu(i) => {
-                let key = if matches!(target, Target::Eta(_)) {
-                    "eta"
-                } else {
-                    "nu"
+                let init = spec.initial.get_or_insert_default();
+                let (slot, base_v) = match target {
+                    Target::Eta(_) => (&mut init.eta, self.base.eta0()),
+                    _ => (&mut init.nu, self.base.nu0()),
                 };
-                let mut init = sub(table, "initial");
-                let mut v = match key {
-                    "eta" => self.base.eta0(),
-                    _ => self.base.nu0(),
-                };
-                if let Some(Value::Array(a)) = init.get(key) {
-                    for (j, e) in a.iter().enumerate().take(6) {
-                        v[j] = number(e).unwrap_or(v[j]);
-                    }
-                }
+                let mut v = slot.as_ref().and_then(Numbers::six).unwrap_or(base_v);
                 v[*i] = x;
-                init.insert(key.into(), floats(&v));
-                table.insert("initial".into(), Value::Table(init));
+                *slot = Some(Numbers::List(v.to_vec()));
             }
             Target::Disturbance(i) => {
-                let mut v = self.base.disturbance();
-                if let Some(Value::Array(a)) = table.get("disturbance") {
-                    for (j, e) in a.iter().enumerate().take(6) {
-                        v[j] = number(e).unwrap_or(v[j]);
-                    }
-                }
+                let base_d = self.base.disturbance();
+                let mut v = spec
+                    .disturbance
+                    .as_ref()
+                    .and_then(Numbers::six)
+                    .unwrap_or(base_d);
                 v[*i] = x;
-                table.insert("disturbance".into(), floats(&v));
-                if self.base.controller() == sim::ControllerKind::Ideal {
+                spec.disturbance = Some(Numbers::List(v.to_vec()));
+                if ideal {
                     // the ideal controller keeps the current it was designed for
-                    let mut design = sub(table, "design");
-                    let tc = format!("tc{}", i + 1);
-                    let base_d = self.base.disturbance();
-                    design.entry(tc).or_insert(Value::Float(base_d[*i]));
-                    table.insert("design".into(), Value::Table(design));
+                    let design = spec.design.get_or_insert_default();
+                    design.entry(format!("tc{}", i + 1)).or_insert(base_d[*i]);
                 }
             }
             Target::LimitScale => {
-                let mut a = sub(table, "actuators");
-                a.insert("limit_scale".into(), Value::Float(x));
-                table.insert("actuators".into(), Value::Table(a));
+                spec.actuators.get_or_insert_default().limit_scale = Some(x);
             }
         }
     }
 }
 
-fn floats(v: &[f64]) -> Value {
-    Value::Array(v.iter().map(|x| Value::Float(*x)).collect())
+impl Target {
+    /// The dotted scenario fields a draw of this target sets.
+    fn fields(&self, ideal: bool) -> Vec<String> {
+        let mut out = match self {
+            Target::Plant(n) => vec![format!("plant.{n}")],
+            Target::Eta(_) => vec!["initial.eta".to_string()],
+            Target::Nu(_) => vec!["initial.nu".to_string()],
+            Target::Disturbance(_) => vec!["disturbance".to_string()],
+            Target::LimitScale => vec!["actuators.limit_scale".to_string()],
+        };
+        match self {
+            Target::Plant(n) if ideal => out.push(format!("design.{n}")),
+            Target::Disturbance(i) if ideal => out.push(format!("design.tc{}", i + 1)),
+            _ => {}
+        }
+        out
+    }
 }
 
 /// A draw as a multiple of the spread's width.
@@ -1071,7 +1116,7 @@ scale = [0.5, 2.0]
 "#;
 
     fn plan(text: &str) -> Result<Plan, SweepError> {
-        let base = Scenario::resolve("base = \"paper-ideal\"\n", "paper-ideal")?;
+        let base = ScenarioSpec::resolve("base = \"paper-ideal\"\n", "paper-ideal")?;
         Plan::from_parts(text, &base, "plan.toml")
     }
 
@@ -1155,6 +1200,18 @@ scale = [0.5, 2.0]
         ];
         for (text, field) in cases {
             assert_eq!(field_of(plan(&text).unwrap_err()), field, "{text}");
+        }
+        // a grid axis on a field the draws set would overwrite them (or they it)
+        let both = PLAN.replace("field = \"gains.kd\"", "field = \"disturbance\"");
+        match plan(&both).unwrap_err() {
+            SweepError::Plan { field, message, .. } => {
+                assert_eq!(field, "grid[0].field");
+                assert!(
+                    message.contains("also set by the plan's draws"),
+                    "{message}"
+                );
+            }
+            other => panic!("not a plan error: {other}"),
         }
         // a grid value the scenario refuses is named with the grid point
         let bad = PLAN.replace(

@@ -24,7 +24,7 @@ pub mod scale;
 
 use nalgebra::DMatrix;
 use serde::Serialize;
-use toml::{Table, Value};
+use sim::scenario::spec::{IntegratorSpec, Numbers, Sinusoid, TrajectoryField, TrajectoryTable};
 
 use crate::VerifyError;
 use crate::sdp::{DEFAULT_MAX_ITER, DesignAnswer, e_optimal_design, status_usable};
@@ -164,43 +164,16 @@ pub struct ExciteReport {
     pub wall_seconds: f64,
 }
 
-/// The scenario's own TOML (a built-in as `base = NAME`), as a table.
-fn scenario_table(s: &sim::Scenario) -> Result<Table, VerifyError> {
-    let text = if sim::scenario::BUILTIN.iter().any(|(n, _)| *n == s.source()) {
-        format!("base = {:?}\n", s.source())
-    } else {
-        s.text().to_string()
-    };
-    text.parse()
-        .map_err(|e: toml::de::Error| VerifyError::Io(format!("{}: {e}", s.source())))
-}
-
-/// `η_d` expressions and definitions of the scenario's trajectory.
-fn trajectory_parts(s: &sim::Scenario) -> Result<(Vec<String>, Table), VerifyError> {
-    let source = match s.trajectory() {
-        sim::scenario::TrajectorySpec::Builtin { .. } => HELIX.to_string(),
-        sim::scenario::TrajectorySpec::Expressions { source, .. } => source.clone(),
-    };
-    let doc: Table = source
-        .parse()
-        .map_err(|e: toml::de::Error| VerifyError::Io(format!("trajectory: {e}")))?;
-    let eta_d = doc
-        .get("trajectory")
-        .and_then(|t| t.get("eta_d"))
-        .and_then(Value::as_array)
-        .ok_or_else(|| VerifyError::Io("trajectory without eta_d".into()))?
-        .iter()
-        .map(|v| match v {
-            Value::String(s) => s.clone(),
-            other => other.to_string(),
-        })
-        .collect();
-    let defs = doc
-        .get("definitions")
-        .and_then(Value::as_table)
-        .cloned()
-        .unwrap_or_default();
-    Ok((eta_d, defs))
+/// The scenario's trajectory as a table of expressions (the built-in `helix` from the
+/// trajectory file its kernel was generated from).
+fn trajectory_table(s: &sim::Scenario) -> Result<TrajectoryTable, VerifyError> {
+    match s.spec().trajectory.as_ref() {
+        Some(TrajectoryField::Table(t)) => Ok(t.clone()),
+        _ => Ok(TrajectoryTable::from_file_text(
+            HELIX,
+            "models/trajectories/helix.toml",
+        )?),
+    }
 }
 
 /// What a variant changes besides the trajectory.
@@ -214,29 +187,16 @@ struct Overrides<'a> {
     horizon: Option<(f64, f64)>,
 }
 
-/// The scenario with the identifiable parameterisation, `extra[axis]` added to `η_d`,
-/// and the `overrides`.
+/// The scenario with the identifiable parameterisation, the sinusoids `extra` added to
+/// `η_d`, and the `overrides`; and its fields as a scenario file.
 fn variant(
     s: &sim::Scenario,
     name: &str,
-    extra: &[String; 6],
+    extra: &[Sinusoid],
     overrides: &Overrides,
 ) -> Result<(sim::Scenario, String), VerifyError> {
-    let (tolerance, gains) = (overrides.tolerance, overrides.gains);
-    let mut table = scenario_table(s)?;
-    let (eta_d, defs) = trajectory_parts(s)?;
-    let eta: Vec<Value> = eta_d
-        .iter()
-        .zip(extra)
-        .map(|(e, x)| {
-            Value::String(if x.is_empty() {
-                e.clone()
-            } else {
-                format!("({e}){x}")
-            })
-        })
-        .collect();
-    let mut traj = Table::new();
+    let mut spec = s.spec().clone();
+    let mut trajectory = trajectory_table(s)?;
     let ident: String = name
         .chars()
         .map(|c| {
@@ -247,53 +207,42 @@ fn variant(
             }
         })
         .collect();
-    traj.insert("name".into(), Value::String(format!("{ident}_trajectory")));
-    traj.insert("eta_d".into(), Value::Array(eta));
-    if !defs.is_empty() {
-        traj.insert("definitions".into(), Value::Table(defs));
+    trajectory.name = Some(format!("{ident}_trajectory"));
+    if !extra.is_empty() {
+        trajectory
+            .sinusoids
+            .get_or_insert_default()
+            .extend_from_slice(extra);
     }
-    table.insert("name".into(), Value::String(name.to_string()));
-    table.insert("trajectory".into(), Value::Table(traj));
-    let adaptive = table
-        .entry("adaptive")
-        .or_insert_with(|| Value::Table(Table::new()));
-    if let Value::Table(a) = adaptive {
-        a.insert(
-            "parameterisation".into(),
-            Value::String("identifiable".into()),
-        );
-        if let Some((gamma, k)) = gains {
-            let list = |v: &[f64]| Value::Array(v.iter().map(|x| Value::Float(*x)).collect());
-            a.insert("gamma".into(), list(gamma));
-            a.insert("k_theta".into(), list(k));
-        }
+    spec.name = Some(name.to_string());
+    spec.trajectory = Some(TrajectoryField::Table(trajectory));
+    let adaptive = spec.adaptive.get_or_insert_default();
+    adaptive.parameterisation = Some(sim::scenario::Parameterisation::Identifiable);
+    if let Some((gamma, k)) = overrides.gains {
+        adaptive.gamma = Some(Numbers::List(gamma.to_vec()));
+        adaptive.k_theta = Some(Numbers::List(k.to_vec()));
     }
     let m = s.model();
-    let spec = if m.compiled() {
+    spec.model = Some(if m.compiled() {
         m.name().trim_end_matches("_identifiable").to_string()
     } else {
         m.layout().file.clone()
-    };
-    table.insert("model".into(), Value::String(spec));
+    });
     if let Some((duration, settle)) = overrides.horizon {
-        table.insert("duration".into(), Value::Float(duration));
-        let metrics = table
-            .entry("metrics")
-            .or_insert_with(|| Value::Table(Table::new()));
-        if let Value::Table(m) = metrics {
-            m.insert("settle_time".into(), Value::Float(settle));
-        }
+        spec.duration = Some(duration);
+        spec.metrics.get_or_insert_default().settle_time = Some(settle);
     }
-    if let Some(tol) = tolerance {
-        let mut integ = Table::new();
-        integ.insert("method".into(), Value::String("rosenbrock".into()));
-        integ.insert("rtol".into(), Value::Float(tol));
-        integ.insert("atol".into(), Value::Float(tol));
-        table.insert("integrator".into(), Value::Table(integ));
+    if let Some(tol) = overrides.tolerance {
+        spec.integrator = Some(IntegratorSpec {
+            method: Some("rosenbrock".into()),
+            rtol: Some(tol),
+            atol: Some(tol),
+            ..IntegratorSpec::default()
+        });
     }
-    let text = toml::to_string(&table).map_err(|e| VerifyError::Io(e.to_string()))?;
-    let scenario =
-        sim::Scenario::from_str(&text, &format!("{name} (designed from {})", s.source()))?;
+    let text = spec.to_toml()?;
+    let file = format!("{name} (designed from {})", s.source());
+    let scenario = sim::Scenario::from_spec(spec, &text, &file, &Default::default())?;
     Ok((scenario, text))
 }
 
@@ -357,10 +306,6 @@ fn violation(f: &RunFacts, base: &RunFacts, layout: &kernel_api::ModelLayout) ->
     (f.max_abs_pitch > pitch).then(|| format!("|θ| reaches {:.3} > {pitch:.3}", f.max_abs_pitch))
 }
 
-fn sinusoid(amplitude: f64, omega: f64) -> String {
-    format!(" + {amplitude:?}*sin({omega:?}*t)")
-}
-
 /// Design, simulate and re-measure (see the module documentation).
 pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, VerifyError> {
     let start = std::time::Instant::now();
@@ -370,11 +315,10 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
             s.name()
         )));
     }
-    let none: [String; 6] = Default::default();
     let (unexcited, _) = variant(
         s,
         &format!("{}-unexcited", s.name()),
-        &none,
+        &[],
         &Overrides::default(),
     )?;
     let layout = unexcited.model().layout().clone();
@@ -383,8 +327,11 @@ pub fn design(s: &sim::Scenario, opts: &ExciteOptions) -> Result<ExciteReport, V
     let base = &before;
     let (grid, vehicle) = candidate_grid(s, opts)?;
     let results = parallel_map(&grid, opts.threads.max(1), |&(axis, omega, amplitude)| {
-        let mut extra: [String; 6] = Default::default();
-        extra[axis] = sinusoid(amplitude, omega);
+        let extra = [Sinusoid {
+            axis,
+            amplitude,
+            omega,
+        }];
         let tolerance = Some(opts.candidate_tolerance);
         let overrides = Overrides {
             tolerance,
@@ -521,11 +468,17 @@ fn designed_run(
     let mut scale = 1.0;
     let name = format!("{}-excited", s.name());
     for _ in 0..8 {
-        let mut extra: [String; 6] = Default::default();
-        for c in candidates.iter().filter(|c| c.weight > 1e-6) {
-            let axis = AXES.iter().position(|a| *a == c.axis).expect("axis");
-            extra[axis].push_str(&sinusoid(scale * c.weight.sqrt() * c.amplitude, c.omega));
-        }
+        // by axis, then in candidate order: the order the terms are added in
+        let mut extra: Vec<Sinusoid> = candidates
+            .iter()
+            .filter(|c| c.weight > 1e-6)
+            .map(|c| Sinusoid {
+                axis: AXES.iter().position(|a| *a == c.axis).expect("axis"),
+                amplitude: scale * c.weight.sqrt() * c.amplitude,
+                omega: c.omega,
+            })
+            .collect();
+        extra.sort_by_key(|x| x.axis);
         let (scenario, text) = variant(s, &name, &extra, &Overrides::default())?;
         let facts = run_facts(&scenario)?;
         if violation(&facts, base, layout).is_some() {
@@ -647,32 +600,19 @@ fn mixture(infos: &[DMatrix<f64>], w: &[f64]) -> DMatrix<f64> {
         .fold(DMatrix::zeros(n, n), |acc, (f, w)| acc + f * *w)
 }
 
-/// `f` over `items` on `threads` scoped threads, results in input order.
+/// `f` of every item, in order, on a pool of `threads` threads (the pool's scheduling
+/// does not change the result: each item is run on its own).
 fn parallel_map<T: Sync, R: Send>(
     items: &[T],
     threads: usize,
     f: impl Fn(&T) -> R + Sync,
 ) -> Vec<R> {
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
-    let slots = std::sync::Mutex::new(&mut out);
-    std::thread::scope(|scope| {
-        for _ in 0..threads.min(items.len()) {
-            scope.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    if k >= items.len() {
-                        break;
-                    }
-                    let r = f(&items[k]);
-                    slots.lock().expect("no worker panicked")[k] = Some(r);
-                }
-            });
-        }
-    });
-    out.into_iter()
-        .map(|r| r.expect("every item ran"))
-        .collect()
+    use rayon::prelude::*;
+    match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+        Ok(pool) => pool.install(|| items.par_iter().map(&f).collect()),
+        // no threads to be had: run them here, one after another
+        Err(_) => items.iter().map(f).collect(),
+    }
 }
 
 impl ExciteReport {
