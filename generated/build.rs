@@ -155,6 +155,11 @@ fn main() {
             .unwrap_or(&path)
             .display()
             .to_string();
+        if fs::read_to_string(&path).is_ok_and(|t| codegen::ActuatedModel::is_actuated(&t)) {
+            // an actuated model (docs/remus100.md): its kernels are interpreted, not
+            // compiled into this table (the paper's kernels do not apply to it)
+            continue;
+        }
         let generated = codegen::Model::from_file(&path)
             .map_err(|e| e.to_string())
             .and_then(|mut model| {

@@ -224,8 +224,12 @@ impl Emitter<'_> {
             Func::Sign => quote!(sign(#arg)),
             Func::Sqrt if c => quote!(sqrt(#arg)),
             Func::Atan if c => quote!(atan(#arg)),
+            Func::Exp if c => quote!(exp(#arg)),
+            Func::Ln if c => quote!(log(#arg)),
             Func::Sqrt => quote!(#arg4.sqrt()),
             Func::Atan => quote!(#arg4.atan()),
+            Func::Exp => quote!(#arg4.exp()),
+            Func::Ln => quote!(#arg4.ln()),
         }
     }
 

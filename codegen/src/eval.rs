@@ -14,6 +14,8 @@ fn apply_interval(f: Func, x: Interval) -> Interval {
         Func::Sign => x.sign(),
         Func::Sqrt => x.sqrt(),
         Func::Atan => x.atan(),
+        Func::Exp => x.exp(),
+        Func::Ln => x.ln(),
     }
 }
 

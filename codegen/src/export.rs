@@ -146,6 +146,8 @@ impl<'a> Source<'a> {
             match a.node(id) {
                 Node::Func(Func::Sqrt, _) => return Err(unsupported("sqrt")),
                 Node::Func(Func::Atan, _) => return Err(unsupported("atan")),
+                Node::Func(Func::Exp, _) => return Err(unsupported("exp")),
+                Node::Func(Func::Ln, _) => return Err(unsupported("ln")),
                 Node::Atan2(..) => return Err(unsupported("atan2")),
                 Node::Const(bits) if self.float == Float::F32 => {
                     let v = f64::from_bits(*bits);

@@ -37,6 +37,10 @@ pub enum Func {
     Sqrt,
     /// `atan`
     Atan,
+    /// `exp`
+    Exp,
+    /// natural logarithm `ln`
+    Ln,
 }
 
 impl Func {
@@ -49,12 +53,17 @@ impl Func {
             Func::Sign => "sign",
             Func::Sqrt => "sqrt",
             Func::Atan => "atan",
+            Func::Exp => "exp",
+            Func::Ln => "ln",
         }
     }
 
     /// Whether the emitter calls libm for it (counted and always `let`-bound).
     pub fn is_libm(self) -> bool {
-        matches!(self, Func::Sin | Func::Cos | Func::Sqrt | Func::Atan)
+        matches!(
+            self,
+            Func::Sin | Func::Cos | Func::Sqrt | Func::Atan | Func::Exp | Func::Ln
+        )
     }
 
     /// Apply to a number (`sign(0) = 0`, unlike `f64::signum`).
@@ -66,6 +75,8 @@ impl Func {
             Func::Sign => sign(x),
             Func::Sqrt => x.sqrt(),
             Func::Atan => x.atan(),
+            Func::Exp => x.exp(),
+            Func::Ln => x.ln(),
         }
     }
 }
@@ -411,6 +422,16 @@ impl Arena {
         self.func(Func::Sqrt, a)
     }
 
+    /// `exp a`
+    pub fn exp(&mut self, a: NodeId) -> NodeId {
+        self.func(Func::Exp, a)
+    }
+
+    /// `ln a`
+    pub fn ln(&mut self, a: NodeId) -> NodeId {
+        self.func(Func::Ln, a)
+    }
+
     /// `atan a`
     pub fn atan(&mut self, a: NodeId) -> NodeId {
         self.func(Func::Atan, a)
@@ -625,6 +646,8 @@ impl Arena {
                                 let den = self.linear_combination(&[(sq, 1.0)], 1.0);
                                 self.powi(den, -1)
                             }
+                            Func::Exp => self.exp(a),
+                            Func::Ln => self.powi(a, -1),
                         };
                         self.mul(outer, da)
                     }
@@ -802,6 +825,28 @@ mod tests {
         let y = a.symbol("y");
         let w = a.symbol("w");
         (a, x, y, w)
+    }
+
+    #[test]
+    fn exp_and_ln_differentiate_to_themselves_and_the_reciprocal() {
+        let (mut a, x, _, _) = setup();
+        let sq = a.powi(x, 2);
+        let e = a.exp(sq);
+        let l = a.ln(sq);
+        let d = a.diff(&[e, l], x);
+        let at =
+            |a: &Arena, n: NodeId, v: f64| crate::eval::evaluate(a, &[n], &[x], &[v]).unwrap()[0];
+        for v in [0.3, 1.7, -2.2] {
+            let h = 1e-6;
+            for (f, df) in [(e, d[0]), (l, d[1])] {
+                let fd = (at(&a, f, v + h) - at(&a, f, v - h)) / (2.0 * h);
+                let exact = at(&a, df, v);
+                assert!(
+                    (fd - exact).abs() <= 1e-6 * exact.abs().max(1.0),
+                    "{v}: {fd} vs {exact}"
+                );
+            }
+        }
     }
 
     #[test]

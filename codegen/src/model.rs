@@ -330,6 +330,9 @@ pub struct Model {
     pub reduction: Option<kernel_api::Reduction>,
 }
 
+mod actuated;
+pub use actuated::{ActuatedKernels, ActuatedModel};
+
 /// A desired trajectory `η_d(t)` given as expressions of `t`.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
@@ -345,7 +348,9 @@ pub struct Trajectory {
     pub eta_d: Vec<NodeId>,
 }
 
-const FUNCTIONS: &[&str] = &["sin", "cos", "tan", "abs", "sign", "sqrt", "atan", "atan2"];
+const FUNCTIONS: &[&str] = &[
+    "sin", "cos", "tan", "abs", "sign", "sqrt", "atan", "atan2", "exp", "ln",
+];
 const RESERVED: &[&str] = &["pi", "t"];
 
 struct Ctx<'a> {
@@ -644,6 +649,24 @@ fn parse_inertia(
     arena: &mut Arena,
     scope: &HashMap<String, NodeId>,
 ) -> Result<Vec<NodeId>, ModelError> {
+    let (base, added) = inertia_parts(ctx, raw, arena, scope)?;
+    let Some(ma) = added else {
+        return Ok(base);
+    };
+    Ok(base
+        .iter()
+        .zip(&ma)
+        .map(|(&x, &y)| arena.add(x, y))
+        .collect())
+}
+
+/// `M`'s two parts: the matrix or rigid body, and the added mass (if given).
+fn inertia_parts(
+    ctx: &Ctx,
+    raw: &Spanned<RawInertia>,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+) -> Result<(Vec<NodeId>, Option<Vec<NodeId>>), ModelError> {
     let field = "dynamics.inertia";
     let r = raw.get_ref();
     let base = match (&r.rigid_body, r.rows.is_some() || r.diagonal.is_some()) {
@@ -683,14 +706,10 @@ fn parse_inertia(
         }
     };
     let Some(added) = &r.added_mass else {
-        return Ok(base);
+        return Ok((base, None));
     };
     let ma = parse_matrix(ctx, &format!("{field}.added_mass"), added, 6, arena, scope)?;
-    Ok(base
-        .iter()
-        .zip(&ma)
-        .map(|(&x, &y)| arena.add(x, y))
-        .collect())
+    Ok((base, Some(ma)))
 }
 
 /// `g(η)` as six expressions, or derived from weight and buoyancy with the model's `R`.
@@ -1165,6 +1184,13 @@ impl Model {
     /// Parse model text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<Model, ModelError> {
         let ctx = Ctx { file, text };
+        if ActuatedModel::is_actuated(text) {
+            return Err(ctx.err(
+                None,
+                "model.kind",
+                "an actuated model (inputs through fins and a propeller, docs/remus100.md): the paper's fully actuated controller and its kernels do not apply; read it with codegen::ActuatedModel",
+            ));
+        }
         let raw: RawModel = toml::from_str(text).map_err(|e| ctx.toml_err(e))?;
         let name = model_name(&ctx, &raw.model)?;
         let mut arena = Arena::new();

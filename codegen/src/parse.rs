@@ -258,6 +258,14 @@ impl<F: FnMut(&str) -> Option<NodeId>> Parser<'_, F> {
                 let x = one(self)?;
                 self.arena.atan(x)
             }
+            "exp" => {
+                let x = one(self)?;
+                self.arena.exp(x)
+            }
+            "ln" => {
+                let x = one(self)?;
+                self.arena.ln(x)
+            }
             "atan2" => {
                 if args.len() != 2 {
                     return self.err(format!("`atan2` takes two arguments, got {}", args.len()));

@@ -38,7 +38,7 @@ pub fn magnitude_bound(arena: &Arena, id: NodeId) -> f64 {
         Node::Func(Func::Sin | Func::Cos | Func::Sign, _) => 1.0,
         Node::Func(Func::Abs, x) => magnitude_bound(arena, *x),
         Node::Func(Func::Atan, _) | Node::Atan2(..) => std::f64::consts::PI,
-        Node::Func(Func::Sqrt, _) => f64::INFINITY,
+        Node::Func(Func::Sqrt | Func::Exp | Func::Ln, _) => f64::INFINITY,
     }
 }
 

@@ -120,6 +120,30 @@ impl Interval {
         )
     }
 
+    /// `exp x` (monotone; never below 0).
+    pub fn exp(self) -> Interval {
+        let widen = |y: f64, s: f64| y + s * (LIBM_SLACK * y.abs() + f64::MIN_POSITIVE);
+        Interval::new(
+            widen(self.lo.exp(), -1.0).max(0.0),
+            widen(self.hi.exp(), 1.0),
+        )
+    }
+
+    /// `ln x` (monotone on `x > 0`; an interval reaching below 0 is not in its domain and
+    /// gives [`Interval::ENTIRE`]).
+    pub fn ln(self) -> Interval {
+        if self.lo < 0.0 {
+            return Interval::ENTIRE;
+        }
+        let widen = |y: f64, s: f64| y + s * (LIBM_SLACK * y.abs() + f64::MIN_POSITIVE);
+        let lo = if self.lo == 0.0 {
+            f64::NEG_INFINITY
+        } else {
+            widen(self.lo.ln(), -1.0)
+        };
+        Interval::new(lo, widen(self.hi.ln(), 1.0))
+    }
+
     /// `atan2(self, x)`: only the range `[−π, π]` is claimed.
     pub fn atan2(self, _x: Interval) -> Interval {
         Interval::new(-PI.next_up(), PI.next_up())
@@ -306,7 +330,9 @@ mod tests {
             }
             if a.lo >= 0.0 {
                 prop_assert!(a.sqrt().contains(x.sqrt()));
+                prop_assert!(a.ln().contains(x.ln()), "ln: {x} in {a:?}");
             }
+            prop_assert!(a.exp().contains(x.exp()), "exp: {x} in {a:?}");
             if n >= 0 || !a.contains(0.0) {
                 prop_assert!(a.powi(n).contains(x.powi(n)), "{a:?}^{n} ∌ {}", x.powi(n));
             }
