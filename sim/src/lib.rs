@@ -21,6 +21,7 @@
 //! ```
 
 pub mod accuracy;
+pub mod actuated;
 pub mod allocation;
 pub mod closed_loop;
 pub mod dense_lu;
