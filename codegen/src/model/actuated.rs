@@ -264,13 +264,16 @@ fn meta_name(ctx: &Ctx, meta: &RawMeta) -> Result<String, ModelError> {
     Ok(name)
 }
 
+/// The parameters kept as symbols: names, symbols, nominal values.
+type KeptParameters = (Vec<String>, Vec<NodeId>, Vec<f64>);
+
 /// `[identified] parameters` (optional): the parameters kept as symbols.
 fn identified(
     ctx: &Ctx,
     raw: Option<&RawIdentified>,
     parameters: &BTreeMap<String, f64>,
     arena: &mut Arena,
-) -> Result<(Vec<String>, Vec<NodeId>, Vec<f64>), ModelError> {
+) -> Result<KeptParameters, ModelError> {
     let Some(raw) = raw else {
         return Ok(Default::default());
     };
