@@ -62,7 +62,9 @@ pub use generate::{
 };
 pub use interpret::{InterpretError, InterpretedModel};
 pub use interval::Interval;
-pub use model::{ActuatedKernels, ActuatedModel, Model, ModelError, Trajectory, sha256_hex};
+pub use model::{
+    ActuatedKernels, ActuatedModel, ControllerModel, Model, ModelError, Trajectory, sha256_hex,
+};
 pub use reparameterise::Reduction;
 pub use structure::{StructuralFacts, structural_facts};
 pub use table::{KernelSpec, KernelTable, ModelLayout, TableError};

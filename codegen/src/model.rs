@@ -331,7 +331,9 @@ pub struct Model {
 }
 
 mod actuated;
+mod controller;
 pub use actuated::{ActuatedKernels, ActuatedModel};
+pub use controller::ControllerModel;
 
 /// A desired trajectory `η_d(t)` given as expressions of `t`.
 #[derive(Clone, Debug)]

@@ -7,6 +7,12 @@ use codegen::Tape;
 
 use crate::SimError;
 
+pub mod closed_loop;
+pub mod controller;
+
+pub use closed_loop::{ActuatedScenario, ClosedLoopRun};
+pub use controller::Controller;
+
 /// Actuated models built into the binary, by name (their files are embedded, so they
 /// load from any folder).
 pub const BUILTIN: &[(&str, &str)] = &[("remus100", include_str!("../../models/remus100.toml"))];
@@ -14,6 +20,7 @@ pub const BUILTIN: &[(&str, &str)] = &[("remus100", include_str!("../../models/r
 /// An actuated plant: its kernels, inputs and parameters.
 #[derive(Clone, Debug)]
 pub struct ActuatedPlant {
+    model: std::sync::Arc<codegen::ActuatedModel>,
     name: String,
     file: String,
     sha256: String,
@@ -72,6 +79,7 @@ impl ActuatedPlant {
             })
         };
         Ok(ActuatedPlant {
+            model: std::sync::Arc::new(m.clone()),
             rhs: tape(&k.rhs)?,
             state_jacobian: tape(&k.state_jacobian)?,
             input_jacobian: tape(&k.input_jacobian)?,
@@ -84,6 +92,11 @@ impl ActuatedPlant {
             theta_names: m.theta_names.clone(),
             theta: m.theta_values.clone(),
         })
+    }
+
+    /// The parsed model (what a controller file is checked against).
+    pub fn model(&self) -> &codegen::ActuatedModel {
+        &self.model
     }
 
     /// Model name.
@@ -167,7 +180,7 @@ impl ActuatedPlant {
     /// The rate of the whole state: the plant's, and the actuators' lags
     /// `ȧ = (clamp(command) − a)/T` (an actuator without a lag follows its command, so
     /// its position is the clamped command and its rate is not used).
-    fn rate(&self, s: &ActuatedState, command: &[f64]) -> ([f64; 12], Vec<f64>) {
+    pub(crate) fn rate(&self, s: &ActuatedState, command: &[f64]) -> ([f64; 12], Vec<f64>) {
         let target = self.clamp(command);
         let used: Vec<f64> = s
             .actuators

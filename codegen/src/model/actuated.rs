@@ -109,6 +109,8 @@ pub struct ActuatedModel {
     pub position: Vec<NodeId>,
     /// `ν` symbols (earth-relative body velocity).
     pub velocity: Vec<NodeId>,
+    /// The twelve state names (`η` then `ν`), as the file declares them.
+    pub state_names: Vec<String>,
     /// Input symbols `u` (after the limits).
     pub inputs: Vec<NodeId>,
     /// Input names.
@@ -203,6 +205,14 @@ impl ActuatedModel {
             description: raw.model.description.clone(),
             file: file.to_string(),
             arena,
+            state_names: raw
+                .states
+                .position
+                .get_ref()
+                .iter()
+                .chain(raw.states.velocity.get_ref())
+                .map(|s| s.get_ref().clone())
+                .collect(),
             position,
             velocity,
             inputs: inputs.symbols,

@@ -1,0 +1,247 @@
+//! Controllers written as data (`docs/remus100.md`, "Controllers as files"): a TOML file
+//! whose laws are expressions in the plant's states, the references a scenario gives,
+//! the controller's own states (integrators, reference filters) and its parameters. This
+//! module parses one against an actuated model (names must match the model's states and
+//! inputs) into expressions: one command per plant input, the rate of each internal state,
+//! and each internal state's initial value (an expression of the plant's state and the
+//! references at `t = 0`).
+
+use std::collections::{BTreeMap, HashMap};
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use super::{
+    ActuatedModel, Ctx, ModelError, SExpr, check_free, is_identifier, names_list,
+    numeric_parameters, parse_cell, resolve_table, sha256_hex,
+};
+use crate::expr::{Arena, NodeId};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMeta {
+    name: Spanned<String>,
+    #[serde(default)]
+    description: String,
+    /// The model it is written for.
+    plant: Spanned<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawReferences {
+    names: Spanned<Vec<Spanned<String>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawState {
+    initial: SExpr,
+    rate: SExpr,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawController {
+    controller: RawMeta,
+    #[serde(default)]
+    references: Option<RawReferences>,
+    #[serde(default)]
+    parameters: BTreeMap<String, SExpr>,
+    #[serde(default)]
+    states: BTreeMap<String, RawState>,
+    #[serde(default)]
+    definitions: BTreeMap<String, SExpr>,
+    outputs: BTreeMap<String, SExpr>,
+}
+
+/// A parsed controller: its symbols and laws.
+#[derive(Clone, Debug)]
+pub struct ControllerModel {
+    /// Controller name.
+    pub name: String,
+    /// Free text.
+    pub description: String,
+    /// File it came from.
+    pub file: String,
+    /// SHA-256 of the file's bytes.
+    pub source_sha256: String,
+    /// The arena.
+    pub arena: Arena,
+    /// The plant's twelve state symbols (`η`, `ν`).
+    pub plant_states: Vec<NodeId>,
+    /// Reference symbols, and their names.
+    pub references: Vec<NodeId>,
+    /// Reference names.
+    pub reference_names: Vec<String>,
+    /// Internal state symbols, and their names.
+    pub states: Vec<NodeId>,
+    /// Internal state names.
+    pub state_names: Vec<String>,
+    /// Each internal state's value at `t = 0` (of the plant's state and the references).
+    pub initial: Vec<NodeId>,
+    /// Each internal state's rate.
+    pub rates: Vec<NodeId>,
+    /// The command for each plant input, in the model's input order.
+    pub outputs: Vec<NodeId>,
+    /// Every law's inputs, in order: the plant's state, the references, the internal
+    /// states.
+    pub arguments: Vec<NodeId>,
+}
+
+impl ControllerModel {
+    /// Parse controller text for `plant`; `file` names it in errors.
+    pub fn from_str(
+        text: &str,
+        file: &str,
+        plant: &ActuatedModel,
+    ) -> Result<ControllerModel, ModelError> {
+        let ctx = Ctx { file, text };
+        let raw: RawController = toml::from_str(text).map_err(|e| ctx.toml_err(e))?;
+        let name = raw.controller.name.get_ref().clone();
+        if !is_identifier(&name) {
+            let span = Some(raw.controller.name.span());
+            return Err(ctx.err(span, "controller.name", "must be an identifier"));
+        }
+        if raw.controller.plant.get_ref() != &plant.name {
+            return Err(ctx.err(
+                Some(raw.controller.plant.span()),
+                "controller.plant",
+                format!(
+                    "written for `{}`, not for the model `{}`",
+                    raw.controller.plant.get_ref(),
+                    plant.name
+                ),
+            ));
+        }
+        let mut arena = Arena::new();
+        let mut scope: HashMap<String, NodeId> = HashMap::new();
+        let declare = |arena: &mut Arena, scope: &mut HashMap<String, NodeId>, n: &str| {
+            let s = arena.symbol(n);
+            scope.insert(n.to_string(), s);
+            s
+        };
+        let plant_states: Vec<NodeId> = plant
+            .state_names
+            .iter()
+            .map(|n| declare(&mut arena, &mut scope, n))
+            .collect();
+        let reference_names = match &raw.references {
+            Some(r) => names_list(&ctx, "references.names", &r.names, None)?,
+            None => Vec::new(),
+        };
+        declared(&ctx, "references.names", &reference_names, &scope)?;
+        let references: Vec<NodeId> = reference_names
+            .iter()
+            .map(|n| declare(&mut arena, &mut scope, n))
+            .collect();
+        let state_names: Vec<String> = raw.states.keys().cloned().collect();
+        declared(&ctx, "states", &state_names, &scope)?;
+        let states: Vec<NodeId> = state_names
+            .iter()
+            .map(|n| declare(&mut arena, &mut scope, n))
+            .collect();
+        let parameters = numeric_parameters(&ctx, &raw.parameters, &mut arena, &scope)?;
+        for (n, v) in &parameters {
+            let c = arena.constant(*v);
+            scope.insert(n.clone(), c);
+        }
+        resolve_table(
+            &ctx,
+            "definitions",
+            &raw.definitions,
+            &mut arena,
+            &mut scope,
+        )?;
+        let arguments: Vec<NodeId> = plant_states
+            .iter()
+            .chain(&references)
+            .chain(&states)
+            .copied()
+            .collect();
+        let mut initial = Vec::new();
+        let mut rates = Vec::new();
+        let at_start: Vec<NodeId> = plant_states.iter().chain(&references).copied().collect();
+        for (n, s) in &raw.states {
+            let field = format!("states.{n}.initial");
+            let i = parse_cell(&ctx, &field, &s.initial, &mut arena, &scope)?;
+            check_free(&ctx, &arena, &field, s.initial.span(), &[i], &at_start)?;
+            initial.push(i);
+            let field = format!("states.{n}.rate");
+            let r = parse_cell(&ctx, &field, &s.rate, &mut arena, &scope)?;
+            check_free(&ctx, &arena, &field, s.rate.span(), &[r], &arguments)?;
+            rates.push(r);
+        }
+        let outputs = outputs(&ctx, &raw.outputs, plant, &mut arena, &scope, &arguments)?;
+        Ok(ControllerModel {
+            name,
+            description: raw.controller.description.clone(),
+            file: file.to_string(),
+            source_sha256: sha256_hex(text.as_bytes()),
+            arena,
+            plant_states,
+            references,
+            reference_names,
+            states,
+            state_names,
+            initial,
+            rates,
+            outputs,
+            arguments,
+        })
+    }
+}
+
+/// New names may not repeat a plant state's or a reference's.
+fn declared(
+    ctx: &Ctx,
+    field: &str,
+    names: &[String],
+    scope: &HashMap<String, NodeId>,
+) -> Result<(), ModelError> {
+    match names
+        .iter()
+        .find(|n| scope.contains_key(*n) || !is_identifier(n))
+    {
+        Some(n) => Err(ctx.err(
+            None,
+            format!("{field}.{n}"),
+            format!("`{n}` is not a usable name here (a plant state's or already declared)"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// `[outputs]`: one command per plant input, in the model's input order.
+fn outputs(
+    ctx: &Ctx,
+    raw: &BTreeMap<String, SExpr>,
+    plant: &ActuatedModel,
+    arena: &mut Arena,
+    scope: &HashMap<String, NodeId>,
+    arguments: &[NodeId],
+) -> Result<Vec<NodeId>, ModelError> {
+    if let Some(extra) = raw.keys().find(|k| !plant.input_names.contains(k)) {
+        return Err(ctx.err(
+            Some(raw[extra].span()),
+            format!("outputs.{extra}"),
+            format!(
+                "`{extra}` is not an input of `{}` ({})",
+                plant.name,
+                plant.input_names.join(", ")
+            ),
+        ));
+    }
+    let mut out = Vec::new();
+    for input in &plant.input_names {
+        let Some(e) = raw.get(input) else {
+            let message = format!("missing: the command for the input `{input}`");
+            return Err(ctx.err(None, format!("outputs.{input}"), message));
+        };
+        let field = format!("outputs.{input}");
+        let node = parse_cell(ctx, &field, e, arena, scope)?;
+        check_free(ctx, arena, &field, e.span(), &[node], arguments)?;
+        out.push(node);
+    }
+    Ok(out)
+}
