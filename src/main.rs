@@ -108,7 +108,8 @@ enum Command {
         json: bool,
     },
     /// Simulate a built-in scenario (paper-ideal, paper-adaptive, bluerov2-ideal,
-    /// bluerov2-adaptive) or a scenario file.
+    /// bluerov2-adaptive; the REMUS 100 torpedo under its autopilot file:
+    /// remus100-depth-step, remus100-heading-step) or a scenario file.
     Simulate {
         /// Built-in name or file.
         scenario: String,
@@ -492,12 +493,32 @@ fn check_cmd(model: &str, json: bool) -> Result<ExitCode> {
 
 /// `auv simulate`: one scenario into `out`, with a summary on the terminal.
 fn simulate_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Result<ExitCode> {
+    if sim::actuated::ActuatedScenario::is_actuated(scenario) {
+        return simulate_actuated_cmd(scenario, model, out);
+    }
     let s = sim::Scenario::load_with_model(scenario, model)?;
     note_if_interpreted(s.model());
     // rows are streamed to timeseries.csv; nothing in `out` changes unless the run succeeds
     let summary = sim::simulate_into(&s, out)
         .with_context(|| format!("simulating `{}` (nothing was written)", s.name()))?;
     print!("{}", summary.terminal());
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `auv simulate` of an actuated vehicle under a controller file: the whole run in memory,
+/// then `timeseries.csv` and `summary.json` (nothing is written if the run fails).
+fn simulate_actuated_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Result<ExitCode> {
+    if model.is_some() {
+        anyhow::bail!(
+            "--model: `{scenario}` is a closed loop of an actuated vehicle; its file names the model and the controller"
+        );
+    }
+    let s = sim::actuated::ActuatedScenario::load(scenario)?;
+    let run = sim::actuated::closed_loop::simulate(&s)
+        .with_context(|| format!("simulating `{}` (nothing was written)", s.spec.name))?;
+    run.write(out)?;
+    println!("{}", run.terminal());
     println!("wrote {}", out.display());
     Ok(ExitCode::SUCCESS)
 }

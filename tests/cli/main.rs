@@ -392,6 +392,60 @@ fn bad_input_is_a_clear_error_with_nonzero_exit_and_no_output() {
 }
 
 #[test]
+fn simulate_runs_the_torpedo_under_its_controller_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("depth");
+    let o = auv()
+        .args(["simulate", "remus100-depth-step", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.contains("remus100_autopilot") && stdout.contains("depth error"),
+        "{stdout}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["final_depth_error"].as_f64().unwrap().abs() < 0.01,
+        "{summary}"
+    );
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.starts_with("t,x,y,z,") && header.contains("delta_s_cmd"),
+        "{header}"
+    );
+    assert_eq!(csv.lines().count(), 2002, "200 s at 0.1 s, and the header");
+    // a controller file for another plant, or a missing reference, is named; nothing written
+    let bad = dir.path().join("bad.toml");
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/scenarios/remus100-depth-step.toml"),
+    )
+    .unwrap();
+    std::fs::write(&bad, text.replace("psi_ref = 0.0\n", "")).unwrap();
+    let o = auv()
+        .args(["simulate"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(dir.path().join("never"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("references.psi_ref"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("never").exists());
+}
+
+#[test]
 fn simulate_runs_any_model_compiled_or_interpreted_and_says_which() {
     let dir = tempfile::tempdir().unwrap();
     let short = dir.path().join("short.toml");
