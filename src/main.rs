@@ -523,6 +523,46 @@ fn simulate_actuated_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Res
     Ok(ExitCode::SUCCESS)
 }
 
+/// `auv certify` of an actuated vehicle's closed loop on its scenario's `[certificate]` box:
+/// `certificate.json` and `certificate.md`; exit 0 only when the rate is proved.
+fn certify_actuated_cmd(
+    scenario: &str,
+    model: Option<&str>,
+    out: &Path,
+    json: bool,
+) -> Result<ExitCode> {
+    if model.is_some() {
+        anyhow::bail!("--model: `{scenario}` names its actuated model and controller");
+    }
+    let s = sim::actuated::ActuatedScenario::load(scenario)?;
+    let c = verify::actuated::certify(&s)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let text = json_text(&c)?;
+    sim::output::write_atomic(&out.join("certificate.json"), text.as_bytes())?;
+    sim::output::write_atomic(&out.join("certificate.md"), c.markdown().as_bytes())?;
+    if json {
+        print!("{text}");
+    } else {
+        let rate = match (c.proved_rate, c.sampled_rate) {
+            (Some(r), _) => format!("rate {r:.4e} /s proved on the box"),
+            (None, Some(r)) => format!("rate {r:.4e} /s on the samples only (sampled)"),
+            (None, None) => "no rate".into(),
+        };
+        let why = if c.reason.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", c.reason)
+        };
+        println!("{}: {}{why}; {rate}", c.scenario, c.status);
+        println!("wrote {}", out.display());
+    }
+    Ok(if c.status == "proved" {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
 /// `auv certify`: exit 0 only when every certificate proves its run as configured (by
 /// itself, or by the robust tube asked for), and every tube asked for is proved.
 fn certify_cmd(
@@ -532,6 +572,9 @@ fn certify_cmd(
     json: bool,
     tubes: verify::certify::Tubes,
 ) -> Result<ExitCode> {
+    if scenario.len() == 1 && sim::actuated::ActuatedScenario::is_actuated(&scenario[0]) {
+        return certify_actuated_cmd(&scenario[0], model, out, json);
+    }
     let names = if scenario.is_empty() {
         vec!["paper-ideal".to_string(), "paper-adaptive".to_string()]
     } else {

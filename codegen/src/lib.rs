@@ -63,7 +63,8 @@ pub use generate::{
 pub use interpret::{InterpretError, InterpretedModel};
 pub use interval::Interval;
 pub use model::{
-    ActuatedKernels, ActuatedModel, ControllerModel, Model, ModelError, Trajectory, sha256_hex,
+    ActuatedKernels, ActuatedModel, ClosedLoopExpressions, ControllerModel, Model, ModelError,
+    Trajectory, sha256_hex,
 };
 pub use reparameterise::Reduction;
 pub use structure::{StructuralFacts, structural_facts};

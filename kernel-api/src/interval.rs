@@ -144,9 +144,15 @@ impl Interval {
         Interval::new(lo, widen(self.hi.ln(), 1.0))
     }
 
-    /// `atan2(self, x)`: only the range `[−π, π]` is claimed.
-    pub fn atan2(self, _x: Interval) -> Interval {
-        Interval::new(-PI.next_up(), PI.next_up())
+    /// `atan2(self, x)`: `atan(y/x)` where `x > 0` throughout (the right half-plane, where
+    /// `atan2` is continuous); elsewhere only the range `[−π, π]` is claimed.
+    pub fn atan2(self, x: Interval) -> Interval {
+        let range = Interval::new(-PI.next_up(), PI.next_up());
+        if x.lo > 0.0 {
+            let a = (self / x).atan();
+            return Interval::new(a.lo.max(range.lo), a.hi.min(range.hi));
+        }
+        range
     }
 
     /// `sin x`.

@@ -446,6 +446,47 @@ fn simulate_runs_the_torpedo_under_its_controller_file() {
 }
 
 #[test]
+fn certify_says_what_it_proves_for_the_torpedo_loop_and_what_it_cannot() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cert");
+    let o = auv()
+        .args(["certify", "--scenario", "remus100-depth-step", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    // the scenario's box is too large for the enclosures: exit 1, with the numbers
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.contains("not proved") && stdout.contains("(sampled)"),
+        "{stdout}"
+    );
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("certificate.json")).unwrap())
+            .unwrap();
+    assert_eq!(c["status"], "not proved");
+    assert!(
+        c["proved_rate"].is_null() && c["sampled_rate"].as_f64().unwrap() > 0.0,
+        "{c}"
+    );
+    let margin = c["whole_box_margin"].as_array().unwrap();
+    assert!(
+        margin[0].as_f64().unwrap() < margin[1].as_f64().unwrap(),
+        "{c}"
+    );
+    let md = std::fs::read_to_string(out.join("certificate.md")).unwrap();
+    assert!(
+        md.contains("Sampled (not proved)") && !md.contains("Proved: the closed loop"),
+        "{md}"
+    );
+}
+
+#[test]
 fn simulate_runs_any_model_compiled_or_interpreted_and_says_which() {
     let dir = tempfile::tempdir().unwrap();
     let short = dir.path().join("short.toml");

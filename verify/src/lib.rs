@@ -22,6 +22,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod actuated;
 pub mod certify;
 pub mod check;
 pub mod excite;

@@ -114,7 +114,9 @@ impl ControllerModel {
                 ),
             ));
         }
-        let mut arena = Arena::new();
+        // the plant's arena: its state and input symbols are the controller's, so the two
+        // compose into one closed loop ([`ControllerModel::closed_loop`])
+        let mut arena = plant.arena.clone();
         let mut scope: HashMap<String, NodeId> = HashMap::new();
         let declare = |arena: &mut Arena, scope: &mut HashMap<String, NodeId>, n: &str| {
             let s = arena.symbol(n);
@@ -130,13 +132,13 @@ impl ControllerModel {
             Some(r) => names_list(&ctx, "references.names", &r.names, None)?,
             None => Vec::new(),
         };
-        declared(&ctx, "references.names", &reference_names, &scope)?;
+        declared(&ctx, "references.names", &reference_names, &scope, &arena)?;
         let references: Vec<NodeId> = reference_names
             .iter()
             .map(|n| declare(&mut arena, &mut scope, n))
             .collect();
         let state_names: Vec<String> = raw.states.keys().cloned().collect();
-        declared(&ctx, "states", &state_names, &scope)?;
+        declared(&ctx, "states", &state_names, &scope, &arena)?;
         let states: Vec<NodeId> = state_names
             .iter()
             .map(|n| declare(&mut arena, &mut scope, n))
@@ -192,17 +194,16 @@ impl ControllerModel {
     }
 }
 
-/// New names may not repeat a plant state's or a reference's.
+/// New names may not repeat a plant state's, input's or parameter's, or a reference's.
 fn declared(
     ctx: &Ctx,
     field: &str,
     names: &[String],
     scope: &HashMap<String, NodeId>,
+    arena: &Arena,
 ) -> Result<(), ModelError> {
-    match names
-        .iter()
-        .find(|n| scope.contains_key(*n) || !is_identifier(n))
-    {
+    let taken = |n: &String| scope.contains_key(n) || arena.find_symbol(n).is_some();
+    match names.iter().find(|n| taken(n) || !is_identifier(n)) {
         Some(n) => Err(ctx.err(
             None,
             format!("{field}.{n}"),
@@ -244,4 +245,71 @@ fn outputs(
         out.push(node);
     }
     Ok(out)
+}
+
+/// The closed loop of an actuated plant and a controller, as expressions in one arena.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopExpressions {
+    /// The arena (the controller's, with the lags added).
+    pub arena: Arena,
+    /// The state: `η`, `ν`, the inputs' positions (the plant's input symbols), the
+    /// controller's states.
+    pub state: Vec<NodeId>,
+    /// Its names, in order.
+    pub state_names: Vec<String>,
+    /// The rate of each state: the plant's right-hand side at the inputs' positions, the
+    /// lags `(command − position)/T`, the controller's rates. The commands enter
+    /// unclamped: the expressions are the loop's where every command lies within its
+    /// limits.
+    pub rates: Vec<NodeId>,
+    /// The commands, one per input.
+    pub commands: Vec<NodeId>,
+    /// Every expression's other inputs, in order: the references, then the plant's
+    /// kernel parameters (`Θ`).
+    pub parameters: Vec<NodeId>,
+}
+
+impl ControllerModel {
+    /// The closed loop with `plant` (the model this controller was parsed against). An
+    /// input without a lag (time constant 0) is refused: its position would be the
+    /// command itself, not a state.
+    pub fn closed_loop(&self, plant: &ActuatedModel) -> Result<ClosedLoopExpressions, ModelError> {
+        let mut arena = self.arena.clone();
+        let mut rates: Vec<NodeId> = plant.rhs.clone();
+        for (i, &t) in plant.input_time_constants.iter().enumerate() {
+            if t <= 0.0 {
+                return Err(ModelError {
+                    file: plant.file.clone(),
+                    line: None,
+                    field: format!("inputs.time_constants[{i}]"),
+                    message: "a closed loop needs every input lagged (time constant > 0)".into(),
+                });
+            }
+            let diff = arena.sub(self.outputs[i], plant.inputs[i]);
+            rates.push(arena.scale(diff, 1.0 / t));
+        }
+        rates.extend(&self.rates);
+        let mut state_names = plant.state_names.clone();
+        state_names.extend(plant.input_names.iter().cloned());
+        state_names.extend(self.state_names.iter().map(|n| format!("controller.{n}")));
+        Ok(ClosedLoopExpressions {
+            arena,
+            state: self
+                .plant_states
+                .iter()
+                .chain(&plant.inputs)
+                .chain(&self.states)
+                .copied()
+                .collect(),
+            state_names,
+            rates,
+            commands: self.outputs.clone(),
+            parameters: self
+                .references
+                .iter()
+                .chain(&plant.theta)
+                .copied()
+                .collect(),
+        })
+    }
 }

@@ -57,6 +57,19 @@ pub struct ActuatedScenarioSpec {
     /// Tracking errors are judged on `[settle_time, duration]` (default 0.6 × duration).
     #[serde(default)]
     pub settle_time: Option<f64>,
+    /// `[certificate]`: the region `auv certify` proves a contraction rate on.
+    #[serde(default)]
+    pub certificate: Option<RegionSpec>,
+}
+
+/// `[certificate]`: a box over some of the closed loop's states (by name: the plant's
+/// states, its inputs' positions, `controller.NAME`); every other state is held at its
+/// value at `t = 0`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegionSpec {
+    /// `name = [lo, hi]` for each state of the box.
+    pub states: BTreeMap<String, [f64; 2]>,
 }
 
 /// `[initial]`.
@@ -181,7 +194,7 @@ impl ActuatedScenario {
     }
 
     /// The flat state at `t = 0`: `η`, `ν`, the actuators, the controller's states.
-    fn initial_state(&self) -> Vec<f64> {
+    pub fn initial_state(&self) -> Vec<f64> {
         let i = &self.spec.initial;
         let n = self.plant.input_names().len();
         let mut x: Vec<f64> = i.eta.iter().chain(&i.nu).copied().collect();

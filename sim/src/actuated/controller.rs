@@ -19,6 +19,7 @@ pub const BUILTIN: &[(&str, &str)] = &[(
 pub struct Controller {
     name: String,
     file: String,
+    text: String,
     sha256: String,
     reference_names: Vec<String>,
     state_names: Vec<String>,
@@ -63,6 +64,7 @@ impl Controller {
             initial: tape(&c.initial)?,
             name: c.name.clone(),
             file: file.to_string(),
+            text: text.to_string(),
             sha256: c.source_sha256.clone(),
             reference_names: c.reference_names.clone(),
             state_names: c.state_names.clone(),
@@ -77,6 +79,11 @@ impl Controller {
     /// The file it came from.
     pub fn file(&self) -> &str {
         &self.file
+    }
+
+    /// The controller file's text (what a certificate parses again into expressions).
+    pub fn text(&self) -> &str {
+        &self.text
     }
 
     /// SHA-256 of the controller file.
