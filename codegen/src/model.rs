@@ -652,14 +652,19 @@ fn parse_inertia(
     scope: &HashMap<String, NodeId>,
 ) -> Result<Vec<NodeId>, ModelError> {
     let (base, added) = inertia_parts(ctx, raw, arena, scope)?;
-    let Some(ma) = added else {
-        return Ok(base);
-    };
-    Ok(base
-        .iter()
-        .zip(&ma)
-        .map(|(&x, &y)| arena.add(x, y))
-        .collect())
+    Ok(inertia_total(arena, &base, added.as_deref()))
+}
+
+/// `M` from its parts: the matrix or rigid body plus the added mass (if any).
+fn inertia_total(arena: &mut Arena, base: &[NodeId], added: Option<&[NodeId]>) -> Vec<NodeId> {
+    match added {
+        Some(ma) => base
+            .iter()
+            .zip(ma)
+            .map(|(&x, &y)| arena.add(x, y))
+            .collect(),
+        None => base.to_vec(),
+    }
 }
 
 /// `M`'s two parts: the matrix or rigid body, and the added mass (if given).
@@ -1186,14 +1191,16 @@ impl Model {
     /// Parse model text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<Model, ModelError> {
         let ctx = Ctx { file, text };
-        if ActuatedModel::is_actuated(text) {
-            return Err(ctx.err(
-                None,
-                "model.kind",
-                "an actuated model (inputs through fins and a propeller, docs/remus100.md): the paper's fully actuated controller and its kernels do not apply; read it with codegen::ActuatedModel",
-            ));
-        }
-        let raw: RawModel = toml::from_str(text).map_err(|e| ctx.toml_err(e))?;
+        let raw: RawModel = toml::from_str(text).map_err(|e| {
+            if ActuatedModel::is_actuated(text) {
+                return ctx.err(
+                    None,
+                    "model.kind",
+                    "an actuated model (inputs through fins and a propeller, docs/remus100.md): the paper's fully actuated controller and its kernels do not apply; read it with codegen::ActuatedModel",
+                );
+            }
+            ctx.toml_err(e)
+        })?;
         let name = model_name(&ctx, &raw.model)?;
         let mut arena = Arena::new();
         let mut scope: HashMap<String, NodeId> = HashMap::new();

@@ -201,35 +201,53 @@ impl ActuatedPlant {
 
     /// One classical Runge–Kutta step of `h` with the command held.
     pub fn step(&self, s: &ActuatedState, command: &[f64], h: f64) -> ActuatedState {
-        let moved = |s: &ActuatedState, k: &([f64; 12], Vec<f64>), c: f64| ActuatedState {
-            eta: std::array::from_fn(|i| s.eta[i] + c * k.0[i]),
-            nu: std::array::from_fn(|i| s.nu[i] + c * k.0[6 + i]),
-            actuators: s
-                .actuators
-                .iter()
-                .zip(&k.1)
-                .map(|(a, d)| a + c * d)
-                .collect(),
-        };
-        let k1 = self.rate(s, command);
-        let k2 = self.rate(&moved(s, &k1, h / 2.0), command);
-        let k3 = self.rate(&moved(s, &k2, h / 2.0), command);
-        let k4 = self.rate(&moved(s, &k3, h), command);
-        let w = |a: f64, b: f64, c: f64, d: f64| h / 6.0 * (a + 2.0 * b + 2.0 * c + d);
+        let x = rk4(&s.flat(), h, |y| {
+            let (f, lag) = self.rate(&ActuatedState::from_flat(y), command);
+            f.iter().copied().chain(lag).collect()
+        });
+        let mut next = ActuatedState::from_flat(&x);
         let target = self.clamp(command);
+        for (i, t) in self.time_constants.iter().enumerate() {
+            if *t <= 0.0 {
+                next.actuators[i] = target[i];
+            }
+        }
+        next
+    }
+}
+
+impl ActuatedState {
+    /// `[η, ν, actuators]` as one vector.
+    pub fn flat(&self) -> Vec<f64> {
+        self.eta
+            .iter()
+            .chain(&self.nu)
+            .chain(&self.actuators)
+            .copied()
+            .collect()
+    }
+
+    /// From `[η, ν, actuators, …]` (anything after the actuators is not read).
+    pub fn from_flat(x: &[f64]) -> ActuatedState {
         ActuatedState {
-            eta: std::array::from_fn(|i| s.eta[i] + w(k1.0[i], k2.0[i], k3.0[i], k4.0[i])),
-            nu: std::array::from_fn(|i| {
-                s.nu[i] + w(k1.0[6 + i], k2.0[6 + i], k3.0[6 + i], k4.0[6 + i])
-            }),
-            actuators: (0..s.actuators.len())
-                .map(|i| match self.time_constants[i] > 0.0 {
-                    true => s.actuators[i] + w(k1.1[i], k2.1[i], k3.1[i], k4.1[i]),
-                    false => target[i],
-                })
-                .collect(),
+            eta: std::array::from_fn(|i| x[i]),
+            nu: std::array::from_fn(|i| x[6 + i]),
+            actuators: x[12..].to_vec(),
         }
     }
+}
+
+/// One classical Runge–Kutta step of `h` for `ẋ = f(x)`.
+pub(crate) fn rk4(x: &[f64], h: f64, f: impl Fn(&[f64]) -> Vec<f64>) -> Vec<f64> {
+    let moved =
+        |k: &[f64], c: f64| -> Vec<f64> { x.iter().zip(k).map(|(a, b)| a + c * b).collect() };
+    let k1 = f(x);
+    let k2 = f(&moved(&k1, h / 2.0));
+    let k3 = f(&moved(&k2, h / 2.0));
+    let k4 = f(&moved(&k3, h));
+    (0..x.len())
+        .map(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+        .collect()
 }
 
 /// An open-loop run: the state at every output time.

@@ -37,7 +37,7 @@ pub const RATE_MARGIN: f64 = 0.8;
 pub struct ClosedLoopCertificate {
     /// Scenario name.
     pub scenario: String,
-    /// Model and controller names and their files' SHA-256.
+    /// Model name.
     pub model: String,
     /// SHA-256 of the model file.
     pub model_sha256: String,
@@ -91,7 +91,7 @@ struct LoopTapes {
 fn loop_tapes(
     s: &sim::actuated::ActuatedScenario,
     chosen: &[usize],
-) -> Result<(LoopTapes, codegen::ClosedLoopExpressions), VerifyError> {
+) -> Result<LoopTapes, VerifyError> {
     let plant = s.plant.model();
     let c = codegen::ControllerModel::from_str(s.controller.text(), s.controller.file(), plant)
         .map_err(VerifyError::Model)?;
@@ -108,7 +108,7 @@ fn loop_tapes(
         commands: tape(&cl.commands)?,
         n: chosen.len(),
     };
-    Ok((tapes, cl))
+    Ok(tapes)
 }
 
 /// The box's state indices and bounds, checked: known names, `lo ≤ hi`, inputs' positions
@@ -173,7 +173,7 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
             .map(|n| format!("controller.{n}")),
     );
     let (chosen, bounds) = region(s, &names)?;
-    let (tapes, _) = loop_tapes(s, &chosen)?;
+    let tapes = loop_tapes(s, &chosen)?;
     let x0 = s.initial_state();
     let params: Vec<f64> = s
         .references
@@ -453,7 +453,7 @@ impl Problem<'_> {
     /// The midpoint matrix's smallest eigenvalue and the bound a box must beat (see
     /// [`ClosedLoopCertificate::whole_box_margin`]); `None` when the enclosure is not finite.
     fn margin(&self, b: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> Option<[f64; 2]> {
-        let (q, extra) = self.box_matrix(b, p, lambda)?;
+        let (q, extra) = self.box_matrix(&self.box_arguments(b), p, lambda)?;
         Some([q.symmetric_eigenvalues().min(), extra])
     }
 
@@ -467,16 +467,17 @@ impl Problem<'_> {
         x
     }
 
-    /// `−(JcᵀP + PJc + 2λP)` at the enclosure's midpoint, and the 2-norm bound on the
-    /// enclosure's radius and the rounding of forming it.
+    /// `−(JcᵀP + PJc + 2λP)` at the midpoint of the Jacobian's enclosure over the interval
+    /// arguments `x`, and the 2-norm bound on the enclosure's radius and the rounding of
+    /// forming it.
     fn box_matrix(
         &self,
-        b: &[[f64; 2]],
+        x: &[Interval],
         p: &DMatrix<f64>,
         lambda: f64,
     ) -> Option<(DMatrix<f64>, f64)> {
         let n = self.tapes.n;
-        let enclosure = self.tapes.jacobian.eval_interval(&self.box_arguments(b));
+        let enclosure = self.tapes.jacobian.eval_interval(x);
         if enclosure
             .iter()
             .any(|e| !(e.lo.is_finite() && e.hi.is_finite()))
@@ -501,7 +502,8 @@ impl Problem<'_> {
     }
 
     fn check_box(&self, b: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> BoxVerdict {
-        let commands = self.tapes.commands.eval_interval(&self.box_arguments(b));
+        let x = self.box_arguments(b);
+        let commands = self.tapes.commands.eval_interval(&x);
         let inside = commands
             .iter()
             .zip(&self.limits)
@@ -509,7 +511,7 @@ impl Problem<'_> {
         if !inside {
             return BoxVerdict::Saturated;
         }
-        match self.box_matrix(b, p, lambda) {
+        match self.box_matrix(&x, p, lambda) {
             Some((q, extra)) => match prove_positive_definite(&q, extra) {
                 PdOutcome::Proved { .. } => BoxVerdict::Proved,
                 _ => BoxVerdict::Open,

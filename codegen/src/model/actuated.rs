@@ -20,9 +20,10 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::{
-    Ctx, ModelError, RawInertia, RawKinematics, RawRestoring, RawStates, SExpr, check_free,
-    declare_states, inertia_parts, is_identifier, names_list, numeric_parameters, parse_cell,
-    parse_kinematics, parse_matrix, parse_restoring, parse_vector, resolve_table, sha256_hex,
+    Ctx, Identified, ModelError, RawIdentified, RawInertia, RawKinematics, RawRestoring, RawStates,
+    SExpr, check_free, declare_states, identified_parameters, inertia_parts, inertia_total,
+    is_identifier, names_list, numeric_parameters, parse_cell, parse_kinematics, parse_matrix,
+    parse_restoring, parse_vector, resolve_table, sha256_hex,
 };
 use crate::expr::{Arena, NodeId};
 
@@ -69,12 +70,6 @@ struct RawDynamics {
     restoring: Spanned<RawRestoring>,
     /// `τ(η, ν, u)`: every other generalised force (inputs, lift, cross-flow drag).
     forces: Spanned<Vec<SExpr>>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawIdentified {
-    parameters: Spanned<Vec<Spanned<String>>>,
 }
 
 #[derive(Deserialize)]
@@ -166,8 +161,18 @@ impl ActuatedModel {
         let mut scope: HashMap<String, NodeId> = HashMap::new();
         let (position, velocity) = declare_states(&ctx, &raw.states, &mut arena, &mut scope)?;
         let parameters = numeric_parameters(&ctx, &raw.parameters, &mut arena, &scope)?;
-        let (theta_names, theta, theta_values) =
-            identified(&ctx, raw.identified.as_ref(), &parameters, &mut arena)?;
+        let Identified {
+            names: theta_names,
+            symbols: theta,
+            values: theta_values,
+        } = match &raw.identified {
+            Some(i) => identified_parameters(&ctx, i, &parameters, &mut arena)?,
+            None => Identified {
+                names: Vec::new(),
+                symbols: Vec::new(),
+                values: Vec::new(),
+            },
+        };
         for (pname, &value) in &parameters {
             let node = match theta_names.iter().position(|n| n == pname) {
                 Some(i) => theta[i],
@@ -272,36 +277,6 @@ fn meta_name(ctx: &Ctx, meta: &RawMeta) -> Result<String, ModelError> {
         ));
     }
     Ok(name)
-}
-
-/// The parameters kept as symbols: names, symbols, nominal values.
-type KeptParameters = (Vec<String>, Vec<NodeId>, Vec<f64>);
-
-/// `[identified] parameters` (optional): the parameters kept as symbols.
-fn identified(
-    ctx: &Ctx,
-    raw: Option<&RawIdentified>,
-    parameters: &BTreeMap<String, f64>,
-    arena: &mut Arena,
-) -> Result<KeptParameters, ModelError> {
-    let Some(raw) = raw else {
-        return Ok(Default::default());
-    };
-    let names = names_list(ctx, "identified.parameters", &raw.parameters, None)?;
-    let mut symbols = Vec::new();
-    let mut values = Vec::new();
-    for (i, n) in names.iter().enumerate() {
-        let Some(&v) = parameters.get(n) else {
-            return Err(ctx.err(
-                Some(raw.parameters.get_ref()[i].span()),
-                format!("identified.parameters[{i}]"),
-                format!("`{n}` is not a declared parameter"),
-            ));
-        };
-        symbols.push(arena.symbol(n));
-        values.push(v);
-    }
-    Ok((names, symbols, values))
 }
 
 /// `[inputs]`, read.
@@ -419,14 +394,7 @@ impl Dynamics<'_> {
         scope: &HashMap<String, NodeId>,
     ) -> Result<(Vec<NodeId>, Vec<NodeId>), ModelError> {
         let (base, added) = inertia_parts(ctx, &dy.inertia, arena, scope)?;
-        let inertia: Vec<NodeId> = match &added {
-            Some(ma) => base
-                .iter()
-                .zip(ma)
-                .map(|(&x, &y)| arena.add(x, y))
-                .collect(),
-            None => base.clone(),
-        };
+        let inertia = inertia_total(arena, &base, added.as_deref());
         check_free(
             ctx,
             arena,

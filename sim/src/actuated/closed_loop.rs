@@ -8,7 +8,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{ActuatedPlant, ActuatedState, Controller};
+use super::{ActuatedPlant, ActuatedState, Controller, rk4};
 use crate::SimError;
 use crate::output::{write_atomic, write_f64};
 
@@ -103,13 +103,7 @@ pub struct ActuatedScenario {
     settle_time: f64,
 }
 
-fn field_err(file: &str, field: &str, message: impl Into<String>) -> SimError {
-    SimError::Scenario {
-        file: file.to_string(),
-        field: field.to_string(),
-        message: message.into(),
-    }
-}
+use crate::scenario::spec::scenario_error as field_err;
 
 impl ActuatedScenario {
     /// Whether `name_or_path` is a built-in closed-loop scenario of an actuated vehicle, or
@@ -210,11 +204,7 @@ impl ActuatedScenario {
         let (commands, own_rates) = self
             .controller
             .laws(&x[..12], &self.references, &x[12 + n..]);
-        let s = ActuatedState {
-            eta: std::array::from_fn(|i| x[i]),
-            nu: std::array::from_fn(|i| x[6 + i]),
-            actuators: x[12..12 + n].to_vec(),
-        };
+        let s = ActuatedState::from_flat(&x[..12 + n]);
         let (f, lag) = self.plant.rate(&s, &commands);
         let mut dx: Vec<f64> = f.to_vec();
         dx.extend(lag);
@@ -264,12 +254,13 @@ fn check_initial(file: &str, i: &InitialSpec, plant: &ActuatedPlant) -> Result<(
             format!("entry {k} is not finite"),
         ));
     }
-    if i.eta[4].abs() > 1.4 {
+    let margin = generated::vehicle::DEFAULT_SINGULARITY_MARGIN;
+    if generated::vehicle::check_pitch(i.eta[4], margin).is_err() {
         return Err(field_err(
             file,
             "initial.eta",
             format!(
-                "θ(0) = {} rad is too near the singularity θ = ±π/2 (|θ| ≤ 1.4)",
+                "θ(0) = {} rad is within {margin} rad of the singularity θ = ±π/2",
                 i.eta[4]
             ),
         ));
@@ -310,7 +301,7 @@ pub struct ClosedLoopRun {
 pub struct ActuatedSummary {
     /// Scenario name.
     pub scenario: String,
-    /// Model and its SHA-256.
+    /// Model name.
     pub model: String,
     /// SHA-256 of the model file.
     pub model_sha256: String,
@@ -373,19 +364,6 @@ pub fn simulate(s: &ActuatedScenario) -> Result<ClosedLoopRun, SimError> {
         rows,
         summary,
     })
-}
-
-/// One classical Runge–Kutta step.
-fn rk4(x: &[f64], h: f64, f: impl Fn(&[f64]) -> Vec<f64>) -> Vec<f64> {
-    let moved =
-        |k: &[f64], c: f64| -> Vec<f64> { x.iter().zip(k).map(|(a, b)| a + c * b).collect() };
-    let k1 = f(x);
-    let k2 = f(&moved(&k1, h / 2.0));
-    let k3 = f(&moved(&k2, h / 2.0));
-    let k4 = f(&moved(&k3, h));
-    (0..x.len())
-        .map(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
-        .collect()
 }
 
 fn columns(s: &ActuatedScenario) -> Vec<String> {

@@ -21,11 +21,7 @@ pub(super) struct Check<'a> {
 
 impl Check<'_> {
     pub(super) fn err(&self, field: &str, message: impl Into<String>) -> SimError {
-        SimError::Scenario {
-            file: self.file.to_string(),
-            field: field.to_string(),
-            message: message.into(),
-        }
+        super::spec::scenario_error(self.file, field, message)
     }
 
     pub(super) fn required<T>(&self, field: &str, v: Option<T>) -> Result<T, SimError> {

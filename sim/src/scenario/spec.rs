@@ -344,11 +344,11 @@ fn to_value<T: Serialize>(value: &T) -> Result<Value, SimError> {
 }
 
 /// A scenario error naming the file and the field.
-fn scenario_error(file: &str, field: &str, message: String) -> SimError {
+pub(crate) fn scenario_error(file: &str, field: &str, message: impl Into<String>) -> SimError {
     SimError::Scenario {
         file: file.to_string(),
         field: field.to_string(),
-        message,
+        message: message.into(),
     }
 }
 
@@ -410,11 +410,7 @@ impl ScenarioSpec {
     pub fn to_table(&self) -> Result<Table, SimError> {
         match to_value(self)? {
             Value::Table(t) => Ok(t),
-            _ => Err(scenario_error(
-                "(scenario)",
-                "(fields)",
-                "not a table".into(),
-            )),
+            _ => Err(scenario_error("(scenario)", "(fields)", "not a table")),
         }
     }
 
