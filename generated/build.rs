@@ -109,6 +109,39 @@ fn registries(names: &[String], identifiable_names: &[String]) -> String {
     modules
 }
 
+/// The compiled module of the actuated model at `path` (its module name and source), with
+/// every controller file in `controllers_dir` written for it (`plant = NAME`).
+fn actuated_module(path: &Path, rel: &str, controllers_dir: &Path) -> (String, String) {
+    let text = fs::read_to_string(path).unwrap_or_else(|e| fail(&format!("{rel}: {e}")));
+    let mut model = codegen::ActuatedModel::from_str(&text, rel)
+        .unwrap_or_else(|e| fail(&format!("{e}\n(`auv check --model {rel}` reports it)")));
+    println!("cargo:rerun-if-changed={}", controllers_dir.display());
+    let mut controllers = Vec::new();
+    for file in toml_files(controllers_dir) {
+        println!("cargo:rerun-if-changed={}", file.display());
+        let crel = format!(
+            "models/controllers/{}",
+            file.file_name().expect("file").display()
+        );
+        let ctext = fs::read_to_string(&file).unwrap_or_else(|e| fail(&format!("{crel}: {e}")));
+        let plant = ctext.parse::<toml::Table>().ok().and_then(|t| {
+            t.get("controller")?
+                .get("plant")?
+                .as_str()
+                .map(String::from)
+        });
+        if plant.as_deref() == Some(model.name.as_str()) {
+            let c = codegen::ControllerModel::from_str(&ctext, &crel, &model)
+                .unwrap_or_else(|e| fail(&e.to_string()));
+            controllers.push(c);
+        }
+    }
+    let module = format!("{}_actuated", model.name);
+    let source = codegen::generate_actuated_source(&mut model, &controllers, rel)
+        .unwrap_or_else(|e| fail(&format!("{rel}: cannot generate kernels: {e}")));
+    (module, source)
+}
+
 /// Random expression kernels for the emitted-code property test.
 fn random_kernels_source() -> String {
     let (arena, kernels, _) = codegen::testgen::random_kernels(0x5EED, 24);
@@ -148,6 +181,7 @@ fn main() {
     let mut identifiable_names: Vec<String> = Vec::new();
     // model and trajectory files, embedded in the binary (`SOURCES`)
     let mut sources: Vec<String> = Vec::new();
+    let mut actuated: Vec<String> = Vec::new();
     for path in toml_files(&models_dir) {
         println!("cargo:rerun-if-changed={}", path.display());
         let rel = path
@@ -156,8 +190,14 @@ fn main() {
             .display()
             .to_string();
         if fs::read_to_string(&path).is_ok_and(|t| codegen::ActuatedModel::is_actuated(&t)) {
-            // an actuated model (docs/remus100.md): its kernels are interpreted, not
-            // compiled into this table (the paper's kernels do not apply to it)
+            // an actuated model (docs/remus100.md): compiled into its own module and
+            // `ACTUATED` (the paper's kernel table does not apply to it)
+            let (module, source) = actuated_module(&path, &rel, &models_dir.join("controllers"));
+            modules.push_str(&format!(
+                "#[doc = \"Compiled kernels of the actuated model `{rel}` and its controller files.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {module} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{module}.rs\")); }}\n"
+            ));
+            actuated.push(module.clone());
+            outputs.push((format!("{module}.rs"), source));
             continue;
         }
         let generated = codegen::Model::from_file(&path)
@@ -216,6 +256,14 @@ fn main() {
         }
     }
     modules.push_str(&registries(&names, &identifiable_names));
+    modules.push_str(&format!(
+        "/// Every compiled actuated model, in file order.\npub static ACTUATED: &[&CompiledActuated] = &[{}];\n",
+        actuated
+            .iter()
+            .map(|m| format!("&{m}::TABLE"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
     let mut trajectories = Vec::new();
     let mut rels = Vec::new();
     for path in toml_files(&traj_dir) {

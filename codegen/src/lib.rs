@@ -36,6 +36,8 @@ pub mod export;
 pub mod expr;
 #[cfg(feature = "emit")]
 pub mod generate;
+#[cfg(feature = "emit")]
+pub mod generate_actuated;
 pub mod interpret;
 pub mod kernel;
 pub mod model;
@@ -60,6 +62,8 @@ pub use generate::{
     GenerateError, GeneratedSource, KernelReport, generate_model_source,
     generate_trajectories_source,
 };
+#[cfg(feature = "emit")]
+pub use generate_actuated::generate_actuated_source;
 pub use interpret::{InterpretError, InterpretedModel};
 pub use interval::Interval;
 pub use model::{

@@ -1,7 +1,8 @@
 //! Simulation of an actuated vehicle (`kind = "actuated"`, docs/remus100.md): the
 //! commanded inputs are clamped to their limits and pass through first-order lags, the
 //! right-hand side sees the lagged (and clamped) inputs, and the kernels are the
-//! generator's, evaluated on tapes (interpreted, not compiled).
+//! generator's: compiled at build time for the files in `models/` (dispatched by the
+//! file's SHA-256), evaluated on tapes (interpreted) for any other file.
 
 use codegen::Tape;
 
@@ -32,6 +33,8 @@ pub struct ActuatedPlant {
     time_constants: Vec<f64>,
     theta_names: Vec<String>,
     theta: Vec<f64>,
+    /// The build's compiled kernels of this very file (same SHA-256), when there are.
+    compiled: Option<&'static generated::CompiledActuated>,
 }
 
 /// The state of an actuated run: `η`, `ν` and the actuators' positions.
@@ -91,7 +94,20 @@ impl ActuatedPlant {
             time_constants: m.input_time_constants.clone(),
             theta_names: m.theta_names.clone(),
             theta: m.theta_values.clone(),
+            compiled: generated::compiled_actuated(&m.source_sha256),
         })
+    }
+
+    /// The same plant evaluated by the interpreter only (the compiled kernels' oracle).
+    pub fn interpreted(mut self) -> ActuatedPlant {
+        self.compiled = None;
+        self
+    }
+
+    /// The compiled kernels this plant dispatches to, when its file is one the build
+    /// compiled.
+    pub fn compiled(&self) -> Option<&'static generated::CompiledActuated> {
+        self.compiled
     }
 
     /// The parsed model (what a controller file is checked against).
@@ -165,6 +181,12 @@ impl ActuatedPlant {
 
     /// `plant_rhs_actuated`: `[η̇; ν̇]` at `u` (clamped to the limits first).
     pub fn rhs(&self, eta: &[f64; 6], nu: &[f64; 6], u: &[f64]) -> [f64; 12] {
+        if let Some(c) = self.compiled {
+            let mut out = [0.0; 12];
+            if (c.rhs)(eta, nu, &self.clamp(u), &self.theta, &mut out).is_some() {
+                return out;
+            }
+        }
         let out = self.rhs.eval(&self.arguments(eta, nu, u));
         std::array::from_fn(|i| out[i])
     }
@@ -173,6 +195,16 @@ impl ActuatedPlant {
     /// clamped (the derivative in `u` is the right-hand side's at the clamped value; the
     /// clamp's own derivative, 0 outside the limits, is the actuator model's).
     pub fn jacobians(&self, eta: &[f64; 6], nu: &[f64; 6], u: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        if let Some(c) = self.compiled {
+            let (mut a, mut b) = (vec![0.0; 144], vec![0.0; 12 * u.len()]);
+            let v = self.clamp(u);
+            if (c.state_jacobian)(eta, nu, &v, &self.theta, &mut a)
+                .and((c.input_jacobian)(eta, nu, &v, &self.theta, &mut b))
+                .is_some()
+            {
+                return (a, b);
+            }
+        }
         let x = self.arguments(eta, nu, u);
         (self.state_jacobian.eval(&x), self.input_jacobian.eval(&x))
     }
@@ -303,6 +335,60 @@ mod tests {
             eta: [0.0; 6],
             nu: [0.0; 6],
             actuators: vec![0.0; n_inputs],
+        }
+    }
+
+    /// A random state of the REMUS 100 envelope (and beyond: saturated fins, reverse
+    /// thrust), from a fixed seed.
+    fn random_state(k: u64) -> ([f64; 6], [f64; 6], [f64; 3], [f64; 2]) {
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k + 1);
+        let mut r = |lo: f64, hi: f64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            lo + (hi - lo) * (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let eta = [
+            r(-50., 50.),
+            r(-50., 50.),
+            r(0., 30.),
+            r(-0.3, 0.3),
+            r(-0.6, 0.6),
+            r(-3.1, 3.1),
+        ];
+        let nu = [
+            r(-0.5, 2.6),
+            r(-0.4, 0.4),
+            r(-0.4, 0.4),
+            r(-0.3, 0.3),
+            r(-0.3, 0.3),
+            r(-0.3, 0.3),
+        ];
+        let u = [r(-0.4, 0.4), r(-0.4, 0.4), r(-1600., 1600.)];
+        (eta, nu, u, [r(0., 0.5), r(-3.1, 3.1)])
+    }
+
+    #[test]
+    fn compiled_plant_kernels_agree_with_the_interpreter() {
+        let compiled = ActuatedPlant::load("remus100").unwrap();
+        assert!(
+            compiled.compiled().is_some(),
+            "models/remus100.toml is compiled"
+        );
+        for k in 0..200 {
+            let (eta, nu, u, current) = random_state(k);
+            let mut a = compiled.clone();
+            a.set_parameter("V_c", current[0]).unwrap();
+            a.set_parameter("beta_c", current[1]).unwrap();
+            let b = a.clone().interpreted();
+            let close = |x: &[f64], y: &[f64]| {
+                x.iter()
+                    .zip(y)
+                    .all(|(p, q)| (p - q).abs() <= 1e-10 * (1.0 + q.abs()))
+            };
+            assert!(close(&a.rhs(&eta, &nu, &u), &b.rhs(&eta, &nu, &u)), "{k}");
+            let (ja, jb) = (a.jacobians(&eta, &nu, &u), b.jacobians(&eta, &nu, &u));
+            assert!(close(&ja.0, &jb.0) && close(&ja.1, &jb.1), "{k}");
         }
     }
 

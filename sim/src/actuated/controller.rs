@@ -1,6 +1,7 @@
 //! A controller file (`models/controllers/`) compiled to tapes against its plant: the
 //! commands, the internal states' rates and their initial values, evaluated by the
-//! interpreter (docs/remus100.md, "Controllers as files").
+//! build's compiled kernels when the file is one in `models/controllers/` (same SHA-256),
+//! else by the interpreter (docs/remus100.md, "Controllers as files").
 
 use codegen::Tape;
 
@@ -26,6 +27,8 @@ pub struct Controller {
     commands: Tape,
     rates: Tape,
     initial: Tape,
+    /// The build's compiled kernels of this very file for this very plant, when there are.
+    compiled: Option<&'static generated::CompiledController>,
 }
 
 impl Controller {
@@ -68,7 +71,23 @@ impl Controller {
             sha256: c.source_sha256.clone(),
             reference_names: c.reference_names.clone(),
             state_names: c.state_names.clone(),
+            compiled: plant.compiled().and_then(|m| {
+                let mut all = m.controllers.iter();
+                all.find(|k| k.sha256 == c.source_sha256)
+            }),
         })
+    }
+
+    /// The same controller evaluated by the interpreter only (the compiled kernels'
+    /// oracle).
+    pub fn interpreted(mut self) -> Controller {
+        self.compiled = None;
+        self
+    }
+
+    /// Whether its laws run compiled.
+    pub fn is_compiled(&self) -> bool {
+        self.compiled.is_some()
     }
 
     /// Controller name.
@@ -112,6 +131,12 @@ impl Controller {
     /// The internal states at `t = 0`.
     pub fn initial_states(&self, plant_state: &[f64], references: &[f64]) -> Vec<f64> {
         let zeros = vec![0.0; self.state_names.len()];
+        if let Some(c) = self.compiled {
+            let mut out = zeros.clone();
+            if (c.initial)(plant_state, references, &mut out).is_some() {
+                return out;
+            }
+        }
         self.initial
             .eval(&Self::arguments(plant_state, references, &zeros))
     }
@@ -123,7 +148,53 @@ impl Controller {
         references: &[f64],
         own: &[f64],
     ) -> (Vec<f64>, Vec<f64>) {
+        if let Some(c) = self.compiled {
+            let mut out = vec![0.0; self.commands.n_outputs() + own.len()];
+            if (c.laws)(plant_state, references, own, &mut out).is_some() {
+                let rates = out.split_off(self.commands.n_outputs());
+                return (out, rates);
+            }
+        }
         let x = Self::arguments(plant_state, references, own);
         (self.commands.eval(&x), self.rates.eval(&x))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn compiled_and_interpreted_controller_files_agree() {
+        let plant = ActuatedPlant::load("remus100").unwrap();
+        for (name, _) in BUILTIN {
+            let compiled = Controller::load(name, &plant).unwrap();
+            assert!(compiled.is_compiled(), "{name} is compiled");
+            let interpreted = compiled.clone().interpreted();
+            let n = compiled.reference_names().len();
+            let m = compiled.state_names().len();
+            for k in 0..100 {
+                let v = |i: usize| ((k * 31 + i * 17) % 97) as f64 / 97.0 - 0.5;
+                let x: Vec<f64> = (0..12).map(|i| 3.0 * v(i)).collect();
+                let r: Vec<f64> = (0..n).map(|i| 20.0 * v(12 + i)).collect();
+                let own: Vec<f64> = (0..m).map(|i| v(40 + i)).collect();
+                let (a, b) = (compiled.laws(&x, &r, &own), interpreted.laws(&x, &r, &own));
+                let all_a = a.0.iter().chain(&a.1);
+                for (p, q) in all_a.zip(b.0.iter().chain(&b.1)) {
+                    assert!(
+                        (p - q).abs() <= 1e-10 * (1.0 + q.abs()),
+                        "{name} {k}: {p} {q}"
+                    );
+                }
+                let (ia, ib) = (
+                    compiled.initial_states(&x, &r),
+                    interpreted.initial_states(&x, &r),
+                );
+                assert_eq!(ia.len(), m);
+                for (p, q) in ia.iter().zip(&ib) {
+                    assert!((p - q).abs() <= 1e-10 * (1.0 + q.abs()), "{name} {k}");
+                }
+            }
+        }
     }
 }
