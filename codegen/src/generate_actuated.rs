@@ -118,24 +118,16 @@ fn plant_kernels(model: &mut ActuatedModel) -> Vec<Kernel> {
 /// of its states, and `initial(plant, references)`.
 fn controller_kernels(c: &ControllerModel) -> Vec<Kernel> {
     let plant = || input("plant", "the plant's state [η; ν]", &c.plant_states);
-    let references = || {
-        input(
-            "references",
-            "the references, in the file's order",
-            &c.references,
-        )
-    };
+    let references = || input("references", "the references, in order", &c.references);
+    let own = || input("own", "the controller's states", &c.states);
     let outputs: Vec<NodeId> = c.outputs.iter().chain(&c.rates).copied().collect();
     let rows = outputs.len();
-    vec![
+    let laws_doc = "the commands (one per plant input), then the rates of the controller's states";
+    let mut kernels = vec![
         kernel(
             "laws",
-            "the commands (one per plant input), then the rates of the controller's states",
-            vec![
-                plant(),
-                references(),
-                input("own", "the controller's states", &c.states),
-            ],
+            laws_doc,
+            vec![plant(), references(), own()],
             rows,
             1,
             outputs,
@@ -148,7 +140,13 @@ fn controller_kernels(c: &ControllerModel) -> Vec<Kernel> {
             1,
             c.initial.clone(),
         ),
-    ]
+    ];
+    if let Some(g) = &c.guidance {
+        let summary = "the waypoint guidance's switch: the leg is done when it is ≥ 0";
+        let args = vec![plant(), references(), own()];
+        kernels.push(kernel("switch", summary, args, 1, 1, vec![g.switch]));
+    }
+    kernels
 }
 
 /// The source of `model`'s compiled module, with one submodule per controller.
@@ -165,6 +163,10 @@ pub fn generate_actuated_source(
         let body = emit_all(&c.arena, &controller_kernels(c))?;
         let (name, sha) = (&c.name, &c.source_sha256);
         let (nr, ns) = (c.references.len(), c.states.len());
+        let switch = match c.guidance {
+            Some(_) => quote!(Some(#module::switch_slices)),
+            None => quote!(None),
+        };
         items.extend(quote! {
             #[doc = concat!(" Kernels of the controller file `", #name, "`.")]
             pub mod #module { #body }
@@ -177,6 +179,7 @@ pub fn generate_actuated_source(
                 states: #ns,
                 laws: #module::laws_slices,
                 initial: #module::initial_slices,
+                switch: #switch,
             }
         });
     }

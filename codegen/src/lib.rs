@@ -67,8 +67,8 @@ pub use generate_actuated::generate_actuated_source;
 pub use interpret::{InterpretError, InterpretedModel};
 pub use interval::Interval;
 pub use model::{
-    ActuatedKernels, ActuatedModel, ClosedLoopExpressions, ControllerModel, Model, ModelError,
-    Trajectory, sha256_hex,
+    ActuatedKernels, ActuatedModel, ClosedLoopExpressions, ControllerModel, GuidanceLaw, Model,
+    ModelError, Trajectory, sha256_hex,
 };
 pub use reparameterise::Reduction;
 pub use structure::{StructuralFacts, structural_facts};

@@ -333,7 +333,7 @@ pub struct Model {
 mod actuated;
 mod controller;
 pub use actuated::{ActuatedKernels, ActuatedModel};
-pub use controller::{ClosedLoopExpressions, ControllerModel};
+pub use controller::{ClosedLoopExpressions, ControllerModel, GuidanceLaw};
 
 /// A desired trajectory `η_d(t)` given as expressions of `t`.
 #[derive(Clone, Debug)]

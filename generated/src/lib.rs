@@ -35,6 +35,9 @@ pub use vehicle::{AdaptiveGains, ControlGains, KernelError, Vehicle};
 /// kernel on slices; `None` when a slice's length is not the kernel's.
 pub type ControllerKernel = fn(&[f64], &[f64], &[f64], &mut [f64]) -> Option<()>;
 
+/// `initial(plant, references, out)`: a compiled kernel on slices.
+pub type InitialKernel = fn(&[f64], &[f64], &mut [f64]) -> Option<()>;
+
 /// The compiled kernels of a controller file (docs/remus100.md, "Controllers as files").
 #[derive(Debug)]
 pub struct CompiledController {
@@ -50,7 +53,10 @@ pub struct CompiledController {
     /// input), then the rates of its states.
     pub laws: ControllerKernel,
     /// `initial(plant [η; ν], references, out)`: its states at `t = 0`.
-    pub initial: fn(&[f64], &[f64], &mut [f64]) -> Option<()>,
+    pub initial: InitialKernel,
+    /// `switch(plant, references, own states, out)`: the waypoint guidance's leg is done
+    /// when it is ≥ 0 (for a file with `[guidance]`).
+    pub switch: Option<ControllerKernel>,
 }
 
 /// `kernel(η, ν, u, Θ, out)`: a compiled plant kernel on slices; `None` when a slice's

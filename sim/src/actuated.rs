@@ -67,12 +67,7 @@ impl ActuatedPlant {
 
     /// Parse an actuated model file's text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<ActuatedPlant, SimError> {
-        let model_err = |e: codegen::ModelError| SimError::Scenario {
-            file: file.to_string(),
-            field: e.field.clone(),
-            message: e.message.clone(),
-        };
-        let mut m = codegen::ActuatedModel::from_str(text, file).map_err(model_err)?;
+        let mut m = codegen::ActuatedModel::from_str(text, file).map_err(model_error)?;
         let k = m.kernels();
         let tape = |outputs: &[codegen::NodeId]| {
             Tape::new(&m.arena, &k.arguments, outputs).map_err(|e| SimError::Scenario {
@@ -270,6 +265,19 @@ impl ActuatedState {
 }
 
 /// One classical Runge–Kutta step of `h` for `ẋ = f(x)`.
+/// A model or controller file's error as a [`SimError`], its line (when known) leading
+/// the message.
+pub(crate) fn model_error(e: codegen::ModelError) -> SimError {
+    SimError::Scenario {
+        message: match e.line {
+            Some(line) => format!("line {line}: {}", e.message),
+            None => e.message.clone(),
+        },
+        file: e.file,
+        field: e.field,
+    }
+}
+
 pub(crate) fn rk4(x: &[f64], h: f64, f: impl Fn(&[f64]) -> Vec<f64>) -> Vec<f64> {
     let moved =
         |k: &[f64], c: f64| -> Vec<f64> { x.iter().zip(k).map(|(a, b)| a + c * b).collect() };

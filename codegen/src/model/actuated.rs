@@ -322,11 +322,14 @@ fn declare_inputs(
                 _ => return Err(ctx.err(Some(c.span()), field, "must be a finite number")),
             };
         }
-        if pair[0] >= pair[1] {
+        if !(pair[0] <= 0.0 && 0.0 <= pair[1] && pair[0] < pair[1]) {
             return Err(ctx.err(
                 Some(raw.limits.span()),
                 format!("inputs.limits[{i}]"),
-                "min must be below max",
+                format!(
+                    "[{}, {}]: need min < max with 0 (the input at rest) inside, e.g. a fin's [-δ_max, δ_max] with δ_max > 0",
+                    pair[0], pair[1]
+                ),
             ));
         }
         limits.push(pair);
@@ -619,6 +622,10 @@ mod tests {
         assert_eq!(err(&wrong_kind), "model.kind");
         let bad_limits = REMUS100.replacen("[-1525, 1525]", "[1525, -1525]", 1);
         assert_eq!(err(&bad_limits), "inputs.limits[2]");
+        let zero_fin = REMUS100.replacen("[\"-15*pi/180\", \"15*pi/180\"]", "[0, 0]", 1);
+        assert_eq!(err(&zero_fin), "inputs.limits[0]");
+        let negative_fin = REMUS100.replacen("\"15*pi/180\"]", "\"-5*pi/180\"]", 1);
+        assert_eq!(err(&negative_fin), "inputs.limits[0]");
         let bad_zero = REMUS100.replacen("[[5, 1],", "[[7, 1],", 1);
         assert_eq!(err(&bad_zero), "dynamics.coriolis.added_mass_zero[0]");
         let e = crate::Model::from_str(REMUS100, "models/remus100.toml").unwrap_err();

@@ -33,6 +33,19 @@ struct RawReferences {
     names: Spanned<Vec<Spanned<String>>>,
 }
 
+/// `[guidance]`: the references a scenario's waypoint list sets (the active leg's two
+/// ends), and when the leg is done.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGuidance {
+    /// The leg's start, one name per coordinate (`[x_k, y_k]` or `[x_k, y_k, z_k]`).
+    previous: Spanned<Vec<Spanned<String>>>,
+    /// The leg's end, as many names.
+    next: Spanned<Vec<Spanned<String>>>,
+    /// The leg is done (the next one starts) when this is ≥ 0.
+    switch: SExpr,
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawState {
@@ -47,12 +60,26 @@ struct RawController {
     #[serde(default)]
     references: Option<RawReferences>,
     #[serde(default)]
+    guidance: Option<RawGuidance>,
+    #[serde(default)]
     parameters: BTreeMap<String, SExpr>,
     #[serde(default)]
     states: BTreeMap<String, RawState>,
     #[serde(default)]
     definitions: BTreeMap<String, SExpr>,
     outputs: BTreeMap<String, SExpr>,
+}
+
+/// Waypoint guidance: which references a scenario's waypoint list sets, and when a leg is
+/// done (docs/remus100.md, "Guidance").
+#[derive(Clone, Debug)]
+pub struct GuidanceLaw {
+    /// Indices into the references of the leg's start, one per coordinate.
+    pub previous: Vec<usize>,
+    /// Indices into the references of the leg's end.
+    pub next: Vec<usize>,
+    /// The leg is done when this is ≥ 0 (of the same arguments as every law).
+    pub switch: NodeId,
 }
 
 /// A parsed controller: its symbols and laws.
@@ -87,6 +114,8 @@ pub struct ControllerModel {
     /// Every law's inputs, in order: the plant's state, the references, the internal
     /// states.
     pub arguments: Vec<NodeId>,
+    /// Waypoint guidance, when the file has a `[guidance]` table.
+    pub guidance: Option<GuidanceLaw>,
 }
 
 impl ControllerModel {
@@ -128,10 +157,11 @@ impl ControllerModel {
             .iter()
             .map(|n| declare(&mut arena, &mut scope, n))
             .collect();
-        let reference_names = match &raw.references {
+        let mut reference_names = match &raw.references {
             Some(r) => names_list(&ctx, "references.names", &r.names, None)?,
             None => Vec::new(),
         };
+        let guided = guidance_names(&ctx, raw.guidance.as_ref(), &mut reference_names)?;
         declared(&ctx, "references.names", &reference_names, &scope, &arena)?;
         let references: Vec<NodeId> = reference_names
             .iter()
@@ -175,6 +205,19 @@ impl ControllerModel {
             rates.push(r);
         }
         let outputs = outputs(&ctx, &raw.outputs, plant, &mut arena, &scope, &arguments)?;
+        let guidance = match (&raw.guidance, guided) {
+            (Some(g), Some((previous, next))) => {
+                let field = "guidance.switch";
+                let switch = parse_cell(&ctx, field, &g.switch, &mut arena, &scope)?;
+                check_free(&ctx, &arena, field, g.switch.span(), &[switch], &arguments)?;
+                Some(GuidanceLaw {
+                    previous,
+                    next,
+                    switch,
+                })
+            }
+            _ => None,
+        };
         Ok(ControllerModel {
             name,
             description: raw.controller.description.clone(),
@@ -190,8 +233,46 @@ impl ControllerModel {
             rates,
             outputs,
             arguments,
+            guidance,
         })
     }
+}
+
+/// The indices among the references of a leg's start and of its end.
+type LegEnds = (Vec<usize>, Vec<usize>);
+
+/// `[guidance]`'s names appended to the references; the indices of the leg's start and
+/// end among them.
+fn guidance_names(
+    ctx: &Ctx,
+    raw: Option<&RawGuidance>,
+    references: &mut Vec<String>,
+) -> Result<Option<LegEnds>, ModelError> {
+    let Some(g) = raw else { return Ok(None) };
+    let previous = names_list(ctx, "guidance.previous", &g.previous, None)?;
+    let next = names_list(ctx, "guidance.next", &g.next, Some(previous.len()))?;
+    if !(2..=3).contains(&previous.len()) {
+        return Err(ctx.err(
+            Some(g.previous.span()),
+            "guidance.previous",
+            "a waypoint has 2 (x, y) or 3 (x, y, z) coordinates",
+        ));
+    }
+    let mut index = |field: &str, names: Vec<String>| {
+        let mut out = Vec::new();
+        for n in names {
+            if references.contains(&n) {
+                let message = format!("`{n}` is already a reference (or repeated here)");
+                return Err(ctx.err(None, field, message));
+            }
+            references.push(n);
+            out.push(references.len() - 1);
+        }
+        Ok(out)
+    };
+    let p = index("guidance.previous", previous)?;
+    let n = index("guidance.next", next)?;
+    Ok(Some((p, n)))
 }
 
 /// New names may not repeat a plant state's, input's or parameter's, or a reference's.

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::controller::Guidance;
 use super::{ActuatedPlant, ActuatedState, Controller, rk4};
 use crate::SimError;
 use crate::output::{write_atomic, write_f64};
@@ -21,6 +22,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
     (
         "remus100-heading-step",
         include_str!("../../scenarios/remus100-heading-step.toml"),
+    ),
+    (
+        "remus100-lawnmower",
+        include_str!("../../scenarios/remus100-lawnmower.toml"),
     ),
 ];
 
@@ -60,6 +65,22 @@ pub struct ActuatedScenarioSpec {
     /// `[certificate]`: the region `auv certify` proves a contraction rate on.
     #[serde(default)]
     pub certificate: Option<RegionSpec>,
+    /// `[guidance]`: the waypoints, for a controller with waypoint guidance.
+    #[serde(default)]
+    pub guidance: Option<GuidanceSpec>,
+}
+
+/// `[guidance]`: the path a controller with waypoint guidance follows.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GuidanceSpec {
+    /// The waypoints, each with as many coordinates as the controller's `[guidance]`
+    /// names (`[x, y]` or `[x, y, z]`, NED, metres); at least two.
+    pub waypoints: Vec<Vec<f64>>,
+    /// The cross-track error of each leg is judged from this long after the leg starts
+    /// (after the turn onto it) to its end [s] (default 60).
+    #[serde(default)]
+    pub settle_time: Option<f64>,
 }
 
 /// `[certificate]`: a box over some of the closed loop's states (by name: the plant's
@@ -96,8 +117,11 @@ pub struct ActuatedScenario {
     pub plant: ActuatedPlant,
     /// The controller.
     pub controller: Controller,
-    /// The references, in the controller's order.
+    /// The references at `t = 0`, in the controller's order (with guidance: the first
+    /// leg's ends).
     pub references: Vec<f64>,
+    /// The checked waypoints (empty without guidance).
+    pub waypoints: Vec<Vec<f64>>,
     step: f64,
     output_interval: f64,
     settle_time: f64,
@@ -151,7 +175,11 @@ impl ActuatedScenario {
         }
         let controller = Controller::load(&spec.controller, &plant)
             .map_err(|e| field_err(file, "controller", e.to_string()))?;
-        let references = references(file, &spec, &controller)?;
+        let waypoints = waypoints(file, &spec, &controller)?;
+        let mut references = references(file, &spec, &controller)?;
+        if let Some(g) = controller.guidance() {
+            set_leg(g, &waypoints, 0, &mut references);
+        }
         let positive = |field: &str, v: f64| match v.is_finite() && v > 0.0 {
             true => Ok(v),
             false => Err(field_err(
@@ -181,10 +209,17 @@ impl ActuatedScenario {
             plant,
             controller,
             references,
+            waypoints,
             step,
             output_interval,
             settle_time,
         })
+    }
+
+    /// How long after a leg starts its cross-track error is judged [s].
+    pub fn leg_settle_time(&self) -> f64 {
+        let g = self.spec.guidance.as_ref();
+        g.and_then(|g| g.settle_time).unwrap_or(60.0)
     }
 
     /// The flat state at `t = 0`: `η`, `ν`, the actuators, the controller's states.
@@ -198,12 +233,10 @@ impl ActuatedScenario {
         x
     }
 
-    /// The rate of the flat state, and the commands.
-    fn rate(&self, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    /// The rate of the flat state, and the commands, under `references`.
+    fn rate(&self, x: &[f64], references: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let n = self.plant.input_names().len();
-        let (commands, own_rates) = self
-            .controller
-            .laws(&x[..12], &self.references, &x[12 + n..]);
+        let (commands, own_rates) = self.controller.laws(&x[..12], references, &x[12 + n..]);
         let s = ActuatedState::from_flat(&x[..12 + n]);
         let (f, lag) = self.plant.rate(&s, &commands);
         let mut dx: Vec<f64> = f.to_vec();
@@ -213,13 +246,90 @@ impl ActuatedScenario {
     }
 }
 
-/// The references the controller needs, each given once, none extra.
+/// Put leg `leg` (waypoint `leg` to `leg + 1`) into the guidance's references.
+fn set_leg(g: &Guidance, waypoints: &[Vec<f64>], leg: usize, references: &mut [f64]) {
+    for (c, (&p, &n)) in g.previous.iter().zip(&g.next).enumerate() {
+        references[p] = waypoints[leg][c];
+        references[n] = waypoints[leg + 1][c];
+    }
+}
+
+/// `[guidance]` against the controller's: present exactly when it has guidance, at
+/// least two finite waypoints with its number of coordinates, no two in a row equal.
+fn waypoints(
+    file: &str,
+    spec: &ActuatedScenarioSpec,
+    controller: &Controller,
+) -> Result<Vec<Vec<f64>>, SimError> {
+    let (g, c) = match (&spec.guidance, controller.guidance()) {
+        (None, None) => return Ok(Vec::new()),
+        (Some(_), None) => {
+            let message = format!("`{}` has no waypoint guidance", controller.name());
+            return Err(field_err(file, "guidance", message));
+        }
+        (None, Some(_)) => {
+            let message = format!("`{}` follows waypoints: give them", controller.name());
+            return Err(field_err(file, "guidance.waypoints", message));
+        }
+        (Some(g), Some(c)) => (g, c),
+    };
+    let w = &g.waypoints;
+    if w.len() < 2 {
+        let message = format!("{} waypoint(s): a path needs at least two", w.len());
+        return Err(field_err(file, "guidance.waypoints", message));
+    }
+    let dims = c.previous.len();
+    for (i, p) in w.iter().enumerate() {
+        let field = format!("guidance.waypoints[{i}]");
+        if p.len() != dims {
+            let message = format!(
+                "{} coordinates; the controller's waypoints have {dims}",
+                p.len()
+            );
+            return Err(field_err(file, &field, message));
+        }
+        if p.iter().any(|v| !v.is_finite()) {
+            return Err(field_err(file, &field, "must be finite"));
+        }
+        if i > 0 && p[..2] == w[i - 1][..2] {
+            return Err(field_err(
+                file,
+                &field,
+                "repeats the previous waypoint's x, y",
+            ));
+        }
+    }
+    if let Some(t) = g.settle_time
+        && !(t.is_finite() && t >= 0.0)
+    {
+        return Err(field_err(file, "guidance.settle_time", "must be ≥ 0"));
+    }
+    Ok(w.clone())
+}
+
+/// The references the controller needs, each given once, none extra (the guidance's are
+/// the waypoints').
 fn references(
     file: &str,
     spec: &ActuatedScenarioSpec,
     controller: &Controller,
 ) -> Result<Vec<f64>, SimError> {
     let names = controller.reference_names();
+    let guided: Vec<usize> = controller
+        .guidance()
+        .map(|g| g.previous.iter().chain(&g.next).copied().collect())
+        .unwrap_or_default();
+    if let Some(k) = guided
+        .iter()
+        .find(|&&k| spec.references.contains_key(&names[k]))
+    {
+        let message = "set by the leg of [guidance] waypoints, not here";
+        return Err(field_err(
+            file,
+            &format!("references.{}", names[*k]),
+            message,
+        ));
+    }
     if let Some(extra) = spec.references.keys().find(|k| !names.contains(k)) {
         return Err(field_err(
             file,
@@ -233,7 +343,9 @@ fn references(
     }
     names
         .iter()
-        .map(|n| match spec.references.get(n) {
+        .enumerate()
+        .map(|(k, n)| match spec.references.get(n) {
+            None if guided.contains(&k) => Ok(0.0),
             Some(v) if v.is_finite() => Ok(*v),
             Some(_) => Err(field_err(
                 file,
@@ -292,8 +404,43 @@ pub struct ClosedLoopRun {
     pub time: Vec<f64>,
     /// One row per output time: the flat state, then the commands.
     pub rows: Vec<Vec<f64>>,
+    /// The guidance's active leg at every output time (0 without guidance).
+    pub legs: Vec<usize>,
     /// What the run shows.
     pub summary: ActuatedSummary,
+}
+
+/// Path following of a run with waypoint guidance.
+#[derive(Clone, Debug, Serialize)]
+pub struct PathSummary {
+    /// Number of waypoints.
+    pub waypoints: usize,
+    /// Legs the run started (of `waypoints − 1`).
+    pub legs_started: usize,
+    /// Each leg's error is judged from this long after its start [s].
+    pub leg_settle_time: f64,
+    /// Largest judged `|cross-track error|` over every leg [m].
+    pub max_abs_cross_track_settled: Option<f64>,
+    /// Each leg started.
+    pub legs: Vec<LegSummary>,
+}
+
+/// One leg of a guided run.
+#[derive(Clone, Debug, Serialize)]
+pub struct LegSummary {
+    /// Leg index (waypoint `leg` to `leg + 1`).
+    pub leg: usize,
+    /// First output time on it [s].
+    pub start_time: f64,
+    /// Last output time on it [s].
+    pub end_time: f64,
+    /// Largest `|cross-track error|` on the whole leg, the turn onto it included [m].
+    pub max_abs_cross_track: f64,
+    /// Largest `|cross-track error|` from the settle time after its start to its end
+    /// [m] (`None` when the leg was shorter than that).
+    pub max_abs_cross_track_settled: Option<f64>,
+    /// Largest `|z − z_path|` on the same window, for 3-D waypoints [m].
+    pub max_abs_depth_error_settled: Option<f64>,
 }
 
 /// Tracking and actuator use of a closed-loop run.
@@ -327,43 +474,122 @@ pub struct ActuatedSummary {
     pub saturated_fraction: BTreeMap<String, f64>,
     /// Surge speed at the end [m/s].
     pub final_surge: f64,
+    /// Path following, for a controller with waypoint guidance.
+    pub path: Option<PathSummary>,
     /// Wall seconds of the run (timing field).
     pub wall_seconds: f64,
 }
 
-/// Run the closed loop by RK4 at the scenario's step. A state that stops being finite is
-/// [`SimError::NonFinite`] at its time.
+/// Run the closed loop by RK4 at the scenario's step. With waypoint guidance the leg
+/// advances after the step at which its switch becomes ≥ 0 (the last leg is followed on
+/// past its end). A state that stops being finite is [`SimError::NonFinite`] at its time.
 pub fn simulate(s: &ActuatedScenario) -> Result<ClosedLoopRun, SimError> {
     let start = std::time::Instant::now();
     let steps = (s.spec.duration / s.step).round() as usize;
     let every = ((s.output_interval / s.step).round() as usize).max(1);
+    let n = s.plant.input_names().len();
     let mut x = s.initial_state();
+    let mut references = s.references.clone();
+    let mut leg = 0;
     let mut time = Vec::new();
     let mut rows = Vec::new();
-    let record = |t: f64, x: &[f64], time: &mut Vec<f64>, rows: &mut Vec<Vec<f64>>| {
-        let (_, commands) = s.rate(x);
+    let mut legs = Vec::new();
+    let record = |t: f64, x: &[f64], r: &[f64], time: &mut Vec<f64>, rows: &mut Vec<Vec<f64>>| {
+        let (_, commands) = s.rate(x, r);
         time.push(t);
         rows.push(x.iter().chain(&commands).copied().collect());
     };
-    record(0.0, &x, &mut time, &mut rows);
+    record(0.0, &x, &references, &mut time, &mut rows);
+    legs.push(leg);
     for k in 1..=steps {
-        x = rk4(&x, s.step, |y| s.rate(y).0);
+        x = rk4(&x, s.step, |y| s.rate(y, &references).0);
         if let Some(index) = x.iter().position(|v| !v.is_finite()) {
             let time = k as f64 * s.step;
             return Err(SimError::NonFinite { time, index });
         }
+        if let Some(g) = s.controller.guidance()
+            && leg + 2 < s.waypoints.len()
+            && s.controller.leg_done(&x[..12], &references, &x[12 + n..])
+        {
+            leg += 1;
+            set_leg(g, &s.waypoints, leg, &mut references);
+        }
         if k % every == 0 || k == steps {
-            record(k as f64 * s.step, &x, &mut time, &mut rows);
+            record(k as f64 * s.step, &x, &references, &mut time, &mut rows);
+            legs.push(leg);
         }
     }
     let columns = columns(s);
-    let summary = summarise(s, &columns, &time, &rows, start.elapsed().as_secs_f64());
+    let mut summary = summarise(s, &columns, &time, &rows, start.elapsed().as_secs_f64());
+    summary.path = (!s.waypoints.is_empty()).then(|| path_summary(s, &time, &rows, &legs));
     Ok(ClosedLoopRun {
         columns,
         time,
         rows,
+        legs,
         summary,
     })
+}
+
+/// The signed cross-track error of `(x, y)` from the line through the leg's ends `a`, `b`
+/// (positive to the right of the direction of travel), the along-track distance, and
+/// the leg's length [m].
+pub fn cross_track(a: &[f64], b: &[f64], x: f64, y: f64) -> (f64, f64, f64) {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let length = dx.hypot(dy);
+    let (c, s) = (dx / length, dy / length);
+    let (ex, ey) = (x - a[0], y - a[1]);
+    (-ex * s + ey * c, ex * c + ey * s, length)
+}
+
+/// Each leg's tracking: its time span and, from [`ActuatedScenario::leg_settle_time`]
+/// after its start to its end, the largest cross-track (and, for 3-D waypoints, depth)
+/// error.
+fn path_summary(
+    s: &ActuatedScenario,
+    time: &[f64],
+    rows: &[Vec<f64>],
+    legs: &[usize],
+) -> PathSummary {
+    let settle = s.leg_settle_time();
+    let mut out: Vec<LegSummary> = Vec::new();
+    for (k, (&t, row)) in time.iter().zip(rows).enumerate() {
+        let leg = legs[k];
+        if out.last().is_none_or(|l| l.leg != leg) {
+            out.push(LegSummary {
+                leg,
+                start_time: t,
+                end_time: t,
+                max_abs_cross_track: 0.0,
+                max_abs_cross_track_settled: None,
+                max_abs_depth_error_settled: None,
+            });
+        }
+        let l = out.last_mut().expect("pushed");
+        l.end_time = t;
+        let (a, b) = (&s.waypoints[leg], &s.waypoints[leg + 1]);
+        let (e, along, length) = cross_track(a, b, row[0], row[1]);
+        l.max_abs_cross_track = l.max_abs_cross_track.max(e.abs());
+        if t - l.start_time < settle {
+            continue;
+        }
+        let worst = |m: Option<f64>, v: f64| Some(m.unwrap_or(0.0).max(v.abs()));
+        l.max_abs_cross_track_settled = worst(l.max_abs_cross_track_settled, e);
+        if a.len() == 3 {
+            let z = a[2] + (b[2] - a[2]) * (along / length).clamp(0.0, 1.0);
+            l.max_abs_depth_error_settled = worst(l.max_abs_depth_error_settled, row[2] - z);
+        }
+    }
+    let judged = out.iter().filter_map(|l| l.max_abs_cross_track_settled);
+    PathSummary {
+        legs_started: out.len(),
+        waypoints: s.waypoints.len(),
+        leg_settle_time: settle,
+        max_abs_cross_track_settled: judged
+            .clone()
+            .fold(None, |m, v| Some(v.max(m.unwrap_or(0.0)))),
+        legs: out,
+    }
 }
 
 fn columns(s: &ActuatedScenario) -> Vec<String> {
@@ -429,6 +655,7 @@ fn summarise(
         max_abs_actuator,
         saturated_fraction,
         final_surge: last[6],
+        path: None,
         wall_seconds,
     }
 }
@@ -446,17 +673,24 @@ impl ClosedLoopRun {
             path: dir.display().to_string(),
             message: e.to_string(),
         })?;
+        let guided = self.summary.path.is_some();
         let mut csv = String::from("t");
         for c in &self.columns {
             csv.push(',');
             csv.push_str(c);
         }
+        if guided {
+            csv.push_str(",leg");
+        }
         csv.push('\n');
-        for (t, row) in self.time.iter().zip(&self.rows) {
+        for ((t, row), leg) in self.time.iter().zip(&self.rows).zip(&self.legs) {
             write_f64(&mut csv, *t);
             for x in row {
                 csv.push(',');
                 write_f64(&mut csv, *x);
+            }
+            if guided {
+                csv.push_str(&format!(",{leg}"));
             }
             csv.push('\n');
         }
@@ -488,6 +722,19 @@ impl ClosedLoopRun {
                 m.to_degrees(),
                 s.settle_time
             ));
+        }
+        if let Some(p) = &s.path {
+            out.push_str(&format!(
+                "; {} of {} legs started",
+                p.legs_started,
+                p.waypoints - 1
+            ));
+            if let Some(m) = p.max_abs_cross_track_settled {
+                out.push_str(&format!(
+                    ", cross-track error ≤ {m:.2} m from {} s after each turn",
+                    p.leg_settle_time
+                ));
+            }
         }
         for (name, f) in &s.saturated_fraction {
             if *f > 0.0 {
@@ -526,6 +773,87 @@ mod tests {
         );
         // the depth is held while it turns
         assert!(m.max_depth_error_settled.unwrap() < 0.2, "{m:?}");
+    }
+
+    #[test]
+    fn the_lawnmower_survey_holds_each_leg_within_a_metre_in_the_current() {
+        let s = ActuatedScenario::load("remus100-lawnmower").unwrap();
+        assert!(s.plant.compiled().is_some() && s.controller.is_compiled());
+        let run = simulate(&s).unwrap();
+        let p = run.summary.path.as_ref().unwrap();
+        assert_eq!(p.legs_started, p.waypoints - 1, "every leg is sailed");
+        let long: Vec<&LegSummary> = p
+            .legs
+            .iter()
+            .filter(|l| l.end_time - l.start_time > 150.0)
+            .collect();
+        assert_eq!(long.len(), 9, "the nine survey legs");
+        for l in &long {
+            assert!(l.max_abs_cross_track_settled.unwrap() < 1.0, "{l:?}");
+            assert!(l.max_abs_depth_error_settled.unwrap() < 0.3, "{l:?}");
+        }
+        // the current pushes it off the track while it turns: the turns are not free
+        assert!(p.legs.iter().any(|l| l.max_abs_cross_track > 2.0), "{p:?}");
+        // the last leg is followed to the end: it reaches the last waypoint's x
+        let last = run.rows.last().unwrap();
+        assert!(last[0] > 390.0 && (last[1] - 320.0).abs() < 2.0, "{last:?}");
+    }
+
+    #[test]
+    fn without_the_crab_angle_estimate_the_current_pushes_it_off_the_track() {
+        // ALOS with γ = 0 is plain LOS: the current's crab angle is not compensated
+        let text = BUILTIN[2].1;
+        let controller = super::super::controller::BUILTIN[1]
+            .1
+            .replace("gamma_h = 0.002", "gamma_h = 0.0");
+        let dir = std::env::temp_dir().join(format!("auv-los-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("los.toml");
+        std::fs::write(&file, controller).unwrap();
+        let t = text.replace(
+            "controller = \"remus100-alos\"",
+            &format!("controller = {:?}", file.display().to_string()),
+        );
+        let s = ActuatedScenario::from_str(&t, "lawnmower-los.toml").unwrap();
+        assert!(!s.controller.is_compiled(), "an edited file is interpreted");
+        let run = simulate(&s).unwrap();
+        let worst = run
+            .summary
+            .path
+            .unwrap()
+            .max_abs_cross_track_settled
+            .unwrap();
+        assert!(worst > 1.0, "plain LOS: {worst}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn bad_waypoints_name_the_field() {
+        let text = BUILTIN[2].1;
+        let field = |t: &str| match ActuatedScenario::from_str(t, "s.toml") {
+            Err(SimError::Scenario { field, .. }) => field,
+            other => panic!("expected a scenario error, got {other:?}"),
+        };
+        let start = text.find("waypoints = [").unwrap();
+        let one = format!("{}waypoints = [[0.0, 0.0, 10.0]]\n", &text[..start]);
+        assert_eq!(field(&one), "guidance.waypoints");
+        assert_eq!(
+            field(&text.replacen("[400.0, 0.0, 10.0]", "[400.0, 0.0]", 1)),
+            "guidance.waypoints[1]"
+        );
+        assert_eq!(
+            field(&text.replacen("[400.0, 0.0, 10.0]", "[0.0, 0.0, 12.0]", 1)),
+            "guidance.waypoints[1]"
+        );
+        let without = &text[..text.find("[guidance]").unwrap()];
+        assert_eq!(field(without), "guidance.waypoints");
+        assert_eq!(
+            field(&text.replacen("n_ref = 1200.0", "n_ref = 1200.0\nx_k = 3.0", 1)),
+            "references.x_k"
+        );
+        let unguided =
+            BUILTIN[0].1.to_string() + "\n[guidance]\nwaypoints = [[0.0, 0.0], [1.0, 0.0]]\n";
+        assert_eq!(field(&unguided), "guidance");
     }
 
     #[test]

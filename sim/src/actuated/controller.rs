@@ -9,10 +9,27 @@ use super::ActuatedPlant;
 use crate::SimError;
 
 /// Controller files built into the binary, by name.
-pub const BUILTIN: &[(&str, &str)] = &[(
-    "remus100-autopilot",
-    include_str!("../../../models/controllers/remus100-autopilot.toml"),
-)];
+pub const BUILTIN: &[(&str, &str)] = &[
+    (
+        "remus100-autopilot",
+        include_str!("../../../models/controllers/remus100-autopilot.toml"),
+    ),
+    (
+        "remus100-alos",
+        include_str!("../../../models/controllers/remus100-alos.toml"),
+    ),
+];
+
+/// A controller's waypoint guidance: which references the active leg's ends are, and when
+/// the leg is done.
+#[derive(Clone, Debug)]
+pub struct Guidance {
+    /// Indices into the references of the leg's start (one per coordinate).
+    pub previous: Vec<usize>,
+    /// Indices into the references of the leg's end.
+    pub next: Vec<usize>,
+    switch: Tape,
+}
 
 /// A controller ready to run: its laws as tapes over `[plant state, references, own
 /// states]`.
@@ -27,6 +44,7 @@ pub struct Controller {
     commands: Tape,
     rates: Tape,
     initial: Tape,
+    guidance: Option<Guidance>,
     /// The build's compiled kernels of this very file for this very plant, when there are.
     compiled: Option<&'static generated::CompiledController>,
 }
@@ -56,12 +74,21 @@ impl Controller {
             message,
         };
         let c = codegen::ControllerModel::from_str(text, file, plant.model())
-            .map_err(|e| err(e.field.clone(), e.message.clone()))?;
+            .map_err(super::model_error)?;
         let tape = |outputs: &[codegen::NodeId]| {
             Tape::new(&c.arena, &c.arguments, outputs)
                 .map_err(|e| err("(laws)".into(), e.to_string()))
         };
+        let guidance = match &c.guidance {
+            Some(g) => Some(Guidance {
+                previous: g.previous.clone(),
+                next: g.next.clone(),
+                switch: tape(&[g.switch])?,
+            }),
+            None => None,
+        };
         Ok(Controller {
+            guidance,
             commands: tape(&c.outputs)?,
             rates: tape(&c.rates)?,
             initial: tape(&c.initial)?,
@@ -128,6 +155,28 @@ impl Controller {
         x
     }
 
+    /// Its waypoint guidance, when the file has `[guidance]`.
+    pub fn guidance(&self) -> Option<&Guidance> {
+        self.guidance.as_ref()
+    }
+
+    /// Whether the guidance's active leg is done at this state (`switch ≥ 0`); false for a
+    /// controller without guidance.
+    pub fn leg_done(&self, plant_state: &[f64], references: &[f64], own: &[f64]) -> bool {
+        let Some(g) = &self.guidance else {
+            return false;
+        };
+        if let Some(f) = self.compiled.and_then(|c| c.switch) {
+            let mut out = [0.0];
+            if f(plant_state, references, own, &mut out).is_some() {
+                return out[0] >= 0.0;
+            }
+        }
+        g.switch
+            .eval(&Self::arguments(plant_state, references, own))[0]
+            >= 0.0
+    }
+
     /// The internal states at `t = 0`.
     pub fn initial_states(&self, plant_state: &[f64], references: &[f64]) -> Vec<f64> {
         let zeros = vec![0.0; self.state_names.len()];
@@ -163,6 +212,29 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bad_guidance_tables_name_file_line_and_field() {
+        let plant = ActuatedPlant::load("remus100").unwrap();
+        let text = BUILTIN[1].1;
+        let err = |t: &str| match Controller::from_str(t, "c.toml", &plant) {
+            Err(SimError::Scenario { field, message, .. }) => (field, message),
+            other => panic!("expected an error, got {other:?}"),
+        };
+        let (f, m) = err(&text.replacen("abs(within + to_go)", "abs(within + to_gone)", 1));
+        assert_eq!(f, "guidance.switch");
+        assert!(m.contains("to_gone") && m.contains("line"), "{m}");
+        let short = text.replacen(
+            "next = [\"x_next\", \"y_next\", \"z_next\"]",
+            "next = [\"x_next\", \"y_next\"]",
+            1,
+        );
+        assert_eq!(err(&short).0, "guidance.next");
+        let clash = text.replacen("names = [\"n_ref\"]", "names = [\"n_ref\", \"x_k\"]", 1);
+        assert_eq!(err(&clash).0, "guidance.previous");
+        let unknown = text.replacen("n = \"n_ref\"", "n = \"n_ref\"\nthrust = \"1\"", 1);
+        assert_eq!(err(&unknown).0, "outputs.thrust");
+    }
 
     #[test]
     fn compiled_and_interpreted_controller_files_agree() {
