@@ -477,8 +477,40 @@ fn run(cli: Cli) -> Result<ExitCode> {
 
 /// `auv check`: exit 0 when every property holds.
 fn check_cmd(model: &str, json: bool) -> Result<ExitCode> {
+    if sim::actuated::ActuatedPlant::is_actuated_model(model) {
+        return check_actuated_cmd(model, json);
+    }
     let (text, file) = model_source(model)?;
     let report = verify::check::check_model_text(&text, &file)?;
+    if json {
+        println!("{}", json_text(&report)?);
+    } else {
+        print!("{}", report.to_text());
+    }
+    Ok(if report.all_passed() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// `auv check` of an actuated model: what holds for a torpedo (docs/remus100.md,
+/// "Checks"), the input Jacobian's rank followed along the model's first built-in
+/// closed-loop scenario when it has one.
+fn check_actuated_cmd(model: &str, json: bool) -> Result<ExitCode> {
+    let plant = sim::actuated::ActuatedPlant::load(model)?;
+    let scenarios = verify::torpedo::load_scenarios(model, &[]).ok();
+    let run = match scenarios.as_ref().and_then(|s| s.first()) {
+        Some(s) => Some((
+            s.spec.name.clone(),
+            sim::actuated::closed_loop::simulate(s)?.rows,
+        )),
+        None => None,
+    };
+    let report = verify::torpedo::check_actuated(
+        &plant,
+        run.as_ref().map(|(n, r)| (n.as_str(), r.as_slice())),
+    );
     if json {
         println!("{}", json_text(&report)?);
     } else {

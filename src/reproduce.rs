@@ -60,6 +60,9 @@ pub fn reproduce(
     quiet: bool,
     json: bool,
 ) -> Result<ExitCode> {
+    if sim::actuated::ActuatedPlant::is_actuated_model(model) {
+        return reproduce_actuated(out, scenarios, model, quiet, json);
+    }
     let plan = Plan::new(model, scenarios)?;
     crate::note_if_interpreted(&plan.model);
     let mut bars = Bars {
@@ -78,6 +81,44 @@ pub fn reproduce(
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `auv reproduce --model remus100` (an actuated model): its checks, built-in closed-loop
+/// runs and certificates ([`verify::torpedo::reproduce`]), a line per step.
+fn reproduce_actuated(
+    out: &Path,
+    scenarios: &[String],
+    model: &str,
+    quiet: bool,
+    json: bool,
+) -> Result<ExitCode> {
+    let spinner = match quiet || json {
+        true => ProgressBar::hidden(),
+        false => ProgressBar::new_spinner(),
+    };
+    let mut progress = |step: &str| spinner.set_message(step.to_string());
+    let summary = verify::torpedo::reproduce(model, scenarios, out, &mut progress)?;
+    spinner.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else if !quiet {
+        print!("{}", summary.check.to_text());
+        for run in &summary.runs {
+            println!("{}", run.terminal());
+        }
+        for c in &summary.certificates {
+            println!("certificate {}: {}", c.scenario, c.status);
+        }
+        println!(
+            "\nreport: {} in {:.2} s",
+            out.join("report.md").display(),
+            summary.wall_seconds
+        );
+    }
+    Ok(match summary.check.all_passed() {
+        true => ExitCode::SUCCESS,
+        false => ExitCode::FAILURE,
+    })
 }
 
 /// Width of the terminal summary: every line fits in it.

@@ -332,7 +332,7 @@ pub struct Model {
 
 mod actuated;
 mod controller;
-pub use actuated::{ActuatedKernels, ActuatedModel};
+pub use actuated::{ActuatedKernels, ActuatedModel, Terms};
 pub use controller::{ClosedLoopExpressions, ControllerModel, GuidanceLaw};
 
 /// A desired trajectory `η_d(t)` given as expressions of `t`.

@@ -49,6 +49,14 @@ pub struct ActuatedState {
 }
 
 impl ActuatedPlant {
+    /// Whether `name_or_path` is a built-in actuated model or a readable model file with
+    /// `[model] kind = "actuated"`.
+    pub fn is_actuated_model(name_or_path: &str) -> bool {
+        BUILTIN.iter().any(|(n, _)| *n == name_or_path)
+            || std::fs::read_to_string(name_or_path)
+                .is_ok_and(|t| codegen::ActuatedModel::is_actuated(&t))
+    }
+
     /// A built-in actuated model by name, or an actuated model file.
     pub fn load(name_or_path: &str) -> Result<ActuatedPlant, SimError> {
         if let Some((name, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {

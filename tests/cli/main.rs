@@ -446,6 +446,115 @@ fn simulate_runs_the_torpedo_under_its_controller_file() {
 }
 
 #[test]
+fn check_and_reproduce_adapt_to_the_torpedo_and_run_on_its_file() {
+    // `auv check` states what holds for an under-actuated vehicle, and fails a mutation
+    let o = auv()
+        .args(["check", "--model", "remus100"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for needle in [
+        "[proved] M = M_RB + M_A",
+        "[sampled] C(ν_r) skew",
+        "[stated] under-actuated",
+        "input authority along `remus100-depth-step`: rank 3",
+    ] {
+        assert!(stdout.contains(needle), "{needle}: {stdout}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/remus100.toml"))
+            .unwrap();
+    let negative = dir.path().join("negative-damping.toml");
+    std::fs::write(&negative, text.replacen("\"d3\"", "\"-d3\"", 1)).unwrap();
+    let o = auv()
+        .args(["check", "--model"])
+        .arg(&negative)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("[failed] D(ν_r) dissipative"), "{stdout}");
+    // reproduce on a copy of the model file (another SHA-256: interpreted, and said so)
+    let file = dir.path().join("remus100-copy.toml");
+    std::fs::write(&file, format!("# a user's copy\n{text}")).unwrap();
+    let out = dir.path().join("out");
+    let o = auv()
+        .args(["reproduce", "--quiet", "--out"])
+        .arg(&out)
+        .arg("--model")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let sha = summary["check"]["model_sha256"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let runs = summary["runs"].as_array().unwrap();
+    let names: Vec<&str> = runs
+        .iter()
+        .map(|r| r["scenario"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "remus100-depth-step",
+            "remus100-heading-step",
+            "remus100-lawnmower"
+        ]
+    );
+    let lawnmower = &runs[2]["path"];
+    let cross = lawnmower["max_abs_cross_track_settled"].as_f64().unwrap();
+    assert!(cross < 1.0, "{lawnmower}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains(&format!("`{sha}` (interpreted kernels)")),
+        "the report is about the file it was given"
+    );
+    assert_eq!(summary["plant_kernels"], "interpreted");
+    assert_ne!(sha, summary_sha_of_builtin(), "the copy is another file");
+    for section in [
+        "## Model checks",
+        "## Runs",
+        "### `remus100-lawnmower`: path following",
+        "## Actuator use",
+        "## Certificates",
+    ] {
+        assert!(report.contains(section), "{section}");
+    }
+    // the report's numbers are the runs': the lawnmower's worst settled cross-track
+    assert!(report.contains(&format!("| {cross:.2} |")), "{report}");
+    let c: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("remus100-depth-step/certificate.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(
+        report.contains(&format!("**{}**", c["status"].as_str().unwrap())),
+        "{report}"
+    );
+    for run in names {
+        assert!(out.join(run).join("timeseries.csv").is_file(), "{run}");
+    }
+}
+
+fn summary_sha_of_builtin() -> String {
+    let o = auv()
+        .args(["check", "--model", "remus100", "--json"])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    v["model_sha256"].as_str().unwrap().to_string()
+}
+
+#[test]
 fn certify_says_what_it_proves_for_the_torpedo_loop_and_what_it_cannot() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cert");

@@ -3,7 +3,8 @@
 //! λ2 and the robust and sampled-data tubes ([`certify`]), the floating-point proofs
 //! behind every number called certified ([`verified`]), the excitation design
 //! ([`excite`]), the paper's reproduction and its report ([`paper`]), and the closed-loop
-//! check of an exported controller ([`export_check`]).
+//! check of an exported controller ([`export_check`]), and the torpedo's checks and
+//! report ([`torpedo`]).
 //!
 //! Check a model and certify a scenario's contraction rate:
 //!
@@ -29,6 +30,7 @@ pub mod excite;
 pub mod export_check;
 pub mod paper;
 pub mod sdp;
+pub mod torpedo;
 pub mod verified;
 
 /// Errors of the verifier (an uncertified rate is a result, not an error).

@@ -126,6 +126,8 @@ pub struct ActuatedModel {
     pub inertia: Vec<NodeId>,
     /// `[η̇; ν̇]`, twelve expressions.
     pub rhs: Vec<NodeId>,
+    /// `ν_r`, `C(ν_r)` and `D(ν_r)` as the right-hand side uses them (of `η`, `ν`, `u`, `Θ`).
+    pub terms: Terms,
 }
 
 /// The kernels of an actuated model: the right-hand side and its Jacobians.
@@ -202,7 +204,7 @@ impl ActuatedModel {
             rotation: &rotation,
             symbols: &symbols,
         };
-        let (inertia, nu_dot) = dynamics.parse(&ctx, &raw.dynamics, &mut arena, &scope)?;
+        let (inertia, nu_dot, terms) = dynamics.parse(&ctx, &raw.dynamics, &mut arena, &scope)?;
         let eta_dot = kinematics(&mut arena, &rotation, &euler_rate, &velocity);
         Ok(ActuatedModel {
             name,
@@ -229,6 +231,7 @@ impl ActuatedModel {
             theta_values,
             parameters,
             inertia,
+            terms,
             rhs: eta_dot.into_iter().chain(nu_dot).collect(),
         })
     }
@@ -380,6 +383,17 @@ fn kinematics(
     out
 }
 
+/// The terms of `ν̇` that `auv check` examines (docs/remus100.md, "Checks").
+#[derive(Clone, Debug)]
+pub struct Terms {
+    /// `ν_r = ν − ν_c` (6).
+    pub relative_velocity: Vec<NodeId>,
+    /// `C(ν_r)`, row-major 6×6, the zeroed added-mass entries included.
+    pub coriolis: Vec<NodeId>,
+    /// `D(ν_r)`, row-major 6×6.
+    pub damping: Vec<NodeId>,
+}
+
 /// What `[dynamics]` may refer to.
 struct Dynamics<'a> {
     rotation: &'a [NodeId],
@@ -395,7 +409,7 @@ impl Dynamics<'_> {
         dy: &RawDynamics,
         arena: &mut Arena,
         scope: &HashMap<String, NodeId>,
-    ) -> Result<(Vec<NodeId>, Vec<NodeId>), ModelError> {
+    ) -> Result<(Vec<NodeId>, Vec<NodeId>, Terms), ModelError> {
         let (base, added) = inertia_parts(ctx, &dy.inertia, arena, scope)?;
         let inertia = inertia_total(arena, &base, added.as_deref());
         check_free(
@@ -459,7 +473,12 @@ impl Dynamics<'_> {
                 arena.sum(&terms)
             })
             .collect();
-        Ok((inertia, nu_dot))
+        let terms = Terms {
+            relative_velocity: nu_r,
+            coriolis,
+            damping,
+        };
+        Ok((inertia, nu_dot, terms))
     }
 
     /// `C(M_RB, ν_r) + C(M_A, ν_r)` with the listed entries of the added-mass part zeroed.

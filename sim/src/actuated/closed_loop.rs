@@ -704,7 +704,14 @@ impl ClosedLoopRun {
 
     /// The lines `auv simulate` prints.
     pub fn terminal(&self) -> String {
-        let s = &self.summary;
+        self.summary.terminal()
+    }
+}
+
+impl ActuatedSummary {
+    /// One line for the terminal.
+    pub fn terminal(&self) -> String {
+        let s = self;
         let mut out = format!(
             "{} ({} with {}): {} s simulated, final surge {:.3} m/s",
             s.scenario, s.model, s.controller, s.duration, s.final_surge
