@@ -536,8 +536,32 @@ fn memory_eigenvalues(c: &mut Criterion) {
     g.finish();
 }
 
+/// The REMUS 100 survey (`auv simulate remus100-lawnmower`, 2100 s simulated) with the
+/// compiled plant and controller kernels, against the same run interpreted on tapes.
+fn torpedo(c: &mut Criterion) {
+    use sim::actuated::closed_loop::{ActuatedScenario, simulate};
+    let mut g = c.benchmark_group("torpedo");
+    g.sample_size(10);
+    let compiled = ActuatedScenario::load("remus100-lawnmower").unwrap();
+    assert!(compiled.plant.compiled().is_some() && compiled.controller.is_compiled());
+    let mut interpreted = compiled.clone();
+    interpreted.plant = interpreted.plant.interpreted();
+    interpreted.controller = interpreted.controller.interpreted();
+    for (label, s) in [("compiled", &compiled), ("interpreted", &interpreted)] {
+        g.bench_function(format!("remus100-lawnmower/{label}"), |b| {
+            b.iter(|| black_box(simulate(s).unwrap().summary.final_surge))
+        });
+    }
+    let plant = compiled.plant.clone();
+    g.bench_function("check_actuated (2000 sampled states)", |b| {
+        b.iter(|| black_box(verify::torpedo::check_actuated(&plant, None).items.len()))
+    });
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    torpedo,
     memory_eigenvalues,
     kernels,
     every_kernel,
