@@ -508,10 +508,11 @@ fn check_and_reproduce_adapt_to_the_torpedo_and_run_on_its_file() {
         [
             "remus100-depth-step",
             "remus100-heading-step",
+            "remus100-heading-step-ismc",
             "remus100-lawnmower"
         ]
     );
-    let lawnmower = &runs[2]["path"];
+    let lawnmower = &runs[3]["path"];
     let cross = lawnmower["max_abs_cross_track_settled"].as_f64().unwrap();
     assert!(cross < 1.0, "{lawnmower}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();

@@ -24,6 +24,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../scenarios/remus100-heading-step.toml"),
     ),
     (
+        "remus100-heading-step-ismc",
+        include_str!("../../scenarios/remus100-heading-step-ismc.toml"),
+    ),
+    (
         "remus100-lawnmower",
         include_str!("../../scenarios/remus100-lawnmower.toml"),
     ),
@@ -141,6 +145,11 @@ impl ActuatedScenario {
                         .is_some_and(|c| c != "ideal" && c != "adaptive")
                 })
             })
+    }
+
+    /// The text of the built-in scenario `name` (empty when there is none).
+    pub fn builtin_text(name: &str) -> &'static str {
+        BUILTIN.iter().find(|(n, _)| *n == name).map_or("", |b| b.1)
     }
 
     /// A built-in by name, or a file.
@@ -807,9 +816,25 @@ mod tests {
     }
 
     #[test]
+    fn integral_sliding_mode_settles_the_heading_step_without_the_pids_slow_tail() {
+        let ismc =
+            simulate(&ActuatedScenario::load("remus100-heading-step-ismc").unwrap()).unwrap();
+        let pid = simulate(&ActuatedScenario::load("remus100-heading-step").unwrap()).unwrap();
+        let (a, b) = (&ismc.summary, &pid.summary);
+        assert_eq!(a.controller, "remus100_ismc");
+        let settled = a.max_heading_error_settled.unwrap().abs();
+        assert!(settled < 0.1f64.to_radians(), "{a:?}");
+        assert!(
+            settled < 0.1 * b.max_heading_error_settled.unwrap().abs(),
+            "{b:?}"
+        );
+        assert!(a.max_depth_error_settled.unwrap().abs() < 0.01, "{a:?}");
+    }
+
+    #[test]
     fn without_the_crab_angle_estimate_the_current_pushes_it_off_the_track() {
         // ALOS with γ = 0 is plain LOS: the current's crab angle is not compensated
-        let text = BUILTIN[2].1;
+        let text = ActuatedScenario::builtin_text("remus100-lawnmower");
         let controller = super::super::controller::BUILTIN[1]
             .1
             .replace("gamma_h = 0.002", "gamma_h = 0.0");
@@ -836,7 +861,7 @@ mod tests {
 
     #[test]
     fn bad_waypoints_name_the_field() {
-        let text = BUILTIN[2].1;
+        let text = ActuatedScenario::builtin_text("remus100-lawnmower");
         let field = |t: &str| match ActuatedScenario::from_str(t, "s.toml") {
             Err(SimError::Scenario { field, .. }) => field,
             other => panic!("expected a scenario error, got {other:?}"),

@@ -18,6 +18,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "remus100-alos",
         include_str!("../../../models/controllers/remus100-alos.toml"),
     ),
+    (
+        "remus100-ismc",
+        include_str!("../../../models/controllers/remus100-ismc.toml"),
+    ),
 ];
 
 /// A controller's waypoint guidance: which references the active leg's ends are, and when
