@@ -71,12 +71,54 @@ pub struct ClosedLoopCertificate {
     /// (computed, not proved) and the 2-norm bound on what the enclosure's radius and the
     /// rounding may take from it; a box is proved when the first exceeds the second.
     pub whole_box_margin: Option<[f64; 2]>,
+    /// The slowest mode at the box's centre (computed): no constant metric contracts the
+    /// loop faster than its `rate_bound` anywhere near the centre.
+    pub slowest_mode: Option<SlowestMode>,
     /// A point of the box where the inequality fails, if one was found.
     pub counterexample: Option<BTreeMap<String, f64>>,
     /// How the claim was checked.
     pub how: String,
     /// Wall seconds (timing field).
     pub wall_seconds: f64,
+}
+
+/// The eigenvalue of the box-centre Jacobian with the largest real part. A constant
+/// metric `P ≻ 0` with `JᵀP + PJ ⪯ −2λP` forces every eigenvalue of `J` to have real part
+/// `≤ −λ`, so `−real` bounds the rate any constant metric can give (a computed, not a
+/// proved, number: it explains a failed search).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SlowestMode {
+    /// Real part of the eigenvalue [1/s].
+    pub real: f64,
+    /// Its imaginary part [rad/s] (0 for a real mode).
+    pub imaginary: f64,
+    /// `−real`: the largest rate a constant metric can certify at the centre.
+    pub rate_bound: f64,
+    /// For a real mode, the state with the largest entry of its eigenvector.
+    pub mostly_in: Option<String>,
+}
+
+/// The slowest mode of `j` (its states named by `names`).
+fn slowest_mode(j: &DMatrix<f64>, names: &[String]) -> Option<SlowestMode> {
+    let eigenvalues = j.clone().complex_eigenvalues();
+    let top = eigenvalues.iter().max_by(|a, b| a.re.total_cmp(&b.re))?;
+    let scale = j.norm().max(1.0);
+    let mostly_in = (top.im.abs() <= 1e-9 * scale).then(|| {
+        // the null vector of J − λI: the right singular vector of its smallest singular value
+        let shifted = j - DMatrix::identity(j.nrows(), j.ncols()) * top.re;
+        let svd = shifted.svd(false, true);
+        let v_t = svd.v_t?;
+        let k = svd.singular_values.imin();
+        let row = v_t.row(k);
+        let i = (0..row.len()).max_by(|&a, &b| row[a].abs().total_cmp(&row[b].abs()))?;
+        names.get(i).cloned()
+    });
+    Some(SlowestMode {
+        real: top.re,
+        imaginary: top.im.abs(),
+        rate_bound: -top.re,
+        mostly_in: mostly_in.flatten(),
+    })
 }
 
 /// The loop's tapes over `[state, parameters]`: the box block of its Jacobian and the
@@ -220,11 +262,14 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
         whole_box_margin: None,
         boxes_proved: 0,
         max_depth_used: 0,
+        slowest_mode: None,
         counterexample: None,
         how: String::new(),
         wall_seconds: 0.0,
     };
     let jacs = problem.samples(&bounds);
+    let box_names: Vec<String> = chosen.iter().map(|&i| names[i].clone()).collect();
+    cert.slowest_mode = slowest_mode(&jacs[0], &box_names);
     let found = search_metric(&jacs)?;
     match found {
         None => cert.reason = "no metric with a positive rate on the samples (SDP)".into(),
@@ -558,6 +603,16 @@ impl ClosedLoopCertificate {
                 "Sampled (not proved): a metric with rate {r:.4e} /s exists on the samples.\n\n"
             ));
         }
+        if let Some(m) = &self.slowest_mode {
+            let kind = match &m.mostly_in {
+                Some(state) => format!("a real mode, mostly in `{state}`"),
+                None => format!("an oscillatory mode, ±{:.3e} rad/s", m.imaginary),
+            };
+            s.push_str(&format!(
+                "Computed (not proved): at the box's centre the loop's slowest eigenvalue has real part {:.4e} /s ({kind}), so no constant metric contracts it faster than {:.4e} /s there.\n\n",
+                m.real, m.rate_bound
+            ));
+        }
         s.push_str("| state | box |\n|---|---|\n");
         for (n, [a, b]) in &self.region {
             s.push_str(&format!("| `{n}` | [{a}, {b}] |\n"));
@@ -584,6 +639,26 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_heading_loop_is_limited_by_its_nearly_undamped_sway() {
+        // straight running at 2 m/s: the sway's linear damping has faded to
+        // d2·exp(−3U) and the cross-flow drag is quadratic, so v barely decays
+        let s = sim::actuated::ActuatedScenario::load("remus100-heading-step").unwrap();
+        let c = certify(&s).unwrap();
+        let m = c.slowest_mode.as_ref().unwrap();
+        assert_eq!(m.mostly_in.as_deref(), Some("v"), "{m:?}");
+        assert!(m.rate_bound > 0.0 && m.rate_bound < 1e-3, "{m:?}");
+        assert_eq!(m.imaginary, 0.0);
+        // the search finds nothing faster than the spectrum allows, and nothing is proved
+        assert!(
+            c.sampled_rate
+                .is_none_or(|r| r <= m.rate_bound * (1.0 + 1e-6)),
+            "{c:?}"
+        );
+        assert_eq!(c.status, "not proved");
+        assert!(c.markdown().contains("mostly in `v`"));
+    }
+
+    #[test]
     fn a_small_box_of_the_depth_plane_loop_is_proved() {
         let mut s = sim::actuated::ActuatedScenario::load("remus100-depth-step").unwrap();
         // the scenario's box shrunk 1e5 times about its centre: small enough for the
@@ -595,6 +670,8 @@ mod tests {
         }
         let c = certify(&s).unwrap();
         assert_eq!(c.status, "proved", "{}", c.markdown());
+        let bound = c.slowest_mode.as_ref().unwrap().rate_bound;
+        assert!(c.sampled_rate.unwrap() <= bound * (1.0 + 1e-6), "{bound}");
         let (rate, sampled) = (c.proved_rate.unwrap(), c.sampled_rate.unwrap());
         assert!(rate > 0.0 && (rate - RATE_MARGIN * sampled).abs() < 1e-15);
         let [q, e] = c.whole_box_margin.unwrap();

@@ -271,5 +271,16 @@ fn certificate_section(r: &mut String, certificates: &[ClosedLoopCertificate]) {
             c.max_depth_used,
             c.scenario
         );
+        if let Some(m) = &c.slowest_mode {
+            let _ = writeln!(
+                r,
+                "  Computed: the slowest eigenvalue of the loop at the box's centre has real part {:.4e} /s{}; no constant metric certifies a rate above {:.4e} /s on the box (and where the centre is an equilibrium of the slice, no state-dependent one either).",
+                m.real,
+                m.mostly_in
+                    .as_ref()
+                    .map_or(String::new(), |s| format!(" (mostly `{s}`)")),
+                m.rate_bound
+            );
+        }
     }
 }
