@@ -48,6 +48,9 @@ fn progress(quiet: bool, len: usize) -> ProgressBar {
 /// Run a plan (or one shard of it) and write its part; a whole sweep in one process is
 /// merged and reported at once.
 pub fn run(req: &RunRequest) -> Result<ExitCode> {
+    if sweep::actuated::ActuatedPlan::is_actuated_plan(req.plan) {
+        return run_actuated(req);
+    }
     let plan = Plan::load(req.plan)?;
     sweep::store_plan(&plan, req.out)?;
     let shard = match req.shard {
@@ -117,6 +120,46 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `auv sweep PLAN` for a closed loop of an actuated vehicle (docs/sweep.md, "Actuated
+/// vehicles"): every sample in this process, then `sweep.parquet`, `sweep.csv` and
+/// `sweep.md`, each written whole or not at all.
+fn run_actuated(req: &RunRequest) -> Result<ExitCode> {
+    if req.shard.is_some() || req.tube.is_some() {
+        bail!(
+            "{}: --shard and --tube are for the paper's controllers; an actuated vehicle's plan runs whole in one process",
+            req.plan.display()
+        );
+    }
+    let plan = sweep::actuated::ActuatedPlan::load(req.plan)?;
+    let start = Instant::now();
+    let (table, threads) = plan.run_on(req.threads)?;
+    let wall = start.elapsed().as_secs_f64();
+    std::fs::create_dir_all(req.out).with_context(|| format!("creating {}", req.out.display()))?;
+    let md = plan.markdown(&table);
+    sim::output::write_atomic(&req.out.join("sweep.parquet"), &table.to_parquet()?)?;
+    sim::output::write_atomic(
+        &req.out.join("sweep.csv"),
+        sweep::actuated::to_csv(&table).as_bytes(),
+    )?;
+    sim::output::write_atomic(&req.out.join("sweep.md"), md.as_bytes())?;
+    let failed = table
+        .strs("status")
+        .map_or(0, |s| s.iter().filter(|s| *s == "failed").count());
+    if !req.quiet {
+        println!(
+            "{}: {} samples in {wall:.2} s on {} threads, {failed} failed -> {}",
+            plan.name,
+            plan.samples,
+            threads,
+            req.out.join("sweep.md").display()
+        );
+    }
+    Ok(match failed {
+        0 => ExitCode::SUCCESS,
+        _ => ExitCode::FAILURE,
+    })
 }
 
 /// `auv sweep merge DIR`: check the parts, write `sweep.parquet`, `sweep.md`, `sweep.html`.

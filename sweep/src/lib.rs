@@ -6,7 +6,11 @@
 //!
 //! Everything a sample computes depends only on `(plan, k)`, so a sweep's merged table
 //! is the same bytes whatever the thread count or the number of shards.
+//!
+//! Closed loops of actuated vehicles under controller files (the REMUS 100) sweep with
+//! their own plans ([`actuated`]).
 
+pub mod actuated;
 pub mod metrics;
 pub mod plan;
 pub mod replay;

@@ -556,6 +556,48 @@ fn summary_sha_of_builtin() -> String {
 }
 
 #[test]
+fn sweep_runs_an_actuated_plan_the_same_on_any_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.toml");
+    let text = "name = \"depth-currents\"\nbase = \"remus100-depth-step\"\nsamples = 4\nseed = 3\n\n[scenario]\nduration = 60.0\nsettle_time = 40.0\n\n[[vary]]\nfield = \"parameters.V_c\"\ndistribution = \"uniform\"\nrange = [0.0, 0.4]\n";
+    std::fs::write(&plan, text).unwrap();
+    let mut csv = Vec::new();
+    for threads in ["1", "2"] {
+        let out = dir.path().join(format!("out{threads}"));
+        let o = auv()
+            .arg("sweep")
+            .arg(&plan)
+            .args(["--quiet", "--threads", threads, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        csv.push(std::fs::read(out.join("sweep.csv")).unwrap());
+        assert!(out.join("sweep.parquet").is_file());
+        let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+        assert!(md.contains("4 samples, 4 completed, 0 failed"), "{md}");
+    }
+    assert_eq!(csv[0], csv[1], "one thread and two give the same bytes");
+    assert_eq!(String::from_utf8_lossy(&csv[0]).lines().count(), 5);
+    // a field the scenario does not have is named; nothing is written
+    std::fs::write(&plan, text.replace("parameters.V_c", "parameters.V_x")).unwrap();
+    let never = dir.path().join("never");
+    let o = auv()
+        .arg("sweep")
+        .arg(&plan)
+        .arg("--out")
+        .arg(&never)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("vary[0].field"),
+        "{stderr}"
+    );
+    assert!(!never.exists());
+}
+
+#[test]
 fn certify_says_what_it_proves_for_the_torpedo_loop_and_what_it_cannot() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cert");
