@@ -483,12 +483,22 @@ fn check_cmd(model: &str, json: bool) -> Result<ExitCode> {
     }
     let (text, file) = model_source(model)?;
     let report = verify::check::check_model_text(&text, &file)?;
+    print_check(&report, report.to_text(), report.all_passed(), json)
+}
+
+/// Print a check report (JSON or text); exit 0 when every property holds.
+fn print_check<T: serde::Serialize>(
+    report: &T,
+    text: String,
+    passed: bool,
+    json: bool,
+) -> Result<ExitCode> {
     if json {
-        println!("{}", json_text(&report)?);
+        println!("{}", json_text(report)?);
     } else {
-        print!("{}", report.to_text());
+        print!("{text}");
     }
-    Ok(if report.all_passed() {
+    Ok(if passed {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
@@ -512,16 +522,7 @@ fn check_actuated_cmd(model: &str, json: bool) -> Result<ExitCode> {
         &plant,
         run.as_ref().map(|(n, r)| (n.as_str(), r.as_slice())),
     );
-    if json {
-        println!("{}", json_text(&report)?);
-    } else {
-        print!("{}", report.to_text());
-    }
-    Ok(if report.all_passed() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
+    print_check(&report, report.to_text(), report.all_passed(), json)
 }
 
 /// `auv simulate`: one scenario into `out`, with a summary on the terminal.

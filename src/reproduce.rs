@@ -100,7 +100,7 @@ fn reproduce_actuated(
     let summary = verify::torpedo::reproduce(model, scenarios, out, &mut progress)?;
     spinner.finish_and_clear();
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        println!("{}", crate::json_text(&summary)?);
     } else if !quiet {
         print!("{}", summary.check.to_text());
         for run in &summary.runs {
