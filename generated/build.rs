@@ -111,7 +111,14 @@ fn registries(names: &[String], identifiable_names: &[String]) -> String {
 
 /// The compiled module of the actuated model at `path` (its module name and source), with
 /// every controller file in `controllers_dir` written for it (`plant = NAME`).
-fn actuated_module(path: &Path, rel: &str, controllers_dir: &Path) -> (String, String) {
+/// One exported controller's in-tree texts: name, `src/kernels.rs`, `src/controller.rs`.
+type ExportedController = (String, String, String);
+
+fn actuated_module(
+    path: &Path,
+    rel: &str,
+    controllers_dir: &Path,
+) -> (String, String, Vec<ExportedController>) {
     let text = fs::read_to_string(path).unwrap_or_else(|e| fail(&format!("{rel}: {e}")));
     let mut model = codegen::ActuatedModel::from_str(&text, rel)
         .unwrap_or_else(|e| fail(&format!("{e}\n(`auv check --model {rel}` reports it)")));
@@ -139,7 +146,16 @@ fn actuated_module(path: &Path, rel: &str, controllers_dir: &Path) -> (String, S
     let module = format!("{}_actuated", model.name);
     let source = codegen::generate_actuated_source(&mut model, &controllers, rel)
         .unwrap_or_else(|e| fail(&format!("{rel}: cannot generate kernels: {e}")));
-    (module, source)
+    let exported = controllers
+        .iter()
+        .map(|c| {
+            let kernels = codegen::export_actuated::controller_kernels_source(c)
+                .unwrap_or_else(|e| fail(&format!("{}: cannot export: {e}", c.file)));
+            let runtime = codegen::export_actuated::controller_runtime_source(&model, c);
+            (c.name.clone(), kernels, runtime)
+        })
+        .collect();
+    (module, source, exported)
 }
 
 /// Random expression kernels for the emitted-code property test.
@@ -192,9 +208,22 @@ fn main() {
         if fs::read_to_string(&path).is_ok_and(|t| codegen::ActuatedModel::is_actuated(&t)) {
             // an actuated model (docs/remus100.md): compiled into its own module and
             // `ACTUATED` (the paper's kernel table does not apply to it)
-            let (module, source) = actuated_module(&path, &rel, &models_dir.join("controllers"));
+            let (module, source, exported) =
+                actuated_module(&path, &rel, &models_dir.join("controllers"));
+            let mut export = String::new();
+            for (name, kernels, runtime) in exported {
+                let (k, c) = (
+                    format!("{module}_export_{name}_kernels.rs"),
+                    format!("{module}_export_{name}_controller.rs"),
+                );
+                export.push_str(&format!(
+                    "#[doc = \"In-tree copy of the exported controller `{name}`: the `src/kernels.rs` and `src/controller.rs` that `auv export` writes.\"]\npub mod {name} {{ pub mod kernels {{ include!(concat!(env!(\"OUT_DIR\"), \"/{k}\")); }}\ninclude!(concat!(env!(\"OUT_DIR\"), \"/{c}\"));\n/// The exported `src/kernels.rs` text.\npub const KERNELS_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{k}\"));\n/// The exported `src/controller.rs` text.\npub const CONTROLLER_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{c}\")); }}\n"
+                ));
+                outputs.push((k, kernels));
+                outputs.push((c, runtime));
+            }
             modules.push_str(&format!(
-                "#[doc = \"Compiled kernels of the actuated model `{rel}` and its controller files.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {module} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{module}.rs\")); }}\n"
+                "#[doc = \"Compiled kernels of the actuated model `{rel}` and its controller files.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {module} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{module}.rs\"));\n/// The exported controllers (`auv export` of a controller file), compiled in-tree.\npub mod export {{\n{export}}} }}\n"
             ));
             actuated.push(module.clone());
             outputs.push((format!("{module}.rs"), source));

@@ -226,6 +226,8 @@ impl Emitter<'_> {
             Func::Atan if c => quote!(atan(#arg)),
             Func::Exp if c => quote!(exp(#arg)),
             Func::Ln if c => quote!(log(#arg)),
+            Func::Sqrt if !std => quote!(sqrt(#arg)),
+            Func::Atan if !std => quote!(atan(#arg)),
             Func::Sqrt => quote!(#arg4.sqrt()),
             Func::Atan => quote!(#arg4.atan()),
             Func::Exp => quote!(#arg4.exp()),
@@ -392,7 +394,7 @@ impl Emitter<'_> {
                 let x = self.reference(x).0;
                 self.ops.libm += 1;
                 match (self.target.dialect, self.target.core_only) {
-                    (Dialect::C, _) => {
+                    (Dialect::C, _) | (Dialect::Rust, true) => {
                         let y = y.0;
                         (quote!(atan2(#y, #x)), 4)
                     }

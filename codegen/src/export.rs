@@ -314,7 +314,7 @@ pub fn rust_controller(
 }
 
 /// The kernel as a `pub fn` over `&[Real; N]` arrays (no dispatch: `core` only).
-fn rust_kernel(kernel: &Kernel, body: &KernelBody, real: &Ident) -> TokenStream {
+pub(crate) fn rust_kernel(kernel: &Kernel, body: &KernelBody, real: &Ident) -> TokenStream {
     let name = format_ident!("{}", kernel.name);
     let args = kernel.inputs.iter().map(|i| {
         let n = format_ident!("{}", i.name);

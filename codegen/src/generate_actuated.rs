@@ -116,7 +116,7 @@ fn plant_kernels(model: &mut ActuatedModel) -> Vec<Kernel> {
 
 /// A controller's kernels: `laws(plant, references, own)` → the commands then the rates
 /// of its states, and `initial(plant, references)`.
-fn controller_kernels(c: &ControllerModel) -> Vec<Kernel> {
+pub(crate) fn controller_kernels(c: &ControllerModel) -> Vec<Kernel> {
     let plant = || input("plant", "the plant's state [η; ν]", &c.plant_states);
     let references = || input("references", "the references, in order", &c.references);
     let own = || input("own", "the controller's states", &c.states);

@@ -33,6 +33,8 @@ pub mod emit;
 pub mod eval;
 #[cfg(feature = "emit")]
 pub mod export;
+#[cfg(feature = "emit")]
+pub mod export_actuated;
 pub mod expr;
 #[cfg(feature = "emit")]
 pub mod generate;

@@ -255,6 +255,76 @@ impl ActuatedScenario {
     }
 }
 
+/// The closed loop with the controller sampled at `period` (a whole number of the
+/// scenario's steps), as the exported package runs it (docs/export.md, "Controller
+/// files"): at each sample the switch is checked at the measured state, the commands are
+/// computed and held until the next sample, and the controller's states advance by
+/// forward Euler over the period; the plant and the actuators integrate by RK4 at the
+/// scenario's step in between. Rows record the held commands.
+pub fn simulate_sampled(s: &ActuatedScenario, period: f64) -> Result<ClosedLoopRun, SimError> {
+    let start = std::time::Instant::now();
+    let per = (period / s.step).round() as usize;
+    if !(period.is_finite() && per >= 1 && (per as f64 * s.step - period).abs() <= 1e-9 * period) {
+        let message = format!(
+            "{period} s must be a positive whole number of the scenario's step, {} s",
+            s.step
+        );
+        return Err(field_err(&s.source, "period", message));
+    }
+    let steps = (s.spec.duration / s.step).round() as usize;
+    let every = ((s.output_interval / s.step).round() as usize).max(1);
+    let n = s.plant.input_names().len();
+    let x0 = s.initial_state();
+    let (mut plant, mut own) = (x0[..12 + n].to_vec(), x0[12 + n..].to_vec());
+    let mut references = s.references.clone();
+    let (mut leg, mut commands) = (0, Vec::new());
+    let (mut time, mut rows, mut legs) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..=steps {
+        if k % per == 0 && k < steps {
+            if let Some(g) = s.controller.guidance()
+                && leg + 2 < s.waypoints.len()
+                && s.controller.leg_done(&plant[..12], &references, &own)
+            {
+                leg += 1;
+                set_leg(g, &s.waypoints, leg, &mut references);
+            }
+            let (c, rates) = s.controller.laws(&plant[..12], &references, &own);
+            own.iter_mut()
+                .zip(&rates)
+                .for_each(|(o, r)| *o += period * r);
+            commands = c;
+        }
+        if k % every == 0 || k == steps {
+            time.push(k as f64 * s.step);
+            rows.push(plant.iter().chain(&own).chain(&commands).copied().collect());
+            legs.push(leg);
+        }
+        if k < steps {
+            plant = rk4(&plant, s.step, |y| {
+                let (f, lag) = s.plant.rate(&ActuatedState::from_flat(y), &commands);
+                f.into_iter().chain(lag).collect()
+            });
+        }
+        let bad = plant.iter().chain(&own).position(|v| !v.is_finite());
+        if let Some(index) = bad {
+            return Err(SimError::NonFinite {
+                time: (k + 1) as f64 * s.step,
+                index,
+            });
+        }
+    }
+    let columns = columns(s);
+    let mut summary = summarise(s, &columns, &time, &rows, start.elapsed().as_secs_f64());
+    summary.path = (!s.waypoints.is_empty()).then(|| path_summary(s, &time, &rows, &legs));
+    Ok(ClosedLoopRun {
+        columns,
+        time,
+        rows,
+        legs,
+        summary,
+    })
+}
+
 /// Put leg `leg` (waypoint `leg` to `leg + 1`) into the guidance's references.
 fn set_leg(g: &Guidance, waypoints: &[Vec<f64>], leg: usize, references: &mut [f64]) {
     for (c, (&p, &n)) in g.previous.iter().zip(&g.next).enumerate() {
@@ -829,6 +899,22 @@ mod tests {
             "{b:?}"
         );
         assert!(a.max_depth_error_settled.unwrap().abs() < 0.01, "{a:?}");
+    }
+
+    #[test]
+    fn the_sampled_loop_approaches_the_continuous_one_as_the_period_shrinks() {
+        let s = ActuatedScenario::load("remus100-heading-step").unwrap();
+        let continuous = simulate(&s).unwrap();
+        let end = |r: &ClosedLoopRun| r.rows.last().unwrap()[5];
+        let gap = |p: f64| (end(&simulate_sampled(&s, p).unwrap()) - end(&continuous)).abs();
+        let (coarse, fine) = (gap(0.1), gap(0.01));
+        assert!(fine < coarse && fine < 1e-3, "{coarse} {fine}");
+        let r = simulate_sampled(&s, 0.01).unwrap();
+        assert_eq!(r.rows.len(), continuous.rows.len());
+        assert!(r.summary.max_heading_error_settled.unwrap().abs() < 2f64.to_radians());
+        // a period that is not a whole number of steps is refused, naming the field
+        let e = simulate_sampled(&s, 0.015).unwrap_err().to_string();
+        assert!(e.contains("period"), "{e}");
     }
 
     #[test]
