@@ -1,7 +1,9 @@
 //! `auv export`: write a model's sampled controller as a standalone package (no_std
 //! Rust crate or C99 source, f64 or f32), then close the loop through the exported code
 //! against the continuous plant and report how it compares with the continuous-time
-//! controller (`closed-loop.md` and `closed-loop.json` in the package).
+//! controller (`closed-loop.md` and `closed-loop.json` in the package). A scenario of an
+//! actuated vehicle exports its controller file instead (docs/export.md, "Controller
+//! files").
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -9,6 +11,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use codegen::emit::{Dialect, Float};
 use codegen::export::{ControllerKind, ExportDefaults, export_package};
+use codegen::export_actuated::ControllerExport;
 use sim::sampled::{sampled_gains, sampled_theta0};
 use verify::export_check::{CheckReport, ExportCheck};
 
@@ -37,6 +40,11 @@ pub struct ExportRequest {
 }
 
 pub fn export(req: &ExportRequest) -> Result<ExitCode> {
+    if let Some(scenario) = &req.scenario
+        && sim::actuated::closed_loop::ActuatedScenario::is_actuated(scenario)
+    {
+        return export_controller_file(req, scenario);
+    }
     let scenario_name = req.scenario.clone().unwrap_or_else(|| {
         let base = if req.model == "remus" {
             "paper".to_string()
@@ -143,6 +151,87 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
                     ),
                     None => "no period tried tracks".into(),
                 },
+                req.out.display()
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `auv export --scenario S` of an actuated vehicle's closed loop: the scenario's
+/// controller file as a `no_std` Rust crate with the scenario's references and waypoints
+/// as defaults, and the sampled closed-loop check at `--period` in `closed-loop.md`; exit
+/// non-zero (the package written) when the sampled loop does not track.
+fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCode> {
+    if req.dialect != Dialect::Rust || req.float != Float::F64 {
+        bail!(
+            "--lang {} --float {}: a controller file exports as Rust f64 (the C and f32 packages are built for the paper's controllers)",
+            req.dialect.name(),
+            req.float.name()
+        );
+    }
+    let s = sim::actuated::closed_loop::ActuatedScenario::load(scenario)?;
+    let controller = codegen::ControllerModel::from_str(
+        s.controller.text(),
+        s.controller.file(),
+        s.plant.model(),
+    )?;
+    let files = codegen::export_actuated::export_controller_package(&ControllerExport {
+        plant: s.plant.model(),
+        controller: &controller,
+        scenario: s.spec.name.clone(),
+        references: s.references.clone(),
+        waypoints: s.waypoints.clone(),
+    })?;
+    let staging = staging_dir(&req.out)?;
+    let result = (|| -> Result<Option<verify::torpedo::sampled::SampledCheck>> {
+        for f in &files {
+            let path = staging.join(&f.path);
+            std::fs::create_dir_all(path.parent().expect("package files are in a folder"))?;
+            std::fs::write(&path, &f.text)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        if req.no_check {
+            return Ok(None);
+        }
+        let c = verify::torpedo::sampled::check(&s, req.period, req.track_bound)?;
+        std::fs::write(staging.join("closed-loop.md"), c.markdown())?;
+        std::fs::write(staging.join("closed-loop.json"), crate::json_text(&c)?)?;
+        Ok(Some(c))
+    })();
+    let check = match result {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            return Err(e.context(format!(
+                "exporting to {} (nothing was written)",
+                req.out.display()
+            )));
+        }
+    };
+    replace_dir(&staging, &req.out)?;
+    println!(
+        "exported controller `{}` for `{}` (rust, f64) to {}: {}",
+        controller.name,
+        s.plant.name(),
+        req.out.display(),
+        files
+            .iter()
+            .map(|f| f.path.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if let Some(c) = check {
+        print!(
+            "{}",
+            c.markdown().lines().skip(4).collect::<Vec<_>>().join("\n") + "\n"
+        );
+        if !c.tracks {
+            bail!(
+                "controller `{}` does not track at the period {} s: {}. The package was written to {} with this check in closed-loop.md; `--no-check` skips the check",
+                controller.name,
+                sim::output::human(req.period),
+                c.reason,
                 req.out.display()
             );
         }

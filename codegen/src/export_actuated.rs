@@ -171,7 +171,7 @@ pub fn export_controller_package(e: &ControllerExport) -> Result<Vec<ExportFile>
         c.name, e.plant.name
     );
     let lib = format!(
-        "//! Controller `{}` for `{}`, exported by `auv export` from `{}` (sha256 {}).\n//! No dependencies, no allocation, no `std`; README.md gives the discretisation.\n#![no_std]\n#![forbid(unsafe_code)]\n// Generated kernels: constants printed to the last digit, the file's names as locals.\n#![allow(\n    non_snake_case,\n    clippy::excessive_precision,\n    clippy::approx_constant,\n    clippy::needless_range_loop,\n    clippy::unnecessary_cast,\n    clippy::neg_multiply,\n    clippy::double_parens\n)]\n\nmod kernels;\ninclude!(\"controller.rs\");\nmod defaults;\npub use defaults::*;\n",
+        "//! Controller `{}` for `{}`, exported by `auv export` from `{}` (sha256 {}).\n//! No dependencies, no allocation, no `std`; README.md gives the discretisation.\n#![no_std]\n#![forbid(unsafe_code)]\n// Generated kernels: constants printed to the last digit, the file's names as locals.\n#![allow(\n    non_snake_case,\n    clippy::excessive_precision,\n    clippy::approx_constant,\n    clippy::needless_range_loop,\n    clippy::unnecessary_cast,\n    clippy::neg_multiply,\n    clippy::double_parens\n)]\n\n// every kernel takes every argument, and not every controller calls every helper\n#[allow(unused_variables, dead_code)]\nmod kernels;\ninclude!(\"controller.rs\");\nmod defaults;\npub use defaults::*;\n",
         c.name, e.plant.name, c.file, c.source_sha256
     );
     let usage = match c.guidance {

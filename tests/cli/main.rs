@@ -818,6 +818,87 @@ fn cargo() -> Command {
 }
 
 #[test]
+fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_exit_code() {
+    use generated::remus100_actuated::export::remus100_alos;
+    let dir = tempfile::tempdir().unwrap();
+    let pkg = dir.path().join("alos");
+    let o = auv()
+        .args([
+            "export",
+            "--scenario",
+            "remus100-lawnmower",
+            "--period",
+            "0.02",
+            "--out",
+        ])
+        .arg(&pkg)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("**tracks**"), "{stdout}");
+    // the package's code is the text the tests ran in-tree
+    let read = |f: &str| std::fs::read_to_string(pkg.join(f)).unwrap();
+    assert!(read("src/kernels.rs") == remus100_alos::KERNELS_SOURCE);
+    assert!(read("src/controller.rs") == remus100_alos::CONTROLLER_SOURCE);
+    assert!(read("src/lib.rs").contains("#![no_std]"));
+    assert!(read("src/defaults.rs").contains("DEFAULT_WAYPOINTS: [[f64; 3]; 18]"));
+    assert!(read("closed-loop.md").contains("sampled every 0.02 s"));
+    let o = cargo()
+        .args(["clippy", "--offline", "--quiet", "--", "-D", "warnings"])
+        .current_dir(&pkg)
+        .env("CARGO_TARGET_DIR", dir.path().join("target"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // a period at which the depth loop degrades: written, said, exit 1
+    let slow = dir.path().join("slow");
+    let o = auv()
+        .args([
+            "export",
+            "--scenario",
+            "remus100-depth-step",
+            "--period",
+            "2",
+            "--out",
+        ])
+        .arg(&slow)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("does not track at the period 2 s"),
+        "{stderr}"
+    );
+    assert!(
+        std::fs::read_to_string(slow.join("closed-loop.md"))
+            .unwrap()
+            .contains("does not track")
+    );
+    // C or f32 of a controller file: refused, nothing written
+    let never = dir.path().join("never");
+    let o = auv()
+        .args([
+            "export",
+            "--scenario",
+            "remus100-heading-step",
+            "--lang",
+            "c",
+            "--out",
+        ])
+        .arg(&never)
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("Rust f64"));
+    assert!(!never.exists());
+}
+
+#[test]
 fn exported_rust_crates_are_no_std_clippy_clean_and_the_code_the_simulator_ran() {
     let dir = tempfile::tempdir().unwrap();
     let remus = dir.path().join("remus-adaptive");

@@ -5,6 +5,7 @@
 //! `summary.json` from those runs — every number in them computed by this run.
 
 pub mod check;
+pub mod sampled;
 
 use std::fmt::Write as _;
 use std::path::Path;
