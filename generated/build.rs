@@ -158,6 +158,31 @@ fn actuated_module(
     (module, source, exported)
 }
 
+/// The `lib.rs` text of an actuated model's module, with its exported controllers'
+/// in-tree copies (their files pushed onto `outputs`).
+fn actuated_module_text(
+    rel: &str,
+    module: &str,
+    exported: Vec<ExportedController>,
+    outputs: &mut Vec<(String, String)>,
+) -> String {
+    let mut export = String::new();
+    for (name, kernels, runtime) in exported {
+        let (k, c) = (
+            format!("{module}_export_{name}_kernels.rs"),
+            format!("{module}_export_{name}_controller.rs"),
+        );
+        export.push_str(&format!(
+            "#[doc = \"In-tree copy of the exported controller `{name}`: the `src/kernels.rs` and `src/controller.rs` that `auv export` writes.\"]\npub mod {name} {{ pub mod kernels {{ include!(concat!(env!(\"OUT_DIR\"), \"/{k}\")); }}\ninclude!(concat!(env!(\"OUT_DIR\"), \"/{c}\"));\n/// The exported `src/kernels.rs` text.\npub const KERNELS_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{k}\"));\n/// The exported `src/controller.rs` text.\npub const CONTROLLER_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{c}\")); }}\n"
+        ));
+        outputs.push((k, kernels));
+        outputs.push((c, runtime));
+    }
+    format!(
+        "#[doc = \"Compiled kernels of the actuated model `{rel}` and its controller files.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {module} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{module}.rs\"));\n/// The exported controllers (`auv export` of a controller file), compiled in-tree.\npub mod export {{\n{export}}} }}\n"
+    )
+}
+
 /// Random expression kernels for the emitted-code property test.
 fn random_kernels_source() -> String {
     let (arena, kernels, _) = codegen::testgen::random_kernels(0x5EED, 24);
@@ -210,21 +235,7 @@ fn main() {
             // `ACTUATED` (the paper's kernel table does not apply to it)
             let (module, source, exported) =
                 actuated_module(&path, &rel, &models_dir.join("controllers"));
-            let mut export = String::new();
-            for (name, kernels, runtime) in exported {
-                let (k, c) = (
-                    format!("{module}_export_{name}_kernels.rs"),
-                    format!("{module}_export_{name}_controller.rs"),
-                );
-                export.push_str(&format!(
-                    "#[doc = \"In-tree copy of the exported controller `{name}`: the `src/kernels.rs` and `src/controller.rs` that `auv export` writes.\"]\npub mod {name} {{ pub mod kernels {{ include!(concat!(env!(\"OUT_DIR\"), \"/{k}\")); }}\ninclude!(concat!(env!(\"OUT_DIR\"), \"/{c}\"));\n/// The exported `src/kernels.rs` text.\npub const KERNELS_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{k}\"));\n/// The exported `src/controller.rs` text.\npub const CONTROLLER_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{c}\")); }}\n"
-                ));
-                outputs.push((k, kernels));
-                outputs.push((c, runtime));
-            }
-            modules.push_str(&format!(
-                "#[doc = \"Compiled kernels of the actuated model `{rel}` and its controller files.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {module} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{module}.rs\"));\n/// The exported controllers (`auv export` of a controller file), compiled in-tree.\npub mod export {{\n{export}}} }}\n"
-            ));
+            modules.push_str(&actuated_module_text(&rel, &module, exported, &mut outputs));
             actuated.push(module.clone());
             outputs.push((format!("{module}.rs"), source));
             continue;
