@@ -13,7 +13,7 @@ use codegen::emit::{Dialect, Float};
 use codegen::export::{ControllerKind, ExportDefaults, export_package};
 use codegen::export_actuated::ControllerExport;
 use sim::sampled::{sampled_gains, sampled_theta0};
-use verify::export_check::{CheckReport, ExportCheck};
+use verify::export_check::ExportCheck;
 
 /// What `auv export` was asked for.
 pub struct ExportRequest {
@@ -84,17 +84,7 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
         req.float,
         &defaults,
     )?;
-    let staging = staging_dir(&req.out)?;
-    let result = (|| -> Result<Option<CheckReport>> {
-        for f in &files {
-            let path = staging.join(&f.path);
-            std::fs::create_dir_all(path.parent().expect("package files are in a folder"))?;
-            std::fs::write(&path, &f.text)
-                .with_context(|| format!("writing {}", path.display()))?;
-        }
-        if req.no_check {
-            return Ok(None);
-        }
+    let report = write_package(&req.out, &files, req.no_check, |staging| {
         let report = verify::export_check::check(
             &ExportCheck {
                 kind: req.kind,
@@ -105,23 +95,12 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
                 track_bound: req.track_bound,
             },
             &s,
-            &staging,
+            staging,
         )?;
         std::fs::write(staging.join("closed-loop.md"), report.markdown())?;
         std::fs::write(staging.join("closed-loop.json"), crate::json_text(&report)?)?;
-        Ok(Some(report))
-    })();
-    let report = match result {
-        Ok(r) => r,
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&staging);
-            return Err(e.context(format!(
-                "exporting to {} (nothing was written)",
-                req.out.display()
-            )));
-        }
-    };
-    replace_dir(&staging, &req.out)?;
+        Ok(report)
+    })?;
     println!(
         "exported the {} controller of `{}` ({}, {}) to {}: {}",
         req.kind.name(),
@@ -183,33 +162,12 @@ fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCod
         references: s.references.clone(),
         waypoints: s.waypoints.clone(),
     })?;
-    let staging = staging_dir(&req.out)?;
-    let result = (|| -> Result<Option<verify::torpedo::sampled::SampledCheck>> {
-        for f in &files {
-            let path = staging.join(&f.path);
-            std::fs::create_dir_all(path.parent().expect("package files are in a folder"))?;
-            std::fs::write(&path, &f.text)
-                .with_context(|| format!("writing {}", path.display()))?;
-        }
-        if req.no_check {
-            return Ok(None);
-        }
+    let check = write_package(&req.out, &files, req.no_check, |staging| {
         let c = verify::torpedo::sampled::check(&s, req.period, req.track_bound)?;
         std::fs::write(staging.join("closed-loop.md"), c.markdown())?;
         std::fs::write(staging.join("closed-loop.json"), crate::json_text(&c)?)?;
-        Ok(Some(c))
-    })();
-    let check = match result {
-        Ok(c) => c,
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&staging);
-            return Err(e.context(format!(
-                "exporting to {} (nothing was written)",
-                req.out.display()
-            )));
-        }
-    };
-    replace_dir(&staging, &req.out)?;
+        Ok(c)
+    })?;
     println!(
         "exported controller `{}` for `{}` (rust, f64) to {}: {}",
         controller.name,
@@ -237,6 +195,42 @@ fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCod
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Write `files` into a staging folder, run `check` there (unless `no_check`), then put
+/// the folder at `out`; on any error nothing is left behind and `out` is unchanged.
+fn write_package<T>(
+    out: &Path,
+    files: &[codegen::export::ExportFile],
+    no_check: bool,
+    check: impl FnOnce(&Path) -> Result<T>,
+) -> Result<Option<T>> {
+    let staging = staging_dir(out)?;
+    let result = (|| -> Result<Option<T>> {
+        for f in files {
+            let path = staging.join(&f.path);
+            std::fs::create_dir_all(path.parent().expect("package files are in a folder"))?;
+            std::fs::write(&path, &f.text)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        match no_check {
+            true => Ok(None),
+            false => check(&staging).map(Some),
+        }
+    })();
+    match result {
+        Ok(r) => {
+            replace_dir(&staging, out)?;
+            Ok(r)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            Err(e.context(format!(
+                "exporting to {} (nothing was written)",
+                out.display()
+            )))
+        }
+    }
 }
 
 /// A fresh sibling folder of `out` to write the package into before it is renamed.

@@ -313,16 +313,29 @@ pub fn simulate_sampled(s: &ActuatedScenario, period: f64) -> Result<ClosedLoopR
             });
         }
     }
-    let columns = columns(s);
-    let mut summary = summarise(s, &columns, &time, &rows, start.elapsed().as_secs_f64());
-    summary.path = (!s.waypoints.is_empty()).then(|| path_summary(s, &time, &rows, &legs));
-    Ok(ClosedLoopRun {
-        columns,
-        time,
-        rows,
-        legs,
-        summary,
-    })
+    Ok(ClosedLoopRun::new(s, start, time, rows, legs))
+}
+
+impl ClosedLoopRun {
+    /// The run of `s` from its recorded rows, with its summary.
+    fn new(
+        s: &ActuatedScenario,
+        start: std::time::Instant,
+        time: Vec<f64>,
+        rows: Vec<Vec<f64>>,
+        legs: Vec<usize>,
+    ) -> ClosedLoopRun {
+        let columns = columns(s);
+        let mut summary = summarise(s, &columns, &time, &rows, start.elapsed().as_secs_f64());
+        summary.path = (!s.waypoints.is_empty()).then(|| path_summary(s, &time, &rows, &legs));
+        ClosedLoopRun {
+            columns,
+            time,
+            rows,
+            legs,
+            summary,
+        }
+    }
 }
 
 /// Put leg `leg` (waypoint `leg` to `leg + 1`) into the guidance's references.
@@ -598,16 +611,7 @@ pub fn simulate(s: &ActuatedScenario) -> Result<ClosedLoopRun, SimError> {
             legs.push(leg);
         }
     }
-    let columns = columns(s);
-    let mut summary = summarise(s, &columns, &time, &rows, start.elapsed().as_secs_f64());
-    summary.path = (!s.waypoints.is_empty()).then(|| path_summary(s, &time, &rows, &legs));
-    Ok(ClosedLoopRun {
-        columns,
-        time,
-        rows,
-        legs,
-        summary,
-    })
+    Ok(ClosedLoopRun::new(s, start, time, rows, legs))
 }
 
 /// The signed cross-track error of `(x, y)` from the line through the leg's ends `a`, `b`
