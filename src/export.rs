@@ -97,9 +97,8 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
             &s,
             staging,
         )?;
-        std::fs::write(staging.join("closed-loop.md"), report.markdown())?;
-        std::fs::write(staging.join("closed-loop.json"), crate::json_text(&report)?)?;
-        Ok(report)
+        let md = report.markdown();
+        Ok((report, md))
     })?;
     println!(
         "exported the {} controller of `{}` ({}, {}) to {}: {}",
@@ -108,11 +107,7 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
         req.dialect.name(),
         req.float.name(),
         req.out.display(),
-        files
-            .iter()
-            .map(|f| f.path.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
+        file_list(&files)
     );
     if let Some(r) = &report {
         print!("{}", r.terminal());
@@ -162,28 +157,20 @@ fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCod
         references: s.references.clone(),
         waypoints: s.waypoints.clone(),
     })?;
-    let check = write_package(&req.out, &files, req.no_check, |staging| {
+    let check = write_package(&req.out, &files, req.no_check, |_| {
         let c = verify::torpedo::sampled::check(&s, req.period, req.track_bound)?;
-        std::fs::write(staging.join("closed-loop.md"), c.markdown())?;
-        std::fs::write(staging.join("closed-loop.json"), crate::json_text(&c)?)?;
-        Ok(c)
+        let md = c.markdown();
+        Ok((c, md))
     })?;
     println!(
         "exported controller `{}` for `{}` (rust, f64) to {}: {}",
         controller.name,
         s.plant.name(),
         req.out.display(),
-        files
-            .iter()
-            .map(|f| f.path.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
+        file_list(&files)
     );
     if let Some(c) = check {
-        print!(
-            "{}",
-            c.markdown().lines().skip(4).collect::<Vec<_>>().join("\n") + "\n"
-        );
+        print!("{}", c.terminal());
         if !c.tracks {
             bail!(
                 "controller `{}` does not track at the period {} s: {}. The package was written to {} with this check in closed-loop.md; `--no-check` skips the check",
@@ -197,13 +184,20 @@ fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCod
     Ok(ExitCode::SUCCESS)
 }
 
-/// Write `files` into a staging folder, run `check` there (unless `no_check`), then put
-/// the folder at `out`; on any error nothing is left behind and `out` is unchanged.
-fn write_package<T>(
+/// The package's file names, for the terminal.
+fn file_list(files: &[codegen::export::ExportFile]) -> String {
+    let names: Vec<&str> = files.iter().map(|f| f.path.as_str()).collect();
+    names.join(", ")
+}
+
+/// Write `files` into a staging folder, run `check` there (unless `no_check`) and write
+/// its report as `closed-loop.json` and its markdown as `closed-loop.md`, then put the
+/// folder at `out`; on any error nothing is left behind and `out` is unchanged.
+fn write_package<T: serde::Serialize>(
     out: &Path,
     files: &[codegen::export::ExportFile],
     no_check: bool,
-    check: impl FnOnce(&Path) -> Result<T>,
+    check: impl FnOnce(&Path) -> Result<(T, String)>,
 ) -> Result<Option<T>> {
     let staging = staging_dir(out)?;
     let result = (|| -> Result<Option<T>> {
@@ -213,10 +207,13 @@ fn write_package<T>(
             std::fs::write(&path, &f.text)
                 .with_context(|| format!("writing {}", path.display()))?;
         }
-        match no_check {
-            true => Ok(None),
-            false => check(&staging).map(Some),
+        if no_check {
+            return Ok(None);
         }
+        let (report, md) = check(&staging)?;
+        std::fs::write(staging.join("closed-loop.md"), md)?;
+        std::fs::write(staging.join("closed-loop.json"), crate::json_text(&report)?)?;
+        Ok(Some(report))
     })();
     match result {
         Ok(r) => {

@@ -151,6 +151,13 @@ impl ActuatedPlant {
             .zip(self.theta.iter().copied())
     }
 
+    /// The same plant with every kernel parameter at the model file's value.
+    pub fn with_model_parameters(&self) -> ActuatedPlant {
+        let mut p = self.clone();
+        p.theta = self.model.theta_values.clone();
+        p
+    }
+
     /// Set one of the kernels' parameters (e.g. the current `V_c`, `beta_c`).
     pub fn set_parameter(&mut self, name: &str, value: f64) -> Result<(), SimError> {
         let Some(i) = self.theta_names.iter().position(|n| n == name) else {

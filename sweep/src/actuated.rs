@@ -82,8 +82,9 @@ pub struct ActuatedPlan {
     pub vary: Vec<Varied>,
     /// The base scenario's fields with the plan's `[scenario]` fields set.
     base: TomlTable,
-    /// The input names of the base's plant (one saturation column each).
-    inputs: Vec<String>,
+    /// The base with the plan's fields, loaded once: its plant and controller are reused
+    /// by every sample.
+    loaded: Box<ActuatedScenario>,
 }
 
 fn plan_err(file: &str, field: &str, message: impl Into<String>) -> SweepError {
@@ -204,24 +205,23 @@ impl ActuatedPlan {
             return Err(plan_err(file, "samples", "must be at least 1"));
         }
         let text = toml::to_string(&base).map_err(|e| plan_err(file, "scenario", e.to_string()))?;
-        let plant = ActuatedScenario::from_str(&text, file)?.plant;
+        let loaded = Box::new(ActuatedScenario::from_str(&text, file)?);
         let mut vary = Vec::new();
         for (i, v) in raw.vary.iter().enumerate() {
-            default_parameter(&mut base, &v.field, &plant);
+            default_parameter(&mut base, &v.field, &loaded.plant);
             vary.push(varied(v, &mut base, file, i)?);
         }
-        let mut plan = ActuatedPlan {
+        let plan = ActuatedPlan {
             name: raw.name,
             file: file.to_string(),
             samples: raw.samples,
             seed: raw.seed,
             vary,
             base,
-            inputs: Vec::new(),
+            loaded,
         };
-        // the base with the plan's fields must be a valid scenario
-        let (_, s) = plan.scenario(0)?;
-        plan.inputs = s.plant.input_names().to_vec();
+        // sample 0 must be a valid scenario
+        plan.scenario(0)?;
         Ok(plan)
     }
 
@@ -243,7 +243,8 @@ impl ActuatedPlan {
         }
         let text =
             toml::to_string(&t).map_err(|e| plan_err(&self.file, "scenario", e.to_string()))?;
-        let s = ActuatedScenario::from_str(&text, &format!("{} (sample {k})", self.file))?;
+        let file = format!("{} (sample {k})", self.file);
+        let s = ActuatedScenario::from_str_like(&text, &file, &self.loaded)?;
         Ok((drawn, s))
     }
 
@@ -423,7 +424,7 @@ impl ActuatedPlan {
                 .collect();
             columns.push((name.to_string(), ColumnData::F64(values)));
         }
-        for input in &self.inputs {
+        for input in self.loaded.plant.input_names() {
             let values = rows
                 .iter()
                 .map(|r| {
@@ -619,15 +620,15 @@ std = 0.5
 
     #[test]
     fn a_sample_that_cannot_run_is_a_failed_row_and_the_others_complete() {
-        // a current so strong the rpm cannot hold the vehicle's speed is still a run; a
-        // negative output interval drawn for one sample is not a scenario: failed row
+        // an output interval drawn outside (0, duration] is not a scenario: those samples
+        // are failed rows (sample 0 must be valid, so the plan is checked with a valid
+        // range and the range widened after)
         let text = PLAN.replacen(
             "[[vary]]\nfield = \"initial.eta[2]\"",
-            "[[vary]]\nfield = \"output_interval\"\ndistribution = \"uniform\"\nrange = [-0.1, 0.1]\n\n[[vary]]\nfield = \"initial.eta[2]\"",
+            "[[vary]]\nfield = \"output_interval\"\ndistribution = \"uniform\"\nrange = [0.05, 0.1]\n\n[[vary]]\nfield = \"initial.eta[2]\"",
             1,
         );
-        let p = plan(&text.replace("range = [-0.1, 0.1]", "range = [0.05, 0.1]")).unwrap();
-        let mut p_bad = p.clone();
+        let mut p_bad = plan(&text).unwrap();
         p_bad.vary[1].draw = Draw::Uniform(-0.1, 0.1);
         let t = p_bad.run();
         let status = t.strs("status").unwrap();

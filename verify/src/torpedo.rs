@@ -74,12 +74,10 @@ pub fn load_scenarios(
     let is_builtin = sim::actuated::BUILTIN.iter().any(|(n, _)| *n == model);
     let mut out = Vec::new();
     for name in names {
-        let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name) else {
-            continue;
-        };
+        let text = ActuatedScenario::builtin_text(&name);
         let text = match is_builtin {
             true => text.to_string(),
-            false => with_model(text, model),
+            false => with_model(text, model).map_err(|e| io(Path::new(&name), e))?,
         };
         out.push(ActuatedScenario::from_str(&text, &name)?);
     }
@@ -87,10 +85,10 @@ pub fn load_scenarios(
 }
 
 /// Scenario text with its `model` replaced by `file`.
-fn with_model(text: &str, file: &str) -> String {
-    let mut table: toml::Table = text.parse().unwrap_or_default();
+fn with_model(text: &str, file: &str) -> Result<String, String> {
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
     table.insert("model".into(), toml::Value::String(file.to_string()));
-    toml::to_string(&table).unwrap_or_else(|_| text.to_string())
+    toml::to_string(&table).map_err(|e| e.to_string())
 }
 
 fn io(path: &Path, e: impl std::fmt::Display) -> VerifyError {
@@ -128,10 +126,10 @@ pub fn reproduce(
             write_atomic(&dir.join("certificate.md"), c.markdown().as_bytes())?;
             certificates.push(c);
         }
-        if rank_run.is_none() || s.controller.guidance().is_some() {
-            rank_run = Some((s.spec.name.clone(), run.rows.clone()));
-        }
         runs.push(run.summary);
+        if rank_run.is_none() || s.controller.guidance().is_some() {
+            rank_run = Some((s.spec.name.clone(), run.rows));
+        }
     }
     progress("checking the model");
     let plant = &loaded[0].plant;

@@ -164,12 +164,35 @@ impl ActuatedScenario {
 
     /// Parse and check scenario text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<ActuatedScenario, SimError> {
+        ActuatedScenario::build(text, file, None)
+    }
+
+    /// Like [`ActuatedScenario::from_str`], but the plant and the controller of `base` are
+    /// reused (not loaded and taped again) when the text names the same files: what a
+    /// sweep's samples, each the base with some fields changed, need.
+    pub fn from_str_like(
+        text: &str,
+        file: &str,
+        base: &ActuatedScenario,
+    ) -> Result<ActuatedScenario, SimError> {
+        ActuatedScenario::build(text, file, Some(base))
+    }
+
+    fn build(
+        text: &str,
+        file: &str,
+        base: Option<&ActuatedScenario>,
+    ) -> Result<ActuatedScenario, SimError> {
         let table =
             crate::scenario::parse_toml(text).map_err(|m| field_err(file, "(syntax)", m))?;
         let spec: ActuatedScenarioSpec =
             crate::scenario::spec::typed(toml::Value::Table(table), file, "")?;
-        let mut plant = ActuatedPlant::load(&spec.model)
-            .map_err(|e| field_err(file, "model", e.to_string()))?;
+        let same_model = base.filter(|b| b.spec.model == spec.model);
+        let mut plant = match same_model {
+            Some(b) => b.plant.with_model_parameters(),
+            None => ActuatedPlant::load(&spec.model)
+                .map_err(|e| field_err(file, "model", e.to_string()))?,
+        };
         for (name, value) in &spec.parameters {
             if !value.is_finite() {
                 return Err(field_err(
@@ -182,8 +205,11 @@ impl ActuatedScenario {
                 .set_parameter(name, *value)
                 .map_err(|e| field_err(file, &format!("parameters.{name}"), e.to_string()))?;
         }
-        let controller = Controller::load(&spec.controller, &plant)
-            .map_err(|e| field_err(file, "controller", e.to_string()))?;
+        let controller = match same_model.filter(|b| b.spec.controller == spec.controller) {
+            Some(b) => b.controller.clone(),
+            None => Controller::load(&spec.controller, &plant)
+                .map_err(|e| field_err(file, "controller", e.to_string()))?,
+        };
         let waypoints = waypoints(file, &spec, &controller)?;
         let mut references = references(file, &spec, &controller)?;
         if let Some(g) = controller.guidance() {

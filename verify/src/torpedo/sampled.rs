@@ -84,28 +84,35 @@ pub fn check(
 impl SampledCheck {
     /// `closed-loop.md` of the package.
     pub fn markdown(&self) -> String {
-        let mut md = format!(
-            "# Closed-loop check: `{}` at {} s\n\nThe scenario simulated with the controller sampled every {} s as the package runs it (commands held, internal states by forward Euler, the waypoint switch at each sample), beside the continuous loop. It tracks when it completes and no settled position error grows by more than {} m.\n\n**{}**{}\n\n",
+        format!(
+            "# Closed-loop check: `{}` at {} s\n\nThe scenario simulated with the controller sampled every {} s as the package runs it (commands held, internal states by forward Euler, the waypoint switch at each sample), beside the continuous loop. It tracks when it completes and no settled position error grows by more than {} m.\n\n{}",
             self.scenario,
             sim::output::human(self.period),
             sim::output::human(self.period),
             sim::output::human(self.track_bound),
-            if self.tracks {
-                "tracks"
-            } else {
-                "does not track"
-            },
-            if self.reason.is_empty() {
-                String::new()
-            } else {
-                format!(": {}", self.reason)
-            },
+            self.terminal()
+        )
+    }
+
+    /// The verdict and both runs' lines, for the terminal.
+    pub fn terminal(&self) -> String {
+        let verdict = if self.tracks {
+            "tracks"
+        } else {
+            "does not track"
+        };
+        let reason = match self.reason.is_empty() {
+            true => String::new(),
+            false => format!(": {}", self.reason),
+        };
+        let mut out = format!(
+            "**{verdict}**{reason}\n\n- continuous: {}\n",
+            self.continuous.terminal()
         );
-        md.push_str(&format!("- continuous: {}\n", self.continuous.terminal()));
         if let Some(s) = &self.sampled {
-            md.push_str(&format!("- sampled: {}\n", s.terminal()));
+            out.push_str(&format!("- sampled: {}\n", s.terminal()));
         }
-        md
+        out
     }
 }
 
