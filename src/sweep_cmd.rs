@@ -53,31 +53,7 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
     }
     let plan = Plan::load(req.plan)?;
     sweep::store_plan(&plan, req.out)?;
-    let shard = match req.shard {
-        Some(s) => Shard::parse(s)?,
-        None => match sweep::ArrayTask::from_env(|k| std::env::var(k).ok())? {
-            // the folder's layout, not this submission's task count, sets the shard count
-            Some(task) => {
-                let (shard, layout) = task.settle(req.out)?;
-                if (layout.count, layout.first_id) != (task.count, task.first) && !req.quiet {
-                    println!(
-                        "{} = {}: this submission has {} task(s) from id {}, the sweep in {} has {} shards from id {} (shards.json): running shard {}/{}",
-                        task.source,
-                        task.id,
-                        task.count,
-                        task.first,
-                        req.out.display(),
-                        layout.count,
-                        layout.first_id,
-                        shard.index,
-                        shard.count
-                    );
-                }
-                shard
-            }
-            None => Shard::ALL,
-        },
-    };
+    let shard = settle_shard(req)?;
     let samples = shard.samples(plan.total());
     let threads = if req.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -113,47 +89,110 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
     if shard.count == 1 {
         return merge(req.out, req.quiet, req.tube);
     }
+    print_merge_hint(req);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_merge_hint(req: &RunRequest) {
     if !req.quiet {
         println!(
             "when every shard has finished: auv sweep merge {}",
             req.out.display()
         );
     }
-    Ok(ExitCode::SUCCESS)
+}
+
+/// This run's shard: `--shard I/N`, else the scheduler's array task settled against the
+/// sweep folder's layout (`shards.json`), else the whole sweep.
+fn settle_shard(req: &RunRequest) -> Result<Shard> {
+    Ok(match req.shard {
+        Some(s) => Shard::parse(s)?,
+        None => match sweep::ArrayTask::from_env(|k| std::env::var(k).ok())? {
+            // the folder's layout, not this submission's task count, sets the shard count
+            Some(task) => {
+                let (shard, layout) = task.settle(req.out)?;
+                if (layout.count, layout.first_id) != (task.count, task.first) && !req.quiet {
+                    println!(
+                        "{} = {}: this submission has {} task(s) from id {}, the sweep in {} has {} shards from id {} (shards.json): running shard {}/{}",
+                        task.source,
+                        task.id,
+                        task.count,
+                        task.first,
+                        req.out.display(),
+                        layout.count,
+                        layout.first_id,
+                        shard.index,
+                        shard.count
+                    );
+                }
+                shard
+            }
+            None => Shard::ALL,
+        },
+    })
 }
 
 /// `auv sweep PLAN` for a closed loop of an actuated vehicle (docs/sweep.md, "Actuated
-/// vehicles"): every sample in this process, then `sweep.parquet`, `sweep.csv` and
-/// `sweep.md`, each written whole or not at all.
+/// vehicles"): this shard's samples (all of them without sharding) into a part, and the
+/// whole sweep merged at once into `sweep.parquet`, `sweep.csv` and `sweep.md`.
 fn run_actuated(req: &RunRequest) -> Result<ExitCode> {
-    if req.shard.is_some() || req.tube.is_some() {
+    if req.tube.is_some() {
         bail!(
-            "{}: --shard and --tube are for the paper's controllers; an actuated vehicle's plan runs whole in one process",
+            "{}: --tube checks samples against a robust tube of the paper's controllers; an actuated vehicle's plan has none",
             req.plan.display()
         );
     }
     let plan = sweep::actuated::ActuatedPlan::load(req.plan)?;
+    plan.store(req.out)?;
+    let shard = settle_shard(req)?;
     let start = Instant::now();
-    let (table, threads) = plan.run_on(req.threads)?;
+    let (table, threads) = plan.run_shard_on(shard, req.threads)?;
     let wall = start.elapsed().as_secs_f64();
-    std::fs::create_dir_all(req.out).with_context(|| format!("creating {}", req.out.display()))?;
-    let md = plan.markdown(&table);
-    sim::output::write_atomic(&req.out.join("sweep.parquet"), &table.to_parquet()?)?;
-    sim::output::write_atomic(
-        &req.out.join("sweep.csv"),
-        sweep::actuated::to_csv(&table).as_bytes(),
-    )?;
-    sim::output::write_atomic(&req.out.join("sweep.md"), md.as_bytes())?;
-    let failed = table
-        .strs("status")
-        .map_or(0, |s| s.iter().filter(|s| *s == "failed").count());
+    let m = plan.write_part(shard, &table, req.out, threads, wall)?;
     if !req.quiet {
         println!(
-            "{}: {} samples in {wall:.2} s on {} threads, {failed} failed -> {}",
+            "{}: shard {}/{}: {} samples in {wall:.2} s on {threads} threads, {} failed -> {}",
+            plan.name,
+            shard.index,
+            shard.count,
+            m.samples.len(),
+            m.failed,
+            req.out.join(&m.part).display()
+        );
+    }
+    if shard.count == 1 {
+        return merge_actuated(req.out, req.quiet);
+    }
+    print_merge_hint(req);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Merge an actuated plan's parts into `sweep.parquet`, `sweep.csv` and `sweep.md`, each
+/// written whole or not at all; exit 1 when a sample failed.
+fn merge_actuated(dir: &Path, quiet: bool) -> Result<ExitCode> {
+    let plan = sweep::actuated::ActuatedPlan::load_stored(dir)?;
+    let table = plan.merge(dir)?;
+    let files = [
+        ("sweep.parquet", table.to_parquet()?),
+        ("sweep.csv", sweep::actuated::to_csv(&table).into_bytes()),
+        ("sweep.md", plan.markdown(&table).into_bytes()),
+    ];
+    let mut staged = Vec::new();
+    for (name, data) in &files {
+        let mut f = AtomicFile::create(&dir.join(name))?;
+        f.write_all(data)?;
+        staged.push(f);
+    }
+    for f in staged {
+        f.commit()?;
+    }
+    let failed = sweep::actuated::failed_rows(&table);
+    if !quiet {
+        println!(
+            "{}: {} samples, {failed} failed -> {}",
             plan.name,
             plan.samples,
-            threads,
-            req.out.join("sweep.md").display()
+            dir.join("sweep.md").display()
         );
     }
     Ok(match failed {
@@ -164,6 +203,15 @@ fn run_actuated(req: &RunRequest) -> Result<ExitCode> {
 
 /// `auv sweep merge DIR`: check the parts, write `sweep.parquet`, `sweep.md`, `sweep.html`.
 pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
+    if sweep::actuated::ActuatedPlan::is_stored_in(dir) {
+        if tube.is_some() {
+            bail!(
+                "{}: --tube checks samples against a robust tube of the paper's controllers; an actuated vehicle's plan has none",
+                dir.display()
+            );
+        }
+        return merge_actuated(dir, quiet);
+    }
     let merged = sweep::merge(dir)?;
     let bytes = merged.table.to_parquet()?;
     let mut report = sweep::report::Report::new(&merged, dir);
@@ -235,6 +283,9 @@ pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
 /// `auv sweep replay DIR --sample k --out RUN`: sample `k` as a full `simulate` run
 /// (time series, summary), its scenario file, and its metrics checked against the sweep's.
 pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<ExitCode> {
+    if sweep::actuated::ActuatedPlan::is_stored_in(dir) {
+        return replay_actuated(dir, sample, out, quiet);
+    }
     let plan = sweep::load_plan(dir)?;
     let spec = plan.sample(sample)?;
     let text = spec.scenario_text()?;
@@ -261,13 +312,7 @@ pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<Exit
         stage.path().join("metrics.json"),
         crate::json_text(&json)? + "\n",
     )?;
-    let names: Vec<PathBuf> = std::fs::read_dir(stage.path())?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
-    for p in names {
-        let name = p.file_name().context("file name")?;
-        std::fs::rename(&p, out.join(name))?;
-    }
+    move_staged(stage.path(), out)?;
     let verdict = sweep::compare_with_sweep(dir, &row, sample)?;
     if !quiet {
         println!(
@@ -276,6 +321,60 @@ pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<Exit
             match &full {
                 Ok(_) => format!("full run in {}", out.display()),
                 Err(e) => format!("the full run stopped: {e}"),
+            }
+        );
+    }
+    if matches!(verdict, sweep::ReplayComparison::Differs { .. }) {
+        bail!("the replayed metrics of sample {sample} differ from the sweep's: {verdict}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Move every file of the staging folder `stage` into `out`.
+fn move_staged(stage: &Path, out: &Path) -> Result<()> {
+    let names: Vec<PathBuf> = std::fs::read_dir(stage)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    for p in names {
+        let name = p.file_name().context("file name")?;
+        std::fs::rename(&p, out.join(name))?;
+    }
+    Ok(())
+}
+
+/// `auv sweep replay` of an actuated plan's sample: its full run (`timeseries.csv`,
+/// `summary.json`) and scenario file, and its row checked against the sweep's. A sample
+/// whose run fails writes nothing and says why.
+fn replay_actuated(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<ExitCode> {
+    let plan = sweep::actuated::ActuatedPlan::load_stored(dir)?;
+    if sample >= plan.samples {
+        bail!(
+            "--sample {sample}: the plan in {} has samples 0 to {}",
+            dir.display(),
+            plan.samples - 1
+        );
+    }
+    let (_, text) = plan.scenario_text(sample)?;
+    let (_, scenario) = plan.scenario(sample)?;
+    let row = plan.run_samples(&[sample]);
+    let full = sim::actuated::closed_loop::simulate(&scenario);
+    if let Ok(run) = &full {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let stage = tempfile::Builder::new()
+            .prefix(".replay-")
+            .tempdir_in(out)
+            .with_context(|| format!("creating a staging folder in {}", out.display()))?;
+        run.write(stage.path())?;
+        std::fs::write(stage.path().join("scenario.toml"), &text)?;
+        move_staged(stage.path(), out)?;
+    }
+    let verdict = sweep::compare_with_sweep(dir, &row, sample)?;
+    if !quiet {
+        println!(
+            "sample {sample}: {}; {verdict}",
+            match &full {
+                Ok(_) => format!("full run in {}", out.display()),
+                Err(e) => format!("the full run stopped (nothing written): {e}"),
             }
         );
     }

@@ -19,7 +19,7 @@ use sim::actuated::closed_loop::{ActuatedScenario, ActuatedSummary, simulate};
 use toml::{Table as TomlTable, Value};
 
 use crate::table::{ColumnData, Table};
-use crate::{SweepError, stats};
+use crate::{Manifest, Shard, SweepError, stats};
 
 /// `[[vary]]` as written.
 #[derive(Clone, Debug, Deserialize)]
@@ -85,6 +85,13 @@ pub struct ActuatedPlan {
     /// The base with the plan's fields, loaded once: its plant and controller are reused
     /// by every sample.
     loaded: Box<ActuatedScenario>,
+    /// The plan file's text.
+    text: String,
+    /// The base scenario's text, as resolved (a built-in's, or the file's).
+    base_text: String,
+    /// SHA-256 of the plan text, the base text and the model and controller files: a
+    /// sweep folder holds the parts of one plan.
+    pub hash: String,
 }
 
 fn plan_err(file: &str, field: &str, message: impl Into<String>) -> SweepError {
@@ -189,8 +196,7 @@ impl ActuatedPlan {
 
     /// Parse and check plan text; `file` names it in errors, `dir` resolves a base file.
     pub fn from_str(text: &str, file: &str, dir: &Path) -> Result<ActuatedPlan, SweepError> {
-        let table = sim::scenario::parse_toml(text).map_err(|m| plan_err(file, "(syntax)", m))?;
-        let raw: RawPlan = sim::scenario::spec::typed(Value::Table(table), file, "")?;
+        let raw = raw_plan(text, file)?;
         let Some(base) = base_text(&raw.base, dir, file)? else {
             return Err(plan_err(
                 file,
@@ -198,14 +204,78 @@ impl ActuatedPlan {
                 "not a closed loop of an actuated vehicle",
             ));
         };
+        ActuatedPlan::from_parts(text, &base, file)
+    }
+
+    /// The plan kept in a sweep folder (`plan.toml` and the base it resolved, `base.toml`;
+    /// see [`ActuatedPlan::store`]).
+    pub fn load_stored(dir: &Path) -> Result<ActuatedPlan, SweepError> {
+        let read = |name: &str| {
+            let p = dir.join(name);
+            std::fs::read_to_string(&p).map_err(|e| SweepError::Io {
+                path: p.display().to_string(),
+                message: e.to_string(),
+            })
+        };
+        let (text, base) = (read("plan.toml")?, read("base.toml")?);
+        ActuatedPlan::from_parts(&text, &base, &dir.join("plan.toml").display().to_string())
+    }
+
+    /// Whether the sweep folder `dir` holds an actuated plan.
+    pub fn is_stored_in(dir: &Path) -> bool {
+        dir.join("plan.toml").is_file()
+            && ActuatedScenario::is_actuated(&dir.join("base.toml").display().to_string())
+    }
+
+    /// Keep the plan in the sweep folder (`plan.toml`, `base.toml`), or check that the
+    /// folder's plan is this one: a folder holds one sweep.
+    pub fn store(&self, dir: &Path) -> Result<(), SweepError> {
+        let io = |p: &Path, e: std::io::Error| SweepError::Io {
+            path: p.display().to_string(),
+            message: e.to_string(),
+        };
+        std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+        if dir.join("plan.toml").exists() {
+            let kept = ActuatedPlan::load_stored(dir);
+            if kept.is_ok_and(|k| k.hash == self.hash) {
+                return Ok(());
+            }
+            return Err(SweepError::Incomplete {
+                dir: dir.display().to_string(),
+                message: format!(
+                    "holds a sweep of another plan (or files that changed since it ran); this plan is sha256 {}: use another --out folder",
+                    self.hash
+                ),
+            });
+        }
+        for (name, text) in [("base.toml", &self.base_text), ("plan.toml", &self.text)] {
+            let mut f = sim::output::AtomicFile::create(&dir.join(name))?;
+            f.write_all(text.as_bytes())?;
+            f.commit()?;
+        }
+        Ok(())
+    }
+
+    /// The plan from its text and its base scenario's text.
+    fn from_parts(text: &str, base_text: &str, file: &str) -> Result<ActuatedPlan, SweepError> {
+        let raw = raw_plan(text, file)?;
         let mut base: TomlTable =
-            sim::scenario::parse_toml(&base).map_err(|m| plan_err(file, "base", m))?;
+            sim::scenario::parse_toml(base_text).map_err(|m| plan_err(file, "base", m))?;
         merge(&mut base, &raw.scenario);
         if raw.samples == 0 {
             return Err(plan_err(file, "samples", "must be at least 1"));
         }
-        let text = toml::to_string(&base).map_err(|e| plan_err(file, "scenario", e.to_string()))?;
-        let loaded = Box::new(ActuatedScenario::from_str(&text, file)?);
+        let merged =
+            toml::to_string(&base).map_err(|e| plan_err(file, "scenario", e.to_string()))?;
+        let loaded = Box::new(ActuatedScenario::from_str(&merged, file)?);
+        let hash = codegen::sha256_hex(
+            format!(
+                "{text}\0{base_text}\0{}\0{}",
+                loaded.plant.sha256(),
+                loaded.controller.sha256()
+            )
+            .as_bytes(),
+        );
         let mut vary = Vec::new();
         for (i, v) in raw.vary.iter().enumerate() {
             default_parameter(&mut base, &v.field, &loaded.plant);
@@ -219,6 +289,9 @@ impl ActuatedPlan {
             vary,
             base,
             loaded,
+            text: text.to_string(),
+            base_text: base_text.to_string(),
+            hash,
         };
         // sample 0 must be a valid scenario
         plan.scenario(0)?;
@@ -227,6 +300,14 @@ impl ActuatedPlan {
 
     /// Sample `k`'s drawn values and scenario.
     pub fn scenario(&self, k: usize) -> Result<(Vec<f64>, ActuatedScenario), SweepError> {
+        let (drawn, text) = self.scenario_text(k)?;
+        let file = format!("{} (sample {k})", self.file);
+        let s = ActuatedScenario::from_str_like(&text, &file, &self.loaded)?;
+        Ok((drawn, s))
+    }
+
+    /// Sample `k`'s drawn values and its scenario file's text.
+    pub fn scenario_text(&self, k: usize) -> Result<(Vec<f64>, String), SweepError> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         rng.set_stream(k as u64);
         let mut t = self.base.clone();
@@ -243,23 +324,30 @@ impl ActuatedPlan {
         }
         let text =
             toml::to_string(&t).map_err(|e| plan_err(&self.file, "scenario", e.to_string()))?;
-        let file = format!("{} (sample {k})", self.file);
-        let s = ActuatedScenario::from_str_like(&text, &file, &self.loaded)?;
-        Ok((drawn, s))
+        Ok((drawn, text))
     }
 
     /// Run every sample on the current rayon pool; rows in sample order.
     pub fn run(&self) -> Table {
-        let rows: Vec<Row> = (0..self.samples)
-            .into_par_iter()
-            .map(|k| self.row(k))
-            .collect();
+        let all: Vec<usize> = (0..self.samples).collect();
+        self.run_samples(&all)
+    }
+
+    /// Run the samples `ks` (ascending) on the current rayon pool; rows in that order.
+    pub fn run_samples(&self, ks: &[usize]) -> Table {
+        let rows: Vec<Row> = ks.par_iter().map(|&k| self.row(k)).collect();
         self.table(&rows)
     }
 
     /// Run every sample on `threads` threads (0: one per core); the table and the
     /// number of threads used.
     pub fn run_on(&self, threads: usize) -> Result<(Table, usize), SweepError> {
+        self.run_shard_on(Shard::ALL, threads)
+    }
+
+    /// Run shard `shard`'s samples on `threads` threads (0: one per core); its rows and
+    /// the number of threads used.
+    pub fn run_shard_on(&self, shard: Shard, threads: usize) -> Result<(Table, usize), SweepError> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -267,7 +355,53 @@ impl ActuatedPlan {
                 path: "(thread pool)".into(),
                 message: format!("cannot start {threads} threads: {e}"),
             })?;
-        Ok((pool.install(|| self.run()), pool.current_num_threads()))
+        let ks = shard.samples(self.samples);
+        Ok((
+            pool.install(|| self.run_samples(&ks)),
+            pool.current_num_threads(),
+        ))
+    }
+
+    /// Write shard `shard`'s rows `table` and its manifest into the sweep folder `dir`
+    /// (the same files as a paper plan's shard: `part-IIIII-of-NNNNN.parquet` and
+    /// `.manifest.json`).
+    pub fn write_part(
+        &self,
+        shard: Shard,
+        table: &Table,
+        dir: &Path,
+        threads: usize,
+        wall_time_seconds: f64,
+    ) -> Result<Manifest, SweepError> {
+        let bytes = table.to_parquet().map_err(|e| SweepError::Io {
+            path: dir.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let samples = table.i64s("sample").unwrap_or_default();
+        let manifest = Manifest {
+            schema_version: crate::SCHEMA_VERSION,
+            tool_version: env!("CARGO_PKG_VERSION").into(),
+            plan_name: self.name.clone(),
+            plan_sha256: self.hash.clone(),
+            model: self.loaded.plant.name().into(),
+            model_sha256: self.loaded.plant.sha256().into(),
+            shard,
+            samples_total: self.samples,
+            samples: samples.iter().flatten().map(|&k| k as usize).collect(),
+            part: String::new(),
+            part_sha256: String::new(),
+            failed: failed_rows(table),
+            left_region: 0,
+            threads,
+            wall_time_seconds,
+        };
+        crate::write_part_bytes(dir, &bytes, manifest)
+    }
+
+    /// Merge the parts in the sweep folder `dir` (every shard present, each sample once):
+    /// the rows by sample, the same bytes as the sweep run in one process.
+    pub fn merge(&self, dir: &Path) -> Result<Table, SweepError> {
+        Ok(crate::merge_parts(dir, &self.hash, self.samples)?.1)
     }
 
     fn row(&self, k: usize) -> Row {
@@ -279,6 +413,18 @@ impl ActuatedPlan {
             },
         }
     }
+}
+
+/// The plan's fields, typed.
+fn raw_plan(text: &str, file: &str) -> Result<RawPlan, SweepError> {
+    let table = sim::scenario::parse_toml(text).map_err(|m| plan_err(file, "(syntax)", m))?;
+    Ok(sim::scenario::spec::typed(Value::Table(table), file, "")?)
+}
+
+/// Rows whose status is `failed`.
+pub fn failed_rows(t: &Table) -> usize {
+    t.strs("status")
+        .map_or(0, |s| s.iter().filter(|s| *s == "failed").count())
 }
 
 /// A varied `parameters.NAME` the base does not set is the model's value of `NAME`.
@@ -443,9 +589,8 @@ impl ActuatedPlan {
         let status = t.strs("status").unwrap_or(&[]);
         let done = status.iter().filter(|s| *s == "completed").count();
         let mut md = format!(
-            "# Sweep `{}`\n\nWritten by `auv sweep {}` from the table `sweep.parquet` (also `sweep.csv`): {} samples, {done} completed, {} failed; seed {}.\n\n",
+            "# Sweep `{}`\n\nWritten by `auv sweep` (the plan and its base are kept beside this report as `plan.toml` and `base.toml`) from the table `sweep.parquet` (also `sweep.csv`): {} samples, {done} completed, {} failed; seed {}.\n\n",
             self.name,
-            self.file,
             self.samples,
             self.samples - done,
             self.seed
@@ -481,7 +626,9 @@ impl ActuatedPlan {
                 q(1.0)
             );
         }
-        for (k, m) in t.strs("message").unwrap_or(&[]).iter().enumerate() {
+        let samples = t.i64s("sample").unwrap_or(&[]);
+        for (k, m) in samples.iter().zip(t.strs("message").unwrap_or(&[])) {
+            let k = k.unwrap_or(-1);
             if !m.is_empty() {
                 let _ = writeln!(md, "\nSample {k} failed: {m}");
             }
@@ -586,6 +733,33 @@ std = 0.5
         let csv = to_csv(&a);
         assert_eq!(csv.lines().count(), 7);
         assert!(csv.starts_with("sample,parameters.V_c,initial.eta[2],status,message,"));
+    }
+
+    #[test]
+    fn shards_merge_into_the_one_process_table_and_a_folder_keeps_one_plan() {
+        let p = plan(PLAN).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        p.store(dir.path()).unwrap();
+        for i in 0..3 {
+            let shard = Shard::new(i, 3).unwrap();
+            let (t, _) = p.run_shard_on(shard, 1).unwrap();
+            assert_eq!(t.rows(), 2, "samples {i} and {}", i + 3);
+            p.write_part(shard, &t, dir.path(), 1, 0.0).unwrap();
+        }
+        let merged = p.merge(dir.path()).unwrap();
+        assert_eq!(merged.to_parquet().unwrap(), p.run().to_parquet().unwrap());
+        let kept = ActuatedPlan::load_stored(dir.path()).unwrap();
+        assert_eq!(kept.hash, p.hash);
+        assert!(ActuatedPlan::is_stored_in(dir.path()));
+        // another seed is another plan: the folder refuses it
+        let other = plan(&PLAN.replacen("seed = 7", "seed = 8", 1)).unwrap();
+        assert_ne!(other.hash, p.hash);
+        let e = other.store(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("another plan"), "{e}");
+        // a missing part is named
+        std::fs::remove_file(dir.path().join("part-00001-of-00003.manifest.json")).unwrap();
+        let e = p.merge(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("part-00001-of-00003"), "{e}");
     }
 
     #[test]

@@ -488,6 +488,12 @@ pub struct Manifest {
 /// folder's plan is this one: a folder holds one sweep.
 pub fn store_plan(plan: &Plan, dir: &Path) -> Result<(), SweepError> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    if actuated::ActuatedPlan::is_stored_in(dir) {
+        return Err(SweepError::Incomplete {
+            dir: dir.display().to_string(),
+            message: "holds a sweep of an actuated vehicle's plan: use another --out folder".into(),
+        });
+    }
     if dir.join("plan.toml").exists() {
         let kept = load_plan(dir)?;
         if kept.hash != plan.hash {
@@ -536,11 +542,6 @@ pub fn write_part(
     let bytes = records_table(plan, records)
         .to_parquet()
         .map_err(|e| io_err(dir, e))?;
-    let stem = shard.stem();
-    let part = format!("{stem}.parquet");
-    let mut f = AtomicFile::create(&dir.join(&part))?;
-    f.write_all(&bytes)?;
-    f.commit()?;
     let base = plan.base();
     let manifest = Manifest {
         schema_version: SCHEMA_VERSION,
@@ -552,8 +553,8 @@ pub fn write_part(
         shard,
         samples_total: plan.total(),
         samples: records.iter().map(|r| r.index).collect(),
-        part,
-        part_sha256: codegen::sha256_hex(&bytes),
+        part: String::new(),
+        part_sha256: String::new(),
         failed: records.iter().filter(|r| r.metrics.status.failed()).count(),
         left_region: records
             .iter()
@@ -562,6 +563,24 @@ pub fn write_part(
         threads,
         wall_time_seconds,
     };
+    write_part_bytes(dir, &bytes, manifest)
+}
+
+/// Write `bytes` as the Parquet part of `manifest.shard`, then the manifest with the
+/// part's name and SHA-256 filled in; each to a temporary name and renamed, so a killed
+/// shard leaves no part, or a part without a manifest (which merge reports). What every
+/// kind of plan's shards write.
+pub fn write_part_bytes(
+    dir: &Path,
+    bytes: &[u8],
+    mut manifest: Manifest,
+) -> Result<Manifest, SweepError> {
+    let stem = manifest.shard.stem();
+    manifest.part = format!("{stem}.parquet");
+    manifest.part_sha256 = codegen::sha256_hex(bytes);
+    let mut f = AtomicFile::create(&dir.join(&manifest.part))?;
+    f.write_all(bytes)?;
+    f.commit()?;
     let json = serde_json::to_string_pretty(&manifest).map_err(|e| io_err(dir, e))?;
     let mut f = AtomicFile::create(&dir.join(format!("{stem}.manifest.json")))?;
     f.write_all((json + "\n").as_bytes())?;
@@ -649,6 +668,22 @@ fn read_manifests(dir: &Path) -> Result<Vec<(PathBuf, Manifest)>, SweepError> {
 /// twice, every sample of the plan once. Errors name what is missing or mixed.
 pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
     let plan = load_plan(dir)?;
+    let (manifests, table) = merge_parts(dir, &plan.hash, plan.total())?;
+    Ok(Merged {
+        plan,
+        manifests,
+        table,
+    })
+}
+
+/// The parts of the sweep in `dir` whose plan hashes to `plan_hash` and has `total`
+/// samples, checked (see [`merge`]) and merged: the manifests by shard and the rows by
+/// sample. What every kind of plan's merge runs.
+pub fn merge_parts(
+    dir: &Path,
+    plan_hash: &str,
+    total: usize,
+) -> Result<(Vec<Manifest>, Table), SweepError> {
     let found = read_manifests(dir)?;
     if found.is_empty() {
         return Err(incomplete(
@@ -658,7 +693,7 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
     }
     let foreign: Vec<String> = found
         .iter()
-        .filter(|(_, m)| m.plan_sha256 != plan.hash)
+        .filter(|(_, m)| m.plan_sha256 != plan_hash)
         .map(|(p, m)| format!("{} (plan sha256 {})", p.display(), m.plan_sha256))
         .collect();
     if !foreign.is_empty() {
@@ -666,7 +701,7 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
             dir,
             format!(
                 "mixed plans: the folder's plan.toml is sha256 {}, but {} come from another plan",
-                plan.hash,
+                plan_hash,
                 foreign.join(", ")
             ),
         ));
@@ -699,7 +734,7 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
             ),
         ));
     }
-    let mut seen = vec![false; plan.total()];
+    let mut seen = vec![false; total];
     let mut tables = Vec::new();
     for (path, m) in &found {
         let part = dir.join(&m.part);
@@ -751,11 +786,7 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
     order.sort_by_key(|&r| samples[r]);
     let table = all.select(&order);
     let manifests = found.into_iter().map(|(_, m)| m).collect();
-    Ok(Merged {
-        plan,
-        manifests,
-        table,
-    })
+    Ok((manifests, table))
 }
 
 #[cfg(test)]

@@ -598,6 +598,89 @@ fn sweep_runs_an_actuated_plan_the_same_on_any_thread_count() {
 }
 
 #[test]
+fn an_actuated_plan_runs_in_shards_that_merge_to_the_one_process_bytes_and_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.toml");
+    let text = "name = \"heading-currents\"\nbase = \"remus100-heading-step\"\nsamples = 5\nseed = 11\n\n[scenario]\nduration = 40.0\nsettle_time = 30.0\n\n[[vary]]\nfield = \"parameters.V_c\"\ndistribution = \"uniform\"\nrange = [0.0, 0.3]\n";
+    std::fs::write(&plan, text).unwrap();
+    let sweep = |out: &Path, envs: &[(&str, &str)], shard: Option<&str>| {
+        let mut c = auv();
+        c.arg("sweep")
+            .arg(&plan)
+            .arg("--quiet")
+            .arg("--out")
+            .arg(out);
+        if let Some(s) = shard {
+            c.args(["--shard", s]);
+        }
+        for (k, v) in envs {
+            c.env(k, v);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let one = dir.path().join("one");
+    sweep(&one, &[], None);
+    // shards 0 and 2 by flag, shard 1 as a Slurm task of a 3-task array from id 1
+    let three = dir.path().join("three");
+    sweep(&three, &[], Some("0/3"));
+    sweep(&three, &[], Some("2/3"));
+    let merge = |d: &Path| auv().args(["sweep", "merge"]).arg(d).output().unwrap();
+    let o = merge(&three);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("part-00001-of-00003"),
+        "{stderr}"
+    );
+    assert!(!three.join("sweep.parquet").exists(), "nothing merged yet");
+    let slurm = [
+        ("SLURM_ARRAY_TASK_ID", "2"),
+        ("SLURM_ARRAY_TASK_COUNT", "3"),
+        ("SLURM_ARRAY_TASK_MIN", "1"),
+    ];
+    sweep(&three, &slurm, None);
+    let o = merge(&three);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["sweep.parquet", "sweep.csv", "sweep.md"] {
+        assert_eq!(
+            std::fs::read(one.join(f)).unwrap(),
+            std::fs::read(three.join(f)).unwrap(),
+            "{f}: merged shards differ from one process"
+        );
+    }
+    // a sample replays in full and its row is the sweep's
+    let run = dir.path().join("run3");
+    let o = auv()
+        .args(["sweep", "replay"])
+        .arg(&three)
+        .args(["--sample", "3", "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && stdout.contains("metrics identical to row 3"),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(run.join("timeseries.csv").is_file() && run.join("scenario.toml").is_file());
+    // the folder holds this plan: another seed is another plan, refused there
+    std::fs::write(&plan, text.replace("seed = 11", "seed = 12")).unwrap();
+    let o = auv()
+        .arg("sweep")
+        .arg(&plan)
+        .arg("--out")
+        .arg(&three)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("another plan"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn certify_says_what_it_proves_for_the_torpedo_loop_and_what_it_cannot() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cert");
