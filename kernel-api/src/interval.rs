@@ -37,10 +37,11 @@ impl Interval {
 
     /// `[lo, hi]`; `ENTIRE` when an end is NaN or `lo > hi`.
     pub fn new(lo: f64, hi: f64) -> Interval {
-        if lo.is_nan() || hi.is_nan() || lo > hi {
-            Interval::ENTIRE
-        } else {
+        // one comparison: it fails for a NaN end as for lo > hi
+        if lo <= hi {
             Interval { lo, hi }
+        } else {
+            Interval::ENTIRE
         }
     }
 
@@ -76,7 +77,7 @@ impl Interval {
 
     /// `[lo, hi]` from two roundings-to-nearest, one step outwards each.
     fn outward(lo: f64, hi: f64) -> Interval {
-        Interval::new(lo.next_down(), hi.next_up())
+        Interval::new(next_down(lo), next_up(hi))
     }
 
     /// `|x|` over the interval.
@@ -225,6 +226,7 @@ impl Neg for Interval {
 
 impl Add for Interval {
     type Output = Interval;
+    #[inline]
     fn add(self, b: Interval) -> Interval {
         Interval::outward(self.lo + b.lo, self.hi + b.hi)
     }
@@ -232,9 +234,29 @@ impl Add for Interval {
 
 impl Sub for Interval {
     type Output = Interval;
+    #[inline]
     fn sub(self, b: Interval) -> Interval {
         Interval::outward(self.lo - b.hi, self.hi - b.lo)
     }
+}
+
+/// `f64::next_up` without its branches (the same value for every input but a NaN's
+/// payload): `x + 0.0` turns −0 into +0, whose successor is the smallest subnormal, like
+/// every other non-negative number's is its bits plus one; a negative number's is its bits
+/// minus one; +∞ and NaN stay. The interval operations' hot path (issue 26's timings).
+#[inline(always)]
+fn next_up(x: f64) -> f64 {
+    let y = x + 0.0;
+    let bits = y.to_bits() as i64;
+    let next = f64::from_bits(bits.wrapping_add((bits >> 63) | 1) as u64);
+    // NaN and +∞ stay (one comparison: both fail `y < ∞`)
+    if y < f64::INFINITY { next } else { y }
+}
+
+/// `f64::next_down`, as [`next_up`] of `−x`, negated.
+#[inline(always)]
+fn next_down(x: f64) -> f64 {
+    -next_up(-x)
 }
 
 /// `a·b` where an exact zero times an infinite end is 0 (the operands are finite reals).
@@ -242,9 +264,45 @@ fn end_product(a: f64, b: f64) -> f64 {
     if a == 0.0 || b == 0.0 { 0.0 } else { a * b }
 }
 
+/// The ends of `a·b` by the signs of the operands (two products where neither straddles
+/// 0); NaN where an exact zero meets an infinite end or an end is NaN, which the caller
+/// then computes from all four end products.
+#[inline(always)]
+fn product_ends(a: Interval, b: Interval) -> (f64, f64) {
+    let (a0, a1, b0, b1) = (a.lo, a.hi, b.lo, b.hi);
+    if a0 >= 0.0 {
+        if b0 >= 0.0 {
+            (a0 * b0, a1 * b1)
+        } else if b1 <= 0.0 {
+            (a1 * b0, a0 * b1)
+        } else {
+            (a1 * b0, a1 * b1)
+        }
+    } else if a1 <= 0.0 {
+        if b0 >= 0.0 {
+            (a0 * b1, a1 * b0)
+        } else if b1 <= 0.0 {
+            (a1 * b1, a0 * b0)
+        } else {
+            (a0 * b1, a0 * b0)
+        }
+    } else if b0 >= 0.0 {
+        (a0 * b1, a1 * b1)
+    } else if b1 <= 0.0 {
+        (a1 * b0, a0 * b0)
+    } else {
+        let (l0, l1, h0, h1) = (a0 * b1, a1 * b0, a0 * b0, a1 * b1);
+        (if l0 < l1 { l0 } else { l1 }, if h0 > h1 { h0 } else { h1 })
+    }
+}
+
 impl Mul for Interval {
     type Output = Interval;
     fn mul(self, b: Interval) -> Interval {
+        let (lo, hi) = product_ends(self, b);
+        if !lo.is_nan() && !hi.is_nan() {
+            return Interval::outward(lo, hi);
+        }
         let p = [
             end_product(self.lo, b.lo),
             end_product(self.lo, b.hi),
@@ -342,6 +400,71 @@ mod tests {
             if n >= 0 || !a.contains(0.0) {
                 prop_assert!(a.powi(n).contains(x.powi(n)), "{a:?}^{n} ∌ {}", x.powi(n));
             }
+        }
+    }
+
+    #[test]
+    fn the_branch_free_successors_are_the_standard_librarys() {
+        let mut specials = vec![
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            f64::from_bits(1),
+            -f64::from_bits(1),
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            1.0,
+            -1.0,
+        ];
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..100_000 {
+            // xorshift: every bit pattern, subnormals and NaNs included
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            specials.push(f64::from_bits(state));
+        }
+        for x in specials {
+            for (mine, std) in [(next_up(x), x.next_up()), (next_down(x), x.next_down())] {
+                if x.is_nan() {
+                    assert!(mine.is_nan() && std.is_nan(), "{x:e}");
+                } else {
+                    assert_eq!(mine.to_bits(), std.to_bits(), "{x:e}: {mine:e} vs {std:e}");
+                }
+            }
+        }
+        let nan = f64::from_bits(0x7FFF_FFFF_FFFF_FFFF);
+        assert!(next_up(nan).is_nan() && next_down(nan).is_nan());
+    }
+
+    proptest! {
+        #[test]
+        fn the_product_by_signs_is_the_four_end_products(
+            a0 in -3.0f64..3.0, wa in 0.0f64..3.0, b0 in -3.0f64..3.0, wb in 0.0f64..3.0,
+            zero in 0usize..6, infinite in 0usize..6
+        ) {
+            let mut ends = [a0, a0 + wa, b0, b0 + wb];
+            // some ends exactly 0 or infinite, to reach the cases and the fallback
+            if zero < 4 {
+                ends[zero] = 0.0;
+            }
+            if infinite < 4 {
+                ends[infinite] = if infinite % 2 == 0 { f64::NEG_INFINITY } else { f64::INFINITY };
+            }
+            let (a, b) = (Interval::new(ends[0], ends[1]), Interval::new(ends[2], ends[3]));
+            let p = [
+                end_product(a.lo, b.lo),
+                end_product(a.lo, b.hi),
+                end_product(a.hi, b.lo),
+                end_product(a.hi, b.hi),
+            ];
+            let lo = p.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let four = Interval::new(lo.next_down(), hi.next_up());
+            prop_assert_eq!(a * b, four, "{:?} × {:?}", a, b);
         }
     }
 

@@ -29,19 +29,54 @@ const TIGHTENINGS: usize = 6;
 /// Power iterations towards the Perron vector of `h|B|`.
 const POWER_ITERATIONS: usize = 12;
 
-/// `sup |τ(x(t_k), t_k) − τ(x(t), t)|` per axis as 6 symmetric intervals, for every `t`
-/// of step `k` (`grid[k] = (t0, t1)`), every plant of the box and every state the
-/// candidate tube `ws` allows; `history[j]` is the same bound on the earlier steps `j < k`
-/// (all `∞`, with the Collatz–Wielandt bound `q ≥ 1` beside them, when the hold is too
-/// slow for the loop).
-pub(super) fn hold_error(
+/// What the hold's bound on step `k` needs from the kernels: `|A|`, `h|B|` and the noise's
+/// and the allocation's forces over the window. They depend on the candidate tube and the
+/// grid only, not on the bounds of the steps before (so the steps' terms can be computed
+/// in parallel, and [`HoldTerms::bound`] run in step order).
+pub(super) struct HoldTerms {
+    a: Vec<f64>,
+    hb: Vec<f64>,
+    measured: MeasuredForces,
+}
+
+impl HoldTerms {
+    /// `sup |τ(x(t_k), t_k) − τ(x(t), t)|` per axis as 6 symmetric intervals, for every `t`
+    /// of step `k` (`grid[k] = (t0, t1)`), every plant of the box and every state the
+    /// candidate tube `ws` allows; `history[j]` is the same bound on the earlier steps `j < k`
+    /// (all `∞`, with the Collatz–Wielandt bound `q ≥ 1` beside them, when the hold is too
+    /// slow for the loop).
+    /// From the step's terms; `period` is `h`.
+    pub(super) fn bound(
+        self,
+        history: &[[f64; 6]],
+        grid: &[(f64, f64)],
+        k: usize,
+        period: f64,
+    ) -> (Vec<Interval>, Option<f64>, MeasuredForces) {
+        let before = window_sup(history, grid, k, grid[k].0 - period);
+        match self_bounded(&self.a, &self.hb, &before, period) {
+            Ok(y) => (
+                y.into_iter().map(Interval::symmetric).collect(),
+                None,
+                self.measured,
+            ),
+            Err(q) => (
+                vec![Interval::ENTIRE; 6],
+                q.is_finite().then_some(q),
+                self.measured,
+            ),
+        }
+    }
+}
+
+/// [`HoldTerms`] of step `k` over the candidate tube `ws`.
+pub(super) fn hold_terms(
     p: &Problem<'_>,
     ws: &[Vec<f64>],
     grid: &[(f64, f64)],
-    history: &[[f64; 6]],
     k: usize,
     period: f64,
-) -> Result<(Vec<Interval>, Option<f64>, MeasuredForces), VerifyError> {
+) -> Result<HoldTerms, VerifyError> {
     let (t0, t1) = grid[k];
     let from = (t0 - period).max(0.0);
     let w = hull(ws, grid, k, from);
@@ -51,7 +86,9 @@ pub(super) fn hold_error(
     let (a_r, mismatch) = p.mismatch_force(&b)?;
     // the noise's and the allocation's forces over the window: the step's command comes
     // from a sample inside it
-    let measured = measured_forces(p, &b, &w)?;
+    // ∂τ_ff/∂[η; v; traj] over the window: the hold's rate and the allocation's command
+    let jff = p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
+    let measured = measured_forces(p, &b, &w, Some(&jff))?;
     let extra = |i: usize| -> Interval {
         [&measured.noise, &measured.saturation]
             .into_iter()
@@ -81,7 +118,6 @@ pub(super) fn hold_error(
     let e_dot: Vec<Interval> = (0..6).map(|i| js[i] - kp[i] * z[i]).collect();
     let nu_dot: Vec<Interval> = (0..6).map(|i| a_r[i] + s_dot[i]).collect();
     let traj_dot = p.traj.rates_over(from, t1);
-    let jff = p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
     // in error coordinates, η = η_d + e: ∂τ_ff/∂η·ė + (∂τ_ff/∂η + ∂τ_ff/∂η_d)·η̇_d, so that
     // the large, cancelling parts of η̇ and η̇_d are not added as magnitudes
     let ff_rate = |i: usize| -> Interval {
@@ -106,19 +142,7 @@ pub(super) fn hold_error(
             up(period * magnitude(bij))
         })
         .collect();
-    let before = window_sup(history, grid, k, t0 - period);
-    Ok(match self_bounded(&a, &hb, &before, period) {
-        Ok(y) => (
-            y.into_iter().map(Interval::symmetric).collect(),
-            None,
-            measured,
-        ),
-        Err(q) => (
-            vec![Interval::ENTIRE; 6],
-            q.is_finite().then_some(q),
-            measured,
-        ),
-    })
+    Ok(HoldTerms { a, hb, measured })
 }
 
 /// The smallest bound this argument gives on `Y ≤ h|A| + h|B|(P + Y)` (`hb = h|B|`,

@@ -71,7 +71,12 @@ impl AllocationBound {
 /// `τ_ff(x) ∈ τ_ff(x_c) + ∂τ_ff/∂[η; v; traj](B)·(B − x_c)` (`ideal_feedforward_jacobian`
 /// over the box, `x_c` its centre), so that the large velocity feedback and the
 /// correlation of `v` with `v_r(η)` are not lost to the box.
-fn commanded_force(p: &Problem<'_>, b: &StateBox, w: &[f64]) -> Result<Vec<Interval>, VerifyError> {
+fn commanded_force(
+    p: &Problem<'_>,
+    b: &StateBox,
+    w: &[f64],
+    jff: Option<&[Interval]>,
+) -> Result<Vec<Interval>, VerifyError> {
     let model = p.set.model;
     let box_: Vec<Interval> = b.eta.iter().chain(&b.nu).chain(&b.traj).copied().collect();
     let mid: Vec<Interval> = box_
@@ -85,7 +90,15 @@ fn commanded_force(p: &Problem<'_>, b: &StateBox, w: &[f64]) -> Result<Vec<Inter
         KernelId::ReferenceVelocity,
         &[("eta", eta_c), ("traj", traj_c), ("kp", &p.kp)],
     )?;
-    let jff = p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
+    let computed;
+    let jff = match jff {
+        Some(j) => j,
+        None => {
+            computed =
+                p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
+            &computed[..]
+        }
+    };
     Ok((0..6)
         .map(|i| {
             // τ_ff at the centre: τ + K_D (v − v_r) there
@@ -107,8 +120,9 @@ pub(super) fn allocation_force(
     w: &[f64],
     noise: Option<&[Interval]>,
     a: &AllocationBound,
+    jff: Option<&[Interval]>,
 ) -> Result<(Vec<Interval>, bool), VerifyError> {
-    let mut tau = commanded_force(p, b, w)?;
+    let mut tau = commanded_force(p, b, w, jff)?;
     if let Some(n) = noise {
         for (t, e) in tau.iter_mut().zip(n) {
             *t = *t + *e;

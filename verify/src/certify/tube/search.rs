@@ -3,6 +3,8 @@
 //! that the bound stays strictly inside.
 
 use std::cell::RefCell;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicUsize, Ordering};
 
 use kernel_api::{Interval, KernelId};
 use nalgebra::DMatrix;
@@ -218,6 +220,7 @@ pub(super) fn prove(
             }
         };
     let mut search = Search::new();
+    let mut last_grid: Option<Vec<(f64, f64)>> = None;
     let stop = loop {
         tube.rounds += 1;
         if tube.rounds > MAX_ROUNDS {
@@ -227,9 +230,11 @@ pub(super) fn prove(
             &p,
             &region_system,
             search.candidate.as_deref(),
+            last_grid.as_deref(),
             search.forced,
             s.duration(),
         )?;
+        last_grid = Some(r.steps.clone());
         if let Some(stop) = search.after(r, &bv, theta_b, tube.from_time) {
             break Some(stop);
         }
@@ -762,9 +767,40 @@ fn tube_round(
     p: &Problem<'_>,
     region_system: &Comparison,
     candidate: Option<&[Vec<f64>]>,
+    last_grid: Option<&[(f64, f64)]>,
     forced: bool,
     horizon: f64,
 ) -> Result<Round, VerifyError> {
+    let ahead = match (candidate, last_grid) {
+        (Some(ws), Some(grid)) if grid.len() == ws.len() => Some(TermsAhead::new(ws, grid, forced)),
+        _ => None,
+    };
+    let Some(ahead) = ahead else {
+        return run_pass(p, region_system, candidate, forced, horizon, None);
+    };
+    // helpers compute the steps' terms ahead of the pass, in step order; the pass takes
+    // them, or computes a step itself when it catches up (so it never waits for a helper
+    // that has not started, and a busy pool only slows it down)
+    rayon::scope(|sc| {
+        for _ in 1..rayon::current_num_threads() {
+            sc.spawn(|_| ahead.help(p));
+        }
+        let r = run_pass(p, region_system, candidate, forced, horizon, Some(&ahead));
+        ahead.stop.store(true, Ordering::Relaxed);
+        r
+    })
+}
+
+/// [`tube_round`]'s pass over the steps, in order.
+fn run_pass(
+    p: &Problem<'_>,
+    region_system: &Comparison,
+    candidate: Option<&[Vec<f64>]>,
+    forced: bool,
+    horizon: f64,
+    ahead: Option<&TermsAhead<'_>>,
+) -> Result<Round, VerifyError> {
+    let mut on_grid = true;
     let m_inv_diag: [f64; 6] = std::array::from_fn(|i| p.m_inv[i * 7].hi.max(0.0));
     let pass = RefCell::new(Pass {
         v: p.v0,
@@ -802,7 +838,14 @@ fn tube_round(
             st.grid.push((t0, t1));
             if let Some(ws) = candidate {
                 let model = if k < ws.len() {
-                    step_model(p, ws, &st.grid, &st.hold_history, k, forced)
+                    // the step's terms computed ahead, while the grid is the one they were
+                    // computed on (it is: the steps depend on k only), else now
+                    on_grid &= ahead.is_some_and(|a| a.grid.get(k) == Some(&(t0, t1)));
+                    let terms = match ahead {
+                        Some(a) if on_grid => a.take(p, k),
+                        _ => step_terms(p, ws, &st.grid, k, forced),
+                    };
+                    terms.map(|t| t.finish(&st.hold_history, &st.grid, k))
                 } else {
                     // cannot happen on the same grid; unbounded, so nothing is claimed
                     Ok((None, Some(StepForces::unbounded())))
@@ -868,6 +911,89 @@ fn tube_round(
     })
 }
 
+/// Every step's [`StepTerms`] over the candidate tube `ws` on the last round's grid (the
+/// same as this round's: the steps depend on `k` only), computed by helpers ahead of the
+/// pass: each step is claimed once (`state`: free, claimed, done), by a helper or by the
+/// pass itself.
+struct TermsAhead<'a> {
+    ws: &'a [Vec<f64>],
+    grid: &'a [(f64, f64)],
+    forced: bool,
+    next: AtomicUsize,
+    state: Vec<AtomicU8>,
+    slots: Vec<Mutex<Option<Result<StepTerms, VerifyError>>>>,
+    stop: AtomicBool,
+}
+
+const FREE: u8 = 0;
+const CLAIMED: u8 = 1;
+const DONE: u8 = 2;
+
+impl<'a> TermsAhead<'a> {
+    fn new(ws: &'a [Vec<f64>], grid: &'a [(f64, f64)], forced: bool) -> TermsAhead<'a> {
+        TermsAhead {
+            ws,
+            grid,
+            forced,
+            next: AtomicUsize::new(0),
+            state: (0..grid.len()).map(|_| AtomicU8::new(FREE)).collect(),
+            slots: (0..grid.len()).map(|_| Mutex::new(None)).collect(),
+            stop: AtomicBool::new(false),
+        }
+    }
+
+    fn claim(&self, k: usize) -> bool {
+        self.state[k]
+            .compare_exchange(FREE, CLAIMED, Ordering::AcqRel, Ordering::Acquire)
+            .is_ok()
+    }
+
+    fn compute(&self, p: &Problem<'_>, k: usize) -> Result<StepTerms, VerifyError> {
+        step_terms(p, self.ws, self.grid, k, self.forced)
+    }
+
+    /// A helper: claim and compute the next free steps until the last or the pass ends.
+    fn help(&self, p: &Problem<'_>) {
+        loop {
+            if self.stop.load(Ordering::Relaxed) || !self.compute_next(p) {
+                return;
+            }
+        }
+    }
+
+    /// Claim the next free step and compute it into its slot; `false` when none is left.
+    fn compute_next(&self, p: &Problem<'_>) -> bool {
+        let k = self.next.fetch_add(1, Ordering::Relaxed);
+        if k >= self.grid.len() {
+            return false;
+        }
+        if self.claim(k) {
+            let r = self.compute(p, k);
+            *self.slots[k].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+            self.state[k].store(DONE, Ordering::Release);
+        }
+        true
+    }
+
+    /// Step `k`'s terms for the pass: computed now if no helper has claimed it, else the
+    /// helper's; while a helper computes them, the pass computes later steps.
+    fn take(&self, p: &Problem<'_>, k: usize) -> Result<StepTerms, VerifyError> {
+        if self.claim(k) {
+            return self.compute(p, k);
+        }
+        while self.state[k].load(Ordering::Acquire) != DONE {
+            if !self.compute_next(p) {
+                std::thread::yield_now();
+            }
+        }
+        let taken = self.slots[k]
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take();
+        taken.unwrap_or_else(|| self.compute(p, k))
+    }
+}
+
 /// `|x|` of an interval, `∞` for a NaN end.
 pub(super) fn magnitude(x: Interval) -> f64 {
     let m = x.magnitude();
@@ -877,40 +1003,81 @@ pub(super) fn magnitude(x: Interval) -> f64 {
 /// On step `k` (`grid[k] = [t0, t1]`), for every plant of the box and every state with
 /// `|e_i| ≤ w_i`, `|s_i| ≤ w_{6+i}` (`w = ws[k]`) inside the region: the comparison matrix
 /// (`None`: not bounded there, the region's is used) and, when `forced`, the force error
-/// `Φ(Θ_d − Θ)` and, for a sampled controller, the hold's error.
-fn step_model(
+/// `Φ(Θ_d − Θ)` and, for a sampled controller, the terms of the hold's error. What the
+/// kernels give on one step: it depends on the candidate tube and the grid only, so the
+/// steps' terms are computed in parallel ([`StepTerms::finish`] runs in step order).
+fn step_terms(
     p: &Problem<'_>,
     ws: &[Vec<f64>],
     grid: &[(f64, f64)],
-    history: &[[f64; 6]],
     k: usize,
     forced: bool,
-) -> Result<(Option<Comparison>, Option<StepForces>), VerifyError> {
+) -> Result<StepTerms, VerifyError> {
     let (t0, t1) = grid[k];
     let b = p.state_box(&ws[k], t0, t1)?;
     let system = invariance::comparison_of(&p.set, &p.g_inv, &p.plant, &b.eta[3..6], &b.nu)?.ok();
     if !forced {
-        return Ok((system, None));
+        return Ok(StepTerms {
+            system,
+            forces: None,
+        });
     }
     let (_, mismatch) = p.mismatch_force(&b)?;
     // sampled: the command of step k is computed at a sample inside the window
     // [t0 − h, t1], so the noise and the allocation are bounded over the window's states
-    let (hold, too_slow, measured) = match p.hold {
-        Some(h) => {
-            let (bound, q, measured) = super::hold::hold_error(p, ws, grid, history, k, h)?;
-            (Some(bound), q, measured)
-        }
-        None => (None, None, measured_forces(p, &b, &ws[k])?),
+    let measured = match p.hold {
+        Some(h) => Measured::Sampled(super::hold::hold_terms(p, ws, grid, k, h)?, h),
+        None => Measured::Continuous(measured_forces(p, &b, &ws[k], None)?),
     };
-    Ok((
+    Ok(StepTerms {
         system,
-        Some(StepForces {
-            mismatch,
-            hold,
-            measured,
-            too_slow,
-        }),
-    ))
+        forces: Some((mismatch, measured)),
+    })
+}
+
+/// [`step_terms`]' result: the comparison matrix, and when forced the mismatch force with
+/// what the controller's measurement adds.
+struct StepTerms {
+    system: Option<Comparison>,
+    forces: Option<(Vec<Interval>, Measured)>,
+}
+
+/// The measured forces of a continuous controller, or the hold's terms of a sampled one
+/// at its period.
+enum Measured {
+    Continuous(MeasuredForces),
+    Sampled(super::hold::HoldTerms, f64),
+}
+
+impl StepTerms {
+    /// The step's comparison matrix and forces, given the hold's bounds `history` of the
+    /// steps before it.
+    fn finish(
+        self,
+        history: &[[f64; 6]],
+        grid: &[(f64, f64)],
+        k: usize,
+    ) -> (Option<Comparison>, Option<StepForces>) {
+        let Some((mismatch, measured)) = self.forces else {
+            return (self.system, None);
+        };
+        let (hold, too_slow, measured) = match measured {
+            Measured::Continuous(m) => (None, None, m),
+            Measured::Sampled(terms, h) => {
+                let (bound, q, m) = terms.bound(history, grid, k, h);
+                (Some(bound), q, m)
+            }
+        };
+        (
+            self.system,
+            Some(StepForces {
+                mismatch,
+                hold,
+                measured,
+                too_slow,
+            }),
+        )
+    }
 }
 
 /// The forces of what the controller measures and what its command becomes: the
@@ -922,11 +1089,13 @@ pub(super) struct MeasuredForces {
     pub(super) within_limits: bool,
 }
 
-/// [`MeasuredForces`] over `b`'s states (`w` the candidate tube's bound on them).
+/// [`MeasuredForces`] over `b`'s states (`w` the candidate tube's bound on them; `jff` the
+/// feedforward Jacobian over `b` when the caller has it).
 pub(super) fn measured_forces(
     p: &Problem<'_>,
     b: &StateBox,
     w: &[f64],
+    jff: Option<&[Interval]>,
 ) -> Result<MeasuredForces, VerifyError> {
     let noise = match &p.noise {
         Some(n) => Some(super::noise::noise_force(p, b, n)?),
@@ -934,7 +1103,8 @@ pub(super) fn measured_forces(
     };
     let (saturation, within_limits) = match &p.allocation {
         Some(a) => {
-            let (f, within) = super::saturation::allocation_force(p, b, w, noise.as_deref(), a)?;
+            let (f, within) =
+                super::saturation::allocation_force(p, b, w, noise.as_deref(), a, jff)?;
             (Some(f), within)
         }
         None => (None, true),
