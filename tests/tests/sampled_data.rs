@@ -85,6 +85,26 @@ fn the_exported_controller_at_a_proved_period_stays_in_the_tube() {
 }
 
 #[test]
+fn the_tube_is_the_same_bytes_on_one_thread_and_on_three() {
+    // helpers compute the steps' terms ahead of the pass on a pool of more than one
+    // thread: who computed a step must not change a bit of the proof
+    let s = rov_on_trajectory();
+    let pbox = point_box(&s);
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let mut t = pool.install(|| sampled_data_tube(&s, &pbox, 0.002).unwrap());
+        t.wall_seconds = 0.0;
+        serde_json::to_string(&t).unwrap()
+    };
+    let one = on(1);
+    assert!(one.contains("\"proved\""), "{one}");
+    assert_eq!(one, on(3));
+}
+
+#[test]
 fn the_paper_gains_at_100_hz_diverge_and_get_no_proof() {
     let s = Scenario::from_str(
         "base = \"paper-ideal\"\nduration = 60.0\n[metrics]\nsettle_time = 30.0\n",
