@@ -137,10 +137,9 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
 /// as defaults, and the sampled closed-loop check at `--period` in `closed-loop.md`; exit
 /// non-zero (the package written) when the sampled loop does not track.
 fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCode> {
-    if req.dialect != Dialect::Rust || req.float != Float::F64 {
+    if req.dialect == Dialect::Rust && req.float != Float::F64 {
         bail!(
-            "--lang {} --float {}: a controller file exports as Rust f64 (the C and f32 packages are built for the paper's controllers)",
-            req.dialect.name(),
+            "--lang rust --float {}: a controller file exports as Rust in f64, or as C in f64 or f32 (--lang c)",
             req.float.name()
         );
     }
@@ -150,22 +149,31 @@ fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCod
         s.controller.file(),
         s.plant.model(),
     )?;
-    let files = codegen::export_actuated::export_controller_package(&ControllerExport {
+    let export = ControllerExport {
         plant: s.plant.model(),
         controller: &controller,
         scenario: s.spec.name.clone(),
         references: s.references.clone(),
         waypoints: s.waypoints.clone(),
-    })?;
+    };
+    let files = match req.dialect {
+        Dialect::Rust => codegen::export_actuated::export_controller_package(&export)?,
+        Dialect::C => codegen::export_actuated_c::export_controller_c(&export, req.float)?,
+    };
     let check = write_package(&req.out, &files, req.no_check, |_| {
         let c = verify::torpedo::sampled::check(&s, req.period, req.track_bound)?;
-        let md = c.markdown();
+        let mut md = c.markdown();
+        if req.float == Float::F32 {
+            md.push_str("\nThis check runs the sampled controller in f64 (the Rust export's arithmetic, which the C f64 build equals bit for bit); the f32 build's commands differ from it by rounding, which the check does not cover.\n");
+        }
         Ok((c, md))
     })?;
     println!(
-        "exported controller `{}` for `{}` (rust, f64) to {}: {}",
+        "exported controller `{}` for `{}` ({}, {}) to {}: {}",
         controller.name,
         s.plant.name(),
+        req.dialect.name(),
+        req.float.name(),
         req.out.display(),
         file_list(&files)
     );

@@ -222,8 +222,9 @@ impl Emitter<'_> {
             Func::Abs if !std => quote!(abs(#arg)),
             Func::Abs => quote!(#arg4.abs()),
             Func::Sign => quote!(sign(#arg)),
-            Func::Sqrt if c => quote!(sqrt(#arg)),
-            Func::Atan if c => quote!(atan(#arg)),
+            // C: the packages' own (no libm), by names that do not clash with <math.h>
+            Func::Sqrt if c => quote!(auv_sqrt(#arg)),
+            Func::Atan if c => quote!(auv_atan(#arg)),
             Func::Exp if c => quote!(exp(#arg)),
             Func::Ln if c => quote!(log(#arg)),
             Func::Sqrt if !std => quote!(sqrt(#arg)),
@@ -394,7 +395,11 @@ impl Emitter<'_> {
                 let x = self.reference(x).0;
                 self.ops.libm += 1;
                 match (self.target.dialect, self.target.core_only) {
-                    (Dialect::C, _) | (Dialect::Rust, true) => {
+                    (Dialect::C, _) => {
+                        let y = y.0;
+                        (quote!(auv_atan2(#y, #x)), 4)
+                    }
+                    (Dialect::Rust, true) => {
                         let y = y.0;
                         (quote!(atan2(#y, #x)), 4)
                     }

@@ -209,7 +209,7 @@ impl<'a> Source<'a> {
 }
 
 /// Replace every `@KEY@` of `template`; a key left over is a bug in the exporter.
-fn fill(template: &str, pairs: &[(&str, String)]) -> String {
+pub(crate) fn fill(template: &str, pairs: &[(&str, String)]) -> String {
     let mut s = template.to_string();
     for (k, v) in pairs {
         s = s.replace(&format!("@{k}@"), v);
@@ -240,7 +240,7 @@ fn number(v: f64, float: Float) -> String {
     }
 }
 
-fn c_literal(v: f64, float: Float) -> String {
+pub(crate) fn c_literal(v: f64, float: Float) -> String {
     let suffix = if float == Float::F32 { "f" } else { "" };
     format!("{}{suffix}", number(v, float))
 }
@@ -250,7 +250,7 @@ fn list(values: &[f64], f: impl Fn(f64) -> String) -> String {
 }
 
 /// Per-float constants of the templates.
-fn float_pairs(float: Float) -> Vec<(&'static str, String)> {
+pub(crate) fn float_pairs(float: Float) -> Vec<(&'static str, String)> {
     let (bits, uint, bias, mantissa, limit, series, terms) = match float {
         Float::F64 => ("64", "u64", "1023", "52", "700.0", "17", "16"),
         Float::F32 => ("32", "u32", "127", "23", "80.0", "9", "8"),
@@ -402,11 +402,12 @@ fn rust_command(model: &Model, float: Float) -> Result<String, ExportError> {
 
 /// The C kernel: `void PREFIX_name(const real in[N], ..., real out[M])`, one statement
 /// per line.
-fn c_kernel(prefix: &str, kernel: &Kernel, body: &KernelBody) -> (String, String) {
+pub(crate) fn c_kernel(prefix: &str, kernel: &Kernel, body: &KernelBody) -> (String, String) {
     let args: Vec<String> = kernel
         .inputs
         .iter()
-        .map(|i| format!("const {prefix}_real {}[{}]", i.name, i.symbols.len()))
+        // C99 has no empty arrays: an input without symbols is one unread element
+        .map(|i| format!("const {prefix}_real {}[{}]", i.name, i.symbols.len().max(1)))
         .chain([format!("{prefix}_real out[{}]", kernel.outputs.len())])
         .collect();
     let decl = format!("void {prefix}_{}({})", kernel.name, args.join(", "));
@@ -572,6 +573,11 @@ fn rust_package(
     ])
 }
 
+/// The C exports' bit access and finiteness checks (`to_bits`, `is_finite`, `all_finite`).
+pub(crate) const C_BITS: &str = include_str!("../templates/c_bits.c.in");
+/// `auv_fabs`.
+pub(crate) const C_FABS: &str = include_str!("../templates/c_fabs.c.in");
+
 fn c_package(
     model: &Model,
     derived: &Derived,
@@ -639,6 +645,8 @@ fn c_package(
         &[("C_COMMAND_TYPE", command_h)],
     );
     pairs.push(("C_TYPES", fill(&types, &pairs)));
+    pairs.push(("C_BITS", fill(C_BITS, &pairs)));
+    pairs.push(("C_FABS", fill(C_FABS, &pairs)));
     pairs.push((
         "C_SINCOS",
         match float {

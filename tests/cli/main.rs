@@ -963,21 +963,34 @@ fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_
             .unwrap()
             .contains("does not track")
     );
-    // C or f32 of a controller file: refused, nothing written
+    // C in f32: the package with the check (of the f64 arithmetic, said so)
+    let c32 = dir.path().join("c32");
+    let o = auv()
+        .args(["export", "--scenario", "remus100-heading-step"])
+        .args(["--lang", "c", "--float", "f32", "--out"])
+        .arg(&c32)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let header = std::fs::read_to_string(c32.join("auv_remus100_autopilot_controller.h")).unwrap();
+    assert!(
+        header.contains("typedef float auv_remus100_autopilot_real;"),
+        "{header}"
+    );
+    assert!(
+        std::fs::read_to_string(c32.join("closed-loop.md"))
+            .unwrap()
+            .contains("the f32 build's commands differ from it by rounding")
+    );
+    // Rust in f32 of a controller file: refused, nothing written
     let never = dir.path().join("never");
     let o = auv()
-        .args([
-            "export",
-            "--scenario",
-            "remus100-heading-step",
-            "--lang",
-            "c",
-            "--out",
-        ])
+        .args(["export", "--scenario", "remus100-heading-step"])
+        .args(["--float", "f32", "--out"])
         .arg(&never)
         .output()
         .unwrap();
-    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("Rust f64"));
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("Rust in f64"));
     assert!(!never.exists());
 }
 

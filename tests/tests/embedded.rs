@@ -15,6 +15,7 @@ use std::process::{Command, Stdio};
 use codegen::emit::{Dialect, Float};
 use codegen::export::{ControllerKind, ExportDefaults, STRICT_C_FLAGS, export_package};
 use sim::Scenario;
+use sim::actuated::closed_loop::ActuatedScenario;
 use sim::sampled::{sampled_gains, sampled_theta0};
 
 /// Whether `tool` runs; otherwise the reason to skip (or a failure under
@@ -220,5 +221,190 @@ fn the_arm_linux_build_under_qemu_equals_the_host_build_bit_for_bit() {
                 float.name()
             );
         }
+    }
+}
+
+/// The C package of the controller file of the actuated scenario `scenario`.
+fn controller_file_package(
+    dir: &Path,
+    scenario: &str,
+    float: Float,
+) -> (PathBuf, ActuatedScenario) {
+    let s = ActuatedScenario::load(scenario).unwrap();
+    let controller = codegen::ControllerModel::from_str(
+        s.controller.text(),
+        s.controller.file(),
+        s.plant.model(),
+    )
+    .unwrap();
+    let export = codegen::export_actuated::ControllerExport {
+        plant: s.plant.model(),
+        controller: &controller,
+        scenario: s.spec.name.clone(),
+        references: s.references.clone(),
+        waypoints: s.waypoints.clone(),
+    };
+    let files = codegen::export_actuated_c::export_controller_c(&export, float).unwrap();
+    let out = dir.join(format!("{scenario}-{}", float.name()));
+    for f in files {
+        let p = out.join(&f.path);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, f.text).unwrap();
+    }
+    (out, s)
+}
+
+/// The harness input of a recorded run of an actuated scenario: its first plant state,
+/// then a 0.1 s step at every output time with the plant state there.
+fn recorded_plant_frames(s: &ActuatedScenario) -> (Vec<[f64; 12]>, Vec<u8>) {
+    let run = sim::actuated::closed_loop::simulate(s).unwrap();
+    let states: Vec<[f64; 12]> = run
+        .rows
+        .iter()
+        .map(|r| std::array::from_fn(|i| r[i]))
+        .collect();
+    let mut frames: Vec<f64> = states[0].to_vec();
+    for x in &states {
+        frames.push(0.1);
+        frames.extend(x);
+    }
+    (
+        states,
+        frames.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    )
+}
+
+/// The in-tree Rust export stepped on `states` at 0.1 s: per step the commands, the
+/// internal states and the leg (−1 without guidance).
+macro_rules! rust_export_replies {
+    ($module:ident, $s:expr, $states:expr, guided) => {{
+        let waypoints: Vec<[f64; $module::WAYPOINT_DIM]> = $s
+            .waypoints
+            .iter()
+            .map(|w| w.clone().try_into().unwrap())
+            .collect();
+        let refs = $s.references.clone().try_into().unwrap();
+        let mut c = $module::Controller::new(&$states[0], &refs, &waypoints).unwrap();
+        let mut out = Vec::new();
+        for x in $states {
+            let cmd = c.step(0.1, x).unwrap();
+            out.push((cmd.to_vec(), c.states().to_vec(), c.leg() as f64));
+        }
+        out
+    }};
+    ($module:ident, $s:expr, $states:expr, plain) => {{
+        let refs = $s.references.clone().try_into().unwrap();
+        let mut c = $module::Controller::new(&$states[0], &refs).unwrap();
+        let mut out = Vec::new();
+        for x in $states {
+            let cmd = c.step(0.1, x).unwrap();
+            out.push((cmd.to_vec(), c.states().to_vec(), -1.0));
+        }
+        out
+    }};
+}
+
+#[test]
+fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_near_it_in_f32() {
+    use generated::remus100_actuated::export::{remus100_alos, remus100_autopilot};
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    if !have(&cc, "gcc") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for scenario in ["remus100-lawnmower", "remus100-depth-step"] {
+        let s = ActuatedScenario::load(scenario).unwrap();
+        let (states, input) = recorded_plant_frames(&s);
+        let rust = match scenario {
+            "remus100-lawnmower" => rust_export_replies!(remus100_alos, s, &states, guided),
+            _ => rust_export_replies!(remus100_autopilot, s, &states, plain),
+        };
+        for float in [Float::F64, Float::F32] {
+            let (pkg, _) = controller_file_package(dir.path(), scenario, float);
+            let exe = pkg.join("harness");
+            run(Command::new(&cc)
+                .args(STRICT_C_FLAGS)
+                .arg("-I")
+                .arg(&pkg)
+                .arg(pkg.join("test/harness.c"))
+                .arg(controller_source(&pkg))
+                .arg("-o")
+                .arg(&exe));
+            let bytes = replies(&mut Command::new(&exe), &input);
+            let values: Vec<f64> = bytes
+                .chunks(8)
+                .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+                .collect();
+            let (m, n) = (rust[0].0.len(), rust[0].1.len());
+            let replies: Vec<&[f64]> = values.chunks(2 + m + n).collect();
+            assert_eq!(replies.len(), rust.len(), "{scenario}: one reply a step");
+            let (mut worst, mut legs_differ) = (0.0f64, 0usize);
+            for (k, (c, (cmd, own, leg))) in replies.iter().zip(&rust).enumerate() {
+                assert_eq!(c[0], 0.0, "{scenario} step {k}: status {}", c[0]);
+                let theirs = cmd.iter().chain(own).chain([leg]);
+                if float == Float::F64 {
+                    for (a, b) in c[1..].iter().zip(theirs) {
+                        assert_eq!(a.to_bits(), b.to_bits(), "{scenario} step {k}: {a} vs {b}");
+                    }
+                } else {
+                    for (a, b) in c[1..1 + m].iter().zip(cmd) {
+                        worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+                    }
+                    legs_differ += usize::from(c[1 + m + n] != *leg);
+                }
+            }
+            println!(
+                "{scenario} {}: {} steps; largest relative command difference from the Rust f64 export {worst:.2e}, {legs_differ} steps on another leg",
+                float.name(),
+                rust.len()
+            );
+            // f32 rounding, and the integrators' forward Euler accumulating it: commands
+            // within 1e-3 of the f64 ones (relative to 1 + |u|; 2.0e-4 measured), the
+            // legs switching within a step of each other
+            assert!(worst < 1e-3, "{scenario} f32: {worst:e}");
+            assert!(legs_differ <= 2, "{scenario} f32: {legs_differ}");
+        }
+    }
+}
+
+#[test]
+fn controller_files_build_for_a_cortex_m4f_with_nothing_undefined_but_memcpy_and_memset() {
+    if !have("arm-none-eabi-gcc", "gcc-arm-none-eabi") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for scenario in [
+        "remus100-lawnmower",
+        "remus100-depth-step",
+        "remus100-heading-step-ismc",
+    ] {
+        let (pkg, _) = controller_file_package(dir.path(), scenario, Float::F32);
+        let obj = pkg.join("controller.o");
+        run(Command::new("arm-none-eabi-gcc")
+            .args(["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16"])
+            .args(["-mfloat-abi=hard", "-ffreestanding"])
+            .args(STRICT_C_FLAGS)
+            .arg("-c")
+            .arg(controller_source(&pkg))
+            .arg("-o")
+            .arg(&obj));
+        let nm = run(Command::new("arm-none-eabi-nm").arg("-u").arg(&obj));
+        let undefined: Vec<String> = String::from_utf8_lossy(&nm.stdout)
+            .lines()
+            .filter_map(|l| l.split_whitespace().last().map(str::to_string))
+            .collect();
+        assert!(
+            undefined.iter().all(|u| u == "memcpy" || u == "memset"),
+            "{scenario}: undefined {undefined:?}"
+        );
+        let size = run(Command::new("arm-none-eabi-size").arg(&obj));
+        println!(
+            "{scenario} controller file, f32 on Cortex-M4F: {}",
+            String::from_utf8_lossy(&size.stdout)
+                .lines()
+                .nth(1)
+                .unwrap_or("")
+                .trim()
+        );
     }
 }
