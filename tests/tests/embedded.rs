@@ -153,6 +153,30 @@ fn recorded_frames(s: &Scenario, adaptive: bool, seconds: f64) -> Vec<u8> {
     frames.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// The package's test harness built for this machine and, static, for ARM Linux.
+fn host_and_arm_harness(pkg: &Path) -> (PathBuf, PathBuf) {
+    let sources = [pkg.join("test/harness.c"), controller_source(pkg)];
+    let (host, arm) = (pkg.join("host"), pkg.join("arm"));
+    run(
+        Command::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
+            .args(STRICT_C_FLAGS)
+            .arg("-I")
+            .arg(pkg)
+            .args(&sources)
+            .arg("-o")
+            .arg(&host),
+    );
+    run(Command::new("arm-linux-gnueabihf-gcc")
+        .args(STRICT_C_FLAGS)
+        .arg("-static")
+        .arg("-I")
+        .arg(pkg)
+        .args(&sources)
+        .arg("-o")
+        .arg(&arm));
+    (host, arm)
+}
+
 fn replies(exe: &mut Command, input: &[u8]) -> Vec<u8> {
     use std::io::Write;
     let mut child = exe
@@ -179,26 +203,7 @@ fn the_arm_linux_build_under_qemu_equals_the_host_build_bit_for_bit() {
     for (scenario, kind) in [CASES[1], CASES[2]] {
         for float in [Float::F32, Float::F64] {
             let (pkg, s) = package(dir.path(), scenario, kind, float);
-            let sources = [pkg.join("test/harness.c"), controller_source(&pkg)];
-            let host = pkg.join("host");
-            let arm = pkg.join("arm");
-            run(
-                Command::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
-                    .args(STRICT_C_FLAGS)
-                    .arg("-I")
-                    .arg(&pkg)
-                    .args(&sources)
-                    .arg("-o")
-                    .arg(&host),
-            );
-            run(Command::new("arm-linux-gnueabihf-gcc")
-                .args(STRICT_C_FLAGS)
-                .arg("-static")
-                .arg("-I")
-                .arg(&pkg)
-                .args(&sources)
-                .arg("-o")
-                .arg(&arm));
+            let (host, arm) = host_and_arm_harness(&pkg);
             let input = recorded_frames(&s, kind == ControllerKind::Adaptive, 5.0);
             let on_host = replies(&mut Command::new(&host), &input);
             let on_arm = replies(Command::new("qemu-arm").arg(&arm), &input);
@@ -364,6 +369,36 @@ fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_near_it_in_f
             assert!(worst < 1e-3, "{scenario} f32: {worst:e}");
             assert!(legs_differ <= 2, "{scenario} f32: {legs_differ}");
         }
+    }
+}
+
+#[test]
+fn a_controller_file_built_for_arm_linux_under_qemu_equals_the_host_build_bit_for_bit() {
+    if !have("arm-linux-gnueabihf-gcc", "gcc-arm-linux-gnueabihf") || !have("qemu-arm", "qemu-user")
+    {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for float in [Float::F32, Float::F64] {
+        let (pkg, s) = controller_file_package(dir.path(), "remus100-lawnmower", float);
+        let (host, arm) = host_and_arm_harness(&pkg);
+        let (states, input) = recorded_plant_frames(&s);
+        let on_host = replies(&mut Command::new(&host), &input);
+        let on_arm = replies(Command::new("qemu-arm").arg(&arm), &input);
+        assert_eq!(
+            on_host.len(),
+            states.len() * 8 * (2 + 3 + s.controller.state_names().len())
+        );
+        assert!(
+            on_host == on_arm,
+            "{}: the ARM build's outputs differ from the host's",
+            float.name()
+        );
+        println!(
+            "remus100-lawnmower {}: {} steps, ARM (qemu) = host bit for bit",
+            float.name(),
+            states.len()
+        );
     }
 }
 
