@@ -167,18 +167,11 @@ fn run_actuated(req: &RunRequest) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Merge an actuated plan's parts into `sweep.parquet`, `sweep.csv` and `sweep.md`, each
-/// written whole or not at all; exit 1 when a sample failed.
-fn merge_actuated(dir: &Path, quiet: bool) -> Result<ExitCode> {
-    let plan = sweep::actuated::ActuatedPlan::load_stored(dir)?;
-    let table = plan.merge(dir)?;
-    let files = [
-        ("sweep.parquet", table.to_parquet()?),
-        ("sweep.csv", sweep::actuated::to_csv(&table).into_bytes()),
-        ("sweep.md", plan.markdown(&table).into_bytes()),
-    ];
+/// Write every `(name, bytes)` into `dir`: each staged to a temporary file first, then all
+/// renamed, so a failure leaves none of them half-written.
+fn write_all_or_none(dir: &Path, files: &[(String, Vec<u8>)]) -> Result<()> {
     let mut staged = Vec::new();
-    for (name, data) in &files {
+    for (name, data) in files {
         let mut f = AtomicFile::create(&dir.join(name))?;
         f.write_all(data)?;
         staged.push(f);
@@ -186,6 +179,25 @@ fn merge_actuated(dir: &Path, quiet: bool) -> Result<ExitCode> {
     for f in staged {
         f.commit()?;
     }
+    Ok(())
+}
+
+/// Merge an actuated plan's parts into `sweep.parquet`, `sweep.csv` and `sweep.md`, each
+/// written whole or not at all; exit 1 when a sample failed.
+fn merge_actuated(dir: &Path, quiet: bool) -> Result<ExitCode> {
+    let plan = sweep::actuated::ActuatedPlan::load_stored(dir)?;
+    let table = plan.merge(dir)?;
+    write_all_or_none(
+        dir,
+        &[
+            ("sweep.parquet".into(), table.to_parquet()?),
+            (
+                "sweep.csv".into(),
+                sweep::actuated::to_csv(&table).into_bytes(),
+            ),
+            ("sweep.md".into(), plan.markdown(&table).into_bytes()),
+        ],
+    )?;
     let failed = sweep::actuated::failed_rows(&table);
     if !quiet {
         println!(
@@ -241,15 +253,7 @@ pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
         files.push((name, svg.into_bytes()));
     }
     std::fs::create_dir_all(dir.join("figures"))?;
-    let mut staged = Vec::new();
-    for (name, data) in &files {
-        let mut f = AtomicFile::create(&dir.join(name))?;
-        f.write_all(data)?;
-        staged.push(f);
-    }
-    for f in staged {
-        f.commit()?;
-    }
+    write_all_or_none(dir, &files)?;
     if !quiet {
         println!("{}", report.headline());
         println!(
@@ -313,16 +317,28 @@ pub fn replay(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result<Exit
         crate::json_text(&json)? + "\n",
     )?;
     move_staged(stage.path(), out)?;
-    let verdict = sweep::compare_with_sweep(dir, &row, sample)?;
+    let what = format!(
+        "{} ({})",
+        record.metrics.status.as_str(),
+        match &full {
+            Ok(_) => format!("full run in {}", out.display()),
+            Err(e) => format!("the full run stopped: {e}"),
+        }
+    );
+    replay_verdict(dir, &row, sample, &what, quiet)
+}
+
+/// Compare a replayed sample's row with the sweep's, say so, and fail when they differ.
+fn replay_verdict(
+    dir: &Path,
+    row: &sweep::Table,
+    sample: usize,
+    what: &str,
+    quiet: bool,
+) -> Result<ExitCode> {
+    let verdict = sweep::compare_with_sweep(dir, row, sample)?;
     if !quiet {
-        println!(
-            "sample {sample}: {} ({}); {verdict}",
-            record.metrics.status.as_str(),
-            match &full {
-                Ok(_) => format!("full run in {}", out.display()),
-                Err(e) => format!("the full run stopped: {e}"),
-            }
-        );
+        println!("sample {sample}: {what}; {verdict}");
     }
     if matches!(verdict, sweep::ReplayComparison::Differs { .. }) {
         bail!("the replayed metrics of sample {sample} differ from the sweep's: {verdict}");
@@ -368,18 +384,9 @@ fn replay_actuated(dir: &Path, sample: usize, out: &Path, quiet: bool) -> Result
         std::fs::write(stage.path().join("scenario.toml"), &text)?;
         move_staged(stage.path(), out)?;
     }
-    let verdict = sweep::compare_with_sweep(dir, &row, sample)?;
-    if !quiet {
-        println!(
-            "sample {sample}: {}; {verdict}",
-            match &full {
-                Ok(_) => format!("full run in {}", out.display()),
-                Err(e) => format!("the full run stopped (nothing written): {e}"),
-            }
-        );
-    }
-    if matches!(verdict, sweep::ReplayComparison::Differs { .. }) {
-        bail!("the replayed metrics of sample {sample} differ from the sweep's: {verdict}");
-    }
-    Ok(ExitCode::SUCCESS)
+    let what = match &full {
+        Ok(_) => format!("full run in {}", out.display()),
+        Err(e) => format!("the full run stopped (nothing written): {e}"),
+    };
+    replay_verdict(dir, &row, sample, &what, quiet)
 }

@@ -683,24 +683,28 @@ fn c_package(
     ));
     source.push_str(&c_tables(model, kind, float, defaults, &prefix, &upper));
     let harness = c_harness(kind, nt, &pairs);
-    Ok(vec![
-        ExportFile {
-            path: "README.md".into(),
-            text: readme(model, kind, Dialect::C, float, defaults),
-        },
-        ExportFile {
-            path: format!("{prefix}_controller.c"),
-            text: source,
-        },
-        ExportFile {
-            path: format!("{prefix}_controller.h"),
-            text: header,
-        },
-        ExportFile {
-            path: "test/harness.c".into(),
-            text: harness,
-        },
-    ])
+    let readme = readme(model, kind, Dialect::C, float, defaults);
+    Ok(c_package_files(&prefix, readme, source, header, harness))
+}
+
+/// A C package's files, in their fixed order: `README.md`, `PREFIX_controller.c` and `.h`,
+/// `test/harness.c`.
+pub(crate) fn c_package_files(
+    prefix: &str,
+    readme: String,
+    source: String,
+    header: String,
+    harness: String,
+) -> Vec<ExportFile> {
+    [
+        ("README.md".to_string(), readme),
+        (format!("{prefix}_controller.c"), source),
+        (format!("{prefix}_controller.h"), header),
+        ("test/harness.c".to_string(), harness),
+    ]
+    .into_iter()
+    .map(|(path, text)| ExportFile { path, text })
+    .collect()
 }
 
 fn c_tables(

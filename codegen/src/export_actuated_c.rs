@@ -11,7 +11,9 @@
 
 use crate::ControllerModel;
 use crate::emit::{Dialect, Float, Target, emit_kernel_body};
-use crate::export::{C_BITS, C_FABS, ExportError, ExportFile, c_kernel, c_literal, fill};
+use crate::export::{
+    C_BITS, C_FABS, ExportError, ExportFile, c_kernel, c_literal, c_package_files, fill,
+};
 use crate::export_actuated::ControllerExport;
 use crate::expr::{Func, Node};
 use crate::generate_actuated::controller_kernels;
@@ -310,24 +312,8 @@ pub fn export_controller_c(
     source.push_str(&fill(include_str!("../templates/c_actuated.c.in"), &pairs));
     source.push_str(&c_tables(e, float, &prefix, &upper));
     let harness = fill(include_str!("../templates/c_actuated_harness.c.in"), &pairs);
-    Ok(vec![
-        ExportFile {
-            path: "README.md".into(),
-            text: readme(e, float, &prefix),
-        },
-        ExportFile {
-            path: format!("{prefix}_controller.c"),
-            text: source,
-        },
-        ExportFile {
-            path: format!("{prefix}_controller.h"),
-            text: header,
-        },
-        ExportFile {
-            path: "test/harness.c".into(),
-            text: harness,
-        },
-    ])
+    let readme = readme(e, float, &prefix);
+    Ok(c_package_files(&prefix, readme, source, header, harness))
 }
 
 fn readme(e: &ControllerExport, float: Float, p: &str) -> String {

@@ -38,6 +38,22 @@ fn have(tool: &str, package: &str) -> bool {
     ok
 }
 
+/// `files` written into `dir/SCENARIO-FLOAT`, that folder.
+fn write_files(
+    dir: &Path,
+    scenario: &str,
+    float: Float,
+    files: Vec<codegen::export::ExportFile>,
+) -> PathBuf {
+    let out = dir.join(format!("{scenario}-{}", float.name()));
+    for f in files {
+        let p = out.join(&f.path);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, f.text).unwrap();
+    }
+    out
+}
+
 /// The exported C package of `scenario`'s controller, written into `dir`.
 fn package(dir: &Path, scenario: &str, kind: ControllerKind, float: Float) -> (PathBuf, Scenario) {
     let s = Scenario::load(scenario).unwrap();
@@ -49,13 +65,7 @@ fn package(dir: &Path, scenario: &str, kind: ControllerKind, float: Float) -> (P
         theta0: sampled_theta0(&s),
     };
     let files = export_package(&model, &derived, kind, Dialect::C, float, &defaults).unwrap();
-    let out = dir.join(format!("{scenario}-{}", float.name()));
-    for f in files {
-        let p = out.join(&f.path);
-        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-        std::fs::write(p, f.text).unwrap();
-    }
-    (out, s)
+    (write_files(dir, scenario, float, files), s)
 }
 
 fn controller_source(pkg: &Path) -> PathBuf {
@@ -91,20 +101,7 @@ fn the_f32_export_builds_for_a_cortex_m4f_with_only_memcpy_and_memset_undefined(
     let dir = tempfile::tempdir().unwrap();
     for (scenario, kind) in CASES {
         let (pkg, _) = package(dir.path(), scenario, kind, Float::F32);
-        let obj = pkg.join("controller.o");
-        run(Command::new("arm-none-eabi-gcc")
-            .args(["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16"])
-            .args(["-mfloat-abi=hard", "-ffreestanding"])
-            .args(STRICT_C_FLAGS)
-            .arg("-c")
-            .arg(controller_source(&pkg))
-            .arg("-o")
-            .arg(&obj));
-        let nm = run(Command::new("arm-none-eabi-nm").arg("-u").arg(&obj));
-        let undefined: Vec<String> = String::from_utf8_lossy(&nm.stdout)
-            .lines()
-            .filter_map(|l| l.split_whitespace().last().map(str::to_string))
-            .collect();
+        let (obj, undefined) = cortex_m4f_object(&pkg);
         // a double-precision helper (__aeabi_dadd, …) would be a software double
         assert!(
             undefined.iter().all(|u| u == "memcpy" || u == "memset"),
@@ -118,6 +115,26 @@ fn the_f32_export_builds_for_a_cortex_m4f_with_only_memcpy_and_memset_undefined(
             .unwrap();
         println!("{scenario} f32 on Cortex-M4F: text {text} bytes, undefined {undefined:?}");
     }
+}
+
+/// The package's controller compiled for a Cortex-M4F (single-precision FPU, hard float,
+/// freestanding, the strict flags) and its undefined symbols.
+fn cortex_m4f_object(pkg: &Path) -> (PathBuf, Vec<String>) {
+    let obj = pkg.join("controller.o");
+    run(Command::new("arm-none-eabi-gcc")
+        .args(["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16"])
+        .args(["-mfloat-abi=hard", "-ffreestanding"])
+        .args(STRICT_C_FLAGS)
+        .arg("-c")
+        .arg(controller_source(pkg))
+        .arg("-o")
+        .arg(&obj));
+    let nm = run(Command::new("arm-none-eabi-nm").arg("-u").arg(&obj));
+    let undefined = String::from_utf8_lossy(&nm.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().last().map(str::to_string))
+        .collect();
+    (obj, undefined)
 }
 
 /// The harness input of a recorded run: the init frame, then one step frame per 10 ms of
@@ -250,13 +267,7 @@ fn controller_file_package(
         waypoints: s.waypoints.clone(),
     };
     let files = codegen::export_actuated_c::export_controller_c(&export, float).unwrap();
-    let out = dir.join(format!("{scenario}-{}", float.name()));
-    for f in files {
-        let p = out.join(&f.path);
-        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-        std::fs::write(p, f.text).unwrap();
-    }
-    (out, s)
+    (write_files(dir, scenario, float, files), s)
 }
 
 /// The harness input of a recorded run of an actuated scenario: its first plant state,
@@ -414,20 +425,7 @@ fn controller_files_build_for_a_cortex_m4f_with_nothing_undefined_but_memcpy_and
         "remus100-heading-step-ismc",
     ] {
         let (pkg, _) = controller_file_package(dir.path(), scenario, Float::F32);
-        let obj = pkg.join("controller.o");
-        run(Command::new("arm-none-eabi-gcc")
-            .args(["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16"])
-            .args(["-mfloat-abi=hard", "-ffreestanding"])
-            .args(STRICT_C_FLAGS)
-            .arg("-c")
-            .arg(controller_source(&pkg))
-            .arg("-o")
-            .arg(&obj));
-        let nm = run(Command::new("arm-none-eabi-nm").arg("-u").arg(&obj));
-        let undefined: Vec<String> = String::from_utf8_lossy(&nm.stdout)
-            .lines()
-            .filter_map(|l| l.split_whitespace().last().map(str::to_string))
-            .collect();
+        let (obj, undefined) = cortex_m4f_object(&pkg);
         assert!(
             undefined.iter().all(|u| u == "memcpy" || u == "memset"),
             "{scenario}: undefined {undefined:?}"
