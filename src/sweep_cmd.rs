@@ -69,18 +69,17 @@ pub fn run(req: &RunRequest) -> Result<ExitCode> {
         bar.set_message(format!("{} failed", failures.load(Ordering::Relaxed)));
         bar.inc(1);
     };
-    let start = Instant::now();
-    let records = sweep::run_samples(&plan, &samples, threads, &done)?;
-    let wall = start.elapsed().as_secs_f64();
+    // a row group at a time: the shard's memory does not grow with its samples
+    let m = sweep::run_part(&plan, shard, req.out, threads, &done)?;
+    let wall = m.wall_time_seconds;
     bar.finish_and_clear();
-    let m = sweep::write_part(&plan, shard, &records, req.out, threads, wall)?;
     if !req.quiet {
         println!(
             "shard {}/{}: {} samples in {wall:.1} s ({:.2} samples/s on {threads} threads), {} failed, {} left the certified region -> {}",
             shard.index,
             shard.count,
-            records.len(),
-            records.len() as f64 / wall.max(1e-9),
+            samples.len(),
+            samples.len() as f64 / wall.max(1e-9),
             m.failed,
             m.left_region,
             req.out.join(&m.part).display()

@@ -35,6 +35,7 @@ pub mod eval;
 pub mod export;
 #[cfg(feature = "emit")]
 pub mod export_actuated;
+#[cfg(feature = "emit")]
 pub mod export_actuated_c;
 pub mod expr;
 #[cfg(feature = "emit")]

@@ -25,7 +25,7 @@ use rayon::prelude::*;
 pub use metrics::{Completed, SampleMetrics, Status, run_metrics};
 pub use plan::{Plan, SampleSpec};
 pub use replay::{ReplayComparison, compare_with_sweep};
-pub use table::{ColumnData, Table};
+pub use table::{ColumnData, Table, TableWriter};
 
 use sim::output::AtomicFile;
 
@@ -566,6 +566,114 @@ pub fn write_part(
     write_part_bytes(dir, &bytes, manifest)
 }
 
+/// Samples a shard runs and writes as one row group of its part (see [`run_part`]).
+pub const PART_ROW_GROUP: usize = 256;
+
+/// What a part is written through: the staged file, hashed on the way.
+struct HashingSink<'a> {
+    file: &'a mut AtomicFile,
+    hash: sha2::Sha256,
+}
+
+impl std::io::Write for HashingSink<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        use sha2::Digest;
+        self.file
+            .write_all(buf)
+            .map_err(|e| std::io::Error::other(e.to_string()))?;
+        self.hash.update(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Run shard `shard` of `plan` on `threads` threads and write its part and manifest into
+/// `dir`, as [`run_samples`] and [`write_part`] would, but [`PART_ROW_GROUP`] samples at a
+/// time, each chunk a row group written as it finishes: a shard's memory does not grow
+/// with its sample count. The part's bytes depend on the plan and the shard only (the
+/// chunks are fixed), not on the thread count.
+pub fn run_part(
+    plan: &Plan,
+    shard: Shard,
+    dir: &Path,
+    threads: usize,
+    done: &(dyn Fn(&SampleRecord) + Sync),
+) -> Result<Manifest, SweepError> {
+    run_part_in_groups(plan, shard, dir, threads, done, PART_ROW_GROUP)
+}
+
+/// [`run_part`] with `group` samples a row group.
+pub fn run_part_in_groups(
+    plan: &Plan,
+    shard: Shard,
+    dir: &Path,
+    threads: usize,
+    done: &(dyn Fn(&SampleRecord) + Sync),
+    group: usize,
+) -> Result<Manifest, SweepError> {
+    let clock = std::time::Instant::now();
+    let all = shard.samples(plan.total());
+    let part = format!("{}.parquet", shard.stem());
+    let mut file = AtomicFile::create(&dir.join(&part))?;
+    let mut sink = HashingSink {
+        file: &mut file,
+        hash: sha2::Digest::new(),
+    };
+    let (mut failed, mut left_region) = (0, 0);
+    let mut writer =
+        TableWriter::new(&mut sink, &records_table(plan, &[])).map_err(|e| io_err(dir, e))?;
+    // an empty shard still writes a valid, empty part
+    let chunks: Vec<&[usize]> = match all.is_empty() {
+        true => vec![&[]],
+        false => all.chunks(group.max(1)).collect(),
+    };
+    for chunk in chunks {
+        let records = run_samples(plan, chunk, threads, done)?;
+        failed += records.iter().filter(|r| r.metrics.status.failed()).count();
+        left_region += records
+            .iter()
+            .filter(|r| r.metrics.status == Status::LeftRegion)
+            .count();
+        writer
+            .write(&records_table(plan, &records))
+            .map_err(|e| io_err(dir, e))?;
+    }
+    writer.finish().map_err(|e| io_err(dir, e))?;
+    let digest = sha2::Digest::finalize(sink.hash);
+    file.commit()?;
+    let base = plan.base();
+    let manifest = Manifest {
+        schema_version: SCHEMA_VERSION,
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+        plan_name: plan.name.clone(),
+        plan_sha256: plan.hash.clone(),
+        model: base.model().name().into(),
+        model_sha256: base.model().sha256().into(),
+        shard,
+        samples_total: plan.total(),
+        samples: all,
+        part,
+        part_sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
+        failed,
+        left_region,
+        threads,
+        wall_time_seconds: clock.elapsed().as_secs_f64(),
+    };
+    write_manifest(dir, &manifest)?;
+    Ok(manifest)
+}
+
+fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<(), SweepError> {
+    let json = serde_json::to_string_pretty(manifest).map_err(|e| io_err(dir, e))?;
+    let mut f = AtomicFile::create(&dir.join(format!("{}.manifest.json", manifest.shard.stem())))?;
+    f.write_all((json + "\n").as_bytes())?;
+    f.commit()?;
+    Ok(())
+}
+
 /// Write `bytes` as the Parquet part of `manifest.shard`, then the manifest with the
 /// part's name and SHA-256 filled in; each to a temporary name and renamed, so a killed
 /// shard leaves no part, or a part without a manifest (which merge reports). What every
@@ -581,10 +689,7 @@ pub fn write_part_bytes(
     let mut f = AtomicFile::create(&dir.join(&manifest.part))?;
     f.write_all(bytes)?;
     f.commit()?;
-    let json = serde_json::to_string_pretty(&manifest).map_err(|e| io_err(dir, e))?;
-    let mut f = AtomicFile::create(&dir.join(format!("{stem}.manifest.json")))?;
-    f.write_all((json + "\n").as_bytes())?;
-    f.commit()?;
+    write_manifest(dir, &manifest)?;
     Ok(manifest)
 }
 

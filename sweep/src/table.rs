@@ -1,7 +1,7 @@
 //! A small column table and its Parquet form: what a sweep shard writes, what merge
 //! reads back and concatenates. Columns are 64-bit integers, doubles, booleans and
 //! UTF-8 strings, each required or optional (null where a metric does not apply); one
-//! row group, no compression (readable by pandas, polars and DuckDB without codecs).
+//! row group (or, from a [`TableWriter`], one per chunk of rows), no compression (readable by pandas, polars and DuckDB without codecs).
 //! Written through the `parquet` crate's column writers, so the bytes depend only on
 //! the values.
 
@@ -187,26 +187,13 @@ impl Table {
             .map_err(perr)
     }
 
-    /// The table as Parquet bytes (`created_by` is this tool, so the bytes do not depend
-    /// on the parquet crate's version string).
+    /// The table as Parquet bytes, one row group (`created_by` is this tool, so the bytes
+    /// do not depend on the parquet crate's version string).
     pub fn to_parquet(&self) -> Result<Vec<u8>, TableError> {
-        let props = WriterProperties::builder()
-            .set_created_by(format!("auv {}", env!("CARGO_PKG_VERSION")))
-            .build();
         let mut buf = Vec::new();
-        let mut w = SerializedFileWriter::new(&mut buf, Arc::new(self.schema()?), Arc::new(props))
-            .map_err(perr)?;
-        let mut rg = w.next_row_group().map_err(perr)?;
-        for (_, c) in &self.columns {
-            let mut col = rg
-                .next_column()
-                .map_err(perr)?
-                .ok_or_else(|| TableError("schema and columns disagree".into()))?;
-            write_column(col.untyped(), c).map_err(perr)?;
-            col.close().map_err(perr)?;
-        }
-        rg.close().map_err(perr)?;
-        w.close().map_err(perr)?;
+        let mut w = TableWriter::new(&mut buf, self)?;
+        w.write(self)?;
+        w.finish()?;
         Ok(buf)
     }
 
@@ -238,6 +225,50 @@ impl Table {
             return Ok(Table::default());
         }
         Table::concat(&parts).ok_or_else(|| TableError("row groups disagree".into()))
+    }
+}
+
+/// A Parquet file written a row group at a time, each group a [`Table`] with the columns
+/// of the first: a long sweep shard's rows need not all be held to be written.
+pub struct TableWriter<W: std::io::Write + Send> {
+    w: SerializedFileWriter<W>,
+    names: Vec<String>,
+}
+
+impl<W: std::io::Write + Send> TableWriter<W> {
+    /// A writer into `sink` for tables with the columns (names and types) of `like`.
+    pub fn new(sink: W, like: &Table) -> Result<TableWriter<W>, TableError> {
+        let props = WriterProperties::builder()
+            .set_created_by(format!("auv {}", env!("CARGO_PKG_VERSION")))
+            .build();
+        let w = SerializedFileWriter::new(sink, Arc::new(like.schema()?), Arc::new(props))
+            .map_err(perr)?;
+        let names = like.column_names().map(str::to_string).collect();
+        Ok(TableWriter { w, names })
+    }
+
+    /// Append `t` as one row group.
+    pub fn write(&mut self, t: &Table) -> Result<(), TableError> {
+        if !t.column_names().eq(self.names.iter().map(String::as_str)) {
+            return Err(TableError("a row group with other columns".into()));
+        }
+        let mut rg = self.w.next_row_group().map_err(perr)?;
+        for (_, c) in &t.columns {
+            let mut col = rg
+                .next_column()
+                .map_err(perr)?
+                .ok_or_else(|| TableError("schema and columns disagree".into()))?;
+            write_column(col.untyped(), c).map_err(perr)?;
+            col.close().map_err(perr)?;
+        }
+        rg.close().map_err(perr)?;
+        Ok(())
+    }
+
+    /// Write the footer.
+    pub fn finish(self) -> Result<(), TableError> {
+        self.w.close().map_err(perr)?;
+        Ok(())
     }
 }
 

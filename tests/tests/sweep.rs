@@ -117,6 +117,37 @@ fn three_shards_from_each_scheduler_merge_into_the_one_process_table() {
 }
 
 #[test]
+fn a_part_written_a_row_group_at_a_time_merges_to_the_same_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan = plan_in(tmp.path(), PLAN);
+    let whole = tmp.path().join("whole");
+    run_shard(&plan, Shard::ALL, &whole, 2);
+    let grouped = tmp.path().join("grouped");
+    sweep::store_plan(&plan, &grouped).unwrap();
+    // 8 samples in groups of 3: three row groups, the last short
+    let m = sweep::run_part_in_groups(&plan, Shard::ALL, &grouped, 2, &|_| {}, 3).unwrap();
+    assert_eq!(m.samples, (0..8).collect::<Vec<_>>());
+    let bytes = std::fs::read(grouped.join(&m.part)).unwrap();
+    assert_eq!(codegen::sha256_hex(&bytes), m.part_sha256);
+    let reader =
+        parquet::file::reader::SerializedFileReader::new(bytes::Bytes::from(bytes)).unwrap();
+    assert_eq!(
+        parquet::file::reader::FileReader::num_row_groups(&reader),
+        3
+    );
+    let (a, b) = (
+        sweep::merge(&whole).unwrap(),
+        sweep::merge(&grouped).unwrap(),
+    );
+    assert_eq!(a.table.to_parquet().unwrap(), b.table.to_parquet().unwrap());
+    // the same bytes on one thread
+    let again = tmp.path().join("again");
+    sweep::store_plan(&plan, &again).unwrap();
+    let m1 = sweep::run_part_in_groups(&plan, Shard::ALL, &again, 1, &|_| {}, 3).unwrap();
+    assert_eq!(m1.part_sha256, m.part_sha256);
+}
+
+#[test]
 fn a_diverging_sample_is_a_row_with_its_time_and_the_sweep_completes() {
     let tmp = tempfile::tempdir().unwrap();
     let plan = plan_in(tmp.path(), DIVERGE_PLAN);
