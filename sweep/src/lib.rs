@@ -884,12 +884,17 @@ pub fn merge_parts(
             format!("{count} samples missing, the first is {k}"),
         ));
     }
-    let all = Table::concat(&tables)
+    // the parts' rows moved into one table, then sorted by sample (a copy only when the
+    // parts interleave)
+    let all = Table::concat_owned(tables)
         .ok_or_else(|| incomplete(dir, "parts have different columns".into()))?;
     let samples = all.i64s("sample").unwrap_or_default();
     let mut order: Vec<usize> = (0..all.rows()).collect();
     order.sort_by_key(|&r| samples[r]);
-    let table = all.select(&order);
+    let table = match order.iter().enumerate().all(|(i, &r)| i == r) {
+        true => all,
+        false => all.select(&order),
+    };
     let manifests = found.into_iter().map(|(_, m)| m).collect();
     Ok((manifests, table))
 }

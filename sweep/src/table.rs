@@ -59,6 +59,18 @@ impl ColumnData {
         true
     }
 
+    /// Move `other`'s values onto the end (`false`, nothing moved, when the types differ).
+    fn append(&mut self, other: ColumnData) -> bool {
+        match (self, other) {
+            (ColumnData::I64(a), ColumnData::I64(mut b)) => a.append(&mut b),
+            (ColumnData::F64(a), ColumnData::F64(mut b)) => a.append(&mut b),
+            (ColumnData::Bool(a), ColumnData::Bool(mut b)) => a.append(&mut b),
+            (ColumnData::Str(a), ColumnData::Str(mut b)) => a.append(&mut b),
+            _ => return false,
+        }
+        true
+    }
+
     fn nullable(&self) -> bool {
         matches!(self, ColumnData::I64(_) | ColumnData::F64(_))
     }
@@ -129,6 +141,27 @@ impl Table {
             })
             .collect();
         Table { columns }
+    }
+
+    /// All rows of `parts` in order, moved rather than copied; `None` when their columns
+    /// differ.
+    pub fn concat_owned(parts: Vec<Table>) -> Option<Table> {
+        let mut parts = parts.into_iter();
+        let mut all = parts.next()?;
+        for p in parts {
+            if !p.column_names().eq(all.column_names())
+                || p.columns
+                    .iter()
+                    .zip(&all.columns)
+                    .any(|((_, a), (_, b))| std::mem::discriminant(a) != std::mem::discriminant(b))
+            {
+                return None;
+            }
+            for ((_, out), (_, c)) in all.columns.iter_mut().zip(p.columns) {
+                out.append(c);
+            }
+        }
+        Some(all)
     }
 
     /// All rows of `parts` in order; `None` when their columns differ.
@@ -224,7 +257,7 @@ impl Table {
         if parts.is_empty() {
             return Ok(Table::default());
         }
-        Table::concat(&parts).ok_or_else(|| TableError("row groups disagree".into()))
+        Table::concat_owned(parts).ok_or_else(|| TableError("row groups disagree".into()))
     }
 }
 
@@ -405,6 +438,15 @@ mod tests {
         assert_eq!(picked.i64s("sample").unwrap(), &[Some(3), Some(0)]);
         let mut other = t.clone();
         other.columns.pop();
-        assert!(Table::concat(&[t, other]).is_none());
+        assert!(Table::concat(&[t.clone(), other.clone()]).is_none());
+        // moving the rows gives the same table as copying them
+        // (compared as Parquet bytes: the sample table holds a NaN)
+        let moved = Table::concat_owned(vec![t.clone(), t.clone()]).unwrap();
+        assert_eq!(moved.to_parquet().unwrap(), both.to_parquet().unwrap());
+        assert!(Table::concat_owned(vec![t.clone(), other]).is_none());
+        // a column of another type is refused too
+        let mut retyped = t.clone();
+        retyped.columns[0].1 = ColumnData::F64(vec![Some(0.0); 3]);
+        assert!(Table::concat_owned(vec![t, retyped]).is_none());
     }
 }
