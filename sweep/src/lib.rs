@@ -484,6 +484,38 @@ pub struct Manifest {
     pub wall_time_seconds: f64,
 }
 
+impl Manifest {
+    /// The manifest of shard `shard` of `plan` holding `samples`, with `(failed,
+    /// left_region)` counts; the part's name and hash are left empty for the writer.
+    fn of_plan(
+        plan: &Plan,
+        shard: Shard,
+        samples: Vec<usize>,
+        (failed, left_region): (usize, usize),
+        threads: usize,
+        wall_time_seconds: f64,
+    ) -> Manifest {
+        let base = plan.base();
+        Manifest {
+            schema_version: SCHEMA_VERSION,
+            tool_version: env!("CARGO_PKG_VERSION").into(),
+            plan_name: plan.name.clone(),
+            plan_sha256: plan.hash.clone(),
+            model: base.model().name().into(),
+            model_sha256: base.model().sha256().into(),
+            shard,
+            samples_total: plan.total(),
+            samples,
+            part: String::new(),
+            part_sha256: String::new(),
+            failed,
+            left_region,
+            threads,
+            wall_time_seconds,
+        }
+    }
+}
+
 /// Keep the plan in the sweep folder (`plan.toml`, `base.toml`), or check that the
 /// folder's plan is this one: a folder holds one sweep.
 pub fn store_plan(plan: &Plan, dir: &Path) -> Result<(), SweepError> {
@@ -542,27 +574,20 @@ pub fn write_part(
     let bytes = records_table(plan, records)
         .to_parquet()
         .map_err(|e| io_err(dir, e))?;
-    let base = plan.base();
-    let manifest = Manifest {
-        schema_version: SCHEMA_VERSION,
-        tool_version: env!("CARGO_PKG_VERSION").into(),
-        plan_name: plan.name.clone(),
-        plan_sha256: plan.hash.clone(),
-        model: base.model().name().into(),
-        model_sha256: base.model().sha256().into(),
+    let manifest = Manifest::of_plan(
+        plan,
         shard,
-        samples_total: plan.total(),
-        samples: records.iter().map(|r| r.index).collect(),
-        part: String::new(),
-        part_sha256: String::new(),
-        failed: records.iter().filter(|r| r.metrics.status.failed()).count(),
-        left_region: records
-            .iter()
-            .filter(|r| r.metrics.status == Status::LeftRegion)
-            .count(),
+        records.iter().map(|r| r.index).collect(),
+        (
+            records.iter().filter(|r| r.metrics.status.failed()).count(),
+            records
+                .iter()
+                .filter(|r| r.metrics.status == Status::LeftRegion)
+                .count(),
+        ),
         threads,
         wall_time_seconds,
-    };
+    );
     write_part_bytes(dir, &bytes, manifest)
 }
 
@@ -644,24 +669,16 @@ pub fn run_part_in_groups(
     writer.finish().map_err(|e| io_err(dir, e))?;
     let digest = sha2::Digest::finalize(sink.hash);
     file.commit()?;
-    let base = plan.base();
-    let manifest = Manifest {
-        schema_version: SCHEMA_VERSION,
-        tool_version: env!("CARGO_PKG_VERSION").into(),
-        plan_name: plan.name.clone(),
-        plan_sha256: plan.hash.clone(),
-        model: base.model().name().into(),
-        model_sha256: base.model().sha256().into(),
+    let mut manifest = Manifest::of_plan(
+        plan,
         shard,
-        samples_total: plan.total(),
-        samples: all,
-        part,
-        part_sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
-        failed,
-        left_region,
+        all,
+        (failed, left_region),
         threads,
-        wall_time_seconds: clock.elapsed().as_secs_f64(),
-    };
+        clock.elapsed().as_secs_f64(),
+    );
+    manifest.part = part;
+    manifest.part_sha256 = digest.iter().map(|b| format!("{b:02x}")).collect();
     write_manifest(dir, &manifest)?;
     Ok(manifest)
 }
