@@ -421,7 +421,7 @@ mod tests {
         ];
         let mut state = 0x9E37_79B9_7F4A_7C15u64;
         for _ in 0..100_000 {
-            // xorshift: every bit pattern, subnormals and NaNs included
+            // xorshift: random bit patterns, subnormals and NaNs among them
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
