@@ -131,15 +131,15 @@ fn settle_shard(req: &RunRequest) -> Result<Shard> {
     })
 }
 
+/// Why `--tube` is refused for an actuated vehicle's plan.
+const NO_TUBE: &str = "--tube checks samples against a robust tube of the paper's controllers; an actuated vehicle's plan has none";
+
 /// `auv sweep PLAN` for a closed loop of an actuated vehicle (docs/sweep.md, "Actuated
 /// vehicles"): this shard's samples (all of them without sharding) into a part, and the
 /// whole sweep merged at once into `sweep.parquet`, `sweep.csv` and `sweep.md`.
 fn run_actuated(req: &RunRequest) -> Result<ExitCode> {
     if req.tube.is_some() {
-        bail!(
-            "{}: --tube checks samples against a robust tube of the paper's controllers; an actuated vehicle's plan has none",
-            req.plan.display()
-        );
+        bail!("{}: {NO_TUBE}", req.plan.display());
     }
     let plan = sweep::actuated::ActuatedPlan::load(req.plan)?;
     plan.store(req.out)?;
@@ -216,10 +216,7 @@ fn merge_actuated(dir: &Path, quiet: bool) -> Result<ExitCode> {
 pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
     if sweep::actuated::ActuatedPlan::is_stored_in(dir) {
         if tube.is_some() {
-            bail!(
-                "{}: --tube checks samples against a robust tube of the paper's controllers; an actuated vehicle's plan has none",
-                dir.display()
-            );
+            bail!("{}: {NO_TUBE}", dir.display());
         }
         return merge_actuated(dir, quiet);
     }

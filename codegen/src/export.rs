@@ -136,33 +136,13 @@ impl<'a> Source<'a> {
     /// Refuse kernels using `sqrt`, `atan`, `atan2` or powers above 2 (not in `core`, and
     /// would need libm in C), and constants that overflow `f32`.
     fn check_supported(&self) -> Result<(), ExportError> {
-        let a = &self.derived.arena;
-        let unsupported = |what: &str| ExportError::Unsupported {
-            file: self.model.file.clone(),
-            kernel: self.kernel.name.clone(),
-            what: what.to_string(),
-        };
-        for id in a.reachable(&self.kernel.outputs) {
-            match a.node(id) {
-                Node::Func(Func::Sqrt, _) => return Err(unsupported("sqrt")),
-                Node::Func(Func::Atan, _) => return Err(unsupported("atan")),
-                Node::Func(Func::Exp, _) => return Err(unsupported("exp")),
-                Node::Func(Func::Ln, _) => return Err(unsupported("ln")),
-                Node::Atan2(..) => return Err(unsupported("atan2")),
-                Node::Const(bits) if self.float == Float::F32 => {
-                    let v = f64::from_bits(*bits);
-                    if !(v as f32).is_finite() {
-                        return Err(ExportError::OutOfRange {
-                            file: self.model.file.clone(),
-                            kernel: self.kernel.name.clone(),
-                            value: v,
-                        });
-                    }
-                }
-                _ => {}
-            }
-        }
-        Ok(())
+        check_exportable(
+            &self.derived.arena,
+            self.kernel,
+            &self.model.file,
+            self.float,
+            &["sqrt", "atan", "exp", "ln", "atan2"],
+        )
     }
 
     fn body(&self, dialect: Dialect) -> Result<KernelBody, ExportError> {
@@ -206,6 +186,44 @@ impl<'a> Source<'a> {
             self.float.name()
         )
     }
+}
+
+/// Refuse `kernel` (of a file's `arena`) when its outputs use one of the functions named
+/// in `refused` (`atan2` among them), or, in `f32`, a constant that overflows it; the
+/// error names `file` and the kernel. What every export checks before printing a kernel.
+pub(crate) fn check_exportable(
+    arena: &crate::expr::Arena,
+    kernel: &Kernel,
+    file: &str,
+    float: Float,
+    refused: &[&str],
+) -> Result<(), ExportError> {
+    for id in arena.reachable(&kernel.outputs) {
+        let what = match arena.node(id) {
+            Node::Func(f, _) => f.name(),
+            Node::Atan2(..) => "atan2",
+            Node::Const(bits) if float == Float::F32 => {
+                let v = f64::from_bits(*bits);
+                if !(v as f32).is_finite() {
+                    return Err(ExportError::OutOfRange {
+                        file: file.to_string(),
+                        kernel: kernel.name.clone(),
+                        value: v,
+                    });
+                }
+                continue;
+            }
+            _ => continue,
+        };
+        if refused.contains(&what) {
+            return Err(ExportError::Unsupported {
+                file: file.to_string(),
+                kernel: kernel.name.clone(),
+                what: what.to_string(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Replace every `@KEY@` of `template`; a key left over is a bug in the exporter.

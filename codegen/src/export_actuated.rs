@@ -13,8 +13,7 @@ use proc_macro2::{Ident, Span};
 use quote::quote;
 
 use crate::emit::{Dialect, Float, Target, emit_kernel_body, format_file, sin_cos_helper};
-use crate::export::{ExportError, ExportFile, rust_kernel};
-use crate::expr::{Func, Node};
+use crate::export::{ExportError, ExportFile, check_exportable, rust_kernel};
 use crate::generate_actuated::controller_kernels;
 use crate::{ActuatedModel, ControllerModel};
 
@@ -35,6 +34,10 @@ pub struct ControllerExport<'a> {
 
 const CORE_MATH: &str = include_str!("../templates/rust_core_math_f64.rs.in");
 
+/// What a controller file's export cannot print: the packages carry their own `sqrt`,
+/// `atan` and `atan2`, but no `exp` or `ln`.
+pub(crate) const NO_LIBM: &[&str] = &["exp", "ln"];
+
 /// `src/kernels.rs`: the controller's kernels over arrays, `core` only, and the math
 /// they call. Refuses `exp` and `ln` (not provided without libm).
 pub fn controller_kernels_source(c: &ControllerModel) -> Result<String, ExportError> {
@@ -46,18 +49,7 @@ pub fn controller_kernels_source(c: &ControllerModel) -> Result<String, ExportEr
     let real = Ident::new("f64", Span::call_site());
     let mut items = quote!();
     for k in controller_kernels(c) {
-        for id in c.arena.reachable(&k.outputs) {
-            let what = match c.arena.node(id) {
-                Node::Func(Func::Exp, _) => "exp",
-                Node::Func(Func::Ln, _) => "ln",
-                _ => continue,
-            };
-            return Err(ExportError::Unsupported {
-                file: c.file.clone(),
-                kernel: k.name.clone(),
-                what: what.into(),
-            });
-        }
+        check_exportable(&c.arena, &k, &c.file, Float::F64, NO_LIBM)?;
         let body = emit_kernel_body(&c.arena, &k, target)?;
         items.extend(rust_kernel(&k, &body, &real));
     }
@@ -73,7 +65,7 @@ pub fn controller_kernels_source(c: &ControllerModel) -> Result<String, ExportEr
     Ok(text + CORE_MATH)
 }
 
-fn names(v: &[String]) -> String {
+pub(crate) fn names(v: &[String]) -> String {
     v.iter()
         .map(|n| format!("{n:?}"))
         .collect::<Vec<_>>()

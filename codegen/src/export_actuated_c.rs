@@ -12,9 +12,10 @@
 use crate::ControllerModel;
 use crate::emit::{Dialect, Float, Target, emit_kernel_body};
 use crate::export::{
-    C_BITS, C_FABS, ExportError, ExportFile, c_kernel, c_literal, c_package_files, fill,
+    C_BITS, C_FABS, ExportError, ExportFile, c_kernel, c_literal, c_package_files,
+    check_exportable, fill,
 };
-use crate::export_actuated::ControllerExport;
+use crate::export_actuated::{ControllerExport, NO_LIBM, names};
 use crate::expr::{Func, Node};
 use crate::generate_actuated::controller_kernels;
 
@@ -43,31 +44,15 @@ fn c_kernels(
     };
     let (mut text, mut decls, mut uses) = (String::new(), Vec::new(), Uses::default());
     for k in controller_kernels(c) {
-        let refused = |what: &str| ExportError::Unsupported {
-            file: c.file.clone(),
-            kernel: k.name.clone(),
-            what: what.into(),
-        };
+        check_exportable(&c.arena, &k, &c.file, float, NO_LIBM)?;
         for id in c.arena.reachable(&k.outputs) {
             match c.arena.node(id) {
-                Node::Func(Func::Exp, _) => return Err(refused("exp")),
-                Node::Func(Func::Ln, _) => return Err(refused("ln")),
                 Node::Func(Func::Sin | Func::Cos, _) => uses.sin_cos = true,
                 Node::Func(Func::Abs, _) => uses.fabs = true,
                 Node::Func(Func::Sign, _) => uses.sign = true,
                 Node::Func(Func::Sqrt, _) => uses.sqrt = true,
                 Node::Func(Func::Atan, _) => uses.atan = true,
                 Node::Atan2(..) => uses.atan2 = true,
-                Node::Const(bits) if float == Float::F32 => {
-                    let v = f64::from_bits(*bits);
-                    if !(v as f32).is_finite() {
-                        return Err(ExportError::OutOfRange {
-                            file: c.file.clone(),
-                            kernel: k.name.clone(),
-                            value: v,
-                        });
-                    }
-                }
                 _ => {}
             }
         }
@@ -110,14 +95,11 @@ fn c_math(uses: &Uses, float: Float, pairs: &[(&str, String)]) -> String {
     s
 }
 
-fn quoted(names: &[String]) -> String {
-    match names.is_empty() {
+/// The names as C string literals (one empty string for none: C99 has no empty arrays).
+fn quoted(v: &[String]) -> String {
+    match v.is_empty() {
         true => "\"\"".into(),
-        false => names
-            .iter()
-            .map(|n| format!("{n:?}"))
-            .collect::<Vec<_>>()
-            .join(", "),
+        false => names(v),
     }
 }
 

@@ -72,7 +72,7 @@ pub use interpret::{InterpretError, InterpretedModel};
 pub use interval::Interval;
 pub use model::{
     ActuatedKernels, ActuatedModel, ClosedLoopExpressions, ControllerModel, GuidanceLaw, Model,
-    ModelError, Trajectory, sha256_hex,
+    ModelError, Trajectory, hex, sha256_hex,
 };
 pub use reparameterise::Reduction;
 pub use structure::{StructuralFacts, structural_facts};

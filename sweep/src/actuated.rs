@@ -187,10 +187,7 @@ impl ActuatedPlan {
     /// Load and check a plan file.
     pub fn load(path: &Path) -> Result<ActuatedPlan, SweepError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SweepError::Io {
-            path: file.clone(),
-            message: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|e| crate::io_err(path, e))?;
         ActuatedPlan::from_str(&text, &file, path.parent().unwrap_or(Path::new(".")))
     }
 
@@ -210,14 +207,7 @@ impl ActuatedPlan {
     /// The plan kept in a sweep folder (`plan.toml` and the base it resolved, `base.toml`;
     /// see [`ActuatedPlan::store`]).
     pub fn load_stored(dir: &Path) -> Result<ActuatedPlan, SweepError> {
-        let read = |name: &str| {
-            let p = dir.join(name);
-            std::fs::read_to_string(&p).map_err(|e| SweepError::Io {
-                path: p.display().to_string(),
-                message: e.to_string(),
-            })
-        };
-        let (text, base) = (read("plan.toml")?, read("base.toml")?);
+        let (text, base) = crate::read_plan_files(dir)?;
         ActuatedPlan::from_parts(&text, &base, &dir.join("plan.toml").display().to_string())
     }
 
@@ -230,11 +220,7 @@ impl ActuatedPlan {
     /// Keep the plan in the sweep folder (`plan.toml`, `base.toml`), or check that the
     /// folder's plan is this one: a folder holds one sweep.
     pub fn store(&self, dir: &Path) -> Result<(), SweepError> {
-        let io = |p: &Path, e: std::io::Error| SweepError::Io {
-            path: p.display().to_string(),
-            message: e.to_string(),
-        };
-        std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+        std::fs::create_dir_all(dir).map_err(|e| crate::io_err(dir, e))?;
         if dir.join("plan.toml").exists() {
             let kept = ActuatedPlan::load_stored(dir);
             if kept.is_ok_and(|k| k.hash == self.hash) {
@@ -248,12 +234,7 @@ impl ActuatedPlan {
                 ),
             });
         }
-        for (name, text) in [("base.toml", &self.base_text), ("plan.toml", &self.text)] {
-            let mut f = sim::output::AtomicFile::create(&dir.join(name))?;
-            f.write_all(text.as_bytes())?;
-            f.commit()?;
-        }
-        Ok(())
+        crate::write_plan_files(dir, &self.text, &self.base_text)
     }
 
     /// The plan from its text and its base scenario's text.
@@ -373,28 +354,18 @@ impl ActuatedPlan {
         threads: usize,
         wall_time_seconds: f64,
     ) -> Result<Manifest, SweepError> {
-        let bytes = table.to_parquet().map_err(|e| SweepError::Io {
-            path: dir.display().to_string(),
-            message: e.to_string(),
-        })?;
-        let samples = table.i64s("sample").unwrap_or_default();
-        let manifest = Manifest {
-            schema_version: crate::SCHEMA_VERSION,
-            tool_version: env!("CARGO_PKG_VERSION").into(),
-            plan_name: self.name.clone(),
-            plan_sha256: self.hash.clone(),
-            model: self.loaded.plant.name().into(),
-            model_sha256: self.loaded.plant.sha256().into(),
-            shard,
+        let bytes = table.to_parquet().map_err(|e| crate::io_err(dir, e))?;
+        let owner = crate::PartOwner {
+            plan_name: &self.name,
+            plan_sha256: &self.hash,
+            model: self.loaded.plant.name(),
+            model_sha256: self.loaded.plant.sha256(),
             samples_total: self.samples,
-            samples: samples.iter().flatten().map(|&k| k as usize).collect(),
-            part: String::new(),
-            part_sha256: String::new(),
-            failed: failed_rows(table),
-            left_region: 0,
-            threads,
-            wall_time_seconds,
         };
+        let samples = table.i64s("sample").unwrap_or_default();
+        let samples = samples.iter().flatten().map(|&k| k as usize).collect();
+        let counts = (failed_rows(table), 0);
+        let manifest = Manifest::new(&owner, shard, samples, counts, threads, wall_time_seconds);
         crate::write_part_bytes(dir, &bytes, manifest)
     }
 

@@ -77,7 +77,7 @@ pub enum SweepError {
     },
 }
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> SweepError {
+pub(crate) fn io_err(path: &Path, e: impl std::fmt::Display) -> SweepError {
     SweepError::Io {
         path: path.display().to_string(),
         message: e.to_string(),
@@ -484,27 +484,36 @@ pub struct Manifest {
     pub wall_time_seconds: f64,
 }
 
+/// Who a part belongs to: the plan's name and hash, its model's name and hash, and the
+/// sweep's sample count (what every kind of plan's manifest records).
+pub(crate) struct PartOwner<'a> {
+    pub(crate) plan_name: &'a str,
+    pub(crate) plan_sha256: &'a str,
+    pub(crate) model: &'a str,
+    pub(crate) model_sha256: &'a str,
+    pub(crate) samples_total: usize,
+}
+
 impl Manifest {
-    /// The manifest of shard `shard` of `plan` holding `samples`, with `(failed,
+    /// The manifest of shard `shard` of `owner`'s sweep holding `samples`, with `(failed,
     /// left_region)` counts; the part's name and hash are left empty for the writer.
-    fn of_plan(
-        plan: &Plan,
+    pub(crate) fn new(
+        owner: &PartOwner<'_>,
         shard: Shard,
         samples: Vec<usize>,
         (failed, left_region): (usize, usize),
         threads: usize,
         wall_time_seconds: f64,
     ) -> Manifest {
-        let base = plan.base();
         Manifest {
             schema_version: SCHEMA_VERSION,
             tool_version: env!("CARGO_PKG_VERSION").into(),
-            plan_name: plan.name.clone(),
-            plan_sha256: plan.hash.clone(),
-            model: base.model().name().into(),
-            model_sha256: base.model().sha256().into(),
+            plan_name: owner.plan_name.to_string(),
+            plan_sha256: owner.plan_sha256.to_string(),
+            model: owner.model.to_string(),
+            model_sha256: owner.model_sha256.to_string(),
             shard,
-            samples_total: plan.total(),
+            samples_total: owner.samples_total,
             samples,
             part: String::new(),
             part_sha256: String::new(),
@@ -514,6 +523,36 @@ impl Manifest {
             wall_time_seconds,
         }
     }
+
+    /// [`Manifest::new`] for a paper plan.
+    fn of_plan(
+        plan: &Plan,
+        shard: Shard,
+        samples: Vec<usize>,
+        counts: (usize, usize),
+        threads: usize,
+        wall_time_seconds: f64,
+    ) -> Manifest {
+        let base = plan.base();
+        let owner = PartOwner {
+            plan_name: &plan.name,
+            plan_sha256: &plan.hash,
+            model: base.model().name(),
+            model_sha256: base.model().sha256(),
+            samples_total: plan.total(),
+        };
+        Manifest::new(&owner, shard, samples, counts, threads, wall_time_seconds)
+    }
+}
+
+/// `(failed, left the certified region)` among `records`.
+fn status_counts(records: &[SampleRecord]) -> (usize, usize) {
+    let failed = records.iter().filter(|r| r.metrics.status.failed()).count();
+    let left = records
+        .iter()
+        .filter(|r| r.metrics.status == Status::LeftRegion)
+        .count();
+    (failed, left)
 }
 
 /// Keep the plan in the sweep folder (`plan.toml`, `base.toml`), or check that the
@@ -539,7 +578,13 @@ pub fn store_plan(plan: &Plan, dir: &Path) -> Result<(), SweepError> {
         }
         return Ok(());
     }
-    for (name, text) in [("base.toml", &plan.base_text), ("plan.toml", &plan.text)] {
+    write_plan_files(dir, &plan.text, &plan.base_text)
+}
+
+/// Write a plan's text and its base's as `plan.toml` and `base.toml` of the sweep folder
+/// `dir`, each whole or not at all (every kind of plan keeps these two).
+pub(crate) fn write_plan_files(dir: &Path, plan: &str, base: &str) -> Result<(), SweepError> {
+    for (name, text) in [("base.toml", base), ("plan.toml", plan)] {
         let mut f = AtomicFile::create(&dir.join(name))?;
         f.write_all(text.as_bytes())?;
         f.commit()?;
@@ -547,13 +592,18 @@ pub fn store_plan(plan: &Plan, dir: &Path) -> Result<(), SweepError> {
     Ok(())
 }
 
-/// The plan kept in a sweep folder.
-pub fn load_plan(dir: &Path) -> Result<Plan, SweepError> {
+/// `plan.toml` and `base.toml` of the sweep folder `dir`: the plan's text and its base's.
+pub(crate) fn read_plan_files(dir: &Path) -> Result<(String, String), SweepError> {
     let read = |name: &str| {
         let p = dir.join(name);
         std::fs::read_to_string(&p).map_err(|e| io_err(&p, e))
     };
-    let (text, base) = (read("plan.toml")?, read("base.toml")?);
+    Ok((read("plan.toml")?, read("base.toml")?))
+}
+
+/// The plan kept in a sweep folder.
+pub fn load_plan(dir: &Path) -> Result<Plan, SweepError> {
+    let (text, base) = read_plan_files(dir)?;
     let file = dir.join("plan.toml").display().to_string();
     let base_file = dir.join("base.toml").display().to_string();
     let base = sim::scenario::ScenarioSpec::resolve(&base, &base_file)?;
@@ -578,13 +628,7 @@ pub fn write_part(
         plan,
         shard,
         records.iter().map(|r| r.index).collect(),
-        (
-            records.iter().filter(|r| r.metrics.status.failed()).count(),
-            records
-                .iter()
-                .filter(|r| r.metrics.status == Status::LeftRegion)
-                .count(),
-        ),
+        status_counts(records),
         threads,
         wall_time_seconds,
     );
@@ -657,11 +701,8 @@ pub fn run_part_in_groups(
     };
     for chunk in chunks {
         let records = run_samples(plan, chunk, threads, done)?;
-        failed += records.iter().filter(|r| r.metrics.status.failed()).count();
-        left_region += records
-            .iter()
-            .filter(|r| r.metrics.status == Status::LeftRegion)
-            .count();
+        let (f, l) = status_counts(&records);
+        (failed, left_region) = (failed + f, left_region + l);
         writer
             .write(&records_table(plan, &records))
             .map_err(|e| io_err(dir, e))?;
@@ -678,7 +719,7 @@ pub fn run_part_in_groups(
         clock.elapsed().as_secs_f64(),
     );
     manifest.part = part;
-    manifest.part_sha256 = digest.iter().map(|b| format!("{b:02x}")).collect();
+    manifest.part_sha256 = codegen::hex(&digest);
     write_manifest(dir, &manifest)?;
     Ok(manifest)
 }
@@ -903,7 +944,7 @@ pub fn merge_parts(
     }
     // the parts' rows moved into one table, then sorted by sample (a copy only when the
     // parts interleave)
-    let all = Table::concat_owned(tables)
+    let all = Table::concat(tables)
         .ok_or_else(|| incomplete(dir, "parts have different columns".into()))?;
     let samples = all.i64s("sample").unwrap_or_default();
     let mut order: Vec<usize> = (0..all.rows()).collect();

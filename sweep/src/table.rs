@@ -48,15 +48,15 @@ impl ColumnData {
         }
     }
 
-    fn push_from(&mut self, other: &ColumnData, row: usize) -> bool {
+    /// Push row `row` of `other`, a column of the same type (from [`ColumnData::empty_like`]).
+    fn push_from(&mut self, other: &ColumnData, row: usize) {
         match (self, other) {
             (ColumnData::I64(a), ColumnData::I64(b)) => a.push(b[row]),
             (ColumnData::F64(a), ColumnData::F64(b)) => a.push(b[row]),
             (ColumnData::Bool(a), ColumnData::Bool(b)) => a.push(b[row]),
             (ColumnData::Str(a), ColumnData::Str(b)) => a.push(b[row].clone()),
-            _ => return false,
+            _ => unreachable!("a column is selected into an empty column of its own type"),
         }
-        true
     }
 
     /// Move `other`'s values onto the end (`false`, nothing moved, when the types differ).
@@ -145,49 +145,20 @@ impl Table {
 
     /// All rows of `parts` in order, moved rather than copied; `None` when their columns
     /// differ.
-    pub fn concat_owned(parts: Vec<Table>) -> Option<Table> {
+    pub fn concat(parts: Vec<Table>) -> Option<Table> {
         let mut parts = parts.into_iter();
         let mut all = parts.next()?;
         for p in parts {
-            if !p.column_names().eq(all.column_names())
-                || p.columns
-                    .iter()
-                    .zip(&all.columns)
-                    .any(|((_, a), (_, b))| std::mem::discriminant(a) != std::mem::discriminant(b))
-            {
+            if !p.column_names().eq(all.column_names()) {
                 return None;
             }
             for ((_, out), (_, c)) in all.columns.iter_mut().zip(p.columns) {
-                out.append(c);
+                if !out.append(c) {
+                    return None;
+                }
             }
         }
         Some(all)
-    }
-
-    /// All rows of `parts` in order; `None` when their columns differ.
-    pub fn concat(parts: &[Table]) -> Option<Table> {
-        let first = parts.first()?;
-        let mut columns: Vec<(String, ColumnData)> = first
-            .columns
-            .iter()
-            .map(|(n, c)| (n.clone(), c.empty_like()))
-            .collect();
-        for p in parts {
-            if p.columns.len() != columns.len() {
-                return None;
-            }
-            for ((name, out), (pn, pc)) in columns.iter_mut().zip(&p.columns) {
-                if name != pn {
-                    return None;
-                }
-                for r in 0..pc.len() {
-                    if !out.push_from(pc, r) {
-                        return None;
-                    }
-                }
-            }
-        }
-        Some(Table { columns })
     }
 
     fn schema(&self) -> Result<Type, TableError> {
@@ -257,7 +228,7 @@ impl Table {
         if parts.is_empty() {
             return Ok(Table::default());
         }
-        Table::concat_owned(parts).ok_or_else(|| TableError("row groups disagree".into()))
+        Table::concat(parts).ok_or_else(|| TableError("row groups disagree".into()))
     }
 }
 
@@ -432,21 +403,24 @@ mod tests {
     #[test]
     fn concat_and_select_keep_rows_in_order() {
         let t = sample();
-        let both = Table::concat(&[t.clone(), t.clone()]).unwrap();
+        let both = Table::concat(vec![t.clone(), t.clone()]).unwrap();
         assert_eq!(both.rows(), 6);
         let picked = both.select(&[4, 0]);
         assert_eq!(picked.i64s("sample").unwrap(), &[Some(3), Some(0)]);
+        // each half is the part it came from (compared as Parquet bytes: the sample
+        // table holds a NaN)
+        for half in [[0, 1, 2], [3, 4, 5]] {
+            assert_eq!(
+                both.select(&half).to_parquet().unwrap(),
+                t.to_parquet().unwrap()
+            );
+        }
         let mut other = t.clone();
         other.columns.pop();
-        assert!(Table::concat(&[t.clone(), other.clone()]).is_none());
-        // moving the rows gives the same table as copying them
-        // (compared as Parquet bytes: the sample table holds a NaN)
-        let moved = Table::concat_owned(vec![t.clone(), t.clone()]).unwrap();
-        assert_eq!(moved.to_parquet().unwrap(), both.to_parquet().unwrap());
-        assert!(Table::concat_owned(vec![t.clone(), other]).is_none());
+        assert!(Table::concat(vec![t.clone(), other]).is_none());
         // a column of another type is refused too
         let mut retyped = t.clone();
         retyped.columns[0].1 = ColumnData::F64(vec![Some(0.0); 3]);
-        assert!(Table::concat_owned(vec![t, retyped]).is_none());
+        assert!(Table::concat(vec![t, retyped]).is_none());
     }
 }

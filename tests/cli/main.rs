@@ -904,19 +904,20 @@ fn cargo() -> Command {
 fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_exit_code() {
     use generated::remus100_actuated::export::remus100_alos;
     let dir = tempfile::tempdir().unwrap();
+    let export = |args: &[&str], out: &Path| {
+        auv()
+            .arg("export")
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
     let pkg = dir.path().join("alos");
-    let o = auv()
-        .args([
-            "export",
-            "--scenario",
-            "remus100-lawnmower",
-            "--period",
-            "0.02",
-            "--out",
-        ])
-        .arg(&pkg)
-        .output()
-        .unwrap();
+    let o = export(
+        &["--scenario", "remus100-lawnmower", "--period", "0.02"],
+        &pkg,
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -940,18 +941,10 @@ fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // a period at which the depth loop degrades: written, said, exit 1
     let slow = dir.path().join("slow");
-    let o = auv()
-        .args([
-            "export",
-            "--scenario",
-            "remus100-depth-step",
-            "--period",
-            "2",
-            "--out",
-        ])
-        .arg(&slow)
-        .output()
-        .unwrap();
+    let o = export(
+        &["--scenario", "remus100-depth-step", "--period", "2"],
+        &slow,
+    );
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert!(
@@ -965,12 +958,11 @@ fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_
     );
     // C in f32: the package with the check (of the f64 arithmetic, said so)
     let c32 = dir.path().join("c32");
-    let o = auv()
-        .args(["export", "--scenario", "remus100-heading-step"])
-        .args(["--lang", "c", "--float", "f32", "--out"])
-        .arg(&c32)
-        .output()
-        .unwrap();
+    let heading = ["--scenario", "remus100-heading-step"];
+    let o = export(
+        &[&heading[..], &["--lang", "c", "--float", "f32"]].concat(),
+        &c32,
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let header = std::fs::read_to_string(c32.join("auv_remus100_autopilot_controller.h")).unwrap();
     assert!(
@@ -984,12 +976,7 @@ fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_
     );
     // Rust in f32 of a controller file: refused, nothing written
     let never = dir.path().join("never");
-    let o = auv()
-        .args(["export", "--scenario", "remus100-heading-step"])
-        .args(["--float", "f32", "--out"])
-        .arg(&never)
-        .output()
-        .unwrap();
+    let o = export(&[&heading[..], &["--float", "f32"]].concat(), &never);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("Rust in f64"));
     assert!(!never.exists());
 }

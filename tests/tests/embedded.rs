@@ -271,9 +271,11 @@ fn controller_file_package(
 }
 
 /// The harness input of a recorded run of an actuated scenario: its first plant state,
-/// then a 0.1 s step at every output time with the plant state there.
-fn recorded_plant_frames(s: &ActuatedScenario) -> (Vec<[f64; 12]>, Vec<u8>) {
+/// then a step of the run's output interval at every output time with the plant state
+/// there. Returns the states, the interval and the input.
+fn recorded_plant_frames(s: &ActuatedScenario) -> (Vec<[f64; 12]>, f64, Vec<u8>) {
     let run = sim::actuated::closed_loop::simulate(s).unwrap();
+    let dt = run.time[1] - run.time[0];
     let states: Vec<[f64; 12]> = run
         .rows
         .iter()
@@ -281,19 +283,17 @@ fn recorded_plant_frames(s: &ActuatedScenario) -> (Vec<[f64; 12]>, Vec<u8>) {
         .collect();
     let mut frames: Vec<f64> = states[0].to_vec();
     for x in &states {
-        frames.push(0.1);
+        frames.push(dt);
         frames.extend(x);
     }
-    (
-        states,
-        frames.iter().flat_map(|x| x.to_le_bytes()).collect(),
-    )
+    let input = frames.iter().flat_map(|x| x.to_le_bytes()).collect();
+    (states, dt, input)
 }
 
-/// The in-tree Rust export stepped on `states` at 0.1 s: per step the commands, the
+/// The in-tree Rust export stepped on `states` every `dt`: per step the commands, the
 /// internal states and the leg (−1 without guidance).
 macro_rules! rust_export_replies {
-    ($module:ident, $s:expr, $states:expr, guided) => {{
+    ($module:ident, $s:expr, $states:expr, $dt:expr, guided) => {{
         let waypoints: Vec<[f64; $module::WAYPOINT_DIM]> = $s
             .waypoints
             .iter()
@@ -303,17 +303,17 @@ macro_rules! rust_export_replies {
         let mut c = $module::Controller::new(&$states[0], &refs, &waypoints).unwrap();
         let mut out = Vec::new();
         for x in $states {
-            let cmd = c.step(0.1, x).unwrap();
+            let cmd = c.step($dt, x).unwrap();
             out.push((cmd.to_vec(), c.states().to_vec(), c.leg() as f64));
         }
         out
     }};
-    ($module:ident, $s:expr, $states:expr, plain) => {{
+    ($module:ident, $s:expr, $states:expr, $dt:expr, plain) => {{
         let refs = $s.references.clone().try_into().unwrap();
         let mut c = $module::Controller::new(&$states[0], &refs).unwrap();
         let mut out = Vec::new();
         for x in $states {
-            let cmd = c.step(0.1, x).unwrap();
+            let cmd = c.step($dt, x).unwrap();
             out.push((cmd.to_vec(), c.states().to_vec(), -1.0));
         }
         out
@@ -330,10 +330,10 @@ fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_near_it_in_f
     let dir = tempfile::tempdir().unwrap();
     for scenario in ["remus100-lawnmower", "remus100-depth-step"] {
         let s = ActuatedScenario::load(scenario).unwrap();
-        let (states, input) = recorded_plant_frames(&s);
+        let (states, dt, input) = recorded_plant_frames(&s);
         let rust = match scenario {
-            "remus100-lawnmower" => rust_export_replies!(remus100_alos, s, &states, guided),
-            _ => rust_export_replies!(remus100_autopilot, s, &states, plain),
+            "remus100-lawnmower" => rust_export_replies!(remus100_alos, s, &states, dt, guided),
+            _ => rust_export_replies!(remus100_autopilot, s, &states, dt, plain),
         };
         for float in [Float::F64, Float::F32] {
             let (pkg, _) = controller_file_package(dir.path(), scenario, float);
@@ -370,12 +370,12 @@ fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_near_it_in_f
                 }
             }
             println!(
-                "{scenario} {}: {} steps; largest relative command difference from the Rust f64 export {worst:.2e}, {legs_differ} steps on another leg",
+                "{scenario} {}: {} steps of {dt} s; largest relative command difference from the Rust f64 export {worst:.2e}, {legs_differ} steps on another leg",
                 float.name(),
                 rust.len()
             );
             // f32 rounding, and the integrators' forward Euler accumulating it: commands
-            // within 1e-3 of the f64 ones (relative to 1 + |u|; 2.0e-4 measured), the
+            // within 1e-3 of the f64 ones (relative to 1 + |u|; 3.1e-4 measured), the
             // legs switching within a step of each other
             assert!(worst < 1e-3, "{scenario} f32: {worst:e}");
             assert!(legs_differ <= 2, "{scenario} f32: {legs_differ}");
@@ -393,7 +393,7 @@ fn a_controller_file_built_for_arm_linux_under_qemu_equals_the_host_build_bit_fo
     for float in [Float::F32, Float::F64] {
         let (pkg, s) = controller_file_package(dir.path(), "remus100-lawnmower", float);
         let (host, arm) = host_and_arm_harness(&pkg);
-        let (states, input) = recorded_plant_frames(&s);
+        let (states, _, input) = recorded_plant_frames(&s);
         let on_host = replies(&mut Command::new(&host), &input);
         let on_arm = replies(Command::new("qemu-arm").arg(&arm), &input);
         assert_eq!(

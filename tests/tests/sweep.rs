@@ -122,10 +122,13 @@ fn a_part_written_a_row_group_at_a_time_merges_to_the_same_table() {
     let plan = plan_in(tmp.path(), PLAN);
     let whole = tmp.path().join("whole");
     run_shard(&plan, Shard::ALL, &whole, 2);
+    let in_threes = |dir: &Path, threads: usize| {
+        sweep::store_plan(&plan, dir).unwrap();
+        sweep::run_part_in_groups(&plan, Shard::ALL, dir, threads, &|_| {}, 3).unwrap()
+    };
     let grouped = tmp.path().join("grouped");
-    sweep::store_plan(&plan, &grouped).unwrap();
     // 8 samples in groups of 3: three row groups, the last short
-    let m = sweep::run_part_in_groups(&plan, Shard::ALL, &grouped, 2, &|_| {}, 3).unwrap();
+    let m = in_threes(&grouped, 2);
     assert_eq!(m.samples, (0..8).collect::<Vec<_>>());
     let bytes = std::fs::read(grouped.join(&m.part)).unwrap();
     assert_eq!(codegen::sha256_hex(&bytes), m.part_sha256);
@@ -141,9 +144,7 @@ fn a_part_written_a_row_group_at_a_time_merges_to_the_same_table() {
     );
     assert_eq!(a.table.to_parquet().unwrap(), b.table.to_parquet().unwrap());
     // the same bytes on one thread
-    let again = tmp.path().join("again");
-    sweep::store_plan(&plan, &again).unwrap();
-    let m1 = sweep::run_part_in_groups(&plan, Shard::ALL, &again, 1, &|_| {}, 3).unwrap();
+    let m1 = in_threes(&tmp.path().join("again"), 1);
     assert_eq!(m1.part_sha256, m.part_sha256);
 }
 

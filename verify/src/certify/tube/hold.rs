@@ -40,12 +40,12 @@ pub(super) struct HoldTerms {
 }
 
 impl HoldTerms {
-    /// `sup |τ(x(t_k), t_k) − τ(x(t), t)|` per axis as 6 symmetric intervals, for every `t`
-    /// of step `k` (`grid[k] = (t0, t1)`), every plant of the box and every state the
-    /// candidate tube `ws` allows; `history[j]` is the same bound on the earlier steps `j < k`
-    /// (all `∞`, with the Collatz–Wielandt bound `q ≥ 1` beside them, when the hold is too
-    /// slow for the loop).
-    /// From the step's terms; `period` is `h`.
+    /// From step `k`'s terms: `sup |τ(x(t_k), t_k) − τ(x(t), t)|` per axis as 6 symmetric
+    /// intervals, for every `t` of the step (`grid[k] = (t0, t1)`), every plant of the box
+    /// and every state the candidate tube the terms were computed on allows; `history[j]`
+    /// is the same bound on the earlier steps `j < k`, `period` is `h` (all `∞`, with the
+    /// Collatz–Wielandt bound `q ≥ 1` beside them, when the hold is too slow for the
+    /// loop).
     pub(super) fn bound(
         self,
         history: &[[f64; 6]],
@@ -84,10 +84,10 @@ pub(super) fn hold_terms(
     let model = p.set.model;
     let (kp, kd) = (&p.kp, &p.kd);
     let (a_r, mismatch) = p.mismatch_force(&b)?;
+    // ∂τ_ff/∂[η; v; traj] over the window, for the hold's rate and the allocation's command
+    let jff = p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
     // the noise's and the allocation's forces over the window: the step's command comes
     // from a sample inside it
-    // ∂τ_ff/∂[η; v; traj] over the window: the hold's rate and the allocation's command
-    let jff = p.control_kernel(KernelId::IdealFeedforwardJacobian, &b.eta, &b.nu, &b.traj)?;
     let measured = measured_forces(p, &b, &w, Some(&jff))?;
     let extra = |i: usize| -> Interval {
         [&measured.noise, &measured.saturation]
