@@ -169,7 +169,15 @@ fn run_actuated(req: &RunRequest) -> Result<ExitCode> {
 /// Write every `(name, bytes)` into `dir`: each staged to a temporary file first, then all
 /// renamed, so a failure leaves none of them half-written.
 fn write_all_or_none(dir: &Path, files: &[(String, Vec<u8>)]) -> Result<()> {
-    let mut staged = Vec::new();
+    write_all_or_none_with(dir, files, Vec::new())
+}
+
+/// [`write_all_or_none`], with files already `staged` committed together with them.
+fn write_all_or_none_with(
+    dir: &Path,
+    files: &[(String, Vec<u8>)],
+    mut staged: Vec<AtomicFile>,
+) -> Result<()> {
     for (name, data) in files {
         let mut f = AtomicFile::create(&dir.join(name))?;
         f.write_all(data)?;
@@ -220,16 +228,21 @@ pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
         }
         return merge_actuated(dir, quiet);
     }
-    let merged = sweep::merge(dir)?;
-    let bytes = merged.table.to_parquet()?;
-    let mut report = sweep::report::Report::new(&merged, dir);
+    let plan = sweep::load_plan(dir)?;
+    // the merged table streams into a staged sweep.parquet, which the report and the tube
+    // check read back a column (a row group) at a time: nothing holds the whole table
+    let mut parquet = AtomicFile::create(&dir.join("sweep.parquet"))?;
+    let manifests = sweep::merge_parts_into(dir, &plan.hash, plan.total(), &mut parquet)?;
+    std::io::Write::flush(&mut parquet)?;
+    let table = sweep::ParquetFile::open(parquet.staged_path())?;
+    let mut report = sweep::report::Report::new(&plan, &manifests, &table, dir)?;
     let against = match tube {
         Some(file) => {
             let text = std::fs::read_to_string(file)
                 .with_context(|| format!("{}: cannot read", file.display()))?;
             let claim =
                 verify::certify::TubeClaim::from_certificate(&text, &file.display().to_string())?;
-            Some(claim.check_sweep(&merged.plan, &merged.table))
+            Some(claim.check_sweep_file(&plan, &table)?)
         }
         None => None,
     };
@@ -241,7 +254,6 @@ pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
         );
     }
     let mut files = vec![
-        ("sweep.parquet".to_string(), bytes),
         ("sweep.md".to_string(), report.markdown().into_bytes()),
         ("sweep.html".to_string(), report.html().into_bytes()),
     ];
@@ -249,7 +261,8 @@ pub fn merge(dir: &Path, quiet: bool, tube: Option<&Path>) -> Result<ExitCode> {
         files.push((name, svg.into_bytes()));
     }
     std::fs::create_dir_all(dir.join("figures"))?;
-    write_all_or_none(dir, &files)?;
+    drop(table);
+    write_all_or_none_with(dir, &files, vec![parquet])?;
     if !quiet {
         println!("{}", report.headline());
         println!(

@@ -45,6 +45,11 @@ impl AtomicFile {
         r.map_err(|e| io_error(&self.path, e))
     }
 
+    /// The temporary file the bytes go to until the commit (flush first to read them back).
+    pub fn staged_path(&self) -> &Path {
+        &self.tmp
+    }
+
     /// Flush, sync and move the file into place.
     pub fn commit(mut self) -> Result<(), SimError> {
         let file = self.file.take();
@@ -56,6 +61,24 @@ impl AtomicFile {
             std::fs::rename(&self.tmp, &self.path)
         })();
         result.map_err(|e| io_error(&self.path, e))
+    }
+}
+
+/// Writes go to the temporary file (what a streaming writer, such as a Parquet writer,
+/// needs).
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self.file.as_mut() {
+            Some(f) => f.write(buf),
+            None => Err(std::io::Error::other("the file was committed")),
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self.file.as_mut() {
+            Some(f) => f.flush(),
+            None => Ok(()),
+        }
     }
 }
 

@@ -25,7 +25,7 @@ use rayon::prelude::*;
 pub use metrics::{Completed, SampleMetrics, Status, run_metrics};
 pub use plan::{Plan, SampleSpec};
 pub use replay::{ReplayComparison, compare_with_sweep};
-pub use table::{ColumnData, Table, TableWriter};
+pub use table::{ColumnData, Columns, ParquetFile, Table, TableWriter};
 
 use sim::output::AtomicFile;
 
@@ -841,12 +841,185 @@ pub fn merge(dir: &Path) -> Result<Merged, SweepError> {
 
 /// The parts of the sweep in `dir` whose plan hashes to `plan_hash` and has `total`
 /// samples, checked (see [`merge`]) and merged: the manifests by shard and the rows by
-/// sample. What every kind of plan's merge runs.
+/// sample, in memory. What an actuated plan's merge and the tests use; `auv sweep merge`
+/// streams with [`merge_parts_into`].
 pub fn merge_parts(
     dir: &Path,
     plan_hash: &str,
     total: usize,
 ) -> Result<(Vec<Manifest>, Table), SweepError> {
+    let mut bytes = Vec::new();
+    let manifests = merge_parts_into(dir, plan_hash, total, &mut bytes)?;
+    let table = Table::from_parquet(bytes).map_err(|e| io_err(dir, e))?;
+    Ok((manifests, table))
+}
+
+/// Rows in a row group of the merged table.
+pub const MERGED_ROW_GROUP: usize = 1024;
+
+/// [`merge_parts`], the merged table written as Parquet into `sink` instead of returned:
+/// the parts are read a row group at a time and merged by sample, [`MERGED_ROW_GROUP`]
+/// rows a group, so the memory does not grow with the sample count (it holds one row
+/// group of each part). The bytes depend on the rows only, not on how they were sharded.
+pub fn merge_parts_into<W: std::io::Write + Send>(
+    dir: &Path,
+    plan_hash: &str,
+    total: usize,
+    sink: W,
+) -> Result<Vec<Manifest>, SweepError> {
+    merge_parts_in_groups(dir, plan_hash, total, sink, MERGED_ROW_GROUP)
+}
+
+/// [`merge_parts_into`] with `group` rows a row group.
+pub fn merge_parts_in_groups<W: std::io::Write + Send>(
+    dir: &Path,
+    plan_hash: &str,
+    total: usize,
+    sink: W,
+    group: usize,
+) -> Result<Vec<Manifest>, SweepError> {
+    let group_rows = group.max(1);
+    let found = checked_parts(dir, plan_hash, total)?;
+    let mut cursors = Vec::new();
+    for (_, m) in &found {
+        let path = dir.join(&m.part);
+        let file = ParquetFile::open(&path).map_err(|e| io_err(&path, e))?;
+        cursors.push(PartCursor::new(file, path, &m.samples)?);
+    }
+    let like = cursors[0].rows.select(&[]);
+    let mut heap = std::collections::BinaryHeap::new();
+    for (k, c) in cursors.iter_mut().enumerate() {
+        if let Some(head) = c.head(&like)? {
+            heap.push(std::cmp::Reverse((head, k)));
+        }
+    }
+    let mut writer = TableWriter::new(sink, &like).map_err(|e| io_err(dir, e))?;
+    let mut group = like.clone();
+    let mut expected = 0i64;
+    while let Some(std::cmp::Reverse((sample, k))) = heap.pop() {
+        let c = &mut cursors[k];
+        if sample != expected {
+            return Err(incomplete(
+                dir,
+                format!(
+                    "{} holds sample {sample} where sample {expected} is due: its rows are not the samples its manifest names, in order",
+                    c.path.display()
+                ),
+            ));
+        }
+        expected += 1;
+        group.push_row(&c.rows, c.at);
+        c.at += 1;
+        if let Some(head) = c.head(&like)? {
+            heap.push(std::cmp::Reverse((head, k)));
+        }
+        if group.rows() == group_rows {
+            writer.write(&group).map_err(|e| io_err(dir, e))?;
+            group = like.clone();
+        }
+    }
+    if group.rows() > 0 || total == 0 {
+        writer.write(&group).map_err(|e| io_err(dir, e))?;
+    }
+    writer.finish().map_err(|e| io_err(dir, e))?;
+    Ok(found.into_iter().map(|(_, m)| m).collect())
+}
+
+/// One part read a row group at a time, its rows in sample order.
+struct PartCursor {
+    file: ParquetFile,
+    path: PathBuf,
+    /// Next row group to read.
+    next: usize,
+    /// The current row group and the next row of it.
+    rows: Table,
+    at: usize,
+    /// The manifest's samples, in order, and how many rows were taken.
+    samples: Vec<usize>,
+    taken: usize,
+}
+
+impl PartCursor {
+    fn new(file: ParquetFile, path: PathBuf, samples: &[usize]) -> Result<PartCursor, SweepError> {
+        let rows = file.group(0).map_err(|e| io_err(&path, e))?;
+        Ok(PartCursor {
+            file,
+            path,
+            next: 1,
+            rows,
+            at: 0,
+            samples: samples.to_vec(),
+            taken: 0,
+        })
+    }
+
+    /// The sample of the next row (reading the next row group when this one is done);
+    /// `None` at the end. A row group with other columns than `like`, a row that is not
+    /// the manifest's next sample, or rows more or fewer than its samples are errors.
+    fn head(&mut self, like: &Table) -> Result<Option<i64>, SweepError> {
+        while self.at == self.rows.rows() {
+            if self.next == self.file.groups() {
+                if self.taken != self.samples.len() {
+                    let message = format!(
+                        "{} rows where its manifest names {} samples",
+                        self.taken,
+                        self.samples.len()
+                    );
+                    return Err(io_err(&self.path, message));
+                }
+                return Ok(None);
+            }
+            self.rows = self
+                .file
+                .group(self.next)
+                .map_err(|e| io_err(&self.path, e))?;
+            (self.next, self.at) = (self.next + 1, 0);
+        }
+        if !self.rows.same_columns(like) {
+            return Err(io_err(
+                &self.path,
+                "its columns differ from the other parts'",
+            ));
+        }
+        let sample = self.rows.i64s("sample").and_then(|s| s[self.at]);
+        let due = self.samples.get(self.taken).map(|&k| k as i64);
+        if sample.is_none() || sample != due {
+            let message = format!(
+                "holds sample {} where its manifest names {}: its rows are not the manifest's samples, in order",
+                sample.map_or("(none)".into(), |k| k.to_string()),
+                due.map_or("no more samples".into(), |k| format!("sample {k}"))
+            );
+            return Err(io_err(&self.path, message));
+        }
+        self.taken += 1;
+        Ok(sample)
+    }
+}
+
+/// SHA-256 of the file at `path`, read in blocks.
+fn file_sha256(path: &Path) -> std::io::Result<String> {
+    use sha2::Digest;
+    use std::io::Read;
+    let mut f = std::fs::File::open(path)?;
+    let mut hash = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        hash.update(&buf[..n]);
+    }
+    Ok(codegen::hex(&hash.finalize()))
+}
+
+/// The manifests of `dir`'s parts, checked: one plan, one shard count, every shard, each
+/// part the bytes its manifest names, every sample of `total` exactly once.
+fn checked_parts(
+    dir: &Path,
+    plan_hash: &str,
+    total: usize,
+) -> Result<Vec<(PathBuf, Manifest)>, SweepError> {
     let found = read_manifests(dir)?;
     if found.is_empty() {
         return Err(incomplete(
@@ -898,10 +1071,9 @@ pub fn merge_parts(
         ));
     }
     let mut seen = vec![false; total];
-    let mut tables = Vec::new();
     for (path, m) in &found {
         let part = dir.join(&m.part);
-        let bytes = std::fs::read(&part).map_err(|e| {
+        let digest = file_sha256(&part).map_err(|e| {
             incomplete(
                 dir,
                 format!(
@@ -911,7 +1083,7 @@ pub fn merge_parts(
                 ),
             )
         })?;
-        if codegen::sha256_hex(&bytes) != m.part_sha256 {
+        if digest != m.part_sha256 {
             return Err(incomplete(
                 dir,
                 format!(
@@ -933,7 +1105,6 @@ pub fn merge_parts(
             }
             seen[k] = true;
         }
-        tables.push(Table::from_parquet(bytes).map_err(|e| io_err(&part, e))?);
     }
     if let Some(k) = seen.iter().position(|s| !s) {
         let count = seen.iter().filter(|s| !**s).count();
@@ -942,19 +1113,7 @@ pub fn merge_parts(
             format!("{count} samples missing, the first is {k}"),
         ));
     }
-    // the parts' rows moved into one table, then sorted by sample (a copy only when the
-    // parts interleave)
-    let all = Table::concat(tables)
-        .ok_or_else(|| incomplete(dir, "parts have different columns".into()))?;
-    let samples = all.i64s("sample").unwrap_or_default();
-    let mut order: Vec<usize> = (0..all.rows()).collect();
-    order.sort_by_key(|&r| samples[r]);
-    let table = match order.iter().enumerate().all(|(i, &r)| i == r) {
-        true => all,
-        false => all.select(&order),
-    };
-    let manifests = found.into_iter().map(|(_, m)| m).collect();
-    Ok((manifests, table))
+    Ok(found)
 }
 
 #[cfg(test)]

@@ -6,7 +6,8 @@ use std::fmt::Write;
 use std::path::Path;
 
 use crate::stats::{quantile, spearman, wilson};
-use crate::{Merged, Status, Table};
+use crate::table::{Columns, TableError};
+use crate::{Manifest, Plan, Status};
 use plot::{COLORS, Panel, Series, figure};
 
 /// One block of the report.
@@ -55,12 +56,9 @@ fn g(x: f64) -> String {
     }
 }
 
-fn values(t: &Table, col: &str) -> Option<Vec<Option<f64>>> {
-    if let Some(v) = t.f64s(col) {
-        return Some(v.to_vec());
-    }
-    t.i64s(col)
-        .map(|v| v.iter().map(|x| x.map(|i| i as f64)).collect())
+/// Column `col` as doubles; absent (`None`) or unreadable (an error).
+fn values(t: &dyn Columns, col: &str) -> Result<Option<Vec<Option<f64>>>, TableError> {
+    t.numbers(col)
 }
 
 fn sorted_finite(v: &[Option<f64>]) -> Vec<f64> {
@@ -80,12 +78,26 @@ fn esc(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// Most order statistics an ECDF curve is drawn through.
+const ECDF_POINTS: usize = 1000;
+/// Most markers of the scatter figure.
+const SCATTER_POINTS: usize = 2000;
+
+/// The empirical distribution function of `v` (sorted) as a step curve: every sample's
+/// step, or the steps of [`ECDF_POINTS`] evenly spaced order statistics when there are
+/// more samples (so a figure's size does not grow with the sweep).
 fn ecdf_panel(title: &str, label: &str, v: &[f64]) -> Panel {
     let n = v.len().max(1) as f64;
-    let mut points = Vec::with_capacity(2 * v.len());
-    for (i, x) in v.iter().enumerate() {
-        points.push((*x, i as f64 / n));
-        points.push((*x, (i + 1) as f64 / n));
+    let ranks: Vec<usize> = match v.len() <= ECDF_POINTS {
+        true => (0..v.len()).collect(),
+        false => (0..ECDF_POINTS)
+            .map(|j| (j * (v.len() - 1) + (ECDF_POINTS - 1) / 2) / (ECDF_POINTS - 1))
+            .collect(),
+    };
+    let mut points = Vec::with_capacity(2 * ranks.len());
+    for i in ranks {
+        points.push((v[i], i as f64 / n));
+        points.push((v[i], (i + 1) as f64 / n));
     }
     Panel {
         title: title.into(),
@@ -105,14 +117,17 @@ fn ecdf_panel(title: &str, label: &str, v: &[f64]) -> Panel {
 }
 
 impl Report {
-    /// Build the report of `m`, whose folder is `dir`.
-    pub fn new(m: &Merged, dir: &Path) -> Report {
-        let t = &m.table;
-        let plan = &m.plan;
+    /// Build the report of the merged table `t` of `plan` (its shards' `manifests`),
+    /// whose folder is `dir`. The table is read a column at a time.
+    pub fn new(
+        plan: &Plan,
+        manifests: &[Manifest],
+        t: &dyn Columns,
+        dir: &Path,
+    ) -> Result<Report, TableError> {
         let n = t.rows();
         let status: Vec<Status> = t
-            .strs("status")
-            .unwrap_or_default()
+            .strings("status")?
             .iter()
             .map(|s| Status::parse(s).unwrap_or(Status::Invalid))
             .collect();
@@ -137,7 +152,7 @@ impl Report {
             },
             plan.seed,
             &plan.hash[..12],
-            m.manifests.len(),
+            manifests.len(),
             env!("CARGO_PKG_VERSION"),
         )));
         b.push(Block::Heading(2, "Outcome".into()));
@@ -166,14 +181,14 @@ impl Report {
         b.push(Block::Para(format!(
             "{headline}. A failed sample did not reach the end (it diverged, the integrator failed, it used up the plan's work budget, or its drawn plant was refused); leaving the region means |v_i| > v_max,i or |θ| > θ_max of the model's [region], the box on which the contraction rate is certified, so the certificate does not cover that run."
         )));
-        Report::varied(&mut b, t, plan);
+        Report::varied(&mut b, t, plan)?;
         b.push(Block::Heading(
             2,
             "Metrics of the samples that reached the end".into(),
         ));
         let mut rows = Vec::new();
         for (col, label) in METRICS {
-            let Some(v) = values(t, col) else { continue };
+            let Some(v) = values(t, col)? else { continue };
             let s = sorted_finite(&v);
             let q = |p: f64| quantile(&s, p).map_or("-".into(), g);
             rows.push(vec![
@@ -192,24 +207,39 @@ impl Report {
                 .to_vec(),
             rows,
         ));
-        Report::influence(&mut b, t, plan);
+        Report::influence(&mut b, t, plan)?;
         Report::figures(
             &mut b,
             t,
             base.controller() == sim::ControllerKind::Adaptive,
-        );
-        Report::grid(&mut b, t, plan, &status);
-        Report::failures(&mut b, t, &status, dir);
-        Report::timing(&mut b, m);
-        Report {
+        )?;
+        Report::grid(&mut b, t, plan, &status)?;
+        Report::failures(&mut b, t, &status, dir)?;
+        Report::timing(&mut b, manifests);
+        Ok(Report {
             blocks: b,
             headline,
-        }
+        })
     }
 
     /// What varied: each column's base value and the range drawn.
-    fn varied(b: &mut Vec<Block>, t: &Table, plan: &crate::Plan) {
+    fn varied(b: &mut Vec<Block>, t: &dyn Columns, plan: &Plan) -> Result<(), TableError> {
         b.push(Block::Heading(2, "What varied".into()));
+        let mut rows = Vec::new();
+        for c in plan.value_columns() {
+            let v = sorted_finite(&values(t, &c)?.unwrap_or_default());
+            let base = plan
+                .varied
+                .iter()
+                .find(|x| x.column == c)
+                .map_or("grid".into(), |x| g(x.base));
+            rows.push(vec![
+                format!("`{c}`"),
+                base,
+                v.first().map_or("-".into(), |x| g(*x)),
+                v.last().map_or("-".into(), |x| g(*x)),
+            ]);
+        }
         b.push(Block::Table(
             vec![
                 "column".into(),
@@ -217,28 +247,13 @@ impl Report {
                 "min drawn".into(),
                 "max drawn".into(),
             ],
-            plan.value_columns()
-                .iter()
-                .map(|c| {
-                    let v = sorted_finite(&values(t, c).unwrap_or_default());
-                    let base = plan
-                        .varied
-                        .iter()
-                        .find(|x| &x.column == c)
-                        .map_or("grid".into(), |x| g(x.base));
-                    vec![
-                        format!("`{c}`"),
-                        base,
-                        v.first().map_or("-".into(), |x| g(*x)),
-                        v.last().map_or("-".into(), |x| g(*x)),
-                    ]
-                })
-                .collect(),
+            rows,
         ));
+        Ok(())
     }
 
     /// Wall-clock time per shard, from the manifests.
-    fn timing(b: &mut Vec<Block>, m: &Merged) {
+    fn timing(b: &mut Vec<Block>, manifests: &[Manifest]) {
         b.push(Block::Heading(
             2,
             "Timing (wall clock, from the manifests)".into(),
@@ -247,7 +262,7 @@ impl Report {
             ["shard", "samples", "threads", "wall [s]", "samples/s"]
                 .map(String::from)
                 .to_vec(),
-            m.manifests
+            manifests
                 .iter()
                 .map(|mf| {
                     vec![
@@ -266,18 +281,24 @@ impl Report {
     }
 
     /// Spearman correlation of the headline metrics with every varied column.
-    fn influence(b: &mut Vec<Block>, t: &Table, plan: &crate::Plan) {
+    fn influence(b: &mut Vec<Block>, t: &dyn Columns, plan: &Plan) -> Result<(), TableError> {
         let targets = ["rms_position_error", "max_estimate_error"];
+        let metrics = targets
+            .iter()
+            .map(|m| values(t, m))
+            .collect::<Result<Vec<_>, _>>()?;
         let mut rows = Vec::new();
         for c in plan.value_columns() {
             let mut row = vec![format!("`{c}`")];
-            for m in targets {
-                row.push(rank_corr(t, &c, m).map_or("-".into(), |r| format!("{r:+.3}")));
+            let x = values(t, &c)?;
+            for y in &metrics {
+                let r = rank_corr(x.as_deref(), y.as_deref());
+                row.push(r.map_or("-".into(), |r| format!("{r:+.3}")));
             }
             rows.push(row);
         }
         if rows.is_empty() {
-            return;
+            return Ok(());
         }
         b.push(Block::Heading(2, "Which varied quantity matters".into()));
         b.push(Block::Para(
@@ -291,41 +312,48 @@ impl Report {
             ],
             rows,
         ));
+        Ok(())
     }
 
-    fn figures(b: &mut Vec<Block>, t: &Table, adaptive: bool) {
+    fn figures(b: &mut Vec<Block>, t: &dyn Columns, adaptive: bool) -> Result<(), TableError> {
         let mut panels = Vec::new();
-        let mut add = |col: &str, title: &str, label: &str| {
-            if let Some(v) = values(t, col) {
+        let mut add = |col: &str, title: &str, label: &str| -> Result<(), TableError> {
+            if let Some(v) = values(t, col)? {
                 let s = sorted_finite(&v);
                 if !s.is_empty() {
                     panels.push(ecdf_panel(title, label, &s));
                 }
             }
+            Ok(())
         };
         add(
             "rms_position_error",
             "RMS position error on the window",
             "m",
-        );
-        add("convergence_time", "convergence time", "s");
-        add("rms_tau", "RMS control effort", "|τ|");
+        )?;
+        add("convergence_time", "convergence time", "s")?;
+        add("rms_tau", "RMS control effort", "|τ|")?;
         if adaptive {
             add(
                 "max_estimate_error",
                 "largest final estimate error",
                 "relative error",
-            );
+            )?;
         }
         add(
             "max_velocity_fraction",
             "max |v_i| / v_max,i",
             "fraction of the region",
-        );
+        )?;
         if panels.is_empty() {
-            return;
+            return Ok(());
         }
         b.push(Block::Heading(2, "Distributions (empirical CDFs)".into()));
+        if t.rows() > ECDF_POINTS {
+            b.push(Block::Para(format!(
+                "Each curve is drawn through {ECDF_POINTS} evenly spaced order statistics of the samples (the tables above use every sample)."
+            )));
+        }
         b.push(Block::Figure {
             file: "figures/ecdf.svg".into(),
             svg: figure(
@@ -336,82 +364,97 @@ impl Report {
                 280.0,
             ),
         });
-        // the headline metric against the varied quantity it depends on most
-        let metric = "rms_position_error";
-        let best = t
-            .columns
-            .iter()
-            .map(|(c, _)| c.clone())
-            .filter(|c| {
-                c.starts_with("plant.")
-                    || c.starts_with("initial.")
-                    || c.starts_with("disturbance.")
-                    || c.starts_with("actuators.")
-                    || c.starts_with("grid.")
-            })
-            .filter_map(|c| rank_corr(t, &c, metric).map(|r| (c, r)))
-            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
-        if let Some((col, r)) = best {
-            let (x, y) = (
-                values(t, &col).unwrap_or_default(),
-                values(t, metric).unwrap_or_default(),
-            );
-            let points: Vec<(f64, f64)> = x
-                .iter()
-                .zip(&y)
-                .filter_map(|(a, b)| Some(((*a)?, (*b)?)))
-                .collect();
-            let p = Panel {
-                title: format!("RMS position error against {col} (Spearman {r:+.2})"),
-                x_label: col.clone(),
-                y_label: "RMS position error on the window [m]".into(),
-                series: vec![Series {
-                    name: String::new(),
-                    points,
-                    color: COLORS[1],
-                    dashed: false,
-                    markers: true,
-                }],
-                log_y: false,
-                x_range: None,
-                equal_aspect: false,
-            };
-            b.push(Block::Para(format!(
-                "The RMS position error against `{col}`, the varied quantity with the largest rank correlation with it:"
-            )));
-            b.push(Block::Figure {
-                file: "figures/scatter.svg".into(),
-                svg: figure(
-                    "The headline metric against its most influential varied quantity",
-                    &[p],
-                    1,
-                    640.0,
-                    360.0,
-                ),
-            });
-        }
+        Report::scatter(b, t)
     }
 
-    fn grid(b: &mut Vec<Block>, t: &Table, plan: &crate::Plan, status: &[Status]) {
-        if plan.grid.is_empty() {
-            return;
+    /// The headline metric against the varied quantity it depends on most.
+    fn scatter(b: &mut Vec<Block>, t: &dyn Columns) -> Result<(), TableError> {
+        let metric = "rms_position_error";
+        let y = values(t, metric)?;
+        let mut best: Option<(String, f64, Vec<Option<f64>>)> = None;
+        for c in t.names().into_iter().filter(|c| {
+            ["plant.", "initial.", "disturbance.", "actuators.", "grid."]
+                .iter()
+                .any(|p| c.starts_with(p))
+        }) {
+            let x = values(t, &c)?;
+            if let Some(r) = rank_corr(x.as_deref(), y.as_deref())
+                && best.as_ref().is_none_or(|(_, b, _)| r.abs() >= b.abs())
+            {
+                best = Some((c, r, x.unwrap_or_default()));
+            }
         }
-        let gp = t.i64s("grid_point").unwrap_or_default();
-        let rms = values(t, "rms_position_error").unwrap_or_default();
+        let (Some((col, r, x)), Some(y)) = (best, y) else {
+            return Ok(());
+        };
+        // at most SCATTER_POINTS markers: every `stride`-th row
+        let stride = x.len().div_ceil(SCATTER_POINTS).max(1);
+        let points: Vec<(f64, f64)> = x
+            .iter()
+            .zip(&y)
+            .step_by(stride)
+            .filter_map(|(a, b)| Some(((*a)?, (*b)?)))
+            .collect();
+        let p = Panel {
+            title: format!("RMS position error against {col} (Spearman {r:+.2})"),
+            x_label: col.clone(),
+            y_label: "RMS position error on the window [m]".into(),
+            series: vec![Series {
+                name: String::new(),
+                points,
+                color: COLORS[1],
+                dashed: false,
+                markers: true,
+            }],
+            log_y: false,
+            x_range: None,
+            equal_aspect: false,
+        };
+        let drawn = match stride {
+            1 => String::new(),
+            k => format!(" (every {k}th sample drawn; the correlation uses all)"),
+        };
+        b.push(Block::Para(format!(
+            "The RMS position error against `{col}`, the varied quantity with the largest rank correlation with it{drawn}:"
+        )));
+        b.push(Block::Figure {
+            file: "figures/scatter.svg".into(),
+            svg: figure(
+                "The headline metric against its most influential varied quantity",
+                &[p],
+                1,
+                640.0,
+                360.0,
+            ),
+        });
+        Ok(())
+    }
+
+    fn grid(
+        b: &mut Vec<Block>,
+        t: &dyn Columns,
+        plan: &Plan,
+        status: &[Status],
+    ) -> Result<(), TableError> {
+        if plan.grid.is_empty() {
+            return Ok(());
+        }
+        let gp = t.integers("grid_point")?;
+        let rms = values(t, "rms_position_error")?.unwrap_or_default();
+        let axes = plan
+            .grid
+            .iter()
+            .map(|a| Ok(values(t, &a.column())?.unwrap_or_default()))
+            .collect::<Result<Vec<_>, TableError>>()?;
         let mut rows = Vec::new();
         for p in 0..plan.grid_points() {
-            let idx: Vec<usize> = (0..t.rows()).filter(|&r| gp[r] == Some(p as i64)).collect();
+            let idx: Vec<usize> = (0..gp.len()).filter(|&r| gp[r] == Some(p as i64)).collect();
             let failed = idx.iter().filter(|&&r| status[r].failed()).count();
             let (lo, hi) = wilson(failed, idx.len(), 1.96);
             let s = sorted_finite(&idx.iter().map(|&r| rms[r]).collect::<Vec<_>>());
-            let mut row: Vec<String> = plan
-                .grid
+            let mut row: Vec<String> = axes
                 .iter()
-                .map(|a| {
-                    let c = a.column();
-                    let v = values(t, &c).unwrap_or_default();
-                    idx.first().and_then(|&r| v[r]).map_or("-".into(), g)
-                })
+                .map(|v| idx.first().and_then(|&r| v[r]).map_or("-".into(), g))
                 .collect();
             row.push(format!("{failed}/{} ({}–{})", idx.len(), g(lo), g(hi)));
             row.push(quantile(&s, 0.5).map_or("-".into(), g));
@@ -430,13 +473,19 @@ impl Report {
         b.push(Block::Heading(2, "By grid point".into()));
         b.push(Block::Para("Every grid point meets the same drawn plants (common random numbers), so differences between rows are due to the grid values.".into()));
         b.push(Block::Table(head, rows));
+        Ok(())
     }
 
-    fn failures(b: &mut Vec<Block>, t: &Table, status: &[Status], dir: &Path) {
-        let samples = t.i64s("sample").unwrap_or_default();
-        let time = t.f64s("status_time").unwrap_or_default();
-        let msg = t.strs("message").unwrap_or_default();
-        let rows: Vec<Vec<String>> = (0..t.rows())
+    fn failures(
+        b: &mut Vec<Block>,
+        t: &dyn Columns,
+        status: &[Status],
+        dir: &Path,
+    ) -> Result<(), TableError> {
+        let samples = t.integers("sample")?;
+        let time = values(t, "status_time")?.unwrap_or_default();
+        let msg = t.strings("message")?;
+        let rows: Vec<Vec<String>> = (0..status.len())
             .filter(|&r| status[r] != Status::Ok)
             .map(|r| {
                 let k = samples[r].unwrap_or(-1);
@@ -462,7 +511,7 @@ impl Report {
             b.push(Block::Para(
                 "None: every sample reached the end inside the certified region.".into(),
             ));
-            return;
+            return Ok(());
         }
         b.push(Block::Table(
             ["sample", "status", "at t [s]", "message", "replay"]
@@ -470,6 +519,7 @@ impl Report {
                 .to_vec(),
             rows,
         ));
+        Ok(())
     }
 
     /// One line: failures and the out-of-region count with their intervals.
@@ -605,13 +655,42 @@ impl Report {
     }
 }
 
-fn rank_corr(t: &Table, x: &str, y: &str) -> Option<f64> {
-    let (xs, ys) = (values(t, x)?, values(t, y)?);
+/// Spearman's correlation of two columns over the rows where both are finite.
+fn rank_corr(xs: Option<&[Option<f64>]>, ys: Option<&[Option<f64>]>) -> Option<f64> {
+    let (xs, ys) = (xs?, ys?);
     let (a, b): (Vec<f64>, Vec<f64>) = xs
         .iter()
-        .zip(&ys)
+        .zip(ys)
         .filter_map(|(a, b)| Some(((*a)?, (*b)?)))
         .filter(|(a, b)| a.is_finite() && b.is_finite())
         .unzip();
     spearman(&a, &b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_ecdf_of_many_samples_is_drawn_through_its_first_last_and_spread_order_statistics() {
+        let few: Vec<f64> = (0..10).map(f64::from).collect();
+        let p = ecdf_panel("t", "x", &few);
+        assert_eq!(p.series[0].points.len(), 20);
+        assert_eq!(p.series[0].points[19], (9.0, 1.0));
+        let many: Vec<f64> = (0..10_007).map(f64::from).collect();
+        let pts = &ecdf_panel("t", "x", &many).series[0].points;
+        assert_eq!(pts.len(), 2 * ECDF_POINTS);
+        assert_eq!(pts[0], (0.0, 0.0));
+        assert_eq!(pts[pts.len() - 1], (10_006.0, 1.0));
+        // each drawn step is the exact step of its order statistic, in order
+        let n = many.len() as f64;
+        for w in pts.chunks(2) {
+            let i = w[0].0;
+            assert_eq!((w[0].1, w[1].1), (i / n, (i + 1.0) / n));
+        }
+        assert!(pts.windows(2).all(|w| w[0].0 <= w[1].0));
+        // evenly spread: no gap between drawn ranks above ⌈n / (K − 1)⌉
+        let gap = pts.chunks(2).map(|w| w[0].0).collect::<Vec<_>>();
+        assert!(gap.windows(2).all(|w| w[1] - w[0] <= 11.0 && w[1] > w[0]));
+    }
 }

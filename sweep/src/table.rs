@@ -1,5 +1,5 @@
 //! A small column table and its Parquet form: what a sweep shard writes, what merge
-//! reads back and concatenates. Columns are 64-bit integers, doubles, booleans and
+//! reads back a row group at a time and merges, what the report reads a column at a time. Columns are 64-bit integers, doubles, booleans and
 //! UTF-8 strings, each required or optional (null where a metric does not apply); one
 //! row group (or, from a [`TableWriter`], one per chunk of rows), no compression (readable by pandas, polars and DuckDB without codecs).
 //! Written through the `parquet` crate's column writers, so the bytes depend only on
@@ -143,6 +143,26 @@ impl Table {
         Table { columns }
     }
 
+    /// Whether `other` has the same column names and types, in order.
+    pub fn same_columns(&self, other: &Table) -> bool {
+        self.columns.len() == other.columns.len()
+            && self
+                .columns
+                .iter()
+                .zip(&other.columns)
+                .all(|((a, x), (b, y))| {
+                    a == b && std::mem::discriminant(x) == std::mem::discriminant(y)
+                })
+    }
+
+    /// Append row `row` of `from`, a table with the same columns (see
+    /// [`Table::same_columns`]).
+    pub fn push_row(&mut self, from: &Table, row: usize) {
+        for ((_, out), (_, c)) in self.columns.iter_mut().zip(&from.columns) {
+            out.push_from(c, row);
+        }
+    }
+
     /// All rows of `parts` in order, moved rather than copied; `None` when their columns
     /// differ.
     pub fn concat(parts: Vec<Table>) -> Option<Table> {
@@ -211,24 +231,139 @@ impl Table {
     /// (uncompressed or Snappy; floats are read as doubles).
     pub fn from_parquet(bytes: Vec<u8>) -> Result<Table, TableError> {
         let reader = SerializedFileReader::new(bytes::Bytes::from(bytes)).map_err(perr)?;
-        let schema = reader.metadata().file_metadata().schema_descr_ptr();
-        let mut parts = Vec::new();
-        for g in 0..reader.num_row_groups() {
-            let rg = reader.get_row_group(g).map_err(perr)?;
-            let n = rg.metadata().num_rows() as usize;
-            let mut columns = Vec::new();
-            for j in 0..schema.num_columns() {
-                let d = schema.column(j);
-                let optional = d.max_def_level() > 0;
-                let data = read_column(rg.get_column_reader(j).map_err(perr)?, n, optional)?;
-                columns.push((d.name().to_string(), data));
-            }
-            parts.push(Table { columns });
-        }
+        let parts = (0..reader.num_row_groups())
+            .map(|g| read_group(&reader, g, None))
+            .collect::<Result<Vec<_>, _>>()?;
         if parts.is_empty() {
             return Ok(Table::default());
         }
         Table::concat(parts).ok_or_else(|| TableError("row groups disagree".into()))
+    }
+}
+
+/// Row group `g` of `reader`: every column, or only column `only`.
+fn read_group<R: parquet::file::reader::ChunkReader + 'static>(
+    reader: &SerializedFileReader<R>,
+    g: usize,
+    only: Option<usize>,
+) -> Result<Table, TableError> {
+    let schema = reader.metadata().file_metadata().schema_descr_ptr();
+    let rg = reader.get_row_group(g).map_err(perr)?;
+    let n = rg.metadata().num_rows() as usize;
+    let mut columns = Vec::new();
+    for j in (0..schema.num_columns()).filter(|j| only.is_none_or(|k| k == *j)) {
+        let d = schema.column(j);
+        let optional = d.max_def_level() > 0;
+        let data = read_column(rg.get_column_reader(j).map_err(perr)?, n, optional)?;
+        columns.push((d.name().to_string(), data));
+    }
+    Ok(Table { columns })
+}
+
+/// Columns read by name, whole: a [`Table`] in memory, or a [`ParquetFile`] read one
+/// column at a time (what the sweep report reads, so that it never holds every column).
+pub trait Columns {
+    /// Number of rows.
+    fn rows(&self) -> usize;
+    /// The column names, in order.
+    fn names(&self) -> Vec<String>;
+    /// The column `name` (`None` when there is none).
+    fn read(&self, name: &str) -> Result<Option<ColumnData>, TableError>;
+
+    /// A double or integer column as doubles (nulls as `None`).
+    fn numbers(&self, name: &str) -> Result<Option<Vec<Option<f64>>>, TableError> {
+        Ok(match self.read(name)? {
+            Some(ColumnData::F64(v)) => Some(v),
+            Some(ColumnData::I64(v)) => Some(v.iter().map(|x| x.map(|i| i as f64)).collect()),
+            _ => None,
+        })
+    }
+    /// An integer column (empty when there is none).
+    fn integers(&self, name: &str) -> Result<Vec<Option<i64>>, TableError> {
+        Ok(match self.read(name)? {
+            Some(ColumnData::I64(v)) => v,
+            _ => Vec::new(),
+        })
+    }
+    /// A string column (empty when there is none).
+    fn strings(&self, name: &str) -> Result<Vec<String>, TableError> {
+        Ok(match self.read(name)? {
+            Some(ColumnData::Str(v)) => v,
+            _ => Vec::new(),
+        })
+    }
+}
+
+impl Columns for Table {
+    fn rows(&self) -> usize {
+        Table::rows(self)
+    }
+    fn names(&self) -> Vec<String> {
+        self.column_names().map(str::to_string).collect()
+    }
+    fn read(&self, name: &str) -> Result<Option<ColumnData>, TableError> {
+        Ok(self.column(name).cloned())
+    }
+}
+
+/// A Parquet file on disk, read a row group or a column at a time, never whole.
+pub struct ParquetFile {
+    reader: SerializedFileReader<std::fs::File>,
+    names: Vec<String>,
+}
+
+impl ParquetFile {
+    /// Open `path`.
+    pub fn open(path: &std::path::Path) -> Result<ParquetFile, TableError> {
+        let file = std::fs::File::open(path)
+            .map_err(|e| TableError(format!("{}: {e}", path.display())))?;
+        let reader = SerializedFileReader::new(file).map_err(perr)?;
+        let schema = reader.metadata().file_metadata().schema_descr_ptr();
+        let names = (0..schema.num_columns())
+            .map(|j| schema.column(j).name().to_string())
+            .collect();
+        Ok(ParquetFile { reader, names })
+    }
+
+    /// Number of row groups.
+    pub fn groups(&self) -> usize {
+        self.reader.num_row_groups()
+    }
+
+    /// Row group `g`, every column.
+    pub fn group(&self, g: usize) -> Result<Table, TableError> {
+        read_group(&self.reader, g, None)
+    }
+}
+
+impl Columns for ParquetFile {
+    fn rows(&self) -> usize {
+        let m = self.reader.metadata();
+        (0..m.num_row_groups())
+            .map(|g| m.row_group(g).num_rows() as usize)
+            .sum()
+    }
+    fn names(&self) -> Vec<String> {
+        self.names.clone()
+    }
+    fn read(&self, name: &str) -> Result<Option<ColumnData>, TableError> {
+        let Some(j) = self.names.iter().position(|n| n == name) else {
+            return Ok(None);
+        };
+        let mut out: Option<ColumnData> = None;
+        for g in 0..self.groups() {
+            let mut t = read_group(&self.reader, g, Some(j))?;
+            let (_, c) = t.columns.pop().expect("one column read");
+            match &mut out {
+                None => out = Some(c),
+                Some(o) => {
+                    if !o.append(c) {
+                        return Err(TableError(format!("column {name}: row groups disagree")));
+                    }
+                }
+            }
+        }
+        Ok(out)
     }
 }
 
@@ -398,6 +533,43 @@ mod tests {
         assert_eq!(back.column("left_region"), t.column("left_region"));
         // same values, same bytes
         assert_eq!(sample().to_parquet().unwrap(), bytes);
+    }
+
+    #[test]
+    fn a_file_read_by_groups_and_by_columns_is_the_table_written() {
+        let t = sample();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.parquet");
+        let mut buf = Vec::new();
+        let mut w = TableWriter::new(&mut buf, &t).unwrap();
+        for rows in [[0, 1], [2, 0]] {
+            w.write(&t.select(&rows)).unwrap();
+        }
+        w.finish().unwrap();
+        std::fs::write(&path, buf).unwrap();
+        let f = ParquetFile::open(&path).unwrap();
+        assert_eq!((f.groups(), Columns::rows(&f)), (2, 4));
+        assert_eq!(f.names(), Columns::names(&t));
+        let all = t.select(&[0, 1, 2, 0]);
+        for name in f.names() {
+            let (got, want) = (f.read(&name).unwrap(), all.column(&name).cloned());
+            // NaN-aware: compared as debug text
+            assert_eq!(format!("{got:?}"), format!("{want:?}"), "{name}");
+        }
+        assert_eq!(f.read("no such").unwrap(), None);
+        assert_eq!(
+            f.integers("sample").unwrap(),
+            vec![Some(0), Some(3), Some(6), Some(0)]
+        );
+        assert_eq!(f.numbers("sample").unwrap().unwrap()[1], Some(3.0));
+        assert_eq!(
+            f.group(1).unwrap().i64s("sample").unwrap(),
+            &[Some(6), Some(0)]
+        );
+        assert!(f.group(0).unwrap().same_columns(&t));
+        let mut retyped = t.clone();
+        retyped.columns[0].1 = ColumnData::F64(vec![Some(0.0); 3]);
+        assert!(!retyped.same_columns(&t));
     }
 
     #[test]

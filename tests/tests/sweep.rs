@@ -53,6 +53,58 @@ fn run_shard(plan: &Plan, shard: Shard, out: &Path, threads: usize) {
     sweep::write_part(plan, shard, &records, out, threads, 0.0).unwrap();
 }
 
+/// The merge streams: parts read a row group at a time, rows merged by sample into row
+/// groups of a fixed size. Its bytes do not depend on the sharding or on the parts' groups,
+/// and a part whose rows are not its manifest's samples in order is refused.
+#[test]
+fn the_streamed_merge_is_the_same_bytes_for_any_sharding_and_refuses_rows_out_of_order() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan = plan_in(tmp.path(), PLAN);
+    let (one, three) = (tmp.path().join("one"), tmp.path().join("three"));
+    run_shard(&plan, Shard::ALL, &one, 2);
+    sweep::store_plan(&plan, &three).unwrap();
+    for i in 0..3 {
+        // each part in row groups of 2
+        sweep::run_part_in_groups(&plan, Shard::new(i, 3).unwrap(), &three, 1, &|_| {}, 2).unwrap();
+    }
+    let merged = |dir: &Path| {
+        let mut bytes = Vec::new();
+        sweep::merge_parts_in_groups(dir, &plan.hash, plan.total(), &mut bytes, 3).unwrap();
+        bytes
+    };
+    let bytes = merged(&one);
+    assert_eq!(merged(&three), bytes);
+    let file = tmp.path().join("m.parquet");
+    std::fs::write(&file, &bytes).unwrap();
+    let f = sweep::ParquetFile::open(&file).unwrap();
+    assert_eq!(f.groups(), 3, "8 rows in groups of 3");
+    let whole = sweep::merge(&one).unwrap().table;
+    let samples: Vec<i64> = (0..8).collect();
+    assert_eq!(
+        whole.i64s("sample").unwrap(),
+        samples.iter().map(|k| Some(*k)).collect::<Vec<_>>()
+    );
+    let back = (0..f.groups()).map(|g| f.group(g).unwrap()).collect();
+    assert_eq!(sweep::Table::concat(back).unwrap(), whole);
+
+    // part 1 holds samples 1, 4, 7: written as 4, 1, 7 (its manifest's hash updated), the
+    // merge names the part and the sample out of place
+    let part = three.join("part-00001-of-00003.parquet");
+    let t = sweep::Table::from_parquet(std::fs::read(&part).unwrap()).unwrap();
+    let swapped = t.select(&[1, 0, 2]).to_parquet().unwrap();
+    std::fs::write(&part, &swapped).unwrap();
+    let m = three.join("part-00001-of-00003.manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&m).unwrap()).unwrap();
+    manifest["part_sha256"] = codegen::sha256_hex(&swapped).into();
+    std::fs::write(&m, manifest.to_string()).unwrap();
+    let e = sweep::merge(&three).err().unwrap().to_string();
+    assert!(
+        e.contains("part-00001-of-00003.parquet: holds sample 4 where its manifest names sample 1"),
+        "{e}"
+    );
+}
+
 #[test]
 fn three_shards_from_each_scheduler_merge_into_the_one_process_table() {
     let tmp = tempfile::tempdir().unwrap();
@@ -370,7 +422,16 @@ fn the_sweep_report_states_what_the_merged_table_holds() {
         .filter(|&k| Status::parse(&status[k]).unwrap().failed())
         .collect();
     assert!(!failed.is_empty() && failed.len() < 6, "{status:?}");
-    let mut report = sweep::report::Report::new(&merged, &out);
+    let mut report =
+        sweep::report::Report::new(&merged.plan, &merged.manifests, &merged.table, &out).unwrap();
+    // the report read a column at a time from the merged file says the same
+    let file = tmp.path().join("merged.parquet");
+    std::fs::write(&file, merged.table.to_parquet().unwrap()).unwrap();
+    let columns = sweep::ParquetFile::open(&file).unwrap();
+    let from_file =
+        sweep::report::Report::new(&merged.plan, &merged.manifests, &columns, &out).unwrap();
+    assert_eq!(from_file.markdown(), report.markdown());
+    assert_eq!(from_file.html(), report.html());
     assert!(
         report
             .headline()

@@ -102,6 +102,26 @@ impl TubeClaim {
     /// limits, gains); each covered sample's largest position error on the window must
     /// stay within the bound.
     pub fn check_sweep(&self, plan: &sweep::Plan, table: &sweep::Table) -> SweepAgainstTube {
+        let mut out = self.against(plan);
+        self.check_rows(&mut out, plan, table);
+        out
+    }
+
+    /// [`TubeClaim::check_sweep`] on a merged `sweep.parquet`, read a row group at a time.
+    pub fn check_sweep_file(
+        &self,
+        plan: &sweep::Plan,
+        file: &sweep::ParquetFile,
+    ) -> Result<SweepAgainstTube, sweep::table::TableError> {
+        let mut out = self.against(plan);
+        for g in 0..file.groups() {
+            self.check_rows(&mut out, plan, &file.group(g)?);
+        }
+        Ok(out)
+    }
+
+    /// The check before any row: what the plan varies that the tube does not cover.
+    fn against(&self, plan: &sweep::Plan) -> SweepAgainstTube {
         let mut out = SweepAgainstTube {
             claim: self.clone(),
             finished: 0,
@@ -141,6 +161,11 @@ impl TubeClaim {
                 self.from_time
             ));
         }
+        out
+    }
+
+    /// Add the rows of `table` (a merged table or one row group of it) to `out`.
+    fn check_rows(&self, out: &mut SweepAgainstTube, plan: &sweep::Plan, table: &sweep::Table) {
         let samples = table.i64s("sample").unwrap_or_default();
         let errors = table.f64s("max_position_error").unwrap_or_default();
         for (row, (&sample, error)) in samples.iter().zip(errors).enumerate() {
@@ -163,7 +188,6 @@ impl TubeClaim {
                 out.exceeded.push((sample, error));
             }
         }
-        out
     }
 
     /// Whether the sample's own noise (its seeded sequence) stays within the tube's bound
