@@ -124,6 +124,59 @@ impl Tape {
     /// Evaluate in interval arithmetic: every output encloses the exact (real) value of its
     /// expression for every choice of inputs inside `inputs` (see [`crate::interval`]).
     pub fn eval_interval(&self, inputs: &[Interval]) -> Vec<Interval> {
+        let scratch = self.interval_values(inputs);
+        self.outputs.iter().map(|&s| scratch[s]).collect()
+    }
+
+    /// Whether every output is continuous on the box `inputs` as far as the tape can tell:
+    /// every `sign(a)` whose argument's enclosure holds 0 (where it jumps) is used only as
+    /// a factor of products that also hold `a` (so `sign(a)·a^k`, `k ≥ 1`, which is
+    /// continuous: the `|a|·a` of a drag term differentiates to such products), and no
+    /// `atan2` may reach its branch cut (`x ≤ 0` with `y` holding 0). With the other
+    /// elementary functions finite on the box, the outputs are then Lipschitz there, and
+    /// the interval extension of their symbolic derivatives encloses their generalized
+    /// gradients (a `sign` that straddles 0 encloses `[−1, 1]`, the generalized gradient of
+    /// `|x|` at 0) — what a mean-value argument over the box needs.
+    pub fn continuous_on(&self, inputs: &[Interval]) -> bool {
+        let scratch = self.interval_values(inputs);
+        // the jumping signs: slot → the slot of their argument
+        let jumps: std::collections::HashMap<usize, usize> = self
+            .ops
+            .iter()
+            .enumerate()
+            .filter_map(|(i, op)| match op {
+                Op::Func(Func::Sign, a) => {
+                    let x = scratch[*a];
+                    (x.lo <= 0.0 && x.hi >= 0.0).then_some((i, *a))
+                }
+                _ => None,
+            })
+            .collect();
+        let damped = |fs: &[(usize, i32)]| {
+            fs.iter().all(|(f, _)| {
+                jumps
+                    .get(f)
+                    .is_none_or(|a| fs.iter().any(|(g, e)| g == a && *e >= 1))
+            })
+        };
+        let uses_jump = |slots: &[usize]| slots.iter().any(|s| jumps.contains_key(s));
+        self.outputs.iter().all(|o| !jumps.contains_key(o))
+            && self.ops.iter().all(|op| match op {
+                Op::Mul(fs) => damped(fs),
+                Op::Add { terms, .. } => {
+                    !uses_jump(&terms.iter().map(|(t, _)| *t).collect::<Vec<_>>())
+                }
+                Op::Func(_, a) => !jumps.contains_key(a),
+                Op::Atan2(y, x) => {
+                    let (yi, xi) = (scratch[*y], scratch[*x]);
+                    !uses_jump(&[*y, *x]) && (xi.lo > 0.0 || yi.lo > 0.0 || yi.hi < 0.0)
+                }
+                Op::Const(_) | Op::Input(_) => true,
+            })
+    }
+
+    /// The interval value of every instruction.
+    fn interval_values(&self, inputs: &[Interval]) -> Vec<Interval> {
         assert_eq!(inputs.len(), self.n_inputs, "tape input length");
         let mut scratch: Vec<Interval> = Vec::with_capacity(self.ops.len());
         for op in &self.ops {
@@ -143,7 +196,7 @@ impl Tape {
             };
             scratch.push(v);
         }
-        self.outputs.iter().map(|&s| scratch[s]).collect()
+        scratch
     }
 
     /// Evaluate into a new vector.
@@ -180,6 +233,35 @@ mod tests {
         let e = a.add(p, q);
         let v = evaluate(&a, &[e], &[x, y], &[0.5, 2.0]).unwrap();
         assert!((v[0] - (0.5f64.sin() * 2.0 + 0.25)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn continuity_on_a_box_sees_jumping_signs_and_the_atan2_cut() {
+        let mut a = Arena::new();
+        let (x, y) = (a.symbol("x"), a.symbol("y"));
+        let iv = |lo: f64, hi: f64| Interval { lo, hi };
+        // d(|x|·x)/dx = sign(x)·x + |x|: continuous, its sign damped by x
+        let ax = a.abs(x);
+        let drag = a.mul(ax, x);
+        let d = a.jacobian(&[drag], &[x]);
+        let t = Tape::new(&a, &[x, y], &d).unwrap();
+        assert!(t.continuous_on(&[iv(-1.0, 1.0), iv(0.0, 0.0)]));
+        // sign(x) + x jumps at 0; away from 0 it does not
+        let sx = a.sign(x);
+        let jump = a.add(sx, x);
+        let t = Tape::new(&a, &[x, y], &[jump]).unwrap();
+        assert!(!t.continuous_on(&[iv(-1.0, 1.0), iv(0.0, 0.0)]));
+        assert!(t.continuous_on(&[iv(0.5, 1.0), iv(0.0, 0.0)]));
+        // sign(x)·y is not damped by x
+        let undamped = a.mul(sx, y);
+        let t = Tape::new(&a, &[x, y], &[undamped]).unwrap();
+        assert!(!t.continuous_on(&[iv(-1.0, 1.0), iv(1.0, 2.0)]));
+        // atan2 is continuous unless the box may reach x ≤ 0 with y = 0
+        let angle = a.atan2(y, x);
+        let t = Tape::new(&a, &[x, y], &[angle]).unwrap();
+        assert!(t.continuous_on(&[iv(0.1, 1.0), iv(-1.0, 1.0)]));
+        assert!(t.continuous_on(&[iv(-1.0, 1.0), iv(0.5, 1.0)]));
+        assert!(!t.continuous_on(&[iv(-1.0, 1.0), iv(-1.0, 1.0)]));
     }
 
     #[test]

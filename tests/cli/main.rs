@@ -683,38 +683,60 @@ fn an_actuated_plan_runs_in_shards_that_merge_to_the_one_process_bytes_and_repla
 #[test]
 fn certify_says_what_it_proves_for_the_torpedo_loop_and_what_it_cannot() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("cert");
-    let o = auv()
-        .args(["certify", "--scenario", "remus100-depth-step", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    // the scenario's box is too large for the enclosures: exit 1, with the numbers
-    assert_eq!(
-        o.status.code(),
-        Some(1),
-        "{stdout}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    assert!(
-        stdout.contains("not proved") && stdout.contains("(sampled)"),
-        "{stdout}"
-    );
-    let c: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("certificate.json")).unwrap())
+    let certify = |scenario: &str, out: &Path| {
+        let o = auv()
+            .args(["certify", "--scenario", scenario, "--out"])
+            .arg(out)
+            .output()
             .unwrap();
-    assert_eq!(c["status"], "not proved");
-    assert!(
-        c["proved_rate"].is_null() && c["sampled_rate"].as_f64().unwrap() > 0.0,
-        "{c}"
+        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+        let c: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("certificate.json")).unwrap())
+                .unwrap();
+        let md = std::fs::read_to_string(out.join("certificate.md")).unwrap();
+        (o.status.code(), stdout, c, md)
+    };
+    // the scenario's box near the end of the step is proved, at half the sampled rate,
+    // by the centred test (the midpoint test alone fails on the whole box)
+    let (code, stdout, c, md) = certify("remus100-depth-step", &dir.path().join("small"));
+    assert_eq!(code, Some(0), "{stdout}");
+    assert_eq!(c["status"], "proved", "{c}");
+    let (rate, sampled) = (
+        c["proved_rate"].as_f64().unwrap(),
+        c["sampled_rate"].as_f64().unwrap(),
     );
+    assert!(rate > 0.0 && (rate - 0.5 * sampled).abs() < 1e-15, "{c}");
     let margin = c["whole_box_margin"].as_array().unwrap();
     assert!(
         margin[0].as_f64().unwrap() < margin[1].as_f64().unwrap(),
         "{c}"
     );
-    let md = std::fs::read_to_string(out.join("certificate.md")).unwrap();
+    assert!(c["boxes_proved"].as_u64().unwrap() > 1, "{c}");
+    assert!(
+        md.contains("Proved: the closed loop restricted to the box"),
+        "{md}"
+    );
+    // three times that box: the metric holds at every falsification point, but the proof
+    // stays undecided within the file's budget — exit 1, with the numbers
+    let file =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/certify/remus100-depth-full-box.toml");
+    let (code, stdout, c, md) = certify(file.to_str().unwrap(), &dir.path().join("full"));
+    assert_eq!(code, Some(1), "{stdout}");
+    assert!(
+        stdout.contains("not proved")
+            && stdout.contains("after 5000 boxes")
+            && stdout.contains("(sampled)"),
+        "{stdout}"
+    );
+    assert_eq!(c["status"], "not proved");
+    assert!(
+        c["proved_rate"].is_null() && c["sampled_rate"].as_f64().unwrap() > 0.0,
+        "{c}"
+    );
+    assert!(
+        c["sampled_margin"]["smallest_eigenvalue"].as_f64().unwrap() > 0.0,
+        "{c}"
+    );
     assert!(
         md.contains("Sampled (not proved)") && !md.contains("Proved: the closed loop"),
         "{md}"

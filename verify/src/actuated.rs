@@ -17,19 +17,30 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 
 use crate::VerifyError;
+use crate::midrad::MidRad;
 use crate::sdp::{self, Feasibility};
-use crate::verified::{PdOutcome, gamma, prove_positive_definite};
+use crate::verified::{PdOutcome, UNIT_ROUNDOFF, gamma, prove_positive_definite};
 
 /// Largest depth of the branch-and-bound (a box is split at most this many times).
-pub const MAX_DEPTH: usize = 24;
-/// Most boxes the branch-and-bound examines.
+pub const MAX_DEPTH: usize = 48;
+/// Most boxes the branch-and-bound examines, unless the scenario's `max_boxes` says.
 pub const MAX_BOXES: usize = 20_000;
 /// Random samples of the box (beside its vertices and centre) for the metric search.
 pub const SAMPLES: usize = 32;
 /// The metric is searched among `I ⪯ P ⪯ cap·I`.
 pub const METRIC_CAP: f64 = 1e4;
+/// Most states of a box for the centred (vertex) test: it checks `2ⁿ` vertices.
+pub const MAX_VERTEX_STATES: usize = 12;
+/// Seeded random points of the box at which the sampled metric's inequality is checked
+/// before the proof (a failure there is a counterexample, and no proof is attempted).
+pub const FALSIFY_POINTS: usize = 4096;
+/// Rounds of the metric search: after each, the worst points where the metric fails are
+/// added to its samples (cutting planes) and the metric is searched again.
+pub const CUT_ROUNDS: usize = 12;
+/// Most points added to the samples in a round.
+pub const CUTS_PER_ROUND: usize = 16;
 /// The rate proved on the box is this fraction of the rate found on the samples (the
-/// margin the box's enclosures use up).
+/// margin the box's enclosures use up), unless the scenario's `rate_fraction` says.
 pub const RATE_MARGIN: f64 = 0.8;
 
 /// What `auv certify` reports for a closed loop of an actuated vehicle.
@@ -57,7 +68,12 @@ pub struct ClosedLoopCertificate {
     pub parameters: BTreeMap<String, f64>,
     /// The largest rate for which a metric was found on the samples (sampled, not proved).
     pub sampled_rate: Option<f64>,
-    /// The rate proved on the whole box (`RATE_MARGIN` × the sampled one), when proved.
+    /// Points of the box the metric was searched on (the initial samples and the cuts).
+    pub metric_samples: usize,
+    /// Rounds of the search (each adds the worst failing points as cuts).
+    pub cut_rounds: usize,
+    /// The rate proved on the whole box (the scenario's `rate_fraction`, default
+    /// [`RATE_MARGIN`], × the sampled one), when proved.
     pub proved_rate: Option<f64>,
     /// The metric `P` (row-major), in the box's state order.
     pub metric: Vec<f64>,
@@ -76,10 +92,26 @@ pub struct ClosedLoopCertificate {
     pub slowest_mode: Option<SlowestMode>,
     /// A point of the box where the inequality fails, if one was found.
     pub counterexample: Option<BTreeMap<String, f64>>,
+    /// The inequality at the rate to prove, checked at [`FALSIFY_POINTS`] seeded random
+    /// points of the box (computed, not proved).
+    pub sampled_margin: Option<SampledMargin>,
     /// How the claim was checked.
     pub how: String,
     /// Wall seconds (timing field).
     pub wall_seconds: f64,
+}
+
+/// `min λ_min(−(J(x)ᵀP + PJ(x) + 2λP))` over seeded random points `x` of the box: where it
+/// is negative the metric fails there, a counterexample; where positive it is evidence,
+/// not a proof (the branch-and-bound proves).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SampledMargin {
+    /// Points checked.
+    pub points: usize,
+    /// The smallest eigenvalue found.
+    pub smallest_eigenvalue: f64,
+    /// Where (the box's states).
+    pub at: BTreeMap<String, f64>,
 }
 
 /// The eigenvalue of the box-centre Jacobian with the largest real part. A constant
@@ -125,6 +157,9 @@ fn slowest_mode(j: &DMatrix<f64>, names: &[String]) -> Option<SlowestMode> {
 /// commands.
 struct LoopTapes {
     jacobian: Tape,
+    /// `∂J_rc/∂x_k` at output `(r·n + c)·n + k`: the Jacobian's slopes, for the centred
+    /// (vertex) test.
+    slopes: Tape,
     commands: Tape,
     n: usize,
 }
@@ -141,16 +176,38 @@ fn loop_tapes(
     let rates: Vec<_> = chosen.iter().map(|&i| cl.rates[i]).collect();
     let vars: Vec<_> = chosen.iter().map(|&i| cl.state[i]).collect();
     let jac = cl.arena.jacobian(&rates, &vars);
+    let slopes = cl.arena.jacobian(&jac, &vars);
     let inputs: Vec<_> = cl.state.iter().chain(&cl.parameters).copied().collect();
     let tape = |outs: &[codegen::NodeId]| {
         Tape::new(&cl.arena, &inputs, outs).map_err(|e| VerifyError::Solver(e.to_string()))
     };
     let tapes = LoopTapes {
         jacobian: tape(&jac)?,
+        slopes: tape(&slopes)?,
         commands: tape(&cl.commands)?,
         n: chosen.len(),
     };
     Ok(tapes)
+}
+
+/// The certificate's `rate_fraction` (in (0, 1)) and `max_boxes` (≥ 1), or their defaults.
+fn proof_settings(s: &sim::actuated::ActuatedScenario) -> Result<(f64, usize), VerifyError> {
+    let r = s.spec.certificate.as_ref();
+    let fraction = r.and_then(|r| r.rate_fraction).unwrap_or(RATE_MARGIN);
+    if !(fraction > 0.0 && fraction < 1.0) {
+        return Err(VerifyError::Io(format!(
+            "{}: certificate.rate_fraction = {fraction}: expected a number in (0, 1)",
+            s.source
+        )));
+    }
+    let max_boxes = r.and_then(|r| r.max_boxes).unwrap_or(MAX_BOXES);
+    if max_boxes == 0 {
+        return Err(VerifyError::Io(format!(
+            "{}: certificate.max_boxes = 0: expected at least 1",
+            s.source
+        )));
+    }
+    Ok((fraction, max_boxes))
 }
 
 /// The box's state indices and bounds, checked: known names, `lo ≤ hi`, inputs' positions
@@ -203,33 +260,82 @@ fn region(
     Ok((idx, bounds))
 }
 
+/// What a closed loop's certificate is computed from: the loop's state names, the box
+/// (its states' indices and bounds), the tapes, the held state and the parameters.
+struct LoopSetup {
+    names: Vec<String>,
+    chosen: Vec<usize>,
+    bounds: Vec<[f64; 2]>,
+    tapes: LoopTapes,
+    x0: Vec<f64>,
+    params: Vec<f64>,
+    limits: Vec<[f64; 2]>,
+    /// The rate to prove as a fraction of the sampled one, and the box budget.
+    fraction: f64,
+    max_boxes: usize,
+}
+
+impl LoopSetup {
+    fn new(s: &sim::actuated::ActuatedScenario) -> Result<LoopSetup, VerifyError> {
+        let mut names = s.plant.model().state_names.clone();
+        names.extend(s.plant.input_names().iter().cloned());
+        names.extend(
+            s.controller
+                .state_names()
+                .iter()
+                .map(|n| format!("controller.{n}")),
+        );
+        let (chosen, bounds) = region(s, &names)?;
+        let (fraction, max_boxes) = proof_settings(s)?;
+        let tapes = loop_tapes(s, &chosen)?;
+        let params: Vec<f64> = s
+            .references
+            .iter()
+            .copied()
+            .chain(s.plant.parameters().map(|(_, v)| v))
+            .collect();
+        Ok(LoopSetup {
+            names,
+            chosen,
+            bounds,
+            tapes,
+            x0: s.initial_state(),
+            params,
+            limits: s.plant.limits().to_vec(),
+            fraction,
+            max_boxes,
+        })
+    }
+
+    fn problem(&self) -> Problem<'_> {
+        Problem {
+            tapes: &self.tapes,
+            chosen: &self.chosen,
+            x0: &self.x0,
+            params: &self.params,
+            limits: self.limits.clone(),
+        }
+    }
+}
+
 /// Certify the scenario's closed loop on its `[certificate]` box.
 pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertificate, VerifyError> {
     let start = std::time::Instant::now();
-    let mut names = s.plant.model().state_names.clone();
-    names.extend(s.plant.input_names().iter().cloned());
-    names.extend(
-        s.controller
-            .state_names()
-            .iter()
-            .map(|n| format!("controller.{n}")),
+    let setup = LoopSetup::new(s)?;
+    let problem = setup.problem();
+    let LoopSetup {
+        names,
+        chosen,
+        bounds,
+        x0,
+        ..
+    } = &setup;
+    let (names, chosen, bounds, x0) = (
+        names.as_slice(),
+        chosen.as_slice(),
+        bounds.as_slice(),
+        x0.as_slice(),
     );
-    let (chosen, bounds) = region(s, &names)?;
-    let tapes = loop_tapes(s, &chosen)?;
-    let x0 = s.initial_state();
-    let params: Vec<f64> = s
-        .references
-        .iter()
-        .copied()
-        .chain(s.plant.parameters().map(|(_, v)| v))
-        .collect();
-    let problem = Problem {
-        tapes: &tapes,
-        chosen: &chosen,
-        x0: &x0,
-        params: &params,
-        limits: s.plant.limits().to_vec(),
-    };
     let mut cert = ClosedLoopCertificate {
         scenario: s.spec.name.clone(),
         model: s.plant.name().to_string(),
@@ -240,7 +346,7 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
         reason: String::new(),
         region: chosen
             .iter()
-            .zip(&bounds)
+            .zip(bounds)
             .map(|(&i, b)| (names[i].clone(), *b))
             .collect(),
         held: (0..names.len())
@@ -256,6 +362,8 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
             .chain(s.plant.parameters().map(|(n, v)| (n.to_string(), v)))
             .collect(),
         sampled_rate: None,
+        metric_samples: 0,
+        cut_rounds: 0,
         proved_rate: None,
         metric: Vec::new(),
         metric_condition: None,
@@ -264,22 +372,47 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
         max_depth_used: 0,
         slowest_mode: None,
         counterexample: None,
+        sampled_margin: None,
         how: String::new(),
         wall_seconds: 0.0,
     };
-    let jacs = problem.samples(&bounds);
     let box_names: Vec<String> = chosen.iter().map(|&i| names[i].clone()).collect();
-    cert.slowest_mode = slowest_mode(&jacs[0], &box_names);
-    let found = search_metric(&jacs)?;
-    match found {
-        None => cert.reason = "no metric with a positive rate on the samples (SDP)".into(),
-        Some((rate, p)) => {
+    let centre: Vec<f64> = bounds.iter().map(|[a, b]| 0.5 * (a + b)).collect();
+    cert.slowest_mode = slowest_mode(&problem.jacobian_at(&centre), &box_names);
+    let search = problem.search_with_cuts(bounds, setup.fraction)?;
+    cert.metric_samples = search.samples;
+    cert.cut_rounds = search.rounds;
+    match search.found {
+        None => {
+            cert.reason = format!(
+                "no metric with a positive rate on the samples (SDP, {} points after {} round(s) of cuts)",
+                search.samples, search.rounds
+            )
+        }
+        Some((rate, p, (smallest, at))) => {
             cert.sampled_rate = Some(rate);
             cert.metric = p.iter().copied().collect::<Vec<_>>();
             cert.metric_condition = condition(&p);
-            let lambda = RATE_MARGIN * rate;
-            cert.whole_box_margin = problem.margin(&bounds, &p, lambda);
-            let outcome = problem.branch_and_bound(&bounds, &p, lambda);
+            let lambda = setup.fraction * rate;
+            cert.whole_box_margin = problem.margin(bounds, &p, lambda);
+            cert.sampled_margin = Some(SampledMargin {
+                points: FALSIFY_POINTS,
+                smallest_eigenvalue: smallest,
+                at: chosen
+                    .iter()
+                    .zip(&at)
+                    .map(|(&i, v)| (names[i].clone(), *v))
+                    .collect(),
+            });
+            // a point where the inequality fails ends it: no proof can succeed
+            let outcome = match smallest < 0.0 {
+                true => Outcome {
+                    proved: 0,
+                    depth: 0,
+                    failure: Some(Failure::Counterexample(at)),
+                },
+                false => problem.branch_and_bound(bounds, &p, lambda, setup.max_boxes),
+            };
             cert.boxes_proved = outcome.proved;
             cert.max_depth_used = outcome.depth;
             match outcome.failure {
@@ -300,25 +433,28 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
                 Some(Failure::Saturation(x)) => {
                     cert.reason = format!(
                         "a command leaves its limits in the box (near {}): the clamp's kink is not covered",
-                        describe(&names, &chosen, &x)
+                        describe(names, chosen, &x)
                     );
                 }
                 Some(Failure::Undecided(x, deep)) => {
                     let limit = match deep {
                         true => format!("a box split {MAX_DEPTH} times"),
-                        false => format!("after {MAX_BOXES} boxes, a box"),
+                        false => format!("after {} boxes, a box", setup.max_boxes),
                     };
                     cert.reason = format!(
                         "undecided: {limit} is still not proved and no point of it violates the inequality (near {})",
-                        describe(&names, &chosen, &x)
+                        describe(names, chosen, &x)
                     );
                 }
             }
         }
     }
     cert.how = format!(
-        "metric: Clarabel SDP on the Jacobians at the box's centre, the centre moved to both ends of each side ({} points) and {SAMPLES} seeded random points (I ⪯ P ⪯ {METRIC_CAP:e}·I, bisection on λ); proof: interval branch-and-bound over the box with the generator's interval Jacobian of the closed loop (outward rounded), each box proved by a verified Cholesky of −(JcᵀP + PJc + 2λP) with the enclosure's radius and the rounding of forming it bounded in the 2-norm, and the commands' enclosures inside their limits; rate proved = {RATE_MARGIN} × the sampled one; states outside the box held at their values at t = 0",
+        "metric: Clarabel SDP on the Jacobians at the box's centre, the centre moved to both ends of each side ({} points) and {SAMPLES} seeded random points (I ⪯ P ⪯ {METRIC_CAP:e}·I, bisection on λ), then checked at {FALSIFY_POINTS} other seeded points and searched again with the worst failing points added, up to {CUT_ROUNDS} rounds ({} points in the end); proof: level-by-level interval branch-and-bound over the box (at most {} boxes) with the generator's interval Jacobian of the closed loop (outward rounded), in the metric's coordinates (the congruence TᵀQT, T ≈ L⁻ᵀ for P = LLᵀ, exactly triangular); a box is proved when every command's enclosure lies inside its limits and either −(JcᵀP + PJc + 2λP) at the enclosure's midpoint passes a verified Cholesky with the radius and the rounding bounded in the 2-norm, or the centred test does: J(c) + Σ ∂J/∂xₖ(c)·δₖ at each of the box's 2ⁿ vertices, the mean-value remainder from the interval slopes ∂J/∂xₖ over the box (J continuous there) and the rounding as the radius, each vertex by a verified Cholesky; rate proved = {} × the sampled one; states outside the box held at their values at t = 0",
         2 * chosen.len(),
+        cert.metric_samples,
+        setup.max_boxes,
+        setup.fraction,
     );
     cert.wall_seconds = start.elapsed().as_secs_f64();
     Ok(cert)
@@ -375,6 +511,17 @@ fn search_metric(jacs: &[DMatrix<f64>]) -> Result<Option<(f64, DMatrix<f64>)>, V
     Ok(Some((lo, best)))
 }
 
+/// A computed smallest eigenvalue and the point where it was found.
+type Margin = (f64, Vec<f64>);
+
+/// What the metric search with cuts found: the sampled rate, the metric and its smallest
+/// margin at the falsification points (with where), or nothing; and its size.
+struct MetricSearch {
+    found: Option<(f64, DMatrix<f64>, Margin)>,
+    samples: usize,
+    rounds: usize,
+}
+
 /// Why the branch-and-bound stopped short.
 enum Failure {
     Counterexample(Vec<f64>),
@@ -415,7 +562,7 @@ impl Problem<'_> {
 
     /// The centre, the centre moved to each side's ends (one side at a time), and
     /// seeded random points of the box.
-    fn samples(&self, bounds: &[[f64; 2]]) -> Vec<DMatrix<f64>> {
+    fn sample_points(&self, bounds: &[[f64; 2]]) -> Vec<Vec<f64>> {
         let centre: Vec<f64> = bounds.iter().map(|[a, b]| 0.5 * (a + b)).collect();
         let mut points = vec![centre.clone()];
         for (i, [a, b]) in bounds.iter().enumerate() {
@@ -429,70 +576,201 @@ impl Problem<'_> {
         for _ in 0..SAMPLES {
             points.push(bounds.iter().map(|[a, b]| rng.gen_range(*a..=*b)).collect());
         }
-        points.iter().map(|y| self.jacobian_at(y)).collect()
+        points
+    }
+
+    /// The metric search with cuts: a metric on the samples ([`search_metric`]), checked
+    /// at [`FALSIFY_POINTS`] points at the rate to prove; while it fails somewhere, the
+    /// worst [`CUTS_PER_ROUND`] failing points join the samples and the search runs again,
+    /// for at most [`CUT_ROUNDS`] rounds. The last metric found is returned with its
+    /// smallest margin (negative: it still fails somewhere).
+    fn search_with_cuts(
+        &self,
+        bounds: &[[f64; 2]],
+        fraction: f64,
+    ) -> Result<MetricSearch, VerifyError> {
+        let mut points = self.sample_points(bounds);
+        let mut jacs: Vec<DMatrix<f64>> = points.iter().map(|y| self.jacobian_at(y)).collect();
+        let mut rounds = 0;
+        loop {
+            rounds += 1;
+            let Some((rate, p)) = search_metric(&jacs)? else {
+                return Ok(MetricSearch {
+                    found: None,
+                    samples: points.len(),
+                    rounds,
+                });
+            };
+            let lambda = fraction * rate;
+            let mut margins = self.margins(bounds, &p, lambda);
+            margins.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let worst = margins[0].clone();
+            if worst.0 >= 0.0 || rounds == CUT_ROUNDS {
+                return Ok(MetricSearch {
+                    found: Some((rate, p, worst)),
+                    samples: points.len(),
+                    rounds,
+                });
+            }
+            for (_, y) in margins
+                .into_iter()
+                .take_while(|m| m.0 < 0.0)
+                .take(CUTS_PER_ROUND)
+            {
+                jacs.push(self.jacobian_at(&y));
+                points.push(y);
+            }
+        }
     }
 
     /// Prove the box, splitting it until every piece is proved or one fails.
-    fn branch_and_bound(&self, bounds: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> Outcome {
+    fn branch_and_bound(
+        &self,
+        bounds: &[[f64; 2]],
+        p: &DMatrix<f64>,
+        lambda: f64,
+        max_boxes: usize,
+    ) -> Outcome {
+        use rayon::prelude::*;
         let width: Vec<f64> = bounds
             .iter()
             .map(|[a, b]| (b - a).max(f64::MIN_POSITIVE))
             .collect();
-        let mut stack = vec![(bounds.to_vec(), 0usize)];
+        let (weight, command_weight) = self.side_weights(bounds, p, lambda);
+        let centre =
+            |b: &[[f64; 2]]| -> Vec<f64> { b.iter().map(|[l, h]| 0.5 * (l + h)).collect() };
         let mut out = Outcome {
             proved: 0,
             depth: 0,
             failure: None,
         };
-        let mut examined = 0usize;
-        while let Some((b, depth)) = stack.pop() {
-            examined += 1;
-            out.depth = out.depth.max(depth);
-            let centre: Vec<f64> = b.iter().map(|[l, h]| 0.5 * (l + h)).collect();
-            match self.check_box(&b, p, lambda) {
-                BoxVerdict::Proved => {
-                    out.proved += 1;
-                    continue;
-                }
-                BoxVerdict::Saturated if depth >= MAX_DEPTH => {
-                    out.failure = Some(Failure::Saturation(centre));
-                    return out;
-                }
-                _ if depth >= MAX_DEPTH || examined >= MAX_BOXES => {
-                    out.failure = Some(if self.fails_at(&centre, p, lambda) {
-                        Failure::Counterexample(centre)
-                    } else {
-                        Failure::Undecided(centre, depth >= MAX_DEPTH)
-                    });
-                    return out;
-                }
-                _ => {}
-            }
-            if self.fails_at(&centre, p, lambda) {
-                out.failure = Some(Failure::Counterexample(centre));
+        // level by level: the boxes of a level are judged in parallel, then taken in order,
+        // so the outcome does not depend on the thread count
+        let (mut level, mut examined) = (vec![bounds.to_vec()], 0usize);
+        for depth in 0.. {
+            let Some(first) = level.first() else {
+                return out;
+            };
+            out.depth = depth;
+            if examined + level.len() > max_boxes {
+                out.failure = Some(Failure::Undecided(centre(first), false));
                 return out;
             }
-            let k = (0..b.len())
-                .max_by(|&i, &j| {
-                    ((b[i][1] - b[i][0]) / width[i]).total_cmp(&((b[j][1] - b[j][0]) / width[j]))
+            examined += level.len();
+            let judged: Vec<(BoxVerdict, bool)> = level
+                .par_iter()
+                .map(|b| {
+                    let v = self.check_box(b, p, lambda);
+                    let fails =
+                        !matches!(v, BoxVerdict::Proved) && self.fails_at(&centre(b), p, lambda);
+                    (v, fails)
                 })
-                .expect("a box has a side");
-            let mid = 0.5 * (b[k][0] + b[k][1]);
-            let (mut left, mut right) = (b.clone(), b);
-            left[k][1] = mid;
-            right[k][0] = mid;
-            stack.push((left, depth + 1));
-            stack.push((right, depth + 1));
+                .collect();
+            let mut next = Vec::new();
+            for (b, (verdict, fails)) in level.into_iter().zip(judged) {
+                let suggested = match verdict {
+                    BoxVerdict::Proved => {
+                        out.proved += 1;
+                        continue;
+                    }
+                    _ if fails => {
+                        out.failure = Some(Failure::Counterexample(centre(&b)));
+                        return out;
+                    }
+                    BoxVerdict::Saturated if depth >= MAX_DEPTH => {
+                        out.failure = Some(Failure::Saturation(centre(&b)));
+                        return out;
+                    }
+                    _ if depth >= MAX_DEPTH => {
+                        out.failure = Some(Failure::Undecided(centre(&b), true));
+                        return out;
+                    }
+                    BoxVerdict::Open(k) => k,
+                    BoxVerdict::Saturated => None,
+                };
+                // the side the centred test says adds most to its remainder; else, for a box
+                // whose commands may leave their limits, where they vary most, and otherwise
+                // the side that adds most to the midpoint test's radius
+                let w = match verdict {
+                    BoxVerdict::Saturated => &command_weight,
+                    _ => &weight,
+                };
+                let score = |i: usize| w[i] * (b[i][1] - b[i][0]) / width[i];
+                let k = suggested.unwrap_or_else(|| {
+                    (0..b.len())
+                        .max_by(|&i, &j| score(i).total_cmp(&score(j)))
+                        .expect("a box has a side")
+                });
+                let mid = 0.5 * (b[k][0] + b[k][1]);
+                let (mut left, mut right) = (b.clone(), b);
+                left[k][1] = mid;
+                right[k][0] = mid;
+                next.push(left);
+                next.push(right);
+            }
+            level = next;
         }
         out
+    }
+
+    /// How much each side of the box adds on its own (the others at the centre) to the
+    /// midpoint test's radius term ([`Problem::margin`]) and to the commands' widths
+    /// relative to their limits, plus a little so that a side that adds nothing still gets
+    /// split last. A side's weight times its relative width is what the branch-and-bound
+    /// splits by, when the centred test does not say.
+    fn side_weights(
+        &self,
+        bounds: &[[f64; 2]],
+        p: &DMatrix<f64>,
+        lambda: f64,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let centre: Vec<[f64; 2]> = bounds.iter().map(|[a, b]| [0.5 * (a + b); 2]).collect();
+        let base = self.margin(&centre, p, lambda).map_or(0.0, |[_, e]| e);
+        let spread = |b: &[[f64; 2]]| -> f64 {
+            let c = self.tapes.commands.eval_interval(&self.box_arguments(b));
+            c.iter()
+                .zip(&self.limits)
+                .map(|(c, [lo, hi])| (c.hi - c.lo) / (hi - lo).max(f64::MIN_POSITIVE))
+                .sum()
+        };
+        let command_base = spread(&centre);
+        (0..bounds.len())
+            .map(|k| {
+                let mut b = centre.clone();
+                b[k] = bounds[k];
+                let e = self.margin(&b, p, lambda).map_or(f64::INFINITY, |[_, e]| e);
+                let c = spread(&b);
+                (
+                    (e - base).max(0.0) + 1e-9 * base.max(f64::MIN_POSITIVE),
+                    (c - command_base).max(0.0) + 1e-12,
+                )
+            })
+            .unzip()
     }
 
     /// Whether `−(JᵀP + PJ + 2λP)` is not positive definite at the point `y` (its
     /// smallest eigenvalue computed below zero).
     fn fails_at(&self, y: &[f64], p: &DMatrix<f64>, lambda: f64) -> bool {
+        self.margin_at(y, p, lambda) < 0.0
+    }
+
+    /// `λ_min(−(J(y)ᵀP + PJ(y) + 2λP))`, computed.
+    fn margin_at(&self, y: &[f64], p: &DMatrix<f64>, lambda: f64) -> f64 {
         let j = self.jacobian_at(y);
         let q = -(j.transpose() * p + p * &j + p * (2.0 * lambda));
-        q.symmetric_eigenvalues().min() < 0.0
+        q.symmetric_eigenvalues().min()
+    }
+
+    /// [`Problem::margin_at`] at [`FALSIFY_POINTS`] seeded random points of the box (seed
+    /// 1: other points than the metric's samples), with the points.
+    fn margins(&self, bounds: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> Vec<Margin> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        (0..FALSIFY_POINTS)
+            .map(|_| {
+                let y: Vec<f64> = bounds.iter().map(|[a, b]| rng.gen_range(*a..=*b)).collect();
+                (self.margin_at(&y, p, lambda), y)
+            })
+            .collect()
     }
 
     /// The midpoint matrix's smallest eigenvalue and the bound a box must beat (see
@@ -512,9 +790,9 @@ impl Problem<'_> {
         x
     }
 
-    /// `−(JcᵀP + PJc + 2λP)` at the midpoint of the Jacobian's enclosure over the interval
-    /// arguments `x`, and the 2-norm bound on the enclosure's radius and the rounding of
-    /// forming it.
+    /// `−(JcᵀP + PJc + 2λP)` in the metric's coordinates (see [`congruent_matrix`]) over
+    /// the Jacobian's enclosure on the interval arguments `x`: its symmetric midpoint and
+    /// the 2-norm bound on what the enclosure's radius and the rounding may take from it.
     fn box_matrix(
         &self,
         x: &[Interval],
@@ -523,27 +801,94 @@ impl Problem<'_> {
     ) -> Option<(DMatrix<f64>, f64)> {
         let n = self.tapes.n;
         let enclosure = self.tapes.jacobian.eval_interval(x);
-        if enclosure
-            .iter()
-            .any(|e| !(e.lo.is_finite() && e.hi.is_finite()))
-        {
-            return None;
+        congruent_matrix(&mid_rad(&enclosure, n, n)?, p, lambda)
+    }
+
+    /// The centred test of box `b`: every `J(x)` on the box lies in
+    /// `J(c) + Σₖ Hₖ(c)·δₖ + E`, `δ = x − c`, where `Hₖ = ∂J/∂xₖ` and `|E|` is bounded by the
+    /// enclosure of `J(c)` and `Σₖ |Hₖ(box) − Hₖ(c)|·rₖ` (mean value theorem, entry by entry,
+    /// for `J` continuous on the box; second order in the box's size). The affine part is a
+    /// convex combination of its values at the box's vertices and `Q` is affine in `J`, so
+    /// `Q ≻ 0` on the box follows from `Q ≻ 0` for every `J` within `|E|` (and the rounding)
+    /// of each vertex's affine value — each checked in the metric's coordinates by the
+    /// verified Cholesky. Tried for boxes of at most [`MAX_VERTEX_STATES`] states (2ⁿ
+    /// vertices). Also says which side adds most to `E` (where to split).
+    fn vertices_prove(&self, b: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> VertexTest {
+        let n = self.tapes.n;
+        let none = VertexTest {
+            proved: false,
+            split: None,
+        };
+        // the mean value theorem needs J continuous on the box
+        if n > MAX_VERTEX_STATES || !self.tapes.jacobian.continuous_on(&self.box_arguments(b)) {
+            return none;
         }
-        let jc = DMatrix::from_fn(n, n, |r, c| {
-            0.5 * (enclosure[r * n + c].lo + enclosure[r * n + c].hi)
+        let centre: Vec<[f64; 2]> = b.iter().map(|[lo, hi]| [0.5 * (lo + hi); 2]).collect();
+        let at_centre = self.box_arguments(&centre);
+        let (Some(jc), Some(hc), Some(hx), Some(t)) = (
+            mid_rad(&self.tapes.jacobian.eval_interval(&at_centre), n, n),
+            mid_rad(&self.tapes.slopes.eval_interval(&at_centre), n * n, n),
+            mid_rad(
+                &self.tapes.slopes.eval_interval(&self.box_arguments(b)),
+                n * n,
+                n,
+            ),
+            congruence(p),
+        ) else {
+            return none;
+        };
+        // |δₖ| ≤ rₖ (rounded up)
+        let r: Vec<f64> = b
+            .iter()
+            .zip(&centre)
+            .map(|([lo, hi], [c, _])| (hi - c).max(c - lo) * (1.0 + 4.0 * UNIT_ROUNDOFF))
+            .collect();
+        let slope = |k: usize, m: &DMatrix<f64>| DMatrix::from_fn(n, n, |i, j| m[(i * n + j, k)]);
+        // in the metric's coordinates: G = TᵀP, Cₖ = G·Hₖ(c)·T, C₀ = G·J(c)·T, K = G·T
+        let (tm, g) = (
+            MidRad::point(t.clone()),
+            MidRad::point(t.transpose()).mul(&MidRad::point(p.clone())),
+        );
+        let k_mat = g.mul(&tm);
+        let c0 = g.mul(&jc).mul(&tm);
+        let mut cs = Vec::with_capacity(n);
+        let mut remainder = Vec::with_capacity(n);
+        for k in 0..n {
+            let m = slope(k, &hc.mid);
+            // |Hₖ(box) − Hₖ(c)mid| ≤ |Hₖ(box)mid − Hₖ(c)mid| + Hₖ(box)rad
+            let gap = (slope(k, &hx.mid) - &m).abs() + slope(k, &hx.rad);
+            let e = MidRad {
+                mid: DMatrix::zeros(n, n),
+                rad: gap * r[k],
+            };
+            remainder.push(g.mul(&e).mul(&tm).rad);
+            cs.push(g.mul(&MidRad::point(m)).mul(&tm));
+        }
+        let split = (0..n).max_by(|&a, &b| remainder[a].norm().total_cmp(&remainder[b].norm()));
+        // a vertex's X = C₀ + Σ ±rₖCₖ; Q = −(X + Xᵀ) − λ(K + Kᵀ): one radius for all vertices
+        let mut x_abs = c0.mid.abs();
+        let mut x_rad = c0.rad.clone();
+        for k in 0..n {
+            x_abs += cs[k].mid.abs() * r[k];
+            x_rad += &cs[k].rad * r[k] + &remainder[k];
+        }
+        let x_rad = crate::midrad::round_up(x_rad + &x_abs * gamma(n + 2), 2 * n + 4);
+        let k_sym = (&k_mat.mid + k_mat.mid.transpose()) * lambda;
+        let q_rad = (&x_rad + x_rad.transpose())
+            + (&k_mat.rad + k_mat.rad.transpose()) * lambda
+            + (&x_abs * 2.0 + k_sym.abs()) * (4.0 * UNIT_ROUNDOFF);
+        let q_rad = crate::midrad::round_up(q_rad, 8);
+        let extra = q_rad.norm() * (1.0 + 2.0 * (q_rad.len() as f64 + 4.0) * UNIT_ROUNDOFF);
+        let proved = (0..1usize << n).all(|v| {
+            let mut x = c0.mid.clone();
+            for (k, c) in cs.iter().enumerate() {
+                let sign = if v >> k & 1 == 1 { 1.0 } else { -1.0 };
+                x += &c.mid * (sign * r[k]);
+            }
+            let q = -(&x + x.transpose()) - &k_sym;
+            matches!(prove_positive_definite(&q, extra), PdOutcome::Proved { .. })
         });
-        // the radius, rounded up, so that every J in the enclosure is within it of jc
-        let radius = DMatrix::from_fn(n, n, |r, c| {
-            let e = enclosure[r * n + c];
-            let m = jc[(r, c)];
-            (e.hi - m).max(m - e.lo) * (1.0 + 4.0 * f64::EPSILON) + f64::MIN_POSITIVE
-        });
-        let q = -(jc.transpose() * p + p * &jc + p * (2.0 * lambda));
-        let pa = p.abs();
-        let spread = radius.transpose() * &pa + &pa * &radius;
-        let forming = jc.abs().transpose() * &pa + &pa * jc.abs() + &pa * (2.0 * lambda.abs());
-        let extra = (spread.norm() + gamma(2 * n + 4) * forming.norm()) * (1.0 + 1e-12);
-        Some((q, extra))
+        VertexTest { proved, split }
     }
 
     fn check_box(&self, b: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> BoxVerdict {
@@ -556,20 +901,89 @@ impl Problem<'_> {
         if !inside {
             return BoxVerdict::Saturated;
         }
-        match self.box_matrix(&x, p, lambda) {
-            Some((q, extra)) => match prove_positive_definite(&q, extra) {
-                PdOutcome::Proved { .. } => BoxVerdict::Proved,
-                _ => BoxVerdict::Open,
-            },
-            None => BoxVerdict::Open,
+        let midpoint = self
+            .box_matrix(&x, p, lambda)
+            .map(|(q, extra)| prove_positive_definite(&q, extra));
+        if let Some(PdOutcome::Proved { .. }) = midpoint {
+            return BoxVerdict::Proved;
+        }
+        match self.vertices_prove(b, p, lambda) {
+            VertexTest { proved: true, .. } => BoxVerdict::Proved,
+            VertexTest { split, .. } => BoxVerdict::Open(split),
         }
     }
 }
 
+/// An interval enclosure (`rows × cols`, row-major) as ⟨midpoint, radius⟩, the radius
+/// rounded up; `None` when an entry is not finite.
+fn mid_rad(e: &[Interval], rows: usize, cols: usize) -> Option<MidRad> {
+    if e.iter().any(|x| !(x.lo.is_finite() && x.hi.is_finite())) {
+        return None;
+    }
+    let mid = DMatrix::from_fn(rows, cols, |r, c| {
+        let x = e[r * cols + c];
+        0.5 * (x.lo + x.hi)
+    });
+    let rad = DMatrix::from_fn(rows, cols, |r, c| {
+        let (x, m) = (e[r * cols + c], mid[(r, c)]);
+        (x.hi - m).max(m - x.lo) * (1.0 + 4.0 * UNIT_ROUNDOFF) + f64::MIN_POSITIVE
+    });
+    Some(MidRad { mid, rad })
+}
+
+/// `−(JᵀP + PJ + 2λP)` for every `J` of `j`, in the metric's coordinates: `TᵀQT` with
+/// `T ≈ L⁻ᵀ` ([`congruence`]); `Q ≻ 0` iff `TᵀQT ≻ 0` for a nonsingular `T`, and there a
+/// radius of `J` costs about `√cond(P)` times less than in the states' own coordinates.
+/// Returns the symmetric midpoint and the 2-norm bound of [`MidRad::symmetric_part`].
+fn congruent_matrix(j: &MidRad, p: &DMatrix<f64>, lambda: f64) -> Option<(DMatrix<f64>, f64)> {
+    let t = congruence(p)?;
+    let (tt, pm, t) = (
+        MidRad::point(t.transpose()),
+        MidRad::point(p.clone()),
+        MidRad::point(t),
+    );
+    let g = tt.mul(&pm);
+    let h = g.mul(j).mul(&t);
+    let k = g.mul(&t);
+    let q = h
+        .transpose()
+        .add(&h)
+        .add(&k.scale(2.0 * lambda))
+        .scale(-1.0);
+    Some(q.symmetric_part())
+}
+
+/// `T ≈ L⁻ᵀ` for the Cholesky factor `L` of `P`, made exactly upper triangular: its
+/// diagonal is non-zero, so `T` is nonsingular whatever the rounding (the congruence
+/// needs no more). `None` when `P` is not numerically positive definite.
+fn congruence(p: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = p.nrows();
+    let l = p.clone().cholesky()?.l();
+    let mut t = l
+        .transpose()
+        .solve_upper_triangular(&DMatrix::identity(n, n))?;
+    for r in 0..n {
+        for c in 0..r {
+            t[(r, c)] = 0.0;
+        }
+    }
+    (0..n)
+        .all(|i| t[(i, i)].is_finite() && t[(i, i)] != 0.0)
+        .then_some(t)
+}
+
+#[derive(Clone, Copy)]
 enum BoxVerdict {
     Proved,
     Saturated,
-    Open,
+    /// Not proved; the side to split when the centred test says which.
+    Open(Option<usize>),
+}
+
+/// What the centred test found: proved, and else the side that adds most to its remainder.
+struct VertexTest {
+    proved: bool,
+    split: Option<usize>,
 }
 
 impl ClosedLoopCertificate {
@@ -601,6 +1015,18 @@ impl ClosedLoopCertificate {
         if let Some(r) = self.sampled_rate {
             s.push_str(&format!(
                 "Sampled (not proved): a metric with rate {r:.4e} /s exists on the samples.\n\n"
+            ));
+        }
+        if let Some(m) = &self.sampled_margin {
+            let verdict = match m.smallest_eigenvalue < 0.0 {
+                true => "negative: the metric fails there, a counterexample (no proof attempted)",
+                false => {
+                    "positive: no point checked violates the inequality (evidence, not a proof)"
+                }
+            };
+            s.push_str(&format!(
+                "Computed (not proved): at {} seeded random points of the box the smallest eigenvalue of −(JᵀP + PJ + 2λP) is {:.3e}, {verdict}.\n\n",
+                m.points, m.smallest_eigenvalue
             ));
         }
         if let Some(m) = &self.slowest_mode {
@@ -658,27 +1084,118 @@ mod tests {
         assert!(c.markdown().contains("mostly in `v`"));
     }
 
-    #[test]
-    fn a_small_box_of_the_depth_plane_loop_is_proved() {
+    /// The depth-plane scenario with its box shrunk `factor` times about its centre.
+    fn depth_box_shrunk(factor: f64) -> sim::actuated::ActuatedScenario {
         let mut s = sim::actuated::ActuatedScenario::load("remus100-depth-step").unwrap();
-        // the scenario's box shrunk 1e5 times about its centre: small enough for the
-        // enclosures (docs/remus100.md gives the full box's margin)
         let r = s.spec.certificate.as_mut().unwrap();
         for b in r.states.values_mut() {
-            let (c, h) = (0.5 * (b[0] + b[1]), 0.5e-5 * (b[1] - b[0]));
+            let (c, h) = (0.5 * (b[0] + b[1]), 0.5 * (b[1] - b[0]) / factor);
             *b = [c - h, c + h];
         }
-        let c = certify(&s).unwrap();
+        s
+    }
+
+    #[test]
+    fn the_depth_plane_loop_is_proved_on_a_third_of_its_box_by_the_centred_test() {
+        let c = certify(&depth_box_shrunk(3.0)).unwrap();
         assert_eq!(c.status, "proved", "{}", c.markdown());
         let bound = c.slowest_mode.as_ref().unwrap().rate_bound;
-        assert!(c.sampled_rate.unwrap() <= bound * (1.0 + 1e-6), "{bound}");
         let (rate, sampled) = (c.proved_rate.unwrap(), c.sampled_rate.unwrap());
-        assert!(rate > 0.0 && (rate - RATE_MARGIN * sampled).abs() < 1e-15);
+        assert!(sampled <= bound * (1.0 + 1e-6), "{bound}");
+        // the scenario asks for half the sampled rate
+        assert!(rate > 0.0 && (rate - 0.5 * sampled).abs() < 1e-15);
+        // the midpoint test alone cannot prove the box: it took the centred test and splits
         let [q, e] = c.whole_box_margin.unwrap();
-        assert!(q > e, "{q} {e}");
+        assert!(q < e, "{q} {e}");
+        assert!(c.boxes_proved > 1, "{}", c.boxes_proved);
+        // the metric holds at every falsification point (evidence the search is right)
+        assert!(c.sampled_margin.as_ref().unwrap().smallest_eigenvalue > 0.0);
         assert!(
             c.markdown()
                 .contains("Proved: the closed loop restricted to the box")
         );
+    }
+
+    #[test]
+    fn a_rate_fraction_outside_0_1_and_an_empty_box_budget_are_named() {
+        for (field, value, expect) in [
+            ("rate_fraction", "1.5", "certificate.rate_fraction = 1.5"),
+            ("rate_fraction", "0", "certificate.rate_fraction = 0"),
+            ("max_boxes", "0", "certificate.max_boxes = 0"),
+        ] {
+            let mut s = depth_box_shrunk(1.0);
+            let r = s.spec.certificate.as_mut().unwrap();
+            match field {
+                "rate_fraction" => r.rate_fraction = Some(value.parse().unwrap()),
+                _ => r.max_boxes = Some(value.parse().unwrap()),
+            }
+            let e = certify(&s).err().unwrap().to_string();
+            assert!(
+                e.contains(expect) && e.contains("remus100-depth-step"),
+                "{e}"
+            );
+        }
+    }
+
+    /// The metric the SDP finds on the first samples fails elsewhere in a box three times
+    /// the scenario's; the cuts repair it.
+    #[test]
+    fn the_metric_search_adds_the_points_where_its_metric_fails() {
+        // three times the scenario's box, at the default fraction of the sampled rate
+        let mut s = depth_box_shrunk(1.0 / 3.0);
+        s.spec.certificate.as_mut().unwrap().rate_fraction = None;
+        let setup = LoopSetup::new(&s).unwrap();
+        let problem = setup.problem();
+        let points = problem.sample_points(&setup.bounds);
+        let jacs: Vec<_> = points.iter().map(|y| problem.jacobian_at(y)).collect();
+        let (rate, p) = search_metric(&jacs).unwrap().unwrap();
+        let lambda = setup.fraction * rate;
+        let first = problem.margins(&setup.bounds, &p, lambda);
+        assert!(
+            first.iter().any(|(m, _)| *m < 0.0),
+            "the first metric holds everywhere"
+        );
+        let search = problem
+            .search_with_cuts(&setup.bounds, setup.fraction)
+            .unwrap();
+        let (_, _, (smallest, _)) = search.found.unwrap();
+        assert!(
+            smallest > 0.0 && search.rounds >= 2,
+            "{smallest} {}",
+            search.rounds
+        );
+        assert!(search.samples > points.len());
+    }
+
+    /// No rate above the slowest mode holds at the box's centre, so neither test may prove
+    /// it on any box around the centre, however small.
+    #[test]
+    fn a_rate_above_the_slowest_mode_is_proved_by_neither_test() {
+        let s = depth_box_shrunk(1e4);
+        let setup = LoopSetup::new(&s).unwrap();
+        let problem = setup.problem();
+        let c = certify(&s).unwrap();
+        assert_eq!(c.status, "proved");
+        let p = DMatrix::from_row_slice(setup.chosen.len(), setup.chosen.len(), &c.metric);
+        let bound = c.slowest_mode.as_ref().unwrap().rate_bound;
+        let centre: Vec<[f64; 2]> = setup
+            .bounds
+            .iter()
+            .map(|[a, b]| [0.5 * (a + b); 2])
+            .collect();
+        for b in [setup.bounds.clone(), centre] {
+            for lambda in [1.5 * bound, 1.01 * bound] {
+                assert!(!matches!(
+                    problem.check_box(&b, &p, lambda),
+                    BoxVerdict::Proved
+                ));
+                assert!(!problem.vertices_prove(&b, &p, lambda).proved);
+            }
+            // and the rate it proved is proved again on the same box
+            assert!(matches!(
+                problem.check_box(&b, &p, c.proved_rate.unwrap()),
+                BoxVerdict::Proved
+            ));
+        }
     }
 }

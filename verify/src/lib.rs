@@ -28,6 +28,7 @@ pub mod certify;
 pub mod check;
 pub mod excite;
 pub mod export_check;
+pub mod midrad;
 pub mod paper;
 pub mod sdp;
 pub mod torpedo;

@@ -95,6 +95,13 @@ pub struct GuidanceSpec {
 pub struct RegionSpec {
     /// `name = [lo, hi]` for each state of the box.
     pub states: BTreeMap<String, [f64; 2]>,
+    /// The rate to prove as a fraction of the rate found on the samples, in (0, 1)
+    /// (default 0.8): a lower one leaves the proof more margin.
+    #[serde(default)]
+    pub rate_fraction: Option<f64>,
+    /// Most boxes the branch-and-bound examines (default 20 000).
+    #[serde(default)]
+    pub max_boxes: Option<usize>,
 }
 
 /// `[initial]`.
