@@ -111,8 +111,9 @@ fn registries(names: &[String], identifiable_names: &[String]) -> String {
 
 /// The compiled module of the actuated model at `path` (its module name and source), with
 /// every controller file in `controllers_dir` written for it (`plant = NAME`).
-/// One exported controller's in-tree texts: name, `src/kernels.rs`, `src/controller.rs`.
-type ExportedController = (String, String, String);
+/// One exported controller's in-tree texts: name, then `src/kernels.rs` and
+/// `src/controller.rs` in f64 and in f32.
+type ExportedController = (String, [(String, String); 2]);
 
 fn actuated_module(
     path: &Path,
@@ -149,10 +150,14 @@ fn actuated_module(
     let exported = controllers
         .iter()
         .map(|c| {
-            let kernels = codegen::export_actuated::controller_kernels_source(c)
-                .unwrap_or_else(|e| fail(&format!("{}: cannot export: {e}", c.file)));
-            let runtime = codegen::export_actuated::controller_runtime_source(&model, c);
-            (c.name.clone(), kernels, runtime)
+            let texts = [codegen::emit::Float::F64, codegen::emit::Float::F32].map(|float| {
+                let kernels = codegen::export_actuated::controller_kernels_source_in(c, float)
+                    .unwrap_or_else(|e| fail(&format!("{}: cannot export: {e}", c.file)));
+                let runtime =
+                    codegen::export_actuated::controller_runtime_source_in(&model, c, float);
+                (kernels, runtime)
+            });
+            (c.name.clone(), texts)
         })
         .collect();
     (module, source, exported)
@@ -166,20 +171,24 @@ fn actuated_module_text(
     exported: Vec<ExportedController>,
     outputs: &mut Vec<(String, String)>,
 ) -> String {
-    let mut export = String::new();
-    for (name, kernels, runtime) in exported {
-        let (k, c) = (
-            format!("{module}_export_{name}_kernels.rs"),
-            format!("{module}_export_{name}_controller.rs"),
-        );
-        export.push_str(&format!(
-            "#[doc = \"In-tree copy of the exported controller `{name}`: the `src/kernels.rs` and `src/controller.rs` that `auv export` writes.\"]\npub mod {name} {{ pub mod kernels {{ include!(concat!(env!(\"OUT_DIR\"), \"/{k}\")); }}\ninclude!(concat!(env!(\"OUT_DIR\"), \"/{c}\"));\n/// The exported `src/kernels.rs` text.\npub const KERNELS_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{k}\"));\n/// The exported `src/controller.rs` text.\npub const CONTROLLER_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{c}\")); }}\n"
-        ));
-        outputs.push((k, kernels));
-        outputs.push((c, runtime));
+    let mut export = [String::new(), String::new()];
+    for (name, texts) in exported {
+        for ((float, (kernels, runtime)), text) in ["f64", "f32"].iter().zip(texts).zip(&mut export)
+        {
+            let (k, c) = (
+                format!("{module}_export_{name}_{float}_kernels.rs"),
+                format!("{module}_export_{name}_{float}_controller.rs"),
+            );
+            text.push_str(&format!(
+                "#[doc = \"In-tree copy of the exported controller `{name}` in {float}: the `src/kernels.rs` and `src/controller.rs` that `auv export` writes.\"]\npub mod {name} {{ pub mod kernels {{ include!(concat!(env!(\"OUT_DIR\"), \"/{k}\")); }}\ninclude!(concat!(env!(\"OUT_DIR\"), \"/{c}\"));\n/// The exported `src/kernels.rs` text.\npub const KERNELS_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{k}\"));\n/// The exported `src/controller.rs` text.\npub const CONTROLLER_SOURCE: &str = include_str!(concat!(env!(\"OUT_DIR\"), \"/{c}\")); }}\n"
+            ));
+            outputs.push((k, kernels));
+            outputs.push((c, runtime));
+        }
     }
+    let [export, export_f32] = export;
     format!(
-        "#[doc = \"Compiled kernels of the actuated model `{rel}` and its controller files.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {module} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{module}.rs\"));\n/// The exported controllers (`auv export` of a controller file), compiled in-tree.\npub mod export {{\n{export}}} }}\n"
+        "#[doc = \"Compiled kernels of the actuated model `{rel}` and its controller files.\"]\n#[allow(unused_variables, dead_code, non_snake_case, clippy::all, clippy::pedantic)]\npub mod {module} {{ include!(concat!(env!(\"OUT_DIR\"), \"/{module}.rs\"));\n/// The exported controllers (`auv export` of a controller file), compiled in-tree.\npub mod export {{\n{export}}}\n/// The same in f32.\npub mod export_f32 {{\n{export_f32}}} }}\n"
     )
 }
 

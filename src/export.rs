@@ -137,12 +137,6 @@ pub fn export(req: &ExportRequest) -> Result<ExitCode> {
 /// as defaults, and the sampled closed-loop check at `--period` in `closed-loop.md`; exit
 /// non-zero (the package written) when the sampled loop does not track.
 fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCode> {
-    if req.dialect == Dialect::Rust && req.float != Float::F64 {
-        bail!(
-            "--lang rust --float {}: a controller file exports as Rust in f64, or as C in f64 or f32 (--lang c)",
-            req.float.name()
-        );
-    }
     let s = sim::actuated::closed_loop::ActuatedScenario::load(scenario)?;
     let controller = codegen::ControllerModel::from_str(
         s.controller.text(),
@@ -157,14 +151,14 @@ fn export_controller_file(req: &ExportRequest, scenario: &str) -> Result<ExitCod
         waypoints: s.waypoints.clone(),
     };
     let files = match req.dialect {
-        Dialect::Rust => codegen::export_actuated::export_controller_package(&export)?,
+        Dialect::Rust => codegen::export_actuated::export_controller_package(&export, req.float)?,
         Dialect::C => codegen::export_actuated_c::export_controller_c(&export, req.float)?,
     };
     let check = write_package(&req.out, &files, req.no_check, |_| {
         let c = verify::torpedo::sampled::check(&s, req.period, req.track_bound)?;
         let mut md = c.markdown();
         if req.float == Float::F32 {
-            md.push_str("\nThis check runs the sampled controller in f64 (the Rust export's arithmetic, which the C f64 build equals bit for bit); the f32 build's commands differ from it by rounding, which the check does not cover.\n");
+            md.push_str("\nThis check runs the sampled controller in f64 (the f64 export's arithmetic: the Rust and C f64 builds equal it bit for bit); the f32 build's commands (Rust and C equal bit for bit) differ from it by rounding, which the check does not cover.\n");
         }
         Ok((c, md))
     })?;

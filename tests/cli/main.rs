@@ -994,13 +994,30 @@ fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_
     assert!(
         std::fs::read_to_string(c32.join("closed-loop.md"))
             .unwrap()
-            .contains("the f32 build's commands differ from it by rounding")
+            .contains(
+                "the f32 build's commands (Rust and C equal bit for bit) differ from it by rounding"
+            )
     );
-    // Rust in f32 of a controller file: refused, nothing written
-    let never = dir.path().join("never");
-    let o = export(&[&heading[..], &["--float", "f32"]].concat(), &never);
-    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("Rust in f64"));
-    assert!(!never.exists());
+    // Rust in f32: the in-tree f32 copy's text (which equals the C float build bit for
+    // bit, tests/tests/embedded.rs), clippy-clean, no f64 anywhere
+    use generated::remus100_actuated::export_f32::remus100_autopilot as autopilot32;
+    let r32 = dir.path().join("r32");
+    let o = export(&[&heading[..], &["--float", "f32"]].concat(), &r32);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |f: &str| std::fs::read_to_string(r32.join(f)).unwrap();
+    assert!(read("src/kernels.rs") == autopilot32::KERNELS_SOURCE);
+    assert!(read("src/controller.rs") == autopilot32::CONTROLLER_SOURCE);
+    for f in ["src/kernels.rs", "src/controller.rs", "src/defaults.rs"] {
+        assert!(!read(f).contains("f64"), "{f}");
+    }
+    assert!(read("Cargo.toml").contains("(f32, no_std)"));
+    let o = cargo()
+        .args(["clippy", "--offline", "--quiet", "--", "-D", "warnings"])
+        .current_dir(&r32)
+        .env("CARGO_TARGET_DIR", dir.path().join("target"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

@@ -320,9 +320,46 @@ macro_rules! rust_export_replies {
     }};
 }
 
+/// [`rust_export_replies`] for the in-tree f32 export: the frames, the period, the
+/// references and the waypoints rounded to f32 as the C harness rounds them, the replies
+/// widened back to f64 (exactly).
+macro_rules! rust_f32_export_replies {
+    ($module:ident, $s:expr, $states:expr, $dt:expr, $guided:tt) => {{
+        let states: Vec<[f32; 12]> = $states.iter().map(|x| x.map(|v| v as f32)).collect();
+        let refs: Vec<f32> = $s.references.iter().map(|v| *v as f32).collect();
+        let refs = refs.try_into().unwrap();
+        let widen = |v: &[f32]| v.iter().map(|x| f64::from(*x)).collect::<Vec<f64>>();
+        let mut out = Vec::new();
+        rust_f32_export_replies!(@run $module, $s, states, refs, $dt, widen, out, $guided);
+        out
+    }};
+    (@run $module:ident, $s:expr, $states:ident, $refs:ident, $dt:expr, $widen:ident, $out:ident, guided) => {
+        let waypoints: Vec<[f32; $module::WAYPOINT_DIM]> = $s
+            .waypoints
+            .iter()
+            .map(|w| std::array::from_fn(|i| w[i] as f32))
+            .collect();
+        let mut c = $module::Controller::new(&$states[0], &$refs, &waypoints).unwrap();
+        for x in &$states {
+            let cmd = c.step($dt as f32, x).unwrap();
+            $out.push(($widen(&cmd), $widen(c.states()), c.leg() as f64));
+        }
+    };
+    (@run $module:ident, $s:expr, $states:ident, $refs:ident, $dt:expr, $widen:ident, $out:ident, plain) => {
+        let mut c = $module::Controller::new(&$states[0], &$refs).unwrap();
+        for x in &$states {
+            let cmd = c.step($dt as f32, x).unwrap();
+            $out.push(($widen(&cmd), $widen(c.states()), -1.0));
+        }
+    };
+}
+
 #[test]
-fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_near_it_in_f32() {
+fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_in_f32() {
     use generated::remus100_actuated::export::{remus100_alos, remus100_autopilot};
+    use generated::remus100_actuated::export_f32::{
+        remus100_alos as alos32, remus100_autopilot as autopilot32,
+    };
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     if !have(&cc, "gcc") {
         return;
@@ -334,6 +371,10 @@ fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_near_it_in_f
         let rust = match scenario {
             "remus100-lawnmower" => rust_export_replies!(remus100_alos, s, &states, dt, guided),
             _ => rust_export_replies!(remus100_autopilot, s, &states, dt, plain),
+        };
+        let rust32 = match scenario {
+            "remus100-lawnmower" => rust_f32_export_replies!(alos32, s, &states, dt, guided),
+            _ => rust_f32_export_replies!(autopilot32, s, &states, dt, plain),
         };
         for float in [Float::F64, Float::F32] {
             let (pkg, _) = controller_file_package(dir.path(), scenario, float);
@@ -367,10 +408,19 @@ fn controller_files_export_as_c_equal_to_the_rust_export_in_f64_and_near_it_in_f
                         worst = worst.max((a - b).abs() / (1.0 + b.abs()));
                     }
                     legs_differ += usize::from(c[1 + m + n] != *leg);
+                    // the Rust f32 export is the C float build, bit for bit
+                    let (cmd32, own32, leg32) = &rust32[k];
+                    for (a, b) in c[1..].iter().zip(cmd32.iter().chain(own32).chain([leg32])) {
+                        assert_eq!(
+                            a.to_bits(),
+                            b.to_bits(),
+                            "{scenario} f32 step {k}: C {a} vs Rust {b}"
+                        );
+                    }
                 }
             }
             println!(
-                "{scenario} {}: {} steps of {dt} s; largest relative command difference from the Rust f64 export {worst:.2e}, {legs_differ} steps on another leg",
+                "{scenario} {}: {} steps of {dt} s, equal to the Rust export in the same type bit for bit; largest relative command difference from the Rust f64 export {worst:.2e}, {legs_differ} steps on another leg",
                 float.name(),
                 rust.len()
             );
