@@ -78,6 +78,19 @@ fn esc(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// A figure of `panels` as the file `file`: `(columns, panel width, panel height)`.
+fn figure_block(
+    file: &str,
+    title: &str,
+    panels: &[Panel],
+    (columns, w, h): (usize, f64, f64),
+) -> Block {
+    Block::Figure {
+        file: file.into(),
+        svg: figure(title, panels, columns, w, h),
+    }
+}
+
 /// Most order statistics an ECDF curve is drawn through.
 const ECDF_POINTS: usize = 1000;
 /// Most markers of the scatter figure.
@@ -354,16 +367,12 @@ impl Report {
                 "Each curve is drawn through {ECDF_POINTS} evenly spaced order statistics of the samples (the tables above use every sample)."
             )));
         }
-        b.push(Block::Figure {
-            file: "figures/ecdf.svg".into(),
-            svg: figure(
-                "Empirical distribution functions of the metrics",
-                &panels,
-                2,
-                420.0,
-                280.0,
-            ),
-        });
+        b.push(figure_block(
+            "figures/ecdf.svg",
+            "Empirical distribution functions of the metrics",
+            &panels,
+            (2, 420.0, 280.0),
+        ));
         Report::scatter(b, t)
     }
 
@@ -417,16 +426,12 @@ impl Report {
         b.push(Block::Para(format!(
             "The RMS position error against `{col}`, the varied quantity with the largest rank correlation with it{drawn}:"
         )));
-        b.push(Block::Figure {
-            file: "figures/scatter.svg".into(),
-            svg: figure(
-                "The headline metric against its most influential varied quantity",
-                &[p],
-                1,
-                640.0,
-                360.0,
-            ),
-        });
+        b.push(figure_block(
+            "figures/scatter.svg",
+            "The headline metric against its most influential varied quantity",
+            &[p],
+            (1, 640.0, 360.0),
+        ));
         Ok(())
     }
 
@@ -554,16 +559,12 @@ impl Report {
         });
         let right = bound.max(*errors.last().expect("non-empty"));
         p.x_range = Some((0.0, 1.1 * right));
-        self.blocks.push(Block::Figure {
-            file: "figures/tube.svg".into(),
-            svg: figure(
-                "The robust tube's bound over the distribution of observed errors",
-                &[p],
-                1,
-                640.0,
-                360.0,
-            ),
-        });
+        self.blocks.push(figure_block(
+            "figures/tube.svg",
+            "The robust tube's bound over the distribution of observed errors",
+            &[p],
+            (1, 640.0, 360.0),
+        ));
     }
 
     /// The figures as `(relative path, SVG)`.
