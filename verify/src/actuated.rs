@@ -1010,11 +1010,12 @@ impl ClosedLoopCertificate {
             ));
         }
         if let Some([q, e]) = self.whole_box_margin {
-            s.push_str(&format!("On the whole box the midpoint matrix's smallest eigenvalue is {q:.3e} against {e:.3e} that the enclosure's radius and the rounding may take (a box is proved when the first is larger).\n\n"));
+            s.push_str(&format!("On the whole box, in the metric's coordinates, the midpoint test's matrix has smallest eigenvalue {q:.3e} against {e:.3e} that the enclosure's radius and the rounding may take (the midpoint test proves a box when the first is larger; otherwise the centred test at the box's vertices may, or the box is split).\n\n"));
         }
         if let Some(r) = self.sampled_rate {
             s.push_str(&format!(
-                "Sampled (not proved): a metric with rate {r:.4e} /s exists on the samples.\n\n"
+                "Sampled (not proved): a metric with rate {r:.4e} /s exists on the samples ({} points, after {} round(s) of the search with cuts).\n\n",
+                self.metric_samples, self.cut_rounds
             ));
         }
         if let Some(m) = &self.sampled_margin {
