@@ -477,7 +477,12 @@ fn condition(p: &DMatrix<f64>) -> Option<f64> {
 }
 
 /// Bisection on `λ` for a metric on the samples; `None` when none has a positive rate.
-fn search_metric(jacs: &[DMatrix<f64>]) -> Result<Option<(f64, DMatrix<f64>)>, VerifyError> {
+/// With the rate known to be at most `upper` (a search on fewer samples found it),
+/// `upper` itself is tried first, then the bisection runs below it.
+fn search_metric_at_most(
+    jacs: &[DMatrix<f64>],
+    upper: Option<f64>,
+) -> Result<Option<(f64, DMatrix<f64>)>, VerifyError> {
     let feasible = |lambda: f64| -> Result<Option<DMatrix<f64>>, VerifyError> {
         let ans = sdp::metric_feasible(jacs, lambda, METRIC_CAP, sdp::DEFAULT_MAX_ITER)?;
         Ok(match ans.verdict {
@@ -490,11 +495,18 @@ fn search_metric(jacs: &[DMatrix<f64>]) -> Result<Option<(f64, DMatrix<f64>)>, V
             _ => None,
         })
     };
+    if let Some(u) = upper
+        && let Some(p) = feasible(u)?
+    {
+        return Ok(Some((u, p)));
+    }
     let Some(mut best) = feasible(1e-4)? else {
         return Ok(None);
     };
-    let (mut lo, mut hi) = (1e-4, 1.0);
-    while let Some(p) = feasible(hi)? {
+    let (mut lo, mut hi) = (1e-4, upper.unwrap_or(1.0));
+    while upper.is_none()
+        && let Some(p) = feasible(hi)?
+    {
         (lo, best) = (hi, p);
         hi *= 2.0;
         if hi > 1e3 {
@@ -591,10 +603,10 @@ impl Problem<'_> {
     ) -> Result<MetricSearch, VerifyError> {
         let mut points = self.sample_points(bounds);
         let mut jacs: Vec<DMatrix<f64>> = points.iter().map(|y| self.jacobian_at(y)).collect();
-        let mut rounds = 0;
+        let (mut rounds, mut upper) = (0, None);
         loop {
             rounds += 1;
-            let Some((rate, p)) = search_metric(&jacs)? else {
+            let Some((rate, p)) = search_metric_at_most(&jacs, upper)? else {
                 return Ok(MetricSearch {
                     found: None,
                     samples: points.len(),
@@ -612,6 +624,7 @@ impl Problem<'_> {
                     rounds,
                 });
             }
+            upper = Some(rate);
             for (_, y) in margins
                 .into_iter()
                 .take_while(|m| m.0 < 0.0)
@@ -1149,7 +1162,7 @@ mod tests {
         let problem = setup.problem();
         let points = problem.sample_points(&setup.bounds);
         let jacs: Vec<_> = points.iter().map(|y| problem.jacobian_at(y)).collect();
-        let (rate, p) = search_metric(&jacs).unwrap().unwrap();
+        let (rate, p) = search_metric_at_most(&jacs, None).unwrap().unwrap();
         let lambda = setup.fraction * rate;
         let first = problem.margins(&setup.bounds, &p, lambda);
         assert!(
