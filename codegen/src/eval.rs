@@ -138,6 +138,11 @@ impl Tape {
     /// gradients (a `sign` that straddles 0 encloses `[−1, 1]`, the generalized gradient of
     /// `|x|` at 0) — what a mean-value argument over the box needs.
     pub fn continuous_on(&self, inputs: &[Interval]) -> bool {
+        self.eval_interval_and_continuity(inputs).1
+    }
+
+    /// [`Tape::eval_interval`] and [`Tape::continuous_on`] from one interval evaluation.
+    pub fn eval_interval_and_continuity(&self, inputs: &[Interval]) -> (Vec<Interval>, bool) {
         let scratch = self.interval_values(inputs);
         // the jumping signs: slot → the slot of their argument
         let jumps: std::collections::HashMap<usize, usize> = self
@@ -152,6 +157,7 @@ impl Tape {
                 _ => None,
             })
             .collect();
+        let jumping = |s: &usize| jumps.contains_key(s);
         let damped = |fs: &[(usize, i32)]| {
             fs.iter().all(|(f, _)| {
                 jumps
@@ -159,20 +165,24 @@ impl Tape {
                     .is_none_or(|a| fs.iter().any(|(g, e)| g == a && *e >= 1))
             })
         };
-        let uses_jump = |slots: &[usize]| slots.iter().any(|s| jumps.contains_key(s));
-        self.outputs.iter().all(|o| !jumps.contains_key(o))
-            && self.ops.iter().all(|op| match op {
-                Op::Mul(fs) => damped(fs),
-                Op::Add { terms, .. } => {
-                    !uses_jump(&terms.iter().map(|(t, _)| *t).collect::<Vec<_>>())
-                }
-                Op::Func(_, a) => !jumps.contains_key(a),
-                Op::Atan2(y, x) => {
-                    let (yi, xi) = (scratch[*y], scratch[*x]);
-                    !uses_jump(&[*y, *x]) && (xi.lo > 0.0 || yi.lo > 0.0 || yi.hi < 0.0)
-                }
-                Op::Const(_) | Op::Input(_) => true,
-            })
+        let continuous = jumps.is_empty()
+            || (!self.outputs.iter().any(jumping)
+                && self.ops.iter().all(|op| match op {
+                    Op::Mul(fs) => damped(fs),
+                    Op::Add { terms, .. } => !terms.iter().any(|(t, _)| jumping(t)),
+                    Op::Func(_, a) => !jumping(a),
+                    Op::Atan2(y, x) => !jumping(y) && !jumping(x),
+                    Op::Const(_) | Op::Input(_) => true,
+                }));
+        let no_cut = self.ops.iter().all(|op| match op {
+            Op::Atan2(y, x) => {
+                let (yi, xi) = (scratch[*y], scratch[*x]);
+                xi.lo > 0.0 || yi.lo > 0.0 || yi.hi < 0.0
+            }
+            _ => true,
+        });
+        let values = self.outputs.iter().map(|&s| scratch[s]).collect();
+        (values, continuous && no_cut)
     }
 
     /// The interval value of every instruction.

@@ -887,6 +887,9 @@ pub fn merge_parts_in_groups<W: std::io::Write + Send>(
         cursors.push(PartCursor::new(file, path, &m.samples)?);
     }
     let like = cursors[0].rows.select(&[]);
+    for c in &cursors {
+        c.check_columns(&like)?;
+    }
     let mut heap = std::collections::BinaryHeap::new();
     for (k, c) in cursors.iter_mut().enumerate() {
         if let Some(head) = c.head(&like)? {
@@ -941,6 +944,8 @@ struct PartCursor {
 
 impl PartCursor {
     fn new(file: ParquetFile, path: PathBuf, samples: &[usize]) -> Result<PartCursor, SweepError> {
+        // every part's groups are checked against the first part's first group's columns
+        // as they are read ([`PartCursor::head`]); this first group is the reference
         let rows = file.group(0).map_err(|e| io_err(&path, e))?;
         Ok(PartCursor {
             file,
@@ -974,12 +979,7 @@ impl PartCursor {
                 .group(self.next)
                 .map_err(|e| io_err(&self.path, e))?;
             (self.next, self.at) = (self.next + 1, 0);
-        }
-        if !self.rows.same_columns(like) {
-            return Err(io_err(
-                &self.path,
-                "its columns differ from the other parts'",
-            ));
+            self.check_columns(like)?;
         }
         let sample = self.rows.i64s("sample").and_then(|s| s[self.at]);
         let due = self.samples.get(self.taken).map(|&k| k as i64);
@@ -993,6 +993,19 @@ impl PartCursor {
         }
         self.taken += 1;
         Ok(sample)
+    }
+}
+
+impl PartCursor {
+    /// The current row group has the columns of `like`, or the part is named.
+    fn check_columns(&self, like: &Table) -> Result<(), SweepError> {
+        match self.rows.same_columns(like) {
+            true => Ok(()),
+            false => Err(io_err(
+                &self.path,
+                "its columns differ from the other parts'",
+            )),
+        }
     }
 }
 

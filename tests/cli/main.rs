@@ -954,13 +954,7 @@ fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_
     assert!(read("src/lib.rs").contains("#![no_std]"));
     assert!(read("src/defaults.rs").contains("DEFAULT_WAYPOINTS: [[f64; 3]; 18]"));
     assert!(read("closed-loop.md").contains("sampled every 0.02 s"));
-    let o = cargo()
-        .args(["clippy", "--offline", "--quiet", "--", "-D", "warnings"])
-        .current_dir(&pkg)
-        .env("CARGO_TARGET_DIR", dir.path().join("target"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    clippy_clean(&pkg, &dir.path().join("target"));
     // a period at which the depth loop degrades: written, said, exit 1
     let slow = dir.path().join("slow");
     let o = export(
@@ -1011,10 +1005,15 @@ fn controller_files_export_as_clippy_clean_no_std_crates_and_the_check_sets_the_
         assert!(!read(f).contains("f64"), "{f}");
     }
     assert!(read("Cargo.toml").contains("(f32, no_std)"));
+    clippy_clean(&r32, &dir.path().join("target"));
+}
+
+/// `cargo clippy -D warnings` passes on the exported crate at `pkg`.
+fn clippy_clean(pkg: &Path, target: &Path) {
     let o = cargo()
         .args(["clippy", "--offline", "--quiet", "--", "-D", "warnings"])
-        .current_dir(&r32)
-        .env("CARGO_TARGET_DIR", dir.path().join("target"))
+        .current_dir(pkg)
+        .env("CARGO_TARGET_DIR", target)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -313,7 +313,7 @@ impl LoopSetup {
             chosen: &self.chosen,
             x0: &self.x0,
             params: &self.params,
-            limits: self.limits.clone(),
+            limits: &self.limits,
         }
     }
 }
@@ -323,19 +323,7 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
     let start = std::time::Instant::now();
     let setup = LoopSetup::new(s)?;
     let problem = setup.problem();
-    let LoopSetup {
-        names,
-        chosen,
-        bounds,
-        x0,
-        ..
-    } = &setup;
-    let (names, chosen, bounds, x0) = (
-        names.as_slice(),
-        chosen.as_slice(),
-        bounds.as_slice(),
-        x0.as_slice(),
-    );
+    let (names, chosen, bounds, x0) = (&setup.names, &setup.chosen, &setup.bounds, &setup.x0);
     let mut cert = ClosedLoopCertificate {
         scenario: s.spec.name.clone(),
         model: s.plant.name().to_string(),
@@ -394,7 +382,10 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
             cert.metric = p.iter().copied().collect::<Vec<_>>();
             cert.metric_condition = condition(&p);
             let lambda = setup.fraction * rate;
-            cert.whole_box_margin = problem.margin(bounds, &p, lambda);
+            let frame = Frame::new(&p);
+            cert.whole_box_margin = frame
+                .as_ref()
+                .and_then(|f| problem.margin(bounds, f, lambda));
             cert.sampled_margin = Some(SampledMargin {
                 points: FALSIFY_POINTS,
                 smallest_eigenvalue: smallest,
@@ -405,13 +396,17 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
                     .collect(),
             });
             // a point where the inequality fails ends it: no proof can succeed
-            let outcome = match smallest < 0.0 {
-                true => Outcome {
-                    proved: 0,
-                    depth: 0,
-                    failure: Some(Failure::Counterexample(at)),
-                },
-                false => problem.branch_and_bound(bounds, &p, lambda, setup.max_boxes),
+            let stop = |failure| Outcome {
+                proved: 0,
+                depth: 0,
+                failure: Some(failure),
+            };
+            let outcome = match (smallest < 0.0, &frame) {
+                (true, _) => stop(Failure::Counterexample(at)),
+                (false, None) => stop(Failure::MetricNotDefinite),
+                (false, Some(f)) => {
+                    problem.branch_and_bound(bounds, (&p, f), lambda, setup.max_boxes)
+                }
             };
             cert.boxes_proved = outcome.proved;
             cert.max_depth_used = outcome.depth;
@@ -429,6 +424,10 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
                             .map(|(&i, v)| (names[i].clone(), *v))
                             .collect(),
                     );
+                }
+                Some(Failure::MetricNotDefinite) => {
+                    cert.reason =
+                        "the metric found is not numerically positive definite (its Cholesky factorisation fails)".into();
                 }
                 Some(Failure::Saturation(x)) => {
                     cert.reason = format!(
@@ -537,6 +536,8 @@ struct MetricSearch {
 /// Why the branch-and-bound stopped short.
 enum Failure {
     Counterexample(Vec<f64>),
+    /// The metric's Cholesky factorisation fails: there is no frame to prove in.
+    MetricNotDefinite,
     Saturation(Vec<f64>),
     /// Still open: split `MAX_DEPTH` times (`true`) or `MAX_BOXES` examined (`false`).
     Undecided(Vec<f64>, bool),
@@ -554,7 +555,7 @@ struct Problem<'a> {
     chosen: &'a [usize],
     x0: &'a [f64],
     params: &'a [f64],
-    limits: Vec<[f64; 2]>,
+    limits: &'a [[f64; 2]],
 }
 
 impl Problem<'_> {
@@ -640,7 +641,7 @@ impl Problem<'_> {
     fn branch_and_bound(
         &self,
         bounds: &[[f64; 2]],
-        p: &DMatrix<f64>,
+        (p, f): (&DMatrix<f64>, &Frame),
         lambda: f64,
         max_boxes: usize,
     ) -> Outcome {
@@ -649,7 +650,7 @@ impl Problem<'_> {
             .iter()
             .map(|[a, b]| (b - a).max(f64::MIN_POSITIVE))
             .collect();
-        let (weight, command_weight) = self.side_weights(bounds, p, lambda);
+        let (weight, command_weight) = self.side_weights(bounds, f, lambda);
         let centre =
             |b: &[[f64; 2]]| -> Vec<f64> { b.iter().map(|[l, h]| 0.5 * (l + h)).collect() };
         let mut out = Outcome {
@@ -673,7 +674,7 @@ impl Problem<'_> {
             let judged: Vec<(BoxVerdict, bool)> = level
                 .par_iter()
                 .map(|b| {
-                    let v = self.check_box(b, p, lambda);
+                    let v = self.check_box(b, f, lambda);
                     let fails =
                         !matches!(v, BoxVerdict::Proved) && self.fails_at(&centre(b), p, lambda);
                     (v, fails)
@@ -731,18 +732,13 @@ impl Problem<'_> {
     /// relative to their limits, plus a little so that a side that adds nothing still gets
     /// split last. A side's weight times its relative width is what the branch-and-bound
     /// splits by, when the centred test does not say.
-    fn side_weights(
-        &self,
-        bounds: &[[f64; 2]],
-        p: &DMatrix<f64>,
-        lambda: f64,
-    ) -> (Vec<f64>, Vec<f64>) {
+    fn side_weights(&self, bounds: &[[f64; 2]], f: &Frame, lambda: f64) -> (Vec<f64>, Vec<f64>) {
         let centre: Vec<[f64; 2]> = bounds.iter().map(|[a, b]| [0.5 * (a + b); 2]).collect();
-        let base = self.margin(&centre, p, lambda).map_or(0.0, |[_, e]| e);
+        let base = self.margin(&centre, f, lambda).map_or(0.0, |[_, e]| e);
         let spread = |b: &[[f64; 2]]| -> f64 {
             let c = self.tapes.commands.eval_interval(&self.box_arguments(b));
             c.iter()
-                .zip(&self.limits)
+                .zip(self.limits)
                 .map(|(c, [lo, hi])| (c.hi - c.lo) / (hi - lo).max(f64::MIN_POSITIVE))
                 .sum()
         };
@@ -751,7 +747,7 @@ impl Problem<'_> {
             .map(|k| {
                 let mut b = centre.clone();
                 b[k] = bounds[k];
-                let e = self.margin(&b, p, lambda).map_or(f64::INFINITY, |[_, e]| e);
+                let e = self.margin(&b, f, lambda).map_or(f64::INFINITY, |[_, e]| e);
                 let c = spread(&b);
                 (
                     (e - base).max(0.0) + 1e-9 * base.max(f64::MIN_POSITIVE),
@@ -788,9 +784,16 @@ impl Problem<'_> {
 
     /// The midpoint matrix's smallest eigenvalue and the bound a box must beat (see
     /// [`ClosedLoopCertificate::whole_box_margin`]); `None` when the enclosure is not finite.
-    fn margin(&self, b: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> Option<[f64; 2]> {
-        let (q, extra) = self.box_matrix(&self.box_arguments(b), p, lambda)?;
+    fn margin(&self, b: &[[f64; 2]], f: &Frame, lambda: f64) -> Option<[f64; 2]> {
+        let (enclosure, _) = self.jacobian_on(&self.box_arguments(b));
+        let (q, extra) = self.box_matrix(&enclosure, f, lambda)?;
         Some([q.symmetric_eigenvalues().min(), extra])
+    }
+
+    /// The Jacobian's enclosure on the interval arguments `x`, and whether it is continuous
+    /// there (what the centred test needs): one interval evaluation for both.
+    fn jacobian_on(&self, x: &[Interval]) -> (Vec<Interval>, bool) {
+        self.tapes.jacobian.eval_interval_and_continuity(x)
     }
 
     /// The interval arguments of box `b`.
@@ -804,17 +807,16 @@ impl Problem<'_> {
     }
 
     /// `−(JcᵀP + PJc + 2λP)` in the metric's coordinates (see [`congruent_matrix`]) over
-    /// the Jacobian's enclosure on the interval arguments `x`: its symmetric midpoint and
-    /// the 2-norm bound on what the enclosure's radius and the rounding may take from it.
+    /// the Jacobian's `enclosure`: its symmetric midpoint and the 2-norm bound on what the
+    /// enclosure's radius and the rounding may take from it.
     fn box_matrix(
         &self,
-        x: &[Interval],
-        p: &DMatrix<f64>,
+        enclosure: &[Interval],
+        f: &Frame,
         lambda: f64,
     ) -> Option<(DMatrix<f64>, f64)> {
         let n = self.tapes.n;
-        let enclosure = self.tapes.jacobian.eval_interval(x);
-        congruent_matrix(&mid_rad(&enclosure, n, n)?, p, lambda)
+        Some(congruent_matrix(&mid_rad(enclosure, n, n)?, f, lambda))
     }
 
     /// The centred test of box `b`: every `J(x)` on the box lies in
@@ -825,28 +827,31 @@ impl Problem<'_> {
     /// `Q ≻ 0` on the box follows from `Q ≻ 0` for every `J` within `|E|` (and the rounding)
     /// of each vertex's affine value — each checked in the metric's coordinates by the
     /// verified Cholesky. Tried for boxes of at most [`MAX_VERTEX_STATES`] states (2ⁿ
-    /// vertices). Also says which side adds most to `E` (where to split).
-    fn vertices_prove(&self, b: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> VertexTest {
+    /// vertices). Also says which side adds most to `E` (where to split). `x` is the box's
+    /// interval arguments, `continuous` whether `J` is continuous there
+    /// ([`Problem::jacobian_on`]).
+    fn vertices_prove(
+        &self,
+        (b, x): (&[[f64; 2]], &[Interval]),
+        continuous: bool,
+        f: &Frame,
+        lambda: f64,
+    ) -> VertexTest {
         let n = self.tapes.n;
         let none = VertexTest {
             proved: false,
             split: None,
         };
         // the mean value theorem needs J continuous on the box
-        if n > MAX_VERTEX_STATES || !self.tapes.jacobian.continuous_on(&self.box_arguments(b)) {
+        if n > MAX_VERTEX_STATES || !continuous {
             return none;
         }
         let centre: Vec<[f64; 2]> = b.iter().map(|[lo, hi]| [0.5 * (lo + hi); 2]).collect();
         let at_centre = self.box_arguments(&centre);
-        let (Some(jc), Some(hc), Some(hx), Some(t)) = (
+        let (Some(jc), Some(hc), Some(hx)) = (
             mid_rad(&self.tapes.jacobian.eval_interval(&at_centre), n, n),
             mid_rad(&self.tapes.slopes.eval_interval(&at_centre), n * n, n),
-            mid_rad(
-                &self.tapes.slopes.eval_interval(&self.box_arguments(b)),
-                n * n,
-                n,
-            ),
-            congruence(p),
+            mid_rad(&self.tapes.slopes.eval_interval(x), n * n, n),
         ) else {
             return none;
         };
@@ -857,13 +862,9 @@ impl Problem<'_> {
             .map(|([lo, hi], [c, _])| (hi - c).max(c - lo) * (1.0 + 4.0 * UNIT_ROUNDOFF))
             .collect();
         let slope = |k: usize, m: &DMatrix<f64>| DMatrix::from_fn(n, n, |i, j| m[(i * n + j, k)]);
-        // in the metric's coordinates: G = TᵀP, Cₖ = G·Hₖ(c)·T, C₀ = G·J(c)·T, K = G·T
-        let (tm, g) = (
-            MidRad::point(t.clone()),
-            MidRad::point(t.transpose()).mul(&MidRad::point(p.clone())),
-        );
-        let k_mat = g.mul(&tm);
-        let c0 = g.mul(&jc).mul(&tm);
+        // in the metric's coordinates: Cₖ = G·Hₖ(c)·T, C₀ = G·J(c)·T (G = TᵀP, K = G·T)
+        let (g, tm, k_mat) = (&f.g, &f.t, &f.k);
+        let c0 = g.mul(&jc).mul(tm);
         let mut cs = Vec::with_capacity(n);
         let mut remainder = Vec::with_capacity(n);
         for k in 0..n {
@@ -874,8 +875,8 @@ impl Problem<'_> {
                 mid: DMatrix::zeros(n, n),
                 rad: gap * r[k],
             };
-            remainder.push(g.mul(&e).mul(&tm).rad);
-            cs.push(g.mul(&MidRad::point(m)).mul(&tm));
+            remainder.push(g.mul(&e).mul(tm).rad);
+            cs.push(g.mul(&MidRad::point(m)).mul(tm));
         }
         let split = (0..n).max_by(|&a, &b| remainder[a].norm().total_cmp(&remainder[b].norm()));
         // a vertex's X = C₀ + Σ ±rₖCₖ; Q = −(X + Xᵀ) − λ(K + Kᵀ): one radius for all vertices
@@ -904,23 +905,24 @@ impl Problem<'_> {
         VertexTest { proved, split }
     }
 
-    fn check_box(&self, b: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> BoxVerdict {
+    fn check_box(&self, b: &[[f64; 2]], f: &Frame, lambda: f64) -> BoxVerdict {
         let x = self.box_arguments(b);
         let commands = self.tapes.commands.eval_interval(&x);
         let inside = commands
             .iter()
-            .zip(&self.limits)
+            .zip(self.limits)
             .all(|(c, [lo, hi])| c.lo >= *lo && c.hi <= *hi);
         if !inside {
             return BoxVerdict::Saturated;
         }
+        let (enclosure, continuous) = self.jacobian_on(&x);
         let midpoint = self
-            .box_matrix(&x, p, lambda)
+            .box_matrix(&enclosure, f, lambda)
             .map(|(q, extra)| prove_positive_definite(&q, extra));
         if let Some(PdOutcome::Proved { .. }) = midpoint {
             return BoxVerdict::Proved;
         }
-        match self.vertices_prove(b, p, lambda) {
+        match self.vertices_prove((b, &x), continuous, f, lambda) {
             VertexTest { proved: true, .. } => BoxVerdict::Proved,
             VertexTest { split, .. } => BoxVerdict::Open(split),
         }
@@ -945,25 +947,17 @@ fn mid_rad(e: &[Interval], rows: usize, cols: usize) -> Option<MidRad> {
 }
 
 /// `−(JᵀP + PJ + 2λP)` for every `J` of `j`, in the metric's coordinates: `TᵀQT` with
-/// `T ≈ L⁻ᵀ` ([`congruence`]); `Q ≻ 0` iff `TᵀQT ≻ 0` for a nonsingular `T`, and there a
+/// `T ≈ L⁻ᵀ` (the frame's); `Q ≻ 0` iff `TᵀQT ≻ 0` for a nonsingular `T`, and there a
 /// radius of `J` costs about `√cond(P)` times less than in the states' own coordinates.
 /// Returns the symmetric midpoint and the 2-norm bound of [`MidRad::symmetric_part`].
-fn congruent_matrix(j: &MidRad, p: &DMatrix<f64>, lambda: f64) -> Option<(DMatrix<f64>, f64)> {
-    let t = congruence(p)?;
-    let (tt, pm, t) = (
-        MidRad::point(t.transpose()),
-        MidRad::point(p.clone()),
-        MidRad::point(t),
-    );
-    let g = tt.mul(&pm);
-    let h = g.mul(j).mul(&t);
-    let k = g.mul(&t);
+fn congruent_matrix(j: &MidRad, f: &Frame, lambda: f64) -> (DMatrix<f64>, f64) {
+    let h = f.g.mul(j).mul(&f.t);
     let q = h
         .transpose()
         .add(&h)
-        .add(&k.scale(2.0 * lambda))
+        .add(&f.k.scale(2.0 * lambda))
         .scale(-1.0);
-    Some(q.symmetric_part())
+    q.symmetric_part()
 }
 
 /// `T ≈ L⁻ᵀ` for the Cholesky factor `L` of `P`, made exactly upper triangular: its
@@ -983,6 +977,25 @@ fn congruence(p: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     (0..n)
         .all(|i| t[(i, i)].is_finite() && t[(i, i)] != 0.0)
         .then_some(t)
+}
+
+/// The metric `P` and what every box's test in the metric's coordinates needs from it,
+/// computed once: `T ≈ L⁻ᵀ` ([`congruence`]), `G = TᵀP` and `K = G·T` as enclosures.
+struct Frame {
+    t: MidRad,
+    g: MidRad,
+    k: MidRad,
+}
+
+impl Frame {
+    /// `None` when `P` is not numerically positive definite.
+    fn new(p: &DMatrix<f64>) -> Option<Frame> {
+        let t = congruence(p)?;
+        let g = MidRad::point(t.transpose()).mul(&MidRad::point(p.clone()));
+        let t = MidRad::point(t);
+        let k = g.mul(&t);
+        Some(Frame { t, g, k })
+    }
 }
 
 #[derive(Clone, Copy)]
@@ -1111,13 +1124,16 @@ mod tests {
 
     #[test]
     fn the_depth_plane_loop_is_proved_on_a_third_of_its_box_by_the_centred_test() {
-        let c = certify(&depth_box_shrunk(3.0)).unwrap();
+        let s = depth_box_shrunk(3.0);
+        let fraction = s.spec.certificate.as_ref().unwrap().rate_fraction.unwrap();
+        let c = certify(&s).unwrap();
         assert_eq!(c.status, "proved", "{}", c.markdown());
         let bound = c.slowest_mode.as_ref().unwrap().rate_bound;
         let (rate, sampled) = (c.proved_rate.unwrap(), c.sampled_rate.unwrap());
         assert!(sampled <= bound * (1.0 + 1e-6), "{bound}");
         // the scenario asks for half the sampled rate
-        assert!(rate > 0.0 && (rate - 0.5 * sampled).abs() < 1e-15);
+        assert_eq!(fraction, 0.5);
+        assert!(rate > 0.0 && (rate - fraction * sampled).abs() < 1e-15);
         // the midpoint test alone cannot prove the box: it took the centred test and splits
         let [q, e] = c.whole_box_margin.unwrap();
         assert!(q < e, "{q} {e}");
@@ -1191,6 +1207,7 @@ mod tests {
         let c = certify(&s).unwrap();
         assert_eq!(c.status, "proved");
         let p = DMatrix::from_row_slice(setup.chosen.len(), setup.chosen.len(), &c.metric);
+        let f = Frame::new(&p).unwrap();
         let bound = c.slowest_mode.as_ref().unwrap().rate_bound;
         let centre: Vec<[f64; 2]> = setup
             .bounds
@@ -1198,16 +1215,22 @@ mod tests {
             .map(|[a, b]| [0.5 * (a + b); 2])
             .collect();
         for b in [setup.bounds.clone(), centre] {
+            let x = problem.box_arguments(&b);
+            let (_, continuous) = problem.jacobian_on(&x);
             for lambda in [1.5 * bound, 1.01 * bound] {
                 assert!(!matches!(
-                    problem.check_box(&b, &p, lambda),
+                    problem.check_box(&b, &f, lambda),
                     BoxVerdict::Proved
                 ));
-                assert!(!problem.vertices_prove(&b, &p, lambda).proved);
+                assert!(
+                    !problem
+                        .vertices_prove((&b, &x), continuous, &f, lambda)
+                        .proved
+                );
             }
             // and the rate it proved is proved again on the same box
             assert!(matches!(
-                problem.check_box(&b, &p, c.proved_rate.unwrap()),
+                problem.check_box(&b, &f, c.proved_rate.unwrap()),
                 BoxVerdict::Proved
             ));
         }

@@ -135,10 +135,13 @@ mod tests {
                 assert!(gap.max() <= 0.0, "{gap}");
             }
         }
-        // a radius that is too small is caught by the same check
-        let a = MidRad::point(DMatrix::from_element(2, 2, 1.0));
-        let x = DMatrix::from_element(2, 2, 1.0 + 1e-9);
-        assert!(((&x - &a.mid).abs() - &a.rad).max() > 0.0);
+        // the product of two uncertain zeros: the members' product 1·1 = 1 needs the
+        // radius' cross term Aᵣ·Bᵣ (without it the radius would be 0)
+        let unit = MidRad {
+            mid: DMatrix::zeros(1, 1),
+            rad: DMatrix::from_element(1, 1, 1.0),
+        };
+        assert!(unit.mul(&unit).rad[(0, 0)] >= 1.0);
     }
 
     #[test]
