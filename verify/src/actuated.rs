@@ -16,6 +16,8 @@ use codegen::{Interval, Tape};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 
+mod affine;
+
 use crate::VerifyError;
 use crate::midrad::MidRad;
 use crate::sdp::{self, Feasibility};
@@ -75,9 +77,16 @@ pub struct ClosedLoopCertificate {
     /// The rate proved on the whole box (the scenario's `rate_fraction`, default
     /// [`RATE_MARGIN`], × the sampled one), when proved.
     pub proved_rate: Option<f64>,
-    /// The metric `P` (row-major), in the box's state order.
+    /// The states a state-dependent metric depends on (empty: a constant metric).
+    pub metric_states: Vec<String>,
+    /// The metric `P` (row-major), in the box's state order; for a state-dependent metric
+    /// `M(x) = P₀ + Σₛ ξₛ·Pₛ` its `P₀`, with `ξₛ = (xₛ − cₛ)/hₛ` scaled by the box's centre
+    /// `c` and half-width `h`.
     pub metric: Vec<f64>,
-    /// Its condition number bound (`λ_max/λ_min` ≤ this).
+    /// `Pₛ` (row-major) for each of `metric_states`, in order.
+    pub metric_slopes: Vec<Vec<f64>>,
+    /// Its condition number bound on the box (`λ_max/λ_min` ≤ this; for a state-dependent
+    /// metric over the vertices of the `ξ`-cube, which bound it there), computed.
     pub metric_condition: Option<f64>,
     /// Boxes proved, and the deepest split.
     pub boxes_proved: usize,
@@ -92,6 +101,10 @@ pub struct ClosedLoopCertificate {
     pub slowest_mode: Option<SlowestMode>,
     /// A point of the box where the inequality fails, if one was found.
     pub counterexample: Option<BTreeMap<String, f64>>,
+    /// When a state's rate keeps one sign on the whole box, the box holds no equilibrium
+    /// and every trajectory leaves it within this time (proved): a rate proved on such a
+    /// box says nothing about longer times.
+    pub exit_time: Option<ExitTime>,
     /// The inequality at the rate to prove, checked at [`FALSIFY_POINTS`] seeded random
     /// points of the box (computed, not proved).
     pub sampled_margin: Option<SampledMargin>,
@@ -112,6 +125,44 @@ pub struct SampledMargin {
     pub smallest_eigenvalue: f64,
     /// Where (the box's states).
     pub at: BTreeMap<String, f64>,
+}
+
+/// Proved from the enclosure of the loop's rates on the box: `state`'s rate is at least
+/// `min_speed` in magnitude, of one sign, everywhere in the box, so a trajectory crosses
+/// the box's side of width `w` within `seconds` ≥ `w / min_speed`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ExitTime {
+    /// The state.
+    pub state: String,
+    /// The smallest magnitude of its rate on the box (rounded down).
+    pub min_speed: f64,
+    /// The box's width in that state over `min_speed` (rounded up) [s].
+    pub seconds: f64,
+}
+
+/// The shortest [`ExitTime`] over the box's states, from the rates' enclosure on it.
+fn exit_time(problem: &Problem<'_>, bounds: &[[f64; 2]], names: &[String]) -> Option<ExitTime> {
+    let rates = problem
+        .tapes
+        .rates
+        .eval_interval(&problem.box_arguments(bounds));
+    let round = 1.0 + 4.0 * UNIT_ROUNDOFF;
+    (0..bounds.len())
+        .filter_map(|i| {
+            let r = rates[i];
+            let speed = match (r.lo > 0.0, r.hi < 0.0) {
+                (true, _) => r.lo,
+                (_, true) => -r.hi,
+                _ => return None,
+            } / round;
+            let width = (bounds[i][1] - bounds[i][0]) * round;
+            Some(ExitTime {
+                state: names[i].clone(),
+                min_speed: speed,
+                seconds: width / speed * round,
+            })
+        })
+        .min_by(|a, b| a.seconds.total_cmp(&b.seconds))
 }
 
 /// The eigenvalue of the box-centre Jacobian with the largest real part. A constant
@@ -160,6 +211,8 @@ struct LoopTapes {
     /// `∂J_rc/∂x_k` at output `(r·n + c)·n + k`: the Jacobian's slopes, for the centred
     /// (vertex) test.
     slopes: Tape,
+    /// The box's states' rates (what a state-dependent metric's `Ṁ` needs).
+    rates: Tape,
     commands: Tape,
     n: usize,
 }
@@ -184,6 +237,7 @@ fn loop_tapes(
     let tapes = LoopTapes {
         jacobian: tape(&jac)?,
         slopes: tape(&slopes)?,
+        rates: tape(&rates)?,
         commands: tape(&cl.commands)?,
         n: chosen.len(),
     };
@@ -260,6 +314,78 @@ fn region(
     Ok((idx, bounds))
 }
 
+/// Most states a state-dependent metric may depend on (its vertex checks grow as `2ᵐ`).
+pub const MAX_METRIC_STATES: usize = 3;
+
+/// The states a metric `M(x) = P₀ + Σₛ ξₛ·Pₛ` depends on (none: a constant metric), with
+/// `ξₛ = (xₛ − cₛ)/hₛ ∈ [−1, 1]` scaled by the box's centre `c` and half-width `h`.
+struct MetricShape {
+    /// Their indices among the box's states.
+    states: Vec<usize>,
+    centre: Vec<f64>,
+    half: Vec<f64>,
+}
+
+impl MetricShape {
+    /// `ξ` at the box point `y`.
+    fn xi(&self, y: &[f64]) -> Vec<f64> {
+        self.states
+            .iter()
+            .zip(self.centre.iter().zip(&self.half))
+            .map(|(&i, (c, h))| (y[i] - c) / h)
+            .collect()
+    }
+}
+
+/// The scenario's `metric_states`, checked: states of the box, distinct, at most
+/// [`MAX_METRIC_STATES`], each with a box side of positive width.
+fn metric_shape(
+    s: &sim::actuated::ActuatedScenario,
+    box_names: &[String],
+    bounds: &[[f64; 2]],
+) -> Result<MetricShape, VerifyError> {
+    let asked = s
+        .spec
+        .certificate
+        .as_ref()
+        .and_then(|r| r.metric_states.clone())
+        .unwrap_or_default();
+    let field =
+        |what: String| VerifyError::Io(format!("{}: certificate.metric_states: {what}", s.source));
+    if asked.len() > MAX_METRIC_STATES {
+        return Err(field(format!(
+            "{} states, at most {MAX_METRIC_STATES} allowed",
+            asked.len()
+        )));
+    }
+    let mut shape = MetricShape {
+        states: Vec::new(),
+        centre: Vec::new(),
+        half: Vec::new(),
+    };
+    for name in &asked {
+        let Some(i) = box_names.iter().position(|n| n == name) else {
+            return Err(field(format!(
+                "`{name}` is not a state of the box ({})",
+                box_names.join(", ")
+            )));
+        };
+        if shape.states.contains(&i) {
+            return Err(field(format!("`{name}` is named twice")));
+        }
+        let [lo, hi] = bounds[i];
+        if hi <= lo {
+            return Err(field(format!(
+                "`{name}`'s side of the box has no width ([{lo}, {hi}])"
+            )));
+        }
+        shape.states.push(i);
+        shape.centre.push(0.5 * (lo + hi));
+        shape.half.push(0.5 * (hi - lo));
+    }
+    Ok(shape)
+}
+
 /// What a closed loop's certificate is computed from: the loop's state names, the box
 /// (its states' indices and bounds), the tapes, the held state and the parameters.
 struct LoopSetup {
@@ -273,6 +399,7 @@ struct LoopSetup {
     /// The rate to prove as a fraction of the sampled one, and the box budget.
     fraction: f64,
     max_boxes: usize,
+    shape: MetricShape,
 }
 
 impl LoopSetup {
@@ -287,6 +414,8 @@ impl LoopSetup {
         );
         let (chosen, bounds) = region(s, &names)?;
         let (fraction, max_boxes) = proof_settings(s)?;
+        let box_names: Vec<String> = chosen.iter().map(|&i| names[i].clone()).collect();
+        let shape = metric_shape(s, &box_names, &bounds)?;
         let tapes = loop_tapes(s, &chosen)?;
         let params: Vec<f64> = s
             .references
@@ -304,6 +433,7 @@ impl LoopSetup {
             limits: s.plant.limits().to_vec(),
             fraction,
             max_boxes,
+            shape,
         })
     }
 
@@ -314,6 +444,7 @@ impl LoopSetup {
             x0: &self.x0,
             params: &self.params,
             limits: &self.limits,
+            shape: &self.shape,
         }
     }
 }
@@ -324,6 +455,7 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
     let setup = LoopSetup::new(s)?;
     let problem = setup.problem();
     let (names, chosen, bounds, x0) = (&setup.names, &setup.chosen, &setup.bounds, &setup.x0);
+    let box_names: Vec<String> = chosen.iter().map(|&i| names[i].clone()).collect();
     let mut cert = ClosedLoopCertificate {
         scenario: s.spec.name.clone(),
         model: s.plant.name().to_string(),
@@ -332,10 +464,10 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
         controller_sha256: s.controller.sha256().to_string(),
         status: "not proved".into(),
         reason: String::new(),
-        region: chosen
+        region: box_names
             .iter()
-            .zip(bounds)
-            .map(|(&i, b)| (names[i].clone(), *b))
+            .cloned()
+            .zip(bounds.iter().copied())
             .collect(),
         held: (0..names.len())
             .filter(|i| !chosen.contains(i))
@@ -353,20 +485,28 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
         metric_samples: 0,
         cut_rounds: 0,
         proved_rate: None,
+        metric_states: setup
+            .shape
+            .states
+            .iter()
+            .map(|&i| box_names[i].clone())
+            .collect(),
         metric: Vec::new(),
+        metric_slopes: Vec::new(),
         metric_condition: None,
         whole_box_margin: None,
         boxes_proved: 0,
         max_depth_used: 0,
         slowest_mode: None,
         counterexample: None,
+        exit_time: None,
         sampled_margin: None,
         how: String::new(),
         wall_seconds: 0.0,
     };
-    let box_names: Vec<String> = chosen.iter().map(|&i| names[i].clone()).collect();
     let centre: Vec<f64> = bounds.iter().map(|[a, b]| 0.5 * (a + b)).collect();
     cert.slowest_mode = slowest_mode(&problem.jacobian_at(&centre), &box_names);
+    cert.exit_time = exit_time(&problem, bounds, &box_names);
     let search = problem.search_with_cuts(bounds, setup.fraction)?;
     cert.metric_samples = search.samples;
     cert.cut_rounds = search.rounds;
@@ -377,23 +517,31 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
                 search.samples, search.rounds
             )
         }
-        Some((rate, p, (smallest, at))) => {
+        Some((rate, parts, (smallest, at))) => {
             cert.sampled_rate = Some(rate);
-            cert.metric = p.iter().copied().collect::<Vec<_>>();
-            cert.metric_condition = condition(&p);
+            cert.metric = parts[0].iter().copied().collect();
+            cert.metric_slopes = parts[1..]
+                .iter()
+                .map(|p| p.iter().copied().collect())
+                .collect();
+            cert.metric_condition = affine::condition_on_box(&parts);
             let lambda = setup.fraction * rate;
-            let frame = Frame::new(&p);
-            cert.whole_box_margin = frame
-                .as_ref()
-                .and_then(|f| problem.margin(bounds, f, lambda));
+            let frame = (parts.len() == 1).then(|| Frame::new(&parts[0])).flatten();
+            let definite = match parts.len() {
+                1 => frame.is_some(),
+                _ => affine::definite_on_box(&parts),
+            };
+            let judge = match &frame {
+                Some(f) => Judge::Constant(f),
+                None => Judge::Affine(&parts),
+            };
+            cert.whole_box_margin = definite
+                .then(|| problem.margin(bounds, judge, lambda))
+                .flatten();
             cert.sampled_margin = Some(SampledMargin {
                 points: FALSIFY_POINTS,
                 smallest_eigenvalue: smallest,
-                at: chosen
-                    .iter()
-                    .zip(&at)
-                    .map(|(&i, v)| (names[i].clone(), *v))
-                    .collect(),
+                at: box_names.iter().cloned().zip(at.iter().copied()).collect(),
             });
             // a point where the inequality fails ends it: no proof can succeed
             let stop = |failure| Outcome {
@@ -401,11 +549,11 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
                 depth: 0,
                 failure: Some(failure),
             };
-            let outcome = match (smallest < 0.0, &frame) {
+            let outcome = match (smallest < 0.0, definite) {
                 (true, _) => stop(Failure::Counterexample(at)),
-                (false, None) => stop(Failure::MetricNotDefinite),
-                (false, Some(f)) => {
-                    problem.branch_and_bound(bounds, (&p, f), lambda, setup.max_boxes)
+                (false, false) => stop(Failure::MetricNotDefinite),
+                (false, true) => {
+                    problem.branch_and_bound(bounds, (&parts, judge), lambda, setup.max_boxes)
                 }
             };
             cert.boxes_proved = outcome.proved;
@@ -415,57 +563,74 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
                     cert.status = "proved".into();
                     cert.proved_rate = Some(lambda);
                 }
-                Some(Failure::Counterexample(x)) => {
-                    cert.reason = "the inequality fails at a point of the box".into();
-                    cert.counterexample = Some(
-                        chosen
-                            .iter()
-                            .zip(&x)
-                            .map(|(&i, v)| (names[i].clone(), *v))
-                            .collect(),
-                    );
-                }
-                Some(Failure::MetricNotDefinite) => {
-                    cert.reason =
-                        "the metric found is not numerically positive definite (its Cholesky factorisation fails)".into();
-                }
-                Some(Failure::Saturation(x)) => {
-                    cert.reason = format!(
-                        "a command leaves its limits in the box (near {}): the clamp's kink is not covered",
-                        describe(names, chosen, &x)
-                    );
-                }
-                Some(Failure::Undecided(x, deep)) => {
-                    let limit = match deep {
-                        true => format!("a box split {MAX_DEPTH} times"),
-                        false => format!("after {} boxes, a box", setup.max_boxes),
-                    };
-                    cert.reason = format!(
-                        "undecided: {limit} is still not proved and no point of it violates the inequality (near {})",
-                        describe(names, chosen, &x)
-                    );
-                }
+                Some(failure) => cert.explain(failure, &box_names, setup.max_boxes),
             }
         }
     }
-    cert.how = format!(
-        "metric: Clarabel SDP on the Jacobians at the box's centre, the centre moved to both ends of each side ({} points) and {SAMPLES} seeded random points (I ⪯ P ⪯ {METRIC_CAP:e}·I, bisection on λ), then checked at {FALSIFY_POINTS} other seeded points and searched again with the worst failing points added, up to {CUT_ROUNDS} rounds ({} points in the end); proof: level-by-level interval branch-and-bound over the box (at most {} boxes) with the generator's interval Jacobian of the closed loop (outward rounded), in the metric's coordinates (the congruence TᵀQT, T ≈ L⁻ᵀ for P = LLᵀ, exactly triangular); a box is proved when every command's enclosure lies inside its limits and either −(JcᵀP + PJc + 2λP) at the enclosure's midpoint passes a verified Cholesky with the radius and the rounding bounded in the 2-norm, or the centred test does: J(c) + Σ ∂J/∂xₖ(c)·δₖ at each of the box's 2ⁿ vertices, the mean-value remainder from the interval slopes ∂J/∂xₖ over the box (J continuous there) and the rounding as the radius, each vertex by a verified Cholesky; rate proved = {} × the sampled one; states outside the box held at their values at t = 0",
-        2 * chosen.len(),
-        cert.metric_samples,
-        setup.max_boxes,
-        setup.fraction,
-    );
+    cert.how = how(&setup, &cert);
     cert.wall_seconds = start.elapsed().as_secs_f64();
     Ok(cert)
 }
 
-fn describe(names: &[String], chosen: &[usize], x: &[f64]) -> String {
-    chosen
-        .iter()
-        .zip(x)
-        .map(|(&i, v)| format!("{} = {v:.4}", names[i]))
-        .collect::<Vec<_>>()
-        .join(", ")
+/// `certificate.json`'s `how`: what was searched and how it was proved.
+fn how(setup: &LoopSetup, cert: &ClosedLoopCertificate) -> String {
+    let metric = match cert.metric_states.is_empty() {
+        true => format!("a constant metric I ⪯ P ⪯ {METRIC_CAP:e}·I"),
+        false => format!(
+            "a metric M(x) = P₀ + Σₛ ξₛ·Pₛ affine in {} (ξₛ the state scaled to [−1, 1] over the box), I ⪯ M ⪯ {METRIC_CAP:e}·I at the 2ᵐ vertices of the ξ-cube, with Ṁ = Σₛ ξ̇ₛ·Pₛ from the loop's rates",
+            cert.metric_states.join(", ")
+        ),
+    };
+    let frame = match cert.metric_states.is_empty() {
+        true => {
+            "in the metric's coordinates (the congruence TᵀQT, T ≈ L⁻ᵀ for P = LLᵀ, exactly triangular)"
+        }
+        false => {
+            "in each box's metric coordinates (the congruence TᵀQT, T ≈ L⁻ᵀ for M(box centre) = LLᵀ, exactly triangular; M ≻ 0 on the box proved by a verified Cholesky at each vertex of the ξ-cube, M being affine), with the metric's and the rates' enclosures on the box"
+        }
+    };
+    format!(
+        "metric: {metric}, found by a Clarabel SDP on the Jacobians at the box's centre, the centre moved to both ends of each side ({} points) and {SAMPLES} seeded random points (bisection on λ), then checked at {FALSIFY_POINTS} other seeded points and searched again with the worst failing points added, up to {CUT_ROUNDS} rounds ({} points in the end); proof: level-by-level interval branch-and-bound over the box (at most {} boxes) with the generator's interval Jacobian of the closed loop (outward rounded), {frame}; a box is proved when every command's enclosure lies inside its limits and either −(Ṁ + JᵀM + MJ + 2λM) over the box's enclosure passes a verified Cholesky at its midpoint with the radius and the rounding bounded in the 2-norm, or the centred test does: its value at the box's centre plus its derivatives there times the offsets, at each of the box's 2ⁿ vertices, the mean-value remainder from the interval slopes ∂J/∂xₖ over the box (J continuous there) and the rounding as the radius, each vertex by a verified Cholesky; rate proved = {} × the sampled one; states outside the box held at their values at t = 0",
+        2 * setup.chosen.len(),
+        cert.metric_samples,
+        setup.max_boxes,
+        setup.fraction,
+    )
+}
+
+impl ClosedLoopCertificate {
+    /// The reason (and the counterexample) of a proof that stopped short.
+    fn explain(&mut self, failure: Failure, box_names: &[String], max_boxes: usize) {
+        let describe = |x: &[f64]| {
+            box_names
+                .iter()
+                .zip(x)
+                .map(|(n, v)| format!("{n} = {v:.4}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        self.reason = match failure {
+            Failure::Counterexample(x) => {
+                self.counterexample = Some(box_names.iter().cloned().zip(x).collect());
+                "the inequality fails at a point of the box".into()
+            }
+            Failure::MetricNotDefinite => "the metric found is not proved positive definite on the box (a verified Cholesky factorisation fails)".into(),
+            Failure::Saturation(x) => format!(
+                "a command leaves its limits in the box (near {}): the clamp's kink is not covered",
+                describe(&x)
+            ),
+            Failure::Undecided(x, deep) => {
+                let limit = match deep {
+                    true => format!("a box split {MAX_DEPTH} times"),
+                    false => format!("after {max_boxes} boxes, a box"),
+                };
+                format!(
+                    "undecided: {limit} is still not proved and no point of it violates the inequality (near {})",
+                    describe(&x)
+                )
+            }
+        };
+    }
 }
 
 /// `λ_max/λ_min` of a symmetric positive-definite matrix.
@@ -475,38 +640,57 @@ fn condition(p: &DMatrix<f64>) -> Option<f64> {
     (lo > 0.0).then(|| hi / lo)
 }
 
-/// Bisection on `λ` for a metric on the samples; `None` when none has a positive rate.
-/// With the rate known to be at most `upper` (a search on fewer samples found it),
-/// `upper` itself is tried first, then the bisection runs below it.
+/// A metric `[P₀, P₁, …, Pₘ]`: `M(x) = P₀ + Σₛ ξₛ·Pₛ` ([`MetricShape`]); `[P]` for a
+/// constant one.
+type MetricParts = Vec<DMatrix<f64>>;
+
+/// Bisection on `λ` for a metric on the samples (constant for `m = 0`, else affine in
+/// `m` scaled states); `None` when none has a positive rate. With the rate known to be at
+/// most `upper` (a search on fewer samples found it), `upper` itself is tried first, then
+/// the bisection runs below it.
 fn search_metric_at_most(
-    jacs: &[DMatrix<f64>],
+    samples: &[sdp::AffineSample],
+    m: usize,
     upper: Option<f64>,
-) -> Result<Option<(f64, DMatrix<f64>)>, VerifyError> {
-    let feasible = |lambda: f64| -> Result<Option<DMatrix<f64>>, VerifyError> {
-        let ans = sdp::metric_feasible(jacs, lambda, METRIC_CAP, sdp::DEFAULT_MAX_ITER)?;
-        Ok(match ans.verdict {
-            Feasibility::Feasible(p) => {
-                // the solver's answer is re-derived: its exact sampled rate
-                sdp::exact_rate_for_metric(jacs, &p)
-                    .filter(|r| *r >= lambda * 0.999)
-                    .map(|_| p)
+) -> Result<Option<(f64, MetricParts)>, VerifyError> {
+    let jacs: Vec<DMatrix<f64>> = samples.iter().map(|s| s.jacobian.clone()).collect();
+    // a metric for λ, kept when its exact sampled rate (re-derived, the solver's answer is
+    // not trusted) is at least `floor`; with the rate it has, at most λ
+    let feasible = |lambda: f64, floor: f64| -> Result<Option<(f64, MetricParts)>, VerifyError> {
+        let found = match m {
+            0 => match sdp::metric_feasible(&jacs, lambda, METRIC_CAP, sdp::DEFAULT_MAX_ITER)?
+                .verdict
+            {
+                Feasibility::Feasible(p) => Some(vec![p]),
+                _ => None,
+            },
+            _ => {
+                sdp::affine_metric_feasible(samples, m, lambda, METRIC_CAP, sdp::DEFAULT_MAX_ITER)?
             }
-            _ => None,
-        })
+        };
+        Ok(found.and_then(|p| {
+            let rate = match m {
+                0 => sdp::exact_rate_for_metric(&jacs, &p[0]),
+                _ => sdp::exact_rate_for_affine_metric(&p, samples),
+            }?;
+            (rate >= floor).then_some((rate.min(lambda), p))
+        }))
     };
     if let Some(u) = upper
-        && let Some(p) = feasible(u)?
+        && let Some(found) = feasible(u, 0.999 * u)?
     {
-        return Ok(Some((u, p)));
+        return Ok(Some(found));
     }
-    let Some(mut best) = feasible(1e-4)? else {
+    // any positive rate at the start: an inexact solve (`AlmostSolved`) may fall short of
+    // 1e-4 and still be a metric with a positive rate
+    let Some(mut best) = feasible(1e-4, f64::MIN_POSITIVE)? else {
         return Ok(None);
     };
-    let (mut lo, mut hi) = (1e-4, upper.unwrap_or(1.0));
+    let (mut lo, mut hi) = (best.0, upper.unwrap_or(1.0));
     while upper.is_none()
-        && let Some(p) = feasible(hi)?
+        && let Some(found) = feasible(hi, 0.999 * hi)?
     {
-        (lo, best) = (hi, p);
+        (lo, best) = (hi, found);
         hi *= 2.0;
         if hi > 1e3 {
             break;
@@ -514,12 +698,30 @@ fn search_metric_at_most(
     }
     for _ in 0..10 {
         let mid = 0.5 * (lo + hi);
-        match feasible(mid)? {
-            Some(p) => (lo, best) = (mid, p),
+        match feasible(mid, 0.999 * mid)? {
+            Some(found) => (lo, best) = (mid, found),
             None => hi = mid,
         }
     }
-    Ok(Some((lo, best)))
+    Ok(Some(best))
+}
+
+/// A state-dependent metric found at the sampled `rate` varies as much as the samples
+/// let it, which the proof pays for (its `Ṁ` and its slopes enter every box's radius): the
+/// least-varying metric ([`sdp::affine_metric_feasible`]'s objective) at the rate halfway
+/// between the one to prove (`fraction · rate`) and `rate` keeps half the margin and varies
+/// less. `None` when the solver finds none there (then the first metric is kept).
+fn least_varying_metric(
+    samples: &[sdp::AffineSample],
+    m: usize,
+    rate: f64,
+    fraction: f64,
+) -> Result<Option<MetricParts>, VerifyError> {
+    let lambda = 0.5 * (1.0 + fraction) * rate;
+    let p = sdp::affine_metric_feasible(samples, m, lambda, METRIC_CAP, sdp::DEFAULT_MAX_ITER)?;
+    Ok(p.filter(|p| {
+        sdp::exact_rate_for_affine_metric(p, samples).is_some_and(|r| r >= 0.999 * lambda)
+    }))
 }
 
 /// A computed smallest eigenvalue and the point where it was found.
@@ -528,7 +730,7 @@ type Margin = (f64, Vec<f64>);
 /// What the metric search with cuts found: the sampled rate, the metric and its smallest
 /// margin at the falsification points (with where), or nothing; and its size.
 struct MetricSearch {
-    found: Option<(f64, DMatrix<f64>, Margin)>,
+    found: Option<(f64, MetricParts, Margin)>,
     samples: usize,
     rounds: usize,
 }
@@ -556,6 +758,7 @@ struct Problem<'a> {
     x0: &'a [f64],
     params: &'a [f64],
     limits: &'a [[f64; 2]],
+    shape: &'a MetricShape,
 }
 
 impl Problem<'_> {
@@ -571,6 +774,28 @@ impl Problem<'_> {
     fn jacobian_at(&self, y: &[f64]) -> DMatrix<f64> {
         let n = self.tapes.n;
         DMatrix::from_row_slice(n, n, &self.tapes.jacobian.eval(&self.point_arguments(y)))
+    }
+
+    /// The Jacobian at the box point `y` with the metric's scaled states and their rates.
+    fn sample_at(&self, y: &[f64]) -> sdp::AffineSample {
+        let shape = self.shape;
+        let xi_dot = match shape.states.is_empty() {
+            true => Vec::new(),
+            false => {
+                let rates = self.tapes.rates.eval(&self.point_arguments(y));
+                shape
+                    .states
+                    .iter()
+                    .zip(&shape.half)
+                    .map(|(&i, h)| rates[i] / h)
+                    .collect()
+            }
+        };
+        sdp::AffineSample {
+            jacobian: self.jacobian_at(y),
+            xi: shape.xi(y),
+            xi_dot,
+        }
     }
 
     /// The centre, the centre moved to each side's ends (one side at a time), and
@@ -603,11 +828,13 @@ impl Problem<'_> {
         fraction: f64,
     ) -> Result<MetricSearch, VerifyError> {
         let mut points = self.sample_points(bounds);
-        let mut jacs: Vec<DMatrix<f64>> = points.iter().map(|y| self.jacobian_at(y)).collect();
+        let mut samples: Vec<sdp::AffineSample> =
+            points.iter().map(|y| self.sample_at(y)).collect();
         let (mut rounds, mut upper) = (0, None);
         loop {
             rounds += 1;
-            let Some((rate, p)) = search_metric_at_most(&jacs, upper)? else {
+            let Some((rate, p)) = search_metric_at_most(&samples, self.shape.states.len(), upper)?
+            else {
                 return Ok(MetricSearch {
                     found: None,
                     samples: points.len(),
@@ -615,6 +842,11 @@ impl Problem<'_> {
                 });
             };
             let lambda = fraction * rate;
+            let p = match self.shape.states.is_empty() {
+                true => p,
+                false => least_varying_metric(&samples, self.shape.states.len(), rate, fraction)?
+                    .unwrap_or(p),
+            };
             let mut margins = self.margins(bounds, &p, lambda);
             margins.sort_by(|a, b| a.0.total_cmp(&b.0));
             let worst = margins[0].clone();
@@ -631,7 +863,7 @@ impl Problem<'_> {
                 .take_while(|m| m.0 < 0.0)
                 .take(CUTS_PER_ROUND)
             {
-                jacs.push(self.jacobian_at(&y));
+                samples.push(self.sample_at(&y));
                 points.push(y);
             }
         }
@@ -641,7 +873,7 @@ impl Problem<'_> {
     fn branch_and_bound(
         &self,
         bounds: &[[f64; 2]],
-        (p, f): (&DMatrix<f64>, &Frame),
+        (p, judge): (&[DMatrix<f64>], Judge<'_>),
         lambda: f64,
         max_boxes: usize,
     ) -> Outcome {
@@ -650,7 +882,7 @@ impl Problem<'_> {
             .iter()
             .map(|[a, b]| (b - a).max(f64::MIN_POSITIVE))
             .collect();
-        let (weight, command_weight) = self.side_weights(bounds, f, lambda);
+        let (weight, command_weight) = self.side_weights(bounds, judge, lambda);
         let centre =
             |b: &[[f64; 2]]| -> Vec<f64> { b.iter().map(|[l, h]| 0.5 * (l + h)).collect() };
         let mut out = Outcome {
@@ -674,7 +906,7 @@ impl Problem<'_> {
             let judged: Vec<(BoxVerdict, bool)> = level
                 .par_iter()
                 .map(|b| {
-                    let v = self.check_box(b, f, lambda);
+                    let v = self.check_box(b, judge, lambda);
                     let fails =
                         !matches!(v, BoxVerdict::Proved) && self.fails_at(&centre(b), p, lambda);
                     (v, fails)
@@ -732,9 +964,14 @@ impl Problem<'_> {
     /// relative to their limits, plus a little so that a side that adds nothing still gets
     /// split last. A side's weight times its relative width is what the branch-and-bound
     /// splits by, when the centred test does not say.
-    fn side_weights(&self, bounds: &[[f64; 2]], f: &Frame, lambda: f64) -> (Vec<f64>, Vec<f64>) {
+    fn side_weights(
+        &self,
+        bounds: &[[f64; 2]],
+        judge: Judge<'_>,
+        lambda: f64,
+    ) -> (Vec<f64>, Vec<f64>) {
         let centre: Vec<[f64; 2]> = bounds.iter().map(|[a, b]| [0.5 * (a + b); 2]).collect();
-        let base = self.margin(&centre, f, lambda).map_or(0.0, |[_, e]| e);
+        let base = self.margin(&centre, judge, lambda).map_or(0.0, |[_, e]| e);
         let spread = |b: &[[f64; 2]]| -> f64 {
             let c = self.tapes.commands.eval_interval(&self.box_arguments(b));
             c.iter()
@@ -747,7 +984,9 @@ impl Problem<'_> {
             .map(|k| {
                 let mut b = centre.clone();
                 b[k] = bounds[k];
-                let e = self.margin(&b, f, lambda).map_or(f64::INFINITY, |[_, e]| e);
+                let e = self
+                    .margin(&b, judge, lambda)
+                    .map_or(f64::INFINITY, |[_, e]| e);
                 let c = spread(&b);
                 (
                     (e - base).max(0.0) + 1e-9 * base.max(f64::MIN_POSITIVE),
@@ -757,22 +996,22 @@ impl Problem<'_> {
             .unzip()
     }
 
-    /// Whether `−(JᵀP + PJ + 2λP)` is not positive definite at the point `y` (its
+    /// Whether `−(Ṁ + JᵀM + MJ + 2λM)` is not positive definite at the point `y` (its
     /// smallest eigenvalue computed below zero).
-    fn fails_at(&self, y: &[f64], p: &DMatrix<f64>, lambda: f64) -> bool {
+    fn fails_at(&self, y: &[f64], p: &[DMatrix<f64>], lambda: f64) -> bool {
         self.margin_at(y, p, lambda) < 0.0
     }
 
-    /// `λ_min(−(J(y)ᵀP + PJ(y) + 2λP))`, computed.
-    fn margin_at(&self, y: &[f64], p: &DMatrix<f64>, lambda: f64) -> f64 {
-        let j = self.jacobian_at(y);
-        let q = -(j.transpose() * p + p * &j + p * (2.0 * lambda));
+    /// `λ_min(−(Ṁ + J(y)ᵀM + MJ(y) + 2λM))` with `M = M(y)` (`Ṁ = 0`, `M = P` for a
+    /// constant metric), computed.
+    fn margin_at(&self, y: &[f64], p: &[DMatrix<f64>], lambda: f64) -> f64 {
+        let q = -sdp::affine_condition(p, &self.sample_at(y), lambda);
         q.symmetric_eigenvalues().min()
     }
 
     /// [`Problem::margin_at`] at [`FALSIFY_POINTS`] seeded random points of the box (seed
     /// 1: other points than the metric's samples), with the points.
-    fn margins(&self, bounds: &[[f64; 2]], p: &DMatrix<f64>, lambda: f64) -> Vec<Margin> {
+    fn margins(&self, bounds: &[[f64; 2]], p: &[DMatrix<f64>], lambda: f64) -> Vec<Margin> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         (0..FALSIFY_POINTS)
             .map(|_| {
@@ -784,9 +1023,13 @@ impl Problem<'_> {
 
     /// The midpoint matrix's smallest eigenvalue and the bound a box must beat (see
     /// [`ClosedLoopCertificate::whole_box_margin`]); `None` when the enclosure is not finite.
-    fn margin(&self, b: &[[f64; 2]], f: &Frame, lambda: f64) -> Option<[f64; 2]> {
-        let (enclosure, _) = self.jacobian_on(&self.box_arguments(b));
-        let (q, extra) = self.box_matrix(&enclosure, f, lambda)?;
+    fn margin(&self, b: &[[f64; 2]], judge: Judge<'_>, lambda: f64) -> Option<[f64; 2]> {
+        let x = self.box_arguments(b);
+        let (enclosure, _) = self.jacobian_on(&x);
+        let (q, extra) = match judge {
+            Judge::Constant(f) => self.box_matrix(&enclosure, f, lambda)?,
+            Judge::Affine(p) => self.affine_box_matrix((b, &x), &enclosure, p, lambda)?,
+        };
         Some([q.symmetric_eigenvalues().min(), extra])
     }
 
@@ -905,7 +1148,7 @@ impl Problem<'_> {
         VertexTest { proved, split }
     }
 
-    fn check_box(&self, b: &[[f64; 2]], f: &Frame, lambda: f64) -> BoxVerdict {
+    fn check_box(&self, b: &[[f64; 2]], judge: Judge<'_>, lambda: f64) -> BoxVerdict {
         let x = self.box_arguments(b);
         let commands = self.tapes.commands.eval_interval(&x);
         let inside = commands
@@ -916,13 +1159,19 @@ impl Problem<'_> {
             return BoxVerdict::Saturated;
         }
         let (enclosure, continuous) = self.jacobian_on(&x);
-        let midpoint = self
-            .box_matrix(&enclosure, f, lambda)
-            .map(|(q, extra)| prove_positive_definite(&q, extra));
+        let midpoint = match judge {
+            Judge::Constant(f) => self.box_matrix(&enclosure, f, lambda),
+            Judge::Affine(p) => self.affine_box_matrix((b, &x), &enclosure, p, lambda),
+        }
+        .map(|(q, extra)| prove_positive_definite(&q, extra));
         if let Some(PdOutcome::Proved { .. }) = midpoint {
             return BoxVerdict::Proved;
         }
-        match self.vertices_prove((b, &x), continuous, f, lambda) {
+        let centred = match judge {
+            Judge::Constant(f) => self.vertices_prove((b, &x), continuous, f, lambda),
+            Judge::Affine(p) => self.affine_vertices_prove((b, &x), continuous, p, lambda),
+        };
+        match centred {
             VertexTest { proved: true, .. } => BoxVerdict::Proved,
             VertexTest { split, .. } => BoxVerdict::Open(split),
         }
@@ -998,6 +1247,15 @@ impl Frame {
     }
 }
 
+/// How a box's inequality is checked: in the constant metric's coordinates (its frame
+/// computed once), or with a metric affine in some states ([`affine`]: a frame per box,
+/// `Ṁ` from the rates' enclosure).
+#[derive(Clone, Copy)]
+enum Judge<'a> {
+    Constant(&'a Frame),
+    Affine(&'a [DMatrix<f64>]),
+}
+
 #[derive(Clone, Copy)]
 enum BoxVerdict {
     Proved,
@@ -1028,11 +1286,32 @@ impl ClosedLoopCertificate {
             }
         );
         if let Some(r) = self.proved_rate {
+            let metric = match self.metric_states.is_empty() {
+                true => "the constant metric P".to_string(),
+                false => format!(
+                    "the metric M(x) = P₀ + Σₛ ξₛ·Pₛ affine in {} (ξₛ the state scaled to [−1, 1] over the box)",
+                    self.metric_states
+                        .iter()
+                        .map(|n| format!("`{n}`"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            };
             s.push_str(&format!(
-                "Proved: the closed loop restricted to the box below contracts at rate λ = {r:.4e} /s in the constant metric P (condition number ≤ {:.3e}), for every state in the box, with the other states held as listed. Boxes proved: {}; deepest split: {}.\n\n",
-                self.metric_condition.unwrap_or(f64::NAN),
-                self.boxes_proved,
-                self.max_depth_used
+                "Proved: the closed loop restricted to the box below contracts at rate λ = {r:.4e} /s in {metric}, for every state in the box, with the other states held as listed, while a trajectory stays in the box. Boxes proved: {}; deepest split: {}.\n\n",
+                self.boxes_proved, self.max_depth_used
+            ));
+            if let Some(k) = self.metric_condition {
+                s.push_str(&format!(
+                    "Computed (not proved): the metric's condition number on the box is at most {k:.3e}, so two trajectories in the box approach as ‖δx(t)‖ ≤ √κ·e^(−λt)·‖δx(0)‖ in the states' own units: the bound falls below ‖δx(0)‖ only after ln(√κ)/λ = {:.4} s.\n\n",
+                    0.5 * k.ln() / r
+                ));
+            }
+        }
+        if let Some(e) = &self.exit_time {
+            s.push_str(&format!(
+                "Proved: the box holds no equilibrium: `{}`'s rate keeps one sign on the whole box, at least {:.3e} in magnitude (interval enclosure of the loop's rates), so every trajectory leaves the box within {:.4} s, and a rate proved here says nothing about longer times.\n\n",
+                e.state, e.min_speed, e.seconds
             ));
         }
         if let Some([q, e]) = self.whole_box_margin {
@@ -1088,7 +1367,7 @@ impl ClosedLoopCertificate {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     #[test]
@@ -1112,7 +1391,7 @@ mod tests {
     }
 
     /// The depth-plane scenario with its box shrunk `factor` times about its centre.
-    fn depth_box_shrunk(factor: f64) -> sim::actuated::ActuatedScenario {
+    pub(super) fn depth_box_shrunk(factor: f64) -> sim::actuated::ActuatedScenario {
         let mut s = sim::actuated::ActuatedScenario::load("remus100-depth-step").unwrap();
         let r = s.spec.certificate.as_mut().unwrap();
         for b in r.states.values_mut() {
@@ -1146,6 +1425,88 @@ mod tests {
         );
     }
 
+    /// The depth-plane box a tenth of the scenario's, but over the speed range
+    /// `u ∈ [1, 3]` m/s, with the metric constant or affine in `u` (`metric_states`).
+    fn speed_range(metric_states: &[&str]) -> sim::actuated::ActuatedScenario {
+        let mut s = depth_box_shrunk(10.0);
+        let r = s.spec.certificate.as_mut().unwrap();
+        r.states.insert("u".into(), [1.0, 3.0]);
+        r.metric_states = (!metric_states.is_empty())
+            .then(|| metric_states.iter().map(|n| n.to_string()).collect());
+        s
+    }
+
+    /// Over the speed range the loop's slow modes change with `u`: a metric affine in `u`
+    /// proves a faster rate than the best constant one (both proved on the whole box).
+    #[test]
+    fn a_metric_affine_in_speed_proves_a_faster_rate_over_the_speed_range() {
+        let constant = certify(&speed_range(&[])).unwrap();
+        let affine = certify(&speed_range(&["u"])).unwrap();
+        for c in [&constant, &affine] {
+            assert_eq!(c.status, "proved", "{}", c.markdown());
+            // the box holds the trim: no state's rate keeps one sign on it
+            assert!(c.exit_time.is_none(), "{:?}", c.exit_time);
+        }
+        let (rc, ra) = (constant.proved_rate.unwrap(), affine.proved_rate.unwrap());
+        assert!(ra > 1.1 * rc, "affine {ra} constant {rc}");
+        assert_eq!(affine.metric_states, ["u"]);
+        assert_eq!(affine.metric_slopes.len(), 1);
+        assert!(constant.metric_slopes.is_empty());
+        assert!(affine.markdown().contains("affine in `u`"));
+        // the slope is used: the metric is not constant
+        let slope = affine.metric_slopes[0]
+            .iter()
+            .map(|x| x.abs())
+            .fold(0.0, f64::max);
+        assert!(slope > 1e-3, "{slope}");
+    }
+
+    /// On a box the loop crosses (a hundredth of the scenario's: the speed at 1 200 rpm is
+    /// not in it) a metric affine in `u` can take its `Ṁ` from the crossing and prove a
+    /// rate far above the slowest mode's; the certificate then says how soon every
+    /// trajectory leaves the box.
+    #[test]
+    fn a_box_without_an_equilibrium_says_how_soon_every_trajectory_leaves_it() {
+        let mut s = depth_box_shrunk(100.0);
+        s.spec.certificate.as_mut().unwrap().metric_states = Some(vec!["u".into()]);
+        let c = certify(&s).unwrap();
+        assert_eq!(c.status, "proved", "{}", c.markdown());
+        let bound = c.slowest_mode.as_ref().unwrap().rate_bound;
+        assert!(c.proved_rate.unwrap() > 10.0 * bound, "{c:?}");
+        let e = c.exit_time.as_ref().expect("an exit time");
+        let [lo, hi] = c.region[&e.state];
+        assert!(
+            e.seconds > 0.0 && e.seconds >= (hi - lo) / e.min_speed,
+            "{e:?}"
+        );
+        assert!(e.seconds < 10.0, "{e:?}");
+        assert!(c.markdown().contains("holds no equilibrium"));
+    }
+
+    #[test]
+    fn the_metric_states_must_be_a_few_distinct_states_of_the_box() {
+        for (states, expect) in [
+            (vec!["psi"], "`psi` is not a state of the box"),
+            (vec!["u", "u"], "`u` is named twice"),
+            (vec!["u", "w", "q", "theta"], "4 states, at most 3 allowed"),
+        ] {
+            let mut s = depth_box_shrunk(1.0);
+            let r = s.spec.certificate.as_mut().unwrap();
+            r.metric_states = Some(states.iter().map(|n| n.to_string()).collect());
+            let e = certify(&s).err().unwrap().to_string();
+            assert!(
+                e.contains("certificate.metric_states") && e.contains(expect),
+                "{e}"
+            );
+        }
+        let mut s = depth_box_shrunk(1.0);
+        let r = s.spec.certificate.as_mut().unwrap();
+        r.states.insert("u".into(), [2.0, 2.0]);
+        r.metric_states = Some(vec!["u".into()]);
+        let e = certify(&s).err().unwrap().to_string();
+        assert!(e.contains("side of the box has no width"), "{e}");
+    }
+
     #[test]
     fn a_rate_fraction_outside_0_1_and_an_empty_box_budget_are_named() {
         for (field, value, expect) in [
@@ -1177,8 +1538,8 @@ mod tests {
         let setup = LoopSetup::new(&s).unwrap();
         let problem = setup.problem();
         let points = problem.sample_points(&setup.bounds);
-        let jacs: Vec<_> = points.iter().map(|y| problem.jacobian_at(y)).collect();
-        let (rate, p) = search_metric_at_most(&jacs, None).unwrap().unwrap();
+        let samples: Vec<_> = points.iter().map(|y| problem.sample_at(y)).collect();
+        let (rate, p) = search_metric_at_most(&samples, 0, None).unwrap().unwrap();
         let lambda = setup.fraction * rate;
         let first = problem.margins(&setup.bounds, &p, lambda);
         assert!(
@@ -1219,7 +1580,7 @@ mod tests {
             let (_, continuous) = problem.jacobian_on(&x);
             for lambda in [1.5 * bound, 1.01 * bound] {
                 assert!(!matches!(
-                    problem.check_box(&b, &f, lambda),
+                    problem.check_box(&b, Judge::Constant(&f), lambda),
                     BoxVerdict::Proved
                 ));
                 assert!(
@@ -1230,7 +1591,7 @@ mod tests {
             }
             // and the rate it proved is proved again on the same box
             assert!(matches!(
-                problem.check_box(&b, &f, c.proved_rate.unwrap()),
+                problem.check_box(&b, Judge::Constant(&f), c.proved_rate.unwrap()),
                 BoxVerdict::Proved
             ));
         }

@@ -66,6 +66,17 @@ impl MidRad {
         }
     }
 
+    /// `s · self` for every real `s` within `s_rad` of `s_mid`.
+    pub fn scale_interval(&self, s_mid: f64, s_rad: f64) -> MidRad {
+        let mid = &self.mid * s_mid;
+        let rad =
+            &self.rad * (s_mid.abs() + s_rad) + self.mid.abs() * s_rad + mid.abs() * UNIT_ROUNDOFF;
+        MidRad {
+            mid,
+            rad: round_up(rad, 4),
+        }
+    }
+
     /// `selfᵀ` (exact).
     pub fn transpose(&self) -> MidRad {
         MidRad {
@@ -130,6 +141,8 @@ mod tests {
                 (a.mul(&b), &x * &y),
                 (a.add(&a.transpose()), &x + x.transpose()),
                 (b.scale(-3.0), &y * -3.0),
+                // −3 ± 0.5 at its corner −3.5
+                (b.scale_interval(-3.0, 0.5), &y * -3.5),
             ] {
                 let gap = (&val - &enc.mid).abs() - &enc.rad;
                 assert!(gap.max() <= 0.0, "{gap}");

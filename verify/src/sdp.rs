@@ -358,6 +358,168 @@ pub fn metric_feasible(
     })
 }
 
+/// A sample of a loop for a metric affine in some of its states:
+/// `M(ξ) = P₀ + Σₛ ξₛ·Pₛ` with `ξ` the scaled states at the sample and `ξ̇` their rates.
+#[derive(Clone, Debug)]
+pub struct AffineSample {
+    /// The loop's Jacobian at the sample.
+    pub jacobian: DMatrix<f64>,
+    /// The metric's scaled states `ξₛ ∈ [−1, 1]` at the sample.
+    pub xi: Vec<f64>,
+    /// Their rates `ξ̇ₛ` along the loop at the sample.
+    pub xi_dot: Vec<f64>,
+}
+
+/// `M(ξ) = P₀ + Σₛ ξₛ·Pₛ` for `metric = [P₀, P₁, …]`.
+pub fn affine_metric_at(metric: &[DMatrix<f64>], xi: &[f64]) -> DMatrix<f64> {
+    let mut m = metric[0].clone();
+    for (p, x) in metric[1..].iter().zip(xi) {
+        m += p * *x;
+    }
+    m
+}
+
+/// `Ṁ + JᵀM + MJ + 2λM` at a sample, `Ṁ = Σₛ ξ̇ₛ·Pₛ` (the contraction condition
+/// with a state-dependent metric is that this is `⪯ 0`).
+pub fn affine_condition(metric: &[DMatrix<f64>], s: &AffineSample, lambda: f64) -> DMatrix<f64> {
+    let m = affine_metric_at(metric, &s.xi);
+    let mut l = s.jacobian.transpose() * &m + &m * &s.jacobian + &m * (2.0 * lambda);
+    for (p, v) in metric[1..].iter().zip(&s.xi_dot) {
+        l += p * *v;
+    }
+    l
+}
+
+/// Is there a metric `M(ξ) = P₀ + Σₛ ξₛ·Pₛ` (`m` scaled states, `ξ ∈ [−1, 1]ᵐ`) with
+/// `I ⪯ M(ξ) ⪯ c·I` at the `2ᵐ` vertices of `[−1, 1]ᵐ` (hence on the whole cube, `M`
+/// being affine) and `−(Ṁ + JᵀM + MJ + 2λM) ⪰ 0` at every sample? Returns
+/// `[P₀, P₁, …, Pₘ]` when the solver finds one (re-check it before use), minimising
+/// `trace P₀ + Σₛ trace Sₛ` over `−Sₛ ⪯ Pₛ ⪯ Sₛ`: the least-varying metric, whose `Ṁ` and
+/// slopes cost a proof least; `None` for any other status.
+pub fn affine_metric_feasible(
+    samples: &[AffineSample],
+    m: usize,
+    lambda: f64,
+    cap: f64,
+    max_iter: u32,
+) -> Result<Option<Vec<DMatrix<f64>>>, VerifyError> {
+    lapack_shim::link();
+    let n = samples[0].jacobian.nrows();
+    let t = n * (n + 1) / 2;
+    let basis: Vec<DMatrix<f64>> = (0..t).map(|k| svec_basis(n, k)).collect();
+    // column (j, k): the k-th basis matrix of P_j (j ≤ m), then of S_1 … S_m
+    let unknowns = (2 * m + 1) * t;
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); unknowns];
+    let mut b: Vec<f64> = Vec::new();
+    let mut cones = Vec::new();
+    let sv_eye = svec(&DMatrix::<f64>::identity(n, n));
+    for v in 0..1usize << m {
+        let coefficient = |j: usize| match j {
+            0 => 1.0,
+            _ if v >> (j - 1) & 1 == 1 => 1.0,
+            _ => -1.0,
+        };
+        // M(v) − I ⪰ 0: A = −coefficient·I, b = −svec(I); then c·I − M(v) ⪰ 0
+        for sign in [-1.0, 1.0] {
+            for (col_index, col) in cols.iter_mut().enumerate() {
+                let (j, k) = (col_index / t, col_index % t);
+                let mut c = vec![0.0; t];
+                if j <= m {
+                    c[k] = sign * coefficient(j);
+                }
+                col.extend(c);
+            }
+            let rhs = if sign < 0.0 { -1.0 } else { cap };
+            b.extend(sv_eye.iter().map(|x| rhs * x));
+            cones.push(SupportedConeT::PSDTriangleConeT(n));
+        }
+    }
+    // Sₛ ∓ Pₛ ⪰ 0: s = svec(Sₛ ∓ Pₛ) = b − A x with b = 0
+    for s in 1..=m {
+        for sign in [-1.0, 1.0] {
+            for (col_index, col) in cols.iter_mut().enumerate() {
+                let (j, k) = (col_index / t, col_index % t);
+                let mut c = vec![0.0; t];
+                if j == s {
+                    c[k] = -sign;
+                } else if j == m + s {
+                    c[k] = -1.0;
+                }
+                col.extend(c);
+            }
+            b.extend(std::iter::repeat_n(0.0, t));
+            cones.push(SupportedConeT::PSDTriangleConeT(n));
+        }
+    }
+    // −L(x) ⪰ 0, L linear in the unknowns: s = −svec(L) = b − A x with A = svec(L(E)), b = 0
+    for s in samples {
+        let a = &s.jacobian;
+        for (col_index, col) in cols.iter_mut().enumerate() {
+            let (j, k) = (col_index / t, col_index % t);
+            let e = &basis[k];
+            let l = match j {
+                _ if j > m => DMatrix::zeros(n, n),
+                0 => a.transpose() * e + e * a + e * (2.0 * lambda),
+                _ => {
+                    (a.transpose() * e + e * a + e * (2.0 * lambda)) * s.xi[j - 1]
+                        + e * s.xi_dot[j - 1]
+                }
+            };
+            col.extend(svec(&l));
+        }
+        b.extend(std::iter::repeat_n(0.0, t));
+        cones.push(SupportedConeT::PSDTriangleConeT(n));
+    }
+    let a = sparse_from_dense_columns(b.len(), &cols);
+    // trace P₀ + Σ trace Sₛ
+    let q: Vec<f64> = (0..unknowns)
+        .map(|c| {
+            let (j, k) = (c / t, c % t);
+            if (j == 0 || j > m) && sv_eye[k] != 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let p = CscMatrix::zeros((unknowns, unknowns));
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings(max_iter)?)
+        .map_err(|e| VerifyError::Solver(format!("{e:?}")))?;
+    solver.solve();
+    let sol = &solver.solution;
+    Ok(match sol.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Some(
+            (0..=m)
+                .map(|j| {
+                    let mut pm = DMatrix::zeros(n, n);
+                    for (k, bm) in basis.iter().enumerate() {
+                        pm += bm * sol.x[j * t + k];
+                    }
+                    pm
+                })
+                .collect(),
+        ),
+        _ => None,
+    })
+}
+
+/// The exact rate of an affine metric over samples: `min` over the samples of
+/// `λ_min(L⁻¹(−(Ṁ + JᵀM + MJ)/2)L⁻ᵀ)` with `M(ξ) = LLᵀ` at each; `None` when `M` is not
+/// positive definite at a sample.
+pub fn exact_rate_for_affine_metric(
+    metric: &[DMatrix<f64>],
+    samples: &[AffineSample],
+) -> Option<f64> {
+    samples
+        .iter()
+        .map(|s| {
+            let sym = affine_condition(metric, s, 0.0) * 0.5;
+            let sym = (&sym + sym.transpose()) * 0.5;
+            exact_rate(&[sym], &affine_metric_at(metric, &s.xi)).map(|r| r.0)
+        })
+        .try_fold(f64::INFINITY, |acc, r| r.map(|r| acc.min(r)))
+}
+
 /// A conic feasibility problem `s = b − A x ∈ K` (`K` a product of PSD triangle cones of
 /// the given dimensions) with what is known about every feasible point: `‖x‖₂` and the
 /// trace of each slack block are bounded.
@@ -471,6 +633,70 @@ pub fn exact_rate_for_metric(jacobians: &[DMatrix<f64>], p: &DMatrix<f64>) -> Op
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A linear loop (eigenvalues −1, −3) seen at three values of a metric state that does
+    /// not move (`ξ̇ = 0`): an affine metric exists for λ below 1, none above, and what
+    /// the solver returns is re-checked exactly and is ⪰ I at both ends of the `ξ` range.
+    #[test]
+    fn an_affine_metric_is_found_below_the_slowest_mode_and_not_above() {
+        let j = DMatrix::from_row_slice(2, 2, &[-1.0, 2.0, 0.0, -3.0]);
+        let samples: Vec<AffineSample> = [-1.0, 0.0, 1.0]
+            .iter()
+            .map(|&xi| AffineSample {
+                jacobian: j.clone(),
+                xi: vec![xi],
+                xi_dot: vec![0.0],
+            })
+            .collect();
+        let p = affine_metric_feasible(&samples, 1, 0.5, 1e4, DEFAULT_MAX_ITER)
+            .unwrap()
+            .expect("a metric at 0.5");
+        assert_eq!(p.len(), 2);
+        let rate = exact_rate_for_affine_metric(&p, &samples).unwrap();
+        assert!(rate >= 0.499, "{rate}");
+        for end in [-1.0, 1.0] {
+            let m = affine_metric_at(&p, &[end]);
+            assert!(m.symmetric_eigenvalues().min() >= 1.0 - 1e-6, "{m}");
+        }
+        // the condition at a sample is −(JᵀM + MJ + 2λM) ⪰ 0 (Ṁ = 0 here)
+        let q = -affine_condition(&p, &samples[2], 0.5);
+        assert!(q.symmetric_eigenvalues().min() >= -1e-7);
+        assert!(
+            affine_metric_feasible(&samples, 1, 1.5, 1e4, DEFAULT_MAX_ITER)
+                .unwrap()
+                .is_none_or(|p| exact_rate_for_affine_metric(&p, &samples).unwrap() < 1.5)
+        );
+    }
+
+    /// With the metric state moving (`ξ̇ ≠ 0`), `Ṁ` enters the condition: a metric that
+    /// shrinks along the motion contracts the scalar loop `ẋ = 0` at a positive rate.
+    #[test]
+    fn the_metrics_rate_of_change_enters_the_condition() {
+        let samples: Vec<AffineSample> = [-1.0, 0.0, 1.0]
+            .iter()
+            .map(|&xi| AffineSample {
+                jacobian: DMatrix::zeros(1, 1),
+                xi: vec![xi],
+                xi_dot: vec![1.0],
+            })
+            .collect();
+        // M(ξ) = 2 − ξ/2 ∈ [1.5, 2.5]: Ṁ = −1/2, rate = min over ξ of (1/2)/(2·M(ξ)) = 0.1
+        let p = vec![
+            DMatrix::from_element(1, 1, 2.0),
+            DMatrix::from_element(1, 1, -0.5),
+        ];
+        let rate = exact_rate_for_affine_metric(&p, &samples).unwrap();
+        assert!((rate - 0.1).abs() < 1e-12, "{rate}");
+        // a constant metric cannot: J = 0 has rate 0
+        let constant = [DMatrix::from_element(1, 1, 2.0)];
+        let jacs: Vec<_> = samples.iter().map(|s| s.jacobian.clone()).collect();
+        assert_eq!(exact_rate_for_metric(&jacs, &constant[0]), Some(0.0));
+        assert!(
+            affine_metric_feasible(&samples, 1, 0.05, 1e4, DEFAULT_MAX_ITER)
+                .unwrap()
+                .is_some()
+        );
+    }
 
     #[test]
     fn e_optimal_design_balances_two_complementary_experiments() {

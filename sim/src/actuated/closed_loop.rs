@@ -102,6 +102,11 @@ pub struct RegionSpec {
     /// Most boxes the branch-and-bound examines (default 20 000).
     #[serde(default)]
     pub max_boxes: Option<usize>,
+    /// States of the box the metric depends on (at most three): the metric is then
+    /// `M(x) = P₀ + Σₛ ξₛ·Pₛ`, affine in each such state scaled to `ξₛ ∈ [−1, 1]` over the
+    /// box, instead of a constant `P` (default: none, a constant metric).
+    #[serde(default)]
+    pub metric_states: Option<Vec<String>>,
 }
 
 /// `[initial]`.
