@@ -109,8 +109,8 @@ enum Command {
     },
     /// Simulate a built-in scenario (paper-ideal, paper-adaptive, bluerov2-ideal,
     /// bluerov2-adaptive; the REMUS 100 torpedo under its autopilot file:
-    /// remus100-depth-step, remus100-heading-step, remus100-heading-step-ismc,
-    /// remus100-lawnmower) or a scenario file.
+    /// remus100-depth-step, remus100-depth-speed-range, remus100-heading-step,
+    /// remus100-heading-step-ismc, remus100-lawnmower) or a scenario file.
     Simulate {
         /// Built-in name or file.
         scenario: String,

@@ -107,7 +107,14 @@ fn reproduce_actuated(
             println!("{}", run.terminal());
         }
         for c in &summary.certificates {
-            println!("certificate {}: {}", c.scenario, c.status);
+            let metric = match c.metric_states.is_empty() {
+                true => "constant metric".to_string(),
+                false => format!("metric affine in {}", c.metric_states.join(", ")),
+            };
+            let rate = c
+                .proved_rate
+                .map_or(String::new(), |r| format!(", {r:.4e} /s"));
+            println!("certificate {} ({metric}): {}{rate}", c.scenario, c.status);
         }
         println!(
             "\nreport: {} in {:.2} s",

@@ -507,12 +507,13 @@ fn check_and_reproduce_adapt_to_the_torpedo_and_run_on_its_file() {
         names,
         [
             "remus100-depth-step",
+            "remus100-depth-speed-range",
             "remus100-heading-step",
             "remus100-heading-step-ismc",
             "remus100-lawnmower"
         ]
     );
-    let lawnmower = &runs[3]["path"];
+    let lawnmower = &runs[4]["path"];
     let cross = lawnmower["max_abs_cross_track_settled"].as_f64().unwrap();
     assert!(cross < 1.0, "{lawnmower}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
@@ -543,6 +544,29 @@ fn check_and_reproduce_adapt_to_the_torpedo_and_run_on_its_file() {
     );
     for run in names {
         assert!(out.join(run).join("timeseries.csv").is_file(), "{run}");
+    }
+    // the speed range: a metric affine in u proved, a constant one impossible, side by side
+    let read = |p: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(p)).unwrap()).unwrap()
+    };
+    let affine = read("remus100-depth-speed-range/certificate.json");
+    let constant = read("remus100-depth-speed-range/constant-metric/certificate.json");
+    assert_eq!(affine["status"], "proved", "{affine}");
+    assert_eq!(affine["metric_states"], serde_json::json!(["u"]));
+    assert_eq!(constant["status"], "not proved", "{constant}");
+    assert!(
+        constant["reason"]
+            .as_str()
+            .unwrap()
+            .contains("eigenvalue with real part ≥ 0"),
+        "{constant}"
+    );
+    for line in [
+        "`remus100-depth-speed-range` (remus100_autopilot, metric affine in `u`): **proved**",
+        "`remus100-depth-speed-range` (remus100_autopilot, constant metric): **not proved**",
+        "Details in `remus100-depth-speed-range/constant-metric/certificate.md`",
+    ] {
+        assert!(report.contains(line), "{line}");
     }
 }
 

@@ -400,6 +400,7 @@ struct LoopSetup {
     fraction: f64,
     max_boxes: usize,
     shape: MetricShape,
+    box_names: Vec<String>,
 }
 
 impl LoopSetup {
@@ -434,6 +435,7 @@ impl LoopSetup {
             fraction,
             max_boxes,
             shape,
+            box_names,
         })
     }
 
@@ -445,6 +447,7 @@ impl LoopSetup {
             params: &self.params,
             limits: &self.limits,
             shape: &self.shape,
+            box_names: &self.box_names,
         }
     }
 }
@@ -513,8 +516,8 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
     match search.found {
         None => {
             cert.reason = format!(
-                "no metric with a positive rate on the samples (SDP, {} points after {} round(s) of cuts)",
-                search.samples, search.rounds
+                "the search found no metric with a positive rate on the samples (SDP, {} points after {} round(s) of cuts): {}",
+                search.samples, search.rounds, search.why_none
             )
         }
         Some((rate, parts, (smallest, at))) => {
@@ -731,6 +734,8 @@ type Margin = (f64, Vec<f64>);
 /// margin at the falsification points (with where), or nothing; and its size.
 struct MetricSearch {
     found: Option<(f64, MetricParts, Margin)>,
+    /// Why none was found, when none was (the solver's verdict, the samples' spectra).
+    why_none: String,
     samples: usize,
     rounds: usize,
 }
@@ -759,6 +764,7 @@ struct Problem<'a> {
     params: &'a [f64],
     limits: &'a [[f64; 2]],
     shape: &'a MetricShape,
+    box_names: &'a [String],
 }
 
 impl Problem<'_> {
@@ -837,6 +843,7 @@ impl Problem<'_> {
             else {
                 return Ok(MetricSearch {
                     found: None,
+                    why_none: self.why_no_metric(&points, &samples)?,
                     samples: points.len(),
                     rounds,
                 });
@@ -853,6 +860,7 @@ impl Problem<'_> {
             if worst.0 >= 0.0 || rounds == CUT_ROUNDS {
                 return Ok(MetricSearch {
                     found: Some((rate, p, worst)),
+                    why_none: String::new(),
                     samples: points.len(),
                     rounds,
                 });
@@ -867,6 +875,51 @@ impl Problem<'_> {
                 points.push(y);
             }
         }
+    }
+
+    /// What the solver said at the search's first rate (`1e-4`) and, computed, how many
+    /// samples' Jacobians have an eigenvalue in the closed right half-plane (where no
+    /// constant metric has a positive rate; a state-dependent one may, through `Ṁ`).
+    fn why_no_metric(
+        &self,
+        points: &[Vec<f64>],
+        samples: &[sdp::AffineSample],
+    ) -> Result<String, VerifyError> {
+        let verdict = match self.shape.states.is_empty() {
+            false => "the solver returned no metric at λ = 1e-4".to_string(),
+            true => {
+                let jacs: Vec<_> = samples.iter().map(|s| s.jacobian.clone()).collect();
+                let ans = sdp::metric_feasible(&jacs, 1e-4, METRIC_CAP, sdp::DEFAULT_MAX_ITER)?;
+                match ans.verdict {
+                    Feasibility::Infeasible { verified: true } => "at λ = 1e-4 the SDP is infeasible, proved from Clarabel's dual certificate (for these samples and I ⪯ P ⪯ cap·I)".to_string(),
+                    Feasibility::Infeasible { verified: false } => format!("at λ = 1e-4 Clarabel says infeasible ({}; its certificate not verified)", ans.status),
+                    Feasibility::Unknown => format!("at λ = 1e-4 Clarabel gave no verdict ({})", ans.status),
+                    Feasibility::Feasible(_) => "at λ = 1e-4 Clarabel's metric has no positive rate when re-checked".to_string(),
+                }
+            }
+        };
+        let spectra: Vec<f64> = samples
+            .iter()
+            .map(|s| {
+                let e = s.jacobian.clone().complex_eigenvalues();
+                e.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max)
+            })
+            .collect();
+        let unstable = spectra.iter().filter(|re| **re >= 0.0).count();
+        let Some(k) = (0..spectra.len()).max_by(|&a, &b| spectra[a].total_cmp(&spectra[b])) else {
+            return Ok(verdict);
+        };
+        let at = points[k]
+            .iter()
+            .zip(self.box_names)
+            .map(|(v, n)| format!("{n} = {v:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        Ok(format!(
+            "{verdict}; computed: {unstable} of {} samples' Jacobians have an eigenvalue with real part ≥ 0, where no constant metric has a positive rate (the largest real part {:.4e} /s, at {at})",
+            samples.len(),
+            spectra[k],
+        ))
     }
 
     /// Prove the box, splitting it until every piece is proved or one fails.
@@ -1425,14 +1478,20 @@ pub(super) mod tests {
         );
     }
 
-    /// The depth-plane box a tenth of the scenario's, but over the speed range
-    /// `u ∈ [1, 3]` m/s, with the metric constant or affine in `u` (`metric_states`).
-    fn speed_range(metric_states: &[&str]) -> sim::actuated::ActuatedScenario {
-        let mut s = depth_box_shrunk(10.0);
+    /// `examples/certify/remus100-depth-speed-1-3.toml`: the depth-plane box a tenth of
+    /// the scenario's, but over the speed range `u ∈ [1, 3]` m/s, its metric affine in `u`
+    /// as the file says or constant (`affine = false`).
+    fn speed_range(affine: bool) -> sim::actuated::ActuatedScenario {
+        let file = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../examples/certify/remus100-depth-speed-1-3.toml"
+        );
+        let mut s = sim::actuated::ActuatedScenario::load(file).unwrap();
         let r = s.spec.certificate.as_mut().unwrap();
-        r.states.insert("u".into(), [1.0, 3.0]);
-        r.metric_states = (!metric_states.is_empty())
-            .then(|| metric_states.iter().map(|n| n.to_string()).collect());
+        assert_eq!(r.metric_states.as_deref(), Some(&["u".to_string()][..]));
+        if !affine {
+            r.metric_states = None;
+        }
         s
     }
 
@@ -1440,8 +1499,8 @@ pub(super) mod tests {
     /// proves a faster rate than the best constant one (both proved on the whole box).
     #[test]
     fn a_metric_affine_in_speed_proves_a_faster_rate_over_the_speed_range() {
-        let constant = certify(&speed_range(&[])).unwrap();
-        let affine = certify(&speed_range(&["u"])).unwrap();
+        let constant = certify(&speed_range(false)).unwrap();
+        let affine = certify(&speed_range(true)).unwrap();
         for c in [&constant, &affine] {
             assert_eq!(c.status, "proved", "{}", c.markdown());
             // the box holds the trim: no state's rate keeps one sign on it

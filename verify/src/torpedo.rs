@@ -118,13 +118,25 @@ pub fn reproduce(
         })?;
         let dir = out.join(&s.spec.name);
         run.write(&dir)?;
-        if s.spec.certificate.is_some() {
+        if let Some(box_spec) = &s.spec.certificate {
             progress(&format!("certifying {}", s.spec.name));
-            let c = crate::actuated::certify(s)?;
-            let json = serde_json::to_string_pretty(&c).map_err(|e| io(&dir, e))? + "\n";
-            write_atomic(&dir.join("certificate.json"), json.as_bytes())?;
-            write_atomic(&dir.join("certificate.md"), c.markdown().as_bytes())?;
-            certificates.push(c);
+            certificates.push(certify_into(s, &dir)?);
+            // a state-dependent metric is shown beside the best constant one on its box
+            if box_spec
+                .metric_states
+                .as_ref()
+                .is_some_and(|m| !m.is_empty())
+            {
+                progress(&format!(
+                    "certifying {} with a constant metric",
+                    s.spec.name
+                ));
+                let mut constant = s.clone();
+                if let Some(r) = constant.spec.certificate.as_mut() {
+                    r.metric_states = None;
+                }
+                certificates.push(certify_into(&constant, &dir.join("constant-metric"))?);
+            }
         }
         runs.push(run.summary);
         if rank_run.is_none() || s.controller.guidance().is_some() {
@@ -152,6 +164,16 @@ pub fn reproduce(
     write_atomic(&out.join("summary.json"), json.as_bytes())?;
     write_atomic(&out.join("report.md"), report(&summary).as_bytes())?;
     Ok(summary)
+}
+
+/// Certify `s`'s loop on its box into `dir` (`certificate.json`, `certificate.md`).
+fn certify_into(s: &ActuatedScenario, dir: &Path) -> Result<ClosedLoopCertificate, VerifyError> {
+    let c = crate::actuated::certify(s)?;
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let json = serde_json::to_string_pretty(&c).map_err(|e| io(dir, e))? + "\n";
+    write_atomic(&dir.join("certificate.json"), json.as_bytes())?;
+    write_atomic(&dir.join("certificate.md"), c.markdown().as_bytes())?;
+    Ok(c)
 }
 
 fn opt(v: Option<f64>, scale: f64, digits: usize) -> String {
@@ -242,8 +264,16 @@ fn actuator_section(r: &mut String, runs: &[ActuatedSummary]) {
     }
 }
 
+/// Whether a certificate of `scenario` with a state-dependent metric is in the list (the
+/// constant one beside it lives in its `constant-metric` folder).
+fn metric_states_of(certificates: &[ClosedLoopCertificate], scenario: &str) -> bool {
+    certificates
+        .iter()
+        .any(|c| c.scenario == scenario && !c.metric_states.is_empty())
+}
+
 fn certificate_section(r: &mut String, certificates: &[ClosedLoopCertificate]) {
-    r.push_str("\n## Certificates\n\nA constant metric is searched on samples of each scenario's `[certificate]` box (Clarabel), then checked on the whole box by interval branch-and-bound; a rate is called proved only when every box passes.\n\n");
+    r.push_str("\n## Certificates\n\nA metric — constant, or affine in the states a scenario's `metric_states` names — is searched on samples of each scenario's `[certificate]` box (Clarabel), then checked on the whole box by interval branch-and-bound; a rate is called proved only when every box passes. A box with a state-dependent metric is certified with a constant metric too, side by side.\n\n");
     if certificates.is_empty() {
         r.push_str("No scenario of this run declares a `[certificate]` box.\n");
     }
@@ -252,9 +282,20 @@ fn certificate_section(r: &mut String, certificates: &[ClosedLoopCertificate]) {
         let margin = c.whole_box_margin.map_or("–".into(), |[m, need]| {
             format!("{m:.3e} against {need:.3e}")
         });
+        let (metric, folder) = match c.metric_states.is_empty() {
+            true if metric_states_of(certificates, &c.scenario) => (
+                "constant metric".to_string(),
+                format!("{}/constant-metric", c.scenario),
+            ),
+            true => ("constant metric".to_string(), c.scenario.clone()),
+            false => (
+                format!("metric affine in `{}`", c.metric_states.join("`, `")),
+                c.scenario.clone(),
+            ),
+        };
         let _ = writeln!(
             r,
-            "- `{}` ({}): **{}**{}. Sampled rate {}; proved rate {}; whole-box margin {}; {} boxes proved, deepest split {}. Details in `{}/certificate.md`.",
+            "- `{}` ({}, {metric}): **{}**{}. Sampled rate {}; proved rate {}; whole-box margin {}; {} boxes proved, deepest split {}. Details in `{folder}/certificate.md`.",
             c.scenario,
             c.controller,
             c.status,
@@ -268,7 +309,6 @@ fn certificate_section(r: &mut String, certificates: &[ClosedLoopCertificate]) {
             margin,
             c.boxes_proved,
             c.max_depth_used,
-            c.scenario
         );
         if let Some(m) = &c.slowest_mode {
             let _ = writeln!(

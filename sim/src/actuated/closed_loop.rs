@@ -20,6 +20,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../scenarios/remus100-depth-step.toml"),
     ),
     (
+        "remus100-depth-speed-range",
+        include_str!("../../scenarios/remus100-depth-speed-range.toml"),
+    ),
+    (
         "remus100-heading-step",
         include_str!("../../scenarios/remus100-heading-step.toml"),
     ),
