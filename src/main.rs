@@ -161,6 +161,20 @@ enum Command {
         #[arg(long, value_name = "PLAN.toml", conflicts_with_all = ["mismatch", "scenario", "model"])]
         plan: Option<PathBuf>,
     },
+    /// Derive a controller file's gains from a control contraction metric on the scenario's
+    /// `[certificate]` box (its `[design]` table names the law's input and gains), and
+    /// write the file with the gains in; `auv certify` then proves the designed loop.
+    Design {
+        /// A closed-loop scenario of an actuated vehicle (built-in name or file).
+        #[arg(long)]
+        scenario: String,
+        /// The controller file to write (default: print it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the design (gains, rate, metric) as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Export a model's sampled controller for the vehicle (no_std Rust crate or C99
     /// source, f64 or f32), then close the loop through the exported code and compare
     /// it with the continuous-time controller (closed-loop.md in the package).
@@ -374,6 +388,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 },
             ),
         },
+        Command::Design {
+            scenario,
+            out,
+            json,
+        } => design_cmd(&scenario, out.as_deref(), json),
         Command::Reproduce {
             out,
             scenario,
@@ -554,6 +573,37 @@ fn simulate_actuated_cmd(scenario: &str, model: Option<&str>, out: &Path) -> Res
     run.write(out)?;
     println!("{}", run.terminal());
     println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `auv design`: the controller file with gains derived from a contraction metric
+/// ([`verify::ccm::design`]), written atomically (or printed), and a line with the gains.
+fn design_cmd(scenario: &str, out: Option<&Path>, json: bool) -> Result<ExitCode> {
+    let s = sim::actuated::ActuatedScenario::load(scenario)?;
+    let d = verify::ccm::design(&s)?;
+    match out {
+        Some(path) => sim::output::write_atomic(path, d.controller_text.as_bytes())?,
+        None if !json => print!("{}", d.controller_text),
+        None => {}
+    }
+    if json {
+        print!("{}", json_text(&d)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let gains = d
+        .gains
+        .iter()
+        .map(|(k, v)| format!("{k} = {v:.4}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let line = format!(
+        "{}: {} from a contraction metric on the box, rate {:.4e} /s on {} samples (sampled; `auv certify --scenario {}` proves the designed loop): {gains}",
+        d.scenario, d.input, d.sampled_rate, d.samples, scenario
+    );
+    match out {
+        Some(path) => println!("{line}\nwrote {}", path.display()),
+        None => eprintln!("{line}"),
+    }
     Ok(ExitCode::SUCCESS)
 }
 

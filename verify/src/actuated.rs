@@ -388,10 +388,10 @@ fn metric_shape(
 
 /// What a closed loop's certificate is computed from: the loop's state names, the box
 /// (its states' indices and bounds), the tapes, the held state and the parameters.
-struct LoopSetup {
+pub(crate) struct LoopSetup {
     names: Vec<String>,
     chosen: Vec<usize>,
-    bounds: Vec<[f64; 2]>,
+    pub(crate) bounds: Vec<[f64; 2]>,
     tapes: LoopTapes,
     x0: Vec<f64>,
     params: Vec<f64>,
@@ -400,11 +400,11 @@ struct LoopSetup {
     fraction: f64,
     max_boxes: usize,
     shape: MetricShape,
-    box_names: Vec<String>,
+    pub(crate) box_names: Vec<String>,
 }
 
 impl LoopSetup {
-    fn new(s: &sim::actuated::ActuatedScenario) -> Result<LoopSetup, VerifyError> {
+    pub(crate) fn new(s: &sim::actuated::ActuatedScenario) -> Result<LoopSetup, VerifyError> {
         let mut names = s.plant.model().state_names.clone();
         names.extend(s.plant.input_names().iter().cloned());
         names.extend(
@@ -439,7 +439,7 @@ impl LoopSetup {
         })
     }
 
-    fn problem(&self) -> Problem<'_> {
+    pub(crate) fn problem(&self) -> Problem<'_> {
         Problem {
             tapes: &self.tapes,
             chosen: &self.chosen,
@@ -757,7 +757,7 @@ struct Outcome {
 }
 
 /// What the proof evaluates.
-struct Problem<'a> {
+pub(crate) struct Problem<'a> {
     tapes: &'a LoopTapes,
     chosen: &'a [usize],
     x0: &'a [f64],
@@ -777,7 +777,7 @@ impl Problem<'_> {
         x
     }
 
-    fn jacobian_at(&self, y: &[f64]) -> DMatrix<f64> {
+    pub(crate) fn jacobian_at(&self, y: &[f64]) -> DMatrix<f64> {
         let n = self.tapes.n;
         DMatrix::from_row_slice(n, n, &self.tapes.jacobian.eval(&self.point_arguments(y)))
     }
@@ -806,7 +806,7 @@ impl Problem<'_> {
 
     /// The centre, the centre moved to each side's ends (one side at a time), and
     /// seeded random points of the box.
-    fn sample_points(&self, bounds: &[[f64; 2]]) -> Vec<Vec<f64>> {
+    pub(crate) fn sample_points(&self, bounds: &[[f64; 2]]) -> Vec<Vec<f64>> {
         let centre: Vec<f64> = bounds.iter().map(|[a, b]| 0.5 * (a + b)).collect();
         let mut points = vec![centre.clone()];
         for (i, [a, b]) in bounds.iter().enumerate() {

@@ -24,6 +24,7 @@
 //! ```
 
 pub mod actuated;
+pub mod ccm;
 pub mod certify;
 pub mod check;
 pub mod excite;

@@ -520,6 +520,104 @@ pub fn exact_rate_for_affine_metric(
         .try_fold(f64::INFINITY, |acc, r| r.map(|r| acc.min(r)))
 }
 
+/// A control contraction metric's SDP (the dual form, Manchester & Slotine 2017, with a
+/// constant metric): is there `I ⪯ W ⪯ c·I` and `Y` (`m × n`) with
+/// `A_k W + W A_kᵀ + B_k Y + Yᵀ B_kᵀ + 2λW ⪯ 0` at every sample and `‖Y‖₂ ≤ g`? Then
+/// `K = Y W⁻¹` (`‖K‖₂ ≤ g`) makes every `A_k + B_k K` contract at `λ` in `M = W⁻¹`.
+/// Returns `(W, Y)` when the solver finds them (re-check before use), minimising
+/// `trace W`; `None` otherwise.
+pub fn ccm_feasible(
+    a: &[DMatrix<f64>],
+    b: &[DMatrix<f64>],
+    lambda: f64,
+    (cap, g): (f64, f64),
+    max_iter: u32,
+) -> Result<Option<(DMatrix<f64>, DMatrix<f64>)>, VerifyError> {
+    lapack_shim::link();
+    let (n, m) = (a[0].nrows(), b[0].ncols());
+    let t = n * (n + 1) / 2;
+    let basis: Vec<DMatrix<f64>> = (0..t).map(|k| svec_basis(n, k)).collect();
+    let unit = |r: usize, c: usize| {
+        let mut e = DMatrix::zeros(m, n);
+        e[(r, c)] = 1.0;
+        e
+    };
+    // unknowns: svec(W), then Y column-major
+    let unknowns = t + m * n;
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); unknowns];
+    let mut rhs: Vec<f64> = Vec::new();
+    let mut cones = Vec::new();
+    let sv_eye = svec(&DMatrix::<f64>::identity(n, n));
+    // W − I ⪰ 0 and c·I − W ⪰ 0
+    for sign in [-1.0, 1.0] {
+        for (j, col) in cols.iter_mut().enumerate() {
+            let mut c = vec![0.0; t];
+            if j < t {
+                c[j] = sign;
+            }
+            col.extend(c);
+        }
+        let level = if sign < 0.0 { -1.0 } else { cap };
+        rhs.extend(sv_eye.iter().map(|x| level * x));
+        cones.push(SupportedConeT::PSDTriangleConeT(n));
+    }
+    // [[g·I_m, Y], [Yᵀ, g·I_n]] ⪰ 0, i.e. ‖Y‖₂ ≤ g
+    let big = m + n;
+    let embed = |y: &DMatrix<f64>| {
+        let mut e = DMatrix::zeros(big, big);
+        for r in 0..m {
+            for c in 0..n {
+                e[(r, m + c)] = y[(r, c)];
+                e[(m + c, r)] = y[(r, c)];
+            }
+        }
+        e
+    };
+    for (j, col) in cols.iter_mut().enumerate() {
+        match j < t {
+            true => col.extend(vec![0.0; big * (big + 1) / 2]),
+            false => col.extend(svec(&embed(&unit((j - t) % m, (j - t) / m))).iter().map(|v| -v)),
+        }
+    }
+    rhs.extend(svec(&(DMatrix::<f64>::identity(big, big) * g)));
+    cones.push(SupportedConeT::PSDTriangleConeT(big));
+    // −L ⪰ 0 at each sample, L = A W + W Aᵀ + B Y + Yᵀ Bᵀ + 2λW
+    for (ak, bk) in a.iter().zip(b) {
+        for (j, col) in cols.iter_mut().enumerate() {
+            let l = match j < t {
+                true => {
+                    let e = &basis[j];
+                    ak * e + e * ak.transpose() + e * (2.0 * lambda)
+                }
+                false => {
+                    let by = bk * unit((j - t) % m, (j - t) / m);
+                    &by + by.transpose()
+                }
+            };
+            col.extend(svec(&l));
+        }
+        rhs.extend(std::iter::repeat_n(0.0, t));
+        cones.push(SupportedConeT::PSDTriangleConeT(n));
+    }
+    let matrix = sparse_from_dense_columns(rhs.len(), &cols);
+    let q: Vec<f64> = (0..unknowns)
+        .map(|j| if j < t && sv_eye[j] != 0.0 { 1.0 } else { 0.0 })
+        .collect();
+    let p = CscMatrix::zeros((unknowns, unknowns));
+    let mut solver = DefaultSolver::new(&p, &q, &matrix, &rhs, &cones, settings(max_iter)?)
+        .map_err(|e| VerifyError::Solver(format!("{e:?}")))?;
+    solver.solve();
+    let sol = &solver.solution;
+    Ok(match sol.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {
+            let w = unsvec(&sol.x[..t], n);
+            let y = DMatrix::from_fn(m, n, |r, c| sol.x[t + c * m + r]);
+            Some((w, y))
+        }
+        _ => None,
+    })
+}
+
 /// A conic feasibility problem `s = b − A x ∈ K` (`K` a product of PSD triangle cones of
 /// the given dimensions) with what is known about every feasible point: `‖x‖₂` and the
 /// trace of each slack block are bounded.

@@ -20,6 +20,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../scenarios/remus100-depth-step.toml"),
     ),
     (
+        "remus100-depth-ccm",
+        include_str!("../../scenarios/remus100-depth-ccm.toml"),
+    ),
+    (
         "remus100-depth-speed-range",
         include_str!("../../scenarios/remus100-depth-speed-range.toml"),
     ),
@@ -76,6 +80,26 @@ pub struct ActuatedScenarioSpec {
     /// `[guidance]`: the waypoints, for a controller with waypoint guidance.
     #[serde(default)]
     pub guidance: Option<GuidanceSpec>,
+    /// `[design]`: how `auv design` derives the controller's gains from a metric on the
+    /// `[certificate]` box.
+    #[serde(default)]
+    pub design: Option<DesignSpec>,
+}
+
+/// `[design]`: one input's law `input = Σ gain · (its state − …)`, its gains parameters of
+/// the controller file, each the law's derivative in one state of the `[certificate]` box
+/// (docs/remus100.md, "A controller derived from the metric").
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DesignSpec {
+    /// The input whose command the law gives (a plant input; its position is a state of
+    /// the box).
+    pub input: String,
+    /// `PARAMETER = "STATE"`: the controller-file parameter that is the law's gain on that
+    /// state of the box.
+    pub gains: BTreeMap<String, String>,
+    /// The gains' bound: `‖Y‖₂ ≤ max_gain` for `K = Y·W⁻¹`, `W ⪰ I`, so `‖K‖₂ ≤ max_gain`.
+    pub max_gain: f64,
 }
 
 /// `[guidance]`: the path a controller with waypoint guidance follows.

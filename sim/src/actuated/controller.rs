@@ -22,6 +22,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "remus100-ismc",
         include_str!("../../../models/controllers/remus100-ismc.toml"),
     ),
+    (
+        "remus100-ccm",
+        include_str!("../../../models/controllers/remus100-ccm.toml"),
+    ),
 ];
 
 /// A controller's waypoint guidance: which references the active leg's ends are, and when
