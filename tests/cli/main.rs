@@ -507,13 +507,14 @@ fn check_and_reproduce_adapt_to_the_torpedo_and_run_on_its_file() {
         names,
         [
             "remus100-depth-step",
+            "remus100-depth-ccm",
             "remus100-depth-speed-range",
             "remus100-heading-step",
             "remus100-heading-step-ismc",
             "remus100-lawnmower"
         ]
     );
-    let lawnmower = &runs[4]["path"];
+    let lawnmower = &runs[5]["path"];
     let cross = lawnmower["max_abs_cross_track_settled"].as_f64().unwrap();
     assert!(cross < 1.0, "{lawnmower}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
@@ -568,6 +569,40 @@ fn check_and_reproduce_adapt_to_the_torpedo_and_run_on_its_file() {
     ] {
         assert!(report.contains(line), "{line}");
     }
+}
+
+/// `auv design` writes the shipped contraction-metric controller file byte for byte, and
+/// refuses a scenario without a `[design]` table by name, writing nothing.
+#[test]
+fn design_writes_the_shipped_contraction_metric_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ccm.toml");
+    let o = auv()
+        .args(["design", "--scenario", "remus100-depth-ccm", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        stdout.contains("from a contraction metric") && stdout.contains("K_theta = "),
+        "{stdout}"
+    );
+    let shipped = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models/controllers/remus100-ccm.toml"),
+    )
+    .unwrap();
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), shipped);
+    let none = dir.path().join("none.toml");
+    let o = auv()
+        .args(["design", "--scenario", "remus100-depth-step", "--out"])
+        .arg(&none)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("no [design] table"), "{stderr}");
+    assert!(!none.exists());
 }
 
 fn summary_sha_of_builtin() -> String {

@@ -575,6 +575,20 @@ pub fn certify(s: &sim::actuated::ActuatedScenario) -> Result<ClosedLoopCertific
     Ok(cert)
 }
 
+/// The slowest mode of the scenario's loop at its box's centre ([`SlowestMode`],
+/// computed): what bounds any constant metric's rate there, without the certificate's
+/// search and proof.
+pub fn slowest_mode_at_centre(
+    s: &sim::actuated::ActuatedScenario,
+) -> Result<Option<SlowestMode>, VerifyError> {
+    let setup = LoopSetup::new(s)?;
+    let centre: Vec<f64> = setup.bounds.iter().map(|[a, b]| 0.5 * (a + b)).collect();
+    Ok(slowest_mode(
+        &setup.problem().jacobian_at(&centre),
+        &setup.box_names,
+    ))
+}
+
 /// `certificate.json`'s `how`: what was searched and how it was proved.
 fn how(setup: &LoopSetup, cert: &ClosedLoopCertificate) -> String {
     let metric = match cert.metric_states.is_empty() {

@@ -70,9 +70,9 @@ pub fn set_parameters(
         let key = trimmed.split('=').next().unwrap_or("").trim();
         match values.get(key) {
             Some(v) if section == "[parameters]" && trimmed.contains('=') => {
-                let comment = line.find('#').map_or(String::new(), |k| {
-                    format!("  {}", line[k..].trim_end())
-                });
+                let comment = line
+                    .find('#')
+                    .map_or(String::new(), |k| format!("  {}", line[k..].trim_end()));
                 out.push_str(&format!("{key} = {v:?}{comment}\n"));
                 found.insert(key.to_string());
             }
@@ -113,13 +113,17 @@ pub fn design(s: &ActuatedScenario) -> Result<CcmDesign, VerifyError> {
     let open = with_controller(s, &set_parameters(s.controller.text(), &zero, &file)?)?;
     let setup = LoopSetup::new(&open)?;
     let position = |name: &str, field: &str| {
-        setup.box_names.iter().position(|n| n == name).ok_or_else(|| {
-            VerifyError::Io(format!(
-                "{}: design.{field}: `{name}` is not a state of the [certificate] box ({})",
-                s.source,
-                setup.box_names.join(", ")
-            ))
-        })
+        setup
+            .box_names
+            .iter()
+            .position(|n| n == name)
+            .ok_or_else(|| {
+                VerifyError::Io(format!(
+                    "{}: design.{field}: `{name}` is not a state of the [certificate] box ({})",
+                    s.source,
+                    setup.box_names.join(", ")
+                ))
+            })
     };
     let input = position(&d.input, "input")?;
     let mut design_states = Vec::new();
@@ -131,8 +135,14 @@ pub fn design(s: &ActuatedScenario) -> Result<CcmDesign, VerifyError> {
     let problem = setup.problem();
     let points = problem.sample_points(&setup.bounds);
     let jacobians: Vec<DMatrix<f64>> = points.iter().map(|y| problem.jacobian_at(y)).collect();
-    let a: Vec<DMatrix<f64>> = jacobians.iter().map(|j| j.select_rows(&rows).select_columns(&rows)).collect();
-    let b: Vec<DMatrix<f64>> = jacobians.iter().map(|j| j.select_rows(&rows).select_columns(&[input])).collect();
+    let a: Vec<DMatrix<f64>> = jacobians
+        .iter()
+        .map(|j| j.select_rows(&rows).select_columns(&rows))
+        .collect();
+    let b: Vec<DMatrix<f64>> = jacobians
+        .iter()
+        .map(|j| j.select_rows(&rows).select_columns(&[input]))
+        .collect();
     let Some((rate, w, k)) = search(&a, &b, d.max_gain)? else {
         return Err(VerifyError::Solver(format!(
             "{}: no metric and gains with a positive rate on the samples ({} points, ‖K‖ ≤ {})",
@@ -175,7 +185,10 @@ pub fn design(s: &ActuatedScenario) -> Result<CcmDesign, VerifyError> {
         scenario: s.spec.name.clone(),
         controller_file: file,
         input: d.input.clone(),
-        states: design_states.iter().map(|(i, _)| setup.box_names[*i].clone()).collect(),
+        states: design_states
+            .iter()
+            .map(|(i, _)| setup.box_names[*i].clone())
+            .collect(),
         gains,
         sampled_rate: rate,
         dual_metric: w.iter().copied().collect(),
@@ -185,15 +198,25 @@ pub fn design(s: &ActuatedScenario) -> Result<CcmDesign, VerifyError> {
     })
 }
 
+/// A sampled rate, the dual metric `W` and the gains `K`.
+type Designed = (f64, DMatrix<f64>, DMatrix<f64>);
+
 /// Bisection on `λ` for `(W, K)` ([`sdp::ccm_feasible`]), each answer re-checked: the exact
 /// rate of every `A_k + B_k·K` in `M = W⁻¹` on the samples.
 fn search(
     a: &[DMatrix<f64>],
     b: &[DMatrix<f64>],
     max_gain: f64,
-) -> Result<Option<(f64, DMatrix<f64>, DMatrix<f64>)>, VerifyError> {
-    let feasible = |lambda: f64, floor: f64| -> Result<Option<(f64, DMatrix<f64>, DMatrix<f64>)>, VerifyError> {
-        let Some((w, y)) = sdp::ccm_feasible(a, b, lambda, (crate::actuated::METRIC_CAP, max_gain), sdp::DEFAULT_MAX_ITER)? else {
+) -> Result<Option<Designed>, VerifyError> {
+    let feasible = |lambda: f64, floor: f64| -> Result<Option<Designed>, VerifyError> {
+        let Some((w, y)) = sdp::ccm_feasible(
+            a,
+            b,
+            lambda,
+            (crate::actuated::METRIC_CAP, max_gain),
+            sdp::DEFAULT_MAX_ITER,
+        )?
+        else {
             return Ok(None);
         };
         let Some(m) = w.clone().try_inverse() else {
@@ -225,4 +248,107 @@ fn search(
         }
     }
     Ok(Some(best))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ccm_scenario() -> ActuatedScenario {
+        ActuatedScenario::load("remus100-depth-ccm").unwrap()
+    }
+
+    #[test]
+    fn parameters_are_set_in_their_table_with_their_comments_and_a_missing_one_is_named() {
+        let text = "[parameters]\nK_z = 0.0   # depth\nK_q = 1\n[states]\nK_z = \"x\"\n";
+        let values = BTreeMap::from([("K_z".to_string(), -0.5), ("K_q".to_string(), 2.0)]);
+        let out = set_parameters(text, &values, "f.toml").unwrap();
+        assert_eq!(
+            out,
+            "[parameters]\nK_z = -0.5  # depth\nK_q = 2.0\n[states]\nK_z = \"x\"\n"
+        );
+        let missing = BTreeMap::from([("K_w".to_string(), 1.0)]);
+        let e = set_parameters(text, &missing, "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("f.toml") && e.contains("`K_w = …`"), "{e}");
+    }
+
+    /// The shipped controller file is what `auv design` writes (generated, not typed), and
+    /// its loop is proved on the depth step's box at a rate no constant metric can prove
+    /// for the autopilot there (the autopilot's slowest mode bounds it).
+    #[test]
+    fn the_designed_depth_law_is_the_shipped_file_and_beats_the_autopilots_bound() {
+        let s = ccm_scenario();
+        let d = design(&s).unwrap();
+        assert_eq!(
+            d.controller_text,
+            s.controller.text(),
+            "refresh: auv design --scenario remus100-depth-ccm --out models/controllers/remus100-ccm.toml"
+        );
+        assert!(d.linearity_gap < 1e-12, "{}", d.linearity_gap);
+        assert!(
+            d.gains.values().all(|k| k.is_finite() && *k != 0.0),
+            "{:?}",
+            d.gains
+        );
+        let norm = DMatrix::from_row_slice(
+            1,
+            d.gains.len(),
+            &d.gains.values().copied().collect::<Vec<_>>(),
+        )
+        .norm();
+        assert!(norm <= s.spec.design.as_ref().unwrap().max_gain * (1.0 + 1e-6));
+        let c = crate::actuated::certify(&s).unwrap();
+        assert_eq!(c.status, "proved", "{}", c.markdown());
+        let autopilot = crate::actuated::slowest_mode_at_centre(
+            &ActuatedScenario::load("remus100-depth-step").unwrap(),
+        )
+        .unwrap()
+        .unwrap();
+        assert!(
+            c.proved_rate.unwrap() > autopilot.rate_bound,
+            "{} {autopilot:?}",
+            c.proved_rate.unwrap()
+        );
+    }
+
+    #[test]
+    fn a_design_that_names_what_is_not_there_or_is_not_linear_is_refused() {
+        type Edit = fn(&mut sim::actuated::closed_loop::DesignSpec);
+        let cases: [(&str, Edit, &str); 4] = [
+            (
+                "gain",
+                |d| {
+                    d.gains.insert("K_x".into(), "z".into());
+                },
+                "no line `K_x = …`",
+            ),
+            (
+                "state",
+                |d| {
+                    d.gains.insert("K_z".into(), "psi".into());
+                },
+                "design.gains.K_z: `psi` is not a state",
+            ),
+            ("gain bound", |d| d.max_gain = 0.0, "design.max_gain = 0"),
+            (
+                "swapped",
+                |d| {
+                    d.gains.insert("K_z".into(), "theta".into());
+                    d.gains.insert("K_theta".into(), "z".into());
+                },
+                "not linear in the gains",
+            ),
+        ];
+        for (what, edit, expect) in cases {
+            let mut s = ccm_scenario();
+            edit(s.spec.design.as_mut().unwrap());
+            let e = design(&s)
+                .err()
+                .unwrap_or_else(|| panic!("{what}"))
+                .to_string();
+            assert!(e.contains(expect), "{what}: {e}");
+        }
+    }
 }

@@ -520,6 +520,9 @@ pub fn exact_rate_for_affine_metric(
         .try_fold(f64::INFINITY, |acc, r| r.map(|r| acc.min(r)))
 }
 
+/// A dual metric `W` and the gains' numerator `Y` (`K = Y·W⁻¹`).
+pub type DualMetric = (DMatrix<f64>, DMatrix<f64>);
+
 /// A control contraction metric's SDP (the dual form, Manchester & Slotine 2017, with a
 /// constant metric): is there `I ⪯ W ⪯ c·I` and `Y` (`m × n`) with
 /// `A_k W + W A_kᵀ + B_k Y + Yᵀ B_kᵀ + 2λW ⪯ 0` at every sample and `‖Y‖₂ ≤ g`? Then
@@ -532,7 +535,7 @@ pub fn ccm_feasible(
     lambda: f64,
     (cap, g): (f64, f64),
     max_iter: u32,
-) -> Result<Option<(DMatrix<f64>, DMatrix<f64>)>, VerifyError> {
+) -> Result<Option<DualMetric>, VerifyError> {
     lapack_shim::link();
     let (n, m) = (a[0].nrows(), b[0].ncols());
     let t = n * (n + 1) / 2;
@@ -576,7 +579,11 @@ pub fn ccm_feasible(
     for (j, col) in cols.iter_mut().enumerate() {
         match j < t {
             true => col.extend(vec![0.0; big * (big + 1) / 2]),
-            false => col.extend(svec(&embed(&unit((j - t) % m, (j - t) / m))).iter().map(|v| -v)),
+            false => col.extend(
+                svec(&embed(&unit((j - t) % m, (j - t) / m)))
+                    .iter()
+                    .map(|v| -v),
+            ),
         }
     }
     rhs.extend(svec(&(DMatrix::<f64>::identity(big, big) * g)));
