@@ -698,8 +698,19 @@ fn search_metric_at_most(
     {
         return Ok(Some(found));
     }
-    // any positive rate at the start: an inexact solve (`AlmostSolved`) may fall short of
-    // 1e-4 and still be a metric with a positive rate
+    bisect_rate(feasible, upper, 10)
+}
+
+/// The bisection on `λ` of a metric search: `feasible(λ, floor)` is an answer for `λ`
+/// with its re-checked rate (kept when at least `floor`, reported at most `λ`). Starts at
+/// 1e-4 with any positive rate (an inexact solve, Clarabel's `AlmostSolved`, may fall
+/// short of 1e-4 and still have a positive rate); without an `upper` bound, doubles from 1
+/// while feasible; then `steps` halvings.
+pub(crate) fn bisect_rate<T>(
+    feasible: impl Fn(f64, f64) -> Result<Option<(f64, T)>, VerifyError>,
+    upper: Option<f64>,
+    steps: usize,
+) -> Result<Option<(f64, T)>, VerifyError> {
     let Some(mut best) = feasible(1e-4, f64::MIN_POSITIVE)? else {
         return Ok(None);
     };
@@ -713,7 +724,7 @@ fn search_metric_at_most(
             break;
         }
     }
-    for _ in 0..10 {
+    for _ in 0..steps {
         let mid = 0.5 * (lo + hi);
         match feasible(mid, 0.999 * mid)? {
             Some(found) => (lo, best) = (mid, found),

@@ -143,7 +143,7 @@ pub fn design(s: &ActuatedScenario) -> Result<CcmDesign, VerifyError> {
         .iter()
         .map(|j| j.select_rows(&rows).select_columns(&[input]))
         .collect();
-    let Some((rate, w, k)) = search(&a, &b, d.max_gain)? else {
+    let Some((rate, (w, k))) = search(&a, &b, d.max_gain)? else {
         return Err(VerifyError::Solver(format!(
             "{}: no metric and gains with a positive rate on the samples ({} points, ‖K‖ ≤ {})",
             s.source,
@@ -198,8 +198,8 @@ pub fn design(s: &ActuatedScenario) -> Result<CcmDesign, VerifyError> {
     })
 }
 
-/// A sampled rate, the dual metric `W` and the gains `K`.
-type Designed = (f64, DMatrix<f64>, DMatrix<f64>);
+/// A sampled rate, and the dual metric `W` with the gains `K`.
+type Designed = (f64, (DMatrix<f64>, DMatrix<f64>));
 
 /// Bisection on `λ` for `(W, K)` ([`sdp::ccm_feasible`]), each answer re-checked: the exact
 /// rate of every `A_k + B_k·K` in `M = W⁻¹` on the samples.
@@ -227,27 +227,9 @@ fn search(
         let closed: Vec<DMatrix<f64>> = a.iter().zip(b).map(|(ak, bk)| ak + bk * &k).collect();
         Ok(sdp::exact_rate_for_metric(&closed, &m)
             .filter(|r| *r >= floor)
-            .map(|r| (r.min(lambda), w, k)))
+            .map(|r| (r.min(lambda), (w, k))))
     };
-    let Some(mut best) = feasible(1e-4, f64::MIN_POSITIVE)? else {
-        return Ok(None);
-    };
-    let (mut lo, mut hi) = (best.0, 1.0);
-    while let Some(found) = feasible(hi, 0.999 * hi)? {
-        (lo, best) = (hi, found);
-        hi *= 2.0;
-        if hi > 1e3 {
-            break;
-        }
-    }
-    for _ in 0..12 {
-        let mid = 0.5 * (lo + hi);
-        match feasible(mid, 0.999 * mid)? {
-            Some(found) => (lo, best) = (mid, found),
-            None => hi = mid,
-        }
-    }
-    Ok(Some(best))
+    crate::actuated::bisect_rate(feasible, None, 12)
 }
 
 #[cfg(test)]
