@@ -257,8 +257,8 @@ mod tests {
     }
 
     /// The shipped controller file is what `auv design` writes (generated, not typed), and
-    /// its loop is proved on the depth step's box at a rate no constant metric can prove
-    /// for the autopilot there (the autopilot's slowest mode bounds it).
+    /// its loop is proved on the box three times the depth step's at a rate no constant
+    /// metric can prove for the autopilot there (the autopilot's slowest mode bounds it).
     #[test]
     fn the_designed_depth_law_is_the_shipped_file_and_beats_the_autopilots_bound() {
         let s = ccm_scenario();
@@ -283,11 +283,15 @@ mod tests {
         assert!(norm <= s.spec.design.as_ref().unwrap().max_gain * (1.0 + 1e-6));
         let c = crate::actuated::certify(&s).unwrap();
         assert_eq!(c.status, "proved", "{}", c.markdown());
-        let autopilot = crate::actuated::slowest_mode_at_centre(
-            &ActuatedScenario::load("remus100-depth-step").unwrap(),
-        )
-        .unwrap()
-        .unwrap();
+        // the autopilot on the same box, where its own proof stays undecided
+        let full_box = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../examples/certify/remus100-depth-full-box.toml"
+        );
+        let autopilot =
+            crate::actuated::slowest_mode_at_centre(&ActuatedScenario::load(full_box).unwrap())
+                .unwrap()
+                .unwrap();
         assert!(
             c.proved_rate.unwrap() > autopilot.rate_bound,
             "{} {autopilot:?}",
