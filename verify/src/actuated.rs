@@ -1381,7 +1381,7 @@ impl ClosedLoopCertificate {
             ));
             if let Some(k) = self.metric_condition {
                 s.push_str(&format!(
-                    "Computed (not proved): the metric's condition number on the box is at most {k:.3e}, so two trajectories in the box approach as ‖δx(t)‖ ≤ √κ·e^(−λt)·‖δx(0)‖ in the states' own units: the bound falls below ‖δx(0)‖ only after ln(√κ)/λ = {:.4} s.\n\n",
+                    "Computed (not proved): the metric's condition number on the box is at most {k:.3e}, so two trajectories in the box approach as ‖δx(t)‖ ≤ √κ·e^(−λt)·‖δx(0)‖ in the states' own units: the bound falls below ‖δx(0)‖ only after ln(√κ)/λ = {:.1} s.\n\n",
                     0.5 * k.ln() / r
                 ));
             }
@@ -1409,8 +1409,13 @@ impl ClosedLoopCertificate {
                 }
             };
             s.push_str(&format!(
-                "Computed (not proved): at {} seeded random points of the box the smallest eigenvalue of −(JᵀP + PJ + 2λP) is {:.3e}, {verdict}.\n\n",
-                m.points, m.smallest_eigenvalue
+                "Computed (not proved): at {} seeded random points of the box the smallest eigenvalue of {} is {:.3e}, {verdict}.\n\n",
+                m.points,
+                match self.metric_states.is_empty() {
+                    true => "−(JᵀP + PJ + 2λP)",
+                    false => "−(Ṁ + JᵀM + MJ + 2λM)",
+                },
+                m.smallest_eigenvalue
             ));
         }
         if let Some(m) = &self.slowest_mode {
