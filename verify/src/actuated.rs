@@ -670,7 +670,10 @@ fn search_metric_at_most(
     m: usize,
     upper: Option<f64>,
 ) -> Result<Option<(f64, MetricParts)>, VerifyError> {
-    let jacs: Vec<DMatrix<f64>> = samples.iter().map(|s| s.jacobian.clone()).collect();
+    let jacs: Vec<DMatrix<f64>> = match m {
+        0 => samples.iter().map(|s| s.jacobian.clone()).collect(),
+        _ => Vec::new(),
+    };
     // a metric for λ, kept when its exact sampled rate (re-derived, the solver's answer is
     // not trusted) is at least `floor`; with the rate it has, at most λ
     let feasible = |lambda: f64, floor: f64| -> Result<Option<(f64, MetricParts)>, VerifyError> {
@@ -1106,7 +1109,9 @@ impl Problem<'_> {
         let (enclosure, _) = self.jacobian_on(&x);
         let (q, extra) = match judge {
             Judge::Constant(f) => self.box_matrix(&enclosure, f, lambda)?,
-            Judge::Affine(p) => self.affine_box_matrix((b, &x), &enclosure, p, lambda)?,
+            Judge::Affine(p) => {
+                affine::affine_box_matrix(&self.affine_box((b, &x), &enclosure, p)?, lambda)
+            }
         };
         Some([q.symmetric_eigenvalues().min(), extra])
     }
@@ -1237,17 +1242,28 @@ impl Problem<'_> {
             return BoxVerdict::Saturated;
         }
         let (enclosure, continuous) = self.jacobian_on(&x);
-        let midpoint = match judge {
-            Judge::Constant(f) => self.box_matrix(&enclosure, f, lambda),
-            Judge::Affine(p) => self.affine_box_matrix((b, &x), &enclosure, p, lambda),
+        // the affine metric's frame and enclosures serve both of its tests
+        let on_box = match judge {
+            Judge::Constant(_) => None,
+            Judge::Affine(p) => self.affine_box((b, &x), &enclosure, p),
+        };
+        let midpoint = match (judge, &on_box) {
+            (Judge::Constant(f), _) => self.box_matrix(&enclosure, f, lambda),
+            (Judge::Affine(_), a) => a.as_ref().map(|a| affine::affine_box_matrix(a, lambda)),
         }
         .map(|(q, extra)| prove_positive_definite(&q, extra));
         if let Some(PdOutcome::Proved { .. }) = midpoint {
             return BoxVerdict::Proved;
         }
-        let centred = match judge {
-            Judge::Constant(f) => self.vertices_prove((b, &x), continuous, f, lambda),
-            Judge::Affine(p) => self.affine_vertices_prove((b, &x), continuous, p, lambda),
+        let centred = match (judge, &on_box) {
+            (Judge::Constant(f), _) => self.vertices_prove((b, &x), continuous, f, lambda),
+            (Judge::Affine(p), Some(a)) => {
+                self.affine_vertices_prove((b, &x), continuous, (p, a), lambda)
+            }
+            (Judge::Affine(_), None) => VertexTest {
+                proved: false,
+                split: None,
+            },
         };
         match centred {
             VertexTest { proved: true, .. } => BoxVerdict::Proved,

@@ -117,6 +117,23 @@ impl MetricInFrame {
     }
 }
 
+/// A box's frame and enclosures for the affine metric's tests ([`Problem::affine_box`]).
+pub(super) struct AffineBox {
+    frame: MetricInFrame,
+    m: MidRad,
+    m_dot: MidRad,
+    j: MidRad,
+}
+
+/// `−(Ṁ + JᵀM + MJ + 2λM)` over the box in the frame of `M` at its centre: its symmetric
+/// midpoint and the 2-norm bound on the rest (the affine metric's counterpart of
+/// [`Problem::box_matrix`]).
+pub(super) fn affine_box_matrix(a: &AffineBox, lambda: f64) -> (DMatrix<f64>, f64) {
+    condition_in_frame(&a.frame.t, &a.m, &a.m_dot, &a.j, lambda)
+        .scale(-1.0)
+        .symmetric_part()
+}
+
 impl Problem<'_> {
     /// The enclosures of `M` and `Ṁ` on the box `b` (interval arguments `x`).
     fn metric_on(
@@ -153,26 +170,20 @@ impl Problem<'_> {
         (centre, self.shape.xi(&point), x)
     }
 
-    /// `−(Ṁ + JᵀM + MJ + 2λM)` over the box in the frame of `M` at its centre: its
-    /// symmetric midpoint and the 2-norm bound on the rest (the affine metric's
-    /// counterpart of [`Problem::box_matrix`]).
-    pub(super) fn affine_box_matrix(
+    /// What both tests of box `b` need, computed once per box: the frame of `M` at its
+    /// centre and the enclosures of `M`, `Ṁ` and `J` (the Jacobian's `enclosure`) on it.
+    pub(super) fn affine_box(
         &self,
         (b, x): (&[[f64; 2]], &[Interval]),
         enclosure: &[Interval],
         parts: &[DMatrix<f64>],
-        lambda: f64,
-    ) -> Option<(DMatrix<f64>, f64)> {
+    ) -> Option<AffineBox> {
         let n = self.tapes.n;
         let (_, xi_centre, _) = self.centre_of(b);
         let frame = MetricInFrame::new(parts, &xi_centre)?;
         let (m, m_dot) = self.metric_on((b, x), parts)?;
         let j = mid_rad(enclosure, n, n)?;
-        Some(
-            condition_in_frame(&frame.t, &m, &m_dot, &j, lambda)
-                .scale(-1.0)
-                .symmetric_part(),
-        )
+        Some(AffineBox { frame, m, m_dot, j })
     }
 
     /// `T ᵀ·∂Φ/∂xₖ·T` over enclosures of `M` (as `G = TᵀM`), `J` and `Hₖ` (module docs).
@@ -211,7 +222,7 @@ impl Problem<'_> {
         &self,
         (b, x): (&[[f64; 2]], &[Interval]),
         continuous: bool,
-        parts: &[DMatrix<f64>],
+        (parts, on_box): (&[DMatrix<f64>], &AffineBox),
         lambda: f64,
     ) -> VertexTest {
         let n = self.tapes.n;
@@ -222,20 +233,14 @@ impl Problem<'_> {
         if n > super::MAX_VERTEX_STATES || !continuous {
             return none;
         }
-        let (centre, xi_centre, at_centre) = self.centre_of(b);
-        let Some(frame) = MetricInFrame::new(parts, &xi_centre) else {
+        let (centre, _, at_centre) = self.centre_of(b);
+        let (frame, m_b, jb) = (&on_box.frame, &on_box.m, &on_box.j);
+        let Some((m_c, m_dot_c)) = self.metric_on((&centre, &at_centre), parts) else {
             return none;
         };
-        let (Some((m_c, m_dot_c)), Some((m_b, _))) = (
-            self.metric_on((&centre, &at_centre), parts),
-            self.metric_on((b, x), parts),
-        ) else {
-            return none;
-        };
-        let (Some(jc), Some(hc), Some(jb), Some(hb)) = (
+        let (Some(jc), Some(hc), Some(hb)) = (
             mid_rad(&self.tapes.jacobian.eval_interval(&at_centre), n, n),
             mid_rad(&self.tapes.slopes.eval_interval(&at_centre), n * n, n),
-            mid_rad(&self.tapes.jacobian.eval_interval(x), n, n),
             mid_rad(&self.tapes.slopes.eval_interval(x), n * n, n),
         ) else {
             return none;
@@ -250,12 +255,12 @@ impl Problem<'_> {
             mid: DMatrix::from_fn(n, n, |i, j| m.mid[(i * n + j, k)]),
             rad: DMatrix::from_fn(n, n, |i, j| m.rad[(i * n + j, k)]),
         };
-        let (g_c, g_b) = (frame.t.transpose().mul(&m_c), frame.t.transpose().mul(&m_b));
+        let (g_c, g_b) = (frame.t.transpose().mul(&m_c), frame.t.transpose().mul(m_b));
         let mut d = Vec::with_capacity(n);
         let mut remainder = Vec::with_capacity(n);
         for k in 0..n {
-            let at_c = self.derivative_in_frame(k, (&frame, &g_c), (&jc, &slope(k, &hc)), lambda);
-            let on_b = self.derivative_in_frame(k, (&frame, &g_b), (&jb, &slope(k, &hb)), lambda);
+            let at_c = self.derivative_in_frame(k, (frame, &g_c), (&jc, &slope(k, &hc)), lambda);
+            let on_b = self.derivative_in_frame(k, (frame, &g_b), (jb, &slope(k, &hb)), lambda);
             remainder.push(round_up(
                 ((&on_b.mid - &at_c.mid).abs() + &on_b.rad) * r[k],
                 3,
